@@ -1,0 +1,2 @@
+"""Simulation: the demo site, the synthetic world and renderer, the simulated MAVLink vehicle,
+and replay of recorded logs."""

@@ -1,0 +1,364 @@
+"""The analysis stage API and the runner that orders, skips and records stages.
+
+A stage is a class with:
+
+* ``name`` - unique, used on the command line (``uvrsab analyze DATASET --stage NAME``),
+* ``reads`` / ``writes`` - artefact names in the flight dataset (``optional_reads`` are used
+  when present),
+* ``Settings`` - a dataclass whose field names carry units (``voxel_m``, ``overlap_front``),
+* ``modes`` - the capture modes it applies to (``None``: all),
+* ``run(ctx) -> StageOutput`` - does the work, reading and writing only through ``ctx.dataset``.
+
+Stages are found through the entry-point group ``uvrsab.stages`` (the project's own stages in
+``plugins/`` are registered in ``pyproject.toml`` like any third-party plugin); the host never
+imports a plugin by name.
+
+``run_stages`` puts the requested stages and the stages that make their inputs in dependency
+order, skips a stage whose outputs exist and whose inputs and settings are unchanged, and
+records every stage's figures, settings, input fingerprints, wall time and versions in
+``results.json``. A failing stage is recorded with its reason; the stages that need its outputs
+are recorded as blocked; the others still run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import importlib.metadata as md
+import json
+import platform
+import time
+import traceback
+import typing
+from dataclasses import dataclass, field
+from typing import Any, Callable, ClassVar
+
+from . import __version__
+from .dataset import FlightDataset
+from .errors import UserError
+
+ENTRY_POINT_GROUP = "uvrsab.stages"
+
+
+@dataclass
+class Figure:
+    """One reported number with its unit and what it means."""
+
+    value: float | int | str | None
+    unit: str
+    description: str = ""
+
+    def as_dict(self) -> dict:
+        return {"value": self.value, "unit": self.unit, "description": self.description}
+
+
+@dataclass
+class StageOutput:
+    """What a stage returns: its figures, the artefacts that are pictures, and warnings."""
+
+    figures: dict[str, Figure] = field(default_factory=dict)
+    pictures: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+
+@dataclass
+class NoSettings:
+    """A stage without settings."""
+
+
+@dataclass
+class StageContext:
+    dataset: FlightDataset
+    settings: Any
+    progress: Callable[[float, str], None] = lambda fraction, message="": None
+
+
+class Stage:
+    """Base class for analysis stages (see the module docstring)."""
+
+    name: ClassVar[str] = ""
+    description: ClassVar[str] = ""
+    version: ClassVar[str] = "1"
+    reads: ClassVar[tuple[str, ...]] = ()
+    optional_reads: ClassVar[tuple[str, ...]] = ()
+    writes: ClassVar[tuple[str, ...]] = ()
+    modes: ClassVar[tuple[str, ...] | None] = None
+    libraries: ClassVar[tuple[str, ...]] = ()  # distributions whose versions go in results.json
+    Settings: ClassVar[type] = NoSettings
+
+    def run(self, ctx: StageContext) -> StageOutput:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def describe(self) -> dict:
+        return {
+            "name": self.name, "description": self.description, "version": self.version,
+            "reads": list(self.reads), "optional_reads": list(self.optional_reads),
+            "writes": list(self.writes), "modes": None if self.modes is None else list(self.modes),
+            "settings": settings_schema(self.Settings),
+        }
+
+
+@dataclass
+class ProgressEvent:
+    """What the runner tells the CLI's progress bar and the TUI's progress widget."""
+
+    kind: str  # plan | start | progress | done | skipped | failed | blocked | not-applicable
+    stage: str
+    index: int
+    total: int
+    fraction: float = 0.0
+    message: str = ""
+
+
+# ---------------------------------------------------------------------------------------------
+# discovery
+
+
+def discover_stages() -> tuple[dict[str, Stage], dict[str, str]]:
+    """Installed stages by name, and the entry points that failed to load (name -> reason)."""
+    stages: dict[str, Stage] = {}
+    broken: dict[str, str] = {}
+    for ep in md.entry_points(group=ENTRY_POINT_GROUP):
+        try:
+            obj = ep.load()
+            stage = obj() if isinstance(obj, type) else obj
+            if not isinstance(stage, Stage) or not stage.name:
+                raise TypeError("entry point is not a uvrsab_gcs.stages.Stage with a name")
+        except Exception as exc:  # a broken third-party plugin must not take the host down
+            broken[ep.name] = f"{type(exc).__name__}: {exc}"
+            continue
+        if stage.name in stages and type(stages[stage.name]) is not type(stage):
+            broken[ep.name] = f"duplicate stage name {stage.name!r}"
+            continue
+        stages[stage.name] = stage
+    return dict(sorted(stages.items())), broken
+
+
+# ---------------------------------------------------------------------------------------------
+# settings
+
+
+def settings_schema(cls: type) -> dict:
+    if not dataclasses.is_dataclass(cls):
+        return {}
+    hints = typing.get_type_hints(cls)
+    out = {}
+    for f in dataclasses.fields(cls):
+        default = f.default if f.default is not dataclasses.MISSING else (
+            f.default_factory() if f.default_factory is not dataclasses.MISSING else None)
+        out[f.name] = {"type": getattr(hints[f.name], "__name__", str(hints[f.name])), "default": default}
+    return out
+
+
+def make_settings(cls: type, values: dict | None, stage_name: str = "") -> Any:
+    """An instance of the settings dataclass from a mapping; strings are converted by field type."""
+    values = dict(values or {})
+    if not dataclasses.is_dataclass(cls):
+        return cls()
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = set(values) - names
+    if unknown:
+        raise UserError(f"stage {stage_name!r} has no setting {', '.join(sorted(unknown))} "
+                        f"(settings: {', '.join(sorted(names)) or 'none'})")
+    converted = {}
+    for key, raw in values.items():
+        converted[key] = _convert(raw, hints[key], f"{stage_name}.{key}")
+    return cls(**converted)
+
+
+def _convert(raw: Any, typ: Any, label: str) -> Any:
+    if not isinstance(raw, str):
+        return raw
+    origin = typing.get_origin(typ)
+    args = [a for a in typing.get_args(typ) if a is not type(None)]
+    if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)) and args:
+        if raw.lower() in ("none", "null", ""):
+            return None
+        typ = args[0]
+    try:
+        if typ is bool:
+            if raw.lower() in ("1", "true", "yes", "on"):
+                return True
+            if raw.lower() in ("0", "false", "no", "off"):
+                return False
+            raise ValueError(raw)
+        if typ in (int, float):
+            return typ(raw)
+        if typing.get_origin(typ) in (tuple, list):
+            inner = typing.get_args(typ)[0] if typing.get_args(typ) else str
+            return typing.get_origin(typ)(inner(x) for x in raw.split(","))
+    except ValueError:
+        raise UserError(f"setting {label}: {raw!r} is not a valid {getattr(typ, '__name__', typ)}") from None
+    return raw
+
+
+def settings_dict(settings: Any) -> dict:
+    return dataclasses.asdict(settings) if dataclasses.is_dataclass(settings) else {}
+
+
+def parse_set_options(pairs: list[str]) -> dict[str, dict[str, str]]:
+    """``["distance.voxel_m=0.05", ...]`` -> ``{"distance": {"voxel_m": "0.05"}}``."""
+    out: dict[str, dict[str, str]] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        stage, dot, setting = key.partition(".")
+        if not sep or not dot or not stage or not setting:
+            raise UserError(f"--set takes STAGE.SETTING=VALUE, got {pair!r}")
+        out.setdefault(stage.strip(), {})[setting.strip()] = value.strip()
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# ordering
+
+
+def plan_stages(stages: dict[str, Stage], requested: list[str] | None, mode: str | None) -> list[Stage]:
+    """The stages to run, in dependency order: the requested ones (all applicable ones when
+    ``requested`` is None) plus every stage that writes something they read."""
+    unknown = [n for n in (requested or []) if n not in stages]
+    if unknown:
+        raise UserError(f"unknown stage {', '.join(unknown)} (installed: {', '.join(stages) or 'none'}; "
+                        "see 'uvrsab stages')")
+    producers: dict[str, str] = {}
+    for s in stages.values():
+        for w in s.writes:
+            producers.setdefault(w, s.name)
+    if requested is None:
+        wanted = [n for n, s in stages.items() if s.modes is None or mode is None or mode in s.modes]
+    else:
+        wanted = list(dict.fromkeys(requested))
+    chosen: list[str] = []
+    todo = list(wanted)
+    while todo:
+        n = todo.pop(0)
+        if n in chosen:
+            continue
+        chosen.append(n)
+        for r in stages[n].reads + stages[n].optional_reads:
+            p = producers.get(r)
+            if p and p != n and p not in chosen and (r in stages[n].reads or requested is None or p in wanted):
+                todo.append(p)
+    # Kahn's algorithm; ties broken by the order stages were chosen (stable, predictable)
+    deps = {n: {producers[r] for r in stages[n].reads + stages[n].optional_reads
+                if r in producers and producers[r] in chosen and producers[r] != n} for n in chosen}
+    ordered: list[str] = []
+    while deps:
+        ready = [n for n in chosen if n in deps and not deps[n]]
+        if not ready:
+            raise UserError(f"stages depend on each other in a cycle: {', '.join(sorted(deps))}")
+        for n in ready:
+            ordered.append(n)
+            del deps[n]
+            for d in deps.values():
+                d.discard(n)
+    return [stages[n] for n in ordered]
+
+
+# ---------------------------------------------------------------------------------------------
+# running
+
+
+def _versions(stage: Stage) -> dict:
+    v = {"stage": stage.version, "uvrsab": __version__, "python": platform.python_version()}
+    for lib in stage.libraries:
+        try:
+            v[lib] = md.version(lib)
+        except md.PackageNotFoundError:
+            v[lib] = None
+    return v
+
+
+def _fingerprint(stage: Stage, settings: Any, inputs: dict[str, str | None]) -> str:
+    blob = json.dumps({"stage": stage.name, "version": stage.version, "settings": settings_dict(settings),
+                       "inputs": inputs}, sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def run_stages(
+    dataset: FlightDataset,
+    names: list[str] | None = None,
+    settings: dict[str, dict] | None = None,
+    stages: dict[str, Stage] | None = None,
+    on_event: Callable[[ProgressEvent], None] | None = None,
+    force: bool = False,
+) -> dict:
+    """Run stages on ``dataset`` (see the module docstring); returns the new ``results.json``."""
+    if stages is None:
+        stages, _ = discover_stages()
+    settings = settings or {}
+    unknown = set(settings) - set(stages)
+    if unknown:
+        raise UserError(f"--set names unknown stage {', '.join(sorted(unknown))}")
+    mode = dataset.capture.get("mode")
+    plan = plan_stages(stages, names, mode)
+    emit = on_event or (lambda e: None)
+    total = len(plan)
+    made_by_failed: dict[str, str] = {}
+    for i, stage in enumerate(plan):
+        emit(ProgressEvent("plan", stage.name, i, total))
+    for i, stage in enumerate(plan):
+        entry = _run_one(dataset, stage, settings.get(stage.name), i, total, emit, force, made_by_failed,
+                         explicitly=names is not None and stage.name in names)
+        if entry["status"] in ("failed", "blocked", "not-applicable"):
+            for w in stage.writes:
+                made_by_failed[w] = stage.name
+    return dataset.read_results()
+
+
+def _run_one(dataset, stage, raw_settings, i, total, emit, force, made_by_failed, explicitly) -> dict:
+    base = {"settings": {}, "inputs": {}, "outputs": list(stage.writes), "figures": {}, "pictures": [],
+            "notes": [], "versions": _versions(stage), "wall_s": 0.0}
+    mode = dataset.capture.get("mode")
+
+    def finish(status: str, **extra) -> dict:
+        entry = {**base, "status": status, **extra}
+        dataset.record_stage(stage.name, entry)
+        kind = "done" if status == "ok" else status
+        emit(ProgressEvent(kind, stage.name, i, total, 1.0, extra.get("error", "")))
+        return entry
+
+    if stage.modes is not None and mode is not None and mode not in stage.modes:
+        return finish("not-applicable", error=f"applies to {', '.join(stage.modes)} captures, "
+                                              f"this dataset is {mode}")
+    try:
+        st = make_settings(stage.Settings, raw_settings, stage.name)
+    except UserError as exc:
+        return finish("failed", error=str(exc))
+    base["settings"] = settings_dict(st)
+    blocked = [r for r in stage.reads if r in made_by_failed]
+    if blocked:
+        why = "; ".join(f"needs {r} from stage {made_by_failed[r]}, which did not run" for r in blocked)
+        return finish("blocked", error=why)
+    missing = [r for r in stage.reads if not dataset.has(r)]
+    if missing:
+        return finish("failed", error=f"missing input {', '.join(missing)} in the dataset")
+    inputs = {r: dataset.fingerprint(r) for r in stage.reads + stage.optional_reads if dataset.has(r)}
+    base["inputs"] = inputs
+    fp = _fingerprint(stage, st, inputs)
+    previous = dataset.read_results().get("stages", {}).get(stage.name)
+    if (not force and previous and previous.get("status") == "ok" and previous.get("fingerprint") == fp
+            and all(dataset.has(w) for w in stage.writes)):
+        emit(ProgressEvent("skipped", stage.name, i, total, 1.0, "up to date"))
+        return previous
+    emit(ProgressEvent("start", stage.name, i, total))
+
+    def progress(fraction: float, message: str = "") -> None:
+        emit(ProgressEvent("progress", stage.name, i, total, float(fraction), message))
+
+    t0 = time.perf_counter()
+    try:
+        out = stage.run(StageContext(dataset, st, progress))
+        if not isinstance(out, StageOutput):
+            raise TypeError(f"stage returned {type(out).__name__}, not StageOutput")
+        absent = [w for w in stage.writes if not dataset.has(w)]
+        if absent:
+            raise RuntimeError(f"stage finished without writing {', '.join(absent)}")
+    except Exception as exc:
+        wall = time.perf_counter() - t0
+        reason = str(exc) if isinstance(exc, UserError) else f"{type(exc).__name__}: {exc}"
+        tb = "" if isinstance(exc, UserError) else traceback.format_exc(limit=8)
+        return finish("failed", error=reason, traceback=tb, wall_s=round(wall, 3))
+    wall = time.perf_counter() - t0
+    return finish("ok", figures={k: f.as_dict() for k, f in out.figures.items()}, pictures=out.pictures,
+                  notes=out.notes, wall_s=round(wall, 3), fingerprint=fp)
