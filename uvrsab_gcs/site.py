@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from shapely.geometry import LineString, Point, Polygon
+from shapely.geometry import Point, Polygon
 from shapely.geometry.polygon import orient
 from shapely.validation import explain_validity
 
@@ -295,6 +295,8 @@ FACING_MAX_ANGLE_DEG = 35.0
 def facing_facades(a: Building, b: Building, samples: int = 21) -> FacadePair:
     """The pair of footprint edges of ``a`` and ``b`` that face each other across the gap.
 
+    The gap at a point of A's facade is measured along A's outward normal to B's facade.
+
     Candidates are edge pairs whose outward normals are within ``FACING_MAX_ANGLE_DEG`` of
     opposite, that lie in front of each other and overlap along the facade. Among them the pair
     with the smallest mean gap wins. Raises ``UserError`` when the buildings do not face each
@@ -326,13 +328,11 @@ def facing_facades(a: Building, b: Building, samples: int = 21) -> FacadePair:
                 continue
             ts = np.linspace(lo, hi, samples)
             pts = ea[0] + ts[:, None] * ua
-            seg_b = LineString(eb)
-            gaps = np.array([seg_b.distance(Point(p)) for p in pts])
-            ahead = np.array([(_closest_on_segment(p, eb) - p) @ na for p in pts])
-            if np.any(ahead <= 0):
+            gaps = _ray_to_segment(pts, na, eb)
+            if not np.all(np.isfinite(gaps)) or np.any(gaps <= 0):
                 continue
             # a facade hidden behind another part of either building is not facing
-            mid = 0.5 * (pts[samples // 2] + _closest_on_segment(pts[samples // 2], eb))
+            mid = pts[samples // 2] + 0.5 * gaps[samples // 2] * na
             if a.footprint_enu.contains(Point(mid)) or b.footprint_enu.contains(Point(mid)):
                 continue
             score = float(gaps.mean())
@@ -349,8 +349,21 @@ def facing_facades(a: Building, b: Building, samples: int = 21) -> FacadePair:
     )
 
 
-def _closest_on_segment(p: np.ndarray, seg) -> np.ndarray:
+def _ray_to_segment(points: np.ndarray, direction: np.ndarray, seg) -> np.ndarray:
+    """Distance from each point along ``direction`` to the segment (inf where the ray misses).
+
+    This is the gap as a laser range finder held square to facade A would measure it.
+    """
     a, b = seg
     d = b - a
-    t = float(np.clip((p - a) @ d / (d @ d), 0.0, 1.0))
-    return a + t * d
+    out = np.full(len(points), np.inf)
+    denom = direction[0] * (-d[1]) - direction[1] * (-d[0])
+    if abs(denom) < 1e-12:
+        return out
+    for i, p in enumerate(points):
+        r = a - p
+        s = (r[0] * (-d[1]) - r[1] * (-d[0])) / denom  # distance along the ray
+        u = (direction[0] * r[1] - direction[1] * r[0]) / denom  # position on the segment
+        if -1e-9 <= u <= 1 + 1e-9:
+            out[i] = s
+    return out
