@@ -1,0 +1,76 @@
+"""Vegetation masks: the first step of the paper's gap pipeline (trees in the gap corrupt the
+point cloud, so their pixels are masked before SfM and plane fitting).
+
+The default backend is classical and needs no weights: the excess-green-minus-excess-red index
+(Meyer and Neto 2008) on chromatic coordinates, ``ExGR = (2g - r - b) - (1.4r - g) > threshold`` (0.1) with green above blue,
+with a small morphological opening and closing. ``model_path`` switches to an ONNX segmenter
+(see ``uvrsab_gcs.models.OnnxMaskModel``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from uvrsab_gcs.models import OnnxMaskModel
+from uvrsab_gcs.stages import Figure, Stage, StageOutput
+
+IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png"}
+
+
+def exgr_mask(image_bgr: np.ndarray, threshold: float = 0.1, open_px: int = 3) -> np.ndarray:
+    """Boolean vegetation mask from the ExGR index of a BGR image."""
+    img = image_bgr.astype(np.float32)
+    b, g, r = img[..., 0], img[..., 1], img[..., 2]
+    total = b + g + r + 1e-6
+    rn, gn, bn = r / total, g / total, b / total
+    exgr = (2 * gn - rn - bn) - (1.4 * rn - gn)
+    # green must also dominate blue: ExGR alone passes sky and cyan glass, common in street scenes
+    mask = (exgr > threshold) & (g >= b) & (total > 30.0)  # very dark pixels have no reliable colour
+    if open_px > 1:
+        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (open_px, open_px))
+        m = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, k)
+        mask = cv2.morphologyEx(m, cv2.MORPH_CLOSE, k) > 0
+    return mask
+
+
+@dataclass
+class VegetationSettings:
+    exgr_threshold: float = 0.1
+    open_px: int = 3
+    model_path: str | None = None  # ONNX segmenter; None: the classical ExGR index
+    model_threshold: float = 0.5
+
+
+class VegetationStage(Stage):
+    name = "vegetation"
+    description = "vegetation mask per frame (ExGR index, or an ONNX segmenter)"
+    version = "1"
+    reads = ("frames",)
+    writes = ("masks/vegetation",)
+    libraries = ("opencv-python-headless", "onnxruntime")
+    Settings = VegetationSettings
+
+    def run(self, ctx) -> StageOutput:
+        s: VegetationSettings = ctx.settings
+        model = OnnxMaskModel(s.model_path, threshold=s.model_threshold) if s.model_path else None
+        frames = sorted(p for p in ctx.dataset.path("frames").iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+        fractions = []
+        with ctx.dataset.writing("masks/vegetation", folder=True, by=self.name) as out:
+            for i, path in enumerate(frames):
+                img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+                if img is None:
+                    raise ValueError(f"frame {path.name} is not a readable image")
+                mask = model.predict_mask(img) if model else exgr_mask(img, s.exgr_threshold, s.open_px)
+                cv2.imwrite(str(out / (Path(path.name).stem + ".png")), mask.astype(np.uint8) * 255)
+                fractions.append(float(mask.mean()))
+                ctx.progress((i + 1) / max(1, len(frames)), path.name)
+        mean = float(np.mean(fractions)) if fractions else 0.0
+        return StageOutput(figures={
+            "frames_masked": Figure(len(frames), "frames", "frames with a vegetation mask"),
+            "vegetation_fraction_mean": Figure(round(100 * mean, 2), "%", "mean share of vegetation pixels"),
+            "backend": Figure(model.name if model else "exgr", "", "mask backend"),
+        })

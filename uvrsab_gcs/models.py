@@ -1,0 +1,77 @@
+"""Optional learned-model backends behind one small interface: image in, mask out.
+
+The defaults are classical and need no weights. A learned model (a LEDNet or U-Net roof
+segmenter, a vegetation segmenter exported from any framework) is an ONNX file the user gives by
+path; it is run with onnxruntime on the CPU. Nothing is ever downloaded.
+
+``OnnxMaskModel`` expects one image input, NCHW float32 (RGB scaled to 0..1, optionally
+normalised by ``mean``/``std``), and one output of shape (1, 1, H, W) or (1, C, H, W) (for C
+classes the mask is ``argmax == positive_class``; for one channel, ``> threshold``). The output
+is resized back to the input image.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Protocol
+
+import cv2
+import numpy as np
+
+from .errors import UserError
+
+
+class MaskModel(Protocol):
+    name: str
+
+    def predict_mask(self, image_bgr: np.ndarray) -> np.ndarray:
+        """A boolean mask with the image's height and width."""
+
+
+@dataclass
+class OnnxMaskModel:
+    path: str
+    input_size_px: tuple[int, int] | None = None  # (width, height); None: the model's or the image's
+    threshold: float = 0.5
+    positive_class: int = 1
+    mean: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    std: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    name: str = field(default="onnx", init=False)
+
+    def __post_init__(self):
+        import onnxruntime as ort
+
+        p = Path(self.path)
+        if not p.is_file():
+            raise UserError("model file not found", p)
+        try:
+            self._session = ort.InferenceSession(str(p), providers=["CPUExecutionProvider"])
+        except Exception as exc:  # onnxruntime raises its own exception types for bad files
+            raise UserError(f"not a loadable ONNX model ({str(exc).splitlines()[0][:200]})", p) from None
+        inputs = self._session.get_inputs()
+        if len(inputs) != 1 or len(inputs[0].shape) != 4:
+            raise UserError("expected an ONNX model with one NCHW image input", p)
+        self._input = inputs[0].name
+        shape = inputs[0].shape
+        if self.input_size_px is None and isinstance(shape[2], int) and isinstance(shape[3], int):
+            self.input_size_px = (shape[3], shape[2])
+        self.name = f"onnx:{p.name}"
+
+    def predict_mask(self, image_bgr: np.ndarray) -> np.ndarray:
+        h, w = image_bgr.shape[:2]
+        rgb = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2RGB)
+        if self.input_size_px:
+            rgb = cv2.resize(rgb, self.input_size_px, interpolation=cv2.INTER_AREA)
+        x = (rgb.astype(np.float32) / 255.0 - np.float32(self.mean)) / np.float32(self.std)
+        x = np.ascontiguousarray(x.transpose(2, 0, 1)[None])
+        out = np.asarray(self._session.run(None, {self._input: x})[0])
+        if out.ndim != 4 or out.shape[0] != 1:
+            raise UserError(f"model output has shape {out.shape}, expected (1, C, H, W)", self.path)
+        if out.shape[1] == 1:
+            mask = out[0, 0] > self.threshold
+        else:
+            mask = np.argmax(out[0], axis=0) == self.positive_class
+        if mask.shape != (h, w):
+            mask = cv2.resize(mask.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
+        return mask
