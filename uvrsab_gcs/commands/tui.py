@@ -1,12 +1,39 @@
 """``uvrsab tui``: the Textual ground station."""
 
-import typer
+from __future__ import annotations
 
-from .common import PASS_THROUGH, not_built
+from pathlib import Path
+from typing import Optional
+
+import typer
 
 
 def register(app: typer.Typer) -> None:
-    @app.command(context_settings=PASS_THROUGH)
-    def tui(ctx: typer.Context) -> None:
+    @app.command()
+    def tui(
+        site: Optional[Path] = typer.Option(None, "--site", help="Site file to open (GeoJSON or KML)."),
+        sim: bool = typer.Option(False, "--sim", help="Start the built-in simulated vehicle on loopback and "
+                                                      "open the demo site on the Plan screen."),
+        connect: Optional[str] = typer.Option(None, "--connect", help="Connection URL for the Fly screen "
+                                                                      "(default: the last one used)."),
+        camera: Optional[str] = typer.Option(None, "--camera", help="Camera profile or camera.json."),
+        tlog_dir: Path = typer.Option(Path("flights"), "--tlog-dir", help="Where flights are recorded (.tlog)."),
+        speedup: float = typer.Option(4.0, "--speedup", help="With --sim: how much faster than real time "
+                                                             "the simulated vehicle flies."),
+    ) -> None:
         """Open the Textual ground station (--sim: with the built-in simulated vehicle and demo site)."""
-        not_built("tui", "the Textual ground station is issue 6")
+        from ..tui import build_app
+        from ..tui.sim import start_sim
+
+        sim_process = sim_url = None
+        if sim:
+            sim_process, sim_url = start_sim(speedup)
+        try:
+            gcs = build_app(site_path=site, demo=sim and site is None, url=connect or (sim_url if sim else None),
+                            sim_url=sim_url, sim_process=sim_process, tlog_dir=tlog_dir, camera=camera)
+            gcs.run()
+        finally:
+            if sim_process is not None:
+                from ..tui.sim import stop_sim
+
+                stop_sim(sim_process)

@@ -1,0 +1,121 @@
+"""The Site screen, help screen and command palette, driven with Textual's Pilot."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from simlogs.demo_site import write_demo_site
+from uvrsab_gcs.tui import build_app
+from uvrsab_gcs.tui.mapview import MapCanvas
+
+SIZE = (80, 24)
+
+
+@pytest.fixture(autouse=True)
+def _config_dir(tmp_path, monkeypatch):
+    monkeypatch.setenv("UVRSAB_CONFIG_DIR", str(tmp_path / "config"))
+
+
+@pytest.fixture
+def demo_file(tmp_path):
+    return write_demo_site(tmp_path / "demo.geojson")
+
+
+async def _type(pilot, text: str) -> None:
+    for ch in text:
+        await pilot.press(ch)
+
+
+async def test_open_site_by_path_lists_buildings_and_selects_the_pair(demo_file):
+    app = build_app(start_screen="site")
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.pause()
+        status = app.screen.query_one("#site-status")
+        assert "no site open" in str(status.render())
+        app.screen.query_one("#site-path").focus()
+        await _type(pilot, str(demo_file))
+        await pilot.press("enter")
+        await pilot.pause()
+        table = app.screen.query_one("#buildings")
+        assert table.row_count == 3
+        assert [table.get_row_at(i)[1:3] for i in range(3)] == [["A", "12"], ["B", "9"], ["C", "10"]]
+        assert app.session.selected == ["A", "B"]
+        assert "facing gap 3.00 m" in str(status.render())
+        layers = app.screen.query_one("#site-map", MapCanvas).layers
+        assert [n for n, _ in layers.footprints] == ["A", "B", "C"]
+        assert layers.selected == ("A", "B")
+
+
+async def test_choosing_buildings_with_the_keyboard(demo_file):
+    app = build_app(site_path=demo_file, start_screen="site")
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.pause()
+        table = app.screen.query_one("#buildings")
+        table.focus()
+        await pilot.press("down", "down", "enter")  # C joins; A (the oldest) drops out
+        await pilot.pause()
+        assert app.session.selected == ["B", "C"]
+        await pilot.press("space")  # C again: unselected
+        await pilot.pause()
+        assert app.session.selected == ["B"]
+        assert table.get_row_at(1)[0] == "●" and table.get_row_at(2)[0] == " "
+
+
+async def test_bad_site_file_shows_the_reason_and_keeps_the_old_site(tmp_path, demo_file):
+    bad = tmp_path / "bad.geojson"
+    bad.write_text(json.dumps({"type": "FeatureCollection", "features": [
+        {"type": "Feature", "properties": {"name": "X"},
+         "geometry": {"type": "Polygon", "coordinates": [[[80.0, 26.0], [80.001, 26.0], [80.001, 26.001]]]}}]}))
+    app = build_app(site_path=demo_file, start_screen="site")
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.pause()
+        app.screen.load(bad)
+        await pilot.pause()
+        status = app.screen.query_one("#site-status")
+        text = str(status.render())
+        assert "missing property height_m" in text and "bad.geojson" in text
+        assert status.has_class("error")
+        assert list(app.session.site.buildings) == ["A", "B", "C"]
+        app.screen.load(tmp_path / "nope.kml")
+        await pilot.pause()
+        assert "site file not found" in str(status.render())
+
+
+async def test_file_picker_opens_a_typed_path(demo_file):
+    app = build_app(start_screen="site")
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.pause()
+        app.screen.query_one("#buildings").focus()
+        await pilot.press("o")
+        await pilot.pause()
+        picker_input = app.screen.query_one("#picker-path")
+        picker_input.value = str(demo_file)
+        picker_input.focus()
+        await pilot.press("enter")
+        await pilot.pause()
+        assert app.session.site is not None and list(app.session.site.buildings) == ["A", "B", "C"]
+        assert app.screen.query_one("#buildings").row_count == 3
+
+
+async def test_help_screen_and_command_palette(demo_file):
+    app = build_app(site_path=demo_file, start_screen="site")
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.pause()
+        await pilot.press("f1")
+        await pilot.pause()
+        assert type(app.screen).__name__ == "HelpScreen"
+        await pilot.press("escape")
+        await pilot.pause()
+        assert type(app.screen).__name__ == "SiteScreen"
+        await pilot.press("ctrl+p")
+        await pilot.pause()
+        await _type(pilot, "Fly screen")
+        await pilot.pause(0.3)
+        await pilot.press("enter")
+        await pilot.pause(0.3)
+        assert type(app.screen).__name__ == "FlyScreen"
+        await pilot.press("f2")
+        await pilot.pause()
+        assert type(app.screen).__name__ == "SiteScreen"

@@ -1,0 +1,1 @@
+"""The ground station's screens: Site, Plan, Fly, and the help screen."""

@@ -1,0 +1,293 @@
+"""The Fly screen: connect (URL remembered), health, upload with progress and verification,
+start / pause / resume / return / land (each confirmed), the live HUD, the vehicle's track over
+the planned path, and the recording. A replayed flight (``uvrsab sim replay``) shows the same."""
+
+from __future__ import annotations
+
+import asyncio
+from pathlib import Path
+
+from textual import on, work
+from textual.app import ComposeResult
+from textual.binding import Binding
+from textual.containers import Horizontal, Vertical
+from textual.screen import Screen
+from textual.widgets import Button, Footer, Header, Input, Label, ProgressBar, Static
+
+from ...errors import UserError
+from .. import flying, planning
+from ..config import DEFAULT_URL, load_config, remember
+from ..mapview import MapCanvas, layers_for
+from ..widgets import Confirm, MessageLine
+
+MAP_REDRAW_S = 0.25
+TRACK_MIN_STEP_M = 0.3
+
+
+class FlyScreen(Screen):
+    """Connect, upload, fly and follow."""
+
+    BINDINGS = [
+        Binding("c", "connect", "Connect"),
+        Binding("u", "upload", "Upload"),
+        Binding("s", "command('start')", "Start"),
+        Binding("p", "command('pause')", "Pause"),
+        Binding("r", "command('resume')", "Resume"),
+        Binding("t", "command('return')", "RTL"),
+        Binding("l", "command('land')", "Land"),
+        Binding("question_mark", "app.help", "Help", show=False),
+    ]
+    PALETTE_COMMANDS = (
+        ("connect", "Connect: to the vehicle at the URL (c)"),
+        ("upload", "Upload: the planned mission, verified (u)"),
+        ("command('start')", "Start mission: arm, take off, fly (s)"),
+        ("command('return')", "Return to launch (t)"),
+        ("command('land')", "Land (l)"),
+    )
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.link = None
+        self.track: list[tuple[float, float]] = []
+        self.last_snapshot = None
+        self.uploaded = None  # the mission that the vehicle holds (verified)
+        self.tlog_path: Path | None = None
+        self._map_dirty = False
+
+    def compose(self) -> ComposeResult:
+        yield Header()
+        with Horizontal(id="fly-url-row"):
+            yield Label("URL ")
+            yield Input(self._initial_url(), id="fly-url", compact=True,
+                        placeholder="udpin://0.0.0.0:14540 or tcpout://host:5760 or serial:///dev/ttyUSB0:57600")
+            yield Button("Connect", id="fly-connect", compact=True)
+        with Horizontal(id="fly-body"):
+            with Vertical(id="fly-left", classes="side"):
+                yield Static("not connected", id="fly-status")
+                yield Static("", id="fly-plan")
+                yield ProgressBar(total=100, show_eta=False, id="fly-progress")
+                yield Static("\n".join(flying.hud_lines(None)), id="fly-hud")
+                yield Static("recording: not yet (starts on connect)", id="fly-record")
+                with Horizontal(id="fly-buttons"):
+                    yield Button("Upload", id="fly-upload", compact=True)
+                    yield Button("Start", id="fly-start", compact=True, variant="success")
+                    yield Button("RTL", id="fly-return", compact=True, variant="warning")
+                    yield Button("Land", id="fly-land", compact=True, variant="error")
+                yield MessageLine(id="fly-message")
+            yield MapCanvas(id="fly-map")
+        yield Footer()
+
+    @property
+    def session(self):
+        return self.app.session
+
+    def _initial_url(self) -> str:
+        return self.session.url or self.session.sim_url or load_config().get("url") or DEFAULT_URL
+
+    def on_mount(self) -> None:
+        self.set_interval(MAP_REDRAW_S, self._redraw_map)
+        self.refresh_plan()
+
+    def on_screen_resume(self) -> None:
+        self.refresh_plan()
+
+    def message(self, text: str, error: bool = False) -> None:
+        line = self.query_one("#fly-message", MessageLine)
+        line.error(text) if error else line.info(text)
+
+    def refresh_plan(self) -> None:
+        """Show which mission would be uploaded, or why none can be."""
+        mission = self.session.mission
+        reason = planning.upload_block_reason(mission)
+        plan = self.query_one("#fly-plan", Static)
+        if mission is not None:
+            plan.update(f"plan: {planning.MODE_TITLES.get(mission.mode, mission.mode)}, "
+                        f"{len(mission.waypoints)} waypoints" + (f"\nupload blocked — {reason}" if reason else ""))
+        else:
+            plan.update(f"upload blocked — {reason}")
+        plan.set_class(reason is not None, "blocked")
+        self._map_dirty = True
+        self._redraw_map()
+
+    def _redraw_map(self) -> None:
+        if not self._map_dirty:
+            return
+        self._map_dirty = False
+        site, mission = self.session.site, self.session.mission
+        vehicle = self.track[-1] if self.track else None
+        self.query_one("#fly-map", MapCanvas).layers = layers_for(site, self.session.selected, mission,
+                                                                  None, tuple(self.track), vehicle)
+
+    # --- connect -------------------------------------------------------------------------------
+
+    @on(Button.Pressed, "#fly-connect")
+    def _connect_pressed(self) -> None:
+        self.action_connect()
+
+    @on(Input.Submitted, "#fly-url")
+    def _url_submitted(self) -> None:
+        self.action_connect()
+
+    def action_connect(self) -> None:
+        url = self.query_one("#fly-url", Input).value.strip() or DEFAULT_URL
+        self.session.url = url
+        remember(url=url)
+        self._connect(url)
+
+    @work(exclusive=True, group="connect")
+    async def _connect(self, url: str) -> None:
+        status = self.query_one("#fly-status", Static)
+        status.update(f"connecting to {url} …")
+        try:
+            link_mod = flying.link_module()
+            if self.link is not None:
+                await _maybe_await(self.link.close())
+                self.link = None
+            self.link = await link_mod.Link.connect(url, timeout_s=self.app.connect_timeout_s)
+            health = await _maybe_await(self.link.health())
+        except UserError as exc:
+            status.update(f"not connected: {exc}")
+            self.message(str(exc), error=True)
+            return
+        except Exception as exc:  # a link failure is shown with its reason
+            status.update("not connected")
+            self.message(f"connection failed: {type(exc).__name__}: {exc}", error=True)
+            return
+        status.update(f"connected {url}\n" + _health_text(health))
+        self.message("connected")
+        self._start_recording()
+        self._follow()
+
+    def _start_recording(self) -> None:
+        path = flying.default_tlog_path(self.app.tlog_dir, self.session.mode)
+        record = self.query_one("#fly-record", Static)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self.link.start_recording(path)
+        except (UserError, OSError) as exc:
+            record.update(f"recording: failed ({exc})")
+            return
+        self.tlog_path = path
+        record.update(f"recording: {path}")
+
+    @work(exclusive=True, group="telemetry")
+    async def _follow(self) -> None:
+        frame = self.session.site.frame if self.session.site else None
+        try:
+            async for snap in self.link.telemetry():
+                self._on_snapshot(snap, frame)
+        except asyncio.CancelledError:
+            raise
+        except Exception as exc:
+            self.message(f"telemetry stopped: {type(exc).__name__}: {exc}", error=True)
+
+    def _on_snapshot(self, snap, frame) -> None:
+        self.last_snapshot = snap
+        total = len(self.uploaded.waypoints) if self.uploaded is not None else None
+        self.query_one("#fly-hud", Static).update("\n".join(flying.hud_lines(snap, total)))
+        pos = flying.snapshot_enu(snap, frame)
+        if pos is not None:
+            if not self.track or (abs(pos[0] - self.track[-1][0]) + abs(pos[1] - self.track[-1][1])) > TRACK_MIN_STEP_M:
+                self.track.append(pos)
+                self._map_dirty = True
+        current = flying.field(snap, "mission_current", "mission_item", "current_item")
+        if total and current is not None:
+            self.query_one("#fly-progress", ProgressBar).update(total=total, progress=min(int(current), total))
+
+    # --- upload and commands -------------------------------------------------------------------
+
+    @on(Button.Pressed, "#fly-upload")
+    def _upload_pressed(self) -> None:
+        self.action_upload()
+
+    def action_upload(self) -> None:
+        reason = planning.upload_block_reason(self.session.mission)
+        if reason:
+            self.message(f"upload blocked: {reason}", error=True)
+            return
+        if self.link is None:
+            self.message("not connected: press c to connect first", error=True)
+            return
+        self._upload(self.session.mission)
+
+    @work(exclusive=True, group="upload")
+    async def _upload(self, mission) -> None:
+        bar = self.query_one("#fly-progress", ProgressBar)
+        bar.update(total=100, progress=0)
+
+        def progress(fraction: float) -> None:
+            bar.update(progress=round(100 * max(0.0, min(1.0, fraction))))
+
+        self.message("uploading …")
+        try:
+            result = await _maybe_await(self.link.upload(mission, progress))
+        except UserError as exc:
+            self.message(f"upload failed: {exc}", error=True)
+            return
+        except Exception as exc:
+            self.message(f"upload failed: {type(exc).__name__}: {exc}", error=True)
+            return
+        bar.update(total=100, progress=100)
+        self.uploaded = mission
+        verified = flying.field(result, "verified") if result is not None else None
+        self.message(f"uploaded {len(mission.waypoints)} items" + (", verified" if verified in (None, True) else ""))
+
+    @on(Button.Pressed, "#fly-start")
+    def _start_pressed(self) -> None:
+        self.action_command("start")
+
+    @on(Button.Pressed, "#fly-return")
+    def _return_pressed(self) -> None:
+        self.action_command("return")
+
+    @on(Button.Pressed, "#fly-land")
+    def _land_pressed(self) -> None:
+        self.action_command("land")
+
+    @work(group="command")
+    async def action_command(self, name: str) -> None:
+        method, question = flying.COMMANDS[name]
+        if self.link is None:
+            self.message("not connected: press c to connect first", error=True)
+            return
+        if name == "start" and self.uploaded is None:
+            self.message("upload the mission first (u)", error=True)
+            return
+        if not await self.app.push_screen_wait(Confirm(question)):
+            self.message(f"{name}: cancelled")
+            return
+        try:
+            await _maybe_await(getattr(self.link, method)())
+        except UserError as exc:
+            self.message(f"{name} refused: {exc}", error=True)
+            return
+        except Exception as exc:
+            self.message(f"{name} failed: {type(exc).__name__}: {exc}", error=True)
+            return
+        if name == "start":
+            self.track.clear()
+        self.message(f"{name}: sent")
+
+    async def on_unmount(self) -> None:
+        if self.link is not None:
+            try:
+                await _maybe_await(self.link.close())
+            except Exception:
+                pass
+
+
+async def _maybe_await(value):
+    if asyncio.iscoroutine(value) or isinstance(value, asyncio.Future):
+        return await value
+    return value
+
+
+def _health_text(health) -> str:
+    if health is None:
+        return "health: unknown"
+    if isinstance(health, dict):
+        items = health.items()
+    else:
+        items = ((k, v) for k, v in vars(health).items() if not k.startswith("_"))
+    bad = [k for k, v in items if v is False]
+    return "health: ok" if not bad else "health: not ready — " + ", ".join(bad)

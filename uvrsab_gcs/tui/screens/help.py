@@ -1,0 +1,48 @@
+"""The help screen: what each screen does and its keys."""
+
+from __future__ import annotations
+
+from textual.app import ComposeResult
+from textual.binding import Binding
+from textual.containers import VerticalScroll
+from textual.screen import ModalScreen
+from textual.widgets import Markdown
+
+HELP_TEXT = """\
+# uvrsab ground station
+
+Plan a capture flight for one building or an adjacent pair, fly it, watch it.
+
+**F2 Site** — open a site file (`o`: file picker; GeoJSON or KML footprints with `height_m`).
+Move with the arrows, **space/enter** selects a building (two at most: an adjacent pair).
+
+**F3 Plan** — pick the mode with **[ ]** or the tabs: *Roof* (nadir lawnmower over the roof),
+*Frontal* (a vertical grid facing both facades), *In-between* (flying the gap).
+Edit the form: the summary and the map redraw as you type; a red field says why it is wrong.
+Violations block upload. **ctrl+s** saves `mission.json`, **ctrl+l** loads one,
+**ctrl+e** exports QGC `.plan`, WPL and KML next to it.
+
+**F4 Fly** — connection URL (remembered), **c** connects, **u** uploads the plan
+(progress and verification), **s** start, **p** pause, **r** resume, **t** return to launch,
+**l** land; each asks to confirm. The HUD shows altitude, speed, battery, GPS, mode and item
+i of N; the map draws the vehicle's track over the planned path; the `.tlog` is recorded.
+A replayed flight (`uvrsab sim replay LOG --connect URL`) shows on the same screen.
+
+**F1** or **?** this help · **ctrl+p** command palette · **ctrl+q** quit · the mouse works too.
+
+Map: white footprints (selected yellow), red standoff buffers, cyan path, green photo points,
+magenta vehicle track, **H** home, **✈** the vehicle; the bar at the bottom left is the scale.
+"""
+
+
+class HelpScreen(ModalScreen[None]):
+    """Keys and workflow; escape or q closes it."""
+
+    BINDINGS = [Binding("escape,q,f1,question_mark", "close", "Close")]
+
+    def compose(self) -> ComposeResult:
+        with VerticalScroll(id="help"):
+            yield Markdown(HELP_TEXT)
+
+    def action_close(self) -> None:
+        self.dismiss(None)

@@ -1,0 +1,263 @@
+"""The Plan screen: a tab per mode, the settings form validated as you type, the live map
+preview and summary, violations (which block upload), save, load and export."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from textual import on, work
+from textual.app import ComposeResult
+from textual.binding import Binding
+from textual.containers import Horizontal, Vertical, VerticalScroll
+from textual.screen import Screen
+from textual.widgets import Footer, Header, Input, Label, Select, Static, Tab, Tabs
+
+from ...errors import UserError
+from ...site import site_from_geojson
+from .. import planning
+from ..forms import FieldSpec, parse_form
+from ..mapview import MapCanvas, layers_for
+from ..widgets import FilePicker, MessageLine
+
+MODES = tuple(planning.MODE_TITLES)
+DEBOUNCE_S = 0.12
+
+
+class PlanScreen(Screen):
+    """Plan roof, frontal and in-between missions with a live preview."""
+
+    BINDINGS = [
+        Binding("ctrl+t", "next_mode", "Mode", priority=True),
+        Binding("ctrl+s", "save", "Save", priority=True),
+        Binding("ctrl+o", "load", "Load", priority=True),
+        Binding("ctrl+e", "export", "Export", priority=True),
+        Binding("question_mark", "app.help", "Help", show=False),
+    ]
+    PALETTE_COMMANDS = (
+        ("save", "Save mission: write mission.json (ctrl+s)"),
+        ("load", "Load mission: read a mission.json (ctrl+o)"),
+        ("export", "Export mission: QGC .plan, WPL and KML (ctrl+e)"),
+        ("next_mode", "Next mode: roof, frontal, in-between (ctrl+t)"),
+    )
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.specs: list[FieldSpec] = []
+        self.form_errors: dict[str, str] = {}
+        self.plan_error: str | None = None
+        self.generation = 0  # bumped on every edit; a plan from an older edit is dropped
+        self.shown_generation = -1  # the edit whose plan (or error) is on the screen
+        self._timer = None
+
+    def compose(self) -> ComposeResult:
+        yield Header()
+        yield Tabs(*(Tab(planning.MODE_TITLES[m], id=f"mode-{m}") for m in MODES), id="plan-modes")
+        with Horizontal(id="plan-body"):
+            with VerticalScroll(id="plan-form", classes="side"):
+                with Horizontal(classes="form-row"):
+                    yield Label("camera")
+                    yield Select(planning.camera_choices(), value=self.app.session.camera_name,
+                                 allow_blank=False, id="plan-camera", compact=True)
+                yield Vertical(id="plan-fields")
+                yield Static("", id="form-errors")
+                with Horizontal(classes="form-row"):
+                    yield Label("mission file")
+                    yield Input(self._default_out(), id="plan-out", compact=True)
+            with Vertical(id="plan-right"):
+                yield MapCanvas(id="plan-map")
+                yield Static("", id="plan-summary")
+                yield Static("", id="plan-violations")
+                yield MessageLine(id="plan-status")
+        yield Footer()
+
+    @property
+    def session(self):
+        return self.app.session
+
+    def on_mount(self) -> None:
+        self.query_one("#plan-modes", Tabs).active = f"mode-{self.session.mode}"
+        self._build_form()
+
+    def on_screen_resume(self) -> None:
+        self._schedule(0)
+
+    def _default_out(self) -> str:
+        if self.session.mission_path:
+            return str(self.session.mission_path)
+        site = self.session.site.name if self.session.site else "mission"
+        return f"{site}-{self.session.mode}.json"
+
+    # --- the form ------------------------------------------------------------------------------
+
+    def _build_form(self) -> None:
+        box = self.query_one("#plan-fields", Vertical)
+        box.remove_children()
+        status = self.query_one("#plan-status", MessageLine)
+        try:
+            self.specs = planning.mode_fields(self.session.mode)
+        except UserError as exc:
+            self.specs = []
+            status.error(str(exc))
+            return
+        texts = self.session.settings_text.setdefault(self.session.mode, {})
+        rows = []
+        for spec in self.specs:
+            text = texts.get(spec.name, spec.default_text())
+            inp = Input(text, id=f"f-{spec.name}", compact=True, tooltip=spec.help or None)
+            rows.append(Horizontal(Label(spec.label[:19]), inp, classes="form-row"))
+        box.mount_all(rows)
+        self._schedule(0)
+
+    def field_input(self, name: str) -> Input:
+        return self.query_one(f"#f-{name}", Input)
+
+    @on(Tabs.TabActivated, "#plan-modes")
+    def _mode_changed(self, event: Tabs.TabActivated) -> None:
+        mode = event.tab.id.removeprefix("mode-")
+        if mode != self.session.mode:
+            self.session.mode = mode
+            self.session.mission = None
+            self.query_one("#plan-out", Input).value = self._default_out() if not self.session.mission_path \
+                else self.query_one("#plan-out", Input).value
+            self._build_form()
+
+    def action_next_mode(self) -> None:
+        i = MODES.index(self.session.mode)
+        self.query_one("#plan-modes", Tabs).active = f"mode-{MODES[(i + 1) % len(MODES)]}"
+
+    @on(Input.Changed)
+    def _field_changed(self, event: Input.Changed) -> None:
+        if event.input.id and event.input.id.startswith("f-"):
+            self.session.settings_text.setdefault(self.session.mode, {})[event.input.id[2:]] = event.value
+            self._schedule()
+
+    @on(Select.Changed, "#plan-camera")
+    def _camera_changed(self, event: Select.Changed) -> None:
+        if event.value is not Select.BLANK and event.value != self.session.camera_name:
+            self.session.camera_name = str(event.value)
+            self._schedule()
+
+    # --- planning ------------------------------------------------------------------------------
+
+    def _schedule(self, delay_s: float = DEBOUNCE_S) -> None:
+        """Replan after a short quiet spell, so typing '12.5' plans once, not four times."""
+        self.generation += 1
+        if self._timer is not None:
+            self._timer.stop()
+        self._timer = self.set_timer(delay_s, self._replan) if delay_s > 0 else None
+        if delay_s <= 0:
+            self.call_later(self._replan)
+
+    def _replan(self) -> None:
+        self._timer = None
+        texts = self.session.settings_text.get(self.session.mode, {})
+        values, errors = parse_form(self.specs, texts)
+        self.form_errors = errors
+        for spec in self.specs:
+            try:
+                self.field_input(spec.name).set_class(spec.name in errors, "-invalid")
+            except Exception:  # the form is being rebuilt
+                pass
+        self.query_one("#form-errors", Static).update(
+            "\n".join(f"{name}: {why}" for name, why in errors.items()))
+        if errors or not self.specs:
+            self._show(None, "fix the form first: " + "; ".join(errors) if errors else None, self.generation)
+            return
+        self._plan_worker(self.session.site, self.session.mode, list(self.session.selected),
+                          self.session.camera_name, values, self.generation)
+
+    @work(thread=True, exclusive=True, group="plan")
+    def _plan_worker(self, site, mode, buildings, camera_name, values, generation) -> None:
+        try:
+            mission, error = planning.plan(site, mode, buildings, camera_name, values), None
+        except UserError as exc:
+            mission, error = None, str(exc)
+        except Exception as exc:  # a planner bug is shown, never a traceback
+            mission, error = None, f"internal planner error: {type(exc).__name__}: {exc}"
+        self.app.call_from_thread(self._show, mission, error, generation, values)
+
+    def _show(self, mission, error, generation, values=None) -> None:
+        if generation != self.generation:
+            return  # an edit came in meanwhile; its own plan follows
+        self.shown_generation = generation
+        self.plan_error = error
+        site = self.session.site
+        summary = self.query_one("#plan-summary", Static)
+        viol = self.query_one("#plan-violations", Static)
+        status = self.query_one("#plan-status", MessageLine)
+        self.session.mission = mission
+        buffer_m = planning.buffer_for(self.session.mode, values or {})
+        self.query_one("#plan-map", MapCanvas).layers = layers_for(site, self.session.selected, mission, buffer_m)
+        if mission is None:
+            summary.update("")
+            viol.update("")
+            if error:
+                status.error(error)
+            return
+        summary.update("\n".join(planning.summary_lines(mission)))
+        reason = planning.upload_block_reason(mission)
+        viol.set_class(reason is None, "ok")
+        viol.update("feasible: ready to upload (F4 Fly)" if reason is None else "upload blocked — " + reason)
+        status.info("")
+
+    # --- files ---------------------------------------------------------------------------------
+
+    def _out_path(self) -> Path:
+        return Path(self.query_one("#plan-out", Input).value.strip() or self._default_out())
+
+    def action_save(self) -> None:
+        status = self.query_one("#plan-status", MessageLine)
+        if self.session.mission is None:
+            status.error("nothing to save: the plan is not ready (" + (self.plan_error or "fix the form") + ")")
+            return
+        try:
+            path = planning.save(self.session.mission, self._out_path())
+        except (UserError, OSError) as exc:
+            status.error(f"could not save: {exc}")
+            return
+        self.session.mission_path = path
+        status.info(f"saved {path}")
+
+    def action_export(self) -> None:
+        status = self.query_one("#plan-status", MessageLine)
+        if self.session.mission is None:
+            status.error("nothing to export: the plan is not ready")
+            return
+        try:
+            paths = planning.export_all(self.session.mission, self._out_path())
+        except (UserError, OSError) as exc:
+            status.error(f"could not export: {exc}")
+            return
+        status.info("exported " + ", ".join(p.name for p in paths) + f" in {paths[0].parent}")
+
+    @work
+    async def action_load(self) -> None:
+        start = self._out_path().parent if self._out_path().parent.is_dir() else Path.cwd()
+        path = await self.app.push_screen_wait(FilePicker("Load a mission (mission.json)", start, (".json",)))
+        if path is not None:
+            self.load_mission_file(path)
+
+    def load_mission_file(self, path: str | Path) -> None:
+        """Show a saved mission: its site, buildings, mode and settings come with it."""
+        status = self.query_one("#plan-status", MessageLine)
+        try:
+            mission = planning.load(path)
+            site = site_from_geojson(mission.site, name=Path(path).stem, source=str(path)) \
+                if mission.site else self.session.site
+        except UserError as exc:
+            status.error(str(exc))
+            return
+        if site is not None:
+            self.session.site = site
+        self.session.selected = list(mission.buildings)
+        self.session.mode = mission.mode
+        if mission.camera and mission.camera.get("name") in dict(planning.camera_choices()):
+            self.session.camera_name = mission.camera["name"]
+        self.session.settings_text[mission.mode] = {k: planning.format_setting(v)
+                                                    for k, v in mission.settings.items()}
+        self.session.mission_path = Path(path)
+        self.query_one("#plan-out", Input).value = str(path)
+        self.query_one("#plan-camera", Select).value = self.session.camera_name
+        self.query_one("#plan-modes", Tabs).active = f"mode-{mission.mode}"
+        self._build_form()
+        status.info(f"loaded {path}")

@@ -1,0 +1,51 @@
+"""``uvrsab tui --sim``: the built-in simulated vehicle on loopback, at the demo site's home."""
+
+from __future__ import annotations
+
+import socket
+
+from ..errors import UserError
+
+
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that nothing is bound to right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def demo_home() -> tuple[float, float, float]:
+    """Home for the simulated vehicle: the demo site's origin (lat, lon, ground altitude AMSL)."""
+    from simlogs.demo_site import DEMO_ORIGIN
+
+    # a little south of the pair, on open ground, so take-off is clear of the buildings
+    lat, lon, alt = DEMO_ORIGIN.to_wgs84(0.0, -25.0, 0.0)
+    return float(lat), float(lon), float(alt)
+
+
+def start_sim(speedup: float = 4.0):
+    """Start the simulated vehicle; returns (process handle, the URL the ground station connects to)."""
+    try:
+        from simlogs.vehicle import start_sim_vehicle_process
+    except ImportError as exc:
+        raise UserError(f"the simulated vehicle is not available ({exc})") from None
+    port = free_udp_port()
+    gcs_url = f"udpin://127.0.0.1:{port}"
+    vehicle_url = f"udpout://127.0.0.1:{port}"
+    proc = start_sim_vehicle_process(vehicle_url, demo_home(), speedup)
+    return proc, gcs_url
+
+
+def stop_sim(proc) -> None:
+    """Stop the simulated vehicle process (no error when it is gone already)."""
+    for name in ("stop", "terminate"):
+        fn = getattr(proc, name, None)
+        if fn is not None:
+            try:
+                fn()
+                wait = getattr(proc, "wait", None)
+                if wait is not None and name == "terminate":
+                    wait(timeout=5)
+            except Exception:
+                pass
+            return

@@ -1,0 +1,114 @@
+"""Small widgets shared by the screens: the message line, the file picker, the confirm dialog."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Iterable
+
+from rich.text import Text
+from textual.app import ComposeResult
+from textual.binding import Binding
+from textual.containers import Horizontal, Vertical
+from textual.screen import ModalScreen
+from textual.widgets import Button, DirectoryTree, Input, Label, Static
+
+from .session import SITE_SUFFIXES
+
+
+class MessageLine(Static):
+    """One line for the outcome of the last action: info, or an error with its reason."""
+
+    DEFAULT_CSS = "MessageLine { height: auto; max-height: 3; }"
+
+    def info(self, text: str) -> None:
+        self.remove_class("error")
+        self.update(Text(text))
+
+    def error(self, text: str) -> None:
+        self.add_class("error")
+        self.update(Text("✗ " + text))
+
+    @property
+    def text(self) -> str:
+        return str(self.render())
+
+
+class SiteTree(DirectoryTree):
+    """A directory tree that shows folders and site files only."""
+
+    def filter_paths(self, paths: Iterable[Path]) -> Iterable[Path]:
+        return [p for p in paths if not p.name.startswith(".")
+                and (p.is_dir() or p.suffix.lower() in SITE_SUFFIXES)]
+
+
+class FilePicker(ModalScreen[Path | None]):
+    """Pick a file: type a path, or walk the tree; enter opens, escape cancels."""
+
+    BINDINGS = [Binding("escape", "cancel", "Cancel")]
+
+    def __init__(self, title: str, start: Path, suffixes: tuple[str, ...] = SITE_SUFFIXES) -> None:
+        super().__init__()
+        self.title_text = title
+        self.start = start if start.is_dir() else start.parent
+        self.suffixes = suffixes
+
+    def compose(self) -> ComposeResult:
+        with Vertical(id="picker"):
+            yield Label(self.title_text, id="picker-title")
+            yield Input(str(self.start) + "/", placeholder="path to a .geojson or .kml file", id="picker-path",
+                        compact=True)
+            yield SiteTree(self.start, id="picker-tree")
+            with Horizontal(id="picker-buttons"):
+                yield Button("Open", id="picker-open", variant="primary", compact=True)
+                yield Button("Cancel", id="picker-cancel", compact=True)
+
+    def on_directory_tree_file_selected(self, event: DirectoryTree.FileSelected) -> None:
+        self.dismiss(Path(event.path))
+
+    def on_directory_tree_directory_selected(self, event: DirectoryTree.DirectorySelected) -> None:
+        self.query_one("#picker-path", Input).value = str(event.path) + "/"
+
+    def on_input_submitted(self, event: Input.Submitted) -> None:
+        self._choose(event.value)
+
+    def on_button_pressed(self, event: Button.Pressed) -> None:
+        if event.button.id == "picker-open":
+            self._choose(self.query_one("#picker-path", Input).value)
+        else:
+            self.dismiss(None)
+
+    def _choose(self, text: str) -> None:
+        path = Path(text.strip()).expanduser()
+        if path.is_dir():
+            self.query_one("#picker-tree", SiteTree).path = path
+            return
+        self.dismiss(path)
+
+    def action_cancel(self) -> None:
+        self.dismiss(None)
+
+
+class Confirm(ModalScreen[bool]):
+    """Ask yes or no; ``y``/enter confirms, ``n``/escape declines."""
+
+    BINDINGS = [Binding("y", "answer(True)", "Yes"), Binding("n,escape", "answer(False)", "No")]
+
+    def __init__(self, question: str) -> None:
+        super().__init__()
+        self.question = question
+
+    def compose(self) -> ComposeResult:
+        with Vertical(id="confirm"):
+            yield Label(self.question, id="confirm-question")
+            with Horizontal(id="confirm-buttons"):
+                yield Button("Yes (y)", id="confirm-yes", variant="warning", compact=True)
+                yield Button("No (n)", id="confirm-no", compact=True)
+
+    def on_mount(self) -> None:
+        self.query_one("#confirm-no", Button).focus()
+
+    def on_button_pressed(self, event: Button.Pressed) -> None:
+        self.dismiss(event.button.id == "confirm-yes")
+
+    def action_answer(self, value: bool) -> None:
+        self.dismiss(value)
