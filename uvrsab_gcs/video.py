@@ -1,0 +1,226 @@
+"""Video: frame sampling at a rate, blur rejection, undistortion and histogram equalisation.
+
+``sample_frames`` decodes the video once, front to back. Frames far from a sample time are only
+``grab()``-ed (decoded, never converted to BGR), which is what keeps 1 Hz sampling from 30 Hz
+video several times faster than a plain ``read()`` loop (see ``benchmarks/bench_ingest.py``).
+Around each sample time it looks at the frames within ``window_s`` and keeps the sharpest
+(variance of the Laplacian); ``reject_blurred`` then marks a sample as blurred when its
+sharpness is well below that of its neighbouring samples (motion blur comes and goes within a
+flight, so a fixed threshold would not do). Each frame keeps its presentation timestamp.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterator
+
+import cv2
+import numpy as np
+
+from .camera import Camera
+from .errors import UserError
+
+SHARPNESS_WIDTH_PX = 480
+
+
+@dataclass(frozen=True)
+class VideoInfo:
+    path: str
+    width_px: int
+    height_px: int
+    fps: float
+    frame_count: int
+
+    @property
+    def duration_s(self) -> float:
+        return self.frame_count / self.fps if self.fps > 0 else 0.0
+
+
+@dataclass
+class SampledFrame:
+    """One sampled frame: its index in the video, presentation time, pixels and sharpness."""
+
+    index: int
+    t_video_s: float
+    image: np.ndarray
+    sharpness: float
+    target_s: float
+
+
+def _open(path: str | Path) -> cv2.VideoCapture:
+    path = Path(path)
+    if not path.is_file():
+        raise UserError("video file not found", path)
+    cap = cv2.VideoCapture(str(path))
+    if not cap.isOpened():
+        raise UserError("not a readable video (OpenCV/FFmpeg cannot open it)", path)
+    return cap
+
+
+def probe_video(path: str | Path) -> VideoInfo:
+    """Size, frame rate and frame count; ``UserError`` when it cannot be decoded."""
+    cap = _open(path)
+    try:
+        ok, frame = cap.read()
+        if not ok or frame is None:
+            raise UserError("the video has no decodable frames", path)
+        fps = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
+        if not np.isfinite(fps) or fps <= 0 or fps > 1000:
+            fps = 30.0
+        count = int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
+        h, w = frame.shape[:2]
+        return VideoInfo(str(path), int(w), int(h), fps, max(count, 1))
+    finally:
+        cap.release()
+
+
+def sharpness(image: np.ndarray) -> float:
+    """Variance of the Laplacian of the grey image, at a fixed width so videos compare."""
+    grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    h, w = grey.shape
+    if w > SHARPNESS_WIDTH_PX:
+        grey = cv2.resize(grey, (SHARPNESS_WIDTH_PX, max(1, round(h * SHARPNESS_WIDTH_PX / w))),
+                          interpolation=cv2.INTER_AREA)
+    return float(cv2.Laplacian(grey, cv2.CV_64F).var())
+
+
+def iter_frames(path: str | Path, every: Callable[[int, float], bool] | None = None
+                ) -> Iterator[tuple[int, float, np.ndarray | None]]:
+    """(index, presentation time, image or None) for every frame; images only where ``every`` says.
+
+    Skipped frames are grabbed, not retrieved. Times come from the container's timestamps, or
+    from the frame rate when those are missing or go backwards.
+    """
+    cap = _open(path)
+    fps = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
+    if not np.isfinite(fps) or fps <= 0 or fps > 1000:
+        fps = 30.0
+    last_t = -np.inf
+    i = 0
+    try:
+        while cap.grab():
+            t = cap.get(cv2.CAP_PROP_POS_MSEC) / 1000.0
+            if not np.isfinite(t) or t <= last_t or (i > 0 and t == 0):
+                t = i / fps
+            last_t = t
+            image = None
+            if every is None or every(i, t):
+                ok, image = cap.retrieve()
+                if not ok:
+                    image = None
+            yield i, t, image
+            i += 1
+    finally:
+        cap.release()
+
+
+def sample_frames(path: str | Path, rate_hz: float = 1.0, window_s: float = 0.1,
+                  progress: Callable[[float, str], None] | None = None) -> list[SampledFrame]:
+    """The sharpest frame within ``window_s`` of each sample time ``k / rate_hz``."""
+    if not (rate_hz > 0 and np.isfinite(rate_hz)):
+        raise UserError(f"--fps must be a positive rate in Hz, got {rate_hz}")
+    info = probe_video(path)
+    half = max(window_s, 0.5 / info.fps)
+    period = 1.0 / rate_hz
+    out: list[SampledFrame] = []
+    best: dict[int, SampledFrame] = {}
+
+    def near(i: int, t: float) -> bool:
+        k = round(t / period)
+        return abs(t - k * period) <= half + 1e-9
+
+    for i, t, image in iter_frames(path, near):
+        if image is None:
+            continue
+        k = round(t / period)
+        s = sharpness(image)
+        cur = best.get(k)
+        # ties go to the frame closest to the sample time
+        if cur is None or s > cur.sharpness * (1 + 1e-9) or (
+                abs(s - cur.sharpness) <= 1e-9 * max(s, 1) and abs(t - k * period) < abs(cur.t_video_s - k * period)):
+            best[k] = SampledFrame(i, t, image, s, k * period)
+        for done in [kk for kk in best if kk < k]:
+            out.append(best.pop(done))
+        if progress and info.frame_count:
+            progress(min(1.0, i / info.frame_count), f"frame {i}")
+    out.extend(best[k] for k in sorted(best))
+    if not out:
+        raise UserError("no frames could be decoded from the video", path)
+    return out
+
+
+def reject_blurred(sharpness_values, ratio: float = 0.5, neighbours: int = 2) -> np.ndarray:
+    """Boolean mask, True = keep: a frame is blurred when its sharpness is below ``ratio`` times
+    the median sharpness of the ``neighbours`` samples on each side."""
+    s = np.asarray(sharpness_values, float)
+    keep = np.ones(len(s), bool)
+    for i in range(len(s)):
+        lo, hi = max(0, i - neighbours), min(len(s), i + neighbours + 1)
+        others = np.concatenate([s[lo:i], s[i + 1:hi]])
+        if len(others) and s[i] < ratio * float(np.median(others)):
+            keep[i] = False
+    return keep
+
+
+def undistort_maps(camera: Camera, width_px: int, height_px: int):
+    """OpenCV remap tables that undistort frames of this size (same K in and out)."""
+    K = camera.intrinsics("video", width_px, height_px)
+    dist = np.asarray(camera.distortion, float)
+    return cv2.initUndistortRectifyMap(K, dist, None, K, (width_px, height_px), cv2.CV_16SC2)
+
+
+def prepare_frame(image: np.ndarray, maps=None, equalize: bool = False, max_width_px: int | None = None) -> np.ndarray:
+    """Optional undistortion (``maps`` from ``undistort_maps``), resizing and histogram
+    equalisation (CLAHE on the lightness channel, colours kept)."""
+    out = image
+    if maps is not None:
+        out = cv2.remap(out, maps[0], maps[1], cv2.INTER_LINEAR)
+    if max_width_px and out.shape[1] > max_width_px:
+        h, w = out.shape[:2]
+        out = cv2.resize(out, (max_width_px, round(h * max_width_px / w)), interpolation=cv2.INTER_AREA)
+    if equalize:
+        lab = cv2.cvtColor(out, cv2.COLOR_BGR2LAB)
+        clahe = cv2.createCLAHE(clipLimit=2.0, tileGridSize=(8, 8))
+        lab[:, :, 0] = clahe.apply(lab[:, :, 0])
+        out = cv2.cvtColor(lab, cv2.COLOR_LAB2BGR)
+    return out
+
+
+def mp4_creation_time_unix_s(path: str | Path) -> float | None:
+    """The ``mvhd`` creation time of an MP4/MOV as Unix seconds (None when absent or zero).
+
+    Cameras write it in UTC or in local time, so it is a hint, not proof.
+    """
+    import struct
+
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read(64 << 20)
+    except OSError:
+        return None
+
+    def boxes(buf, start, end):
+        pos = start
+        while pos + 8 <= end:
+            size, kind = struct.unpack(">I4s", buf[pos:pos + 8])
+            head = 8
+            if size == 1 and pos + 16 <= end:
+                size = struct.unpack(">Q", buf[pos + 8:pos + 16])[0]
+                head = 16
+            elif size == 0:
+                size = end - pos
+            if size < head:
+                return
+            yield kind, pos + head, min(pos + size, end)
+            pos += size
+
+    for kind, s, e in boxes(data, 0, len(data)):
+        if kind == b"moov":
+            for k2, s2, e2 in boxes(data, s, e):
+                if k2 == b"mvhd" and e2 - s2 >= 12:
+                    version = data[s2]
+                    ct = struct.unpack(">Q", data[s2 + 4:s2 + 12])[0] if version == 1 else \
+                        struct.unpack(">I", data[s2 + 4:s2 + 8])[0]
+                    return float(ct - 2082844800) if ct else None
+    return None
