@@ -41,6 +41,7 @@ class Waypoint:
     photo_distance_m: float | None = None  # with camera_action "photo_distance"
     acceptance_radius_m: float = 1.0
     hold_s: float = 0.0
+    segment: str | None = None  # what the leg to this vertex is: "lane", "turn", "row", "gap", "approach", "transit", "exit"
 
     def as_dict(self) -> dict:
         return asdict(self)

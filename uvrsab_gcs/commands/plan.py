@@ -1,12 +1,154 @@
-"""``uvrsab plan``: capture-mission planning."""
+"""``uvrsab plan {roof,frontal,in-between}``: capture-mission planning (a thin face over
+``missions.plan.plan_mission`` and ``missions.export``).
+
+Each mode's options are generated from its settings dataclass (``--height-above-roof-m``,
+``--front-overlap``, ...), so ``--help`` lists them with their defaults; ``--set FIELD=VALUE``
+sets any of them too.
+"""
+
+from __future__ import annotations
+
+import inspect
+import sys
+from dataclasses import MISSING, fields
+from pathlib import Path
+from typing import Optional
 
 import typer
 
-from .common import PASS_THROUGH, not_built
+from .common import parse_lat_lon_alt, print_json
+from ..errors import UserError
+
+plan_app = typer.Typer(help="Plan a roof, frontal or in-between capture mission for one or two buildings.",
+                       no_args_is_help=True, rich_markup_mode=None)
+
+_COMMON = [
+    ("site", Path, typer.Option(..., "--site", help="site file: GeoJSON or KML building footprints with height_m")),
+    ("building", list[str], typer.Option(..., "--building", "-b", help="building name; give twice for a pair")),
+    ("camera", Optional[str], typer.Option(None, "--camera", help="camera profile name or camera.json "
+                                           "(default mavic_mini)")),
+    ("vehicle", Optional[str], typer.Option(None, "--vehicle", help="vehicle profile (default mavic_mini)")),
+    ("home", Optional[str], typer.Option(None, "--home", help="takeoff position LAT,LON (default: below the "
+                                         "first waypoint)")),
+    ("set_", Optional[list[str]], typer.Option(None, "--set", help="any setting as FIELD=VALUE (repeatable)")),
+    ("out", Optional[Path], typer.Option(None, "--out", help="write mission.json")),
+    ("qgc", Optional[Path], typer.Option(None, "--qgc", help="write a QGroundControl .plan")),
+    ("wpl", Optional[Path], typer.Option(None, "--wpl", help="write a QGC WPL 110 .waypoints file")),
+    ("kml", Optional[Path], typer.Option(None, "--kml", help="write a KML preview for Google Earth")),
+    ("json_", bool, typer.Option(False, "--json", help="print the mission as one JSON object")),
+    ("strict", bool, typer.Option(False, "--strict", help="exit 2 and write nothing when the plan has violations")),
+]
+
+
+def _mode_options(mode: str) -> list[tuple[str, object, object]]:
+    from missions.settings import field_kind, settings_class
+
+    out = []
+    for f in fields(settings_class(mode)):
+        tp, _ = field_kind(f)
+        default = None if f.default is MISSING else f.default
+        choices = f.metadata.get("choices")
+        hint = f" [{'|'.join(choices)}]" if choices else ""
+        shown = "auto" if default is None else default
+        help_text = f"{f.metadata.get('help', '')}{hint} (default {shown})"
+        out.append((f.name, Optional[tp], typer.Option(None, "--" + f.name.replace("_", "-"), help=help_text,
+                                                        show_default=False)))
+    return out
+
+
+def run_plan(mode: str, values: dict) -> int:
+    """Plan, export and print; returns the exit status (the library does the work)."""
+    from missions.export import write_kml, write_qgc_plan, write_wpl
+    from missions.model import save_mission
+    from missions.plan import mission_figures, plan_mission
+    from missions.settings import settings_class
+    from uvrsab_gcs.site import load_site
+
+    site = load_site(values["site"])
+    known = {f.name for f in fields(settings_class(mode))}
+    settings = {k: v for k, v in values.items() if k in known and v is not None}
+    for item in values.get("set_") or []:
+        if "=" not in item:
+            raise UserError(f"--set takes FIELD=VALUE, got {item!r}")
+        k, v = item.split("=", 1)
+        k = k.strip().replace("-", "_")
+        settings[k] = v.strip()
+    if values.get("home"):
+        lat, lon, _ = parse_lat_lon_alt(values["home"], "--home")
+        e, n, _ = site.frame.to_enu(lat, lon, site.frame.alt0_m)
+        settings["home_east_m"], settings["home_north_m"] = float(e), float(n)
+    mission = plan_mission(site, mode, list(values["building"]), values.get("camera"), settings,
+                           values.get("vehicle"))
+    bad = mission.violations
+    if values.get("strict") and bad:
+        for v in bad:
+            print(f"uvrsab plan: violation: {v['message']}", file=sys.stderr)
+        print(f"uvrsab: error: the plan has {len(bad)} violation(s) and --strict was given; nothing written",
+              file=sys.stderr)
+        return 2
+    if values.get("out"):
+        save_mission(mission, values["out"])
+    if values.get("qgc"):
+        write_qgc_plan(mission, values["qgc"])
+    if values.get("wpl"):
+        write_wpl(mission, values["wpl"])
+    if values.get("kml"):
+        write_kml(mission, site, values["kml"])
+    if values.get("json_"):
+        print_json(mission_figures(mission))
+    else:
+        _print_summary(mission)
+    return 0
+
+
+def _print_summary(mission) -> None:
+    s = mission.summary
+    print(f"{mission.mode} mission over {', '.join(mission.buildings)}: {len(mission.waypoints)} waypoints, "
+          f"{s['mission_item_count']} MAVLink items")
+
+    def fmt(v, unit="", nd=2):
+        return "auto" if v is None else f"{v:.{nd}f}{unit}"
+
+    rows = [
+        ("photos", str(s.get("photo_count", 0)) + (f" (video frames {s['frame_count']})" if "frame_count" in s else "")),
+        ("path length", fmt(s["length_m"], " m", 1)),
+        ("duration", fmt(s["duration_s"] / 60, " min", 1) + f" ({s['battery_pct_used']:.0f} % battery)"),
+        ("GSD", fmt(s["gsd_cm_px"], " cm/px", 3)),
+        ("lane spacing", fmt(s["lane_spacing_m"], " m")),
+        ("trigger distance", fmt(s["trigger_distance_m"], " m")),
+        ("front / side overlap", f"{fmt(s['front_overlap'], '', 3)} / {fmt(s['side_overlap'], '', 3)}"),
+        ("min clearance", fmt(s["min_clearance_m"], " m")),
+    ]
+    for k, v in rows:
+        print(f"  {k:<22}{v}")
+    for v in mission.violations:
+        print(f"  VIOLATION {v['code']}: {v['message']}", file=sys.stderr)
+    if not mission.violations:
+        print("  feasibility: ok")
+
+
+def _make_command(mode: str):
+    opts = _COMMON + _mode_options(mode)
+
+    def command(**kwargs) -> None:
+        code = run_plan(mode, kwargs)
+        if code:
+            raise typer.Exit(code)
+
+    params = [inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=opt, annotation=tp)
+              for name, tp, opt in opts]
+    command.__signature__ = inspect.Signature(params)
+    command.__annotations__ = {name: tp for name, tp, _ in opts}
+    from missions.settings import settings_class
+
+    command.__doc__ = (f"Plan {"an" if mode[0] in "aeiou" else "a"} {mode} mission. " + (settings_class(mode).__doc__ or "").strip()
+                       + " Violations are printed (and in --json) but exit 0 unless --strict.")
+    return command
+
+
+for _mode in ("roof", "frontal", "in-between"):
+    plan_app.command(name=_mode)(_make_command(_mode))
 
 
 def register(app: typer.Typer) -> None:
-    @app.command(context_settings=PASS_THROUGH)
-    def plan(ctx: typer.Context) -> None:
-        """Plan a roof, frontal or in-between capture mission for one or two buildings."""
-        not_built("plan", "mission planning is issue 3")
+    app.add_typer(plan_app, name="plan")

@@ -1,0 +1,361 @@
+"""The feasibility check: is a mission safe and flyable for this site and vehicle?
+
+``check_mission`` runs on every plan (the planner fills ``mission.violations`` with it) and
+again before upload (the link calls it on the mission it is about to send). It never raises for
+an unsafe plan: it returns a list of violations, each a dict
+
+``{"code", "item", "message", "value", "limit", ...}``
+
+where ``item`` is the waypoint index the problem starts at (``None`` for whole-mission
+problems) and ``message`` names the item and the numbers. Codes:
+
+* ``clearance``: a path segment passes closer than ``min_clearance_m`` to a building (every
+  building of the site, surveyed or not; the building is a prism from the ground to its roof, so
+  flying over a roof counts the vertical distance). Horizontal and vertical segments are exact;
+  oblique ones are sampled every ``CLEARANCE_SAMPLE_M``.
+* ``max_altitude`` / ``min_altitude``: above ``max_alt_m`` (default 120 m above ground) or below
+  ``min_alt_m`` above ground (the takeoff and landing at home are not counted).
+* ``geofence``: outside the mission's inclusion polygon, or farther than ``geofence_radius_m``
+  from home.
+* ``battery``: the estimated duration uses more than ``100 - reserve_pct`` % of the vehicle's
+  flight time.
+* ``item_count``: more MAVLink mission items than the vehicle accepts.
+* ``gsd``: the ground-sampling distance is coarser than the target (the paper's distance work
+  needs about 1 cm/px).
+* ``speed``: a leg is faster than the vehicle's maximum speed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+import shapely
+from shapely.geometry import LineString, Point, Polygon
+
+from uvrsab_gcs.errors import UserError
+from uvrsab_gcs.site import Site
+
+from .model import Mission, Waypoint
+
+CLEARANCE_SAMPLE_M = 0.05
+TURN_PENALTY_S = 2.0  # a multicopter slows down and re-accelerates at a sharp corner
+SHARP_TURN_DEG = 30.0
+
+
+@dataclass(frozen=True)
+class VehicleProfile:
+    """What the planner and the check need to know about an aircraft."""
+
+    name: str
+    max_speed_m_s: float
+    cruise_speed_m_s: float
+    max_climb_m_s: float
+    flight_time_s: float  # endurance on a full battery, hover/cruise mix
+    size_m: float  # diagonal span including propellers
+    max_mission_items: int
+    max_descent_m_s: float = 2.0
+    description: str = ""
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+VEHICLES: dict[str, VehicleProfile] = {v.name: v for v in [
+    VehicleProfile("mavic_mini", 13.0, 5.0, 2.0, 18 * 60, 0.30, 1000, 1.5,
+                   "Mavic Mini class (249 g, 30 min rated, 18 min planned endurance; the paper's aircraft) "
+                   "flown through a MAVLink autopilot or the simulated vehicle"),
+    VehicleProfile("mini_2", 16.0, 5.0, 5.0, 20 * 60, 0.32, 99, 3.5, "DJI Mini 2 (DJI waypoint limit 99)"),
+    VehicleProfile("phantom4_pro", 20.0, 8.0, 6.0, 22 * 60, 0.50, 99, 4.0, "DJI Phantom 4 Pro V2"),
+    VehicleProfile("mavic3", 21.0, 8.0, 6.0, 30 * 60, 0.50, 99, 6.0, "DJI Mavic 3"),
+    VehicleProfile("x500", 12.0, 5.0, 3.0, 18 * 60, 0.65, 2000, 1.5, "Holybro X500 v2 (PX4 reference frame)"),
+    VehicleProfile("px4_sitl", 12.0, 5.0, 3.0, 25 * 60, 0.50, 2000, 1.5, "PX4 SITL iris/x500 and the simulated vehicle"),
+]}
+
+DEFAULT_VEHICLE = "mavic_mini"
+
+
+def load_vehicle(name: str | VehicleProfile | None) -> VehicleProfile:
+    """A vehicle profile by name (``None``: the default, the paper's Mavic Mini)."""
+    if isinstance(name, VehicleProfile):
+        return name
+    key = name or DEFAULT_VEHICLE
+    if key not in VEHICLES:
+        raise UserError(f"unknown vehicle {key!r}; profiles: {', '.join(VEHICLES)}")
+    return VEHICLES[key]
+
+
+@dataclass(frozen=True)
+class Limits:
+    """The numbers the check compares against; ``None`` switches a check off."""
+
+    min_clearance_m: float = 3.0
+    max_alt_m: float = 120.0  # above the site's ground
+    min_alt_m: float = 2.0
+    geofence_radius_m: float | None = None
+    reserve_pct: float = 25.0
+    max_gsd_cm_px: float | None = None
+
+    @classmethod
+    def from_settings(cls, settings: dict | None) -> "Limits":
+        """Limits taken from a mission's settings (same field names where they exist)."""
+        s = settings or {}
+        vals = {}
+        if s.get("min_clearance_m") is not None:
+            vals["min_clearance_m"] = float(s["min_clearance_m"])
+        if s.get("max_alt_m") is not None:
+            vals["max_alt_m"] = float(s["max_alt_m"])
+        if s.get("min_alt_m") is not None:
+            vals["min_alt_m"] = float(s["min_alt_m"])
+        if s.get("geofence_radius_m") is not None:
+            vals["geofence_radius_m"] = float(s["geofence_radius_m"])
+        if s.get("reserve_pct") is not None:
+            vals["reserve_pct"] = float(s["reserve_pct"])
+        if s.get("gsd_target_cm_px") is not None:
+            vals["max_gsd_cm_px"] = float(s["gsd_target_cm_px"])
+        return cls(**vals)
+
+    def as_dict(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+# ---------------------------------------------------------------------------------------------
+# the check
+
+
+def check_mission(mission: Mission, site: Site, vehicle: VehicleProfile | str | None = None,
+                  limits: Limits | dict | None = None) -> list[dict]:
+    """Every way ``mission`` is unsafe or unflyable for ``site`` and ``vehicle``; ``[]`` when none.
+
+    ``limits`` defaults to ``Limits.from_settings(mission.settings)``; a dict overrides single
+    fields of that default.
+    """
+    vehicle = load_vehicle(vehicle)
+    base = Limits.from_settings(mission.settings)
+    if isinstance(limits, dict):
+        unknown = set(limits) - {f.name for f in fields(Limits)}
+        if unknown:
+            raise UserError(f"unknown limits: {', '.join(sorted(unknown))}")
+        limits = Limits(**{**base.as_dict(), **limits})
+    limits = limits or base
+    wps = mission.waypoints
+    out: list[dict] = []
+    if not wps:
+        return [_v("empty", None, "the mission has no waypoints")]
+    pts = waypoint_points(wps)
+    home = home_point(mission, pts)
+    out += _check_clearance(pts, home, site, limits.min_clearance_m)
+    out += _check_altitude(pts, limits)
+    out += _check_geofence(mission, pts, site, home, limits)
+    out += _check_speed(wps, vehicle)
+    duration_s = estimate_duration_s(mission, vehicle)
+    usable_pct = 100.0 - limits.reserve_pct
+    used_pct = 100.0 * duration_s / vehicle.flight_time_s
+    if used_pct > usable_pct:
+        out.append(_v("battery", None,
+                      f"estimated flight {duration_s / 60:.1f} min uses {used_pct:.0f} % of the "
+                      f"{vehicle.name}'s {vehicle.flight_time_s / 60:.0f} min battery; at most "
+                      f"{usable_pct:.0f} % allowed ({limits.reserve_pct:.0f} % reserve)",
+                      value=round(used_pct, 1), limit=usable_pct))
+    from .export import mavlink_items  # local: export imports nothing from here, but keep it lazy
+
+    n_items = len(mavlink_items(mission))
+    if n_items > vehicle.max_mission_items:
+        out.append(_v("item_count", None,
+                      f"the mission needs {n_items} MAVLink items; the {vehicle.name} accepts at most "
+                      f"{vehicle.max_mission_items} (use trigger=distance or fewer lanes)",
+                      value=n_items, limit=vehicle.max_mission_items))
+    gsd = (mission.summary or {}).get("gsd_cm_px")
+    if limits.max_gsd_cm_px is not None and gsd is not None and gsd > limits.max_gsd_cm_px + 1e-9:
+        out.append(_v("gsd", None,
+                      f"ground-sampling distance {gsd:.2f} cm/px is coarser than the target "
+                      f"{limits.max_gsd_cm_px:.2f} cm/px (fly closer)",
+                      value=round(gsd, 3), limit=limits.max_gsd_cm_px))
+    return out
+
+
+def _v(code: str, item: int | None, message: str, **extra) -> dict:
+    return {"code": code, "item": item, "message": message, **extra}
+
+
+def waypoint_points(wps: list[Waypoint]) -> np.ndarray:
+    """(N, 3) ENU positions of the waypoints."""
+    return np.array([[w.east_m, w.north_m, w.up_m] for w in wps], float)
+
+
+def home_point(mission: Mission, pts: np.ndarray | None = None) -> np.ndarray:
+    """ENU position of home (on the ground below the first waypoint when the mission has none)."""
+    h = mission.home or {}
+    if "east_m" in h and "north_m" in h:
+        return np.array([h["east_m"], h["north_m"], h.get("up_m", 0.0)], float)
+    pts = waypoint_points(mission.waypoints) if pts is None else pts
+    return np.array([pts[0, 0], pts[0, 1], 0.0])
+
+
+def path_with_takeoff(pts: np.ndarray, home: np.ndarray) -> list[tuple[int | None, np.ndarray, np.ndarray]]:
+    """Flown legs as (waypoint index the leg ends at, start, end): the climb over home, then the path.
+
+    The takeoff leg goes straight up from home to the first waypoint's altitude and then across;
+    its index is 0. After the last waypoint the vehicle returns to launch (not a leg here: the
+    planner ends every mission over home at a safe height).
+    """
+    legs = []
+    top = np.array([home[0], home[1], pts[0, 2]])
+    legs.append((0, home, top))
+    legs.append((0, top, pts[0]))
+    for i in range(1, len(pts)):
+        legs.append((i, pts[i - 1], pts[i]))
+    return legs
+
+
+def segment_clearance_m(p0: np.ndarray, p1: np.ndarray, footprint: Polygon, height_m: float) -> float:
+    """Smallest 3D distance from the segment p0-p1 (ENU) to a prism (footprint x [0, height_m])."""
+    dz0, dz1 = p0[2] - height_m, p1[2] - height_m
+    horiz = float(np.hypot(*(p1[:2] - p0[:2])))
+    if horiz < 1e-9:  # vertical: the horizontal distance is fixed, the lowest point is nearest
+        d = footprint.distance(Point(p0[:2]))
+        dz = max(0.0, min(dz0, dz1))
+        return math.hypot(d, dz)
+    if abs(p1[2] - p0[2]) < 1e-9:  # level: exact
+        d = footprint.distance(LineString([p0[:2], p1[:2]]))
+        return math.hypot(d, max(0.0, dz0))
+    n = max(2, int(math.ceil(math.dist(p0, p1) / CLEARANCE_SAMPLE_M)) + 1)
+    t = np.linspace(0.0, 1.0, n)
+    xy = p0[:2] + t[:, None] * (p1[:2] - p0[:2])
+    z = p0[2] + t * (p1[2] - p0[2])
+    d = shapely.distance(shapely.points(xy), footprint)
+    dz = np.maximum(0.0, z - height_m)
+    return float(np.min(np.hypot(d, dz)))
+
+
+def clearances(pts: np.ndarray, home: np.ndarray, site: Site) -> list[tuple[int, str, float]]:
+    """(leg end index, building, clearance in m) for every leg and building."""
+    out = []
+    for idx, a, b in path_with_takeoff(pts, home):
+        for name, bld in site.buildings.items():
+            out.append((idx, name, segment_clearance_m(a, b, bld.footprint_enu, bld.height_m)))
+    return out
+
+
+def min_clearance_m(mission: Mission, site: Site, buildings: list[str] | None = None) -> float:
+    """The smallest clearance from any leg of the mission to any (or the named) building."""
+    pts = waypoint_points(mission.waypoints)
+    home = home_point(mission, pts)
+    vals = [c for _, name, c in clearances(pts, home, site) if buildings is None or name in buildings]
+    return float(min(vals)) if vals else float("inf")
+
+
+def _check_clearance(pts, home, site: Site, need_m: float) -> list[dict]:
+    worst: dict[tuple[int, str], float] = {}
+    for idx, name, c in clearances(pts, home, site):
+        if c < need_m - 1e-6:
+            worst[(idx, name)] = min(c, worst.get((idx, name), math.inf))
+    out = []
+    for (idx, name), c in sorted(worst.items()):
+        leg = "takeoff climb to waypoint 0" if idx == 0 else f"leg from waypoint {idx - 1} to {idx}"
+        out.append(_v("clearance", idx,
+                      f"{leg} passes {c:.2f} m from building {name!r} (needs {need_m:.2f} m)",
+                      building=name, value=round(c, 3), limit=need_m))
+    return out
+
+
+def _check_altitude(pts: np.ndarray, limits: Limits) -> list[dict]:
+    out = []
+    for i, p in enumerate(pts):
+        if limits.max_alt_m is not None and p[2] > limits.max_alt_m + 1e-6:
+            out.append(_v("max_altitude", i, f"waypoint {i} is {p[2]:.1f} m above ground, over the "
+                          f"{limits.max_alt_m:.0f} m limit", value=round(float(p[2]), 2), limit=limits.max_alt_m))
+        if limits.min_alt_m is not None and p[2] < limits.min_alt_m - 1e-6:
+            out.append(_v("min_altitude", i, f"waypoint {i} is {p[2]:.1f} m above ground, under the "
+                          f"{limits.min_alt_m:.1f} m minimum", value=round(float(p[2]), 2), limit=limits.min_alt_m))
+    return out
+
+
+def geofence_polygon_enu(mission: Mission, site: Site) -> Polygon | None:
+    """The mission's inclusion geofence in ENU metres (``None`` when it has none)."""
+    if len(mission.geofence) < 3:
+        return None
+    lat = np.array([p[0] for p in mission.geofence])
+    lon = np.array([p[1] for p in mission.geofence])
+    e, n, _ = site.frame.to_enu(lat, lon, site.frame.alt0_m)
+    return Polygon(np.column_stack([e, n])).buffer(0)
+
+
+def _check_geofence(mission: Mission, pts, site: Site, home, limits: Limits) -> list[dict]:
+    out = []
+    fence = geofence_polygon_enu(mission, site)
+    if fence is not None:
+        inside = shapely.contains_xy(fence.buffer(1e-6), pts[:, 0], pts[:, 1])
+        for i in np.flatnonzero(~inside):
+            d = fence.exterior.distance(Point(pts[i, :2]))
+            out.append(_v("geofence", int(i), f"waypoint {i} is {d:.1f} m outside the geofence polygon",
+                          value=round(float(d), 2), limit=0.0))
+    if limits.geofence_radius_m is not None:
+        r = np.hypot(pts[:, 0] - home[0], pts[:, 1] - home[1])
+        for i in np.flatnonzero(r > limits.geofence_radius_m + 1e-6):
+            out.append(_v("geofence", int(i), f"waypoint {i} is {r[i]:.1f} m from home, beyond the "
+                          f"{limits.geofence_radius_m:.0f} m radius", value=round(float(r[i]), 2),
+                          limit=limits.geofence_radius_m))
+    return out
+
+
+def _check_speed(wps: list[Waypoint], vehicle: VehicleProfile) -> list[dict]:
+    out = []
+    for i, w in enumerate(wps):
+        if w.speed_m_s is not None and w.speed_m_s > vehicle.max_speed_m_s + 1e-9:
+            out.append(_v("speed", i, f"waypoint {i} asks for {w.speed_m_s:.1f} m/s; the {vehicle.name} "
+                          f"flies at most {vehicle.max_speed_m_s:.1f} m/s", value=w.speed_m_s,
+                          limit=vehicle.max_speed_m_s))
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# duration and length
+
+
+def path_length_m(mission: Mission) -> float:
+    """3D length of the path through the waypoints (takeoff climb and return not included)."""
+    pts = waypoint_points(mission.waypoints)
+    return float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum()) if len(pts) > 1 else 0.0
+
+
+def estimate_duration_s(mission: Mission, vehicle: VehicleProfile) -> float:
+    """Flight time estimate: takeoff climb, every leg at its speed (horizontal and vertical
+    limits), a penalty per sharp corner, waypoint holds, and the return to launch and descent.
+
+    A waypoint's ``speed_m_s`` applies to the leg leaving it (as DO_CHANGE_SPEED does);
+    ``None`` keeps the previous speed (the vehicle's cruise speed at the start).
+    """
+    wps = mission.waypoints
+    if not wps:
+        return 0.0
+    pts = waypoint_points(wps)
+    home = home_point(mission, pts)
+    t = max(0.0, pts[0, 2] - home[2]) / vehicle.max_climb_m_s
+    speed = vehicle.cruise_speed_m_s
+    t += float(np.hypot(*(pts[0, :2] - home[:2]))) / speed
+    for i in range(len(pts)):
+        t += wps[i].hold_s
+        if wps[i].speed_m_s:
+            speed = min(wps[i].speed_m_s, vehicle.max_speed_m_s)
+        if i + 1 == len(pts):
+            break
+        d = pts[i + 1] - pts[i]
+        h = float(np.hypot(d[0], d[1]))
+        rate = vehicle.max_climb_m_s if d[2] > 0 else vehicle.max_descent_m_s
+        t += max(h / speed, abs(float(d[2])) / rate)
+        if 0 < i and _turn_deg(pts[i - 1], pts[i], pts[i + 1]) > SHARP_TURN_DEG:
+            t += TURN_PENALTY_S
+    # return to launch at cruise speed, then descend
+    t += float(np.hypot(*(pts[-1, :2] - home[:2]))) / vehicle.cruise_speed_m_s
+    t += max(0.0, pts[-1, 2] - home[2]) / vehicle.max_descent_m_s
+    return float(t)
+
+
+def _turn_deg(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> float:
+    u, v = b - a, c - b
+    nu, nv = np.linalg.norm(u), np.linalg.norm(v)
+    if nu < 1e-9 or nv < 1e-9:
+        return 0.0
+    return math.degrees(math.acos(float(np.clip(u @ v / (nu * nv), -1.0, 1.0))))

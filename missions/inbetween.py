@@ -1,0 +1,167 @@
+"""In-between mode: rows along the centreline of the gap between two facing facades.
+
+The centreline is the bisector of the two facade lines (``site.facing_facades``): every point
+of it is equally far from both facades, also when they are not parallel. It is flown only where
+the perpendicular feet on both facade segments exist (the part of the gap that has a facade on
+both sides), plus ``approach_m`` outside at each end to enter and leave the gap level.
+
+Rows are stacked from ``min_alt_m`` up to the lower roof less ``top_margin_m``, serpentine,
+climbing outside the gap. The camera faces forward along the path (as in the paper), or toward
+a facade (``yaw_mode``). Overlap for a forward camera is counted at ``look_distance_m`` ahead:
+consecutive frames are ``look_distance_m * (1 - front_overlap)`` apart (so the speed is that
+times ``fps``, capped at ``max_speed_m_s``), rows are the frame height at ``look_distance_m``
+times ``(1 - side_overlap)`` apart.
+
+The plan is refused when the narrowest gap is less than ``2 * min_clearance_m`` plus the
+vehicle's size.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from uvrsab_gcs.camera import Camera
+from uvrsab_gcs.errors import UserError
+from uvrsab_gcs.site import Site, facing_facades
+
+from .feasibility import VehicleProfile
+from .geometry import heading_deg, left_normal, stations
+from .settings import InBetweenSettings
+
+
+def gap_centreline(site: Site, a_name: str, b_name: str) -> dict:
+    """The equidistant line of the gap: ``origin``, unit ``direction`` (along A's facade), the
+    parameter range ``[s_lo, s_hi]`` with facades on both sides, and the half-gap there."""
+    a, b = site.building(a_name), site.building(b_name)
+    pair = facing_facades(a, b)
+    pa0, pa1 = pair.edge_a
+    pb0, pb1 = pair.edge_b
+    n_a = pair.normal_a
+    ub = (pb1 - pb0) / np.linalg.norm(pb1 - pb0)
+    n_b = left_normal(ub)
+    if n_b @ n_a > 0:
+        n_b = -n_b
+    c_a, c_b = float(n_a @ pa0), float(n_b @ pb0)
+    w = n_a - n_b
+    wn = float(np.linalg.norm(w))
+    w_hat = w / wn
+    origin = w_hat * (c_a - c_b) / wn
+    d = left_normal(w_hat)
+    ua = (pa1 - pa0) / np.linalg.norm(pa1 - pa0)
+    if d @ ua < 0:
+        d = -d
+    lo, hi = -math.inf, math.inf
+    for p0, p1 in ((pa0, pa1), (pb0, pb1)):
+        seg = p1 - p0
+        L2 = float(seg @ seg)
+        # foot parameter tau(s) = ((origin + s d) - p0) . seg / L2 must be within [0, 1]
+        k0 = float((origin - p0) @ seg) / L2
+        k1 = float(d @ seg) / L2
+        if abs(k1) < 1e-12:
+            raise UserError(f"in-between: the facades of {a_name!r} and {b_name!r} do not run along each other")
+        r = sorted(((0.0 - k0) / k1, (1.0 - k0) / k1))
+        lo, hi = max(lo, r[0]), min(hi, r[1])
+    if hi - lo < 0.5:
+        raise UserError(f"in-between: the facing facades of {a_name!r} and {b_name!r} overlap by only "
+                        f"{max(0.0, hi - lo):.2f} m along the gap")
+    half = [float(n_a @ (origin + s * d) - c_a) for s in (lo, hi)]
+    return {"origin": origin, "direction": d, "s_lo": lo, "s_hi": hi, "half_gap_m": half,
+            "normal_a": n_a, "pair": pair}
+
+
+def plan_in_between(site: Site, names: list[str], camera: Camera, s: InBetweenSettings,
+                    vehicle: VehicleProfile) -> tuple[list[dict], dict]:
+    """Vertices and the mode's summary figures for a pair; refuses a gap too narrow to fly."""
+    a, b = (site.building(n) for n in names)
+    pair = facing_facades(a, b)
+    need_m = 2 * s.min_clearance_m + vehicle.size_m
+    if pair.min_gap_m < need_m - 1e-9:
+        raise UserError(
+            f"in-between: the gap between {a.name!r} and {b.name!r} is {pair.min_gap_m:.2f} m at its narrowest; "
+            f"flying it needs 2 x min_clearance_m {s.min_clearance_m:.2f} m + vehicle size {vehicle.size_m:.2f} m "
+            f"({vehicle.name}) = {need_m:.2f} m; use frontal or roof mode")
+    cl = gap_centreline(site, a.name, b.name)
+    origin, d, lo, hi = cl["origin"], cl["direction"], cl["s_lo"], cl["s_hi"]
+    mode = s.capture
+    z_hi = min(a.height_m, b.height_m) - s.top_margin_m
+    z_lo = s.min_alt_m
+    if z_hi < z_lo:
+        raise UserError(f"in-between: the lower roof ({min(a.height_m, b.height_m):.1f} m) less top_margin_m "
+                        f"{s.top_margin_m:.1f} m is below min_alt_m {z_lo:.1f} m: no row fits")
+    _, frame_h = camera.footprint_m(s.look_distance_m, mode)
+    nominal_row_m = s.row_spacing_m if s.row_spacing_m is not None else frame_h * (1.0 - s.side_overlap)
+    if s.rows is not None:
+        n_rows = s.rows
+    else:
+        n_rows = int(math.ceil((z_hi - z_lo) / nominal_row_m - 1e-9)) + 1 if z_hi > z_lo else 1
+    if n_rows == 1:
+        levels = np.array([z_hi])
+    else:
+        levels = np.linspace(z_lo, z_hi, n_rows)
+    row_m = float(levels[1] - levels[0]) if n_rows > 1 else 0.0
+    step_m = s.look_distance_m * (1.0 - s.front_overlap)
+    speed = s.speed_m_s if s.speed_m_s is not None else s.fps * step_m
+    speed = min(speed, s.max_speed_m_s, vehicle.max_speed_m_s)
+    if mode == "video":
+        step_m = speed / s.fps
+    front = 1.0 - step_m / s.look_distance_m
+    n_a = cl["normal_a"]
+    verts: list[dict] = []
+    photo_count = 0
+    for k, z in enumerate(levels):
+        s0, s1 = (lo, hi) if k % 2 == 0 else (hi, lo)
+        sign = 1.0 if s1 >= s0 else -1.0
+        if s.yaw_mode == "forward":
+            yaw = heading_deg(sign * d)
+        elif s.yaw_mode == "toward_a" or (s.yaw_mode == "alternate" and k % 2 == 0):
+            yaw = heading_deg(-n_a)
+        else:
+            yaw = heading_deg(n_a)
+        base = {"yaw_deg": yaw, "gimbal_pitch_deg": s.gimbal_pitch_deg, "speed_m_s": speed,
+                "acceptance_radius_m": min(s.acceptance_radius_m, 0.5)}
+
+        def at(x: float) -> np.ndarray:
+            p = origin + x * d
+            return np.array([p[0], p[1], z])
+
+        verts.append({**base, "enu": at(s0 - sign * s.approach_m), "segment": "turn" if k else "approach"})
+        if mode == "video":
+            v0 = {**base, "enu": at(s0), "segment": "approach"}
+            if k == 0:
+                v0["camera_action"] = "start_video"
+            verts += [v0, {**base, "enu": at(s1), "segment": "gap"}]
+        else:
+            st = stations(s0, s1, step_m)
+            st[-1] = s1  # never leave the gap part with facades on both sides
+            verts.append({**base, "enu": at(s0), "segment": "approach", "photo": True})
+            for x in st[1:]:
+                verts.append({**base, "enu": at(x), "segment": "gap", "photo": True})
+            photo_count += len(st)
+        verts.append({**base, "enu": at(s1 + sign * s.approach_m), "segment": "approach"})
+    if mode == "video":
+        verts[-2]["camera_action"] = "stop_video"
+    gap_len = hi - lo
+    summary = {
+        "lane_spacing_m": row_m,
+        "row_spacing_nominal_m": nominal_row_m,
+        "trigger_distance_m": step_m,
+        "gsd_cm_px": camera.gsd_m(s.look_distance_m, mode) * 100.0,
+        "front_overlap": front,
+        "side_overlap": (1.0 - row_m / frame_h) if n_rows > 1 else None,
+        "rows": n_rows,
+        "row_alts_m": [float(z) for z in levels],
+        "gap_m": pair.gap_m,
+        "min_gap_m": pair.min_gap_m,
+        "gap_length_m": gap_len,
+        "required_gap_m": need_m,
+        "centreline": {"origin_en": origin.tolist(), "direction_en": d.tolist(), "s_range_m": [lo, hi]},
+        "speed_m_s": speed,
+    }
+    if mode == "video":
+        summary["frame_count"] = n_rows * (int(math.floor(gap_len / step_m)) + 1)
+        summary["photo_count"] = 0
+    else:
+        summary["photo_count"] = photo_count
+    return verts, summary

@@ -1,0 +1,174 @@
+"""``plan_mission``: one entry point for the three capture modes (the CLI and the TUI call it).
+
+It validates the request, runs the mode's planner (``missions.roof``, ``missions.frontal``,
+``missions.inbetween``), wraps the pattern with a safe entry and exit (take off, climb or
+descend to the first vertex; after the last, climb to ``transit_margin_m`` over the tallest
+building and fly back over home, where the mission's RETURN_TO_LAUNCH lands), fills the summary,
+the geofence and the embedded site and camera, and runs the feasibility check. An infeasible
+plan is returned with ``mission.violations`` filled; an impossible request raises ``UserError``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict
+
+import numpy as np
+from shapely.geometry import Point
+from shapely.ops import unary_union
+
+from uvrsab_gcs.camera import Camera, load_camera
+from uvrsab_gcs.errors import UserError
+from uvrsab_gcs.site import Site, site_to_geojson
+
+from .feasibility import VehicleProfile, check_mission, estimate_duration_s, load_vehicle, min_clearance_m, path_length_m
+from .frontal import plan_frontal
+from .geometry import make_waypoint
+from .inbetween import plan_in_between
+from .model import MODES, Mission
+from .roof import plan_roof
+from .settings import (FrontalSettings, InBetweenSettings, RoofSettings, coerce_settings, settings_class,
+                       settings_help)
+
+__all__ = ["plan_mission", "settings_class", "settings_help", "RoofSettings", "FrontalSettings",
+           "InBetweenSettings", "PAIR_MODES"]
+
+PAIR_MODES = ("frontal", "in-between")
+_PLANNERS = {"roof": plan_roof, "frontal": plan_frontal, "in-between": plan_in_between}
+
+
+def plan_mission(site: Site, mode: str, buildings: list[str], camera: Camera | str | None = None,
+                 settings: object | dict | None = None, vehicle: VehicleProfile | str | None = None) -> Mission:
+    """Plan a ``mode`` mission over ``buildings`` of ``site`` with ``camera``.
+
+    ``settings`` is the mode's dataclass, a dict of its fields (validated: ``UserError`` names a
+    bad field), or ``None`` for the defaults. ``vehicle`` defaults to the paper's Mavic Mini.
+    """
+    t0 = time.perf_counter()
+    if mode not in MODES:
+        raise UserError(f"unknown mission mode {mode!r}; modes: {', '.join(MODES)}")
+    s = coerce_settings(mode, settings)
+    cam = camera if isinstance(camera, Camera) else load_camera(camera)
+    veh = load_vehicle(vehicle)
+    names = _check_buildings(site, mode, buildings)
+    verts, summary = _PLANNERS[mode](site, names, cam, s, veh)
+    if not verts:
+        raise UserError(f"{mode}: the plan has no waypoints (is the survey area empty?)")
+    home_en = _home(s, verts)
+    transit_up = max(b.height_m for b in site.buildings.values()) + s.transit_margin_m
+    verts = _with_entry_and_exit(verts, home_en, transit_up)
+    home_up = 0.0
+    wps = [make_waypoint(site, home_up, v["enu"], **{k: x for k, x in v.items() if k != "enu"}) for v in verts]
+    hlat, hlon, _ = site.frame.to_wgs84(home_en[0], home_en[1], home_up)
+    mission = Mission(
+        mode=mode, waypoints=wps, buildings=names, site=site_to_geojson(site), camera=cam.as_dict(),
+        home={"lat": float(hlat), "lon": float(hlon), "alt_amsl_m": site.frame.alt0_m + home_up,
+              "east_m": float(home_en[0]), "north_m": float(home_en[1]), "up_m": home_up},
+        settings=asdict(s), camera_mode=s.capture,
+    )
+    mission.geofence = _geofence(site, home_en, s.geofence_margin_m)
+    _fill_summary(mission, site, summary, s, veh)
+    mission.violations = check_mission(mission, site, veh)
+    mission.summary["planning_time_s"] = time.perf_counter() - t0
+    return mission
+
+
+def _check_buildings(site: Site, mode: str, buildings) -> list[str]:
+    if isinstance(buildings, str):
+        buildings = [buildings]
+    names = [str(b) for b in (buildings or [])]
+    if not names:
+        raise UserError(f"{mode}: name the building(s) to survey (--building A [--building B])")
+    for n in names:
+        site.building(n)
+    if len(set(names)) != len(names):
+        raise UserError(f"{mode}: building named twice: {', '.join(names)}")
+    if mode in PAIR_MODES and len(names) != 2:
+        raise UserError(f"{mode} mode surveys a pair of adjacent buildings: give exactly two "
+                        f"(got {len(names)}: {', '.join(names)})")
+    return names
+
+
+def _home(s, verts: list[dict]) -> np.ndarray:
+    if (s.home_east_m is None) != (s.home_north_m is None):
+        raise UserError("give both home_east_m and home_north_m (or neither)")
+    if s.home_east_m is not None:
+        return np.array([s.home_east_m, s.home_north_m])
+    return np.asarray(verts[0]["enu"][:2], float)
+
+
+def _with_entry_and_exit(verts: list[dict], home_en: np.ndarray, transit_up: float) -> list[dict]:
+    first, last = verts[0], verts[-1]
+    keep = {"gimbal_pitch_deg": first.get("gimbal_pitch_deg"), "speed_m_s": first.get("speed_m_s"),
+            "yaw_deg": first.get("yaw_deg")}
+    out = []
+    if np.hypot(*(np.asarray(first["enu"][:2]) - home_en)) > 0.5:
+        # take off to the transit height, cross over to the first vertex, then descend to it
+        up = max(transit_up, float(first["enu"][2]))
+        out.append({**keep, "enu": np.array([home_en[0], home_en[1], up]), "segment": "transit"})
+        out.append({**keep, "enu": np.array([first["enu"][0], first["enu"][1], up]), "segment": "transit"})
+    out += verts
+    end = {"gimbal_pitch_deg": last.get("gimbal_pitch_deg"), "speed_m_s": last.get("speed_m_s"),
+           "yaw_deg": last.get("yaw_deg")}
+    up = max(transit_up, float(last["enu"][2]))
+    if up > float(last["enu"][2]) + 1e-6:
+        out.append({**end, "enu": np.array([last["enu"][0], last["enu"][1], up]), "segment": "exit"})
+    if np.hypot(*(np.asarray(last["enu"][:2]) - home_en)) > 0.5:
+        out.append({**end, "enu": np.array([home_en[0], home_en[1], up]), "segment": "transit"})
+    return out
+
+
+def _geofence(site: Site, home_en: np.ndarray, margin_m: float) -> list[list[float]]:
+    """Inclusion polygon [[lat, lon], ...]: the site's footprints and home, buffered by the margin."""
+    shapes = [b.footprint_enu for b in site.buildings.values()] + [Point(home_en)]
+    hull = unary_union(shapes).convex_hull.buffer(margin_m, quad_segs=4).simplify(0.2)
+    xy = np.asarray(hull.exterior.coords)[:-1]
+    lat, lon, _ = site.frame.to_wgs84(xy[:, 0], xy[:, 1], 0.0)
+    return [[float(a), float(b)] for a, b in zip(lat, lon)]
+
+
+def _fill_summary(mission: Mission, site: Site, mode_summary: dict, s, veh: VehicleProfile) -> None:
+    duration = estimate_duration_s(mission, veh)
+    summary = {
+        "photo_count": mode_summary.get("photo_count", 0),
+        "length_m": path_length_m(mission),
+        "duration_s": duration,
+        "gsd_cm_px": mode_summary.get("gsd_cm_px"),
+        "lane_spacing_m": mode_summary.get("lane_spacing_m"),
+        "trigger_distance_m": mode_summary.get("trigger_distance_m"),
+        "min_clearance_m": min_clearance_m(mission, site),
+        "min_clearance_surveyed_m": min_clearance_m(mission, site, mission.buildings),
+        "front_overlap": mode_summary.get("front_overlap"),
+        "side_overlap": mode_summary.get("side_overlap"),
+        "battery_pct_used": 100.0 * duration / veh.flight_time_s,
+        "waypoint_count": len(mission.waypoints),
+        "capture": s.capture,
+        "vehicle": veh.name,
+    }
+    for k, v in mode_summary.items():
+        summary.setdefault(k, v)
+    from .export import mavlink_items
+
+    summary["mission_item_count"] = len(mavlink_items(mission))
+    mission.summary = summary
+
+
+def plan_from_files(site_path, mode: str, buildings: list[str], camera: str | None = None,
+                    settings: dict | None = None, vehicle: str | None = None) -> Mission:
+    """``plan_mission`` on a site file (what the CLI does)."""
+    from uvrsab_gcs.site import load_site
+
+    return plan_mission(load_site(site_path), mode, buildings, camera, settings, vehicle)
+
+
+def mission_figures(mission: Mission) -> dict:
+    """The summary as the CLI's ``--json`` prints it: mode, waypoints, summary, violations."""
+    keys = ("lat", "lon", "alt_rel_m", "east_m", "north_m", "up_m", "yaw_deg", "gimbal_pitch_deg",
+            "speed_m_s", "photo", "camera_action")
+    return {
+        "mode": mission.mode,
+        "waypoints": [{k: getattr(w, k) for k in keys} for w in mission.waypoints],
+        "summary": mission.summary,
+        "violations": mission.violations,
+    }
+
