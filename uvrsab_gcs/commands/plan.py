@@ -141,7 +141,8 @@ def _make_command(mode: str):
     command.__annotations__ = {name: tp for name, tp, _ in opts}
     from missions.settings import settings_class
 
-    command.__doc__ = (f"Plan {"an" if mode[0] in "aeiou" else "a"} {mode} mission. " + (settings_class(mode).__doc__ or "").strip()
+    article = "an" if mode[0] in "aeiou" else "a"
+    command.__doc__ = (f"Plan {article} {mode} mission. " + (settings_class(mode).__doc__ or "").strip()
                        + " Violations are printed (and in --json) but exit 0 unless --strict.")
     return command
 
