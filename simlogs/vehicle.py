@@ -1,0 +1,514 @@
+"""A simulated MAVLink multicopter built on MAVSDK's server components.
+
+``SimVehicle`` is an autopilot as far as any ground station can tell: it sends heartbeats,
+accepts mission (and geofence) uploads through ``mission_raw_server``, arms and changes flight
+mode through ``action_server``, answers LAND / RETURN_TO_LAUNCH / DO_PAUSE_CONTINUE /
+MISSION_START commands, and publishes position, attitude, gimbal, GPS, battery and landed state.
+It flies the uploaded items with the kinematic model of ``simlogs.kinematics`` (the same
+``MissionRunner`` that ``fly_waypoints`` uses), ``speedup`` times faster than real time, and
+writes its true trajectory (a ``Trajectory`` .npz in ENU metres around home) for tests.
+
+Mission items understood: NAV_TAKEOFF, NAV_WAYPOINT (param1 hold, param2 acceptance radius,
+param4 yaw), NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH, NAV_LAND, DO_CHANGE_SPEED,
+DO_MOUNT_CONTROL, DO_GIMBAL_MANAGER_PITCHYAW, IMAGE_START_CAPTURE / IMAGE_STOP_CAPTURE,
+VIDEO_START_CAPTURE / VIDEO_STOP_CAPTURE, DO_SET_CAM_TRIGG_DIST; others are skipped with a
+status text.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from simlogs.kinematics import MissionRunner, Multicopter, Step, TrajectoryRecorder, VehicleDynamics
+from uvrsab_gcs.geo import LocalFrame
+
+# MAV_CMD numbers
+NAV_WAYPOINT, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF = 16, 19, 20, 21, 22
+DO_CHANGE_SPEED, DO_MOUNT_CONTROL, DO_SET_CAM_TRIGG_DIST = 178, 205, 206
+DO_PAUSE_CONTINUE, MISSION_START, DO_GIMBAL_MANAGER_PITCHYAW = 193, 300, 1000
+IMAGE_START_CAPTURE, IMAGE_STOP_CAPTURE, VIDEO_START_CAPTURE, VIDEO_STOP_CAPTURE = 2000, 2001, 2500, 2501
+SET_CAMERA_MODE = 530
+INSTANT_SKIP = (SET_CAMERA_MODE, 115, 3000)  # camera mode, CONDITION_YAW, GIMBAL_MANAGER_CONFIGURE
+# MAV_FRAME: altitude relative to home vs above mean sea level
+FRAMES_RELATIVE = (3, 6, 10, 11)
+FRAMES_AMSL = (0, 5)
+MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED = 0, 2
+PHYSICS_DT_S = 0.05
+
+
+@dataclass
+class NoiseModel:
+    """White Gaussian noise on published positions: GPS (horizontal) and barometer (altitude)."""
+
+    gps_noise_m: float = 0.3
+    baro_noise_m: float = 0.15
+    seed: int = 0
+
+
+def steps_from_items(items: list, frame: LocalFrame) -> tuple[list[Step], list[str]]:
+    """Mission items (MISSION_ITEM_INT fields, as objects or dicts) to kinematic ``Step`` s, one
+    per item so that a step's index is the item's seq; plus warnings for items it skips."""
+    steps, warnings = [], []
+
+    def g(it, k):
+        return it[k] if isinstance(it, dict) else getattr(it, k)
+
+    for i, it in enumerate(items):
+        cmd, fr = int(g(it, "command")), int(g(it, "frame"))
+        p1, p2, p3, p4 = (float(g(it, k)) for k in ("param1", "param2", "param3", "param4"))
+        x, y, z = int(g(it, "x")), int(g(it, "y")), float(g(it, "z"))
+
+        def position():
+            up = z - frame.alt0_m if fr in FRAMES_AMSL else z
+            if x == 0 and y == 0:
+                return None
+            e, n, _ = frame.to_enu(x * 1e-7, y * 1e-7, frame.alt0_m)
+            return float(e), float(n), float(up)
+
+        if cmd in (NAV_WAYPOINT, NAV_LOITER_TIME):
+            pos = position()
+            if pos is None:
+                warnings.append(f"item {i}: waypoint without a position skipped")
+                steps.append(Step("speed", i, value=None))
+                continue
+            hold = max(0.0, p1)
+            radius = p2 if cmd == NAV_WAYPOINT and p2 > 0 else None
+            yaw = None if math.isnan(p4) or cmd == NAV_LOITER_TIME else p4
+            steps.append(Step("goto", i, position_m=pos, yaw_deg=yaw, acceptance_radius_m=radius, hold_s=hold))
+        elif cmd == NAV_TAKEOFF:
+            up = z - frame.alt0_m if fr in FRAMES_AMSL else z
+            steps.append(Step("takeoff", i, position_m=(0.0, 0.0, up)))
+        elif cmd == NAV_RETURN_TO_LAUNCH:
+            steps.append(Step("rtl", i))
+        elif cmd == NAV_LAND:
+            steps.append(Step("land", i, position_m=position()))
+        elif cmd == DO_CHANGE_SPEED:
+            steps.append(Step("speed", i, value=p2 if p2 > 0 else None))
+        elif cmd == DO_MOUNT_CONTROL:
+            steps.append(Step("gimbal", i, value=p1, value2=p3))
+        elif cmd == DO_GIMBAL_MANAGER_PITCHYAW:
+            steps.append(Step("gimbal", i, value=None if math.isnan(p1) else p1, value2=None if math.isnan(p2) else p2))
+        elif cmd == IMAGE_START_CAPTURE:
+            steps.append(Step("photo", i))
+        elif cmd == IMAGE_STOP_CAPTURE:
+            steps.append(Step("trigger_distance", i, value=0.0))
+        elif cmd == VIDEO_START_CAPTURE:
+            steps.append(Step("video_start", i))
+        elif cmd == VIDEO_STOP_CAPTURE:
+            steps.append(Step("video_stop", i))
+        elif cmd == DO_SET_CAM_TRIGG_DIST:
+            steps.append(Step("trigger_distance", i, value=p1))
+        else:
+            if cmd not in INSTANT_SKIP:
+                warnings.append(f"item {i}: command {cmd} not simulated, skipped")
+            steps.append(Step("speed", i, value=None))  # a no-op that completes at once
+    return steps, warnings
+
+
+def _euler_to_q(roll_deg: float, pitch_deg: float, yaw_deg: float) -> list[float]:
+    r, p, y = (math.radians(v) / 2 for v in (roll_deg, pitch_deg, yaw_deg))
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    return [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy]
+
+
+class SimVehicle:
+    """A MAVLink multicopter on ``url`` (a MAVSDK connection URL, e.g. ``udpout://127.0.0.1:14540``
+    to reach a ground station listening on ``udpin://0.0.0.0:14540``)."""
+
+    def __init__(self, url: str, home=(26.51230, 80.23290, 126.0), speedup: float = 1.0,
+                 noise: NoiseModel | None = None, truth_path: str | Path | None = None,
+                 dynamics: VehicleDynamics | None = None, rate_hz: float = 20.0,
+                 endurance_s: float = 1500.0, battery_cells: int = 4):
+        self.url = url
+        self.home = tuple(float(v) for v in home)
+        self.frame = LocalFrame(*self.home)
+        self.speedup = float(speedup)
+        self.noise = noise or NoiseModel()
+        self.truth_path = Path(truth_path) if truth_path else None
+        self.dyn = dynamics or VehicleDynamics()
+        self.rate_hz = rate_hz
+        self.endurance_s = endurance_s
+        self.cells = battery_cells
+        self.battery_frac = 1.0
+        self.copter = Multicopter(self.dyn)
+        self.runner = MissionRunner([], self.copter)
+        self.runner.paused = True
+        self.items: list = []
+        self.fence: list = []
+        self.armed = False
+        self.mode = None
+        self.t_sim_s = 0.0
+        self.truth = TrajectoryRecorder()
+        self.events: list = []
+        self._completed = 0
+        self._photo_index = 0
+        self._video_on = False
+        self._stop = asyncio.Event()
+        self._rng = np.random.default_rng(self.noise.seed)
+        self._t0_wall = time.time()
+        self._status_queue: list[tuple[int, str]] = []
+
+    # -- lifecycle -----------------------------------------------------------------------------
+
+    def stop(self) -> None:
+        """Ask ``run()`` to finish (it writes the truth file)."""
+        self._stop.set()
+
+    async def run(self) -> None:
+        """Serve until ``stop()``."""
+        from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+        from mavsdk.asyncio.plugins.action_server import ActionServerAsync, AllowableFlightModes
+        from mavsdk.asyncio.plugins.mavlink_direct_server import MavlinkDirectServerAsync
+        from mavsdk.asyncio.plugins.mission_raw_server import MissionRawServerAsync
+        from mavsdk.asyncio.plugins.param_server import ParamServerAsync
+        from mavsdk.asyncio.plugins.telemetry_server import TelemetryServerAsync
+
+        from uvrsab_gcs.link import quiet_mavsdk
+
+        quiet_mavsdk()
+        self._mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.AUTOPILOT))
+        await self._mavsdk.add_any_connection(self.url)
+        sc = await self._mavsdk.server_component()
+        self.mission_server = MissionRawServerAsync(sc)
+        self.telemetry = TelemetryServerAsync(sc)
+        self.action = ActionServerAsync(sc)
+        self.direct = MavlinkDirectServerAsync(sc)
+        self.params = ParamServerAsync(sc)
+        await self.action.set_armable(True, True)
+        await self.action.set_disarmable(True, True)
+        await self.action.set_allow_takeoff(True)
+        await self.action.set_allowable_flight_modes(AllowableFlightModes(True, True, True, True, True, True, True))
+        for name, value in (("MPC_XY_CRUISE", self.dyn.cruise_speed_m_s), ("MPC_XY_VEL_MAX", self.dyn.max_speed_m_s),
+                            ("NAV_ACC_RAD", self.dyn.acceptance_radius_m), ("RTL_RETURN_ALT", self.dyn.rtl_alt_m),
+                            ("SIM_SPEEDUP", self.speedup)):
+            try:
+                await self.params.provide_param_float(name, float(value))
+            except Exception:
+                pass
+        tasks = [asyncio.create_task(c) for c in (
+            self._serve_missions(), self._serve_current(), self._serve_arming(), self._serve_modes(),
+            self._serve_command(NAV_LAND), self._serve_command(NAV_RETURN_TO_LAUNCH),
+            self._serve_command(DO_PAUSE_CONTINUE), self._serve_command(MISSION_START),
+            self._serve_command(NAV_TAKEOFF),
+        )]
+        try:
+            await self._loop()
+        finally:
+            for t in tasks:
+                t.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
+            self.write_truth()
+            for p in (self.mission_server, self.telemetry, self.action, self.direct, self.params):
+                try:
+                    p.destroy()
+                except Exception:
+                    pass
+            self._mavsdk.destroy()
+
+    def write_truth(self) -> Path | None:
+        """Write the true trajectory so far (atomic); its path, or None when not asked for."""
+        if self.truth_path is None or not self.truth.rows:
+            return None
+        frame = {"home": {"lat": self.home[0], "lon": self.home[1], "alt_amsl_m": self.home[2]},
+                 "enu_origin": "home", "speedup": self.speedup}
+        return self.truth.trajectory(self.events, frame=frame).save(self.truth_path)
+
+    # -- ground station requests ---------------------------------------------------------------
+
+    async def _serve_missions(self):
+        async for result, plan in self.mission_server.subscribe_incoming_mission():
+            items = list(plan.mission_items)
+            if items and all(int(i.mission_type) == 1 for i in items):
+                self.fence = items  # a geofence: kept, not flown
+                continue
+            if items and any(int(i.mission_type) != 0 for i in items):
+                continue  # rally points
+            self.items = items
+            steps, warnings = steps_from_items(items, self.frame)
+            flying = not self.runner.landed
+            self.runner = MissionRunner(steps, self.copter, home_m=(0.0, 0.0, 0.0))
+            self.runner.paused = True
+            self.runner.landed = not flying
+            self._completed = 0
+            for w in warnings:
+                self.status(4, w)
+            self.status(6, f"mission received: {len(items)} items")
+
+    async def _serve_current(self):
+        async for item in self.mission_server.subscribe_current_item_changed():
+            seq = int(item.seq)
+            if seq != self.runner.index and 0 <= seq < len(self.runner.steps):
+                self.runner.set_current(seq)
+                self._completed = seq
+
+    async def _serve_arming(self):
+        async for result, req in self.action.subscribe_arm_disarm():
+            if bool(req.arm) == self.armed:
+                continue  # our own state change echoed back
+            if req.arm:
+                self.armed = True
+            elif self.runner.landed or req.force:
+                self.armed = False
+            await self.action.set_armed_state(self.armed)
+
+    async def _serve_modes(self):
+        from mavsdk.plugins.action_server import ActionServerResult, FlightMode
+
+        async for result, mode in self.action.subscribe_flight_mode_change():
+            if mode == self.mode or result != ActionServerResult.SUCCESS:
+                continue
+            self._apply_mode(mode)
+            await self.action.set_flight_mode(mode)
+
+    def _apply_mode(self, mode) -> None:
+        from mavsdk.plugins.action_server import FlightMode
+
+        self.mode = mode
+        if mode == FlightMode.MISSION:
+            if self.armed and self.runner.steps:
+                if self.runner.finished and self.runner.index >= len(self.runner.steps):
+                    self.status(4, "mission already complete")
+                self.runner.resume()
+                self.status(6, f"mission: flying item {self.runner.index}")
+        elif mode == FlightMode.HOLD:
+            self.runner.pause()
+            self.status(6, "holding position")
+        elif mode == FlightMode.RETURN_TO_LAUNCH:
+            self.runner.return_to_launch()
+            self.status(6, "returning to launch")
+        elif mode == FlightMode.LAND:
+            self.runner.land()
+            self.status(6, "landing")
+        elif mode == FlightMode.TAKEOFF and self.armed:
+            self.runner.steps.insert(self.runner.index, Step("takeoff", -1))
+            self.runner.resume()
+
+    async def _serve_command(self, command: int):
+        from mavsdk.plugins.action_server import FlightMode
+
+        async for msg in self.direct.subscribe_command(command):
+            f = json.loads(msg.fields_json)
+            result = MAV_RESULT_ACCEPTED
+            if command == NAV_LAND:
+                self._apply_mode(FlightMode.LAND)
+            elif command == NAV_RETURN_TO_LAUNCH:
+                self._apply_mode(FlightMode.RETURN_TO_LAUNCH)
+            elif command == DO_PAUSE_CONTINUE:
+                self._apply_mode(FlightMode.MISSION if float(f.get("param1") or 0) >= 1 else FlightMode.HOLD)
+            elif command == MISSION_START:
+                if not self.armed:
+                    result = MAV_RESULT_DENIED
+                else:
+                    self._apply_mode(FlightMode.MISSION)
+            elif command == NAV_TAKEOFF:
+                if not self.armed:
+                    result = MAV_RESULT_DENIED
+                else:
+                    self._apply_mode(FlightMode.TAKEOFF)
+            await self._ack(msg, command, result)
+            if result == MAV_RESULT_ACCEPTED and self.mode is not None:
+                await self.action.set_flight_mode(self.mode)
+
+    async def _ack(self, msg, command: int, result: int) -> None:
+        from mavsdk.plugins.mavlink_direct_server import MavlinkMessage
+
+        fields = {"command": command, "result": result, "progress": 255, "result_param2": 0,
+                  "target_system": msg.system_id, "target_component": msg.component_id}
+        await self.direct.send_message(MavlinkMessage("COMMAND_ACK", 0, 0, msg.system_id, msg.component_id,
+                                                      json.dumps(fields)))
+
+    def status(self, severity: int, text: str) -> None:
+        self._status_queue.append((severity, text[:50]))
+
+    # -- simulation ---------------------------------------------------------------------------
+
+    async def _loop(self) -> None:
+        period = 1.0 / self.rate_hz
+        last = time.monotonic()
+        tick = 0
+        while not self._stop.is_set():
+            try:
+                await asyncio.wait_for(self._stop.wait(), period)
+                break
+            except asyncio.TimeoutError:
+                pass
+            now = time.monotonic()
+            sim_dt = min(now - last, 1.0) * self.speedup
+            last = now
+            n = max(1, math.ceil(sim_dt / PHYSICS_DT_S - 1e-9))
+            h = sim_dt / n
+            for _ in range(n):
+                before = len(self.runner.events)
+                self.t_sim_s += h
+                self.runner.step(h, self.t_sim_s)
+                self.truth.sample(self.t_sim_s, self.copter)
+                new = self.runner.events[before:]
+                if new:
+                    await self._on_events(new)
+            await self._sync_mission_progress()
+            self._drain_battery(sim_dt)
+            await self._publish(tick)
+            tick += 1
+
+    async def _on_events(self, events) -> None:
+        reached = False
+        for t, kind, item in events:
+            self.events.append((t, kind, item))
+            if kind == "reached":
+                reached = True
+            elif kind == "photo":
+                await self._send_image_captured()
+            elif kind in ("video_start", "video_stop"):
+                self._video_on = kind == "video_start"
+                await self._send_capture_status()
+            elif kind == "landed":
+                self.status(6, "landed")
+                self.armed = False
+                await self.action.set_armed_state(False)
+                self.write_truth()
+        if reached:  # a position inside the acceptance radius goes out at once
+            await self._publish_position()
+
+    async def _sync_mission_progress(self) -> None:
+        target = min(self.runner.index, len(self.runner.steps))
+        while self._completed < target:
+            try:
+                await self.mission_server.set_current_item_complete()
+            except Exception:
+                pass
+            self._completed += 1
+
+    def _drain_battery(self, sim_dt_s: float) -> None:
+        if self.runner.landed:
+            return
+        load = 1.0 + 0.03 * self.copter.speed()
+        self.battery_frac = max(0.0, self.battery_frac - sim_dt_s * load / self.endurance_s)
+
+    def _noisy_position(self):
+        c = self.copter
+        e, n = c.pos_m[0], c.pos_m[1]
+        up = c.pos_m[2]
+        if self.noise.gps_noise_m > 0:
+            e += self._rng.normal(0, self.noise.gps_noise_m)
+            n += self._rng.normal(0, self.noise.gps_noise_m)
+        if self.noise.baro_noise_m > 0:
+            up += self._rng.normal(0, self.noise.baro_noise_m)
+        lat, lon, _ = self.frame.to_wgs84(e, n, 0.0)
+        return float(lat), float(lon), float(up)
+
+    async def _publish_position(self) -> None:
+        from mavsdk.plugins import telemetry_server as ts
+
+        lat, lon, up = self._noisy_position()
+        v = self.copter.vel_m_s
+        await self.telemetry.publish_position(
+            ts.Position(lat, lon, self.home[2] + up, up),
+            ts.VelocityNed(float(v[1]), float(v[0]), float(-v[2])),
+            ts.Heading(float(self.copter.yaw_deg % 360.0)))
+
+    async def _publish(self, tick: int) -> None:
+        from mavsdk.plugins import telemetry_server as ts
+        from mavsdk.plugins.mavlink_direct_server import MavlinkMessage
+
+        c = self.copter
+        await self._publish_position()
+        roll, pitch, yaw = c.attitude_deg()
+        await self.telemetry.publish_attitude(ts.EulerAngle(roll, pitch, yaw, int(time.time() * 1e6)),
+                                              ts.AngularVelocityBody(0.0, 0.0, 0.0))
+        q = _euler_to_q(0.0, c.gimbal_pitch_deg, c.gimbal_yaw_deg)
+        await self.direct.send_message(MavlinkMessage("GIMBAL_DEVICE_ATTITUDE_STATUS", 0, 0, 0, 0, json.dumps({
+            "time_boot_ms": self._boot_ms(), "q": q, "flags": 0, "angular_velocity_x": 0.0,
+            "angular_velocity_y": 0.0, "angular_velocity_z": 0.0, "failure_flags": 0})))
+        while self._status_queue:
+            sev, text = self._status_queue.pop(0)
+            await self.telemetry.publish_status_text(ts.StatusText(ts.StatusTextType(7 - sev), text))
+        if tick % max(1, int(self.rate_hz // 4)) == 0:
+            volts = self.cells * (3.5 + 0.7 * self.battery_frac)
+            bat = ts.Battery(volts, self.battery_frac)
+            await self.telemetry.publish_sys_status(bat, True, True, True, True, True)
+            await self.telemetry.publish_battery(bat)
+            lat, lon, up = self._noisy_position()
+            await self.telemetry.publish_raw_gps(
+                ts.RawGps(timestamp_us=int(time.time() * 1e6), latitude_deg=lat, longitude_deg=lon,
+                          absolute_altitude_m=self.home[2] + up, hdop=0.8, vdop=1.1, velocity_m_s=c.speed(),
+                          cog_deg=float(c.yaw_deg % 360), altitude_ellipsoid_m=self.home[2] + up,
+                          horizontal_uncertainty_m=max(0.1, self.noise.gps_noise_m),
+                          vertical_uncertainty_m=max(0.1, self.noise.baro_noise_m), velocity_uncertainty_m_s=0.2,
+                          heading_uncertainty_deg=5.0, yaw_deg=0.0),
+                ts.GpsInfo(12, ts.FixType.FIX_3D))
+            landed = ts.LandedState.ON_GROUND if self.runner.landed else ts.LandedState.IN_AIR
+            await self.telemetry.publish_extended_sys_state(ts.VtolState.MC, landed)
+            await self.telemetry.publish_home(ts.Position(self.home[0], self.home[1], self.home[2], 0.0))
+
+    def _boot_ms(self) -> int:
+        return int((time.time() - self._t0_wall) * 1000) & 0xFFFFFFFF
+
+    async def _send_image_captured(self) -> None:
+        from mavsdk.plugins.mavlink_direct_server import MavlinkMessage
+
+        lat, lon, up = self._noisy_position()
+        c = self.copter
+        q = _euler_to_q(0.0, c.gimbal_pitch_deg, c.yaw_deg + c.gimbal_yaw_deg)
+        await self.direct.send_message(MavlinkMessage("CAMERA_IMAGE_CAPTURED", 0, 0, 0, 0, json.dumps({
+            "time_boot_ms": self._boot_ms(), "time_utc": int(time.time() * 1e6), "camera_id": 0,
+            "lat": int(round(lat * 1e7)), "lon": int(round(lon * 1e7)), "alt": int(round((self.home[2] + up) * 1000)),
+            "relative_alt": int(round(up * 1000)), "q": q, "image_index": self._photo_index, "capture_result": 1,
+            "file_url": ""})))
+        self._photo_index += 1
+
+    async def _send_capture_status(self) -> None:
+        from mavsdk.plugins.mavlink_direct_server import MavlinkMessage
+
+        await self.direct.send_message(MavlinkMessage("CAMERA_CAPTURE_STATUS", 0, 0, 0, 0, json.dumps({
+            "time_boot_ms": self._boot_ms(), "image_status": 0, "video_status": 1 if self._video_on else 0,
+            "image_interval": 0.0, "recording_time_ms": 0, "available_capacity": 1000.0,
+            "image_count": self._photo_index, "camera_device_id": 0})))
+
+
+def start_sim_vehicle_process(url: str, home=(26.51230, 80.23290, 126.0), speedup: float = 1.0,
+                              truth_path: str | Path | None = None, gps_noise_m: float = 0.3,
+                              baro_noise_m: float = 0.15, log_path: str | Path | None = None) -> subprocess.Popen:
+    """Start ``uvrsab sim vehicle`` as a child process; stop it with ``.terminate()`` (it then
+    writes ``truth_path``) and ``.wait()``."""
+    cmd = [sys.executable, "-m", "uvrsab_gcs.cli", "sim", "vehicle", "--connect", url,
+           "--home", ",".join(repr(float(v)) for v in home), "--speedup", repr(float(speedup)),
+           "--gps-noise-m", repr(float(gps_noise_m)), "--baro-noise-m", repr(float(baro_noise_m))]
+    if truth_path is not None:
+        cmd += ["--truth", str(truth_path)]
+    out = open(log_path, "ab") if log_path else subprocess.DEVNULL
+    env = dict(os.environ)
+    root = str(Path(__file__).resolve().parents[1])
+    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    try:
+        return subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT if log_path else subprocess.DEVNULL,
+                                env=env)
+    finally:
+        if log_path:
+            out.close()
+
+
+def run_vehicle_forever(vehicle: SimVehicle) -> None:
+    """Run ``vehicle`` until SIGINT/SIGTERM (what ``uvrsab sim vehicle`` does)."""
+
+    async def main():
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                loop.add_signal_handler(sig, vehicle.stop)
+            except (NotImplementedError, RuntimeError):
+                pass
+        await vehicle.run()
+
+    asyncio.run(main())
