@@ -262,12 +262,13 @@ class MissionRunner:
             if step.value and step.value > 0:
                 c.speed_m_s = min(float(step.value), c.dyn.max_speed_m_s)
             return True
-        if k == "gimbal":
+        if k == "gimbal":  # completes when the gimbal has turned, so a photo after it is aimed
             if step.value is not None:
                 c.target_gimbal_pitch_deg = float(step.value)
             if step.value2 is not None:
                 c.target_gimbal_yaw_deg = float(step.value2)
-            return True
+            return (abs(c.gimbal_pitch_deg - c.target_gimbal_pitch_deg) < 0.5
+                    and abs(c.gimbal_yaw_deg - c.target_gimbal_yaw_deg) < 0.5)
         if k in ("photo", "video_start", "video_stop"):
             self._emit(t_s, k, step.item_index)
             return True
@@ -446,22 +447,25 @@ class TrajectoryRecorder:
 
 
 def waypoint_steps(mission: Mission, dynamics: VehicleDynamics) -> list[Step]:
-    """Steps that fly ``mission``'s waypoints: take-off, each waypoint with its speed, gimbal and
-    camera actions (gimbal and speed are set on the way to a waypoint; photos and video actions
-    happen on arrival), then return to launch and land. ``item_index`` is the waypoint index
-    (-1 for take-off and return)."""
+    """Steps that fly ``mission``'s waypoints in the order ``missions.export.mavlink_items``
+    uploads them, so ``fly_waypoints`` flies what the simulated vehicle flies: take-off to the
+    first waypoint's height, then for each waypoint the go-to followed (on arrival) by its speed
+    change (for the leg leaving it), gimbal pitch, photo and camera action; then return to launch
+    and land. ``item_index`` is the waypoint index (-1 for take-off and return)."""
     wps = mission.waypoints
     if not wps:
         return []
     home = _home_enu(mission)
     steps = [Step("takeoff", -1, position_m=(home[0], home[1], max(wps[0].up_m, home[2] + 1.0)))]
     for i, w in enumerate(wps):
+        steps.append(Step("goto", i, position_m=(w.east_m, w.north_m, w.up_m), yaw_deg=w.yaw_deg,
+                          acceptance_radius_m=w.acceptance_radius_m or dynamics.acceptance_radius_m, hold_s=w.hold_s))
         if w.speed_m_s:
             steps.append(Step("speed", i, value=w.speed_m_s))
         if w.gimbal_pitch_deg is not None:
             steps.append(Step("gimbal", i, value=w.gimbal_pitch_deg))
-        steps.append(Step("goto", i, position_m=(w.east_m, w.north_m, w.up_m), yaw_deg=w.yaw_deg,
-                          acceptance_radius_m=w.acceptance_radius_m or dynamics.acceptance_radius_m, hold_s=w.hold_s))
+        if w.photo:
+            steps.append(Step("photo", i))
         if w.camera_action == "start_video":
             steps.append(Step("video_start", i))
         elif w.camera_action == "stop_video":
@@ -470,8 +474,6 @@ def waypoint_steps(mission: Mission, dynamics: VehicleDynamics) -> list[Step]:
             steps.append(Step("trigger_distance", i, value=w.photo_distance_m or 0.0))
         elif w.camera_action == "stop_photo_distance":
             steps.append(Step("trigger_distance", i, value=0.0))
-        if w.photo:
-            steps.append(Step("photo", i))
     steps.append(Step("rtl", -1))
     return steps
 

@@ -35,10 +35,11 @@ def test_fly_waypoints_reaches_every_waypoint_and_lands_home():
     assert reached == [0, 1, 2, 3]
     assert len(tr.events_of("photo")) == 4
     assert [e[2] for e in tr.events_of("video_start")] == [0] and [e[2] for e in tr.events_of("video_stop")] == [3]
-    # at waypoint 1 the heading is the commanded 90 deg; the gimbal looks down
+    # at waypoint 1 the heading is the commanded 90 deg; every photo is taken with the gimbal down
     t1 = tr.events_of("reached")[2][0]
-    pose = tr.interpolate(t1)
-    assert abs(pose["yaw_deg"] - 90.0) < 5.0 and abs(pose["gimbal_pitch_deg"] + 90.0) < 1e-6
+    assert abs(tr.interpolate(t1)["yaw_deg"] - 90.0) < 5.0
+    for t, _, _ in tr.events_of("photo"):
+        assert abs(tr.interpolate(t)["gimbal_pitch_deg"] + 90.0) < 0.5
 
 
 def test_multicopter_flight_time_matches_trapezoid_profile():
