@@ -22,15 +22,20 @@ def register(app: typer.Typer) -> None:
                                                              "the simulated vehicle flies."),
     ) -> None:
         """Open the Textual ground station (--sim: with the built-in simulated vehicle and demo site)."""
+        from ..errors import UserError
         from ..tui import build_app
         from ..tui.sim import start_sim
 
-        sim_process = sim_url = None
+        sim_process = sim_url = notice = None
         if sim:
-            sim_process, sim_url = start_sim(speedup)
+            try:
+                sim_process, sim_url = start_sim(speedup)
+            except UserError as exc:  # plan without a vehicle; the Fly screen says why
+                notice = f"no simulated vehicle: {exc}"
         try:
-            gcs = build_app(site_path=site, demo=sim and site is None, url=connect or (sim_url if sim else None),
-                            sim_url=sim_url, sim_process=sim_process, tlog_dir=tlog_dir, camera=camera)
+            gcs = build_app(site_path=site, demo=sim and site is None, url=connect or sim_url,
+                            sim_url=sim_url, sim_process=sim_process, tlog_dir=tlog_dir, camera=camera,
+                            notice=notice)
             gcs.run()
         finally:
             if sim_process is not None:

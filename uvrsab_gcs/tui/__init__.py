@@ -7,7 +7,7 @@ from pathlib import Path
 
 def build_app(site_path: str | Path | None = None, demo: bool = False, start_screen: str | None = None,
               url: str | None = None, sim_url: str | None = None, sim_process=None,
-              tlog_dir: str | Path = "flights", camera: str | None = None):
+              tlog_dir: str | Path = "flights", camera: str | None = None, notice: str | None = None):
     """The ground-station app, with a site opened (a file, or the demo site) when given.
 
     Raises ``UserError`` when the site file cannot be read, before any screen opens.
@@ -28,4 +28,5 @@ def build_app(site_path: str | Path | None = None, demo: bool = False, start_scr
     app = GroundStationApp(session, start_screen=screen, sim_process=sim_process, tlog_dir=tlog_dir)
     if site is not None:
         app.sub_title = site.name
+    app.notice = notice
     return app

@@ -46,8 +46,12 @@ class GroundStationApp(App):
         self.tlog_dir = Path(tlog_dir)
         self.connect_timeout_s = connect_timeout_s
 
+    notice: str | None = None  # shown once at start (e.g. why the simulated vehicle did not start)
+
     def on_mount(self) -> None:
         self.switch_mode(self.start_screen)
+        if self.notice:
+            self.notify(self.notice, severity="warning", timeout=10)
 
     def on_unmount(self) -> None:
         if self.sim_process is not None:

@@ -6,6 +6,7 @@ snapshots are read by field name, so the HUD shows whatever the link reports.
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 
@@ -28,12 +29,16 @@ def link_module():
     return link
 
 
+GPS_FIX_NAMES = {0: "no GPS", 1: "no fix", 2: "2D", 3: "3D", 4: "DGPS", 5: "RTK float", 6: "RTK fixed"}
+
+
 def field(obj, *names, default=None):
-    """The first of ``names`` that ``obj`` (object or dict) has and is not ``None``."""
+    """The first of ``names`` that ``obj`` (object or dict) has, not ``None`` and not NaN."""
     for name in names:
         value = obj.get(name) if isinstance(obj, dict) else getattr(obj, name, None)
-        if value is not None:
-            return value
+        if value is None or (isinstance(value, float) and math.isnan(value)):
+            continue
+        return value
     return default
 
 
@@ -46,30 +51,47 @@ def _fmt(value, spec: str, unit: str = "") -> str:
         return str(value)
 
 
+def item_of(snap, total_items: int | None = None) -> tuple[int | None, int | None]:
+    """(current item counted from 1, number of items); ``None`` where not known.
+
+    ``TelemetrySnapshot.mission_item`` is 0-based and -1 before a mission is known.
+    """
+    current = field(snap, "mission_item")
+    total = field(snap, "mission_count") or total_items
+    if current is None or int(current) < 0:
+        return None, total
+    return int(current) + 1, total
+
+
 def hud_lines(snap, total_items: int | None = None) -> list[str]:
     """The HUD as text lines: altitude, speed, battery, GPS, flight mode, mission item i of N."""
     if snap is None:
         return ["alt —  speed —", "battery —  GPS —", "mode —", "item — of —"]
-    alt = field(snap, "alt_rel_m", "relative_altitude_m", "altitude_m")
-    speed = field(snap, "ground_speed_m_s", "speed_m_s", "groundspeed_m_s")
-    batt = field(snap, "battery_pct", "battery_percent", "battery_remaining_pct")
-    volts = field(snap, "battery_v", "voltage_v")
-    fix = field(snap, "gps_fix", "fix_type", "gps")
-    sats = field(snap, "satellites", "num_satellites", "gps_satellites")
-    mode = field(snap, "flight_mode", "mode")
+    alt = field(snap, "alt_rel_m")
+    speed = field(snap, "ground_speed_m_s")
+    batt = field(snap, "battery_pct")
+    volts = field(snap, "battery_v")
+    fix = field(snap, "gps_fix_type")
+    sats = field(snap, "satellites")
+    mode = field(snap, "flight_mode")
     armed = field(snap, "armed")
-    current = field(snap, "mission_current", "mission_item", "current_item")
-    total = field(snap, "mission_total", "mission_count", "total_items", default=total_items)
-    gps = str(fix) if fix is not None else "—"
-    if sats is not None:
-        gps += f" ({sats} sats)"
+    in_air = field(snap, "in_air")
+    current, total = item_of(snap, total_items)
+    gps = GPS_FIX_NAMES.get(int(fix), str(fix)) if fix is not None else "—"
+    if sats:
+        gps += f" {sats} sats"
     batt_txt = _fmt(batt, ".0f", " %")
     if volts is not None:
         batt_txt += f" {volts:.1f} V"
-    arm = "" if armed is None else ("  ARMED" if armed else "  disarmed")
-    item = f"item {current if current is not None else '—'} of {total if total is not None else '—'}"
+    state = "" if armed is None else ("  ARMED" if armed else "  disarmed")
+    if in_air:
+        state += ", in air"
+    link = field(snap, "link_ok")
+    if link is False:
+        state += "  LINK LOST"
+    item = f"item {current if current is not None else '—'} of {total if total else '—'}"
     return [f"alt {_fmt(alt, '.1f', ' m')}  speed {_fmt(speed, '.1f', ' m/s')}",
-            f"battery {batt_txt}  GPS {gps}", f"mode {mode or '—'}{arm}", item]
+            f"battery {batt_txt}  GPS {gps}", f"mode {mode or '—'}{state}", item]
 
 
 def snapshot_enu(snap, frame) -> tuple[float, float] | None:
@@ -77,7 +99,7 @@ def snapshot_enu(snap, frame) -> tuple[float, float] | None:
     e, n = field(snap, "east_m"), field(snap, "north_m")
     if e is not None and n is not None:
         return float(e), float(n)
-    lat, lon = field(snap, "lat", "lat_deg", "latitude_deg"), field(snap, "lon", "lon_deg", "longitude_deg")
+    lat, lon = field(snap, "lat"), field(snap, "lon")
     if lat is None or lon is None or frame is None:
         return None
     ee, nn, _ = frame.to_enu(lat, lon, frame.alt0_m)
@@ -88,3 +110,20 @@ def default_tlog_path(folder: str | Path, mode: str | None = None, now: float | 
     """``folder/flight-YYYYmmdd-HHMMSS[-mode].tlog`` (UTC)."""
     stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime(time.time() if now is None else now))
     return Path(folder).expanduser() / f"flight-{stamp}{'-' + mode if mode else ''}.tlog"
+
+
+def health_now(link):
+    """The link's health from what it has heard so far (no waiting)."""
+    return link_module().health_from_state(link.state, time.time(), link.link_timeout_s)
+
+
+def mission_finished(link) -> bool:
+    """The vehicle flew through its last item and is on the ground again."""
+    count = getattr(link, "uploaded_count", 0)
+    return bool(count) and link_module().mission_complete(link.state, count)
+
+
+def reset_progress(link) -> None:
+    """Forget items reached on an earlier flight, so a new start is followed from zero."""
+    link.state.items_reached.clear()
+    link.state.was_in_air = False

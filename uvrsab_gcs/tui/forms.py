@@ -15,7 +15,7 @@ import typing
 from dataclasses import dataclass
 
 UNIT_SUFFIXES = {
-    "_m_s": "m/s", "_m2": "m²", "_deg": "°", "_px": "px", "_s": "s", "_m": "m", "_hz": "Hz", "_fps": "fps",
+    "_cm_px": "cm/px", "_m_s": "m/s", "_m2": "m²", "_deg": "°", "_px": "px", "_s": "s", "_m": "m", "_hz": "Hz", "_fps": "fps",
     "_pct": "%", "_mah": "mAh", "_min": "min", "_wh": "Wh",
 }
 
@@ -30,6 +30,9 @@ class FieldSpec:
     optional: bool = False
     choices: tuple = ()
     help: str = ""
+    minimum: float | None = None
+    maximum: float | None = None
+    below: float | None = None
 
     @property
     def unit(self) -> str:
@@ -66,10 +69,17 @@ def format_value(value) -> str:
 
 
 def form_fields(settings_cls) -> list[FieldSpec]:
-    """The fields of a settings dataclass as form specs, in declaration order."""
+    """The fields of a settings dataclass as form specs: the class's own fields first, then the
+    inherited (common) ones, each group in declaration order.
+
+    ``metadata`` gives ``help``, ``choices`` and the ``minimum``/``maximum``/``below`` range.
+    """
     hints = typing.get_type_hints(settings_cls)
+    own = set(getattr(settings_cls, "__annotations__", {}))
+    all_fields = list(dataclasses.fields(settings_cls))
+    ordered = [f for f in all_fields if f.name in own] + [f for f in all_fields if f.name not in own]
     specs = []
-    for f in dataclasses.fields(settings_cls):
+    for f in ordered:
         if not f.init or f.name.startswith("_"):
             continue
         if f.default is not dataclasses.MISSING:
@@ -81,8 +91,11 @@ def form_fields(settings_cls) -> list[FieldSpec]:
         kind, optional, choices = _kind_of(hints.get(f.name, str))
         if kind == "other" or isinstance(default, (list, tuple, dict)):
             continue  # lists and nested settings are not edited in the form
-        specs.append(FieldSpec(f.name, kind, default, optional, choices,
-                               str(f.metadata.get("help", "")) if f.metadata else ""))
+        meta = f.metadata or {}
+        if meta.get("choices") and kind == "str":
+            kind, choices = "choice", tuple(meta["choices"])
+        specs.append(FieldSpec(f.name, kind, default, optional, choices, str(meta.get("help", "")),
+                               meta.get("minimum"), meta.get("maximum"), meta.get("below")))
     return specs
 
 
@@ -112,25 +125,25 @@ def _kind_of(tp) -> tuple[str, bool, tuple]:
 def parse_value(spec: FieldSpec, text: str):
     """The typed ``text`` as the field's value; ``ValueError`` says why it is not one."""
     text = text.strip()
-    if text == "":
+    if text == "" or (spec.optional and text.lower() == "auto"):
         if spec.optional:
             return None
         raise ValueError("needs a value")
-    if spec.kind == "float":
+    if spec.kind in ("float", "int"):
         try:
             value = float(text)
         except ValueError:
             raise ValueError(f"{text!r} is not a number") from None
         if not math.isfinite(value):
             raise ValueError("must be a finite number")
+        if spec.kind == "int":
+            if value != int(value):
+                raise ValueError(f"{text!r} is not a whole number")
+            value = int(value)
         if ("overlap" in spec.name) and not 0.0 <= value < 1.0:
             raise ValueError("overlap is a fraction in [0, 1), e.g. 0.8")
+        _check_range(spec, value)
         return value
-    if spec.kind == "int":
-        try:
-            return int(text)
-        except ValueError:
-            raise ValueError(f"{text!r} is not a whole number") from None
     if spec.kind == "bool":
         low = text.lower()
         if low in ("yes", "y", "true", "1", "on"):
@@ -144,6 +157,16 @@ def parse_value(spec: FieldSpec, text: str):
                 return c
         raise ValueError(f"one of {', '.join(map(str, spec.choices))}")
     return text
+
+
+def _check_range(spec: FieldSpec, value: float) -> None:
+    unit = f" {spec.unit}" if spec.unit and spec.unit != "0..1" else ""
+    if spec.minimum is not None and value < spec.minimum:
+        raise ValueError(f"must be at least {spec.minimum:g}{unit}")
+    if spec.maximum is not None and value > spec.maximum:
+        raise ValueError(f"must be at most {spec.maximum:g}{unit}")
+    if spec.below is not None and value >= spec.below:
+        raise ValueError(f"must be below {spec.below:g}{unit}")
 
 
 def parse_form(specs: list[FieldSpec], texts: dict[str, str]) -> tuple[dict, dict[str, str]]:

@@ -22,9 +22,17 @@ def _plan_module():
     return plan
 
 
+# the fields an operator changes most, shown first (the issue's camera, overlap, standoff,
+# clearance, altitudes, speed, frame rate); the rest follow in the planner's order
+KEY_FIELDS = ("preset", "capture", "height_above_roof_m", "standoff_m", "facing", "front_overlap",
+              "side_overlap", "min_clearance_m", "min_alt_m", "max_alt_m", "speed_m_s", "max_speed_m_s", "fps")
+
+
 def mode_fields(mode: str) -> list[FieldSpec]:
     """The form fields of ``mode``'s settings dataclass (``missions.plan.settings_class``)."""
-    return form_fields(_plan_module().settings_class(mode))
+    specs = form_fields(_plan_module().settings_class(mode))
+    rank = {name: i for i, name in enumerate(KEY_FIELDS)}
+    return sorted(specs, key=lambda sp: (rank.get(sp.name, len(rank)), specs.index(sp)))
 
 
 def buildings_needed(mode: str) -> int:
@@ -59,7 +67,7 @@ def summary_lines(mission) -> list[str]:
     """The summary as short lines: photos, length, duration, GSD, battery (whatever it has)."""
     s = mission.summary or {}
     parts = []
-    photos = _num(s, "photos", "photo_count", "n_photos")
+    photos = _num(s, "photo_count", "photos")
     if photos is not None:
         parts.append(f"photos {photos}")
     length = _num(s, "length_m", "path_length_m")
@@ -73,12 +81,15 @@ def summary_lines(mission) -> list[str]:
         gsd = 100 * _num(s, "gsd_m", "gsd_m_px")
     if gsd is not None:
         parts.append(f"GSD {gsd:.2f} cm/px")
-    batt = _num(s, "battery_pct", "battery_used_pct", "battery_percent")
+    batt = _num(s, "battery_pct_used", "battery_pct")
     if batt is not None:
         parts.append(f"battery {batt:.0f} %")
+    clear = _num(s, "min_clearance_m")
+    if clear is not None:
+        parts.append(f"clearance {clear:.1f} m")
     wps = len(mission.waypoints)
-    line1 = f"{MODE_TITLES.get(mission.mode, mission.mode)}: {wps} waypoints"
-    return [line1 + (", " + ", ".join(parts) if parts else "")]
+    head = f"{MODE_TITLES.get(mission.mode, mission.mode)} over {'+'.join(mission.buildings)}: {wps} waypoints"
+    return [head] + ([", ".join(parts)] if parts else [])
 
 
 def violation_text(v) -> str:
@@ -119,20 +130,19 @@ def load(path: str | Path):
     return load_mission(Path(path).expanduser())
 
 
-def export_all(mission, base: str | Path) -> list[Path]:
-    """QGC ``.plan``, WPL ``.waypoints`` and ``.kml`` next to ``base`` (its suffix replaced)."""
+def export_all(mission, site, base: str | Path) -> list[Path]:
+    """QGC ``.plan``, WPL ``.waypoints`` and ``.kml`` next to ``base`` (its suffix replaced),
+    written by ``missions.export`` (what ``uvrsab plan --export`` writes)."""
     try:
         from missions import export
     except ImportError as exc:
         raise UserError(f"the exporters are not available ({exc})") from None
     base = Path(base).expanduser()
-    writers = {"plan": export.write_qgc_plan, "wpl": export.write_wpl, "kml": export.write_kml}
-    out = []
-    for kind, writer in writers.items():
-        path = base.with_suffix(EXPORT_SUFFIXES[kind])
-        writer(mission, path)
-        out.append(path)
-    return out
+    if base.is_dir():
+        raise UserError("is a folder: give a file name such as mission.json", base)
+    return [export.write_qgc_plan(mission, base.with_suffix(EXPORT_SUFFIXES["plan"])),
+            export.write_wpl(mission, base.with_suffix(EXPORT_SUFFIXES["wpl"])),
+            export.write_kml(mission, site, base.with_suffix(EXPORT_SUFFIXES["kml"]))]
 
 
 def buffer_for(mode: str, settings: dict) -> float | None:

@@ -5,6 +5,7 @@ the planned path, and the recording. A replayed flight (``uvrsab sim replay``) s
 from __future__ import annotations
 
 import asyncio
+import time
 from pathlib import Path
 
 from textual import on, work
@@ -51,8 +52,13 @@ class FlyScreen(Screen):
         self.track: list[tuple[float, float]] = []
         self.last_snapshot = None
         self.uploaded = None  # the mission that the vehicle holds (verified)
-        self.tlog_path: Path | None = None
+        self.flying = False  # a start was sent and the mission is not finished
+        self.tlog_path: Path | None = None  # the recording in progress
+        self.recorded_path: Path | None = None  # the last finished recording
+        self.connected_url: str | None = None
+        self.mission_done = False
         self._map_dirty = False
+        self._health_shown_s = 0.0
 
     def compose(self) -> ComposeResult:
         yield Header()
@@ -75,7 +81,7 @@ class FlyScreen(Screen):
                     yield Button("Land", id="fly-land", compact=True, variant="error")
                 yield MessageLine(id="fly-message")
             yield MapCanvas(id="fly-map")
-        yield Footer()
+        yield Footer(compact=True)
 
     @property
     def session(self):
@@ -153,22 +159,37 @@ class FlyScreen(Screen):
             status.update("not connected")
             self.message(f"connection failed: {type(exc).__name__}: {exc}", error=True)
             return
-        status.update(f"connected {url}\n" + _health_text(health))
+        self.connected_url = url
+        self._show_health(health)
         self.message("connected")
-        self._start_recording()
+        await self._start_recording()
         self._follow()
 
-    def _start_recording(self) -> None:
+    def _show_health(self, health) -> None:
+        self.query_one("#fly-status", Static).update(f"connected {self.connected_url}\n" + _health_text(health))
+
+    async def _start_recording(self) -> None:
+        """Record everything the vehicle sends from now on (the ``.tlog`` is complete once closed)."""
         path = flying.default_tlog_path(self.app.tlog_dir, self.session.mode)
         record = self.query_one("#fly-record", Static)
         try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            self.link.start_recording(path)
+            await _maybe_await(self.link.start_recording(path))
         except (UserError, OSError) as exc:
             record.update(f"recording: failed ({exc})")
             return
         self.tlog_path = path
-        record.update(f"recording: {path}")
+        self.recorded_path = None
+        record.update(f"recording to {path}")
+
+    async def _finish_recording(self, why: str) -> None:
+        """Close the ``.tlog`` (it appears under its final name) and say where it is."""
+        if self.link is None or self.tlog_path is None:
+            return
+        path = await _maybe_await(self.link.stop_recording())
+        self.tlog_path = None
+        self.recorded_path = path
+        record = self.query_one("#fly-record", Static)
+        record.update(f"recorded ({why}): {path}" if path else f"recording stopped ({why}): nothing received")
 
     @work(exclusive=True, group="telemetry")
     async def _follow(self) -> None:
@@ -190,9 +211,19 @@ class FlyScreen(Screen):
             if not self.track or (abs(pos[0] - self.track[-1][0]) + abs(pos[1] - self.track[-1][1])) > TRACK_MIN_STEP_M:
                 self.track.append(pos)
                 self._map_dirty = True
-        current = flying.field(snap, "mission_current", "mission_item", "current_item")
-        if total and current is not None:
-            self.query_one("#fly-progress", ProgressBar).update(total=total, progress=min(int(current), total))
+        current, count = flying.item_of(snap)
+        if self.flying and count and current is not None:
+            self.query_one("#fly-progress", ProgressBar).update(total=count, progress=min(current, count))
+        now = time.monotonic()
+        if now - self._health_shown_s > 1.0 and self.link is not None:
+            self._health_shown_s = now
+            self._show_health(flying.health_now(self.link))
+        if self.flying and not self.mission_done and flying.mission_finished(self.link):
+            self.mission_done = True
+            self.flying = False
+            self.query_one("#fly-progress", ProgressBar).update(total=count or 1, progress=count or 1)
+            self.message("mission complete: landed")
+            self.run_worker(self._finish_recording("mission complete"), group="record")
 
     # --- upload and commands -------------------------------------------------------------------
 
@@ -229,8 +260,7 @@ class FlyScreen(Screen):
             return
         bar.update(total=100, progress=100)
         self.uploaded = mission
-        verified = flying.field(result, "verified") if result is not None else None
-        self.message(f"uploaded {len(mission.waypoints)} items" + (", verified" if verified in (None, True) else ""))
+        self.message(f"uploaded and verified: {result} mission items ({len(mission.waypoints)} waypoints)")
 
     @on(Button.Pressed, "#fly-start")
     def _start_pressed(self) -> None:
@@ -266,14 +296,27 @@ class FlyScreen(Screen):
             return
         if name == "start":
             self.track.clear()
-        self.message(f"{name}: sent")
+            self.flying = True
+            self.mission_done = False
+            flying.reset_progress(self.link)
+            if self.tlog_path is None:
+                await self._start_recording()
+        self.message(f"{name}: accepted")
 
     async def on_unmount(self) -> None:
-        if self.link is not None:
+        await self.disconnect()
+
+    async def disconnect(self) -> None:
+        """Close the recording cleanly and release the link."""
+        link, self.link = self.link, None
+        if link is not None:
             try:
-                await _maybe_await(self.link.close())
+                path = await _maybe_await(link.close())
             except Exception:
-                pass
+                path = None
+            if self.tlog_path is not None:
+                self.recorded_path = self.tlog_path if self.tlog_path.exists() else path
+                self.tlog_path = None
 
 
 async def _maybe_await(value):
@@ -285,9 +328,5 @@ async def _maybe_await(value):
 def _health_text(health) -> str:
     if health is None:
         return "health: unknown"
-    if isinstance(health, dict):
-        items = health.items()
-    else:
-        items = ((k, v) for k, v in vars(health).items() if not k.startswith("_"))
-    bad = [k for k, v in items if v is False]
-    return "health: ok" if not bad else "health: not ready — " + ", ".join(bad)
+    problems = health.problems() if hasattr(health, "problems") else []
+    return "health: ready to fly" if not problems else "health: not ready — " + "; ".join(problems)

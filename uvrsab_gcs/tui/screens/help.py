@@ -16,16 +16,19 @@ Plan a capture flight for one building or an adjacent pair, fly it, watch it.
 **F2 Site** — open a site file (`o`: file picker; GeoJSON or KML footprints with `height_m`).
 Move with the arrows, **space/enter** selects a building (two at most: an adjacent pair).
 
-**F3 Plan** — pick the mode with **[ ]** or the tabs: *Roof* (nadir lawnmower over the roof),
+**F3 Plan** — pick the mode with **ctrl+t** or the tabs (click, or left/right on them): *Roof* (nadir lawnmower over the roof),
 *Frontal* (a vertical grid facing both facades), *In-between* (flying the gap).
 Edit the form: the summary and the map redraw as you type; a red field says why it is wrong.
-Violations block upload. **ctrl+s** saves `mission.json`, **ctrl+l** loads one,
-**ctrl+e** exports QGC `.plan`, WPL and KML next to it.
+Choices (camera, capture, trigger...) open with enter. Violations are listed in red and
+block upload; their message says what to change. **ctrl+s** saves the mission file named at the
+bottom left, **ctrl+o** loads one, **ctrl+e** exports QGC `.plan`, WPL `.waypoints` and `.kml`
+next to it.
 
-**F4 Fly** — connection URL (remembered), **c** connects, **u** uploads the plan
-(progress and verification), **s** start, **p** pause, **r** resume, **t** return to launch,
-**l** land; each asks to confirm. The HUD shows altitude, speed, battery, GPS, mode and item
-i of N; the map draws the vehicle's track over the planned path; the `.tlog` is recorded.
+**F4 Fly** — connection URL (remembered; with `--sim` the built-in simulated vehicle's),
+**c** connects, **u** uploads the plan (progress, then read back and compared), **s** start,
+**p** pause, **r** resume, **t** return to launch, **l** land; each asks to confirm (**y**/**n**). The HUD shows altitude, speed, battery, GPS, mode and item
+i of N; the map draws the vehicle's track over the planned path. Everything the vehicle sends
+is recorded to a `.tlog` under `flights/` from connection until the mission has landed.
 A replayed flight (`uvrsab sim replay LOG --connect URL`) shows on the same screen.
 
 **F1** or **?** this help · **ctrl+p** command palette · **ctrl+q** quit · the mouse works too.

@@ -53,14 +53,14 @@ class PlanScreen(Screen):
         yield Header()
         yield Tabs(*(Tab(planning.MODE_TITLES[m], id=f"mode-{m}") for m in MODES), id="plan-modes")
         with Horizontal(id="plan-body"):
-            with VerticalScroll(id="plan-form", classes="side"):
-                with Horizontal(classes="form-row"):
-                    yield Label("camera")
-                    yield Select(planning.camera_choices(), value=self.app.session.camera_name,
-                                 allow_blank=False, id="plan-camera", compact=True)
-                yield Vertical(id="plan-fields")
-                yield Static("", id="form-errors")
-                with Horizontal(classes="form-row"):
+            with Vertical(id="plan-left", classes="side"):
+                with VerticalScroll(id="plan-form"):
+                    with Horizontal(classes="form-row"):
+                        yield Label("camera")
+                        yield Select(planning.camera_choices(), value=self.app.session.camera_name,
+                                     allow_blank=False, id="plan-camera", compact=True)
+                    yield Vertical(id="plan-fields")
+                with Horizontal(classes="form-row", id="plan-out-row"):
                     yield Label("mission file")
                     yield Input(self._default_out(), id="plan-out", compact=True)
             with Vertical(id="plan-right"):
@@ -68,7 +68,7 @@ class PlanScreen(Screen):
                 yield Static("", id="plan-summary")
                 yield Static("", id="plan-violations")
                 yield MessageLine(id="plan-status")
-        yield Footer()
+        yield Footer(compact=True)
 
     @property
     def session(self):
@@ -103,13 +103,20 @@ class PlanScreen(Screen):
         rows = []
         for spec in self.specs:
             text = texts.get(spec.name, spec.default_text())
-            inp = Input(text, id=f"f-{spec.name}", compact=True, tooltip=spec.help or None)
-            rows.append(Horizontal(Label(spec.label[:19]), inp, classes="form-row"))
+            if spec.kind == "choice":
+                value = text if text in map(str, spec.choices) else spec.default_text()
+                widget = Select([(str(c), str(c)) for c in spec.choices], value=value, allow_blank=False,
+                                id=f"f-{spec.name}", compact=True, tooltip=spec.help or None)
+            else:
+                widget = Input(text, id=f"f-{spec.name}", compact=True, tooltip=spec.help or None,
+                               placeholder="auto" if spec.optional else "")
+            rows.append(Horizontal(Label(spec.label[:22]), widget, classes="form-row"))
         box.mount_all(rows)
         self._schedule(0)
 
-    def field_input(self, name: str) -> Input:
-        return self.query_one(f"#f-{name}", Input)
+    def field_input(self, name: str):
+        """The form widget of a settings field (an ``Input``, or a ``Select`` for choices)."""
+        return self.query_one(f"#f-{name}")
 
     @on(Tabs.TabActivated, "#plan-modes")
     def _mode_changed(self, event: Tabs.TabActivated) -> None:
@@ -131,11 +138,20 @@ class PlanScreen(Screen):
             self.session.settings_text.setdefault(self.session.mode, {})[event.input.id[2:]] = event.value
             self._schedule()
 
-    @on(Select.Changed, "#plan-camera")
-    def _camera_changed(self, event: Select.Changed) -> None:
-        if event.value is not Select.BLANK and event.value != self.session.camera_name:
-            self.session.camera_name = str(event.value)
-            self._schedule()
+    @on(Select.Changed)
+    def _select_changed(self, event: Select.Changed) -> None:
+        if event.value is Select.BLANK:
+            return
+        if event.select.id == "plan-camera":
+            if event.value != self.session.camera_name:
+                self.session.camera_name = str(event.value)
+                self._schedule()
+        elif event.select.id and event.select.id.startswith("f-"):
+            texts = self.session.settings_text.setdefault(self.session.mode, {})
+            name = event.select.id[2:]
+            if texts.get(name) != str(event.value):
+                texts[name] = str(event.value)
+                self._schedule()
 
     # --- planning ------------------------------------------------------------------------------
 
@@ -158,10 +174,9 @@ class PlanScreen(Screen):
                 self.field_input(spec.name).set_class(spec.name in errors, "-invalid")
             except Exception:  # the form is being rebuilt
                 pass
-        self.query_one("#form-errors", Static).update(
-            "\n".join(f"{name}: {why}" for name, why in errors.items()))
         if errors or not self.specs:
-            self._show(None, "fix the form first: " + "; ".join(errors) if errors else None, self.generation)
+            reasons = "; ".join(f"{name.replace('_', ' ')} {why}" for name, why in errors.items())
+            self._show(None, f"fix the form: {reasons}" if errors else None, self.generation)
             return
         self._plan_worker(self.session.site, self.session.mode, list(self.session.selected),
                           self.session.camera_name, values, self.generation)
@@ -215,6 +230,9 @@ class PlanScreen(Screen):
         except (UserError, OSError) as exc:
             status.error(f"could not save: {exc}")
             return
+        except Exception as exc:
+            status.error(f"could not save (internal error): {type(exc).__name__}: {exc}")
+            return
         self.session.mission_path = path
         status.info(f"saved {path}")
 
@@ -224,9 +242,12 @@ class PlanScreen(Screen):
             status.error("nothing to export: the plan is not ready")
             return
         try:
-            paths = planning.export_all(self.session.mission, self._out_path())
+            paths = planning.export_all(self.session.mission, self.session.site, self._out_path())
         except (UserError, OSError) as exc:
             status.error(f"could not export: {exc}")
+            return
+        except Exception as exc:  # an exporter bug is shown, never a traceback
+            status.error(f"could not export (internal error): {type(exc).__name__}: {exc}")
             return
         status.info("exported " + ", ".join(p.name for p in paths) + f" in {paths[0].parent}")
 
@@ -246,6 +267,9 @@ class PlanScreen(Screen):
                 if mission.site else self.session.site
         except UserError as exc:
             status.error(str(exc))
+            return
+        except Exception as exc:  # a damaged file the loader did not foresee
+            status.error(f"{path}: cannot load this mission ({type(exc).__name__}: {exc})")
             return
         if site is not None:
             self.session.site = site

@@ -34,7 +34,7 @@ class SiteScreen(Screen):
                 yield DataTable(id="buildings", cursor_type="row", zebra_stripes=True)
                 yield MessageLine(id="site-status")
             yield MapCanvas(id="site-map")
-        yield Footer()
+        yield Footer(compact=True)
 
     def on_mount(self) -> None:
         table = self.query_one("#buildings", DataTable)
