@@ -1,12 +1,64 @@
-"""``uvrsab ingest``: video and flight log into a flight dataset."""
+"""``uvrsab ingest``: video and flight log (or photos) into a flight dataset."""
+
+from __future__ import annotations
+
+from pathlib import Path
 
 import typer
 
-from .common import PASS_THROUGH, not_built
+from ..errors import UserError
+from .common import print_json
 
 
 def register(app: typer.Typer) -> None:
-    @app.command(context_settings=PASS_THROUGH)
-    def ingest(ctx: typer.Context) -> None:
+    @app.command()
+    def ingest(
+        out: Path = typer.Option(..., "--out", help="the flight dataset folder to create"),
+        video: Path = typer.Option(None, "--video", help="the flight video"),
+        log: Path = typer.Option(None, "--log", help="flight log (.ulg, .bin, .tlog, DJI .SRT, CSV)"),
+        photos: Path = typer.Option(None, "--photos", help="folder of geotagged JPEGs (instead of --video)"),
+        telemetry: Path = typer.Option(None, "--telemetry", help="with --photos: CSV with a row per photo"),
+        fps: float = typer.Option(1.0, "--fps", help="frames sampled per second of video"),
+        offset_s: float = typer.Option(None, "--offset-s", help="log time minus video time, seconds "
+                                                                  "(skips the automatic estimate)"),
+        no_auto_sync: bool = typer.Option(False, "--no-auto-sync", help="do not estimate the offset from optical flow"),
+        mission: Path = typer.Option(None, "--mission", help="the planner's mission.json"),
+        mode: str = typer.Option(None, "--mode", help="capture mode: roof, frontal, in-between"),
+        site: Path = typer.Option(None, "--site", help="site GeoJSON or KML"),
+        building: list[str] = typer.Option(None, "--building", help="building name in the site (repeat)"),
+        camera: str = typer.Option(None, "--camera", help="camera profile name or camera.json"),
+        undistort: bool = typer.Option(False, "--undistort", help="undistort frames with the camera model"),
+        equalize: bool = typer.Option(False, "--equalize", help="equalise histograms (CLAHE)"),
+        blur_ratio: float = typer.Option(0.5, "--blur-ratio", help="reject a frame below this fraction of its "
+                                                                   "neighbours' sharpness"),
+        max_width: int = typer.Option(None, "--max-width", help="downscale frames wider than this (px)"),
+        json_out: bool = typer.Option(False, "--json", help="print the summary as JSON"),
+    ) -> None:
         """Sample video frames, read the log, time-sync them and write a flight dataset."""
-        not_built("ingest", "ingest is issue 4")
+        from ..ingest import capture_from_options, ingest_photos, ingest_video
+
+        if (video is None) == (photos is None):
+            raise UserError("give --video VIDEO --log LOG, or --photos DIR")
+        if video is not None and log is None:
+            raise UserError("--video needs --log (the flight log or the DJI .SRT)")
+        if photos is not None and log is not None:
+            raise UserError("with --photos, give a CSV as --telemetry (not --log)")
+        capture = capture_from_options(mission, mode, site, building or [])
+        if video is not None:
+            summary = ingest_video(video, log, out, capture, fps_hz=fps, offset_s=offset_s,
+                                   auto_sync=not no_auto_sync, camera=camera, undistort=undistort,
+                                   equalize=equalize, blur_ratio=blur_ratio, max_width_px=max_width)
+        else:
+            summary = ingest_photos(photos, out, capture, telemetry=telemetry, camera=camera,
+                                    undistort=undistort, equalize=equalize, max_width_px=max_width)
+        if json_out:
+            print_json(summary)
+            return
+        s = summary["sync"]
+        typer.echo(f"{out}: {summary['frames_kept']} frames kept, {summary['frames_rejected']} rejected, "
+                   f"{summary['poses_with_position']} poses; sync {s['offset_s']:+.3f} s ({s['method']}, "
+                   f"confidence {s['confidence']:.2f})")
+        for w in summary["warnings"]:
+            typer.echo(f"  warning: {w}")
+        if s.get("warning"):
+            typer.echo(f"  warning: {s['warning']}")

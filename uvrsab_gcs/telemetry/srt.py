@@ -14,7 +14,8 @@ Layouts recognised (keys may come in any order inside a record):
 
 Note DJI's coordinate order: ``GPS(longitude, latitude, ...)``. ``t_s`` is the subtitle's start
 time code, i.e. the video's own presentation time (``time_base == "video"``); a file without
-time codes uses its records' clock, from the first record. DJI's date and time are the
+time codes uses the subtitle numbers times the records' clock step (the clock itself is whole
+seconds and repeats or skips some). DJI's date and time are the
 aircraft's local time without a zone, so they are kept as ``clock_start_local``, not as UTC.
 Records without both coordinates are skipped and counted in ``warnings``.
 """
@@ -77,6 +78,9 @@ def parse_srt_text(text: str, path: str | Path = "") -> TelemetryTable:
     incomplete = 0
     for b in blocks:
         rec: dict = {}
+        first_line = b.strip().split("\n", 1)[0].strip().lstrip("\ufeff")
+        if first_line.isdigit():
+            rec["index"] = int(first_line)
         tc = _TIMECODE.search(b)
         if tc:
             h, m, s, f = (int(x) for x in tc.groups()[:4])
@@ -115,7 +119,15 @@ def parse_srt_text(text: str, path: str | Path = "") -> TelemetryTable:
         t = np.asarray([r["t_video"] for r in recs])
     elif clock0 is not None and all(c is not None for c in clocks):
         t = np.asarray([(c - clock0).total_seconds() for c in clocks])
-        warnings.append("no subtitle time codes: times come from the records' own clock, from the first record")
+        idx = np.asarray([r.get("index", -1) for r in recs])
+        step = float(np.median(np.diff(t))) if n > 1 else 0.0
+        if n > 1 and (idx >= 0).all() and (np.diff(idx) > 0).all() and step > 0:
+            # the clock is whole seconds and jitters (repeats, skips); the subtitle numbers do not
+            t = (idx - idx[0]) * step
+            warnings.append(f"no subtitle time codes: one record every {step:g} s (the records' clock), "
+                            "by subtitle number")
+        else:
+            warnings.append("no subtitle time codes: times come from the records' own clock, from the first record")
     else:
         t = np.asarray([r.get("t_video", np.nan) for r in recs])
         if not np.isfinite(t).any():
