@@ -60,10 +60,54 @@ def replay(
         print(f"replayed {result['messages_sent']} messages of {result['log']} in {result['duration_s']:.1f} s")
 
 
-@sim_app.command(context_settings=PASS_THROUGH)
-def flight(ctx: typer.Context) -> None:
+@sim_app.command()
+def flight(
+    site: str = typer.Option(..., "--site", help="site file (GeoJSON or KML), or 'demo' for the built-in demo site"),
+    mode: str = typer.Option(..., "--mode", help="capture mode: roof, frontal or in-between"),
+    building: list[str] = typer.Option(..., "--building", "-b", help="building name; give twice for a pair"),
+    out: str = typer.Option(..., "--out", help="output folder (must not exist or be empty)"),
+    fps: float = typer.Option(10.0, "--fps", help="video frame rate"),
+    resolution: str = typer.Option("1280x720", "--resolution", help="video size WIDTHxHEIGHT"),
+    noise: str = typer.Option("default", "--noise", help="noise model: default, none or a JSON file"),
+    seed: int = typer.Option(0, "--seed", help="random seed (same seed, same files)"),
+    camera: str = typer.Option("sim_720p", "--camera", help="camera profile or camera.json"),
+    depth: bool = typer.Option(False, "--depth", help="also write per-frame depth (frames_truth/depth/*.npy)"),
+    labels: bool = typer.Option(False, "--labels", help="also write per-frame labels (frames_truth/labels/*.png)"),
+    no_shadows: bool = typer.Option(False, "--no-shadows", help="render without sun shadows (faster)"),
+    max_frames: int = typer.Option(0, "--max-frames", help="render only the first N frames (0: all)"),
+    json_: bool = typer.Option(False, "--json", help="print the summary as one JSON object"),
+) -> None:
     """Plan, fly and render a synthetic flight with ground truth."""
-    not_built("sim flight", "synthetic flights are issue 7")
+    import sys
+
+    from simlogs.noise import load_noise
+    from simlogs.synthetic import FlightSettings, parse_resolution, synthetic_flight
+    from ..errors import UserError
+    from .common import print_json
+
+    if mode not in ("roof", "frontal", "in-between"):
+        raise UserError(f"--mode must be roof, frontal or in-between, not {mode!r}")
+    if max_frames < 0:
+        raise UserError("--max-frames must be 0 (all) or positive")
+    width, height = parse_resolution(resolution)
+    model = load_noise(noise)
+    settings = FlightSettings(fps=fps, width_px=width, height_px=height, camera=camera, seed=seed,
+                              shadows=not no_shadows, write_depth=depth, write_labels=labels,
+                              max_frames=max_frames or None)
+
+    def progress(stage: str, k: int, total: int) -> None:
+        if not json_ and (k == total or k % 25 == 0):
+            print(f"{stage}: frame {k}/{total}", file=sys.stderr, flush=True)
+
+    summary = synthetic_flight(None if site == "demo" else site, mode, building, out, settings, model, progress)
+    summary["noise"] = noise
+    if json_:
+        print_json(summary)
+    else:
+        gaps = ", ".join(f"{'/'.join(p['buildings'])} gap {p['gap_m']:.3f} m" for p in summary["truth"]["pairs"])
+        print(f"wrote {summary['out']}: {summary['frames']} frames at {fps:g} fps ({width}x{height}), "
+              f"flight {summary['duration_s']:.0f} s, {summary['tlog_messages']} tlog messages"
+              + (f"; truth: {gaps}" if gaps else ""))
 
 
 def register(app: typer.Typer) -> None:

@@ -1,0 +1,450 @@
+"""``uvrsab sim flight``: plan a capture mission, fly it, render the video, write real telemetry.
+
+``synthetic_flight(site_path, mode, buildings, out_dir, ...)`` plans the mission with
+``missions.plan.plan_mission``, flies it with the kinematic model (``simlogs.kinematics``: a
+direct playback, no MAVLink), renders the camera along the flown path (``simlogs.render``) and
+writes, atomically (a temporary folder renamed into place at the end):
+
+``video.mp4``         the rendered video (mp4v), ``fps`` frames per second, the given resolution
+``flight.tlog``       MAVLink telemetry log (pymavlink): HEARTBEAT, SYSTEM_TIME, GLOBAL_POSITION_INT,
+                      GPS_RAW_INT, ATTITUDE, SCALED_PRESSURE, GIMBAL_DEVICE_ATTITUDE_STATUS,
+                      MOUNT_ORIENTATION, CAMERA_CAPTURE_STATUS and CAMERA_IMAGE_CAPTURED
+``flight.SRT``        DJI-style subtitles, one per video frame (Mini 3 / Mavic 3 layout)
+``mission.json``      the planned mission
+``truth.json``        ground truth from the world's geometry (``simlogs.world.world_truth``)
+``frames_truth/``     ``poses.json`` (per frame: true time, position, camera rotation, K) and the
+                      true telemetry offset; ``depth/NNNNN.npy`` and ``labels/NNNNN.png`` if asked
+
+The video records from the mission's ``video_start`` to ``video_stop`` events, or (photo
+missions) from the first to the last photo. Noise follows ``simlogs.noise.NoiseModel``; the log's
+video-start time is ``time_offset_s`` later than the true one, and nothing in the outputs but
+``frames_truth/poses.json`` says so. The same seed gives the same files.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import math
+import os
+import secrets
+import shutil
+import struct
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import cv2
+import numpy as np
+
+from uvrsab_gcs.camera import Camera, load_camera
+from uvrsab_gcs.dataset import atomic_write_json, dumps
+from uvrsab_gcs.errors import UserError
+from uvrsab_gcs.geo import LocalFrame
+
+from .noise import NoiseModel, exposure_gains, load_noise, random_walk
+from .render import CameraPose, Renderer, world_from_camera
+from .world import World, load_world, world_truth
+
+DEFAULT_CAMERA = "sim_720p"
+DEFAULT_FPS = 10.0
+DEFAULT_RESOLUTION = (1280, 720)
+LOG_START_UTC = dt.datetime(2022, 3, 15, 4, 30, 0, tzinfo=dt.timezone.utc)  # 10:00 at Kanpur
+BOOT_BEFORE_START_S = 30.0  # the autopilot booted this long before the trajectory starts
+SYSID, AUTOPILOT_COMP, CAMERA_COMP, GIMBAL_COMP = 1, 1, 100, 154
+
+
+@dataclass
+class FlightSettings:
+    """What ``synthetic_flight`` renders and writes."""
+
+    fps: float = DEFAULT_FPS
+    width_px: int = DEFAULT_RESOLUTION[0]
+    height_px: int = DEFAULT_RESOLUTION[1]
+    camera: str = DEFAULT_CAMERA
+    seed: int = 0
+    shadows: bool = True
+    distortion: bool = True
+    write_depth: bool = False
+    write_labels: bool = False
+    max_frames: int | None = None  # render only the first frames (tests, previews)
+    planner_settings: dict = field(default_factory=dict)
+
+
+def parse_resolution(text: str) -> tuple[int, int]:
+    """``WxH`` (e.g. ``1280x720``) to (width, height); ``UserError`` when malformed."""
+    try:
+        w, h = (int(x) for x in str(text).lower().split("x"))
+    except ValueError:
+        raise UserError(f"--resolution takes WIDTHxHEIGHT in pixels (e.g. 1280x720), got {text!r}") from None
+    if not (16 <= w <= 7680 and 16 <= h <= 4320):
+        raise UserError(f"--resolution {w}x{h} is out of range (16x16 to 7680x4320)")
+    return w, h
+
+
+# ---------------------------------------------------------------------------------------------
+# trajectory sampling
+
+
+def _interp_traj(traj, t_s: np.ndarray) -> dict[str, np.ndarray]:
+    t = np.asarray(traj.t_s, float)
+    out = {"t_s": np.asarray(t_s, float)}
+    for k in traj.ARRAYS[1:]:
+        v = np.asarray(getattr(traj, k), float)
+        if k in ("yaw_deg", "gimbal_yaw_deg"):
+            v = np.degrees(np.unwrap(np.radians(v)))
+        out[k] = np.interp(t_s, t, v)
+    return out
+
+
+def recording_interval_s(traj) -> tuple[float, float]:
+    """(start, stop) of the video in trajectory time: the video events, else the first and last
+    photo, else the whole flight."""
+    starts, stops = traj.events_of("video_start"), traj.events_of("video_stop")
+    if starts:
+        t0 = starts[0][0]
+        t1 = next((e[0] for e in stops if e[0] > t0), float(traj.t_s[-1]))
+        return float(t0), float(t1)
+    photos = traj.events_of("photo")
+    if len(photos) >= 2:
+        return float(photos[0][0]), float(photos[-1][0])
+    return float(traj.t_s[0]), float(traj.t_s[-1])
+
+
+def frame_times_s(traj, fps: float, max_frames: int | None = None) -> np.ndarray:
+    """True trajectory times of the video frames."""
+    t0, t1 = recording_interval_s(traj)
+    n = max(1, int(math.floor((t1 - t0) * fps)) + 1)
+    if max_frames is not None:
+        n = min(n, max_frames)  # the first frames: video, SRT and log stay consistent
+    return t0 + np.arange(n) / fps
+
+
+def camera_poses(traj, t_s: np.ndarray) -> list[CameraPose]:
+    """Camera poses at ``t_s``: vehicle position, heading plus gimbal yaw, gimbal pitch (no roll:
+    the gimbal is stabilised)."""
+    s = _interp_traj(traj, t_s)
+    return [CameraPose(float(e), float(n), float(u), float(y + gy), float(gp))
+            for e, n, u, y, gy, gp in zip(s["east_m"], s["north_m"], s["up_m"], s["yaw_deg"],
+                                           s["gimbal_yaw_deg"], s["gimbal_pitch_deg"])]
+
+
+# ---------------------------------------------------------------------------------------------
+# telemetry with noise
+
+
+@dataclass
+class NoisyTelemetry:
+    """The flight's sensor readings on their own clocks (trajectory time, seconds)."""
+
+    gps_t_s: np.ndarray
+    gps_enu_m: np.ndarray  # (N, 3): what the GPS reports (truth + bias walk + white noise)
+    baro_t_s: np.ndarray
+    baro_up_m: np.ndarray  # barometric height above the site origin (truth + drift + noise)
+    att_t_s: np.ndarray
+    truth_att: dict[str, np.ndarray]  # interpolated truth at att_t_s
+    roll_deg: np.ndarray
+    pitch_deg: np.ndarray
+    yaw_deg: np.ndarray
+    gimbal_pitch_deg: np.ndarray
+    gimbal_yaw_abs_deg: np.ndarray  # earth frame, clockwise from north
+
+
+def noisy_telemetry(traj, noise: NoiseModel, rng: np.random.Generator) -> NoisyTelemetry:
+    """Sample the trajectory at each sensor's rate and add the noise model's errors."""
+    t0, t1 = float(traj.t_s[0]), float(traj.t_s[-1])
+    gps_t = np.arange(t0, t1 + 1e-9, 1.0 / noise.gps_rate_hz)
+    g = _interp_traj(traj, gps_t)
+    truth = np.column_stack([g["east_m"], g["north_m"], g["up_m"]])
+    bias = np.zeros_like(truth)
+    bias[:, :2] = random_walk(rng, gps_t, noise.gps_bias_m_at_300s, dims=2)
+    bias[:, 2] = random_walk(rng, gps_t, noise.gps_bias_m_at_300s / math.sqrt(2.0), dims=1)[:, 0]
+    white = rng.normal(size=truth.shape) * [noise.gps_horizontal_sigma_m, noise.gps_horizontal_sigma_m,
+                                            noise.gps_vertical_sigma_m]
+    baro_t = np.arange(t0, t1 + 1e-9, 1.0 / noise.baro_rate_hz)
+    b = _interp_traj(traj, baro_t)
+    baro = b["up_m"] + random_walk(rng, baro_t, noise.baro_drift_m_at_300s)[:, 0] + rng.normal(size=len(baro_t)) * noise.baro_sigma_m
+    att_t = np.arange(t0, t1 + 1e-9, 1.0 / noise.attitude_rate_hz)
+    a = _interp_traj(traj, att_t)
+    n = len(att_t)
+    rp, ys, gs = noise.roll_pitch_sigma_deg, noise.yaw_sigma_deg, noise.gimbal_sigma_deg
+    return NoisyTelemetry(
+        gps_t_s=gps_t, gps_enu_m=truth + bias + white, baro_t_s=baro_t, baro_up_m=baro, att_t_s=att_t, truth_att=a,
+        roll_deg=a["roll_deg"] + rng.normal(size=n) * rp, pitch_deg=a["pitch_deg"] + rng.normal(size=n) * rp,
+        yaw_deg=a["yaw_deg"] + rng.normal(size=n) * ys,
+        gimbal_pitch_deg=a["gimbal_pitch_deg"] + rng.normal(size=n) * gs,
+        gimbal_yaw_abs_deg=a["yaw_deg"] + a["gimbal_yaw_deg"] + rng.normal(size=n) * gs,
+    )
+
+
+def _wrap180(a):
+    return (np.asarray(a, float) + 180.0) % 360.0 - 180.0
+
+
+def _quat_zyx(roll_deg: float, pitch_deg: float, yaw_deg: float) -> list[float]:
+    r, p, y = (math.radians(v) / 2 for v in (roll_deg, pitch_deg, yaw_deg))
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    return [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy]
+
+
+def _isa_pressure_hpa(alt_amsl_m):
+    return 1013.25 * (1.0 - 2.25577e-5 * np.asarray(alt_amsl_m, float)) ** 5.25588
+
+
+def write_tlog(path: Path, traj, tel: NoisyTelemetry, frame: LocalFrame, home: dict, video: tuple[float, float] | None,
+               photos: list[float], start_utc: dt.datetime = LOG_START_UTC) -> int:
+    """Write a MAVLink ``.tlog`` (each message prefixed by its Unix time in microseconds, as
+    ground stations record). ``video`` is the (start, stop) as the log reports it, in
+    trajectory time. Returns the number of messages written."""
+    from pymavlink import mavutil
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+    path = Path(path)
+    path.touch()  # mavlink_connection opens an existing path as a log file (else it tries a serial port)
+    conn = mavutil.mavlink_connection(str(path), write=True)
+    mav = mavlink2.MAVLink(None, srcSystem=SYSID, srcComponent=AUTOPILOT_COMP)  # MAVLink 2 framing
+    epoch_s = start_utc.timestamp()
+    messages: list[tuple[float, int, object]] = []  # (trajectory time, component, message)
+
+    def boot_ms(t):
+        return int(round((t + BOOT_BEFORE_START_S) * 1000))
+
+    t_end = float(traj.t_s[-1])
+    home_up = float(home.get("up_m", 0.0))
+    for t in np.arange(float(traj.t_s[0]), t_end + 1e-9, 1.0):
+        messages.append((t, AUTOPILOT_COMP, mav.heartbeat_encode(
+            mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4, 0, 0, mavlink2.MAV_STATE_ACTIVE)))
+        messages.append((t, AUTOPILOT_COMP, mav.system_time_encode(int(round((epoch_s + t) * 1e6)), boot_ms(t))))
+    lat, lon, alt = frame.to_wgs84(tel.gps_enu_m[:, 0], tel.gps_enu_m[:, 1], tel.gps_enu_m[:, 2])
+    lat, lon, alt = np.atleast_1d(lat), np.atleast_1d(lon), np.atleast_1d(alt)
+    vel = np.gradient(tel.gps_enu_m, tel.gps_t_s, axis=0) if len(tel.gps_t_s) > 1 else np.zeros((1, 3))
+    for i, t in enumerate(tel.gps_t_s):
+        speed = float(np.hypot(vel[i, 0], vel[i, 1]))
+        cog = (math.degrees(math.atan2(vel[i, 0], vel[i, 1])) % 360.0) if speed > 0.2 else 0.0
+        messages.append((t, AUTOPILOT_COMP, mav.gps_raw_int_encode(
+            int(round((epoch_s + t) * 1e6)), 3, int(round(lat[i] * 1e7)), int(round(lon[i] * 1e7)),
+            int(round(alt[i] * 1000)), 80, 120, int(round(speed * 100)), int(round(cog * 100)) % 36000, 14)))
+    # the fused position: GPS horizontally (linearly interpolated to the attitude rate), barometer vertically
+    ta = tel.att_t_s
+    fe = np.interp(ta, tel.gps_t_s, tel.gps_enu_m[:, 0])
+    fn = np.interp(ta, tel.gps_t_s, tel.gps_enu_m[:, 1])
+    fu_gps = np.interp(ta, tel.gps_t_s, tel.gps_enu_m[:, 2])
+    fu_baro = np.interp(ta, tel.baro_t_s, tel.baro_up_m)
+    flat, flon, falt = (np.atleast_1d(x) for x in frame.to_wgs84(fe, fn, fu_gps))
+    tv = tel.truth_att
+    ve = np.gradient(tv["east_m"], ta) if len(ta) > 1 else np.zeros(1)
+    vn = np.gradient(tv["north_m"], ta) if len(ta) > 1 else np.zeros(1)
+    vu = np.gradient(tv["up_m"], ta) if len(ta) > 1 else np.zeros(1)
+    q_status_flags = 2048 | 4096  # GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME | ..._YAW_IN_EARTH... (lock)
+    for i, t in enumerate(ta):
+        yaw = float(tel.yaw_deg[i]) % 360.0
+        messages.append((t, AUTOPILOT_COMP, mav.global_position_int_encode(
+            boot_ms(t), int(round(flat[i] * 1e7)), int(round(flon[i] * 1e7)), int(round(falt[i] * 1000)),
+            int(round((fu_baro[i] - home_up) * 1000)), int(round(vn[i] * 100)), int(round(ve[i] * 100)),
+            int(round(-vu[i] * 100)), int(round(yaw * 100)) % 36000)))
+        messages.append((t, AUTOPILOT_COMP, mav.attitude_encode(
+            boot_ms(t), math.radians(tel.roll_deg[i]), math.radians(tel.pitch_deg[i]),
+            math.radians(float(_wrap180(tel.yaw_deg[i]))), 0.0, 0.0, 0.0)))
+        gyaw = float(_wrap180(tel.gimbal_yaw_abs_deg[i]))
+        messages.append((t, GIMBAL_COMP, mav.gimbal_device_attitude_status_encode(
+            0, 0, boot_ms(t), q_status_flags, _quat_zyx(0.0, float(tel.gimbal_pitch_deg[i]), gyaw), 0.0, 0.0, 0.0, 0)))
+        messages.append((t, GIMBAL_COMP, mav.mount_orientation_encode(
+            boot_ms(t), 0.0, float(tel.gimbal_pitch_deg[i]), float(_wrap180(gyaw - yaw)), gyaw % 360.0)))
+    for i, t in enumerate(tel.baro_t_s):
+        press = float(_isa_pressure_hpa(frame.alt0_m + tel.baro_up_m[i]))
+        messages.append((t, AUTOPILOT_COMP, mav.scaled_pressure_encode(boot_ms(t), press, 0.0, 2500)))
+    if video is not None:
+        v0, v1 = video
+        for t in np.arange(float(traj.t_s[0]), t_end + 1e-9, 1.0):
+            recording = v0 <= t <= v1
+            messages.append((t, CAMERA_COMP, mav.camera_capture_status_encode(
+                boot_ms(t), 0, 1 if recording else 0, 0.0, int(round((t - v0) * 1000)) if recording else 0, 10000.0)))
+        for t in (v0, v1):  # the status at the moment recording starts and stops
+            recording = t == v0
+            messages.append((t, CAMERA_COMP, mav.camera_capture_status_encode(
+                boot_ms(t), 0, 1 if recording else 0, 0.0, 0 if recording else int(round((v1 - v0) * 1000)), 10000.0)))
+    for k, t in enumerate(photos):
+        j = min(int(np.searchsorted(tel.att_t_s, t)), len(ta) - 1)
+        messages.append((t, CAMERA_COMP, mav.camera_image_captured_encode(
+            boot_ms(t), int(round((epoch_s + t) * 1e6)), 0, int(round(flat[j] * 1e7)), int(round(flon[j] * 1e7)),
+            int(round(falt[j] * 1000)), int(round((fu_baro[j] - home_up) * 1000)),
+            _quat_zyx(0.0, float(tel.gimbal_pitch_deg[j]), float(_wrap180(tel.gimbal_yaw_abs_deg[j]))), k, 1,
+            f"IMG_{k:04d}.JPG".encode())))
+    messages.sort(key=lambda m: m[0])
+    seq = {}
+    try:
+        for t, comp, msg in messages:
+            mav.srcSystem, mav.srcComponent = SYSID, comp
+            mav.seq = seq.get(comp, 0)
+            seq[comp] = (mav.seq + 1) % 256
+            conn.write(struct.pack(">Q", int(round((epoch_s + t) * 1e6))) + msg.pack(mav))
+    finally:
+        conn.close()
+    return len(messages)
+
+
+def _srt_time(t_s: float) -> str:
+    ms = int(round(t_s * 1000))
+    return f"{ms // 3600000:02d}:{ms // 60000 % 60:02d}:{ms // 1000 % 60:02d},{ms % 1000:03d}"
+
+
+def srt_text(frame_t_s: np.ndarray, fps: float, tel: NoisyTelemetry, frame: LocalFrame, home: dict,
+             start_utc: dt.datetime = LOG_START_UTC, camera: Camera | None = None) -> str:
+    """DJI-style subtitles (Mini 3 / Mavic 3 layout), one record per frame: the GPS reading held
+    from the latest fix, barometric relative altitude, gimbal and aircraft attitude."""
+    home_up = float(home.get("up_m", 0.0))
+    focal = f"{camera.focal_length_mm * 43.27 / math.hypot(camera.sensor_width_mm, camera.sensor_height_mm):.2f}" \
+        if camera else "24.00"
+    idx_gps = np.clip(np.searchsorted(tel.gps_t_s, frame_t_s, side="right") - 1, 0, len(tel.gps_t_s) - 1)
+    gps = tel.gps_enu_m[idx_gps]
+    lat, lon, alt = (np.atleast_1d(x) for x in frame.to_wgs84(gps[:, 0], gps[:, 1], gps[:, 2]))
+    baro = np.interp(frame_t_s, tel.baro_t_s, tel.baro_up_m)
+    ia = np.clip(np.searchsorted(tel.att_t_s, frame_t_s), 0, len(tel.att_t_s) - 1)
+    lines = []
+    local = start_utc + dt.timedelta(hours=5, minutes=30)  # DJI writes the aircraft's local time
+    for k, t in enumerate(frame_t_s):
+        v_t = k / fps
+        clock = local + dt.timedelta(seconds=float(t))
+        j = ia[k]
+        lines.append(
+            f"{k + 1}\n{_srt_time(v_t)} --> {_srt_time(v_t + 1.0 / fps)}\n"
+            f"<font size=\"28\">FrameCnt: {k + 1}, DiffTime: {int(round(1000 / fps))}ms\n"
+            f"{clock.strftime('%Y-%m-%d %H:%M:%S')}.{clock.microsecond // 1000:03d}\n"
+            f"[iso: 100] [shutter: 1/500.0] [fnum: 2.8] [ev: 0] [color_md: default] [focal_len: {focal}] "
+            f"[latitude: {lat[k]:.6f}] [longitude: {lon[k]:.6f}] "
+            f"[rel_alt: {baro[k] - home_up:.3f} abs_alt: {alt[k]:.3f}] "
+            f"[gb_yaw: {_wrap180(tel.gimbal_yaw_abs_deg[j]):.1f} gb_pitch: {tel.gimbal_pitch_deg[j]:.1f} gb_roll: 0.0] "
+            f"[Drone: Yaw:{_wrap180(tel.yaw_deg[j]):.1f}, Pitch:{tel.pitch_deg[j]:.1f}, Roll:{tel.roll_deg[j]:.1f}] </font>\n")
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------------------------
+# the whole flight
+
+
+def _check_out_dir(out_dir: Path) -> None:
+    if out_dir.exists() and (not out_dir.is_dir() or any(out_dir.iterdir())):
+        raise UserError("output folder exists and is not empty (choose another --out)", out_dir)
+
+
+def render_video(renderer: Renderer, poses: list[CameraPose], times_s: np.ndarray, fps: float, path: Path,
+                 noise: NoiseModel, seed: int, traj=None, frames_dir: Path | None = None,
+                 write_depth: bool = False, write_labels: bool = False,
+                 progress: Callable[[int, int], None] | None = None) -> int:
+    """Render ``poses`` into an mp4 at ``path`` (and depth/labels under ``frames_dir``); returns
+    the number of frames. Each frame's noise comes from its own seeded generator."""
+    gains = exposure_gains(np.random.default_rng([seed, 7]), times_s, noise)
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), float(fps),
+                             (renderer.width_px, renderer.height_px))
+    if not writer.isOpened():
+        raise RuntimeError("OpenCV cannot write mp4 video here (no mp4v encoder)")
+    try:
+        for k, (pose, t) in enumerate(zip(poses, times_s)):
+            blur = None
+            if noise.motion_blur_samples > 0 and traj is not None:
+                sub = t + np.linspace(-0.5, 0.5, noise.motion_blur_samples + 2)[1:-1] * noise.shutter_s
+                blur = camera_poses(traj, sub)
+            f = renderer.render(pose, noise, np.random.default_rng([seed, 11, k]), float(gains[k]), blur)
+            writer.write(cv2.cvtColor(f.rgb, cv2.COLOR_RGB2BGR))
+            if frames_dir is not None and write_depth:
+                np.save(frames_dir / "depth" / f"{k:05d}.npy", f.depth_m.astype(np.float32))
+            if frames_dir is not None and write_labels:
+                cv2.imwrite(str(frames_dir / "labels" / f"{k:05d}.png"), f.labels)
+            if progress:
+                progress(k + 1, len(poses))
+    finally:
+        writer.release()
+    return len(poses)
+
+
+def synthetic_flight(site_path: str | Path | None, mode: str, buildings: list[str], out_dir: str | Path,
+                     settings: FlightSettings | None = None, noise: NoiseModel | str | None = None,
+                     progress: Callable[[str, int, int], None] | None = None, world: World | None = None) -> dict:
+    """Plan, fly, render and write a synthetic flight (see the module docstring); returns a
+    summary dict. ``site_path`` None means the built-in demo site. Inputs are all checked before
+    anything is written; the output folder appears only when complete."""
+    from missions.plan import plan_mission
+    from missions.model import save_mission
+    from simlogs.kinematics import fly_waypoints
+
+    s = settings or FlightSettings()
+    if s.fps <= 0 or s.fps > 120:
+        raise UserError(f"--fps must be in (0, 120], got {s.fps}")
+    model = noise if isinstance(noise, NoiseModel) else load_noise(noise)
+    out_dir = Path(out_dir)
+    _check_out_dir(out_dir)
+    if world is None:
+        if site_path is None:
+            from .demo_site import demo_site_geojson
+            from .world import world_from_geojson
+
+            world = world_from_geojson(demo_site_geojson(), seed=s.seed, name="demo")
+        else:
+            world = load_world(site_path, seed=s.seed)
+    site = world.site
+    camera = load_camera(s.camera).with_video(s.width_px, s.height_px, s.fps)
+    mission = plan_mission(site, mode, list(buildings), camera, s.planner_settings or None)
+    traj = fly_waypoints(mission)
+    times = frame_times_s(traj, s.fps, s.max_frames)
+    poses = camera_poses(traj, times)
+    rng = np.random.default_rng([s.seed, 3])
+    tel = noisy_telemetry(traj, model, rng)
+    v0_true, v1_true = float(times[0]), float(times[0]) + len(times) / s.fps
+    video_logged = (v0_true + model.time_offset_s, v1_true + model.time_offset_s)
+    photos = [e[0] for e in traj.events_of("photo")]
+    pairs = [tuple(buildings)] if len(buildings) == 2 else None
+    truth = world_truth(world, pairs=pairs) if pairs else world_truth(world)
+
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out_dir.parent / f".{out_dir.name}.tmp-{secrets.token_hex(4)}"
+    tmp.mkdir()
+    try:
+        ftruth = tmp / "frames_truth"
+        ftruth.mkdir()
+        if s.write_depth:
+            (ftruth / "depth").mkdir()
+        if s.write_labels:
+            (ftruth / "labels").mkdir()
+        save_mission(mission, tmp / "mission.json")
+        atomic_write_json(tmp / "truth.json", truth)
+        renderer = Renderer(world, camera, s.width_px, s.height_px, distortion=s.distortion, shadows=s.shadows)
+        n_msgs = write_tlog(tmp / "flight.tlog", traj, tel, site.frame, mission.home or {}, video_logged, photos)
+        (tmp / "flight.SRT").write_text(srt_text(times, s.fps, tel, site.frame, mission.home or {}, camera=camera))
+        atomic_write_json(ftruth / "poses.json", _poses_truth(renderer, poses, times, s, model, v0_true, video_logged))
+        n = render_video(renderer, poses, times, s.fps, tmp / "video.mp4", model, s.seed, traj, ftruth,
+                         s.write_depth, s.write_labels,
+                         (lambda k, total: progress("render", k, total)) if progress else None)
+        if out_dir.exists():
+            out_dir.rmdir()  # empty (checked above)
+        os.replace(tmp, out_dir)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return {
+        "out": str(out_dir), "mode": mode, "buildings": list(buildings), "frames": n, "fps": s.fps,
+        "resolution": [s.width_px, s.height_px], "duration_s": traj.duration_s,
+        "video_s": [v0_true, v1_true], "tlog_messages": n_msgs, "waypoints": len(mission.waypoints),
+        "violations": len(mission.violations), "noise": "custom" if not isinstance(noise, (str, type(None))) else (noise or "default"),
+        "truth": {"pairs": [{"buildings": p["buildings"], "gap_m": p["gap_m"]} for p in truth["pairs"]],
+                  "roof_area_m2": {k: b["roof_area_m2"] for k, b in truth["buildings"].items()}},
+    }
+
+
+def _poses_truth(renderer: Renderer, poses, times, s: FlightSettings, model: NoiseModel, v0_true: float,
+                 video_logged) -> dict:
+    frames = []
+    for k, (p, t) in enumerate(zip(poses, times)):
+        R = world_from_camera(p.yaw_deg, p.pitch_deg, p.roll_deg)
+        frames.append({"index": k, "t_video_s": round(float(t - v0_true), 6), "t_flight_s": round(float(t), 6),
+                       "east_m": p.east_m, "north_m": p.north_m, "up_m": p.up_m, "yaw_deg": p.yaw_deg,
+                       "pitch_deg": p.pitch_deg, "roll_deg": p.roll_deg,
+                       "R_world_from_camera": np.round(R, 9).tolist()})
+    return {
+        "frame": "ENU metres around the site origin; camera axes x right, y down, z forward (OpenCV)",
+        "K": renderer.K.tolist(), "width_px": renderer.width_px, "height_px": renderer.height_px,
+        "fps": s.fps, "distortion": list(renderer.camera.distortion) if s.distortion else [0.0] * 5,
+        "log_start_utc": LOG_START_UTC.isoformat(), "video_start_true_s": v0_true,
+        "video_start_logged_s": video_logged[0], "video_to_log_offset_s": model.time_offset_s,
+        "noise": model.as_dict(), "frames": frames,
+    }
