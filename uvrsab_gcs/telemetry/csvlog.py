@@ -127,7 +127,7 @@ def looks_like_csv(text: str) -> bool:
 
 def parse_csv_text(text: str, path: str | Path = "") -> TelemetryTable:
     """Parse CSV text (see the module docstring)."""
-    text = text.lstrip("\ufeff")
+    text = text.lstrip("\ufeff").replace("\r\n", "\n").replace("\r", "\n").replace("\x00", "")
     try:
         dialect = csv.Sniffer().sniff(text[:4096], delimiters=",;\t")
     except csv.Error:
@@ -135,9 +135,11 @@ def parse_csv_text(text: str, path: str | Path = "") -> TelemetryTable:
     reader = csv.reader(io.StringIO(text), dialect)
     try:
         header = next(reader)
+        rows = [r for r in reader if any(c.strip() for c in r)]
     except StopIteration:
         raise UserError("the CSV file is empty", path) from None
-    rows = [r for r in reader if any(c.strip() for c in r)]
+    except csv.Error as exc:
+        raise UserError(f"damaged CSV ({exc})", path) from None
     if not rows:
         raise UserError("the CSV file has a header but no rows", path)
     warnings: list[str] = []

@@ -9,6 +9,8 @@ GPS week and milliseconds (``GWk``, ``GMS``) less the GPS-UTC leap seconds.
 
 from __future__ import annotations
 
+import contextlib
+import io
 from pathlib import Path
 
 import numpy as np
@@ -51,19 +53,22 @@ def read_dataflash(path: str | Path, text: bool = False) -> TelemetryTable:
 
     path = Path(path)
     rows: dict[str, list] = {k: [] for k in WANTED}
-    try:
-        reader = (DFReader.DFReader_text if text else DFReader.DFReader_binary)(str(path), zero_time_base=False)
-        while True:
-            m = reader.recv_match(type=list(WANTED))
-            if m is None:
-                break
-            rows[m.get_type()].append(m)
-    except Exception as exc:  # DFReader raises many kinds on corrupt data
+    error = None
+    with contextlib.redirect_stdout(io.StringIO()):  # pymavlink prints about bad bytes
+        try:
+            reader = (DFReader.DFReader_text if text else DFReader.DFReader_binary)(str(path), zero_time_base=False)
+            while True:
+                m = reader.recv_match(type=list(WANTED))
+                if m is None:
+                    break
+                rows[m.get_type()].append(m)
+        except Exception as exc:  # DFReader raises many kinds on corrupt data
+            error = exc
+    warning = None
+    if error is not None:
         if not any(rows.values()):
-            raise UserError(f"not a readable ArduPilot DataFlash log ({type(exc).__name__}: {exc})", path) from None
-        warning = f"the log is damaged after {sum(map(len, rows.values()))} records ({type(exc).__name__})"
-    else:
-        warning = None
+            raise UserError(f"not a readable ArduPilot DataFlash log ({type(error).__name__}: {error})", path)
+        warning = f"the log is damaged after {sum(map(len, rows.values()))} records ({type(error).__name__})"
     warnings = [warning] if warning else []
     if not rows["POS"] and not rows["GPS"]:
         raise UserError("the DataFlash log has no position (no POS or GPS messages)", path)

@@ -11,6 +11,8 @@ seconds since the first one.
 
 from __future__ import annotations
 
+import contextlib
+import io
 from pathlib import Path
 
 import numpy as np
@@ -30,19 +32,23 @@ def read_tlog(path: str | Path) -> TelemetryTable:
     path = Path(path)
     rows: dict[str, list] = {k: [] for k in WANTED}
     warnings: list[str] = []
-    try:
-        conn = mavutil.mavlogfile(str(path), robust_parsing=True, notimestamps=False)
-        while True:
-            m = conn.recv_match(type=list(WANTED))
-            if m is None:
-                break
-            if m.get_type() == "BAD_DATA":
-                continue
-            rows[m.get_type()].append((m.get_srcSystem(), float(getattr(m, "_timestamp", np.nan)), m))
-    except Exception as exc:  # pymavlink raises many kinds on corrupt data
+    error = None
+    with contextlib.redirect_stdout(io.StringIO()):  # pymavlink prints about bad bytes
+        try:
+            conn = mavutil.mavlogfile(str(path), robust_parsing=True, notimestamps=False)
+            while True:
+                m = conn.recv_match(type=list(WANTED))
+                if m is None:
+                    break
+                if m.get_type() == "BAD_DATA":
+                    continue
+                rows[m.get_type()].append((m.get_srcSystem(), float(getattr(m, "_timestamp", np.nan)), m))
+        except Exception as exc:  # pymavlink raises many kinds on corrupt data
+            error = exc
+    if error is not None:
         if not any(rows.values()):
-            raise UserError(f"not a readable MAVLink telemetry log ({type(exc).__name__}: {exc})", path) from None
-        warnings.append(f"the log is damaged after {sum(map(len, rows.values()))} messages ({type(exc).__name__})")
+            raise UserError(f"not a readable MAVLink telemetry log ({type(error).__name__}: {error})", path)
+        warnings.append(f"the log is damaged after {sum(map(len, rows.values()))} messages ({type(error).__name__})")
     pos_src = [s for s, _, _ in rows["GLOBAL_POSITION_INT"]] or [s for s, _, _ in rows["GPS_RAW_INT"]]
     if not pos_src:
         raise UserError("the tlog has no position (no GLOBAL_POSITION_INT or GPS_RAW_INT messages)", path)
