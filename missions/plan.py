@@ -15,12 +15,13 @@ from dataclasses import asdict
 
 import numpy as np
 from shapely.geometry import Point
-from shapely.ops import unary_union
+from shapely.ops import nearest_points, unary_union
 
 from uvrsab_gcs.camera import Camera, load_camera
 from uvrsab_gcs.errors import UserError
 from uvrsab_gcs.site import Site, site_to_geojson
 
+from .coverage import coverage_report
 from .feasibility import VehicleProfile, check_mission, estimate_duration_s, load_vehicle, min_clearance_m, path_length_m
 from .frontal import plan_frontal
 from .geometry import make_waypoint
@@ -54,7 +55,7 @@ def plan_mission(site: Site, mode: str, buildings: list[str], camera: Camera | s
     verts, summary = _PLANNERS[mode](site, names, cam, s, veh)
     if not verts:
         raise UserError(f"{mode}: the plan has no waypoints (is the survey area empty?)")
-    home_en = _home(s, verts)
+    home_en = _home(s, verts, site)
     transit_up = max(b.height_m for b in site.buildings.values()) + s.transit_margin_m
     verts = _with_entry_and_exit(verts, home_en, transit_up)
     home_up = 0.0
@@ -68,6 +69,7 @@ def plan_mission(site: Site, mode: str, buildings: list[str], camera: Camera | s
     )
     mission.geofence = _geofence(site, home_en, s.geofence_margin_m)
     _fill_summary(mission, site, summary, s, veh)
+    mission.summary["coverage"] = coverage_report(mission, site, cam)
     mission.violations = check_mission(mission, site, veh)
     mission.summary["planning_time_s"] = time.perf_counter() - t0
     return mission
@@ -89,12 +91,24 @@ def _check_buildings(site: Site, mode: str, buildings) -> list[str]:
     return names
 
 
-def _home(s, verts: list[dict]) -> np.ndarray:
+def _home(s, verts: list[dict], site: Site) -> np.ndarray:
+    """The given home, or the ground below the first vertex moved out to ``min_clearance_m``
+    from every building (the takeoff climb is a leg like any other)."""
     if (s.home_east_m is None) != (s.home_north_m is None):
         raise UserError("give both home_east_m and home_north_m (or neither)")
     if s.home_east_m is not None:
         return np.array([s.home_east_m, s.home_north_m])
-    return np.asarray(verts[0]["enu"][:2], float)
+    p = np.asarray(verts[0]["enu"][:2], float)
+    blocks = unary_union([b.footprint_enu for b in site.buildings.values()])
+    need = s.min_clearance_m + 0.5
+    for _ in range(50):
+        d = blocks.distance(Point(p))
+        if d >= need - 1e-9:
+            break
+        q = np.asarray(nearest_points(blocks, Point(p))[0].coords[0])
+        away = p - q if d > 1e-9 else p - np.asarray(blocks.centroid.coords[0])
+        p = p + away / np.linalg.norm(away) * (need - d + 0.01)
+    return p
 
 
 def _with_entry_and_exit(verts: list[dict], home_en: np.ndarray, transit_up: float) -> list[dict]:

@@ -1,0 +1,207 @@
+"""Coverage: which points of the target roofs or facades each planned image sees.
+
+The camera model is the pinhole of ``uvrsab_gcs.camera.Camera`` (landscape, principal point at
+the centre), placed at each shot with the vehicle's yaw and the gimbal's pitch: image x to the
+right of the heading, image y down, optical axis forward (pitch 0) or down (pitch -90). Shots
+are the photo waypoints, the positions along a ``photo_distance`` leg at its distance, or video
+frames every ``speed / fps`` metres between ``start_video`` and ``stop_video``.
+
+``required_views(front, side)`` is the number of images an interior point of a regular grid is
+in: ``floor(1 / (1 - front)) * floor(1 / (1 - side))``. ``coverage_report`` samples the target
+surfaces and counts the views of every sample; occlusion is not modelled (the targets face the
+cameras).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from shapely.geometry import Point, Polygon
+
+from uvrsab_gcs.camera import Camera
+from uvrsab_gcs.site import Site, facing_facades
+
+from .feasibility import waypoint_points
+from .model import Mission
+
+EPS_PX = 1e-6
+
+
+def required_views(front_overlap: float, side_overlap: float) -> int:
+    """Images an interior point of a regular grid with these overlaps is seen in (at least)."""
+    return int(math.floor(1.0 / (1.0 - front_overlap) + 1e-9)) * int(math.floor(1.0 / (1.0 - side_overlap) + 1e-9))
+
+
+def camera_rotation(yaw_deg: float, pitch_deg: float) -> np.ndarray:
+    """World-from-camera rotation (columns: image x, image y, optical axis) in ENU."""
+    y, p = math.radians(yaw_deg), math.radians(pitch_deg)
+    fwd = np.array([math.sin(y) * math.cos(p), math.cos(y) * math.cos(p), math.sin(p)])
+    right = np.array([math.cos(y), -math.sin(y), 0.0])
+    down = np.cross(fwd, right)
+    return np.column_stack([right, down, fwd])
+
+
+def shots(mission: Mission, fps: float | None = None) -> list[tuple[np.ndarray, float, float]]:
+    """Where the mission takes images: (ENU position, yaw deg, gimbal pitch deg) per image."""
+    wps = mission.waypoints
+    pts = waypoint_points(wps)
+    fps = fps or float((mission.settings or {}).get("fps") or 2.0)
+    out = []
+    yaw = next((w.yaw_deg for w in wps if w.yaw_deg is not None), 0.0)
+    pitch = next((w.gimbal_pitch_deg for w in wps if w.gimbal_pitch_deg is not None), 0.0)
+    step = None  # metres between images on the current leg (distance or video)
+    carry = 0.0  # distance since the last image
+    speed = None
+    for i, w in enumerate(wps):
+        if w.yaw_deg is not None:
+            yaw = w.yaw_deg
+        if w.gimbal_pitch_deg is not None:
+            pitch = w.gimbal_pitch_deg
+        if w.speed_m_s:
+            speed = w.speed_m_s
+        if w.photo:
+            out.append((pts[i].copy(), yaw, pitch))
+        if w.camera_action == "photo_distance" and w.photo_distance_m:
+            step, carry = w.photo_distance_m, 0.0
+            out.append((pts[i].copy(), yaw, pitch))  # DO_SET_CAM_TRIGG_DIST param3 = 1: one photo now
+        elif w.camera_action == "start_video":
+            step, carry = (speed or 1.0) / fps, 0.0
+            out.append((pts[i].copy(), yaw, pitch))
+        elif w.camera_action in ("stop_photo_distance", "stop_video"):
+            step = None
+        if step is None or i + 1 == len(wps):
+            continue
+        nxt = wps[i + 1]
+        leg_yaw = nxt.yaw_deg if nxt.yaw_deg is not None else yaw
+        leg_pitch = nxt.gimbal_pitch_deg if nxt.gimbal_pitch_deg is not None else pitch
+        d = pts[i + 1] - pts[i]
+        length = float(np.linalg.norm(d))
+        s = step - carry
+        while s <= length + 1e-9:
+            out.append((pts[i] + d * (s / length), leg_yaw, leg_pitch))
+            s += step
+        carry = length - (s - step)
+    return out
+
+
+def count_views(points: np.ndarray, shot_list, camera: Camera, mode: str = "photo",
+                max_distance_m: float | None = None) -> np.ndarray:
+    """How many shots see each ENU point (N, 3) inside their image frame (and, when given,
+    within ``max_distance_m`` of the camera)."""
+    points = np.asarray(points, float)
+    K = camera.intrinsics(mode)
+    w, h = camera.size_px(mode)
+    counts = np.zeros(len(points), int)
+    for c, yaw, pitch in shot_list:
+        R = camera_rotation(yaw, pitch)
+        pc = (points - c) @ R  # camera coordinates
+        z = pc[:, 2]
+        front = z > 1e-6
+        u = K[0, 0] * pc[:, 0] / np.where(front, z, 1.0) + K[0, 2]
+        v = K[1, 1] * pc[:, 1] / np.where(front, z, 1.0) + K[1, 2]
+        tol_u, tol_v = EPS_PX * w + 1e-6, EPS_PX * h + 1e-6
+        inside = front & (u >= -tol_u) & (u <= w + tol_u) & (v >= -tol_v) & (v <= h + tol_v)
+        if max_distance_m is not None:
+            inside &= np.linalg.norm(pc, axis=1) <= max_distance_m
+        counts += inside
+    return counts
+
+
+def polygon_samples(poly: Polygon, height_m: float, spacing_m: float = 0.5) -> np.ndarray:
+    """Points of a flat roof: a grid inside the footprint plus its outline (the hardest points)."""
+    x0, y0, x1, y1 = poly.bounds
+    xs = np.arange(x0, x1 + 1e-9, spacing_m)
+    ys = np.arange(y0, y1 + 1e-9, spacing_m)
+    gx, gy = np.meshgrid(xs, ys)
+    grid = np.column_stack([gx.ravel(), gy.ravel()])
+    keep = np.array([poly.covers(Point(p)) for p in grid], bool) if len(grid) else np.zeros(0, bool)
+    ring = poly.exterior
+    n = max(4, int(math.ceil(ring.length / (spacing_m / 2))))
+    outline = np.array([ring.interpolate(t, normalized=True).coords[0] for t in np.linspace(0, 1, n, endpoint=False)])
+    xy = np.vstack([grid[keep], outline])
+    return np.column_stack([xy, np.full(len(xy), height_m)])
+
+
+def facade_samples(p0: np.ndarray, p1: np.ndarray, z_lo: float, z_hi: float, spacing_m: float = 0.5) -> np.ndarray:
+    """Points of a vertical facade over the segment p0-p1 between heights z_lo and z_hi."""
+    length = float(np.linalg.norm(p1 - p0))
+    ts = np.linspace(0.0, 1.0, max(2, int(math.ceil(length / spacing_m)) + 1))
+    zs = np.linspace(z_lo, z_hi, max(2, int(math.ceil((z_hi - z_lo) / spacing_m)) + 1))
+    pts = [np.array([*(p0 + t * (p1 - p0)), z]) for t in ts for z in zs]
+    return np.array(pts)
+
+
+def target_surfaces(mission: Mission, site: Site, ground: bool = False) -> list[tuple[str, np.ndarray]]:
+    """(label, sample points) of what the mission is meant to image.
+
+    Frontal facades are sampled from half an image height above ``min_alt_m`` (the band that can
+    get the full overlap) or, with ``ground=True``, from the ground up.
+    """
+    s = mission.settings or {}
+    names = mission.buildings
+    out = []
+    if mission.mode == "roof":
+        for n in names:
+            b = site.building(n)
+            out.append((f"{n} roof", polygon_samples(b.footprint_enu, b.height_m)))
+    elif mission.mode == "frontal":
+        # below the lowest pass the facade is seen by fewer passes (no pass may fly lower than
+        # min_alt_m): the full-overlap band starts half an image height above it
+        normal = np.asarray(mission.summary["plane"]["normal_en"])
+        z_lo = float(s.get("min_alt_m") or 0.0) + (0.0 if ground else mission.summary["footprint_m"][1] / 2)
+        for n in names:
+            b = site.building(n)
+            for k, (p, q) in enumerate(b.edges()):
+                e = q - p
+                ln = float(np.hypot(*e))
+                if ln < 1e-6:
+                    continue
+                out_n = np.array([e[1], -e[0]]) / ln
+                if out_n @ normal > 0.7:
+                    out.append((f"{n} frontal facade {k}", facade_samples(p, q, z_lo, b.height_m)))
+    else:
+        a, b = (site.building(n) for n in names)
+        pair = facing_facades(a, b)
+        alts = mission.summary.get("row_alts_m") or [s.get("min_alt_m", 2.0)]
+        z_lo, z_hi = min(alts), max(alts)
+        out.append((f"{a.name} facing facade", facade_samples(*pair.edge_a, z_lo, z_hi)))
+        out.append((f"{b.name} facing facade", facade_samples(*pair.edge_b, z_lo, z_hi)))
+    return out
+
+
+def coverage_report(mission: Mission, site: Site, camera: Camera | None = None) -> dict:
+    """Views per sample point of the target surfaces: min, median, and the share at or above the
+    overlap-implied number (for in-between: at least 2 frames within ``2 * look_distance_m``)."""
+    cam = camera or Camera.from_dict(mission.camera)
+    mode = mission.camera_mode
+    shot_list = shots(mission)
+    s = mission.settings or {}
+    if mission.mode == "in-between":
+        need = 2
+        look = float(s.get("look_distance_m") or 8.0)
+    else:
+        need = required_views(float(s.get("front_overlap", 0.0)), float(s.get("side_overlap", 0.0)))
+        look = None
+    per = {}
+    all_counts = []
+    for label, pts in target_surfaces(mission, site):
+        counts = count_views(pts, shot_list, cam, mode, None if look is None else 2 * look)
+        all_counts.append(counts)
+        per[label] = {"samples": int(len(pts)), "min_views": int(counts.min()),
+                      "fraction_at_required": float(np.mean(counts >= need))}
+    counts = np.concatenate(all_counts) if all_counts else np.zeros(0, int)
+    extra = {}
+    if mission.mode == "frontal":
+        whole = np.concatenate([count_views(p, shot_list, cam, mode) for _, p in target_surfaces(mission, site, True)])
+        extra = {"full_overlap_from_m": float(s.get("min_alt_m") or 0.0) + mission.summary["footprint_m"][1] / 2,
+                 "fraction_seen_from_ground": float(np.mean(whole >= 1)),
+                 "min_views_from_ground": int(whole.min())}
+    return {**extra,
+        "images": len(shot_list),
+        "required_views": need,
+        "min_views": int(counts.min()) if len(counts) else 0,
+        "median_views": float(np.median(counts)) if len(counts) else 0.0,
+        "fraction_at_required": float(np.mean(counts >= need)) if len(counts) else 0.0,
+        "surfaces": per,
+    }
