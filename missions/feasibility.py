@@ -220,13 +220,35 @@ def segment_clearance_m(p0: np.ndarray, p1: np.ndarray, footprint: Polygon, heig
     if abs(p1[2] - p0[2]) < 1e-9:  # level: exact
         d = footprint.distance(LineString([p0[:2], p1[:2]]))
         return math.hypot(d, max(0.0, dz0))
+    # oblique: zero if the part below the roof crosses the footprint, else sample and refine
+    t_lo, t_hi = 0.0, 1.0
+    tz = (height_m - p0[2]) / (p1[2] - p0[2])
+    if p1[2] > p0[2]:
+        t_hi = min(1.0, tz)
+    else:
+        t_lo = max(0.0, tz)
+    if t_hi > t_lo:
+        q0, q1 = p0[:2] + t_lo * (p1[:2] - p0[:2]), p0[:2] + t_hi * (p1[:2] - p0[:2])
+        if footprint.intersects(LineString([q0, q1]) if t_hi - t_lo > 1e-12 else Point(q0)):
+            return 0.0
+
+    def clear(t):
+        xy = p0[:2] + np.atleast_1d(t)[:, None] * (p1[:2] - p0[:2])
+        z = p0[2] + np.atleast_1d(t) * (p1[2] - p0[2])
+        return np.hypot(shapely.distance(shapely.points(xy), footprint), np.maximum(0.0, z - height_m))
+
     n = max(2, int(math.ceil(math.dist(p0, p1) / CLEARANCE_SAMPLE_M)) + 1)
     t = np.linspace(0.0, 1.0, n)
-    xy = p0[:2] + t[:, None] * (p1[:2] - p0[:2])
-    z = p0[2] + t * (p1[2] - p0[2])
-    d = shapely.distance(shapely.points(xy), footprint)
-    dz = np.maximum(0.0, z - height_m)
-    return float(np.min(np.hypot(d, dz)))
+    c = clear(t)
+    k = int(np.argmin(c))
+    a, b = t[max(0, k - 1)], t[min(n - 1, k + 1)]
+    for _ in range(40):  # golden-section search around the best sample
+        m1, m2 = b - 0.618 * (b - a), a + 0.618 * (b - a)
+        if clear(m1)[0] < clear(m2)[0]:
+            b = m2
+        else:
+            a = m1
+    return float(min(c[k], clear(0.5 * (a + b))[0]))
 
 
 def clearances(pts: np.ndarray, home: np.ndarray, site: Site) -> list[tuple[int, str, float]]:
