@@ -22,7 +22,7 @@ from .model import Waypoint
 
 def heading_deg(vec) -> float:
     """Compass heading (0..360, clockwise from north) of an ENU direction."""
-    h = float(math.degrees(math.atan2(vec[0], vec[1])) % 360.0)
+    h = round(float(math.degrees(math.atan2(vec[0], vec[1]))), 6) % 360.0
     return 0.0 if h >= 360.0 - 1e-9 else h
 
 
