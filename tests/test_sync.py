@@ -1,0 +1,52 @@
+"""Time sync: on a synthetic flight with a known offset the optical-flow estimate is within one frame."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from test_ingest_helpers import make_pan_video, write_tlog, yaw_profile_deg
+from uvrsab_gcs.sync import choose_offset, estimate_offset, video_motion
+from uvrsab_gcs.telemetry import TelemetryTable, read_telemetry
+
+FPS = 30.0
+
+
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory):
+    d = tmp_path_factory.mktemp("sync")
+    return {"tlog": write_tlog(d / "flight.tlog", duration_s=40.0),
+            "late": make_pan_video(d / "late.mp4", 7.3, duration_s=14.0, fps=FPS),
+            "early": make_pan_video(d / "early.mp4", -2.45, duration_s=14.0, fps=FPS)}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, true_offset_s", [("late", 7.3), ("early", -2.45)])
+def test_optical_flow_offset_within_one_frame(flight, name, true_offset_s):
+    table = read_telemetry(flight["tlog"])
+    res = estimate_offset(video_motion(flight[name], rate_hz=FPS), table)
+    assert abs(res.offset_s - true_offset_s) < 1.0 / FPS
+    assert res.confidence > 0.5
+    assert res.details["log_signal"] == "yaw_rate"
+
+
+@pytest.mark.slow
+def test_unrelated_log_has_low_confidence(flight):
+    table = read_telemetry(flight["tlog"])
+    other = yaw_profile_deg(table.t_s, seed=11)  # another flight's headings, no speed signal
+    cols = {c: table[c] for c in ("lat", "lon", "alt_rel_m")}
+    cols["yaw_deg"] = other
+    fake = TelemetryTable(table.t_s, cols, "tlog")
+    res = estimate_offset(video_motion(flight["late"], rate_hz=10.0), fake)
+    assert res.confidence < 0.3
+
+
+def test_srt_and_user_offsets(flight):
+    srt = TelemetryTable(np.arange(10.0), {"lat": np.full(10, 1.0), "lon": np.full(10, 2.0)}, "dji-srt",
+                         time_base="video")
+    assert choose_offset(flight["late"], srt).method == "srt"
+    assert choose_offset(flight["late"], srt, user_offset_s=1.5).as_dict()["offset_s"] == 1.5
+    # no attitude, no velocity and no UTC: nothing to sync on
+    flat = TelemetryTable(np.arange(10.0), {"lat": np.full(10, 1.0), "lon": np.full(10, 2.0)}, "csv")
+    res = choose_offset(flight["late"], flat, auto=False)
+    assert (res.method, res.offset_s, res.confidence) == ("none", 0.0, 0.0)
