@@ -72,6 +72,25 @@ def world_from_camera(yaw_deg: float, pitch_deg: float, roll_deg: float = 0.0) -
     return np.column_stack([right, down, forward])
 
 
+def undistort_normalised(xy_d: np.ndarray, dist, iterations: int = 100) -> np.ndarray:
+    """Invert Brown distortion (OpenCV k1, k2, p1, p2, k3) on normalised coordinates by
+    fixed-point iteration (OpenCV's own scheme, run to convergence)."""
+    k1, k2, p1, p2, k3 = (list(map(float, dist)) + [0.0] * 5)[:5]
+    xd, yd = xy_d[:, 0].astype(np.float64), xy_d[:, 1].astype(np.float64)
+    x, y = xd.copy(), yd.copy()
+    for _ in range(iterations):
+        r2 = x * x + y * y
+        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        dx = 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+        dy = p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+        x_new, y_new = (xd - dx) / radial, (yd - dy) / radial
+        if max(np.abs(x_new - x).max(), np.abs(y_new - y).max()) < 1e-13:
+            x, y = x_new, y_new
+            break
+        x, y = x_new, y_new
+    return np.column_stack([x, y])
+
+
 def camera_rays(camera: Camera, width_px: int, height_px: int, distortion: bool = True):
     """Per-pixel ray directions in the camera frame with unit z (so a hit's t is its depth),
     shape (H*W, 3) float32, and the intrinsics K."""
@@ -80,8 +99,8 @@ def camera_rays(camera: Camera, width_px: int, height_px: int, distortion: bool 
     pix = np.column_stack([u.ravel(), v.ravel()])
     dist = np.asarray(camera.distortion, float)
     if distortion and np.any(dist != 0):
-        und = cv2.undistortPointsIter(pix.reshape(-1, 1, 2), K, dist, None, None,
-                                      (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-10)).reshape(-1, 2)
+        und = undistort_normalised(np.column_stack([(pix[:, 0] - K[0, 2]) / K[0, 0],
+                                                    (pix[:, 1] - K[1, 2]) / K[1, 1]]), dist)
     else:
         und = np.column_stack([(pix[:, 0] - K[0, 2]) / K[0, 0], (pix[:, 1] - K[1, 2]) / K[1, 1]])
     dirs = np.column_stack([und, np.ones(len(und))]).astype(np.float32)

@@ -76,17 +76,27 @@ def _brick(rng, n):
     return np.where(in_mortar[..., None], mortar, col_rgb)
 
 
+def _weathering(rng, n) -> np.ndarray:
+    """Brightness changes of an old wall or slab: grain, small and large blotches, hairline cracks."""
+    grain = 0.10 * (_speckle(rng, n) - 0.5)
+    small = -0.16 * np.clip((value_noise(rng, n, 5) - 0.68) * 6.0, 0, 1)
+    pits = 0.12 * np.clip((value_noise(rng, n, 3) - 0.75) * 6.0, 0, 1)
+    large = -0.12 * np.clip((value_noise(rng, n, 24) - 0.62) * 5.0, 0, 1)
+    cracks = -0.30 * (np.abs(value_noise(rng, n, 70) - 0.5) < 0.006)
+    return grain + small + pits + large + cracks
+
+
 def _plaster(rng, n, rgb):
     g = fractal_noise(rng, n, (512, 128, 32, 8, 2), (0.35, 0.25, 0.15, 0.15, 0.1))
     stains = value_noise(rng, n, 200)
-    gray = 0.70 + 0.30 * g - 0.15 * np.clip(stains - 0.6, 0, 1) * 2.5
+    gray = 0.72 + 0.25 * g - 0.15 * np.clip(stains - 0.6, 0, 1) * 2.5 + _weathering(rng, n)
     return _tint(gray, rgb)
 
 
 def _roof_concrete(rng, n):
     g = fractal_noise(rng, n, (400, 100, 25, 6, 2), (0.3, 0.25, 0.2, 0.15, 0.1))
     cracks = value_noise(rng, n, 40)
-    gray = 0.55 + 0.35 * g - 0.25 * (np.abs(cracks - 0.5) < 0.01)
+    gray = 0.58 + 0.3 * g - 0.25 * (np.abs(cracks - 0.5) < 0.01) + _weathering(rng, n)
     return _tint(gray, (0.78, 0.76, 0.72))
 
 
