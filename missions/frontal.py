@@ -102,6 +102,13 @@ def _extent(a: Building, b: Building, d: np.ndarray) -> tuple[float, float]:
     return float(proj.min()), float(proj.max())
 
 
+def _pass_stations(m0: float, m1: float, step: float, passes: str) -> np.ndarray:
+    """Photo positions along a pass; a column's always start at its bottom (never below min_alt_m)."""
+    if passes == "columns" and m1 < m0:
+        return stations(m1, m0, step)[::-1]
+    return stations(m0, m1, step)
+
+
 def plan_frontal(site: Site, names: list[str], camera: Camera, s: FrontalSettings,
                  vehicle: VehicleProfile) -> tuple[list[dict], dict]:
     """Vertices and the mode's summary figures for a pair."""
@@ -171,7 +178,7 @@ def plan_frontal(site: Site, names: list[str], camera: Camera, s: FrontalSetting
             video_len += abs(m1 - m0)
             end = m1
         elif s.trigger == "distance":
-            st = stations(m0, m1, trigger_m)
+            st = _pass_stations(m0, m1, trigger_m, s.passes)
             verts.append({**base, "enu": point(fixed, m0), "segment": "row", "camera_action": "photo_distance",
                           "photo_distance_m": trigger_m})
             verts.append({**base, "enu": point(fixed, st[-1]), "segment": "row",
@@ -179,7 +186,7 @@ def plan_frontal(site: Site, names: list[str], camera: Camera, s: FrontalSetting
             photo_count += len(st)
             end = st[-1]
         else:
-            st = stations(m0, m1, trigger_m)
+            st = _pass_stations(m0, m1, trigger_m, s.passes)
             for x in st:
                 verts.append({**base, "enu": point(fixed, x), "segment": "row", "photo": True})
             photo_count += len(st)
