@@ -159,6 +159,7 @@ class SimVehicle:
         self._rng = np.random.default_rng(self.noise.seed)
         self._t0_wall = time.time()
         self._status_queue: list[tuple[int, str]] = []
+        self.sent_counts: dict[str, int] = {}
 
     # -- lifecycle -----------------------------------------------------------------------------
 
@@ -210,6 +211,7 @@ class SimVehicle:
                 t.cancel()
             await asyncio.gather(*tasks, return_exceptions=True)
             self.write_truth()
+            print("sim vehicle: sent", json.dumps(self.sent_counts), file=sys.stderr, flush=True)
             for p in (self.mission_server, self.telemetry, self.action, self.direct, self.params):
                 try:
                     p.destroy()
@@ -247,8 +249,11 @@ class SimVehicle:
             self.status(6, f"mission received: {len(items)} items")
 
     async def _serve_current(self):
-        async for item in self.mission_server.subscribe_current_item_changed():
-            seq = int(item.seq)
+        # MISSION_SET_CURRENT from the ground station, read directly: mission_raw_server's
+        # current-item callback also fires for our own set_current_item_complete() calls,
+        # late, and following those would send the vehicle back to items it has flown
+        async for msg in self.direct.subscribe_message("MISSION_SET_CURRENT"):
+            seq = int(json.loads(msg.fields_json).get("seq", -1))
             if seq != self.runner.index and 0 <= seq < len(self.runner.steps):
                 self.runner.set_current(seq)
                 self._completed = seq
@@ -378,8 +383,8 @@ class SimVehicle:
                 self.armed = False
                 await self.action.set_armed_state(False)
                 self.write_truth()
-        if reached:  # a position inside the acceptance radius goes out at once
-            await self._publish_position()
+        if reached:  # the position inside the acceptance radius goes out at once
+            self._publish_position()
 
     async def _sync_mission_progress(self) -> None:
         target = min(self.runner.index, len(self.runner.steps))
@@ -408,29 +413,37 @@ class SimVehicle:
         lat, lon, _ = self.frame.to_wgs84(e, n, 0.0)
         return float(lat), float(lon), float(up)
 
-    async def _publish_position(self) -> None:
-        from mavsdk.plugins import telemetry_server as ts
+    def _send(self, name: str, fields: dict) -> None:
+        """Send one message now (MavlinkDirectServer queues it without waiting)."""
+        from mavsdk.plugins.mavlink_direct_server import MavlinkMessage
 
+        self.direct._plugin.send_message(MavlinkMessage(name, 0, 0, 0, 0, json.dumps(fields)))
+        self.sent_counts[name] = self.sent_counts.get(name, 0) + 1
+
+    def _publish_position(self) -> None:
+        # GLOBAL_POSITION_INT sent directly: telemetry_server's publish_position goes out at its
+        # own rate, so a position published between two of its sends can be lost
         lat, lon, up = self._noisy_position()
         v = self.copter.vel_m_s
-        await self.telemetry.publish_position(
-            ts.Position(lat, lon, self.home[2] + up, up),
-            ts.VelocityNed(float(v[1]), float(v[0]), float(-v[2])),
-            ts.Heading(float(self.copter.yaw_deg % 360.0)))
+        self._send("GLOBAL_POSITION_INT", {
+            "time_boot_ms": self._boot_ms(), "lat": int(round(lat * 1e7)), "lon": int(round(lon * 1e7)),
+            "alt": int(round((self.home[2] + up) * 1000)), "relative_alt": int(round(up * 1000)),
+            "vx": int(round(v[1] * 100)), "vy": int(round(v[0] * 100)), "vz": int(round(-v[2] * 100)),
+            "hdg": int(round((self.copter.yaw_deg % 360.0) * 100)) % 36000})
 
     async def _publish(self, tick: int) -> None:
         from mavsdk.plugins import telemetry_server as ts
-        from mavsdk.plugins.mavlink_direct_server import MavlinkMessage
 
         c = self.copter
-        await self._publish_position()
+        self._publish_position()
         roll, pitch, yaw = c.attitude_deg()
-        await self.telemetry.publish_attitude(ts.EulerAngle(roll, pitch, yaw, int(time.time() * 1e6)),
-                                              ts.AngularVelocityBody(0.0, 0.0, 0.0))
+        self._send("ATTITUDE", {"time_boot_ms": self._boot_ms(), "roll": math.radians(roll),
+                                "pitch": math.radians(pitch), "yaw": math.radians(yaw), "rollspeed": 0.0,
+                                "pitchspeed": 0.0, "yawspeed": 0.0})
         q = _euler_to_q(0.0, c.gimbal_pitch_deg, c.gimbal_yaw_deg)
-        await self.direct.send_message(MavlinkMessage("GIMBAL_DEVICE_ATTITUDE_STATUS", 0, 0, 0, 0, json.dumps({
+        self._send("GIMBAL_DEVICE_ATTITUDE_STATUS", {
             "time_boot_ms": self._boot_ms(), "q": q, "flags": 0, "angular_velocity_x": 0.0,
-            "angular_velocity_y": 0.0, "angular_velocity_z": 0.0, "failure_flags": 0})))
+            "angular_velocity_y": 0.0, "angular_velocity_z": 0.0, "failure_flags": 0})
         while self._status_queue:
             sev, text = self._status_queue.pop(0)
             await self.telemetry.publish_status_text(ts.StatusText(ts.StatusTextType(7 - sev), text))
@@ -450,31 +463,31 @@ class SimVehicle:
                 ts.GpsInfo(12, ts.FixType.FIX_3D))
             landed = ts.LandedState.ON_GROUND if self.runner.landed else ts.LandedState.IN_AIR
             await self.telemetry.publish_extended_sys_state(ts.VtolState.MC, landed)
-            await self.telemetry.publish_home(ts.Position(self.home[0], self.home[1], self.home[2], 0.0))
+            # HOME_POSITION directly: MAVSDK's publish_home leaves its altitude at 0
+            self._send("HOME_POSITION", {
+                "latitude": int(round(self.home[0] * 1e7)), "longitude": int(round(self.home[1] * 1e7)),
+                "altitude": int(round(self.home[2] * 1000)), "x": 0.0, "y": 0.0, "z": 0.0, "q": [1.0, 0.0, 0.0, 0.0],
+                "approach_x": 0.0, "approach_y": 0.0, "approach_z": 0.0, "time_usec": int(time.time() * 1e6)})
 
     def _boot_ms(self) -> int:
         return int((time.time() - self._t0_wall) * 1000) & 0xFFFFFFFF
 
     async def _send_image_captured(self) -> None:
-        from mavsdk.plugins.mavlink_direct_server import MavlinkMessage
-
         lat, lon, up = self._noisy_position()
         c = self.copter
         q = _euler_to_q(0.0, c.gimbal_pitch_deg, c.yaw_deg + c.gimbal_yaw_deg)
-        await self.direct.send_message(MavlinkMessage("CAMERA_IMAGE_CAPTURED", 0, 0, 0, 0, json.dumps({
+        self._send("CAMERA_IMAGE_CAPTURED", {
             "time_boot_ms": self._boot_ms(), "time_utc": int(time.time() * 1e6), "camera_id": 0,
             "lat": int(round(lat * 1e7)), "lon": int(round(lon * 1e7)), "alt": int(round((self.home[2] + up) * 1000)),
             "relative_alt": int(round(up * 1000)), "q": q, "image_index": self._photo_index, "capture_result": 1,
-            "file_url": ""})))
+            "file_url": ""})
         self._photo_index += 1
 
     async def _send_capture_status(self) -> None:
-        from mavsdk.plugins.mavlink_direct_server import MavlinkMessage
-
-        await self.direct.send_message(MavlinkMessage("CAMERA_CAPTURE_STATUS", 0, 0, 0, 0, json.dumps({
+        self._send("CAMERA_CAPTURE_STATUS", {
             "time_boot_ms": self._boot_ms(), "image_status": 0, "video_status": 1 if self._video_on else 0,
             "image_interval": 0.0, "recording_time_ms": 0, "available_capacity": 1000.0,
-            "image_count": self._photo_index, "camera_device_id": 0})))
+            "image_count": self._photo_index, "camera_device_id": 0})
 
 
 def start_sim_vehicle_process(url: str, home=(26.51230, 80.23290, 126.0), speedup: float = 1.0,

@@ -266,12 +266,26 @@ class VehicleState:
         return s
 
 
-def _field_value(cls, name: str, value):
-    if value is None:
-        return float("nan")
-    if isinstance(value, str):
-        return value.encode("utf-8")
-    return value
+def _message_args(cls, fields: dict) -> list:
+    """Constructor arguments of pymavlink message class ``cls`` from MAVSDK-style fields: a
+    missing field is 0 (or empty), a null float (NaN in MAVSDK's JSON) is NaN, text is bytes."""
+    types = dict(zip(cls.fieldnames, cls.fieldtypes))
+    lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths))
+    args = []
+    for name in cls.fieldnames:
+        t, n = types[name], lengths.get(name, 0)
+        is_float = t in ("float", "double")
+        v = fields.get(name)
+        if t == "char":
+            v = (v or "").encode("utf-8") if not isinstance(v, bytes) else v
+        elif n:
+            v = list(v) if isinstance(v, (list, tuple)) else []
+            v = [(math.nan if is_float else 0) if x is None else x for x in v[:n]]
+            v += [0] * (n - len(v))
+        elif v is None:
+            v = math.nan if (is_float and name in fields) else 0
+        args.append(v)
+    return args
 
 
 class TlogWriter:
@@ -303,8 +317,7 @@ class TlogWriter:
             self.skipped += 1
             return False
         try:
-            args = [_field_value(cls, n, fields.get(n)) for n in cls.fieldnames]
-            msg = cls(*args)
+            msg = cls(*_message_args(cls, fields))
             self._mav.srcSystem = int(system_id)
             self._mav.srcComponent = int(component_id)
             buf = msg.pack(self._mav)

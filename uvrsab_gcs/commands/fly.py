@@ -1,12 +1,67 @@
 """``uvrsab fly``: upload and fly a mission through MAVSDK."""
 
-import typer
+from __future__ import annotations
 
-from .common import PASS_THROUGH, not_built
+import asyncio
+import sys
+
+import typer
 
 
 def register(app: typer.Typer) -> None:
-    @app.command(context_settings=PASS_THROUGH)
-    def fly(ctx: typer.Context) -> None:
+    @app.command()
+    def fly(
+        mission_path: str = typer.Argument(..., metavar="MISSION.json", help="a mission written by uvrsab plan --out"),
+        connect: str = typer.Option("udpin://0.0.0.0:14540", "--connect",
+                                    help="MAVSDK connection URL (udpin://, udpout://, tcpin://, tcpout://, serial://)"),
+        record: str = typer.Option(None, "--record", help="record every MAVLink message to this .tlog"),
+        json_out: bool = typer.Option(False, "--json", help="print the result as one JSON object"),
+        timeout_s: float = typer.Option(3600.0, "--timeout-s", help="give up if the mission takes longer"),
+        connect_timeout_s: float = typer.Option(20.0, "--connect-timeout-s", help="wait this long for an autopilot"),
+    ) -> None:
         """Upload, verify and fly a planned mission; record the flight as a .tlog."""
-        not_built("fly", "the MAVSDK link is issue 5")
+        from missions.model import load_mission
+
+        from ..link import check_url, fly_mission
+        from .common import print_json
+
+        mission = load_mission(mission_path)
+        check_url(connect)
+        bar = _ProgressBar(enabled=not json_out and sys.stderr.isatty())
+        try:
+            result = asyncio.run(fly_mission(connect, mission, record=record, progress=bar.update,
+                                             timeout_s=timeout_s, connect_timeout_s=connect_timeout_s))
+        finally:
+            bar.close()
+        if json_out:
+            print_json(result)
+        else:
+            rec = f", recorded to {result['record']}" if result["record"] else ""
+            print(f"flew {result['items_reached']} of {result['items_uploaded']} items in "
+                  f"{result['duration_s']:.1f} s{rec}")
+
+
+class _ProgressBar:
+    """A rich progress bar on stderr for the upload and the flight (nothing when not a terminal)."""
+
+    def __init__(self, enabled: bool):
+        self.progress = None
+        self.tasks = {}
+        if enabled:
+            from rich.console import Console
+            from rich.progress import Progress
+
+            self.progress = Progress(console=Console(stderr=True), transient=False)
+            self.progress.start()
+
+    def update(self, phase: str, fraction: float) -> None:
+        if self.progress is None:
+            return
+        if phase not in self.tasks:
+            self.tasks[phase] = self.progress.add_task({"upload": "upload", "fly": "mission"}.get(phase, phase),
+                                                       total=1.0)
+        self.progress.update(self.tasks[phase], completed=fraction)
+
+    def close(self) -> None:
+        if self.progress is not None:
+            self.progress.stop()
