@@ -1,0 +1,228 @@
+"""Synthetic flights: the CLI end to end, telemetry written and read back, noise, determinism."""
+
+from __future__ import annotations
+
+import datetime as dt
+import hashlib
+import json
+import math
+
+import numpy as np
+import pytest
+
+from simlogs.demo_site import write_demo_site
+from simlogs.kinematics import Trajectory
+from simlogs.noise import DEFAULT_NOISE, NO_NOISE, load_noise, random_walk
+from simlogs.synthetic import (LOG_START_UTC, camera_poses, frame_times_s, noisy_telemetry, recording_interval_s,
+                               srt_text, write_tlog)
+from uvrsab_gcs.cli import main
+from uvrsab_gcs.geo import LocalFrame
+
+FRAME = LocalFrame(26.5123, 80.2329, 126.0)
+
+
+def _line_trajectory(duration_s=60.0, dt_s=0.05):
+    """Straight flight east at 2 m/s, 20 m up, heading east, gimbal -30, with a video window."""
+    t = np.arange(0.0, duration_s + 1e-9, dt_s)
+    n = len(t)
+    return Trajectory(t_s=t, east_m=2.0 * t - 50.0, north_m=np.full(n, 5.0), up_m=np.full(n, 20.0),
+                      yaw_deg=np.full(n, 90.0), pitch_deg=np.full(n, -3.0), roll_deg=np.zeros(n),
+                      gimbal_pitch_deg=np.full(n, -30.0), gimbal_yaw_deg=np.zeros(n), speed_m_s=np.full(n, 2.0),
+                      events=[(5.0, "video_start", 1), (45.0, "video_stop", 4), (10.0, "photo", 2)])
+
+
+def _read_tlog(path):
+    from pymavlink import mavutil
+
+    conn = mavutil.mavlink_connection(str(path))
+    out = {}
+    while True:
+        m = conn.recv_match()
+        if m is None:
+            break
+        out.setdefault(m.get_type(), []).append((m._timestamp, m))
+    return out
+
+
+def test_tlog_round_trip_positions_and_offset(tmp_path):
+    traj = _line_trajectory()
+    tel = noisy_telemetry(traj, NO_NOISE, np.random.default_rng(0))
+    home = {"east_m": -50.0, "north_m": 5.0, "up_m": 0.0}
+    offset_s = 0.5
+    write_tlog(tmp_path / "f.tlog", traj, tel, FRAME, home, (5.0 + offset_s, 45.0 + offset_s), [10.0])
+    msgs = _read_tlog(tmp_path / "f.tlog")
+    epoch = LOG_START_UTC.timestamp()
+    gpi = msgs["GLOBAL_POSITION_INT"]
+    assert len(gpi) == pytest.approx(60 * 10 + 1, abs=1)  # 10 Hz
+    t = np.array([ts for ts, _ in gpi]) - epoch
+    lat = np.array([m.lat for _, m in gpi]) * 1e-7
+    lon = np.array([m.lon for _, m in gpi]) * 1e-7
+    e, n, _ = FRAME.to_enu(lat, lon, FRAME.alt0_m)
+    # positions read back are the ones put in (to the 1e-7 degree resolution: about 1 cm)
+    assert np.abs(e - (2.0 * t - 50.0)).max() < 0.02 and np.abs(n - 5.0).max() < 0.02
+    assert np.abs(np.array([m.relative_alt for _, m in gpi]) / 1000.0 - 20.0).max() < 1e-3
+    assert np.array([m.hdg for _, m in gpi]) == pytest.approx(9000, abs=1)
+    att = msgs["ATTITUDE"]
+    assert np.degrees([m.yaw for _, m in att]) == pytest.approx(90.0, abs=1e-3)
+    mo = msgs["MOUNT_ORIENTATION"]
+    assert [m.pitch for _, m in mo] == pytest.approx([-30.0] * len(mo), abs=1e-4)
+    assert [m.yaw_absolute for _, m in mo] == pytest.approx([90.0] * len(mo), abs=1e-4)
+    # the log says the video started offset_s after it truly did (the truth is 5.0 s)
+    rec = [(ts - epoch, m) for ts, m in msgs["CAMERA_CAPTURE_STATUS"] if m.video_status == 1]
+    assert min(ts for ts, _ in rec) == pytest.approx(5.0 + offset_s, abs=1e-3)
+    assert len(msgs["GPS_RAW_INT"]) == pytest.approx(60 * 5 + 1, abs=1)  # 5 Hz
+    cap = msgs["CAMERA_IMAGE_CAPTURED"]
+    assert len(cap) == 1 and cap[0][0] - epoch == pytest.approx(10.0, abs=1e-3)
+    # the project's own reader agrees
+    from uvrsab_gcs.telemetry.tlog import read_tlog
+
+    table = read_tlog(tmp_path / "f.tlog")
+    assert table.has_position
+
+
+def test_default_noise_has_the_documented_statistics():
+    rng = np.random.default_rng(1)
+    traj = _line_trajectory(duration_s=300.0, dt_s=0.1)
+    errs_h, errs_v, bias_end = [], [], []
+    for _ in range(40):
+        tel = noisy_telemetry(traj, DEFAULT_NOISE, rng)
+        truth_e = 2.0 * tel.gps_t_s - 50.0
+        err = tel.gps_enu_m - np.column_stack([truth_e, np.full(len(truth_e), 5.0), np.full(len(truth_e), 20.0)])
+        white = np.diff(err, axis=0) / math.sqrt(2)  # the walk adds little over 0.2 s
+        errs_h.append(white[:, :2].std())
+        errs_v.append(white[:, 2].std())
+        bias_end.append(np.hypot(*err[-50:, :2].mean(axis=0)))
+        assert len(tel.gps_t_s) == pytest.approx(300 * 5 + 1, abs=1)
+        assert len(tel.baro_t_s) >= 300 * 10
+    assert np.mean(errs_h) == pytest.approx(0.3, rel=0.05)
+    assert np.mean(errs_v) == pytest.approx(0.5, rel=0.05)
+    # random-walk bias: RMS horizontal magnitude about 1 m after 5 minutes
+    assert math.sqrt(np.mean(np.square(bias_end))) == pytest.approx(1.0, rel=0.3)
+    walk = random_walk(np.random.default_rng(2), np.arange(0, 300.01, 0.2), 1.0, dims=2)
+    assert walk.shape == (1501, 2) and walk[0] == pytest.approx([0.0, 0.0], abs=0.05)
+
+
+def test_noise_file(tmp_path):
+    p = tmp_path / "noise.json"
+    p.write_text(json.dumps({"gps_horizontal_sigma_m": 1.5, "time_offset_s": 0.0}))
+    m = load_noise(p)
+    assert m.gps_horizontal_sigma_m == 1.5 and m.time_offset_s == 0.0 and m.yaw_sigma_deg == 1.0
+    assert load_noise("none").gps_vertical_sigma_m == 0.0 and load_noise("none").time_offset_s == 0.0
+    p.write_text(json.dumps({"gps_sigma": 1.0}))
+    from uvrsab_gcs.errors import UserError
+
+    with pytest.raises(UserError, match="unknown noise terms: gps_sigma"):
+        load_noise(p)
+
+
+def test_srt_is_read_back_with_the_positions(tmp_path):
+    from uvrsab_gcs.telemetry.srt import parse_srt_text
+
+    traj = _line_trajectory()
+    tel = noisy_telemetry(traj, NO_NOISE, np.random.default_rng(0))
+    times = frame_times_s(traj, 10.0)
+    assert times[0] == 5.0 and len(times) == 401
+    text = srt_text(times, 10.0, tel, FRAME, {"up_m": 0.0})
+    table = parse_srt_text(text, "x.SRT")
+    cols = table.columns
+    assert len(table.t_s) == 401 and table.t_s[1] == pytest.approx(0.1)
+    e, n, _ = FRAME.to_enu(cols["lat"], cols["lon"], FRAME.alt0_m)
+    # the SRT holds the latest 5 Hz fix: up to 0.2 s (0.4 m at 2 m/s) behind, never ahead
+    lag_m = (2.0 * times - 50.0) - e
+    assert lag_m.min() > -0.15 and lag_m.max() < 0.4 + 0.15
+    assert cols["alt_rel_m"] == pytest.approx(20.0, abs=1e-3)
+    assert cols["gimbal_pitch_deg"] == pytest.approx(-30.0, abs=0.05)
+
+
+def test_camera_poses_follow_the_trajectory():
+    traj = _line_trajectory()
+    t0, t1 = recording_interval_s(traj)
+    assert (t0, t1) == (5.0, 45.0)
+    poses = camera_poses(traj, np.array([5.0, 10.25]))
+    assert poses[1].east_m == pytest.approx(2.0 * 10.25 - 50.0)
+    assert poses[1].yaw_deg == pytest.approx(90.0) and poses[1].pitch_deg == pytest.approx(-30.0)
+
+
+def _md5(path):
+    return hashlib.md5(path.read_bytes()).hexdigest()
+
+
+@pytest.mark.slow
+def test_sim_flight_in_between_end_to_end(tmp_path, capsys):
+    site = write_demo_site(tmp_path / "demo.geojson")
+    args = ["sim", "flight", "--site", str(site), "--mode", "in-between", "-b", "A", "-b", "B",
+            "--resolution", "160x90", "--fps", "5", "--max-frames", "6", "--labels", "--depth", "--seed", "4"]
+    assert main(args + ["--out", str(tmp_path / "one"), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    one = tmp_path / "one"
+    for name in ("video.mp4", "flight.tlog", "flight.SRT", "mission.json", "truth.json", "frames_truth/poses.json"):
+        assert (one / name).is_file(), name
+    assert summary["frames"] == 6
+    truth = json.loads((one / "truth.json").read_text())
+    assert truth["pairs"][0]["buildings"] == ["A", "B"]
+    assert truth["pairs"][0]["gap_m"] == pytest.approx(3.0, abs=1e-3)
+    poses = json.loads((one / "frames_truth" / "poses.json").read_text())
+    assert len(poses["frames"]) == 6 and poses["video_to_log_offset_s"] == 0.5
+    assert poses["frames"][1]["t_flight_s"] - poses["frames"][0]["t_flight_s"] == pytest.approx(0.2)
+    assert len(list((one / "frames_truth" / "labels").glob("*.png"))) == 6
+    depth = np.load(one / "frames_truth" / "depth" / "00000.npy")
+    assert depth.shape == (90, 160) and np.isfinite(depth).mean() > 0.5
+    import cv2
+
+    cap = cv2.VideoCapture(str(one / "video.mp4"))
+    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 6 and cap.get(cv2.CAP_PROP_FRAME_WIDTH) == 160
+    # the same seed gives the same files; another seed another video
+    assert main(args + ["--out", str(tmp_path / "two")]) == 0
+    assert main(args[:-1] + ["5", "--out", str(tmp_path / "three")]) == 0
+    for name in ("video.mp4", "flight.tlog", "flight.SRT"):
+        assert _md5(one / name) == _md5(tmp_path / "two" / name), name
+    assert _md5(one / "video.mp4") != _md5(tmp_path / "three" / "video.mp4")
+    # the log's video start is the true one plus the hidden offset
+    msgs = _read_tlog(one / "flight.tlog")
+    epoch = dt.datetime.fromisoformat(poses["log_start_utc"]).timestamp()
+    starts = [ts - epoch for ts, m in msgs["CAMERA_CAPTURE_STATUS"] if m.video_status == 1]
+    assert min(starts) == pytest.approx(poses["video_start_true_s"] + 0.5, abs=1e-3)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mode,buildings", [("roof", ["G"]), ("frontal", ["G", "H"])])
+def test_sim_flight_on_a_user_site(tmp_path, mode, buildings):
+    from simlogs.demo_site import DEMO_ORIGIN
+
+    feats = []
+    for name, ring, roof in [("G", [(0, 0), (14, 0), (14, 9), (0, 9)], "gable"),
+                             ("H", [(0, 13), (14, 13), (14, 22), (0, 22)], "hip")]:
+        coords = [[float(v) for v in DEMO_ORIGIN.to_wgs84(e, n, 0.0)[1::-1]] for e, n in ring + ring[:1]]
+        feats.append({"type": "Feature", "properties": {"name": name, "height_m": 8.0, "roof": roof},
+                      "geometry": {"type": "Polygon", "coordinates": [coords]}})
+    site = tmp_path / "user.geojson"
+    site.write_text(json.dumps({"type": "FeatureCollection", "features": feats}))
+    out = tmp_path / "out"
+    args = ["sim", "flight", "--site", str(site), "--mode", mode, "--out", str(out), "--resolution", "96x54",
+            "--max-frames", "3", "--noise", "none"]
+    for b in buildings:
+        args += ["-b", b]
+    assert main(args) == 0
+    truth = json.loads((out / "truth.json").read_text())
+    assert truth["buildings"]["G"]["roof"] == "gable" and truth["buildings"]["H"]["roof"] == "hip"
+    assert truth["buildings"]["G"]["roof_area_m2"] == pytest.approx(126.0, rel=1e-3)
+    if mode == "frontal":
+        assert truth["pairs"][0]["gap_m"] == pytest.approx(4.0, abs=5e-3)
+    assert (out / "video.mp4").stat().st_size > 0 and (out / "flight.tlog").stat().st_size > 0
+
+
+@pytest.mark.parametrize("extra,needle", [
+    (["-b", "Z"], "no building named 'Z'"),
+    (["-b", "A", "--resolution", "big"], "--resolution"),
+    (["-b", "A", "--noise", "missing.json"], "noise file not found"),
+    (["-b", "A", "--fps", "0"], "--fps"),
+])
+def test_bad_input_is_one_line_and_writes_nothing(tmp_path, capsys, extra, needle):
+    site = write_demo_site(tmp_path / "demo.geojson")
+    out = tmp_path / "out"
+    code = main(["sim", "flight", "--site", str(site), "--mode", "roof", "--out", str(out)] + extra)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert len(err) == 1 and needle in err[0]
+    assert not out.exists()
+    assert [p.name for p in tmp_path.iterdir()] == ["demo.geojson"]
