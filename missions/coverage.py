@@ -17,7 +17,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from shapely.geometry import Point, Polygon
+import shapely
+from shapely.geometry import Polygon
 
 from uvrsab_gcs.camera import Camera
 from uvrsab_gcs.site import Site, facing_facades
@@ -36,10 +37,12 @@ def required_views(front_overlap: float, side_overlap: float) -> int:
 def camera_rotation(yaw_deg: float, pitch_deg: float) -> np.ndarray:
     """World-from-camera rotation (columns: image x, image y, optical axis) in ENU."""
     y, p = math.radians(yaw_deg), math.radians(pitch_deg)
-    fwd = np.array([math.sin(y) * math.cos(p), math.cos(y) * math.cos(p), math.sin(p)])
-    right = np.array([math.cos(y), -math.sin(y), 0.0])
-    down = np.cross(fwd, right)
-    return np.column_stack([right, down, fwd])
+    sy, cy, sp, cp = math.sin(y), math.cos(y), math.sin(p), math.cos(p)
+    fwd = (sy * cp, cy * cp, sp)
+    right = (cy, -sy, 0.0)
+    down = (fwd[1] * right[2] - fwd[2] * right[1], fwd[2] * right[0] - fwd[0] * right[2],
+            fwd[0] * right[1] - fwd[1] * right[0])  # fwd x right
+    return np.array([right, down, fwd]).T
 
 
 def shots(mission: Mission, fps: float | None = None) -> list[tuple[np.ndarray, float, float]]:
@@ -115,10 +118,11 @@ def polygon_samples(poly: Polygon, height_m: float, spacing_m: float = 0.5) -> n
     ys = np.arange(y0, y1 + 1e-9, spacing_m)
     gx, gy = np.meshgrid(xs, ys)
     grid = np.column_stack([gx.ravel(), gy.ravel()])
-    keep = np.array([poly.covers(Point(p)) for p in grid], bool) if len(grid) else np.zeros(0, bool)
+    keep = shapely.contains_xy(poly, grid[:, 0], grid[:, 1]) if len(grid) else np.zeros(0, bool)
     ring = poly.exterior
     n = max(4, int(math.ceil(ring.length / (spacing_m / 2))))
-    outline = np.array([ring.interpolate(t, normalized=True).coords[0] for t in np.linspace(0, 1, n, endpoint=False)])
+    along = shapely.line_interpolate_point(ring, np.linspace(0, 1, n, endpoint=False), normalized=True)
+    outline = shapely.get_coordinates(along)
     xy = np.vstack([grid[keep], outline])
     return np.column_stack([xy, np.full(len(xy), height_m)])
 
@@ -128,8 +132,9 @@ def facade_samples(p0: np.ndarray, p1: np.ndarray, z_lo: float, z_hi: float, spa
     length = float(np.linalg.norm(p1 - p0))
     ts = np.linspace(0.0, 1.0, max(2, int(math.ceil(length / spacing_m)) + 1))
     zs = np.linspace(z_lo, z_hi, max(2, int(math.ceil((z_hi - z_lo) / spacing_m)) + 1))
-    pts = [np.array([*(p0 + t * (p1 - p0)), z]) for t in ts for z in zs]
-    return np.array(pts)
+    tt, zz = np.meshgrid(ts, zs, indexing="ij")
+    xy = p0[None, :] + tt.ravel()[:, None] * (p1 - p0)[None, :]
+    return np.column_stack([xy, zz.ravel()])
 
 
 def target_surfaces(mission: Mission, site: Site, ground: bool = False) -> list[tuple[str, np.ndarray]]:

@@ -32,6 +32,7 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 import shapely
+from scipy.optimize import minimize_scalar
 from shapely.geometry import LineString, Point, Polygon
 
 from uvrsab_gcs.errors import UserError
@@ -125,11 +126,11 @@ class Limits:
 
 
 def check_mission(mission: Mission, site: Site, vehicle: VehicleProfile | str | None = None,
-                  limits: Limits | dict | None = None) -> list[dict]:
+                  limits: Limits | dict | None = None, *, clearance_table: list | None = None) -> list[dict]:
     """Every way ``mission`` is unsafe or unflyable for ``site`` and ``vehicle``; ``[]`` when none.
 
     ``limits`` defaults to ``Limits.from_settings(mission.settings)``; a dict overrides single
-    fields of that default.
+    fields of that default. ``clearance_table`` is ``clearances(...)`` when the caller has it.
     """
     vehicle = load_vehicle(vehicle)
     base = Limits.from_settings(mission.settings)
@@ -145,7 +146,8 @@ def check_mission(mission: Mission, site: Site, vehicle: VehicleProfile | str | 
         return [_v("empty", None, "the mission has no waypoints")]
     pts = waypoint_points(wps)
     home = home_point(mission, pts)
-    out += _check_clearance(pts, home, site, limits.min_clearance_m)
+    table = clearance_table if clearance_table is not None else clearances(pts, home, site)
+    out += _check_clearance(table, limits.min_clearance_m)
     out += _check_altitude(pts, limits)
     out += _check_geofence(mission, pts, site, home, limits)
     out += _check_speed(wps, vehicle)
@@ -242,13 +244,9 @@ def segment_clearance_m(p0: np.ndarray, p1: np.ndarray, footprint: Polygon, heig
     c = clear(t)
     k = int(np.argmin(c))
     a, b = t[max(0, k - 1)], t[min(n - 1, k + 1)]
-    for _ in range(40):  # golden-section search around the best sample
-        m1, m2 = b - 0.618 * (b - a), a + 0.618 * (b - a)
-        if clear(m1)[0] < clear(m2)[0]:
-            b = m2
-        else:
-            a = m1
-    return float(min(c[k], clear(0.5 * (a + b))[0]))
+    res = minimize_scalar(lambda x: float(clear(x)[0]), bounds=(a, b), method="bounded",
+                          options={"xatol": 1e-4 / max(1.0, math.dist(p0, p1))})
+    return float(min(c[k], res.fun))
 
 
 def clearances(pts: np.ndarray, home: np.ndarray, site: Site) -> list[tuple[int, str, float]]:
@@ -260,17 +258,23 @@ def clearances(pts: np.ndarray, home: np.ndarray, site: Site) -> list[tuple[int,
     return out
 
 
-def min_clearance_m(mission: Mission, site: Site, buildings: list[str] | None = None) -> float:
-    """The smallest clearance from any leg of the mission to any (or the named) building."""
+def mission_clearances(mission: Mission, site: Site) -> list[tuple[int, str, float]]:
+    """``clearances`` for a mission's legs (takeoff climb included)."""
     pts = waypoint_points(mission.waypoints)
-    home = home_point(mission, pts)
-    vals = [c for _, name, c in clearances(pts, home, site) if buildings is None or name in buildings]
+    return clearances(pts, home_point(mission, pts), site)
+
+
+def min_clearance_m(mission: Mission, site: Site, buildings: list[str] | None = None,
+                    clearance_table: list | None = None) -> float:
+    """The smallest clearance from any leg of the mission to any (or the named) building."""
+    table = clearance_table if clearance_table is not None else mission_clearances(mission, site)
+    vals = [c for _, name, c in table if buildings is None or name in buildings]
     return float(min(vals)) if vals else float("inf")
 
 
-def _check_clearance(pts, home, site: Site, need_m: float) -> list[dict]:
+def _check_clearance(table, need_m: float) -> list[dict]:
     worst: dict[tuple[int, str], float] = {}
-    for idx, name, c in clearances(pts, home, site):
+    for idx, name, c in table:
         if c < need_m - 1e-6:
             worst[(idx, name)] = min(c, worst.get((idx, name), math.inf))
     out = []

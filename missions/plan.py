@@ -22,11 +22,12 @@ from uvrsab_gcs.errors import UserError
 from uvrsab_gcs.site import Site, site_to_geojson
 
 from .coverage import coverage_report
-from .feasibility import VehicleProfile, check_mission, estimate_duration_s, load_vehicle, min_clearance_m, path_length_m
+from .feasibility import (VehicleProfile, check_mission, estimate_duration_s, load_vehicle, min_clearance_m,
+                          mission_clearances, path_length_m)
 from .frontal import plan_frontal
-from .geometry import make_waypoint
+from .geometry import refresh_wgs84
 from .inbetween import plan_in_between
-from .model import MODES, Mission
+from .model import MODES, Mission, Waypoint
 from .roof import plan_roof
 from .settings import (FrontalSettings, InBetweenSettings, RoofSettings, coerce_settings, settings_class,
                        settings_help)
@@ -59,7 +60,9 @@ def plan_mission(site: Site, mode: str, buildings: list[str], camera: Camera | s
     transit_up = max(b.height_m for b in site.buildings.values()) + s.transit_margin_m
     verts = _with_entry_and_exit(verts, home_en, transit_up)
     home_up = 0.0
-    wps = [make_waypoint(site, home_up, v["enu"], **{k: x for k, x in v.items() if k != "enu"}) for v in verts]
+    wps = [Waypoint(lat=0.0, lon=0.0, alt_rel_m=0.0, east_m=float(v["enu"][0]), north_m=float(v["enu"][1]),
+                    up_m=float(v["enu"][2]), **{k: x for k, x in v.items() if k != "enu"}) for v in verts]
+    refresh_wgs84(site, home_up, wps)
     hlat, hlon, _ = site.frame.to_wgs84(home_en[0], home_en[1], home_up)
     mission = Mission(
         mode=mode, waypoints=wps, buildings=names, site=site_to_geojson(site), camera=cam.as_dict(),
@@ -68,9 +71,10 @@ def plan_mission(site: Site, mode: str, buildings: list[str], camera: Camera | s
         settings=asdict(s), camera_mode=s.capture,
     )
     mission.geofence = _geofence(site, home_en, s.geofence_margin_m)
-    _fill_summary(mission, site, summary, s, veh)
+    table = mission_clearances(mission, site)
+    _fill_summary(mission, site, summary, s, veh, table)
     mission.summary["coverage"] = coverage_report(mission, site, cam)
-    mission.violations = check_mission(mission, site, veh)
+    mission.violations = check_mission(mission, site, veh, clearance_table=table)
     mission.summary["planning_time_s"] = time.perf_counter() - t0
     return mission
 
@@ -141,7 +145,7 @@ def _geofence(site: Site, home_en: np.ndarray, margin_m: float) -> list[list[flo
     return [[float(a), float(b)] for a, b in zip(lat, lon)]
 
 
-def _fill_summary(mission: Mission, site: Site, mode_summary: dict, s, veh: VehicleProfile) -> None:
+def _fill_summary(mission: Mission, site: Site, mode_summary: dict, s, veh: VehicleProfile, table: list) -> None:
     duration = estimate_duration_s(mission, veh)
     summary = {
         "photo_count": mode_summary.get("photo_count", 0),
@@ -150,8 +154,8 @@ def _fill_summary(mission: Mission, site: Site, mode_summary: dict, s, veh: Vehi
         "gsd_cm_px": mode_summary.get("gsd_cm_px"),
         "lane_spacing_m": mode_summary.get("lane_spacing_m"),
         "trigger_distance_m": mode_summary.get("trigger_distance_m"),
-        "min_clearance_m": min_clearance_m(mission, site),
-        "min_clearance_surveyed_m": min_clearance_m(mission, site, mission.buildings),
+        "min_clearance_m": min_clearance_m(mission, site, clearance_table=table),
+        "min_clearance_surveyed_m": min_clearance_m(mission, site, mission.buildings, clearance_table=table),
         "front_overlap": mode_summary.get("front_overlap"),
         "side_overlap": mode_summary.get("side_overlap"),
         "battery_pct_used": 100.0 * duration / veh.flight_time_s,
