@@ -37,6 +37,14 @@ def test_sample_count_and_timestamps(pan_video):
     assert [f.t_video_s for f in frames] == pytest.approx([i / 30.0 for i in (0, 30, 60, 90, 120, 150)], abs=1e-6)
 
 
+def test_seeking_gives_the_same_frames_as_grabbing(pan_video):
+    seek = sample_frames(pan_video, rate_hz=0.5, window_s=0.1, seek_min_gap_frames=4)
+    walk = sample_frames(pan_video, rate_hz=0.5, window_s=0.1, seek_min_gap_frames=None)
+    assert [f.index for f in seek] == [f.index for f in walk] and len(seek) == 4  # targets 0, 2, 4, 6 s
+    assert all(np.array_equal(a.image, b.image) for a, b in zip(seek, walk))
+    assert [f.t_video_s for f in seek] == [f.t_video_s for f in walk]
+
+
 def test_ten_hz_sampling(pan_video):
     frames = sample_frames(pan_video, rate_hz=10.0, window_s=0.0)
     assert len(frames) == 60 and [f.index for f in frames[:4]] == [0, 3, 6, 9]

@@ -201,7 +201,7 @@ def _camera_dict(cam: Camera, w: int, h: int, mode: str, undistorted: bool, equa
 def ingest_video(video: str | Path, log: str | Path, out: str | Path, capture: Capture | None = None, *,
                  fps_hz: float = 1.0, offset_s: float | None = None, auto_sync: bool = True,
                  camera: str | Path | None = None, undistort: bool = False, equalize: bool = False,
-                 blur_ratio: float = 0.5, window_s: float = 0.1, max_width_px: int | None = None,
+                 blur_ratio: float = 0.5, window_s: float = 0.05, max_width_px: int | None = None,
                  flow_rate_hz: float = 10.0, progress: Progress | None = None) -> dict:
     """Video + flight log -> flight dataset at ``out``; returns a summary (see the module doc)."""
     progress = progress or (lambda f, m="": None)

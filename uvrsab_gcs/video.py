@@ -1,8 +1,10 @@
 """Video: frame sampling at a rate, blur rejection, undistortion and histogram equalisation.
 
-``sample_frames`` decodes the video once, front to back. Frames far from a sample time are only
-``grab()``-ed (decoded, never converted to BGR), which is what keeps 1 Hz sampling from 30 Hz
-video several times faster than a plain ``read()`` loop (see ``benchmarks/bench_ingest.py``).
+``sample_frames`` walks the video front to back and decodes as little as it can: it seeks
+(frame-exact) over long stretches between sample windows, so FFmpeg decodes only from the
+keyframe before the next window, and merely ``grab()``-s (decodes without converting to BGR)
+the few frames it cannot skip; only frames inside a window are converted
+(see ``benchmarks/bench_ingest.py`` for the speed against a plain ``read()`` loop).
 Around each sample time it looks at the frames within ``window_s`` and keeps the sharpest
 (variance of the Laplacian); ``reject_blurred`` then marks a sample as blurred when its
 sharpness is well below that of its neighbouring samples (motion blur comes and goes within a
@@ -76,13 +78,15 @@ def probe_video(path: str | Path) -> VideoInfo:
 
 
 def sharpness(image: np.ndarray) -> float:
-    """Variance of the Laplacian of the grey image, at a fixed width so videos compare."""
+    """Variance of the Laplacian of the grey image, shrunk by a whole factor to about
+    ``SHARPNESS_WIDTH_PX`` wide (whole factors take OpenCV's fast area-averaging path)."""
     grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     h, w = grey.shape
-    if w > SHARPNESS_WIDTH_PX:
-        grey = cv2.resize(grey, (SHARPNESS_WIDTH_PX, max(1, round(h * SHARPNESS_WIDTH_PX / w))),
-                          interpolation=cv2.INTER_AREA)
-    return float(cv2.Laplacian(grey, cv2.CV_64F).var())
+    factor = w // SHARPNESS_WIDTH_PX
+    if factor >= 2:
+        grey = cv2.resize(grey, (w // factor, h // factor), interpolation=cv2.INTER_AREA)
+    _, std = cv2.meanStdDev(cv2.Laplacian(grey, cv2.CV_32F))
+    return float(std[0, 0] ** 2)
 
 
 def iter_frames(path: str | Path, every: Callable[[int, float], bool] | None = None
@@ -115,36 +119,67 @@ def iter_frames(path: str | Path, every: Callable[[int, float], bool] | None = N
         cap.release()
 
 
-def sample_frames(path: str | Path, rate_hz: float = 1.0, window_s: float = 0.1,
-                  progress: Callable[[float, str], None] | None = None) -> list[SampledFrame]:
-    """The sharpest frame within ``window_s`` of each sample time ``k / rate_hz``."""
+def sample_frames(path: str | Path, rate_hz: float = 1.0, window_s: float = 0.05,
+                  progress: Callable[[float, str], None] | None = None,
+                  seek_min_gap_frames: int | None = 12) -> list[SampledFrame]:
+    """The sharpest frame within ``window_s`` of each sample time ``k / rate_hz``.
+
+    Between sample windows the decoder jumps ahead with a frame-exact seek when the next
+    window is more than ``seek_min_gap_frames`` away (FFmpeg then decodes only from the
+    keyframe before it), and otherwise grabs frames without converting them;
+    ``seek_min_gap_frames=None`` never seeks.
+    """
     if not (rate_hz > 0 and np.isfinite(rate_hz)):
         raise UserError(f"--fps must be a positive rate in Hz, got {rate_hz}")
     info = probe_video(path)
-    half = max(window_s, 0.5 / info.fps)
+    fps = info.fps
+    half = max(window_s, 0.5 / fps)
     period = 1.0 / rate_hz
+    total = info.frame_count if info.frame_count > 1 else 10 ** 9  # unknown count: read to the end
+    n_targets = int(np.floor(((total - 1) / fps + half) / period + 1e-9)) + 1
+    cap = _open(path)
     out: list[SampledFrame] = []
-    best: dict[int, SampledFrame] = {}
-
-    def near(i: int, t: float) -> bool:
-        k = round(t / period)
-        return abs(t - k * period) <= half + 1e-9
-
-    for i, t, image in iter_frames(path, near):
-        if image is None:
-            continue
-        k = round(t / period)
-        s = sharpness(image)
-        cur = best.get(k)
-        # ties go to the frame closest to the sample time
-        if cur is None or s > cur.sharpness * (1 + 1e-9) or (
-                abs(s - cur.sharpness) <= 1e-9 * max(s, 1) and abs(t - k * period) < abs(cur.t_video_s - k * period)):
-            best[k] = SampledFrame(i, t, image, s, k * period)
-        for done in [kk for kk in best if kk < k]:
-            out.append(best.pop(done))
-        if progress and info.frame_count:
-            progress(min(1.0, i / info.frame_count), f"frame {i}")
-    out.extend(best[k] for k in sorted(best))
+    pos = 0  # index of the next frame grab() returns
+    last_t = -np.inf
+    try:
+        for k in range(n_targets):
+            target = k * period
+            first = max(int(np.ceil((target - half) * fps - 1e-6)), 0)
+            last = int(np.floor((target + half) * fps + 1e-6))
+            if first >= total:
+                break
+            if seek_min_gap_frames is not None and first - pos > seek_min_gap_frames:
+                if cap.set(cv2.CAP_PROP_POS_FRAMES, first):
+                    pos = first
+            best = None
+            while pos <= last:
+                if not cap.grab():
+                    total = pos  # the real end (the container's count can be off)
+                    break
+                t = cap.get(cv2.CAP_PROP_POS_MSEC) / 1000.0
+                if not np.isfinite(t) or t <= last_t or (pos > 0 and t == 0):
+                    t = pos / fps
+                last_t = t
+                i = pos
+                pos += 1
+                if i < first or abs(t - target) > half + 1e-6:
+                    continue
+                ok, image = cap.retrieve()
+                if not ok or image is None:
+                    continue
+                sh = sharpness(image)
+                # ties go to the frame closest to the sample time
+                if best is None or sh > best.sharpness * (1 + 1e-9) or (
+                        abs(sh - best.sharpness) <= 1e-9 * max(sh, 1) and abs(t - target) < abs(best.t_video_s - target)):
+                    best = SampledFrame(i, t, image, sh, target)
+            if best is not None:
+                out.append(best)
+            if progress and total < 10 ** 9:
+                progress(min(1.0, (k + 1) / n_targets), f"sample {k + 1}/{n_targets}")
+            if pos >= total:
+                break
+    finally:
+        cap.release()
     if not out:
         raise UserError("no frames could be decoded from the video", path)
     return out

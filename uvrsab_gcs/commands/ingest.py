@@ -31,6 +31,8 @@ def register(app: typer.Typer) -> None:
         equalize: bool = typer.Option(False, "--equalize", help="equalise histograms (CLAHE)"),
         blur_ratio: float = typer.Option(0.5, "--blur-ratio", help="reject a frame below this fraction of its "
                                                                    "neighbours' sharpness"),
+        window_s: float = typer.Option(0.05, "--window-s", help="keep the sharpest frame within this many "
+                                                                "seconds of each sample time"),
         max_width: int = typer.Option(None, "--max-width", help="downscale frames wider than this (px)"),
         json_out: bool = typer.Option(False, "--json", help="print the summary as JSON"),
     ) -> None:
@@ -47,7 +49,8 @@ def register(app: typer.Typer) -> None:
         if video is not None:
             summary = ingest_video(video, log, out, capture, fps_hz=fps, offset_s=offset_s,
                                    auto_sync=not no_auto_sync, camera=camera, undistort=undistort,
-                                   equalize=equalize, blur_ratio=blur_ratio, max_width_px=max_width)
+                                   equalize=equalize, blur_ratio=blur_ratio, window_s=window_s,
+                                   max_width_px=max_width)
         else:
             summary = ingest_photos(photos, out, capture, telemetry=telemetry, camera=camera,
                                     undistort=undistort, equalize=equalize, max_width_px=max_width)
