@@ -111,8 +111,12 @@ def count_views(points: np.ndarray, shot_list, camera: Camera, mode: str = "phot
     return counts
 
 
+MAX_SAMPLES = 4000  # per surface: the grid coarsens on big roofs so the report stays fast
+
+
 def polygon_samples(poly: Polygon, height_m: float, spacing_m: float = 0.5) -> np.ndarray:
     """Points of a flat roof: a grid inside the footprint plus its outline (the hardest points)."""
+    spacing_m = max(spacing_m, math.sqrt(poly.area / MAX_SAMPLES))
     x0, y0, x1, y1 = poly.bounds
     xs = np.arange(x0, x1 + 1e-9, spacing_m)
     ys = np.arange(y0, y1 + 1e-9, spacing_m)
@@ -130,6 +134,7 @@ def polygon_samples(poly: Polygon, height_m: float, spacing_m: float = 0.5) -> n
 def facade_samples(p0: np.ndarray, p1: np.ndarray, z_lo: float, z_hi: float, spacing_m: float = 0.5) -> np.ndarray:
     """Points of a vertical facade over the segment p0-p1 between heights z_lo and z_hi."""
     length = float(np.linalg.norm(p1 - p0))
+    spacing_m = max(spacing_m, math.sqrt(length * max(z_hi - z_lo, 1e-3) / MAX_SAMPLES))
     ts = np.linspace(0.0, 1.0, max(2, int(math.ceil(length / spacing_m)) + 1))
     zs = np.linspace(z_lo, z_hi, max(2, int(math.ceil((z_hi - z_lo) / spacing_m)) + 1))
     tt, zz = np.meshgrid(ts, zs, indexing="ij")
@@ -167,27 +172,42 @@ def target_surfaces(mission: Mission, site: Site, ground: bool = False) -> list[
                     out.append((f"{n} frontal facade {k}", facade_samples(p, q, z_lo, b.height_m)))
     else:
         a, b = (site.building(n) for n in names)
+        # forward camera: the facing facades from the ground to the lower roof (the part both
+        # buildings have); camera turned to the facades: the band between the lowest and highest
+        # rows less half a frame (the band that can get the full overlap)
         pair = facing_facades(a, b)
-        alts = mission.summary.get("row_alts_m") or [s.get("min_alt_m", 2.0)]
-        z_lo, z_hi = min(alts), max(alts)
-        out.append((f"{a.name} facing facade", facade_samples(*pair.edge_a, z_lo, z_hi)))
-        out.append((f"{b.name} facing facade", facade_samples(*pair.edge_b, z_lo, z_hi)))
+        yaw_mode = s.get("yaw_mode", "forward")
+        if yaw_mode == "forward" or ground:
+            z_lo, z_hi = 0.0, min(a.height_m, b.height_m)
+        else:
+            alts = mission.summary.get("row_alts_m") or [0.0]
+            half = mission.summary.get("frame_m", [0.0, 0.0])[1] / 2
+            z_lo, z_hi = min(alts) + half, max(alts) - half
+            if z_hi < z_lo:
+                z_lo = z_hi = 0.5 * (min(alts) + max(alts))
+        if yaw_mode in ("forward", "alternate", "toward_a"):
+            out.append((f"{a.name} facing facade", facade_samples(*pair.edge_a, z_lo, z_hi)))
+        if yaw_mode in ("forward", "alternate", "toward_b"):
+            out.append((f"{b.name} facing facade", facade_samples(*pair.edge_b, z_lo, z_hi)))
     return out
 
 
 def coverage_report(mission: Mission, site: Site, camera: Camera | None = None) -> dict:
     """Views per sample point of the target surfaces: min, median, and the share at or above the
-    overlap-implied number (for in-between: at least 2 frames within ``2 * look_distance_m``)."""
+    overlap-implied number (for in-between, whose forward camera has no grid: at least 2 frames
+    within ``2 * look_distance_m``, enough to triangulate at the planned resolution)."""
     cam = camera or Camera.from_dict(mission.camera)
     mode = mission.camera_mode
     shot_list = shots(mission)
     s = mission.settings or {}
-    if mission.mode == "in-between":
+    if mission.mode == "in-between" and s.get("yaw_mode", "forward") == "forward":
         need = 2
         look = float(s.get("look_distance_m") or 8.0)
     else:
         need = required_views(float(s.get("front_overlap", 0.0)), float(s.get("side_overlap", 0.0)))
         look = None
+    if mission.mode == "in-between" and look is None:
+        need = required_views(float(s.get("front_overlap", 0.0)), float(s.get("side_overlap", 0.0)))
     per = {}
     all_counts = []
     for label, pts in target_surfaces(mission, site):
@@ -197,6 +217,9 @@ def coverage_report(mission: Mission, site: Site, camera: Camera | None = None) 
                       "fraction_at_required": float(np.mean(counts >= need))}
     counts = np.concatenate(all_counts) if all_counts else np.zeros(0, int)
     extra = {}
+    if mission.mode == "in-between" and look is None:
+        whole = np.concatenate([count_views(p, shot_list, cam, mode) for _, p in target_surfaces(mission, site, True)])
+        extra = {"fraction_seen_from_ground": float(np.mean(whole >= 1)), "min_views_from_ground": int(whole.min())}
     if mission.mode == "frontal":
         whole = np.concatenate([count_views(p, shot_list, cam, mode) for _, p in target_surfaces(mission, site, True)])
         extra = {"full_overlap_from_m": float(s.get("min_alt_m") or 0.0) + mission.summary["footprint_m"][1] / 2,

@@ -7,10 +7,13 @@ both sides), plus ``approach_m`` outside at each end to enter and leave the gap 
 
 Rows are stacked from ``min_alt_m`` up to the lower roof less ``top_margin_m``, serpentine,
 climbing outside the gap. The camera faces forward along the path (as in the paper), or toward
-a facade (``yaw_mode``). Overlap for a forward camera is counted at ``look_distance_m`` ahead:
-consecutive frames are ``look_distance_m * (1 - front_overlap)`` apart (so the speed is that
-times ``fps``, capped at ``max_speed_m_s``), rows are the frame height at ``look_distance_m``
-times ``(1 - side_overlap)`` apart.
+a facade (``yaw_mode``; ``alternate`` flies every level twice, out looking at A and back looking
+at B). Overlap for a forward camera is counted at ``look_distance_m`` ahead: consecutive frames
+are ``look_distance_m * (1 - front_overlap)`` apart (so the speed is that times ``fps``, capped
+at ``max_speed_m_s``), rows are the frame height at ``look_distance_m``
+times ``(1 - side_overlap)`` apart. A camera turned to a facade counts overlap on the facade at
+the narrowest half gap, like a frontal pass: frames ``frame width * (1 - front_overlap)`` apart,
+rows ``frame height * (1 - side_overlap)`` apart.
 
 The plan is refused when the narrowest gap is less than ``2 * min_clearance_m`` plus the
 vehicle's size.
@@ -90,7 +93,12 @@ def plan_in_between(site: Site, names: list[str], camera: Camera, s: InBetweenSe
     if z_hi < z_lo:
         raise UserError(f"in-between: the lower roof ({min(a.height_m, b.height_m):.1f} m) less top_margin_m "
                         f"{s.top_margin_m:.1f} m is below min_alt_m {z_lo:.1f} m: no row fits")
-    _, frame_h = camera.footprint_m(s.look_distance_m, mode)
+    n_a = cl["normal_a"]
+    facing = s.yaw_mode != "forward"
+    # a forward camera counts overlap at look_distance_m ahead; a camera turned to a facade
+    # counts it on the facade, at the narrowest half gap (the nearest the facade comes)
+    view_m = min(cl["half_gap_m"]) if facing else s.look_distance_m
+    frame_w, frame_h = camera.footprint_m(view_m, mode)
     nominal_row_m = s.row_spacing_m if s.row_spacing_m is not None else frame_h * (1.0 - s.side_overlap)
     if s.rows is not None:
         n_rows = s.rows
@@ -101,24 +109,24 @@ def plan_in_between(site: Site, names: list[str], camera: Camera, s: InBetweenSe
     else:
         levels = np.linspace(z_lo, z_hi, n_rows)
     row_m = float(levels[1] - levels[0]) if n_rows > 1 else 0.0
-    step_m = s.look_distance_m * (1.0 - s.front_overlap)
+    along_m = frame_w if facing else s.look_distance_m
+    step_m = along_m * (1.0 - s.front_overlap)
     speed = s.speed_m_s if s.speed_m_s is not None else s.fps * step_m
     speed = min(speed, s.max_speed_m_s, vehicle.max_speed_m_s)
     if mode == "video":
         step_m = speed / s.fps
-    front = 1.0 - step_m / s.look_distance_m
-    n_a = cl["normal_a"]
+    front = 1.0 - step_m / along_m
+    yaw_a, yaw_b = heading_deg(-n_a), heading_deg(n_a)
+    if s.yaw_mode == "alternate":  # every level twice: out looking at A, back looking at B
+        passes = [(z, yaw) for z in levels for yaw in (yaw_a, yaw_b)]
+    else:
+        passes = [(z, {"toward_a": yaw_a, "toward_b": yaw_b}.get(s.yaw_mode)) for z in levels]
     verts: list[dict] = []
     photo_count = 0
-    for k, z in enumerate(levels):
+    for k, (z, facade_yaw) in enumerate(passes):
         s0, s1 = (lo, hi) if k % 2 == 0 else (hi, lo)
         sign = 1.0 if s1 >= s0 else -1.0
-        if s.yaw_mode == "forward":
-            yaw = heading_deg(sign * d)
-        elif s.yaw_mode == "toward_a" or (s.yaw_mode == "alternate" and k % 2 == 0):
-            yaw = heading_deg(-n_a)
-        else:
-            yaw = heading_deg(n_a)
+        yaw = heading_deg(sign * d) if facade_yaw is None else facade_yaw
         base = {"yaw_deg": yaw, "gimbal_pitch_deg": s.gimbal_pitch_deg, "speed_m_s": speed,
                 "acceptance_radius_m": min(s.acceptance_radius_m, 0.5)}
 
@@ -128,10 +136,9 @@ def plan_in_between(site: Site, names: list[str], camera: Camera, s: InBetweenSe
 
         verts.append({**base, "enu": at(s0 - sign * s.approach_m), "segment": "turn" if k else "approach"})
         if mode == "video":
-            v0 = {**base, "enu": at(s0), "segment": "approach"}
-            if k == 0:
-                v0["camera_action"] = "start_video"
-            verts += [v0, {**base, "enu": at(s1), "segment": "gap"}]
+            if k == 0:  # record from the run-in so the facades' ends get the overlap too
+                verts[-1]["camera_action"] = "start_video"
+            verts += [{**base, "enu": at(s0), "segment": "approach"}, {**base, "enu": at(s1), "segment": "gap"}]
         else:
             st = stations(s0, s1, step_m)
             st[-1] = s1  # never leave the gap part with facades on both sides
@@ -141,13 +148,16 @@ def plan_in_between(site: Site, names: list[str], camera: Camera, s: InBetweenSe
             photo_count += len(st)
         verts.append({**base, "enu": at(s1 + sign * s.approach_m), "segment": "approach"})
     if mode == "video":
-        verts[-2]["camera_action"] = "stop_video"
+        verts[-1]["camera_action"] = "stop_video"
     gap_len = hi - lo
     summary = {
         "lane_spacing_m": row_m,
         "row_spacing_nominal_m": nominal_row_m,
         "trigger_distance_m": step_m,
-        "gsd_cm_px": camera.gsd_m(s.look_distance_m, mode) * 100.0,
+        "gsd_cm_px": camera.gsd_m(view_m, mode) * 100.0,
+        "view_distance_m": view_m,
+        "frame_m": [frame_w, frame_h],
+        "passes": len(passes),
         "front_overlap": front,
         "side_overlap": (1.0 - row_m / frame_h) if n_rows > 1 else None,
         "rows": n_rows,
@@ -160,7 +170,7 @@ def plan_in_between(site: Site, names: list[str], camera: Camera, s: InBetweenSe
         "speed_m_s": speed,
     }
     if mode == "video":
-        summary["frame_count"] = n_rows * (int(math.floor(gap_len / step_m)) + 1)
+        summary["frame_count"] = len(passes) * (int(math.floor(gap_len / step_m)) + 1)
         summary["photo_count"] = 0
     else:
         summary["photo_count"] = photo_count

@@ -409,3 +409,24 @@ def test_summary_and_mission_fields(rotated_pair):
     last = m.waypoints[-1]
     assert (last.east_m, last.north_m) == pytest.approx((m.home["east_m"], m.home["north_m"]), abs=1e-6)
     assert last.up_m >= 12.0 + 5.0
+
+
+def test_in_between_coverage(rotated_pair):
+    # forward camera: every point of both facing facades, ground to the lower roof, in >= 2 frames
+    fwd = plan_mission(rotated_pair, "in-between", ["A", "B"], CAM)
+    rep = coverage_report(fwd, rotated_pair)
+    assert rep["required_views"] == 2 and rep["fraction_at_required"] == 1.0
+    assert set(rep["surfaces"]) == {"A facing facade", "B facing facade"}
+    # one row flown one way sees only what is ahead of it: the check can fail
+    one = plan_mission(rotated_pair, "in-between", ["A", "B"], CAM, {"rows": 1})
+    assert coverage_report(one, rotated_pair)["fraction_at_required"] < 0.8
+    # camera turned to the facades, each level flown out and back: a facade grid like frontal
+    s = {"yaw_mode": "alternate", "front_overlap": 0.6, "side_overlap": 0.3}
+    alt = plan_mission(rotated_pair, "in-between", ["A", "B"], CAM, s)
+    W, H = footprint_m(1.5, "video")  # the half gap
+    assert alt.summary["passes"] == 2 * alt.summary["rows"]
+    assert alt.summary["rows"] == math.ceil((8.0 - 2.0) / (H * 0.7) - 1e-9) + 1
+    assert alt.summary["speed_m_s"] == pytest.approx(min(1.5, 2.0 * W * 0.4), rel=1e-6)
+    rep = coverage_report(alt, rotated_pair)
+    assert rep["required_views"] == required_views(0.6, 0.3) == 2
+    assert rep["min_views"] >= 2 and rep["fraction_at_required"] == 1.0
