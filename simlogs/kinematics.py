@@ -184,7 +184,10 @@ class MissionRunner:
         self.finished = self.index >= len(self.steps) and self._mode is None
 
     def pause(self) -> None:
+        """Hover where the vehicle is (also interrupts a return or a landing)."""
         self.paused = True
+        self._mode = None
+        self.copter.vertical_speed_limit_m_s = None
         self.copter.hold()
 
     def resume(self) -> None:

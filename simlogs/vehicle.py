@@ -37,13 +37,14 @@ from uvrsab_gcs.geo import LocalFrame
 NAV_WAYPOINT, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF = 16, 19, 20, 21, 22
 DO_CHANGE_SPEED, DO_MOUNT_CONTROL, DO_SET_CAM_TRIGG_DIST = 178, 205, 206
 DO_PAUSE_CONTINUE, MISSION_START, DO_GIMBAL_MANAGER_PITCHYAW = 193, 300, 1000
+DO_SET_MODE, COMPONENT_ARM_DISARM = 176, 400
 IMAGE_START_CAPTURE, IMAGE_STOP_CAPTURE, VIDEO_START_CAPTURE, VIDEO_STOP_CAPTURE = 2000, 2001, 2500, 2501
 SET_CAMERA_MODE = 530
 INSTANT_SKIP = (SET_CAMERA_MODE, 115, 3000)  # camera mode, CONDITION_YAW, GIMBAL_MANAGER_CONFIGURE
 # MAV_FRAME: altitude relative to home vs above mean sea level
 FRAMES_RELATIVE = (3, 6, 10, 11)
 FRAMES_AMSL = (0, 5)
-MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED = 0, 2
+MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED = 0, 2, 3
 PHYSICS_DT_S = 0.05
 
 
@@ -170,7 +171,6 @@ class SimVehicle:
     async def run(self) -> None:
         """Serve until ``stop()``."""
         from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
-        from mavsdk.asyncio.plugins.action_server import ActionServerAsync, AllowableFlightModes
         from mavsdk.asyncio.plugins.mavlink_direct_server import MavlinkDirectServerAsync
         from mavsdk.asyncio.plugins.mission_raw_server import MissionRawServerAsync
         from mavsdk.asyncio.plugins.param_server import ParamServerAsync
@@ -184,13 +184,9 @@ class SimVehicle:
         sc = await self._mavsdk.server_component()
         self.mission_server = MissionRawServerAsync(sc)
         self.telemetry = TelemetryServerAsync(sc)
-        self.action = ActionServerAsync(sc)
+        self._server_component = sc
         self.direct = MavlinkDirectServerAsync(sc)
         self.params = ParamServerAsync(sc)
-        await self.action.set_armable(True, True)
-        await self.action.set_disarmable(True, True)
-        await self.action.set_allow_takeoff(True)
-        await self.action.set_allowable_flight_modes(AllowableFlightModes(True, True, True, True, True, True, True))
         for name, value in (("MPC_XY_CRUISE", self.dyn.cruise_speed_m_s), ("MPC_XY_VEL_MAX", self.dyn.max_speed_m_s),
                             ("NAV_ACC_RAD", self.dyn.acceptance_radius_m), ("RTL_RETURN_ALT", self.dyn.rtl_alt_m),
                             ("SIM_SPEEDUP", self.speedup)):
@@ -199,7 +195,8 @@ class SimVehicle:
             except Exception:
                 pass
         tasks = [asyncio.create_task(c) for c in (
-            self._serve_missions(), self._serve_current(), self._serve_arming(), self._serve_modes(),
+            self._serve_missions(), self._serve_current(),
+            self._serve_command(COMPONENT_ARM_DISARM), self._serve_command(DO_SET_MODE),
             self._serve_command(NAV_LAND), self._serve_command(NAV_RETURN_TO_LAUNCH),
             self._serve_command(DO_PAUSE_CONTINUE), self._serve_command(MISSION_START),
             self._serve_command(NAV_TAKEOFF),
@@ -212,7 +209,7 @@ class SimVehicle:
             await asyncio.gather(*tasks, return_exceptions=True)
             self.write_truth()
             print("sim vehicle: sent", json.dumps(self.sent_counts), file=sys.stderr, flush=True)
-            for p in (self.mission_server, self.telemetry, self.action, self.direct, self.params):
+            for p in (self.mission_server, self.telemetry, self.direct, self.params):
                 try:
                     p.destroy()
                 except Exception:
@@ -230,7 +227,12 @@ class SimVehicle:
     # -- ground station requests ---------------------------------------------------------------
 
     async def _serve_missions(self):
+        from mavsdk.plugins.mission_raw_server import MissionRawServerResult
+
         async for result, plan in self.mission_server.subscribe_incoming_mission():
+            if result != MissionRawServerResult.SUCCESS:  # an upload that broke off: keep the old mission
+                self.status(4, f"mission upload failed ({MissionRawServerResult(result).name})")
+                continue
             items = list(plan.mission_items)
             if items and all(int(i.mission_type) == 1 for i in items):
                 self.fence = items  # a geofence: kept, not flown
@@ -258,24 +260,21 @@ class SimVehicle:
                 self.runner.set_current(seq)
                 self._completed = seq
 
-    async def _serve_arming(self):
-        async for result, req in self.action.subscribe_arm_disarm():
-            if bool(req.arm) == self.armed:
-                continue  # our own state change echoed back
-            if req.arm:
-                self.armed = True
-            elif self.runner.landed or req.force:
-                self.armed = False
-            await self.action.set_armed_state(self.armed)
+    def _set_heartbeat_state(self) -> None:
+        """Put armed state and flight mode into the heartbeat MAVSDK sends for us.
 
-    async def _serve_modes(self):
-        from mavsdk.plugins.action_server import ActionServerResult, FlightMode
+        The heartbeat's base and custom mode are only reachable through ``action_server``, but
+        a live ``action_server`` also answers DO_SET_MODE itself and refuses HOLD (MAVSDK's
+        ActionServerImpl allows only a few modes). So the vehicle answers the commands itself
+        and creates an ``action_server`` just long enough to set the two fields."""
+        from mavsdk.plugins.action_server import ActionServer, FlightMode
 
-        async for result, mode in self.action.subscribe_flight_mode_change():
-            if mode == self.mode or result != ActionServerResult.SUCCESS:
-                continue
-            self._apply_mode(mode)
-            await self.action.set_flight_mode(mode)
+        a = ActionServer(self._server_component)
+        try:
+            a.set_armed_state(self.armed)
+            a.set_flight_mode(self.mode if self.mode is not None else FlightMode.READY)
+        finally:
+            a.destroy()
 
     def _apply_mode(self, mode) -> None:
         from mavsdk.plugins.action_server import FlightMode
@@ -297,34 +296,54 @@ class SimVehicle:
             self.runner.land()
             self.status(6, "landing")
         elif mode == FlightMode.TAKEOFF and self.armed:
-            self.runner.steps.insert(self.runner.index, Step("takeoff", -1))
-            self.runner.resume()
+            self.runner.pause()
+            self.runner.landed = False
+            c = self.copter
+            c.set_target((c.pos_m[0], c.pos_m[1], self.dyn.takeoff_alt_m), yaw_deg=c.yaw_deg)
 
     async def _serve_command(self, command: int):
-        from mavsdk.plugins.action_server import FlightMode
-
         async for msg in self.direct.subscribe_command(command):
             f = json.loads(msg.fields_json)
-            result = MAV_RESULT_ACCEPTED
-            if command == NAV_LAND:
-                self._apply_mode(FlightMode.LAND)
-            elif command == NAV_RETURN_TO_LAUNCH:
-                self._apply_mode(FlightMode.RETURN_TO_LAUNCH)
-            elif command == DO_PAUSE_CONTINUE:
-                self._apply_mode(FlightMode.MISSION if float(f.get("param1") or 0) >= 1 else FlightMode.HOLD)
-            elif command == MISSION_START:
-                if not self.armed:
-                    result = MAV_RESULT_DENIED
-                else:
-                    self._apply_mode(FlightMode.MISSION)
-            elif command == NAV_TAKEOFF:
-                if not self.armed:
-                    result = MAV_RESULT_DENIED
-                else:
-                    self._apply_mode(FlightMode.TAKEOFF)
+            result = self._handle_command(command, f)
             await self._ack(msg, command, result)
-            if result == MAV_RESULT_ACCEPTED and self.mode is not None:
-                await self.action.set_flight_mode(self.mode)
+            if result == MAV_RESULT_ACCEPTED:
+                self._set_heartbeat_state()
+
+    def _handle_command(self, command: int, f: dict) -> int:
+        """Act on one COMMAND_LONG/INT; the MAV_RESULT to answer with."""
+        from mavsdk.plugins.action_server import FlightMode
+
+        p = [float(f.get(f"param{i}") or 0.0) for i in range(1, 8)]
+        if command == COMPONENT_ARM_DISARM:
+            if p[0] >= 1:
+                self.armed = True
+            elif self.runner.landed or p[1] == 21196:  # disarm on the ground, or forced
+                self.armed = False
+            else:
+                return MAV_RESULT_DENIED
+        elif command == DO_SET_MODE:
+            if not int(p[0]) & 1:  # not a custom mode: only PX4-style custom modes are understood
+                return MAV_RESULT_UNSUPPORTED
+            main, sub = int(p[1]), int(p[2])
+            mode = {2: FlightMode.TAKEOFF, 3: FlightMode.HOLD, 4: FlightMode.MISSION, 5: FlightMode.RETURN_TO_LAUNCH,
+                    6: FlightMode.LAND}.get(sub) if main == 4 else {2: FlightMode.HOLD, 3: FlightMode.HOLD}.get(main)
+            if mode is None:
+                return MAV_RESULT_UNSUPPORTED
+            if mode in (FlightMode.MISSION, FlightMode.TAKEOFF) and not self.armed:
+                return MAV_RESULT_DENIED
+            if mode != self.mode:
+                self._apply_mode(mode)
+        elif command == NAV_LAND:
+            self._apply_mode(FlightMode.LAND)
+        elif command == NAV_RETURN_TO_LAUNCH:
+            self._apply_mode(FlightMode.RETURN_TO_LAUNCH)
+        elif command == DO_PAUSE_CONTINUE:
+            self._apply_mode(FlightMode.MISSION if p[0] >= 1 else FlightMode.HOLD)
+        elif command in (MISSION_START, NAV_TAKEOFF):
+            if not self.armed:
+                return MAV_RESULT_DENIED
+            self._apply_mode(FlightMode.MISSION if command == MISSION_START else FlightMode.TAKEOFF)
+        return MAV_RESULT_ACCEPTED
 
     async def _ack(self, msg, command: int, result: int) -> None:
         from mavsdk.plugins.mavlink_direct_server import MavlinkMessage
@@ -381,7 +400,7 @@ class SimVehicle:
             elif kind == "landed":
                 self.status(6, "landed")
                 self.armed = False
-                await self.action.set_armed_state(False)
+                self._set_heartbeat_state()
                 self.write_truth()
         if reached:  # the position inside the acceptance radius goes out at once
             self._publish_position()

@@ -261,7 +261,7 @@ async def test_link_lost_in_flight_closes_recording(tmp_path):
     with LossyUdpRelay(gcs_port) as relay:
         async with vehicle_in_process(relay.vehicle_port, speedup=5.0) as v:
             async def cut_when_airborne():
-                await _wait(lambda: v.copter.pos_m[2] > 5.0, 30, "take-off")
+                await _wait(lambda: v.copter.pos_m[2] > 8.0, 30, "take-off")
                 relay.cut()
 
             cutter = asyncio.create_task(cut_when_airborne())
@@ -272,7 +272,7 @@ async def test_link_lost_in_flight_closes_recording(tmp_path):
             await cutter
             assert time.monotonic() - t0 < 40
     pos = read_tlog_positions(record)  # closed cleanly: complete and readable
-    assert len(pos) > 10 and max(p["alt_rel_m"] for p in pos) > 4.0
+    assert len(pos) >= 5 and 7.0 < max(p["alt_rel_m"] for p in pos) < 12.0  # recorded up to the cut
     assert not (tmp_path / "lost.tlog.part").exists()
 
 
