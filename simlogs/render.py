@@ -108,12 +108,18 @@ def camera_rays(camera: Camera, width_px: int, height_px: int, distortion: bool 
 
 
 class Renderer:
-    """Renders a ``World`` through a ``Camera`` at a fixed resolution (scene and rays built once)."""
+    """Renders a ``World`` through a ``Camera`` at a fixed resolution (scene and rays built once).
+
+    ``backend``: ``"numba"`` shades every pixel in one compiled, multi-threaded loop (the fast
+    path), ``"numpy"`` with vectorised numpy over ``threads`` chunks (the reference, and the
+    fallback without numba); ``"auto"`` picks numba when it is installed. Both give the same
+    image. ``shadows`` casts a second ray per lit pixel towards the sun.
+    """
 
     def __init__(self, world: World, camera: Camera, width_px: int | None = None, height_px: int | None = None,
                  distortion: bool = True, shadows: bool = False, sun_azimuth_deg: float = 135.0,
                  sun_elevation_deg: float = 55.0, texture_seed: int | None = None, nthreads: int = 0,
-                 threads: int | None = None):
+                 threads: int | None = None, backend: str = "auto"):
         self.world = world
         self.camera = camera
         threads = threads or min(os.cpu_count() or 1, 4)
@@ -133,6 +139,10 @@ class Renderer:
         self._tri_table = np.concatenate([
             world.u_axis, world.v_axis, world.uv_offset, world.tex_shift, world.tint,
             world.label[:, None], world.material[:, None], world.facade[:, None]], axis=1).astype(np.float32)
+        self._kernel = compiled_kernel() if backend in ("auto", "numba") else None
+        if backend == "numba" and self._kernel is None:
+            raise RuntimeError("the numba backend needs numba installed")
+        self.backend = "numba" if self._kernel is not None else "numpy"
         self._chunks = max(1, min(threads, 8))
         self._pool = ThreadPoolExecutor(self._chunks) if self._chunks > 1 else None
 
@@ -174,6 +184,8 @@ class Renderer:
         return Frame(img, depth.reshape(shape), labels.reshape(shape))
 
     def _shade(self, pose: CameraPose):
+        if self.backend == "numba":
+            return self._shade_compiled(pose)
         dirs, t, prim, normals = self.cast(pose)
         t = t.copy()
         n_px = len(t)
@@ -188,6 +200,35 @@ class Renderer:
         else:
             list(self._pool.map(lambda j: self._shade_chunk(*j), jobs))
         return rgb, t, labels
+
+    def _shade_compiled(self, pose: CameraPose):
+        w, bank = self.world, self.bank
+        dirs, t, prim, normals = self.cast(pose)
+        t = t.copy()
+        n_px = len(t)
+        base = np.empty((n_px, 3), np.float32)
+        light = np.empty(n_px, np.float32)
+        sun = np.empty(n_px, np.float32)
+        pts = np.empty((n_px, 3), np.float32)
+        labels = np.empty(n_px, np.uint8)
+        self._kernel(t, prim, normals, dirs, self.ray_len, pose.position_m.astype(np.float32), self._tri_table,
+                     w.facade_table, w.ground_map, float(w.ground_map_origin_m[0]), float(w.ground_map_origin_m[1]),
+                     float(w.ground_map_cell_m), bank._packed, bank._bases, bank._inv_texel, bank.level_size,
+                     float(bank.texel_m), np.float32(bank.tile_px * bank.texel_m * 512), bank.variation,
+                     np.float32(1.0 / bank.variation_m), np.float32(bank.variation.shape[0] * bank.variation_m * 64),
+                     self.sun_enu, float(1.0 / self.focal_px), _SKY_HORIZON, _SKY_ZENITH,
+                     base, light, sun, pts, labels)
+        if self.shadows:
+            lit = np.flatnonzero(sun > 0)
+            if len(lit):
+                srays = np.empty((len(lit), 6), np.float32)
+                srays[:, :3] = pts[lit]
+                srays[:, 3:] = self.sun_enu
+                occluded = self.scene.test_occlusions(o3d.core.Tensor.from_numpy(srays)).numpy()
+                sun[lit[occluded]] = 0.0
+        light += sun
+        base *= light[:, None]
+        return base, t, labels
 
     def _shade_chunk(self, sl, dirs_all, t_all, prim_all, normals_all, origin, rgb_out, labels_out):
         w = self.world
@@ -257,3 +298,125 @@ class Renderer:
             rgb[:] = col
         else:
             rgb[hit] = col
+
+
+# ---------------------------------------------------------------------------------------------
+# the compiled shading kernel (numba): the same shading as ``_shade_chunk``, one fused loop
+
+
+try:
+    import numba
+except ImportError:  # the numpy path still works
+    numba = None
+
+if numba is not None:
+    if numba.config.THREADING_LAYER == "default":
+        numba.config.THREADING_LAYER = "workqueue"  # always there; TBB may be too old, OpenMP absent
+
+    _GLASS, _DOOR, _LEDGE = MATERIAL_ID["glass"], MATERIAL_ID["door"], MATERIAL_ID["ledge"]
+    _FACADE, _GROUND = LABELS["facade"], LABELS["ground"]
+
+    @numba.njit(cache=True, inline="always")
+    def _facade_cell(u, v, length, bay, floor_h, top, door_bay, key):
+        bay_i = math.floor(u / bay)
+        lu = u - bay_i * bay - 0.5 * bay
+        floor_i = math.floor(v / floor_h)
+        lv = v - floor_i * floor_h
+        mat, shade = -1, 1.0
+        half_w = min(0.7, 0.25 * bay)
+        sill, win_h = 0.9, 1.4
+        room = (floor_i * floor_h + sill + win_h < top - 0.25) and (length >= 1.5)
+        ax = abs(lu)
+        if ax < half_w and lv > sill and lv < sill + win_h and room:
+            h = math.sin(bay_i * 12.9898 + floor_i * 78.233 + key * 437.1) * 43758.5453
+            h = h - math.floor(h)
+            mat, shade = _GLASS, 0.55 + 0.8 * h
+            if h < 0.12:
+                mat = _DOOR
+            if ax > half_w - 0.07 or lv < sill + 0.07 or lv > sill + win_h - 0.07 or ax < 0.035:
+                mat, shade = _LEDGE, 1.0
+        if ax < half_w + 0.1 and lv > sill - 0.1 and lv <= sill and room:
+            mat, shade = _LEDGE, 0.9
+        if floor_i == 0 and bay_i == door_bay and ax < 0.55 and lv < 2.2:
+            mat, shade = _DOOR, 1.0
+            if ax > 0.48 or lv > 2.13:
+                mat = _LEDGE
+        if (lv < 0.15 and floor_i >= 1) or v > top - 0.3:
+            mat, shade = _LEDGE, 0.95
+        if v < 0.35:
+            mat, shade = _LEDGE, 0.6
+        return mat, shade
+
+    @numba.njit(parallel=True, cache=True)
+    def _shade_kernel(t, prim, normals, dirs, ray_len, origin, tri, fac_tab, gmap, g_x0, g_y0, g_cell,
+                     packed, bases, inv_texel, level_size, texel_m, tile_period, var, var_inv, var_period,
+                     sun, inv_focal, sky_h, sky_z, out_base, out_light, out_sun, out_pts, out_labels):
+        n_levels = level_size.shape[0]
+        gh, gw = gmap.shape
+        vn = var.shape[0]
+        for i in numba.prange(t.shape[0]):
+            ti = t[i]
+            rl = ray_len[i]
+            dx, dy, dz = dirs[i, 0], dirs[i, 1], dirs[i, 2]
+            if not math.isfinite(ti):
+                el = math.sqrt(min(max(dz / rl, 0.0), 1.0))
+                for c in range(3):
+                    out_base[i, c] = (sky_h[c] + el * (sky_z[c] - sky_h[c])) * 255.0
+                out_light[i] = 1.0
+                out_sun[i] = 0.0
+                out_labels[i] = 0
+                continue
+            k = prim[i]
+            px, py, pz = origin[0] + ti * dx, origin[1] + ti * dy, origin[2] + ti * dz
+            label = int(tri[k, 13])
+            mat = int(tri[k, 14])
+            u = px * tri[k, 0] + py * tri[k, 1] + pz * tri[k, 2] + tri[k, 6]
+            v = px * tri[k, 3] + py * tri[k, 4] + pz * tri[k, 5] + tri[k, 7]
+            nx, ny, nz = normals[i, 0], normals[i, 1], normals[i, 2]
+            cos_view = (nx * dx + ny * dy + nz * dz) / rl
+            if cos_view > 0:
+                nx, ny, nz = -nx, -ny, -nz
+            footprint = ti * rl * inv_focal / max(abs(cos_view), 0.2)
+            shade = 1.0
+            if label == _FACADE:
+                f = int(tri[k, 15])
+                fm, fs = _facade_cell(u, v, fac_tab[f, 0], fac_tab[f, 1], fac_tab[f, 2], fac_tab[f, 3],
+                                     fac_tab[f, 4], fac_tab[f, 5])
+                if fm >= 0:
+                    mat = fm
+                shade = fs
+            elif label == _GROUND:
+                ix = int(math.floor((px - g_x0) / g_cell))
+                iy = int(math.floor((py - g_y0) / g_cell))
+                if ix >= 0 and iy >= 0 and ix < gw and iy < gh:
+                    mat = gmap[iy, ix]
+            tu = numba.float32(u + tri[k, 8])
+            tv = numba.float32(v + tri[k, 9])
+            ratio = max(footprint / texel_m, 1.0)
+            level = min(int(math.log2(ratio)), n_levels - 1)
+            size = level_size[level]
+            inv = inv_texel[level]
+            # float32 arithmetic, as the numpy path does, so both pick the same texels
+            iu = int(numba.float32(tu + tile_period) * inv) & (size - 1)
+            iv = int(numba.float32(tv + tile_period) * inv) & (size - 1)
+            texel = packed[bases[mat, level] + iv * size + iu]
+            vu = int(numba.float32(tu + var_period) * var_inv) & (vn - 1)
+            vv = int(numba.float32(tv + var_period) * var_inv) & (vn - 1)
+            shade *= var[vv, vu]
+            out_base[i, 0] = (texel & 255) * tri[k, 10] * shade
+            out_base[i, 1] = ((texel >> 8) & 255) * tri[k, 11] * shade
+            out_base[i, 2] = ((texel >> 16) & 255) * tri[k, 12] * shade
+            out_light[i] = 0.42 + 0.12 * nz
+            out_sun[i] = 0.62 * max(nx * sun[0] + ny * sun[1] + nz * sun[2], 0.0)
+            out_pts[i, 0] = px + nx * 0.02
+            out_pts[i, 1] = py + ny * 0.02
+            out_pts[i, 2] = pz + nz * 0.02
+            out_labels[i] = label
+
+
+
+
+def compiled_kernel():
+    """The numba shading kernel (compiled, or loaded from numba's on-disk cache, on first call);
+    None when numba is not installed (the renderer then uses its numpy path)."""
+    return _shade_kernel if numba is not None else None

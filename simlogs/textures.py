@@ -291,7 +291,8 @@ def facade_layout(u_m, v_m, length_m, bay_m, floor_m, top_m, door_bay, key):
     in_x = ax < half_w
     in_y = (lv > sill) & (lv < sill + win_h)
     window = in_x & in_y & room
-    h = np.sin(bay_i * 12.9898 + floor_i * 78.233 + key * 437.1) * 43758.5453
+    h = np.sin(bay_i.astype(np.float64) * 12.9898 + floor_i.astype(np.float64) * 78.233
+               + np.asarray(key, np.float64) * 437.1) * 43758.5453
     h = (h - np.floor(h)).astype(np.float32)
     frame = window & ((ax > half_w - 0.07) | (lv < sill + 0.07) | (lv > sill + win_h - 0.07) | (ax < 0.035))
     mat[window] = MATERIAL_ID["glass"]

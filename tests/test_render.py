@@ -165,3 +165,17 @@ def test_shadows_darken_the_ground_behind_a_building(box_world):
     # the roof is lit in both
     roof = lit.labels == LABELS["roof"]
     assert roof.any() and np.array_equal(lit.rgb[roof], shaded.rgb[roof])
+
+
+def test_compiled_kernel_matches_the_numpy_reference(demo_world):
+    pytest.importorskip("numba")
+    fast = Renderer(demo_world, CAM, 320, 180, shadows=True, backend="numba")
+    ref = Renderer(demo_world, CAM, 320, 180, shadows=True, backend="numpy")
+    ax, ay = _centre(demo_world, "A")
+    for pose in (CameraPose(ax - 40, ay - 40, 25, 45, -30), CameraPose(ax, ay - 25, 6, 0, 0),
+                 CameraPose(ax, ay, 30, 0, -90)):
+        a, b = fast.render(pose), ref.render(pose)
+        assert np.array_equal(a.labels, b.labels)
+        assert np.array_equal(np.isinf(a.depth_m), np.isinf(b.depth_m))
+        diff = np.abs(a.rgb.astype(int) - b.rgb.astype(int)).max(axis=2)
+        assert (diff <= 2).mean() > 0.999  # the same texels, shading to rounding

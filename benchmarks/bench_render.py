@@ -1,0 +1,85 @@
+"""Render speed and features per frame of synthetic flights, baseline against the project.
+
+For each capture mode it plans and flies the demo site's mission, takes ``--frames`` poses
+spread over the recording, and renders them at ``--resolution`` (default 1280x720) with
+textures and shading:
+
+* baseline: the renderer's pure numpy path (``backend="numpy"``),
+* project: the compiled kernel (``backend="numba"``), without and with sun shadows.
+
+It prints frames per second for each, and SIFT and ORB keypoints per rendered frame in each
+mode (OpenCV defaults; ORB with nfeatures=5000). Run: ``.venv/bin/python benchmarks/bench_render.py``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from missions.plan import plan_mission  # noqa: E402
+from simlogs.demo_site import demo_site_geojson  # noqa: E402
+from simlogs.kinematics import fly_waypoints  # noqa: E402
+from simlogs.noise import DEFAULT_NOISE  # noqa: E402
+from simlogs.render import Renderer  # noqa: E402
+from simlogs.synthetic import camera_poses, frame_times_s  # noqa: E402
+from simlogs.world import world_from_geojson  # noqa: E402
+from uvrsab_gcs.camera import load_camera  # noqa: E402
+
+MODES = [("roof", ["C"]), ("frontal", ["A", "B"]), ("in-between", ["A", "B"])]
+
+
+def _fps(renderer: Renderer, poses) -> float:
+    renderer.render(poses[0], DEFAULT_NOISE, np.random.default_rng(0))  # warm up (compile, caches)
+    t0 = time.perf_counter()
+    for k, p in enumerate(poses):
+        renderer.render(p, DEFAULT_NOISE, np.random.default_rng(k))
+    return len(poses) / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--resolution", default="1280x720")
+    ap.add_argument("--frames", type=int, default=10, help="frames timed per mode and renderer")
+    args = ap.parse_args()
+    width, height = (int(x) for x in args.resolution.split("x"))
+    world = world_from_geojson(demo_site_geojson())
+    camera = load_camera("sim_720p").with_video(width, height)
+    print(f"uvrsab render benchmark: {width}x{height}, {args.frames} frames per mode, {os.cpu_count()} CPUs, "
+          f"{world.triangle_count()} triangles")
+    renderers = {
+        "baseline numpy": Renderer(world, camera, width, height, shadows=False, backend="numpy"),
+        "project kernel": Renderer(world, camera, width, height, shadows=False, backend="numba"),
+        "project kernel + shadows": Renderer(world, camera, width, height, shadows=True, backend="numba"),
+    }
+    sift, orb = cv2.SIFT_create(), cv2.ORB_create(nfeatures=5000)
+    rows = []
+    for mode, buildings in MODES:
+        traj = fly_waypoints(plan_mission(world.site, mode, buildings, camera))
+        times = frame_times_s(traj, 1.0)
+        pick = times[np.linspace(0, len(times) - 1, args.frames).round().astype(int)]
+        poses = camera_poses(traj, pick)
+        fps = {name: _fps(r, poses) for name, r in renderers.items()}
+        feats = []
+        for k, p in enumerate(poses):
+            gray = cv2.cvtColor(renderers["project kernel + shadows"].render(
+                p, DEFAULT_NOISE, np.random.default_rng(k)).rgb, cv2.COLOR_RGB2GRAY)
+            feats.append((len(sift.detect(gray, None)), len(orb.detect(gray, None))))
+        f = np.array(feats)
+        rows.append((mode, fps, f[:, 0], f[:, 1]))
+    names = list(renderers)
+    print(f"{'mode':<11}" + "".join(f"{n + ' fps':>28}" for n in names) + f"{'SIFT/frame (min-max)':>26}{'ORB/frame':>12}")
+    for mode, fps, s, o in rows:
+        print(f"{mode:<11}" + "".join(f"{fps[n]:>28.2f}" for n in names)
+              + f"{f'{s.mean():.0f} ({s.min()}-{s.max()})':>26}{o.mean():>12.0f}")
+
+
+if __name__ == "__main__":
+    main()
