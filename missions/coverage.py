@@ -96,27 +96,39 @@ def count_views(points: np.ndarray, shot_list, camera: Camera, mode: str = "phot
     K = camera.intrinsics(mode)
     w, h = camera.size_px(mode)
     counts = np.zeros(len(points), int)
-    for c, yaw, pitch in shot_list:
-        R = camera_rotation(yaw, pitch)
-        pc = (points - c) @ R  # camera coordinates
-        z = pc[:, 2]
+    if not len(shot_list) or not len(points):
+        return counts
+    centres = np.array([c for c, _, _ in shot_list], float)
+    rots = np.array([camera_rotation(yaw, pitch) for _, yaw, pitch in shot_list])
+    tol_u, tol_v = EPS_PX * w + 1e-6, EPS_PX * h + 1e-6
+    batch = max(1, 600_000 // len(points))
+    for i in range(0, len(centres), batch):
+        c, R = centres[i:i + batch], rots[i:i + batch]  # (S, 3), (S, 3, 3)
+        # camera coordinates of every point in every shot with one matrix product:
+        # pc[n, s, :] = (p_n - c_s) @ R_s
+        Rcat = R.transpose(1, 0, 2).reshape(3, -1)  # (3, 3S)
+        offs = np.einsum("sk,skj->sj", c, R).reshape(-1)  # (3S,)
+        pc = (points @ Rcat - offs).reshape(len(points), len(c), 3)
+        z = pc[..., 2]
         front = z > 1e-6
-        u = K[0, 0] * pc[:, 0] / np.where(front, z, 1.0) + K[0, 2]
-        v = K[1, 1] * pc[:, 1] / np.where(front, z, 1.0) + K[1, 2]
-        tol_u, tol_v = EPS_PX * w + 1e-6, EPS_PX * h + 1e-6
+        zs = np.where(front, z, 1.0)
+        u = K[0, 0] * pc[..., 0] / zs + K[0, 2]
+        v = K[1, 1] * pc[..., 1] / zs + K[1, 2]
         inside = front & (u >= -tol_u) & (u <= w + tol_u) & (v >= -tol_v) & (v <= h + tol_v)
         if max_distance_m is not None:
-            inside &= np.linalg.norm(pc, axis=1) <= max_distance_m
-        counts += inside
+            inside &= (pc ** 2).sum(axis=2) <= max_distance_m ** 2
+        counts += inside.sum(axis=1)
     return counts
 
 
-MAX_SAMPLES = 4000  # per surface: the grid coarsens on big roofs so the report stays fast
+MAX_SAMPLES = 4000  # per surface, by default: the grid coarsens on big surfaces so the report stays fast
+SUMMARY_SAMPLES = 1500  # what plan_mission's summary uses (a live preview re-plans on every edit)
 
 
-def polygon_samples(poly: Polygon, height_m: float, spacing_m: float = 0.5) -> np.ndarray:
+def polygon_samples(poly: Polygon, height_m: float, spacing_m: float = 0.5,
+                    max_samples: int = MAX_SAMPLES) -> np.ndarray:
     """Points of a flat roof: a grid inside the footprint plus its outline (the hardest points)."""
-    spacing_m = max(spacing_m, math.sqrt(poly.area / MAX_SAMPLES))
+    spacing_m = max(spacing_m, math.sqrt(poly.area / max_samples))
     x0, y0, x1, y1 = poly.bounds
     xs = np.arange(x0, x1 + 1e-9, spacing_m)
     ys = np.arange(y0, y1 + 1e-9, spacing_m)
@@ -124,17 +136,18 @@ def polygon_samples(poly: Polygon, height_m: float, spacing_m: float = 0.5) -> n
     grid = np.column_stack([gx.ravel(), gy.ravel()])
     keep = shapely.contains_xy(poly, grid[:, 0], grid[:, 1]) if len(grid) else np.zeros(0, bool)
     ring = poly.exterior
-    n = max(4, int(math.ceil(ring.length / (spacing_m / 2))))
+    n = max(4, min(max_samples // 2, int(math.ceil(ring.length / (spacing_m / 2)))))
     along = shapely.line_interpolate_point(ring, np.linspace(0, 1, n, endpoint=False), normalized=True)
     outline = shapely.get_coordinates(along)
     xy = np.vstack([grid[keep], outline])
     return np.column_stack([xy, np.full(len(xy), height_m)])
 
 
-def facade_samples(p0: np.ndarray, p1: np.ndarray, z_lo: float, z_hi: float, spacing_m: float = 0.5) -> np.ndarray:
-    """Points of a vertical facade over the segment p0-p1 between heights z_lo and z_hi."""
+def facade_samples(p0: np.ndarray, p1: np.ndarray, z_lo: float, z_hi: float, spacing_m: float = 0.5,
+                   max_samples: int = MAX_SAMPLES) -> np.ndarray:
+    """Points of a vertical facade over the segment p0-p1 between heights z_lo and z_hi (edges included)."""
     length = float(np.linalg.norm(p1 - p0))
-    spacing_m = max(spacing_m, math.sqrt(length * max(z_hi - z_lo, 1e-3) / MAX_SAMPLES))
+    spacing_m = max(spacing_m, math.sqrt(length * max(z_hi - z_lo, 1e-3) / max_samples))
     ts = np.linspace(0.0, 1.0, max(2, int(math.ceil(length / spacing_m)) + 1))
     zs = np.linspace(z_lo, z_hi, max(2, int(math.ceil((z_hi - z_lo) / spacing_m)) + 1))
     tt, zz = np.meshgrid(ts, zs, indexing="ij")
@@ -142,7 +155,8 @@ def facade_samples(p0: np.ndarray, p1: np.ndarray, z_lo: float, z_hi: float, spa
     return np.column_stack([xy, zz.ravel()])
 
 
-def target_surfaces(mission: Mission, site: Site, ground: bool = False) -> list[tuple[str, np.ndarray]]:
+def target_surfaces(mission: Mission, site: Site, ground: bool = False,
+                    max_samples: int = MAX_SAMPLES) -> list[tuple[str, np.ndarray]]:
     """(label, sample points) of what the mission is meant to image.
 
     Frontal facades are sampled from half an image height above ``min_alt_m`` (the band that can
@@ -154,7 +168,7 @@ def target_surfaces(mission: Mission, site: Site, ground: bool = False) -> list[
     if mission.mode == "roof":
         for n in names:
             b = site.building(n)
-            out.append((f"{n} roof", polygon_samples(b.footprint_enu, b.height_m)))
+            out.append((f"{n} roof", polygon_samples(b.footprint_enu, b.height_m, max_samples=max_samples)))
     elif mission.mode == "frontal":
         # below the lowest pass the facade is seen by fewer passes (no pass may fly lower than
         # min_alt_m): the full-overlap band starts half an image height above it
@@ -169,7 +183,7 @@ def target_surfaces(mission: Mission, site: Site, ground: bool = False) -> list[
                     continue
                 out_n = np.array([e[1], -e[0]]) / ln
                 if out_n @ normal > 0.7:
-                    out.append((f"{n} frontal facade {k}", facade_samples(p, q, z_lo, b.height_m)))
+                    out.append((f"{n} frontal facade {k}", facade_samples(p, q, z_lo, b.height_m, max_samples=max_samples)))
     else:
         a, b = (site.building(n) for n in names)
         # forward camera: the facing facades from the ground to the lower roof (the part both
@@ -186,13 +200,14 @@ def target_surfaces(mission: Mission, site: Site, ground: bool = False) -> list[
             if z_hi < z_lo:
                 z_lo = z_hi = 0.5 * (min(alts) + max(alts))
         if yaw_mode in ("forward", "alternate", "toward_a"):
-            out.append((f"{a.name} facing facade", facade_samples(*pair.edge_a, z_lo, z_hi)))
+            out.append((f"{a.name} facing facade", facade_samples(*pair.edge_a, z_lo, z_hi, max_samples=max_samples)))
         if yaw_mode in ("forward", "alternate", "toward_b"):
-            out.append((f"{b.name} facing facade", facade_samples(*pair.edge_b, z_lo, z_hi)))
+            out.append((f"{b.name} facing facade", facade_samples(*pair.edge_b, z_lo, z_hi, max_samples=max_samples)))
     return out
 
 
-def coverage_report(mission: Mission, site: Site, camera: Camera | None = None) -> dict:
+def coverage_report(mission: Mission, site: Site, camera: Camera | None = None,
+                    max_samples: int = MAX_SAMPLES) -> dict:
     """Views per sample point of the target surfaces: min, median, and the share at or above the
     overlap-implied number (for in-between, whose forward camera has no grid: at least 2 frames
     within ``2 * look_distance_m``, enough to triangulate at the planned resolution)."""
@@ -210,7 +225,7 @@ def coverage_report(mission: Mission, site: Site, camera: Camera | None = None) 
         need = required_views(float(s.get("front_overlap", 0.0)), float(s.get("side_overlap", 0.0)))
     per = {}
     all_counts = []
-    for label, pts in target_surfaces(mission, site):
+    for label, pts in target_surfaces(mission, site, max_samples=max_samples):
         counts = count_views(pts, shot_list, cam, mode, None if look is None else 2 * look)
         all_counts.append(counts)
         per[label] = {"samples": int(len(pts)), "min_views": int(counts.min()),
@@ -218,10 +233,10 @@ def coverage_report(mission: Mission, site: Site, camera: Camera | None = None) 
     counts = np.concatenate(all_counts) if all_counts else np.zeros(0, int)
     extra = {}
     if mission.mode == "in-between" and look is None:
-        whole = np.concatenate([count_views(p, shot_list, cam, mode) for _, p in target_surfaces(mission, site, True)])
+        whole = np.concatenate([count_views(p, shot_list, cam, mode) for _, p in target_surfaces(mission, site, True, max_samples)])
         extra = {"fraction_seen_from_ground": float(np.mean(whole >= 1)), "min_views_from_ground": int(whole.min())}
     if mission.mode == "frontal":
-        whole = np.concatenate([count_views(p, shot_list, cam, mode) for _, p in target_surfaces(mission, site, True)])
+        whole = np.concatenate([count_views(p, shot_list, cam, mode) for _, p in target_surfaces(mission, site, True, max_samples)])
         extra = {"full_overlap_from_m": float(s.get("min_alt_m") or 0.0) + mission.summary["footprint_m"][1] / 2,
                  "fraction_seen_from_ground": float(np.mean(whole >= 1)),
                  "min_views_from_ground": int(whole.min())}

@@ -380,8 +380,10 @@ def estimate_duration_s(mission: Mission, vehicle: VehicleProfile) -> float:
 
 
 def _turn_deg(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> float:
-    u, v = b - a, c - b
-    nu, nv = np.linalg.norm(u), np.linalg.norm(v)
+    u = (b[0] - a[0], b[1] - a[1], b[2] - a[2])
+    v = (c[0] - b[0], c[1] - b[1], c[2] - b[2])
+    nu, nv = math.sqrt(u[0] ** 2 + u[1] ** 2 + u[2] ** 2), math.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2)
     if nu < 1e-9 or nv < 1e-9:
         return 0.0
-    return math.degrees(math.acos(float(np.clip(u @ v / (nu * nv), -1.0, 1.0))))
+    cos = (u[0] * v[0] + u[1] * v[1] + u[2] * v[2]) / (nu * nv)
+    return math.degrees(math.acos(max(-1.0, min(1.0, cos))))

@@ -21,7 +21,7 @@ from uvrsab_gcs.camera import Camera, load_camera
 from uvrsab_gcs.errors import UserError
 from uvrsab_gcs.site import Site, site_to_geojson
 
-from .coverage import coverage_report
+from .coverage import SUMMARY_SAMPLES, coverage_report
 from .feasibility import (VehicleProfile, check_mission, estimate_duration_s, load_vehicle, min_clearance_m,
                           mission_clearances, path_length_m)
 from .frontal import plan_frontal
@@ -73,7 +73,7 @@ def plan_mission(site: Site, mode: str, buildings: list[str], camera: Camera | s
     mission.geofence = _geofence(site, home_en, s.geofence_margin_m)
     table = mission_clearances(mission, site)
     _fill_summary(mission, site, summary, s, veh, table)
-    mission.summary["coverage"] = coverage_report(mission, site, cam)
+    mission.summary["coverage"] = coverage_report(mission, site, cam, max_samples=SUMMARY_SAMPLES)
     mission.violations = check_mission(mission, site, veh, clearance_table=table)
     mission.summary["planning_time_s"] = time.perf_counter() - t0
     return mission
