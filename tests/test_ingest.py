@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from test_ingest_helpers import ALT_REL_M, flight_truth, make_pan_video, write_tlog
+from test_ingest_helpers import (ALT_REL_M, GIMBAL_PITCH_DEG, GIMBAL_YAW_REL_DEG, flight_truth, make_pan_video,
+                                 write_tlog)
 from uvrsab_gcs.dataset import FlightDataset
 from uvrsab_gcs.telemetry import TelemetryTable
 
@@ -76,6 +77,10 @@ def test_video_ingest_sync_and_poses(dataset, inputs):
     np.testing.assert_allclose([q["up_m"] for q in p], ALT_REL_M, atol=1e-6)
     yaw_err = (np.array([q["yaw_deg"] for q in p]) - truth["yaw_deg"] + 180) % 360 - 180
     assert np.abs(yaw_err).max() < 1.5  # 40 deg/s at most, sync error well under a frame
+    # the gimbal logs its yaw relative to the vehicle: the pose carries it in the earth frame
+    np.testing.assert_allclose([q["gimbal_pitch_deg"] for q in p], GIMBAL_PITCH_DEG, atol=1e-3)
+    g_err = (np.array([q["gimbal_yaw_deg"] for q in p]) - truth["yaw_deg"] - GIMBAL_YAW_REL_DEG + 180) % 360 - 180
+    assert np.abs(g_err).max() < 1.5
 
 
 @pytest.mark.slow
@@ -186,6 +191,32 @@ def test_photo_ingest_brighton(tmp_path):
     poses2 = FlightDataset(out2).read_json("poses.json")["poses"]
     assert [p["file"] for p in poses2] == [p["file"] for p in poses]
     np.testing.assert_allclose([p["lat"] for p in poses2], [p["lat"] for p in poses], atol=1e-7)
+
+
+@pytest.mark.realdata
+def test_photo_ingest_reencodes_when_asked(tmp_path):
+    folder = DATA / "brighton_beach"
+    if not folder.exists():
+        pytest.skip("brighton_beach is absent (../shared/data not mounted)")
+    import shutil
+
+    src = tmp_path / "photos"
+    src.mkdir()
+    for p in sorted(folder.glob("*.JPG"))[:3]:
+        shutil.copyfile(p, src / p.name)
+    out = tmp_path / "ds"
+    res = uvrsab("ingest", "--photos", src, "--equalize", "--max-width", "800", "--camera", "phantom3_fc300s",
+                 "--out", out)
+    assert res.returncode == 0, res.stderr
+    ds = FlightDataset(out)
+    cam = ds.read_json("camera.json")
+    assert (cam["frame_width_px"], cam["frame_height_px"], cam["equalized"]) == (800, 450, True)
+    assert cam["K"][0][0] == pytest.approx(3.61 / 6.17 * 800) and cam["K"][1][2] == pytest.approx(225)
+    import cv2
+
+    img = cv2.imread(str(ds.path("frames") / "DJI_0018.jpg"))
+    assert img.shape == (450, 800, 3)
+    assert len(ds.read_json("poses.json")["poses"]) == 3
 
 
 @pytest.mark.slow

@@ -59,6 +59,15 @@ def make_pan_video(path: Path, offset_s: float, duration_s: float = 16.0, fps: f
 
 
 FLIGHT_LAT0, FLIGHT_LON0, FLIGHT_ALT0 = 26.51230, 80.23290, 126.0
+GIMBAL_PITCH_DEG = -30.0
+GIMBAL_YAW_REL_DEG = 10.0  # relative to the vehicle, as GIMBAL_DEVICE_ATTITUDE_STATUS with flags 0 logs it
+
+
+def euler_to_quat(roll_deg, pitch_deg, yaw_deg):
+    r, p, y = (np.radians(a) / 2 for a in (roll_deg, pitch_deg, yaw_deg))
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    return [float(cr * cp * cy + sr * sp * sy), float(sr * cp * cy - cr * sp * sy),
+            float(cr * sp * cy + sr * cp * sy), float(cr * cp * sy - sr * sp * cy)]
 SPEED_N_M_S = 2.0
 ALT_REL_M = 30.0
 
@@ -77,7 +86,8 @@ def flight_truth(t_log_s):
 
 
 def write_tlog(path: Path, duration_s: float = 40.0, rate_hz: float = 25.0, utc0_s: float = 1.7e9) -> Path:
-    """A MAVLink .tlog of the synthetic flight (ATTITUDE, GLOBAL_POSITION_INT, GPS_RAW_INT)."""
+    """A MAVLink .tlog of the synthetic flight (ATTITUDE, GLOBAL_POSITION_INT, GPS_RAW_INT and
+    GIMBAL_DEVICE_ATTITUDE_STATUS), time-stamped as a ground station writes it."""
     from pymavlink.dialects.v20 import common as mavlink
 
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
@@ -98,6 +108,8 @@ def write_tlog(path: Path, duration_s: float = 40.0, rate_hz: float = 25.0, utc0
                 int(round(vn[i] * 100)), int(round(ve[i] * 100)), 0, int(np.degrees(yaw_rad[i]) % 360 * 100)),
         ]
         if i % 5 == 0:
+            msgs.append(mavlink.MAVLink_gimbal_device_attitude_status_message(
+                0, 0, boot_ms, 0, euler_to_quat(0.0, GIMBAL_PITCH_DEG, GIMBAL_YAW_REL_DEG), 0.0, 0.0, 0.0, 0))
             msgs.append(mavlink.MAVLink_gps_raw_int_message(
                 int(ti * 1e6), 3, int(round(truth["lat"][i] * 1e7)), int(round(truth["lon"][i] * 1e7)),
                 int(round(truth["alt_amsl_m"][i] * 1000)), 80, 120, 200, 0, 14))

@@ -80,14 +80,17 @@ def _frame_motion(prev: np.ndarray, cur: np.ndarray) -> tuple[float, float, floa
     return float(moved[0] - c[0]), float(moved[1] - c[1]), float(np.degrees(np.arctan2(m[1, 0], m[0, 0])))
 
 
-def video_motion(path: str | Path, rate_hz: float | None = 30.0) -> VideoMotion:
-    """Optical-flow motion of the video at up to ``rate_hz`` (its own frame rate when lower)."""
+def video_motion(path: str | Path, rate_hz: float | None = 30.0, max_s: float | None = None) -> VideoMotion:
+    """Optical-flow motion of the video at up to ``rate_hz`` (its own frame rate when lower),
+    over its first ``max_s`` seconds (all of it when None)."""
     info = probe_video(path)
     step = 1 if not rate_hz or rate_hz >= info.fps else max(1, int(round(info.fps / rate_hz)))
     scale = min(1.0, FLOW_WIDTH_PX / info.width_px)
     ts, dx, dy, rot = [], [], [], []
     prev, prev_t = None, None
     for i, t, image in iter_frames(path, lambda i, t: i % step == 0):
+        if max_s is not None and t > max_s:
+            break
         if image is None:
             continue
         grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
@@ -234,15 +237,16 @@ def container_offset(video: str | Path, table: TelemetryTable) -> SyncResult | N
 
 
 def choose_offset(video: str | Path, table: TelemetryTable, user_offset_s: float | None = None,
-                  auto: bool = True, flow_rate_hz: float = 30.0) -> SyncResult:
-    """The sync report for ingest (see the module docstring for the order)."""
+                  auto: bool = True, flow_rate_hz: float = 30.0, flow_max_s: float | None = 180.0) -> SyncResult:
+    """The sync report for ingest (see the module docstring for the order); the optical-flow
+    estimate looks at the video's first ``flow_max_s`` seconds."""
     if user_offset_s is not None:
         return SyncResult(float(user_offset_s), "user", 1.0, {})
     if table.time_base == "video":
         return SyncResult(0.0, "srt", 1.0, {"note": "the subtitle records carry the video's own times"})
     candidates = []
     if auto:
-        est = estimate_offset(video_motion(video, flow_rate_hz), table)
+        est = estimate_offset(video_motion(video, flow_rate_hz, flow_max_s), table)
         candidates.append(est)
         if est.confidence >= MIN_CONFIDENCE:
             return SyncResult(est.offset_s, est.method, est.confidence,

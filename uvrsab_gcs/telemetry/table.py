@@ -12,7 +12,8 @@ Columns (all float64 arrays of the same length as ``t_s``):
 ``pitch_deg``           vehicle pitch, degrees, nose up positive
 ``yaw_deg``             heading, degrees clockwise from north, in [0, 360)
 ``gimbal_pitch_deg``    camera pitch, 0 forward, -90 straight down
-``gimbal_yaw_deg``      camera heading, degrees clockwise from north (as logged)
+``gimbal_yaw_deg``      camera heading, degrees clockwise from north (a gimbal that logs its yaw
+                        relative to the vehicle has the vehicle's yaw added)
 ``gimbal_roll_deg``     camera roll, degrees
 ``vel_n_m_s`` ...       velocity north, east, down (m/s)
 ``fix_type``            GPS fix type (0-1 none, 2 2D, 3 3D, 4+ DGPS/RTK), as MAVLink numbers it
@@ -261,6 +262,22 @@ def merge_streams(streams: list[tuple[str, np.ndarray, dict[str, np.ndarray]]],
             out[name] = interp_column(t, v, axis, name, max_gap_s)
             sources[name] = label
     return axis, out, sources
+
+
+GIMBAL_YAW_EARTH_FLAGS = 16 | 64  # MAVLink GIMBAL_DEVICE_FLAGS_YAW_LOCK | _YAW_IN_EARTH_FRAME
+
+
+def gimbal_yaw_to_earth(columns: dict[str, np.ndarray], relative: np.ndarray | None) -> None:
+    """Add the vehicle's yaw to gimbal yaw values logged relative to the vehicle (in place).
+
+    ``relative`` marks those rows (True: relative to the vehicle); None means all rows are.
+    """
+    if "gimbal_yaw_deg" not in columns or "yaw_deg" not in columns:
+        return
+    rel = np.ones(len(columns["gimbal_yaw_deg"]), bool) if relative is None else np.asarray(relative, bool)
+    g = columns["gimbal_yaw_deg"].copy()
+    g[rel] = np.mod(g[rel] + columns["yaw_deg"][rel], 360.0)
+    columns["gimbal_yaw_deg"] = g
 
 
 def sanitize(columns: dict[str, np.ndarray], warnings: list[str]) -> dict[str, np.ndarray]:

@@ -3,7 +3,8 @@
 Messages: ``GLOBAL_POSITION_INT`` (lat/lon/alt AMSL, altitude above home, velocity),
 ``GPS_RAW_INT`` (fix type, satellites, HDOP, raw position when there is no fused one),
 ``ATTITUDE``, ``SCALED_PRESSURE`` (barometric altitude relative to the first reading, ISA) and
-gimbal attitude from ``GIMBAL_DEVICE_ATTITUDE_STATUS``, ``MOUNT_ORIENTATION`` or
+gimbal attitude from ``GIMBAL_DEVICE_ATTITUDE_STATUS`` (its yaw turned to the earth frame
+unless its flags say it already is), ``MOUNT_ORIENTATION`` (``yaw_absolute``) or
 ``MOUNT_STATUS``. Only the vehicle that sent the most positions is read. Times are the
 ground station's receive stamps that a tlog stores with every message (Unix UTC): ``t_s`` is
 seconds since the first one.
@@ -18,7 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import UserError
-from .table import TelemetryTable, baro_alt_from_pressure_m, finish_table, merge_streams, quat_to_euler_deg
+from .table import (GIMBAL_YAW_EARTH_FLAGS, TelemetryTable, baro_alt_from_pressure_m, finish_table, gimbal_yaw_to_earth,
+                    merge_streams, quat_to_euler_deg)
 
 FORMAT = "tlog"
 WANTED = ("GLOBAL_POSITION_INT", "GPS_RAW_INT", "ATTITUDE", "SCALED_PRESSURE", "GIMBAL_DEVICE_ATTITUDE_STATUS",
@@ -105,8 +107,11 @@ def read_tlog(path: str | Path) -> TelemetryTable:
     if gd:
         q = np.asarray([list(m.q) for _, m in gd], float)
         rr, pp, yy = quat_to_euler_deg(q[:, 0], q[:, 1], q[:, 2], q[:, 3])
+        flags = col(gd, "flags")
+        relative = (flags.astype(np.int64) & GIMBAL_YAW_EARTH_FLAGS) == 0
         streams.append(("GIMBAL_DEVICE_ATTITUDE_STATUS", times(gd),
-                        {"gimbal_roll_deg": rr, "gimbal_pitch_deg": pp, "gimbal_yaw_deg": yy}))
+                        {"gimbal_roll_deg": rr, "gimbal_pitch_deg": pp, "gimbal_yaw_deg": yy,
+                         "_gimbal_yaw_relative": relative.astype(float)}))
     mo = sel["MOUNT_ORIENTATION"]
     if mo:
         streams.append(("MOUNT_ORIENTATION", times(mo), {"gimbal_roll_deg": col(mo, "roll"),
@@ -118,4 +123,8 @@ def read_tlog(path: str | Path) -> TelemetryTable:
                                                     "gimbal_roll_deg": col(ms, "pointing_b", 0.01),
                                                     "gimbal_yaw_deg": col(ms, "pointing_c", 0.01)}))
     t, merged, sources = merge_streams(streams)
+    rel = merged.pop("_gimbal_yaw_relative", None)
+    sources.pop("_gimbal_yaw_relative", None)
+    if rel is not None and sources.get("gimbal_yaw_deg") == "GIMBAL_DEVICE_ATTITUDE_STATUS":
+        gimbal_yaw_to_earth(merged, np.nan_to_num(rel) > 0.5)
     return finish_table(t, merged, FORMAT, path, warnings, utc_s=t + t0, utc_start_s=t0, sources=sources)

@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import UserError
-from .table import TelemetryTable, finish_table, merge_streams, quat_to_euler_deg
+from .table import (GIMBAL_YAW_EARTH_FLAGS, TelemetryTable, finish_table, gimbal_yaw_to_earth, merge_streams,
+                    quat_to_euler_deg)
 
 FORMAT = "ulog"
 
@@ -94,8 +95,11 @@ def read_ulog(path: str | Path) -> TelemetryTable:
     gim = _topic(ulog, "gimbal_device_attitude_status")
     if gim is not None and "q[0]" in gim.data:
         r, p, y = quat_to_euler_deg(*(gim.data[f"q[{i}]"] for i in range(4)))
-        streams.append(("gimbal_device_attitude_status", ts(gim),
-                        {"gimbal_roll_deg": r, "gimbal_pitch_deg": p, "gimbal_yaw_deg": y}))
+        cols = {"gimbal_roll_deg": r, "gimbal_pitch_deg": p, "gimbal_yaw_deg": y}
+        if "device_flags" in gim.data:
+            rel = (np.asarray(gim.data["device_flags"]).astype(np.int64) & GIMBAL_YAW_EARTH_FLAGS) == 0
+            cols["_gimbal_yaw_relative"] = rel.astype(float)
+        streams.append(("gimbal_device_attitude_status", ts(gim), cols))
     mnt = _topic(ulog, "mount_orientation")
     if mnt is not None and "attitude_euler_angle[1]" in mnt.data:
         streams.append(("mount_orientation", ts(mnt), {
@@ -103,6 +107,10 @@ def read_ulog(path: str | Path) -> TelemetryTable:
             "gimbal_pitch_deg": np.degrees(_col(mnt, "attitude_euler_angle[1]")),
             "gimbal_yaw_deg": np.degrees(_col(mnt, "attitude_euler_angle[2]"))}))
     t, cols, sources = merge_streams(streams)
+    rel = cols.pop("_gimbal_yaw_relative", None)
+    sources.pop("_gimbal_yaw_relative", None)
+    if rel is not None and sources.get("gimbal_yaw_deg") == "gimbal_device_attitude_status":
+        gimbal_yaw_to_earth(cols, np.nan_to_num(rel) > 0.5)
     if "alt_rel_m" not in cols and "alt_amsl_m" in cols:
         a = cols["alt_amsl_m"]
         first = a[np.isfinite(a)][0]
