@@ -142,10 +142,16 @@ def plan_in_between(site: Site, names: list[str], camera: Camera, s: InBetweenSe
         else:
             st = stations(s0, s1, step_m)
             st[-1] = s1  # never leave the gap part with facades on both sides
-            verts.append({**base, "enu": at(s0), "segment": "approach", "photo": True})
-            for x in st[1:]:
-                verts.append({**base, "enu": at(x), "segment": "gap", "photo": True})
-            photo_count += len(st)
+            if s.trigger == "distance":
+                verts.append({**base, "enu": at(s0), "segment": "approach", "camera_action": "photo_distance",
+                              "photo_distance_m": step_m})
+                verts.append({**base, "enu": at(s1), "segment": "gap", "camera_action": "stop_photo_distance"})
+                photo_count += int(math.floor(abs(s1 - s0) / step_m + 1e-9)) + 1
+            else:
+                verts.append({**base, "enu": at(s0), "segment": "approach", "photo": True})
+                for x in st[1:]:
+                    verts.append({**base, "enu": at(x), "segment": "gap", "photo": True})
+                photo_count += len(st)
         verts.append({**base, "enu": at(s1 + sign * s.approach_m), "segment": "approach"})
     if mode == "video":
         verts[-1]["camera_action"] = "stop_video"

@@ -210,3 +210,14 @@ def test_mavsdk_imports_the_qgc_plan(plans, tmp_path):
             assert (math.isnan(a) and math.isnan(b)) or abs(a - b) < 1e-4, (k, a, b)
     assert len(data.geofence_items) == len(m.geofence)
     assert data.geofence_items[0].command == mav.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
+
+
+def test_in_between_distance_trigger_matches_photo_waypoints(demo):
+    by_dist = plan_mission(demo, "in-between", ["A", "B"], CAM, {"capture": "photo", "trigger": "distance"})
+    by_wp = plan_mission(demo, "in-between", ["A", "B"], CAM, {"capture": "photo"})
+    trig = by_command(mavlink_items(by_dist), mav.MAV_CMD_DO_SET_CAM_TRIGG_DIST)
+    rows = by_dist.summary["rows"]
+    assert len(trig) == 2 * rows and trig[0].param1 == pytest.approx(by_dist.summary["trigger_distance_m"])
+    # the same stations, except that the waypoint version ends each row exactly at the gap's end
+    n_wp = len(by_command(mavlink_items(by_wp), mav.MAV_CMD_IMAGE_START_CAPTURE))
+    assert n_wp - rows <= by_dist.summary["photo_count"] <= n_wp

@@ -430,3 +430,27 @@ def test_in_between_coverage(rotated_pair):
     rep = coverage_report(alt, rotated_pair)
     assert rep["required_views"] == required_views(0.6, 0.3) == 2
     assert rep["min_views"] >= 2 and rep["fraction_at_required"] == 1.0
+
+
+def test_l_shaped_pair_frontal_and_in_between():
+    # A is an L whose foot faces B across a 3 m gap; its upright stands back 10 m from the gap
+    a = [(0, 0), (20, 0), (20, 8), (10, 8), (10, 20), (0, 20)]
+    site = make_site([("A", rot(a, 40.0), 12.0), ("B", rot(rect(23, 0, 35, 8), 40.0), 9.0)])
+    ib = plan_mission(site, "in-between", ["A", "B"], CAM)
+    gp = _gap_points(site, ib)
+    dA = np.array([site.buildings["A"].footprint_enu.distance(Point(p[:2])) for p in gp])
+    dB = np.array([site.buildings["B"].footprint_enu.distance(Point(p[:2])) for p in gp])
+    assert np.max(np.abs(dA - dB)) < 0.1 and dA.min() == pytest.approx(1.5, abs=0.05)
+    assert ib.summary["gap_length_m"] == pytest.approx(8.0, abs=0.01)
+    assert not ib.violations and dense_clearance(ib, site) >= 1.0 - 0.05
+    # north side: the L's upright protrudes 12 m beyond the foot and B; the plane keeps the standoff
+    fr = plan_mission(site, "frontal", ["A", "B"], CAM, {"standoff_m": 7.0, "facing": "north", "front_overlap": 0.7,
+                                                         "side_overlap": 0.6})
+    pts = enu_of(site, fr.waypoints)
+    targets = unary_union([site.buildings[n].footprint_enu for n in "AB"])
+    d = np.array([targets.distance(Point(p[:2])) for p in pts])
+    assert d.min() == pytest.approx(7.0, abs=0.1) and np.all(d >= 6.9)
+    rep = coverage_report(fr, site)
+    # three frontal facades: the upright's end, the foot's top behind it, B's top
+    assert len(rep["surfaces"]) == 3
+    assert rep["min_views"] >= required_views(0.7, 0.6) and rep["fraction_at_required"] == 1.0
