@@ -27,7 +27,6 @@ async def settle(pilot, timeout_s: float = 10.0):
     for _ in range(int(timeout_s / 0.05)):
         await pilot.pause(0.05)
         if screen.shown_generation == screen.generation and not screen._timer:
-            await pilot.app.workers.wait_for_complete()
             await pilot.pause()
             if screen.shown_generation == screen.generation:
                 return

@@ -25,8 +25,11 @@ def test_site_screen(snap_compare):
 
 def test_plan_screen_roof(snap_compare):
     async def settle(pilot):
-        await pilot.pause(0.3)
-        await pilot.app.workers.wait_for_complete()
+        screen = pilot.app.screen
+        for _ in range(200):  # until the plan of the latest edit is on the screen
+            await pilot.pause(0.05)
+            if screen.shown_generation == screen.generation and pilot.app.session.mission is not None:
+                break
         await pilot.pause(0.1)
 
     assert snap_compare(build_app(demo=True), terminal_size=(80, 24), run_before=settle)

@@ -60,7 +60,8 @@ def item_of(snap, total_items: int | None = None) -> tuple[int | None, int | Non
     total = field(snap, "mission_count") or total_items
     if current is None or int(current) < 0:
         return None, total
-    return int(current) + 1, total
+    current = int(current) + 1
+    return (min(current, total) if total else current), total
 
 
 def hud_lines(snap, total_items: int | None = None) -> list[str]:
@@ -100,7 +101,7 @@ def snapshot_enu(snap, frame) -> tuple[float, float] | None:
     if e is not None and n is not None:
         return float(e), float(n)
     lat, lon = field(snap, "lat"), field(snap, "lon")
-    if lat is None or lon is None or frame is None:
+    if lat is None or lon is None or frame is None or (lat == 0 and lon == 0):  # 0, 0: no fix yet
         return None
     ee, nn, _ = frame.to_enu(lat, lon, frame.alt0_m)
     return float(ee), float(nn)
@@ -127,3 +128,16 @@ def reset_progress(link) -> None:
     """Forget items reached on an earlier flight, so a new start is followed from zero."""
     link.state.items_reached.clear()
     link.state.was_in_air = False
+
+
+def far_frame(snap, site_frame, far_m: float):
+    """A local frame at the vehicle when it is more than ``far_m`` from the site (or there is no
+    site), so its track can be drawn in metres; ``None`` when the site's frame will do."""
+    from ..geo import LocalFrame, haversine_m
+
+    lat, lon = field(snap, "lat"), field(snap, "lon")
+    if lat is None or lon is None or (lat == 0 and lon == 0):
+        return None
+    if site_frame is not None and float(haversine_m(site_frame.lat0_deg, site_frame.lon0_deg, lat, lon)) <= far_m:
+        return None
+    return LocalFrame(float(lat), float(lon), float(field(snap, "alt_amsl_m", default=0.0)))

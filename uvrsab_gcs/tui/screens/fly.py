@@ -25,8 +25,13 @@ MAP_REDRAW_S = 0.25
 TRACK_MIN_STEP_M = 0.3
 
 
+FAR_FROM_SITE_M = 2000.0  # a flight farther than this from the site is drawn on its own
+
+
 class FlyScreen(Screen):
     """Connect, upload, fly and follow."""
+
+    AUTO_FOCUS = "#fly-connect"  # not the URL field: letters must reach the key bindings
 
     BINDINGS = [
         Binding("c", "connect", "Connect"),
@@ -59,6 +64,7 @@ class FlyScreen(Screen):
         self.mission_done = False
         self._map_dirty = False
         self._health_shown_s = 0.0
+        self.track_frame = None  # set when the vehicle is far from the site
 
     def compose(self) -> ComposeResult:
         yield Header()
@@ -120,6 +126,8 @@ class FlyScreen(Screen):
             return
         self._map_dirty = False
         site, mission = self.session.site, self.session.mission
+        if self.track_frame is not None:  # a flight elsewhere (e.g. a replayed log): its track alone
+            site, mission = None, None
         vehicle = self.track[-1] if self.track else None
         self.query_one("#fly-map", MapCanvas).layers = layers_for(site, self.session.selected, mission,
                                                                   None, tuple(self.track), vehicle)
@@ -193,14 +201,24 @@ class FlyScreen(Screen):
 
     @work(exclusive=True, group="telemetry")
     async def _follow(self) -> None:
+        self.track.clear()
+        self.track_frame = None
         frame = self.session.site.frame if self.session.site else None
         try:
             async for snap in self.link.telemetry():
+                if not self.is_attached:  # the app is closing
+                    return
+                if self.track_frame is None and not self.track:
+                    far = flying.far_frame(snap, frame, FAR_FROM_SITE_M)
+                    if far is not None:
+                        self.track_frame = frame = far
+                        self.message("the vehicle is far from the site: the map shows its track alone")
                 self._on_snapshot(snap, frame)
         except asyncio.CancelledError:
             raise
         except Exception as exc:
-            self.message(f"telemetry stopped: {type(exc).__name__}: {exc}", error=True)
+            if self.is_attached:
+                self.message(f"telemetry stopped: {type(exc).__name__}: {exc}", error=True)
 
     def _on_snapshot(self, snap, frame) -> None:
         self.last_snapshot = snap
@@ -304,6 +322,7 @@ class FlyScreen(Screen):
         self.message(f"{name}: accepted")
 
     async def on_unmount(self) -> None:
+        self.workers.cancel_node(self)
         await self.disconnect()
 
     async def disconnect(self) -> None:

@@ -51,7 +51,8 @@ class PlanScreen(Screen):
 
     def compose(self) -> ComposeResult:
         yield Header()
-        yield Tabs(*(Tab(planning.MODE_TITLES[m], id=f"mode-{m}") for m in MODES), id="plan-modes")
+        yield Tabs(*(Tab(planning.MODE_TITLES[m], id=f"mode-{m}") for m in MODES), id="plan-modes",
+                   active=f"mode-{self.app.session.mode}")
         with Horizontal(id="plan-body"):
             with Vertical(id="plan-left", classes="side"):
                 with VerticalScroll(id="plan-form"):
@@ -75,7 +76,6 @@ class PlanScreen(Screen):
         return self.app.session
 
     def on_mount(self) -> None:
-        self.query_one("#plan-modes", Tabs).active = f"mode-{self.session.mode}"
         self._build_form()
 
     def on_screen_resume(self) -> None:
@@ -90,18 +90,25 @@ class PlanScreen(Screen):
     # --- the form ------------------------------------------------------------------------------
 
     def _build_form(self) -> None:
+        """Replace the form with the current mode's fields (then replan)."""
+        self.generation += 1  # a plan of the old form must not be shown
+        self._rebuild_form(self.session.mode)
+
+    @work(exclusive=True, group="form")
+    async def _rebuild_form(self, mode: str) -> None:
         box = self.query_one("#plan-fields", Vertical)
-        box.remove_children()
         status = self.query_one("#plan-status", MessageLine)
+        self.specs = []
+        await box.remove_children()
         try:
-            self.specs = planning.mode_fields(self.session.mode)
+            specs = planning.mode_fields(mode)
         except UserError as exc:
             self.specs = []
             status.error(str(exc))
             return
-        texts = self.session.settings_text.setdefault(self.session.mode, {})
+        texts = self.session.settings_text.setdefault(mode, {})
         rows = []
-        for spec in self.specs:
+        for spec in specs:
             text = texts.get(spec.name, spec.default_text())
             if spec.kind == "choice":
                 value = text if text in map(str, spec.choices) else spec.default_text()
@@ -111,7 +118,8 @@ class PlanScreen(Screen):
                 widget = Input(text, id=f"f-{spec.name}", compact=True, tooltip=spec.help or None,
                                placeholder="auto" if spec.optional else "")
             rows.append(Horizontal(Label(spec.label[:22]), widget, classes="form-row"))
-        box.mount_all(rows)
+        await box.mount_all(rows)
+        self.specs = specs
         self._schedule(0)
 
     def field_input(self, name: str):

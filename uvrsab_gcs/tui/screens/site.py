@@ -20,6 +20,8 @@ from ..widgets import FilePicker, MessageLine
 class SiteScreen(Screen):
     """Buildings of the open site and their map."""
 
+    AUTO_FOCUS = "#buildings"
+
     BINDINGS = [
         Binding("o", "open_picker", "Open site"),
         Binding("space", "toggle_row", "Select", show=False),

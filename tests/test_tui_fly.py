@@ -1,0 +1,142 @@
+"""The Fly screen against the built-in simulated vehicle (real MAVLink over loopback UDP):
+connect, upload with progress and verification, start (confirmed), follow to the end, .tlog
+written; and following a replayed recorded log."""
+
+from __future__ import annotations
+
+import math
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from missions.export import mavlink_items
+from uvrsab_gcs.link_state import read_tlog_positions
+from uvrsab_gcs.tui import build_app
+from uvrsab_gcs.tui.sim import free_udp_port, start_sim, stop_sim
+
+pytestmark = pytest.mark.slow
+SIZE = (80, 24)
+SPEEDUP = 20.0
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+
+
+@pytest.fixture(autouse=True)
+def _config_dir(tmp_path, monkeypatch):
+    monkeypatch.setenv("UVRSAB_CONFIG_DIR", str(tmp_path / "config"))
+    monkeypatch.chdir(tmp_path)
+
+
+async def wait_for(pilot, condition, timeout_s: float, what: str):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        await pilot.pause(0.1)
+        if condition():
+            return
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def text(screen, selector: str) -> str:
+    return str(screen.query_one(selector).render())
+
+
+async def test_connect_upload_start_and_follow_to_the_end(tmp_path):
+    proc, url = start_sim(SPEEDUP)
+    try:
+        app = build_app(demo=True, url=url, sim_url=url, sim_process=proc, tlog_dir=tmp_path / "flights")
+        app.session.mode = "in-between"
+        async with app.run_test(size=SIZE) as pilot:
+            await wait_for(pilot, lambda: app.session.mission is not None, 20, "the plan")
+            mission = app.session.mission
+            assert mission.mode == "in-between" and not mission.violations
+            await pilot.press("f4")
+            await pilot.pause()
+            fly = app.screen
+            assert type(fly).__name__ == "FlyScreen"
+            assert fly.query_one("#fly-url").value == url  # the simulated vehicle's URL is filled in
+            await pilot.press("s")  # start before connecting: refused with the reason
+            await pilot.pause()
+            assert "not connected" in text(fly, "#fly-message")
+            await pilot.press("c")
+            await wait_for(pilot, lambda: fly.link is not None, 30, "the connection")
+            await wait_for(pilot, lambda: "ready to fly" in text(fly, "#fly-status"), 30, "health")
+            assert fly.tlog_path is not None and str(fly.tlog_path) in text(fly, "#fly-record")
+            await pilot.press("u")
+            await wait_for(pilot, lambda: fly.uploaded is not None, 30, "the upload")
+            n_items = len(mavlink_items(mission))
+            assert f"uploaded and verified: {n_items} mission items" in text(fly, "#fly-message")
+            bar = fly.query_one("#fly-progress")
+            assert bar.percentage == pytest.approx(1.0)
+            await pilot.press("s")
+            await pilot.pause()
+            assert type(app.screen).__name__ == "Confirm"
+            await pilot.press("n")  # declined: nothing is sent
+            await pilot.pause()
+            assert "cancelled" in text(fly, "#fly-message") and not fly.flying
+            await pilot.press("s")
+            await pilot.pause()
+            await pilot.press("y")
+            await wait_for(pilot, lambda: fly.flying, 10, "the start")
+            await wait_for(pilot, lambda: fly.mission_done, 120, "the end of the mission")
+            assert bar.total == n_items and bar.progress == n_items
+            assert f"item {n_items} of {n_items}" in text(fly, "#fly-hud")
+            tlog = fly.recorded_path
+            assert tlog is not None and tlog.exists() and tlog.suffix == ".tlog"
+            assert str(tlog) in text(fly, "#fly-record")
+            track = list(fly.track)
+    finally:
+        stop_sim(proc)
+    # the recording holds the flight: it climbed to the planned rows and came back down
+    positions = read_tlog_positions(tlog)
+    assert len(positions) > 50
+    top_planned_m = max(w.alt_rel_m for w in mission.waypoints)
+    assert max(p["alt_rel_m"] for p in positions) == pytest.approx(top_planned_m, abs=1.5)
+    assert positions[-1]["alt_rel_m"] < 1.0
+    # the track drawn on the map (site ENU metres) runs along the planned rows inside the gap
+    rows = [w for w in mission.waypoints if w.segment in ("gap", "approach")]
+    gap_e = rows[0].east_m
+    lo_n, hi_n = min(w.north_m for w in rows), max(w.north_m for w in rows)
+    inside = [(e, n) for e, n in track if lo_n + 3 < n < hi_n - 3]
+    assert len(track) > 20 and len(inside) > 5
+    assert max(abs(e - gap_e) for e, _ in inside) < 1.0  # the gap is 3 m wide: within +-1 m of its centre
+
+
+@pytest.mark.realdata
+async def test_follow_a_replayed_real_log(tmp_path):
+    log = DATA / "telemetry" / "ardupilot" / "vtol.tlog"
+    if not log.exists():
+        pytest.skip(f"real data not found: {log} (../shared/data is absent)")
+    try:
+        import simlogs.replay  # noqa: F401
+    except ImportError:
+        pytest.skip("simlogs.replay (uvrsab sim replay) is not built")
+    recorded = read_tlog_positions(log)
+    lats = [p["lat"] for p in recorded if p["lat"] != 0]
+    lons = [p["lon"] for p in recorded if p["lon"] != 0]
+    port = free_udp_port()
+    app = build_app(demo=True, start_screen="fly", url=f"udpin://127.0.0.1:{port}", tlog_dir=tmp_path / "flights")
+    replay = None
+    try:
+        async with app.run_test(size=SIZE) as pilot:
+            fly = app.screen
+            await pilot.press("c")
+            replay = subprocess.Popen([sys.executable, "-m", "uvrsab_gcs.cli", "sim", "replay", str(log),
+                                       "--connect", f"udpout://127.0.0.1:{port}", "--speed", "20"],
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            await wait_for(pilot, lambda: fly.link is not None, 40, "the replayed vehicle")
+            await wait_for(pilot, lambda: len(fly.track) > 20, 60, "the replayed track")
+            snap = fly.last_snapshot
+            assert min(lats) - 1e-4 <= snap.lat <= max(lats) + 1e-4
+            assert min(lons) - 1e-4 <= snap.lon <= max(lons) + 1e-4
+            # the log is far from the demo site: the map shows the track on its own
+            assert fly.track_frame is not None
+            assert "far from the site" in text(fly, "#fly-message")
+            assert not math.isnan(snap.alt_rel_m)
+            assert "alt " in text(fly, "#fly-hud") and "alt —" not in text(fly, "#fly-hud")
+    finally:
+        if replay is not None:
+            replay.terminate()
+            replay.wait(10)
