@@ -1,12 +1,14 @@
 """The built-in demo site used by ``uvrsab demo`` and ``uvrsab tui --sim``.
 
 Near IIT Kanpur (where the paper's flights were made): an adjacent pair ``A``/``B`` with a
-3.0 m gap between parallel facades and trees in the gap, and a U-shaped building ``C`` (like
-the paper's Building 3) with rooftop objects (NSE). Footprints are built in metres in a local
+3.0 m gap between parallel facades, trees at both ends of the gap (they hide part of the
+facades and the gap from a frontal view, the paper's vegetation problem) and low shrubs inside
+it (below the in-between flight's lowest pass), and a U-shaped building ``C`` (like the paper's
+Building 3) with rooftop objects (NSE). Footprints are built in metres in a local
 ENU frame and written as WGS84 GeoJSON, the format users give.
 
 Besides the building Polygons the FeatureCollection holds Point features with
-``"kind": "tree"`` (``crown_radius_m``, ``height_m``) and each building may list ``nse``
+``"kind": "tree"`` or ``"shrub"`` (``crown_radius_m``, ``height_m``) and each building may list ``nse``
 objects (``kind``, ``center_m`` offset from the footprint's bounding-box centre, ``size_m``
 [width east, length north, height], ``yaw_deg``); the site loader ignores both, the synthetic
 world (``simlogs.world``) builds them.
@@ -42,9 +44,12 @@ _BUILDINGS = [
     ]),
 ]
 
-_TREES = [  # (east_m, north_m, crown_radius_m, height_m): two in the A/B gap, others around
-    (0.0, -10.5, 2.2, 7.0), (0.0, 11.5, 2.5, 8.0), (-27.0, 2.0, 3.0, 9.0), (24.0, -2.0, 2.8, 8.5),
+_TREES = [  # (east_m, north_m, crown_radius_m, height_m): two at the ends of the A/B gap, others around
+    (0.0, -12.6, 1.9, 7.0), (0.0, 14.5, 2.5, 8.0), (-27.0, 2.0, 3.0, 9.0), (24.0, -2.0, 2.8, 8.5),
     (-3.0, 18.0, 2.0, 6.0), (27.0, 40.0, 3.2, 10.0),
+]
+_SHRUBS = [  # (east_m, north_m, crown_radius_m, height_m): low bushes inside the A/B gap and along C
+    (0.0, -3.0, 0.7, 1.2), (0.2, 3.5, 0.8, 1.4), (-12.0, 23.0, 0.9, 1.3), (12.0, 23.0, 0.9, 1.3),
 ]
 
 
@@ -62,17 +67,19 @@ def demo_site_geojson() -> dict:
             "properties": {"name": name, "height_m": height, "roof": roof, "ground_alt_m": f.alt0_m, "nse": nse},
             "geometry": {"type": "Polygon", "coordinates": [coords]},
         })
-    for e, n, r, h in _TREES:
-        lat, lon, _ = f.to_wgs84(e, n, 0.0)
-        features.append({
-            "type": "Feature",
-            "properties": {"kind": "tree", "crown_radius_m": r, "height_m": h},
-            "geometry": {"type": "Point", "coordinates": [round(float(lon), 9), round(float(lat), 9)]},
-        })
+    for kind, plants in (("tree", _TREES), ("shrub", _SHRUBS)):
+        for e, n, r, h in plants:
+            lat, lon, _ = f.to_wgs84(e, n, 0.0)
+            features.append({
+                "type": "Feature",
+                "properties": {"kind": kind, "crown_radius_m": r, "height_m": h},
+                "geometry": {"type": "Point", "coordinates": [round(float(lon), 9), round(float(lat), 9)]},
+            })
     return {"type": "FeatureCollection", "name": "uvrsab demo site", "features": features}
 
 
 def write_demo_site(path: str | Path) -> Path:
+    """Write the demo site GeoJSON to ``path`` (atomically) and return the path."""
     path = Path(path)
     atomic_write_json(path, demo_site_geojson())
     return path

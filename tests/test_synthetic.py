@@ -226,3 +226,26 @@ def test_bad_input_is_one_line_and_writes_nothing(tmp_path, capsys, extra, needl
     assert len(err) == 1 and needle in err[0]
     assert not out.exists()
     assert [p.name for p in tmp_path.iterdir()] == ["demo.geojson"]
+
+
+def test_demo_vegetation_occludes_but_stays_off_the_flight_paths():
+    from missions.plan import plan_mission
+    from simlogs.demo_site import demo_site_geojson
+    from simlogs.kinematics import fly_waypoints
+    from simlogs.world import world_from_geojson
+
+    world = world_from_geojson(demo_site_geojson())
+    a, b = world.site.building("A").footprint_enu, world.site.building("B").footprint_enu
+    gap_x = 0.5 * (a.bounds[2] + b.bounds[0])
+    shrubs = [v for v in world.vegetation if v.kind == "shrub"]
+    in_gap = [v for v in shrubs if a.bounds[2] < v.east_m < b.bounds[0] and a.bounds[1] < v.north_m < a.bounds[3]]
+    assert len(in_gap) == 2
+    trees = [v for v in world.vegetation if v.kind == "tree" and abs(v.east_m - gap_x) < 0.5]
+    assert len(trees) == 2
+    for mode in ("in-between", "frontal"):
+        traj = fly_waypoints(plan_mission(world.site, mode, ["A", "B"], "sim_720p"))
+        pos = traj.positions_m()[traj.up_m > 0.5]
+        for v in world.vegetation:
+            d = np.hypot(pos[:, 0] - v.east_m, pos[:, 1] - v.north_m)
+            inside = (d < v.crown_radius_m * 1.2) & (pos[:, 2] < v.height_m * 1.1)
+            assert not inside.any(), (mode, v)
