@@ -50,3 +50,13 @@ def test_srt_and_user_offsets(flight):
     flat = TelemetryTable(np.arange(10.0), {"lat": np.full(10, 1.0), "lon": np.full(10, 2.0)}, "csv")
     res = choose_offset(flight["late"], flat, auto=False)
     assert (res.method, res.offset_s, res.confidence) == ("none", 0.0, 0.0)
+
+
+def test_recording_flag_gives_the_offset(flight):
+    t = np.arange(0, 20, 0.1)
+    rec = ((t >= 3.2) & (t < 9.0)) | (t >= 14.5)
+    table = TelemetryTable(t, {"lat": np.full(len(t), 1.0), "lon": np.full(len(t), 2.0),
+                               "recording": rec.astype(float)}, "airdata-csv")
+    res = choose_offset(flight["late"], table)
+    assert res.method == "recording-flag" and res.offset_s == pytest.approx(3.2)
+    assert res.details["recording_starts_s"] == pytest.approx([3.2, 14.5])

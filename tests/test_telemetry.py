@@ -132,6 +132,28 @@ def test_dataflash_values_equal_reference_dump():
     assert table.utc_start_s + gps_t[0] == pytest.approx(1509241630.0, abs=0.02)
 
 
+def test_dataflash_text_log_reads_like_the_binary(tmp_path):
+    from pymavlink import DFReader
+
+    path = need(TEL / "ardupilot" / "test.BIN")
+    reader = DFReader.DFReader_binary(str(path))
+    lines = []
+    while (m := reader.recv_msg()) is not None:
+        if m.get_type() == "FMT":
+            lines.append(f"FMT, {m.Type}, {m.Length}, {m.Name}, {m.Format}, {m.Columns}")
+        else:
+            vals = [v.decode(errors="replace") if isinstance(v, bytes) else str(v)
+                    for v in (getattr(m, f) for f in m._fieldnames)]
+            lines.append(", ".join([m.get_type()] + vals))
+    text = tmp_path / "flight.log"
+    text.write_text("\n".join(lines) + "\n")
+    assert detect_format(text) == "dataflash-text"
+    a, b = read_telemetry(text), read_telemetry(path)
+    assert len(a) == len(b) == 60
+    np.testing.assert_allclose(a["lat"], b["lat"], atol=1e-9)
+    np.testing.assert_allclose(a["yaw_deg"], b["yaw_deg"], atol=1e-6)
+
+
 def test_tlog_counts_and_altitude_match_pymavlink():
     from pymavlink import mavutil
 

@@ -7,6 +7,8 @@ Sources, in the order ``choose_offset`` prefers them:
 
 * ``user``: an offset the user gives (``--offset-s``);
 * ``srt``: the log is the video's own DJI subtitle file, whose times *are* video times (0 s);
+* ``recording-flag``: the log marks when the camera started recording (Airdata's ``isVideo``):
+  the first start, good to the log's sample step;
 * ``optical-flow``: ``estimate_offset`` correlates the camera's image motion (sparse
   Lucas-Kanade optical flow between consecutive frames, reduced to image shift and rotation
   rates) with the log's yaw rate, horizontal speed and climb rate over a range of lags, and
@@ -236,6 +238,15 @@ def container_offset(video: str | Path, table: TelemetryTable) -> SyncResult | N
         "note": "camera clocks and time zones make this a hint; check it or give --offset-s"})
 
 
+def recording_starts_s(table: TelemetryTable) -> np.ndarray:
+    """Log times at which the camera started recording (rising edges of ``recording``)."""
+    rec = table["recording"]
+    if not np.isfinite(rec).any():
+        return np.zeros(0)
+    on = np.nan_to_num(rec) > 0.5
+    return table.t_s[np.flatnonzero(on[1:] & ~on[:-1]) + 1]
+
+
 def choose_offset(video: str | Path, table: TelemetryTable, user_offset_s: float | None = None,
                   auto: bool = True, flow_rate_hz: float = 30.0, flow_max_s: float | None = 180.0) -> SyncResult:
     """The sync report for ingest (see the module docstring for the order); the optical-flow
@@ -244,6 +255,13 @@ def choose_offset(video: str | Path, table: TelemetryTable, user_offset_s: float
         return SyncResult(float(user_offset_s), "user", 1.0, {})
     if table.time_base == "video":
         return SyncResult(0.0, "srt", 1.0, {"note": "the subtitle records carry the video's own times"})
+    starts = recording_starts_s(table)
+    if len(starts):
+        step = float(np.median(np.diff(table.t_s))) if len(table) > 1 else 0.0
+        return SyncResult(float(starts[0]), "recording-flag", 0.7, {
+            "recording_starts_s": [round(float(x), 3) for x in starts], "log_step_s": round(step, 3),
+            "note": "the log marks when the camera started recording (Airdata isVideo); the first start is "
+                    "used, give --offset-s for another clip"})
     candidates = []
     if auto:
         est = estimate_offset(video_motion(video, flow_rate_hz, flow_max_s), table)
