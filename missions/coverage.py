@@ -21,6 +21,7 @@ import shapely
 from shapely.geometry import Polygon
 
 from uvrsab_gcs.camera import Camera
+from uvrsab_gcs.errors import UserError
 from uvrsab_gcs.site import Site, facing_facades
 
 from .feasibility import waypoint_points
@@ -170,6 +171,8 @@ def target_surfaces(mission: Mission, site: Site, ground: bool = False,
             b = site.building(n)
             out.append((f"{n} roof", polygon_samples(b.footprint_enu, b.height_m, max_samples=max_samples)))
     elif mission.mode == "frontal":
+        if "plane" not in (mission.summary or {}):
+            raise UserError("coverage of a frontal mission needs the planner's summary (plan it with uvrsab plan)")
         # below the lowest pass the facade is seen by fewer passes (no pass may fly lower than
         # min_alt_m): the full-overlap band starts half an image height above it
         normal = np.asarray(mission.summary["plane"]["normal_en"])

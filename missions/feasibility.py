@@ -177,6 +177,20 @@ def check_mission(mission: Mission, site: Site, vehicle: VehicleProfile | str | 
     return out
 
 
+def check_saved_mission(mission: Mission, vehicle: VehicleProfile | str | None = None,
+                        limits: Limits | dict | None = None) -> list[dict]:
+    """``check_mission`` against the site embedded in the mission (what the link runs before
+    upload). The vehicle defaults to the one the mission was planned for."""
+    if not mission.site:
+        raise UserError("the mission carries no site: cannot check clearances (plan it with uvrsab plan)")
+    from uvrsab_gcs.site import site_from_geojson
+
+    site = site_from_geojson(mission.site, name="mission site")
+    if vehicle is None:
+        vehicle = (mission.summary or {}).get("vehicle")
+    return check_mission(mission, site, vehicle, limits)
+
+
 def _v(code: str, item: int | None, message: str, **extra) -> dict:
     return {"code": code, "item": item, "message": message, **extra}
 

@@ -167,3 +167,22 @@ def test_oblique_clearance_matches_dense_sampling():
         d = shapely.distance(shapely.points(pts[:, :2]), sq)
         dense = float(np.min(np.hypot(d, np.maximum(0, pts[:, 2] - 10.0))))
         assert segment_clearance_m(p0, p1, sq, 10.0) == pytest.approx(dense, abs=2e-3)
+
+
+def test_saved_mission_rechecked_before_upload(demo, tmp_path):
+    from missions.feasibility import check_saved_mission
+    from missions.model import load_mission, save_mission
+
+    m = plan_mission(demo, "roof", ["A", "B"], CAM, {"max_alt_m": 25.0})
+    assert m.violations and {v["code"] for v in m.violations} == {"max_altitude"}
+    save_mission(m, tmp_path / "m.json")
+    back = load_mission(tmp_path / "m.json")
+    assert check_saved_mission(back) == m.violations
+    # the embedded site keeps every building: a clearance problem with C is found again
+    inside_c = demo.buildings["C"].footprint_enu.representative_point()
+    moved = seeded(m, demo, 10, east_m=inside_c.x, north_m=inside_c.y, up_m=8.0)  # in C, below its roof
+    save_mission(moved, tmp_path / "bad.json")
+    found = check_saved_mission(load_mission(tmp_path / "bad.json"))
+    assert any(v["code"] == "clearance" and v["building"] == "C" and v["item"] == 10 for v in found)
+    with pytest.raises(UserError, match="carries no site"):
+        check_saved_mission(Mission(mode="roof", waypoints=m.waypoints))
