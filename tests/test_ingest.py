@@ -106,9 +106,11 @@ def test_video_ingest_camera_capture_and_table(dataset, inputs):
 def test_user_offset_and_mission(inputs, tmp_path):
     from missions.model import Mission, Waypoint, save_mission
     from simlogs.demo_site import demo_site_geojson
+    from uvrsab_gcs.camera import CAMERAS
 
     mission = Mission(mode="roof", waypoints=[Waypoint(26.5124, 80.2330, 30.0, 0.0, 10.0, 30.0)],
-                      buildings=["C"], site=demo_site_geojson(), camera=None,
+                      buildings=["C"], site=demo_site_geojson(),
+                      camera={**CAMERAS["mini_2"].as_dict(), "planner_note": "fields ingest does not know"},
                       home={"lat": 26.5123, "lon": 80.2329, "alt_amsl_m": 127.5, "east_m": 0.0, "north_m": 0.0,
                             "up_m": 1.5})
     save_mission(mission, tmp_path / "mission.json")
@@ -120,6 +122,9 @@ def test_user_offset_and_mission(inputs, tmp_path):
     assert ds.read_json("sync.json") == {"offset_s": 2.0, "method": "user", "confidence": 1.0}
     assert ds.capture["mode"] == "roof" and ds.capture["buildings"] == ["C"]
     assert ds.capture["mission"]["home"]["up_m"] == 1.5
+    cam = ds.read_json("camera.json")  # the mission's camera, recording this video's size
+    assert cam["name"] == "mini_2" and (cam["video_width_px"], cam["frame_width_px"]) == (320, 320)
+    assert cam["K"][0][0] == pytest.approx(4.49 / 6.17 * 320)
     poses = ds.read_json("poses.json")["poses"]
     # 2 Hz: targets 0, 0.5, 1 s ...; each frame is the sharpest within 0.1 s of its target
     frames = ds.read_json("frames.json")["frames"]

@@ -101,7 +101,9 @@ def capture_from_options(mission: str | Path | None = None, mode: str | None = N
         s = site_from_geojson(m.site, name=Path(mission).stem, source=str(mission))
         for b in m.buildings:
             s.building(b)
-        cam = Camera.from_dict(m.camera, source=str(mission)) if m.camera else None
+        known = set(Camera.__dataclass_fields__)
+        cam = Camera.from_dict({k: v for k, v in m.camera.items() if k in known}, source=str(mission)) \
+            if m.camera else None
         home_up = float((m.home or {}).get("up_m") or 0.0)
         return Capture(m.mode, s, list(m.buildings), m.as_dict(), cam, home_up)
     if mode is not None and mode not in MODES:

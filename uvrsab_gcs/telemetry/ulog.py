@@ -20,6 +20,8 @@ from .table import (GIMBAL_YAW_EARTH_FLAGS, TelemetryTable, finish_table, gimbal
                     quat_to_euler_deg)
 
 FORMAT = "ulog"
+TOPICS = ("vehicle_global_position", "vehicle_gps_position", "sensor_gps", "home_position", "vehicle_local_position",
+          "vehicle_attitude", "vehicle_air_data", "gimbal_device_attitude_status", "mount_orientation")
 
 
 def _topic(ulog, name):
@@ -40,7 +42,7 @@ def read_ulog(path: str | Path) -> TelemetryTable:
 
     path = Path(path)
     try:
-        ulog = ULog(str(path), None, True)  # parse every topic; corrupt strings are tolerated
+        ulog = ULog(str(path), list(TOPICS), True)  # only our topics; corrupt strings are tolerated
     except Exception as exc:  # pyulog raises many kinds on corrupt files
         raise UserError(f"not a readable PX4 ULog ({type(exc).__name__}: {exc})", path) from None
     warnings: list[str] = []
