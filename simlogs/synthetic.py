@@ -323,6 +323,22 @@ def srt_text(frame_t_s: np.ndarray, fps: float, tel: NoisyTelemetry, frame: Loca
 # the whole flight
 
 
+def load_trajectory(path: str | Path):
+    """A ``simlogs.kinematics.Trajectory`` from its ``.npz``; ``UserError`` when unreadable."""
+    from simlogs.kinematics import Trajectory
+
+    path = Path(path)
+    if not path.is_file():
+        raise UserError("trajectory file not found", path)
+    try:
+        traj = Trajectory.load(path)
+    except (OSError, ValueError, KeyError) as exc:
+        raise UserError(f"not a uvrsab trajectory (.npz from Trajectory.save): {exc}", path) from None
+    if len(traj) < 2:
+        raise UserError("the trajectory has fewer than two samples", path)
+    return traj
+
+
 def _check_out_dir(out_dir: Path) -> None:
     if out_dir.exists() and (not out_dir.is_dir() or any(out_dir.iterdir())):
         raise UserError("output folder exists and is not empty (choose another --out)", out_dir)
@@ -360,10 +376,13 @@ def render_video(renderer: Renderer, poses: list[CameraPose], times_s: np.ndarra
 
 def synthetic_flight(site_path: str | Path | None, mode: str, buildings: list[str], out_dir: str | Path,
                      settings: FlightSettings | None = None, noise: NoiseModel | str | None = None,
-                     progress: Callable[[str, int, int], None] | None = None, world: World | None = None) -> dict:
+                     progress: Callable[[str, int, int], None] | None = None, world: World | None = None,
+                     mission=None, trajectory=None) -> dict:
     """Plan, fly, render and write a synthetic flight (see the module docstring); returns a
-    summary dict. ``site_path`` None means the built-in demo site. Inputs are all checked before
-    anything is written; the output folder appears only when complete."""
+    summary dict. ``site_path`` None means the built-in demo site. ``mission`` (a ``Mission`` or
+    a mission.json path) replaces planning; ``trajectory`` (a ``Trajectory`` or its ``.npz``,
+    e.g. the simulated vehicle's true path) replaces the kinematic playback. Inputs are all
+    checked before anything is written; the output folder appears only when complete."""
     from missions.plan import plan_mission
     from missions.model import save_mission
     from simlogs.kinematics import fly_waypoints
@@ -384,8 +403,20 @@ def synthetic_flight(site_path: str | Path | None, mode: str, buildings: list[st
             world = load_world(site_path, seed=s.seed)
     site = world.site
     camera = load_camera(s.camera).with_video(s.width_px, s.height_px, s.fps)
-    mission = plan_mission(site, mode, list(buildings), camera, s.planner_settings or None)
-    traj = fly_waypoints(mission)
+    if mission is None:
+        mission = plan_mission(site, mode, list(buildings), camera, s.planner_settings or None)
+    elif not hasattr(mission, "waypoints"):
+        from missions.model import load_mission
+
+        mission = load_mission(mission)
+    if mission.mode != mode:
+        raise UserError(f"the mission is a {mission.mode} mission, not {mode}")
+    if trajectory is None:
+        traj = fly_waypoints(mission)
+    elif hasattr(trajectory, "t_s"):
+        traj = trajectory
+    else:
+        traj = load_trajectory(trajectory)
     times = frame_times_s(traj, s.fps, s.max_frames)
     poses = camera_poses(traj, times)
     rng = np.random.default_rng([s.seed, 3])

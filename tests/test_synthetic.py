@@ -249,3 +249,58 @@ def test_demo_vegetation_occludes_but_stays_off_the_flight_paths():
             d = np.hypot(pos[:, 0] - v.east_m, pos[:, 1] - v.north_m)
             inside = (d < v.crown_radius_m * 1.2) & (pos[:, 2] < v.height_m * 1.1)
             assert not inside.any(), (mode, v)
+
+
+@pytest.mark.slow
+def test_sim_flight_renders_a_given_trajectory(tmp_path):
+    """A flown trajectory (here the kinematic one, moved 1.5 m east) replaces the playback."""
+    from missions.model import save_mission
+    from missions.plan import plan_mission
+    from simlogs.kinematics import fly_waypoints
+    from uvrsab_gcs.site import load_site
+
+    site_path = write_demo_site(tmp_path / "demo.geojson")
+    mission = plan_mission(load_site(site_path), "roof", ["B"], "sim_720p")
+    save_mission(mission, tmp_path / "mission.json")
+    traj = fly_waypoints(mission)
+    traj.east_m = traj.east_m + 1.5
+    traj.save(tmp_path / "true.npz")
+    out = tmp_path / "out"
+    assert main(["sim", "flight", "--site", str(site_path), "--mode", "roof", "-b", "B", "--out", str(out),
+                 "--mission", str(tmp_path / "mission.json"), "--trajectory", str(tmp_path / "true.npz"),
+                 "--resolution", "96x54", "--max-frames", "4", "--fps", "2"]) == 0
+    poses = json.loads((out / "frames_truth" / "poses.json").read_text())["frames"]
+    t = np.array([f["t_flight_s"] for f in poses])
+    assert t[0] == pytest.approx(recording_interval_s(traj)[0])
+    assert [f["east_m"] for f in poses] == pytest.approx(np.interp(t, traj.t_s, traj.east_m), abs=1e-6)
+    assert main(["sim", "flight", "--site", str(site_path), "--mode", "frontal", "-b", "A", "-b", "B",
+                 "--out", str(tmp_path / "bad"), "--mission", str(tmp_path / "mission.json")]) == 2
+    assert not (tmp_path / "bad").exists()
+
+
+def test_exposure_and_motion_blur():
+    from simlogs.noise import exposure_gains
+    from simlogs.render import CameraPose, Renderer
+    from simlogs.world import world_from_geojson
+    from simlogs.demo_site import demo_site_geojson
+    from uvrsab_gcs.camera import CAMERAS
+
+    t = np.arange(0, 600, 0.1)
+    g = exposure_gains(np.random.default_rng(0), t, DEFAULT_NOISE)
+    assert np.log(g).std() == pytest.approx(DEFAULT_NOISE.exposure_sigma, rel=0.25)
+    assert np.all(exposure_gains(np.random.default_rng(0), t, NO_NOISE) == 1.0)
+    world = world_from_geojson(demo_site_geojson())
+    r = Renderer(world, CAMERAS["sim_720p"], 160, 90)
+    c = world.site.building("A").footprint_enu.centroid
+    pose = CameraPose(c.x, c.y - 20, 6, 0, 0)
+    sharp = r.render(pose).rgb
+    blurred = r.render(pose, blur_poses=[CameraPose(c.x + dx, c.y - 20, 6, 0, 0) for dx in (-0.3, -0.15, 0.15, 0.3)]).rgb
+    lap = [cv2_lap(x) for x in (sharp, blurred)]
+    assert lap[1] < 0.7 * lap[0]
+    assert np.abs(r.render(pose, gain=1.2).rgb.astype(float).mean() / sharp.astype(float).mean() - 1.2) < 0.05
+
+
+def cv2_lap(rgb):
+    import cv2
+
+    return float(cv2.Laplacian(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY), cv2.CV_64F).var())

@@ -75,6 +75,10 @@ def flight(
     labels: bool = typer.Option(False, "--labels", help="also write per-frame labels (frames_truth/labels/*.png)"),
     no_shadows: bool = typer.Option(False, "--no-shadows", help="render without sun shadows (faster)"),
     max_frames: int = typer.Option(0, "--max-frames", help="render only the first N frames (0: all)"),
+    mission: str = typer.Option(None, "--mission", help="fly this mission.json instead of planning one"),
+    trajectory: str = typer.Option(None, "--trajectory",
+                                   help="render along this flown trajectory (.npz, e.g. the simulated vehicle's) "
+                                        "instead of the kinematic playback"),
     json_: bool = typer.Option(False, "--json", help="print the summary as one JSON object"),
 ) -> None:
     """Plan, fly and render a synthetic flight with ground truth."""
@@ -99,7 +103,8 @@ def flight(
         if not json_ and (k == total or k % 25 == 0):
             print(f"{stage}: frame {k}/{total}", file=sys.stderr, flush=True)
 
-    summary = synthetic_flight(None if site == "demo" else site, mode, building, out, settings, model, progress)
+    summary = synthetic_flight(None if site == "demo" else site, mode, building, out, settings, model, progress,
+                               mission=mission, trajectory=trajectory)
     summary["noise"] = noise
     if json_:
         print_json(summary)
