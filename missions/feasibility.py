@@ -32,7 +32,6 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 import shapely
-from scipy.optimize import minimize_scalar
 from shapely.geometry import LineString, Point, Polygon
 
 from uvrsab_gcs.errors import UserError
@@ -252,6 +251,8 @@ def segment_clearance_m(p0: np.ndarray, p1: np.ndarray, footprint: Polygon, heig
         xy = p0[:2] + np.atleast_1d(t)[:, None] * (p1[:2] - p0[:2])
         z = p0[2] + np.atleast_1d(t) * (p1[2] - p0[2])
         return np.hypot(shapely.distance(shapely.points(xy), footprint), np.maximum(0.0, z - height_m))
+
+    from scipy.optimize import minimize_scalar  # only oblique legs need it; keep imports light
 
     n = max(2, int(math.ceil(math.dist(p0, p1) / CLEARANCE_SAMPLE_M)) + 1)
     t = np.linspace(0.0, 1.0, n)

@@ -115,3 +115,6 @@ def test_help_lists_mode_options(capsys, mode, options):
     for opt in ["--site", "--building", "--camera", "--out", "--qgc", "--wpl", "--kml", "--json", "--strict",
                 "--set"] + options:
         assert opt in out, opt
+    from missions.feasibility import VEHICLES
+
+    assert all(name in " ".join(out.split()) for name in VEHICLES)

@@ -23,18 +23,19 @@ plan_app = typer.Typer(help="Plan a roof, frontal or in-between capture mission 
                        no_args_is_help=True, rich_markup_mode=None)
 
 _COMMON = [
-    ("site", Path, typer.Option(..., "--site", help="site file: GeoJSON or KML building footprints with height_m")),
-    ("building", list[str], typer.Option(..., "--building", "-b", help="building name; give twice for a pair")),
-    ("camera", Optional[str], typer.Option(None, "--camera", help="camera profile name or camera.json "
+    ("site", Path, typer.Option(..., "--site", metavar="SITE", help="site file: GeoJSON or KML building footprints with height_m")),
+    ("building", list[str], typer.Option(..., "--building", "-b", metavar="NAME", help="building name; give twice for a pair")),
+    ("camera", Optional[str], typer.Option(None, "--camera", metavar="NAME|FILE", help="camera profile name or camera.json "
                                            "(default mavic_mini)")),
-    ("vehicle", Optional[str], typer.Option(None, "--vehicle", help="vehicle profile (default mavic_mini)")),
-    ("home", Optional[str], typer.Option(None, "--home", help="takeoff position LAT,LON (default: below the "
+    ("vehicle", Optional[str], typer.Option(None, "--vehicle", metavar="NAME", help="vehicle profile: mavic_mini "
+                                            "(default), mini_2, phantom4_pro, mavic3, x500, px4_sitl")),
+    ("home", Optional[str], typer.Option(None, "--home", metavar="LAT,LON", help="takeoff position LAT,LON (default: below the "
                                          "first waypoint)")),
-    ("set_", Optional[list[str]], typer.Option(None, "--set", help="any setting as FIELD=VALUE (repeatable)")),
-    ("out", Optional[Path], typer.Option(None, "--out", help="write mission.json")),
-    ("qgc", Optional[Path], typer.Option(None, "--qgc", help="write a QGroundControl .plan")),
-    ("wpl", Optional[Path], typer.Option(None, "--wpl", help="write a QGC WPL 110 .waypoints file")),
-    ("kml", Optional[Path], typer.Option(None, "--kml", help="write a KML preview for Google Earth")),
+    ("set_", Optional[list[str]], typer.Option(None, "--set", metavar="FIELD=VALUE", help="any setting as FIELD=VALUE (repeatable)")),
+    ("out", Optional[Path], typer.Option(None, "--out", metavar="FILE", help="write mission.json")),
+    ("qgc", Optional[Path], typer.Option(None, "--qgc", metavar="FILE", help="write a QGroundControl .plan")),
+    ("wpl", Optional[Path], typer.Option(None, "--wpl", metavar="FILE", help="write a QGC WPL 110 .waypoints file")),
+    ("kml", Optional[Path], typer.Option(None, "--kml", metavar="FILE", help="write a KML preview for Google Earth")),
     ("json_", bool, typer.Option(False, "--json", help="print the mission as one JSON object")),
     ("strict", bool, typer.Option(False, "--strict", help="exit 2 and write nothing when the plan has violations")),
 ]
@@ -48,11 +49,11 @@ def _mode_options(mode: str) -> list[tuple[str, object, object]]:
         tp, _ = field_kind(f)
         default = None if f.default is MISSING else f.default
         choices = f.metadata.get("choices")
-        hint = f" [{'|'.join(choices)}]" if choices else ""
         shown = "auto" if default is None else default
-        help_text = f"{f.metadata.get('help', '')}{hint} (default {shown})"
+        help_text = f"{f.metadata.get('help', '')} (default {shown})".replace("``", "")
+        metavar = "|".join(choices) if choices else {float: "NUMBER", int: "INTEGER"}.get(tp, "TEXT")
         out.append((f.name, Optional[tp], typer.Option(None, "--" + f.name.replace("_", "-"), help=help_text,
-                                                        show_default=False)))
+                                                        show_default=False, metavar=metavar)))
     return out
 
 
@@ -142,7 +143,7 @@ def _make_command(mode: str):
     from missions.settings import settings_class
 
     article = "an" if mode[0] in "aeiou" else "a"
-    command.__doc__ = (f"Plan {article} {mode} mission. " + (settings_class(mode).__doc__ or "").strip()
+    command.__doc__ = (f"Plan {article} {mode} mission. " + (settings_class(mode).__doc__ or "").strip().replace("``", "")
                        + " Violations are printed (and in --json) but exit 0 unless --strict.")
     return command
 
