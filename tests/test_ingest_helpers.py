@@ -117,3 +117,23 @@ def write_tlog(path: Path, duration_s: float = 40.0, rate_hz: float = 25.0, utc0
             out += struct.pack(">Q", int(round((utc0_s + ti) * 1e6))) + m.pack(mav)
     path.write_bytes(bytes(out))
     return path
+
+
+def make_nadir_video(path: Path, offset_s: float, duration_s: float = 14.0, fps: float = 30.0,
+                     px_per_m: float = 20.0, seed: int = 3) -> Path:
+    """A straight-down view of textured ground: the image turns with the heading yaw(t + offset)
+    and slides with the synthetic flight's track (north at 2 m/s, a slow east sway)."""
+    ground = texture(2400, 2400, seed=7)
+    n = int(round(duration_s * fps))
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (VIDEO_W, VIDEO_H))
+    assert writer.isOpened()
+    for i in range(n):
+        t_log = i / fps + offset_s
+        truth = flight_truth(np.array([t_log]))
+        cx = 1200 + px_per_m * float(truth["east_m"][0])
+        cy = 2000 - px_per_m * float(truth["north_m"][0])  # image rows grow southwards
+        m = cv2.getRotationMatrix2D((cx, cy), float(yaw_profile_deg(np.array([t_log]), seed)[0]), 1.0)
+        m[:, 2] += np.array([VIDEO_W / 2 - cx, VIDEO_H / 2 - cy])
+        writer.write(cv2.warpAffine(ground, m, (VIDEO_W, VIDEO_H), flags=cv2.INTER_LINEAR))
+    writer.release()
+    return path

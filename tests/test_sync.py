@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from test_ingest_helpers import make_pan_video, write_tlog, yaw_profile_deg
+from test_ingest_helpers import make_nadir_video, make_pan_video, write_tlog, yaw_profile_deg
 from uvrsab_gcs.sync import choose_offset, estimate_offset, video_motion
 from uvrsab_gcs.telemetry import TelemetryTable, read_telemetry
 
@@ -27,7 +27,17 @@ def test_optical_flow_offset_within_one_frame(flight, name, true_offset_s):
     res = estimate_offset(video_motion(flight[name], rate_hz=FPS), table)
     assert abs(res.offset_s - true_offset_s) < 1.0 / FPS
     assert res.confidence > 0.5
-    assert res.details["log_signal"] == "yaw_rate"
+    assert res.details["log_signal"] in ("yaw_rate", "gimbal_yaw_rate")  # the gimbal turns with the vehicle
+
+
+@pytest.mark.slow
+def test_nadir_camera_offset_within_one_frame(flight, tmp_path):
+    """Roof captures look straight down: yaw turns the image instead of sliding it."""
+    video = make_nadir_video(tmp_path / "nadir.mp4", 4.7, duration_s=12.0, fps=FPS)
+    res = estimate_offset(video_motion(video, rate_hz=FPS), read_telemetry(flight["tlog"]))
+    assert abs(res.offset_s - 4.7) < 1.0 / FPS and res.confidence > 0.5
+    assert res.details["video_signal"] == "image_rotation"
+    assert res.details["log_signal"] in ("yaw_rate", "gimbal_yaw_rate")
 
 
 @pytest.mark.slow
