@@ -176,7 +176,7 @@ def target_surfaces(mission: Mission, site: Site, ground: bool = False,
         # below the lowest pass the facade is seen by fewer passes (no pass may fly lower than
         # min_alt_m): the full-overlap band starts half an image height above it
         normal = np.asarray(mission.summary["plane"]["normal_en"])
-        z_lo = float(s.get("min_alt_m") or 0.0) + (0.0 if ground else mission.summary["footprint_m"][1] / 2)
+        z_lo = 0.0 if ground else float(s.get("min_alt_m") or 0.0) + mission.summary["footprint_m"][1] / 2
         for n in names:
             b = site.building(n)
             for k, (p, q) in enumerate(b.edges()):
