@@ -70,3 +70,19 @@ def test_recording_flag_gives_the_offset(flight):
     res = choose_offset(flight["late"], table)
     assert res.method == "recording-flag" and res.offset_s == pytest.approx(3.2)
     assert res.details["recording_starts_s"] == pytest.approx([3.2, 14.5])
+
+
+def test_container_creation_time_against_log_utc(flight, tmp_path):
+    raw = bytearray(flight["late"].read_bytes())
+    at = raw.find(b"mvhd")
+    assert at > 0 and raw[at + 4] == 0  # version 0: 32-bit seconds since 1904
+    video_start_unix = 1_700_000_123
+    raw[at + 8:at + 12] = (video_start_unix + 2082844800).to_bytes(4, "big")
+    stamped = tmp_path / "stamped.mp4"
+    stamped.write_bytes(bytes(raw))
+    t = np.arange(0, 30, 0.5)
+    table = TelemetryTable(t, {"lat": np.full(len(t), 1.0), "lon": np.full(len(t), 2.0)}, "ulog",
+                           utc_s=t + 1_700_000_100.0, utc_start_s=1_700_000_100.0)
+    res = choose_offset(stamped, table, auto=False)
+    assert res.method == "container" and res.offset_s == pytest.approx(23.0)
+    assert res.confidence < 0.5  # camera clocks and time zones: a hint only
