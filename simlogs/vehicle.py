@@ -131,7 +131,7 @@ class SimVehicle:
     def __init__(self, url: str, home=(26.51230, 80.23290, 126.0), speedup: float = 1.0,
                  noise: NoiseModel | None = None, truth_path: str | Path | None = None,
                  dynamics: VehicleDynamics | None = None, rate_hz: float = 20.0,
-                 endurance_s: float = 1500.0, battery_cells: int = 4):
+                 endurance_s: float = 1500.0, battery_cells: int = 4, transfer_timeout_s: float | None = None):
         self.url = url
         self.home = tuple(float(v) for v in home)
         self.frame = LocalFrame(*self.home)
@@ -142,6 +142,7 @@ class SimVehicle:
         self.rate_hz = rate_hz
         self.endurance_s = endurance_s
         self.cells = battery_cells
+        self.transfer_timeout_s = transfer_timeout_s
         self.battery_frac = 1.0
         self.copter = Multicopter(self.dyn)
         self.runner = MissionRunner([], self.copter)
@@ -179,7 +180,12 @@ class SimVehicle:
         from uvrsab_gcs.link import quiet_mavsdk
 
         quiet_mavsdk()
-        self._mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.AUTOPILOT))
+        config = Configuration.create_with_component_type(ComponentType.AUTOPILOT)
+        self._mavsdk = Mavsdk(config)
+        if self.transfer_timeout_s is not None:
+            from uvrsab_gcs.link import set_mavsdk_timeout
+
+            set_mavsdk_timeout(self._mavsdk, self.transfer_timeout_s)
         await self._mavsdk.add_any_connection(self.url)
         sc = await self._mavsdk.server_component()
         self.mission_server = MissionRawServerAsync(sc)

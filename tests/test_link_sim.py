@@ -50,9 +50,9 @@ def square_mission(side_m=40.0, up_m=15.0, hold_s=0.0):
 
 
 @contextlib.asynccontextmanager
-async def vehicle_in_process(port, speedup=20.0, truth=None, noise=None):
+async def vehicle_in_process(port, speedup=20.0, truth=None, noise=None, transfer_timeout_s=None):
     v = SimVehicle(f"udpout://127.0.0.1:{port}", home=HOME, speedup=speedup, truth_path=truth,
-                   noise=noise or NoiseModel(gps_noise_m=0.0, baro_noise_m=0.0))
+                   noise=noise or NoiseModel(gps_noise_m=0.0, baro_noise_m=0.0), transfer_timeout_s=transfer_timeout_s)
     task = asyncio.create_task(v.run())
     try:
         yield v
@@ -242,8 +242,9 @@ async def test_upload_survives_ten_percent_packet_loss():
     gcs_port = free_udp_port()
     items = [item(0, 22, up_m=10.0)] + [item(i, 16, i, 0.0, 10.0) for i in range(1, 200)]
     with LossyUdpRelay(gcs_port, loss=0.10, seed=5) as relay:
-        async with vehicle_in_process(relay.vehicle_port) as v:
-            link = await Link.connect(f"udpin://127.0.0.1:{gcs_port}", timeout_s=10)
+        # MAVSDK's per-step timeout at 0.1 s on both sides (loopback), so lost packets cost little
+        async with vehicle_in_process(relay.vehicle_port, transfer_timeout_s=0.1) as v:
+            link = await Link.connect(f"udpin://127.0.0.1:{gcs_port}", timeout_s=10, transfer_timeout_s=0.1)
             try:
                 await link.wait_healthy(10)
                 assert await link.upload(items) == 200  # verified by download

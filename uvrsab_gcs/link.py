@@ -60,6 +60,18 @@ def quiet_mavsdk() -> None:
     _quiet = True
 
 
+def set_mavsdk_timeout(mavsdk, timeout_s: float) -> None:
+    """MAVSDK's timeout for command acks and mission-transfer steps (its default is 0.5 s; a
+    shorter one recovers faster from lost packets on a fast link such as loopback)."""
+    import ctypes
+
+    from mavsdk.cmavsdk_loader import _cmavsdk_lib as lib
+
+    lib.mavsdk_set_timeout_s.argtypes = [ctypes.c_void_p, ctypes.c_double]
+    lib.mavsdk_set_timeout_s.restype = None
+    lib.mavsdk_set_timeout_s(mavsdk._mavsdk._handle, float(timeout_s))
+
+
 class LinkError(UserError):
     """The vehicle refused, timed out or went silent: one line for the operator, exit status 2."""
 
@@ -216,15 +228,21 @@ class Link:
         self._reader: asyncio.Task | None = None
         self._closed = False
         self.uploaded_count = 0
+        self.upload_retries = 0
 
     @classmethod
-    async def connect(cls, url: str, timeout_s: float = 20, link_timeout_s: float = 3.0) -> "Link":
-        """Open ``url`` and wait up to ``timeout_s`` for an autopilot; ``LinkError`` if none answers."""
+    async def connect(cls, url: str, timeout_s: float = 20, link_timeout_s: float = 3.0,
+                      transfer_timeout_s: float | None = None) -> "Link":
+        """Open ``url`` and wait up to ``timeout_s`` for an autopilot; ``LinkError`` if none answers.
+
+        ``transfer_timeout_s`` sets MAVSDK's per-step timeout (default: MAVSDK's 0.5 s)."""
         from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, MavsdkConnectionError
 
         check_url(url)
         quiet_mavsdk()
         mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        if transfer_timeout_s is not None:
+            set_mavsdk_timeout(mavsdk, transfer_timeout_s)
         try:
             await mavsdk.add_any_connection(url)
         except MavsdkConnectionError as exc:
@@ -308,9 +326,12 @@ class Link:
         return ""
 
     async def upload(self, mission: Mission | list, progress: Callable[[float], None] | None = None,
-                     verify: bool = True, fence: list | None = None) -> int:
+                     verify: bool = True, fence: list | None = None, attempts: int = 3) -> int:
         """Upload a mission (a ``Mission`` or a list of MAVLink items) and its geofence, then
-        download it back and compare; the number of mission items on the vehicle."""
+        download it back and compare; the number of mission items on the vehicle.
+
+        A transfer that times out while the vehicle is still heard (packet loss) is retried
+        from the start, ``attempts`` times in all."""
         from mavsdk.asyncio.plugins.mission_raw import MissionItem, MissionPlan
 
         if isinstance(mission, Mission):
@@ -335,7 +356,19 @@ class Link:
                 if progress is not None:
                     progress(p)
 
-        await self._command(f"mission upload ({len(items)} items)", _upload(), timeout_s)
+        what = f"mission upload ({len(items)} items)"
+        for attempt in range(1, attempts + 1):
+            try:
+                await self._command(what, _upload(), timeout_s)
+                break
+            except LinkError as exc:
+                # a transfer that timed out on a lossy link is tried again from the start, as
+                # long as the vehicle is still heard; a silent vehicle or a refusal is final
+                if attempt == attempts or "TIMEOUT" not in str(exc) or not self.snapshot().link_ok:
+                    if attempt > 1:
+                        raise LinkError(f"{exc} (after {attempt} attempts)") from None
+                    raise
+                self.upload_retries += 1
         if fence_items:
             await self._command(f"geofence upload ({len(fence_items)} items)",
                                 self._mission_raw.upload_geofence([MissionItem(**i) for i in fence_items]), timeout_s)
