@@ -274,6 +274,16 @@ def test_brighton_photos_give_18_poses_at_40_m():
     assert np.all(np.abs(table["alt_rel_m"] - 40.0) < 0.5)
 
 
+def test_single_photo():
+    photo = need(DATA / "brighton_beach" / "DJI_0035.JPG")
+    assert detect_format(photo) == "photos"
+    t = read_telemetry(photo)
+    # telemetry.csv: DJI_0035.JPG,46.84271656,-91.99345531,40.0,198.51,-89.9,45.3,45.6
+    assert len(t) == 1 and t.names == ["DJI_0035.JPG"]
+    assert (t["lat"][0], t["lon"][0], t["alt_rel_m"][0], t["gimbal_yaw_deg"][0]) == pytest.approx(
+        (46.84271656, -91.99345531, 40.0, 45.3), abs=1e-7)
+
+
 def test_plain_csv_brighton():
     path = need(DATA / "brighton_beach" / "telemetry.csv")
     assert detect_format(path) == "csv"

@@ -45,8 +45,10 @@ class PhotoInfo:
 
 
 def list_photos(folder: str | Path) -> list[Path]:
-    """The JPEGs in ``folder`` (not recursive), sorted by name."""
+    """The JPEGs in ``folder`` (not recursive), sorted by name; a single JPEG file is a list of one."""
     folder = Path(folder)
+    if folder.is_file():
+        return [folder]
     if not folder.is_dir():
         raise UserError("photo folder not found", folder)
     photos = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in JPEG_SUFFIXES)
