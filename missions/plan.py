@@ -65,7 +65,7 @@ def plan_mission(site: Site, mode: str, buildings: list[str], camera: Camera | s
     refresh_wgs84(site, home_up, wps)
     hlat, hlon, _ = site.frame.to_wgs84(home_en[0], home_en[1], home_up)
     mission = Mission(
-        mode=mode, waypoints=wps, buildings=names, site=site_to_geojson(site), camera=cam.as_dict(),
+        mode=mode, waypoints=wps, buildings=names, site=_site_geojson(site), camera=cam.as_dict(),
         home={"lat": float(hlat), "lon": float(hlon), "alt_amsl_m": site.frame.alt0_m + home_up,
               "east_m": float(home_en[0]), "north_m": float(home_en[1]), "up_m": home_up},
         settings=asdict(s), camera_mode=s.capture,
@@ -77,6 +77,17 @@ def plan_mission(site: Site, mode: str, buildings: list[str], camera: Camera | s
     mission.violations = check_mission(mission, site, veh, clearance_table=table)
     mission.summary["planning_time_s"] = time.perf_counter() - t0
     return mission
+
+
+def _site_geojson(site: Site) -> dict:
+    """The site as GeoJSON; footprints built in ENU only (no WGS84 ring kept) are converted."""
+    gj = site_to_geojson(site)
+    for feat, b in zip(gj["features"], site.buildings.values()):
+        if not b.footprint_wgs84:
+            xy = np.asarray(b.footprint_enu.exterior.coords)
+            lat, lon, _ = site.frame.to_wgs84(xy[:, 0], xy[:, 1], 0.0)
+            feat["geometry"]["coordinates"] = [[[float(a), float(c)] for a, c in zip(lon, lat)]]
+    return gj
 
 
 def _check_buildings(site: Site, mode: str, buildings) -> list[str]:

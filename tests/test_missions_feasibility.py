@@ -186,3 +186,14 @@ def test_saved_mission_rechecked_before_upload(demo, tmp_path):
     assert any(v["code"] == "clearance" and v["building"] == "C" and v["item"] == 10 for v in found)
     with pytest.raises(UserError, match="carries no site"):
         check_saved_mission(Mission(mode="roof", waypoints=m.waypoints))
+
+
+def test_site_built_in_enu_is_embedded_for_the_recheck(demo):
+    from missions.feasibility import check_saved_mission
+    from uvrsab_gcs.site import Site
+
+    bare = Site(demo.name, demo.frame, {k: replace(b, footprint_wgs84=()) for k, b in demo.buildings.items()})
+    m = plan_mission(bare, "roof", ["A"], CAM, {"max_alt_m": 26.0})
+    back = site_from_geojson(m.site)
+    assert back.buildings["A"].footprint_enu.area == pytest.approx(demo.buildings["A"].footprint_enu.area, rel=1e-6)
+    assert check_saved_mission(m) == m.violations and {v["code"] for v in m.violations} == {"max_altitude"}
