@@ -64,7 +64,9 @@ def main() -> None:
     for mode, buildings in MODES:
         traj = fly_waypoints(plan_mission(world.site, mode, buildings, camera))
         times = frame_times_s(traj, 1.0)
-        pick = times[np.linspace(0, len(times) - 1, args.frames).round().astype(int)]
+        # golden-ratio spacing: evenly spread frames would all land at the same phase of a lawnmower lane
+        pick = np.sort(times[(np.arange(args.frames) * 0.6180339887 * len(times) + 0.5 * len(times)).astype(int)
+                             % len(times)])
         poses = camera_poses(traj, pick)
         fps = {name: _fps(r, poses) for name, r in renderers.items()}
         feats = []
@@ -75,10 +77,14 @@ def main() -> None:
         f = np.array(feats)
         rows.append((mode, fps, f[:, 0], f[:, 1]))
     names = list(renderers)
-    print(f"{'mode':<11}" + "".join(f"{n + ' fps':>28}" for n in names) + f"{'SIFT/frame (min-max)':>26}{'ORB/frame':>12}")
-    for mode, fps, s, o in rows:
-        print(f"{mode:<11}" + "".join(f"{fps[n]:>28.2f}" for n in names)
-              + f"{f'{s.mean():.0f} ({s.min()}-{s.max()})':>26}{o.mean():>12.0f}")
+    print("frames per second:")
+    print(f"  {'mode':<11}" + "".join(f"{n:>27}" for n in names))
+    for mode, fps, _, _ in rows:
+        print(f"  {mode:<11}" + "".join(f"{fps[n]:>27.2f}" for n in names))
+    print("keypoints per rendered frame (with shadows and default noise):")
+    print(f"  {'mode':<11}{'SIFT mean':>10}{'SIFT min':>10}{'SIFT max':>10}{'ORB mean':>10}")
+    for mode, _, s, o in rows:
+        print(f"  {mode:<11}{s.mean():>10.0f}{s.min():>10}{s.max():>10}{o.mean():>10.0f}")
 
 
 if __name__ == "__main__":

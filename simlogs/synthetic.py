@@ -124,7 +124,7 @@ def camera_poses(traj, t_s: np.ndarray) -> list[CameraPose]:
     """Camera poses at ``t_s``: vehicle position, heading plus gimbal yaw, gimbal pitch (no roll:
     the gimbal is stabilised)."""
     s = _interp_traj(traj, t_s)
-    return [CameraPose(float(e), float(n), float(u), float(y + gy), float(gp))
+    return [CameraPose(float(e), float(n), float(u), float((y + gy) % 360.0), float(gp))
             for e, n, u, y, gy, gp in zip(s["east_m"], s["north_m"], s["up_m"], s["yaw_deg"],
                                            s["gimbal_yaw_deg"], s["gimbal_pitch_deg"])]
 
@@ -236,7 +236,9 @@ def write_tlog(path: Path, traj, tel: NoisyTelemetry, frame: LocalFrame, home: d
     ve = np.gradient(tv["east_m"], ta) if len(ta) > 1 else np.zeros(1)
     vn = np.gradient(tv["north_m"], ta) if len(ta) > 1 else np.zeros(1)
     vu = np.gradient(tv["up_m"], ta) if len(ta) > 1 else np.zeros(1)
-    q_status_flags = 2048 | 4096  # GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME | ..._YAW_IN_EARTH... (lock)
+    # a stabilised gimbal reporting its attitude in the earth frame (yaw clockwise from north)
+    q_status_flags = (mavlink2.GIMBAL_DEVICE_FLAGS_ROLL_LOCK | mavlink2.GIMBAL_DEVICE_FLAGS_PITCH_LOCK
+                      | mavlink2.GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME)
     for i, t in enumerate(ta):
         yaw = float(tel.yaw_deg[i]) % 360.0
         messages.append((t, AUTOPILOT_COMP, mav.global_position_int_encode(
