@@ -121,6 +121,7 @@ def test_user_offset_and_mission(inputs, tmp_path):
     ds = FlightDataset(out)
     assert ds.read_json("sync.json") == {"offset_s": 2.0, "method": "user", "confidence": 1.0}
     assert ds.capture["mode"] == "roof" and ds.capture["buildings"] == ["C"]
+    assert ds.capture["site"] == json.loads((tmp_path / "mission.json").read_text())["site"]
     assert ds.capture["mission"]["home"]["up_m"] == 1.5
     cam = ds.read_json("camera.json")  # the mission's camera, recording this video's size
     assert cam["name"] == "mini_2" and (cam["video_width_px"], cam["frame_width_px"]) == (320, 320)

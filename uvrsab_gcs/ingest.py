@@ -80,9 +80,12 @@ class Capture:
     mission: dict | None = None
     camera: Camera | None = None
     home_up_m: float = 0.0
+    site_geojson: dict | None = None  # the site as given (the mission's embedded GeoJSON), kept verbatim
 
     def as_dict(self) -> dict:
-        return {"mode": self.mode, "site": site_to_geojson(self.site) if self.site else None,
+        site = self.site_geojson if self.site_geojson is not None else (
+            site_to_geojson(self.site) if self.site else None)
+        return {"mode": self.mode, "site": site,
                 "buildings": list(self.buildings), "mission": self.mission}
 
 
@@ -105,7 +108,7 @@ def capture_from_options(mission: str | Path | None = None, mode: str | None = N
         cam = Camera.from_dict({k: v for k, v in m.camera.items() if k in known}, source=str(mission)) \
             if m.camera else None
         home_up = float((m.home or {}).get("up_m") or 0.0)
-        return Capture(m.mode, s, list(m.buildings), m.as_dict(), cam, home_up)
+        return Capture(m.mode, s, list(m.buildings), m.as_dict(), cam, home_up, site_geojson=m.site)
     if mode is not None and mode not in MODES:
         raise UserError(f"--mode must be one of {', '.join(MODES)}, not {mode!r}")
     s = load_site(site) if site is not None else None
