@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import logging
 import math
 import os
 import signal
@@ -214,7 +215,7 @@ class SimVehicle:
                 t.cancel()
             await asyncio.gather(*tasks, return_exceptions=True)
             self.write_truth()
-            print("sim vehicle: sent", json.dumps(self.sent_counts), file=sys.stderr, flush=True)
+            logging.getLogger("uvrsab.sim").info("sim vehicle sent %s", json.dumps(self.sent_counts))
             for p in (self.mission_server, self.telemetry, self.direct, self.params):
                 try:
                     p.destroy()
