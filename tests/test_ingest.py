@@ -158,6 +158,16 @@ def test_bad_inputs_leave_nothing(inputs, tmp_path):
         assert "Traceback" not in res.stderr and res.stderr.count("\n") == 1, res.stderr
         assert not out.exists(), args
         assert not any(p.name.startswith(".ds") for p in tmp_path.iterdir()), args
+    stale = tmp_path / ".ds.tmp-deadbeef"  # what a killed ingest leaves beside --out
+    stale.mkdir()
+    res = uvrsab("ingest", "--video", inputs["video"], "--log", inputs["tlog"], "--offset-s", "7", "--fps", "0.5",
+                 "--out", out)
+    assert res.returncode == 0, res.stderr
+    # 0.5 Hz over 12 s: targets 0, 2, ... 12 s (the last frame, 11.967 s, is within 0.05 s of 12)
+    assert not stale.exists() and len(FlightDataset(out).read_json("poses.json")["poses"]) == 7
+    import shutil
+
+    shutil.rmtree(out)
     out.mkdir()
     (out / "keep.txt").write_text("x")
     res = uvrsab("ingest", "--video", inputs["video"], "--log", inputs["tlog"], "--out", out)

@@ -178,6 +178,8 @@ class _Staging:
         if self.out.exists() and (not self.out.is_dir() or any(self.out.iterdir())):
             raise UserError("output exists and is not an empty folder; choose another --out", self.out)
         self.out.parent.mkdir(parents=True, exist_ok=True)
+        for stale in self.out.parent.glob(f".{self.out.name}.tmp-*"):  # left by a killed ingest
+            shutil.rmtree(stale, ignore_errors=True)
         self.tmp = self.out.parent / f".{self.out.name}.tmp-{secrets.token_hex(4)}"
 
     def __enter__(self) -> FlightDataset:
