@@ -30,7 +30,8 @@ from missions.model import Mission
 
 from .dataset import atomic_write_json
 from .errors import UserError
-from .link_state import MAV_SYS_STATUS_PREARM_CHECK, TelemetrySnapshot, TlogWriter, VehicleState
+from .link_state import (MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_SYS_STATUS_PREARM_CHECK, TelemetrySnapshot, TlogWriter,
+                         VehicleState)
 
 SCHEMES = ("udpin", "udpout", "tcpin", "tcpout", "serial", "udp", "tcp")
 MAV_MISSION_TYPE_MISSION = 0
@@ -173,6 +174,15 @@ def mission_upload_items(mission: Mission) -> tuple[list[dict], list[dict]]:
     return items, fence
 
 
+def ardupilot_home_item(snap: TelemetrySnapshot) -> dict:
+    """Item 0 of an ArduPilot mission: home (ArduPilot replaces it with its own home anyway)."""
+    lat = 0 if math.isnan(snap.home_lat) else int(round(snap.home_lat * 1e7))
+    lon = 0 if math.isnan(snap.home_lon) else int(round(snap.home_lon * 1e7))
+    alt = 0.0 if math.isnan(snap.home_alt_amsl_m) else float(snap.home_alt_amsl_m)
+    return dict(seq=0, frame=0, command=16, current=0, autocontinue=1, param1=0.0, param2=0.0, param3=0.0,
+                param4=0.0, x=lat, y=lon, z=alt, mission_type=MAV_MISSION_TYPE_MISSION)
+
+
 def _f32(v: float) -> float:
     import struct
 
@@ -229,6 +239,7 @@ class Link:
         self._closed = False
         self.uploaded_count = 0
         self.upload_retries = 0
+        self.mission_seq_offset = 0  # 1 on ArduPilot (its item 0 is home)
 
     @classmethod
     async def connect(cls, url: str, timeout_s: float = 20, link_timeout_s: float = 3.0,
@@ -345,6 +356,12 @@ class Link:
         h = await self.health()
         if not h.ok_to_upload:
             raise LinkError("cannot upload: " + "; ".join(h.problems()))
+        n_mission = len(items)
+        self.mission_seq_offset = 0
+        if self.state.autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA:
+            # ArduPilot keeps home in item 0 and overwrites whatever is sent there
+            items = [ardupilot_home_item(self.snapshot())] + [dict(i, seq=i["seq"] + 1, current=0) for i in items]
+            self.mission_seq_offset = 1
         plan = MissionPlan([MissionItem(**i) for i in items])
         timeout_s = 15.0 + 0.1 * len(items)
         last = [0.0]
@@ -374,14 +391,16 @@ class Link:
                                 self._mission_raw.upload_geofence([MissionItem(**i) for i in fence_items]), timeout_s)
         if verify:
             got = await self._command("mission download (verify)", self._mission_raw.download_mission(), timeout_s)
-            diffs = items_match(items, [_item_dict(i) for i in got])
+            got = [_item_dict(i) for i in got]
+            skip = self.mission_seq_offset  # ArduPilot's home item is its own
+            diffs = items_match(items[skip:], got[skip:]) if len(got) == len(items) else items_match(items, got)
             if diffs:
                 raise LinkError("mission verification failed: " + "; ".join(diffs[:3]))
         if progress is not None:
             progress(1.0)
-        self.uploaded_count = len(items)
+        self.uploaded_count = n_mission
         self.state.snapshot.mission_count = len(items)
-        return len(items)
+        return n_mission
 
     async def arm(self) -> None:
         await self._command("arm", self._action.arm())
@@ -496,6 +515,7 @@ async def fly_mission(url: str, mission: Mission | list, record: str | Path | No
         if record is not None:
             await link.start_recording(record)
         n = await link.upload(mission, progress=(lambda p: progress("upload", p)) if progress else None)
+        total = n + link.mission_seq_offset  # items on the vehicle
         link.state.items_reached.clear()
         link.state.was_in_air = False
         await link.start()
@@ -506,15 +526,15 @@ async def fly_mission(url: str, mission: Mission | list, record: str | Path | No
             if on_telemetry is not None:
                 on_telemetry(snap)
             if progress is not None:
-                progress("fly", max(0.0, min(1.0, (snap.mission_item + 1) / n)) if snap.mission_item >= 0 else 0.0)
+                progress("fly", max(0.0, min(1.0, (snap.mission_item + 1) / total)) if snap.mission_item >= 0 else 0.0)
             if not snap.link_ok and snap.last_message_age_s > link_lost_s:
                 raise LinkError(f"link lost: nothing heard from the vehicle for {snap.last_message_age_s:.1f} s"
                                 f" (at mission item {snap.mission_item} of {n})")
-            if mission_complete(link.state, n):
+            if mission_complete(link.state, total):
                 break
             # mission done but still flying and not returning: bring it home once
             last = max(link.state.items_reached) if link.state.items_reached else -1
-            if last >= n - 1 and snap.in_air and snap.flight_mode not in ("RETURN_TO_LAUNCH", "LAND", "RTL"):
+            if last >= total - 1 and snap.in_air and snap.flight_mode not in ("RETURN_TO_LAUNCH", "LAND", "RTL"):
                 hover_since = hover_since or time.monotonic()
                 if not rtl_sent and time.monotonic() - hover_since > 2.0:
                     await link.return_to_launch()
@@ -523,7 +543,7 @@ async def fly_mission(url: str, mission: Mission | list, record: str | Path | No
                 raise LinkError(f"mission did not complete within {timeout_s:g} s "
                                 f"(at item {snap.mission_item} of {n})")
         duration = time.monotonic() - t0
-        reached = len(link.state.items_reached)
+        reached = len(link.state.items_reached - set(range(link.mission_seq_offset)))
     finally:
         record_path = await link.stop_recording()
         await link.close()
