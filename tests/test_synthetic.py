@@ -143,6 +143,12 @@ def test_camera_poses_follow_the_trajectory():
     assert poses[1].yaw_deg == pytest.approx(90.0) and poses[1].pitch_deg == pytest.approx(-30.0)
 
 
+def cv2_imread_gray(path):
+    import cv2
+
+    return cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+
+
 def _md5(path):
     return hashlib.md5(path.read_bytes()).hexdigest()
 
@@ -167,6 +173,27 @@ def test_sim_flight_in_between_end_to_end(tmp_path, capsys):
     assert len(list((one / "frames_truth" / "labels").glob("*.png"))) == 6
     depth = np.load(one / "frames_truth" / "depth" / "00000.npy")
     assert depth.shape == (90, 160) and np.isfinite(depth).mean() > 0.5
+    # depth, labels, K and the pose agree with the world: facade pixels back-project onto the
+    # footprint outlines (A, B, or C seen through the gap), ground pixels onto z = 0
+    from shapely.geometry import Point
+    from uvrsab_gcs.site import load_site
+
+    site_obj = load_site(site)
+    outlines = [b.footprint_enu.exterior for b in site_obj.buildings.values()]
+    K = np.array(poses["K"])
+    labels = cv2_imread_gray(one / "frames_truth" / "labels" / "00003.png")
+    depth = np.load(one / "frames_truth" / "depth" / "00003.npy")
+    f3 = poses["frames"][3]
+    v, u = np.nonzero(np.isfinite(depth))
+    rays = np.column_stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones(len(u))])
+    world_pts = (np.array(f3["R_world_from_camera"]) @ (rays * depth[v, u][:, None]).T).T + [
+        f3["east_m"], f3["north_m"], f3["up_m"]]
+    lab = labels[v, u]
+    facade_pts = world_pts[lab == 2]
+    assert len(facade_pts) > 100
+    dist = np.array([min(o.distance(Point(p[:2])) for o in outlines) for p in facade_pts[::7]])
+    assert dist.max() < 0.01
+    assert np.abs(world_pts[lab == 1][:, 2]).max() < 0.01
     import cv2
 
     cap = cv2.VideoCapture(str(one / "video.mp4"))
