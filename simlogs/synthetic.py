@@ -64,6 +64,8 @@ class FlightSettings:
     camera: str = DEFAULT_CAMERA
     seed: int = 0
     shadows: bool = True
+    sun_azimuth_deg: float = 135.0  # clockwise from north
+    sun_elevation_deg: float = 55.0
     distortion: bool = True
     write_depth: bool = False
     write_labels: bool = False
@@ -392,6 +394,8 @@ def synthetic_flight(site_path: str | Path | None, mode: str, buildings: list[st
     s = settings or FlightSettings()
     if s.fps <= 0 or s.fps > 120:
         raise UserError(f"--fps must be in (0, 120], got {s.fps}")
+    if not 0.0 < s.sun_elevation_deg <= 90.0:
+        raise UserError(f"the sun's elevation must be in (0, 90] degrees, got {s.sun_elevation_deg}")
     model = noise if isinstance(noise, NoiseModel) else load_noise(noise)
     out_dir = Path(out_dir)
     _check_out_dir(out_dir)
@@ -441,7 +445,8 @@ def synthetic_flight(site_path: str | Path | None, mode: str, buildings: list[st
             (ftruth / "labels").mkdir()
         save_mission(mission, tmp / "mission.json")
         atomic_write_json(tmp / "truth.json", truth)
-        renderer = Renderer(world, camera, s.width_px, s.height_px, distortion=s.distortion, shadows=s.shadows)
+        renderer = Renderer(world, camera, s.width_px, s.height_px, distortion=s.distortion, shadows=s.shadows,
+                            sun_azimuth_deg=s.sun_azimuth_deg, sun_elevation_deg=s.sun_elevation_deg)
         n_msgs = write_tlog(tmp / "flight.tlog", traj, tel, site.frame, mission.home or {}, video_logged, photos)
         (tmp / "flight.SRT").write_text(srt_text(times, s.fps, tel, site.frame, mission.home or {}, camera=camera))
         atomic_write_json(ftruth / "poses.json", _poses_truth(renderer, poses, times, s, model, v0_true, video_logged))

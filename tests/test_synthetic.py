@@ -346,3 +346,25 @@ def test_gimbal_quaternion_in_the_tlog_decodes_to_the_angles(tmp_path):
     assert pitch == pytest.approx(-30.0, abs=1e-3) and roll == pytest.approx(0.0, abs=1e-3)
     assert yaw == pytest.approx(110.0, abs=1e-3)  # earth frame: heading plus gimbal yaw
     assert all(m.flags & 64 for _, m in gd)  # GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mode,buildings", [("roof", ["C"]), ("frontal", ["A", "B"])])
+def test_sim_flight_demo_modes(tmp_path, mode, buildings, capsys):
+    out = tmp_path / "out"
+    args = ["sim", "flight", "--site", "demo", "--mode", mode, "--out", str(out), "--resolution", "64x36",
+            "--max-frames", "2", "--sun", "200,40", "--json"]
+    for b in buildings:
+        args += ["-b", b]
+    assert main(args) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["frames"] == 2 and summary["mode"] == mode
+    mission = json.loads((out / "mission.json").read_text())
+    assert mission["mode"] == mode and mission["buildings"] == buildings
+    truth = json.loads((out / "truth.json").read_text())
+    if mode == "roof":
+        assert truth["buildings"]["C"]["nse_occupancy_pct"] > 0 and len(truth["buildings"]["C"]["nse"]) == 6
+    else:
+        assert truth["pairs"][0]["gap_m"] == pytest.approx(3.0, abs=1e-3)
+    srt = (out / "flight.SRT").read_text()
+    assert srt.count("-->") == 2

@@ -74,6 +74,8 @@ def flight(
     depth: bool = typer.Option(False, "--depth", help="also write per-frame depth (frames_truth/depth/*.npy)"),
     labels: bool = typer.Option(False, "--labels", help="also write per-frame labels (frames_truth/labels/*.png)"),
     no_shadows: bool = typer.Option(False, "--no-shadows", help="render without sun shadows (faster)"),
+    sun: str = typer.Option("135,55", "--sun", help="sun direction AZIMUTH,ELEVATION in degrees (azimuth "
+                            "clockwise from north)"),
     max_frames: int = typer.Option(0, "--max-frames", help="render only the first N frames (0: all)"),
     mission: str = typer.Option(None, "--mission", help="fly this mission.json instead of planning one"),
     trajectory: str = typer.Option(None, "--trajectory",
@@ -94,9 +96,14 @@ def flight(
     if max_frames < 0:
         raise UserError("--max-frames must be 0 (all) or positive")
     width, height = parse_resolution(resolution)
+    try:
+        sun_az, sun_el = (float(x) for x in sun.split(","))
+    except ValueError:
+        raise UserError(f"--sun takes AZIMUTH,ELEVATION in degrees, got {sun!r}") from None
     model = load_noise(noise)
     settings = FlightSettings(fps=fps, width_px=width, height_px=height, camera=camera, seed=seed,
-                              shadows=not no_shadows, write_depth=depth, write_labels=labels,
+                              shadows=not no_shadows, sun_azimuth_deg=sun_az, sun_elevation_deg=sun_el,
+                              write_depth=depth, write_labels=labels,
                               max_frames=max_frames or None)
 
     def progress(stage: str, k: int, total: int) -> None:
