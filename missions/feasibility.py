@@ -40,7 +40,7 @@ from uvrsab_gcs.site import Site
 from .model import Mission, Waypoint
 
 CLEARANCE_SAMPLE_M = 0.05
-TURN_PENALTY_S = 2.0  # a multicopter slows down and re-accelerates at a sharp corner
+ACCEL_M_S2 = 3.0  # a multicopter brakes and re-accelerates at a sharp corner: about v / a extra
 SHARP_TURN_DEG = 30.0
 
 
@@ -363,7 +363,8 @@ def path_length_m(mission: Mission) -> float:
 
 def estimate_duration_s(mission: Mission, vehicle: VehicleProfile) -> float:
     """Flight time estimate: takeoff climb, every leg at its speed (horizontal and vertical
-    limits), a penalty per sharp corner, waypoint holds, and the return to launch and descent.
+    limits), braking and re-accelerating at each sharp corner (``v / ACCEL_M_S2``), waypoint
+    holds, and the return to launch and descent.
 
     A waypoint's ``speed_m_s`` applies to the leg leaving it (as DO_CHANGE_SPEED does);
     ``None`` keeps the previous speed (the vehicle's cruise speed at the start).
@@ -385,9 +386,10 @@ def estimate_duration_s(mission: Mission, vehicle: VehicleProfile) -> float:
         d = pts[i + 1] - pts[i]
         h = float(np.hypot(d[0], d[1]))
         rate = vehicle.max_climb_m_s if d[2] > 0 else vehicle.max_descent_m_s
-        t += max(h / speed, abs(float(d[2])) / rate)
-        if 0 < i and _turn_deg(pts[i - 1], pts[i], pts[i + 1]) > SHARP_TURN_DEG:
-            t += TURN_PENALTY_S
+        leg_s = max(h / speed, abs(float(d[2])) / rate)
+        t += leg_s
+        if 0 < i and leg_s > 0 and _turn_deg(pts[i - 1], pts[i], pts[i + 1]) > SHARP_TURN_DEG:
+            t += math.hypot(h, float(d[2])) / leg_s / ACCEL_M_S2
     # return to launch at cruise speed, then descend
     t += float(np.hypot(*(pts[-1, :2] - home[:2]))) / vehicle.cruise_speed_m_s
     t += max(0.0, pts[-1, 2] - home[2]) / vehicle.max_descent_m_s

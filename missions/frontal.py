@@ -178,13 +178,20 @@ def plan_frontal(site: Site, names: list[str], camera: Camera, s: FrontalSetting
             video_len += abs(m1 - m0)
             end = m1
         elif s.trigger == "distance":
-            st = _pass_stations(m0, m1, trigger_m, s.passes)
-            verts.append({**base, "enu": point(fixed, m0), "segment": "row", "camera_action": "photo_distance",
+            # stop past the last photo by half a trigger distance and more than the acceptance
+            # radius (an autopilot runs a waypoint's commands that early), so the last trigger
+            # never races the stop; a downward column cannot go below min_alt_m: its photos move up
+            past = max(trigger_m / 2, s.acceptance_radius_m + 0.25)
+            if s.passes == "columns" and sign < 0:
+                st = stations(m1 + past, m0, trigger_m)[::-1]
+                end = m1
+            else:
+                st = _pass_stations(m0, m1, trigger_m, s.passes)
+                end = st[-1] + sign * past
+            verts.append({**base, "enu": point(fixed, st[0]), "segment": "row", "camera_action": "photo_distance",
                           "photo_distance_m": trigger_m})
-            verts.append({**base, "enu": point(fixed, st[-1]), "segment": "row",
-                          "camera_action": "stop_photo_distance"})
+            verts.append({**base, "enu": point(fixed, end), "segment": "row", "camera_action": "stop_photo_distance"})
             photo_count += len(st)
-            end = st[-1]
         else:
             st = _pass_stations(m0, m1, trigger_m, s.passes)
             for x in st:

@@ -145,7 +145,17 @@ def plan_in_between(site: Site, names: list[str], camera: Camera, s: InBetweenSe
             if s.trigger == "distance":
                 verts.append({**base, "enu": at(s0), "segment": "approach", "camera_action": "photo_distance",
                               "photo_distance_m": step_m})
-                verts.append({**base, "enu": at(s1), "segment": "gap", "camera_action": "stop_photo_distance"})
+                # stop past the last photo by half a trigger distance and more than the acceptance
+                # radius (an autopilot runs a waypoint's commands that early): never racing it
+                rest_m = abs(s1 - s0) - step_m * math.floor(abs(s1 - s0) / step_m + 1e-9)
+                need_m = max(step_m / 2, base["acceptance_radius_m"] + 0.25)
+                if rest_m >= need_m:
+                    verts.append({**base, "enu": at(s1), "segment": "gap", "camera_action": "stop_photo_distance"})
+                else:
+                    past = min(need_m - rest_m, s.approach_m / 2)
+                    verts.append({**base, "enu": at(s1), "segment": "gap"})
+                    verts.append({**base, "enu": at(s1 + sign * past), "segment": "approach",
+                                  "camera_action": "stop_photo_distance"})
                 photo_count += int(math.floor(abs(s1 - s0) / step_m + 1e-9)) + 1
             else:
                 verts.append({**base, "enu": at(s0), "segment": "approach", "photo": True})

@@ -83,7 +83,10 @@ def plan_roof(site: Site, names: list[str], camera: Camera, s: RoofSettings,
             st = stations(a, b, trigger_m)
             verts.append({**lane, "enu": _p(a, t, alt_m, u), "segment": "lane", "camera_action": "photo_distance",
                           "photo_distance_m": trigger_m})
-            verts.append({**lane, "enu": _p(st[-1], t, alt_m, u), "segment": "lane",
+            # stop past the last photo by half a trigger distance and more than the acceptance
+            # radius (an autopilot runs a waypoint's commands that early): no race with the trigger
+            past = max(trigger_m / 2, s.acceptance_radius_m + 0.25)
+            verts.append({**lane, "enu": _p(st[-1] + sign * past, t, alt_m, u), "segment": "lane",
                           "camera_action": "stop_photo_distance"})
             photo_count += len(st)
         else:
