@@ -139,12 +139,15 @@ class Renderer:
         self._tri_table = np.concatenate([
             world.u_axis, world.v_axis, world.uv_offset, world.tex_shift, world.tint,
             world.label[:, None], world.material[:, None], world.facade[:, None]], axis=1).astype(np.float32)
+        if backend not in ("auto", "numba", "numpy"):
+            raise ValueError(f"backend must be auto, numba or numpy, not {backend!r}")
         self._kernel = compiled_kernel() if backend in ("auto", "numba") else None
         if backend == "numba" and self._kernel is None:
             raise RuntimeError("the numba backend needs numba installed")
         self.backend = "numba" if self._kernel is not None else "numpy"
         self._chunks = max(1, min(threads, 8))
-        self._pool = ThreadPoolExecutor(self._chunks) if self._chunks > 1 else None
+        # threads for the numpy path only (the compiled kernel runs its own)
+        self._pool = ThreadPoolExecutor(self._chunks) if self._chunks > 1 and self.backend == "numpy" else None
 
     # -- geometry --------------------------------------------------------------------------
 
