@@ -152,3 +152,27 @@ def test_same_seed_same_world():
     a, b, c = (world_from_geojson(demo_site_geojson(), seed=s) for s in (3, 3, 4))
     assert np.array_equal(a.vertices, b.vertices) and np.array_equal(a.tex_shift, b.tex_shift)
     assert not np.array_equal(a.vertices, c.vertices)  # tree crowns are random
+
+
+def test_world_from_a_kml_site(tmp_path):
+    """A site drawn in Google Earth (extruded polygons, no NSE or trees) builds and has truth."""
+    placemarks = []
+    for name, ring, h in [("P", [(0, 0), (12, 0), (12, 10), (0, 10)], 9.0),
+                          ("Q", [(14.5, 0), (26, 0), (26, 10), (14.5, 10)], 7.0)]:
+        pts = []
+        for e, n in ring + ring[:1]:
+            lat, lon, _ = DEMO_ORIGIN.to_wgs84(e, n, 0.0)
+            pts.append(f"{float(lon):.9f},{float(lat):.9f},{h}")
+        placemarks.append(f"<Placemark><name>{name}</name><Polygon><extrude>1</extrude>"
+                          f"<altitudeMode>relativeToGround</altitudeMode><outerBoundaryIs><LinearRing>"
+                          f"<coordinates>{' '.join(pts)}</coordinates></LinearRing></outerBoundaryIs></Polygon>"
+                          f"</Placemark>")
+    path = tmp_path / "site.kml"
+    path.write_text('<?xml version="1.0"?><kml xmlns="http://www.opengis.net/kml/2.2"><Document>'
+                    + "".join(placemarks) + "</Document></kml>")
+    w = load_world(path)
+    truth = world_truth(w)
+    assert truth["buildings"]["P"]["height_m"] == pytest.approx(9.0, abs=1e-4)
+    assert truth["buildings"]["Q"]["nse"] == [] and truth["buildings"]["Q"]["nse_occupancy_pct"] == 0.0
+    assert truth["pairs"][0]["gap_m"] == pytest.approx(2.5, abs=2e-3)
+    assert w.vegetation == []
