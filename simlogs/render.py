@@ -60,6 +60,71 @@ class Frame:
     labels: np.ndarray
 
 
+@dataclass
+class ShadowMap:
+    """Sun visibility of the scene: an orthographic depth map seen from the sun.
+
+    ``top[j, i]`` is the height along the sun direction ``s`` of the topmost surface on the
+    sun ray through cell (i, j) of the plane spanned by ``a``, ``b`` (``-inf`` where only the
+    ground is, which shadows nothing). A point is in shadow when something lies above it
+    along ``s``; the bias grows with the surface's slope to the sun and the cell size.
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    s: np.ndarray
+    a0_m: float
+    b0_m: float
+    cell_m: float
+    top: np.ndarray
+
+    def shadowed(self, p: np.ndarray, n: np.ndarray) -> np.ndarray:
+        """True where points ``p`` (N, 3) with normals ``n`` (facing the camera) are in shadow."""
+        h, w = self.top.shape
+        i = np.floor((p @ self.a - self.a0_m) / self.cell_m).astype(np.int64)
+        j = np.floor((p @ self.b - self.b0_m) / self.cell_m).astype(np.int64)
+        inside = (i >= 0) & (j >= 0) & (i < w) & (j < h)
+        out = np.zeros(len(p), bool)
+        k = np.flatnonzero(inside)
+        c = np.clip(n[k] @ self.s, 0.05, 1.0)
+        bias = np.minimum(0.03 + 1.5 * self.cell_m * np.sqrt(1.0 - c * c) / c, 1.0)
+        out[k] = self.top[j[k], i[k]] > p[k] @ self.s + bias
+        return out
+
+
+def build_shadow_map(scene, world: World, sun_enu: np.ndarray, cell_m: float = 0.04,
+                     max_cells: int = 6_000_000) -> ShadowMap:
+    """Cast one orthographic ray per cell from the sun over everything but the ground."""
+    s = np.asarray(sun_enu, np.float64)
+    a = np.cross([0.0, 0.0, 1.0], s)
+    a = np.array([1.0, 0.0, 0.0]) if np.linalg.norm(a) < 1e-6 else a / np.linalg.norm(a)
+    b = np.cross(s, a)
+    casters = world.vertices[np.unique(world.triangles[world.label != LABELS["ground"]])].astype(np.float64)
+    if len(casters) == 0:
+        return ShadowMap(a, b, s, 0.0, 0.0, 1.0, np.full((1, 1), -np.inf, np.float32))
+    ua, vb, depth = casters @ a, casters @ b, casters @ s
+    a0, a1, b0, b1 = ua.min() - 1.0, ua.max() + 1.0, vb.min() - 1.0, vb.max() + 1.0
+    cell = max(cell_m, math.sqrt((a1 - a0) * (b1 - b0) / max_cells))
+    w, h = int(math.ceil((a1 - a0) / cell)), int(math.ceil((b1 - b0) / cell))
+    lift = float(depth.max()) + 10.0
+    top = np.empty((h, w), np.float32)
+    ia = a0 + (np.arange(w) + 0.5) * cell
+    rows = max(1, 1_000_000 // w)
+    for j0 in range(0, h, rows):
+        jb = b0 + (np.arange(j0, min(h, j0 + rows)) + 0.5) * cell
+        A, B = np.meshgrid(ia, jb)
+        origins = A.reshape(-1, 1) * a + B.reshape(-1, 1) * b + lift * s
+        rays = np.concatenate([origins, np.broadcast_to(-s, origins.shape)], axis=1).astype(np.float32)
+        hit = scene.cast_rays(o3d.core.Tensor.from_numpy(np.ascontiguousarray(rays)))
+        t = hit["t_hit"].numpy()
+        prim = hit["primitive_ids"].numpy()
+        ok = np.isfinite(t)
+        ok[ok] &= world.label[prim[ok]] != LABELS["ground"]
+        top[j0:j0 + len(jb)] = np.where(ok, lift - t, -np.inf).reshape(len(jb), w)
+    return ShadowMap(a.astype(np.float32), b.astype(np.float32), s.astype(np.float32), float(a0), float(b0),
+                     float(cell), top)
+
+
 def world_from_camera(yaw_deg: float, pitch_deg: float, roll_deg: float = 0.0) -> np.ndarray:
     """Rotation (3x3) taking camera axes (x right, y down, z forward, OpenCV) to ENU."""
     y, p, r = (math.radians(a) for a in (yaw_deg, pitch_deg, roll_deg))
@@ -113,7 +178,7 @@ class Renderer:
     ``backend``: ``"numba"`` shades every pixel in one compiled, multi-threaded loop (the fast
     path), ``"numpy"`` with vectorised numpy over ``threads`` chunks (the reference, and the
     fallback without numba); ``"auto"`` picks numba when it is installed. Both give the same
-    image. ``shadows`` casts a second ray per lit pixel towards the sun.
+    image. ``shadows`` looks each lit pixel up in a ``ShadowMap`` built once from the sun.
     """
 
     def __init__(self, world: World, camera: Camera, width_px: int | None = None, height_px: int | None = None,
@@ -135,6 +200,7 @@ class Renderer:
         az, el = math.radians(sun_azimuth_deg), math.radians(sun_elevation_deg)
         self.sun_enu = np.array([math.sin(az) * math.cos(el), math.cos(az) * math.cos(el), math.sin(el)], np.float32)
         self.bank = texture_bank(world.seed if texture_seed is None else texture_seed)
+        self.shadow_map = build_shadow_map(self.scene, world, self.sun_enu) if shadows else None
         self._rays = np.empty((len(self.dirs_cam), 6), np.float32)
         self._tri_table = np.concatenate([
             world.u_axis, world.v_axis, world.uv_offset, world.tex_shift, world.tint,
@@ -212,23 +278,21 @@ class Renderer:
         base = np.empty((n_px, 3), np.float32)
         light = np.empty(n_px, np.float32)
         sun = np.empty(n_px, np.float32)
-        pts = np.empty((n_px, 3), np.float32)
         labels = np.empty(n_px, np.uint8)
+        sm = self.shadow_map
+        if sm is not None:
+            sm_axes = np.stack([sm.a, sm.b, sm.s]).astype(np.float32)
+            sm_params = np.array([sm.a0_m, sm.b0_m, sm.cell_m], np.float64)
+            sm_top = sm.top
+        else:
+            sm_axes, sm_params, sm_top = np.zeros((3, 3), np.float32), np.zeros(3), np.zeros((1, 1), np.float32)
         self._kernel(t, prim, normals, dirs, self.ray_len, pose.position_m.astype(np.float32), self._tri_table,
                      w.facade_table, w.ground_map, float(w.ground_map_origin_m[0]), float(w.ground_map_origin_m[1]),
                      float(w.ground_map_cell_m), bank._packed, bank._bases, bank._inv_texel, bank.level_size,
                      float(bank.texel_m), np.float32(bank.tile_px * bank.texel_m * 512), bank.variation,
                      np.float32(1.0 / bank.variation_m), np.float32(bank.variation.shape[0] * bank.variation_m * 64),
                      self.sun_enu, float(1.0 / self.focal_px), _SKY_HORIZON, _SKY_ZENITH,
-                     base, light, sun, pts, labels)
-        if self.shadows:
-            lit = np.flatnonzero(sun > 0)
-            if len(lit):
-                srays = np.empty((len(lit), 6), np.float32)
-                srays[:, :3] = pts[lit]
-                srays[:, 3:] = self.sun_enu
-                occluded = self.scene.test_occlusions(o3d.core.Tensor.from_numpy(srays)).numpy()
-                sun[lit[occluded]] = 0.0
+                     sm is not None, sm_axes, sm_params, sm_top, base, light, sun, labels)
         light += sun
         base *= light[:, None]
         return base, t, labels
@@ -286,15 +350,10 @@ class Renderer:
         albedo = self.bank.sample(mat, tu, tv, footprint)
         shade *= self.bank.variation_at(tu, tv)
         diffuse = np.maximum(n @ self.sun_enu, np.float32(0.0))
-        if self.shadows:
+        if self.shadow_map is not None:
             lit = np.flatnonzero(diffuse > 0)
             if len(lit):
-                origins = p[lit] + n[lit] * np.float32(0.02)
-                srays = np.empty((len(lit), 6), np.float32)
-                srays[:, :3] = origins
-                srays[:, 3:] = self.sun_enu
-                occluded = self.scene.test_occlusions(o3d.core.Tensor.from_numpy(srays)).numpy()
-                diffuse[lit[occluded]] = 0.0
+                diffuse[lit[self.shadow_map.shadowed(p[lit], n[lit])]] = 0.0
         light = shade * (np.float32(0.42) + np.float32(0.12) * n[:, 2] + np.float32(0.62) * diffuse)
         col = albedo * (attrs[:, 10:13] * light[:, None])
         if all_hit:
@@ -353,7 +412,8 @@ if numba is not None:
     @numba.njit(parallel=True, cache=True)
     def _shade_kernel(t, prim, normals, dirs, ray_len, origin, tri, fac_tab, gmap, g_x0, g_y0, g_cell,
                      packed, bases, inv_texel, level_size, texel_m, tile_period, var, var_inv, var_period,
-                     sun, inv_focal, sky_h, sky_z, out_base, out_light, out_sun, out_pts, out_labels):
+                     sun, inv_focal, sky_h, sky_z, use_shadows, sm_axes, sm_params, sm_top,
+                     out_base, out_light, out_sun, out_labels):
         n_levels = level_size.shape[0]
         gh, gw = gmap.shape
         vn = var.shape[0]
@@ -410,10 +470,20 @@ if numba is not None:
             out_base[i, 1] = ((texel >> 8) & 255) * tri[k, 11] * shade
             out_base[i, 2] = ((texel >> 16) & 255) * tri[k, 12] * shade
             out_light[i] = 0.42 + 0.12 * nz
-            out_sun[i] = 0.62 * max(nx * sun[0] + ny * sun[1] + nz * sun[2], 0.0)
-            out_pts[i, 0] = px + nx * 0.02
-            out_pts[i, 1] = py + ny * 0.02
-            out_pts[i, 2] = pz + nz * 0.02
+            cos_sun = nx * sun[0] + ny * sun[1] + nz * sun[2]
+            out_sun[i] = 0.0
+            if cos_sun > 0:
+                out_sun[i] = 0.62 * cos_sun
+                if use_shadows:
+                    si = int(math.floor((px * sm_axes[0, 0] + py * sm_axes[0, 1] + pz * sm_axes[0, 2]
+                                         - sm_params[0]) / sm_params[2]))
+                    sj = int(math.floor((px * sm_axes[1, 0] + py * sm_axes[1, 1] + pz * sm_axes[1, 2]
+                                         - sm_params[1]) / sm_params[2]))
+                    if si >= 0 and sj >= 0 and si < sm_top.shape[1] and sj < sm_top.shape[0]:
+                        c = min(max(nx * sm_axes[2, 0] + ny * sm_axes[2, 1] + nz * sm_axes[2, 2], 0.05), 1.0)
+                        bias = min(0.03 + 1.5 * sm_params[2] * math.sqrt(1.0 - c * c) / c, 1.0)
+                        if sm_top[sj, si] > px * sm_axes[2, 0] + py * sm_axes[2, 1] + pz * sm_axes[2, 2] + bias:
+                            out_sun[i] = 0.0
             out_labels[i] = label
 
 

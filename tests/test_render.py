@@ -179,3 +179,23 @@ def test_compiled_kernel_matches_the_numpy_reference(demo_world):
         assert np.array_equal(np.isinf(a.depth_m), np.isinf(b.depth_m))
         diff = np.abs(a.rgb.astype(int) - b.rgb.astype(int)).max(axis=2)
         assert (diff <= 2).mean() > 0.999  # the same texels, shading to rounding
+
+
+def test_shadow_map_agrees_with_exact_shadow_rays(demo_world):
+    import open3d as o3d
+
+    r = Renderer(demo_world, CAM, 320, 180, shadows=True)
+    ax, ay = _centre(demo_world, "A")
+    for pose in (CameraPose(ax - 40, ay - 40, 25, 45, -30), CameraPose(ax + 20, ay + 30, 30, 200, -45)):
+        dirs, t, prim, normals = r.cast(pose)
+        hit = np.isfinite(t)
+        p = pose.position_m[None, :] + t[hit, None] * dirs[hit]
+        n = normals[hit]
+        n = np.where(((n * dirs[hit]).sum(1) > 0)[:, None], -n, n)
+        lit = (n @ r.sun_enu) > 0.05
+        p, n = p[lit].astype(np.float32), n[lit].astype(np.float32)
+        rays = np.concatenate([p + 0.02 * n, np.broadcast_to(r.sun_enu, p.shape)], axis=1).astype(np.float32)
+        exact = r.scene.test_occlusions(o3d.core.Tensor(rays)).numpy().astype(bool)
+        mapped = r.shadow_map.shadowed(p, n)
+        assert exact.mean() > 0.02  # the views do hold shadows
+        assert (exact == mapped).mean() > 0.995
