@@ -182,14 +182,6 @@ def _fill_summary(mission: Mission, site: Site, mode_summary: dict, s, veh: Vehi
     mission.summary = summary
 
 
-def plan_from_files(site_path, mode: str, buildings: list[str], camera: str | None = None,
-                    settings: dict | None = None, vehicle: str | None = None) -> Mission:
-    """``plan_mission`` on a site file (what the CLI does)."""
-    from uvrsab_gcs.site import load_site
-
-    return plan_mission(load_site(site_path), mode, buildings, camera, settings, vehicle)
-
-
 def mission_figures(mission: Mission) -> dict:
     """The summary as the CLI's ``--json`` prints it: mode, waypoints, summary, violations."""
     keys = ("lat", "lon", "alt_rel_m", "east_m", "north_m", "up_m", "yaw_deg", "gimbal_pitch_deg",
