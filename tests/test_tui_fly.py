@@ -80,6 +80,14 @@ async def test_connect_upload_start_and_follow_to_the_end(tmp_path):
             await pilot.pause()
             await pilot.press("y")
             await wait_for(pilot, lambda: fly.flying, 10, "the start")
+            await wait_for(pilot, lambda: fly.last_snapshot.mission_item >= 4, 30, "item 4")
+            await pilot.press("p", "y")  # hold: the vehicle stops where it is
+            await wait_for(pilot, lambda: "HOLD" in text(fly, "#fly-hud"), 10, "the hold")
+            held_at = fly.last_snapshot.mission_item
+            await pilot.pause(1.0)  # 1 s at 20x is 20 simulated seconds
+            assert fly.last_snapshot.mission_item == held_at
+            await pilot.press("p", "y")  # resume
+            await wait_for(pilot, lambda: "MISSION" in text(fly, "#fly-hud"), 10, "the resume")
             await wait_for(pilot, lambda: fly.mission_done, 120, "the end of the mission")
             assert bar.total == n_items and bar.progress == n_items
             assert f"item {n_items} of {n_items}" in text(fly, "#fly-hud")
@@ -101,7 +109,8 @@ async def test_connect_upload_start_and_follow_to_the_end(tmp_path):
     lo_n, hi_n = min(w.north_m for w in rows), max(w.north_m for w in rows)
     inside = [(e, n) for e, n in track if lo_n + 3 < n < hi_n - 3]
     assert len(track) > 20 and len(inside) > 5
-    assert max(abs(e - gap_e) for e, _ in inside) < 1.0  # the gap is 3 m wide: within +-1 m of its centre
+    # the gap is 3 m wide: the (GPS-noisy, 0.3 m sigma) track stays between the two facades
+    assert max(abs(e - gap_e) for e, _ in inside) < 1.5
 
 
 @pytest.mark.realdata

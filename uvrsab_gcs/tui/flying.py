@@ -141,3 +141,12 @@ def far_frame(snap, site_frame, far_m: float):
     if site_frame is not None and float(haversine_m(site_frame.lat0_deg, site_frame.lon0_deg, lat, lon)) <= far_m:
         return None
     return LocalFrame(float(lat), float(lon), float(field(snap, "alt_amsl_m", default=0.0)))
+
+
+def home_enu(snap, frame) -> tuple[float, float] | None:
+    """The home the vehicle reports (HOME_POSITION), in the frame's ENU metres."""
+    lat, lon = field(snap, "home_lat"), field(snap, "home_lon")
+    if lat is None or lon is None or frame is None or (lat == 0 and lon == 0):
+        return None
+    e, n, _ = frame.to_enu(lat, lon, frame.alt0_m)
+    return float(e), float(n)

@@ -167,11 +167,12 @@ def ring_of(poly) -> tuple[Point, ...]:
 
 
 def layers_for(site=None, selected=(), mission=None, buffer_m: float | None = None,
-               track=(), vehicle=None) -> MapLayers:
+               track=(), vehicle=None, home=None) -> MapLayers:
     """Map layers from a ``Site``, the selected building names, a ``Mission`` and a vehicle track.
 
     The standoff buffers are the selected footprints grown by ``buffer_m`` (the planner's
-    standoff or clearance), so the operator sees how close the path may come.
+    standoff or clearance), so the operator sees how close the path may come. ``home`` (ENU)
+    replaces the mission's home, e.g. with the home the vehicle reports.
     """
     footprints = ()
     buffers = ()
@@ -181,13 +182,15 @@ def layers_for(site=None, selected=(), mission=None, buffer_m: float | None = No
             grown = [site.buildings[n].footprint_enu.buffer(buffer_m, join_style=2)
                      for n in selected if n in site.buildings]
             buffers = tuple(ring_of(g) for g in grown if g.geom_type == "Polygon")
+    home_given, home = home, None
     path = photos = ()
-    home = None
     if mission is not None:
         path = tuple((w.east_m, w.north_m) for w in mission.waypoints)
         photos = tuple((w.east_m, w.north_m) for w in mission.waypoints if w.photo)
         if mission.home and "east_m" in mission.home:
             home = (float(mission.home["east_m"]), float(mission.home["north_m"]))
+    if home_given is not None:
+        home = (float(home_given[0]), float(home_given[1]))
     return MapLayers(footprints=footprints, selected=tuple(selected), buffers=buffers, path=path,
                      photos=photos, track=tuple(track), vehicle=vehicle, home=home)
 

@@ -12,6 +12,7 @@ from textual import on, work
 from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical
+from textual.css.query import NoMatches
 from textual.screen import Screen
 from textual.widgets import Button, Footer, Header, Input, Label, ProgressBar, Static
 
@@ -37,8 +38,8 @@ class FlyScreen(Screen):
         Binding("c", "connect", "Connect"),
         Binding("u", "upload", "Upload"),
         Binding("s", "command('start')", "Start"),
-        Binding("p", "command('pause')", "Pause"),
-        Binding("r", "command('resume')", "Resume"),
+        Binding("p", "hold_or_resume", "Hold"),
+        Binding("r", "command('resume')", "Resume", show=False),
         Binding("t", "command('return')", "RTL"),
         Binding("l", "command('land')", "Land"),
         Binding("question_mark", "app.help", "Help", show=False),
@@ -58,6 +59,7 @@ class FlyScreen(Screen):
         self.last_snapshot = None
         self.uploaded = None  # the mission that the vehicle holds (verified)
         self.flying = False  # a start was sent and the mission is not finished
+        self.paused = False  # holding after p
         self.tlog_path: Path | None = None  # the recording in progress
         self.recorded_path: Path | None = None  # the last finished recording
         self.connected_url: str | None = None
@@ -65,6 +67,7 @@ class FlyScreen(Screen):
         self._map_dirty = False
         self._health_shown_s = 0.0
         self.track_frame = None  # set when the vehicle is far from the site
+        self.vehicle_home: tuple[float, float] | None = None  # ENU of the home the vehicle reports
 
     def compose(self) -> ComposeResult:
         yield Header()
@@ -87,7 +90,7 @@ class FlyScreen(Screen):
                     yield Button("Land", id="fly-land", compact=True, variant="error")
                 yield MessageLine(id="fly-message")
             yield MapCanvas(id="fly-map")
-        yield Footer(compact=True)
+        yield Footer(compact=True, show_command_palette=False)  # the keys fill 80 columns; ctrl+p still works
 
     @property
     def session(self):
@@ -104,7 +107,11 @@ class FlyScreen(Screen):
         self.refresh_plan()
 
     def message(self, text: str, error: bool = False) -> None:
-        line = self.query_one("#fly-message", MessageLine)
+        """Show the outcome of the last action (workers may finish after the screen is gone)."""
+        try:
+            line = self.query_one("#fly-message", MessageLine)
+        except NoMatches:
+            return
         line.error(text) if error else line.info(text)
 
     def refresh_plan(self) -> None:
@@ -130,7 +137,8 @@ class FlyScreen(Screen):
             site, mission = None, None
         vehicle = self.track[-1] if self.track else None
         self.query_one("#fly-map", MapCanvas).layers = layers_for(site, self.session.selected, mission,
-                                                                  None, tuple(self.track), vehicle)
+                                                                  None, tuple(self.track), vehicle,
+                                                                  self.vehicle_home)
 
     # --- connect -------------------------------------------------------------------------------
 
@@ -178,7 +186,8 @@ class FlyScreen(Screen):
 
     async def _start_recording(self) -> None:
         """Record everything the vehicle sends from now on (the ``.tlog`` is complete once closed)."""
-        path = flying.default_tlog_path(self.app.tlog_dir, self.session.mode)
+        mission = self.uploaded or self.session.mission
+        path = flying.default_tlog_path(self.app.tlog_dir, mission.mode if mission is not None else None)
         record = self.query_one("#fly-record", Static)
         try:
             await _maybe_await(self.link.start_recording(path))
@@ -196,6 +205,8 @@ class FlyScreen(Screen):
         path = await _maybe_await(self.link.stop_recording())
         self.tlog_path = None
         self.recorded_path = path
+        if not self.is_attached:
+            return
         record = self.query_one("#fly-record", Static)
         record.update(f"recorded ({why}): {path}" if path else f"recording stopped ({why}): nothing received")
 
@@ -203,6 +214,7 @@ class FlyScreen(Screen):
     async def _follow(self) -> None:
         self.track.clear()
         self.track_frame = None
+        self.vehicle_home = None
         frame = self.session.site.frame if self.session.site else None
         try:
             async for snap in self.link.telemetry():
@@ -222,8 +234,15 @@ class FlyScreen(Screen):
 
     def _on_snapshot(self, snap, frame) -> None:
         self.last_snapshot = snap
+        if not self.is_attached:
+            return
         total = len(self.uploaded.waypoints) if self.uploaded is not None else None
         self.query_one("#fly-hud", Static).update("\n".join(flying.hud_lines(snap, total)))
+        if self.vehicle_home is None:
+            home = flying.home_enu(snap, frame)
+            if home is not None:
+                self.vehicle_home = home
+                self._map_dirty = True
         pos = flying.snapshot_enu(snap, frame)
         if pos is not None:
             if not self.track or (abs(pos[0] - self.track[-1][0]) + abs(pos[1] - self.track[-1][1])) > TRACK_MIN_STEP_M:
@@ -292,6 +311,10 @@ class FlyScreen(Screen):
     def _land_pressed(self) -> None:
         self.action_command("land")
 
+    def action_hold_or_resume(self) -> None:
+        """p: hold position while the mission flies; again: resume it."""
+        self.action_command("resume" if self.paused else "pause")
+
     @work(group="command")
     async def action_command(self, name: str) -> None:
         method, question = flying.COMMANDS[name]
@@ -312,6 +335,7 @@ class FlyScreen(Screen):
         except Exception as exc:
             self.message(f"{name} failed: {type(exc).__name__}: {exc}", error=True)
             return
+        self.paused = name == "pause"
         if name == "start":
             self.track.clear()
             self.flying = True

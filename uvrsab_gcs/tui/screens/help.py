@@ -26,7 +26,8 @@ next to it.
 
 **F4 Fly** — connection URL (remembered; with `--sim` the built-in simulated vehicle's),
 **c** connects, **u** uploads the plan (progress, then read back and compared), **s** start,
-**p** pause, **r** resume, **t** return to launch, **l** land; each asks to confirm (**y**/**n**). The HUD shows altitude, speed, battery, GPS, mode and item
+**p** hold (pause; **p** again or **r** resumes), **t** return to launch, **l** land; each asks
+to confirm (**y**/**n**). The HUD shows altitude, speed, battery, GPS, mode and item
 i of N; the map draws the vehicle's track over the planned path. Everything the vehicle sends
 is recorded to a `.tlog` under `flights/` from connection until the mission has landed.
 A replayed flight (`uvrsab sim replay LOG --connect URL`) shows on the same screen.
