@@ -220,7 +220,10 @@ def write_tlog(path: Path, traj, tel: NoisyTelemetry, frame: LocalFrame, home: d
         messages.append((t, AUTOPILOT_COMP, mav.system_time_encode(int(round((epoch_s + t) * 1e6)), boot_ms(t))))
     lat, lon, alt = frame.to_wgs84(tel.gps_enu_m[:, 0], tel.gps_enu_m[:, 1], tel.gps_enu_m[:, 2])
     lat, lon, alt = np.atleast_1d(lat), np.atleast_1d(lon), np.atleast_1d(alt)
-    vel = np.gradient(tel.gps_enu_m, tel.gps_t_s, axis=0) if len(tel.gps_t_s) > 1 else np.zeros((1, 3))
+    # a GPS measures velocity by Doppler, far better than differenced positions: the true velocity
+    g = _interp_traj(traj, tel.gps_t_s)
+    true_pos = np.column_stack([g["east_m"], g["north_m"], g["up_m"]])
+    vel = np.gradient(true_pos, tel.gps_t_s, axis=0) if len(tel.gps_t_s) > 1 else np.zeros((1, 3))
     for i, t in enumerate(tel.gps_t_s):
         speed = float(np.hypot(vel[i, 0], vel[i, 1]))
         cog = (math.degrees(math.atan2(vel[i, 0], vel[i, 1])) % 360.0) if speed > 0.2 else 0.0

@@ -71,6 +71,8 @@ def test_tlog_round_trip_positions_and_offset(tmp_path):
     rec = [(ts - epoch, m) for ts, m in msgs["CAMERA_CAPTURE_STATUS"] if m.video_status == 1]
     assert min(ts for ts, _ in rec) == pytest.approx(5.0 + offset_s, abs=1e-3)
     assert len(msgs["GPS_RAW_INT"]) == pytest.approx(60 * 5 + 1, abs=1)  # 5 Hz
+    assert [m.vel for _, m in msgs["GPS_RAW_INT"][2:-2]] == pytest.approx([200] * (len(msgs["GPS_RAW_INT"]) - 4), abs=1)
+    assert [m.cog for _, m in msgs["GPS_RAW_INT"][2:-2]] == pytest.approx([9000] * (len(msgs["GPS_RAW_INT"]) - 4), abs=1)
     cap = msgs["CAMERA_IMAGE_CAPTURED"]
     assert len(cap) == 1 and cap[0][0] - epoch == pytest.approx(10.0, abs=1e-3)
     # the project's own reader agrees
