@@ -251,3 +251,25 @@ def coverage_report(mission: Mission, site: Site, camera: Camera | None = None,
         "fraction_at_required": float(np.mean(counts >= need)) if len(counts) else 0.0,
         "surfaces": per,
     }
+
+
+def image_overlap(shot_a, shot_b, camera: Camera, mode: str = "photo", surface_up_m: float = 0.0,
+                  grid: int = 30) -> float:
+    """Share of image A that image B also sees, on a level surface at ``surface_up_m`` (ENU up).
+
+    Shots are (ENU position, yaw deg, gimbal pitch deg) as ``shots`` returns them; A's pixel
+    grid is cast onto the surface and counted in B's frame. Rays of A that miss the surface
+    (pointing above the horizon) count as not shared.
+    """
+    K = camera.intrinsics(mode)
+    w, h = camera.size_px(mode)
+    us, vs = np.meshgrid(np.linspace(0.0, w, grid), np.linspace(0.0, h, grid))
+    rays = np.linalg.inv(K) @ np.vstack([us.ravel(), vs.ravel(), np.ones(us.size)])
+    d = (camera_rotation(shot_a[1], shot_a[2]) @ rays).T
+    c = np.asarray(shot_a[0], float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (surface_up_m - c[2]) / d[:, 2]
+    hit = np.isfinite(t) & (t > 0)
+    pts = c + np.where(hit, t, 0.0)[:, None] * d
+    seen = count_views(pts, [shot_b], camera, mode) > 0
+    return float(np.mean(seen & hit))
