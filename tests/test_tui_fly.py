@@ -16,6 +16,7 @@ import pytest
 from missions.export import mavlink_items
 from uvrsab_gcs.link_state import read_tlog_positions
 from uvrsab_gcs.tui import build_app
+from uvrsab_gcs.tui.config import load_config
 from uvrsab_gcs.tui.sim import free_udp_port, start_sim, stop_sim
 
 pytestmark = pytest.mark.slow
@@ -149,3 +150,25 @@ async def test_follow_a_replayed_real_log(tmp_path):
         if replay is not None:
             replay.terminate()
             replay.wait(10)
+
+
+async def test_connection_errors_are_shown_and_the_url_is_remembered(tmp_path):
+    port = free_udp_port()  # nothing sends to it
+    app = build_app(demo=True, start_screen="fly")
+    app.connect_timeout_s = 1.0
+    async with app.run_test(size=SIZE) as pilot:
+        fly = app.screen
+        url_input = fly.query_one("#fly-url")
+        url_input.value = "udp:/nowhere"
+        await pilot.press("c")
+        await wait_for(pilot, lambda: "not one of" in text(fly, "#fly-message"), 10, "the bad-URL error")
+        assert fly.query_one("#fly-message").has_class("error") and fly.link is None
+        assert load_config().get("url") is None  # a URL that is not one is not remembered
+        url_input.value = f"udpin://127.0.0.1:{port}"
+        await pilot.press("c")
+        await wait_for(pilot, lambda: "no autopilot answered" in text(fly, "#fly-message"), 20, "the timeout")
+        assert "not connected" in text(fly, "#fly-status")
+    again = build_app(demo=True, start_screen="fly")
+    async with again.run_test(size=SIZE) as pilot:
+        await pilot.pause()
+        assert again.screen.query_one("#fly-url").value == f"udpin://127.0.0.1:{port}"

@@ -152,8 +152,14 @@ class FlyScreen(Screen):
 
     def action_connect(self) -> None:
         url = self.query_one("#fly-url", Input).value.strip() or DEFAULT_URL
+        try:
+            flying.link_module().check_url(url)
+        except UserError as exc:
+            self.message(str(exc), error=True)
+            return
         self.session.url = url
-        remember(url=url)
+        if url != self.session.sim_url:  # the simulated vehicle's port changes every run
+            remember(url=url)
         self._connect(url)
 
     @work(exclusive=True, group="connect")
