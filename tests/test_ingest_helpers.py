@@ -39,15 +39,16 @@ def texture(width_px: int, height_px: int, seed: int = 1) -> np.ndarray:
 
 
 def make_pan_video(path: Path, offset_s: float, duration_s: float = 16.0, fps: float = 30.0,
-                   blur_frames: tuple[int, ...] = (), seed: int = 3) -> Path:
-    """Video whose frame at video time t shows the panorama at the heading yaw(t + offset_s)."""
+                   blur_frames: tuple[int, ...] = (), seed: int = 3, yaw_fn=None) -> Path:
+    """Video whose frame at video time t shows the panorama at the heading yaw(t + offset_s)
+    (``yaw_fn(t_log)`` instead of the random profile when given)."""
     pano = texture(6000, VIDEO_H + 40)
     n = int(round(duration_s * fps))
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (VIDEO_W, VIDEO_H))
     assert writer.isOpened()
     for i in range(n):
         t_log = i / fps + offset_s
-        yaw = yaw_profile_deg(np.array([t_log]), seed)[0]
+        yaw = (yaw_fn or (lambda tt: yaw_profile_deg(tt, seed)))(np.array([t_log]))[0]
         x = 3000 + FOCAL_PX * np.radians(yaw)  # the view's centre column in the panorama
         m = np.float32([[1, 0, -(x - VIDEO_W / 2)], [0, 1, -20]])
         frame = cv2.warpAffine(pano, m, (VIDEO_W, VIDEO_H), flags=cv2.INTER_LINEAR)
@@ -85,7 +86,8 @@ def flight_truth(t_log_s):
             "east_m": east, "north_m": north, "yaw_deg": np.mod(yaw_profile_deg(t), 360.0)}
 
 
-def write_tlog(path: Path, duration_s: float = 40.0, rate_hz: float = 25.0, utc0_s: float = 1.7e9) -> Path:
+def write_tlog(path: Path, duration_s: float = 40.0, rate_hz: float = 25.0, utc0_s: float = 1.7e9,
+               yaw_fn=None) -> Path:
     """A MAVLink .tlog of the synthetic flight (ATTITUDE, GLOBAL_POSITION_INT, GPS_RAW_INT and
     GIMBAL_DEVICE_ATTITUDE_STATUS), time-stamped as a ground station writes it."""
     from pymavlink.dialects.v20 import common as mavlink
@@ -95,7 +97,7 @@ def write_tlog(path: Path, duration_s: float = 40.0, rate_hz: float = 25.0, utc0
     truth = flight_truth(t)
     vn = SPEED_N_M_S + 0 * t
     ve = 0.5 * np.cos(0.1 * t)
-    yaw_rad = np.radians(yaw_profile_deg(t))
+    yaw_rad = np.radians((yaw_fn or yaw_profile_deg)(t))
     out = bytearray()
     for i, ti in enumerate(t):
         boot_ms = int(ti * 1000)

@@ -86,3 +86,28 @@ def test_container_creation_time_against_log_utc(flight, tmp_path):
     res = choose_offset(stamped, table, auto=False)
     assert res.method == "container" and res.offset_s == pytest.approx(23.0)
     assert res.confidence < 0.5  # camera clocks and time zones: a hint only
+
+
+
+def periodic_yaw_deg(t):
+    """Lawnmower-like: the same turns every 24 s, so a short clip fits several lags alike."""
+    return 60.0 + 60.0 * np.sin(2 * np.pi * t / 24.0) + 20.0 * np.sin(2 * np.pi * t / 12.0)
+
+
+@pytest.mark.slow
+def test_periodic_flight_is_ambiguous_alone_and_resolved_near_the_container_time(tmp_path):
+    true_offset = 41.3
+    tlog = write_tlog(tmp_path / "periodic.tlog", duration_s=100.0, utc0_s=1_700_000_000.0, yaw_fn=periodic_yaw_deg)
+    video = make_pan_video(tmp_path / "periodic.mp4", true_offset, duration_s=10.0, yaw_fn=periodic_yaw_deg)
+    table = read_telemetry(tlog)
+    alone = estimate_offset(video_motion(video, 10.0), table)
+    assert alone.confidence < 0.3  # honest: several lags fit as well as the true one
+    # the camera clock is 3 s off and in local time 5 h 30 min ahead of UTC
+    raw = bytearray(video.read_bytes())
+    at = raw.find(b"mvhd")
+    stamp = int(1_700_000_000 + true_offset + 3.0 + 19800)
+    raw[at + 8:at + 12] = (stamp + 2082844800).to_bytes(4, "big")
+    video.write_bytes(bytes(raw))
+    res = choose_offset(video, table, flow_rate_hz=10.0)
+    assert res.method == "optical-flow near container time"
+    assert abs(res.offset_s - true_offset) < 1.0 / FPS and res.confidence >= 0.3

@@ -12,10 +12,13 @@ Sources, in the order ``choose_offset`` prefers them:
 * ``optical-flow``: ``estimate_offset`` correlates the camera's image motion (sparse
   Lucas-Kanade optical flow between consecutive frames, reduced to image shift and rotation
   rates) with the log's yaw rate, horizontal speed and climb rate over a range of lags, and
-  takes the best peak (refined to a fraction of a frame). Its confidence is the peak
-  correlation ``r1`` times ``1 - (1 - r1^2) / (1 - r2^2)``, where ``r2`` is the best other
-  local peak of the correlation curve: near 1 when the best lag explains almost all the motion
-  and the runner-up leaves much unexplained, near 0 when two lags fit about as well;
+  takes the lag with the most evidence (refined to a fraction of a frame). Only physically
+  plausible pairs are compared (yaw rate with sideways image motion or image rotation, speed
+  with image speed, climb with vertical image motion); the evidence at a lag sums, over the
+  log signals, ``-log(1 - r^2)`` of the best pair (a linear fit's log-likelihood gain per
+  sample), times the fraction of the video inside the log. Confidence is
+  ``1 - second / best`` with ``second`` the best evidence outside the main peak: near 0 when
+  two lags fit about as well (a short clip of a periodic lawnmower flight does);
 * ``container``: the MP4 ``mvhd`` creation time against the log's UTC clock (cameras write it
   in UTC or local time, so its confidence is low);
 * ``none``: nothing to go on; 0 s with confidence 0 and a warning.
@@ -33,6 +36,7 @@ from .telemetry.table import TelemetryTable
 from .video import iter_frames, mp4_creation_time_unix_s, probe_video
 
 MIN_CONFIDENCE = 0.3
+PRIOR_WINDOW_S = 10.0
 FLOW_WIDTH_PX = 192
 
 
@@ -110,38 +114,64 @@ def video_motion(path: str | Path, rate_hz: float | None = 30.0, max_s: float | 
     return VideoMotion(np.asarray(ts), np.asarray(dx), np.asarray(dy), np.asarray(rot), info.width_px)
 
 
+LOG_GRID_HZ = 20.0
+# which image motion each log motion shows up in (forward camera: yaw slides the image
+# sideways; nadir camera: yaw turns it, speed slides it)
+PLAUSIBLE_PAIRS = {
+    "yaw_rate": ("image_dx", "image_rotation"),
+    "gimbal_yaw_rate": ("image_dx", "image_rotation"),
+    "gimbal_pitch_rate": ("image_dy",),
+    "speed": ("image_speed", "image_dx", "image_dy"),
+    "climb": ("image_dy", "image_speed"),
+}
+MAX_PAIR_R = 0.999999  # caps one pair's evidence, -log(1 - r^2) <= 13.1
+
+
+def _smooth(v: np.ndarray, n: int) -> np.ndarray:
+    if n <= 1:
+        return v
+    k = np.ones(n) / n
+    ok = np.isfinite(v)
+    num = np.convolve(np.where(ok, v, 0.0), k, mode="same")
+    den = np.convolve(ok.astype(float), k, mode="same")
+    out = np.where(den > 0.5, num / np.maximum(den, 1e-12), np.nan)
+    return out
+
+
 def log_signals(table: TelemetryTable) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """The log's motion signals on its own time axis: yaw rate, horizontal speed, climb rate."""
-    t = table.t_s
+    """The log's motion on a uniform ``LOG_GRID_HZ`` grid: yaw rate (vehicle and gimbal), gimbal
+    pitch rate, horizontal speed and climb rate (rates from lightly smoothed resampled angles,
+    so stamps that nearly coincide cannot blow a derivative up)."""
+    t0, t1 = float(table.t_s[0]), float(table.t_s[-1])
+    grid = np.arange(t0, t1 + 0.5 / LOG_GRID_HZ, 1.0 / LOG_GRID_HZ)
+    vals = table.at(grid, max_gap_s=2.0)
     out = {}
-    for name, col in (("yaw_rate", "yaw_deg"), ("gimbal_yaw_rate", "gimbal_yaw_deg")):
-        y = table[col]
+    for name, col in (("yaw_rate", "yaw_deg"), ("gimbal_yaw_rate", "gimbal_yaw_deg"),
+                      ("gimbal_pitch_rate", "gimbal_pitch_deg")):
+        y = vals[col]
         ok = np.isfinite(y)
-        if ok.sum() > 3:
-            un = np.degrees(np.unwrap(np.radians(y[ok])))
-            rate = np.gradient(un, t[ok])
-            out[name] = np.interp(t, t[ok], rate, left=np.nan, right=np.nan)
-    for name, col in (("pitch_rate", "gimbal_pitch_deg"),):
-        y = table[col]
-        ok = np.isfinite(y)
-        if ok.sum() > 3 and np.nanstd(y) > 0.5:
-            out[name] = np.interp(t, t[ok], np.gradient(y[ok], t[ok]), left=np.nan, right=np.nan)
-    vn, ve = table["vel_n_m_s"], table["vel_e_m_s"]
-    if np.isfinite(vn).sum() > 3:
+        if ok.sum() < 10:
+            continue
+        un = np.full(len(y), np.nan)
+        un[ok] = np.degrees(np.unwrap(np.radians(y[ok]))) if col != "gimbal_pitch_deg" else y[ok]
+        out[name] = _smooth(np.gradient(un, grid), 3)
+    vn, ve = vals["vel_n_m_s"], vals["vel_e_m_s"]
+    if np.isfinite(vn).sum() > 10:
         out["speed"] = np.hypot(vn, ve)
-    elif len(table.position_rows()) > 3:
-        rows = table.position_rows()
-        lat0, lon0 = table["lat"][rows[0]], table["lon"][rows[0]]
-        n_m = (table["lat"][rows] - lat0) * 111_320.0
-        e_m = (table["lon"][rows] - lon0) * 111_320.0 * np.cos(np.radians(lat0))
-        tr = t[rows]
-        if len(np.unique(tr)) == len(tr):
-            sp = np.hypot(np.gradient(n_m, tr), np.gradient(e_m, tr))
-            out["speed"] = np.interp(t, tr, sp, left=np.nan, right=np.nan)
-    vd = table["vel_d_m_s"]
-    if np.isfinite(vd).sum() > 3:
+    elif np.isfinite(vals["lat"]).sum() > 10:
+        lat0 = float(np.nanmedian(vals["lat"]))
+        n_m = (vals["lat"] - lat0) * 111_320.0
+        e_m = (vals["lon"] - float(np.nanmedian(vals["lon"]))) * 111_320.0 * np.cos(np.radians(lat0))
+        out["speed"] = _smooth(np.hypot(np.gradient(n_m, grid), np.gradient(e_m, grid)), 5)
+    vd = vals["vel_d_m_s"]
+    if np.isfinite(vd).sum() > 10:
         out["climb"] = -vd
-    return t, {k: v for k, v in out.items() if np.isfinite(v).sum() > 3 and np.nanstd(v) > 1e-6}
+    if "yaw_rate" in out and "gimbal_yaw_rate" in out:
+        # a gimbal that turns with the vehicle adds no evidence of its own: count it once
+        r = _ncc(out["yaw_rate"], out["gimbal_yaw_rate"])
+        if np.isfinite(r) and r > 0.95:
+            del out["gimbal_yaw_rate"]
+    return grid, {k: v for k, v in out.items() if np.isfinite(v).sum() > 10 and np.nanstd(v) > 1e-6}
 
 
 def _ncc(a: np.ndarray, b: np.ndarray) -> float:
@@ -154,73 +184,97 @@ def _ncc(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def _scores(motion_t, vsig, log_t, lsig, lags) -> np.ndarray:
+    """|correlation| of one video signal with one log signal at each lag."""
     out = np.full(len(lags), np.nan)
     for j, lag in enumerate(lags):
         out[j] = abs(_ncc(vsig, np.interp(motion_t + lag, log_t, lsig, left=np.nan, right=np.nan)))
     return out
 
 
-def _second_peak(scores: np.ndarray) -> float:
-    """The highest local maximum of a correlation curve other than its main one (0 if none)."""
+def _evidence(curves: dict, overlap: np.ndarray) -> np.ndarray:
+    """Combined evidence per lag: for each log signal, its best plausible video signal's
+    ``-log(1 - r^2)`` (a linear fit's log-likelihood gain per sample), summed over log signals
+    and scaled by the fraction of the video that overlaps the log (the gain grows with the
+    number of samples, so a short overlap cannot win by a lucky fit)."""
+    total = np.zeros(len(overlap))
+    for lk in sorted({k[1] for k in curves}):
+        stack = np.vstack([curves[k] for k in curves if k[1] == lk])
+        per = np.max(np.nan_to_num(stack, nan=0.0), axis=0)
+        r = np.clip(per, 0.0, MAX_PAIR_R)
+        total += -np.log1p(-r * r)
+    return total * overlap
+
+
+def _overlap(motion_t: np.ndarray, log_t: np.ndarray, lags: np.ndarray) -> np.ndarray:
+    """Fraction of the video's motion samples that fall inside the log at each lag."""
+    return np.asarray([np.mean((motion_t + lag >= log_t[0]) & (motion_t + lag <= log_t[-1])) for lag in lags])
+
+
+def _second_peak(scores: np.ndarray, exclude: int) -> float:
+    """The highest local maximum of a curve other than the one at index ``exclude`` (0 if none)."""
     sc = np.where(np.isfinite(scores), scores, -np.inf)
     if len(sc) < 3:
         return 0.0
-    inner = (sc[1:-1] >= sc[:-2]) & (sc[1:-1] >= sc[2:])
-    peaks = np.sort(sc[1:-1][inner])[::-1]
-    edge = [v for v, nb in ((sc[0], sc[1]), (sc[-1], sc[-2])) if v > nb]
-    peaks = np.sort(np.concatenate([peaks, edge]))[::-1]
-    peaks = peaks[np.isfinite(peaks)]
-    return float(max(peaks[1], 0.0)) if len(peaks) > 1 else 0.0
+    idx = [i for i in range(1, len(sc) - 1) if sc[i] >= sc[i - 1] and sc[i] >= sc[i + 1]]
+    idx += [i for i, nb in ((0, 1), (len(sc) - 1, len(sc) - 2)) if sc[i] > sc[nb]]
+    # the main lobe: walk down from the peak while the curve keeps falling
+    lo = hi = exclude
+    while lo > 0 and sc[lo - 1] <= sc[lo]:
+        lo -= 1
+    while hi < len(sc) - 1 and sc[hi + 1] <= sc[hi]:
+        hi += 1
+    others = [sc[i] for i in idx if not lo <= i <= hi and np.isfinite(sc[i])]
+    return float(max(others)) if others else 0.0
 
 
 def estimate_offset(motion: VideoMotion, table: TelemetryTable, search_s: tuple[float, float] | None = None,
-                    min_overlap: float = 0.6) -> SyncResult:
-    """Offset that best aligns the video's image motion with the log's motion (see the module doc)."""
+                    min_overlap: float = 0.5) -> SyncResult:
+    """Offset that best aligns the video's image motion with the log's motion (see the module doc).
+
+    Lags are searched (within ``search_s`` when given) where at least ``min_overlap`` of the
+    video lies inside the log.
+    """
     log_t, lsigs = log_signals(table)
     vsigs = {k: v for k, v in motion.signals().items() if np.isfinite(v).sum() > 10 and np.nanstd(v) > 1e-6}
-    if len(motion.t_s) < 10 or not lsigs or not vsigs:
+    pairs = [(vk, lk) for lk, vks in PLAUSIBLE_PAIRS.items() if lk in lsigs for vk in vks if vk in vsigs]
+    if len(motion.t_s) < 10 or not pairs:
         return SyncResult(0.0, "optical-flow", 0.0, {"reason": "not enough image motion or log motion to correlate"})
     dur_v = float(motion.t_s[-1] - motion.t_s[0])
-    if search_s is None:
-        lo = float(log_t[0] - motion.t_s[0] - (1 - min_overlap) * dur_v)
-        hi = float(log_t[-1] - motion.t_s[-1] + (1 - min_overlap) * dur_v)
-    else:
-        lo, hi = search_s
+    slack = (1 - min_overlap) * dur_v
+    lo = float(log_t[0] - motion.t_s[0] - slack)
+    hi = float(log_t[-1] - motion.t_s[-1] + slack)
+    if search_s is not None:
+        lo, hi = max(lo, search_s[0]), min(hi, search_s[1])
     if hi < lo:
-        return SyncResult(0.0, "optical-flow", 0.0, {"reason": "the log is much shorter than the video"})
+        return SyncResult(0.0, "optical-flow", 0.0, {"reason": "the log is shorter than the video"})
     dt_v = float(np.median(np.diff(motion.t_s)))
     coarse = max(dt_v, 0.1)
     lags = np.arange(lo, hi + coarse / 2, coarse)
-    best = None
-    for vk, vs in vsigs.items():
-        for lk, ls in lsigs.items():
-            sc = _scores(motion.t_s, vs, log_t, ls, lags)
-            if not np.isfinite(sc).any():
-                continue
-            j = int(np.nanargmax(sc))
-            if best is None or sc[j] > best[0]:
-                best = (float(sc[j]), vk, lk, sc)
-    if best is None:
+    curves = {(vk, lk): _scores(motion.t_s, vsigs[vk], log_t, lsigs[lk], lags) for vk, lk in pairs}
+    ev = _evidence(curves, _overlap(motion.t_s, log_t, lags))
+    if ev is None or not np.isfinite(ev).any() or np.nanmax(ev) <= 0:
         return SyncResult(0.0, "optical-flow", 0.0, {"reason": "no overlap between the video and the log"})
-    _, vk, lk, coarse_scores = best
-    centre = lags[int(np.nanargmax(coarse_scores))]
+    j0 = int(np.nanargmax(ev))
+    centre = lags[j0]
     fine = np.arange(centre - 2 * coarse, centre + 2 * coarse + dt_v / 20, dt_v / 10)
-    fsc = _scores(motion.t_s, vsigs[vk], log_t, lsigs[lk], fine)
-    j = int(np.nanargmax(fsc))
+    fcurves = {k: _scores(motion.t_s, vsigs[k[0]], log_t, lsigs[k[1]], fine) for k in pairs}
+    fev = _evidence(fcurves, _overlap(motion.t_s, log_t, fine))
+    j = int(np.nanargmax(fev))
     offset = float(fine[j])
-    if 0 < j < len(fine) - 1 and np.isfinite(fsc[j - 1:j + 2]).all():
-        a, b, c = fsc[j - 1], fsc[j], fsc[j + 1]
+    if 0 < j < len(fine) - 1 and np.isfinite(fev[j - 1:j + 2]).all():
+        a, b, c = fev[j - 1], fev[j], fev[j + 1]
         den = a - 2 * b + c
         if den < 0:
-            offset += float(0.5 * (a - c) / den) * (fine[1] - fine[0])
-    peak = float(fsc[j])
-    second = _second_peak(coarse_scores)
-    # how much of the variance the best lag leaves unexplained, against the runner-up's
-    residual_ratio = (1 - min(peak, 1.0) ** 2) / max(1 - min(second, peak) ** 2, 1e-12)
-    confidence = float(np.clip(peak * (1 - residual_ratio), 0, 1)) if peak > 0 else 0.0
-    return SyncResult(float(offset), "optical-flow", confidence, {
-        "peak_correlation": round(peak, 4), "second_peak_correlation": round(second, 4),
-        "video_signal": vk, "log_signal": lk, "search_s": [round(lo, 3), round(hi, 3)],
+            offset += float(np.clip(0.5 * (a - c) / den, -1, 1)) * (fine[1] - fine[0])
+    peak = float(ev[j0])  # compare like with like: both from the coarse grid
+    second = _second_peak(ev, j0)
+    confidence = float(np.clip(1.0 - second / peak, 0.0, 1.0)) if peak > 0 else 0.0
+    at = {f"{vk}~{lk}": round(float(fcurves[(vk, lk)][j]), 4) for vk, lk in pairs}
+    best_pair = max(at, key=at.get)
+    return SyncResult(offset, "optical-flow", confidence, {
+        "evidence": round(peak, 4), "second_evidence": round(second, 4), "correlations": at,
+        "video_signal": best_pair.split("~")[0], "log_signal": best_pair.split("~")[1],
+        "peak_correlation": at[best_pair], "search_s": [round(lo, 3), round(hi, 3)],
     })
 
 
@@ -250,7 +304,13 @@ def recording_starts_s(table: TelemetryTable) -> np.ndarray:
 def choose_offset(video: str | Path, table: TelemetryTable, user_offset_s: float | None = None,
                   auto: bool = True, flow_rate_hz: float = 30.0, flow_max_s: float | None = 180.0) -> SyncResult:
     """The sync report for ingest (see the module docstring for the order); the optical-flow
-    estimate looks at the video's first ``flow_max_s`` seconds."""
+    estimate looks at the video's first ``flow_max_s`` seconds.
+
+    With a container time the flow estimate is also searched within ``PRIOR_WINDOW_S`` of it
+    (and of it shifted by whole quarter hours, as a local-time clock would be); that
+    estimate wins when it is confident, since a periodic flight (lawnmower legs) can look
+    alike at several lags of the whole log.
+    """
     if user_offset_s is not None:
         return SyncResult(float(user_offset_s), "user", 1.0, {})
     if table.time_base == "video":
@@ -262,20 +322,39 @@ def choose_offset(video: str | Path, table: TelemetryTable, user_offset_s: float
             "recording_starts_s": [round(float(x), 3) for x in starts], "log_step_s": round(step, 3),
             "note": "the log marks when the camera started recording (Airdata isVideo); the first start is "
                     "used, give --offset-s for another clip"})
-    candidates = []
-    if auto:
-        est = estimate_offset(video_motion(video, flow_rate_hz, flow_max_s), table)
-        candidates.append(est)
-        if est.confidence >= MIN_CONFIDENCE:
-            return SyncResult(est.offset_s, est.method, est.confidence,
-                              {**est.details, "candidates": [c.as_dict() for c in candidates]})
     cont = container_offset(video, table)
+    candidates: list[SyncResult] = []
+    if auto:
+        motion = video_motion(video, flow_rate_hz, flow_max_s)
+        est = estimate_offset(motion, table)
+        candidates.append(est)
+        if cont is not None:
+            near = []
+            for k in range(-56, 57):  # time zones: whole quarter hours up to +-14 h
+                c = cont.offset_s + k * 900.0
+                if table.t_s[0] - PRIOR_WINDOW_S <= c <= table.t_s[-1] + PRIOR_WINDOW_S:
+                    r = estimate_offset(motion, table, search_s=(c - PRIOR_WINDOW_S, c + PRIOR_WINDOW_S))
+                    r.details["prior_s"] = round(c, 3)
+                    near.append(r)
+            if near:
+                best = max(near, key=lambda r: r.confidence)
+                best.method = "optical-flow near container time"
+                candidates.append(best)
+                if best.confidence >= MIN_CONFIDENCE:
+                    return _with_candidates(best, candidates)
+        if est.confidence >= MIN_CONFIDENCE:
+            return _with_candidates(est, candidates)
     if cont is not None:
-        return SyncResult(cont.offset_s, cont.method, cont.confidence,
-                          {**cont.details, "candidates": [c.as_dict() for c in candidates]})
+        return _with_candidates(cont, candidates)
     if candidates and candidates[0].confidence > 0:
         c = candidates[0]
         return SyncResult(c.offset_s, c.method, c.confidence,
                           {**c.details, "warning": "low confidence: check the offset or give --offset-s"})
     return SyncResult(0.0, "none", 0.0, {"warning": "no way to sync: video and log assumed to start together; "
                                                    "give --offset-s", "candidates": [c.as_dict() for c in candidates]})
+
+
+def _with_candidates(chosen: SyncResult, candidates: list[SyncResult]) -> SyncResult:
+    others = [c.as_dict() for c in candidates if c is not chosen]
+    return SyncResult(chosen.offset_s, chosen.method, chosen.confidence,
+                      {**chosen.details, **({"other_candidates": others} if others else {})})

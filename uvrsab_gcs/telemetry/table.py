@@ -330,12 +330,28 @@ def finish_table(t_s, columns, fmt: str, path: str | Path, warnings: list[str], 
                           warnings=warnings, **kw)
 
 
+NEAR_VERTICAL_DEG = 75.0
+
+
 def quat_to_euler_deg(q0, q1, q2, q3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Hamilton quaternion (w, x, y, z), body to NED, to roll, pitch, yaw in degrees."""
+    """Hamilton quaternion (w, x, y, z), body to NED, to roll, pitch, yaw in degrees (ZYX).
+
+    Near pitch +-90 deg (a gimbal looking straight down) ZYX yaw and roll are ambiguous and
+    flip by 180 deg as the pitch crosses -90; there (beyond ``NEAR_VERTICAL_DEG``) the yaw is
+    the heading of the image's top edge (the body -z axis for a downward camera) and roll is 0,
+    which is continuous through the nadir.
+    """
     q0, q1, q2, q3 = (np.asarray(a, float) for a in (q0, q1, q2, q3))
     roll = np.arctan2(2 * (q0 * q1 + q2 * q3), 1 - 2 * (q1 * q1 + q2 * q2))
     pitch = np.arcsin(np.clip(2 * (q0 * q2 - q3 * q1), -1, 1))
     yaw = np.arctan2(2 * (q0 * q3 + q1 * q2), 1 - 2 * (q2 * q2 + q3 * q3))
+    near = np.abs(pitch) > np.radians(NEAR_VERTICAL_DEG)
+    if np.any(near):
+        r02 = 2 * (q1 * q3 + q0 * q2)
+        r12 = 2 * (q2 * q3 - q0 * q1)
+        sign = np.where(pitch < 0, -1.0, 1.0)
+        yaw = np.where(near, np.arctan2(sign * r12, sign * r02), yaw)
+        roll = np.where(near, 0.0, roll)
     return np.degrees(roll), np.degrees(pitch), np.mod(np.degrees(yaw), 360.0)
 
 
