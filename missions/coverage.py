@@ -105,11 +105,11 @@ def count_views(points: np.ndarray, shot_list, camera: Camera, mode: str = "phot
     batch = max(1, 600_000 // len(points))
     for i in range(0, len(centres), batch):
         c, R = centres[i:i + batch], rots[i:i + batch]  # (S, 3), (S, 3, 3)
-        # camera coordinates of every point in every shot with one matrix product:
-        # pc[n, s, :] = (p_n - c_s) @ R_s
-        Rcat = R.transpose(1, 0, 2).reshape(3, -1)  # (3, 3S)
-        offs = np.einsum("sk,skj->sj", c, R).reshape(-1)  # (3S,)
-        pc = (points @ Rcat - offs).reshape(len(points), len(c), 3)
+        # camera coordinates of every point in every shot, pc[n, s, j] = (p_n - c_s) . R_s[:, j],
+        # written out elementwise: a BLAS call on these thin matrices costs more in threads than it saves
+        dx = [points[:, None, k] - c[None, :, k] for k in range(3)]  # each (N, S)
+        pc = np.stack([dx[0] * R[None, :, 0, j] + dx[1] * R[None, :, 1, j] + dx[2] * R[None, :, 2, j]
+                       for j in range(3)], axis=-1)
         z = pc[..., 2]
         front = z > 1e-6
         zs = np.where(front, z, 1.0)
