@@ -11,6 +11,7 @@ Run: ``.venv/bin/python benchmarks/bench_planning.py [--repeat N]``
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -71,24 +72,27 @@ def main() -> int:
     args = ap.parse_args()
     site = site_from_geojson(demo_site_geojson())
     cam = CAMERAS["mavic_mini"]
-    print(f"site: demo pair A (12 m) / B (9 m), 3.0 m gap; camera {cam.name}; median of {args.repeat} runs\n")
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"site: demo pair A (12 m) / B (9 m), 3.0 m gap; camera {cam.name}; median of {args.repeat} runs; "
+          f"load average {load:.1f} on {os.cpu_count()} CPUs\n")
     head = (f"{'mode':<11}{'options':<22}{'wps':>5}{'items':>6}{'imgs':>6}{'len m':>8}{'dur s':>7}{'GSD cm':>8}"
-            f"{'clear m':>8}{'views min/need':>15}{'covered':>9}{'plan ms':>9}")
+            f"{'clear m':>8}{'views min/need':>15}{'covered':>9}{'wall ms':>9}{'cpu ms':>8}")
     print(head)
     print("-" * len(head))
     for mode, names, opts in CASES:
-        times = []
+        times, cpu = [], []
         for _ in range(args.repeat):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             m = plan_mission(site, mode, names, cam, opts)
             times.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
         s, c = m.summary, m.summary["coverage"]
         imgs = s.get("frame_count", s["photo_count"]) or s["photo_count"]
         label = ",".join(f"{k}={v}" for k, v in opts.items()) or "defaults"
         print(f"{mode:<11}{label:<22}{len(m.waypoints):>5}{s['mission_item_count']:>6}{imgs:>6}{s['length_m']:>8.0f}"
               f"{s['duration_s']:>7.0f}{s['gsd_cm_px']:>8.3f}{s['min_clearance_m']:>8.2f}"
               f"{c['min_views']:>8}/{c['required_views']:<6}{100 * c['fraction_at_required']:>8.1f}%"
-              f"{1000 * statistics.median(times):>9.1f}")
+              f"{1000 * statistics.median(times):>9.1f}{1000 * statistics.median(cpu):>8.1f}")
     # baseline against the project's roof plan, same camera model
     print("\nroof overlap: QGC-style survey (overlap at height above home) vs uvrsab (at the roof)")
     ours = plan_mission(site, "roof", ["A", "B"], cam)
