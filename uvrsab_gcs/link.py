@@ -373,24 +373,14 @@ class Link:
                 if progress is not None:
                     progress(p)
 
-        what = f"mission upload ({len(items)} items)"
-        for attempt in range(1, attempts + 1):
-            try:
-                await self._command(what, _upload(), timeout_s)
-                break
-            except LinkError as exc:
-                # a transfer that timed out on a lossy link is tried again from the start, as
-                # long as the vehicle is still heard; a silent vehicle or a refusal is final
-                if attempt == attempts or "TIMEOUT" not in str(exc) or not self.snapshot().link_ok:
-                    if attempt > 1:
-                        raise LinkError(f"{exc} (after {attempt} attempts)") from None
-                    raise
-                self.upload_retries += 1
+        await self._retrying(f"mission upload ({len(items)} items)", _upload, timeout_s, attempts)
         if fence_items:
-            await self._command(f"geofence upload ({len(fence_items)} items)",
-                                self._mission_raw.upload_geofence([MissionItem(**i) for i in fence_items]), timeout_s)
+            fence_plan = [MissionItem(**i) for i in fence_items]
+            await self._retrying(f"geofence upload ({len(fence_items)} items)",
+                                 lambda: self._mission_raw.upload_geofence(fence_plan), timeout_s, attempts)
         if verify:
-            got = await self._command("mission download (verify)", self._mission_raw.download_mission(), timeout_s)
+            got = await self._retrying("mission download (verify)", self._mission_raw.download_mission, timeout_s,
+                                       attempts)
             got = [_item_dict(i) for i in got]
             skip = self.mission_seq_offset  # ArduPilot's home item is its own
             diffs = items_match(items[skip:], got[skip:]) if len(got) == len(items) else items_match(items, got)
@@ -401,6 +391,19 @@ class Link:
         self.uploaded_count = n_mission
         self.state.snapshot.mission_count = len(items)
         return n_mission
+
+    async def _retrying(self, what: str, make_coro, timeout_s: float, attempts: int):
+        """Run a mission transfer; one that timed out on a lossy link is tried again from the
+        start, as long as the vehicle is still heard. A refusal or a silent vehicle is final."""
+        for attempt in range(1, attempts + 1):
+            try:
+                return await self._command(what, make_coro(), timeout_s)
+            except LinkError as exc:
+                if attempt == attempts or "TIMEOUT" not in str(exc) or not self.snapshot().link_ok:
+                    if attempt > 1:
+                        raise LinkError(f"{exc} (after {attempt} attempts)") from None
+                    raise
+                self.upload_retries += 1
 
     async def arm(self) -> None:
         await self._command("arm", self._action.arm())
