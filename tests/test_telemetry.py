@@ -333,6 +333,17 @@ def test_detection_is_by_content(tmp_path):
         detect_format(junk)
 
 
+def test_interpolation_at_the_ends_and_across_gaps():
+    t = TelemetryTable(np.array([0.0, 1.0, 2.0, 10.0]), {"lat": np.array([1.0, 2.0, 3.0, 11.0]),
+                                                         "yaw_deg": np.array([350.0, 10.0, 30.0, 50.0]),
+                                                         "satellites": np.array([5.0, 6.0, 7.0, 8.0])}, "csv")
+    v = t.at([2.0 + 3e-15, 0.5, 1.5, -0.1, 6.0], max_gap_s=5.0)
+    assert v["lat"][:3].tolist() == pytest.approx([3.0, 1.5, 2.5])
+    assert np.isnan(v["lat"][3]) and np.isnan(v["lat"][4])  # before the log; inside an 8 s gap
+    assert v["yaw_deg"][1] == pytest.approx(0.0)  # 350 -> 10 through north, not through 180
+    assert v["satellites"][2] == 6.0  # discrete columns hold the previous value
+
+
 def test_table_npz_round_trip():
     t = read_telemetry(need(TEL / "dji" / "p4_rtk.SRT"))
     back = TelemetryTable.from_arrays(t.to_arrays())

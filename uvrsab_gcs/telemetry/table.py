@@ -193,6 +193,8 @@ def interp_column(t_src, values, times, name: str = "", max_gap_s: float | None 
     if not ok.any():
         return out
     ts, vs = t_src[ok], values[ok]
+    # float noise in a frame's time (29.900000000000002) must not fall off the last sample
+    times = np.where(np.abs(times - ts[0]) < 1e-6, ts[0], np.where(np.abs(times - ts[-1]) < 1e-6, ts[-1], times))
     if len(ts) == 1:
         out[np.isclose(times, ts[0], atol=1e-9)] = vs[0]
         return out
@@ -213,7 +215,7 @@ def interp_column(t_src, values, times, name: str = "", max_gap_s: float | None 
     if max_gap_s is not None:
         hi = np.clip(np.searchsorted(ts, times, side="left"), 0, len(ts) - 1)
         lo = np.clip(hi - 1, 0, len(ts) - 1)
-        exact = np.isclose(ts[hi], times, atol=1e-9)
+        exact = np.isclose(ts[hi], times, atol=1e-6, rtol=0) | np.isclose(ts[lo], times, atol=1e-6, rtol=0)
         gap = ts[hi] - ts[lo]
         out[(gap > max_gap_s) & ~exact] = np.nan
     return out
