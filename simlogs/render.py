@@ -221,8 +221,11 @@ class Renderer:
         """Ray-cast a pose: world ray directions (N, 3), t (N,) (= depth), primitive ids, normals."""
         R = world_from_camera(pose.yaw_deg, pose.pitch_deg, pose.roll_deg).astype(np.float32)
         rays = self._rays
-        rays[:, :3] = pose.position_m.astype(np.float32)
-        np.matmul(self.dirs_cam, R.T, out=rays[:, 3:])
+        if numba is not None:
+            _fill_rays(self.dirs_cam, R, pose.position_m.astype(np.float32), rays)
+        else:
+            rays[:, :3] = pose.position_m.astype(np.float32)
+            np.matmul(self.dirs_cam, R.T, out=rays[:, 3:])
         hit = self.scene.cast_rays(o3d.core.Tensor.from_numpy(rays))
         return rays[:, 3:], hit["t_hit"].numpy(), hit["primitive_ids"].numpy(), hit["primitive_normals"].numpy()
 
@@ -377,6 +380,15 @@ if numba is not None:
 
     _GLASS, _DOOR, _LEDGE = MATERIAL_ID["glass"], MATERIAL_ID["door"], MATERIAL_ID["ledge"]
     _FACADE, _GROUND = LABELS["facade"], LABELS["ground"]
+
+    @numba.njit(parallel=True, cache=True)
+    def _fill_rays(dirs_cam, R, origin, out):
+        for i in numba.prange(dirs_cam.shape[0]):
+            x, y, z = dirs_cam[i, 0], dirs_cam[i, 1], dirs_cam[i, 2]
+            out[i, 0], out[i, 1], out[i, 2] = origin[0], origin[1], origin[2]
+            out[i, 3] = R[0, 0] * x + R[0, 1] * y + R[0, 2] * z
+            out[i, 4] = R[1, 0] * x + R[1, 1] * y + R[1, 2] * z
+            out[i, 5] = R[2, 0] * x + R[2, 1] * y + R[2, 2] * z
 
     @numba.njit(cache=True, inline="always")
     def _facade_cell(u, v, length, bay, floor_h, top, door_bay, key):
