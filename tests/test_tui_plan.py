@@ -13,6 +13,7 @@ from uvrsab_gcs.tui import build_app
 from uvrsab_gcs.tui.mapview import MapCanvas
 
 SIZE = (80, 24)
+pytestmark = pytest.mark.slow  # each drives the real planner several times (2-4 s)
 
 
 @pytest.fixture(autouse=True)

@@ -119,3 +119,28 @@ async def test_help_screen_and_command_palette(demo_file):
         await pilot.press("f2")
         await pilot.pause()
         assert type(app.screen).__name__ == "SiteScreen"
+
+
+async def test_the_mouse_works_too(demo_file):
+    app = build_app(site_path=demo_file)  # opens on the Plan screen
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.pause(0.3)
+        await pilot.click("#mode-in-between")
+        await pilot.pause(0.3)
+        assert app.session.mode == "in-between"
+        await pilot.press("f2")
+        await pilot.pause()
+        await pilot.click("#buildings", offset=(8, 3))  # the row of C (header, A, B, C): highlight
+        await pilot.pause()
+        assert app.session.selected == ["A", "B"]
+        await pilot.click("#buildings", offset=(8, 3))  # a click on the highlighted row selects it
+        await pilot.pause()
+        assert app.session.selected == ["B", "C"]
+
+
+def test_cli_bad_site_is_one_line_and_status_2(tmp_path, capsys):
+    from uvrsab_gcs.cli import main
+
+    assert main(["tui", "--site", str(tmp_path / "missing.geojson")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "site file not found" in err[0] and "missing.geojson" in err[0]

@@ -14,7 +14,8 @@ HELP_TEXT = """\
 Plan a capture flight for one building or an adjacent pair, fly it, watch it.
 
 **F2 Site** — open a site file (`o`: file picker; GeoJSON or KML footprints with `height_m`).
-Move with the arrows, **space/enter** selects a building (two at most: an adjacent pair).
+Move with the arrows, **space/enter** (or a second click on a row) selects a building (two at
+most: an adjacent pair).
 
 **F3 Plan** — pick the mode with **ctrl+t** or the tabs (click, or left/right on them): *Roof* (nadir lawnmower over the roof),
 *Frontal* (a vertical grid facing both facades), *In-between* (flying the gap).
