@@ -111,3 +111,26 @@ def test_periodic_flight_is_ambiguous_alone_and_resolved_near_the_container_time
     res = choose_offset(video, table, flow_rate_hz=10.0)
     assert res.method == "optical-flow near container time"
     assert abs(res.offset_s - true_offset) < 1.0 / FPS and res.confidence >= 0.3
+
+
+def test_subtitle_clock_hint(flight, tmp_path):
+    import datetime as dt
+
+    from uvrsab_gcs.sync import sidecar_subtitle, subtitle_clock_offset
+
+    # the log starts at 2023-11-14 22:13:20 UTC; the camera's local clock (UTC+5:30) reads
+    # 2023-11-15 03:43:27.500 at video time 0
+    log_start = dt.datetime(2023, 11, 14, 22, 13, 20, tzinfo=dt.timezone.utc).timestamp()
+    t = np.arange(0, 30, 0.5)
+    table = TelemetryTable(t, {"lat": np.full(len(t), 1.0), "lon": np.full(len(t), 2.0)}, "tlog",
+                           utc_s=t + log_start, utc_start_s=log_start)
+    video = tmp_path / "DJI_0001.MP4"
+    video.write_bytes(flight["late"].read_bytes())
+    srt = video.with_suffix(".SRT")
+    srt.write_text("1\n00:00:00,000 --> 00:00:00,033\n<font size=\"28\">FrameCnt: 1\n2023-11-15 03:43:27.500\n"
+                   "[latitude: 26.5] [longitude: 80.2] [rel_alt: 10.0 abs_alt: 130.0] </font>\n")
+    assert sidecar_subtitle(video) == srt
+    hint = subtitle_clock_offset(srt, table)
+    # 7.5 s after the log start, plus the 5.5 h zone that a quarter-hour search takes out
+    assert hint.offset_s == pytest.approx(7.5 + 19800.0)
+    assert (hint.offset_s - 7.5) % 900 == pytest.approx(0.0)

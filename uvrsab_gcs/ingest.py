@@ -209,7 +209,8 @@ def ingest_video(video: str | Path, log: str | Path, out: str | Path, capture: C
                  fps_hz: float = 1.0, offset_s: float | None = None, auto_sync: bool = True,
                  camera: str | Path | None = None, undistort: bool = False, equalize: bool = False,
                  blur_ratio: float = 0.5, window_s: float = 0.05, max_width_px: int | None = None,
-                 flow_rate_hz: float = 10.0, progress: Progress | None = None) -> dict:
+                 flow_rate_hz: float = 10.0, subtitle: str | Path | None = None,
+                 progress: Progress | None = None) -> dict:
     """Video + flight log -> flight dataset at ``out``; returns a summary (see the module doc)."""
     progress = progress or (lambda f, m="": None)
     capture = capture or Capture()
@@ -223,7 +224,9 @@ def ingest_video(video: str | Path, log: str | Path, out: str | Path, capture: C
     cam = cam.with_video(info.width_px, info.height_px, info.fps)
     frame = local_frame_for(capture, table)
     progress(0.05, "time sync")
-    sync = choose_offset(video, table, offset_s, auto=auto_sync, flow_rate_hz=flow_rate_hz)
+    if subtitle is not None and not Path(subtitle).is_file():
+        raise UserError("subtitle file not found", subtitle)
+    sync = choose_offset(video, table, offset_s, auto=auto_sync, flow_rate_hz=flow_rate_hz, subtitle=subtitle)
     progress(0.2, "sampling frames")
     samples = sample_frames(video, fps_hz, window_s,
                             progress=lambda f, m="": progress(0.2 + 0.6 * f, m))

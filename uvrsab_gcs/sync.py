@@ -19,8 +19,9 @@ Sources, in the order ``choose_offset`` prefers them:
   sample), times the fraction of the video inside the log. Confidence is
   ``1 - second / best`` with ``second`` the best evidence outside the main peak: near 0 when
   two lags fit about as well (a short clip of a periodic lawnmower flight does);
-* ``container``: the MP4 ``mvhd`` creation time against the log's UTC clock (cameras write it
-  in UTC or local time, so its confidence is low);
+* ``subtitle clock`` / ``container``: the video's DJI subtitle clock (local time) or the MP4
+  ``mvhd`` creation time against the log's UTC clock; alone their confidence is low, but they
+  narrow the optical-flow search (``optical-flow near ... time``);
 * ``none``: nothing to go on; 0 s with confidence 0 and a warning.
 """
 
@@ -48,8 +49,19 @@ class SyncResult:
     details: dict = field(default_factory=dict)
 
     def as_dict(self) -> dict:
-        return {"offset_s": float(self.offset_s), "method": self.method, "confidence": float(self.confidence),
-                **self.details}
+        return _finite({"offset_s": float(self.offset_s), "method": self.method,
+                        "confidence": float(self.confidence), **self.details})
+
+
+def _finite(obj):
+    """JSON-safe copy: NaN and infinities become None."""
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if np.isfinite(obj) else None
+    return obj
 
 
 @dataclass
@@ -292,6 +304,40 @@ def container_offset(video: str | Path, table: TelemetryTable) -> SyncResult | N
         "note": "camera clocks and time zones make this a hint; check it or give --offset-s"})
 
 
+def subtitle_clock_offset(srt: str | Path, table: TelemetryTable) -> SyncResult | None:
+    """Offset from a DJI subtitle file's clock at the video's start (local time, zone unknown)
+    and the log's UTC start; None when either is missing or unreadable."""
+    import datetime as dt
+
+    from .errors import UserError
+    from .telemetry.srt import read_srt
+
+    if table.utc_start_s is None:
+        return None
+    try:
+        sub = read_srt(srt)
+    except (UserError, OSError):
+        return None
+    if not sub.clock_start_local:
+        return None
+    local = dt.datetime.fromisoformat(sub.clock_start_local).replace(tzinfo=dt.timezone.utc).timestamp()
+    start = local - float(sub.t_s[0])  # the clock at video time 0
+    return SyncResult(float(start - table.utc_start_s), "subtitle clock", 0.2, {
+        "subtitle": str(srt), "subtitle_clock_start_local": sub.clock_start_local,
+        "log_utc_start_unix_s": table.utc_start_s,
+        "note": "DJI clocks are local time: the offset is right up to whole quarter hours of time zone"})
+
+
+def sidecar_subtitle(video: str | Path) -> Path | None:
+    """The DJI subtitle file recorded beside a video (same name, .SRT), if any."""
+    video = Path(video)
+    for suffix in (".SRT", ".srt"):
+        p = video.with_suffix(suffix)
+        if p.is_file():
+            return p
+    return None
+
+
 def recording_starts_s(table: TelemetryTable) -> np.ndarray:
     """Log times at which the camera started recording (rising edges of ``recording``)."""
     rec = table["recording"]
@@ -302,14 +348,16 @@ def recording_starts_s(table: TelemetryTable) -> np.ndarray:
 
 
 def choose_offset(video: str | Path, table: TelemetryTable, user_offset_s: float | None = None,
-                  auto: bool = True, flow_rate_hz: float = 30.0, flow_max_s: float | None = 180.0) -> SyncResult:
+                  auto: bool = True, flow_rate_hz: float = 30.0, flow_max_s: float | None = 180.0,
+                  subtitle: str | Path | None = None) -> SyncResult:
     """The sync report for ingest (see the module docstring for the order); the optical-flow
     estimate looks at the video's first ``flow_max_s`` seconds.
 
-    With a container time the flow estimate is also searched within ``PRIOR_WINDOW_S`` of it
-    (and of it shifted by whole quarter hours, as a local-time clock would be); that
-    estimate wins when it is confident, since a periodic flight (lawnmower legs) can look
-    alike at several lags of the whole log.
+    With a clock hint (the video's DJI subtitle clock, from ``subtitle`` or a ``.SRT`` beside
+    the video, or else the MP4 creation time) the flow estimate is also searched within
+    ``PRIOR_WINDOW_S`` of it (and of it shifted by whole quarter hours, as a local-time clock
+    would be); that estimate wins when it is confident, since a periodic flight (lawnmower
+    legs) can look alike at several lags of the whole log.
     """
     if user_offset_s is not None:
         return SyncResult(float(user_offset_s), "user", 1.0, {})
@@ -322,7 +370,8 @@ def choose_offset(video: str | Path, table: TelemetryTable, user_offset_s: float
             "recording_starts_s": [round(float(x), 3) for x in starts], "log_step_s": round(step, 3),
             "note": "the log marks when the camera started recording (Airdata isVideo); the first start is "
                     "used, give --offset-s for another clip"})
-    cont = container_offset(video, table)
+    subtitle = subtitle or sidecar_subtitle(video)
+    cont = (subtitle_clock_offset(subtitle, table) if subtitle else None) or container_offset(video, table)
     candidates: list[SyncResult] = []
     if auto:
         motion = video_motion(video, flow_rate_hz, flow_max_s)
@@ -338,7 +387,7 @@ def choose_offset(video: str | Path, table: TelemetryTable, user_offset_s: float
                     near.append(r)
             if near:
                 best = max(near, key=lambda r: r.confidence)
-                best.method = "optical-flow near container time"
+                best.method = f"optical-flow near {cont.method} time"
                 candidates.append(best)
                 if best.confidence >= MIN_CONFIDENCE:
                     return _with_candidates(best, candidates)

@@ -22,6 +22,8 @@ def register(app: typer.Typer) -> None:
         offset_s: float = typer.Option(None, "--offset-s", help="log time minus video time, seconds "
                                                                   "(skips the automatic estimate)"),
         no_auto_sync: bool = typer.Option(False, "--no-auto-sync", help="do not estimate the offset from optical flow"),
+        srt: Path = typer.Option(None, "--srt", help="the video's DJI .SRT when --log is another log: its clock "
+                                                    "narrows the sync search (found beside the video otherwise)"),
         mission: Path = typer.Option(None, "--mission", help="the planner's mission.json"),
         mode: str = typer.Option(None, "--mode", help="capture mode: roof, frontal, in-between"),
         site: Path = typer.Option(None, "--site", help="site GeoJSON or KML"),
@@ -48,7 +50,7 @@ def register(app: typer.Typer) -> None:
         capture = capture_from_options(mission, mode, site, building or [])
         if video is not None:
             summary = ingest_video(video, log, out, capture, fps_hz=fps, offset_s=offset_s,
-                                   auto_sync=not no_auto_sync, camera=camera, undistort=undistort,
+                                   auto_sync=not no_auto_sync, subtitle=srt, camera=camera, undistort=undistort,
                                    equalize=equalize, blur_ratio=blur_ratio, window_s=window_s,
                                    max_width_px=max_width)
         else:
