@@ -3,7 +3,8 @@
 Convention: ``t_log_s = t_video_s + offset_s``, where ``t_video_s`` is a frame's presentation
 time and ``t_log_s`` the telemetry table's ``t_s``.
 
-Sources, in the order ``choose_offset`` prefers them:
+Sources, in the order ``choose_offset`` prefers them (an optical-flow estimate only when its
+confidence reaches ``MIN_CONFIDENCE``; the one searched near a clock hint goes first):
 
 * ``user``: an offset the user gives (``--offset-s``);
 * ``srt``: the log is the video's own DJI subtitle file, whose times *are* video times (0 s);
@@ -22,6 +23,7 @@ Sources, in the order ``choose_offset`` prefers them:
 * ``subtitle clock`` / ``container``: the video's DJI subtitle clock (local time) or the MP4
   ``mvhd`` creation time against the log's UTC clock; alone their confidence is low, but they
   narrow the optical-flow search (``optical-flow near ... time``);
+* a low-confidence optical-flow estimate, with a warning;
 * ``none``: nothing to go on; 0 s with confidence 0 and a warning.
 """
 
