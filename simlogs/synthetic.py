@@ -466,7 +466,7 @@ def synthetic_flight(site_path: str | Path | None, mode: str, buildings: list[st
         "out": str(out_dir), "mode": mode, "buildings": list(buildings), "frames": n, "fps": s.fps,
         "resolution": [s.width_px, s.height_px], "duration_s": traj.duration_s,
         "video_s": [v0_true, v1_true], "tlog_messages": n_msgs, "waypoints": len(mission.waypoints),
-        "violations": len(mission.violations), "noise": "custom" if not isinstance(noise, (str, type(None))) else (noise or "default"),
+        "violations": len(mission.violations), "noise": str(noise) if isinstance(noise, (str, Path)) else ("default" if noise is None else "custom"),
         "truth": {"pairs": [{"buildings": p["buildings"], "gap_m": p["gap_m"]} for p in truth["pairs"]],
                   "roof_area_m2": {k: b["roof_area_m2"] for k, b in truth["buildings"].items()}},
     }
