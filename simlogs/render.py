@@ -415,7 +415,7 @@ if numba is not None:
             mat, shade = _DOOR, 1.0
             if ax > 0.48 or lv > 2.13:
                 mat = _LEDGE
-        if (lv < 0.15 and floor_i >= 1) or v > top - 0.3:
+        if ((lv < 0.15 and floor_i >= 1) or v > top - 0.3) and v <= top:
             mat, shade = _LEDGE, 0.95
         if v < 0.35:
             mat, shade = _LEDGE, 0.6

@@ -309,7 +309,7 @@ def facade_layout(u_m, v_m, length_m, bay_m, floor_m, top_m, door_bay, key):
     mat[door] = MATERIAL_ID["door"]
     shade[door] = 1.0
     mat[door_frame] = MATERIAL_ID["ledge"]
-    ledge = ((lv < 0.15) & (floor_i >= 1)) | (v_m > top_m - 0.3)
+    ledge = (((lv < 0.15) & (floor_i >= 1)) | (v_m > top_m - 0.3)) & (v_m <= top_m)  # not on a gable
     mat[ledge] = MATERIAL_ID["ledge"]
     shade[ledge] = 0.95
     plinth = v_m < 0.35
