@@ -62,6 +62,9 @@ def test_interrupted_folder_write(tmp_path):
             (tmp / "f1.txt").write_text("1")
             raise KeyboardInterrupt
     assert sorted(p.name for p in ds.path("frames").iterdir()) == ["f0.txt"]
+    assert ds.has("frames/f0.txt") and not ds.has("frames/f1.txt")
+    assert ds.read_bytes("frames/f0.txt") == b"0"
+    assert ds.fingerprint("frames/f0.txt") is None  # only registered artefacts carry fingerprints
     assert [p.name for p in (tmp_path / "ds").iterdir() if p.name.startswith(".")] == []
 
 

@@ -173,8 +173,13 @@ class FlightDataset:
         return self.root / rel
 
     def has(self, name: str) -> bool:
-        """True when the artefact was written through the dataset and is still on disk."""
-        return name in self._manifest.get("artefacts", {}) and self.path(name).exists()
+        """True when the artefact (or a file inside a folder artefact, e.g. ``frames/f_01.jpg``)
+        was written through the dataset and is still on disk."""
+        if not self.path(name).exists():
+            return False
+        registered = self._manifest.get("artefacts", {})
+        parts = Path(name).parts
+        return any("/".join(parts[:k]) in registered for k in range(len(parts), 0, -1))
 
     def fingerprint(self, name: str) -> str | None:
         entry = self._manifest.get("artefacts", {}).get(name)
