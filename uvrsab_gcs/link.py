@@ -334,6 +334,8 @@ class Link:
         snap = self.snapshot()
         if not snap.link_ok:
             return f" (link lost: nothing heard from the vehicle for {snap.last_message_age_s:.1f} s)"
+        if snap.last_message_age_s > 1.0:
+            return f" (nothing heard from the vehicle for {snap.last_message_age_s:.1f} s)"
         return ""
 
     async def upload(self, mission: Mission | list, progress: Callable[[float], None] | None = None,
