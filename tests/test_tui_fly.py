@@ -5,7 +5,6 @@ written; and following a replayed recorded log."""
 from __future__ import annotations
 
 import math
-import shutil
 import subprocess
 import sys
 import time

@@ -8,7 +8,7 @@ turns it into rich text of a given size; ``MapCanvas`` is the Textual widget tha
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 from rich.text import Text
 from shapely.geometry import Polygon

@@ -124,6 +124,9 @@ class FlyScreen(Screen):
                         f"{len(mission.waypoints)} waypoints" + (f"\nupload blocked — {reason}" if reason else ""))
         else:
             plan.update(f"upload blocked — {reason}")
+        if self.uploaded is not None and mission is not None and self.uploaded is not mission and reason is None:
+            plan.update(f"plan: {planning.MODE_TITLES.get(mission.mode, mission.mode)}, {len(mission.waypoints)} "
+                        "waypoints — changed since the upload: u uploads it")
         plan.set_class(reason is not None, "blocked")
         self._map_dirty = True
         self._redraw_map()

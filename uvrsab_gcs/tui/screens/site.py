@@ -13,7 +13,7 @@ from textual.widgets import DataTable, Footer, Header, Input
 
 from ...errors import UserError
 from ..mapview import MapCanvas, layers_for
-from ..session import building_rows, default_selection, open_site, selection_summary, toggle_selection
+from ..session import building_rows, open_site, selection_summary, toggle_selection
 from ..widgets import FilePicker, MessageLine
 
 
@@ -111,4 +111,4 @@ class SiteScreen(Screen):
         self.refresh_from_session()
 
 
-__all__ = ["SiteScreen", "default_selection"]
+__all__ = ["SiteScreen"]
