@@ -53,7 +53,7 @@ def main() -> None:
     world = world_from_geojson(demo_site_geojson())
     camera = load_camera("sim_720p").with_video(width, height)
     print(f"uvrsab render benchmark: {width}x{height}, {args.frames} frames per mode, {os.cpu_count()} CPUs, "
-          f"{world.triangle_count()} triangles")
+          f"{world.triangle_count()} triangles, load average {os.getloadavg()[0]:.2f} at start")
     renderers = {
         "baseline numpy": Renderer(world, camera, width, height, shadows=False, backend="numpy"),
         "project kernel": Renderer(world, camera, width, height, shadows=False, backend="numba"),
@@ -77,6 +77,8 @@ def main() -> None:
         f = np.array(feats)
         rows.append((mode, fps, f[:, 0], f[:, 1]))
     names = list(renderers)
+    print(f"load average {os.getloadavg()[0]:.2f} at the end (other processes share the CPUs: compare columns, "
+          "not runs)")
     print("frames per second:")
     print(f"  {'mode':<11}" + "".join(f"{n:>27}" for n in names))
     for mode, fps, _, _ in rows:
