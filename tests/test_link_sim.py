@@ -216,6 +216,32 @@ async def test_return_to_launch_lands_at_home():
 
 
 @pytest.mark.slow
+async def test_land_comes_down_where_it_is_and_battery_drains():
+    port = free_udp_port()
+    items, pts = square_mission(side_m=60.0)
+    async with vehicle_in_process(port, speedup=20.0) as v:
+        link = await Link.connect(f"udpin://127.0.0.1:{port}", timeout_s=10)
+        try:
+            await link.wait_healthy(5)
+            await link.upload(items)
+            await link.start()
+            await _wait(lambda: v.copter.pos_m[0] > 30.0, 20, "the middle of the first leg")
+            await link.land()
+            await _wait(lambda: v.runner.landed, 30, "touch-down")
+            e, n, u = v.copter.pos_m
+            assert e > 30.0 and abs(u) < 0.05  # down where it was, not at home
+            # battery model: drained by (1 + 0.03 speed) / endurance per second in the air
+            rows = np.array(v.truth.rows)
+            dt = np.diff(rows[:, 0], prepend=rows[0, 0])
+            airborne = rows[:, 3] > 0.01
+            expected = 1.0 - float(np.sum(dt[airborne] * (1 + 0.03 * rows[airborne, 9]))) / v.endurance_s
+            assert v.battery_frac == pytest.approx(expected, abs=0.01) and v.battery_frac < 0.995
+            await _wait(lambda: abs(link.snapshot().battery_pct - 100 * v.battery_frac) <= 1.0, 3, "battery telemetry")
+        finally:
+            await link.close()
+
+
+@pytest.mark.slow
 async def test_vehicle_gone_mid_upload_is_an_error_not_a_success():
     gcs_port = free_udp_port()
     items = [item(0, 22, up_m=10.0)] + [item(i, 16, i, 0.0, 10.0) for i in range(1, 120)]
