@@ -505,7 +505,7 @@ async def fly_mission(url: str, mission: Mission | list, record: str | Path | No
                       progress: Callable[[str, float], None] | None = None, timeout_s: float = 3600.0,
                       connect_timeout_s: float = 20.0, health_timeout_s: float = 30.0,
                       link_lost_s: float = 5.0, on_telemetry: Callable[[TelemetrySnapshot], None] | None = None,
-                      ) -> dict:
+                      transfer_timeout_s: float | None = None) -> dict:
     """What ``uvrsab fly`` does: connect, wait for health, record, upload and verify, start,
     follow the mission until it is complete and the vehicle has landed (returning it home if
     the mission does not), and close the recording.
@@ -513,7 +513,7 @@ async def fly_mission(url: str, mission: Mission | list, record: str | Path | No
     ``progress(phase, fraction)`` is called with phase "upload" or "fly". Returns
     ``{"items_uploaded", "items_reached", "duration_s", "record"}``; a ``LinkError`` when the
     vehicle refuses, times out or the link is lost (the recording is still closed cleanly)."""
-    link = await Link.connect(url, connect_timeout_s)
+    link = await Link.connect(url, connect_timeout_s, transfer_timeout_s=transfer_timeout_s)
     record_path = None
     try:
         await link.wait_healthy(health_timeout_s)

@@ -18,6 +18,8 @@ def register(app: typer.Typer) -> None:
         json_out: bool = typer.Option(False, "--json", help="print the result as one JSON object"),
         timeout_s: float = typer.Option(3600.0, "--timeout-s", help="give up if the mission takes longer"),
         connect_timeout_s: float = typer.Option(20.0, "--connect-timeout-s", help="wait this long for an autopilot"),
+        transfer_timeout_s: float = typer.Option(None, "--transfer-timeout-s",
+                                                 help="MAVSDK's per-step timeout (default 0.5 s; lower on fast links)"),
     ) -> None:
         """Upload, verify and fly a planned mission; record the flight as a .tlog."""
         from missions.model import load_mission
@@ -30,7 +32,8 @@ def register(app: typer.Typer) -> None:
         bar = _ProgressBar(enabled=not json_out and sys.stderr.isatty())
         try:
             result = asyncio.run(fly_mission(connect, mission, record=record, progress=bar.update,
-                                             timeout_s=timeout_s, connect_timeout_s=connect_timeout_s))
+                                             timeout_s=timeout_s, connect_timeout_s=connect_timeout_s,
+                                             transfer_timeout_s=transfer_timeout_s))
         finally:
             bar.close()
         if json_out:
