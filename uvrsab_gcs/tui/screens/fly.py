@@ -78,7 +78,7 @@ class FlyScreen(Screen):
             yield Button("Connect", id="fly-connect", compact=True)
         with Horizontal(id="fly-body"):
             with Vertical(id="fly-left", classes="side"):
-                yield Static("not connected", id="fly-status")
+                yield Static("not connected: c connects", id="fly-status")
                 yield Static("", id="fly-plan")
                 yield ProgressBar(total=100, show_eta=False, id="fly-progress")
                 yield Static("\n".join(flying.hud_lines(None)), id="fly-hud")
@@ -186,7 +186,7 @@ class FlyScreen(Screen):
             return
         self.connected_url = url
         self._show_health(health)
-        self.message("connected")
+        self.message("connected: u uploads the plan" if self.uploaded is None else "connected")
         await self._start_recording()
         self._follow()
 
@@ -268,7 +268,7 @@ class FlyScreen(Screen):
             self.mission_done = True
             self.flying = False
             self.query_one("#fly-progress", ProgressBar).update(total=count or 1, progress=count or 1)
-            self.message("mission complete: landed")
+            self.message("mission complete: landed; the recording is closed")
             self.run_worker(self._finish_recording("mission complete"), group="record")
 
     # --- upload and commands -------------------------------------------------------------------
@@ -306,7 +306,8 @@ class FlyScreen(Screen):
             return
         bar.update(total=100, progress=100)
         self.uploaded = mission
-        self.message(f"uploaded and verified: {result} mission items ({len(mission.waypoints)} waypoints)")
+        self.message(f"uploaded and verified: {result} mission items ({len(mission.waypoints)} waypoints); "
+                     "s starts")
 
     @on(Button.Pressed, "#fly-start")
     def _start_pressed(self) -> None:
