@@ -19,6 +19,8 @@ def vehicle(
     gps_noise_m: float = typer.Option(0.3, "--gps-noise-m", help="GPS horizontal noise (1 sigma, m)"),
     baro_noise_m: float = typer.Option(0.15, "--baro-noise-m", help="barometer altitude noise (1 sigma, m)"),
     seed: int = typer.Option(0, "--seed", help="noise seed"),
+    transfer_timeout_s: float = typer.Option(None, "--transfer-timeout-s",
+                                             help="MAVSDK's per-step timeout (default 0.5 s)"),
 ) -> None:
     """Run a simulated MAVLink multicopter that flies uploaded missions."""
     from simlogs.demo_site import DEMO_ORIGIN
@@ -36,7 +38,8 @@ def vehicle(
     home_lla = parse_lat_lon_alt(home, "--home") if home else (DEMO_ORIGIN.lat0_deg, DEMO_ORIGIN.lon0_deg,
                                                                 DEMO_ORIGIN.alt0_m)
     v = SimVehicle(connect, home=home_lla, speedup=speedup, truth_path=truth,
-                   noise=NoiseModel(gps_noise_m=gps_noise_m, baro_noise_m=baro_noise_m, seed=seed))
+                   noise=NoiseModel(gps_noise_m=gps_noise_m, baro_noise_m=baro_noise_m, seed=seed),
+                   transfer_timeout_s=transfer_timeout_s)
     run_vehicle_forever(v)
 
 
