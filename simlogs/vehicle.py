@@ -47,6 +47,21 @@ FRAMES_RELATIVE = (3, 6, 10, 11)
 FRAMES_AMSL = (0, 5)
 MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED = 0, 2, 3
 PHYSICS_DT_S = 0.05
+MAV_TYPE_QUADROTOR = 2
+
+
+def _set_mav_type(config, mav_type: int) -> None:
+    """Heartbeat ``type`` of the component (the Python binding does not expose the setter)."""
+    import ctypes
+
+    from mavsdk.cmavsdk_loader import _cmavsdk_lib as lib
+
+    try:
+        lib.mavsdk_configuration_set_mav_type.argtypes = [ctypes.c_void_p, ctypes.c_uint8]
+        lib.mavsdk_configuration_set_mav_type.restype = None
+        lib.mavsdk_configuration_set_mav_type(config._handle, mav_type)
+    except AttributeError:  # an older libcmavsdk: the heartbeat says "generic"
+        pass
 
 
 @dataclass
@@ -182,6 +197,7 @@ class SimVehicle:
 
         quiet_mavsdk()
         config = Configuration.create_with_component_type(ComponentType.AUTOPILOT)
+        _set_mav_type(config, MAV_TYPE_QUADROTOR)
         self._mavsdk = Mavsdk(config)
         if self.transfer_timeout_s is not None:
             from uvrsab_gcs.link import set_mavsdk_timeout
@@ -201,6 +217,7 @@ class SimVehicle:
                 await self.params.provide_param_float(name, float(value))
             except Exception:
                 pass
+        self._set_heartbeat_state()  # READY, disarmed
         tasks = [asyncio.create_task(c) for c in (
             self._serve_missions(), self._serve_current(),
             self._serve_command(COMPONENT_ARM_DISARM), self._serve_command(DO_SET_MODE),
