@@ -1,0 +1,190 @@
+"""``uvrsab demo``: the whole flow on the built-in demo site, with nothing but this machine.
+
+For each capture mode (roof, frontal, in-between) over the demo pair A/B:
+
+1. plan the mission (``missions.plan.plan_mission``), video capture, with the synthetic camera;
+2. fly it through MAVSDK against the simulated vehicle (``simlogs.vehicle``, a child process on
+   loopback UDP, faster than real time), recording the link's ``.tlog``; the vehicle writes its
+   true trajectory;
+3. render the video along that true trajectory and write the noisy flight log the way a consumer
+   drone would (``simlogs.synthetic``, with a hidden video-to-log offset);
+4. ingest video + log into a flight dataset (``uvrsab_gcs.ingest``: frame sampling at 1 Hz,
+   time sync, poses);
+5. run the installed analysis stages and write the HTML report;
+6. compare with the ground truth: the time offset found against the hidden one, the ingested
+   camera positions against the true ones.
+
+The summary lists each figure with its unit; every step is the same function the CLI and the TUI
+call.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import socket
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from uvrsab_gcs.camera import load_camera
+from uvrsab_gcs.dataset import FlightDataset, atomic_write_json
+from uvrsab_gcs.errors import UserError
+from uvrsab_gcs.report import write_report
+from uvrsab_gcs.site import load_site
+from uvrsab_gcs.stages import run_stages
+
+from .demo_site import write_demo_site
+
+MODES = ("roof", "frontal", "in-between")
+PAIR = ["A", "B"]
+
+
+@dataclass
+class DemoSettings:
+    width_px: int = 640
+    height_px: int = 360
+    video_fps: float = 4.0
+    sample_rate_hz: float = 1.0  # frames ingested per second of video, as in the paper
+    speedup: float = 25.0  # simulated seconds per real second while flying through MAVSDK
+    fly_via_mavsdk: bool = True  # False: kinematic playback only (no MAVLink)
+    seed: int = 0
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def fly_with_simulated_vehicle(mission, out_dir: Path, speedup: float) -> tuple[dict, Path]:
+    """Upload and fly ``mission`` through MAVSDK against a simulated vehicle on loopback UDP.
+
+    Returns the fly result and the path of the vehicle's true trajectory (.npz)."""
+    from uvrsab_gcs.link import fly_mission
+
+    from .vehicle import start_sim_vehicle_process
+
+    port = free_udp_port()
+    truth = out_dir / "vehicle_truth.npz"
+    home = (mission.home["lat"], mission.home["lon"], mission.home["alt_amsl_m"])
+    proc = start_sim_vehicle_process(f"udpout://127.0.0.1:{port}", home=home, speedup=speedup,
+                                     truth_path=truth, log_path=out_dir / "vehicle.log")
+    try:
+        result = asyncio.run(fly_mission(f"udpin://127.0.0.1:{port}", mission, record=out_dir / "link.tlog",
+                                         timeout_s=600.0))
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=20)
+        except Exception:
+            proc.kill()
+    if not truth.exists():
+        raise RuntimeError(f"the simulated vehicle wrote no trajectory (see {out_dir / 'vehicle.log'})")
+    return result, truth
+
+
+def true_sync_offset_s(dataset: FlightDataset, truth: dict) -> float:
+    """The offset (log time = video time + offset) that ingest should have found: the true video
+    start on the log's own time axis, which starts at the log's first record."""
+    import datetime as dt
+
+    from uvrsab_gcs.telemetry import TelemetryTable
+
+    table = TelemetryTable.from_arrays(dataset.read_arrays("telemetry.npz"))
+    log_start_unix = dt.datetime.fromisoformat(truth["log_start_utc"]).timestamp()
+    return float(truth["video_start_true_s"]) - (float(table.utc_start_s) - log_start_unix)
+
+
+def compare_with_truth(dataset: FlightDataset, render_dir: Path) -> dict:
+    """Sync error against the true offset and position error of the ingested camera poses."""
+    truth = json.loads((render_dir / "frames_truth" / "poses.json").read_text())
+    found = float(dataset.read_json("sync.json")["offset_s"])
+    true = true_sync_offset_s(dataset, truth)
+    true_by_index = {f["index"]: f for f in truth["frames"]}
+    errs = []
+    for p in dataset.read_json("poses.json")["poses"]:
+        t = true_by_index.get(int(Path(p["file"]).stem.split("_")[-1]))
+        if t is None or p.get("east_m") is None:
+            continue
+        errs.append([p["east_m"] - t["east_m"], p["north_m"] - t["north_m"], p["up_m"] - t["up_m"]])
+    e = np.asarray(errs) if errs else np.zeros((0, 3))
+    return {
+        "sync_offset_found_s": round(found, 3),
+        "sync_offset_true_s": round(true, 3),
+        "sync_error_s": round(abs(found - true), 3),
+        "sync_method": dataset.read_json("sync.json").get("method"),
+        "poses_compared": int(len(e)),
+        "position_rms_horizontal_m": round(float(np.sqrt((e[:, :2] ** 2).sum(1).mean())), 3) if len(e) else None,
+        "position_rms_vertical_m": round(float(np.sqrt((e[:, 2] ** 2).mean())), 3) if len(e) else None,
+    }
+
+
+def run_demo(out_dir: str | Path, modes: tuple[str, ...] = MODES, settings: DemoSettings | None = None,
+             progress: Callable[[str], None] | None = None) -> dict:
+    """Run the demo into ``out_dir`` (created; must not hold a previous demo). Returns the summary."""
+    from missions.model import save_mission
+    from missions.plan import plan_mission
+
+    from .synthetic import FlightSettings, synthetic_flight
+
+    from uvrsab_gcs.ingest import capture_from_options, ingest_video
+
+    s = settings or DemoSettings()
+    say = progress or (lambda msg: None)
+    out = Path(out_dir)
+    if out.exists() and any(out.iterdir()):
+        raise UserError("folder exists and is not empty (choose another --out or remove it)", out)
+    unknown = [m for m in modes if m not in MODES]
+    if unknown:
+        raise UserError(f"unknown mode {', '.join(unknown)} (modes: {', '.join(MODES)})")
+    out.mkdir(parents=True, exist_ok=True)
+    site_path = write_demo_site(out / "site.geojson")
+    site = load_site(site_path)
+    camera = load_camera("sim_720p").with_video(s.width_px, s.height_px, s.video_fps)
+    summary = {"out": str(out), "site": str(site_path), "buildings": PAIR, "modes": {}}
+    for mode in modes:
+        t0 = time.perf_counter()
+        mode_dir = out / mode
+        mode_dir.mkdir()
+        say(f"{mode}: planning")
+        mission = plan_mission(site, mode, PAIR, camera, {"capture": "video", "fps": s.sample_rate_hz}
+                               if mode != "in-between" else {"fps": s.sample_rate_hz})
+        save_mission(mission, mode_dir / "mission.json")
+        entry = {"waypoints": len(mission.waypoints), "violations": mission.violations,
+                 "planned": {k: mission.summary.get(k) for k in ("length_m", "duration_s", "gsd_cm_px",
+                                                                 "min_clearance_m", "front_overlap")}}
+        trajectory = None
+        if s.fly_via_mavsdk:
+            say(f"{mode}: flying {len(mission.waypoints)} waypoints through MAVSDK (simulated vehicle, "
+                f"x{s.speedup:g})")
+            flown, trajectory = fly_with_simulated_vehicle(mission, mode_dir, s.speedup)
+            entry["flown"] = flown
+        say(f"{mode}: rendering the video and writing the flight log")
+        render_dir = mode_dir / "flight"
+        rendered = synthetic_flight(site_path, mode, PAIR, render_dir, mission=mission, trajectory=trajectory,
+                                    settings=FlightSettings(fps=s.video_fps, width_px=s.width_px,
+                                                            height_px=s.height_px, seed=s.seed))
+        entry["rendered"] = {k: rendered[k] for k in ("frames", "fps", "resolution", "duration_s")}
+        say(f"{mode}: ingesting {rendered['frames']} frames with the flight log")
+        ds_dir = mode_dir / "dataset"
+        ingested = ingest_video(render_dir / "video.mp4", render_dir / "flight.tlog", ds_dir,
+                                capture_from_options(mission=render_dir / "mission.json"),
+                                fps_hz=s.sample_rate_hz, subtitle=render_dir / "flight.SRT")
+        entry["ingested"] = {k: ingested[k] for k in ("frames_kept", "frames_rejected")}
+        ds = FlightDataset(ds_dir)
+        say(f"{mode}: analysing")
+        results = run_stages(ds)
+        entry["stages"] = {k: {"status": v["status"], "figures": v.get("figures", {}), "error": v.get("error")}
+                           for k, v in results.get("stages", {}).items()}
+        entry["report"] = str(write_report(ds)[0])
+        entry["truth_check"] = compare_with_truth(ds, render_dir)
+        entry["truth_gap_m"] = rendered["truth"]["pairs"][0]["gap_m"] if rendered["truth"]["pairs"] else None
+        entry["wall_s"] = round(time.perf_counter() - t0, 1)
+        summary["modes"][mode] = entry
+        say(f"{mode}: done in {entry['wall_s']} s")
+    atomic_write_json(out / "summary.json", summary)
+    return summary
