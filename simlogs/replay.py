@@ -86,6 +86,19 @@ def _q_euler(q0, q1, q2, q3) -> tuple[float, float, float]:
     return roll, pitch, yaw
 
 
+def _gps_as_global_position(gps: dict) -> dict:
+    """vehicle_gps_position in the layout of vehicle_global_position (degrees, metres AMSL)."""
+    import numpy as np
+
+    if "latitude_deg" in gps:
+        lat, lon, alt = gps["latitude_deg"], gps["longitude_deg"], gps["altitude_msl_m"]
+    else:  # older PX4: degE7 and millimetres
+        lat, lon, alt = gps["lat"] * 1e-7, gps["lon"] * 1e-7, gps["alt"] * 1e-3
+    keep = np.asarray(gps["fix_type"]) >= 3
+    return {"timestamp": np.asarray(gps["timestamp"])[keep], "lat": np.asarray(lat, float)[keep],
+            "lon": np.asarray(lon, float)[keep], "alt": np.asarray(alt, float)[keep]}
+
+
 def ulog_packets(path: Path) -> list[tuple[float, bytes]]:
     """MAVLink packets (log time in s, bytes) made from a PX4 ULog's topics."""
     from pyulog import ULog
@@ -101,7 +114,10 @@ def ulog_packets(path: Path) -> list[tuple[float, bytes]]:
         if d.multi_id == 0:
             topics[d.name] = d.data
     if "vehicle_global_position" not in topics:
-        raise UserError("the ULog has no vehicle_global_position: nothing to replay", path)
+        gps = topics.get("vehicle_gps_position") or topics.get("sensor_gps")
+        if gps is None:
+            raise UserError("the ULog has neither vehicle_global_position nor GPS: nothing to replay", path)
+        topics["vehicle_global_position"] = _gps_as_global_position(gps)
     enc = _Encoder()
     out: list[tuple[float, bytes]] = []
     t0 = ulog.start_timestamp
