@@ -152,9 +152,9 @@ class VehicleState:
         s.vel_down_m_s = _num(f.get("vz"), 0.01)
         s.ground_speed_m_s = math.hypot(s.vel_north_m_s, s.vel_east_m_s)
         s.position_time_s = t_s
-        if not self._has_extended_state and s.alt_rel_m > 1.0:
-            s.in_air = True
-            self.was_in_air = True
+        if not self._has_extended_state:  # no landed state reported: judge by height above home
+            s.in_air = s.alt_rel_m > 1.0
+            self.was_in_air = self.was_in_air or s.in_air
 
     _has_extended_state = False
 
