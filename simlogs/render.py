@@ -294,6 +294,7 @@ class Renderer:
                      float(w.ground_map_cell_m), bank._packed, bank._bases, bank._inv_texel, bank.level_size,
                      float(bank.texel_m), np.float32(bank.tile_px * bank.texel_m * 512), bank.variation,
                      np.float32(1.0 / bank.variation_m), np.float32(bank.variation.shape[0] * bank.variation_m * 64),
+                     bank.detail, np.float32(1.0 / bank.detail_m), np.float32(bank.detail.shape[0] * bank.detail_m * 4096),
                      self.sun_enu, float(1.0 / self.focal_px), _SKY_HORIZON, _SKY_ZENITH,
                      sm is not None, sm_axes, sm_params, sm_top, base, light, sun, labels)
         light += sun
@@ -350,8 +351,8 @@ class Renderer:
             inside = (ix >= 0) & (iy >= 0) & (ix < gm.shape[1]) & (iy < gm.shape[0])
             mat[gnd[inside]] = gm[iy[inside], ix[inside]]
         tu, tv = u + attrs[:, 8], v + attrs[:, 9]
-        albedo = self.bank.sample(mat, tu, tv, footprint)
-        shade *= self.bank.variation_at(tu, tv)
+        albedo = self.bank.sample(mat, tu, tv, footprint.astype(np.float32))
+        shade *= self.bank.variation_at(tu, tv) * self.bank.detail_at(tu, tv, footprint.astype(np.float32))
         diffuse = np.maximum(n @ self.sun_enu, np.float32(0.0))
         if self.shadow_map is not None:
             lit = np.flatnonzero(diffuse > 0)
@@ -424,11 +425,12 @@ if numba is not None:
     @numba.njit(parallel=True, cache=True)
     def _shade_kernel(t, prim, normals, dirs, ray_len, origin, tri, fac_tab, gmap, g_x0, g_y0, g_cell,
                      packed, bases, inv_texel, level_size, texel_m, tile_period, var, var_inv, var_period,
-                     sun, inv_focal, sky_h, sky_z, use_shadows, sm_axes, sm_params, sm_top,
+                     detail, det_inv, det_period, sun, inv_focal, sky_h, sky_z, use_shadows, sm_axes, sm_params, sm_top,
                      out_base, out_light, out_sun, out_labels):
         n_levels = level_size.shape[0]
         gh, gw = gmap.shape
         vn = var.shape[0]
+        dn = detail.shape[0]
         for i in numba.prange(t.shape[0]):
             ti = t[i]
             rl = ray_len[i]
@@ -467,20 +469,40 @@ if numba is not None:
                     mat = gmap[iy, ix]
             tu = numba.float32(u + tri[k, 8])
             tv = numba.float32(v + tri[k, 9])
-            ratio = max(footprint / texel_m, 1.0)
-            level = min(int(math.log2(ratio)), n_levels - 1)
-            size = level_size[level]
-            inv = inv_texel[level]
-            # float32 arithmetic, as the numpy path does, so both pick the same texels
-            iu = int(numba.float32(tu + tile_period) * inv) & (size - 1)
-            iv = int(numba.float32(tv + tile_period) * inv) & (size - 1)
-            texel = packed[bases[mat, level] + iv * size + iu]
+            ratio = numba.float32(footprint) * numba.float32(1.0 / texel_m)
             vu = int(numba.float32(tu + var_period) * var_inv) & (vn - 1)
             vv = int(numba.float32(tv + var_period) * var_inv) & (vn - 1)
             shade *= var[vv, vu]
-            out_base[i, 0] = (texel & 255) * tri[k, 10] * shade
-            out_base[i, 1] = ((texel >> 8) & 255) * tri[k, 11] * shade
-            out_base[i, 2] = ((texel >> 16) & 255) * tri[k, 12] * shade
+            # float32 arithmetic, as the numpy path does, so both pick the same texels
+            if ratio < 1.0:  # close up: bilinear between the finest texels, and the fine grain
+                du = int(numba.float32(tu + det_period) * det_inv) & (dn - 1)
+                dv = int(numba.float32(tv + det_period) * det_inv) & (dn - 1)
+                shade *= numba.float32(1.0) + (detail[dv, du] - numba.float32(1.0)) * (numba.float32(1.0) - ratio)
+                size = level_size[0]
+                x = numba.float32(numba.float32(tu + tile_period) * inv_texel[0]) - numba.float32(0.5)
+                y = numba.float32(numba.float32(tv + tile_period) * inv_texel[0]) - numba.float32(0.5)
+                x0, y0 = math.floor(x), math.floor(y)
+                fx, fy = x - x0, y - y0
+                i0, j0 = int(x0) & (size - 1), int(y0) & (size - 1)
+                i1, j1 = (i0 + 1) & (size - 1), (j0 + 1) & (size - 1)
+                b0 = bases[mat, 0]
+                t00, t10 = packed[b0 + j0 * size + i0], packed[b0 + j0 * size + i1]
+                t01, t11 = packed[b0 + j1 * size + i0], packed[b0 + j1 * size + i1]
+                for c in range(3):
+                    sh = 8 * c
+                    top = ((t00 >> sh) & 255) * (1 - fx) + ((t10 >> sh) & 255) * fx
+                    bottom = ((t01 >> sh) & 255) * (1 - fx) + ((t11 >> sh) & 255) * fx
+                    out_base[i, c] = (top * (1 - fy) + bottom * fy) * tri[k, 10 + c] * shade
+            else:
+                level = min(int(math.log2(max(ratio, 1.0))), n_levels - 1)
+                size = level_size[level]
+                inv = inv_texel[level]
+                iu = int(numba.float32(tu + tile_period) * inv) & (size - 1)
+                iv = int(numba.float32(tv + tile_period) * inv) & (size - 1)
+                texel = packed[bases[mat, level] + iv * size + iu]
+                out_base[i, 0] = (texel & 255) * tri[k, 10] * shade
+                out_base[i, 1] = ((texel >> 8) & 255) * tri[k, 11] * shade
+                out_base[i, 2] = ((texel >> 16) & 255) * tri[k, 12] * shade
             out_light[i] = 0.42 + 0.12 * nz
             cos_sun = nx * sun[0] + ny * sun[1] + nz * sun[2]
             out_sun[i] = 0.0

@@ -222,6 +222,8 @@ class TextureBank:
     variation_m: float
     tile_px: int
     texel_m: float
+    detail: np.ndarray  # fine grain (around 1.0) blended in close up, where a pixel is under a texel
+    detail_m: float
 
     def __post_init__(self):
         # one packed uint32 per texel (RGBA) and per-(material, level) bases: a sample is one gather
@@ -233,17 +235,50 @@ class TextureBank:
         object.__setattr__(self, "_inv_texel", inv)
 
     def sample(self, material: np.ndarray, u_m: np.ndarray, v_m: np.ndarray, footprint_m: np.ndarray) -> np.ndarray:
-        """RGB uint8 (N, 3) of ``material`` at surface coordinates (u, v) in metres, filtered to a
-        pixel footprint of ``footprint_m`` metres (mip level chosen per sample)."""
-        ratio = np.maximum(footprint_m * np.float32(1.0 / self.texel_m), np.float32(1.0))
-        level = np.minimum(np.log2(ratio).astype(np.int32), len(self.level_size) - 1)
+        """RGB float32 (N, 3), 0-255, of ``material`` at surface coordinates (u, v) in metres,
+        filtered to a pixel footprint of ``footprint_m`` metres: the mip level's nearest texel,
+        or bilinear between the finest texels where a pixel is smaller than one (close up)."""
+        ratio = footprint_m * np.float32(1.0 / self.texel_m)
+        level = np.minimum(np.log2(np.maximum(ratio, np.float32(1.0))).astype(np.int32), len(self.level_size) - 1)
         inv = self._inv_texel[level]
         size = self.level_size[level]
         period = np.float32(self.tile_px * self.texel_m * 512)  # a whole number of tiles keeps u positive
         iu = ((u_m + period) * inv).astype(np.int64) & (size - 1)
         iv = ((v_m + period) * inv).astype(np.int64) & (size - 1)
         flat = self._bases[material, level] + iv * size + iu
-        return self._packed[flat].view(np.uint8).reshape(-1, 4)[:, :3]
+        out = self._packed[flat].view(np.uint8).reshape(-1, 4)[:, :3].astype(np.float32)
+        close = np.flatnonzero(ratio < 1.0)
+        if len(close):
+            out[close] = self._bilinear(material[close], u_m[close], v_m[close], period)
+        return out
+
+    def _bilinear(self, material, u_m, v_m, period):
+        n = self.tile_px
+        x = (u_m + period) * self._inv_texel[0] - np.float32(0.5)
+        y = (v_m + period) * self._inv_texel[0] - np.float32(0.5)
+        x0, y0 = np.floor(x), np.floor(y)
+        fx, fy = (x - x0)[:, None], (y - y0)[:, None]
+        i0, j0 = x0.astype(np.int64) & (n - 1), y0.astype(np.int64) & (n - 1)
+        i1, j1 = (i0 + 1) & (n - 1), (j0 + 1) & (n - 1)
+        base = self._bases[material, 0]
+
+        def texel(i, j):
+            return self._packed[base + j * n + i].view(np.uint8).reshape(-1, 4)[:, :3].astype(np.float32)
+
+        top = texel(i0, j0) * (1 - fx) + texel(i1, j0) * fx
+        bottom = texel(i0, j1) * (1 - fx) + texel(i1, j1) * fx
+        return top * (1 - fy) + bottom * fy
+
+    def detail_at(self, u_m: np.ndarray, v_m: np.ndarray, footprint_m: np.ndarray) -> np.ndarray:
+        """Brightness factor of the fine grain: 1 at a texel per pixel or more, the full grain
+        as the pixel shrinks towards nothing (a wall seen from a metre away)."""
+        n = self.detail.shape[0]
+        inv = np.float32(1.0 / self.detail_m)
+        period = np.float32(n * self.detail_m * 4096)
+        iu = ((u_m + period) * inv).astype(np.int64) & (n - 1)
+        iv = ((v_m + period) * inv).astype(np.int64) & (n - 1)
+        weight = np.clip(np.float32(1.0) - footprint_m * np.float32(1.0 / self.texel_m), 0.0, 1.0)
+        return np.float32(1.0) + (self.detail.reshape(-1)[iv * n + iu] - np.float32(1.0)) * weight
 
     def variation_at(self, u_m: np.ndarray, v_m: np.ndarray) -> np.ndarray:
         """Low-frequency brightness factor around 1.0 at (u, v) metres."""
@@ -270,8 +305,10 @@ def texture_bank(seed: int = 0, tile_px: int = TILE_PX) -> TextureBank:
             texels[m, offsets[level]:offsets[level] + s * s, :3] = np.round(img.reshape(-1, 3) * 255).astype(np.uint8)
     rng = np.random.default_rng([seed, 999])
     var = 0.8 + 0.4 * fractal_noise(rng, 1024, (256, 64, 16), (0.5, 0.3, 0.2))
+    detail = 0.85 + 0.3 * fractal_noise(rng, 512, (6, 2), (0.6, 0.4))
     return TextureBank(texels=texels, level_offset=offsets.astype(np.int64), level_size=np.array(sizes, np.int64),
-                       variation=var.astype(np.float32), variation_m=0.125, tile_px=tile_px, texel_m=TEXEL_M)
+                       variation=var.astype(np.float32), variation_m=0.125, tile_px=tile_px, texel_m=TEXEL_M,
+                       detail=detail.astype(np.float32), detail_m=0.002)
 
 
 def facade_layout(u_m, v_m, length_m, bay_m, floor_m, top_m, door_bay, key):
