@@ -4,6 +4,7 @@ and altitudes (real logs from ../shared/data)."""
 import asyncio
 import math
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +14,7 @@ from pymavlink import mavutil
 from simlogs.replay import log_packets, pymavlink_url, replay_log
 from uvrsab_gcs.errors import UserError
 from uvrsab_gcs.link import Link
-from uvrsab_gcs.link_relay import free_udp_port
+from uvrsab_gcs.link_relay import free_udp_port, mavlink_message_id
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "telemetry"
 VTOL = DATA / "ardupilot" / "vtol.tlog"
@@ -30,12 +31,18 @@ def _need(path: Path) -> Path:
 async def _replay_into_link(path: Path, speed: float):
     """Replay ``path`` to a link and collect its 20 Hz telemetry snapshots."""
     port = free_udp_port()
-    stop = threading.Event()
+    stop, connected = threading.Event(), threading.Event()
     result = {}
     packets = log_packets(path)
+    heartbeat = next(p for p in packets if mavlink_message_id(p[1]) == 0)
+    url = f"udpout://127.0.0.1:{port}"
 
     def play():
-        result.update(replay_log(path, f"udpout://127.0.0.1:{port}", speed=speed, stop=stop.is_set, packets=packets))
+        # the vehicle's heartbeat until the link has found it, then the whole flight
+        while not connected.is_set() and not stop.is_set():
+            replay_log(path, url, packets=[heartbeat])
+            time.sleep(0.1)
+        result.update(replay_log(path, url, speed=speed, stop=stop.is_set, packets=packets))
 
     thread = threading.Thread(target=play, daemon=True)
     link = None
@@ -43,10 +50,11 @@ async def _replay_into_link(path: Path, speed: float):
     try:
         thread.start()
         link = await Link.connect(f"udpin://127.0.0.1:{port}", timeout_s=15)
+        connected.set()
         async for s in link.telemetry(rate_hz=20):
             if not math.isnan(s.lat):
                 snaps.append(s)
-            if not thread.is_alive():
+            if not thread.is_alive() or (result and s.last_message_age_s > 0.5):
                 break
     finally:
         stop.set()
