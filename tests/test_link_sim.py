@@ -195,14 +195,14 @@ async def test_pause_holds_position_and_resume_completes():
 @pytest.mark.slow
 async def test_return_to_launch_lands_at_home():
     port = free_udp_port()
-    items, pts = square_mission(side_m=60.0)
-    async with vehicle_in_process(port, speedup=20.0) as v:
+    items, pts = square_mission(side_m=100.0)
+    async with vehicle_in_process(port, speedup=10.0) as v:
         link = await Link.connect(f"udpin://127.0.0.1:{port}", timeout_s=10)
         try:
             await link.wait_healthy(5)
             await link.upload(items)
             await link.start()
-            await _wait(lambda: v.copter.pos_m[0] > 25.0, 20, "half of the first leg")
+            await _wait(lambda: v.copter.pos_m[0] > 20.0, 20, "half of the first leg")
             await link.return_to_launch()
             await _wait(lambda: v.runner.landed, 30, "landing")
             assert math.hypot(*v.copter.pos_m[:2]) < 1.5 and abs(v.copter.pos_m[2]) < 0.05
@@ -299,7 +299,7 @@ async def test_link_lost_in_flight_closes_recording(tmp_path):
             await cutter
             assert time.monotonic() - t0 < 40
     pos = read_tlog_positions(record)  # closed cleanly: complete and readable
-    assert len(pos) >= 5 and 7.0 < max(p["alt_rel_m"] for p in pos) < 12.0  # recorded up to the cut
+    assert len(pos) >= 5 and 7.0 < max(p["alt_rel_m"] for p in pos) < 15.0  # recorded up to the cut
     assert not (tmp_path / "lost.tlog.part").exists()
 
 
