@@ -7,7 +7,8 @@ textures and shading:
 * baseline: the renderer's pure numpy path (``backend="numpy"``),
 * project: the compiled kernel (``backend="numba"``), without and with sun shadows.
 
-It prints frames per second for each, and SIFT and ORB keypoints per rendered frame in each
+It prints frames per second for each (and CPU seconds per frame, which other processes on
+shared CPUs disturb less than the wall clock), and SIFT and ORB keypoints per rendered frame in each
 mode (OpenCV defaults; ORB with nfeatures=5000). Run: ``.venv/bin/python benchmarks/bench_render.py``.
 """
 
@@ -36,12 +37,13 @@ from uvrsab_gcs.camera import load_camera  # noqa: E402
 MODES = [("roof", ["C"]), ("frontal", ["A", "B"]), ("in-between", ["A", "B"])]
 
 
-def _fps(renderer: Renderer, poses) -> float:
+def _fps(renderer: Renderer, poses) -> tuple[float, float]:
+    """(frames per wall-clock second, CPU seconds per frame over all threads)."""
     renderer.render(poses[0], DEFAULT_NOISE, np.random.default_rng(0))  # warm up (compile, caches)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for k, p in enumerate(poses):
         renderer.render(p, DEFAULT_NOISE, np.random.default_rng(k))
-    return len(poses) / (time.perf_counter() - t0)
+    return len(poses) / (time.perf_counter() - t0), (time.process_time() - c0) / len(poses)
 
 
 def main() -> None:
@@ -79,10 +81,10 @@ def main() -> None:
     names = list(renderers)
     print(f"load average {os.getloadavg()[0]:.2f} at the end (other processes share the CPUs: compare columns, "
           "not runs)")
-    print("frames per second:")
+    print("frames per second (wall clock) / CPU seconds per frame (all threads):")
     print(f"  {'mode':<11}" + "".join(f"{n:>27}" for n in names))
     for mode, fps, _, _ in rows:
-        print(f"  {mode:<11}" + "".join(f"{fps[n]:>27.2f}" for n in names))
+        print(f"  {mode:<11}" + "".join(f"{f'{fps[n][0]:.2f} / {fps[n][1]:.3f}':>27}" for n in names))
     print("keypoints per rendered frame (with shadows and default noise):")
     print(f"  {'mode':<11}{'SIFT mean':>10}{'SIFT min':>10}{'SIFT max':>10}{'ORB mean':>10}")
     for mode, _, s, o in rows:
