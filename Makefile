@@ -1,11 +1,16 @@
 # Two commands do all the set-up on a fresh Debian/Ubuntu machine:
-#   make demo   - the end-to-end job on the built-in demo site and simulated vehicle
-#   make test   - the whole test suite
+#   make run    - the main job: the ground station (TUI) with the simulated vehicle and demo site;
+#                 without a terminal (CI, a pipe) the same flow runs headless as the end-to-end demo
+#   make test   - the whole test suite (what CI runs)
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo tui test setup clean
+.PHONY: run demo tui test setup clean
+
+run: $(STAMP)
+	@if [ -t 0 ] && [ -t 1 ]; then $(VENV)/bin/uvrsab tui --sim; \
+	else echo "make run: no terminal, running the headless end-to-end demo (uvrsab demo)"; $(VENV)/bin/uvrsab demo; fi
 
 demo: $(STAMP)
 	$(VENV)/bin/uvrsab demo

@@ -1,16 +1,21 @@
 #!/usr/bin/env bash
-# Creates .venv and installs uvrsab with its test extras; installs Debian's
-# libusb-1.0-0 first when it is missing, because open3d cannot import without it.
+# Creates .venv and installs uvrsab with its test extras, after the Debian packages it needs.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 as_root() { if [ "$(id -u)" -eq 0 ]; then "$@"; else sudo "$@"; fi; }
 
+# Debian packages: libusb-1.0-0 (open3d cannot import without it) and tmux (the test that runs the
+# TUI in a real 80x24 terminal).
 if command -v dpkg-query >/dev/null 2>&1 && command -v apt-get >/dev/null 2>&1; then
-    if ! dpkg-query -W -f='${Status}' libusb-1.0-0 2>/dev/null | grep -q "install ok installed"; then
-        echo "setup: installing libusb-1.0-0 (needed by open3d)"
+    missing=""
+    for pkg in libusb-1.0-0 tmux; do
+        dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing="$missing $pkg"
+    done
+    if [ -n "$missing" ]; then
+        echo "setup: installing Debian packages:$missing"
         as_root apt-get update -qq
-        as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libusb-1.0-0
+        as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $missing
     fi
 fi
 

@@ -13,7 +13,7 @@ from .common import print_json
 def register(app: typer.Typer) -> None:
     @app.command()
     def demo(
-        out: Path = typer.Option(Path("uvrsab-demo"), "--out", help="output folder (must be new or empty)"),
+        out: Path = typer.Option(None, "--out", help="output folder, new or empty (default demo-out/run-DATE-TIME)"),
         mode: list[str] = typer.Option([], "--mode", help="capture mode(s) to run (default: roof, frontal, in-between)"),
         resolution: str = typer.Option("640x360", "--resolution", help="rendered video size WIDTHxHEIGHT"),
         fps: float = typer.Option(4.0, "--fps", help="rendered video frame rate"),
@@ -26,6 +26,10 @@ def register(app: typer.Typer) -> None:
         from simlogs.synthetic import parse_resolution
 
         w, h = parse_resolution(resolution)
+        if out is None:
+            import datetime as dt
+
+            out = Path("demo-out") / dt.datetime.now().strftime("run-%Y%m%d-%H%M%S")
         settings = DemoSettings(width_px=w, height_px=h, video_fps=fps, speedup=speedup,
                                 fly_via_mavsdk=not no_mavsdk)
         summary = run_demo(out, tuple(mode) or MODES, settings,
