@@ -50,7 +50,7 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
-from uvrsab_gcs.dataset import atomic_write_bytes
+from uvrsab_gcs.dataset import atomic_write_bytes, read_json_file
 from uvrsab_gcs.errors import UserError
 from uvrsab_gcs.geo import LocalFrame
 
@@ -333,12 +333,7 @@ def plan_items(plan: dict, source: str | None = None) -> list[MavlinkItem]:
 def read_qgc_plan(path: str | Path, template: Mission | None = None) -> Mission:
     """A mission from a QGC ``.plan`` (SimpleItems); ``template`` gives the site frame and metadata."""
     path = Path(path)
-    if not path.is_file():
-        raise UserError("QGC plan file not found", path)
-    try:
-        plan = json.loads(path.read_text())
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise UserError(f"QGC plan is not valid JSON ({exc})", path) from None
+    plan = read_json_file(path, "QGC plan file")
     items = plan_items(plan, str(path))
     meta = plan.get("uvrsab") or {}
     mission_d = plan.get("mission") or {}

@@ -14,11 +14,10 @@ frame origin, which is the site's ground); ``alt_rel_m`` is above the home posit
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from uvrsab_gcs.dataset import atomic_write_json
+from uvrsab_gcs.dataset import atomic_write_json, read_json_file
 from uvrsab_gcs.errors import UserError
 
 MODES = ("roof", "frontal", "in-between")
@@ -101,11 +100,5 @@ def save_mission(mission: Mission, path: str | Path) -> None:
 
 
 def load_mission(path: str | Path) -> Mission:
-    path = Path(path)
-    if not path.is_file():
-        raise UserError("mission file not found", path)
-    try:
-        d = json.loads(path.read_text())
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise UserError(f"mission file is not valid JSON ({exc})", path) from None
-    return Mission.from_dict(d, source=str(path))
+    """Read ``mission.json``; ``UserError`` for a missing or malformed file."""
+    return Mission.from_dict(read_json_file(path, "mission file"), source=str(path))

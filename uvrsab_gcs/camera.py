@@ -13,13 +13,13 @@ camera to the surface being imaged (the roof or facade, not the ground).
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
+from .dataset import read_json_file
 from .errors import UserError
 
 
@@ -176,12 +176,7 @@ def load_camera(name_or_path: str | Path | None = None) -> Camera:
     path = Path(key)
     if not path.suffix and not path.exists():
         raise UserError(f"unknown camera {key!r}; profiles: {', '.join(CAMERAS)} (or a camera.json file)")
-    if not path.exists():
-        raise UserError("camera file not found", path)
-    try:
-        d = json.loads(path.read_text())
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise UserError(f"camera file is not valid JSON ({exc})", path) from None
+    d = read_json_file(path, "camera file")
     if not isinstance(d, dict):
         raise UserError("camera file must hold a JSON object", path)
     d.setdefault("name", path.stem)

@@ -73,6 +73,18 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
         raise
 
 
+def read_json_file(path: str | Path, what: str) -> Any:
+    """The JSON in ``path``; a ``UserError`` naming ``what`` (e.g. "mission file") and the file
+    when it is missing or not valid JSON."""
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"{what} not found", path)
+    try:
+        return json.loads(path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise UserError(f"{what} is not valid JSON ({exc})", path) from None
+
+
 def atomic_write_json(path: Path, obj: Any) -> None:
     atomic_write_bytes(Path(path), dumps(obj).encode())
 
