@@ -138,10 +138,32 @@ def exposure_gains(rng: np.random.Generator, t_s: np.ndarray, model: NoiseModel)
     return np.exp(out)
 
 
+_NORMAL_BANK: np.ndarray | None = None
+_BANK_SIZE = 1 << 22  # 4 M standard normal draws (16 MB), made once per process
+
+
+def _normal_bank() -> np.ndarray:
+    global _NORMAL_BANK
+    if _NORMAL_BANK is None:
+        _NORMAL_BANK = np.random.default_rng(20220815).standard_normal(_BANK_SIZE, dtype=np.float32)
+    return _NORMAL_BANK
+
+
 def add_sensor_noise(rgb_float: np.ndarray, sigma_dn: float, gain: float, rng: np.random.Generator) -> np.ndarray:
-    """An 8-bit image from linear-ish float RGB in [0, 255]: exposure gain, Gaussian sensor noise, clipping."""
+    """An 8-bit image from linear-ish float RGB in [0, 255]: exposure gain, Gaussian sensor noise, clipping.
+
+    The noise is luminance noise (one draw per pixel, shared by the channels); each frame reads
+    its draws from a fixed bank of normal numbers at an offset drawn from ``rng``, which costs
+    nothing per frame and is white within the frame (frames that fall on overlapping stretches
+    of the bank get the same values at other pixels, which no image analysis can exploit)."""
     img = rgb_float * np.float32(gain)
     if sigma_dn > 0:
-        # luminance noise (one draw per pixel, shared by the channels): a third of the cost
-        img += rng.standard_normal(img.shape[:-1] + (1,), dtype=np.float32) * np.float32(sigma_dn)
+        n = img.shape[0] * img.shape[1]
+        bank = _normal_bank()
+        if n <= len(bank) // 2:
+            off = int(rng.integers(0, len(bank) - n))
+            noise = bank[off:off + n].reshape(img.shape[:-1] + (1,))
+        else:
+            noise = rng.standard_normal(img.shape[:-1] + (1,), dtype=np.float32)
+        img += noise * np.float32(sigma_dn)
     return np.clip(img + 0.5, 0, 255).astype(np.uint8)
