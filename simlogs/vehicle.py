@@ -48,6 +48,8 @@ FRAMES_AMSL = (0, 5)
 MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED = 0, 2, 3
 PHYSICS_DT_S = 0.05
 MAV_TYPE_QUADROTOR = 2
+# PX4 AUTO sub-modes (custom_mode main mode 4) of MAVSDK's server flight modes
+PX4_AUTO_SUB_MODES = {"READY": 1, "TAKEOFF": 2, "HOLD": 3, "MISSION": 4, "RETURN_TO_LAUNCH": 5, "LAND": 6}
 
 
 def _set_mav_type(config, mav_type: int) -> None:
@@ -265,14 +267,33 @@ class SimVehicle:
                 continue  # rally points
             self.items = items
             steps, warnings = steps_from_items(items, self.frame)
-            flying = not self.runner.landed
-            self.runner = MissionRunner(steps, self.copter, home_m=(0.0, 0.0, 0.0))
-            self.runner.paused = True
-            self.runner.landed = not flying
-            self._completed = 0
+            self._load_steps(steps)
+            if self._mode_is("MISSION"):  # the old mission is gone: hold until the new one is started
+                self.runner.pause()
+                self.mode = self._flight_mode("HOLD")
+                self._set_heartbeat_state()
             for w in warnings:
                 self.status(4, w)
             self.status(6, f"mission received: {len(items)} items")
+
+    def _load_steps(self, steps: list[Step]) -> None:
+        """A fresh runner over ``steps`` at item 0, paused, on the ground or in the air as the
+        vehicle is now; mission progress starts again from item 0."""
+        flying = not self.runner.landed
+        self.runner = MissionRunner(steps, self.copter, home_m=(0.0, 0.0, 0.0))
+        self.runner.paused = True
+        self.runner.landed = not flying
+        self._completed = 0
+        self._send_mission_current()
+
+    @staticmethod
+    def _flight_mode(name: str):
+        from mavsdk.plugins.action_server import FlightMode
+
+        return getattr(FlightMode, name)
+
+    def _mode_is(self, name: str) -> bool:
+        return self.mode is not None and self.mode == self._flight_mode(name)
 
     async def _serve_current(self):
         # MISSION_SET_CURRENT from the ground station, read directly: mission_raw_server's
@@ -293,12 +314,20 @@ class SimVehicle:
         and creates an ``action_server`` just long enough to set the two fields."""
         from mavsdk.plugins.action_server import ActionServer, FlightMode
 
+        mode = self.mode if self.mode is not None else FlightMode.READY
         a = ActionServer(self._server_component)
         try:
             a.set_armed_state(self.armed)
-            a.set_flight_mode(self.mode if self.mode is not None else FlightMode.READY)
+            a.set_flight_mode(mode)
         finally:
             a.destroy()
+        # and one heartbeat now, the same as MAVSDK's next one: MAVSDK beats at 1 Hz, and a
+        # ground station must not see "armed" for up to a second after the touch-down
+        sub = PX4_AUTO_SUB_MODES.get(mode.name)
+        if sub is not None:
+            self._send("HEARTBEAT", {"type": MAV_TYPE_QUADROTOR, "autopilot": 0, "mavlink_version": 3,
+                                     "base_mode": 1 | (128 if self.armed else 0), "system_status": 0,
+                                     "custom_mode": (4 << 16) | (sub << 24)})
 
     def _apply_mode(self, mode) -> None:
         from mavsdk.plugins.action_server import FlightMode
@@ -306,7 +335,11 @@ class SimVehicle:
         self.mode = mode
         if mode == FlightMode.MISSION:
             if self.armed and self.runner.steps:
-                if self.runner.finished and self.runner.index >= len(self.runner.steps):
+                if self.runner.landed and self.runner.finished:
+                    # like PX4: a mission that has ended (or was cut short by RTL/land) and
+                    # landed starts again from item 0
+                    self._load_steps(self.runner.steps)
+                elif self.runner.finished and self.runner.index >= len(self.runner.steps):
                     self.status(4, "mission already complete")
                 self.runner.resume()
                 self.status(6, f"mission: flying item {self.runner.index}")
@@ -355,7 +388,9 @@ class SimVehicle:
                 return MAV_RESULT_UNSUPPORTED
             if mode in (FlightMode.MISSION, FlightMode.TAKEOFF) and not self.armed:
                 return MAV_RESULT_DENIED
-            if mode != self.mode:
+            # a start (MISSION, TAKEOFF) acts even in the same mode: after a new upload or a
+            # landing the runner waits for it; another mode only acts when it changes
+            if mode != self.mode or mode in (FlightMode.MISSION, FlightMode.TAKEOFF):
                 self._apply_mode(mode)
         elif command == NAV_LAND:
             self._apply_mode(FlightMode.LAND)
@@ -422,21 +457,39 @@ class SimVehicle:
                 self._video_on = kind == "video_start"
                 await self._send_capture_status()
             elif kind == "landed":
-                self.status(6, "landed")
+                # auto-disarm on touch-down (PX4's COM_DISARM_LAND, here at once) and wait in
+                # HOLD, so that the next start arms and flies from the ground again
+                self.status(6, "landed, disarmed")
                 self.armed = False
+                self.mode = self._flight_mode("HOLD")
+                self.runner.paused = True
                 self._set_heartbeat_state()
+                await self._publish_landed_state()
                 self.write_truth()
         if reached:  # the position inside the acceptance radius goes out at once
             self._publish_position()
 
     async def _sync_mission_progress(self) -> None:
+        # MISSION_ITEM_REACHED and MISSION_CURRENT sent by the vehicle itself: mission_raw_server's
+        # set_current_item_complete() cannot go back to item 0 for a mission flown again
         target = min(self.runner.index, len(self.runner.steps))
         while self._completed < target:
-            try:
-                await self.mission_server.set_current_item_complete()
-            except Exception:
-                pass
+            self._send("MISSION_ITEM_REACHED", {"seq": self._completed})
             self._completed += 1
+            self._send_mission_current()
+
+    def _send_mission_current(self) -> None:
+        """MISSION_CURRENT: the item flown to, the item count when the mission is over."""
+        n = len(self.runner.steps)
+        if n == 0:
+            return
+        seq = min(self._completed, n)
+        r = self.runner
+        # MISSION_STATE: 2 not started, 3 active, 4 paused, 5 complete
+        state = 5 if seq >= n else 2 if r.landed and seq == 0 else 4 if r.paused else 3
+        self._send("MISSION_CURRENT", {"seq": seq, "total": n, "mission_state": state,
+                                       "mission_mode": 1 if self._mode_is("MISSION") else 0,
+                                       "mission_id": 0, "fence_id": 0, "rally_points_id": 0})
 
     def _drain_battery(self, sim_dt_s: float) -> None:
         if self.runner.landed:
@@ -490,6 +543,8 @@ class SimVehicle:
         while self._status_queue:
             sev, text = self._status_queue.pop(0)
             await self.telemetry.publish_status_text(ts.StatusText(ts.StatusTextType(7 - sev), text))
+        if tick % max(1, int(self.rate_hz)) == 0:  # streamed at 1 Hz, as the protocol asks
+            self._send_mission_current()
         if tick % max(1, int(self.rate_hz // 4)) == 0:
             volts = self.cells * (3.5 + 0.7 * self.battery_frac)
             bat = ts.Battery(volts, self.battery_frac)
@@ -504,13 +559,18 @@ class SimVehicle:
                           vertical_uncertainty_m=max(0.1, self.noise.baro_noise_m), velocity_uncertainty_m_s=0.2,
                           heading_uncertainty_deg=5.0, yaw_deg=0.0),
                 ts.GpsInfo(12, ts.FixType.FIX_3D))
-            landed = ts.LandedState.ON_GROUND if self.runner.landed else ts.LandedState.IN_AIR
-            await self.telemetry.publish_extended_sys_state(ts.VtolState.MC, landed)
+            await self._publish_landed_state()
             # HOME_POSITION directly: MAVSDK's publish_home leaves its altitude at 0
             self._send("HOME_POSITION", {
                 "latitude": int(round(self.home[0] * 1e7)), "longitude": int(round(self.home[1] * 1e7)),
                 "altitude": int(round(self.home[2] * 1000)), "x": 0.0, "y": 0.0, "z": 0.0, "q": [1.0, 0.0, 0.0, 0.0],
                 "approach_x": 0.0, "approach_y": 0.0, "approach_z": 0.0, "time_usec": int(time.time() * 1e6)})
+
+    async def _publish_landed_state(self) -> None:
+        from mavsdk.plugins import telemetry_server as ts
+
+        landed = ts.LandedState.ON_GROUND if self.runner.landed else ts.LandedState.IN_AIR
+        await self.telemetry.publish_extended_sys_state(ts.VtolState.MC, landed)
 
     def _boot_ms(self) -> int:
         return int((time.time() - self._t0_wall) * 1000) & 0xFFFFFFFF

@@ -411,12 +411,16 @@ class Link:
         await self._command("arm", self._action.arm())
 
     async def start(self, require_health: bool = True) -> None:
-        """Arm (if needed) and start the uploaded mission."""
+        """Arm (if needed) and start the uploaded mission.
+
+        On the ground it always arms: an autopilot that has just landed disarms itself, and the
+        heartbeat that says so can be a second behind; arming an armed vehicle is accepted."""
         if require_health:
             h = await self.health()
             if not h.ok_to_fly:
                 raise LinkError("will not start: " + "; ".join(h.problems()))
-        if not self.snapshot().armed:
+        snap = self.snapshot()
+        if not snap.armed or not snap.in_air:
             await self.arm()
         await self._command("start mission", self._mission_raw.start_mission())
 
