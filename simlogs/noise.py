@@ -32,13 +32,13 @@ shutter_s                  0.008    exposure time spanned by motion blur samples
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
 
+from uvrsab_gcs.dataset import read_json_file
 from uvrsab_gcs.errors import UserError
 
 
@@ -85,11 +85,7 @@ def load_noise(spec: str | Path | None) -> NoiseModel:
     path = Path(spec)
     if not path.is_file():
         raise UserError("noise file not found (use --noise default, none or a JSON file)", path)
-    try:
-        obj = json.loads(path.read_text())
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise UserError(f"noise file is not valid JSON ({exc})", path) from None
-    return noise_from_dict(obj, source=str(path))
+    return noise_from_dict(read_json_file(path, "noise file"), source=str(path))
 
 
 def noise_from_dict(obj: dict, source: str | None = None) -> NoiseModel:
