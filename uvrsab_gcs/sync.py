@@ -40,7 +40,20 @@ from .video import iter_frames, mp4_creation_time_unix_s, probe_video
 
 MIN_CONFIDENCE = 0.3
 PRIOR_WINDOW_S = 10.0
+# How far the video's own clock can be trusted against the log's (both the aircraft's clock;
+# DJI stamps each subtitle within a frame or two): a millisecond clock, a whole-second one.
+SUBTITLE_CLOCK_MS_UNCERTAINTY_S = 0.2
+SUBTITLE_CLOCK_S_UNCERTAINTY_S = 1.0
+TRUSTED_CLOCK_S = 1.0  # a clock hint this good bounds what weak optical flow may do
+# flow evidence strong enough to overrule a trusted clock: one clear peak, a near-perfect fit
+STRONG_FLOW_CONFIDENCE = 0.5
+STRONG_FLOW_R = 0.9
 FLOW_WIDTH_PX = 192
+FLOW_FINE_WIDTH_PX = 320  # ORB fallback: features need more pixels than tracks
+FB_MAX_PX = 1.0  # forward-backward track error allowed
+MIN_TRACKS = 8
+MIN_INLIER_FRACTION_LK = 0.3  # of the corners: most of the view must move as one
+MIN_INLIER_FRACTION_ORB = 0.4  # of the ratio-test matches
 
 
 @dataclass
@@ -78,65 +91,140 @@ class VideoMotion:
 
     def signals(self) -> dict[str, np.ndarray]:
         return {"image_dx": self.dx_px_s, "image_dy": self.dy_px_s, "image_rotation": self.rot_deg_s,
-                "image_speed": np.hypot(self.dx_px_s, self.dy_px_s)}
+                "image_speed": np.hypot(self.dx_px_s, self.dy_px_s),
+                "image_abs_dx": np.abs(self.dx_px_s), "image_abs_dy": np.abs(self.dy_px_s)}
 
 
-def _frame_motion(prev: np.ndarray, cur: np.ndarray) -> tuple[float, float, float]:
-    pts = cv2.goodFeaturesToTrack(prev, maxCorners=150, qualityLevel=0.01, minDistance=6)
-    if pts is None or len(pts) < 6:
-        return np.nan, np.nan, np.nan
-    nxt, status, _ = cv2.calcOpticalFlowPyrLK(prev, cur, pts, None, winSize=(21, 21), maxLevel=3)
-    good = status.reshape(-1) == 1
-    if good.sum() < 6:
-        return np.nan, np.nan, np.nan
-    m, _ = cv2.estimateAffinePartial2D(pts[good], nxt[good], method=cv2.RANSAC, ransacReprojThreshold=2.0)
-    if m is None:
-        d = (nxt[good] - pts[good]).reshape(-1, 2)
-        return float(np.median(d[:, 0])), float(np.median(d[:, 1])), 0.0
-    # motion of the image centre plus the in-plane rotation
-    h, w = prev.shape
+def _affine_centre_motion(m: np.ndarray, w: int, h: int) -> tuple[float, float, float]:
+    """Shift of the image centre and the in-plane rotation (degrees) of a 2x3 similarity."""
     c = np.array([w / 2.0, h / 2.0])
     moved = m[:, :2] @ c + m[:, 2]
     return float(moved[0] - c[0]), float(moved[1] - c[1]), float(np.degrees(np.arctan2(m[1, 0], m[0, 0])))
 
 
+def _lk_similarity(prev: np.ndarray, cur: np.ndarray, pts: np.ndarray, guess_px) -> tuple[np.ndarray | None, int]:
+    """Lucas-Kanade tracks kept by a forward-backward check, then a RANSAC similarity:
+    (2x3 matrix or None, inlier count). ``guess_px`` (x, y) seeds the tracks."""
+    init, flags = None, 0
+    if guess_px is not None:
+        init, flags = (pts + np.float32(guess_px)).astype(np.float32), cv2.OPTFLOW_USE_INITIAL_FLOW
+    nxt, st, _ = cv2.calcOpticalFlowPyrLK(prev, cur, pts, init, winSize=(21, 21), maxLevel=3, flags=flags)
+    back, st2, _ = cv2.calcOpticalFlowPyrLK(cur, prev, nxt, pts.copy(), winSize=(21, 21), maxLevel=3,
+                                            flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+    fb = np.linalg.norm((back - pts).reshape(-1, 2), axis=1)
+    good = (st.reshape(-1) == 1) & (st2.reshape(-1) == 1) & (fb < FB_MAX_PX)
+    if good.sum() < MIN_TRACKS:
+        return None, 0
+    m, inl = cv2.estimateAffinePartial2D(pts[good], nxt[good], method=cv2.RANSAC, ransacReprojThreshold=1.5)
+    return (m, int(inl.sum())) if m is not None else (None, 0)
+
+
+_ORB = None
+
+
+def _orb_similarity(prev: np.ndarray, cur: np.ndarray) -> np.ndarray | None:
+    """ORB matches (ratio test) and a RANSAC similarity, or None when too few agree: the
+    fallback for motions too large for Lucas-Kanade (a fast turn at a low frame rate)."""
+    global _ORB
+    if _ORB is None:
+        _ORB = cv2.ORB_create(nfeatures=800, fastThreshold=10)
+    k1, d1 = _ORB.detectAndCompute(prev, None)
+    k2, d2 = _ORB.detectAndCompute(cur, None)
+    if d1 is None or d2 is None or len(k1) < 15 or len(k2) < 15:
+        return None
+    pairs = cv2.BFMatcher(cv2.NORM_HAMMING).knnMatch(d1, d2, k=2)
+    good = [p[0] for p in pairs if len(p) == 2 and p[0].distance < 0.8 * p[1].distance]
+    if len(good) < 12:
+        return None
+    p1 = np.float32([k1[g.queryIdx].pt for g in good])
+    p2 = np.float32([k2[g.trainIdx].pt for g in good])
+    m, inl = cv2.estimateAffinePartial2D(p1, p2, method=cv2.RANSAC, ransacReprojThreshold=3.0)
+    if m is None or inl.sum() < max(15, MIN_INLIER_FRACTION_ORB * len(good)):
+        return None
+    return m
+
+
+def _frame_motion(prev: np.ndarray, cur: np.ndarray, guess_px=None, prev_fine: np.ndarray | None = None,
+                  cur_fine: np.ndarray | None = None) -> tuple[float, float, float]:
+    """(dx, dy, rotation) between two grey frames, in ``prev``'s pixels and degrees; NaN when
+    no motion model has enough support.
+
+    A wrong number here is worse than none: a turn whose middle frames read as "no motion"
+    looks shorter than it is, and correlating it with the log's turn shifts the offset by
+    about half the missing part (the in-between flights' 0.6 s). So tracks must survive a
+    forward-backward check and most of them must agree on one similarity; Lucas-Kanade is
+    tried from rest and from the previous pair's motion (``guess_px``), then ORB matching on
+    the finer frames (``prev_fine``/``cur_fine``), and otherwise the pair is unknown.
+    """
+    h, w = prev.shape
+    pts = cv2.goodFeaturesToTrack(prev, maxCorners=200, qualityLevel=0.01, minDistance=5)
+    if pts is not None and len(pts) >= MIN_TRACKS:
+        best, n_best = None, 0
+        for g in (None, guess_px) if guess_px is not None else (None,):
+            m, n = _lk_similarity(prev, cur, pts, g)
+            if n > n_best:
+                best, n_best = m, n
+        if best is not None and n_best >= max(MIN_TRACKS, MIN_INLIER_FRACTION_LK * len(pts)):
+            return _affine_centre_motion(best, w, h)
+    if prev_fine is not None and cur_fine is not None:
+        m = _orb_similarity(prev_fine, cur_fine)
+        if m is not None:
+            s = w / prev_fine.shape[1]
+            fh, fw = prev_fine.shape
+            dx, dy, rot = _affine_centre_motion(m, fw, fh)
+            return dx * s, dy * s, rot
+    return np.nan, np.nan, np.nan
+
+
+def _grey(image: np.ndarray, width_px: int) -> np.ndarray:
+    grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    h, w = grey.shape
+    if w > width_px:
+        grey = cv2.resize(grey, (width_px, round(h * width_px / w)), interpolation=cv2.INTER_AREA)
+    return grey
+
+
 def video_motion(path: str | Path, rate_hz: float | None = 30.0, max_s: float | None = None) -> VideoMotion:
     """Optical-flow motion of the video at up to ``rate_hz`` (its own frame rate when lower),
-    over its first ``max_s`` seconds (all of it when None)."""
+    over its first ``max_s`` seconds (all of it when None); pairs whose motion cannot be
+    measured reliably are NaN (see ``_frame_motion``)."""
     info = probe_video(path)
     step = 1 if not rate_hz or rate_hz >= info.fps else max(1, int(round(info.fps / rate_hz)))
     scale = min(1.0, FLOW_WIDTH_PX / info.width_px)
     ts, dx, dy, rot = [], [], [], []
-    prev, prev_t = None, None
+    prev = prev_fine = prev_t = None
+    guess = None
     for i, t, image in iter_frames(path, lambda i, t: i % step == 0):
         if max_s is not None and t > max_s:
             break
         if image is None:
             continue
-        grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-        if scale < 1.0:
-            grey = cv2.resize(grey, (round(info.width_px * scale), round(info.height_px * scale)),
-                              interpolation=cv2.INTER_AREA)
+        grey, fine = _grey(image, FLOW_WIDTH_PX), _grey(image, FLOW_FINE_WIDTH_PX)
         if prev is not None and t > prev_t:
-            mx, my, mr = _frame_motion(prev, grey)
+            mx, my, mr = _frame_motion(prev, grey, guess, prev_fine, fine)
+            guess = (mx, my) if np.isfinite(mx) else None
             dt = t - prev_t
             ts.append(0.5 * (t + prev_t))
             dx.append(mx / scale / dt)
             dy.append(my / scale / dt)
             rot.append(mr / dt)
-        prev, prev_t = grey, t
+        prev, prev_fine, prev_t = grey, fine, t
     return VideoMotion(np.asarray(ts), np.asarray(dx), np.asarray(dy), np.asarray(rot), info.width_px)
 
 
 LOG_GRID_HZ = 20.0
-# which image motion each log motion shows up in (forward camera: yaw slides the image
-# sideways; nadir camera: yaw turns it, speed slides it)
+# which image motion each log motion shows up in, and with which sign of the correlation
+# (0: either). Forward camera: yaw slides the image against the turn (turning right moves the
+# scene left), climbing or tilting up moves it down; nadir camera: yaw turns it, speed slides
+# it. A sign matters: in a forward flight the vehicle stops to turn and climb, so image speed
+# (all yaw) is high exactly where ground speed is low, and an unsigned |r| would take that
+# anti-correlation, and a climb that overlaps the turn, as evidence at the wrong lag.
 PLAUSIBLE_PAIRS = {
-    "yaw_rate": ("image_dx", "image_rotation"),
-    "gimbal_yaw_rate": ("image_dx", "image_rotation"),
-    "gimbal_pitch_rate": ("image_dy",),
-    "speed": ("image_speed", "image_dx", "image_dy"),
-    "climb": ("image_dy", "image_speed"),
+    "yaw_rate": (("image_dx", -1), ("image_rotation", 0)),
+    "gimbal_yaw_rate": (("image_dx", -1), ("image_rotation", 0)),
+    "gimbal_pitch_rate": (("image_dy", +1),),
+    "speed": (("image_speed", +1), ("image_abs_dx", +1), ("image_abs_dy", +1)),
+    "climb": (("image_dy", +1),),
 }
 MAX_PAIR_R = 0.999999  # caps one pair's evidence, -log(1 - r^2) <= 13.1
 
@@ -197,11 +285,13 @@ def _ncc(a: np.ndarray, b: np.ndarray) -> float:
     return float((a * b).sum() / den) if den > 0 else np.nan
 
 
-def _scores(motion_t, vsig, log_t, lsig, lags) -> np.ndarray:
-    """|correlation| of one video signal with one log signal at each lag."""
+def _scores(motion_t, vsig, log_t, lsig, lags, sign: int = 0) -> np.ndarray:
+    """Correlation of one video signal with one log signal at each lag, times the expected
+    ``sign`` (the wrong sign counts as none); ``|r|`` when ``sign`` is 0."""
     out = np.full(len(lags), np.nan)
     for j, lag in enumerate(lags):
-        out[j] = abs(_ncc(vsig, np.interp(motion_t + lag, log_t, lsig, left=np.nan, right=np.nan)))
+        r = _ncc(vsig, np.interp(motion_t + lag, log_t, lsig, left=np.nan, right=np.nan))
+        out[j] = abs(r) if sign == 0 else max(sign * r, 0.0)
     return out
 
 
@@ -250,7 +340,8 @@ def estimate_offset(motion: VideoMotion, table: TelemetryTable, search_s: tuple[
     """
     log_t, lsigs = log_signals(table)
     vsigs = {k: v for k, v in motion.signals().items() if np.isfinite(v).sum() > 10 and np.nanstd(v) > 1e-6}
-    pairs = [(vk, lk) for lk, vks in PLAUSIBLE_PAIRS.items() if lk in lsigs for vk in vks if vk in vsigs]
+    signs = {(vk, lk): sg for lk, vks in PLAUSIBLE_PAIRS.items() if lk in lsigs for vk, sg in vks if vk in vsigs}
+    pairs = list(signs)
     if len(motion.t_s) < 10 or not pairs:
         return SyncResult(0.0, "optical-flow", 0.0, {"reason": "not enough image motion or log motion to correlate"})
     dur_v = float(motion.t_s[-1] - motion.t_s[0])
@@ -264,14 +355,17 @@ def estimate_offset(motion: VideoMotion, table: TelemetryTable, search_s: tuple[
     dt_v = float(np.median(np.diff(motion.t_s)))
     coarse = max(dt_v, 0.1)
     lags = np.arange(lo, hi + coarse / 2, coarse)
-    curves = {(vk, lk): _scores(motion.t_s, vsigs[vk], log_t, lsigs[lk], lags) for vk, lk in pairs}
+    curves = {(vk, lk): _scores(motion.t_s, vsigs[vk], log_t, lsigs[lk], lags, signs[(vk, lk)]) for vk, lk in pairs}
     ev = _evidence(curves, _overlap(motion.t_s, log_t, lags))
     if ev is None or not np.isfinite(ev).any() or np.nanmax(ev) <= 0:
         return SyncResult(0.0, "optical-flow", 0.0, {"reason": "no overlap between the video and the log"})
     j0 = int(np.nanargmax(ev))
     centre = lags[j0]
     fine = np.arange(centre - 2 * coarse, centre + 2 * coarse + dt_v / 20, dt_v / 10)
-    fcurves = {k: _scores(motion.t_s, vsigs[k[0]], log_t, lsigs[k[1]], fine) for k in pairs}
+    fine = fine[(fine >= lo - 1e-9) & (fine <= hi + 1e-9)]
+    if len(fine) == 0:
+        fine = np.asarray([centre])
+    fcurves = {k: _scores(motion.t_s, vsigs[k[0]], log_t, lsigs[k[1]], fine, signs[k]) for k in pairs}
     fev = _evidence(fcurves, _overlap(motion.t_s, log_t, fine))
     j = int(np.nanargmax(fev))
     offset = float(fine[j])
@@ -280,6 +374,7 @@ def estimate_offset(motion: VideoMotion, table: TelemetryTable, search_s: tuple[
         den = a - 2 * b + c
         if den < 0:
             offset += float(np.clip(0.5 * (a - c) / den, -1, 1)) * (fine[1] - fine[0])
+    offset = float(np.clip(offset, lo, hi))
     peak = float(ev[j0])  # compare like with like: both from the coarse grid
     second = _second_peak(ev, j0)
     confidence = float(np.clip(1.0 - second / peak, 0.0, 1.0)) if peak > 0 else 0.0
@@ -324,10 +419,26 @@ def subtitle_clock_offset(srt: str | Path, table: TelemetryTable) -> SyncResult 
         return None
     local = dt.datetime.fromisoformat(sub.clock_start_local).replace(tzinfo=dt.timezone.utc).timestamp()
     start = local - float(sub.t_s[0])  # the clock at video time 0
+    sigma = SUBTITLE_CLOCK_MS_UNCERTAINTY_S if _has_subsecond_clock(srt) else SUBTITLE_CLOCK_S_UNCERTAINTY_S
+    if sigma == SUBTITLE_CLOCK_S_UNCERTAINTY_S:
+        start += 0.5  # a whole-second clock reads up to a second early
     return SyncResult(float(start - table.utc_start_s), "subtitle clock", 0.2, {
         "subtitle": str(srt), "subtitle_clock_start_local": sub.clock_start_local,
-        "log_utc_start_unix_s": table.utc_start_s,
+        "log_utc_start_unix_s": table.utc_start_s, "uncertainty_s": sigma,
         "note": "DJI clocks are local time: the offset is right up to whole quarter hours of time zone"})
+
+
+def _has_subsecond_clock(srt: str | Path) -> bool:
+    """True when the subtitle's clock has a fraction of a second (Mini 3 / Mavic 3: ms)."""
+    from .telemetry.srt import _DATETIME
+
+    try:
+        with open(srt, "rb") as fh:
+            head = fh.read(8192).decode("utf-8-sig", errors="replace")
+    except OSError:
+        return False
+    m = _DATETIME.search(head)
+    return bool(m and m.group(7))
 
 
 def sidecar_subtitle(video: str | Path) -> Path | None:
@@ -391,6 +502,9 @@ def choose_offset(video: str | Path, table: TelemetryTable, user_offset_s: float
                 best = max(near, key=lambda r: r.confidence)
                 best.method = f"optical-flow near {cont.method} time"
                 candidates.append(best)
+                sigma = cont.details.get("uncertainty_s")
+                if sigma is not None and sigma <= TRUSTED_CLOCK_S:
+                    return _with_candidates(_bounded_by_clock(motion, table, cont, best, len(near), sigma), candidates)
                 if best.confidence >= MIN_CONFIDENCE:
                     return _with_candidates(best, candidates)
         if est.confidence >= MIN_CONFIDENCE:
@@ -403,6 +517,37 @@ def choose_offset(video: str | Path, table: TelemetryTable, user_offset_s: float
                           {**c.details, "warning": "low confidence: check the offset or give --offset-s"})
     return SyncResult(0.0, "none", 0.0, {"warning": "no way to sync: video and log assumed to start together; "
                                                    "give --offset-s", "candidates": [c.as_dict() for c in candidates]})
+
+
+def _bounded_by_clock(motion: VideoMotion, table: TelemetryTable, clock: SyncResult, flow: SyncResult,
+                      n_zones: int, sigma_s: float) -> SyncResult:
+    """The offset from a trusted clock hint (``clock``, good to ``sigma_s``) and the optical
+    flow searched near it (``flow``): the flow may refine the clock within its uncertainty;
+    it may move it further only with strong evidence (``STRONG_FLOW_CONFIDENCE`` and
+    ``STRONG_FLOW_R``), and then with a warning; weak evidence is searched again within
+    ``sigma_s`` of the clock, and without a peak there the clock's own offset stands."""
+    prior = float(flow.details.get("prior_s", clock.offset_s))
+    clock_conf = 0.7 if n_zones == 1 else 0.2  # one time zone puts the video inside the log
+    info = {"prior_s": round(prior, 3), "clock_uncertainty_s": sigma_s}
+    moved = flow.offset_s - prior
+    if flow.confidence > 0 and abs(moved) <= sigma_s:
+        return SyncResult(flow.offset_s, flow.method, max(flow.confidence, clock_conf), {**flow.details, **info})
+    strong = (flow.confidence >= STRONG_FLOW_CONFIDENCE
+              and float(flow.details.get("peak_correlation") or 0.0) >= STRONG_FLOW_R)
+    if strong:
+        return SyncResult(flow.offset_s, flow.method, flow.confidence, {
+            **flow.details, **info, "warning": f"the optical flow moves the {clock.method} offset by {moved:+.3f} s, "
+                                               f"more than the clock's {sigma_s:g} s: check it or give --offset-s"})
+    tight = estimate_offset(motion, table, search_s=(prior - sigma_s, prior + sigma_s))
+    if tight.confidence > 0 and abs(tight.offset_s - prior) < 0.95 * sigma_s:  # a peak inside the window
+        tight.method = f"optical-flow within {clock.method} uncertainty"
+        return SyncResult(tight.offset_s, tight.method, clock_conf, {
+            **tight.details, **info, "wide_search_offset_s": round(flow.offset_s, 3),
+            "note": f"the wider flow search ({flow.offset_s:+.3f} s) was weak evidence against the clock"})
+    return SyncResult(prior, clock.method, clock_conf, {
+        **clock.details, **info, "flow_offset_s": round(flow.offset_s, 3),
+        "note": f"the optical flow ({flow.offset_s:+.3f} s, confidence {flow.confidence:.2f}, peak correlation "
+                f"{float(flow.details.get('peak_correlation') or 0.0):.2f}) is too weak to move the clock's offset"})
 
 
 def _with_candidates(chosen: SyncResult, candidates: list[SyncResult]) -> SyncResult:
