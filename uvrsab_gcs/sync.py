@@ -376,7 +376,10 @@ def estimate_offset(motion: VideoMotion, table: TelemetryTable, search_s: tuple[
             offset += float(np.clip(0.5 * (a - c) / den, -1, 1)) * (fine[1] - fine[0])
     offset = float(np.clip(offset, lo, hi))
     peak = float(ev[j0])  # compare like with like: both from the coarse grid
-    second = _second_peak(ev, j0)
+    # rivals may fit with either sign: a lag where the log explains the video as well, only
+    # mirrored, is as much a sign of chance as one that fits the right way round
+    ucurves = {k: _scores(motion.t_s, vsigs[k[0]], log_t, lsigs[k[1]], lags, 0) for k in pairs}
+    second = _second_peak(_evidence(ucurves, _overlap(motion.t_s, log_t, lags)), j0)
     confidence = float(np.clip(1.0 - second / peak, 0.0, 1.0)) if peak > 0 else 0.0
     at = {f"{vk}~{lk}": round(float(fcurves[(vk, lk)][j]), 4) for vk, lk in pairs}
     best_pair = max(at, key=at.get)
