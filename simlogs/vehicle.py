@@ -8,6 +8,12 @@ It flies the uploaded items with the kinematic model of ``simlogs.kinematics`` (
 ``MissionRunner`` that ``fly_waypoints`` uses), ``speedup`` times faster than real time, and
 writes its true trajectory (a ``Trajectory`` .npz in ENU metres around home) for tests.
 
+One vehicle flies any number of missions, as PX4 does: on touch-down it disarms and holds; a new
+upload replaces the mission and its progress (in the air it holds, or goes on returning or
+landing); a start arms it again and flies from item 0 (a mission that has ended and landed starts
+again from item 0 without an upload). Mission progress (MISSION_CURRENT, MISSION_ITEM_REACHED) and
+a heartbeat on every change of armed state or mode are sent by the vehicle itself.
+
 Mission items understood: NAV_TAKEOFF, NAV_WAYPOINT (param1 hold, param2 acceptance radius,
 param4 yaw), NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH, NAV_LAND, DO_CHANGE_SPEED,
 DO_MOUNT_CONTROL, DO_GIMBAL_MANAGER_PITCHYAW, IMAGE_START_CAPTURE / IMAGE_STOP_CAPTURE,
@@ -272,6 +278,10 @@ class SimVehicle:
                 self.runner.pause()
                 self.mode = self._flight_mode("HOLD")
                 self._set_heartbeat_state()
+            elif not self.runner.landed and self._mode_is("RETURN_TO_LAUNCH"):
+                self.runner.return_to_launch()  # a return or a landing goes on with the new runner
+            elif not self.runner.landed and self._mode_is("LAND"):
+                self.runner.land()
             for w in warnings:
                 self.status(4, w)
             self.status(6, f"mission received: {len(items)} items")
@@ -460,6 +470,7 @@ class SimVehicle:
                 # auto-disarm on touch-down (PX4's COM_DISARM_LAND, here at once) and wait in
                 # HOLD, so that the next start arms and flies from the ground again
                 self.status(6, "landed, disarmed")
+                self._publish_position()  # the ground position goes out before the news of landing
                 self.armed = False
                 self.mode = self._flight_mode("HOLD")
                 self.runner.paused = True

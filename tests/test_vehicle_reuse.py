@@ -71,9 +71,10 @@ async def fly_once(link: Link, items, record, timeout_s=30.0):
 
 async def assert_disarmed_on_ground(link: Link, v=None):
     """What a PX4 reports after touch-down: disarmed, on the ground, holding."""
-    await _wait(lambda: not link.snapshot().armed, 3, "the heartbeat to say disarmed")
-    s = link.snapshot()
-    assert not s.in_air and s.flight_mode == "HOLD" and abs(s.alt_rel_m) < 0.1
+    def on_ground(s):
+        return not s.armed and not s.in_air and s.flight_mode == "HOLD" and abs(s.alt_rel_m) < 0.1
+
+    await _wait(lambda: on_ground(link.snapshot()), 3, "telemetry to say disarmed, on the ground, HOLD")
     if v is not None:
         assert not v.armed and v.runner.landed
 
@@ -173,3 +174,41 @@ async def test_vehicle_process_flies_two_fly_mission_calls(tmp_path):
     for r, (items, pts, end) in zip(results, (mission_a(), mission_b())):
         assert r["items_uploaded"] == len(items) and r["items_reached"] == len(items)
         assert_flew(r["record"], pts, end)
+
+
+@pytest.mark.slow
+async def test_upload_in_flight_replaces_the_mission_and_an_upload_during_rtl_keeps_returning():
+    port = free_udp_port()
+    (items_a, _, _), (items_b, _, end_b) = mission_a(), mission_b()
+    async with vehicle_in_process(port, speedup=20.0) as v:
+        link = await Link.connect(f"udpin://127.0.0.1:{port}", timeout_s=10)
+        try:
+            await link.wait_healthy(5)
+            await link.upload(items_a)
+            await link.start()
+            await _wait(lambda: v.runner.index >= 1 and v.copter.pos_m[0] > 8.0, 15, "the first leg of A")
+            await link.upload(items_b)  # in the air: the new mission waits, the vehicle holds
+            await _wait(lambda: v.copter.speed() < 0.05, 10, "the vehicle to stop")
+            await _wait(lambda: link.snapshot().flight_mode == "HOLD" and link.snapshot().mission_item == 0, 3,
+                        "HOLD at item 0")
+            assert link.snapshot().armed and link.snapshot().in_air and v.copter.pos_m[0] < 25.0 - 2.0
+            t_b = v.t_sim_s
+            link.state.items_reached.clear()
+            await link.start()
+            await _wait(lambda: v.runner.landed, 40, "B to end with its landing")
+            reached = sorted({i for t, k, i in v.events if k == "reached" and t >= t_b})
+            assert reached == list(range(len(items_b)))
+            assert math.hypot(v.copter.pos_m[0] - end_b[0], v.copter.pos_m[1] - end_b[1]) < 1.5
+            await assert_disarmed_on_ground(link, v)
+
+            # returning home, a new upload arrives: the return goes on to a landing at home
+            await link.upload(items_a)
+            await link.start()
+            await _wait(lambda: v.copter.pos_m[2] > 8.0, 15, "A's climb")
+            await link.return_to_launch()
+            await link.upload(items_b)
+            await _wait(lambda: v.runner.landed, 40, "landing at home")
+            assert math.hypot(*v.copter.pos_m[:2]) < 1.5
+            await assert_disarmed_on_ground(link, v)
+        finally:
+            await link.close()
