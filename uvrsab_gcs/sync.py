@@ -15,14 +15,21 @@ confidence reaches ``MIN_CONFIDENCE``; the one searched near a clock hint goes f
   rates) with the log's yaw rate, horizontal speed and climb rate over a range of lags, and
   takes the lag with the most evidence (refined to a fraction of a frame). Only physically
   plausible pairs are compared (yaw rate with sideways image motion or image rotation, speed
-  with image speed, climb with vertical image motion); the evidence at a lag sums, over the
+  with image speed, climb with vertical image motion), each with its physical sign (turning
+  right slides the scene left); frame pairs whose motion no model supports well (a fast turn
+  at a low frame rate, a close wall of alike windows) are left out, never read as still;
+  the evidence at a lag sums, over the
   log signals, ``-log(1 - r^2)`` of the best pair (a linear fit's log-likelihood gain per
   sample), times the fraction of the video inside the log. Confidence is
   ``1 - second / best`` with ``second`` the best evidence outside the main peak: near 0 when
   two lags fit about as well (a short clip of a periodic lawnmower flight does);
 * ``subtitle clock`` / ``container``: the video's DJI subtitle clock (local time) or the MP4
   ``mvhd`` creation time against the log's UTC clock; alone their confidence is low, but they
-  narrow the optical-flow search (``optical-flow near ... time``);
+  narrow the optical-flow search (``optical-flow near ... time``). A subtitle clock is
+  trusted to ``uncertainty_s`` (0.2 s for a millisecond clock, 1 s for whole seconds): the
+  flow may refine it within that, move it further only with strong evidence (and a
+  warning), and otherwise is searched again within it (``optical-flow within subtitle clock
+  uncertainty``) or leaves the clock's own offset;
 * a low-confidence optical-flow estimate, with a warning;
 * ``none``: nothing to go on; 0 s with confidence 0 and a warning.
 """
@@ -159,13 +166,11 @@ def _frame_motion(prev: np.ndarray, cur: np.ndarray, guess_px=None, prev_fine: n
     h, w = prev.shape
     pts = cv2.goodFeaturesToTrack(prev, maxCorners=200, qualityLevel=0.01, minDistance=5)
     if pts is not None and len(pts) >= MIN_TRACKS:
-        best, n_best = None, 0
+        need = max(MIN_TRACKS, MIN_INLIER_FRACTION_LK * len(pts))
         for g in (None, guess_px) if guess_px is not None else (None,):
             m, n = _lk_similarity(prev, cur, pts, g)
-            if n > n_best:
-                best, n_best = m, n
-        if best is not None and n_best >= max(MIN_TRACKS, MIN_INLIER_FRACTION_LK * len(pts)):
-            return _affine_centre_motion(best, w, h)
+            if m is not None and n >= need:
+                return _affine_centre_motion(m, w, h)
     if prev_fine is not None and cur_fine is not None:
         m = _orb_similarity(prev_fine, cur_fine)
         if m is not None:
