@@ -231,6 +231,7 @@ PLAUSIBLE_PAIRS = {
     "speed": (("image_speed", +1), ("image_abs_dx", +1), ("image_abs_dy", +1)),
     "climb": (("image_dy", +1),),
 }
+ROTATION_LOG_SIGNALS = ("yaw_rate", "gimbal_yaw_rate", "gimbal_pitch_rate")
 MAX_PAIR_R = 0.999999  # caps one pair's evidence, -log(1 - r^2) <= 13.1
 
 
@@ -381,9 +382,13 @@ def estimate_offset(motion: VideoMotion, table: TelemetryTable, search_s: tuple[
             offset += float(np.clip(0.5 * (a - c) / den, -1, 1)) * (fine[1] - fine[0])
     offset = float(np.clip(offset, lo, hi))
     peak = float(ev[j0])  # compare like with like: both from the coarse grid
-    # rivals may fit with either sign: a lag where the log explains the video as well, only
-    # mirrored, is as much a sign of chance as one that fits the right way round
-    ucurves = {k: _scores(motion.t_s, vsigs[k[0]], log_t, lsigs[k[1]], lags, 0) for k in pairs}
+    # rivals of the turning signals may fit with either sign: rotation moves the image the same
+    # whatever the scene, so a lag where it fits as well, only mirrored, is as much a sign of
+    # chance as one that fits the right way round. Translation keeps its sign: a flight that
+    # stops to turn makes image speed high where ground speed is low at every turn, and that
+    # mirrored fit is no evidence of another lag
+    ucurves = {k: _scores(motion.t_s, vsigs[k[0]], log_t, lsigs[k[1]], lags,
+                          0 if k[1] in ROTATION_LOG_SIGNALS else signs[k]) for k in pairs}
     second = _second_peak(_evidence(ucurves, _overlap(motion.t_s, log_t, lags)), j0)
     confidence = float(np.clip(1.0 - second / peak, 0.0, 1.0)) if peak > 0 else 0.0
     at = {f"{vk}~{lk}": round(float(fcurves[(vk, lk)][j]), 4) for vk, lk in pairs}
