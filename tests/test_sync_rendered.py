@@ -16,6 +16,9 @@ from uvrsab_gcs.sync import (MIN_CONFIDENCE, SUBTITLE_CLOCK_MS_UNCERTAINTY_S, ch
 from uvrsab_gcs.telemetry import TelemetryTable, read_telemetry
 
 FPS = 4.0
+# within one frame, asserted as half of one: the old flow (turns read as still mid-way) was
+# 0.25 s off on this very clip, 0.6 s on the whole demo flight
+TOLERANCE_S = 0.5 / FPS
 FRAMES = 136  # 34 s of video: both row-end turns (one turn alone fits either of them)
 ONE_TURN_S = 20.0
 
@@ -39,14 +42,14 @@ def rendered(tmp_path_factory):
 def test_with_the_subtitle_clock_within_one_frame(rendered):
     d = rendered["dir"]
     res = choose_offset(d / "video.mp4", rendered["table"], subtitle=d / "flight.SRT", flow_rate_hz=10.0)
-    assert abs(res.offset_s - rendered["true_offset_s"]) < 1.0 / FPS
+    assert abs(res.offset_s - rendered["true_offset_s"]) < TOLERANCE_S
     assert res.method.startswith("optical-flow") and res.confidence >= MIN_CONFIDENCE
 
 
 @pytest.mark.slow
 def test_without_a_hint_within_one_frame(rendered):
     res = estimate_offset(rendered["motion"], rendered["table"])
-    assert abs(res.offset_s - rendered["true_offset_s"]) < 1.0 / FPS
+    assert abs(res.offset_s - rendered["true_offset_s"]) < TOLERANCE_S
     assert res.confidence >= MIN_CONFIDENCE
     # the turns' sideways image motion against the yaw rate, with the physical sign
     assert res.details["video_signal"] == "image_dx" and res.details["peak_correlation"] > 0.9
@@ -63,7 +66,7 @@ def test_one_turn_alone_is_ambiguous_and_says_so(rendered):
     d = rendered["dir"]
     res = choose_offset(d / "video.mp4", rendered["table"], subtitle=d / "flight.SRT", flow_rate_hz=10.0,
                         flow_max_s=ONE_TURN_S)
-    assert abs(res.offset_s - rendered["true_offset_s"]) < 1.0 / FPS
+    assert abs(res.offset_s - rendered["true_offset_s"]) < TOLERANCE_S
 
 
 @pytest.mark.slow
