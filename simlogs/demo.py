@@ -54,6 +54,18 @@ class DemoSettings:
     seed: int = 0
 
 
+def planner_settings(mode: str, s: DemoSettings) -> dict:
+    """Video capture sampled at the ingest rate. Below 1280 px wide the synthetic camera cannot
+    reach the 1 cm/px that distance work wants at the default standoffs (640x360 gives about
+    1.7 cm/px), so the demo's GSD target follows its resolution instead of failing the plan."""
+    settings = {"fps": s.sample_rate_hz}
+    if mode != "in-between":
+        settings["capture"] = "video"
+    if mode != "roof" and s.width_px < 1280:
+        settings["gsd_target_cm_px"] = round(1.0 * 1280 / s.width_px, 2)
+    return settings
+
+
 def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
@@ -151,8 +163,7 @@ def run_demo(out_dir: str | Path, modes: tuple[str, ...] = MODES, settings: Demo
         mode_dir = out / mode
         mode_dir.mkdir()
         say(f"{mode}: planning")
-        mission = plan_mission(site, mode, PAIR, camera, {"capture": "video", "fps": s.sample_rate_hz}
-                               if mode != "in-between" else {"fps": s.sample_rate_hz})
+        mission = plan_mission(site, mode, PAIR, camera, planner_settings(mode, s))
         save_mission(mission, mode_dir / "mission.json")
         entry = {"waypoints": len(mission.waypoints), "violations": mission.violations,
                  "planned": {k: mission.summary.get(k) for k in ("length_m", "duration_s", "gsd_cm_px",

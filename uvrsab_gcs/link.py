@@ -505,18 +505,36 @@ def mission_complete(state: VehicleState, count: int) -> bool:
     return done_items and state.was_in_air and not snap.in_air
 
 
+def refuse_infeasible(mission: Mission) -> None:
+    """Re-run the planner's feasibility check on ``mission`` (against its embedded site) and raise a
+    ``UserError`` naming every violation when it fails."""
+    from missions.feasibility import check_saved_mission
+
+    violations = check_saved_mission(mission)
+    if violations:
+        listed = "; ".join(v["message"] for v in violations[:3])
+        more = f" (and {len(violations) - 3} more)" if len(violations) > 3 else ""
+        raise UserError(f"refusing to upload: the mission fails its feasibility check: {listed}{more}; "
+                        "re-plan it, or pass --force to fly it anyway")
+
+
 async def fly_mission(url: str, mission: Mission | list, record: str | Path | None = None,
                       progress: Callable[[str, float], None] | None = None, timeout_s: float = 3600.0,
                       connect_timeout_s: float = 20.0, health_timeout_s: float = 30.0,
                       link_lost_s: float = 5.0, on_telemetry: Callable[[TelemetrySnapshot], None] | None = None,
-                      transfer_timeout_s: float | None = None) -> dict:
+                      transfer_timeout_s: float | None = None, check_feasibility: bool = True) -> dict:
     """What ``uvrsab fly`` does: connect, wait for health, record, upload and verify, start,
     follow the mission until it is complete and the vehicle has landed (returning it home if
     the mission does not), and close the recording.
 
     ``progress(phase, fraction)`` is called with phase "upload" or "fly". Returns
     ``{"items_uploaded", "items_reached", "duration_s", "record"}``; a ``LinkError`` when the
-    vehicle refuses, times out or the link is lost (the recording is still closed cleanly)."""
+    vehicle refuses, times out or the link is lost (the recording is still closed cleanly).
+
+    A planned mission (one that carries its site) is checked for feasibility again before
+    anything is sent, and refused with its violations unless ``check_feasibility`` is False."""
+    if check_feasibility and isinstance(mission, Mission) and mission.site:
+        refuse_infeasible(mission)
     link = await Link.connect(url, connect_timeout_s, transfer_timeout_s=transfer_timeout_s)
     record_path = None
     try:

@@ -20,6 +20,7 @@ def register(app: typer.Typer) -> None:
         connect_timeout_s: float = typer.Option(20.0, "--connect-timeout-s", help="wait this long for an autopilot"),
         transfer_timeout_s: float = typer.Option(None, "--transfer-timeout-s",
                                                  help="MAVSDK's per-step timeout (default 0.5 s; lower on fast links)"),
+        force: bool = typer.Option(False, "--force", help="fly even when the feasibility check finds violations"),
     ) -> None:
         """Upload, verify and fly a planned mission; record the flight as a .tlog."""
         from missions.model import load_mission
@@ -33,7 +34,7 @@ def register(app: typer.Typer) -> None:
         try:
             result = asyncio.run(fly_mission(connect, mission, record=record, progress=bar.update,
                                              timeout_s=timeout_s, connect_timeout_s=connect_timeout_s,
-                                             transfer_timeout_s=transfer_timeout_s))
+                                             transfer_timeout_s=transfer_timeout_s, check_feasibility=not force))
         finally:
             bar.close()
         if json_out:
