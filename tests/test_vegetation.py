@@ -90,5 +90,38 @@ def test_vegetation_stage_through_the_runner(tmp_path):
     assert [m.name for m in masks] == ["frame_000000.png", "frame_000001.png", "frame_000002.png"]
     for m, t in zip(masks, truths):
         assert iou(cv2.imread(str(m), cv2.IMREAD_GRAYSCALE) > 0, t) > 0.95
+    assert res["pictures"] == ["figures/vegetation_overlay.jpg"]
+    assert ds.read_image("figures/vegetation_overlay.jpg").shape[:2] == (240, 640)
     expected = 100 * np.mean([t.mean() for t in truths])
     assert res["figures"]["vegetation_fraction_mean"]["value"] == pytest.approx(expected, abs=1.0)
+
+
+@pytest.mark.slow
+def test_exgr_against_rendered_tree_labels(tmp_path):
+    """On a rendered in-between flight (trees in the gap), the mask against the renderer's labels."""
+    from simlogs.synthetic import FlightSettings, synthetic_flight
+    from simlogs.world import LABELS
+
+    out = tmp_path / "flight"
+    synthetic_flight(None, "in-between", ["A", "B"], out,
+                     FlightSettings(fps=4, width_px=320, height_px=180, write_labels=True))
+    cap = cv2.VideoCapture(str(out / "video.mp4"))
+    tp = fn = fp_built = 0
+    k = 0
+    while True:
+        ok, img = cap.read()
+        if not ok:
+            break
+        if k % 4 == 0:
+            lab = cv2.imread(str(out / "frames_truth" / "labels" / f"{k:05d}.png"), cv2.IMREAD_UNCHANGED)
+            tree = lab == LABELS["vegetation"]
+            built = np.isin(lab, [LABELS["facade"], LABELS["roof"], LABELS["nse"]])
+            m = exgr_mask(img)
+            tp += int((m & tree).sum())
+            fn += int((tree & ~m).sum())
+            fp_built += int((m & built).sum())
+        k += 1
+    assert tp + fn > 20000  # the clip does see the trees in the gap
+    # grass on the ground is vegetation too but labelled ground: it is left out of the score
+    assert tp / (tp + fn) > 0.85
+    assert tp / (tp + fn + fp_built) > 0.8

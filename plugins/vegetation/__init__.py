@@ -3,7 +3,7 @@ point cloud, so their pixels are masked before SfM and plane fitting).
 
 The default backend is classical and needs no weights: the excess-green-minus-excess-red index
 (Meyer and Neto 2008) on chromatic coordinates, ``ExGR = (2g - r - b) - (1.4r - g) > threshold`` (0.1) with green above blue,
-with a small morphological opening and closing. ``model_path`` switches to an ONNX segmenter
+with a small morphological opening, a closing and hole filling. ``model_path`` switches to an ONNX segmenter
 (see ``uvrsab_gcs.models.OnnxMaskModel``).
 """
 
@@ -21,26 +21,41 @@ from uvrsab_gcs.stages import Figure, Stage, StageOutput
 IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png"}
 
 
-def exgr_mask(image_bgr: np.ndarray, threshold: float = 0.1, open_px: int = 3) -> np.ndarray:
-    """Boolean vegetation mask from the ExGR index of a BGR image."""
+def exgr_mask(image_bgr: np.ndarray, threshold: float = 0.1, open_px: int = 3, close_px: int = 7,
+              fill_holes_frac: float = 0.01) -> np.ndarray:
+    """Boolean vegetation mask from the ExGR index of a BGR image.
+
+    An opening removes isolated green pixels; a closing and the filling of holes smaller than
+    ``fill_holes_frac`` of the image restore the dark gaps between leaves inside a crown (they
+    fail the colour test but belong to the tree, and would otherwise leak into the point cloud).
+    """
     img = image_bgr.astype(np.float32)
     b, g, r = img[..., 0], img[..., 1], img[..., 2]
     total = b + g + r + 1e-6
     rn, gn, bn = r / total, g / total, b / total
     exgr = (2 * gn - rn - bn) - (1.4 * rn - gn)
     # green must also dominate blue: ExGR alone passes sky and cyan glass, common in street scenes
-    mask = (exgr > threshold) & (g >= b) & (total > 30.0)  # very dark pixels have no reliable colour
+    mask = ((exgr > threshold) & (g >= b) & (total > 30.0)).astype(np.uint8)  # dark pixels: no colour
     if open_px > 1:
-        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (open_px, open_px))
-        m = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, k)
-        mask = cv2.morphologyEx(m, cv2.MORPH_CLOSE, k) > 0
-    return mask
+        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (open_px, open_px)))
+    if close_px > 1:
+        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE,
+                                cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (close_px, close_px)))
+    if fill_holes_frac > 0:
+        contours, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+        if hierarchy is not None:
+            holes = [c for c, h in zip(contours, hierarchy[0])
+                     if h[3] >= 0 and cv2.contourArea(c) < fill_holes_frac * mask.size]
+            cv2.drawContours(mask, holes, -1, 1, -1)
+    return mask > 0
 
 
 @dataclass
 class VegetationSettings:
     exgr_threshold: float = 0.1
     open_px: int = 3
+    close_px: int = 7
+    fill_holes_frac: float = 0.01  # holes in a mask region smaller than this share of the frame are filled
     model_path: str | None = None  # ONNX segmenter; None: the classical ExGR index
     model_threshold: float = 0.5
 
@@ -50,7 +65,7 @@ class VegetationStage(Stage):
     description = "vegetation mask per frame (ExGR index, or an ONNX segmenter)"
     version = "1"
     reads = ("frames",)
-    writes = ("masks/vegetation",)
+    writes = ("masks/vegetation", "figures/vegetation_overlay.jpg")
     libraries = ("opencv-python-headless", "onnxruntime")
     Settings = VegetationSettings
 
@@ -58,19 +73,28 @@ class VegetationStage(Stage):
         s: VegetationSettings = ctx.settings
         model = OnnxMaskModel(s.model_path, threshold=s.model_threshold) if s.model_path else None
         frames = sorted(p for p in ctx.dataset.path("frames").iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+        if not frames:
+            raise ValueError("the dataset's frames folder holds no images")
         fractions = []
         with ctx.dataset.writing("masks/vegetation", folder=True, by=self.name) as out:
             for i, path in enumerate(frames):
                 img = cv2.imread(str(path), cv2.IMREAD_COLOR)
                 if img is None:
                     raise ValueError(f"frame {path.name} is not a readable image")
-                mask = model.predict_mask(img) if model else exgr_mask(img, s.exgr_threshold, s.open_px)
+                mask = model.predict_mask(img) if model else exgr_mask(img, s.exgr_threshold, s.open_px, s.close_px, s.fill_holes_frac)
                 cv2.imwrite(str(out / (Path(path.name).stem + ".png")), mask.astype(np.uint8) * 255)
                 fractions.append(float(mask.mean()))
-                ctx.progress((i + 1) / max(1, len(frames)), path.name)
-        mean = float(np.mean(fractions)) if fractions else 0.0
+                ctx.progress((i + 1) / len(frames), path.name)
+        # the picture: the frame with the most vegetation, masked pixels tinted magenta
+        k = int(np.argmax(fractions))
+        img = cv2.imread(str(frames[k]), cv2.IMREAD_COLOR)
+        mask = cv2.imread(str(ctx.dataset.path("masks/vegetation") / (frames[k].stem + ".png")), 0) > 0
+        overlay = img.copy()
+        overlay[mask] = (0.5 * overlay[mask] + 0.5 * np.array([255, 0, 255])).astype(np.uint8)
+        ctx.dataset.write_image("figures/vegetation_overlay.jpg", np.hstack([img, overlay]), by=self.name)
+        mean = float(np.mean(fractions))
         return StageOutput(figures={
             "frames_masked": Figure(len(frames), "frames", "frames with a vegetation mask"),
             "vegetation_fraction_mean": Figure(round(100 * mean, 2), "%", "mean share of vegetation pixels"),
             "backend": Figure(model.name if model else "exgr", "", "mask backend"),
-        })
+        }, pictures=["figures/vegetation_overlay.jpg"])
