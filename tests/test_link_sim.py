@@ -61,6 +61,22 @@ async def vehicle_in_process(port, speedup=20.0, truth=None, noise=None, transfe
         await asyncio.wait_for(task, 15)
 
 
+@contextlib.asynccontextmanager
+async def flying_square(side_m, speedup):
+    """A vehicle in this process flying the square mission; yields (vehicle, link, items)."""
+    port = free_udp_port()
+    items, _ = square_mission(side_m=side_m)
+    async with vehicle_in_process(port, speedup=speedup) as v:
+        link = await Link.connect(f"udpin://127.0.0.1:{port}", timeout_s=10)
+        try:
+            await link.wait_healthy(5)
+            await link.upload(items)
+            await link.start()
+            yield v, link, items
+        finally:
+            await link.close()
+
+
 async def _wait(cond, timeout_s, what):
     t0 = time.monotonic()
     while not cond():
@@ -168,77 +184,50 @@ async def test_fly_roof_mission_recording_passes_every_waypoint(tmp_path):
 
 @pytest.mark.slow
 async def test_pause_holds_position_and_resume_completes():
-    port = free_udp_port()
-    items, pts = square_mission(side_m=60.0)
-    async with vehicle_in_process(port, speedup=10.0) as v:
-        link = await Link.connect(f"udpin://127.0.0.1:{port}", timeout_s=10)
-        try:
-            await link.wait_healthy(5)
-            await link.upload(items)
-            await link.start()
-            await _wait(lambda: v.copter.speed() > 3.0 and v.runner.index >= 1, 20, "cruise on the first leg")
-            await link.pause()
-            await _wait(lambda: v.copter.speed() < 0.05, 10, "the vehicle to stop")
-            held = v.copter.pos_m.copy()
-            await asyncio.sleep(1.0)  # 10 s of simulated time
-            assert np.linalg.norm(v.copter.pos_m - held) < 0.05
-            assert link.snapshot().flight_mode == "HOLD" or v.mode.name == "HOLD"
-            index_paused = v.runner.index
-            await link.resume()
-            await _wait(lambda: v.runner.landed and v.runner.finished, 40, "mission end and landing")
-            reached = [i for _, k, i in v.events if k == "reached"]
-            assert reached.count(index_paused) == 1 and set(range(len(items))) <= set(reached)
-        finally:
-            await link.close()
+    async with flying_square(side_m=60.0, speedup=10.0) as (v, link, items):
+        await _wait(lambda: v.copter.speed() > 3.0 and v.runner.index >= 1, 20, "cruise on the first leg")
+        await link.pause()
+        await _wait(lambda: v.copter.speed() < 0.05, 10, "the vehicle to stop")
+        held = v.copter.pos_m.copy()
+        await asyncio.sleep(1.0)  # 10 s of simulated time
+        assert np.linalg.norm(v.copter.pos_m - held) < 0.05
+        assert link.snapshot().flight_mode == "HOLD" or v.mode.name == "HOLD"
+        index_paused = v.runner.index
+        await link.resume()
+        await _wait(lambda: v.runner.landed and v.runner.finished, 40, "mission end and landing")
+        reached = [i for _, k, i in v.events if k == "reached"]
+        assert reached.count(index_paused) == 1 and set(range(len(items))) <= set(reached)
 
 
 @pytest.mark.slow
 async def test_return_to_launch_lands_at_home():
-    port = free_udp_port()
-    items, pts = square_mission(side_m=100.0)
-    async with vehicle_in_process(port, speedup=10.0) as v:
-        link = await Link.connect(f"udpin://127.0.0.1:{port}", timeout_s=10)
-        try:
-            await link.wait_healthy(5)
-            await link.upload(items)
-            await link.start()
-            await _wait(lambda: v.copter.pos_m[0] > 20.0, 20, "half of the first leg")
-            await link.return_to_launch()
-            await _wait(lambda: v.runner.landed, 30, "landing")
-            assert math.hypot(*v.copter.pos_m[:2]) < 1.5 and abs(v.copter.pos_m[2]) < 0.05
-            reached = {i for _, k, i in v.events if k == "reached"}
-            assert 1 not in reached  # it never got to the first corner
-            # it climbed to the return altitude before coming home
-            assert max(r[3] for r in v.truth.rows) >= v.dyn.rtl_alt_m - 0.5
-            await _wait(lambda: not link.snapshot().armed, 5, "disarm after landing")
-        finally:
-            await link.close()
+    async with flying_square(side_m=100.0, speedup=10.0) as (v, link, items):
+        await _wait(lambda: v.copter.pos_m[0] > 20.0, 20, "half of the first leg")
+        await link.return_to_launch()
+        await _wait(lambda: v.runner.landed, 30, "landing")
+        assert math.hypot(*v.copter.pos_m[:2]) < 1.5 and abs(v.copter.pos_m[2]) < 0.05
+        reached = {i for _, k, i in v.events if k == "reached"}
+        assert 1 not in reached  # it never got to the first corner
+        # it climbed to the return altitude before coming home
+        assert max(r[3] for r in v.truth.rows) >= v.dyn.rtl_alt_m - 0.5
+        await _wait(lambda: not link.snapshot().armed, 5, "disarm after landing")
 
 
 @pytest.mark.slow
 async def test_land_comes_down_where_it_is_and_battery_drains():
-    port = free_udp_port()
-    items, pts = square_mission(side_m=60.0)
-    async with vehicle_in_process(port, speedup=20.0) as v:
-        link = await Link.connect(f"udpin://127.0.0.1:{port}", timeout_s=10)
-        try:
-            await link.wait_healthy(5)
-            await link.upload(items)
-            await link.start()
-            await _wait(lambda: v.copter.pos_m[0] > 30.0, 20, "the middle of the first leg")
-            await link.land()
-            await _wait(lambda: v.runner.landed, 30, "touch-down")
-            e, n, u = v.copter.pos_m
-            assert e > 30.0 and abs(u) < 0.05  # down where it was, not at home
-            # battery model: drained by (1 + 0.03 speed) / endurance per second in the air
-            rows = np.array(v.truth.rows)
-            dt = np.diff(rows[:, 0], prepend=rows[0, 0])
-            airborne = rows[:, 3] > 0.01
-            expected = 1.0 - float(np.sum(dt[airborne] * (1 + 0.03 * rows[airborne, 9]))) / v.endurance_s
-            assert v.battery_frac == pytest.approx(expected, abs=0.01) and v.battery_frac < 0.995
-            await _wait(lambda: abs(link.snapshot().battery_pct - 100 * v.battery_frac) <= 1.0, 3, "battery telemetry")
-        finally:
-            await link.close()
+    async with flying_square(side_m=60.0, speedup=20.0) as (v, link, items):
+        await _wait(lambda: v.copter.pos_m[0] > 30.0, 20, "the middle of the first leg")
+        await link.land()
+        await _wait(lambda: v.runner.landed, 30, "touch-down")
+        e, n, u = v.copter.pos_m
+        assert e > 30.0 and abs(u) < 0.05  # down where it was, not at home
+        # battery model: drained by (1 + 0.03 speed) / endurance per second in the air
+        rows = np.array(v.truth.rows)
+        dt = np.diff(rows[:, 0], prepend=rows[0, 0])
+        airborne = rows[:, 3] > 0.01
+        expected = 1.0 - float(np.sum(dt[airborne] * (1 + 0.03 * rows[airborne, 9]))) / v.endurance_s
+        assert v.battery_frac == pytest.approx(expected, abs=0.01) and v.battery_frac < 0.995
+        await _wait(lambda: abs(link.snapshot().battery_pct - 100 * v.battery_frac) <= 1.0, 3, "battery telemetry")
 
 
 @pytest.mark.slow
