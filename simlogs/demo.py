@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-import socket
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -66,17 +65,12 @@ def planner_settings(mode: str, s: DemoSettings) -> dict:
     return settings
 
 
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def fly_with_simulated_vehicle(mission, out_dir: Path, speedup: float) -> tuple[dict, Path]:
     """Upload and fly ``mission`` through MAVSDK against a simulated vehicle on loopback UDP.
 
     Returns the fly result and the path of the vehicle's true trajectory (.npz)."""
     from uvrsab_gcs.link import fly_mission
+    from uvrsab_gcs.link_relay import free_udp_port
 
     from .vehicle import start_sim_vehicle_process
 

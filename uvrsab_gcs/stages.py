@@ -29,6 +29,7 @@ import json
 import platform
 import time
 import traceback
+import types
 import typing
 from dataclasses import dataclass, field
 from typing import Any, Callable, ClassVar
@@ -172,7 +173,7 @@ def _convert(raw: Any, typ: Any, label: str) -> Any:
         return raw
     origin = typing.get_origin(typ)
     args = [a for a in typing.get_args(typ) if a is not type(None)]
-    if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)) and args:
+    if origin in (typing.Union, types.UnionType) and args:
         if raw.lower() in ("none", "null", ""):
             return None
         typ = args[0]

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import sys
 
 import typer
@@ -37,5 +36,3 @@ def parse_lat_lon_alt(text: str, option: str) -> tuple[float, float, float]:
         raise UserError(f"{option}: ({lat}, {lon}) is out of range (latitude first)")
     return lat, lon, parts[2] if len(parts) == 3 else 0.0
 
-
-__all__ = ["PASS_THROUGH", "not_built", "print_json", "parse_lat_lon_alt", "json"]

@@ -2,7 +2,6 @@
 
 import typer
 
-from .common import PASS_THROUGH, not_built
 
 sim_app = typer.Typer(help="Simulated vehicle, replay of recorded flights, synthetic flights with ground truth.",
                       no_args_is_help=True)

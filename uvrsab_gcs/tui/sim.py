@@ -2,16 +2,8 @@
 
 from __future__ import annotations
 
-import socket
-
 from ..errors import UserError
-
-
-def free_udp_port() -> int:
-    """A UDP port on 127.0.0.1 that nothing is bound to right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from ..link_relay import free_udp_port
 
 
 def demo_home() -> tuple[float, float, float]:
