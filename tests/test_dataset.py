@@ -101,3 +101,28 @@ def test_atomic_write_json_refuses_nan_without_touching_old(tmp_path):
         atomic_write_json(p, {"bad": float("nan")})
     assert json.loads(p.read_text()) == {"ok": 1}
     assert [q.name for q in tmp_path.iterdir()] == ["x.json"]
+
+
+def test_domain_accessors_frames_poses_masks_pictures(tmp_path):
+    ds = FlightDataset.create(tmp_path / "ds", capture={"mode": "roof"})
+    img = np.full((20, 30, 3), 90, np.uint8)
+    poses = [{"east_m": 1.5, "north_m": -2.0, "up_m": 30.0, "yaw_deg": 45.0, "has_position": True},
+             {"east_m": None, "north_m": None, "up_m": None, "has_position": False}]
+    frames = ds.write_frames([("frame_000010.jpg", img), ("frame_000020.jpg", img)], poses, times_s=[1.0, 2.0])
+    assert ds.mode == "roof"
+    assert [(f.index, f.file, f.stem, f.t_s) for f in frames] == [
+        (0, "frames/frame_000010.jpg", "frame_000010", 1.0), (1, "frames/frame_000020.jpg", "frame_000020", 2.0)]
+    assert frames[0].pose.enu_m.tolist() == [1.5, -2.0, 30.0] and frames[0].pose.yaw_deg == 45.0
+    assert frames[1].pose.enu_m is None
+    assert ds.frame_image(frames[0]).shape == (20, 30, 3)
+    mask = np.zeros((20, 30), bool)
+    mask[5:10, 3:7] = True
+    with ds.writing_masks("roof_mask") as masks:
+        for f in frames:
+            masks.write(f, mask)
+    assert ds.has_mask("roof_mask", frames[1]) and not ds.has_mask("nse", frames[1])
+    assert (ds.read_mask("roof_mask", frames[0]) == mask).all()
+    assert ds.has("masks/roof_mask") and ds.fingerprint("masks/roof_mask")
+    name = ds.write_picture("roof_mask", "overlay.png", img)
+    assert name == "figures/overlay.png" and ds.read_image(name).shape == (20, 30, 3)
+    assert ds.site() is None

@@ -76,12 +76,9 @@ def test_onnx_backend_bad_files(tmp_path):
 
 def test_vegetation_stage_through_the_runner(tmp_path):
     ds = FlightDataset.create(tmp_path / "ds", capture={"mode": "in-between"})
-    truths = []
-    with ds.writing("frames", folder=True) as d:
-        for i in range(3):
-            img, truth = scene(seed=i)
-            cv2.imwrite(str(d / f"frame_{i:06d}.png"), img)
-            truths.append(truth)
+    scenes = [scene(seed=i) for i in range(3)]
+    truths = [t for _, t in scenes]
+    ds.write_frames([(f"frame_{i:06d}.png", img) for i, (img, _) in enumerate(scenes)])
     stages, _ = discover_stages()
     assert "vegetation" in stages  # registered through pyproject's entry point
     res = run_stages(ds, ["vegetation"], stages=stages)["stages"]["vegetation"]

@@ -19,12 +19,14 @@ old artefact or the new one, never a partial one; leftover temporaries are remov
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import datetime as dt
 import hashlib
 import json
 import os
 import secrets
 import shutil
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator
 
@@ -106,6 +108,88 @@ def _sha256_file(path: Path) -> str:
         for block in iter(lambda: fh.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
+
+
+FRAMES_DIR = "frames"
+FRAMES_JSON = "frames.json"
+POSES_JSON = "poses.json"
+CAMERA_JSON = "camera.json"
+SYNC_JSON = "sync.json"
+TELEMETRY_NPZ = "telemetry.npz"
+MASKS_DIR = "masks"
+FIGURES_DIR = "figures"
+
+
+@dataclass(frozen=True)
+class FramePose:
+    """A frame's time-synced pose from the flight log, in the site's ENU frame (metres, degrees).
+
+    ``None`` where the log lacks the value (no attitude, no gimbal, no position)."""
+
+    east_m: float | None
+    north_m: float | None
+    up_m: float | None
+    lat: float | None = None
+    lon: float | None = None
+    alt_amsl_m: float | None = None
+    alt_rel_m: float | None = None
+    roll_deg: float | None = None
+    pitch_deg: float | None = None
+    yaw_deg: float | None = None
+    gimbal_pitch_deg: float | None = None
+    gimbal_yaw_deg: float | None = None
+    has_position: bool = False
+
+    @property
+    def enu_m(self) -> np.ndarray | None:
+        """(east, north, up) in metres, or None without a position."""
+        if not self.has_position or self.east_m is None or self.north_m is None or self.up_m is None:
+            return None
+        return np.array([self.east_m, self.north_m, self.up_m], dtype=float)
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One kept frame: ``file`` is its artefact name (``frames/...``), ``stem`` the name that a
+    stage's per-frame artefacts (masks) use, ``index`` the video frame index (photos: the
+    photo's position), ``t_video_s`` the video time (None for photos), ``t_s`` the log time."""
+
+    index: int
+    file: str
+    t_video_s: float | None
+    t_s: float | None
+    pose: FramePose | None
+
+    @property
+    def stem(self) -> str:
+        return Path(self.file).stem
+
+
+def _frame_pose(p: dict | None) -> FramePose | None:
+    if p is None:
+        return None
+    names = {f.name for f in dataclasses.fields(FramePose)}
+    return FramePose(**{k: v for k, v in p.items() if k in names and k != "has_position"},
+                     has_position=bool(p.get("has_position")))
+
+
+def _mask_name(stage: str, frame: Frame | str) -> str:
+    stem = frame.stem if isinstance(frame, Frame) else Path(frame).stem
+    return f"{MASKS_DIR}/{stage}/{stem}.png"
+
+
+class MaskWriter:
+    """Writes boolean masks as 8-bit PNGs (255 = in the mask) into a stage's mask folder."""
+
+    def __init__(self, folder: Path):
+        self.folder = folder
+
+    def write(self, frame: Frame | str, mask: np.ndarray) -> None:
+        import cv2
+
+        stem = frame.stem if isinstance(frame, Frame) else Path(frame).stem
+        if not cv2.imwrite(str(self.folder / f"{stem}.png"), (np.asarray(mask) > 0).astype(np.uint8) * 255):
+            raise RuntimeError(f"could not write the mask of {stem}")
 
 
 class FlightDataset:
@@ -286,6 +370,117 @@ class FlightDataset:
         if img is None:
             raise UserError(f"artefact {name!r} is not a readable image", self.root)
         return img
+
+    # -- domain accessors: what stages read and write ------------------------------------------
+
+    @property
+    def mode(self) -> str | None:
+        """The capture mode (roof, frontal, in-between) or None."""
+        return self.capture.get("mode")
+
+    def frames(self) -> list[Frame]:
+        """The kept frames in capture order, each with its synced pose (from frames.json and poses.json)."""
+        entries = self.read_json(FRAMES_JSON)["frames"]
+        poses = {p["file"]: p for p in self.read_json(POSES_JSON).get("poses", [])} if self.has(POSES_JSON) else {}
+        out = []
+        for e in entries:
+            if not e.get("kept") or not e.get("file"):
+                continue
+            out.append(Frame(index=int(e["index"]), file=e["file"], t_video_s=e.get("t_video_s"),
+                             t_s=e.get("t_s"), pose=_frame_pose(poses.get(e["file"]))))
+        return out
+
+
+    def frame_image(self, frame: Frame | str, flags: int | None = None) -> np.ndarray:
+        """A frame's image (BGR, 8-bit, as written by ingest)."""
+        import cv2
+
+        name = frame.file if isinstance(frame, Frame) else frame
+        return self.read_image(name, cv2.IMREAD_COLOR if flags is None else flags)
+
+
+    def camera(self):
+        """The camera model of the frames (``uvrsab_gcs.camera.Camera``) and its 3x3 K for the frame
+        size written: ``(camera, K, (width_px, height_px))``."""
+        from .camera import Camera
+
+        d = self.read_json(CAMERA_JSON)
+        cam = Camera.from_dict({k: v for k, v in d.items() if k in Camera.__dataclass_fields__}, source=str(self.root))
+        return cam, np.asarray(d["K"], dtype=float), (int(d["frame_width_px"]), int(d["frame_height_px"]))
+
+
+    def sync(self) -> dict:
+        """``sync.json``: ``offset_s``, ``method``, ``confidence`` and details."""
+        return self.read_json(SYNC_JSON)
+
+
+    def site(self):
+        """The site (``uvrsab_gcs.site.Site``, footprints as a rough map) or None when the capture has none."""
+        from .site import site_from_geojson
+
+        geo = self.capture.get("site")
+        return site_from_geojson(geo, name=self.root.name, source=str(self.root / MANIFEST)) if geo else None
+
+
+    def telemetry(self):
+        """The whole flight log as a ``TelemetryTable``."""
+        from .telemetry.table import TelemetryTable
+
+        return TelemetryTable.from_arrays(self.read_arrays(TELEMETRY_NPZ))
+
+
+    def read_mask(self, stage: str, frame: Frame | str) -> np.ndarray:
+        """A stage's boolean mask for a frame (``masks/STAGE/STEM.png``, 255 = in the mask)."""
+        import cv2
+
+        return self.read_image(_mask_name(stage, frame), cv2.IMREAD_GRAYSCALE) > 127
+
+
+    def has_mask(self, stage: str, frame: Frame | str) -> bool:
+        return self.has(_mask_name(stage, frame))
+
+
+    @contextlib.contextmanager
+    def writing_masks(self, stage: str) -> Iterator["MaskWriter"]:
+        """Write one stage's per-frame masks as one folder artefact ``masks/STAGE`` (atomic as a whole)::
+
+            with ds.writing_masks("vegetation") as masks:
+                for frame in ds.frames():
+                    masks.write(frame, mask)
+        """
+        with self.writing(f"{MASKS_DIR}/{stage}", folder=True, by=stage) as folder:
+            yield MaskWriter(folder)
+
+
+    def write_picture(self, stage: str, name: str, image: np.ndarray) -> str:
+        """A picture for the report (``figures/NAME``); returns its artefact name."""
+        artefact = f"{FIGURES_DIR}/{name}"
+        self.write_image(artefact, image, by=stage)
+        return artefact
+
+    def write_frames(self, images: list[tuple[str, np.ndarray]], poses: list[dict] | None = None,
+                     times_s: list[float] | None = None, by: str = "ingest") -> list[Frame]:
+        """Write ``frames/``, ``frames.json`` (and ``poses.json`` when ``poses`` are given: one dict
+        of ``FramePose`` fields per image) from (file name, BGR image) pairs. Ingest-shaped, for
+        datasets made from other sources (tests, synthetic flights)."""
+        import cv2
+
+        with self.writing(FRAMES_DIR, folder=True, by=by) as folder:
+            for name, img in images:
+                if not cv2.imwrite(str(folder / name), img):
+                    raise RuntimeError(f"could not write frame {name}")
+        times = list(times_s) if times_s is not None else [float(i) for i in range(len(images))]
+        entries = [{"file": f"{FRAMES_DIR}/{name}", "index": i, "target_s": t, "t_video_s": t, "t_s": t,
+                    "sharpness": None, "kept": True, "reason": None}
+                   for i, ((name, _), t) in enumerate(zip(images, times))]
+        self.write_json(FRAMES_JSON, {"source": None, "video_fps": None, "sample_rate_hz": None,
+                                      "frames": entries}, by=by)
+        if poses is not None:
+            rows = [{**p, "file": e["file"], "t_s": e["t_s"], "t_video_s": e["t_video_s"]}
+                    for p, e in zip(poses, entries)]
+            self.write_json(POSES_JSON, {"frame": None, "vertical_reference": None, "offset_s": 0.0,
+                                         "poses": rows}, by=by)
+        return self.frames()
 
     # -- results -------------------------------------------------------------------------------
 

@@ -10,16 +10,11 @@ with a small morphological opening, a closing and hole filling. ``model_path`` s
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
-
 import cv2
 import numpy as np
 
 from uvrsab_gcs.models import OnnxMaskModel
 from uvrsab_gcs.stages import Figure, Stage, StageOutput
-
-IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png"}
-
 
 def exgr_mask(image_bgr: np.ndarray, threshold: float = 0.1, open_px: int = 3, close_px: int = 7,
               fill_holes_frac: float = 0.01) -> np.ndarray:
@@ -64,7 +59,7 @@ class VegetationStage(Stage):
     name = "vegetation"
     description = "vegetation mask per frame (ExGR index, or an ONNX segmenter)"
     version = "1"
-    reads = ("frames",)
+    reads = ("frames", "frames.json")
     writes = ("masks/vegetation", "figures/vegetation_overlay.jpg")
     libraries = ("opencv-python-headless", "onnxruntime")
     Settings = VegetationSettings
@@ -72,29 +67,27 @@ class VegetationStage(Stage):
     def run(self, ctx) -> StageOutput:
         s: VegetationSettings = ctx.settings
         model = OnnxMaskModel(s.model_path, threshold=s.model_threshold) if s.model_path else None
-        frames = sorted(p for p in ctx.dataset.path("frames").iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+        frames = ctx.dataset.frames()
         if not frames:
-            raise ValueError("the dataset's frames folder holds no images")
+            raise ValueError("the dataset holds no kept frames")
         fractions = []
-        with ctx.dataset.writing("masks/vegetation", folder=True, by=self.name) as out:
-            for i, path in enumerate(frames):
-                img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-                if img is None:
-                    raise ValueError(f"frame {path.name} is not a readable image")
+        with ctx.dataset.writing_masks(self.name) as masks:
+            for i, frame in enumerate(frames):
+                img = ctx.dataset.frame_image(frame)
                 mask = model.predict_mask(img) if model else exgr_mask(img, s.exgr_threshold, s.open_px, s.close_px, s.fill_holes_frac)
-                cv2.imwrite(str(out / (Path(path.name).stem + ".png")), mask.astype(np.uint8) * 255)
+                masks.write(frame, mask)
                 fractions.append(float(mask.mean()))
-                ctx.progress((i + 1) / len(frames), path.name)
+                ctx.progress((i + 1) / len(frames), frame.file)
         # the picture: the frame with the most vegetation, masked pixels tinted magenta
         k = int(np.argmax(fractions))
-        img = cv2.imread(str(frames[k]), cv2.IMREAD_COLOR)
-        mask = cv2.imread(str(ctx.dataset.path("masks/vegetation") / (frames[k].stem + ".png")), 0) > 0
+        img = ctx.dataset.frame_image(frames[k])
+        mask = ctx.dataset.read_mask(self.name, frames[k])
         overlay = img.copy()
         overlay[mask] = (0.5 * overlay[mask] + 0.5 * np.array([255, 0, 255])).astype(np.uint8)
-        ctx.dataset.write_image("figures/vegetation_overlay.jpg", np.hstack([img, overlay]), by=self.name)
+        picture = ctx.dataset.write_picture(self.name, "vegetation_overlay.jpg", np.hstack([img, overlay]))
         mean = float(np.mean(fractions))
         return StageOutput(figures={
             "frames_masked": Figure(len(frames), "frames", "frames with a vegetation mask"),
             "vegetation_fraction_mean": Figure(round(100 * mean, 2), "%", "mean share of vegetation pixels"),
             "backend": Figure(model.name if model else "exgr", "", "mask backend"),
-        }, pictures=["figures/vegetation_overlay.jpg"])
+        }, pictures=[picture])
