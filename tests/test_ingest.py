@@ -43,7 +43,7 @@ def dataset(inputs, tmp_path_factory):
     out = tmp_path_factory.mktemp("ingest_out") / "ds"
     res = uvrsab("ingest", "--video", inputs["video"], "--log", inputs["tlog"], "--mode", "in-between",
                  "--site", inputs["site"], "--building", "A", "--building", "B", "--camera", "sim_720p",
-                 "--out", out, "--json")
+                 "--fps", "1", "--out", out, "--json")
     assert res.returncode == 0, res.stderr
     return out, json.loads(res.stdout)
 
@@ -173,6 +173,18 @@ def test_bad_inputs_leave_nothing(inputs, tmp_path):
     res = uvrsab("ingest", "--video", inputs["video"], "--log", inputs["tlog"], "--out", out)
     assert res.returncode == 2 and "not an empty folder" in res.stderr
     assert [p.name for p in out.iterdir()] == ["keep.txt"]
+
+
+@pytest.mark.slow
+def test_default_rate_follows_the_mode(inputs, tmp_path):
+    # in the gap the walls sweep fast through the image: 3 frames/s by default (SfM needs the overlap)
+    out = tmp_path / "ds"
+    res = uvrsab("ingest", "--video", inputs["video"], "--log", inputs["tlog"], "--offset-s", "7",
+                 "--mode", "in-between", "--out", out)
+    assert res.returncode == 0, res.stderr
+    frames = FlightDataset(out).read_json("frames.json")
+    assert frames["sample_rate_hz"] == 3.0
+    assert [f["target_s"] for f in frames["frames"][:4]] == pytest.approx([0.0, 1 / 3, 2 / 3, 1.0])
 
 
 @pytest.mark.realdata

@@ -205,8 +205,19 @@ def _camera_dict(cam: Camera, w: int, h: int, mode: str, undistorted: bool, equa
 # video
 
 
+# frames per second sampled when ``--fps`` is not given: SfM needs neighbouring frames that overlap
+# well; in the gap the walls are a few metres away and sweep fast through the image
+DEFAULT_FPS_BY_MODE = {"in-between": 3.0, "frontal": 2.0, "roof": 1.0}
+DEFAULT_FPS = 2.0  # a capture without a mode
+
+
+def default_fps_hz(mode: str | None) -> float:
+    """The default video sampling rate for a capture mode (``DEFAULT_FPS_BY_MODE``)."""
+    return DEFAULT_FPS_BY_MODE.get(mode or "", DEFAULT_FPS)
+
+
 def ingest_video(video: str | Path, log: str | Path, out: str | Path, capture: Capture | None = None, *,
-                 fps_hz: float = 1.0, offset_s: float | None = None, auto_sync: bool = True,
+                 fps_hz: float | None = None, offset_s: float | None = None, auto_sync: bool = True,
                  camera: str | Path | None = None, undistort: bool = False, equalize: bool = False,
                  blur_ratio: float = 0.5, window_s: float = 0.05, max_width_px: int | None = None,
                  flow_rate_hz: float = 10.0, subtitle: str | Path | None = None,
@@ -214,6 +225,7 @@ def ingest_video(video: str | Path, log: str | Path, out: str | Path, capture: C
     """Video + flight log -> flight dataset at ``out``; returns a summary (see the module doc)."""
     progress = progress or (lambda f, m="": None)
     capture = capture or Capture()
+    fps_hz = default_fps_hz(capture.mode) if fps_hz is None else fps_hz
     video, log = Path(video), Path(log)
     staging = _Staging(out)  # refuses a non-empty --out before any work
     info = probe_video(video)
