@@ -8,9 +8,9 @@ For each capture mode (roof, frontal, in-between) over the demo pair A/B:
    true trajectory;
 3. render the video along that true trajectory and write the noisy flight log the way a consumer
    drone would (``simlogs.synthetic``, with a hidden video-to-log offset);
-4. ingest video + log into a flight dataset (``uvrsab_gcs.ingest``: frame sampling at 1 Hz,
-   time sync, poses);
-5. run the installed analysis stages and write the HTML report;
+4.-5. ``uvrsab_gcs.pipeline.process_flight``, the function ``uvrsab batch`` and the TUI's Process
+   screen call too: ingest video + log into a flight dataset (frame sampling at 1 Hz, time sync,
+   poses), run the installed analysis stages and write the HTML report;
 6. compare with the ground truth: the time offset found against the hidden one, the ingested
    camera positions against the true ones.
 
@@ -32,9 +32,8 @@ import numpy as np
 from uvrsab_gcs.camera import load_camera
 from uvrsab_gcs.dataset import FlightDataset, atomic_write_json
 from uvrsab_gcs.errors import UserError
-from uvrsab_gcs.report import write_report
+from uvrsab_gcs.pipeline import process_flight, stage_figures
 from uvrsab_gcs.site import load_site
-from uvrsab_gcs.stages import run_stages
 
 from .demo_site import write_demo_site
 
@@ -137,8 +136,6 @@ def run_demo(out_dir: str | Path, modes: tuple[str, ...] = MODES, settings: Demo
 
     from .synthetic import FlightSettings, synthetic_flight
 
-    from uvrsab_gcs.ingest import capture_from_options, ingest_video
-
     s = settings or DemoSettings()
     say = progress or (lambda msg: None)
     out = Path(out_dir)
@@ -174,19 +171,15 @@ def run_demo(out_dir: str | Path, modes: tuple[str, ...] = MODES, settings: Demo
                                     settings=FlightSettings(fps=s.video_fps, width_px=s.width_px,
                                                             height_px=s.height_px, seed=s.seed))
         entry["rendered"] = {k: rendered[k] for k in ("frames", "fps", "resolution", "duration_s")}
-        say(f"{mode}: ingesting {rendered['frames']} frames with the flight log")
-        ds_dir = mode_dir / "dataset"
-        ingested = ingest_video(render_dir / "video.mp4", render_dir / "flight.tlog", ds_dir,
-                                capture_from_options(mission=render_dir / "mission.json"),
-                                fps_hz=s.sample_rate_hz, subtitle=render_dir / "flight.SRT")
-        entry["ingested"] = {k: ingested[k] for k in ("frames_kept", "frames_rejected")}
-        ds = FlightDataset(ds_dir)
-        say(f"{mode}: analysing")
-        results = run_stages(ds)
-        entry["stages"] = {k: {"status": v["status"], "figures": v.get("figures", {}), "error": v.get("error")}
-                           for k, v in results.get("stages", {}).items()}
-        entry["report"] = str(write_report(ds)[0])
-        entry["truth_check"] = compare_with_truth(ds, render_dir)
+        say(f"{mode}: ingesting {rendered['frames']} frames with the flight log, analysing, reporting")
+        processed = process_flight(mode_dir / "dataset", video=render_dir / "video.mp4",
+                                   log=render_dir / "flight.tlog", mission=render_dir / "mission.json",
+                                   subtitle=render_dir / "flight.SRT", fps_hz=s.sample_rate_hz,
+                                   on_event=lambda ev: ev.kind == "start" and say(f"{mode}: {ev.stage}"))
+        entry["ingested"] = {k: processed.ingested[k] for k in ("frames_kept", "frames_rejected")}
+        entry["stages"] = stage_figures(processed.stages)
+        entry["report"] = processed.report
+        entry["truth_check"] = compare_with_truth(FlightDataset(processed.dataset), render_dir)
         entry["truth_gap_m"] = rendered["truth"]["pairs"][0]["gap_m"] if rendered["truth"]["pairs"] else None
         entry["wall_s"] = round(time.perf_counter() - t0, 1)
         summary["modes"][mode] = entry
