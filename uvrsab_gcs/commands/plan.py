@@ -36,6 +36,14 @@ _COMMON = [
     ("qgc", Optional[Path], typer.Option(None, "--qgc", metavar="FILE", help="write a QGroundControl .plan")),
     ("wpl", Optional[Path], typer.Option(None, "--wpl", metavar="FILE", help="write a QGC WPL 110 .waypoints file")),
     ("kml", Optional[Path], typer.Option(None, "--kml", metavar="FILE", help="write a KML preview for Google Earth")),
+    ("litchi", Optional[Path], typer.Option(None, "--litchi", metavar="FILE", help="write a Litchi CSV mission for DJI "
+                                            "aircraft (split into FILE-partN.csv past 99 waypoints)")),
+    ("wpml", Optional[Path], typer.Option(None, "--wpml", metavar="FILE", help="write a DJI WPML .kmz (DJI Fly, "
+                                          "DJI Pilot 2, FlightHub 2)")),
+    ("dji_aircraft", str, typer.Option("mini4pro", "--dji-aircraft", metavar="NAME", help="aircraft for --wpml: "
+                                       "mini4pro, mavic3e, mavic3t, mavic3m, m30, m30t, m300, m350, m3d")),
+    ("force", bool, typer.Option(False, "--force", help="write the DJI exports (--litchi, --wpml) despite "
+                                 "feasibility violations")),
     ("json_", bool, typer.Option(False, "--json", help="print the mission as one JSON object")),
     ("strict", bool, typer.Option(False, "--strict", help="exit 2 and write nothing when the plan has violations")),
 ]
@@ -60,6 +68,7 @@ def _mode_options(mode: str) -> list[tuple[str, object, object]]:
 def run_plan(mode: str, values: dict) -> int:
     """Plan, export and print; returns the exit status (the library does the work)."""
     from missions.export import write_kml, write_qgc_plan, write_wpl
+    from uvrsab_gcs.dataset import atomic_write_bytes
     from missions.model import save_mission
     from missions.plan import mission_figures, plan_mission
     from missions.settings import settings_class
@@ -87,6 +96,7 @@ def run_plan(mode: str, values: dict) -> int:
         print(f"uvrsab: error: the plan has {len(bad)} violation(s) and --strict was given; nothing written",
               file=sys.stderr)
         return 2
+    dji_files = _prepare_dji_exports(mission, values)
     if values.get("out"):
         save_mission(mission, values["out"])
     if values.get("qgc"):
@@ -95,11 +105,39 @@ def run_plan(mode: str, values: dict) -> int:
         write_wpl(mission, values["wpl"])
     if values.get("kml"):
         write_kml(mission, site, values["kml"])
+    for path, data in dji_files:
+        atomic_write_bytes(path, data)
     if values.get("json_"):
         print_json(mission_figures(mission))
     else:
         _print_summary(mission)
     return 0
+
+
+def _prepare_dji_exports(mission, values: dict) -> list[tuple[Path, bytes]]:
+    """--litchi and --wpml as (path, bytes), checked against the formats' limits and the
+    feasibility check before anything is written."""
+    from missions.dji import LITCHI_MAX_WAYPOINTS, check_feasible, dji_waypoints, litchi_csv_texts, \
+        litchi_part_paths, wpml_kmz_bytes
+
+    if not (values.get("litchi") or values.get("wpml")):
+        return []
+    check_feasible(mission, values.get("force", False))
+    files = []
+    if values.get("wpml"):
+        files.append((Path(values["wpml"]), wpml_kmz_bytes(mission, values.get("dji_aircraft") or "mini4pro")))
+    if values.get("litchi"):
+        texts = litchi_csv_texts(mission)
+        paths = litchi_part_paths(values["litchi"], len(texts))
+        files += [(p, t.encode()) for p, t in zip(paths, texts)]
+        if len(paths) > 1:
+            print(f"uvrsab plan: Litchi takes {LITCHI_MAX_WAYPOINTS} waypoints per mission: {len(paths)} parts, "
+                  f"each starting where the last ended: {', '.join(str(p) for p in paths)}", file=sys.stderr)
+    dropped = len(mission.waypoints) - len(dji_waypoints(mission))
+    if dropped:
+        print(f"uvrsab plan: DJI exports: {dropped} waypoint(s) closer than 0.5 m to the previous one merged",
+              file=sys.stderr)
+    return files
 
 
 def _print_summary(mission) -> None:
