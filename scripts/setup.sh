@@ -5,11 +5,11 @@ cd "$(dirname "$0")/.."
 
 as_root() { if [ "$(id -u)" -eq 0 ]; then "$@"; else sudo "$@"; fi; }
 
-# Debian packages: libusb-1.0-0 (open3d cannot import without it) and tmux (the test that runs the
-# TUI in a real 80x24 terminal).
+# Debian packages: libusb-1.0-0 (open3d cannot import without it), tmux (the test that runs the
+# TUI in a real 80x24 terminal) and chromium (the test that opens the report in a headless browser).
 if command -v dpkg-query >/dev/null 2>&1 && command -v apt-get >/dev/null 2>&1; then
     missing=""
-    for pkg in libusb-1.0-0 tmux; do
+    for pkg in libusb-1.0-0 tmux chromium; do
         dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing="$missing $pkg"
     done
     if [ -n "$missing" ]; then

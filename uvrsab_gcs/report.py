@@ -1,75 +1,329 @@
-"""The report: every figure in ``results.json`` with its unit, the stage's settings and inputs,
-and its pictures, as one self-contained HTML file (pictures embedded) and a JSON copy."""
+"""The inspection report over one or several flight datasets of a site, as plain data.
+
+``build_report(datasets)`` gathers, for each dataset, its capture, sync, flagged frames, every
+stage's figures (with unit, uncertainty and method), settings, versions and wall time from
+``results.json``, the artefacts the stages wrote (``distance.json``, ``roof_area.json``,
+``roof_plan.geojson``, ``roof_layout.json`` when present), the findings of the site brought
+together across datasets, and the screening indicators (``uvrsab_gcs.screening``, indicative).
+``write_report`` writes it as one self-contained HTML file (``report_html``), its JSON twin and a
+CSV of the parameters. The report knows no stage by name: it groups what ``results.json`` holds,
+and its distance, roof and mosaic sections appear when their artefacts exist.
+"""
 
 from __future__ import annotations
 
-import base64
-import html
+import csv
+import datetime as dt
+import hashlib
+import io
+import os
 from pathlib import Path
+from typing import Iterable
 
 from .dataset import FlightDataset, atomic_write_bytes, atomic_write_json
+from .errors import UserError
+from .screening import screening_indicators
 
-_CSS = """body{font-family:system-ui,sans-serif;margin:2em;max-width:72em;color:#222}
-h1{font-size:1.5em}h2{font-size:1.15em;margin-top:2em;border-bottom:1px solid #ccc}
-table{border-collapse:collapse;margin:.5em 0}td,th{border:1px solid #ddd;padding:.25em .6em;text-align:left}
-th{background:#f3f3f3}.ok{color:#070}.failed,.blocked{color:#b00}.skipped,.not-applicable{color:#777}
-img{max-width:100%;border:1px solid #ccc;margin:.3em 0}code{font-size:.9em}"""
+# the artefacts a section is built on (the contracts of the stages that write them)
+SECTION_ARTEFACTS = {
+    "distance": ("distance.json",),
+    "roof": ("roof_area.json", "roof_plan.geojson"),
+    "mosaic": ("roof_layout.json",),
+}
+UNIT_SUFFIXES = ("_m2", "_px", "_pct", "_deg", "_s", "_m")
+LOW_SYNC_CONFIDENCE = 0.3
 
 
-def build_report(dataset: FlightDataset) -> dict:
-    """The report's content as plain data: capture info and, per stage, status, figures, pictures."""
-    results = dataset.read_results()
-    capture = {k: v for k, v in dataset.capture.items() if k not in ("site", "mission")}
+def fmt_value(value, unit: str = "") -> str:
+    """A value as a person writes it: numbers rounded to what they mean, lists joined, no reprs."""
+    if value is None:
+        return "—"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        if value != value:  # NaN
+            return "—"
+        a = abs(value)
+        if a >= 1000:
+            text = f"{value:.0f}"
+        elif a >= 100:
+            text = f"{value:.1f}"
+        elif a >= 1:
+            text = f"{value:.3f}".rstrip("0").rstrip(".")
+        else:
+            text = f"{value:.3g}"
+        return f"{text} {unit}".strip() if unit else text
+    if isinstance(value, (list, tuple)):
+        return ", ".join(fmt_value(v) for v in value)
+    if isinstance(value, dict):
+        return "; ".join(f"{k}: {fmt_value(v)}" for k, v in value.items())
+    return f"{value} {unit}".strip() if unit else str(value)
+
+
+def _sha256(path: Path) -> str | None:
+    try:
+        h = hashlib.sha256()
+        with open(path, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                h.update(block)
+        return h.hexdigest()
+    except OSError:
+        return None
+
+
+def _stage_descriptions() -> dict[str, str]:
+    try:
+        from .stages import discover_stages
+
+        return {n: s.description for n, s in discover_stages()[0].items()}
+    except Exception:  # the report is written even when a plugin is broken
+        return {}
+
+
+def _split_unit(name: str) -> tuple[str, str]:
+    for suffix in UNIT_SUFFIXES:
+        if name.endswith(suffix):
+            return name[: -len(suffix)], suffix
+    return name, ""
+
+
+def uncertainty_of(name: str, figures: dict) -> dict | None:
+    """The figure that is ``name``'s uncertainty: ``BASE_uncertainty_UNIT``, else the stage's one
+    ``uncertainty_UNIT`` for the first figure with that unit."""
+    base, suffix = _split_unit(name)
+    if "uncertainty" in base:
+        return None
+    own = figures.get(f"{base}_uncertainty{suffix}")
+    if own is not None:
+        return own
+    shared = figures.get(f"uncertainty{suffix}")
+    if shared is not None and suffix:
+        first = next((n for n in figures if _split_unit(n)[1] == suffix and "uncertainty" not in n), None)
+        if first == name:
+            return shared
+    return None
+
+
+def parameter_rows(ds_entry: dict, descriptions: dict[str, str]) -> list[dict]:
+    """One row per figure of every stage: value, unit, uncertainty, method, meaning."""
+    rows = []
+    for st in ds_entry["stages"]:
+        figs = st["figures"]
+        method_fig = figs.get("method")
+        method = (str(method_fig.get("value")) if method_fig else "") or descriptions.get(st["stage"], "") \
+            or f"stage {st['stage']}"
+        for name, f in figs.items():
+            if not isinstance(f, dict):
+                continue
+            unc = uncertainty_of(name, figs)
+            rows.append({
+                "dataset": ds_entry["name"], "mode": ds_entry["mode"], "stage": st["stage"], "parameter": name,
+                "value": f.get("value"), "unit": f.get("unit", ""),
+                "uncertainty": unc.get("value") if unc else None, "method": method,
+                "description": f.get("description", ""),
+            })
+    return rows
+
+
+def _frames_flagged(ds: FlightDataset) -> list[dict]:
+    if not ds.has("frames.json"):
+        return []
+    entries = ds.read_json("frames.json").get("frames", [])
+    reasons: dict[str, list[int]] = {}
+    for e in entries:
+        if not e.get("kept", True):
+            reasons.setdefault(e.get("reason") or "rejected", []).append(e.get("index"))
+    return [{"reason": r, "count": len(ix), "frames": ix[:20]} for r, ix in reasons.items()]
+
+
+def _sources(capture: dict) -> list[dict]:
+    out = []
+    for kind, path in (capture.get("sources") or {}).items():
+        if kind.endswith("_format") or not isinstance(path, str):
+            continue
+        p = Path(path)
+        out.append({"kind": kind, "path": path, "bytes": p.stat().st_size if p.is_file() else None,
+                    "sha256": _sha256(p) if p.is_file() else None})
+    return out
+
+
+def _track(ds: FlightDataset) -> list[list[float]]:
+    if not ds.has("poses.json"):
+        return []
+    return [[p["east_m"], p["north_m"]] for p in ds.read_json("poses.json").get("poses", [])
+            if p.get("east_m") is not None and p.get("north_m") is not None]
+
+
+def dataset_entry(ds: FlightDataset) -> dict:
+    """Everything the report says about one dataset, as plain data."""
+    results = ds.read_results()
+    capture = ds.capture
     stages = []
     for name, e in results.get("stages", {}).items():
         stages.append({
             "stage": name, "status": e.get("status"), "error": e.get("error"),
             "figures": e.get("figures", {}), "settings": e.get("settings", {}),
-            "inputs": sorted(e.get("inputs", {})), "pictures": [p for p in e.get("pictures", [])
-                                                             if dataset.has(p)],
+            "inputs": sorted(e.get("inputs", {})), "pictures": [p for p in e.get("pictures", []) if ds.has(p)],
             "wall_s": e.get("wall_s"), "versions": e.get("versions", {}), "notes": e.get("notes", []),
         })
-    return {"dataset": str(dataset.root), "capture": capture, "stages": stages}
+    artefacts = {}
+    for names in SECTION_ARTEFACTS.values():
+        for n in names:
+            if ds.has(n):
+                try:
+                    artefacts[n] = ds.read_json(n)
+                except (ValueError, UserError):
+                    artefacts[n] = None
+    sync = ds.read_json("sync.json") if ds.has("sync.json") else None
+    producers = {n: a.get("by") for n, a in ds.artefacts().items()}
+    return {
+        "name": ds.root.name if ds.root.name != "dataset" else f"{ds.root.parent.name}/{ds.root.name}",
+        "path": str(ds.root), "mode": capture.get("mode"), "buildings": capture.get("buildings") or [],
+        "site": (capture.get("site") or {}).get("name"),
+        "camera": (capture.get("camera") or {}).get("name"),
+        "capture": {k: v for k, v in capture.items() if k not in ("site", "mission")},
+        "sources": _sources(capture), "ingest": capture.get("ingest"),
+        "sync": {k: sync.get(k) for k in ("offset_s", "method", "confidence")} if sync else None,
+        "frames": len(ds.frames()) if ds.has("frames.json") else 0,
+        "frames_flagged": _frames_flagged(ds), "track_enu": _track(ds),
+        "stages": stages, "artefacts": artefacts, "producers": producers,
+    }
 
 
-def render_html(report: dict, dataset: FlightDataset) -> str:
-    esc = html.escape
-    cap = report["capture"]
-    parts = [f"<!doctype html><meta charset='utf-8'><title>uvrsab report</title><style>{_CSS}</style>",
-             f"<h1>uvrsab report: {esc(Path(report['dataset']).name)}</h1>",
-             "<table>" + "".join(f"<tr><th>{esc(str(k))}</th><td>{esc(str(v))}</td></tr>" for k, v in cap.items())
-             + "</table>"]
-    if not report["stages"]:
-        parts.append("<p>No stage has run on this dataset yet (<code>uvrsab analyze DATASET</code>).</p>")
-    for st in report["stages"]:
-        status = st["status"] or "?"
-        parts.append(f"<h2>{esc(st['stage'])} <span class='{esc(status)}'>{esc(status)}</span></h2>")
-        if st["error"]:
-            parts.append(f"<p class='{esc(status)}'>{esc(st['error'])}</p>")
-        if st["figures"]:
-            rows = "".join(
-                f"<tr><td>{esc(k)}</td><td>{esc(str(f.get('value')))}</td><td>{esc(f.get('unit', ''))}</td>"
-                f"<td>{esc(f.get('description', ''))}</td></tr>" for k, f in st["figures"].items())
-            parts.append(f"<table><tr><th>figure</th><th>value</th><th>unit</th><th>meaning</th></tr>{rows}</table>")
-        meta = {"settings": st["settings"], "inputs": ", ".join(st["inputs"]), "wall time (s)": st["wall_s"],
-                "versions": st["versions"]}
-        parts.append("<table>" + "".join(f"<tr><th>{esc(k)}</th><td><code>{esc(str(v))}</code></td></tr>"
-                                         for k, v in meta.items()) + "</table>")
+def _figure(ds_entry: dict, stage: str, name: str):
+    for st in ds_entry["stages"]:
+        if st["stage"] == stage and st["status"] == "ok":
+            f = st["figures"].get(name)
+            if isinstance(f, dict):
+                return f.get("value")
+    return None
+
+
+def _figure_anywhere(ds_entry: dict, name: str):
+    """(stage, value) of the first ok stage with the figure ``name``."""
+    for st in ds_entry["stages"]:
+        if st["status"] == "ok" and isinstance(st["figures"].get(name), dict):
+            return st["stage"], st["figures"][name].get("value")
+    return None, None
+
+
+def findings(entries: list[dict]) -> list[dict]:
+    """The site's findings across datasets: each gap, roof plan and occupancy, with where it came from."""
+    out = []
+    for e in entries:
+        src = f"{e['name']} ({e['mode']})"
+        dist = e["artefacts"].get("distance.json") or {}
+        stage, gap = _figure_anywhere(e, "gap_m")
+        if gap is not None:
+            pair = list(dist.get("between") or e["buildings"][:2])
+            unc = _figure(e, stage, "uncertainty_m")
+            out.append({"kind": "gap", "subject": pair, "value": gap, "unit": "m", "uncertainty": unc,
+                        "mode": e["mode"], "source": src, "stage": stage})
+        stage, area = _figure_anywhere(e, "area_m2")
+        if area is not None:
+            out.append({"kind": "roof area", "subject": e["buildings"], "value": area, "unit": "m²",
+                        "uncertainty": _figure(e, stage, "area_uncertainty_m2"), "mode": e["mode"],
+                        "source": src, "stage": stage})
+            ratio = _figure(e, stage, "reentrant_ratio")
+            shape = _figure(e, stage, "shape_class")
+            if ratio is not None or shape is not None:
+                out.append({"kind": "plan", "subject": e["buildings"], "value": ratio, "unit": "ratio",
+                            "shape_class": shape, "mode": e["mode"], "source": src, "stage": stage})
+        stage, occ = _figure_anywhere(e, "occupancy_pct")
+        if occ is not None:
+            out.append({"kind": "occupancy", "subject": e["buildings"], "value": occ, "unit": "%",
+                        "uncertainty": None, "mode": e["mode"], "source": src, "stage": stage})
+    return out
+
+
+def _heights(datasets: list[FlightDataset]) -> dict[str, float]:
+    for ds in datasets:
+        site = ds.site()
+        if site is not None:
+            return {n: b.height_m for n, b in site.buildings.items()}
+    return {}
+
+
+def warnings(entry: dict) -> list[str]:
+    out = []
+    for st in entry["stages"]:
+        if st["status"] in ("failed", "blocked"):
+            out.append(f"stage {st['stage']} {st['status']}: {st['error']}")
         for note in st["notes"]:
-            parts.append(f"<p>note: {esc(note)}</p>")
-        for pic in st["pictures"]:
-            data = base64.b64encode(dataset.path(pic).read_bytes()).decode()
-            mime = "image/jpeg" if pic.lower().endswith((".jpg", ".jpeg")) else "image/png"
-            parts.append(f"<figure><img src='data:{mime};base64,{data}' alt='{esc(pic)}'>"
-                         f"<figcaption>{esc(pic)}</figcaption></figure>")
-    return "\n".join(parts)
+            out.append(f"stage {st['stage']}: {note}")
+    for fl in entry["frames_flagged"]:
+        out.append(f"{fl['count']} frame(s) left out: {fl['reason']}")
+    sync = entry["sync"]
+    if sync and sync.get("confidence") is not None and sync["confidence"] < LOW_SYNC_CONFIDENCE:
+        out.append(f"time sync confidence {sync['confidence']:.2f} is low ({sync.get('method')}): "
+                   "check the offset before trusting positions")
+    if not entry["stages"]:
+        out.append("no stage has run on this dataset yet (uvrsab analyze DATASET)")
+    return out
 
 
-def write_report(dataset: FlightDataset, out_html: Path | None = None) -> tuple[Path, Path, dict]:
-    """Write ``report.html`` and ``report.json`` (default: in the dataset); returns both paths and the data."""
-    report = build_report(dataset)
-    html_path = Path(out_html) if out_html else dataset.root / "report.html"
+def build_report(datasets: FlightDataset | Iterable[FlightDataset]) -> dict:
+    """The report's content as plain data (see the module doc)."""
+    dss = [datasets] if isinstance(datasets, FlightDataset) else list(datasets)
+    if not dss:
+        raise UserError("give at least one flight dataset")
+    descriptions = _stage_descriptions()
+    entries = [dataset_entry(ds) for ds in dss]
+    found = findings(entries)
+    heights = _heights(dss)
+    sites = sorted({e["site"] for e in entries if e["site"]})
+    rows = [r for e in entries for r in parameter_rows(e, descriptions)]
+    report = {
+        "title": f"Inspection report: {', '.join(sites) or 'flights'}",
+        "generated_utc": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+        "sites": sites, "datasets": entries, "findings": found,
+        "screening": screening_indicators(found, heights, "site file (heights are not measured by the flights)"),
+        "parameters": rows,
+        "warnings": {e["name"]: warnings(e) for e in entries},
+        "heights_m": heights,
+    }
+    if len(sites) > 1:
+        report["warnings"]["(all)"] = [f"the datasets are of different sites: {', '.join(sites)}"]
+    # the single-dataset view kept at the top level (``uvrsab report DS --json``)
+    report.update({"dataset": entries[0]["path"], "capture": entries[0]["capture"], "stages": entries[0]["stages"]})
+    return report
+
+
+def parameters_csv(report: dict) -> str:
+    buf = io.StringIO()
+    cols = ["dataset", "mode", "stage", "parameter", "value", "unit", "uncertainty", "method", "description"]
+    w = csv.DictWriter(buf, fieldnames=cols, lineterminator="\n")
+    w.writeheader()
+    for r in report["parameters"]:
+        w.writerow({k: r.get(k) if not isinstance(r.get(k), (list, dict)) else fmt_value(r.get(k)) for k in cols})
+    return buf.getvalue()
+
+
+def default_report_path(datasets: list[FlightDataset]) -> Path:
+    """One dataset: ``DATASET/report.html``; several: ``report.html`` in the folder they share."""
+    if len(datasets) == 1:
+        return datasets[0].root / "report.html"
+    common = Path(os.path.commonpath([str(d.root.resolve()) for d in datasets]))
+    return common / "report.html"
+
+
+def write_report(datasets: FlightDataset | Iterable[FlightDataset], out_html: Path | None = None
+                 ) -> tuple[Path, Path, dict]:
+    """Write ``report.html``, ``report.json`` and ``report.csv`` (the parameters); returns the HTML
+    and JSON paths and the data."""
+    from .report_html import render_html
+
+    dss = [datasets] if isinstance(datasets, FlightDataset) else list(datasets)
+    report = build_report(dss)
+    html_path = Path(out_html) if out_html else default_report_path(dss)
+    if html_path.suffix.lower() not in (".html", ".htm"):
+        raise UserError("the report is an HTML file: give --out a name ending in .html", html_path)
+    if not html_path.parent.is_dir():
+        raise UserError("the folder for the report does not exist", html_path.parent)
     json_path = html_path.with_suffix(".json")
-    atomic_write_bytes(html_path, render_html(report, dataset).encode())
+    csv_path = html_path.with_suffix(".csv")
+    report["files"] = {"html": str(html_path), "json": str(json_path), "csv": str(csv_path)}
+    atomic_write_bytes(html_path, render_html(report, dss).encode())
     atomic_write_json(json_path, report)
+    atomic_write_bytes(csv_path, parameters_csv(report).encode())
     return html_path, json_path, report

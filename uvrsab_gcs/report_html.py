@@ -1,0 +1,336 @@
+"""The report as one self-contained HTML file: pictures embedded, nothing loaded from the network.
+
+``render_html(report, datasets)`` draws the data of ``report.build_report``; the site map is
+drawn here (matplotlib, footprints and flown tracks), the roof plan polygon as inline SVG, every
+stage's pictures are embedded from the datasets.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+
+from .dataset import FlightDataset
+from .report import SECTION_ARTEFACTS, fmt_value
+
+esc = html.escape
+
+_CSS = """body{font-family:system-ui,sans-serif;margin:2em auto;max-width:76em;color:#222;padding:0 1em}
+h1{font-size:1.5em}h2{font-size:1.2em;margin-top:2em;border-bottom:2px solid #446}h3{font-size:1em}
+table{border-collapse:collapse;margin:.5em 0}td,th{border:1px solid #ddd;padding:.25em .6em;text-align:left;vertical-align:top}
+th{background:#f0f0f4}td.num{text-align:right;font-variant-numeric:tabular-nums}
+.ok,.clear{color:#070}.failed,.blocked,.raised{color:#b00;font-weight:bold}.skipped,.not-applicable,.unknown{color:#777}
+img{max-width:100%;border:1px solid #ccc;margin:.3em 0}figure{display:inline-block;margin:.5em;max-width:48%;vertical-align:top}
+figcaption{font-size:.85em;color:#555}code{font-size:.85em}.indicative{background:#fff6d5;border:1px solid #e0c060;padding:.5em 1em}
+.warn li{color:#8a4b00}small{color:#666}"""
+
+MODE_COLOURS = {"roof": "tab:blue", "frontal": "tab:green", "in-between": "tab:purple"}
+
+
+def _table(header: list[str], rows: list[list], num_cols: tuple[int, ...] = ()) -> str:
+    head = "".join(f"<th>{esc(h)}</th>" for h in header)
+    body = "".join("<tr>" + "".join(
+        f"<td class='num'>{c}</td>" if i in num_cols else f"<td>{c}</td>" for i, c in enumerate(r)) + "</tr>"
+        for r in rows)
+    return f"<table><tr>{head}</tr>{body}</table>"
+
+
+def _img(data: bytes, name: str, caption: str = "") -> str:
+    mime = "image/jpeg" if name.lower().endswith((".jpg", ".jpeg")) else "image/png"
+    b64 = base64.b64encode(data).decode()
+    return (f"<figure><img src='data:{mime};base64,{b64}' alt='{esc(name)}'>"
+            f"<figcaption>{esc(caption or name)}</figcaption></figure>")
+
+
+def _section(key: str, title: str, body: str) -> str:
+    return f"<section id='{key}'><h2>{esc(title)}</h2>\n{body}\n</section>"
+
+
+# --- pictures drawn by the report -------------------------------------------------------------
+
+
+def site_map_png(datasets: list[FlightDataset], entries: list[dict]) -> bytes | None:
+    """Top view in site ENU metres: the footprints (a rough map), each flight's track, the
+    measured distances' positions."""
+    site = next((s for s in (ds.site() for ds in datasets) if s is not None), None)
+    if site is None and not any(e["track_enu"] for e in entries):
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 5.5), dpi=90)
+    chosen = {b for e in entries for b in e["buildings"]}
+    if site is not None:
+        for name, b in site.buildings.items():
+            x, y = b.footprint_enu.exterior.xy
+            ax.fill(x, y, color="#f3d36b" if name in chosen else "#dddddd", alpha=0.6, lw=0)
+            ax.plot(x, y, color="#555", lw=1)
+            c = b.footprint_enu.centroid
+            ax.text(c.x, c.y, f"{name}\n{b.height_m:g} m", ha="center", va="center", fontsize=9)
+    for e in entries:
+        if e["track_enu"]:
+            xs, ys = zip(*e["track_enu"])
+            ax.plot(xs, ys, "-", lw=1.2, color=MODE_COLOURS.get(e["mode"], "tab:gray"),
+                    label=f"{e['mode']} track ({e['name']})")
+        for d in (e["artefacts"].get("distance.json") or {}).get("distances", []):
+            at = d.get("at_enu")
+            if at and len(at) >= 2:
+                ax.plot(at[0], at[1], "x", color="tab:red", ms=5)
+                ax.annotate(d.get("label", ""), (at[0], at[1]), fontsize=7, color="tab:red",
+                            xytext=(3, 3), textcoords="offset points")
+    ax.set_aspect("equal")
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.grid(alpha=0.3)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7, loc="best")
+    ax.set_title("site: footprints from the site file (a map), tracks flown (ingested poses)", fontsize=9)
+    buf = io.BytesIO()
+    fig.tight_layout()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def plan_svg(geojson: dict, caption: str) -> str:
+    """The measured roof outline(s) as an inline SVG, scaled to fit."""
+    rings = []
+    for feat in geojson.get("features", [geojson] if geojson.get("type") == "Feature" else []):
+        geom = feat.get("geometry") or {}
+        polys = [geom.get("coordinates", [])] if geom.get("type") == "Polygon" else \
+            geom.get("coordinates", []) if geom.get("type") == "MultiPolygon" else []
+        for poly in polys:
+            if poly:
+                rings.append([(float(p[0]), float(p[1])) for p in poly[0]])
+    if not rings:
+        return ""
+    import math
+
+    xs = [p[0] for r in rings for p in r]
+    ys = [p[1] for r in rings for p in r]
+    kx = math.cos(math.radians(sum(ys) / len(ys))) if max(map(abs, xs)) <= 180 and max(xs) - min(xs) < 0.1 else 1.0
+    w = max((max(xs) - min(xs)) * kx, 1e-9)
+    h = max(max(ys) - min(ys), 1e-9)
+    s = 260.0 / max(w, h)
+    pts = [" ".join(f"{(x - min(xs)) * kx * s + 10:.1f},{(max(ys) - y) * s + 10:.1f}" for x, y in r) for r in rings]
+    polys = "".join(f"<polygon points='{p}' fill='#9ecae1' stroke='#08519c' stroke-width='2'/>" for p in pts)
+    return (f"<figure><svg width='{w * s + 20:.0f}' height='{h * s + 20:.0f}'>"
+            f"{polys}</svg><figcaption>{esc(caption)}</figcaption></figure>")
+
+
+# --- sections ---------------------------------------------------------------------------------
+
+
+def _section_stages(entry: dict) -> dict[str, list[str]]:
+    """Which stages' pictures go in which section: the stage that wrote the section's artefact
+    and, upstream, the stages that wrote its inputs (each stage in one section only)."""
+    by_stage = {st["stage"]: st for st in entry["stages"]}
+    producers = entry["producers"]
+    claimed: set[str] = set()
+    out: dict[str, list[str]] = {}
+    for key, names in SECTION_ARTEFACTS.items():
+        todo = [producers.get(n) for n in names if n in entry["artefacts"]]
+        got: list[str] = []
+        while todo:
+            s = todo.pop(0)
+            if not s or s in claimed or s not in by_stage:
+                continue
+            claimed.add(s)
+            got.append(s)
+            todo.extend(producers.get(i) for i in by_stage[s]["inputs"])
+        out[key] = got
+    out["other"] = [s for s in by_stage if s not in claimed]
+    return out
+
+
+def _pictures(entry: dict, ds: FlightDataset, stage_names: list[str]) -> str:
+    parts = []
+    for st in entry["stages"]:
+        if st["stage"] in stage_names:
+            for pic in st["pictures"]:
+                parts.append(_img(ds.path(pic).read_bytes(), pic, f"{entry['name']} · {st['stage']}: {pic}"))
+    return "".join(parts)
+
+
+def _stage_figures_table(entry: dict, stage: str) -> str:
+    st = next((s for s in entry["stages"] if s["stage"] == stage), None)
+    if st is None:
+        return ""
+    if st["status"] != "ok":
+        return f"<p class='{esc(st['status'])}'>stage {esc(stage)} {esc(st['status'])}: {esc(str(st['error']))}</p>"
+    rows = [[esc(k), esc(fmt_value(f.get("value"))), esc(f.get("unit", "")), esc(f.get("description", ""))]
+            for k, f in st["figures"].items() if isinstance(f, dict)]
+    return _table(["figure", "value", "unit", "meaning"], rows, (1,)) if rows else ""
+
+
+def _distance_body(entry: dict, ds: FlightDataset, stages: list[str]) -> str:
+    d = entry["artefacts"].get("distance.json") or {}
+    parts = [f"<h3>{esc(entry['name'])}: {esc(str(entry['mode']))} flight, "
+             f"between {esc(' and '.join(map(str, d.get('between') or entry['buildings'])))}"
+             f" <small>({esc(str(d.get('mode', '')))})</small></h3>"]
+    rows = [[esc(str(x.get("label", ""))), esc(fmt_value(x.get("metres"))),
+             esc(fmt_value([round(v, 2) for v in x.get("at_enu") or []]))] for x in d.get("distances", [])]
+    if rows:
+        parts.append(_table(["distance", "metres", "at (E, N, U m)"], rows, (1,)))
+    planes = [[esc(str(p.get("building", ""))), esc(fmt_value([round(v, 3) for v in p.get("normal_enu") or []])),
+               esc(fmt_value([round(v, 2) for v in p.get("point_enu") or []])), esc(fmt_value(p.get("inliers"))),
+               esc(fmt_value(p.get("rms_m")))] for p in d.get("planes", [])]
+    if planes:
+        parts.append(_table(["plane of building", "normal (ENU)", "point (ENU m)", "inliers", "RMS (m)"], planes))
+    if d.get("scale"):
+        parts.append(f"<p>metric scale: {esc(fmt_value(d['scale']))}</p>")
+    producer = entry["producers"].get("distance.json")
+    parts.append(_stage_figures_table(entry, producer) if producer else "")
+    parts.append(_pictures(entry, ds, stages))
+    return "\n".join(parts)
+
+
+def _roof_body(entry: dict, ds: FlightDataset, stages: list[str]) -> str:
+    parts = [f"<h3>{esc(entry['name'])}: {esc(str(entry['mode']))} flight over "
+             f"{esc(' + '.join(entry['buildings']))}</h3>"]
+    producer = entry["producers"].get("roof_area.json") or entry["producers"].get("roof_plan.geojson")
+    plan = entry["artefacts"].get("roof_plan.geojson")
+    if plan:
+        area = next((st["figures"].get("area_m2", {}).get("value") for st in entry["stages"]
+                     if st["stage"] == producer), None)
+        shape = next((st["figures"].get("shape_class", {}).get("value") for st in entry["stages"]
+                      if st["stage"] == producer), None)
+        parts.append(plan_svg(plan, f"measured plan polygon: {fmt_value(area, 'm²')}, shape class {fmt_value(shape)}"))
+    parts.append(_stage_figures_table(entry, producer) if producer else "")
+    parts.append(_pictures(entry, ds, stages))
+    return "\n".join(parts)
+
+
+def _mosaic_body(entry: dict, ds: FlightDataset, stages: list[str]) -> str:
+    layout = entry["artefacts"].get("roof_layout.json") or {}
+    parts = [f"<h3>{esc(entry['name'])}: roof mosaic</h3>"]
+    producer = entry["producers"].get("roof_layout.json")
+    parts.append(_stage_figures_table(entry, producer) if producer else "")
+    objs = layout.get("objects") or []
+    if objs:
+        rows = [[esc(str(o.get("id", i + 1))), esc(str(o.get("kind", o.get("label", "")))),
+                 esc(fmt_value(o.get("area_m2"))),
+                 esc(fmt_value([round(v, 2) for v in o.get("centre_enu") or []]))] for i, o in enumerate(objs)]
+        parts.append(_table(["object", "kind", "area (m²)", "centre (E, N m)"], rows, (2,)))
+    parts.append(_pictures(entry, ds, stages))
+    return "\n".join(parts)
+
+
+def _findings_table(report: dict) -> str:
+    if not report["findings"]:
+        return "<p>No measured finding yet: the analysis stages have not produced a gap, roof area or occupancy.</p>"
+    rows = []
+    for f in report["findings"]:
+        value = fmt_value(f["value"], f["unit"] if f["unit"] not in ("ratio",) else "")
+        if f.get("uncertainty") is not None:
+            value += f" ± {fmt_value(f['uncertainty'])}"
+        if f.get("shape_class"):
+            value = f"shape {f['shape_class']}, re-entrant ratio {fmt_value(f['value'])}"
+        rows.append([esc(f["kind"]), esc(" / ".join(map(str, f["subject"]))), esc(value), esc(str(f["mode"])),
+                     esc(f["source"])])
+    return _table(["finding", "buildings", "measured", "flight", "from"], rows)
+
+
+def _screening_body(report: dict) -> str:
+    parts = ["<div class='indicative'><b>Indicative only.</b> These indicators apply screening rules to the "
+             "measured values; they are not a structural assessment. Each states its rule and what it assumes."
+             "</div>"]
+    if not report["screening"]:
+        parts.append("<p>No indicator can be computed: no measured gap, plan outline or occupancy.</p>")
+        return "\n".join(parts)
+    rows = []
+    for s in report["screening"]:
+        cls = "unknown" if s["flag"] is None else ("raised" if s["flag"] else "clear")
+        unit = "" if s["unit"] == "ratio" else s["unit"]
+        rows.append([esc(s["indicator"]), esc(s["subject"]), esc(fmt_value(s["measured"], unit)),
+                     esc(fmt_value(s["required"], unit)), f"<span class='{cls}'>{esc(s['result'])}</span>",
+                     esc(s["rule"]) + f"<br><small>{esc(s['basis'])}</small>"])
+    parts.append(_table(["indicator", "buildings", "measured", "threshold", "result", "rule cited (assumption)"],
+                        rows, (2, 3)))
+    return "\n".join(parts)
+
+
+def _parameters_body(report: dict) -> str:
+    if not report["parameters"]:
+        return "<p>No parameter yet.</p>"
+    rows = [[esc(r["dataset"]), esc(str(r["mode"])), esc(r["stage"]), esc(r["parameter"]), esc(fmt_value(r["value"])),
+             esc(r["unit"]), esc(fmt_value(r["uncertainty"])), esc(r["method"]), esc(r["description"])]
+            for r in report["parameters"]]
+    return _table(["dataset", "flight", "stage", "parameter", "value", "unit", "uncertainty", "method", "meaning"],
+                  rows, (4, 6))
+
+
+def _provenance_body(report: dict) -> str:
+    parts = []
+    for e in report["datasets"]:
+        parts.append(f"<h3>{esc(e['name'])} <small>{esc(e['path'])}</small></h3>")
+        src = [[esc(s["kind"]), f"<code>{esc(s['path'])}</code>", esc(fmt_value(s["bytes"])),
+                f"<code>{esc(s['sha256'] or 'file not found')}</code>"] for s in e["sources"]]
+        if src:
+            parts.append(_table(["input", "file", "bytes", "SHA-256"], src))
+        info = [["mode", esc(str(e["mode"]))], ["buildings", esc(fmt_value(e["buildings"]))],
+                ["camera", esc(str(e["camera"]))], ["frames", esc(str(e["frames"]))],
+                ["ingest", esc(fmt_value(e["ingest"]))],
+                ["time sync", esc(fmt_value(e["sync"]))]]
+        parts.append(_table(["", ""], info))
+        rows = [[esc(st["stage"]), f"<span class='{esc(str(st['status']))}'>{esc(str(st['status']))}</span>",
+                 esc(fmt_value(st["wall_s"])), f"<code>{esc(fmt_value(st['settings']))}</code>",
+                 esc(", ".join(st["inputs"])), f"<code>{esc(fmt_value(st['versions']))}</code>"]
+                for st in e["stages"]]
+        if rows:
+            parts.append(_table(["stage", "status", "wall (s)", "settings", "inputs", "versions"], rows, (2,)))
+    return "\n".join(parts)
+
+
+def _warnings_body(report: dict) -> str:
+    parts = []
+    for name, items in report["warnings"].items():
+        if items:
+            parts.append(f"<h3>{esc(name)}</h3><ul class='warn'>" + "".join(f"<li>{esc(w)}</li>" for w in items)
+                         + "</ul>")
+    return "\n".join(parts) or "<p>None: every stage ran and no frame was left out.</p>"
+
+
+def render_html(report: dict, datasets: list[FlightDataset]) -> str:
+    by_path = {str(ds.root): ds for ds in datasets}
+    entries = report["datasets"]
+    head = [f"<!doctype html><html lang='en'><meta charset='utf-8'><title>{esc(report['title'])}</title>"
+            f"<style>{_CSS}</style><body>",
+            f"<h1>{esc(report['title'])}</h1>",
+            f"<p><small>uvrsab, {esc(report['generated_utc'])}; {len(entries)} flight dataset(s)</small></p>"]
+    flights = [[esc(e["name"]), esc(str(e["mode"])), esc(fmt_value(e["buildings"])), esc(str(e["frames"])),
+                esc(fmt_value((e["sync"] or {}).get("offset_s"), "s")), esc(str((e["sync"] or {}).get("method", "—"))),
+                esc(fmt_value((e["sync"] or {}).get("confidence"))),
+                esc(", ".join(f"{st['stage']} {st['status']}" for st in e["stages"]) or "none run")] for e in entries]
+    body = [_section("summary", "Findings", _findings_table(report) + _table(
+        ["dataset", "flight", "buildings", "frames", "sync offset", "sync method", "confidence", "stages"], flights))]
+    png = site_map_png(datasets, entries)
+    body.append(_section("site", "Site map", _img(png, "site_map.png", "footprints, flown tracks and measured "
+                                                  "distances (L1...Ln)") if png else "<p>No site or track.</p>"))
+    titles = {"distance": "Gap between the buildings", "roof": "Roof: plan shape and area",
+              "mosaic": "Roof mosaic, NSE and occupancy"}
+    makers = {"distance": _distance_body, "roof": _roof_body, "mosaic": _mosaic_body}
+    others = []
+    sections = {k: [] for k in SECTION_ARTEFACTS}
+    for e in entries:
+        ds = by_path[e["path"]]
+        claim = _section_stages(e)
+        for key, names in SECTION_ARTEFACTS.items():
+            if any(n in e["artefacts"] for n in names):
+                sections[key].append(makers[key](e, ds, claim[key]))
+        pics = _pictures(e, ds, claim["other"])
+        if pics:
+            others.append(f"<h3>{esc(e['name'])}</h3>{pics}")
+    for key, bodies in sections.items():
+        if bodies:
+            body.append(_section(key, titles[key], "\n".join(bodies)))
+    body.append(_section("screening", "Screening indicators (indicative)", _screening_body(report)))
+    body.append(_section("parameters", "Every parameter", _parameters_body(report)))
+    if others:
+        body.append(_section("other", "Other stages' pictures", "\n".join(others)))
+    body.append(_section("provenance", "Provenance", _provenance_body(report)))
+    body.append(_section("warnings", "Warnings", _warnings_body(report)))
+    return "\n".join(head + body) + "\n</body></html>\n"
