@@ -1,0 +1,263 @@
+"""Roof masks: the first step of the paper's plan-shape and roof-area pipeline.
+
+Per frame: undistortion from the camera model and CLAHE (settings), then one of two backends
+behind ``segment_image`` (the interface in ``uvrsab_gcs.segmentation``): the classical default
+(GrabCut seeded and bounded by the site footprint projected into the frame with the synced
+pose, or by the roof nearest the image centre without a site; see ``classical``), or an ONNX
+model given by path (``backend="onnx:PATH"``; see ``backends``). Optional test-time
+augmentation averages 4 rotations x 2 flips before the 0.5 threshold. The footprints only seed
+and bound the search; the pixels decide.
+
+Writes ``masks/roof_mask`` (255 = roof, in the frame's own pixel grid) and ``roof_mask.json``
+(per frame: backend, tta, touches_border, roof_fraction, the buildings whose prior was used).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+
+from uvrsab_gcs.camera_pose import pose_rotation, project_enu
+from uvrsab_gcs.errors import UserError
+from uvrsab_gcs.stages import Figure, Stage, StageOutput, make_settings
+
+from .backends import OnnxRoofModel, clahe, tta_average, undistort_maps
+from .classical import classical_probability, component_at, fill_holes
+
+
+@dataclass
+class RoofMaskSettings:
+    backend: str = "classical"  # classical, or onnx:PATH (a LEDNet-style roof segmenter)
+    tta: bool = False  # 4 rotations x 2 flips averaged (8x the time)
+    undistort: bool = True  # from the camera model (no-op without distortion or when ingest undistorted)
+    clahe: bool = True  # CLAHE equalisation of the lightness before segmentation
+    threshold: float = 0.5
+    use_site: bool = True  # seed and bound the search with the site footprint projected into the frame
+    work_px: int = 640  # longest side of the image the classical segmenter works on
+    margin_frac: float = 0.15  # undecided band around the seed, share of the seed's size
+    grabcut_iterations: int = 4
+    fill_holes_frac: float = 0.15  # holes (rooftop objects) below this share of the roof are roof
+    border_px: int = 2  # a mask within this many pixels of the frame edge touches the border
+    onnx_input_size_px: tuple[int, int] | None = None  # (width, height); None: the model's or the image's
+    onnx_mean: tuple[float, float, float] = (0.485, 0.456, 0.406)
+    onnx_std: tuple[float, float, float] = (0.229, 0.224, 0.225)
+    onnx_output: str = "auto"  # auto, sigmoid, probability, softmax
+    onnx_roof_channel: int = 1
+    onnx_layout: str = "nchw"  # nchw or nhwc
+
+
+def touches_border(mask: np.ndarray, border_px: int = 2) -> bool:
+    b = max(1, int(border_px))
+    return bool(mask[:b].any() or mask[-b:].any() or mask[:, :b].any() or mask[:, -b:].any())
+
+
+def footprint_prior(building, pose, K: np.ndarray, size_px: tuple[int, int], dist=None) -> np.ndarray | None:
+    """The building's footprint at its roof height projected into the frame (bool mask in the
+    frame's pixel grid), or None when it is not in front of the camera or not in the frame."""
+    if pose is None or pose.enu_m is None:
+        return None
+    R = pose_rotation(pose)
+    w, h = size_px
+    fp = building.footprint_enu
+    rings = [np.asarray(fp.exterior.coords)[:, :2]] + [np.asarray(r.coords)[:, :2] for r in fp.interiors]
+    polys = []
+    for ring in rings:
+        # densify so that distortion bends the outline as it bends the image
+        pts = []
+        for a, b in zip(ring[:-1], ring[1:]):
+            n = max(1, int(np.hypot(*(b - a)) / 0.5))
+            pts.extend(a + (b - a) * t for t in np.arange(n) / n)
+        pts = np.asarray(pts)
+        enu = np.column_stack([pts, np.full(len(pts), building.height_m)])
+        uv, z = project_enu(K, R, pose.enu_m, enu)
+        if np.any(z <= 0.5):
+            return None
+        if dist is not None and np.any(np.asarray(dist, float) != 0):
+            xy = (uv - K[:2, 2]) / np.array([K[0, 0], K[1, 1]])
+            obj = np.column_stack([xy, np.ones(len(xy))])
+            uv = cv2.projectPoints(obj, np.zeros(3), np.zeros(3), K, np.asarray(dist, float))[0][:, 0, :]
+        polys.append(np.round(uv * 4).astype(np.int32))
+    mask = np.zeros((h, w), np.uint8)
+    cv2.fillPoly(mask, polys[:1], 1, lineType=cv2.LINE_8, shift=2)
+    if len(polys) > 1:
+        cv2.fillPoly(mask, polys[1:], 0, lineType=cv2.LINE_8, shift=2)
+    return mask.astype(bool) if mask.any() else None
+
+
+class RoofMaskStage(Stage):
+    name = "roof_mask"
+    description = "roof mask per frame (classical GrabCut seeded by the site, or an ONNX segmenter; optional TTA)"
+    version = "1"
+    reads = ("frames", "frames.json", "camera.json")
+    optional_reads = ("poses.json",)
+    writes = ("masks/roof_mask", "roof_mask.json")
+    modes = ("roof",)
+    libraries = ("opencv-python-headless", "onnxruntime")
+    Settings = RoofMaskSettings
+
+    # -- the segmentation interface (uvrsab_gcs.segmentation.RoofSegmenter) ---------------------
+
+    def settings_of(self, settings: Any) -> RoofMaskSettings:
+        if settings is None:
+            return RoofMaskSettings()
+        if isinstance(settings, RoofMaskSettings):
+            return settings
+        if isinstance(settings, dict):
+            return make_settings(RoofMaskSettings, settings, self.name)
+        raise TypeError(f"settings must be RoofMaskSettings, a dict or None, not {type(settings).__name__}")
+
+    def backend_of(self, s: RoofMaskSettings):
+        """None for the classical backend, else the (cached) ONNX model."""
+        if s.backend == "classical":
+            return None
+        kind, sep, path = s.backend.partition(":")
+        if kind != "onnx" or not sep or not path:
+            raise UserError(f"backend must be 'classical' or 'onnx:PATH', not {s.backend!r}")
+        key = (path, s.onnx_input_size_px, tuple(s.onnx_mean), tuple(s.onnx_std), s.onnx_output,
+               s.onnx_roof_channel, s.onnx_layout)
+        cache = self.__dict__.setdefault("_models", {})
+        if key not in cache:
+            cache[key] = OnnxRoofModel(path, s.onnx_input_size_px, s.onnx_mean, s.onnx_std, s.onnx_output,
+                                       s.onnx_roof_channel, s.onnx_layout)
+        return cache[key]
+
+    def segment_image(self, image_bgr: np.ndarray, settings: Any = None, prior: np.ndarray | None = None,
+                      camera: tuple[np.ndarray, Any] | None = None) -> np.ndarray:
+        """Roof probability, float32 (H, W) in [0, 1] (see ``uvrsab_gcs.segmentation``)."""
+        s = self.settings_of(settings)
+        img = _check_image(image_bgr)
+        h, w = img.shape[:2]
+        model = self.backend_of(s)
+        maps = None
+        if camera is not None and s.undistort:
+            K, dist = camera
+            maps = undistort_maps(np.asarray(K, float), dist, (w, h))
+        if maps is not None:
+            img = cv2.remap(img, *maps[0], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            if prior is not None:
+                prior = cv2.remap(np.asarray(prior).astype(np.uint8), *maps[0], cv2.INTER_NEAREST) > 0
+        if s.clahe:
+            img = clahe(img)
+        if prior is not None:
+            prior = np.asarray(prior) > 0
+            if prior.shape != (h, w):
+                raise ValueError(f"prior has shape {prior.shape}, the image {(h, w)}")
+
+        def one(im: np.ndarray, pr: np.ndarray | None) -> np.ndarray:
+            if model is not None:
+                return model.probability(im)
+            return classical_probability(im, pr, s.work_px, s.margin_frac, s.grabcut_iterations)
+
+        prob = tta_average(one, img, prior) if s.tta else one(img, prior)
+        if maps is not None:
+            prob = cv2.remap(prob, *maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        return prob.astype(np.float32)
+
+    def roof_mask_image(self, image_bgr: np.ndarray, settings: Any = None, prior: np.ndarray | None = None,
+                        camera: tuple[np.ndarray, Any] | None = None) -> np.ndarray:
+        """Bool (H, W) mask of the one roof; ``UserError`` when none is found."""
+        s = self.settings_of(settings)
+        prob = self.segment_image(image_bgr, s, prior, camera)
+        mask = self.mask_from_probability(prob, s, prior)
+        if not mask.any():
+            raise UserError("no roof found in the image (try another backend, or give the site)")
+        return mask
+
+    def mask_from_probability(self, prob: np.ndarray, settings: Any = None, prior: np.ndarray | None = None) -> np.ndarray:
+        """Threshold, keep the component under the prior (else nearest the centre), fill small holes."""
+        s = self.settings_of(settings)
+        mask = prob >= s.threshold
+        mask = component_at(mask, None if prior is None else np.asarray(prior) > 0)
+        return fill_holes(mask, s.fill_holes_frac) if mask.any() else mask
+
+    # -- the stage ---------------------------------------------------------------------------
+
+    def run(self, ctx) -> StageOutput:
+        s: RoofMaskSettings = ctx.settings
+        ds = ctx.dataset
+        frames = ds.frames()
+        if not frames:
+            raise ValueError("the dataset holds no kept frames")
+        cam, K, size = ds.camera()
+        cam_d = ds.read_json("camera.json")
+        dist = None if cam_d.get("undistorted") else cam.distortion
+        site = ds.site() if s.use_site else None
+        names = list(ds.capture.get("buildings") or (site.buildings if site else []))
+        buildings = [site.buildings[n] for n in names if site and n in site.buildings]
+        self.backend_of(s)  # a bad model fails here, before any frame
+        backend = "classical" if s.backend == "classical" else s.backend
+        per_frame, pictures_src = [], None
+        with ds.writing_masks(self.name) as masks:
+            for i, frame in enumerate(frames):
+                img = ds.frame_image(frame)
+                if img.shape[1] != size[0] or img.shape[0] != size[1]:
+                    raise UserError(f"frame {frame.file} is {img.shape[1]}x{img.shape[0]}, camera.json says "
+                                    f"{size[0]}x{size[1]}", ds.root)
+                mask, used = self._frame_mask(img, frame, buildings, K, dist, s)
+                masks.write(frame, mask)
+                entry = {"frame": frame.file, "backend": backend, "tta": bool(s.tta),
+                         "touches_border": touches_border(mask, s.border_px) if mask.any() else None,
+                         "roof_fraction": round(float(mask.mean()), 6), "buildings": used,
+                         "seed": "site" if used else "centre"}
+                per_frame.append(entry)
+                if mask.any() and (pictures_src is None or (not entry["touches_border"] and pictures_src[2])):
+                    pictures_src = (img, mask, bool(entry["touches_border"]))
+                ctx.progress((i + 1) / len(frames), frame.file)
+        found = [e for e in per_frame if e["roof_fraction"] > 0]
+        ds.write_json("roof_mask.json", {"settings": dataclasses.asdict(s), "frames": per_frame}, by=self.name)
+        notes, pictures = [], []
+        if not found:
+            raise ValueError("no roof found in any frame (try backend onnx:PATH, or check the site footprints)")
+        if pictures_src is not None:
+            img, mask, _ = pictures_src
+            overlay = img.copy()
+            overlay[mask] = (0.5 * overlay[mask] + 0.5 * np.array([0, 0, 255])).astype(np.uint8)
+            contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+            cv2.drawContours(overlay, contours, -1, (0, 255, 255), max(1, img.shape[1] // 400))
+            pictures.append(ds.write_picture(self.name, "roof_mask_overlay.jpg", overlay))
+        clear = [e for e in found if not e["touches_border"]]
+        if not clear:
+            notes.append("every roof mask touches the frame border: the roof is not fully visible in any frame")
+        return StageOutput(figures={
+            "frames_masked": Figure(len(found), "frames", "frames with a roof mask"),
+            "frames_clear": Figure(len(clear), "frames", "frames whose roof mask does not touch the border"),
+            "roof_fraction_mean": Figure(round(100 * float(np.mean([e["roof_fraction"] for e in found])), 2), "%",
+                                         "mean share of roof pixels in the frames with a roof"),
+            "backend": Figure(backend, "", "segmentation backend"),
+            "tta": Figure("on" if s.tta else "off", "", "test-time augmentation (4 rotations x 2 flips)"),
+        }, pictures=pictures, notes=notes)
+
+    def _frame_mask(self, img, frame, buildings, K, dist, s):
+        """The frame's roof mask (union over the target buildings seen in it) and their names."""
+        h, w = img.shape[:2]
+        camera = (K, dist) if dist is not None else None
+        priors = []
+        for b in buildings:
+            p = footprint_prior(b, frame.pose, K, (w, h), dist)
+            if p is not None:
+                priors.append((b.name, p))
+        if not priors:
+            prob = self.segment_image(img, s, None, camera)
+            return self.mask_from_probability(prob, s, None), []
+        out = np.zeros((h, w), bool)
+        for name, p in priors:
+            prob = self.segment_image(img, s, p, camera)
+            out |= self.mask_from_probability(prob, s, p)
+        return out, [n for n, _ in priors]
+
+
+def _check_image(image_bgr) -> np.ndarray:
+    img = np.asarray(image_bgr)
+    if img.ndim == 2:
+        img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+    if img.ndim != 3 or img.shape[2] not in (3, 4) or img.shape[0] < 8 or img.shape[1] < 8:
+        raise UserError(f"expected an 8-bit colour image, got an array of shape {img.shape}")
+    if img.shape[2] == 4:
+        img = img[..., :3]
+    if img.dtype != np.uint8:
+        raise UserError(f"expected an 8-bit image, got {img.dtype}")
+    return np.ascontiguousarray(img)

@@ -1,0 +1,185 @@
+"""The classical roof segmenter: no weights, the image decides.
+
+``prior`` (the site footprint projected into the frame) seeds and bounds the search: its eroded
+core is certain roof, a band of ``margin`` around its outline is undecided, the rest is certain
+background. Without a prior the seed is the roof nearest the image centre: the mean-shift
+smoothed image is flood-filled from the centre (the tolerance widened until the region is a
+plausible roof), closed and filled, and used as the prior. In both cases GrabCut (colour
+models plus an edge-sensitive graph cut) decides every undecided pixel; vegetation (ExGR) is
+certain background. The result is a probability: 1 certain roof, 0.75 roof by GrabCut, 0.25
+background by GrabCut, 0 certain background, so that averaging over test-time augmentations
+and thresholding at 0.5 is a vote.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+
+def vegetation(image_bgr: np.ndarray, threshold: float = 0.1) -> np.ndarray:
+    """Boolean vegetation mask from the ExGR index (green clearly above red and blue)."""
+    img = image_bgr.astype(np.float32)
+    b, g, r = img[..., 0], img[..., 1], img[..., 2]
+    total = b + g + r + 1e-6
+    rn, gn, bn = r / total, g / total, b / total
+    exgr = (2 * gn - rn - bn) - (1.4 * rn - gn)
+    return (exgr > threshold) & (g >= b) & (total > 30.0)
+
+
+def _disc(radius_px: int) -> np.ndarray:
+    r = max(1, int(radius_px))
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+
+
+def fill_holes(mask: np.ndarray, max_frac: float = 1.0) -> np.ndarray:
+    """Fill holes of a boolean mask smaller than ``max_frac`` of the mask's area."""
+    m = mask.astype(np.uint8)
+    contours, hierarchy = cv2.findContours(m, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+    if hierarchy is None:
+        return mask.astype(bool)
+    area = float(m.sum())
+    holes = [c for c, h in zip(contours, hierarchy[0]) if h[3] >= 0 and cv2.contourArea(c) < max_frac * area]
+    cv2.drawContours(m, holes, -1, 1, -1)
+    return m > 0
+
+
+def component_at(mask: np.ndarray, prior: np.ndarray | None = None, point_xy: tuple[float, float] | None = None) -> np.ndarray:
+    """The connected component of ``mask`` that overlaps ``prior`` most, else the one nearest
+    ``point_xy`` (default: the image centre). Empty when the mask is empty."""
+    n, lab, stats, cents = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    if n <= 1:
+        return np.zeros(mask.shape, bool)
+    if prior is not None and prior.any():
+        overlap = np.bincount(lab[prior > 0].ravel(), minlength=n)
+        overlap[0] = 0
+        if overlap.max() > 0:
+            return lab == int(np.argmax(overlap))
+    h, w = mask.shape
+    cx, cy = point_xy if point_xy is not None else ((w - 1) / 2.0, (h - 1) / 2.0)
+    if 0 <= int(cy) < h and 0 <= int(cx) < w and lab[int(cy), int(cx)] > 0:
+        return lab == lab[int(cy), int(cx)]
+    best, best_d = 1, np.inf
+    for k in range(1, n):
+        ys, xs = np.nonzero(lab == k)
+        d = float(np.min((xs - cx) ** 2 + (ys - cy) ** 2))
+        if d < best_d:
+            best, best_d = k, d
+    return lab == best
+
+
+def centre_seed(image_bgr: np.ndarray, veg: np.ndarray, min_frac: float = 0.01, max_frac: float = 0.45) -> np.ndarray:
+    """A first guess of the roof at the image centre: flood fill of the smoothed image from a
+    few seeds near the centre, the tolerance widened until the region is a plausible size."""
+    h, w = image_bgr.shape[:2]
+    smooth = cv2.pyrMeanShiftFiltering(image_bgr, 8, 18, maxLevel=1)
+    lab = cv2.cvtColor(smooth, cv2.COLOR_BGR2LAB)
+    cx, cy = w // 2, h // 2
+    step = max(2, min(h, w) // 40)
+    seeds = [(cx, cy)] + [(cx + dx * step, cy + dy * step) for dx in (-1, 1) for dy in (-1, 1)]
+    best = None
+    for tol in (6, 9, 12, 16, 20):
+        region = np.zeros((h, w), bool)
+        for sx, sy in seeds:
+            if veg[sy, sx] or region[sy, sx]:
+                continue
+            ff = np.zeros((h + 2, w + 2), np.uint8)
+            cv2.floodFill(lab, ff, (sx, sy), 0, (tol,) * 3, (tol,) * 3,
+                          flags=4 | cv2.FLOODFILL_MASK_ONLY | cv2.FLOODFILL_FIXED_RANGE | (1 << 8))
+            grown = ff[1:-1, 1:-1] > 0
+            if grown.mean() < max_frac:
+                region |= grown
+        frac = region.mean()
+        if frac > max_frac:
+            break
+        best = region
+        if frac >= 4 * min_frac:
+            break
+    if best is None or best.mean() < min_frac / 4:
+        best = np.zeros((h, w), bool)
+        r = max(2, min(h, w) // 12)
+        best[cy - r:cy + r, cx - r:cx + r] = True
+    best = cv2.morphologyEx(best.astype(np.uint8), cv2.MORPH_CLOSE, _disc(max(2, min(h, w) // 60))) > 0
+    best = component_at(best & ~veg, point_xy=(cx, cy)) if (best & ~veg).any() else best
+    return fill_holes(best)
+
+
+def grabcut_probability(image_bgr: np.ndarray, prior: np.ndarray, margin_px: float, iterations: int = 4,
+                        veg: np.ndarray | None = None, sure_fg_px: float | None = None) -> np.ndarray:
+    """GrabCut seeded by ``prior``: eroded core certain roof, ``margin_px`` around the outline
+    undecided, the rest (and vegetation) certain background. Returns the probability map."""
+    prior = prior.astype(np.uint8)
+    m = max(1, int(round(margin_px)))
+    inner = cv2.erode(prior, _disc(int(round(sure_fg_px if sure_fg_px is not None else m))))
+    outer = cv2.dilate(prior, _disc(m))
+    gc = np.full(prior.shape, cv2.GC_BGD, np.uint8)
+    gc[outer > 0] = cv2.GC_PR_BGD
+    gc[prior > 0] = cv2.GC_PR_FGD
+    gc[inner > 0] = cv2.GC_FGD
+    if veg is not None:
+        gc[veg & (inner == 0)] = cv2.GC_BGD
+    if not (gc == cv2.GC_FGD).any():  # a thin prior: keep its skeleton-ish centre certain
+        ys, xs = np.nonzero(prior)
+        if len(ys) == 0:
+            return np.zeros(prior.shape, np.float32)
+        gc[int(np.median(ys)), int(np.median(xs))] = cv2.GC_FGD
+    # GrabCut only over the undecided zone's bounding box (plus a border of certain background)
+    ys, xs = np.nonzero(gc != cv2.GC_BGD)
+    pad = 2 * m + 4
+    y0, y1 = max(0, ys.min() - pad), min(gc.shape[0], ys.max() + pad + 1)
+    x0, x1 = max(0, xs.min() - pad), min(gc.shape[1], xs.max() + pad + 1)
+    sub = np.ascontiguousarray(gc[y0:y1, x0:x1])
+    bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
+    if (sub == cv2.GC_BGD).any() or (sub == cv2.GC_PR_BGD).any():
+        try:
+            cv2.grabCut(np.ascontiguousarray(image_bgr[y0:y1, x0:x1]), sub, None, bgd, fgd, iterations,
+                        cv2.GC_INIT_WITH_MASK)
+        except cv2.error:
+            pass  # degenerate colour models (a flat image): keep the seeds as they are
+    out = np.zeros(gc.shape, np.float32)
+    lut = np.zeros(4, np.float32)
+    lut[cv2.GC_FGD], lut[cv2.GC_PR_FGD], lut[cv2.GC_PR_BGD], lut[cv2.GC_BGD] = 1.0, 0.75, 0.25, 0.0
+    out[y0:y1, x0:x1] = lut[sub]
+    return out
+
+
+def centre_probability(small: np.ndarray, veg: np.ndarray, margin_frac: float, iterations: int,
+                       seed_px: int = 256, grow_frac: float = 0.6) -> np.ndarray:
+    """The roof nearest the centre: a flood-filled seed (on an image of ``seed_px``), a first
+    GrabCut with a wide undecided band (``grow_frac`` of the seed's size: a gable's other face,
+    a wing in another colour), then a second one around the first's result."""
+    sh, sw = small.shape[:2]
+    k = min(1.0, seed_px / max(sh, sw))
+    tiny = cv2.resize(small, (max(1, round(sw * k)), max(1, round(sh * k))), interpolation=cv2.INTER_AREA) if k < 1 else small
+    seed = centre_seed(tiny, vegetation(tiny))
+    if k < 1:
+        seed = cv2.resize(seed.astype(np.uint8), (sw, sh), interpolation=cv2.INTER_NEAREST) > 0
+    size = float(np.sqrt(max(seed.sum(), 1)))
+    first = grabcut_probability(small, seed, max(4.0, grow_frac * size), iterations, veg, sure_fg_px=2)
+    p = component_at(first >= 0.5, point_xy=((sw - 1) / 2, (sh - 1) / 2))
+    if not p.any():
+        return first
+    p = fill_holes(p)
+    size = float(np.sqrt(max(p.sum(), 1)))
+    return grabcut_probability(small, p, max(3.0, margin_frac * size), iterations, veg)
+
+
+def classical_probability(image_bgr: np.ndarray, prior: np.ndarray | None = None, work_px: int = 640,
+                          margin_frac: float = 0.15, iterations: int = 4, seed_px: int = 256) -> np.ndarray:
+    """Roof probability (float32, the image's size) from the classical segmenter (module docstring)."""
+    h, w = image_bgr.shape[:2]
+    scale = min(1.0, work_px / max(h, w))
+    small = cv2.resize(image_bgr, (max(1, round(w * scale)), max(1, round(h * scale))),
+                       interpolation=cv2.INTER_AREA) if scale < 1 else image_bgr
+    sh, sw = small.shape[:2]
+    veg = vegetation(small)
+    if prior is not None and np.asarray(prior).any():
+        p = cv2.resize(np.asarray(prior).astype(np.uint8), (sw, sh), interpolation=cv2.INTER_NEAREST) > 0
+        veg_bg = veg & ~cv2.erode(p.astype(np.uint8), _disc(2)).astype(bool)
+        margin = max(3.0, margin_frac * float(np.sqrt(max(p.sum(), 1))))
+        prob = grabcut_probability(small, p, margin, iterations, veg_bg)
+    else:
+        prob = centre_probability(small, veg, margin_frac, iterations, seed_px)
+    if scale < 1:
+        prob = cv2.resize(prob, (w, h), interpolation=cv2.INTER_LINEAR)
+    return prob
