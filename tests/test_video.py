@@ -128,3 +128,24 @@ def test_mp4_creation_time(tmp_path):
     assert mp4_creation_time_unix_s(p) == created_unix
     p.write_bytes(ftyp)
     assert mp4_creation_time_unix_s(p) is None
+
+
+def test_mp4_creation_time_found_after_a_large_mdat(tmp_path):
+    """Cameras write ``moov`` after ``mdat``: a 200 MiB ``mdat`` (sparse, 64-bit size) and ``moov``
+    at the end, with a version-1 (64-bit times) ``mvhd``."""
+    created_unix = 1_655_827_581  # 2022-06-21 16:06:21 UTC
+    mvhd_body = struct.pack(">B3xQQ", 1, created_unix + 2082844800, 0) + b"\0" * 88
+    mvhd = struct.pack(">I4s", 8 + len(mvhd_body), b"mvhd") + mvhd_body
+    moov = struct.pack(">I4s", 8 + len(mvhd), b"moov") + mvhd
+    ftyp = struct.pack(">I4s", 16, b"ftyp") + b"isom\0\0\0\0"
+    mdat_size = 200 << 20
+    p = tmp_path / "long.mp4"
+    with open(p, "wb") as fh:
+        fh.write(ftyp + struct.pack(">I4sQ", 1, b"mdat", mdat_size))
+        fh.seek(len(ftyp) + mdat_size)  # a hole: the file is sparse on disk
+        fh.write(moov)
+    assert p.stat().st_size > 64 << 20
+    assert mp4_creation_time_unix_s(p) == created_unix
+    with open(p, "r+b") as fh:  # a file cut inside mdat: no moov, no time, no error
+        fh.truncate(len(ftyp) + (100 << 20))
+    assert mp4_creation_time_unix_s(p) is None

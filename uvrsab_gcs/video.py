@@ -222,18 +222,66 @@ def prepare_frame(image: np.ndarray, maps=None, equalize: bool = False, max_widt
     return out
 
 
+MP4_EPOCH_TO_UNIX_S = 2082844800  # seconds from 1904-01-01 (the MP4 epoch) to 1970-01-01
+MAX_MOOV_BYTES = 256 << 20
+
+
+def _mp4_boxes(read, start: int, end: int | None):
+    """(kind, payload start, box end) of the boxes in [start, end); ``read(pos, n)`` reads bytes.
+    Sizes 1 (64-bit) and 0 (to the end) are handled; a truncated header ends the walk."""
+    import struct
+
+    pos = start
+    while end is None or pos + 8 <= end:
+        head = read(pos, 16)
+        if len(head) < 8:
+            return
+        size, kind = struct.unpack(">I4s", head[:8])
+        header = 8
+        if size == 1:
+            if len(head) < 16:
+                return
+            size, header = struct.unpack(">Q", head[8:16])[0], 16
+        elif size == 0:
+            yield kind, pos + header, end
+            return
+        if size < header:
+            return
+        yield kind, pos + header, pos + size if end is None else min(pos + size, end)
+        pos += size
+
+
 def mp4_creation_time_unix_s(path: str | Path) -> float | None:
     """The ``mvhd`` creation time of an MP4/MOV as Unix seconds (None when absent or zero).
 
-    Cameras write it in UTC or in local time, so it is a hint, not proof.
+    The top-level boxes are walked by seeking, so ``moov`` is found wherever it lies (cameras
+    usually write it after gigabytes of ``mdat``); only ``moov`` itself is read. Cameras write the
+    time in UTC or in local time, so it is a hint, not proof.
     """
     import struct
 
     try:
-        with open(path, "rb") as fh:
-            data = fh.read(64 << 20)
+        fh = open(path, "rb")
     except OSError:
         return None
+    with fh:
+        def read(pos: int, n: int) -> bytes:
+            fh.seek(pos)
+            return fh.read(n)
+
+        for kind, s, e in _mp4_boxes(read, 0, None):
+            if kind != b"moov":
+                continue
+            e = e if e is not None else s + MAX_MOOV_BYTES
+            moov = read(s, min(e - s, MAX_MOOV_BYTES))
+            for k2, s2, e2 in _mp4_boxes(lambda p, n: moov[p:p + n], 0, len(moov)):
+                if k2 == b"mvhd" and e2 - s2 >= 12:
+                    version = moov[s2]
+                    ct = struct.unpack(">Q", moov[s2 + 4:s2 + 12])[0] if version == 1 else \
+                        struct.unpack(">I", moov[s2 + 4:s2 + 8])[0]
+                    return float(ct - MP4_EPOCH_TO_UNIX_S) if ct else None
+            return None
+    return None
 
     def boxes(buf, start, end):
         pos = start

@@ -109,10 +109,12 @@ def read_dataflash(path: str | Path, text: bool = False) -> TelemetryTable:
     if rows["MNT"]:
         streams.append(("MNT", times(rows["MNT"]), cols(rows["MNT"], {
             "gimbal_roll_deg": ("Roll",), "gimbal_pitch_deg": ("Pitch",), "gimbal_yaw_deg": ("YawE", "Yaw")})))
-    t, merged, sources = merge_streams(streams)
+    own: dict = {}
+    t, merged, sources = merge_streams(streams, own_samples=own)
     utc_start = utc = None
     pairs = np.asarray([p for p in utc_pairs if np.isfinite(p[1]) and p[1] > 1e9], float).reshape(-1, 2)
     if len(pairs):
         utc_start = float(np.median(pairs[:, 1] - pairs[:, 0]))
         utc = t + utc_start
-    return finish_table(t, merged, FORMAT, path, warnings, utc_s=utc, utc_start_s=utc_start, sources=sources)
+    return finish_table(t, merged, FORMAT, path, warnings,
+                        position_fix=own.get("lat"), utc_s=utc, utc_start_s=utc_start, sources=sources)

@@ -4,6 +4,9 @@ Layouts recognised (keys may come in any order inside a record):
 
 * old Phantom 3/4 style: ``HOME(lon,lat) 2017.8.5 14:11:51`` / ``GPS(lon,lat,sats) Hb:1.9 Hs:1.9``
   or ``BAROMETER:20.1`` (height above home);
+* Matrice 300 style: ``2022.06.21 16:06:21`` / ``GPS(lat,lon,0.0M) BAROMETER:4.1M``: latitude
+  first, the third value an altitude in metres (all ``0.0M``: none written), ``BAROMETER`` the
+  height above take-off;
 * Mavic Pro / Mavic Mini / Phantom 4 RTK style: ``GPS (lon, lat, sats), D 221.21m, H 200.70m,
   H.S 2.88m/s, V.S 0.00m/s, F.PRY (pitch°, roll°, yaw°), G.PRY (pitch°, roll°, yaw°)``;
 * Mavic 2 style without time codes: ``2017.08.05 14:11:51,393,525`` / ``[latitude : -20.25]
@@ -12,7 +15,8 @@ Layouts recognised (keys may come in any order inside a record):
 * Mini 3 / Mavic 3 / Air 3 style: ``[rel_alt: 1.3 abs_alt: 120.6]``, ``[gb_yaw: -93.4 gb_pitch:
   -89.9 gb_roll: 0.0]``.
 
-Note DJI's coordinate order: ``GPS(longitude, latitude, ...)``. ``t_s`` is the subtitle's start
+Note DJI's coordinate order: ``GPS(longitude, latitude, ...)``, except where the third value
+carries an ``M`` (Matrice 300): ``GPS(latitude, longitude, altitude M)``. ``t_s`` is the subtitle's start
 time code, i.e. the video's own presentation time (``time_base == "video"``); a file without
 time codes uses the subtitle numbers times the records' clock step (the clock itself is whole
 seconds and repeats or skips some). DJI's date and time are the
@@ -35,7 +39,7 @@ FORMAT = "dji-srt"
 NUM = r"([-+]?\d+(?:\.\d+)?)"
 _TIMECODE = re.compile(r"(\d+):(\d+):(\d+)[,.](\d+)\s*-->\s*(\d+):(\d+):(\d+)[,.](\d+)")
 _DATETIME = re.compile(r"(\d{4})[-./](\d{1,2})[-./](\d{1,2})\s+(\d{1,2}):(\d{2}):(\d{2})(?:[,.](\d{1,3}))?(?:,(\d{1,3}))?")
-_GPS = re.compile(r"GPS\s*\(\s*" + NUM + r"\s*,\s*" + NUM + r"\s*(?:,\s*" + NUM + r"\s*m?\s*)?\)")
+_GPS = re.compile(r"GPS\s*\(\s*" + NUM + r"\s*,\s*" + NUM + r"\s*(?:,\s*" + NUM + r"\s*([mM]?)\s*)?\)")
 _HOME = re.compile(r"HOME\s*\(\s*" + NUM + r"\s*,\s*" + NUM)
 _PRY = {"F": re.compile(r"F\.PRY\s*\(\s*" + NUM + r"°?\s*,\s*" + NUM + r"°?\s*,\s*" + NUM + r"°?\s*\)"),
         "G": re.compile(r"G\.PRY\s*\(\s*" + NUM + r"°?\s*,\s*" + NUM + r"°?\s*,\s*" + NUM + r"°?\s*\)")}
@@ -90,10 +94,15 @@ def parse_srt_text(text: str, path: str | Path = "") -> TelemetryTable:
             rec["clock"] = _datetime(dm)
         g = _GPS.search(b)
         if g:
-            rec["lon"], rec["lat"] = float(g.group(1)), float(g.group(2))
+            first, second = float(g.group(1)), float(g.group(2))
+            metres = bool(g.group(4))  # Matrice 300 style: GPS(lat,lon,altM)
+            lat_first = metres and not (abs(first) > 90 >= abs(second))
+            rec["lat"], rec["lon"] = (first, second) if lat_first else (second, first)
             if g.group(3) is not None:
                 third = float(g.group(3))
-                if third == int(third) and 0 <= third <= 60:
+                if metres:
+                    rec["gps_alt"] = third
+                elif third == int(third) and 0 <= third <= 60:
                     rec["satellites"] = third
         for key, rx in _KEYS.items():
             mm = rx.search(b)
@@ -143,6 +152,9 @@ def parse_srt_text(text: str, path: str | Path = "") -> TelemetryTable:
         cols["alt_rel_m"] = np.where(np.isfinite(cols["alt_rel_m"]), cols["alt_rel_m"], col(alt_key))
     cols["alt_baro_m"] = np.where(np.isfinite(col("baro")), col("baro"), col("Hb"))
     cols["alt_amsl_m"] = np.where(np.isfinite(col("abs_alt")), col("abs_alt"), col("alt_abs"))
+    gps_alt = col("gps_alt")
+    if np.isfinite(gps_alt).any() and np.nanmax(np.abs(gps_alt)) > 0:  # all 0.0M: the aircraft wrote none
+        cols["alt_amsl_m"] = np.where(np.isfinite(cols["alt_amsl_m"]), cols["alt_amsl_m"], gps_alt)
     cols["vel_d_m_s"] = col("VS", scale=-1.0)
     cols["pitch_deg"], cols["roll_deg"], cols["yaw_deg"] = col("FPRY", 0), col("FPRY", 1), col("FPRY", 2)
     if any("drone" in r for r in recs):

@@ -63,6 +63,9 @@ class TelemetryTable:
     warnings: list[str] = field(default_factory=list)
     sources: dict[str, str] = field(default_factory=dict)  # column -> topic/message it came from
     clock_start_local: str | None = None  # wall-clock start as logged without a time zone (DJI)
+    # rows that hold one of the log's own position fixes (None: every row with a position is one);
+    # a merged log also has positions interpolated onto other messages' times, which are not fixes
+    position_fix: np.ndarray | None = None
 
     def __post_init__(self):
         self.t_s = np.asarray(self.t_s, dtype=float)
@@ -77,6 +80,8 @@ class TelemetryTable:
         self.columns = cols
         if self.utc_s is not None:
             self.utc_s = np.asarray(self.utc_s, dtype=float).reshape(n)
+        if self.position_fix is not None:
+            self.position_fix = np.asarray(self.position_fix, dtype=bool).reshape(n)
 
     def __len__(self) -> int:
         return len(self.t_s)
@@ -105,8 +110,14 @@ class TelemetryTable:
         return self.has("gimbal_pitch_deg") or self.has("gimbal_yaw_deg")
 
     def position_rows(self) -> np.ndarray:
-        """Indices of rows with a finite latitude and longitude."""
+        """Indices of rows with a finite latitude and longitude (fixes and interpolated rows)."""
         return np.flatnonzero(np.isfinite(self["lat"]) & np.isfinite(self["lon"]))
+
+    def fix_rows(self) -> np.ndarray:
+        """Indices of rows that are the log's own position fixes (not positions interpolated onto
+        other messages' times)."""
+        rows = self.position_rows()
+        return rows if self.position_fix is None else rows[self.position_fix[rows]]
 
     def at(self, times_s, max_gap_s: float | None = None) -> dict[str, np.ndarray]:
         """Every column interpolated at ``times_s`` (same clock as ``t_s``).
@@ -135,7 +146,8 @@ class TelemetryTable:
             "last": point(rows[-1] if len(rows) else None),
             "has_attitude": self.has_attitude,
             "has_gimbal": self.has_gimbal,
-            "position_samples": int(len(rows)),
+            "position_samples": int(len(self.fix_rows())),
+            "position_source": self.sources.get("lat"),
             "utc_start": None if self.utc_start_s is None else
             dt.datetime.fromtimestamp(self.utc_start_s, dt.timezone.utc).isoformat(timespec="milliseconds"),
             "time_base": self.time_base,
@@ -155,6 +167,8 @@ class TelemetryTable:
             arrays["utc_s"] = self.utc_s
         if self.names is not None:
             arrays["names"] = np.asarray(self.names, dtype=str)
+        if self.position_fix is not None:
+            arrays["position_fix"] = self.position_fix
         meta = {"format": self.format, "source": self.source, "utc_start_s": self.utc_start_s,
                 "time_base": self.time_base, "warnings": self.warnings, "sources": self.sources,
                 "clock_start_local": self.clock_start_local}
@@ -175,7 +189,7 @@ class TelemetryTable:
             utc_start_s=meta.get("utc_start_s"), time_base=meta.get("time_base", "log"),
             names=[str(x) for x in arrays["names"]] if "names" in arrays else None,
             warnings=list(meta.get("warnings", [])), sources=dict(meta.get("sources", {})),
-            clock_start_local=meta.get("clock_start_local"),
+            clock_start_local=meta.get("clock_start_local"), position_fix=arrays.get("position_fix"),
         )
 
 
@@ -226,13 +240,15 @@ def interp_column(t_src, values, times, name: str = "", max_gap_s: float | None 
 
 
 def merge_streams(streams: list[tuple[str, np.ndarray, dict[str, np.ndarray]]],
-                  max_rate_hz: float = 50.0, max_gap_s: float = 5.0) -> tuple[np.ndarray, dict[str, np.ndarray], dict[str, str]]:
+                  max_rate_hz: float = 50.0, max_gap_s: float = 5.0,
+                  own_samples: dict[str, np.ndarray] | None = None) -> tuple[np.ndarray, dict[str, np.ndarray], dict[str, str]]:
     """Put several asynchronous streams (``(label, t_s, {column: values})``) on one time axis.
 
     The axis is the union of the streams' sample times (a stream faster than ``max_rate_hz`` is
     thinned first), so each stream's own samples appear unchanged in the table; other times
     are interpolated (see ``interp_column``), never across gaps longer than ``max_gap_s``.
-    Earlier streams win when two give the same column.
+    Earlier streams win when two give the same column. ``own_samples``, when given, is filled with
+    a boolean row mask per column: the rows that are the source stream's own samples.
     """
     kept = []
     for label, t, cols in streams:
@@ -263,6 +279,8 @@ def merge_streams(streams: list[tuple[str, np.ndarray, dict[str, np.ndarray]]],
                 continue
             out[name] = interp_column(t, v, axis, name, max_gap_s)
             sources[name] = label
+            if own_samples is not None:
+                own_samples[name] = np.isin(axis, t[np.isfinite(v)])
     return axis, out, sources
 
 
@@ -322,6 +340,8 @@ def finish_table(t_s, columns, fmt: str, path: str | Path, warnings: list[str], 
     columns = {k: v[order] for k, v in columns.items()}
     names = kw.pop("names", None)
     utc = kw.pop("utc_s", None)
+    if kw.get("position_fix") is not None:
+        kw["position_fix"] = np.asarray(kw["position_fix"], bool)[order]
     if names is not None:
         names = [names[i] for i in order]
     if utc is not None:

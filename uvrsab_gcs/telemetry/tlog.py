@@ -122,9 +122,11 @@ def read_tlog(path: str | Path) -> TelemetryTable:
         streams.append(("MOUNT_STATUS", times(ms), {"gimbal_pitch_deg": col(ms, "pointing_a", 0.01),
                                                     "gimbal_roll_deg": col(ms, "pointing_b", 0.01),
                                                     "gimbal_yaw_deg": col(ms, "pointing_c", 0.01)}))
-    t, merged, sources = merge_streams(streams)
+    own: dict = {}
+    t, merged, sources = merge_streams(streams, own_samples=own)
     rel = merged.pop("_gimbal_yaw_relative", None)
     sources.pop("_gimbal_yaw_relative", None)
     if rel is not None and sources.get("gimbal_yaw_deg") == "GIMBAL_DEVICE_ATTITUDE_STATUS":
         gimbal_yaw_to_earth(merged, np.nan_to_num(rel) > 0.5)
-    return finish_table(t, merged, FORMAT, path, warnings, utc_s=t + t0, utc_start_s=t0, sources=sources)
+    return finish_table(t, merged, FORMAT, path, warnings,
+                        position_fix=own.get("lat"), utc_s=t + t0, utc_start_s=t0, sources=sources)

@@ -108,7 +108,8 @@ def read_ulog(path: str | Path) -> TelemetryTable:
             "gimbal_roll_deg": np.degrees(_col(mnt, "attitude_euler_angle[0]")),
             "gimbal_pitch_deg": np.degrees(_col(mnt, "attitude_euler_angle[1]")),
             "gimbal_yaw_deg": np.degrees(_col(mnt, "attitude_euler_angle[2]"))}))
-    t, cols, sources = merge_streams(streams)
+    own: dict = {}
+    t, cols, sources = merge_streams(streams, own_samples=own)
     rel = cols.pop("_gimbal_yaw_relative", None)
     sources.pop("_gimbal_yaw_relative", None)
     if rel is not None and sources.get("gimbal_yaw_deg") == "gimbal_device_attitude_status":
@@ -128,4 +129,5 @@ def read_ulog(path: str | Path) -> TelemetryTable:
             off = np.median(tu[good] / 1e6 - ts(gps)[good])
             utc_start = float(off)
             utc = t + off
-    return finish_table(t, cols, FORMAT, path, warnings, utc_s=utc, utc_start_s=utc_start, sources=sources)
+    return finish_table(t, cols, FORMAT, path, warnings,
+                        position_fix=own.get("lat"), utc_s=utc, utc_start_s=utc_start, sources=sources)
