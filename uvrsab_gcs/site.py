@@ -24,6 +24,7 @@ from shapely.geometry.polygon import orient
 from shapely.validation import explain_validity
 
 from .errors import UserError
+from .osm import is_osm_geojson, looks_like_osm_xml, records_from_osm_geojson, records_from_osm_xml
 from .geo import LocalFrame
 
 ROOF_KINDS = ("flat", "gable", "hip")
@@ -40,6 +41,7 @@ class Building:
     roof: str = "flat"
     ground_alt_m: float = 0.0
     footprint_wgs84: tuple[tuple[float, float], ...] = ()  # (lon, lat) pairs as in the file
+    height_estimated: bool = False  # from storeys (OSM building:levels), not a measured height
 
     @property
     def roof_area_m2(self) -> float:
@@ -118,7 +120,9 @@ def load_site(path: str | Path) -> Site:
         raise UserError("is a folder, expected a GeoJSON or KML file", path)
     raw = path.read_bytes()
     head = raw.lstrip()[:200].lower()
-    if path.suffix.lower() == ".kml" or head.startswith(b"<?xml") or b"<kml" in head:
+    if looks_like_osm_xml(path, head):
+        records = records_from_osm_xml(raw, path)
+    elif path.suffix.lower() == ".kml" or head.startswith(b"<?xml") or b"<kml" in head:
         records = _read_kml(raw, path)
     else:
         records = _read_geojson(raw, path)
@@ -140,7 +144,7 @@ def site_to_geojson(site: Site) -> dict:
         features.append({
             "type": "Feature",
             "properties": {"name": b.name, "height_m": b.height_m, "roof": b.roof,
-                           "ground_alt_m": b.ground_alt_m},
+                           "ground_alt_m": b.ground_alt_m, **({"height_estimated": True} if b.height_estimated else {})},
             "geometry": {"type": "Polygon", "coordinates": [ring]},
         })
     return {"type": "FeatureCollection", "name": site.name, "features": features}
@@ -157,6 +161,8 @@ def _read_geojson(raw: bytes, path: Path) -> list[dict]:
 def _records_from_geojson(obj, path) -> list[dict]:
     if not isinstance(obj, dict) or obj.get("type") not in ("FeatureCollection", "Feature"):
         raise UserError("not GeoJSON: expected a FeatureCollection of building footprints", path)
+    if is_osm_geojson(obj):
+        return records_from_osm_geojson(obj, path)
     features = obj["features"] if obj["type"] == "FeatureCollection" else [obj]
     if not isinstance(features, list):
         raise UserError("not GeoJSON: 'features' is not a list", path)
@@ -243,6 +249,7 @@ def site_from_records(records: list[dict], name: str, source: str | None) -> Sit
         buildings[c["name"]] = Building(
             name=c["name"], footprint_enu=orient(poly, 1.0), height_m=c["height_m"], roof=c["roof"],
             ground_alt_m=c["ground_alt_m"], footprint_wgs84=tuple(tuple(map(float, p[:2])) for p in ring),
+            height_estimated=c["height_estimated"],
         )
     return Site(name=name, frame=frame, buildings=buildings, source=source)
 
@@ -283,7 +290,9 @@ def _check_record(rec: dict, source) -> dict:
         ground = float(props.get("ground_alt_m") or 0.0)
     except (TypeError, ValueError):
         raise UserError(f"building {name!r}: ground_alt_m is not a number", source) from None
-    return {"name": name, "ring": pts, "height_m": height, "roof": roof, "ground_alt_m": ground}
+    estimated = str(props.get("height_estimated", "")).lower() in ("true", "1", "yes")
+    return {"name": name, "ring": pts, "height_m": height, "roof": roof, "ground_alt_m": ground,
+            "height_estimated": estimated}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -347,6 +356,49 @@ def facing_facades(a: Building, b: Building, samples: int = 21) -> FacadePair:
         gap_m=score, min_gap_m=float(gaps.min()), max_gap_m=float(gaps.max()),
         profile=[(p, float(g)) for p, g in zip(pts, gaps)],
     )
+
+
+def facing_wings(b: Building, samples: int = 21, max_gap_m: float = 60.0) -> list[FacadePair]:
+    """The wall pairs of one concave building (a U, an H) that face each other across its own
+    open courtyard: edges of the exterior ring with opposite outward normals, in front of each
+    other, with open space (not the building) between them. Each pair once, A the first edge in
+    ring order; an L or a convex footprint has none."""
+    edges = b.edges()
+    poly = b.footprint_enu
+    cos_max = math.cos(math.radians(FACING_MAX_ANGLE_DEG))
+    out = []
+    for i, ea in enumerate(edges):
+        la = float(np.hypot(*(ea[1] - ea[0])))
+        if la < 1e-6:
+            continue
+        ua = (ea[1] - ea[0]) / la
+        na = np.array([ua[1], -ua[0]])
+        for eb in edges[i + 1:]:
+            lb = float(np.hypot(*(eb[1] - eb[0])))
+            if lb < 1e-6:
+                continue
+            ub = (eb[1] - eb[0]) / lb
+            if float(na @ np.array([ub[1], -ub[0]])) > -cos_max:
+                continue
+            tb = [(p - ea[0]) @ ua for p in eb]
+            lo, hi = max(0.0, min(tb)), min(la, max(tb))
+            if hi - lo < 0.5:
+                continue
+            ts = np.linspace(lo, hi, samples)
+            pts = ea[0] + ts[:, None] * ua
+            gaps = _ray_to_segment(pts, na, eb)
+            if not np.all(np.isfinite(gaps)) or np.any(gaps <= 0) or gaps.max() > max_gap_m:
+                continue
+            k = samples // 2
+            between = [pts[k] + f * gaps[k] * na for f in (0.25, 0.5, 0.75)]
+            if any(poly.contains(Point(q)) for q in between):
+                continue  # the building itself lies between them: outer walls, not a courtyard
+            out.append(FacadePair(
+                building_a=b.name, building_b=b.name, edge_a=(ea[0].copy(), ea[1].copy()),
+                edge_b=(eb[0].copy(), eb[1].copy()), normal_a=na, overlap_length_m=float(hi - lo),
+                gap_m=float(gaps.mean()), min_gap_m=float(gaps.min()), max_gap_m=float(gaps.max()),
+                profile=[(p, float(g)) for p, g in zip(pts, gaps)]))
+    return out
 
 
 def _ray_to_segment(points: np.ndarray, direction: np.ndarray, seg) -> np.ndarray:
