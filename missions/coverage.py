@@ -165,18 +165,19 @@ def target_surfaces(mission: Mission, site: Site, ground: bool = False,
     """
     s = mission.settings or {}
     names = mission.buildings
+    planned = mission.summary.extra if mission.summary else {}  # the mode planner's own figures
     out = []
     if mission.mode == "roof":
         for n in names:
             b = site.building(n)
             out.append((f"{n} roof", polygon_samples(b.footprint_enu, b.height_m, max_samples=max_samples)))
     elif mission.mode == "frontal":
-        if "plane" not in (mission.summary or {}):
+        if "plane" not in planned:
             raise UserError("coverage of a frontal mission needs the planner's summary (plan it with uvrsab plan)")
         # below the lowest pass the facade is seen by fewer passes (no pass may fly lower than
         # min_alt_m): the full-overlap band starts half an image height above it
-        normal = np.asarray(mission.summary["plane"]["normal_en"])
-        z_lo = 0.0 if ground else float(s.get("min_alt_m") or 0.0) + mission.summary["footprint_m"][1] / 2
+        normal = np.asarray(planned["plane"]["normal_en"])
+        z_lo = 0.0 if ground else float(s.get("min_alt_m") or 0.0) + planned["footprint_m"][1] / 2
         for n in names:
             b = site.building(n)
             for k, (p, q) in enumerate(b.edges()):
@@ -197,8 +198,8 @@ def target_surfaces(mission: Mission, site: Site, ground: bool = False,
         if yaw_mode == "forward" or ground:
             z_lo, z_hi = 0.0, min(a.height_m, b.height_m)
         else:
-            alts = mission.summary.get("row_alts_m") or [0.0]
-            half = mission.summary.get("frame_m", [0.0, 0.0])[1] / 2
+            alts = planned.get("row_alts_m") or [0.0]
+            half = planned.get("frame_m", [0.0, 0.0])[1] / 2
             z_lo, z_hi = min(alts) + half, max(alts) - half
             if z_hi < z_lo:
                 z_lo = z_hi = 0.5 * (min(alts) + max(alts))
@@ -240,7 +241,7 @@ def coverage_report(mission: Mission, site: Site, camera: Camera | None = None,
         extra = {"fraction_seen_from_ground": float(np.mean(whole >= 1)), "min_views_from_ground": int(whole.min())}
     if mission.mode == "frontal":
         whole = np.concatenate([count_views(p, shot_list, cam, mode) for _, p in target_surfaces(mission, site, True, max_samples)])
-        extra = {"full_overlap_from_m": float(s.get("min_alt_m") or 0.0) + mission.summary["footprint_m"][1] / 2,
+        extra = {"full_overlap_from_m": float(s.get("min_alt_m") or 0.0) + mission.summary.extra["footprint_m"][1] / 2,
                  "fraction_seen_from_ground": float(np.mean(whole >= 1)),
                  "min_views_from_ground": int(whole.min())}
     return {**extra,

@@ -54,7 +54,7 @@ from uvrsab_gcs.dataset import atomic_write_bytes, read_json_file
 from uvrsab_gcs.errors import UserError
 from uvrsab_gcs.geo import LocalFrame
 
-from .model import Mission, Waypoint
+from .model import Home, Mission, Waypoint
 
 NAN = float("nan")
 FRAME_POS = mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
@@ -107,9 +107,8 @@ def _cmd(command: int, p1=0.0, p2=0.0, p3=0.0, p4=0.0, x=0, y=0, z=0.0) -> Mavli
 
 
 def _home_latlon(mission: Mission) -> tuple[float, float]:
-    h = mission.home or {}
-    if "lat" in h and "lon" in h:
-        return float(h["lat"]), float(h["lon"])
+    if mission.home is not None and mission.home.has_wgs84:
+        return float(mission.home.lat), float(mission.home.lon)
     w = mission.waypoints[0]
     return w.lat, w.lon
 
@@ -176,11 +175,13 @@ def _frame_for(template: Mission | None, items) -> tuple[LocalFrame, np.ndarray]
         from uvrsab_gcs.site import site_from_geojson
 
         frame = site_from_geojson(template.site).frame
-        h = template.home or {}
-        return frame, np.array([h.get("east_m", 0.0), h.get("north_m", 0.0), h.get("up_m", 0.0)])
-    if template is not None and template.home:
         h = template.home
-        frame = LocalFrame(float(h["lat"]), float(h["lon"]), float(h.get("alt_amsl_m", 0.0)))
+        if h is None or not h.has_enu:
+            return frame, np.zeros(3)
+        return frame, np.array([h.east_m, h.north_m, h.up_m or 0.0], float)
+    if template is not None and template.home and template.home.has_wgs84:
+        h = template.home
+        frame = LocalFrame(float(h.lat), float(h.lon), float(h.alt_amsl_m or 0.0))
         return frame, np.zeros(3)
     take = next((it for it in items if int(_get(it, "command")) == mav.MAV_CMD_NAV_TAKEOFF), None)
     first = take or next((it for it in items if int(_get(it, "command")) in POSITION_COMMANDS), None)
@@ -269,8 +270,8 @@ def qgc_plan_dict(mission: Mission, firmware: str = "px4") -> dict:
         raise UserError(f"firmware must be one of {', '.join(fw)}, got {firmware!r}")
     items = mavlink_items(mission)
     hlat, hlon = _home_latlon(mission)
-    h_alt = float((mission.home or {}).get("alt_amsl_m", 0.0))
-    cruise = (mission.summary or {}).get("speed_m_s") or 5.0
+    h_alt = float(mission.home.alt_amsl_m or 0.0) if mission.home else 0.0
+    cruise = (mission.summary.extra.get("speed_m_s") if mission.summary else None) or 5.0
     return {
         "fileType": "Plan",
         "version": 1,
@@ -339,8 +340,8 @@ def read_qgc_plan(path: str | Path, template: Mission | None = None) -> Mission:
     mission_d = plan.get("mission") or {}
     home_pos = mission_d.get("plannedHomePosition") or [items[0].x / 1e7, items[0].y / 1e7, 0.0]
     if template is None:
-        home = {"lat": float(home_pos[0]), "lon": float(home_pos[1]), "alt_amsl_m": float(home_pos[2] or 0.0),
-                "east_m": 0.0, "north_m": 0.0, "up_m": 0.0}
+        home = Home(lat=float(home_pos[0]), lon=float(home_pos[1]), alt_amsl_m=float(home_pos[2] or 0.0),
+                    east_m=0.0, north_m=0.0, up_m=0.0)
         base = Mission(mode=meta.get("mode", "roof"), waypoints=[], buildings=list(meta.get("buildings", [])),
                        home=home)
     else:
@@ -359,7 +360,7 @@ def read_qgc_plan(path: str | Path, template: Mission | None = None) -> Mission:
 def wpl_text(mission: Mission) -> str:
     """QGC WPL 110 text: line 0 home (absolute altitude), then the mission items."""
     hlat, hlon = _home_latlon(mission)
-    h_alt = float((mission.home or {}).get("alt_amsl_m", 0.0))
+    h_alt = float(mission.home.alt_amsl_m or 0.0) if mission.home else 0.0
     rows = [f"0\t1\t{mav.MAV_FRAME_GLOBAL}\t{mav.MAV_CMD_NAV_WAYPOINT}\t0\t0\t0\t0\t{hlat:.8f}\t{hlon:.8f}\t{h_alt:.3f}\t1"]
     for it in mavlink_items(mission):
         if it.command in POSITION_COMMANDS:

@@ -6,8 +6,9 @@ an unsafe plan: it returns a list of violations, each a dict
 
 ``{"code", "item", "message", "value", "limit", ...}``
 
-where ``item`` is the waypoint index the problem starts at (``None`` for whole-mission
-problems) and ``message`` names the item and the numbers. Codes:
+(a ``missions.model.Violation``; its ``as_dict()`` is that dict) where ``item`` is the waypoint
+index the problem starts at (``None`` for whole-mission problems) and ``message`` names the
+item and the numbers. Codes:
 
 * ``clearance``: a path segment passes closer than ``min_clearance_m`` to a building (every
   building of the site, surveyed or not; the building is a prism from the ground to its roof, so
@@ -37,7 +38,7 @@ from shapely.geometry import LineString, Point, Polygon
 from uvrsab_gcs.errors import UserError
 from uvrsab_gcs.site import Site
 
-from .model import Mission, Waypoint
+from .model import Mission, Violation, Waypoint
 
 CLEARANCE_SAMPLE_M = 0.05
 ACCEL_M_S2 = 3.0  # a multicopter brakes and re-accelerates at a sharp corner: about v / a extra
@@ -125,7 +126,7 @@ class Limits:
 
 
 def check_mission(mission: Mission, site: Site, vehicle: VehicleProfile | str | None = None,
-                  limits: Limits | dict | None = None, *, clearance_table: list | None = None) -> list[dict]:
+                  limits: Limits | dict | None = None, *, clearance_table: list | None = None) -> list[Violation]:
     """Every way ``mission`` is unsafe or unflyable for ``site`` and ``vehicle``; ``[]`` when none.
 
     ``limits`` defaults to ``Limits.from_settings(mission.settings)``; a dict overrides single
@@ -140,7 +141,7 @@ def check_mission(mission: Mission, site: Site, vehicle: VehicleProfile | str | 
         limits = Limits(**{**base.as_dict(), **limits})
     limits = limits or base
     wps = mission.waypoints
-    out: list[dict] = []
+    out: list[Violation] = []
     if not wps:
         return [_v("empty", None, "the mission has no waypoints")]
     pts = waypoint_points(wps)
@@ -167,7 +168,7 @@ def check_mission(mission: Mission, site: Site, vehicle: VehicleProfile | str | 
                       f"the mission needs {n_items} MAVLink items; the {vehicle.name} accepts at most "
                       f"{vehicle.max_mission_items} (use trigger=distance or fewer lanes)",
                       value=n_items, limit=vehicle.max_mission_items))
-    gsd = (mission.summary or {}).get("gsd_cm_px")
+    gsd = mission.summary.gsd_cm_px if mission.summary else None
     if limits.max_gsd_cm_px is not None and gsd is not None and gsd > limits.max_gsd_cm_px + 1e-9:
         out.append(_v("gsd", None,
                       f"ground-sampling distance {gsd:.2f} cm/px is coarser than the target "
@@ -177,7 +178,7 @@ def check_mission(mission: Mission, site: Site, vehicle: VehicleProfile | str | 
 
 
 def check_saved_mission(mission: Mission, vehicle: VehicleProfile | str | None = None,
-                        limits: Limits | dict | None = None) -> list[dict]:
+                        limits: Limits | dict | None = None) -> list[Violation]:
     """``check_mission`` against the site embedded in the mission (what the link runs before
     upload). The vehicle defaults to the one the mission was planned for."""
     if not mission.site:
@@ -186,12 +187,12 @@ def check_saved_mission(mission: Mission, vehicle: VehicleProfile | str | None =
 
     site = site_from_geojson(mission.site, name="mission site")
     if vehicle is None:
-        vehicle = (mission.summary or {}).get("vehicle")
+        vehicle = mission.summary.vehicle if mission.summary else None
     return check_mission(mission, site, vehicle, limits)
 
 
-def _v(code: str, item: int | None, message: str, **extra) -> dict:
-    return {"code": code, "item": item, "message": message, **extra}
+def _v(code: str, item: int | None, message: str, value=None, limit=None, **extra) -> Violation:
+    return Violation(code, item, message, value, limit, extra)
 
 
 def waypoint_points(wps: list[Waypoint]) -> np.ndarray:
@@ -201,9 +202,9 @@ def waypoint_points(wps: list[Waypoint]) -> np.ndarray:
 
 def home_point(mission: Mission, pts: np.ndarray | None = None) -> np.ndarray:
     """ENU position of home (on the ground below the first waypoint when the mission has none)."""
-    h = mission.home or {}
-    if "east_m" in h and "north_m" in h:
-        return np.array([h["east_m"], h["north_m"], h.get("up_m", 0.0)], float)
+    h = mission.home
+    if h is not None and h.has_enu:
+        return np.array([h.east_m, h.north_m, h.up_m or 0.0], float)
     pts = waypoint_points(mission.waypoints) if pts is None else pts
     return np.array([pts[0, 0], pts[0, 1], 0.0])
 
@@ -287,7 +288,7 @@ def min_clearance_m(mission: Mission, site: Site, buildings: list[str] | None = 
     return float(min(vals)) if vals else float("inf")
 
 
-def _check_clearance(table, need_m: float) -> list[dict]:
+def _check_clearance(table, need_m: float) -> list[Violation]:
     worst: dict[tuple[int, str], float] = {}
     for idx, name, c in table:
         if c < need_m - 1e-6:
@@ -301,7 +302,7 @@ def _check_clearance(table, need_m: float) -> list[dict]:
     return out
 
 
-def _check_altitude(pts: np.ndarray, limits: Limits) -> list[dict]:
+def _check_altitude(pts: np.ndarray, limits: Limits) -> list[Violation]:
     out = []
     for i, p in enumerate(pts):
         if limits.max_alt_m is not None and p[2] > limits.max_alt_m + 1e-6:
@@ -323,7 +324,7 @@ def geofence_polygon_enu(mission: Mission, site: Site) -> Polygon | None:
     return Polygon(np.column_stack([e, n])).buffer(0)
 
 
-def _check_geofence(mission: Mission, pts, site: Site, home, limits: Limits) -> list[dict]:
+def _check_geofence(mission: Mission, pts, site: Site, home, limits: Limits) -> list[Violation]:
     out = []
     fence = geofence_polygon_enu(mission, site)
     if fence is not None:
@@ -341,7 +342,7 @@ def _check_geofence(mission: Mission, pts, site: Site, home, limits: Limits) -> 
     return out
 
 
-def _check_speed(wps: list[Waypoint], vehicle: VehicleProfile) -> list[dict]:
+def _check_speed(wps: list[Waypoint], vehicle: VehicleProfile) -> list[Violation]:
     out = []
     for i, w in enumerate(wps):
         if w.speed_m_s is not None and w.speed_m_s > vehicle.max_speed_m_s + 1e-9:

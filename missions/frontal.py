@@ -33,6 +33,7 @@ from uvrsab_gcs.site import Building, Site, facing_facades
 
 from .feasibility import VehicleProfile
 from .geometry import heading_deg, heading_vector, left_normal, stations
+from .model import Waypoint
 from .settings import FrontalSettings
 
 COMPASS = {"north": 0.0, "east": 90.0, "south": 180.0, "west": 270.0}
@@ -110,7 +111,7 @@ def _pass_stations(m0: float, m1: float, step: float, passes: str) -> np.ndarray
 
 
 def plan_frontal(site: Site, names: list[str], camera: Camera, s: FrontalSettings,
-                 vehicle: VehicleProfile) -> tuple[list[dict], dict]:
+                 vehicle: VehicleProfile) -> tuple[list[Waypoint], dict]:
     """Vertices and the mode's summary figures for a pair."""
     a, b = (site.building(n) for n in names)
     side = choose_side(site, a, b, s)
@@ -154,7 +155,7 @@ def plan_frontal(site: Site, names: list[str], camera: Camera, s: FrontalSetting
         p = d * along_s + n * plane_c
         return np.array([p[0], p[1], z])
 
-    verts: list[dict] = []
+    verts: list[Waypoint] = []
     photo_count = 0
     video_len = 0.0
     if s.passes == "rows":
@@ -169,12 +170,12 @@ def plan_frontal(site: Site, names: list[str], camera: Camera, s: FrontalSetting
         turn = 0.0  # a multicopter needs no run-in for a vertical pass; never go below min_alt_m
     for k, (fixed, m0, m1) in enumerate(passes):
         sign = 1.0 if m1 >= m0 else -1.0
-        verts.append({**base, "enu": point(fixed, m0 - sign * turn), "segment": "turn" if k else "approach"})
+        verts.append(Waypoint.at(point(fixed, m0 - sign * turn), **base, segment="turn" if k else "approach"))
         if mode == "video":
-            v0 = {**base, "enu": point(fixed, m0), "segment": "row"}
+            v0 = Waypoint.at(point(fixed, m0), **base, segment="row")
             if k == 0:
-                v0["camera_action"] = "start_video"
-            verts += [v0, {**base, "enu": point(fixed, m1), "segment": "row"}]
+                v0.camera_action = "start_video"
+            verts += [v0, Waypoint.at(point(fixed, m1), **base, segment="row")]
             video_len += abs(m1 - m0)
             end = m1
         elif s.trigger == "distance":
@@ -188,20 +189,20 @@ def plan_frontal(site: Site, names: list[str], camera: Camera, s: FrontalSetting
             else:
                 st = _pass_stations(m0, m1, trigger_m, s.passes)
                 end = st[-1] + sign * past
-            verts.append({**base, "enu": point(fixed, st[0]), "segment": "row", "camera_action": "photo_distance",
-                          "photo_distance_m": trigger_m})
-            verts.append({**base, "enu": point(fixed, end), "segment": "row", "camera_action": "stop_photo_distance"})
+            verts.append(Waypoint.at(point(fixed, st[0]), **base, segment="row", camera_action="photo_distance",
+                                     photo_distance_m=trigger_m))
+            verts.append(Waypoint.at(point(fixed, end), **base, segment="row", camera_action="stop_photo_distance"))
             photo_count += len(st)
         else:
             st = _pass_stations(m0, m1, trigger_m, s.passes)
             for x in st:
-                verts.append({**base, "enu": point(fixed, x), "segment": "row", "photo": True})
+                verts.append(Waypoint.at(point(fixed, x), **base, segment="row", photo=True))
             photo_count += len(st)
             end = st[-1]
         if turn > 0:
-            verts.append({**base, "enu": point(fixed, end + sign * turn), "segment": "row"})
+            verts.append(Waypoint.at(point(fixed, end + sign * turn), **base, segment="row"))
     if mode == "video":
-        (verts[-2] if s.passes == "rows" and s.turnaround_m > 0 else verts[-1])["camera_action"] = "stop_video"
+        (verts[-2] if s.passes == "rows" and s.turnaround_m > 0 else verts[-1]).camera_action = "stop_video"
     summary = {
         "lane_spacing_m": spacing_m,
         "trigger_distance_m": frame_step,

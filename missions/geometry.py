@@ -102,14 +102,6 @@ def footprints_union(site: Site, names: list[str]):
     return unary_union([site.buildings[n].footprint_enu for n in names])
 
 
-def make_waypoint(site: Site, home_up_m: float, enu, **kw) -> Waypoint:
-    """A waypoint at ENU ``(e, n, u)`` with its WGS84 position and altitude above home."""
-    e, n, up = (float(x) for x in enu)
-    lat, lon, _ = site.frame.to_wgs84(e, n, up)
-    return Waypoint(lat=float(lat), lon=float(lon), alt_rel_m=up - home_up_m, east_m=e, north_m=n,
-                    up_m=up, **kw)
-
-
 def refresh_wgs84(site: Site, home_up_m: float, wps: list[Waypoint]) -> None:
     """Recompute lat/lon/alt_rel of waypoints from their ENU positions (vectorised)."""
     if not wps:

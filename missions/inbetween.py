@@ -31,6 +31,7 @@ from uvrsab_gcs.site import Site, facing_facades
 
 from .feasibility import VehicleProfile
 from .geometry import heading_deg, left_normal, stations
+from .model import Waypoint
 from .settings import InBetweenSettings
 
 
@@ -75,7 +76,7 @@ def gap_centreline(site: Site, a_name: str, b_name: str) -> dict:
 
 
 def plan_in_between(site: Site, names: list[str], camera: Camera, s: InBetweenSettings,
-                    vehicle: VehicleProfile) -> tuple[list[dict], dict]:
+                    vehicle: VehicleProfile) -> tuple[list[Waypoint], dict]:
     """Vertices and the mode's summary figures for a pair; refuses a gap too narrow to fly."""
     a, b = (site.building(n) for n in names)
     pair = facing_facades(a, b)
@@ -121,7 +122,7 @@ def plan_in_between(site: Site, names: list[str], camera: Camera, s: InBetweenSe
         passes = [(z, yaw) for z in levels for yaw in (yaw_a, yaw_b)]
     else:
         passes = [(z, {"toward_a": yaw_a, "toward_b": yaw_b}.get(s.yaw_mode)) for z in levels]
-    verts: list[dict] = []
+    verts: list[Waypoint] = []
     photo_count = 0
     for k, (z, facade_yaw) in enumerate(passes):
         s0, s1 = (lo, hi) if k % 2 == 0 else (hi, lo)
@@ -134,37 +135,37 @@ def plan_in_between(site: Site, names: list[str], camera: Camera, s: InBetweenSe
             p = origin + x * d
             return np.array([p[0], p[1], z])
 
-        verts.append({**base, "enu": at(s0 - sign * s.approach_m), "segment": "turn" if k else "approach"})
+        verts.append(Waypoint.at(at(s0 - sign * s.approach_m), **base, segment="turn" if k else "approach"))
         if mode == "video":
             if k == 0:  # record from the run-in so the facades' ends get the overlap too
-                verts[-1]["camera_action"] = "start_video"
-            verts += [{**base, "enu": at(s0), "segment": "approach"}, {**base, "enu": at(s1), "segment": "gap"}]
+                verts[-1].camera_action = "start_video"
+            verts += [Waypoint.at(at(s0), **base, segment="approach"), Waypoint.at(at(s1), **base, segment="gap")]
         else:
             st = stations(s0, s1, step_m)
             st[-1] = s1  # never leave the gap part with facades on both sides
             if s.trigger == "distance":
-                verts.append({**base, "enu": at(s0), "segment": "approach", "camera_action": "photo_distance",
-                              "photo_distance_m": step_m})
+                verts.append(Waypoint.at(at(s0), **base, segment="approach", camera_action="photo_distance",
+                                         photo_distance_m=step_m))
                 # stop past the last photo by half a trigger distance and more than the acceptance
                 # radius (an autopilot runs a waypoint's commands that early): never racing it
                 rest_m = abs(s1 - s0) - step_m * math.floor(abs(s1 - s0) / step_m + 1e-9)
                 need_m = max(step_m / 2, base["acceptance_radius_m"] + 0.25)
                 if rest_m >= need_m:
-                    verts.append({**base, "enu": at(s1), "segment": "gap", "camera_action": "stop_photo_distance"})
+                    verts.append(Waypoint.at(at(s1), **base, segment="gap", camera_action="stop_photo_distance"))
                 else:
                     past = min(need_m - rest_m, s.approach_m / 2)
-                    verts.append({**base, "enu": at(s1), "segment": "gap"})
-                    verts.append({**base, "enu": at(s1 + sign * past), "segment": "approach",
-                                  "camera_action": "stop_photo_distance"})
+                    verts.append(Waypoint.at(at(s1), **base, segment="gap"))
+                    verts.append(Waypoint.at(at(s1 + sign * past), **base, segment="approach",
+                                             camera_action="stop_photo_distance"))
                 photo_count += int(math.floor(abs(s1 - s0) / step_m + 1e-9)) + 1
             else:
-                verts.append({**base, "enu": at(s0), "segment": "approach", "photo": True})
+                verts.append(Waypoint.at(at(s0), **base, segment="approach", photo=True))
                 for x in st[1:]:
-                    verts.append({**base, "enu": at(x), "segment": "gap", "photo": True})
+                    verts.append(Waypoint.at(at(x), **base, segment="gap", photo=True))
                 photo_count += len(st)
-        verts.append({**base, "enu": at(s1 + sign * s.approach_m), "segment": "approach"})
+        verts.append(Waypoint.at(at(s1 + sign * s.approach_m), **base, segment="approach"))
     if mode == "video":
-        verts[-1]["camera_action"] = "stop_video"
+        verts[-1].camera_action = "stop_video"
     gap_len = hi - lo
     summary = {
         "lane_spacing_m": row_m,

@@ -27,7 +27,7 @@ from .feasibility import (VehicleProfile, check_mission, estimate_duration_s, lo
 from .frontal import plan_frontal
 from .geometry import refresh_wgs84
 from .inbetween import plan_in_between
-from .model import MODES, Mission, Waypoint
+from .model import MODES, Home, Mission, MissionSummary, Waypoint
 from .roof import plan_roof
 from .settings import (FrontalSettings, InBetweenSettings, RoofSettings, coerce_settings, settings_class,
                        settings_help)
@@ -60,22 +60,20 @@ def plan_mission(site: Site, mode: str, buildings: list[str], camera: Camera | s
     transit_up = max(b.height_m for b in site.buildings.values()) + s.transit_margin_m
     verts = _with_entry_and_exit(verts, home_en, transit_up)
     home_up = 0.0
-    wps = [Waypoint(lat=0.0, lon=0.0, alt_rel_m=0.0, east_m=float(v["enu"][0]), north_m=float(v["enu"][1]),
-                    up_m=float(v["enu"][2]), **{k: x for k, x in v.items() if k != "enu"}) for v in verts]
-    refresh_wgs84(site, home_up, wps)
+    refresh_wgs84(site, home_up, verts)
     hlat, hlon, _ = site.frame.to_wgs84(home_en[0], home_en[1], home_up)
     mission = Mission(
-        mode=mode, waypoints=wps, buildings=names, site=_site_geojson(site), camera=cam.as_dict(),
-        home={"lat": float(hlat), "lon": float(hlon), "alt_amsl_m": site.frame.alt0_m + home_up,
-              "east_m": float(home_en[0]), "north_m": float(home_en[1]), "up_m": home_up},
+        mode=mode, waypoints=verts, buildings=names, site=_site_geojson(site), camera=cam.as_dict(),
+        home=Home(lat=float(hlat), lon=float(hlon), alt_amsl_m=site.frame.alt0_m + home_up,
+                  east_m=float(home_en[0]), north_m=float(home_en[1]), up_m=home_up),
         settings=asdict(s), camera_mode=s.capture,
     )
     mission.geofence = _geofence(site, home_en, s.geofence_margin_m)
     table = mission_clearances(mission, site)
     _fill_summary(mission, site, summary, s, veh, table)
-    mission.summary["coverage"] = coverage_report(mission, site, cam, max_samples=SUMMARY_SAMPLES)
+    mission.summary.coverage = coverage_report(mission, site, cam, max_samples=SUMMARY_SAMPLES)
     mission.violations = check_mission(mission, site, veh, clearance_table=table)
-    mission.summary["planning_time_s"] = time.perf_counter() - t0
+    mission.summary.planning_time_s = time.perf_counter() - t0
     return mission
 
 
@@ -106,14 +104,14 @@ def _check_buildings(site: Site, mode: str, buildings) -> list[str]:
     return names
 
 
-def _home(s, verts: list[dict], site: Site) -> np.ndarray:
+def _home(s, verts: list[Waypoint], site: Site) -> np.ndarray:
     """The given home, or the ground below the first vertex moved out to ``min_clearance_m``
     from every building (the takeoff climb is a leg like any other)."""
     if (s.home_east_m is None) != (s.home_north_m is None):
         raise UserError("give both home_east_m and home_north_m (or neither)")
     if s.home_east_m is not None:
         return np.array([s.home_east_m, s.home_north_m])
-    p = np.asarray(verts[0]["enu"][:2], float)
+    p = verts[0].enu_m[:2]
     blocks = unary_union([b.footprint_enu for b in site.buildings.values()])
     need = s.min_clearance_m + 0.5
     for _ in range(50):
@@ -126,24 +124,22 @@ def _home(s, verts: list[dict], site: Site) -> np.ndarray:
     return p
 
 
-def _with_entry_and_exit(verts: list[dict], home_en: np.ndarray, transit_up: float) -> list[dict]:
+def _with_entry_and_exit(verts: list[Waypoint], home_en: np.ndarray, transit_up: float) -> list[Waypoint]:
     first, last = verts[0], verts[-1]
-    keep = {"gimbal_pitch_deg": first.get("gimbal_pitch_deg"), "speed_m_s": first.get("speed_m_s"),
-            "yaw_deg": first.get("yaw_deg")}
+    keep = {"gimbal_pitch_deg": first.gimbal_pitch_deg, "speed_m_s": first.speed_m_s, "yaw_deg": first.yaw_deg}
     out = []
-    if np.hypot(*(np.asarray(first["enu"][:2]) - home_en)) > 0.5:
+    if np.hypot(first.east_m - home_en[0], first.north_m - home_en[1]) > 0.5:
         # take off to the transit height, cross over to the first vertex, then descend to it
-        up = max(transit_up, float(first["enu"][2]))
-        out.append({**keep, "enu": np.array([home_en[0], home_en[1], up]), "segment": "transit"})
-        out.append({**keep, "enu": np.array([first["enu"][0], first["enu"][1], up]), "segment": "transit"})
+        up = max(transit_up, first.up_m)
+        out.append(Waypoint.at((home_en[0], home_en[1], up), segment="transit", **keep))
+        out.append(Waypoint.at((first.east_m, first.north_m, up), segment="transit", **keep))
     out += verts
-    end = {"gimbal_pitch_deg": last.get("gimbal_pitch_deg"), "speed_m_s": last.get("speed_m_s"),
-           "yaw_deg": last.get("yaw_deg")}
-    up = max(transit_up, float(last["enu"][2]))
-    if up > float(last["enu"][2]) + 1e-6:
-        out.append({**end, "enu": np.array([last["enu"][0], last["enu"][1], up]), "segment": "exit"})
-    if np.hypot(*(np.asarray(last["enu"][:2]) - home_en)) > 0.5:
-        out.append({**end, "enu": np.array([home_en[0], home_en[1], up]), "segment": "transit"})
+    end = {"gimbal_pitch_deg": last.gimbal_pitch_deg, "speed_m_s": last.speed_m_s, "yaw_deg": last.yaw_deg}
+    up = max(transit_up, last.up_m)
+    if up > last.up_m + 1e-6:
+        out.append(Waypoint.at((last.east_m, last.north_m, up), segment="exit", **end))
+    if np.hypot(last.east_m - home_en[0], last.north_m - home_en[1]) > 0.5:
+        out.append(Waypoint.at((home_en[0], home_en[1], up), segment="transit", **end))
     return out
 
 
@@ -157,28 +153,27 @@ def _geofence(site: Site, home_en: np.ndarray, margin_m: float) -> list[list[flo
 
 
 def _fill_summary(mission: Mission, site: Site, mode_summary: dict, s, veh: VehicleProfile, table: list) -> None:
+    """``mission.summary`` from the planner's figures (``mode_summary``: the shared fields it
+    has, and its own, which go to ``extra``), the path and the vehicle."""
     duration = estimate_duration_s(mission, veh)
-    summary = {
-        "photo_count": mode_summary.get("photo_count", 0),
-        "length_m": path_length_m(mission),
-        "duration_s": duration,
-        "gsd_cm_px": mode_summary.get("gsd_cm_px"),
-        "lane_spacing_m": mode_summary.get("lane_spacing_m"),
-        "trigger_distance_m": mode_summary.get("trigger_distance_m"),
-        "min_clearance_m": min_clearance_m(mission, site, clearance_table=table),
-        "min_clearance_surveyed_m": min_clearance_m(mission, site, mission.buildings, clearance_table=table),
-        "front_overlap": mode_summary.get("front_overlap"),
-        "side_overlap": mode_summary.get("side_overlap"),
-        "battery_pct_used": 100.0 * duration / veh.flight_time_s,
-        "waypoint_count": len(mission.waypoints),
-        "capture": s.capture,
-        "vehicle": veh.name,
-    }
-    for k, v in mode_summary.items():
-        summary.setdefault(k, v)
+    shared = ("photo_count", "gsd_cm_px", "lane_spacing_m", "trigger_distance_m", "front_overlap", "side_overlap")
+    summary = MissionSummary(
+        **{k: mode_summary.get(k) for k in shared},
+        length_m=path_length_m(mission),
+        duration_s=duration,
+        min_clearance_m=min_clearance_m(mission, site, clearance_table=table),
+        min_clearance_surveyed_m=min_clearance_m(mission, site, mission.buildings, clearance_table=table),
+        battery_pct_used=100.0 * duration / veh.flight_time_s,
+        waypoint_count=len(mission.waypoints),
+        capture=s.capture,
+        vehicle=veh.name,
+        extra={k: v for k, v in mode_summary.items() if k not in MissionSummary.field_names()},
+    )
+    if summary.photo_count is None:
+        summary.photo_count = 0
     from .export import mavlink_items
 
-    summary["mission_item_count"] = len(mavlink_items(mission))
+    summary.mission_item_count = len(mavlink_items(mission))
     mission.summary = summary
 
 
@@ -189,7 +184,7 @@ def mission_figures(mission: Mission) -> dict:
     return {
         "mode": mission.mode,
         "waypoints": [{k: getattr(w, k) for k in keys} for w in mission.waypoints],
-        "summary": mission.summary,
-        "violations": mission.violations,
+        "summary": mission.summary.as_dict() if mission.summary else {},
+        "violations": [v.as_dict() for v in mission.violations],
     }
 

@@ -26,11 +26,12 @@ from uvrsab_gcs.site import Site
 from .feasibility import VehicleProfile
 from .geometry import (dominant_heading_deg, footprints_union, from_grid, heading_deg, heading_vector,
                        lawnmower_lanes, serpentine, stations)
+from .model import Waypoint
 from .settings import RoofSettings
 
 
 def plan_roof(site: Site, names: list[str], camera: Camera, s: RoofSettings,
-              vehicle: VehicleProfile) -> tuple[list[dict], dict]:
+              vehicle: VehicleProfile) -> tuple[list[Waypoint], dict]:
     """Vertices (dicts of ENU ``enu`` and waypoint fields) and the mode's summary figures."""
     roofs = [site.building(n) for n in names]
     top_m = max(b.height_m for b in roofs)
@@ -62,7 +63,7 @@ def plan_roof(site: Site, names: list[str], camera: Camera, s: RoofSettings,
         speed = s.speed_m_s if s.speed_m_s is not None else vehicle.cruise_speed_m_s
         front = s.front_overlap
     base = {"gimbal_pitch_deg": s.gimbal_pitch_deg, "speed_m_s": speed, "acceptance_radius_m": s.acceptance_radius_m}
-    verts: list[dict] = []
+    verts: list[Waypoint] = []
     photo_count = 0
     video_length_m = 0.0
     for k, (t, a, b) in enumerate(lanes):
@@ -71,34 +72,34 @@ def plan_roof(site: Site, names: list[str], camera: Camera, s: RoofSettings,
         run_in = a - sign * s.turnaround_m
         run_out = b + sign * s.turnaround_m
         lane = {**base, "yaw_deg": yaw}
-        verts.append({**lane, "enu": _p(run_in, t, alt_m, u), "segment": "turn" if k else "approach"})
+        verts.append(Waypoint.at(_p(run_in, t, alt_m, u), **lane, segment="turn" if k else "approach"))
         if mode == "video":
-            start = {**lane, "enu": _p(a, t, alt_m, u), "segment": "lane"}
+            start = Waypoint.at(_p(a, t, alt_m, u), **lane, segment="lane")
             if k == 0:
-                start["camera_action"] = "start_video"
+                start.camera_action = "start_video"
             verts.append(start)
-            verts.append({**lane, "enu": _p(b, t, alt_m, u), "segment": "lane"})
+            verts.append(Waypoint.at(_p(b, t, alt_m, u), **lane, segment="lane"))
             video_length_m += abs(b - a)
         elif s.trigger == "distance":
             st = stations(a, b, trigger_m)
-            verts.append({**lane, "enu": _p(a, t, alt_m, u), "segment": "lane", "camera_action": "photo_distance",
-                          "photo_distance_m": trigger_m})
+            verts.append(Waypoint.at(_p(a, t, alt_m, u), **lane, segment="lane", camera_action="photo_distance",
+                                     photo_distance_m=trigger_m))
             # stop past the last photo by half a trigger distance and more than the acceptance
             # radius (an autopilot runs a waypoint's commands that early): no race with the trigger
             past = max(trigger_m / 2, s.acceptance_radius_m + 0.25)
-            verts.append({**lane, "enu": _p(st[-1] + sign * past, t, alt_m, u), "segment": "lane",
-                          "camera_action": "stop_photo_distance"})
+            verts.append(Waypoint.at(_p(st[-1] + sign * past, t, alt_m, u), **lane, segment="lane",
+                                     camera_action="stop_photo_distance"))
             photo_count += len(st)
         else:
             for j, x in enumerate(stations(a, b, trigger_m)):
-                verts.append({**lane, "enu": _p(x, t, alt_m, u), "segment": "lane", "photo": True})
+                verts.append(Waypoint.at(_p(x, t, alt_m, u), **lane, segment="lane", photo=True))
                 photo_count += 1
-        last = verts[-1]["enu"]
+        last = verts[-1].enu_m
         end_s = float(np.dot(last[:2], u))
-        verts.append({**lane, "enu": _p(end_s + sign * s.turnaround_m, t, alt_m, u), "segment": "lane"})
+        verts.append(Waypoint.at(_p(end_s + sign * s.turnaround_m, t, alt_m, u), **lane, segment="lane"))
     if mode == "video" and verts:
         # stop recording on the last lane's end, before the run-out
-        verts[-2]["camera_action"] = "stop_video"
+        verts[-2].camera_action = "stop_video"
     summary = {
         "lane_spacing_m": lane_m,
         "trigger_distance_m": frame_step_m if mode == "video" else trigger_m,

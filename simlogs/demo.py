@@ -75,7 +75,7 @@ def fly_with_simulated_vehicle(mission, out_dir: Path, speedup: float) -> tuple[
 
     port = free_udp_port()
     truth = out_dir / "vehicle_truth.npz"
-    home = (mission.home["lat"], mission.home["lon"], mission.home["alt_amsl_m"])
+    home = (mission.home.lat, mission.home.lon, mission.home.alt_amsl_m)
     proc = start_sim_vehicle_process(f"udpout://127.0.0.1:{port}", home=home, speedup=speedup,
                                      truth_path=truth, log_path=out_dir / "vehicle.log")
     try:
@@ -107,21 +107,22 @@ def true_sync_offset_s(dataset: FlightDataset, truth: dict) -> float:
 def compare_with_truth(dataset: FlightDataset, render_dir: Path) -> dict:
     """Sync error against the true offset and position error of the ingested camera poses."""
     truth = json.loads((render_dir / "frames_truth" / "poses.json").read_text())
-    found = float(dataset.read_json("sync.json")["offset_s"])
+    found = float(dataset.sync()["offset_s"])
     true = true_sync_offset_s(dataset, truth)
     true_by_index = {f["index"]: f for f in truth["frames"]}
     errs = []
-    for p in dataset.read_json("poses.json")["poses"]:
-        t = true_by_index.get(int(Path(p["file"]).stem.split("_")[-1]))
-        if t is None or p.get("east_m") is None:
+    for frame in dataset.frames():
+        t = true_by_index.get(frame.index)
+        enu = frame.pose.enu_m if frame.pose else None
+        if t is None or enu is None:
             continue
-        errs.append([p["east_m"] - t["east_m"], p["north_m"] - t["north_m"], p["up_m"] - t["up_m"]])
+        errs.append([enu[0] - t["east_m"], enu[1] - t["north_m"], enu[2] - t["up_m"]])
     e = np.asarray(errs) if errs else np.zeros((0, 3))
     return {
         "sync_offset_found_s": round(found, 3),
         "sync_offset_true_s": round(true, 3),
         "sync_error_s": round(abs(found - true), 3),
-        "sync_method": dataset.read_json("sync.json").get("method"),
+        "sync_method": dataset.sync().get("method"),
         "poses_compared": int(len(e)),
         "position_rms_horizontal_m": round(float(np.sqrt((e[:, :2] ** 2).sum(1).mean())), 3) if len(e) else None,
         "position_rms_vertical_m": round(float(np.sqrt((e[:, 2] ** 2).mean())), 3) if len(e) else None,
@@ -156,9 +157,11 @@ def run_demo(out_dir: str | Path, modes: tuple[str, ...] = MODES, settings: Demo
         say(f"{mode}: planning")
         mission = plan_mission(site, mode, PAIR, camera, planner_settings(mode, s))
         save_mission(mission, mode_dir / "mission.json")
-        entry = {"waypoints": len(mission.waypoints), "violations": mission.violations,
-                 "planned": {k: mission.summary.get(k) for k in ("length_m", "duration_s", "gsd_cm_px",
-                                                                 "min_clearance_m", "front_overlap")}}
+        planned = mission.summary
+        entry = {"waypoints": len(mission.waypoints), "violations": [v.as_dict() for v in mission.violations],
+                 "planned": {"length_m": planned.length_m, "duration_s": planned.duration_s,
+                             "gsd_cm_px": planned.gsd_cm_px, "min_clearance_m": planned.min_clearance_m,
+                             "front_overlap": planned.front_overlap}}
         trajectory = None
         if s.fly_via_mavsdk:
             say(f"{mode}: flying {len(mission.waypoints)} waypoints through MAVSDK (simulated vehicle, "

@@ -6,20 +6,17 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from missions import dji, export
+from missions.model import Mission, Violation, load_mission, save_mission
+from missions.plan import plan_mission
+from missions.settings import settings_class
+
 from ..camera import CAMERAS, load_camera
 from ..errors import UserError
-from .forms import FieldSpec, form_fields
+from .forms import FieldSpec, form_fields, format_value
 
 MODE_TITLES = {"roof": "Roof", "frontal": "Frontal", "in-between": "In-between"}
-EXPORT_SUFFIXES = {"plan": ".plan", "wpl": ".waypoints", "kml": ".kml"}
-
-
-def _plan_module():
-    try:
-        from missions import plan
-    except ImportError as exc:  # the planner is another part of the project
-        raise UserError(f"the mission planner is not available ({exc})") from None
-    return plan
+EXPORT_SUFFIXES = {"plan": ".plan", "wpl": ".waypoints", "kml": ".kml", "litchi": ".litchi.csv", "wpml": ".kmz"}
 
 
 # the fields an operator changes most, shown first (the issue's camera, overlap, standoff,
@@ -30,7 +27,7 @@ KEY_FIELDS = ("preset", "capture", "height_above_roof_m", "standoff_m", "facing"
 
 def mode_fields(mode: str) -> list[FieldSpec]:
     """The form fields of ``mode``'s settings dataclass (``missions.plan.settings_class``)."""
-    specs = form_fields(_plan_module().settings_class(mode))
+    specs = form_fields(settings_class(mode))
     rank = {name: i for i, name in enumerate(KEY_FIELDS)}
     return sorted(specs, key=lambda sp: (rank.get(sp.name, len(rank)), specs.index(sp)))
 
@@ -49,56 +46,32 @@ def plan(site, mode: str, buildings: list[str], camera_name: str, settings: dict
         raise UserError(f"{MODE_TITLES[mode]} needs {'a pair of adjacent buildings' if need == 2 else 'a building'}:"
                         " choose on the Site screen (F2)")
     camera = load_camera(camera_name)
-    return _plan_module().plan_mission(site, mode, list(buildings), camera, dict(settings))
+    return plan_mission(site, mode, list(buildings), camera, dict(settings))
 
 
 def camera_choices() -> list[tuple[str, str]]:
     return [(name, name) for name in CAMERAS]
 
 
-def _num(summary: dict, *keys):
-    for k in keys:
-        if k in summary and summary[k] is not None:
-            return summary[k]
-    return None
-
-
-def summary_lines(mission) -> list[str]:
-    """The summary as short lines: photos, length, duration, GSD, battery (whatever it has)."""
-    s = mission.summary or {}
+def summary_lines(mission: Mission) -> list[str]:
+    """The summary as short lines: photos, length, duration, GSD, battery, clearance."""
+    s = mission.summary
     parts = []
-    photos = _num(s, "photo_count", "photos")
-    if photos is not None:
-        parts.append(f"photos {photos}")
-    length = _num(s, "length_m", "path_length_m")
-    if length is not None:
-        parts.append(f"length {length:.0f} m")
-    dur = _num(s, "duration_s", "flight_time_s")
-    if dur is not None:
-        parts.append(f"duration {dur / 60:.1f} min")
-    gsd = _num(s, "gsd_cm", "gsd_cm_px")
-    if gsd is None and _num(s, "gsd_m", "gsd_m_px") is not None:
-        gsd = 100 * _num(s, "gsd_m", "gsd_m_px")
-    if gsd is not None:
-        parts.append(f"GSD {gsd:.2f} cm/px")
-    batt = _num(s, "battery_pct_used", "battery_pct")
-    if batt is not None:
-        parts.append(f"battery {batt:.0f} %")
-    clear = _num(s, "min_clearance_m")
-    if clear is not None:
-        parts.append(f"clearance {clear:.1f} m")
+    if s is not None:
+        parts += [f"photos {s.photo_count}", f"length {s.length_m:.0f} m", f"duration {s.duration_s / 60:.1f} min"]
+        if s.gsd_cm_px is not None:
+            parts.append(f"GSD {s.gsd_cm_px:.2f} cm/px")
+        parts.append(f"battery {s.battery_pct_used:.0f} %")
+        if s.min_clearance_m is not None:
+            parts.append(f"clearance {s.min_clearance_m:.1f} m")
     wps = len(mission.waypoints)
     head = f"{MODE_TITLES.get(mission.mode, mission.mode)} over {'+'.join(mission.buildings)}: {wps} waypoints"
     return [head] + ([", ".join(parts)] if parts else [])
 
 
-def violation_text(v) -> str:
-    """One violation as a line: its message (and code when it has one)."""
-    if isinstance(v, dict):
-        msg = v.get("message") or v.get("reason") or v.get("text") or str(v)
-        code = v.get("code") or v.get("kind") or v.get("rule")
-        return f"{code}: {msg}" if code and code not in msg else str(msg)
-    return str(v)
+def violation_text(v: Violation) -> str:
+    """One violation as a line: its code and message."""
+    return f"{v.code}: {v.message}" if v.code and v.code not in v.message else v.message
 
 
 def upload_block_reason(mission) -> str | None:
@@ -112,10 +85,8 @@ def upload_block_reason(mission) -> str | None:
     return None
 
 
-def save(mission, path: str | Path) -> Path:
+def save(mission: Mission, path: str | Path) -> Path:
     """Write ``mission.json`` (``missions.model.save_mission``)."""
-    from missions.model import save_mission
-
     path = Path(path).expanduser()
     if path.is_dir():
         raise UserError("is a folder: give a file name such as mission.json", path)
@@ -125,35 +96,33 @@ def save(mission, path: str | Path) -> Path:
 
 def load(path: str | Path):
     """Read a mission file (``missions.model.load_mission``)."""
-    from missions.model import load_mission
-
     return load_mission(Path(path).expanduser())
 
 
 def export_all(mission, site, base: str | Path) -> list[Path]:
     """QGC ``.plan``, WPL ``.waypoints`` and ``.kml`` next to ``base`` (its suffix replaced),
-    written by ``missions.export`` (what ``uvrsab plan --export`` writes)."""
-    try:
-        from missions import export
-    except ImportError as exc:
-        raise UserError(f"the exporters are not available ({exc})") from None
+    written by ``missions.export`` (what ``uvrsab plan --qgc/--wpl/--kml`` write), and for a plan
+    without violations the DJI files (``.litchi.csv``, in parts past 99 waypoints, and ``.kmz``)."""
     base = Path(base).expanduser()
     if base.is_dir():
         raise UserError("is a folder: give a file name such as mission.json", base)
-    return [export.write_qgc_plan(mission, base.with_suffix(EXPORT_SUFFIXES["plan"])),
-            export.write_wpl(mission, base.with_suffix(EXPORT_SUFFIXES["wpl"])),
-            export.write_kml(mission, site, base.with_suffix(EXPORT_SUFFIXES["kml"]))]
+    paths = [export.write_qgc_plan(mission, base.with_suffix(EXPORT_SUFFIXES["plan"])),
+             export.write_wpl(mission, base.with_suffix(EXPORT_SUFFIXES["wpl"])),
+             export.write_kml(mission, site, base.with_suffix(EXPORT_SUFFIXES["kml"]))]
+    if not mission.violations:  # the DJI files are the last check before a DJI flight: feasible plans only
+        paths += dji.write_litchi(mission, base.with_suffix(EXPORT_SUFFIXES["litchi"]))
+        paths.append(dji.write_wpml(mission, base.with_suffix(EXPORT_SUFFIXES["wpml"])))
+    return paths
 
 
 def buffer_for(mode: str, settings: dict) -> float | None:
-    """The distance the map draws around the chosen footprints for this plan."""
-    for key in ("standoff_m", "min_clearance_m", "clearance_m", "side_clearance_m"):
+    """The distance the map draws around the chosen footprints: the frontal standoff, else the
+    smallest allowed clearance (both fields of every mode's settings that has them)."""
+    for key in ("standoff_m", "min_clearance_m"):
         if isinstance(settings.get(key), (int, float)) and settings[key] > 0:
             return float(settings[key])
     return None
 
 
 def format_setting(value) -> str:
-    from .forms import format_value
-
     return format_value(value)
