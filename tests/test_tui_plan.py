@@ -4,6 +4,7 @@ upload, mode tabs, save / load / export; driven with Pilot against the real plan
 from __future__ import annotations
 
 import json
+import zipfile
 
 import pytest
 
@@ -158,6 +159,11 @@ async def test_save_load_and_export(tmp_path):
         assert qgc["fileType"] == "Plan"
         wpl = (tmp_path / "roof-ab.waypoints").read_text().splitlines()
         assert wpl[0].startswith("QGC WPL 110")
+        # the DJI files too: Litchi in parts of at most 99 waypoints, and the WPML KMZ
+        parts = sorted(tmp_path.glob("roof-ab*.litchi*.csv"))
+        rows = [line for p in parts for line in p.read_text().splitlines()[1:]]
+        assert parts and len(rows) == len(app.session.mission.waypoints) + len(parts) - 1
+        assert zipfile.ZipFile(tmp_path / "roof-ab.kmz").namelist() == ["wpmz/template.kml", "wpmz/waylines.wpml"]
 
     app2 = build_app(start_screen="plan")
     async with app2.run_test(size=SIZE) as pilot:

@@ -36,7 +36,7 @@ class PlanScreen(Screen):
     PALETTE_COMMANDS = (
         ("save", "Save mission: write mission.json (ctrl+s)"),
         ("load", "Load mission: read a mission.json (ctrl+o)"),
-        ("export", "Export mission: QGC .plan, WPL and KML (ctrl+e)"),
+        ("export", "Export mission: QGC .plan, WPL, KML, Litchi CSV and DJI WPML (ctrl+e)"),
         ("next_mode", "Next mode: roof, frontal, in-between (ctrl+t)"),
     )
 
