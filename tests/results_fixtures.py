@@ -59,7 +59,7 @@ class FakeRoofArea(Stage):
 
     def run(self, ctx):
         ds = ctx.dataset
-        ds.write_json("roof_area.json", {"area_m2": 318.0}, by=self.name)
+        ds.write_json("roof_area.json", {"main": "A", "area_m2": 318.0}, by=self.name)
         ds.write_json("roof_plan.geojson", {"type": "FeatureCollection", "features": [
             {"type": "Feature", "properties": {"building": "A"}, "geometry": {"type": "Polygon", "coordinates": [
                 [[-21, -28], [-1, -28], [-1, -12], [-21, -12], [-21, -28]]]}}]}, by=self.name)
@@ -68,7 +68,9 @@ class FakeRoofArea(Stage):
             "area_m2": Figure(318.0, "m²", "roof area of A"),
             "area_uncertainty_m2": Figure(9.0, "m²", "1-sigma"), "method": Figure("segmentation", "", "method"),
             "shape_class": Figure("rectangular", "", "plan shape"), "reentrant_ratio": Figure(0.0, "", "ratio"),
-            "plan_irregular": Figure(False, "", "re-entrant corners beyond 15 %")}, pictures=[pic])
+            "plan_irregular": Figure(False, "", "re-entrant corners beyond 15 %"),
+            "B.area_m2": Figure(254.0, "m²", "roof area of B"), "B.shape_class": Figure("L", "", "plan shape"),
+            "B.reentrant_ratio": Figure(0.2, "", "ratio")}, pictures=[pic])
 
 
 class FakeRoofLayout(Stage):

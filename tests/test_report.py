@@ -72,8 +72,11 @@ def test_report_brings_several_flights_together(tmp_path):
     frontal = make_dataset(tmp_path / "frontal", "frontal", ("distance",))
     rep = build_report([roof, frontal])
     kinds = [(f["kind"], f["mode"]) for f in rep["findings"]]
-    assert kinds == [("gap", "roof"), ("roof area", "roof"), ("plan", "roof"), ("occupancy", "roof"),
-                     ("gap", "frontal")]
+    assert kinds == [("gap", "roof"), ("roof area", "roof"), ("plan", "roof"), ("roof area", "roof"),
+                     ("plan", "roof"), ("occupancy", "roof"), ("gap", "frontal")]
+    assert [f["subject"] for f in rep["findings"] if f["kind"] == "roof area"] == [["A"], ["B"]]
+    plan_b = [s for s in rep["screening"] if s["subject"] == "B" and "re-entrant" in s["indicator"]]
+    assert [s["flag"] for s in plan_b] == [True, False]  # 0.2: beyond IS 1893's 15 %, within FEMA's 25 %
     gap_row = next(r for r in rep["parameters"] if r["parameter"] == "gap_m" and r["mode"] == "frontal")
     assert gap_row["uncertainty"] == 0.04 and gap_row["unit"] == "m" and gap_row["method"]
     area_row = next(r for r in rep["parameters"] if r["parameter"] == "area_m2")

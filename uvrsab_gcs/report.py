@@ -190,21 +190,23 @@ def dataset_entry(ds: FlightDataset) -> dict:
     }
 
 
-def _figure(ds_entry: dict, stage: str, name: str):
+def _per_building(ds_entry: dict, name: str) -> list[tuple[str, str | None, dict]]:
+    """(stage, building or None, figures) for every ok stage's figure ``name`` or ``BUILDING.name``
+    (a stage that measures several buildings prefixes the others' figures with their names)."""
+    out = []
     for st in ds_entry["stages"]:
-        if st["stage"] == stage and st["status"] == "ok":
-            f = st["figures"].get(name)
-            if isinstance(f, dict):
-                return f.get("value")
-    return None
+        if st["status"] != "ok":
+            continue
+        for key in st["figures"]:
+            prefix, dot, rest = key.rpartition(".")
+            if rest == name and isinstance(st["figures"][key], dict):
+                out.append((st["stage"], prefix if dot else None, st["figures"]))
+    return out
 
 
-def _figure_anywhere(ds_entry: dict, name: str):
-    """(stage, value) of the first ok stage with the figure ``name``."""
-    for st in ds_entry["stages"]:
-        if st["status"] == "ok" and isinstance(st["figures"].get(name), dict):
-            return st["stage"], st["figures"][name].get("value")
-    return None, None
+def _value(figures: dict, building: str | None, name: str):
+    f = figures.get(f"{building}.{name}" if building else name)
+    return f.get("value") if isinstance(f, dict) else None
 
 
 def findings(entries: list[dict]) -> list[dict]:
@@ -213,26 +215,27 @@ def findings(entries: list[dict]) -> list[dict]:
     for e in entries:
         src = f"{e['name']} ({e['mode']})"
         dist = e["artefacts"].get("distance.json") or {}
-        stage, gap = _figure_anywhere(e, "gap_m")
-        if gap is not None:
+        for stage, _, figs in _per_building(e, "gap_m")[:1]:
             pair = list(dist.get("between") or e["buildings"][:2])
-            unc = _figure(e, stage, "uncertainty_m")
-            out.append({"kind": "gap", "subject": pair, "value": gap, "unit": "m", "uncertainty": unc,
+            out.append({"kind": "gap", "subject": pair, "value": _value(figs, None, "gap_m"), "unit": "m",
+                        "uncertainty": _value(figs, None, "uncertainty_m"), "mode": e["mode"], "source": src,
+                        "stage": stage})
+        roof = e["artefacts"].get("roof_area.json") or {}
+        main = roof.get("main") if isinstance(roof, dict) else None
+        for stage, building, figs in _per_building(e, "area_m2"):
+            who = [building] if building else ([main] if main else e["buildings"])
+            out.append({"kind": "roof area", "subject": who, "value": _value(figs, building, "area_m2"),
+                        "unit": "m²", "uncertainty": _value(figs, building, "area_uncertainty_m2"),
                         "mode": e["mode"], "source": src, "stage": stage})
-        stage, area = _figure_anywhere(e, "area_m2")
-        if area is not None:
-            out.append({"kind": "roof area", "subject": e["buildings"], "value": area, "unit": "m²",
-                        "uncertainty": _figure(e, stage, "area_uncertainty_m2"), "mode": e["mode"],
-                        "source": src, "stage": stage})
-            ratio = _figure(e, stage, "reentrant_ratio")
-            shape = _figure(e, stage, "shape_class")
+            ratio = _value(figs, building, "reentrant_ratio")
+            shape = _value(figs, building, "shape_class")
             if ratio is not None or shape is not None:
-                out.append({"kind": "plan", "subject": e["buildings"], "value": ratio, "unit": "ratio",
-                            "shape_class": shape, "mode": e["mode"], "source": src, "stage": stage})
-        stage, occ = _figure_anywhere(e, "occupancy_pct")
-        if occ is not None:
-            out.append({"kind": "occupancy", "subject": e["buildings"], "value": occ, "unit": "%",
-                        "uncertainty": None, "mode": e["mode"], "source": src, "stage": stage})
+                out.append({"kind": "plan", "subject": who, "value": ratio, "unit": "ratio", "shape_class": shape,
+                            "mode": e["mode"], "source": src, "stage": stage})
+        for stage, building, figs in _per_building(e, "occupancy_pct"):
+            out.append({"kind": "occupancy", "subject": [building] if building else e["buildings"],
+                        "value": _value(figs, building, "occupancy_pct"), "unit": "%", "uncertainty": None,
+                        "mode": e["mode"], "source": src, "stage": stage})
     return out
 
 

@@ -26,16 +26,22 @@ def register(app: typer.Typer) -> None:
         from ..tui import build_app
         from ..tui.sim import start_sim
 
-        sim_process = sim_url = notice = None
+        sim_process = sim_url = notice = truth = None
         if sim:
+            truth = (tlog_dir / "sim-vehicle-truth.npz").resolve()  # the vehicle's true path, for the render
+            truth.parent.mkdir(parents=True, exist_ok=True)
             try:
-                sim_process, sim_url = start_sim(speedup)
+                sim_process, sim_url = start_sim(speedup, truth_path=truth)
             except UserError as exc:  # plan without a vehicle; the Fly screen says why
                 notice = f"no simulated vehicle: {exc}"
         try:
             gcs = build_app(site_path=site, demo=sim and site is None, url=connect or sim_url,
                             sim_url=sim_url, sim_process=sim_process, tlog_dir=tlog_dir, camera=camera,
                             notice=notice)
+            gcs.sim_truth_path = truth
+            from ..tui.pictures import prepare
+
+            prepare()  # textual-image asks the terminal what it can show before the app starts
             gcs.run()
         finally:
             if sim_process is not None:

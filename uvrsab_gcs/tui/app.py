@@ -1,4 +1,4 @@
-"""The Textual ground station: an ``App`` with three screens (Site, Plan, Fly) as modes.
+"""The Textual ground station: an ``App`` with five screens (Site, Plan, Fly, Process, Results) as modes.
 
 Keyboard first (bindings in the footer, F1 help, ctrl+p the command palette), usable at
 80x24, mouse too. The app holds the ``Session``; screens call library functions through it.
@@ -15,7 +15,7 @@ from textual.screen import Screen
 
 from .session import Session, default_selection
 
-SCREEN_NAMES = ("site", "plan", "fly")
+SCREEN_NAMES = ("site", "plan", "fly", "process", "results")
 
 
 class GroundStationApp(App):
@@ -29,6 +29,8 @@ class GroundStationApp(App):
         Binding("f2", "switch_mode('site')", "Site"),
         Binding("f3", "switch_mode('plan')", "Plan"),
         Binding("f4", "switch_mode('fly')", "Fly"),
+        Binding("f5", "switch_mode('process')", "Process"),
+        Binding("f6", "switch_mode('results')", "Results"),
         Binding("ctrl+q", "quit", "Quit", priority=True, show=False),
     ]
 
@@ -36,15 +38,22 @@ class GroundStationApp(App):
                  sim_process=None, tlog_dir: str | Path = "flights", connect_timeout_s: float = 20.0) -> None:
         from .screens.fly import FlyScreen
         from .screens.plan import PlanScreen
+        from .screens.process import ProcessScreen
+        from .screens.results import ResultsScreen
         from .screens.site import SiteScreen
 
-        self.MODES = {"site": SiteScreen, "plan": PlanScreen, "fly": FlyScreen}
+        self.MODES = {"site": SiteScreen, "plan": PlanScreen, "fly": FlyScreen, "process": ProcessScreen,
+                      "results": ResultsScreen}
         super().__init__()
         self.session = session or Session()
         self.start_screen = start_screen if start_screen in SCREEN_NAMES else "site"
         self.sim_process = sim_process
         self.tlog_dir = Path(tlog_dir)
         self.connect_timeout_s = connect_timeout_s
+        self.installed_stages = None  # None: the stages installed (entry points); tests give their own
+        self.sim_truth_path: Path | None = None  # --sim: the simulated vehicle's true trajectory (.npz)
+        self.render_size = (640, 360)  # --sim: the synthetic camera's video of the flight just flown
+        self.render_fps = 4.0
 
     notice: str | None = None  # shown once at start (e.g. why the simulated vehicle did not start)
 
@@ -90,6 +99,10 @@ class GroundStationApp(App):
         yield SystemCommand("Plan screen", "Plan roof, frontal and in-between missions (F3)",
                             lambda: self.switch_mode("plan"))
         yield SystemCommand("Fly screen", "Connect, upload, fly and follow (F4)", lambda: self.switch_mode("fly"))
+        yield SystemCommand("Process screen", "Ingest a flight and run the analysis stages (F5)",
+                            lambda: self.switch_mode("process"))
+        yield SystemCommand("Results screen", "Every parameter, the pictures, the report (F6)",
+                            lambda: self.switch_mode("results"))
         yield SystemCommand("Help", "Keys and workflow (F1)", self.action_help)
         for name, help_text in getattr(screen, "PALETTE_COMMANDS", ()):
             yield SystemCommand(help_text.split(":")[0], help_text, lambda n=name: screen.run_action(n))

@@ -29,6 +29,7 @@ class Session:
     mission_path: Path | None = None
     url: str | None = None
     sim_url: str | None = None  # where the built-in simulated vehicle listens (``--sim``)
+    dataset_dir: Path | None = None  # the flight dataset processed last (Process -> Results)
 
 
 def open_site(path: str | Path) -> Site:

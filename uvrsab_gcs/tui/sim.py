@@ -15,8 +15,10 @@ def demo_home() -> tuple[float, float, float]:
     return float(lat), float(lon), float(alt)
 
 
-def start_sim(speedup: float = 4.0):
-    """Start the simulated vehicle; returns (process handle, the URL the ground station connects to)."""
+def start_sim(speedup: float = 4.0, truth_path=None):
+    """Start the simulated vehicle; returns (process handle, the URL the ground station connects to).
+    ``truth_path``: where the vehicle writes its true trajectory (after each landing), which the
+    Process screen renders the flight along."""
     try:
         from simlogs.vehicle import start_sim_vehicle_process
     except ImportError as exc:
@@ -24,7 +26,7 @@ def start_sim(speedup: float = 4.0):
     port = free_udp_port()
     gcs_url = f"udpin://127.0.0.1:{port}"
     vehicle_url = f"udpout://127.0.0.1:{port}"
-    proc = start_sim_vehicle_process(vehicle_url, demo_home(), speedup)
+    proc = start_sim_vehicle_process(vehicle_url, demo_home(), speedup, truth_path=truth_path)
     return proc, gcs_url
 
 

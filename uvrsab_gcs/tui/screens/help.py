@@ -33,6 +33,17 @@ i of N; the map draws the vehicle's track over the planned path. Everything the 
 is recorded to a `.tlog` under `flights/` from connection until the mission has landed.
 A replayed flight (`uvrsab sim replay LOG --connect URL`) shows on the same screen.
 
+**F5 Process** — **f** takes the flight just flown (with `--sim` its video is rendered by the
+synthetic camera along the vehicle's true path), or type a video, its log (`.tlog`, `.ulg`,
+`.bin`, DJI `.SRT`, CSV) and optionally its `mission.json`. **i** ingests (progress, then the
+sync report: offset, confidence, method); choose stages with **space** (installed plugins,
+third-party ones too), edit the highlighted stage's settings below the list; **r** runs them,
+each with its bar; **x** cancels; a failed stage shows its reason and the others still run.
+
+**F6 Results** — every parameter with unit, uncertainty and method, grouped by stage, and the
+indicative screening indicators; **t** switches to the pictures (**n** next, **b** back);
+**w** writes the report (HTML, JSON, CSV) and shows its path; **o** opens another dataset.
+
 **F1** or **?** this help · **ctrl+p** command palette · **ctrl+q** quit · the mouse works too.
 
 Map: white footprints (selected yellow), red standoff buffers, cyan path, green photo points,

@@ -1,0 +1,404 @@
+"""The Process screen: a video and its log (or the flight just flown) into a flight dataset, then
+the installed analysis stages, each with its progress bar; cancellable; a failed stage shows its
+reason and the others still run. Everything goes through ``uvrsab_gcs.pipeline.process_flight``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from textual import on, work
+from textual.app import ComposeResult
+from textual.binding import Binding
+from textual.containers import Horizontal, Vertical, VerticalScroll
+from textual.css.query import NoMatches
+from textual.screen import Screen
+from textual.widgets import Footer, Header, Input, Label, ProgressBar, SelectionList, Static
+from textual.widgets.selection_list import Selection
+
+from ...errors import UserError
+from .. import processing
+from ..forms import parse_value
+from ..widgets import MessageLine
+
+STATUS_TEXT = {"start": "running", "done": "ok", "skipped": "up to date", "failed": "FAILED",
+               "blocked": "blocked", "not-applicable": "not for this mode"}
+
+
+class StageRow(Horizontal):
+    """One line of the progress panel: name, bar, status."""
+
+    DEFAULT_CSS = """
+    StageRow { height: 1; }
+    StageRow .row-name { width: 12; }
+    StageRow ProgressBar { width: 14; }
+    StageRow ProgressBar Bar { width: 10; }
+    StageRow .row-status { width: 1fr; }
+    StageRow.failed .row-status, StageRow.blocked .row-status { color: $error; text-style: bold; }
+    StageRow.done .row-status { color: $success; }
+    """
+
+    def __init__(self, stage: str) -> None:
+        super().__init__(id=f"row-{stage}")
+        self.stage = stage
+
+    def compose(self) -> ComposeResult:
+        yield Label(self.stage[:11], classes="row-name")
+        yield ProgressBar(total=100, show_eta=False, show_percentage=False)
+        yield Static("waiting", classes="row-status")
+
+    def set(self, fraction: float | None = None, status: str | None = None, kind: str | None = None) -> None:
+        if fraction is not None:
+            self.query_one(ProgressBar).update(progress=round(100 * max(0.0, min(1.0, fraction))))
+        if status is not None:
+            self.query_one(".row-status", Static).update(status)
+        if kind is not None:
+            for k in ("failed", "blocked", "done"):
+                self.set_class(kind == k, k)
+
+
+class ProcessScreen(Screen):
+    """Ingest and analyse a flight."""
+
+    AUTO_FOCUS = "#proc-stages"  # not a path field: letters must reach the key bindings
+
+    DEFAULT_CSS = """
+    .proc-row { height: 1; }
+    .proc-row Label { width: 9; }
+    .proc-row Input { width: 1fr; }
+    #proc-source { height: auto; max-height: 2; color: $text-muted; }
+    #proc-body { height: 1fr; }
+    #proc-left { width: 38; height: 1fr; border-right: solid $primary-darken-2; }
+    #proc-stages { height: 7; border: none; padding: 0; }
+    #proc-form { height: 1fr; }
+    #proc-form .form-row { height: 1; }
+    #proc-form .form-row Label { width: 18; }
+    #proc-form .form-row Input { width: 1fr; }
+    #proc-form .form-row Input.-invalid { color: $error; text-style: bold reverse; }
+    #proc-right { width: 1fr; height: 1fr; padding: 0 0 0 1; }
+    #proc-rows { height: auto; }
+    #proc-sync { height: auto; }
+    """
+
+    BINDINGS = [
+        Binding("f", "flown", "Flown"),
+        Binding("i", "ingest", "Ingest"),
+        Binding("r", "run", "Run"),
+        Binding("x", "cancel", "Cancel"),
+        Binding("v", "results", "Results"),
+        Binding("question_mark", "app.help", "Help", show=False),
+    ]
+    PALETTE_COMMANDS = (
+        ("flown", "Use the flight just flown: its log (and with --sim its rendered video) (f)"),
+        ("ingest", "Ingest: video + log into a flight dataset, with the sync report (i)"),
+        ("run", "Run the chosen stages (ingesting first when needed) (r)"),
+        ("cancel", "Cancel the run (x)"),
+    )
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.choices: list[processing.StageChoice] = []
+        self.broken: dict[str, str] = {}
+        self.setting_texts: dict[str, dict[str, str]] = {}
+        self.form_stage: str | None = None
+        self.job: processing.Job | None = None
+        self.rendered: processing.RenderedFlight | None = None  # --sim: the flown flight, rendered
+        self.result = None  # the last pipeline result
+        self.running = False
+
+    @property
+    def session(self):
+        return self.app.session
+
+    def compose(self) -> ComposeResult:
+        yield Header()
+        with Horizontal(classes="proc-row"):
+            yield Label("video")
+            yield Input(id="proc-video", compact=True, placeholder="video.mp4 (f: the flight just flown)")
+        with Horizontal(classes="proc-row"):
+            yield Label("log")
+            yield Input(id="proc-log", compact=True, placeholder=".tlog / .ulg / .bin / DJI .SRT / CSV")
+        with Horizontal(classes="proc-row"):
+            yield Label("mission")
+            yield Input(id="proc-mission", compact=True,
+                        placeholder="mission.json (empty: the plan on the Plan screen)")
+        with Horizontal(classes="proc-row"):
+            yield Label("dataset")
+            yield Input(id="proc-dataset", compact=True, placeholder="output folder (default datasets/NAME)")
+        yield Static("", id="proc-source")
+        with Horizontal(id="proc-body"):
+            with Vertical(id="proc-left"):
+                yield SelectionList[str](id="proc-stages")
+                yield VerticalScroll(id="proc-form")
+            with VerticalScroll(id="proc-right"):
+                yield Static("sync: not ingested yet", id="proc-sync")
+                yield Vertical(id="proc-rows")
+        yield MessageLine(id="proc-message")
+        yield Footer(compact=True, show_command_palette=False)
+
+    def on_mount(self) -> None:
+        self._load_stages()
+        self._show_source()
+
+    def on_screen_resume(self) -> None:
+        self._show_source()
+
+    def message(self, text: str, error: bool = False) -> None:
+        try:
+            line = self.query_one("#proc-message", MessageLine)
+        except NoMatches:
+            return
+        line.error(text) if error else line.info(text)
+
+    # --- stages and their settings ---------------------------------------------------------------
+
+    def _mode(self) -> str | None:
+        m = self.session.mission
+        return m.mode if m is not None else self.session.mode
+
+    def _load_stages(self) -> None:
+        self.choices, self.broken = processing.stage_choices(self._mode(), getattr(self.app, "installed_stages", None))
+        sel = self.query_one("#proc-stages", SelectionList)
+        sel.clear_options()
+        for c in self.choices:
+            label = c.name + ("" if c.applicable else " (other modes)")
+            sel.add_option(Selection(label, c.name, c.applicable))
+        if self.broken:
+            self.message("plugins that did not load: " + "; ".join(f"{k}: {v}" for k, v in self.broken.items()),
+                         error=True)
+        if self.choices:
+            self._show_form(self.choices[0].name)
+
+    @on(SelectionList.SelectionHighlighted, "#proc-stages")
+    def _highlighted(self, event: SelectionList.SelectionHighlighted) -> None:
+        self._show_form(event.selection.value)
+
+    def _show_form(self, stage: str) -> None:
+        if stage == self.form_stage:
+            return
+        self.form_stage = stage
+        choice = next(c for c in self.choices if c.name == stage)
+        form = self.query_one("#proc-form", VerticalScroll)
+        form.remove_children()
+        texts = self.setting_texts.setdefault(stage, {})
+        rows = [Static(f"settings of {stage}:", classes="form-title")]
+        form.tooltip = choice.description or None
+        if not choice.fields:
+            rows.append(Static("no settings"))
+        for f in choice.fields:
+            inp = Input(texts.get(f.name, f.default_text()), id=f"set-{stage}-{f.name}", compact=True,
+                        tooltip=f.help or None)
+            inp.spec = f  # type: ignore[attr-defined]
+            inp.stage = stage  # type: ignore[attr-defined]
+            rows.append(Horizontal(Label(f.label[:17]), inp, classes="form-row"))
+        form.mount_all(rows)
+
+    @on(Input.Changed)
+    def _setting_changed(self, event: Input.Changed) -> None:
+        spec = getattr(event.input, "spec", None)
+        if spec is None:
+            return
+        self.setting_texts.setdefault(event.input.stage, {})[spec.name] = event.value
+        try:
+            parse_value(spec, event.value)
+            event.input.remove_class("-invalid")
+            event.input.tooltip = spec.help or None
+        except ValueError as exc:
+            event.input.add_class("-invalid")
+            event.input.tooltip = str(exc)
+            self.message(f"{event.input.stage}.{spec.name}: {exc}", error=True)
+
+    def _chosen(self) -> list[str]:
+        return list(self.query_one("#proc-stages", SelectionList).selected)
+
+    # --- the source ------------------------------------------------------------------------------
+
+    def _show_source(self) -> None:
+        latest = processing.newest_flight(self.app.tlog_dir)
+        text = f"flight just flown: {latest} (f uses it)" if latest else "no flight recorded yet on Fly (F4)"
+        if self.rendered is not None:
+            text = f"rendered flight: {self.rendered.video.parent} ({self.rendered.frames} frames)"
+        self.query_one("#proc-source", Static).update(text)
+
+    def action_flown(self) -> None:
+        """The flight just flown: with ``--sim`` render it with the synthetic camera first."""
+        if self.running:
+            self.message("a run is in progress (x cancels it)", error=True)
+            return
+        latest = processing.newest_flight(self.app.tlog_dir)
+        if latest is None:
+            self.message("no flight recorded yet: fly one on the Fly screen (F4)", error=True)
+            return
+        if self.session.sim_url is None:  # a real flight: its log; the video comes from the camera's card
+            self.query_one("#proc-log", Input).value = str(latest)
+            self.message(f"log {latest.name} picked: give the video from the drone's camera, then r runs")
+            return
+        self._render_flown(latest)
+
+    @work(thread=True, exclusive=True, group="process")
+    def _render_flown(self, tlog: Path) -> None:
+        out_dir = Path(self.app.tlog_dir) / "processed" / tlog.stem
+        if (out_dir / "render" / "video.mp4").is_file():
+            rendered = processing.RenderedFlight(out_dir / "render" / "video.mp4", out_dir / "render" / "flight.tlog",
+                                                 out_dir / "render" / "flight.SRT", out_dir / "render" / "mission.json",
+                                                 0)
+            self.app.call_from_thread(self._rendered, rendered, out_dir)
+            return
+        self.running = True
+        self.app.call_from_thread(self._reset_rows, ["render"])
+        w, h = getattr(self.app, "render_size", (640, 360))
+        try:
+            rendered = processing.render_flown(
+                self.session, out_dir, getattr(self.app, "sim_truth_path", None), w, h,
+                getattr(self.app, "render_fps", 4.0),
+                progress=lambda f, m="": self.app.call_from_thread(self._row, "render", f, m))
+        except UserError as exc:
+            self.app.call_from_thread(self._failed_source, str(exc))
+            return
+        except Exception as exc:  # a render failure is shown with its reason
+            self.app.call_from_thread(self._failed_source, f"{type(exc).__name__}: {exc}")
+            return
+        finally:
+            self.running = False
+        self.app.call_from_thread(self._rendered, rendered, out_dir)
+
+    def _failed_source(self, why: str) -> None:
+        self._row("render", None, why, "failed")
+        self.message(f"render failed: {why}", error=True)
+
+    def _rendered(self, rendered: processing.RenderedFlight, out_dir: Path) -> None:
+        self.rendered = rendered
+        self.query_one("#proc-video", Input).value = str(rendered.video)
+        self.query_one("#proc-log", Input).value = str(rendered.log)
+        self.query_one("#proc-mission", Input).value = str(rendered.mission)
+        self.query_one("#proc-dataset", Input).value = str(out_dir / "dataset")
+        self._row("render", 1.0, "ok", "done")
+        self._show_source()
+        self.message("the flight just flown, rendered with the synthetic camera: i ingests, r runs the stages")
+
+    # --- running ---------------------------------------------------------------------------------
+
+    def _job(self, stages: list[str] | None) -> processing.Job:
+        video = self.query_one("#proc-video", Input).value
+        log = self.query_one("#proc-log", Input).value
+        mission = self.query_one("#proc-mission", Input).value.strip() or None
+        out = self.query_one("#proc-dataset", Input).value.strip()
+        settings, errors = processing.stage_settings(self.choices, self.setting_texts)
+        if errors:
+            raise UserError("fix the setting " + "; ".join(f"{k}: {v}" for k, v in errors.items()))
+        if out and (Path(out) / "manifest.json").is_file():  # an existing dataset: analyse it again
+            return processing.Job(Path(out), stages=stages, settings=settings)
+        v, lg = processing.check_inputs(video, log)
+        dataset = Path(out) if out else processing.default_dataset_dir(v)
+        self.query_one("#proc-dataset", Input).value = str(dataset)
+        subtitle = self.rendered.subtitle if self.rendered is not None and self.rendered.video == v else None
+        capture = processing.capture_for(self.session, mission) if not mission else None
+        return processing.Job(dataset, v, lg, subtitle, Path(mission) if mission else None, capture,
+                              stages, settings)
+
+    def action_ingest(self) -> None:
+        self._start([])
+
+    def action_run(self) -> None:
+        chosen = self._chosen()
+        if not chosen:
+            self.message("no stage chosen: space on a stage chooses it", error=True)
+            return
+        self._start(chosen)
+
+    def _start(self, stages: list[str]) -> None:
+        if self.running:
+            self.message("a run is in progress (x cancels it)", error=True)
+            return
+        try:
+            job = self._job(stages)
+        except UserError as exc:
+            self.message(str(exc), error=True)
+            return
+        self.job = job
+        self.running = True
+        rows = ([] if (job.dataset_dir / "manifest.json").is_file() else ["ingest"])
+        self._reset_rows(rows)
+        self.message(f"processing into {job.dataset_dir} … (x cancels)")
+        self._process(job)
+
+    def action_cancel(self) -> None:
+        if self.job is None or not self.running:
+            self.message("nothing is running")
+            return
+        self.job.cancel.set()
+        self.message("cancelling: the stage in progress stops at its next progress report")
+
+    @work(thread=True, exclusive=True, group="process")
+    def _process(self, job: processing.Job) -> None:
+        call = self.app.call_from_thread
+        try:
+            result = processing.run_job(job, lambda ev: call(self._on_event, ev),
+                                        getattr(self.app, "installed_stages", None))
+        except processing.ProcessCancelled:
+            call(self._finished, None, "cancelled: the dataset keeps the stages that had finished")
+            return
+        except UserError as exc:
+            call(self._finished, None, str(exc))
+            return
+        except Exception as exc:  # an internal failure is shown, the app stays up
+            call(self._finished, None, f"{type(exc).__name__}: {exc}")
+            return
+        call(self._finished, result, None)
+
+    def _reset_rows(self, names: list[str]) -> None:
+        box = self.query_one("#proc-rows", Vertical)
+        box.remove_children()
+        box.mount_all([StageRow(n) for n in names])
+
+    def _row(self, stage: str, fraction=None, status=None, kind=None) -> None:
+        try:
+            row = self.query_one(f"#row-{stage}", StageRow)
+        except NoMatches:
+            row = StageRow(stage)
+            self.query_one("#proc-rows", Vertical).mount(row)
+            self.call_after_refresh(row.set, fraction, status, kind)
+            return
+        row.set(fraction, status, kind)
+
+    def _on_event(self, ev) -> None:
+        if ev.kind == "plan":
+            self._row(ev.stage, 0.0, "waiting")
+        elif ev.kind == "start":
+            self._row(ev.stage, 0.0, "running")
+        elif ev.kind == "progress":
+            self._row(ev.stage, ev.fraction, ev.message or "running")
+        else:
+            status = STATUS_TEXT.get(ev.kind, ev.kind)
+            if ev.kind in ("failed", "blocked", "not-applicable") and ev.message:
+                status = f"{status}: {ev.message}"
+            self._row(ev.stage, 1.0, status, ev.kind)
+        if ev.stage == "ingest" and ev.kind == "done":
+            self._show_sync()
+
+    def _show_sync(self) -> None:
+        from ...dataset import FlightDataset
+
+        if self.job is None:
+            return
+        try:
+            ds = FlightDataset(self.job.dataset_dir)
+        except UserError:
+            return
+        self.query_one("#proc-sync", Static).update(processing.sync_text(ds))
+
+    def _finished(self, result, error: str | None) -> None:
+        self.running = False
+        self.result = result
+        self._show_sync()
+        if error is not None:
+            self.message(error, error=True)
+            return
+        self.session.dataset_dir = Path(result.dataset)
+        failed = [n for n, e in result.stages.items() if e.get("status") in ("failed", "blocked")]
+        ok = [n for n, e in result.stages.items() if e.get("status") == "ok"]
+        text = f"{result.dataset}: {len(ok)} stage(s) ok" + (f", {len(failed)} failed ({', '.join(failed)})"
+                                                             if failed else "")
+        self.message(text + f" in {result.wall_s:.1f} s; v shows the results", error=bool(failed))
+
+    def action_results(self) -> None:
+        self.app.switch_mode("results")

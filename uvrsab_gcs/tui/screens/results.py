@@ -1,0 +1,237 @@
+"""The Results screen: every parameter of a flight dataset with its unit, uncertainty and method,
+one row per figure, grouped by stage (failed stages with their reason), the screening indicators,
+the stages' pictures in the terminal, and a key that writes the report."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from textual import on, work
+from textual.app import ComposeResult
+from textual.binding import Binding
+from textual.containers import Horizontal, Vertical
+from textual.css.query import NoMatches
+from textual.screen import Screen
+from textual.widgets import DataTable, Footer, Header, Input, Label, Static, TabbedContent, TabPane
+
+from ...errors import UserError
+from ..pictures import HalfBlockPicture, graphics_widget
+from ..widgets import MessageLine
+
+
+def table_rows(report: dict) -> list[tuple]:
+    """(stage, parameter, value, unit, ±, method) rows: a header row per stage, then its figures;
+    a failed stage's reason; then the screening indicators."""
+    from ...report import fmt_value
+
+    by_stage: dict[tuple, list[dict]] = {}
+    for r in report["parameters"]:
+        by_stage.setdefault((r["dataset"], r["stage"]), []).append(r)
+    rows = []
+    several = len(report["datasets"]) > 1
+    for entry in report["datasets"]:
+        for st in entry["stages"]:
+            wall = f", {st['wall_s']:.1f} s" if st.get("wall_s") else ""
+            title = f"{entry['name']}: {st['stage']}" if several else st["stage"]
+            rows.append((f"▸ {title}", st["status"] + wall, "", "", "", ""))
+            if st["status"] != "ok" and st.get("error"):
+                rows.append(("", "reason", str(st["error"]), "", "", ""))
+            for r in by_stage.get((entry["name"], st["stage"]), []):
+                rows.append(("", r["parameter"], fmt_value(r["value"]), r["unit"], fmt_value(r["uncertainty"])
+                             if r["uncertainty"] is not None else "", r["method"]))
+    if report["screening"]:
+        rows.append(("▸ screening", "indicative", "", "", "", ""))
+        for s in report["screening"]:
+            unit = "" if s["unit"] == "ratio" else s["unit"]
+            rows.append(("", f"{s['indicator']} {s['subject']}", fmt_value(s["measured"], unit),
+                         f"≥ {fmt_value(s['required'], unit)}" if "pounding" in s["indicator"]
+                         else f"limit {fmt_value(s['required'], unit)}", "", s["result"]))
+    return rows
+
+
+def picture_list(report: dict) -> list[tuple[str, str]]:
+    """(caption, absolute path) of every stage's picture in the datasets."""
+    out = []
+    for entry in report["datasets"]:
+        for st in entry["stages"]:
+            for pic in st["pictures"]:
+                out.append((f"{entry['name']} · {st['stage']}: {pic}", str(Path(entry["path"]) / pic)))
+    return out
+
+
+class ResultsScreen(Screen):
+    """Read the findings of a flight dataset."""
+
+    AUTO_FOCUS = "#res-table"
+
+    DEFAULT_CSS = """
+    #res-row { height: 1; }
+    #res-row Label { width: 9; }
+    #res-row Input { width: 1fr; }
+    #res-tabs { height: 1fr; }
+    #res-table { height: 1fr; }
+    #res-caption { height: 1; color: $text-muted; }
+    #res-picture-box { height: 1fr; }
+    """
+
+    BINDINGS = [
+        Binding("w", "write_report", "Report"),
+        Binding("n", "picture(1)", "Next pic"),
+        Binding("b", "picture(-1)", "Prev pic"),
+        Binding("o", "open", "Open"),
+        Binding("t", "toggle_tab", "Tab"),
+        Binding("question_mark", "app.help", "Help", show=False),
+    ]
+    PALETTE_COMMANDS = (
+        ("write_report", "Write the report: HTML, JSON and CSV of the parameters (w)"),
+        ("open", "Open another flight dataset (o)"),
+    )
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.dataset = None
+        self.report: dict | None = None
+        self.pictures: list[tuple[str, str]] = []
+        self.picture_index = 0
+        self.report_path: Path | None = None
+
+    @property
+    def session(self):
+        return self.app.session
+
+    def compose(self) -> ComposeResult:
+        yield Header()
+        with Horizontal(id="res-row"):
+            yield Label("dataset")
+            yield Input(id="res-dataset", compact=True, placeholder="a flight dataset folder (enter opens it)")
+        with TabbedContent(id="res-tabs"):
+            with TabPane("Parameters", id="res-tab-params"):
+                yield DataTable(id="res-table", zebra_stripes=True, cursor_type="row")
+            with TabPane("Pictures", id="res-tab-pics"):
+                with Vertical(id="res-picture-box"):
+                    yield Static("", id="res-caption")
+                    yield HalfBlockPicture(id="res-picture")
+        yield MessageLine(id="res-message")
+        yield Footer(compact=True, show_command_palette=False)
+
+    def on_mount(self) -> None:
+        table = self.query_one("#res-table", DataTable)
+        table.add_columns("stage", "parameter", "value", "unit", "±", "method")
+        self._load_session_dataset()
+
+    def on_screen_resume(self) -> None:
+        self._load_session_dataset()
+
+    def message(self, text: str, error: bool = False) -> None:
+        try:
+            line = self.query_one("#res-message", MessageLine)
+        except NoMatches:
+            return
+        line.error(text) if error else line.info(text)
+
+    def _load_session_dataset(self) -> None:
+        d = self.session.dataset_dir
+        if d is None:
+            if self.report is None:
+                self.message("no dataset yet: process a flight (F5), or type a dataset folder above (o)")
+            return
+        if self.dataset is None or Path(self.dataset.root) != Path(d) or self._stale():
+            self.query_one("#res-dataset", Input).value = str(d)
+            self.load(d)
+
+    def _stale(self) -> bool:
+        results = Path(self.dataset.root) / "results.json"
+        return results.exists() and results.stat().st_mtime > getattr(self, "_loaded_mtime", 0.0)
+
+    def load(self, path: str | Path) -> None:
+        from ...dataset import FlightDataset
+        from ...report import build_report
+
+        try:
+            ds = FlightDataset(Path(path).expanduser())
+            report = build_report(ds)
+        except UserError as exc:
+            self.message(str(exc), error=True)
+            return
+        self.dataset, self.report = ds, report
+        results = Path(ds.root) / "results.json"
+        self._loaded_mtime = results.stat().st_mtime if results.exists() else 0.0
+        self.session.dataset_dir = Path(ds.root)
+        table = self.query_one("#res-table", DataTable)
+        table.clear()
+        for row in table_rows(report):
+            table.add_row(*row)
+        self.pictures = picture_list(report)
+        self.picture_index = 0
+        self._show_picture()
+        n = len(report["parameters"])
+        failed = [s["stage"] for s in report["stages"] if s["status"] in ("failed", "blocked")]
+        self.message(f"{ds.root}: {n} parameters, {len(self.pictures)} pictures"
+                     + (f"; failed: {', '.join(failed)}" if failed else "") + "; w writes the report",
+                     error=bool(failed))
+
+    @on(Input.Submitted, "#res-dataset")
+    def _open_submitted(self, event: Input.Submitted) -> None:
+        if event.value.strip():
+            self.load(event.value.strip())
+            self.query_one("#res-table", DataTable).focus()
+
+    def action_open(self) -> None:
+        self.query_one("#res-dataset", Input).focus()
+
+    def action_toggle_tab(self) -> None:
+        tabs = self.query_one("#res-tabs", TabbedContent)
+        tabs.active = "res-tab-pics" if tabs.active == "res-tab-params" else "res-tab-params"
+
+    # --- pictures ------------------------------------------------------------------------------
+
+    def action_picture(self, step: int) -> None:
+        if not self.pictures:
+            self.message("no picture in this dataset", error=True)
+            return
+        self.picture_index = (self.picture_index + step) % len(self.pictures)
+        self.query_one("#res-tabs", TabbedContent).active = "res-tab-pics"
+        self._show_picture()
+
+    def _show_picture(self) -> None:
+        caption = self.query_one("#res-caption", Static)
+        if not self.pictures:
+            caption.update("no pictures")
+            self.query_one("#res-picture", HalfBlockPicture).show(None)
+            return
+        name, path = self.pictures[self.picture_index]
+        caption.update(f"{self.picture_index + 1}/{len(self.pictures)} {name}  (n next, b back)")
+        widget_cls = graphics_widget()
+        box = self.query_one("#res-picture-box", Vertical)
+        if widget_cls is None:
+            self.query_one("#res-picture", HalfBlockPicture).show(path)
+            return
+        for old in box.query(".graphics-picture"):  # textual-image: a new widget for each picture
+            old.remove()
+        self.query_one("#res-picture", HalfBlockPicture).display = False
+        box.mount(widget_cls(path, classes="graphics-picture"))
+
+    # --- report --------------------------------------------------------------------------------
+
+    def action_write_report(self) -> None:
+        if self.dataset is None:
+            self.message("no dataset open: process a flight (F5) or open one (o)", error=True)
+            return
+        self.message("writing the report …")
+        self._write_report(self.dataset)
+
+    @work(thread=True, exclusive=True, group="report")
+    def _write_report(self, ds) -> None:
+        from ...report import write_report
+
+        try:
+            html_path, json_path, _ = write_report(ds)
+        except UserError as exc:
+            self.app.call_from_thread(self.message, str(exc), True)
+            return
+        except Exception as exc:
+            self.app.call_from_thread(self.message, f"report failed: {type(exc).__name__}: {exc}", True)
+            return
+        self.report_path = html_path
+        self.app.call_from_thread(self.message, f"report written: {html_path} (and {json_path.name}, "
+                                                f"{html_path.with_suffix('.csv').name})")
