@@ -40,6 +40,7 @@ class RoofMaskSettings:
     work_px: int = 640  # longest side of the image the classical segmenter works on
     margin_frac: float = 0.15  # undecided band around the seed, share of the seed's size
     grabcut_iterations: int = 4
+    refine_edges: bool = True  # sub-pixel edges at full resolution (local colour matting in a thin band)
     fill_holes_frac: float = 0.15  # holes (rooftop objects) below this share of the roof are roof
     border_px: int = 2  # a mask within this many pixels of the frame edge touches the border
     onnx_input_size_px: tuple[int, int] | None = None  # (width, height); None: the model's or the image's
@@ -126,7 +127,7 @@ class RoofMaskStage(Stage):
         return cache[key]
 
     def segment_image(self, image_bgr: np.ndarray, settings: Any = None, prior: np.ndarray | None = None,
-                      camera: tuple[np.ndarray, Any] | None = None) -> np.ndarray:
+                      camera: tuple[np.ndarray, Any] | None = None, exclude: np.ndarray | None = None) -> np.ndarray:
         """Roof probability, float32 (H, W) in [0, 1] (see ``uvrsab_gcs.segmentation``)."""
         s = self.settings_of(settings)
         img = _check_image(image_bgr)
@@ -140,6 +141,8 @@ class RoofMaskStage(Stage):
             img = cv2.remap(img, *maps[0], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
             if prior is not None:
                 prior = cv2.remap(np.asarray(prior).astype(np.uint8), *maps[0], cv2.INTER_NEAREST) > 0
+            if exclude is not None:
+                exclude = cv2.remap(np.asarray(exclude).astype(np.uint8), *maps[0], cv2.INTER_NEAREST) > 0
         if s.clahe:
             img = clahe(img)
         if prior is not None:
@@ -147,21 +150,28 @@ class RoofMaskStage(Stage):
             if prior.shape != (h, w):
                 raise ValueError(f"prior has shape {prior.shape}, the image {(h, w)}")
 
-        def one(im: np.ndarray, pr: np.ndarray | None) -> np.ndarray:
+        both = None if prior is None and exclude is None else np.dstack([
+            np.zeros((h, w), np.uint8) if prior is None else np.asarray(prior).astype(np.uint8),
+            np.zeros((h, w), np.uint8) if exclude is None else np.asarray(exclude).astype(np.uint8)])
+
+        def one(im: np.ndarray, pe: np.ndarray | None) -> np.ndarray:
             if model is not None:
                 return model.probability(im)
-            return classical_probability(im, pr, s.work_px, s.margin_frac, s.grabcut_iterations)
+            pr = None if pe is None or prior is None else pe[..., 0] > 0
+            ex = None if pe is None or exclude is None else pe[..., 1] > 0
+            return classical_probability(im, pr, s.work_px, s.margin_frac, s.grabcut_iterations, exclude=ex,
+                                         refine=s.refine_edges)
 
-        prob = tta_average(one, img, prior) if s.tta else one(img, prior)
+        prob = tta_average(one, img, both) if s.tta else one(img, both)
         if maps is not None:
             prob = cv2.remap(prob, *maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         return prob.astype(np.float32)
 
     def roof_mask_image(self, image_bgr: np.ndarray, settings: Any = None, prior: np.ndarray | None = None,
-                        camera: tuple[np.ndarray, Any] | None = None) -> np.ndarray:
+                        camera: tuple[np.ndarray, Any] | None = None, exclude: np.ndarray | None = None) -> np.ndarray:
         """Bool (H, W) mask of the one roof; ``UserError`` when none is found."""
         s = self.settings_of(settings)
-        prob = self.segment_image(image_bgr, s, prior, camera)
+        prob = self.segment_image(image_bgr, s, prior, camera, exclude)
         mask = self.mask_from_probability(prob, s, prior)
         if not mask.any():
             raise UserError("no roof found in the image (try another backend, or give the site)")
@@ -197,7 +207,8 @@ class RoofMaskStage(Stage):
                 if img.shape[1] != size[0] or img.shape[0] != size[1]:
                     raise UserError(f"frame {frame.file} is {img.shape[1]}x{img.shape[0]}, camera.json says "
                                     f"{size[0]}x{size[1]}", ds.root)
-                mask, used = self._frame_mask(img, frame, buildings, K, dist, s)
+                mask, used = self._frame_mask(img, frame, buildings, K, dist, s,
+                                              list(site.buildings.values()) if site else None)
                 masks.write(frame, mask)
                 entry = {"frame": frame.file, "backend": backend, "tta": bool(s.tta),
                          "touches_border": touches_border(mask, s.border_px) if mask.any() else None,
@@ -231,21 +242,32 @@ class RoofMaskStage(Stage):
             "tta": Figure("on" if s.tta else "off", "", "test-time augmentation (4 rotations x 2 flips)"),
         }, pictures=pictures, notes=notes)
 
-    def _frame_mask(self, img, frame, buildings, K, dist, s):
+    def _frame_mask(self, img, frame, buildings, K, dist, s, site_buildings=None):
         """The frame's roof mask (union over the target buildings seen in it) and their names."""
         h, w = img.shape[:2]
         camera = (K, dist) if dist is not None else None
-        priors = []
+        priors, others = [], []
         for b in buildings:
             p = footprint_prior(b, frame.pose, K, (w, h), dist)
             if p is not None:
                 priors.append((b.name, p))
+        for b in (site_buildings or []):
+            p = footprint_prior(b, frame.pose, K, (w, h), dist)
+            if p is not None:
+                others.append((b.name, p))
         if not priors:
             prob = self.segment_image(img, s, None, camera)
             return self.mask_from_probability(prob, s, None), []
         out = np.zeros((h, w), bool)
         for name, p in priors:
-            prob = self.segment_image(img, s, p, camera)
+            # the other buildings' footprints, well inside, are certain background (a rough map: eroded)
+            erode = max(3, int(2 * s.margin_frac * np.sqrt(p.sum())))
+            ex = np.zeros((h, w), bool)
+            for other, q in others:
+                if other != name:
+                    ex |= cv2.erode(q.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (erode, erode))) > 0
+            ex &= ~p
+            prob = self.segment_image(img, s, p, camera, ex if ex.any() else None)
             out |= self.mask_from_probability(prob, s, p)
         return out, [n for n, _ in priors]
 

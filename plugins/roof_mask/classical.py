@@ -105,7 +105,8 @@ def centre_seed(image_bgr: np.ndarray, veg: np.ndarray, min_frac: float = 0.01, 
 
 
 def grabcut_probability(image_bgr: np.ndarray, prior: np.ndarray, margin_px: float, iterations: int = 4,
-                        veg: np.ndarray | None = None, sure_fg_px: float | None = None) -> np.ndarray:
+                        veg: np.ndarray | None = None, sure_fg_px: float | None = None,
+                        band_starts_background: bool = True) -> np.ndarray:
     """GrabCut seeded by ``prior``: eroded core certain roof, ``margin_px`` around the outline
     undecided, the rest (and vegetation) certain background. Returns the probability map."""
     prior = prior.astype(np.uint8)
@@ -114,8 +115,13 @@ def grabcut_probability(image_bgr: np.ndarray, prior: np.ndarray, margin_px: flo
     outer = cv2.dilate(prior, _disc(m))
     gc = np.full(prior.shape, cv2.GC_BGD, np.uint8)
     gc[outer > 0] = cv2.GC_PR_BGD
-    gc[prior > 0] = cv2.GC_PR_FGD
-    gc[inner > 0] = cv2.GC_FGD
+    if band_starts_background:
+        # the colour models start from the certain zones only: the roof model never learns the
+        # facade or ground that a shifted footprint puts inside the prior
+        gc[inner > 0] = cv2.GC_FGD
+    else:
+        gc[prior > 0] = cv2.GC_PR_FGD
+        gc[inner > 0] = cv2.GC_FGD
     if veg is not None:
         gc[veg & (inner == 0)] = cv2.GC_BGD
     if not (gc == cv2.GC_FGD).any():  # a thin prior: keep its skeleton-ish centre certain
@@ -164,15 +170,54 @@ def centre_probability(small: np.ndarray, veg: np.ndarray, margin_frac: float, i
     return grabcut_probability(small, p, max(3.0, margin_frac * size), iterations, veg)
 
 
+def refine_edges(image_bgr: np.ndarray, prob: np.ndarray, band_px: int = 3, min_contrast: float = 12.0) -> np.ndarray:
+    """Sub-pixel edges at full resolution: in a band around the 0.5 contour each pixel's
+    probability is where its colour lies between the local roof colour and the local background
+    colour (a linear matting of the mixed edge pixels); pixels where the two are alike keep theirs."""
+    m = (prob >= 0.5).astype(np.uint8)
+    if not m.any():
+        return prob
+    k = _disc(band_px + 1)
+    inner = cv2.erode(m, k).astype(np.float32)
+    outer = (1 - cv2.dilate(m, k)).astype(np.float32)
+    band = (cv2.dilate(m, _disc(band_px)) - cv2.erode(m, _disc(band_px))) > 0
+    ys, xs = np.nonzero(band)
+    pad = 6 * band_px + 4
+    y0, y1 = max(0, ys.min() - pad), min(m.shape[0], ys.max() + pad + 1)
+    x0, x1 = max(0, xs.min() - pad), min(m.shape[1], xs.max() + pad + 1)
+    img = image_bgr[y0:y1, x0:x1].astype(np.float32)
+    win = (6 * band_px + 1,) * 2
+
+    def local_mean(weight):
+        wsum = cv2.boxFilter(weight, -1, win, normalize=False)
+        acc = cv2.boxFilter(img * weight[..., None], -1, win, normalize=False)
+        return acc / np.maximum(wsum, 1e-6)[..., None], wsum
+
+    fg, nf = local_mean(inner[y0:y1, x0:x1])
+    bg, nb = local_mean(outer[y0:y1, x0:x1])
+    d = fg - bg
+    dd = (d * d).sum(-1)
+    alpha = np.clip(((img - bg) * d).sum(-1) / np.maximum(dd, 1e-6), 0.0, 1.0)
+    ok = band[y0:y1, x0:x1] & (dd > min_contrast ** 2) & (nf > 3) & (nb > 3)
+    out = prob.copy()
+    sub = out[y0:y1, x0:x1]
+    sub[ok] = alpha[ok]
+    return out
+
+
 def classical_probability(image_bgr: np.ndarray, prior: np.ndarray | None = None, work_px: int = 640,
-                          margin_frac: float = 0.15, iterations: int = 4, seed_px: int = 256) -> np.ndarray:
-    """Roof probability (float32, the image's size) from the classical segmenter (module docstring)."""
+                          margin_frac: float = 0.15, iterations: int = 4, seed_px: int = 256,
+                          exclude: np.ndarray | None = None, refine: bool = True) -> np.ndarray:
+    """Roof probability (float32, the image's size) from the classical segmenter (module docstring).
+    ``exclude``: certain background (e.g. the other buildings' footprints, eroded)."""
     h, w = image_bgr.shape[:2]
     scale = min(1.0, work_px / max(h, w))
     small = cv2.resize(image_bgr, (max(1, round(w * scale)), max(1, round(h * scale))),
                        interpolation=cv2.INTER_AREA) if scale < 1 else image_bgr
     sh, sw = small.shape[:2]
     veg = vegetation(small)
+    if exclude is not None and np.asarray(exclude).any():
+        veg = veg | (cv2.resize(np.asarray(exclude).astype(np.uint8), (sw, sh), interpolation=cv2.INTER_NEAREST) > 0)
     if prior is not None and np.asarray(prior).any():
         p = cv2.resize(np.asarray(prior).astype(np.uint8), (sw, sh), interpolation=cv2.INTER_NEAREST) > 0
         veg_bg = veg & ~cv2.erode(p.astype(np.uint8), _disc(2)).astype(bool)
@@ -182,4 +227,6 @@ def classical_probability(image_bgr: np.ndarray, prior: np.ndarray | None = None
         prob = centre_probability(small, veg, margin_frac, iterations, seed_px)
     if scale < 1:
         prob = cv2.resize(prob, (w, h), interpolation=cv2.INTER_LINEAR)
+    if refine:
+        prob = refine_edges(image_bgr, prob, band_px=max(2, int(round(1.5 / scale))))
     return prob

@@ -1,0 +1,369 @@
+"""Roof area and plan shape from the roof masks (``masks/roof_mask``) and the synced poses.
+
+Per frame the roof is the mask component under the building's footprint (projected with the
+pose: the footprint only picks which component; the area comes from the pixels), else the one
+nearest the centre. Frames whose roof touches the frame border are flagged and left out. For the
+others the area is computed two ways (see ``area``): the paper's ``C (D/f)^2`` and the
+perspective-correct back-projection onto the roof plane; ``method="auto"`` takes the formula for
+nadir frames (camera within ``nadir_tolerance_deg`` of straight down) and the back-projection
+otherwise. The frames combine by their median; the uncertainty adds the spread over frames
+(1.4826 MAD / sqrt(n)), the roof plane's height uncertainty and half a pixel along the outline.
+
+The plan polygon is the back-projected outline of the frame whose area is nearest the median,
+simplified, in ENU and WGS84 (``roof_plan.geojson``), with its shape class, rectangularity and
+re-entrant projections (see ``shape``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from shapely.geometry import Polygon
+
+from uvrsab_gcs.camera_pose import camera_angles_deg, pose_rotation, project_enu
+from uvrsab_gcs.errors import UserError
+from uvrsab_gcs.stages import Figure, Stage, StageOutput
+
+from .area import (backproject, component_at, formula_area_m2, outline_px, pair_roof_distance,
+                   sfm_roof_height, touches_border, undistort_polygon)
+from .shape import plan_shape, simplify_polygon
+
+MASK_STAGE = "roof_mask"
+
+
+@dataclass
+class RoofAreaSettings:
+    method: str = "auto"  # auto, formula (C (D/f)^2), perspective (back-projection onto the roof plane)
+    nadir_tolerance_deg: float = 3.0  # auto: the formula within this of straight down
+    border_px: int = 2
+    min_pair_baseline_m: float = 2.0  # parallax pairs: at least this far apart (and 8 % of the altitude)
+    max_pairs: int = 12
+    simplify_m: float | None = None  # plan polygon simplification tolerance (None: 1.5 % of its size)
+    use_sfm: bool = True  # the roof plane from sfm/points.ply when the sfm stage ran
+
+
+class RoofAreaStage(Stage):
+    name = "roof_area"
+    description = "roof area (C (D/f)^2 and perspective back-projection), plan polygon and shape class"
+    version = "1"
+    reads = ("masks/roof_mask", "frames.json", "poses.json", "camera.json")
+    optional_reads = ("sfm/points.ply", "sfm/cameras_enu.json", "frames")
+    writes = ("roof_area.json", "roof_plan.geojson")
+    modes = ("roof",)
+    libraries = ("opencv-python-headless", "shapely")
+    Settings = RoofAreaSettings
+
+    def run(self, ctx) -> StageOutput:
+        s: RoofAreaSettings = ctx.settings
+        if s.method not in ("auto", "formula", "perspective"):
+            raise UserError(f"roof_area.method must be auto, formula or perspective, not {s.method!r}")
+        ds = ctx.dataset
+        frames = [f for f in ds.frames() if ds.has_mask(MASK_STAGE, f)]
+        if not frames:
+            raise ValueError("no roof masks in the dataset (run the roof_mask stage)")
+        cam, K, size = ds.camera()
+        dist = None if ds.read_json("camera.json").get("undistorted") else cam.distortion
+        f_px = float(K[0, 0])
+        site = ds.site()
+        names = list(ds.capture.get("buildings") or [])
+        targets = [site.buildings[n] for n in names if site and n in site.buildings] or [None]
+        if all(f.pose is None or f.pose.enu_m is None or f.pose.up_m is None for f in frames):
+            raise UserError("no altitude: the frames have no synced position (the log lacks position or "
+                            "altitude; re-ingest with a log that has them)", ds.root)
+        masks = {f.file: ds.read_mask(MASK_STAGE, f) for f in frames}
+        results, pictures = {}, []
+        for b in targets:
+            results[b.name if b else "roof"] = self._building(ds, b, site, frames, masks, K, dist, size, s, ctx)
+        main_name = next(iter(results))
+        main = results[main_name]
+        frame_ref = self._wgs84_frame(ds, site)
+        features = []
+        for name, r in results.items():
+            if r.get("polygon_enu"):
+                poly = Polygon(r["polygon_enu"])
+                r["polygon_wgs84"] = _to_wgs84(poly, frame_ref)
+                features.append({"type": "Feature", "properties": {
+                    "name": name, "area_m2": r["area_m2"], "shape_class": r["shape"]["shape_class"],
+                    "method": r["method"]}, "geometry": {"type": "Polygon", "coordinates": [r["polygon_wgs84"]]}})
+        ds.write_json("roof_area.json", {"buildings": results, "main": main_name, **_flat(main)}, by=self.name)
+        ds.write_json("roof_plan.geojson", {"type": "FeatureCollection", "features": features}, by=self.name)
+        pictures += self._pictures(ds, frames, masks, results)
+        figures = self._figures(main, f_px)
+        for name, r in list(results.items())[1:]:
+            for k, fig in self._figures(r, f_px).items():
+                figures[f"{name}.{k}"] = fig
+        notes = [n for r in results.values() for n in r.get("notes", [])]
+        return StageOutput(figures=figures, pictures=pictures, notes=notes)
+
+    # -- one building ----------------------------------------------------------------------------
+
+    def _building(self, ds, b, site, frames, masks, K, dist, size, s, ctx) -> dict:
+        label = b.name if b else "the roof"
+        notes = []
+        picked = {}
+        for f in frames:
+            prior = _footprint_px(b, f.pose, K, size) if b else None
+            comp = component_at(masks[f.file], prior)
+            if b is not None and (prior is None or not (comp & prior).any()):
+                continue  # this building is not in the frame
+            if comp.any():
+                picked[f.file] = comp
+        if not picked:
+            raise ValueError(f"no roof found for {label} in any frame (roof_mask found none there)")
+        plane = self._roof_plane(ds, b, site, frames, picked, masks, K, dist, size, s)
+        notes += plane.get("notes", [])
+        per_frame = []
+        for f in frames:
+            if f.file not in picked:
+                continue
+            mask = picked[f.file]
+            entry = {"frame": f.file, "touches_border": touches_border(mask, s.border_px),
+                     "pixels": int(mask.sum()), "area_m2": None, "d_m": None, "contour_px": None}
+            poly_px = outline_px(mask)
+            entry["contour_px"] = [[round(x, 1), round(y, 1)] for x, y in np.asarray(poly_px.exterior.coords)[::max(1, len(poly_px.exterior.coords) // 200)]] if not poly_px.is_empty else None
+            pose = f.pose
+            if pose is None or pose.enu_m is None or pose.up_m is None:
+                entry["excluded"] = "no synced position"
+                per_frame.append(entry)
+                continue
+            und = undistort_polygon(poly_px, K, dist)
+            yaw, pitch = camera_angles_deg(pose)
+            R = pose_rotation(pose)
+            d_m = float(pose.enu_m[2] - plane["z_roof_m"])
+            entry.update({"d_m": round(d_m, 3), "pitch_deg": round(pitch, 2), "pixels_undistorted": round(und.area, 1)})
+            if d_m <= 0.5:
+                entry["excluded"] = "camera below the roof plane"
+                per_frame.append(entry)
+                continue
+            a_formula = formula_area_m2(und.area, d_m, float(K[0, 0]))
+            ground = backproject(und, K, R, pose.enu_m, plane["z_roof_m"])
+            a_persp = float(ground.area) if ground is not None else None
+            nadir = abs(pitch + 90.0) <= s.nadir_tolerance_deg
+            method = s.method if s.method != "auto" else ("formula" if nadir else "perspective")
+            area = a_formula if method == "formula" else a_persp
+            entry.update({"area_formula_m2": round(a_formula, 3),
+                          "area_perspective_m2": None if a_persp is None else round(a_persp, 3),
+                          "method": method, "area_m2": None if area is None else round(area, 3),
+                          "gsd_m": round(d_m / float(K[0, 0]), 5), "perimeter_px": round(und.length, 1)})
+            if entry["touches_border"]:
+                entry["excluded"] = "roof touches the frame border"
+            elif area is None:
+                entry["excluded"] = "outline does not meet the roof plane"
+            entry["_polygon"] = ground
+            per_frame.append(entry)
+        used = [e for e in per_frame if e.get("area_m2") is not None and "excluded" not in e]
+        if not used:
+            why = "every frame's roof touches the frame border (roof not fully visible): no confident area" \
+                if any(e["touches_border"] for e in per_frame) else "no frame gives an area"
+            raise ValueError(f"{label}: {why}; fly higher or centre the roof")
+        areas = np.array([e["area_m2"] for e in used])
+        area = float(np.median(areas))
+        n = len(areas)
+        spread = 1.4826 * float(np.median(np.abs(areas - area))) / math.sqrt(n) if n > 1 else 0.0
+        d_med = float(np.median([e["d_m"] for e in used]))
+        plane_rel = 2.0 * plane["sigma_m"] / d_med
+        edge = float(np.median([0.5 * e["perimeter_px"] * e["gsd_m"] ** 2 for e in used])) / math.sqrt(n)
+        unc = math.sqrt(spread ** 2 + (plane_rel * area) ** 2 + edge ** 2)
+        best = min(used, key=lambda e: (abs(e["area_m2"] - area), e["frame"]))
+        poly = best.get("_polygon")
+        shape, poly_s = {}, None
+        if poly is not None and not poly.is_empty:
+            poly_s = simplify_polygon(poly, s.simplify_m)
+            shape = plan_shape(poly_s)
+        methods = sorted({e["method"] for e in used})
+        for e in per_frame:
+            e.pop("_polygon", None)
+        return {
+            "area_m2": round(area, 3), "area_uncertainty_m2": round(unc, 3),
+            "method": methods[0] if len(methods) == 1 else "+".join(methods),
+            "d_m": round(d_med, 3), "roof_plane": {k: v for k, v in plane.items() if k != "notes"},
+            "frames_used": n, "frames_seen": len(per_frame),
+            "frames_touching_border": sum(1 for e in per_frame if e["touches_border"]),
+            "plan_frame": best["frame"], "polygon_enu": None if poly_s is None else
+            [[round(x, 3), round(y, 3)] for x, y in poly_s.exterior.coords],
+            "shape": shape, "per_frame": per_frame, "notes": notes,
+        }
+
+    def _roof_plane(self, ds, b, site, frames, picked, masks, K, dist, size, s) -> dict:
+        """Height of the roof plane (ENU up, metres): sfm cloud, else parallax, else the site (flagged)."""
+        if s.use_sfm and ds.has("sfm/points.ply") and ds.has("sfm/cameras_enu.json"):
+            pts = _read_ply_points(ds.path("sfm/points.ply"))
+            cams = ds.read_json("sfm/cameras_enu.json")
+            cams = cams.get("cameras", cams) if isinstance(cams, dict) else cams
+            got = sfm_roof_height(pts, list(cams), picked, K, size) if len(pts) else None
+            if got is not None:
+                return {"source": "sfm", "z_roof_m": got["z_roof_m"], "sigma_m": got["sigma_m"], "points": got["points"]}
+        pairs = self._parallax(ds, b, site, frames, picked, masks, K, dist, s)
+        if len(pairs) >= 1:
+            z = np.array([p["z_roof_m"] for p in pairs])
+            zm = float(np.median(z))
+            sigma = 1.4826 * float(np.median(np.abs(z - zm))) / math.sqrt(len(z)) if len(z) > 1 else 0.3
+            return {"source": "parallax", "z_roof_m": zm, "sigma_m": max(sigma, 0.02), "pairs": pairs}
+        if b is not None:
+            return {"source": "site height_m (last resort: not measured)", "z_roof_m": float(b.height_m),
+                    "sigma_m": 1.0, "notes": [f"{b.name}: roof height not measured (no frame pair with parallax, "
+                                               f"no sfm); the site's height_m {b.height_m:g} m used, area uncertain"]}
+        raise UserError("no roof height: no frame pair shows parallax between roof and ground, no sfm "
+                        "reconstruction and no site height (fly a pass with some baseline, or give the site)", ds.root)
+
+    def _parallax(self, ds, b, site, frames, picked, masks, K, dist, s) -> list[dict]:
+        usable = [f for f in frames if f.file in picked and f.pose is not None and f.pose.enu_m is not None
+                  and f.pose.up_m is not None and not touches_border(picked[f.file], s.border_px)]
+        if len(usable) < 2 or not ds.has("frames"):
+            return []
+        w, h = masks[usable[0].file].shape[::-1]
+        images: dict[str, np.ndarray] = {}
+
+        def image(f):
+            if f.file not in images:
+                images[f.file] = ds.frame_image(f)
+            return images[f.file]
+
+        def gray(f):
+            return cv2.cvtColor(image(f), cv2.COLOR_BGR2GRAY)
+
+        candidates = []
+        for i, fi in enumerate(usable):
+            need = max(s.min_pair_baseline_m, 0.08 * float(fi.pose.up_m))
+            for fj in frames:
+                if fj.pose is None or fj.pose.enu_m is None or fj is fi:
+                    continue
+                base = float(np.linalg.norm(fj.pose.enu_m - fi.pose.enu_m))
+                if need <= base <= 0.6 * float(fi.pose.up_m):
+                    candidates.append((abs(base - 0.25 * float(fi.pose.up_m)), fi, fj))
+                    break
+        step = max(1, len(candidates) // s.max_pairs)
+        out = []
+        for _, fi, fj in sorted(candidates[::step], key=lambda c: c[1].file)[: s.max_pairs]:
+            not_ground = masks[fi.file].copy()
+            if site is not None:
+                for other in site.buildings.values():
+                    p = _footprint_px(other, fi.pose, K, (w, h))
+                    if p is not None:
+                        not_ground |= p
+            got = pair_roof_distance(image(fi), gray(fj), picked[fi.file], not_ground, fi.pose, fj.pose, K, dist)
+            if got is not None:
+                out.append({"frame": fi.file, "with": fj.file, **{k: round(v, 4) if isinstance(v, float) else v
+                                                                   for k, v in got.items()}})
+        return out
+
+    # -- outputs ---------------------------------------------------------------------------------
+
+    @staticmethod
+    def _figures(r: dict, f_px: float) -> dict[str, Figure]:
+        sh = r.get("shape") or {}
+        return {
+            "area_m2": Figure(r["area_m2"], "m2", "roof plan area (outline minus holes), median over frames"),
+            "area_uncertainty_m2": Figure(r["area_uncertainty_m2"], "m2", "1 sigma: spread over frames, roof plane "
+                                          "height, half a pixel along the outline"),
+            "method": Figure(r["method"], "", "formula: C (D/f)^2 (nadir); perspective: back-projection onto the "
+                             f"roof plane (roof plane from {r['roof_plane']['source']})"),
+            "d_m": Figure(r["d_m"], "m", "camera distance above the roof plane (median over the frames used)"),
+            "f_px": Figure(round(f_px, 3), "px", "focal length in pixels"),
+            "frames_used": Figure(r["frames_used"], "frames", "frames in the combination (roof clear of the border)"),
+            "shape_class": Figure(sh.get("shape_class"), "", "plan class: rectangular, L, T, U/C, other"),
+            "rectangularity": Figure(sh.get("rectangularity"), "ratio", "plan area / minimum-area rectangle"),
+            "reentrant_ratio": Figure(sh.get("reentrant_ratio"), "ratio", "largest re-entrant corner projection, "
+                                      "the smaller of its two directions, as a fraction of the plan dimension"),
+            "plan_irregular": Figure(sh.get("plan_irregular"), "", "IS 1893 Part 1: both projections > 15 %"),
+        }
+
+    @staticmethod
+    def _wgs84_frame(ds, site):
+        from uvrsab_gcs.geo import LocalFrame
+
+        if site is not None:
+            return site.frame
+        fr = ds.read_json("poses.json").get("frame")
+        return LocalFrame.from_dict(fr) if fr else None
+
+    def _pictures(self, ds, frames, masks, results) -> list[str]:
+        out = []
+        main = next(iter(results.values()))
+        f = next((x for x in frames if x.file == main["plan_frame"]), None)
+        if f is not None and ds.has("frames"):
+            img = ds.frame_image(f)
+            mask = masks[f.file]
+            overlay = img.copy()
+            overlay[mask] = (0.55 * overlay[mask] + 0.45 * np.array([0, 0, 255])).astype(np.uint8)
+            contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+            cv2.drawContours(overlay, contours, -1, (0, 255, 255), max(1, img.shape[1] // 500))
+            out.append(ds.write_picture(self.name, "roof_area_mask.jpg", overlay))
+        plans = [(n, r) for n, r in results.items() if r.get("polygon_enu")]
+        if plans:
+            out.append(ds.write_picture(self.name, "roof_plan.png", _plan_picture(plans)))
+        return out
+
+
+def _flat(r: dict) -> dict:
+    keys = ("area_m2", "area_uncertainty_m2", "method", "d_m", "frames_used", "polygon_enu", "polygon_wgs84",
+            "shape", "per_frame", "roof_plane")
+    return {k: r.get(k) for k in keys}
+
+
+def _footprint_px(b, pose, K, size_px) -> np.ndarray | None:
+    """The footprint at roof height projected into the frame (pinhole; for picking, so rough is fine)."""
+    if pose is None or pose.enu_m is None:
+        return None
+    ring = np.asarray(b.footprint_enu.exterior.coords)[:, :2]
+    uv, z = project_enu(K, pose_rotation(pose), pose.enu_m, np.column_stack([ring, np.full(len(ring), b.height_m)]))
+    if np.any(z <= 0.5):
+        return None
+    w, h = size_px
+    m = np.zeros((h, w), np.uint8)
+    cv2.fillPoly(m, [np.round(uv * 4).astype(np.int32)], 1, shift=2)
+    return m.astype(bool) if m.any() else None
+
+
+def _to_wgs84(poly: Polygon, frame) -> list[list[float]] | None:
+    if frame is None:
+        return None
+    xy = np.asarray(poly.exterior.coords)
+    lat, lon, _ = frame.to_wgs84(xy[:, 0], xy[:, 1], 0.0)
+    return [[round(float(lo), 9), round(float(la), 9)] for lo, la in zip(np.atleast_1d(lon), np.atleast_1d(lat))]
+
+
+def _read_ply_points(path) -> np.ndarray:
+    try:
+        import open3d as o3d
+
+        pc = o3d.io.read_point_cloud(str(path))
+        return np.asarray(pc.points, float)
+    except Exception:  # an unreadable cloud: the roof plane comes from parallax instead
+        return np.zeros((0, 3))
+
+
+def _plan_picture(plans: list[tuple[str, dict]], size_px: int = 700) -> np.ndarray:
+    """The plan polygons (north up) with their edge lengths and areas."""
+    polys = [(n, Polygon(r["polygon_enu"]), r) for n, r in plans]
+    xs = [x for _, p, _ in polys for x in p.exterior.xy[0]]
+    ys = [y for _, p, _ in polys for y in p.exterior.xy[1]]
+    span = max(max(xs) - min(xs), max(ys) - min(ys), 1e-6)
+    k = (size_px - 120) / span
+    img = np.full((size_px, size_px, 3), 255, np.uint8)
+
+    def px(x, y):
+        return int(60 + (x - min(xs)) * k), int(size_px - 60 - (y - min(ys)) * k)
+
+    for name, p, r in polys:
+        pts = np.array([px(x, y) for x, y in p.exterior.coords], np.int32)
+        cv2.fillPoly(img, [pts], (225, 202, 158))
+        cv2.polylines(img, [pts], True, (156, 81, 8), 2)
+        coords = list(p.exterior.coords)
+        for (x0, y0), (x1, y1) in zip(coords[:-1], coords[1:]):
+            length = math.hypot(x1 - x0, y1 - y0)
+            if length * k < 30:
+                continue
+            cx, cy = px((x0 + x1) / 2, (y0 + y1) / 2)
+            cv2.putText(img, f"{length:.1f} m", (cx - 25, cy), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+        c = p.centroid
+        cx, cy = px(c.x, c.y)
+        sh = r.get("shape") or {}
+        cv2.putText(img, f"{name}: {r['area_m2']:.1f} m2", (cx - 60, cy), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 1, cv2.LINE_AA)
+        cv2.putText(img, f"{sh.get('shape_class', '')}", (cx - 20, cy + 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.arrowedLine(img, (size_px - 30, 60), (size_px - 30, 20), (0, 0, 0), 2, tipLength=0.3)
+    cv2.putText(img, "N", (size_px - 36, 78), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    return img

@@ -1,0 +1,238 @@
+"""Per-frame roof area, two ways, and the roof plane they need.
+
+* **Formula** (the paper's): ``A = C (D / f)^2`` with ``C`` the roof's pixel count in the
+  undistorted frame, ``f`` the focal length in pixels and ``D`` the camera's distance to the
+  roof plane. Exact for a nadir camera over a horizontal roof, wrong for oblique views.
+* **Perspective**: the roof outline (pixel edges, undistorted) back-projected with the frame's
+  full camera pose onto the horizontal roof plane ``up = z_roof``; the area of that polygon.
+  Valid at any camera pitch.
+
+The roof plane height comes from the imagery: from the ``sfm`` stage's cloud when it ran, else
+from parallax between frame pairs: points tracked (Lucas-Kanade) from one frame to another are
+triangulated with the log's poses; the ratio of the roof-edge points' depth below the camera to
+the ground's removes the baseline's scale error, and the log's relative altitude (the camera's
+height above the site's ground) gives ``D = A * depth_roof / depth_ground``. The site's
+``height_m`` is only a flagged last resort.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+from shapely.geometry import MultiPolygon, Polygon
+
+from uvrsab_gcs.camera_pose import intersect_plane, pose_rotation, project_enu, rays_enu
+
+
+def component_at(mask: np.ndarray, prior: np.ndarray | None = None) -> np.ndarray:
+    """The component overlapping ``prior`` most (when given and overlapping), else nearest the centre."""
+    n, lab, _, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    if n <= 1:
+        return np.zeros(mask.shape, bool)
+    if prior is not None and prior.any():
+        overlap = np.bincount(lab[prior].ravel(), minlength=n)
+        overlap[0] = 0
+        if overlap.max() > 0:
+            return lab == int(np.argmax(overlap))
+    h, w = mask.shape
+    ys, xs = np.nonzero(lab)
+    k = int(np.argmin((xs - (w - 1) / 2) ** 2 + (ys - (h - 1) / 2) ** 2))
+    return lab == lab[ys[k], xs[k]]
+
+
+def touches_border(mask: np.ndarray, border_px: int = 2) -> bool:
+    b = max(1, int(border_px))
+    return bool(mask[:b].any() or mask[-b:].any() or mask[:, :b].any() or mask[:, -b:].any())
+
+
+def outline_px(mask: np.ndarray) -> Polygon:
+    """The mask's outline along the pixel edges (the contour through pixel centres grown by half
+    a pixel), holes kept, as a polygon in pixel coordinates; the largest part."""
+    contours, hierarchy = cv2.findContours(mask.astype(np.uint8), cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+    if hierarchy is None:
+        return Polygon()
+    polys = []
+    for i, (c, h) in enumerate(zip(contours, hierarchy[0])):
+        if h[3] >= 0 or len(c) < 3:
+            continue
+        holes = [contours[j][:, 0, :].astype(float) for j, hh in enumerate(hierarchy[0]) if hh[3] == i and len(contours[j]) >= 3]
+        outer = Polygon(c[:, 0, :].astype(float))
+        # holes: their contours run through the hole's boundary pixels (roof pixels): shrink by half
+        hole_polys = [Polygon(hp).buffer(-0.5, join_style=2) for hp in holes]
+        p = outer.buffer(0.5, join_style=2)
+        for hp in hole_polys:
+            if not hp.is_empty:
+                p = p.difference(hp)
+        polys.append(p)
+    if not polys:
+        return Polygon()
+    best = max(polys, key=lambda g: g.area)
+    if isinstance(best, MultiPolygon):
+        best = max(best.geoms, key=lambda g: g.area)
+    return best.simplify(0.2, preserve_topology=True)
+
+
+def undistort_polygon(poly: Polygon, K: np.ndarray, dist) -> Polygon:
+    """The polygon with its vertices moved from the distorted frame to the pinhole image."""
+    if dist is None or not np.any(np.asarray(dist, float) != 0):
+        return poly
+
+    def ring(coords):
+        pts = np.asarray(coords, float)[:, None, :]
+        return cv2.undistortPoints(pts, K, np.asarray(dist, float), P=K)[:, 0, :]
+
+    return Polygon(ring(poly.exterior.coords), [ring(r.coords) for r in poly.interiors]).buffer(0)
+
+
+def formula_area_m2(pixels: float, d_m: float, f_px: float) -> float:
+    return float(pixels * (d_m / f_px) ** 2)
+
+
+def backproject(poly_px: Polygon, K: np.ndarray, R_wc: np.ndarray, centre_m: np.ndarray, z_roof_m: float) -> Polygon | None:
+    """The pixel polygon (undistorted) on the horizontal plane ``up = z_roof_m``, in ENU (east, north);
+    None when part of it does not meet the plane in front of the camera."""
+    def ring(coords):
+        pts = np.asarray(coords, float)
+        p = intersect_plane(centre_m, rays_enu(K, R_wc, pts), np.array([0.0, 0.0, 1.0]), z_roof_m)
+        return None if np.isnan(p).any() else p[:, :2]
+
+    outer = ring(poly_px.exterior.coords)
+    if outer is None:
+        return None
+    holes = [h for h in (ring(r.coords) for r in poly_px.interiors) if h is not None]
+    out = Polygon(outer, holes).buffer(0)
+    if isinstance(out, MultiPolygon):
+        out = max(out.geoms, key=lambda g: g.area)
+    return out
+
+
+def camera_matrix(K: np.ndarray, R_wc: np.ndarray, centre_m: np.ndarray) -> np.ndarray:
+    Rcw = R_wc.T
+    return K @ np.hstack([Rcw, (-Rcw @ np.asarray(centre_m, float))[:, None]])
+
+
+def _peak(values: np.ndarray, rel_bin: float = 0.01) -> float:
+    """The densest value (histogram peak), refined as the median within 3 bins of it."""
+    v = np.asarray(values, float)
+    scale = max(float(np.median(np.abs(v))), 1e-6)
+    width = rel_bin * scale
+    bins = max(1, int(math.ceil((v.max() - v.min()) / width)))
+    hist, edges = np.histogram(v, bins=bins)
+    hist = np.convolve(hist, np.ones(3), mode="same")
+    c = 0.5 * (edges[:-1] + edges[1:])[int(np.argmax(hist))]
+    near = v[np.abs(v - c) <= 3 * width]
+    return float(np.median(near)) if len(near) else float(c)
+
+
+def _farthest_peak(values: np.ndarray, rel_bin: float = 0.01, min_share: float = 0.25) -> float:
+    """The ground: the deepest cluster with at least ``min_share`` of the largest one (trees, cars
+    and other roofs are all above the ground, never below it)."""
+    v = np.asarray(values, float)
+    width = rel_bin * max(float(np.median(np.abs(v))), 1e-6)
+    bins = max(1, int(math.ceil((v.max() - v.min()) / width)))
+    hist, edges = np.histogram(v, bins=bins)
+    hist = np.convolve(hist, np.ones(5), mode="same")
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    peaks = [i for i in range(len(hist)) if hist[i] >= min_share * hist.max()
+             and hist[i] >= (hist[i - 1] if i else 0) and hist[i] >= (hist[i + 1] if i + 1 < len(hist) else 0)]
+    c = centres[max(peaks)] if peaks else centres[int(np.argmax(hist))]
+    near = v[np.abs(v - c) <= 3 * width]
+    return float(np.median(near)) if len(near) else float(c)
+
+
+def _exgr_vegetation(image_bgr: np.ndarray) -> np.ndarray:
+    img = image_bgr.astype(np.float32)
+    b, g, r = img[..., 0], img[..., 1], img[..., 2]
+    t = b + g + r + 1e-6
+    exgr = (2 * g - r - b) / t - (1.4 * r - g) / t
+    return (exgr > 0.05) & (g >= b)
+
+
+def _track(gray_i, gray_j, region: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """Corners of ``region`` in frame i tracked into frame j (forward-backward checked)."""
+    pts = cv2.goodFeaturesToTrack(gray_i, count, 0.01, 5, mask=region.astype(np.uint8))
+    if pts is None or len(pts) == 0:
+        return np.zeros((0, 2)), np.zeros((0, 2))
+    nxt, st, _ = cv2.calcOpticalFlowPyrLK(gray_i, gray_j, pts, None, winSize=(21, 21), maxLevel=4)
+    back, st2, _ = cv2.calcOpticalFlowPyrLK(gray_j, gray_i, nxt, None, winSize=(21, 21), maxLevel=4)
+    h, w = gray_i.shape
+    ok = (st[:, 0] == 1) & (st2[:, 0] == 1) & (np.linalg.norm((back - pts)[:, 0], axis=1) < 0.7)
+    ok &= (nxt[:, 0, 0] >= 0) & (nxt[:, 0, 0] < w) & (nxt[:, 0, 1] >= 0) & (nxt[:, 0, 1] < h)
+    return pts[ok, 0].astype(np.float64), nxt[ok, 0].astype(np.float64)
+
+
+def pair_roof_distance(image_i: np.ndarray, gray_j: np.ndarray, roof_i: np.ndarray, not_ground_i: np.ndarray,
+                       pose_i, pose_j, K: np.ndarray, dist, band_frac: float = 0.12,
+                       min_points: int = 12) -> dict | None:
+    """Vertical distance from frame i's camera to the roof edge by parallax with frame j (see the
+    module docstring), or None when the pair cannot tell (too few roof or ground points).
+
+    Roof points: corners in a band inside the roof outline (the eaves of a pitched roof, the
+    parapet of a flat one). Ground points: corners away from every roof and off vegetation
+    (trees stand above the ground); the ground is the deepest cluster."""
+    C_i, C_j = pose_i.enu_m, pose_j.enu_m
+    if C_i is None or C_j is None or pose_i.up_m is None or pose_i.up_m <= 0:
+        return None
+    gray_i = cv2.cvtColor(image_i, cv2.COLOR_BGR2GRAY)
+    size = math.sqrt(max(roof_i.sum(), 1))
+    band = max(3.0, band_frac * size)
+    depth_in = cv2.distanceTransform(roof_i.astype(np.uint8), cv2.DIST_L2, 3)
+    roof_region = roof_i & (depth_in <= band) & (depth_in >= 2)
+    grow = cv2.dilate(not_ground_i.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (int(band) | 1,) * 2))
+    veg = cv2.dilate(_exgr_vegetation(image_i).astype(np.uint8), np.ones((9, 9), np.uint8)) > 0
+    ground_region = (grow == 0) & ~veg
+    r_i, r_j = _track(gray_i, gray_j, roof_region, 1500)
+    g_i, g_j = _track(gray_i, gray_j, ground_region, 1500)
+    if len(r_i) < min_points or len(g_i) < min_points:
+        return None
+    p_i, p_j = np.vstack([r_i, g_i]), np.vstack([r_j, g_j])
+    if dist is not None and np.any(np.asarray(dist, float) != 0):
+        d = np.asarray(dist, float)
+        p_i = cv2.undistortPoints(p_i[:, None, :], K, d, P=K)[:, 0, :]
+        p_j = cv2.undistortPoints(p_j[:, None, :], K, d, P=K)[:, 0, :]
+    Pi = camera_matrix(K, pose_rotation(pose_i), C_i)
+    Pj = camera_matrix(K, pose_rotation(pose_j), C_j)
+    X = cv2.triangulatePoints(Pi, Pj, p_i.T, p_j.T)
+    X = (X[:3] / X[3]).T
+    below = C_i[2] - X[:, 2]  # depth below the camera (positive)
+    good = np.isfinite(below) & (below > 0)
+    is_roof = np.arange(len(below)) < len(r_i)
+    rb, gb = below[is_roof & good], below[~is_roof & good]
+    if len(rb) < min_points or len(gb) < min_points:
+        return None
+    ratio = _peak(rb) / _farthest_peak(gb)
+    if not 0.05 < ratio < 1.0:
+        return None
+    d_m = float(pose_i.up_m) * ratio
+    return {"d_m": d_m, "z_roof_m": float(C_i[2] - d_m), "ratio": float(ratio), "roof_points": int(len(rb)),
+            "ground_points": int(len(gb)), "baseline_m": float(np.linalg.norm(C_j - C_i))}
+
+
+def sfm_roof_height(points_enu: np.ndarray, cams: list[dict], masks: dict, K: np.ndarray, size_px: tuple[int, int],
+                    band_frac: float = 0.12) -> dict | None:
+    """Roof-edge height from the reconstruction: cloud points that project into the roof masks'
+    edge band of the registered frames; their densest height."""
+    w, h = size_px
+    heights = []
+    for cam in cams:
+        mask = masks.get(cam.get("frame"))
+        if mask is None or not mask.any():
+            continue
+        R = np.asarray(cam["R_world_from_camera"], float)
+        C = np.array([cam["east_m"], cam["north_m"], cam["up_m"]], float)
+        uv, z = project_enu(K, R, C, points_enu)
+        ok = (z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+        u, v = uv[ok, 0].astype(int), uv[ok, 1].astype(int)
+        depth_in = cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 3)
+        band = max(3.0, band_frac * math.sqrt(mask.sum()))
+        sel = mask[v, u] & (depth_in[v, u] <= band)
+        heights.extend(points_enu[ok][sel, 2].tolist())
+    if len(heights) < 30:
+        return None
+    hs = np.asarray(heights)
+    z = _peak(hs)
+    near = hs[np.abs(hs - z) < 0.5]
+    sigma = 1.4826 * float(np.median(np.abs(near - z))) / math.sqrt(max(len(near), 1)) if len(near) else 0.5
+    return {"z_roof_m": z, "points": int(len(hs)), "sigma_m": max(sigma, 0.02)}
