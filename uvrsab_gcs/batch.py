@@ -227,6 +227,7 @@ def dask_client(scheduler: str, workers: int, threads: int | None) -> Iterator[A
         if workers < 1:
             raise UserError(f"--workers must be at least 1, not {workers}")
         env = {k: int(threads or 1) for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
+        env["GLOG_minloglevel"] = 2  # libraries' glog chatter (COLMAP) would drown the progress bar
         with dask.config.set({"distributed.nanny.pre-spawn-environ": {"MALLOC_TRIM_THRESHOLD_": 65536, **env}}):
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
                                    dashboard_address=None, silence_logs=logging.ERROR)
@@ -282,6 +283,7 @@ def run_batch(survey: str | Path, out_dir: str | Path, scheduler: str = "local",
     (out / FLIGHTS_DIR).mkdir(exist_ok=True)
     if threads is None and scheduler == "local":
         threads = default_threads(workers)
+    settings = with_thread_settings(settings, threads)
     records: dict[str, dict] = {}
     with dask_client(scheduler, workers, threads) as client:
         futures = {client.submit(run_flight_task, vars(f), stages, settings, threads, key=f"flight-{f.name}",
@@ -303,6 +305,23 @@ def run_batch(survey: str | Path, out_dir: str | Path, scheduler: str = "local",
     outputs = write_survey(ordered, out)
     counts = {k: sum(r["status"] == k for r in ordered) for k in ("done", "skipped", "failed")}
     return BatchSummary(ordered, str(out), round(time.perf_counter() - t0, 2), counts, outputs)
+
+
+def with_thread_settings(settings: dict | None, threads: int | None) -> dict:
+    """``num_threads = threads`` for every installed stage whose settings have that field and
+    where the user set none (a stage's own pool would otherwise take every core of the machine
+    in each worker). It is a setting like any other: changing it re-runs those stages."""
+    from dataclasses import fields, is_dataclass
+
+    from .stages import discover_stages
+
+    out = {k: dict(v) for k, v in (settings or {}).items()}
+    if not threads:
+        return out
+    for name, stage in discover_stages()[0].items():
+        if is_dataclass(stage.Settings) and "num_threads" in {f.name for f in fields(stage.Settings)}:
+            out.setdefault(name, {}).setdefault("num_threads", int(threads))
+    return out
 
 
 def _check_stages(stages: list[str] | None, settings: dict | None) -> None:
