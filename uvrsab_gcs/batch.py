@@ -38,6 +38,7 @@ import json
 import os
 import shutil
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterator
@@ -228,7 +229,10 @@ def dask_client(scheduler: str, workers: int, threads: int | None) -> Iterator[A
             raise UserError(f"--workers must be at least 1, not {workers}")
         env = {k: int(threads or 1) for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
         env["GLOG_minloglevel"] = 2  # libraries' glog chatter (COLMAP) would drown the progress bar
-        with dask.config.set({"distributed.nanny.pre-spawn-environ": {"MALLOC_TRIM_THRESHOLD_": 65536, **env}}):
+        with dask.config.set({"distributed.nanny.pre-spawn-environ": {"MALLOC_TRIM_THRESHOLD_": 65536, **env}}), \
+                warnings.catch_warnings():
+            # its HTTP endpoint (loopback) moves to a free port when 8787 is taken: nothing to warn about
+            warnings.filterwarnings("ignore", message="Port .* is already in use")
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
                                    dashboard_address=None, silence_logs=logging.ERROR)
         try:
