@@ -11,12 +11,12 @@ every field the caller does not give.
 
 from __future__ import annotations
 
-import math
 import types
 import typing
-from dataclasses import MISSING, asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields
 
 from uvrsab_gcs.errors import UserError
+from uvrsab_gcs.settings_fields import convert_value, setting_fields
 
 
 def _f(default, help: str, choices: tuple[str, ...] | None = None, minimum: float | None = None,
@@ -150,9 +150,10 @@ def field_kind(f) -> tuple[type, bool]:
 def coerce_settings(mode: str, value=None):
     """The mode's settings dataclass from ``None``, an instance, or a dict of field values.
 
-    Strings are converted (``"0.8"`` for a float; ``"auto"``/``""``/``"none"`` for an optional
-    field means the default). Unknown fields, bad numbers, out-of-range values and unknown choices
-    raise ``UserError`` naming the field.
+    Values are converted by ``uvrsab_gcs.settings_fields.convert_value`` (the converter the
+    stages and the TUI's forms use: ``"0.8"`` for a float; ``"auto"``/``""``/``"none"`` for an
+    optional field means ``None``). Unknown fields, bad numbers, out-of-range values and unknown
+    choices raise ``UserError`` naming the field.
     """
     cls = settings_class(mode)
     if value is None:
@@ -163,65 +164,20 @@ def coerce_settings(mode: str, value=None):
         raise UserError(f"{type(value).__name__} given for mode {mode!r}; it needs {cls.__name__}")
     if not isinstance(value, dict):
         raise UserError(f"settings for {mode} must be a dict or {cls.__name__}, not {type(value).__name__}")
-    known = {f.name: f for f in fields(cls)}
+    known = {f.name: f for f in setting_fields(cls)}
     unknown = sorted(set(value) - set(known))
     if unknown:
         raise UserError(f"unknown setting {unknown[0]!r} for {mode} mode (settings: {', '.join(known)})")
     given = dict(value)
-    if mode == "roof" and str(given.get("preset", "survey")) == "layout":
+    if mode == "roof" and str(given.get("preset", "survey")).strip().lower() == "layout":
         given = {**ROOF_LAYOUT_DEFAULTS, **{k: v for k, v in given.items() if v is not None}}
     vals = {}
     for name, v in given.items():
-        f = known[name]
-        vals[name] = _convert(mode, f, v)
-    obj = cls(**vals)
-    _check_ranges(mode, obj)
-    return obj
-
-
-def _convert(mode: str, f, v):
-    tp, optional = field_kind(f)
-    if v is None or (isinstance(v, str) and v.strip().lower() in ("", "auto", "none", "null", "default")
-                     and tp is not str):
-        if optional:
-            return None
-        d = f.default
-        if d is MISSING or d is None:
-            raise UserError(f"setting {f.name} ({mode}) needs a value")
-        return d
-    if tp is str:
-        s = str(v).strip().lower()
-        choices = f.metadata.get("choices")
-        if choices and s not in choices:
-            raise UserError(f"setting {f.name} ({mode}) must be one of {', '.join(choices)}, got {v!r}")
-        return s
-    if isinstance(v, bool):
-        raise UserError(f"setting {f.name} ({mode}) must be a number, got {v!r}")
-    try:
-        x = float(v)
-    except (TypeError, ValueError):
-        raise UserError(f"setting {f.name} ({mode}) must be a number, got {v!r}") from None
-    if not math.isfinite(x):
-        raise UserError(f"setting {f.name} ({mode}) must be a finite number, got {v!r}")
-    if tp is int:
-        if x != int(x):
-            raise UserError(f"setting {f.name} ({mode}) must be a whole number, got {v!r}")
-        return int(x)
-    return x
-
-
-def _check_ranges(mode: str, obj) -> None:
-    for f in fields(obj):
-        x = getattr(obj, f.name)
-        if not isinstance(x, (int, float)) or x is None:
-            continue
-        lo, hi, below = f.metadata.get("minimum"), f.metadata.get("maximum"), f.metadata.get("below")
-        if lo is not None and x < lo:
-            raise UserError(f"setting {f.name} ({mode}) must be at least {lo}, got {x}")
-        if hi is not None and x > hi:
-            raise UserError(f"setting {f.name} ({mode}) must be at most {hi}, got {x}")
-        if below is not None and x >= below:
-            raise UserError(f"setting {f.name} ({mode}) must be below {below}, got {x}")
+        try:
+            vals[name] = convert_value(known[name], v)
+        except ValueError as exc:
+            raise UserError(f"setting {name} ({mode}): {exc}") from None
+    return cls(**vals)
 
 
 def settings_help(mode: str) -> list[dict]:

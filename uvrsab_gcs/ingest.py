@@ -57,7 +57,7 @@ from .dataset import FlightDataset
 from .errors import UserError
 from .geo import LocalFrame
 from .site import Site, load_site, site_from_geojson, site_to_geojson
-from .sync import SyncResult, choose_offset
+from .sync import SyncResult, choose_offset, sidecar_subtitle
 from .telemetry import TelemetryTable, read_telemetry
 from .telemetry.photos import photo_infos
 from .video import prepare_frame, probe_video, reject_blurred, sample_frames, undistort_maps
@@ -107,7 +107,7 @@ def capture_from_options(mission: str | Path | None = None, mode: str | None = N
         known = set(Camera.__dataclass_fields__)
         cam = Camera.from_dict({k: v for k, v in m.camera.items() if k in known}, source=str(mission)) \
             if m.camera else None
-        home_up = float((m.home or {}).get("up_m") or 0.0)
+        home_up = float(m.home.up_m or 0.0) if m.home else 0.0
         return Capture(m.mode, s, list(m.buildings), m.as_dict(), cam, home_up, site_geojson=m.site)
     if mode is not None and mode not in MODES:
         raise UserError(f"--mode must be one of {', '.join(MODES)}, not {mode!r}")
@@ -119,6 +119,37 @@ def capture_from_options(mission: str | Path | None = None, mode: str | None = N
     if s is not None and mode is None:
         raise UserError("--site needs --mode (roof, frontal or in-between)")
     return Capture(mode, s, buildings, None, None, 0.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# is this the flight of this site?
+
+MAX_LOG_DISTANCE_M = 1000.0  # a log whose every position is farther than this from the site is refused
+
+
+def log_distance_from_site_m(table: TelemetryTable, site: Site) -> float:
+    """Horizontal distance from the site's footprints (their bounding circle about the site's
+    origin) to the log's nearest position, in metres (0 when the log passes over the site)."""
+    rows = table.position_rows()
+    frame = site.frame
+    e, n, _ = frame.to_enu(table["lat"][rows], table["lon"][rows], frame.alt0_m)
+    corners = np.concatenate([np.asarray(b.footprint_enu.exterior.coords) for b in site.buildings.values()])
+    radius_m = float(np.hypot(corners[:, 0], corners[:, 1]).max())
+    return max(0.0, float(np.hypot(e, n).min()) - radius_m)
+
+
+def check_log_near_site(table: TelemetryTable, capture: Capture, force: bool = False,
+                        max_distance_m: float = MAX_LOG_DISTANCE_M) -> None:
+    """``UserError`` when the log was flown somewhere else than the capture's site (or mission):
+    its nearest position is over ``max_distance_m`` away. ``force`` skips the check."""
+    if force or capture.site is None or not len(table.position_rows()):
+        return
+    d = log_distance_from_site_m(table, capture.site)
+    if d > max_distance_m:
+        where = "the mission's site" if capture.mission else f"site {capture.site.name!r}"
+        far = f"{d / 1000:,.0f} km" if d >= 10_000 else f"{d:,.0f} m"
+        raise UserError(f"the log's positions are {far} from {where} (at most {max_distance_m:,.0f} m "
+                        "expected): is it the log of this flight? (--force ingests it anyway)", table.source)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -221,8 +252,9 @@ def ingest_video(video: str | Path, log: str | Path, out: str | Path, capture: C
                  camera: str | Path | None = None, undistort: bool = False, equalize: bool = False,
                  blur_ratio: float = 0.5, window_s: float = 0.05, max_width_px: int | None = None,
                  flow_rate_hz: float = 10.0, subtitle: str | Path | None = None,
-                 progress: Progress | None = None) -> dict:
-    """Video + flight log -> flight dataset at ``out``; returns a summary (see the module doc)."""
+                 progress: Progress | None = None, force: bool = False) -> dict:
+    """Video + flight log -> flight dataset at ``out``; returns a summary (see the module doc).
+    A log flown far from the capture's site is refused unless ``force``."""
     progress = progress or (lambda f, m="": None)
     capture = capture or Capture()
     fps_hz = default_fps_hz(capture.mode) if fps_hz is None else fps_hz
@@ -232,12 +264,14 @@ def ingest_video(video: str | Path, log: str | Path, out: str | Path, capture: C
     table = read_telemetry(log)
     if not table.has_position:
         raise UserError("the log has no position", log)
+    check_log_near_site(table, capture, force)
     cam = load_camera(camera) if camera is not None else (capture.camera or load_camera(None))
     cam = cam.with_video(info.width_px, info.height_px, info.fps)
     frame = local_frame_for(capture, table)
     progress(0.05, "time sync")
     if subtitle is not None and not Path(subtitle).is_file():
         raise UserError("subtitle file not found", subtitle)
+    subtitle = subtitle if subtitle is not None else subtitle_beside(video, log)
     sync = choose_offset(video, table, offset_s, auto=auto_sync, flow_rate_hz=flow_rate_hz, subtitle=subtitle)
     progress(0.2, "sampling frames")
     samples = sample_frames(video, fps_hz, window_s,
@@ -289,6 +323,18 @@ def ingest_video(video: str | Path, log: str | Path, out: str | Path, capture: C
     return _summary(out, entries, poses, sync, table)
 
 
+def subtitle_beside(video: Path, log: Path) -> Path | None:
+    """The DJI subtitle recorded with the video: ``VIDEO.SRT``, else the only ``.SRT`` in the
+    video's folder (``uvrsab sim flight`` writes ``flight.SRT`` beside ``video.mp4``); the log
+    itself does not count."""
+    same = sidecar_subtitle(video)
+    if same is not None:
+        return same
+    srts = [p for p in Path(video).parent.iterdir()
+            if p.suffix.lower() == ".srt" and p.is_file() and p.resolve() != Path(log).resolve()]
+    return srts[0] if len(srts) == 1 else None
+
+
 def _summary(out, entries, poses, sync: SyncResult, table: TelemetryTable) -> dict:
     return {"dataset": str(out), "samples": len(entries), "frames_kept": sum(e["kept"] for e in entries),
             "frames_rejected": sum(not e["kept"] for e in entries),
@@ -321,8 +367,9 @@ def _match_rows(names: list[str], table: TelemetryTable) -> list[int]:
 def ingest_photos(photos: str | Path, out: str | Path, capture: Capture | None = None, *,
                   telemetry: str | Path | None = None, camera: str | Path | None = None,
                   undistort: bool = False, equalize: bool = False, max_width_px: int | None = None,
-                  progress: Progress | None = None) -> dict:
-    """A folder of geotagged photos (poses from EXIF/XMP or a CSV) -> flight dataset at ``out``."""
+                  progress: Progress | None = None, force: bool = False) -> dict:
+    """A folder of geotagged photos (poses from EXIF/XMP or a CSV) -> flight dataset at ``out``.
+    Photos taken far from the capture's site are refused unless ``force``."""
     progress = progress or (lambda f, m="": None)
     capture = capture or Capture()
     staging = _Staging(out)
@@ -330,6 +377,7 @@ def ingest_photos(photos: str | Path, out: str | Path, capture: Capture | None =
     table = read_telemetry(telemetry) if telemetry is not None else read_telemetry(photos, format="photos")
     names = [i.path.name for i in infos]
     rows = _match_rows(names, table)
+    check_log_near_site(table, capture, force)
     sizes = {(i.width_px, i.height_px) for i in infos}
     if len(sizes) > 1:
         raise UserError(f"photos come in {len(sizes)} sizes; ingest one camera setting at a time", photos)

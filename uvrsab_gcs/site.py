@@ -28,6 +28,8 @@ from .osm import is_osm_geojson, looks_like_osm_xml, records_from_osm_geojson, r
 from .geo import LocalFrame
 
 ROOF_KINDS = ("flat", "gable", "hip")
+OTHER_GEOMETRIES = ("Point", "MultiPoint", "LineString", "MultiLineString", "GeometryCollection")  # not buildings
+RECTANGULAR = 0.98  # footprint area / its minimum rotated rectangle's, above which a footprint is "rectangular"
 MAX_BUILDING_HEIGHT_M = 1000.0
 
 
@@ -62,6 +64,7 @@ class Site:
     frame: LocalFrame
     buildings: dict[str, Building]
     source: str | None = None
+    warnings: tuple[str, ...] = ()  # what loaded but looks wrong (e.g. latitude and longitude swapped)
 
     def building(self, name: str) -> Building:
         if name not in self.buildings:
@@ -111,11 +114,19 @@ class FacadePair:
 # loading
 
 
+DEMO_SITE_NAME = "demo"  # the built-in demo site (``simlogs.demo_site``), a site name wherever a site file is asked
+
+
 def load_site(path: str | Path) -> Site:
-    """Read a site from GeoJSON (``.geojson``/``.json``) or KML; raises ``UserError`` on bad input."""
+    """Read a site from GeoJSON (``.geojson``/``.json``) or KML; raises ``UserError`` on bad input.
+    ``demo`` (when no such file exists) is the built-in demo site."""
     path = Path(path)
+    if str(path) == DEMO_SITE_NAME and not path.exists():
+        from simlogs.demo_site import demo_site_geojson
+
+        return site_from_geojson(demo_site_geojson(), name=DEMO_SITE_NAME, source="built-in demo site")
     if not path.exists():
-        raise UserError("site file not found", path)
+        raise UserError("site file not found (or 'demo' for the built-in demo site)", path)
     if path.is_dir():
         raise UserError("is a folder, expected a GeoJSON or KML file", path)
     raw = path.read_bytes()
@@ -171,10 +182,18 @@ def _records_from_geojson(obj, path) -> list[dict]:
         geom = (feat or {}).get("geometry") or {}
         props = (feat or {}).get("properties") or {}
         label = props.get("name", f"feature {i}")
-        if geom.get("type") == "MultiPolygon" and len(geom.get("coordinates", [])) == 1:
+        who = f"feature {i}" + (f" ({props['name']!r})" if props.get("name") is not None else "")
+        kind = geom.get("type")
+        if kind == "MultiPolygon" and len(geom.get("coordinates", [])) == 1:
             geom = {"type": "Polygon", "coordinates": geom["coordinates"][0]}
+        elif kind == "MultiPolygon":
+            raise UserError(f"{who}: a MultiPolygon of {len(geom.get('coordinates', []))} "
+                            "parts; give each building its own Polygon feature", path)
         if geom.get("type") != "Polygon":
-            continue  # points, lines (e.g. a drawn home or path) are not buildings
+            if kind in OTHER_GEOMETRIES:
+                continue  # points, lines (trees, a drawn home or path) are not buildings
+            raise UserError(f"{who}: geometry type {kind!r} is not a building footprint "
+                            "(expected Polygon or MultiPolygon)", path)
         coords = geom.get("coordinates")
         if not coords or not isinstance(coords, list) or not coords[0]:
             raise UserError(f"building {label!r}: polygon has no coordinates", path)
@@ -251,7 +270,35 @@ def site_from_records(records: list[dict], name: str, source: str | None) -> Sit
             ground_alt_m=c["ground_alt_m"], footprint_wgs84=tuple(tuple(map(float, p[:2])) for p in ring),
             height_estimated=c["height_estimated"],
         )
-    return Site(name=name, frame=frame, buildings=buildings, source=source)
+    return Site(name=name, frame=frame, buildings=buildings, source=source,
+                warnings=tuple(_swapped_axes_warning(checked, buildings)))
+
+
+def _rectangular_share(polys) -> float:
+    return float(np.mean([p.area / max(p.minimum_rotated_rectangle.area, 1e-12) >= RECTANGULAR for p in polys]))
+
+
+def _swapped_axes_warning(checked: list[dict], buildings: dict[str, "Building"]) -> list[str]:
+    """A warning when the footprints look right only with latitude and longitude swapped: in
+    the given order fewer than half are rectangles (in the local metric frame), swapped all are."""
+    rings = [np.asarray(c["ring"], float)[:, ::-1] for c in checked]  # (lat, lon) read as (lon, lat)
+    pts = np.concatenate(rings)
+    if np.abs(pts[:, 1]).max() > 90:
+        return []
+    given = _rectangular_share([b.footprint_enu for b in buildings.values()])
+    frame = LocalFrame(float(pts[:, 1].mean()), float(pts[:, 0].mean()), 0.0)
+    swapped = []
+    for r in rings:
+        e, n, _ = frame.to_enu(r[:, 1], r[:, 0], 0.0)
+        poly = Polygon(np.column_stack([e, n]))
+        if not poly.is_valid or poly.area < 1.0:
+            return []
+        swapped.append(poly)
+    if given < 0.5 and _rectangular_share(swapped) == 1.0:
+        lat = float(pts[:, 0].mean())
+        return [f"the footprints are rectangles only with latitude and longitude swapped (as given, the site "
+                f"is at latitude {lat:.4f}); GeoJSON order is [longitude, latitude]"]
+    return []
 
 
 def _check_record(rec: dict, source) -> dict:

@@ -29,7 +29,6 @@ import json
 import platform
 import time
 import traceback
-import types
 import typing
 from dataclasses import dataclass, field
 from typing import Any, Callable, ClassVar
@@ -37,6 +36,7 @@ from typing import Any, Callable, ClassVar
 from . import __version__
 from .dataset import FlightDataset
 from .errors import UserError
+from .settings_fields import convert_value, setting_fields
 
 ENTRY_POINT_GROUP = "uvrsab.stages"
 
@@ -152,46 +152,34 @@ def settings_schema(cls: type) -> dict:
 
 
 def make_settings(cls: type, values: dict | None, stage_name: str = "") -> Any:
-    """An instance of the settings dataclass from a mapping; strings are converted by field type."""
+    """An instance of the settings dataclass from a mapping, converted by
+    ``uvrsab_gcs.settings_fields.convert_value`` (the planner's and the forms' converter too)."""
     values = dict(values or {})
     if not dataclasses.is_dataclass(cls):
         return cls()
-    hints = typing.get_type_hints(cls)
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = set(values) - names
+    known = {f.name: f for f in setting_fields(cls)}
+    unknown = set(values) - set(known)
     if unknown:
         raise UserError(f"stage {stage_name!r} has no setting {', '.join(sorted(unknown))} "
-                        f"(settings: {', '.join(sorted(names)) or 'none'})")
+                        f"(settings: {', '.join(sorted(known)) or 'none'})")
     converted = {}
     for key, raw in values.items():
-        converted[key] = _convert(raw, hints[key], f"{stage_name}.{key}")
+        try:
+            converted[key] = convert_value(known[key], raw)
+        except ValueError as exc:
+            raise UserError(f"setting {stage_name}.{key}: {exc}") from None
     return cls(**converted)
 
 
-def _convert(raw: Any, typ: Any, label: str) -> Any:
-    if not isinstance(raw, str):
-        return raw
-    origin = typing.get_origin(typ)
-    args = [a for a in typing.get_args(typ) if a is not type(None)]
-    if origin in (typing.Union, types.UnionType) and args:
-        if raw.lower() in ("none", "null", ""):
-            return None
-        typ = args[0]
-    try:
-        if typ is bool:
-            if raw.lower() in ("1", "true", "yes", "on"):
-                return True
-            if raw.lower() in ("0", "false", "no", "off"):
-                return False
-            raise ValueError(raw)
-        if typ in (int, float):
-            return typ(raw)
-        if typing.get_origin(typ) in (tuple, list):
-            inner = typing.get_args(typ)[0] if typing.get_args(typ) else str
-            return typing.get_origin(typ)(inner(x) for x in raw.split(","))
-    except ValueError:
-        raise UserError(f"setting {label}: {raw!r} is not a valid {getattr(typ, '__name__', typ)}") from None
-    return raw
+def check_stage_settings(stages: dict[str, "Stage"], settings: dict[str, dict]) -> None:
+    """``UserError`` for the first ``--set`` that names an unknown stage or setting or gives a bad
+    value: checked before anything runs (a user's mistake, not a failed stage)."""
+    unknown = set(settings) - set(stages)
+    if unknown:
+        raise UserError(f"--set names unknown stage {', '.join(sorted(unknown))} "
+                        f"(installed: {', '.join(stages) or 'none'})")
+    for name, values in settings.items():
+        make_settings(stages[name].Settings, values, name)
 
 
 def settings_dict(settings: Any) -> dict:

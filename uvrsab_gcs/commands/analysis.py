@@ -9,7 +9,7 @@ from typing import Optional
 import typer
 
 from ..dataset import FlightDataset
-from ..stages import ProgressEvent, discover_stages, parse_set_options, run_stages
+from ..stages import ProgressEvent, check_stage_settings, discover_stages, parse_set_options, run_stages
 from .common import print_json
 
 
@@ -45,6 +45,7 @@ def register(app: typer.Typer) -> None:
         """Run analysis stages on a flight dataset, writing DATASET/results.json."""
         ds = FlightDataset(dataset)
         settings = parse_set_options(set_)
+        check_stage_settings(discover_stages()[0], settings)  # a bad --set is the user's mistake: exit 2
         if json_out or not sys.stderr.isatty():
             results = run_stages(ds, stage or None, settings, force=force,
                                  on_event=None if json_out else _plain_events)

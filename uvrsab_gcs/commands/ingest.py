@@ -27,7 +27,7 @@ def register(app: typer.Typer) -> None:
                                                     "narrows the sync search (found beside the video otherwise)"),
         mission: Path = typer.Option(None, "--mission", help="the planner's mission.json"),
         mode: str = typer.Option(None, "--mode", help="capture mode: roof, frontal, in-between"),
-        site: Path = typer.Option(None, "--site", help="site GeoJSON or KML"),
+        site: Path = typer.Option(None, "--site", help="site GeoJSON or KML, or 'demo' for the built-in demo site"),
         building: list[str] = typer.Option(None, "--building", help="building name in the site (repeat)"),
         camera: str = typer.Option(None, "--camera", help="camera profile name or camera.json"),
         undistort: bool = typer.Option(False, "--undistort", help="undistort frames with the camera model"),
@@ -38,6 +38,8 @@ def register(app: typer.Typer) -> None:
                                                                 "seconds of each sample time"),
         max_width: int = typer.Option(None, "--max-width", help="downscale frames wider than this (px)"),
         json_out: bool = typer.Option(False, "--json", help="print the summary as JSON"),
+        force: bool = typer.Option(False, "--force", help="ingest a log whose positions are far from the site "
+                                                          "or mission (refused otherwise)"),
     ) -> None:
         """Sample video frames, read the log, time-sync them and write a flight dataset."""
         from ..ingest import capture_from_options, ingest_photos, ingest_video
@@ -49,14 +51,17 @@ def register(app: typer.Typer) -> None:
         if photos is not None and log is not None:
             raise UserError("with --photos, give a CSV as --telemetry (not --log)")
         capture = capture_from_options(mission, mode, site, building or [])
+        for w in capture.site.warnings if capture.site else ():
+            typer.echo(f"uvrsab ingest: warning: {capture.site.source}: {w}", err=True)
         if video is not None:
             summary = ingest_video(video, log, out, capture, fps_hz=fps, offset_s=offset_s,
                                    auto_sync=not no_auto_sync, subtitle=srt, camera=camera, undistort=undistort,
                                    equalize=equalize, blur_ratio=blur_ratio, window_s=window_s,
-                                   max_width_px=max_width)
+                                   max_width_px=max_width, force=force)
         else:
             summary = ingest_photos(photos, out, capture, telemetry=telemetry, camera=camera,
-                                    undistort=undistort, equalize=equalize, max_width_px=max_width)
+                                    undistort=undistort, equalize=equalize, max_width_px=max_width,
+                                    force=force)
         if json_out:
             print_json(summary)
             return

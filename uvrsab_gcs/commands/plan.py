@@ -23,7 +23,8 @@ plan_app = typer.Typer(help="Plan a roof, frontal or in-between capture mission 
                        no_args_is_help=True, rich_markup_mode=None)
 
 _COMMON = [
-    ("site", Path, typer.Option(..., "--site", metavar="SITE", help="site file: GeoJSON or KML building footprints with height_m")),
+    ("site", Path, typer.Option(..., "--site", metavar="SITE", help="site file: GeoJSON or KML building footprints with "
+                                "height_m, or 'demo' for the built-in demo site")),
     ("building", list[str], typer.Option(..., "--building", "-b", metavar="NAME", help="building name; give twice for a pair")),
     ("camera", Optional[str], typer.Option(None, "--camera", metavar="NAME|FILE", help="camera profile name or camera.json "
                                            "(default mavic_mini)")),
@@ -75,6 +76,8 @@ def run_plan(mode: str, values: dict) -> int:
     from uvrsab_gcs.site import load_site
 
     site = load_site(values["site"])
+    for w in site.warnings:
+        print(f"uvrsab plan: warning: {site.source}: {w}", file=sys.stderr)
     known = {f.name for f in fields(settings_class(mode))}
     settings = {k: v for k, v in values.items() if k in known and v is not None}
     for item in values.get("set_") or []:

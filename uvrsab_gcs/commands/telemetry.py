@@ -6,6 +6,7 @@ from pathlib import Path
 
 import typer
 
+from ..errors import UserError
 from .common import print_json
 
 
@@ -27,6 +28,9 @@ def register(app: typer.Typer) -> None:
         from ..telemetry import read_telemetry
 
         table = read_telemetry(file, format=format)
+        if not table.has_position:
+            what = "no photo has a GPS position (EXIF GPS or DJI XMP)" if table.format == "photos" else "the log has no position"
+            raise UserError(what, file)
         s = table.summary()
         if json_out:
             print_json(s)

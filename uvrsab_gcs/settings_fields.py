@@ -1,0 +1,158 @@
+"""One settings converter for every settings dataclass: the planner's (``missions.settings``),
+the analysis stages' (``uvrsab_gcs.stages``) and the TUI's forms (``uvrsab_gcs.tui.forms``).
+
+``setting_fields(cls)`` describes each field of a settings dataclass as a ``SettingField``
+(kind from the type hint, ``help``/``choices``/``minimum``/``maximum``/``below`` from the field's
+``metadata``); ``convert_value(field, raw)`` turns typed text (or a value from a JSON file) into
+the field's value, or raises ``ValueError`` whose text is the reason, the same words for the same
+mistake wherever it is made. Callers put the field's name in front (``setting NAME (MODE): ...``
+for the planner, ``setting STAGE.NAME: ...`` for a stage, next to the field in a form).
+
+Rules: a choice matches without regard to case; for a field that may be ``None``, ``""``,
+``auto``, ``none``, ``null`` and ``default`` mean ``None``; for one that may not, ``auto`` and
+``default`` (and ``None``: not given) mean its default and ``""`` needs a value; numbers must be finite, whole for an
+``int``, and within the range; an overlap (a name with ``overlap`` and no range given) is a
+fraction in [0, 1); ``-0`` is below a minimum of 0; a ``*_path`` setting names an existing file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from dataclasses import dataclass
+from pathlib import Path
+
+BLANKS = ("auto", "none", "null", "default")
+YES = ("yes", "y", "true", "1", "on")
+NO = ("no", "n", "false", "0", "off")
+
+
+@dataclass(frozen=True)
+class SettingField:
+    """One setting: ``kind`` is float, int, bool, str, choice (with ``choices``) or list (of ``item``)."""
+
+    name: str
+    kind: str
+    default: object
+    optional: bool = False
+    choices: tuple = ()
+    help: str = ""
+    minimum: float | None = None
+    maximum: float | None = None
+    below: float | None = None
+    item: str = "str"  # the kind of a list's items
+
+
+def _kind_of(tp) -> tuple[str, bool, str]:
+    """(kind, optional, item kind) of a type hint."""
+    optional = False
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        optional = len(args) < len(typing.get_args(tp))
+        if len(args) != 1:
+            return "other", optional, ""
+        tp = args[0]
+    origin = typing.get_origin(tp)
+    if origin is typing.Literal:
+        return "choice", optional, ""
+    if origin in (list, tuple):
+        inner = (typing.get_args(tp) or (str,))[0]
+        return "list", optional, {int: "int", float: "float"}.get(inner, "str")
+    names = {bool: "bool", int: "int", float: "float", str: "str"}
+    return names.get(tp, "other"), optional, ""
+
+
+def setting_fields(cls: type) -> list[SettingField]:
+    """The fields of a settings dataclass in declaration order (``[]`` for a non-dataclass)."""
+    if not dataclasses.is_dataclass(cls):
+        return []
+    hints = typing.get_type_hints(cls)
+    out = []
+    for f in dataclasses.fields(cls):
+        if not f.init:
+            continue
+        if f.default is not dataclasses.MISSING:
+            default = f.default
+        elif f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
+            default = f.default_factory()  # type: ignore[misc]
+        else:
+            default = dataclasses.MISSING
+        kind, optional, item = _kind_of(hints.get(f.name, str))
+        meta = f.metadata or {}
+        choices = tuple(meta.get("choices") or ())
+        if typing.get_origin(hints.get(f.name)) is typing.Literal:
+            choices = typing.get_args(hints[f.name])
+        if choices and kind in ("str", "choice"):
+            kind = "choice"
+        out.append(SettingField(f.name, kind, default, optional, choices, str(meta.get("help", "")),
+                                meta.get("minimum"), meta.get("maximum"), meta.get("below"), item))
+    return out
+
+
+def convert_value(field: SettingField, raw):
+    """``raw`` (text, a number, ``None``) as ``field``'s value; ``ValueError`` gives the reason."""
+    text = raw.strip() if isinstance(raw, str) else None
+    if field.kind == "choice" and raw is not None:
+        for c in field.choices:
+            if str(c).lower() == str(raw).strip().lower():
+                return c
+        if not (text is not None and text.lower() in BLANKS + ("",) and field.optional):
+            raise ValueError(f"must be one of {', '.join(map(str, field.choices))}, got {raw!r}")
+    if raw is None or (text is not None and text.lower() in BLANKS + ("",)):
+        if field.optional:
+            return None
+        if text == "" or field.default is dataclasses.MISSING:
+            raise ValueError("needs a value")
+        return field.default
+    if field.kind in ("float", "int"):
+        return _check_range(field, _number(field.kind, raw))
+    if field.kind == "bool":
+        if isinstance(raw, bool):
+            return raw
+        low = str(raw).strip().lower()
+        if low in YES:
+            return True
+        if low in NO:
+            return False
+        raise ValueError(f"must be yes or no, got {raw!r}")
+    if field.kind == "list":
+        items = raw.split(",") if isinstance(raw, str) else list(raw)
+        return tuple(_number(field.item, x) if field.item in ("float", "int") else str(x).strip() for x in items)
+    value = text if text is not None else raw
+    if field.kind == "str" and field.name.endswith("_path") and not Path(str(value)).expanduser().is_file():
+        raise ValueError(f"file not found: {value}")
+    return value
+
+
+def _number(kind: str, raw) -> float | int:
+    if isinstance(raw, bool):
+        raise ValueError(f"must be a number, got {raw!r}")
+    try:
+        x = float(raw.strip() if isinstance(raw, str) else raw)
+    except (TypeError, ValueError):
+        raise ValueError(f"{raw!r} is not a number (not a valid {kind}); it must be a number") from None
+    if not math.isfinite(x):
+        raise ValueError(f"must be a finite number, got {raw!r}")
+    if kind == "int":
+        if x != int(x):
+            raise ValueError(f"must be a whole number, got {raw!r}")
+        return int(x)
+    return x
+
+
+def _check_range(field: SettingField, x: float | int):
+    lo, hi, below = field.minimum, field.maximum, field.below
+    if lo is None and hi is None and below is None and "overlap" in field.name:
+        lo, below = 0.0, 1.0
+    negative = x < 0 or (x == 0 and math.copysign(1.0, x) < 0)  # "-0." is a typo, not zero
+    if lo == 0.0 and below == 1.0 and (negative or x >= 1.0):
+        raise ValueError(f"must be a fraction in [0, 1) (at least 0 and below 1), e.g. 0.8, got {x:g}")
+    if lo is not None and (x < lo or (lo == 0 and negative)):
+        raise ValueError(f"must be at least {lo:g}, got {x:g}")
+    if hi is not None and x > hi:
+        raise ValueError(f"must be at most {hi:g}, got {x:g}")
+    if below is not None and x >= below:
+        raise ValueError(f"must be below {below:g}, got {x:g}")
+    return x
