@@ -102,3 +102,29 @@ def roof_flight(out_dir: Path, building: str, height_above_roof_m: float, gimbal
                  capture_from_options(out_dir / "mission.json"), fps_hz=fps, offset_s=float(logged))
     truth = json.loads((out_dir / "sim" / "truth.json").read_text())
     return ds_dir, truth
+
+
+def roof_shapes_site_geojson() -> dict:
+    """A site with a gable (G), a hip (H) and an L-shaped flat (L) building, well apart, around the
+    demo site's origin (WGS84 GeoJSON, as users give sites)."""
+    from simlogs.demo_site import DEMO_ORIGIN
+
+    buildings = [
+        ("G", [(-40.0, -6.0), (-26.0, -6.0), (-26.0, 4.0), (-40.0, 4.0)], 8.0, "gable"),
+        ("H", [(-6.0, -6.0), (7.0, -6.0), (7.0, 5.0), (-6.0, 5.0)], 7.5, "hip"),
+        ("L", [(25.0, -8.0), (45.0, -8.0), (45.0, 0.0), (33.0, 0.0), (33.0, 10.0), (25.0, 10.0)], 9.0, "flat"),
+    ]
+    feats = []
+    for name, ring, height, roof in buildings:
+        coords = []
+        for e, n in ring + ring[:1]:
+            lat, lon, _ = DEMO_ORIGIN.to_wgs84(e, n, 0.0)
+            coords.append([round(float(lon), 9), round(float(lat), 9)])
+        feats.append({"type": "Feature", "properties": {"name": name, "height_m": height, "roof": roof,
+                                                        "ground_alt_m": DEMO_ORIGIN.alt0_m},
+                      "geometry": {"type": "Polygon", "coordinates": [coords]}})
+    for e, n, r, h in [(-33.0, 12.0, 2.5, 8.0), (15.0, -14.0, 2.0, 6.0), (0.0, 14.0, 2.2, 7.0)]:
+        lat, lon, _ = DEMO_ORIGIN.to_wgs84(e, n, 0.0)
+        feats.append({"type": "Feature", "properties": {"kind": "tree", "crown_radius_m": r, "height_m": h},
+                      "geometry": {"type": "Point", "coordinates": [round(float(lon), 9), round(float(lat), 9)]}})
+    return {"type": "FeatureCollection", "name": "roof shapes", "features": feats}

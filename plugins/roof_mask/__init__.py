@@ -42,6 +42,7 @@ class RoofMaskSettings:
     grabcut_iterations: int = 4
     refine_edges: bool = True  # sub-pixel edges at full resolution (local colour matting in a thin band)
     fill_holes_frac: float = 0.15  # holes (rooftop objects) below this share of the roof are roof
+    min_roof_frac: float = 0.0005  # a region below this share of the image is no roof
     border_px: int = 2  # a mask within this many pixels of the frame edge touches the border
     onnx_input_size_px: tuple[int, int] | None = None  # (width, height); None: the model's or the image's
     onnx_mean: tuple[float, float, float] = (0.485, 0.456, 0.406)
@@ -182,7 +183,9 @@ class RoofMaskStage(Stage):
         s = self.settings_of(settings)
         mask = prob >= s.threshold
         mask = component_at(mask, None if prior is None else np.asarray(prior) > 0)
-        return fill_holes(mask, s.fill_holes_frac) if mask.any() else mask
+        if mask.sum() < max(25, s.min_roof_frac * mask.size):
+            return np.zeros(mask.shape, bool)  # a speck is no roof
+        return fill_holes(mask, s.fill_holes_frac)
 
     # -- the stage ---------------------------------------------------------------------------
 

@@ -211,6 +211,8 @@ def classical_probability(image_bgr: np.ndarray, prior: np.ndarray | None = None
     """Roof probability (float32, the image's size) from the classical segmenter (module docstring).
     ``exclude``: certain background (e.g. the other buildings' footprints, eroded)."""
     h, w = image_bgr.shape[:2]
+    if float(image_bgr.std()) < 2.0:  # a flat image: nothing to find
+        return np.zeros((h, w), np.float32)
     scale = min(1.0, work_px / max(h, w))
     small = cv2.resize(image_bgr, (max(1, round(w * scale)), max(1, round(h * scale))),
                        interpolation=cv2.INTER_AREA) if scale < 1 else image_bgr
