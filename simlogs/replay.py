@@ -13,7 +13,11 @@ The ground station listens (``udpin://0.0.0.0:14540``) and the replay sends to i
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
+import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Callable, Iterator
@@ -22,28 +26,11 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from uvrsab_gcs.errors import UserError
+from uvrsab_gcs.mavlink_adapter import pymavlink_url, px4_nav_state_custom_mode  # noqa: F401 (pymavlink_url: replay's name)
+from uvrsab_gcs.rotations import quat_to_euler_deg
 
-MAV_TYPE_GCS = 6
-PX4_NAV_STATE_TO_MODE = {  # vehicle_status.nav_state -> (main mode, sub mode) of PX4's custom mode
-    0: (1, 0), 1: (2, 0), 2: (3, 0), 3: (4, 4), 4: (4, 3), 5: (4, 5), 10: (5, 0), 14: (6, 0), 15: (7, 0),
-    17: (4, 2), 18: (4, 6), 19: (4, 8), 20: (4, 9),
-}
-
-
-def pymavlink_url(url: str) -> tuple[str, int | None]:
-    """A MAVSDK connection URL as a pymavlink connection string (and baud rate for serial)."""
-    scheme, sep, rest = url.partition("://")
-    if not sep or not rest:
-        raise UserError(f"connection URL {url!r} is not like udpout://HOST:PORT")
-    if scheme == "serial":
-        dev, _, baud = rest.rpartition(":")
-        if not dev or not baud.isdigit():
-            raise UserError(f"serial URL {url!r} needs a device and a baud rate: serial:///dev/ttyUSB0:57600")
-        return dev, int(baud)
-    mapping = {"udpout": "udpout", "udpin": "udpin", "udp": "udpin", "tcpout": "tcp", "tcp": "tcp", "tcpin": "tcpin"}
-    if scheme not in mapping:
-        raise UserError(f"connection URL {url!r}: scheme {scheme!r} is not one of udpout, udpin, tcpout, tcpin, serial")
-    return f"{mapping[scheme]}:{rest}", None
+MAV_TYPE_GCS = mav.MAV_TYPE_GCS
+DATAFLASH_HEAD = bytes((0xA3, 0x95))  # every DataFlash record starts with these two bytes
 
 
 def tlog_packets(path: Path) -> Iterator[tuple[float, bytes]]:
@@ -77,13 +64,6 @@ class _Encoder:
 
 def _deg(rad: float) -> float:
     return math.degrees(rad)
-
-
-def _q_euler(q0, q1, q2, q3) -> tuple[float, float, float]:
-    roll = math.atan2(2 * (q0 * q1 + q2 * q3), 1 - 2 * (q1 * q1 + q2 * q2))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (q0 * q2 - q3 * q1))))
-    yaw = math.atan2(2 * (q0 * q3 + q1 * q2), 1 - 2 * (q2 * q2 + q3 * q3))
-    return roll, pitch, yaw
 
 
 def _gps_as_global_position(gps: dict) -> dict:
@@ -148,7 +128,7 @@ def ulog_packets(path: Path) -> list[tuple[float, bytes]]:
     a = topics.get("vehicle_attitude")
     if a is not None:
         for i, us in enumerate(a["timestamp"]):
-            r, p, y = _q_euler(*(float(a[f"q[{k}]"][i]) for k in range(4)))
+            r, p, y = (math.radians(v) for v in quat_to_euler_deg(*(float(a[f"q[{k}]"][i]) for k in range(4))))
             out.append((t_of(us), enc.pack(mav.MAVLink_attitude_message(int(us // 1000) & 0xFFFFFFFF, r, p, y,
                                                                           0.0, 0.0, 0.0))))
     b = topics.get("battery_status")
@@ -203,14 +183,52 @@ def _ulog_heartbeats(status, t_of, enc: _Encoder, position_us) -> list[tuple[flo
             if i >= 0:
                 nav = int(status["nav_state"][i])
                 armed = int(status["arming_state"][i]) == 2
-        main, sub = PX4_NAV_STATE_TO_MODE.get(nav, (4, 3))
-        base = 1 | (128 if armed else 0)
-        out.append((t_of(us), enc.pack(mav.MAVLink_heartbeat_message(2, 12, base, (main << 16) | (sub << 24), 4, 3))))
+        base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mav.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+        out.append((t_of(us), enc.pack(mav.MAVLink_heartbeat_message(
+            mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, base, px4_nav_state_custom_mode(nav),
+            mav.MAV_STATE_ACTIVE, 3))))
     return out
 
 
 def dataflash_packets(path: Path) -> list[tuple[float, bytes]]:
-    """MAVLink packets (log time in s, bytes) made from an ArduPilot DataFlash ``.bin``."""
+    """MAVLink packets (log time in s, bytes) made from an ArduPilot DataFlash ``.bin``.
+
+    pymavlink's reader prints a line for every byte it cannot place ("bad header"): a file that
+    does not start as a DataFlash log is refused before it is read, and the reader's lines about
+    a damaged one are kept off the terminal (counted in the error when nothing is left)."""
+    with open(path, "rb") as f:
+        head = f.read(3)
+    if head[:2] != DATAFLASH_HEAD or len(head) < 3 or head[2] != 0x80:
+        raise UserError("not an ArduPilot DataFlash log (it does not start with a FMT record)", path)
+    with tempfile.TemporaryFile() as noise:
+        try:
+            with _stderr_kept(noise), contextlib.redirect_stdout(sys.stderr):
+                out = _dataflash_packets(path)
+        except Exception as exc:  # pymavlink raises plain exceptions on a broken format record
+            raise UserError(f"cannot read the DataFlash log ({exc})", path) from None
+        noise.seek(0)
+        skipped = noise.read().count(b"\n")
+    if not out:
+        extra = f" ({skipped} damaged records skipped)" if skipped else ""
+        raise UserError(f"the DataFlash log has no POS/ATT/GPS messages: nothing to replay{extra}", path)
+    return out
+
+
+@contextlib.contextmanager
+def _stderr_kept(sink):
+    """Send everything written to the process's stderr (Python's and C code's) to the file ``sink``."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        os.dup2(sink.fileno(), 2)
+        yield
+    finally:
+        sys.stderr.flush()
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
+def _dataflash_packets(path: Path) -> list[tuple[float, bytes]]:
     conn = mavutil.mavlink_connection(str(path))
     enc = _Encoder()
     out: list[tuple[float, bytes]] = []
@@ -250,12 +268,13 @@ def dataflash_packets(path: Path) -> list[tuple[float, bytes]]:
                     int(round(m.Lat * 1e7)), int(round(m.Lng * 1e7)), int(round(m.Alt * 1000)), 0.0, 0.0, 0.0,
                     [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0))))
             if t - last_hb >= 1.0 or kind == "MODE":
-                out.append((t, enc.pack(mav.MAVLink_heartbeat_message(2, 3, 1 | 128, mode_num, 4, 3))))
+                out.append((t, enc.pack(mav.MAVLink_heartbeat_message(
+                    mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                    mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mav.MAV_MODE_FLAG_SAFETY_ARMED, mode_num,
+                    mav.MAV_STATE_ACTIVE, 3))))
                 last_hb = t
     finally:
         conn.close()
-    if not out:
-        raise UserError("the DataFlash log has no POS/ATT/GPS messages: nothing to replay", path)
     return out
 
 

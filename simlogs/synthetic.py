@@ -41,6 +41,7 @@ from uvrsab_gcs.camera import Camera, load_camera
 from uvrsab_gcs.dataset import atomic_write_json, dumps
 from uvrsab_gcs.errors import UserError
 from uvrsab_gcs.geo import LocalFrame
+from uvrsab_gcs.rotations import euler_deg_to_quat
 
 from .noise import NoiseModel, exposure_gains, load_noise, random_walk
 from .render import CameraPose, Renderer, world_from_camera
@@ -183,13 +184,6 @@ def _wrap180(a):
     return (np.asarray(a, float) + 180.0) % 360.0 - 180.0
 
 
-def _quat_zyx(roll_deg: float, pitch_deg: float, yaw_deg: float) -> list[float]:
-    r, p, y = (math.radians(v) / 2 for v in (roll_deg, pitch_deg, yaw_deg))
-    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
-    return [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy]
-
-
 def _isa_pressure_hpa(alt_amsl_m):
     return 1013.25 * (1.0 - 2.25577e-5 * np.asarray(alt_amsl_m, float)) ** 5.25588
 
@@ -255,7 +249,8 @@ def write_tlog(path: Path, traj, tel: NoisyTelemetry, frame: LocalFrame, home: d
             math.radians(float(_wrap180(tel.yaw_deg[i]))), 0.0, 0.0, 0.0)))
         gyaw = float(_wrap180(tel.gimbal_yaw_abs_deg[i]))
         messages.append((t, GIMBAL_COMP, mav.gimbal_device_attitude_status_encode(
-            0, 0, boot_ms(t), q_status_flags, _quat_zyx(0.0, float(tel.gimbal_pitch_deg[i]), gyaw), 0.0, 0.0, 0.0, 0)))
+            0, 0, boot_ms(t), q_status_flags, euler_deg_to_quat(0.0, float(tel.gimbal_pitch_deg[i]), gyaw),
+            0.0, 0.0, 0.0, 0)))
         messages.append((t, GIMBAL_COMP, mav.mount_orientation_encode(
             boot_ms(t), 0.0, float(tel.gimbal_pitch_deg[i]), float(_wrap180(gyaw - yaw)), gyaw % 360.0)))
     for i, t in enumerate(tel.baro_t_s):
@@ -276,7 +271,7 @@ def write_tlog(path: Path, traj, tel: NoisyTelemetry, frame: LocalFrame, home: d
         messages.append((t, CAMERA_COMP, mav.camera_image_captured_encode(
             boot_ms(t), int(round((epoch_s + t) * 1e6)), 0, int(round(flat[j] * 1e7)), int(round(flon[j] * 1e7)),
             int(round(falt[j] * 1000)), int(round((fu_baro[j] - home_up) * 1000)),
-            _quat_zyx(0.0, float(tel.gimbal_pitch_deg[j]), float(_wrap180(tel.gimbal_yaw_abs_deg[j]))), k, 1,
+            euler_deg_to_quat(0.0, float(tel.gimbal_pitch_deg[j]), float(_wrap180(tel.gimbal_yaw_abs_deg[j]))), k, 1,
             f"IMG_{k:04d}.JPG".encode())))
     messages.sort(key=lambda m: m[0])
     seq = {}

@@ -39,37 +39,35 @@ import numpy as np
 
 from simlogs.kinematics import MissionRunner, Multicopter, Step, TrajectoryRecorder, VehicleDynamics
 from uvrsab_gcs.geo import LocalFrame
+from uvrsab_gcs.mavlink_adapter import (destroy_plugin, px4_custom_mode, px4_mode_name, quiet_mavsdk, send_now,
+                                      set_mav_type, set_mavsdk_timeout)
+from uvrsab_gcs.rotations import euler_deg_to_quat
 
-# MAV_CMD numbers
-NAV_WAYPOINT, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF = 16, 19, 20, 21, 22
-DO_CHANGE_SPEED, DO_MOUNT_CONTROL, DO_SET_CAM_TRIGG_DIST = 178, 205, 206
-DO_PAUSE_CONTINUE, MISSION_START, DO_GIMBAL_MANAGER_PITCHYAW = 193, 300, 1000
-DO_SET_MODE, COMPONENT_ARM_DISARM = 176, 400
-IMAGE_START_CAPTURE, IMAGE_STOP_CAPTURE, VIDEO_START_CAPTURE, VIDEO_STOP_CAPTURE = 2000, 2001, 2500, 2501
-SET_CAMERA_MODE = 530
-INSTANT_SKIP = (SET_CAMERA_MODE, 115, 3000)  # camera mode, CONDITION_YAW, GIMBAL_MANAGER_CONFIGURE
+from uvrsab_gcs.mavlink_adapter import mav
+
+# MAV_CMD numbers (pymavlink's)
+NAV_WAYPOINT, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH = (mav.MAV_CMD_NAV_WAYPOINT, mav.MAV_CMD_NAV_LOITER_TIME,
+                                                       mav.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+NAV_LAND, NAV_TAKEOFF = mav.MAV_CMD_NAV_LAND, mav.MAV_CMD_NAV_TAKEOFF
+DO_CHANGE_SPEED, DO_MOUNT_CONTROL = mav.MAV_CMD_DO_CHANGE_SPEED, mav.MAV_CMD_DO_MOUNT_CONTROL
+DO_SET_CAM_TRIGG_DIST, DO_GIMBAL_MANAGER_PITCHYAW = mav.MAV_CMD_DO_SET_CAM_TRIGG_DIST, mav.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW
+DO_PAUSE_CONTINUE, MISSION_START = mav.MAV_CMD_DO_PAUSE_CONTINUE, mav.MAV_CMD_MISSION_START
+DO_SET_MODE, COMPONENT_ARM_DISARM = mav.MAV_CMD_DO_SET_MODE, mav.MAV_CMD_COMPONENT_ARM_DISARM
+IMAGE_START_CAPTURE, IMAGE_STOP_CAPTURE = mav.MAV_CMD_IMAGE_START_CAPTURE, mav.MAV_CMD_IMAGE_STOP_CAPTURE
+VIDEO_START_CAPTURE, VIDEO_STOP_CAPTURE = mav.MAV_CMD_VIDEO_START_CAPTURE, mav.MAV_CMD_VIDEO_STOP_CAPTURE
+# completed at once without a word: camera mode, yaw condition, VTOL transition (a multicopter has none)
+INSTANT_SKIP = (mav.MAV_CMD_SET_CAMERA_MODE, mav.MAV_CMD_CONDITION_YAW, mav.MAV_CMD_DO_VTOL_TRANSITION)
 # MAV_FRAME: altitude relative to home vs above mean sea level
-FRAMES_RELATIVE = (3, 6, 10, 11)
-FRAMES_AMSL = (0, 5)
-MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED = 0, 2, 3
+FRAMES_RELATIVE = (mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                   mav.MAV_FRAME_GLOBAL_TERRAIN_ALT, mav.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT)
+FRAMES_AMSL = (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT)
+MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED = mav.MAV_RESULT_ACCEPTED, mav.MAV_RESULT_DENIED
+MAV_RESULT_UNSUPPORTED = mav.MAV_RESULT_UNSUPPORTED
 PHYSICS_DT_S = 0.05
-MAV_TYPE_QUADROTOR = 2
-# PX4 AUTO sub-modes (custom_mode main mode 4) of MAVSDK's server flight modes
-PX4_AUTO_SUB_MODES = {"READY": 1, "TAKEOFF": 2, "HOLD": 3, "MISSION": 4, "RETURN_TO_LAUNCH": 5, "LAND": 6}
-
-
-def _set_mav_type(config, mav_type: int) -> None:
-    """Heartbeat ``type`` of the component (the Python binding does not expose the setter)."""
-    import ctypes
-
-    from mavsdk.cmavsdk_loader import _cmavsdk_lib as lib
-
-    try:
-        lib.mavsdk_configuration_set_mav_type.argtypes = [ctypes.c_void_p, ctypes.c_uint8]
-        lib.mavsdk_configuration_set_mav_type.restype = None
-        lib.mavsdk_configuration_set_mav_type(config._handle, mav_type)
-    except AttributeError:  # an older libcmavsdk: the heartbeat says "generic"
-        pass
+MAV_TYPE_QUADROTOR = mav.MAV_TYPE_QUADROTOR
+# the flight modes (PX4 names) a DO_SET_MODE can ask for, as the simulated vehicle flies them
+SET_MODES = {"TAKEOFF": "TAKEOFF", "HOLD": "HOLD", "MISSION": "MISSION", "RETURN_TO_LAUNCH": "RETURN_TO_LAUNCH",
+             "LAND": "LAND", "ALTCTL": "HOLD", "POSCTL": "HOLD"}
 
 
 @dataclass
@@ -141,13 +139,6 @@ def steps_from_items(items: list, frame: LocalFrame) -> tuple[list[Step], list[s
     return steps, warnings
 
 
-def _euler_to_q(roll_deg: float, pitch_deg: float, yaw_deg: float) -> list[float]:
-    r, p, y = (math.radians(v) / 2 for v in (roll_deg, pitch_deg, yaw_deg))
-    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
-    return [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy]
-
-
 class SimVehicle:
     """A MAVLink multicopter on ``url`` (a MAVSDK connection URL, e.g. ``udpout://127.0.0.1:14540``
     to reach a ground station listening on ``udpin://0.0.0.0:14540``)."""
@@ -201,15 +192,11 @@ class SimVehicle:
         from mavsdk.asyncio.plugins.param_server import ParamServerAsync
         from mavsdk.asyncio.plugins.telemetry_server import TelemetryServerAsync
 
-        from uvrsab_gcs.link import quiet_mavsdk
-
         quiet_mavsdk()
         config = Configuration.create_with_component_type(ComponentType.AUTOPILOT)
-        _set_mav_type(config, MAV_TYPE_QUADROTOR)
+        set_mav_type(config, MAV_TYPE_QUADROTOR)
         self._mavsdk = Mavsdk(config)
         if self.transfer_timeout_s is not None:
-            from uvrsab_gcs.link import set_mavsdk_timeout
-
             set_mavsdk_timeout(self._mavsdk, self.transfer_timeout_s)
         await self._mavsdk.add_any_connection(self.url)
         sc = await self._mavsdk.server_component()
@@ -242,10 +229,7 @@ class SimVehicle:
             self.write_truth()
             logging.getLogger("uvrsab.sim").info("sim vehicle sent %s", json.dumps(self.sent_counts))
             for p in (self.mission_server, self.telemetry, self.direct, self.params):
-                try:
-                    p.destroy()
-                except Exception:
-                    pass
+                destroy_plugin(p)
             self._mavsdk.destroy()
 
     def write_truth(self) -> Path | None:
@@ -333,11 +317,11 @@ class SimVehicle:
             a.destroy()
         # and one heartbeat now, the same as MAVSDK's next one: MAVSDK beats at 1 Hz, and a
         # ground station must not see "armed" for up to a second after the touch-down
-        sub = PX4_AUTO_SUB_MODES.get(mode.name)
-        if sub is not None:
-            self._send("HEARTBEAT", {"type": MAV_TYPE_QUADROTOR, "autopilot": 0, "mavlink_version": 3,
-                                     "base_mode": 1 | (128 if self.armed else 0), "system_status": 0,
-                                     "custom_mode": (4 << 16) | (sub << 24)})
+        self._send("HEARTBEAT", {"type": MAV_TYPE_QUADROTOR, "autopilot": mav.MAV_AUTOPILOT_GENERIC,
+                                 "mavlink_version": 3, "system_status": 0,
+                                 "base_mode": mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+                                 | (mav.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0),
+                                 "custom_mode": px4_custom_mode(mode.name)})
 
     def _apply_mode(self, mode) -> None:
         from mavsdk.plugins.action_server import FlightMode
@@ -389,13 +373,12 @@ class SimVehicle:
             else:
                 return MAV_RESULT_DENIED
         elif command == DO_SET_MODE:
-            if not int(p[0]) & 1:  # not a custom mode: only PX4-style custom modes are understood
+            if not int(p[0]) & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:  # only PX4-style custom modes
                 return MAV_RESULT_UNSUPPORTED
-            main, sub = int(p[1]), int(p[2])
-            mode = {2: FlightMode.TAKEOFF, 3: FlightMode.HOLD, 4: FlightMode.MISSION, 5: FlightMode.RETURN_TO_LAUNCH,
-                    6: FlightMode.LAND}.get(sub) if main == 4 else {2: FlightMode.HOLD, 3: FlightMode.HOLD}.get(main)
-            if mode is None:
+            name = SET_MODES.get(px4_mode_name(int(p[1]), int(p[2])))
+            if name is None:
                 return MAV_RESULT_UNSUPPORTED
+            mode = getattr(FlightMode, name)
             if mode in (FlightMode.MISSION, FlightMode.TAKEOFF) and not self.armed:
                 return MAV_RESULT_DENIED
             # a start (MISSION, TAKEOFF) acts even in the same mode: after a new upload or a
@@ -522,9 +505,7 @@ class SimVehicle:
 
     def _send(self, name: str, fields: dict) -> None:
         """Send one message now (MavlinkDirectServer queues it without waiting)."""
-        from mavsdk.plugins.mavlink_direct_server import MavlinkMessage
-
-        self.direct._plugin.send_message(MavlinkMessage(name, 0, 0, 0, 0, json.dumps(fields)))
+        send_now(self.direct, name, json.dumps(fields))
         self.sent_counts[name] = self.sent_counts.get(name, 0) + 1
 
     def _publish_position(self) -> None:
@@ -547,7 +528,7 @@ class SimVehicle:
         self._send("ATTITUDE", {"time_boot_ms": self._boot_ms(), "roll": math.radians(roll),
                                 "pitch": math.radians(pitch), "yaw": math.radians(yaw), "rollspeed": 0.0,
                                 "pitchspeed": 0.0, "yawspeed": 0.0})
-        q = _euler_to_q(0.0, c.gimbal_pitch_deg, c.gimbal_yaw_deg)
+        q = euler_deg_to_quat(0.0, c.gimbal_pitch_deg, c.gimbal_yaw_deg)
         self._send("GIMBAL_DEVICE_ATTITUDE_STATUS", {
             "time_boot_ms": self._boot_ms(), "q": q, "flags": 0, "angular_velocity_x": 0.0,
             "angular_velocity_y": 0.0, "angular_velocity_z": 0.0, "failure_flags": 0})
@@ -589,7 +570,7 @@ class SimVehicle:
     async def _send_image_captured(self) -> None:
         lat, lon, up = self._noisy_position()
         c = self.copter
-        q = _euler_to_q(0.0, c.gimbal_pitch_deg, c.yaw_deg + c.gimbal_yaw_deg)
+        q = euler_deg_to_quat(0.0, c.gimbal_pitch_deg, c.yaw_deg + c.gimbal_yaw_deg)
         self._send("CAMERA_IMAGE_CAPTURED", {
             "time_boot_ms": self._boot_ms(), "time_utc": int(time.time() * 1e6), "camera_id": 0,
             "lat": int(round(lat * 1e7)), "lon": int(round(lon * 1e7)), "alt": int(round((self.home[2] + up) * 1000)),

@@ -171,3 +171,30 @@ async def test_connection_errors_are_shown_and_the_url_is_remembered(tmp_path):
     async with again.run_test(size=SIZE) as pilot:
         await pilot.pause()
         assert again.screen.query_one("#fly-url").value == f"udpin://127.0.0.1:{port}"
+
+
+async def test_upload_is_refused_when_the_vehicle_is_far_from_the_mission(tmp_path):
+    from simlogs.vehicle import start_sim_vehicle_process
+
+    from uvrsab_gcs.tui.sim import demo_home
+
+    lat, lon, alt = demo_home()
+    port = free_udp_port()
+    proc = start_sim_vehicle_process(f"udpout://127.0.0.1:{port}", home=(lon, lat, alt), speedup=SPEEDUP)
+    url = f"udpin://127.0.0.1:{port}"
+    try:
+        app = build_app(demo=True, url=url, sim_url=url, tlog_dir=tmp_path / "flights")
+        async with app.run_test(size=SIZE) as pilot:
+            await wait_for(pilot, lambda: app.session.mission is not None, 20, "the plan")
+            await pilot.press("f4")
+            await pilot.pause()
+            fly = app.screen
+            await pilot.press("c")
+            await wait_for(pilot, lambda: "ready to fly" in text(fly, "#fly-status"), 30, "health")
+            await pilot.press("u")
+            await wait_for(pilot, lambda: "refusing to upload" in text(fly, "#fly-message"), 20, "the refusal")
+            message = text(fly, "#fly-message")
+            assert " km from the mission's first waypoint" in message and "--force" not in message
+            assert fly.uploaded is None and fly.query_one("#fly-message").has_class("error")
+    finally:
+        stop_sim(proc)

@@ -32,58 +32,21 @@ from .dataset import atomic_write_json
 from .errors import UserError
 from .link_state import (MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_SYS_STATUS_PREARM_CHECK, TelemetrySnapshot, TlogWriter,
                          VehicleState)
+from .mavlink_adapter import (RETURNING_MODES, SCHEMES, check_url, destroy_plugin, is_retryable, mav,  # noqa: F401
+                              quiet_mavsdk, result_name, set_mavsdk_timeout)
 
-SCHEMES = ("udpin", "udpout", "tcpin", "tcpout", "serial", "udp", "tcp")
-MAV_MISSION_TYPE_MISSION = 0
-MAV_MISSION_TYPE_FENCE = 1
-
-
-_log = logging.getLogger("uvrsab.mavsdk")
-_quiet = False
-
-
-def quiet_mavsdk() -> None:
-    """Send MAVSDK's own log lines to Python logging (``uvrsab.mavsdk``) instead of stdout, so
-    that ``--json`` output stays clean; warnings and errors still reach the log."""
-    global _quiet
-    if _quiet:
-        return
-    from mavsdk.logging import LogLevel, log_subscribe
-
-    levels = {LogLevel.DEBUG: logging.DEBUG, LogLevel.INFO: logging.DEBUG, LogLevel.WARN: logging.INFO,
-              LogLevel.ERROR: logging.WARNING}
-
-    def handler(level, message, file, line):
-        _log.log(levels.get(level, logging.INFO), "%s", message)
-        return True
-
-    log_subscribe(handler)
-    _quiet = True
-
-
-def set_mavsdk_timeout(mavsdk, timeout_s: float) -> None:
-    """MAVSDK's timeout for command acks and mission-transfer steps (its default is 0.5 s; a
-    shorter one recovers faster from lost packets on a fast link such as loopback)."""
-    import ctypes
-
-    from mavsdk.cmavsdk_loader import _cmavsdk_lib as lib
-
-    lib.mavsdk_set_timeout_s.argtypes = [ctypes.c_void_p, ctypes.c_double]
-    lib.mavsdk_set_timeout_s.restype = None
-    lib.mavsdk_set_timeout_s(mavsdk._mavsdk._handle, float(timeout_s))
+MAV_MISSION_TYPE_MISSION = mav.MAV_MISSION_TYPE_MISSION
+MAV_MISSION_TYPE_FENCE = mav.MAV_MISSION_TYPE_FENCE
 
 
 class LinkError(UserError):
-    """The vehicle refused, timed out or went silent: one line for the operator, exit status 2."""
+    """The vehicle refused, timed out or went silent: one line for the operator, exit status 2.
 
+    ``result`` is MAVSDK's result code name when the vehicle (or MAVSDK) answered with one."""
 
-def check_url(url: str) -> str:
-    """The MAVSDK connection URL, or a ``UserError`` naming what is wrong with it."""
-    scheme, sep, rest = url.partition("://")
-    if not sep or scheme not in SCHEMES or not rest:
-        raise UserError(f"connection URL {url!r} is not one of {', '.join(s + '://' for s in SCHEMES)}"
-                        " (e.g. udpin://0.0.0.0:14540, serial:///dev/ttyUSB0:57600)")
-    return url
+    def __init__(self, message: str, path=None, result: str | None = None):
+        super().__init__(message, path)
+        self.result = result
 
 
 @dataclass
@@ -165,13 +128,9 @@ def mission_upload_items(mission: Mission) -> tuple[list[dict], list[dict]]:
     """The mission's MAVLink items and geofence items as dicts of MISSION_ITEM_INT fields.
 
     Uses the planner's exporter (``missions.export.mavlink_items`` / ``geofence_items``)."""
-    try:
-        from missions import export
-    except ImportError:  # the exporter is another issue's work; say so rather than guess
-        raise UserError("missions.export is not available: cannot turn the mission into MAVLink items") from None
-    items = [_item_dict(i) for i in export.mavlink_items(mission)]
-    fence = [_item_dict(i) for i in export.geofence_items(mission)] if hasattr(export, "geofence_items") else []
-    return items, fence
+    from missions import export
+
+    return [_item_dict(i) for i in export.mavlink_items(mission)], [_item_dict(i) for i in export.geofence_items(mission)]
 
 
 def ardupilot_home_item(snap: TelemetrySnapshot) -> dict:
@@ -179,8 +138,9 @@ def ardupilot_home_item(snap: TelemetrySnapshot) -> dict:
     lat = 0 if math.isnan(snap.home_lat) else int(round(snap.home_lat * 1e7))
     lon = 0 if math.isnan(snap.home_lon) else int(round(snap.home_lon * 1e7))
     alt = 0.0 if math.isnan(snap.home_alt_amsl_m) else float(snap.home_alt_amsl_m)
-    return dict(seq=0, frame=0, command=16, current=0, autocontinue=1, param1=0.0, param2=0.0, param3=0.0,
-                param4=0.0, x=lat, y=lon, z=alt, mission_type=MAV_MISSION_TYPE_MISSION)
+    return dict(seq=0, frame=mav.MAV_FRAME_GLOBAL, command=mav.MAV_CMD_NAV_WAYPOINT, current=0, autocontinue=1,
+                param1=0.0, param2=0.0, param3=0.0, param4=0.0, x=lat, y=lon, z=alt,
+                mission_type=MAV_MISSION_TYPE_MISSION)
 
 
 def _f32(v: float) -> float:
@@ -238,6 +198,7 @@ class Link:
         self._reader: asyncio.Task | None = None
         self._closed = False
         self.uploaded_count = 0
+        self.uploaded_items: list[dict] = []  # the mission items as the vehicle holds them
         self.upload_retries = 0
         self.mission_seq_offset = 0  # 1 on ArduPilot (its item 0 is home)
 
@@ -292,9 +253,36 @@ class Link:
         """The latest state (no waiting)."""
         return self.state.take(time.time(), self.link_timeout_s)
 
+    def health_now(self, min_battery_pct: float = 20.0) -> Health:
+        """Health from what the vehicle has said so far (no waiting)."""
+        return health_from_state(self.state, time.time(), self.link_timeout_s, min_battery_pct)
+
     async def health(self, min_battery_pct: float = 20.0) -> Health:
         """Health as the vehicle reports it now."""
-        return health_from_state(self.state, time.time(), self.link_timeout_s, min_battery_pct)
+        return self.health_now(min_battery_pct)
+
+    def progress(self, snap: TelemetrySnapshot | None = None) -> "MissionProgress":
+        """How far the uploaded mission has come, in items and in waypoints."""
+        snap = self.snapshot() if snap is None else snap
+        return mission_progress(self.uploaded_items, snap.mission_item, self.mission_seq_offset, snap.mission_count)
+
+    def reset_progress(self) -> None:
+        """Forget the items reached on an earlier flight, so that a new start is followed from zero."""
+        self.state.items_reached.clear()
+        self.state.was_in_air = False
+
+    def mission_complete(self) -> bool:
+        """The vehicle flew through the last uploaded item and is back on the ground."""
+        return bool(self.uploaded_items) and mission_complete(self.state, len(self.uploaded_items))
+
+    def last_item_reached(self) -> bool:
+        """The vehicle has reached the last uploaded item (it may still be in the air)."""
+        reached = self.state.items_reached
+        return bool(self.uploaded_items) and bool(reached) and max(reached) >= len(self.uploaded_items) - 1
+
+    def items_reached(self) -> int:
+        """How many of the uploaded mission's items (ArduPilot's home item not counted) were reached."""
+        return len(self.state.items_reached - set(range(self.mission_seq_offset)))
 
     async def wait_healthy(self, timeout_s: float = 30.0, min_battery_pct: float = 20.0) -> Health:
         """Wait until ``ok_to_fly``; ``LinkError`` listing the problems after ``timeout_s``."""
@@ -326,9 +314,8 @@ class Link:
             raise LinkError(f"{what}: no answer from the vehicle within {timeout_s:g} s"
                             + self._silence_note()) from None
         except MavsdkError as exc:
-            result = getattr(exc, "result", None)
-            reason = getattr(result, "name", None) or str(exc)
-            raise LinkError(f"{what} failed: {reason}{self._silence_note()}") from None
+            result = result_name(exc)
+            raise LinkError(f"{what} failed: {result or exc}{self._silence_note()}", result=result) from None
 
     def _silence_note(self) -> str:
         snap = self.snapshot()
@@ -391,6 +378,7 @@ class Link:
         if progress is not None:
             progress(1.0)
         self.uploaded_count = n_mission
+        self.uploaded_items = items
         self.state.snapshot.mission_count = len(items)
         return n_mission
 
@@ -401,9 +389,9 @@ class Link:
             try:
                 return await self._command(what, make_coro(), timeout_s)
             except LinkError as exc:
-                if attempt == attempts or "TIMEOUT" not in str(exc) or not self.snapshot().link_ok:
+                if attempt == attempts or not is_retryable(exc.result) or not self.snapshot().link_ok:
                     if attempt > 1:
-                        raise LinkError(f"{exc} (after {attempt} attempts)") from None
+                        raise LinkError(f"{exc} (after {attempt} attempts)", result=exc.result) from None
                     raise
                 self.upload_retries += 1
 
@@ -478,10 +466,7 @@ class Link:
             except (asyncio.CancelledError, Exception):
                 pass
         for plugin in (self._direct, self._mission_raw, self._action):
-            try:
-                plugin._plugin.destroy()
-            except Exception:
-                pass
+            destroy_plugin(plugin)
         self._mavsdk.destroy()
 
     async def __aenter__(self):
@@ -505,6 +490,31 @@ def mission_complete(state: VehicleState, count: int) -> bool:
     return done_items and state.was_in_air and not snap.in_air
 
 
+@dataclass
+class MissionProgress:
+    """How far a mission has come: the current item (1-based, None before the start) of the items
+    on the vehicle, and the waypoint reached or flown to (1-based, None before the first) of the
+    mission's waypoints, the unit the operator planned."""
+
+    item: int | None
+    items: int
+    waypoint: int | None
+    waypoints: int
+
+
+def mission_progress(items: list[dict], current_seq: int, seq_offset: int = 0, count: int = 0) -> MissionProgress:
+    """``MissionProgress`` of the vehicle's current item ``current_seq`` (0-based, -1 before a
+    mission is known) among ``items`` as the vehicle holds them (``seq_offset`` items of its own
+    first: ArduPilot's home); ``count`` is the vehicle's own item count when it reports one."""
+    total = count or len(items)
+    nav = [int(i["seq"]) for i in items[seq_offset:] if int(i["command"]) == mav.MAV_CMD_NAV_WAYPOINT]
+    if current_seq < 0:
+        return MissionProgress(None, total, None, len(nav))
+    item = min(current_seq + 1, total) if total else current_seq + 1
+    done = sum(1 for seq in nav if seq <= current_seq)
+    return MissionProgress(item, total, done or None, len(nav))
+
+
 def refuse_infeasible(mission: Mission) -> None:
     """Re-run the planner's feasibility check on ``mission`` (against its embedded site) and raise a
     ``UserError`` naming every violation when it fails."""
@@ -518,61 +528,206 @@ def refuse_infeasible(mission: Mission) -> None:
                         "re-plan it, or pass --force to fly it anyway")
 
 
+MAX_START_DISTANCE_M = 300.0  # the vehicle (and its home) must be this close to the first waypoint
+
+
+def first_waypoint(mission: Mission | list) -> tuple[float, float] | None:
+    """(lat, lon) of the mission's first waypoint (a ``Mission`` or MAVLink items), None if none."""
+    if isinstance(mission, Mission):
+        return (float(mission.waypoints[0].lat), float(mission.waypoints[0].lon)) if mission.waypoints else None
+    for it in (_item_dict(i) for i in mission):
+        if int(it["command"]) == mav.MAV_CMD_NAV_WAYPOINT and (it["x"] or it["y"]):
+            return it["x"] * 1e-7, it["y"] * 1e-7
+    return None
+
+
+def _site_reach(mission: Mission | list) -> tuple[float, float, float] | None:
+    """(lat, lon, radius m) of a circle around the mission's site holding all its footprint vertices."""
+    from .geo import haversine_m
+
+    if not isinstance(mission, Mission) or not mission.site:
+        return None
+    lonlats = [ll for f in mission.site.get("features", [])
+               for ll in _lonlats((f.get("geometry") or {}).get("coordinates") or [])]
+    if not lonlats:
+        return None
+    lon0 = sum(ll[0] for ll in lonlats) / len(lonlats)
+    lat0 = sum(ll[1] for ll in lonlats) / len(lonlats)
+    return lat0, lon0, max(float(haversine_m(lat0, lon0, lat, lon)) for lon, lat in lonlats)
+
+
+def _lonlats(coords):
+    if coords and isinstance(coords[0], (int, float)):
+        yield float(coords[0]), float(coords[1])
+        return
+    for c in coords:
+        yield from _lonlats(c)
+
+
+def _km(d_m: float) -> str:
+    return f"{d_m / 1000:,.1f} km" if d_m >= 10_000 else f"{d_m:,.0f} m"
+
+
+def refuse_far_vehicle(snap: TelemetrySnapshot, mission: Mission | list, max_distance_m: float = MAX_START_DISTANCE_M,
+                       override: str | None = "pass --force to fly it anyway") -> None:
+    """A ``UserError`` (one line, with the distance) when the vehicle or its home is farther than
+    ``max_distance_m`` from the mission's first waypoint, or the mission's site is farther than that
+    from the vehicle: a vehicle whose home is elsewhere (or latitude and longitude swapped) must not
+    take off towards it."""
+    from .geo import haversine_m
+
+    first = first_waypoint(mission)
+    where = [(name, lat, lon) for name, lat, lon in (("the vehicle", snap.lat, snap.lon),
+                                                     ("the vehicle's home", snap.home_lat, snap.home_lon))
+             if not (math.isnan(lat) or math.isnan(lon)) and not (lat == 0 and lon == 0)]
+    hint = "; check the vehicle's home and the mission's site (latitude and longitude swapped?)" + (
+        f", or {override}" if override else "")
+    for name, lat, lon in where:
+        if first is not None:
+            d = float(haversine_m(lat, lon, *first))
+            if d > max_distance_m:
+                raise UserError(f"refusing to upload: {name} at {lat:.5f}, {lon:.5f} is {_km(d)} from the mission's "
+                                f"first waypoint (the limit is {max_distance_m:g} m){hint}")
+    reach = _site_reach(mission)
+    if reach is not None and where:
+        name, lat, lon = where[0]
+        d = float(haversine_m(lat, lon, reach[0], reach[1]))
+        if d > reach[2] + max_distance_m:
+            raise UserError(f"refusing to upload: the mission's site is {_km(d)} from {name} at {lat:.5f}, {lon:.5f}"
+                            f" (the limit is {max_distance_m:g} m beyond the site){hint}")
+
+
+ON_INTERRUPT = ("hold", "rtl", "continue")
+
+
+class FlightInterrupted(Exception):
+    """The operator interrupted ``fly_mission`` (Ctrl-C); the message says what the vehicle was told."""
+
+
+async def tell_vehicle_on_interrupt(link: Link, action: str, started: bool) -> str:
+    """Act on an interrupt: hold, return or let the vehicle go on; what it was told, in words."""
+    if not started:
+        return "the mission was not started: nothing was sent to the vehicle that makes it fly"
+    at = _progress_words(link.progress())
+    if action == "continue":
+        return f"the vehicle was told nothing and flies on with its mission ({at})"
+    what = "hold position" if action == "hold" else "return to launch"
+    try:
+        await (link.pause() if action == "hold" else link.return_to_launch())
+    except LinkError as exc:
+        return f"the vehicle was told to {what} ({at}) but did not confirm it: {exc}"
+    return f"the vehicle was told to {what} and confirmed it ({at})"
+
+
+def _progress_words(p: MissionProgress) -> str:
+    if p.waypoint is None:
+        return f"before waypoint 1 of {p.waypoints}" if p.item is not None else "before its first item"
+    return f"at waypoint {p.waypoint} of {p.waypoints}"
+
+
+async def follow_mission(link: Link, timeout_s: float = 3600.0, link_lost_s: float = 5.0,
+                         on_telemetry: Callable[[TelemetrySnapshot, MissionProgress], None] | None = None,
+                         rtl_after_s: float = 2.0, landed_after_s: float = 2.0) -> dict:
+    """The flight policy, from a start until the vehicle has flown the uploaded mission and landed.
+
+    Snapshots at 10 Hz go to ``on_telemetry(snapshot, progress)``. A vehicle that has reached the
+    last item and hovers (not returning or landing) for ``rtl_after_s`` is told once to return to
+    launch. ``LinkError`` after ``link_lost_s`` of silence, when the mission takes longer than
+    ``timeout_s``, or when the vehicle has flown and is on the ground again for ``landed_after_s``
+    before the last item (a return, a landing or a failsafe ended the flight early).
+    Returns ``{"items_uploaded", "items_reached", "duration_s"}``."""
+    n = link.uploaded_count
+    t0 = time.monotonic()
+    rtl_sent = False
+    hover_since = None
+    landed_since = None
+    async for snap in link.telemetry(rate_hz=10):
+        progress = link.progress(snap)
+        if on_telemetry is not None:
+            on_telemetry(snap, progress)
+        if not snap.link_ok and snap.last_message_age_s > link_lost_s:
+            raise LinkError(f"link lost: nothing heard from the vehicle for {snap.last_message_age_s:.1f} s"
+                            f" (at mission item {snap.mission_item} of {n})")
+        if link.mission_complete():
+            break
+        if link.state.was_in_air and not snap.in_air and snap.mission_item < len(link.uploaded_items) - 1 \
+                and not link.last_item_reached():
+            landed_since = landed_since or time.monotonic()
+            if time.monotonic() - landed_since > landed_after_s:
+                raise LinkError(f"the vehicle landed {_progress_words(progress)} before the end of the mission")
+        else:
+            landed_since = None
+        # mission done but still flying and not returning: bring it home once
+        if link.last_item_reached() and snap.in_air and snap.flight_mode not in RETURNING_MODES:
+            hover_since = hover_since or time.monotonic()
+            if not rtl_sent and time.monotonic() - hover_since > rtl_after_s:
+                await link.return_to_launch()
+                rtl_sent = True
+        if time.monotonic() - t0 > timeout_s:
+            raise LinkError(f"mission did not complete within {timeout_s:g} s "
+                            f"(at item {snap.mission_item} of {n})")
+    return {"items_uploaded": n, "items_reached": link.items_reached(), "duration_s": round(time.monotonic() - t0, 3)}
+
+
 async def fly_mission(url: str, mission: Mission | list, record: str | Path | None = None,
                       progress: Callable[[str, float], None] | None = None, timeout_s: float = 3600.0,
                       connect_timeout_s: float = 20.0, health_timeout_s: float = 30.0,
                       link_lost_s: float = 5.0, on_telemetry: Callable[[TelemetrySnapshot], None] | None = None,
-                      transfer_timeout_s: float | None = None, check_feasibility: bool = True) -> dict:
-    """What ``uvrsab fly`` does: connect, wait for health, record, upload and verify, start,
-    follow the mission until it is complete and the vehicle has landed (returning it home if
-    the mission does not), and close the recording.
+                      transfer_timeout_s: float | None = None, check_feasibility: bool = True,
+                      check_location: bool = True, max_start_distance_m: float = MAX_START_DISTANCE_M,
+                      on_interrupt: str | None = None) -> dict:
+    """What ``uvrsab fly`` does: connect, wait for health, check that the vehicle is where the
+    mission is, record, upload and verify, start, follow the mission (``follow_mission``) until it
+    is complete and the vehicle has landed, and close the recording.
 
     ``progress(phase, fraction)`` is called with phase "upload" or "fly". Returns
     ``{"items_uploaded", "items_reached", "duration_s", "record"}``; a ``LinkError`` when the
     vehicle refuses, times out or the link is lost (the recording is still closed cleanly).
 
     A planned mission (one that carries its site) is checked for feasibility again before
-    anything is sent, and refused with its violations unless ``check_feasibility`` is False."""
+    anything is sent, and refused with its violations unless ``check_feasibility`` is False; a
+    vehicle (or home) far from the mission is refused (``refuse_far_vehicle``) unless
+    ``check_location`` is False.
+
+    With ``on_interrupt`` ("hold", "rtl" or "continue") a cancellation of the task (the CLI's
+    Ctrl-C) tells the vehicle that, closes the recording and raises ``FlightInterrupted`` saying
+    what the vehicle was told; without it a cancellation is passed on as it is."""
+    if on_interrupt is not None and on_interrupt not in ON_INTERRUPT:
+        raise UserError(f"--on-interrupt must be one of {', '.join(ON_INTERRUPT)}, not {on_interrupt!r}")
     if check_feasibility and isinstance(mission, Mission) and mission.site:
         refuse_infeasible(mission)
-    link = await Link.connect(url, connect_timeout_s, transfer_timeout_s=transfer_timeout_s)
-    record_path = None
+    link = None
+    started = False
     try:
+        link = await Link.connect(url, connect_timeout_s, transfer_timeout_s=transfer_timeout_s)
         await link.wait_healthy(health_timeout_s)
+        if check_location:
+            refuse_far_vehicle(link.snapshot(), mission, max_start_distance_m)
         if record is not None:
             await link.start_recording(record)
-        n = await link.upload(mission, progress=(lambda p: progress("upload", p)) if progress else None)
-        total = n + link.mission_seq_offset  # items on the vehicle
-        link.state.items_reached.clear()
-        link.state.was_in_air = False
+        await link.upload(mission, progress=(lambda p: progress("upload", p)) if progress else None)
+        link.reset_progress()
+        started = True  # from here the vehicle may be flying: an interrupt tells it what to do
         await link.start()
-        t0 = time.monotonic()
-        rtl_sent = False
-        hover_since = None
-        async for snap in link.telemetry(rate_hz=10):
+
+        def report(snap: TelemetrySnapshot, p: MissionProgress) -> None:
             if on_telemetry is not None:
                 on_telemetry(snap)
             if progress is not None:
-                progress("fly", max(0.0, min(1.0, (snap.mission_item + 1) / total)) if snap.mission_item >= 0 else 0.0)
-            if not snap.link_ok and snap.last_message_age_s > link_lost_s:
-                raise LinkError(f"link lost: nothing heard from the vehicle for {snap.last_message_age_s:.1f} s"
-                                f" (at mission item {snap.mission_item} of {n})")
-            if mission_complete(link.state, total):
-                break
-            # mission done but still flying and not returning: bring it home once
-            last = max(link.state.items_reached) if link.state.items_reached else -1
-            if last >= total - 1 and snap.in_air and snap.flight_mode not in ("RETURN_TO_LAUNCH", "LAND", "RTL"):
-                hover_since = hover_since or time.monotonic()
-                if not rtl_sent and time.monotonic() - hover_since > 2.0:
-                    await link.return_to_launch()
-                    rtl_sent = True
-            if time.monotonic() - t0 > timeout_s:
-                raise LinkError(f"mission did not complete within {timeout_s:g} s "
-                                f"(at item {snap.mission_item} of {n})")
-        duration = time.monotonic() - t0
-        reached = len(link.state.items_reached - set(range(link.mission_seq_offset)))
+                progress("fly", max(0.0, min(1.0, p.item / p.items)) if p.item and p.items else 0.0)
+
+        result = await follow_mission(link, timeout_s, link_lost_s, report)
+    except asyncio.CancelledError:
+        if on_interrupt is None:
+            raise
+        asyncio.current_task().uncancel()
+        told = ("the vehicle had not answered yet: nothing was sent" if link is None
+                else await tell_vehicle_on_interrupt(link, on_interrupt, started))
+        record_path = await link.stop_recording() if link is not None else None
+        rec = f"; the recording is closed: {record_path}" if record_path else ""
+        raise FlightInterrupted(f"interrupted: {told}{rec}") from None
     finally:
-        record_path = await link.stop_recording()
-        await link.close()
-    return {"items_uploaded": n, "items_reached": reached, "duration_s": round(duration, 3),
-            "record": str(record_path) if record_path else None}
+        record_path = await link.stop_recording() if link is not None else None
+        if link is not None:
+            await link.close()
+    return dict(result, record=str(record_path) if record_path else None)

@@ -17,15 +17,17 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from pymavlink import mavutil
-from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-MAV_AUTOPILOT_GENERIC = 0
-MAV_AUTOPILOT_ARDUPILOTMEGA = 3
-MAV_AUTOPILOT_PX4 = 12
-MAV_TYPE_GCS = 6
-MAV_MODE_FLAG_SAFETY_ARMED = 128
-MAV_SYS_STATUS_PREARM_CHECK = 0x10000000
-MAV_LANDED_STATE_ON_GROUND = 1
+from .mavlink_adapter import flight_mode_name, mav  # noqa: F401  (flight_mode_name: link_state's name for it)
+from .rotations import quat_to_euler_deg
+
+MAV_AUTOPILOT_GENERIC = mav.MAV_AUTOPILOT_GENERIC
+MAV_AUTOPILOT_ARDUPILOTMEGA = mav.MAV_AUTOPILOT_ARDUPILOTMEGA
+MAV_AUTOPILOT_PX4 = mav.MAV_AUTOPILOT_PX4
+MAV_TYPE_GCS = mav.MAV_TYPE_GCS
+MAV_MODE_FLAG_SAFETY_ARMED = mav.MAV_MODE_FLAG_SAFETY_ARMED
+MAV_SYS_STATUS_PREARM_CHECK = mav.MAV_SYS_STATUS_PREARM_CHECK
+MAV_LANDED_STATE_ON_GROUND = mav.MAV_LANDED_STATE_ON_GROUND
 CAMERA_EVENT_MESSAGES = ("CAMERA_IMAGE_CAPTURED", "CAMERA_CAPTURE_STATUS", "VIDEO_STREAM_STATUS")
 
 
@@ -73,35 +75,10 @@ class TelemetrySnapshot:
         return asdict(self)
 
 
-def _q_to_euler_deg(q) -> tuple[float, float, float]:
-    w, x, y, z = (float(v) for v in q)
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return math.degrees(roll), math.degrees(pitch), math.degrees(yaw)
-
-
 def _num(v, scale: float = 1.0) -> float:
     if v is None:
         return math.nan
     return float(v) * scale
-
-
-def flight_mode_name(autopilot: int, base_mode: int, custom_mode: int, vehicle_type: int = 2) -> str:
-    """The flight mode of a HEARTBEAT as a short upper-case name (PX4 or ArduPilot)."""
-    if autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA:
-        mapping = mavutil.mode_mapping_bynumber(vehicle_type) or {}
-        return str(mapping.get(custom_mode, f"MODE({custom_mode})")).upper()
-    if not base_mode & 1:  # no custom mode
-        return "UNKNOWN"
-    main = (custom_mode >> 16) & 0xFF
-    sub = (custom_mode >> 24) & 0xFF
-    px4_main = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED", 8: "RATTITUDE"}
-    px4_auto = {1: "READY", 2: "TAKEOFF", 3: "HOLD", 4: "MISSION", 5: "RETURN_TO_LAUNCH", 6: "LAND",
-                8: "FOLLOW_ME", 9: "PRECLAND"}
-    if main == 4:
-        return px4_auto.get(sub, f"AUTO({sub})")
-    return px4_main.get(main, f"MODE({main})")
 
 
 @dataclass
@@ -167,7 +144,7 @@ class VehicleState:
     def _on_GIMBAL_DEVICE_ATTITUDE_STATUS(self, f, t_s):
         q = f.get("q")
         if q and not any(v is None for v in q):
-            r, p, y = _q_to_euler_deg(q)
+            r, p, y = quat_to_euler_deg(*(float(v) for v in q))
             s = self.snapshot
             s.gimbal_roll_deg, s.gimbal_pitch_deg, s.gimbal_yaw_deg = r, p, y
 
@@ -301,7 +278,7 @@ class TlogWriter:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._tmp = self.path.with_name(self.path.name + ".part")
         self._f = open(self._tmp, "wb")
-        self._mav = mavlink2.MAVLink(None)
+        self._mav = mav.MAVLink(None)
         self._mav.robust_parsing = True
         self.count = 0
         self.skipped = 0
@@ -312,7 +289,7 @@ class TlogWriter:
 
     def write_fields(self, t_s: float, message_id: int, fields: dict, system_id: int, component_id: int) -> bool:
         """Pack and write one message; False (and counted in ``skipped``) if pymavlink cannot pack it."""
-        cls = mavlink2.mavlink_map.get(int(message_id))
+        cls = mav.mavlink_map.get(int(message_id))
         if cls is None:
             self.skipped += 1
             return False

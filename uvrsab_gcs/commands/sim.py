@@ -39,7 +39,23 @@ def vehicle(
     v = SimVehicle(connect, home=home_lla, speedup=speedup, truth_path=truth,
                    noise=NoiseModel(gps_noise_m=gps_noise_m, baro_noise_m=baro_noise_m, seed=seed),
                    transfer_timeout_s=transfer_timeout_s)
+    print(f"simulated vehicle: {listening_words(connect)}; home {home_lla[0]:.6f}, {home_lla[1]:.6f}, "
+          f"{home_lla[2]:.1f} m AMSL; {speedup:g}x real time; Ctrl-C stops it", flush=True)
     run_vehicle_forever(v)
+
+
+def listening_words(url: str) -> str:
+    """Where a vehicle on MAVSDK connection URL ``url`` can be reached, in words."""
+    from ..mavlink_adapter import split_url
+
+    scheme, rest = split_url(url)
+    if scheme == "udpout":
+        return f"sending to a ground station at {rest} (connect it with udpin://{rest})"
+    if scheme == "tcpout":
+        return f"connecting to a ground station at {rest}"
+    if scheme == "serial":
+        return f"on the serial port {rest}"
+    return f"listening on {rest} ({scheme})"
 
 
 @sim_app.command()

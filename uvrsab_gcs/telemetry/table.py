@@ -363,10 +363,10 @@ def quat_to_euler_deg(q0, q1, q2, q3) -> tuple[np.ndarray, np.ndarray, np.ndarra
     the heading of the image's top edge (the body -z axis for a downward camera) and roll is 0,
     which is continuous through the nadir.
     """
-    q0, q1, q2, q3 = (np.asarray(a, float) for a in (q0, q1, q2, q3))
-    roll = np.arctan2(2 * (q0 * q1 + q2 * q3), 1 - 2 * (q1 * q1 + q2 * q2))
-    pitch = np.arcsin(np.clip(2 * (q0 * q2 - q3 * q1), -1, 1))
-    yaw = np.arctan2(2 * (q0 * q3 + q1 * q2), 1 - 2 * (q2 * q2 + q3 * q3))
+    from ..rotations import quat_to_euler_deg as zyx_deg
+
+    q0, q1, q2, q3 = np.broadcast_arrays(*(np.asarray(a, float) for a in (q0, q1, q2, q3)))
+    roll, pitch, yaw = (np.radians(np.asarray(v, float)) for v in zyx_deg(q0, q1, q2, q3))
     near = np.abs(pitch) > np.radians(NEAR_VERTICAL_DEG)
     if np.any(near):
         r02 = 2 * (q1 * q3 + q0 * q2)

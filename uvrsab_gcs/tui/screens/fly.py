@@ -1,6 +1,12 @@
 """The Fly screen: connect (URL remembered), health, upload with progress and verification,
 start / pause / resume / return / land (each confirmed), the live HUD, the vehicle's track over
-the planned path, and the recording. A replayed flight (``uvrsab sim replay``) shows the same."""
+the planned path, and the recording. A replayed flight (``uvrsab sim replay``) shows the same.
+
+The flight follows ``uvrsab fly``'s policy: after a start, a worker runs ``link.follow_mission``
+(link-loss handling, return home after the last item, timeouts) and reports by messages
+(``Telemetry``, ``FlightEnded``); while no flight runs, a watcher reports the telemetry alone.
+An upload is refused, as by ``uvrsab fly``, when the vehicle is far from the mission
+(``link.refuse_far_vehicle``)."""
 
 from __future__ import annotations
 
@@ -13,9 +19,11 @@ from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical
 from textual.css.query import NoMatches
+from textual.message import Message
 from textual.screen import Screen
 from textual.widgets import Button, Footer, Header, Input, Label, ProgressBar, Static
 
+from ... import link as link_mod
 from ...errors import UserError
 from .. import flying, planning
 from ..config import DEFAULT_URL, load_config, remember
@@ -27,6 +35,26 @@ TRACK_MIN_STEP_M = 0.3
 
 
 FAR_FROM_SITE_M = 2000.0  # a flight farther than this from the site is drawn on its own
+FLIGHT_TIMEOUT_S = 3600.0  # as uvrsab fly's --timeout-s
+LINK_LOST_S = 5.0
+
+
+class Telemetry(Message):
+    """A snapshot of the vehicle and how far its mission has come."""
+
+    def __init__(self, snap, progress) -> None:
+        super().__init__()
+        self.snap = snap
+        self.progress = progress
+
+
+class FlightEnded(Message):
+    """The flight policy has finished: ``result`` (``follow_mission``'s) or ``error`` (one line)."""
+
+    def __init__(self, result: dict | None = None, error: str | None = None) -> None:
+        super().__init__()
+        self.result = result
+        self.error = error
 
 
 class FlyScreen(Screen):
@@ -57,6 +85,7 @@ class FlyScreen(Screen):
         self.link = None
         self.track: list[tuple[float, float]] = []
         self.last_snapshot = None
+        self.last_progress = None
         self.uploaded = None  # the mission that the vehicle holds (verified)
         self.flying = False  # a start was sent and the mission is not finished
         self.paused = False  # holding after p
@@ -117,7 +146,7 @@ class FlyScreen(Screen):
     def refresh_plan(self) -> None:
         """Show which mission would be uploaded, or why none can be."""
         mission = self.session.mission
-        reason = planning.upload_block_reason(mission)
+        reason = planning.upload_block_reason(mission, self.session.plan_problem)
         plan = self.query_one("#fly-plan", Static)
         if mission is not None:
             plan.update(f"plan: {planning.MODE_TITLES.get(mission.mode, mission.mode)}, "
@@ -156,7 +185,7 @@ class FlyScreen(Screen):
     def action_connect(self) -> None:
         url = self.query_one("#fly-url", Input).value.strip() or DEFAULT_URL
         try:
-            flying.link_module().check_url(url)
+            link_mod.check_url(url)
         except UserError as exc:
             self.message(str(exc), error=True)
             return
@@ -170,12 +199,11 @@ class FlyScreen(Screen):
         status = self.query_one("#fly-status", Static)
         status.update(f"connecting to {url} …")
         try:
-            link_mod = flying.link_module()
             if self.link is not None:
-                await _maybe_await(self.link.close())
+                await self.link.close()
                 self.link = None
             self.link = await link_mod.Link.connect(url, timeout_s=self.app.connect_timeout_s)
-            health = await _maybe_await(self.link.health())
+            health = self.link.health_now()
         except UserError as exc:
             status.update(f"not connected: {exc}")
             self.message(str(exc), error=True)
@@ -185,10 +213,13 @@ class FlyScreen(Screen):
             self.message(f"connection failed: {type(exc).__name__}: {exc}", error=True)
             return
         self.connected_url = url
+        self.track.clear()
+        self.track_frame = None
+        self.vehicle_home = None
         self._show_health(health)
         self.message("connected: u uploads the plan" if self.uploaded is None else "connected")
         await self._start_recording()
-        self._follow()
+        self._watch()
 
     def _show_health(self, health) -> None:
         self.query_one("#fly-status", Static).update(f"connected {self.connected_url}\n" + _health_text(health))
@@ -199,7 +230,7 @@ class FlyScreen(Screen):
         path = flying.default_tlog_path(self.app.tlog_dir, mission.mode if mission is not None else None)
         record = self.query_one("#fly-record", Static)
         try:
-            await _maybe_await(self.link.start_recording(path))
+            await self.link.start_recording(path)
         except (UserError, OSError) as exc:
             record.update(f"recording: failed ({exc})")
             return
@@ -211,7 +242,7 @@ class FlyScreen(Screen):
         """Close the ``.tlog`` (it appears under its final name) and say where it is."""
         if self.link is None or self.tlog_path is None:
             return
-        path = await _maybe_await(self.link.stop_recording())
+        path = await self.link.stop_recording()
         self.tlog_path = None
         self.recorded_path = path
         if not self.is_attached:
@@ -219,34 +250,67 @@ class FlyScreen(Screen):
         record = self.query_one("#fly-record", Static)
         record.update(f"recorded ({why}): {path}" if path else f"recording stopped ({why}): nothing received")
 
+    def _site_frame(self):
+        return self.session.site.frame if self.session.site else None
+
     @work(exclusive=True, group="telemetry")
-    async def _follow(self) -> None:
-        self.track.clear()
-        self.track_frame = None
-        self.vehicle_home = None
-        frame = self.session.site.frame if self.session.site else None
+    async def _watch(self) -> None:
+        """Report the telemetry while no flight runs (after a connect, after a flight)."""
         try:
             async for snap in self.link.telemetry():
-                if not self.is_attached:  # the app is closing
-                    return
-                if self.track_frame is None and not self.track:
-                    far = flying.far_frame(snap, frame, FAR_FROM_SITE_M)
-                    if far is not None:
-                        self.track_frame = frame = far
-                        self.message("the vehicle is far from the site: the map shows its track alone")
-                self._on_snapshot(snap, frame)
+                self.post_message(Telemetry(snap, self.link.progress(snap)))
         except asyncio.CancelledError:
             raise
         except Exception as exc:
-            if self.is_attached:
-                self.message(f"telemetry stopped: {type(exc).__name__}: {exc}", error=True)
+            self.message(f"telemetry stopped: {type(exc).__name__}: {exc}", error=True)
 
-    def _on_snapshot(self, snap, frame) -> None:
-        self.last_snapshot = snap
-        if not self.is_attached:
+    @work(exclusive=True, group="telemetry")
+    async def _fly(self) -> None:
+        """The flight policy of ``uvrsab fly`` after a start, reporting by messages."""
+        try:
+            result = await link_mod.follow_mission(
+                self.link, timeout_s=FLIGHT_TIMEOUT_S, link_lost_s=LINK_LOST_S,
+                on_telemetry=lambda snap, progress: self.post_message(Telemetry(snap, progress)))
+        except UserError as exc:
+            self.post_message(FlightEnded(error=str(exc)))
+        except asyncio.CancelledError:
+            raise
+        except Exception as exc:
+            self.post_message(FlightEnded(error=f"{type(exc).__name__}: {exc}"))
+        else:
+            self.post_message(FlightEnded(result=result))
+
+    def on_telemetry(self, event: Telemetry) -> None:
+        if not self.is_attached:  # the app is closing
             return
-        total = len(self.uploaded.waypoints) if self.uploaded is not None else None
-        self.query_one("#fly-hud", Static).update("\n".join(flying.hud_lines(snap, total)))
+        snap = event.snap
+        if self.track_frame is None and not self.track:
+            far = flying.far_frame(snap, self._site_frame(), FAR_FROM_SITE_M)
+            if far is not None:
+                self.track_frame = far
+                self.message("the vehicle is far from the site: the map shows its track alone")
+        self._on_snapshot(snap, event.progress, self.track_frame or self._site_frame())
+
+    def on_flight_ended(self, event: FlightEnded) -> None:
+        self.flying = False
+        self.paused = False
+        if event.error is None:
+            self.mission_done = True
+            bar = self.query_one("#fly-progress", ProgressBar)
+            total = self.last_progress.items if self.last_progress is not None else 1
+            bar.update(total=total or 1, progress=total or 1)
+            self.message("mission complete: landed; the recording is closed")
+            self.run_worker(self._finish_recording("mission complete"), group="record")
+        else:
+            self.message(f"flight ended: {event.error}; the recording is closed", error=True)
+            self.run_worker(self._finish_recording("flight ended"), group="record")
+        if self.link is not None:
+            self._watch()
+
+    def _on_snapshot(self, snap, progress, frame) -> None:
+        self.last_snapshot = snap
+        self.last_progress = progress
+        self.query_one("#fly-hud", Static).update("\n".join(flying.hud_lines(snap, progress)))
         if self.vehicle_home is None:
             home = flying.home_enu(snap, frame)
             if home is not None:
@@ -257,19 +321,12 @@ class FlyScreen(Screen):
             if not self.track or (abs(pos[0] - self.track[-1][0]) + abs(pos[1] - self.track[-1][1])) > TRACK_MIN_STEP_M:
                 self.track.append(pos)
                 self._map_dirty = True
-        current, count = flying.item_of(snap)
-        if self.flying and count and current is not None:
-            self.query_one("#fly-progress", ProgressBar).update(total=count, progress=min(current, count))
+        if self.flying and progress.items and progress.item is not None:
+            self.query_one("#fly-progress", ProgressBar).update(total=progress.items, progress=progress.item)
         now = time.monotonic()
         if now - self._health_shown_s > 1.0 and self.link is not None:
             self._health_shown_s = now
-            self._show_health(flying.health_now(self.link))
-        if self.flying and not self.mission_done and flying.mission_finished(self.link):
-            self.mission_done = True
-            self.flying = False
-            self.query_one("#fly-progress", ProgressBar).update(total=count or 1, progress=count or 1)
-            self.message("mission complete: landed; the recording is closed")
-            self.run_worker(self._finish_recording("mission complete"), group="record")
+            self._show_health(self.link.health_now())
 
     # --- upload and commands -------------------------------------------------------------------
 
@@ -278,7 +335,7 @@ class FlyScreen(Screen):
         self.action_upload()
 
     def action_upload(self) -> None:
-        reason = planning.upload_block_reason(self.session.mission)
+        reason = planning.upload_block_reason(self.session.mission, self.session.plan_problem)
         if reason:
             self.message(f"upload blocked: {reason}", error=True)
             return
@@ -297,7 +354,8 @@ class FlyScreen(Screen):
 
         self.message("uploading …")
         try:
-            result = await _maybe_await(self.link.upload(mission, progress))
+            link_mod.refuse_far_vehicle(self.link.snapshot(), mission, override=None)
+            result = await self.link.upload(mission, progress)
         except UserError as exc:
             self.message(f"upload failed: {exc}", error=True)
             return
@@ -337,8 +395,12 @@ class FlyScreen(Screen):
         if not await self.app.push_screen_wait(Confirm(question)):
             self.message(f"{name}: cancelled")
             return
+        if name == "start":
+            self.link.reset_progress()  # as uvrsab fly: the new flight is followed from item 0
+            if self.tlog_path is None:
+                await self._start_recording()
         try:
-            await _maybe_await(getattr(self.link, method)())
+            await getattr(self.link, method)()
         except UserError as exc:
             self.message(f"{name} refused: {exc}", error=True)
             return
@@ -350,9 +412,7 @@ class FlyScreen(Screen):
             self.track.clear()
             self.flying = True
             self.mission_done = False
-            flying.reset_progress(self.link)
-            if self.tlog_path is None:
-                await self._start_recording()
+            self._fly()
         self.message(f"{name}: accepted")
 
     async def on_unmount(self) -> None:
@@ -364,22 +424,16 @@ class FlyScreen(Screen):
         link, self.link = self.link, None
         if link is not None:
             try:
-                path = await _maybe_await(link.close())
+                await link.close()  # closes the recording under its final name
             except Exception:
-                path = None
+                pass
             if self.tlog_path is not None:
-                self.recorded_path = self.tlog_path if self.tlog_path.exists() else path
+                self.recorded_path = self.tlog_path if self.tlog_path.exists() else None
                 self.tlog_path = None
-
-
-async def _maybe_await(value):
-    if asyncio.iscoroutine(value) or isinstance(value, asyncio.Future):
-        return await value
-    return value
 
 
 def _health_text(health) -> str:
     if health is None:
         return "health: unknown"
-    problems = health.problems() if hasattr(health, "problems") else []
+    problems = health.problems()
     return "health: ready to fly" if not problems else "health: not ready — " + "; ".join(problems)
