@@ -1,0 +1,364 @@
+"""Structure from motion, scaled and placed in the site's ENU frame by the flight log.
+
+The ``sfm`` stage: pycolmap on CPU (see ``reconstruct``) on frames downscaled to
+``max_image_px``, SIFT capped at ``max_features``, vegetation pixels masked (``masks/vegetation``
+when the vegetation stage ran), the camera's intrinsics from ``camera.json`` held fixed, and
+sequential matching for video (exhaustive for small photo sets). Then the model goes into the
+site's ENU frame (see ``align``): a RANSAC similarity from the camera centres to the logged
+positions rejects the frames that are metres off, and a weighted least-squares fusion of the GPS
+positions, the barometric heights, the GNSS velocity integrated between frames and the gravity
+direction from the gimbal attitude fixes the scale, reporting its uncertainty and its sources.
+
+Artefacts: ``sfm/model`` (the pycolmap model in ENU metres), ``sfm/points.ply`` (ENU metres,
+float x/y/z and uchar RGB), ``sfm/cameras_enu.json`` (one entry per registered frame:
+``frame`` (the frame's index, as ``frames_truth/poses.json`` numbers video frames), ``file``,
+``t_s``, ``east_m``, ``north_m``, ``up_m``, ``R_world_from_camera`` (camera axes x right, y
+down, z forward to ENU), ``inlier``), ``sfm/scale.json`` and the picture ``figures/sfm_cloud.png``.
+
+Not done here: densification (the sparse cloud is what ``points.ply`` holds).
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from uvrsab_gcs.stages import Figure, Stage, StageOutput
+
+from . import align
+from .reconstruct import ColmapOptions, ImageInput, camera_poses, points_xyz_rgb, reconstruct, transform_model
+
+
+@dataclass
+class SfmSettings:
+    max_image_px: int = 1280  # long side of the images given to SIFT (0: full size)
+    max_features: int = 4096  # SIFT features per image
+    matching: str = "auto"  # auto (video: sequential, few photos: exhaustive) | sequential | exhaustive
+    sequential_overlap: int = 10  # neighbours matched per frame (plus quadratic jumps)
+    fix_intrinsics: bool = True  # hold camera.json's intrinsics fixed (False: pycolmap guesses them)
+    mask_vegetation: bool = True  # no features on masks/vegetation pixels
+    mask_dilate_px: int = 5
+    min_frames: int = 5
+    min_registered_frames: int = 5
+    min_registered_pct: float = 30.0  # of the frames given
+    point_max_error_px: float = 2.0  # points kept in points.ply: mean reprojection error
+    point_min_track: int = 3  # ... and images that see them
+    outlier_threshold_m: float = 2.0  # robust Sim3: a frame further than this from its logged position is out
+    gps_sigma_m: float = 0.5  # horizontal GPS error per axis (white noise plus slow bias), 1 sigma
+    gps_vertical_sigma_m: float = 1.0  # used when the heights are GPS altitudes
+    baro_sigma_m: float = 0.15  # barometric height, 1 sigma
+    velocity_sigma_m_s: float = 0.05  # GNSS velocity per axis, 1 sigma (white)
+    sync_sigma_s: float = 0.2  # video-to-log clock error, 1 sigma: a prior on the clock shift solved for
+    centre_sigma_m: float = 0.02  # camera centre noise in the model, metres
+    max_log_gap_s: float = 1.0  # a velocity gap longer than this starts a new stretch of the track
+    attitude_sigma_deg: float = 1.0  # camera up direction from the gimbal, 1 sigma
+    reject_sigma: float = 5.0  # frames with residuals over this many sigmas are dropped
+    max_extra_model_uncertainty_pct: float = 1.0  # a second, separate model is kept only below this
+    num_threads: int = -1
+    seed: int = 0
+
+
+class SfmStage(Stage):
+    name = "sfm"
+    description = "pycolmap reconstruction, robustly placed and scaled in ENU by the flight log"
+    version = "1"
+    reads = ("frames", "frames.json", "poses.json", "camera.json")
+    optional_reads = ("masks/vegetation", "telemetry.npz")
+    writes = ("sfm/model", "sfm/points.ply", "sfm/cameras_enu.json", "sfm/scale.json", "figures/sfm_cloud.png")
+    modes = ("roof", "frontal", "in-between")
+    libraries = ("pycolmap", "scipy", "opencv-python-headless")
+    Settings = SfmSettings
+
+    def run(self, ctx) -> StageOutput:
+        s: SfmSettings = ctx.settings
+        ds = ctx.dataset
+        frames = ds.frames()
+        check_inputs(frames, s)
+        cam, K, size = ds.camera()
+        distortion = [] if ds.read_json("camera.json").get("undistorted") else list(cam.distortion)
+        use_masks = s.mask_vegetation and ds.has("masks/vegetation")
+        images = [ImageInput(f"{i:05d}.jpg", ds.frame_image(f),
+                             ds.read_mask("vegetation", f) if use_masks and ds.has_mask("vegetation", f) else None)
+                  for i, f in enumerate(frames)]
+        opt = ColmapOptions(max_image_px=s.max_image_px, max_features=s.max_features, matching=s.matching,
+                            sequential_overlap=s.sequential_overlap, fix_intrinsics=s.fix_intrinsics,
+                            mask_dilate_px=s.mask_dilate_px, num_threads=s.num_threads, seed=s.seed)
+        with tempfile.TemporaryDirectory(prefix="uvrsab-sfm-") as work:
+            models, _ = reconstruct(work, images, K, distortion, size, opt, lambda f, m="": ctx.progress(0.85 * f, m))
+            del images
+            ctx.progress(0.87, "aligning to the log")
+            vertical_ref = ds.read_json("poses.json").get("vertical_reference")
+            table = ds.telemetry() if ds.has("telemetry.npz") else None
+            placed, notes = place_models(models, frames, s, vertical_ref, table)
+            xyz, rgb, cameras = [], [], []
+            for p in placed:
+                transform_model(p.rec, p.fused.scale, p.fused.R, p.fused.t)
+                x, c = points_xyz_rgb(p.rec, s.point_max_error_px, s.point_min_track)
+                xyz.append(x)
+                rgb.append(c)
+                cameras += cameras_enu(p.frames, p.centres, p.R_cams, p.fused, p.model)
+            xyz, rgb = np.vstack(xyz), np.vstack(rgb)
+            cameras.sort(key=lambda c: (c["t_s"] if c["t_s"] is not None else 0.0, c["frame"]))
+            scale = scale_record(placed, frames, len(models))
+            ctx.progress(0.95, "writing")
+            with ds.writing("sfm/model", folder=True, by=self.name) as folder:
+                placed[0].rec.write(str(folder))
+        ds.write_bytes("sfm/points.ply", ply_bytes(xyz, rgb), by=self.name)
+        ds.write_json("sfm/cameras_enu.json", cameras, by=self.name)
+        ds.write_json("sfm/scale.json", scale, by=self.name)
+        picture = ds.write_picture(self.name, "sfm_cloud.png", top_view(xyz, rgb, cameras))
+        n_reg = len(cameras)
+        if n_reg < len(frames):
+            notes.append(f"{len(frames) - n_reg} of {len(frames)} frames are not in the placed models")
+        if scale["rejected_frames"]:
+            notes.append(f"{len(scale['rejected_frames'])} registered frames rejected as outliers against the log")
+        notes.append("sparse cloud only (no densification)")
+        return StageOutput(figures={
+            "registered_frames": Figure(n_reg, "frames", f"frames registered by SfM and placed in ENU, of {len(frames)}"),
+            "inlier_frames": Figure(len(scale["inlier_frames"]), "frames", "registered frames that agree with the log"),
+            "models": Figure(len(placed), "models", "separate SfM models placed by the log (largest: sfm/model)"),
+            "points": Figure(int(len(xyz)), "points", "sparse points in sfm/points.ply"),
+            "scale_residual_m": Figure(round(scale["residual_m"], 4), "m",
+                                       "RMS of the inlier camera centres against the logged positions"),
+            "scale_uncertainty_pct": Figure(round(scale["scale_uncertainty_pct"], 4), "%",
+                                            "1-sigma uncertainty of the metric scale (the worst placed model)"),
+            "scale_sources": Figure(", ".join(scale["scale_sources"]), "", "measurements that fixed the scale and pose"),
+        }, pictures=[picture], notes=notes)
+
+
+@dataclass
+class PlacedModel:
+    model: int
+    rec: object
+    frames: list  # the registered dataset frames, in model order
+    centres: np.ndarray
+    R_cams: np.ndarray
+    fused: align.FusedFit
+
+
+def place_models(models, frames, s: SfmSettings, vertical_ref, table) -> tuple[list[PlacedModel], list[str]]:
+    """Each model with enough frames placed in ENU by the log on its own (the largest must be;
+    a smaller one is kept only when its scale is known to ``max_extra_model_uncertainty_pct``)."""
+    if not models:
+        raise ValueError(f"SfM registered no images out of {len(frames)} frames; try a higher ingest "
+                         "--fps, sfm.max_features=8192 or sfm.max_image_px=0")
+    placed, notes = [], []
+    for k, rec in enumerate(models):
+        poses = camera_poses(rec)
+        order = [i for i in range(len(frames)) if f"{i:05d}.jpg" in poses]
+        if k == 0:
+            check_registered(len(order), len(frames), s, pct=False)
+        elif len(order) < s.min_registered_frames:
+            notes.append(f"model {k} ({len(order)} frames) left out: too small")
+            continue
+        centres = np.array([poses[f"{i:05d}.jpg"][0] for i in order])
+        R_cams = np.array([poses[f"{i:05d}.jpg"][1] for i in order])
+        reg = [frames[i] for i in order]
+        try:
+            fused = place_in_enu(centres, R_cams, log_measurements(reg, s, vertical_ref, table), s)
+        except ValueError as exc:
+            if k == 0:
+                raise
+            notes.append(f"model {k} ({len(order)} frames) left out: {exc}")
+            continue
+        if k > 0 and 100 * fused.scale_sigma_rel > s.max_extra_model_uncertainty_pct:
+            notes.append(f"model {k} ({len(order)} frames) left out: scale uncertainty "
+                         f"{100 * fused.scale_sigma_rel:.2f} % over {s.max_extra_model_uncertainty_pct:g} %")
+            continue
+        placed.append(PlacedModel(k, rec, reg, centres, R_cams, fused))
+    check_registered(sum(len(p.frames) for p in placed), len(frames), s)
+    return placed, notes
+
+
+# ---------------------------------------------------------------------------------------------
+# checks (a failed check is a recorded failure with what to try)
+
+
+def check_inputs(frames, s: SfmSettings) -> None:
+    if len(frames) < s.min_frames:
+        raise ValueError(f"only {len(frames)} frames in the dataset (sfm needs {s.min_frames}); ingest the video "
+                         "with a higher --fps (2 to 3 frames/s for SfM)")
+    with_pos = sum(1 for f in frames if f.pose is not None and f.pose.enu_m is not None)
+    if with_pos < 3:
+        raise ValueError(f"only {with_pos} of {len(frames)} frames have a logged position: the log does not cover "
+                         "the video or has no GPS; check the log and the sync (ingest --offset-s)")
+
+
+def check_registered(n_reg: int, n_frames: int, s: SfmSettings, pct: bool = True) -> None:
+    need = max(s.min_registered_frames, math.ceil(s.min_registered_pct / 100.0 * n_frames) if pct else 0)
+    if n_reg < need:
+        raise ValueError(f"SfM registered only {n_reg} of {n_frames} frames (needs {need}); try a higher ingest "
+                         "--fps, sfm.max_features=8192, sfm.max_image_px=0 or sfm.sequential_overlap=20")
+
+
+# ---------------------------------------------------------------------------------------------
+# the log's measurements and the fusion
+
+
+def log_measurements(frames, s: SfmSettings, vertical_reference: str | None, table) -> align.Measurements:
+    """Positions, displacements and camera up directions from the log for the registered frames."""
+    n = len(frames)
+    enu = np.full((n, 3), np.nan)
+    for k, f in enumerate(frames):
+        p = f.pose.enu_m if f.pose is not None else None
+        if p is not None:
+            enu[k] = p
+    # ingest says where up_m came from; a dataset made otherwise has barometric heights when
+    # every pose carries a relative altitude
+    if vertical_reference:
+        baro = vertical_reference.startswith("alt_rel_m")
+    else:
+        baro = all(f.pose is not None and f.pose.alt_rel_m is not None for f in frames)
+    sigma = np.tile([s.gps_sigma_m, s.gps_sigma_m, s.baro_sigma_m if baro else s.gps_vertical_sigma_m], (n, 1))
+    sources = ["gps", "barometer" if baro else "gps_altitude"]
+    m = align.Measurements(enu_m=enu, sigma_enu_m=sigma, sources=sources)
+    _add_velocity(m, frames, s, table)
+    _add_gravity(m, frames, s)
+    return m
+
+
+def _add_velocity(m: align.Measurements, frames, s: SfmSettings, table) -> None:
+    """The GNSS velocity integrated to each frame's log time (all three axes needed)."""
+    if table is None or not all(table.has(c) for c in ("vel_n_m_s", "vel_e_m_s", "vel_d_m_s")):
+        return
+    t = np.array([f.t_s if f.t_s is not None else np.nan for f in frames], float)
+    vel = np.column_stack([table["vel_e_m_s"], table["vel_n_m_s"], -table["vel_d_m_s"]])
+    track, seg = align.integrated_track(table.t_s, vel, t, s.max_log_gap_s)
+    if (seg >= 0).sum() < 3:
+        return
+    tel_dt = float(np.median(np.diff(table.t_s))) if len(table) > 1 else 0.1
+    sigma = np.full(len(frames), np.inf)
+    for g in np.unique(seg[seg >= 0]):
+        idx = np.flatnonzero(seg == g)
+        span_s = float(t[idx].max() - t[idx].min())
+        # white velocity noise integrates to a random walk: about half the stretch's spread about its middle
+        sigma[idx] = np.sqrt(s.centre_sigma_m ** 2 + s.velocity_sigma_m_s ** 2 * max(tel_dt, 1e-3) * span_s / 4)
+    ok_v = np.isfinite(vel).all(axis=1)
+    v_at = np.column_stack([np.interp(np.nan_to_num(t), table.t_s[ok_v], vel[ok_v, k]) for k in range(3)])
+    m.track_m, m.track_segment, m.sigma_track_m = track, seg, sigma
+    m.vel_m_s, m.sigma_shift_s = v_at, s.sync_sigma_s
+    m.sources.append("gnss_velocity")
+
+
+def _add_gravity(m: align.Measurements, frames, s: SfmSettings) -> None:
+    up = np.full((len(frames), 3), np.nan)
+    for k, f in enumerate(frames):
+        p = f.pose
+        if p is not None and p.gimbal_pitch_deg is not None:
+            up[k] = align.up_in_camera(p.gimbal_pitch_deg, 0.0)  # a stabilised gimbal holds the roll level
+    if np.isfinite(up).all(axis=1).sum() >= 2:
+        m.up_cam, m.sigma_up_rad = up, math.radians(s.attitude_sigma_deg)
+        m.sources.append("attitude_gravity")
+
+
+def place_in_enu(centres, R_cams, meas: align.Measurements, s: SfmSettings) -> align.FusedFit:
+    ok = np.isfinite(meas.enu_m).all(axis=1)
+    if ok.sum() < 3:
+        raise ValueError(f"only {int(ok.sum())} registered frames have a logged position (3 needed); check that "
+                         "the log covers the video (ingest --offset-s)")
+    robust = align.robust_sim3(centres[ok], meas.enu_m[ok], s.outlier_threshold_m, seed=s.seed)
+    inl = np.zeros(len(centres), bool)
+    inl[np.flatnonzero(ok)[robust.inliers]] = True
+    if inl.sum() < max(3, 0.5 * ok.sum()):
+        raise ValueError(f"only {int(inl.sum())} of {int(ok.sum())} registered frames lie within "
+                         f"{s.outlier_threshold_m:g} m of their logged positions: the model and the log disagree "
+                         "(check the sync, or raise sfm.outlier_threshold_m for a poor GPS)")
+    fit = align.RobustFit(robust.scale, robust.R, robust.t, inl, np.full(len(centres), np.nan))
+    if meas.up_cam is None and align.track_linearity(centres[inl]) < 0.02:
+        raise ValueError("the camera centres lie on a straight line and the log has no gimbal attitude: the "
+                         "rotation about the track is free; fly altitude steps or log the gimbal")
+    fused = align.fuse_sim3(centres, R_cams, meas, fit, reject_sigma=s.reject_sigma)
+    if not math.isfinite(fused.scale_sigma_rel):
+        raise ValueError("the scale is not determined by the log (degenerate geometry)")
+    return fused
+
+
+# ---------------------------------------------------------------------------------------------
+# artefacts
+
+
+def cameras_enu(frames, centres, R_cams, fused: align.FusedFit, model: int = 0) -> list[dict]:
+    C = align.apply(fused.scale, fused.R, fused.t, centres)
+    out = []
+    for k, f in enumerate(frames):
+        R = fused.R @ R_cams[k]
+        out.append({"frame": f.index, "file": f.file, "t_s": f.t_s, "east_m": float(C[k, 0]),
+                    "north_m": float(C[k, 1]), "up_m": float(C[k, 2]),
+                    "R_world_from_camera": np.round(R, 9).tolist(), "inlier": bool(fused.inliers[k]), "model": model})
+    return out
+
+
+def scale_record(placed: list[PlacedModel], frames, n_models: int) -> dict:
+    per_model, inliers, rejected, res2, n_res = [], [], [], 0.0, 0
+    for p in placed:
+        f = p.fused
+        inliers += [fr.file for fr, ok in zip(p.frames, f.inliers) if ok]
+        rejected += [{"file": p.frames[i].file, "frame": p.frames[i].index, "model": p.model, "reason": why}
+                     for i, why in sorted(f.rejected_reasons.items())]
+        k = int(f.inliers.sum())
+        if math.isfinite(f.residual_m):
+            res2, n_res = res2 + k * f.residual_m ** 2, n_res + k
+        per_model.append({"model": p.model, "frames": len(p.frames), "inlier_frames": k, "scale": f.scale,
+                          "scale_uncertainty_pct": 100 * f.scale_sigma_rel, "residual_m": f.residual_m,
+                          "chi2_per_dof": f.chi2_dof, "time_shift_s": f.time_shift_s, "scale_sources": f.sources,
+                          "per_source_scale": f.per_source_scale, "R_enu_from_model": f.R.tolist(),
+                          "t_enu_m": f.t.tolist()})
+    main = placed[0].fused
+    placed_files = {fr.file for p in placed for fr in p.frames}
+    sources = list(dict.fromkeys(src for p in placed for src in p.fused.sources))
+    return {
+        "scale": main.scale, "scale_uncertainty_pct": max(m["scale_uncertainty_pct"] for m in per_model),
+        "scale_sources": sources, "residual_m": math.sqrt(res2 / n_res) if n_res else math.nan,
+        "inlier_frames": inliers, "rejected_frames": rejected,
+        "unregistered_frames": [f.file for f in frames if f.file not in placed_files],
+        "method": "per model: RANSAC Sim3 of the camera centres to the logged positions, then weighted least "
+                  "squares over " + ", ".join(sources),
+        "models": per_model, "models_reconstructed": n_models,
+    }
+
+
+def ply_bytes(xyz: np.ndarray, rgb: np.ndarray) -> bytes:
+    """Binary little-endian PLY: float x, y, z and uchar red, green, blue per vertex."""
+    n = len(xyz)
+    header = ("ply\nformat binary_little_endian 1.0\n"
+              f"element vertex {n}\nproperty float x\nproperty float y\nproperty float z\n"
+              "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n").encode()
+    rec = np.zeros(n, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("r", "u1"), ("g", "u1"), ("b", "u1")])
+    if n:
+        rec["x"], rec["y"], rec["z"] = xyz[:, 0], xyz[:, 1], xyz[:, 2]
+        rec["r"], rec["g"], rec["b"] = rgb[:, 0], rgb[:, 1], rgb[:, 2]
+    return header + rec.tobytes()
+
+
+def top_view(xyz: np.ndarray, rgb: np.ndarray, cameras: list[dict], size_px: int = 900) -> np.ndarray:
+    """East-north view of the cloud (points in their colours) with the camera centres (red:
+    inliers, grey crosses: rejected) and a 1 m / 5 m scale bar."""
+    cams = np.array([[c["east_m"], c["north_m"]] for c in cameras]) if cameras else np.zeros((0, 2))
+    pts = xyz[:, :2] if len(xyz) else np.zeros((0, 2))
+    allp = np.vstack([pts, cams]) if len(pts) or len(cams) else np.zeros((1, 2))
+    lo, hi = np.percentile(allp, 1, axis=0) - 2.0, np.percentile(allp, 99, axis=0) + 2.0
+    span = float(max(hi - lo))
+    px_per_m = (size_px - 40) / max(span, 1e-6)
+    img = np.full((size_px, size_px, 3), 255, np.uint8)
+
+    def to_px(p):
+        return np.column_stack([20 + (p[:, 0] - lo[0]) * px_per_m, size_px - 20 - (p[:, 1] - lo[1]) * px_per_m]).astype(int)
+
+    if len(pts):
+        q = to_px(pts)
+        ok = (q[:, 0] >= 0) & (q[:, 0] < size_px) & (q[:, 1] >= 0) & (q[:, 1] < size_px)
+        img[q[ok, 1], q[ok, 0]] = rgb[ok][:, ::-1]
+    for c, q in zip(cameras, to_px(cams) if len(cams) else []):
+        if c["inlier"]:
+            cv2.circle(img, (int(q[0]), int(q[1])), 3, (0, 0, 255), -1)
+        else:
+            cv2.drawMarker(img, (int(q[0]), int(q[1])), (128, 128, 128), cv2.MARKER_CROSS, 9, 2)
+    bar = 5.0 if span > 15 else 1.0
+    cv2.line(img, (20, size_px - 10), (20 + int(bar * px_per_m), size_px - 10), (0, 0, 0), 2)
+    cv2.putText(img, f"{bar:g} m   (east right, north up; red: cameras)", (24, size_px - 14),
+                cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1)
+    return img

@@ -1,0 +1,371 @@
+"""The similarity transform from an SfM model into the site's ENU frame, and its metric scale.
+
+Plain numpy on plain arrays; nothing here knows pycolmap or the dataset.
+
+Measurements, each with its own noise (1 sigma, metres or radians):
+
+* ``gps``: absolute camera positions, east and north (GPS, white noise plus a slow bias),
+* ``barometer``: absolute heights (``up_m``: the barometric relative altitude), a constant
+  offset absorbed by the translation,
+* ``gnss_velocity``: the log's GNSS velocity integrated over time, a relative track known up
+  to one offset per unbroken stretch of the log (Doppler velocities are far better than
+  differenced fixes; its error grows slowly, as a random walk),
+* ``attitude_gravity``: each camera's up direction from the gimbal pitch (and roll): it fixes
+  the rotation about a straight track, which positions on a line leave free; it carries no scale.
+
+``robust_sim3`` rejects gross outlier frames (RANSAC over minimal triples of camera centres
+against the positions, then a refit on the inliers); ``fuse_sim3`` then solves for
+(scale, rotation, translation) by weighted least squares over all the measurements, drops
+frames whose residuals are many sigmas off, and reports the scale's uncertainty from the
+solution's covariance (inflated by the reduced chi-square when the data disagree with the noise
+model).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+# ---------------------------------------------------------------------------------------------
+# closed-form similarity
+
+
+def umeyama(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None) -> tuple[float, np.ndarray, np.ndarray]:
+    """(s, R, t) minimising sum w_i |s R src_i + t - dst_i|^2 (Umeyama 1991)."""
+    src, dst = np.asarray(src, float), np.asarray(dst, float)
+    w = np.ones(len(src)) if weights is None else np.asarray(weights, float)
+    w = w / w.sum()
+    mu_s, mu_d = w @ src, w @ dst
+    xs, xd = src - mu_s, dst - mu_d
+    cov = (xd * w[:, None]).T @ xs
+    U, D, Vt = np.linalg.svd(cov)
+    S = np.eye(3)
+    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
+        S[2, 2] = -1.0
+    R = U @ S @ Vt
+    var_s = float(w @ (xs ** 2).sum(axis=1))
+    s = float(np.trace(np.diag(D) @ S) / var_s) if var_s > 0 else 1.0
+    t = mu_d - s * R @ mu_s
+    return s, R, t
+
+
+def kabsch(a: np.ndarray, b: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Rotation R minimising sum w_i |R a_i - b_i|^2 (vectors, no translation)."""
+    H = (np.asarray(b, float) * np.asarray(weights, float)[:, None]).T @ np.asarray(a, float)
+    U, _, Vt = np.linalg.svd(H)
+    S = np.eye(3)
+    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
+        S[2, 2] = -1.0
+    return U @ S @ Vt
+
+
+def apply(s: float, R: np.ndarray, t: np.ndarray, x: np.ndarray) -> np.ndarray:
+    return s * np.asarray(x, float) @ R.T + t
+
+
+def track_linearity(points: np.ndarray) -> float:
+    """Second over first singular value of the centred points: near 0 for a straight track."""
+    x = np.asarray(points, float)
+    sv = np.linalg.svd(x - x.mean(axis=0), compute_uv=False)
+    return float(sv[1] / sv[0]) if sv[0] > 0 else 0.0
+
+
+# ---------------------------------------------------------------------------------------------
+# robust first guess
+
+
+@dataclass
+class RobustFit:
+    scale: float
+    R: np.ndarray
+    t: np.ndarray
+    inliers: np.ndarray  # bool per frame
+    residual_m: np.ndarray  # per frame, |s R c + t - p|
+
+
+def robust_sim3(src: np.ndarray, dst: np.ndarray, threshold_m: float, iterations: int = 400,
+                seed: int = 0) -> RobustFit:
+    """RANSAC over triples of frames, the consensus refit by Umeyama, then one re-classification.
+
+    The consensus score is the count of frames within ``threshold_m``, ties broken by the sum of
+    truncated squared residuals (MSAC), so a sample that fits one pass end cannot win."""
+    src, dst = np.asarray(src, float), np.asarray(dst, float)
+    n = len(src)
+    if n < 3:
+        raise ValueError(f"a similarity needs at least 3 frames with positions, got {n}")
+    rng = np.random.default_rng(seed)
+    best, best_cost = None, math.inf
+    for _ in range(iterations if n > 3 else 1):
+        idx = rng.choice(n, 3, replace=False)
+        # collinear triples are fine: the rotation about their line is arbitrary, the scale
+        # and the residuals along and across it are not
+        s, R, t = umeyama(src[idx], dst[idx])
+        if not np.isfinite(s) or s <= 0:
+            continue
+        r2 = np.sum((apply(s, R, t, src) - dst) ** 2, axis=1)
+        cost = float(np.minimum(r2, threshold_m ** 2).sum())
+        if cost < best_cost:
+            best, best_cost = r2 < threshold_m ** 2, cost
+    if best is None or best.sum() < 3:
+        best = np.ones(n, bool)
+    inl = best
+    for _ in range(3):  # refit on the consensus, re-classify
+        s, R, t = umeyama(src[inl], dst[inl])
+        res = np.linalg.norm(apply(s, R, t, src) - dst, axis=1)
+        new = res < threshold_m
+        if new.sum() < 3 or np.array_equal(new, inl):
+            break
+        inl = new
+    return RobustFit(s, R, t, inl, res)
+
+
+# ---------------------------------------------------------------------------------------------
+# fused least squares
+
+
+@dataclass
+class Measurements:
+    """What the log says about the frames (rows parallel to the SfM frames).
+
+    ``enu_m`` (N, 3) positions, NaN where unknown; ``sigma_enu_m`` (N, 3) their noise;
+    ``track_m`` (N, 3) the integrated velocity at each frame, NaN where unknown, with
+    ``track_segment`` (N,) the stretch it belongs to (each has its own unknown offset) and
+    ``sigma_track_m`` (N,); ``up_cam`` (N, 3) the world's up direction in each camera's axes
+    (NaN where the log has no attitude) with ``sigma_up_rad``; ``vel_m_s`` (N, 3) the velocity at
+    each frame, with which a clock error ``shift_s`` (solved for, prior ``sigma_shift_s``) moves
+    both the positions and the track; ``sources`` names what is present."""
+
+    enu_m: np.ndarray
+    sigma_enu_m: np.ndarray
+    track_m: np.ndarray | None = None
+    track_segment: np.ndarray | None = None
+    sigma_track_m: np.ndarray | None = None
+    up_cam: np.ndarray | None = None
+    sigma_up_rad: float = math.radians(0.5)
+    vel_m_s: np.ndarray | None = None  # (N, 3) velocity at each frame: a clock error moves it along this
+    sigma_shift_s: float = 0.2  # prior on the video-to-log clock error
+    sources: list[str] = field(default_factory=list)
+
+    def segments(self, use: np.ndarray) -> list[np.ndarray]:
+        """Frame indices of each track stretch with at least 2 used frames."""
+        if self.track_m is None:
+            return []
+        ok = use & np.isfinite(self.track_m).all(axis=1) & (self.track_segment >= 0)
+        return [idx for g in np.unique(self.track_segment[ok]) if len(idx := np.flatnonzero(ok & (self.track_segment == g))) >= 2]
+
+
+@dataclass
+class FusedFit:
+    scale: float
+    R: np.ndarray
+    t: np.ndarray
+    scale_sigma_rel: float  # 1 sigma, relative
+    inliers: np.ndarray  # bool per frame
+    residual_m: float  # RMS of the inlier frames' position residuals against the log
+    chi2_dof: float
+    time_shift_s: float  # the clock error solved for (frame log times are this much early)
+    sources: list[str]
+    per_source_scale: dict[str, float]
+    rejected_reasons: dict[int, str]
+
+
+def _rotvec_to_R(v: np.ndarray) -> np.ndarray:
+    th = float(np.linalg.norm(v))
+    if th < 1e-15:
+        return np.eye(3)
+    k = v / th
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + math.sin(th) * K + (1 - math.cos(th)) * K @ K
+
+
+def _residuals(x, R0, centres, R_cams, m: Measurements, use: np.ndarray, segs: list[np.ndarray]):
+    s = math.exp(x[0])
+    R = _rotvec_to_R(x[1:4]) @ R0
+    t = x[4:7]
+    shift = x[7]
+    vel = m.vel_m_s if m.vel_m_s is not None else np.zeros_like(m.enu_m)
+    out = [np.array([shift / m.sigma_shift_s])]
+    pos = m.enu_m[use] + vel[use] * shift
+    ok = np.isfinite(pos)
+    pred = apply(s, R, t, centres[use])
+    out.append(((pred - np.nan_to_num(pos)) / m.sigma_enu_m[use])[ok])
+    for k, idx in enumerate(segs):  # the velocity track, with this stretch's own offset
+        t_k = x[8 + 3 * k: 11 + 3 * k]
+        pred = apply(s, R, t_k, centres[idx])
+        out.append(((pred - m.track_m[idx] - vel[idx] * shift) / m.sigma_track_m[idx, None]).ravel())
+    if m.up_cam is not None:
+        g = use & np.isfinite(m.up_cam).all(axis=1)
+        if g.any():
+            # the world's up in each camera's axes, as the model (rotated by R) has it
+            up_model = np.einsum("nij,i->nj", np.einsum("ij,njk->nik", R, R_cams[g]), np.array([0.0, 0.0, 1.0]))
+            out.append(((up_model - m.up_cam[g]) / m.sigma_up_rad).ravel())
+    return np.concatenate(out) if out else np.zeros(0)
+
+
+def initial_rotation(centres, R_cams, m: Measurements, fit: RobustFit, use: np.ndarray) -> np.ndarray:
+    """The robust fit's rotation, or (with attitude) a rotation aligning both the centred track
+    and each camera's up direction, which stays defined on a straight track."""
+    if m.up_cam is None:
+        return fit.R
+    g = use & np.isfinite(m.up_cam).all(axis=1)
+    if g.sum() < 2:
+        return fit.R
+    ok = use & np.isfinite(m.enu_m).all(axis=1)
+    a = (centres[ok] - centres[ok].mean(axis=0)) * fit.scale
+    b = m.enu_m[ok] - m.enu_m[ok].mean(axis=0)
+    up_sfm = np.einsum("nij,nj->ni", R_cams[g], m.up_cam[g])  # world up in the model's axes, per camera
+    spread = max(float(np.sqrt((b ** 2).sum(axis=1).mean())), 1e-6)
+    vecs_a = np.vstack([a, up_sfm * spread])
+    vecs_b = np.vstack([b, np.tile([0.0, 0.0, 1.0], (g.sum(), 1)) * spread])
+    w = np.concatenate([np.ones(len(a)), np.full(g.sum(), 4.0 * len(a) / g.sum())])
+    return kabsch(vecs_a, vecs_b, w)
+
+
+def fuse_sim3(centres: np.ndarray, R_cams: np.ndarray, m: Measurements, fit: RobustFit,
+              reject_sigma: float = 5.0, max_rounds: int = 10) -> FusedFit:
+    """Weighted least squares over every measurement from the robust fit's inliers, dropping
+    frames whose position or velocity-track residuals exceed ``reject_sigma`` and refitting."""
+    from scipy.optimize import least_squares
+
+    centres = np.asarray(centres, float)
+    use = fit.inliers.copy()
+    reasons: dict[int, str] = {int(i): "outlier against the log positions (robust Sim3)"
+                               for i in np.flatnonzero(~fit.inliers)}
+    R0 = initial_rotation(centres, R_cams, m, fit, use)
+    # translation consistent with the new rotation: the weighted centroid of the positions
+    ok = use & np.isfinite(m.enu_m).all(axis=1)
+    t0 = m.enu_m[ok].mean(axis=0) - fit.scale * R0 @ centres[ok].mean(axis=0)
+    x_sim = np.concatenate([[math.log(fit.scale)], np.zeros(3), t0, [0.0]])
+    for _ in range(max_rounds):
+        segs = m.segments(use)
+        s, R = math.exp(x_sim[0]), _rotvec_to_R(x_sim[1:4]) @ R0
+        x0 = np.concatenate([x_sim] + [np.mean(m.track_m[idx] - s * centres[idx] @ R.T, axis=0) for idx in segs])
+        n_res = _n_res(m, use, segs)
+        sol = least_squares(_residuals, x0, args=(R0, centres, R_cams, m, use, segs),
+                            method="lm" if n_res >= len(x0) else "trf", x_scale="jac")
+        x_sim = sol.x[:8]
+        s, R, t, shift = math.exp(sol.x[0]), _rotvec_to_R(sol.x[1:4]) @ R0, sol.x[4:7], float(sol.x[7])
+        bad = _frames_off(centres, m, use, s, R, t, shift, sol.x[8:].reshape(-1, 3), segs, reject_sigma)
+        if not bad:
+            break
+        for i, why in bad.items():
+            use[i] = False
+            reasons[i] = why
+        if use.sum() < 3:
+            raise ValueError("fewer than 3 frames agree with the log after outlier rejection")
+    r = sol.fun
+    dof = max(len(r) - len(sol.x), 1)
+    chi2_dof = float(r @ r / dof)
+    J = sol.jac
+    try:
+        cov = np.linalg.inv(J.T @ J) * max(1.0, chi2_dof)
+        sigma_log_s = float(math.sqrt(max(cov[0, 0], 0.0)))
+    except np.linalg.LinAlgError:
+        sigma_log_s = math.inf
+    pos = m.enu_m[use]
+    okp = np.isfinite(pos).all(axis=1)
+    vel = m.vel_m_s[use][okp] if m.vel_m_s is not None else 0.0
+    res = np.linalg.norm(apply(s, R, t, centres[use][okp]) - pos[okp] - vel * shift, axis=1)
+    sources = [src for src in m.sources if src != "gnss_velocity" or segs]
+    return FusedFit(s, R, t, sigma_log_s, use, float(np.sqrt(np.mean(res ** 2))) if len(res) else math.nan,
+                    chi2_dof, shift, sources, per_source_scale(centres, m, use), reasons)
+
+
+def _n_res(m, use, segs) -> int:
+    n = 1 + int(np.isfinite(m.enu_m[use]).sum()) + 3 * sum(len(idx) for idx in segs)
+    if m.up_cam is not None:
+        n += 3 * int((use & np.isfinite(m.up_cam).all(axis=1)).sum())
+    return n
+
+
+def _frames_off(centres, m: Measurements, use, s, R, t, shift, t_segs, segs, k: float) -> dict[int, str]:
+    """Frames whose position residual (any axis) or velocity-track residual is over k sigma;
+    only the worst few at a time (one bad frame drags the fit towards itself)."""
+    z_all = np.zeros(len(centres))
+    why: dict[int, str] = {}
+    vel = m.vel_m_s if m.vel_m_s is not None else np.zeros_like(m.enu_m)
+    z = np.abs(apply(s, R, t, centres) - m.enu_m - vel * shift) / m.sigma_enu_m
+    for i in np.flatnonzero(use):
+        zi = z[i][np.isfinite(z[i])]
+        if len(zi) and zi.max() > k:
+            z_all[i], why[int(i)] = zi.max(), f"position {zi.max():.1f} sigma off the log"
+    for t_k, idx in zip(t_segs, segs):
+        zt = np.linalg.norm(apply(s, R, t_k, centres[idx]) - m.track_m[idx] - vel[idx] * shift, axis=1) \
+            / m.sigma_track_m[idx]
+        for i, zi in zip(idx, zt):
+            if zi > k and zi > z_all[i]:
+                z_all[i], why[int(i)] = zi, f"{zi:.1f} sigma off the log's integrated velocity"
+    if not why:
+        return {}
+    worst = np.argsort(-z_all)[:max(1, int(np.sum(z_all > k)) // 3)]
+    return {int(i): why[int(i)] for i in worst if z_all[i] > k}
+
+
+def per_source_scale(centres, m: Measurements, use) -> dict[str, float]:
+    """Each scale source alone (diagnostics): Umeyama on the logged positions, and on the longest
+    stretch of the integrated velocity track."""
+    out: dict[str, float] = {}
+    pos = m.enu_m[use]
+    c = centres[use]
+    ok = np.isfinite(pos).all(axis=1)
+    if ok.sum() >= 3:
+        out["gps+height"] = float(umeyama(c[ok], pos[ok])[0])
+    segs = [idx for idx in m.segments(use) if len(idx) >= 3]
+    if segs:
+        idx = max(segs, key=len)
+        out["gnss_velocity"] = float(umeyama(centres[idx], m.track_m[idx])[0])
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# from the log
+
+
+def world_from_camera(yaw_deg: float, pitch_deg: float, roll_deg: float = 0.0) -> np.ndarray:
+    """Camera axes (x right, y down, z forward, OpenCV) to ENU for a camera heading ``yaw_deg``
+    (clockwise from north), pitched ``pitch_deg`` (0 level, -90 straight down), rolled
+    ``roll_deg``: the convention of the synthetic ``frames_truth/poses.json``."""
+    y, p, r = (math.radians(a) for a in (yaw_deg, pitch_deg, roll_deg))
+    forward = np.array([math.sin(y) * math.cos(p), math.cos(y) * math.cos(p), math.sin(p)])
+    right = np.array([math.cos(y), -math.sin(y), 0.0])
+    down = np.cross(forward, right)
+    if roll_deg:
+        c, s_ = math.cos(r), math.sin(r)
+        right, down = c * right + s_ * down, -s_ * right + c * down
+    return np.column_stack([right, down, forward])
+
+
+def up_in_camera(pitch_deg: float, roll_deg: float = 0.0) -> np.ndarray:
+    """The world's up direction in camera axes (independent of the heading)."""
+    return world_from_camera(0.0, pitch_deg, roll_deg).T @ np.array([0.0, 0.0, 1.0])
+
+
+def integrated_track(t_tel_s: np.ndarray, vel_enu_m_s: np.ndarray, t_frames_s: np.ndarray,
+                     max_gap_s: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """The velocity integrated (trapezoid on the log's own samples) at each frame time, and a
+    stretch id per frame: a new stretch starts where the velocity has a gap over ``max_gap_s``
+    (the offset between stretches is unknown); NaN and -1 outside the velocity's samples."""
+    ok = np.isfinite(t_tel_s) & np.isfinite(vel_enu_m_s).all(axis=1)
+    t, v = np.asarray(t_tel_s, float)[ok], np.asarray(vel_enu_m_s, float)[ok]
+    order = np.argsort(t)
+    t, v = t[order], v[order]
+    keep = np.concatenate([[True], np.diff(t) > 0]) if len(t) else np.zeros(0, bool)
+    t, v = t[keep], v[keep]
+    tf = np.asarray(t_frames_s, float)
+    if len(t) < 2:
+        return np.full((len(tf), 3), np.nan), np.full(len(tf), -1)
+    cum = np.vstack([np.zeros(3), np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t)[:, None], axis=0)])
+    seg_of_sample = np.concatenate([[0], np.cumsum(np.diff(t) > max_gap_s)])
+    k = np.clip(np.searchsorted(t, np.nan_to_num(tf)) - 1, 0, len(t) - 2)
+    dt = tf - t[k]
+    frac = dt / (t[k + 1] - t[k])
+    v_q = v[k] + (v[k + 1] - v[k]) * frac[:, None]
+    track = cum[k] + 0.5 * (v[k] + v_q) * dt[:, None]
+    seg = seg_of_sample[k].copy()
+    out = ~np.isfinite(tf) | (tf < t[0]) | (tf > t[-1]) | (t[k + 1] - t[k] > max_gap_s)
+    track[out] = np.nan
+    seg[out] = -1
+    return track, seg

@@ -1,0 +1,177 @@
+"""pycolmap on CPU: downscaled frames, capped SIFT, masked vegetation, the known camera fixed.
+
+``reconstruct(work_dir, frames, K, settings)`` writes the frames (downscaled) and their masks
+into ``work_dir``, extracts SIFT features, matches (sequentially for video, exhaustively for
+small photo sets) and runs the incremental mapper with the intrinsics held fixed; it returns the
+largest model and the scale factor between the frames and the images it used.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import cv2
+import numpy as np
+
+
+@dataclass
+class ColmapOptions:
+    max_image_px: int = 1280  # long side of the images given to SIFT (0: full size)
+    max_features: int = 4096
+    matching: str = "auto"  # auto | sequential | exhaustive
+    sequential_overlap: int = 10
+    exhaustive_max_frames: int = 40  # auto: exhaustive matching up to this many frames
+    fix_intrinsics: bool = True  # a single shared PINHOLE/OPENCV camera from camera.json, not refined
+    mask_dilate_px: int = 5  # grow the vegetation mask (features on crown edges are unstable)
+    num_threads: int = -1
+    seed: int = 0
+
+
+@dataclass
+class ImageInput:
+    name: str  # file name inside the work folder's images/
+    image_bgr: np.ndarray
+    mask: np.ndarray | None  # True where features must not be taken (vegetation)
+
+
+def scale_for(size_px: tuple[int, int], max_image_px: int) -> float:
+    w, h = size_px
+    return 1.0 if not max_image_px or max(w, h) <= max_image_px else max_image_px / max(w, h)
+
+
+def colmap_camera(K: np.ndarray, distortion, factor: float) -> tuple[str, str]:
+    """(model name, params string) for pycolmap's image reader from an OpenCV K (pixel centres at
+    integers) for images scaled by ``factor``; COLMAP puts pixel centres at half-integers."""
+    fx, fy = K[0, 0] * factor, K[1, 1] * factor
+    cx, cy = (K[0, 2] + 0.5) * factor, (K[1, 2] + 0.5) * factor
+    d = [float(x) for x in (list(distortion or []) + [0.0] * 5)[:5]]
+    if any(d[:4]) and not d[4]:
+        return "OPENCV", ",".join(f"{v:.10g}" for v in (fx, fy, cx, cy, *d[:4]))
+    if any(d):
+        return "FULL_OPENCV", ",".join(f"{v:.10g}" for v in (fx, fy, cx, cy, *d[:4], d[4], 0, 0, 0))
+    return "PINHOLE", ",".join(f"{v:.10g}" for v in (fx, fy, cx, cy))
+
+
+def write_inputs(work: Path, images: list[ImageInput], factor: float, dilate_px: int) -> tuple[Path, Path | None]:
+    img_dir, mask_dir = work / "images", work / "masks"
+    img_dir.mkdir(parents=True, exist_ok=True)
+    any_mask = any(i.mask is not None for i in images)
+    if any_mask:
+        mask_dir.mkdir(exist_ok=True)
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * dilate_px + 1,) * 2) if dilate_px > 0 else None
+    for item in images:
+        img = item.image_bgr
+        if factor != 1.0:
+            img = cv2.resize(img, (round(img.shape[1] * factor), round(img.shape[0] * factor)),
+                             interpolation=cv2.INTER_AREA)
+        if not cv2.imwrite(str(img_dir / item.name), img, [cv2.IMWRITE_JPEG_QUALITY, 95]):
+            raise RuntimeError(f"could not write {item.name} for SfM")
+        if any_mask:
+            m = np.zeros(img.shape[:2], np.uint8)
+            if item.mask is not None:
+                m = cv2.resize(item.mask.astype(np.uint8), (img.shape[1], img.shape[0]),
+                               interpolation=cv2.INTER_NEAREST)
+                if kernel is not None:
+                    m = cv2.dilate(m, kernel)
+            # COLMAP: features only where the mask image is non-zero
+            cv2.imwrite(str(mask_dir / f"{item.name}.png"), np.where(m > 0, 0, 255).astype(np.uint8))
+    return img_dir, (mask_dir if any_mask else None)
+
+
+def reconstruct(work: Path, images: list[ImageInput], K: np.ndarray, distortion, size_px: tuple[int, int],
+                opt: ColmapOptions, progress: Callable[[float, str], None] = lambda f, m="": None):
+    """(the pycolmap models, largest first; image scale factor). A flight whose frames cannot
+    all be chained (a turn on the spot, a view of open ground) gives several models."""
+    import pycolmap
+
+    pycolmap.logging.minloglevel = max(int(pycolmap.logging.minloglevel), 2)  # its progress chatter: errors only
+    work = Path(work)
+    factor = scale_for(size_px, opt.max_image_px)
+    progress(0.02, "writing images")
+    img_dir, mask_dir = write_inputs(work, images, factor, opt.mask_dilate_px)
+    db = work / "database.db"
+    reader = pycolmap.ImageReaderOptions()
+    if opt.fix_intrinsics:
+        reader.camera_model, reader.camera_params = colmap_camera(K, distortion, factor)
+    if mask_dir is not None:
+        reader.mask_path = str(mask_dir)
+    ext = pycolmap.FeatureExtractionOptions()
+    ext.sift.max_num_features = int(opt.max_features)
+    ext.max_image_size = -1  # the images are already the size we want
+    ext.num_threads = opt.num_threads
+    progress(0.05, "SIFT features")
+    pycolmap.extract_features(db, img_dir, image_names=[i.name for i in images],
+                              camera_mode=pycolmap.CameraMode.SINGLE, reader_options=reader,
+                              extraction_options=ext, device=pycolmap.Device.cpu)
+    progress(0.3, "matching")
+    match = pycolmap.FeatureMatchingOptions()
+    match.num_threads = opt.num_threads
+    mode = opt.matching
+    if mode == "auto":
+        mode = "exhaustive" if len(images) <= opt.exhaustive_max_frames else "sequential"
+    if mode == "exhaustive":
+        pycolmap.match_exhaustive(db, matching_options=match, device=pycolmap.Device.cpu)
+    elif mode == "sequential":
+        pairing = pycolmap.SequentialPairingOptions()
+        pairing.overlap = int(opt.sequential_overlap)
+        pairing.quadratic_overlap = True
+        pycolmap.match_sequential(db, matching_options=match, pairing_options=pairing, device=pycolmap.Device.cpu)
+    else:
+        raise ValueError(f"sfm.matching must be auto, sequential or exhaustive, not {opt.matching!r}")
+    progress(0.55, "incremental mapping")
+    pipe = pycolmap.IncrementalPipelineOptions()
+    pipe.num_threads = opt.num_threads
+    pipe.random_seed = opt.seed
+    pipe.mapper.random_seed = opt.seed
+    if opt.fix_intrinsics:
+        pipe.ba_refine_focal_length = False
+        pipe.ba_refine_principal_point = False
+        pipe.ba_refine_extra_params = False
+        pipe.mapper.abs_pose_refine_focal_length = False
+        pipe.mapper.abs_pose_refine_extra_params = False
+    out = work / "sparse"
+    out.mkdir(exist_ok=True)
+    models = pycolmap.incremental_mapping(db, img_dir, out, options=pipe)
+    progress(0.9, "mapping done")
+    return sorted(models.values(), key=lambda r: -r.num_reg_images()), factor
+
+
+def camera_poses(rec) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Image name -> (camera centre, R_world_from_camera) in the model's frame."""
+    out = {}
+    for image in rec.images.values():
+        if not image.has_pose:
+            continue
+        cfw = image.cam_from_world()
+        R_cw = np.asarray(cfw.rotation.matrix())
+        t = np.asarray(cfw.translation)
+        out[image.name] = (-R_cw.T @ t, R_cw.T)
+    return out
+
+
+def points_xyz_rgb(rec, max_error_px: float = 2.0, min_track: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """The model's 3D points (N, 3) and colours (N, 3 uint8 RGB), kept when their mean
+    reprojection error is at most ``max_error_px`` and they are seen in ``min_track`` images."""
+    xyz, rgb = [], []
+    for p in rec.points3D.values():
+        if p.error <= max_error_px and p.track.length() >= min_track:
+            xyz.append(p.xyz)
+            rgb.append(p.color)
+    if not xyz:
+        return np.zeros((0, 3)), np.zeros((0, 3), np.uint8)
+    return np.asarray(xyz, float), np.asarray(rgb, np.uint8)
+
+
+def transform_model(rec, s: float, R: np.ndarray, t: np.ndarray) -> None:
+    """Apply x -> s R x + t to the model in place."""
+    import pycolmap
+
+    rec.transform(pycolmap.Sim3d(float(s), pycolmap.Rotation3d(np.asarray(R, float)), np.asarray(t, float)))
+
+
+def reprojection_px(rec) -> float:
+    v = rec.compute_mean_reprojection_error()
+    return float(v) if math.isfinite(v) else math.nan

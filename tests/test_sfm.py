@@ -1,0 +1,274 @@
+"""The sfm stage: the robust, fused similarity into ENU (unit tests on made-up tracks), the stage on
+a rendered in-between flight against the renderer's true camera poses, and on Strecha's
+fountain-P11 photographs with their ground-truth cameras plus simulated GPS noise as the log."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from plugins.sfm import SfmStage, ply_bytes
+from uvrsab_gcs.dataset import FlightDataset
+from plugins.sfm import align
+
+
+def _rot(axis, deg):
+    a = np.asarray(axis, float) / np.linalg.norm(axis)
+    return align._rotvec_to_R(a * math.radians(deg))
+
+
+def _track(n=60, seed=0, straight=False):
+    """A made-up in-between flight: passes along north at three heights (or one straight pass)."""
+    t = np.arange(n) * 0.5
+    north = np.concatenate([np.linspace(-20, 0, n // 3), np.linspace(0, -20, n // 3), np.linspace(-20, 0, n - 2 * (n // 3))])
+    up = np.repeat([2.0, 5.0, 8.0], [n // 3, n // 3, n - 2 * (n // 3)])
+    if straight:
+        north, up = np.linspace(-20, 0, n), np.full(n, 3.0)
+    enu = np.column_stack([np.full(n, 0.5), north, up])
+    R_cams = np.array([align.world_from_camera(0.0 if k % 2 == 0 else 180.0, -5.0) for k in range(n)])
+    return t, enu, R_cams
+
+
+def _measure(t, enu, R_cams, rng, gps_sigma=0.3, bias=(0.4, -0.3, 0.0)):
+    n = len(t)
+    gps = enu + rng.normal(size=enu.shape) * [gps_sigma, gps_sigma, 0.1] + np.asarray(bias)
+    track = enu - enu[0] + rng.normal(size=enu.shape) * 0.01  # the integrated velocity: offset unknown
+    up = np.array([R.T @ [0, 0, 1] for R in R_cams]) + rng.normal(size=(n, 3)) * math.radians(0.3)
+    return align.Measurements(enu_m=gps, sigma_enu_m=np.tile([0.5, 0.5, 0.15], (n, 1)), track_m=track,
+                              track_segment=np.zeros(n, int), sigma_track_m=np.full(n, 0.02), up_cam=up,
+                              sigma_up_rad=math.radians(0.5),
+                              sources=["gps", "barometer", "gnss_velocity", "attitude_gravity"])
+
+
+def _model_of(enu, R_cams, s_true=0.37, seed=1):
+    """The track as an SfM model would have it: another scale, rotation and origin."""
+    R = _rot([0.3, -0.5, 0.8], 70.0)
+    t = np.array([3.0, -1.0, 10.0])
+    centres = ((enu - t) @ R) / s_true  # inverse of x -> s R c + t
+    cams = np.einsum("ji,njk->nik", R, R_cams)
+    return centres, cams
+
+
+def test_umeyama_recovers_a_similarity():
+    rng = np.random.default_rng(0)
+    src = rng.normal(size=(20, 3))
+    R = _rot([1, 2, 3], 40)
+    dst = 2.5 * src @ R.T + [1, 2, 3]
+    s, R_est, t = align.umeyama(src, dst)
+    assert s == pytest.approx(2.5, rel=1e-9) and np.allclose(R_est, R) and np.allclose(t, [1, 2, 3])
+
+
+def test_outlier_frames_are_rejected_and_the_fused_scale_beats_gps_alone():
+    rng = np.random.default_rng(3)
+    t, enu, R_cams = _track()
+    centres, cams = _model_of(enu, R_cams)
+    meas = _measure(t, enu, R_cams, rng)
+    bad = [0, 1, 59]  # pass ends: metres off in the model
+    centres = centres.copy()
+    centres[bad] += np.array([4.0, -3.0, 2.0]) / 0.37
+    fit = align.robust_sim3(centres, meas.enu_m, 2.0)
+    assert not fit.inliers[bad].any() and fit.inliers.sum() >= 55
+    fused = align.fuse_sim3(centres, cams, meas, fit)
+    assert not fused.inliers[bad].any()
+    err_fused = abs(fused.scale / 0.37 - 1)
+    err_gps = abs(align.umeyama(centres[fit.inliers], meas.enu_m[fit.inliers])[0] / 0.37 - 1)
+    # 2 cm on a 20 m by 6 m track: a few hundredths of a percent from the velocity, far more from GPS
+    assert 0.0 < fused.scale_sigma_rel < 0.001
+    assert err_fused < 3 * fused.scale_sigma_rel and err_fused < err_gps
+    C = align.apply(fused.scale, fused.R, fused.t, centres)
+    assert np.sqrt(np.mean(np.sum((C[fused.inliers] - enu[fused.inliers]) ** 2, axis=1))) < 0.6
+    assert "gnss_velocity" in fused.sources
+
+
+def test_straight_track_rotation_from_gravity():
+    """Centres on a line leave the roll about it free; the cameras' up direction fixes it."""
+    rng = np.random.default_rng(5)
+    t, enu, R_cams = _track(straight=True)
+    centres, cams = _model_of(enu, R_cams)
+    meas = _measure(t, enu, R_cams, rng, gps_sigma=0.2, bias=(0, 0, 0))
+    assert align.track_linearity(centres) < 1e-6
+    fit = align.robust_sim3(centres, meas.enu_m, 2.0)
+    fused = align.fuse_sim3(centres, cams, meas, fit)
+    R_est = fused.R @ cams[0]
+    angle = math.degrees(math.acos(np.clip((np.trace(R_est.T @ R_cams[0]) - 1) / 2, -1, 1)))
+    assert angle < 1.0
+    assert abs(fused.scale / 0.37 - 1) < 3 * fused.scale_sigma_rel < 0.003
+
+
+def test_integrated_track_of_a_known_velocity():
+    t_tel = np.concatenate([np.arange(0.0, 10.0001, 0.1), np.arange(13.0, 15.0001, 0.1)])  # a 3 s log gap
+    vel = np.column_stack([np.sin(t_tel), np.ones_like(t_tel), np.zeros_like(t_tel)])
+    track, seg = align.integrated_track(t_tel, vel, np.array([1.03, 4.57, 11.0, 13.5, 20.0]))
+    d = track[1] - track[0]
+    assert d == pytest.approx([math.cos(1.03) - math.cos(4.57), 3.54, 0.0], abs=2e-3)
+    assert list(seg) == [0, 0, -1, 1, -1] and np.isnan(track[[2, 4]]).all()
+
+
+def test_ply_reads_back_with_open3d(tmp_path):
+    o3d = pytest.importorskip("open3d")
+    xyz = np.array([[1.0, 2.0, 3.0], [-4.5, 0.25, 9.0]])
+    rgb = np.array([[255, 0, 10], [1, 2, 3]], np.uint8)
+    (tmp_path / "p.ply").write_bytes(ply_bytes(xyz, rgb))
+    pc = o3d.io.read_point_cloud(str(tmp_path / "p.ply"))
+    assert np.allclose(np.asarray(pc.points), xyz, atol=1e-6)
+    assert np.allclose(np.asarray(pc.colors) * 255, rgb, atol=0.5)
+
+
+# ---------------------------------------------------------------------------------------------
+# the stage
+
+
+def _stages():
+    from uvrsab_gcs.stages import discover_stages
+
+    stages, _ = discover_stages()
+    assert isinstance(stages["sfm"], SfmStage)
+    return stages
+
+
+def _similarity_to(cams: list[dict], truth_by_frame: dict[int, np.ndarray]):
+    est = np.array([[c["east_m"], c["north_m"], c["up_m"]] for c in cams])
+    true = np.array([truth_by_frame[c["frame"]] for c in cams])
+    s, R, t = align.umeyama(est, true)
+    shape_rms = float(np.sqrt(np.mean(np.sum((align.apply(s, R, t, est) - true) ** 2, axis=1))))
+    abs_rms = float(np.sqrt(np.mean(np.sum((est - true) ** 2, axis=1))))
+    return s, shape_rms, abs_rms
+
+
+def _angle_deg(Ra, Rb) -> float:
+    return math.degrees(math.acos(np.clip((np.trace(np.asarray(Ra).T @ np.asarray(Rb)) - 1) / 2, -1, 1)))
+
+
+RENDERED_FRAMES = 36  # 18 s at 2 frames/s: the first pass down the gap and the turn at its end
+
+
+@pytest.fixture(scope="module")
+def rendered_sfm(tmp_path_factory):
+    """A rendered in-between flight (demo pair, trees in the gap), ingested at 2 frames/s, with
+    the vegetation and sfm stages run."""
+    from simlogs.synthetic import FlightSettings, synthetic_flight
+    from uvrsab_gcs.ingest import capture_from_options, ingest_video
+    from uvrsab_gcs.stages import run_stages
+
+    base = tmp_path_factory.mktemp("sfm_rendered")
+    sim = base / "flight"
+    synthetic_flight(None, "in-between", ["A", "B"], sim,
+                     FlightSettings(fps=2.0, width_px=640, height_px=360, max_frames=RENDERED_FRAMES))
+    ds_root = base / "dataset"
+    ingest_video(sim / "video.mp4", sim / "flight.tlog", ds_root,
+                 capture_from_options(mission=sim / "mission.json"), fps_hz=2.0)
+    ds = FlightDataset(ds_root)
+    results = run_stages(ds, ["vegetation", "sfm"], stages=_stages())
+    truth = json.loads((sim / "frames_truth" / "poses.json").read_text())
+    return ds, results, truth
+
+
+@pytest.mark.slow
+def test_rendered_flight_registers_and_matches_the_true_cameras(rendered_sfm):
+    ds, results, truth = rendered_sfm
+    entry = results["stages"]["sfm"]
+    assert entry["status"] == "ok", entry.get("error")
+    n_frames = len(ds.frames())
+    figures = entry["figures"]
+    assert figures["registered_frames"]["value"] >= 0.8 * n_frames
+    assert figures["registered_frames"]["unit"] == "frames" and figures["scale_uncertainty_pct"]["unit"] == "%"
+    cams = ds.read_json("sfm/cameras_enu.json")
+    inliers = [c for c in cams if c["inlier"]]
+    assert len(inliers) >= 0.75 * n_frames
+    by_frame = {f["index"]: np.array([f["east_m"], f["north_m"], f["up_m"]]) for f in truth["frames"]}
+    s, shape_rms, abs_rms = _similarity_to(inliers, by_frame)
+    assert shape_rms < 0.10  # the shape of the model at 640x360: camera centres within 10 cm RMS
+    scale_err = abs(s - 1.0)
+    sigma = figures["scale_uncertainty_pct"]["value"] / 100
+    assert scale_err < 0.01 and scale_err < 3 * sigma + 0.002
+    assert abs_rms < 1.0  # absolute placement: bounded by the GPS bias
+    R_true = {f["index"]: f["R_world_from_camera"] for f in truth["frames"]}
+    assert max(_angle_deg(c["R_world_from_camera"], R_true[c["frame"]]) for c in inliers) < 2.0
+    scale = ds.read_json("sfm/scale.json")
+    assert {"gps", "barometer", "gnss_velocity", "attitude_gravity"} <= set(scale["scale_sources"])
+    assert len(scale["inlier_frames"]) == len(inliers)
+    assert ds.has("sfm/model") and ds.has("figures/sfm_cloud.png")
+
+
+@pytest.mark.slow
+def test_rendered_flight_point_cloud(rendered_sfm):
+    o3d = pytest.importorskip("open3d")
+    ds, results, truth = rendered_sfm
+    pc = o3d.io.read_point_cloud(str(ds.path("sfm/points.ply")))
+    pts = np.asarray(pc.points)
+    assert len(pts) == results["stages"]["sfm"]["figures"]["points"]["value"] > 1000
+    # the demo gap runs north between facades at east 0.5 -/+ 1.5 m: most points on or near them
+    near_walls = np.abs(np.abs(pts[:, 0] - 0.5) - 1.5) < 0.3
+    assert near_walls.mean() > 0.3
+
+
+@pytest.mark.slow
+def test_strecha_fountain_scale(shared_data, tmp_path):
+    from strecha_data import strecha_dataset
+    from uvrsab_gcs.stages import run_stages
+
+    scene = shared_data / "strecha" / "fountain-P11"
+    if not scene.is_dir():
+        pytest.skip(f"{scene} is absent")
+    ds, cams = strecha_dataset(scene, tmp_path / "fountain", gps_sigma_m=0.3, seed=1)
+    results = run_stages(ds, ["sfm"], stages=_stages(),
+                         settings={"sfm": {"gps_sigma_m": 0.3, "gps_vertical_sigma_m": 0.3, "max_image_px": 1024}})
+    entry = results["stages"]["sfm"]
+    assert entry["status"] == "ok", entry.get("error")
+    assert entry["figures"]["registered_frames"]["value"] == 11
+    est = ds.read_json("sfm/cameras_enu.json")
+    names = sorted(cams)
+    by_frame = {i: cams[n]["C"] for i, n in enumerate(names)}
+    s, shape_rms, _ = _similarity_to(est, by_frame)
+    assert shape_rms < 0.02  # metres, spread 4.7 m
+    sigma = entry["figures"]["scale_uncertainty_pct"]["value"] / 100
+    # GPS alone at 0.3 m over an 11-photo arc: a few percent, and the reported uncertainty covers it
+    assert abs(s - 1.0) < 3 * sigma and sigma < 0.06
+    assert ds.read_json("sfm/scale.json")["scale_sources"] == ["gps", "gps_altitude"]
+
+
+# ---------------------------------------------------------------------------------------------
+# bad input: recorded failures with what to try
+
+
+def _tiny_dataset(tmp_path, n=3, positions=True):
+    from strecha_data import camera_json
+
+    rng = np.random.default_rng(0)
+    ds = FlightDataset.create(tmp_path / "tiny", capture={"mode": "frontal"})
+    images = [(f"f{i}.jpg", (rng.random((120, 160, 3)) * 255).astype(np.uint8)) for i in range(n)]
+    poses = [{"east_m": float(i), "north_m": 0.0, "up_m": 5.0, "has_position": positions} for i in range(n)]
+    ds.write_frames(images, poses=poses)
+    ds.write_json("camera.json", camera_json(np.array([[150.0, 0, 80], [0, 150.0, 60], [0, 0, 1]]), (160, 120)))
+    return ds
+
+
+def test_too_few_frames_is_a_recorded_failure(tmp_path):
+    from uvrsab_gcs.stages import run_stages
+
+    ds = _tiny_dataset(tmp_path, n=3)
+    entry = run_stages(ds, ["sfm"], stages=_stages())["stages"]["sfm"]
+    assert entry["status"] == "failed" and "only 3 frames" in entry["error"] and "--fps" in entry["error"]
+    assert entry["figures"] == {} and not ds.has("sfm/scale.json")
+
+
+def test_no_positions_is_a_recorded_failure(tmp_path):
+    from uvrsab_gcs.stages import run_stages
+
+    ds = _tiny_dataset(tmp_path, n=6, positions=False)
+    entry = run_stages(ds, ["sfm"], stages=_stages())["stages"]["sfm"]
+    assert entry["status"] == "failed" and "logged position" in entry["error"]
+    assert not ds.has("sfm/cameras_enu.json")
+
+
+def test_unregistrable_frames_are_a_recorded_failure(tmp_path):
+    """Noise images: nothing matches, so nothing is measured."""
+    from uvrsab_gcs.stages import run_stages
+
+    ds = _tiny_dataset(tmp_path, n=6)
+    entry = run_stages(ds, ["sfm"], stages=_stages())["stages"]["sfm"]
+    assert entry["status"] == "failed" and "registered" in entry["error"] and "try" in entry["error"]
+    assert entry["figures"] == {} and not ds.has("sfm/model")
