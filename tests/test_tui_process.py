@@ -76,12 +76,17 @@ async def test_results_screen_shows_every_parameter_pictures_and_writes_the_repo
         assert type(res).__name__ == "ResultsScreen"
         table = res.query_one("#res-table")
         rows = [table.get_row_at(i) for i in range(table.row_count)]
-        gap = next(r for r in rows if r[1] == "gap_m")
-        assert gap[2:5] == ["3.015", "m", "0.04"]  # value, unit, uncertainty
-        area = next(r for r in rows if r[1] == "area_m2")
-        assert area[2:6] == ["318.0", "m²", "9", "segmentation"]  # method from the stage's own figure
-        assert ["", "reason", "ValueError: no facade found in the cloud; fly closer and try again", "", "", ""] in rows
-        assert any(r[0] == "▸ screening" for r in rows) and any("pounding (IS 1893) A / B" in r[1] for r in rows)
+        gap = next(r for r in rows if r[0] == "  gap_m")
+        assert gap[1] == "3.015 ± 0.04 m"  # value, uncertainty, unit
+        area = next(r for r in rows if r[0] == "  area_m2")
+        assert area[1:] == ["318.0 ± 9 m²", "roof area of A"]
+        header = next(r for r in rows if r[0] == "▸ roof_area")
+        assert header[1].startswith("ok") and header[2] == "method: segmentation"  # the stage's own method figure
+        assert ["  reason", "", "ValueError: no facade found in the cloud; fly closer and try again"] in rows
+        assert ["▸ broken", "failed", ""] in rows
+        assert any(r[0] == "▸ screening" for r in rows)
+        pounding = next(r for r in rows if r[0] == "  pounding (IS 1893) A / B")
+        assert pounding[1] == "3.015 m (≥ 0.42 m)" and "IS 1893 (Part 1):2016 cl. 7.11.3" in pounding[2]
         assert "failed: broken" in text(res, "#res-message")
         await pilot.press("n")
         await pilot.pause(0.2)

@@ -81,10 +81,10 @@ class ProcessScreen(Screen):
 
     BINDINGS = [
         Binding("f", "flown", "Flown"),
-        Binding("i", "ingest", "Ingest"),
+        Binding("i", "ingest", "Ingest", show=False),  # r ingests too; the help and palette say so
         Binding("r", "run", "Run"),
         Binding("x", "cancel", "Cancel"),
-        Binding("v", "results", "Results"),
+        Binding("v", "results", "Results", show=False),  # = F6
         Binding("question_mark", "app.help", "Help", show=False),
     ]
     PALETTE_COMMANDS = (
@@ -130,7 +130,8 @@ class ProcessScreen(Screen):
                 yield SelectionList[str](id="proc-stages")
                 yield VerticalScroll(id="proc-form")
             with VerticalScroll(id="proc-right"):
-                yield Static("sync: not ingested yet", id="proc-sync")
+                yield Static("sync: not ingested yet\n\nr ingests (when needed) and runs the chosen stages, "
+                             "each with its bar here; x cancels; F6 shows the results", id="proc-sync")
                 yield Vertical(id="proc-rows")
         yield MessageLine(id="proc-message")
         yield Footer(compact=True, show_command_palette=False)

@@ -19,11 +19,18 @@ from ..pictures import HalfBlockPicture, graphics_widget
 from ..widgets import MessageLine
 
 
-def table_rows(report: dict) -> list[tuple]:
-    """(stage, parameter, value, unit, ±, method) rows: a header row per stage, then its figures;
-    a failed stage's reason; then the screening indicators."""
+def _value_text(value, unc, unit: str) -> str:
     from ...report import fmt_value
 
+    text = fmt_value(value)
+    if unc is not None:
+        text += f" ± {fmt_value(unc)}"
+    return f"{text} {unit}".strip() if unit and value is not None else text
+
+
+def table_rows(report: dict) -> list[tuple[str, str, str]]:
+    """(parameter, value ± uncertainty unit, method) rows: a header row per stage with its status,
+    then its figures; a failed stage's reason; then the screening indicators (indicative)."""
     by_stage: dict[tuple, list[dict]] = {}
     for r in report["parameters"]:
         by_stage.setdefault((r["dataset"], r["stage"]), []).append(r)
@@ -31,21 +38,24 @@ def table_rows(report: dict) -> list[tuple]:
     several = len(report["datasets"]) > 1
     for entry in report["datasets"]:
         for st in entry["stages"]:
-            wall = f", {st['wall_s']:.1f} s" if st.get("wall_s") else ""
+            wall = f" in {st['wall_s']:.1f} s" if st.get("wall_s") else ""
             title = f"{entry['name']}: {st['stage']}" if several else st["stage"]
-            rows.append((f"▸ {title}", st["status"] + wall, "", "", "", ""))
+            figures = by_stage.get((entry["name"], st["stage"]), [])
+            method = figures[0]["method"] if figures else ""
+            rows.append((f"▸ {title}", f"{st['status']}{wall}", f"method: {method}" if method else ""))
             if st["status"] != "ok" and st.get("error"):
-                rows.append(("", "reason", str(st["error"]), "", "", ""))
-            for r in by_stage.get((entry["name"], st["stage"]), []):
-                rows.append(("", r["parameter"], fmt_value(r["value"]), r["unit"], fmt_value(r["uncertainty"])
-                             if r["uncertainty"] is not None else "", r["method"]))
+                rows.append(("  reason", "", str(st["error"])))
+            for r in figures:
+                rows.append((f"  {r['parameter']}", _value_text(r["value"], r["uncertainty"], r["unit"]),
+                             r["description"]))
     if report["screening"]:
-        rows.append(("▸ screening", "indicative", "", "", "", ""))
-        for s in report["screening"]:
-            unit = "" if s["unit"] == "ratio" else s["unit"]
-            rows.append(("", f"{s['indicator']} {s['subject']}", fmt_value(s["measured"], unit),
-                         f"≥ {fmt_value(s['required'], unit)}" if "pounding" in s["indicator"]
-                         else f"limit {fmt_value(s['required'], unit)}", "", s["result"]))
+        rows.append(("▸ screening", "indicative", "rule and result"))
+        for sc in report["screening"]:
+            unit = "" if sc["unit"] == "ratio" else sc["unit"]
+            cmp = "≥" if "pounding" in sc["indicator"] else "≤"
+            rows.append((f"  {sc['indicator']} {sc['subject']}",
+                         f"{_value_text(sc['measured'], None, unit)} ({cmp} {_value_text(sc['required'], None, unit)})",
+                         f"{sc['result']} — {sc['rule']}"))
     return rows
 
 
@@ -76,10 +86,10 @@ class ResultsScreen(Screen):
 
     BINDINGS = [
         Binding("w", "write_report", "Report"),
-        Binding("n", "picture(1)", "Next pic"),
-        Binding("b", "picture(-1)", "Prev pic"),
+        Binding("n", "picture(1)", "Picture"),
+        Binding("b", "picture(-1)", "Previous picture", show=False),
         Binding("o", "open", "Open"),
-        Binding("t", "toggle_tab", "Tab"),
+        Binding("t", "toggle_tab", "Tab", show=False),
         Binding("question_mark", "app.help", "Help", show=False),
     ]
     PALETTE_COMMANDS = (
@@ -116,7 +126,9 @@ class ResultsScreen(Screen):
 
     def on_mount(self) -> None:
         table = self.query_one("#res-table", DataTable)
-        table.add_columns("stage", "parameter", "value", "unit", "±", "method")
+        table.add_column("parameter", width=26)
+        table.add_column("value ± uncertainty", width=22)
+        table.add_column("method / meaning")
         self._load_session_dataset()
 
     def on_screen_resume(self) -> None:
