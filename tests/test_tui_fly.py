@@ -118,10 +118,6 @@ async def test_follow_a_replayed_real_log(tmp_path):
     log = DATA / "telemetry" / "ardupilot" / "vtol.tlog"
     if not log.exists():
         pytest.skip(f"real data not found: {log} (../shared/data is absent)")
-    try:
-        import simlogs.replay  # noqa: F401
-    except ImportError:
-        pytest.skip("simlogs.replay (uvrsab sim replay) is not built")
     recorded = read_tlog_positions(log)
     lats = [p["lat"] for p in recorded if p["lat"] != 0]
     lons = [p["lon"] for p in recorded if p["lon"] != 0]

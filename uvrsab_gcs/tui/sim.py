@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from ..errors import UserError
+import subprocess
+
 from ..link_relay import free_udp_port
 
 
@@ -19,10 +20,8 @@ def start_sim(speedup: float = 4.0, truth_path=None):
     """Start the simulated vehicle; returns (process handle, the URL the ground station connects to).
     ``truth_path``: where the vehicle writes its true trajectory (after each landing), which the
     Process screen renders the flight along."""
-    try:
-        from simlogs.vehicle import start_sim_vehicle_process
-    except ImportError as exc:
-        raise UserError(f"the simulated vehicle is not available ({exc})") from None
+    from simlogs.vehicle import start_sim_vehicle_process
+
     port = free_udp_port()
     gcs_url = f"udpin://127.0.0.1:{port}"
     vehicle_url = f"udpout://127.0.0.1:{port}"
@@ -32,14 +31,9 @@ def start_sim(speedup: float = 4.0, truth_path=None):
 
 def stop_sim(proc) -> None:
     """Stop the simulated vehicle process (no error when it is gone already)."""
-    for name in ("stop", "terminate"):
-        fn = getattr(proc, name, None)
-        if fn is not None:
-            try:
-                fn()
-                wait = getattr(proc, "wait", None)
-                if wait is not None and name == "terminate":
-                    wait(timeout=5)
-            except Exception:
-                pass
-            return
+    proc.terminate()
+    try:
+        proc.wait(timeout=5)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
