@@ -51,6 +51,11 @@ class DemoSettings:
     fly_via_mavsdk: bool = True  # False: kinematic playback only (no MAVLink)
     seed: int = 0
 
+    @classmethod
+    def quick(cls, **changes) -> "DemoSettings":
+        """``uvrsab demo --quick``: fewer, smaller frames (320x180 at 2 fps, flown at x40), what CI runs."""
+        return cls(**{"width_px": 320, "height_px": 180, "video_fps": 2.0, "speedup": 40.0, **changes})
+
 
 def planner_settings(mode: str, s: DemoSettings) -> dict:
     """Video capture sampled at the ingest rate. Below 1280 px wide the synthetic camera cannot
@@ -187,5 +192,14 @@ def run_demo(out_dir: str | Path, modes: tuple[str, ...] = MODES, settings: Demo
         entry["wall_s"] = round(time.perf_counter() - t0, 1)
         summary["modes"][mode] = entry
         say(f"{mode}: done in {entry['wall_s']} s")
+    if summary["modes"]:  # one report of the site over every mode's dataset, then the table
+        from uvrsab_gcs.report import write_report
+
+        from .demo_table import demo_table
+
+        say("writing the site's report over all flights")
+        summary["report"] = str(write_report([FlightDataset(out / m / "dataset") for m in summary["modes"]],
+                                             out / "report.html")[0])
+        summary["table"] = demo_table(summary)
     atomic_write_json(out / "summary.json", summary)
     return summary

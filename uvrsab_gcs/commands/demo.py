@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+import time
 from pathlib import Path
 
 import typer
@@ -20,6 +21,8 @@ def register(app: typer.Typer) -> None:
         speedup: float = typer.Option(25.0, "--speedup", help="simulated seconds per real second in flight"),
         no_mavsdk: bool = typer.Option(False, "--no-mavsdk", help="fly by kinematic playback instead of MAVSDK"),
         json_out: bool = typer.Option(False, "--json", help="print the summary as JSON"),
+        quick: bool = typer.Option(False, "--quick", help="fewer, smaller frames (320x180, 2 fps video, x40 "
+                                                          "flight): what CI runs; replaces --resolution/--fps/--speedup"),
     ) -> None:
         """Plan, fly (simulated vehicle via MAVSDK), render, ingest, analyse and report the demo site."""
         from simlogs.demo import MODES, DemoSettings, run_demo
@@ -30,14 +33,23 @@ def register(app: typer.Typer) -> None:
             import datetime as dt
 
             out = Path("demo-out") / dt.datetime.now().strftime("run-%Y%m%d-%H%M%S")
-        settings = DemoSettings(width_px=w, height_px=h, video_fps=fps, speedup=speedup,
-                                fly_via_mavsdk=not no_mavsdk)
+        settings = DemoSettings.quick(fly_via_mavsdk=not no_mavsdk) if quick else DemoSettings(
+            width_px=w, height_px=h, video_fps=fps, speedup=speedup, fly_via_mavsdk=not no_mavsdk)
+        t0 = time.perf_counter()
         summary = run_demo(out, tuple(mode) or MODES, settings,
                            progress=lambda msg: print(f"demo: {msg}", file=sys.stderr))
+        summary["wall_s"] = round(time.perf_counter() - t0, 1)
         if json_out:
             print_json(summary)
             return
         _print_summary(summary)
+        if summary.get("table") is not None:
+            from simlogs.demo_table import format_table
+
+            print(f"\nmeasured against the synthetic truth ({summary['wall_s']:.0f} s in all):")
+            print(format_table(summary["table"]))
+        if summary.get("report"):
+            print(f"\nreport: {summary['report']}")
 
 
 def _print_summary(summary: dict) -> None:
