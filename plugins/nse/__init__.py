@@ -1,0 +1,210 @@
+"""Rooftop non-structural elements (NSE: AC units, water tanks, solar panels, vents, boxes) on the mosaic.
+
+One interface, ``NseStage.detect(image_bgr, roof_mask, settings=None, m_per_px=None,
+height_above_roof_m=None, valid=None) -> bool mask``, two backends:
+
+* ``classical`` (default, no weights, see ``classical``): colour outliers inside the roof
+  segment, shadows excluded, plus (when the ``sfm`` stage has run) points standing more than
+  ``min_height_m`` above the roof plane;
+* ``onnx:PATH``: a detector (YOLO-style boxes) or a segmenter (class masks) run with onnxruntime,
+  its classes (``onnx_classes``) mapped onto NSE (see ``onnx_backend``).
+
+The stage reads the mosaic and its roof mask from ``stitch`` and writes ``stitch/nse_mask.png``
+(255 = NSE, the mosaic's size), ``nse.json`` and ``figures/nse_overlay.jpg``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+
+from uvrsab_gcs.errors import UserError
+from uvrsab_gcs.stages import Figure, Stage, StageOutput, make_settings
+
+from .classical import ClassicalNseSettings, detect_classical
+from .onnx_backend import OnnxNseDetector
+
+
+@dataclass
+class NseSettings:
+    backend: str = "classical"  # classical, or onnx:PATH
+    onnx_classes: tuple[str, ...] = ()  # the model's class names in output order
+    onnx_score_threshold: float = 0.4
+    onnx_objectness: bool = False  # YOLOv5 rows carry an objectness column
+    colour_sigmas: float = 4.0
+    min_sigma: float = 3.0
+    min_chroma_sigma: float = 1.5
+    shadow_ratio_range: tuple[float, float] = (0.35, 0.85)
+    shadow_chroma_sigmas: float = 3.0
+    min_area_m2: float = 0.15
+    smooth_m: float = 0.05
+    open_m: float = 0.06
+    close_m: float = 0.12
+    edge_margin_m: float = 0.10
+    use_height: bool = True  # points of sfm/points.ply above the roof plane are objects
+    min_height_m: float = 0.3
+
+
+def classical_settings(s: NseSettings) -> ClassicalNseSettings:
+    names = {f.name for f in dataclasses.fields(ClassicalNseSettings)}
+    vals = {k: v for k, v in dataclasses.asdict(s).items() if k in names}
+    vals["shadow_ratio_range"] = tuple(vals["shadow_ratio_range"])
+    return ClassicalNseSettings(**vals)
+
+
+def height_map_from_points(xyz: np.ndarray, roof: np.ndarray, enu_from_canvas: np.ndarray,
+                           splat_m: float = 0.25) -> np.ndarray | None:
+    """Height above the roof plane (metres) per mosaic pixel from ENU points, NaN where no point.
+
+    The roof plane is the median height of the points that fall on the roof; a point is splatted
+    over ``splat_m`` around it (the sparse cloud has gaps)."""
+    A = np.asarray(enu_from_canvas, float)
+    x = (xyz[:, 0] - A[0, 2]) / A[0, 0]
+    y = (xyz[:, 1] - A[1, 2]) / A[1, 1]
+    h, w = roof.shape
+    inside = (x >= 0) & (y >= 0) & (x < w) & (y < h)
+    if inside.sum() < 20:
+        return None
+    xi, yi, z = x[inside].astype(int), y[inside].astype(int), xyz[inside, 2]
+    on_roof = roof[yi, xi]
+    if on_roof.sum() < 20:
+        return None
+    plane = float(np.median(z[on_roof]))
+    out = np.full((h, w), np.nan, np.float32)
+    r = max(1, int(round(splat_m / A[0, 0])))
+    for u, v, zz in zip(xi[on_roof], yi[on_roof], z[on_roof]):
+        out[max(0, v - r):v + r + 1, max(0, u - r):u + r + 1] = np.fmax(out[max(0, v - r):v + r + 1,
+                                                                             max(0, u - r):u + r + 1], zz - plane)
+    return out
+
+
+def read_ply_xyz(data: bytes) -> np.ndarray:
+    """x, y, z of a PLY point cloud (binary little-endian or ASCII, float/double coordinates)."""
+    end = data.find(b"end_header")
+    if end < 0:
+        raise ValueError("not a PLY file")
+    header = data[:end].decode("ascii", "replace").splitlines()
+    body = data[data.index(b"\n", end) + 1:]
+    n = 0
+    props = []
+    fmt = "ascii"
+    in_vertex = False
+    for line in header:
+        parts = line.split()
+        if parts[:1] == ["format"]:
+            fmt = parts[1]
+        elif parts[:2] == ["element", "vertex"]:
+            n, in_vertex = int(parts[2]), True
+        elif parts[:1] == ["element"]:
+            in_vertex = False
+        elif parts[:1] == ["property"] and in_vertex:
+            props.append((parts[-1], parts[1]))
+    names = [p for p, _ in props]
+    if fmt == "ascii":
+        arr = np.array([list(map(float, ln.split())) for ln in body.decode().splitlines()[:n]]).reshape(n, -1)
+        return arr[:, [names.index(c) for c in "xyz"]]
+    types = {"float": "<f4", "float32": "<f4", "double": "<f8", "float64": "<f8", "uchar": "u1", "uint8": "u1",
+             "char": "i1", "int": "<i4", "int32": "<i4", "uint": "<u4", "short": "<i2", "ushort": "<u2"}
+    dtype = np.dtype([(p, types[t]) for p, t in props])
+    rec = np.frombuffer(body[: n * dtype.itemsize], dtype=dtype, count=n)
+    return np.column_stack([rec["x"], rec["y"], rec["z"]]).astype(float)
+
+
+class NseStage(Stage):
+    name = "nse"
+    description = "rooftop objects (NSE) on the roof mosaic: classical colour/shadow/height test, or an ONNX model"
+    version = "1"
+    reads = ("stitch/mosaic.png", "stitch/mosaic.json", "stitch/roof_mask.png")
+    optional_reads = ("sfm/points.ply",)
+    writes = ("stitch/nse_mask.png", "nse.json", "figures/nse_overlay.jpg")
+    modes = ("roof",)
+    libraries = ("opencv-python-headless", "onnxruntime")
+    Settings = NseSettings
+
+    def settings_of(self, settings: Any) -> NseSettings:
+        if settings is None:
+            return NseSettings()
+        if isinstance(settings, NseSettings):
+            return settings
+        return make_settings(NseSettings, dict(settings), self.name)
+
+    def model_of(self, s: NseSettings):
+        if s.backend == "classical":
+            return None
+        kind, sep, path = s.backend.partition(":")
+        if kind != "onnx" or not sep or not path:
+            raise UserError(f"nse backend must be 'classical' or 'onnx:PATH', not {s.backend!r}")
+        key = (path, tuple(s.onnx_classes), s.onnx_score_threshold, s.onnx_objectness)
+        cache = self.__dict__.setdefault("_models", {})
+        if key not in cache:
+            cache[key] = OnnxNseDetector(path, tuple(s.onnx_classes), s.onnx_score_threshold,
+                                         objectness=s.onnx_objectness)
+        return cache[key]
+
+    def detect(self, image_bgr: np.ndarray, roof_mask: np.ndarray | None, settings: Any = None,
+               m_per_px: float | None = None, height_above_roof_m: np.ndarray | None = None,
+               valid: np.ndarray | None = None) -> np.ndarray:
+        """Bool NSE mask of the image's size, inside ``roof_mask`` (None: the whole image)."""
+        s = self.settings_of(settings)
+        img = np.asarray(image_bgr)
+        if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+            raise UserError("the NSE detector takes an 8-bit BGR image")
+        roof = np.ones(img.shape[:2], bool) if roof_mask is None else np.asarray(roof_mask) > 0
+        if roof.shape != img.shape[:2]:
+            raise UserError(f"the roof mask is {roof.shape[1]}x{roof.shape[0]}, the image "
+                            f"{img.shape[1]}x{img.shape[0]}")
+        model = self.model_of(s)
+        if model is not None:
+            found = model.predict_mask(img) & roof
+            return found if valid is None else found & np.asarray(valid, bool)
+        return detect_classical(img, roof, m_per_px, classical_settings(s),
+                                height_above_roof_m if s.use_height else None, valid)
+
+    def run(self, ctx) -> StageOutput:
+        s: NseSettings = ctx.settings
+        ds = ctx.dataset
+        mosaic = ds.read_image("stitch/mosaic.png", cv2.IMREAD_COLOR)
+        roof = ds.read_image("stitch/roof_mask.png", cv2.IMREAD_GRAYSCALE) > 127
+        info = ds.read_json("stitch/mosaic.json")
+        notes = []
+        if not roof.any():
+            raise ValueError("no roof on the mosaic (stitch/roof_mask.png is empty): run the roof_mask stage, "
+                             "or give the site")
+        valid = mosaic.any(axis=2)
+        mpp = info.get("m_per_px")
+        height = None
+        if s.use_height and ds.has("sfm/points.ply") and info.get("enu_from_canvas"):
+            try:
+                xyz = read_ply_xyz(ds.read_bytes("sfm/points.ply"))
+                height = height_map_from_points(xyz, roof, np.asarray(info["enu_from_canvas"]))
+            except (ValueError, KeyError) as exc:
+                notes.append(f"sfm/points.ply unreadable ({exc}): colour test only")
+            if height is None:
+                notes.append("too few SfM points on the roof for the height test: colour test only")
+        ctx.progress(0.2, "detecting")
+        nse = self.detect(mosaic, roof, s, mpp, height, valid)
+        ds.write_image("stitch/nse_mask.png", nse.astype(np.uint8) * 255, by=self.name)
+        n_obj = cv2.connectedComponents(nse.astype(np.uint8), connectivity=8)[0] - 1
+        area_px = int(nse.sum())
+        backend = "classical" if s.backend == "classical" else self.model_of(s).name
+        ds.write_json("nse.json", {"backend": backend, "height_test": height is not None, "objects": n_obj,
+                                   "nse_px": area_px, "roof_px": int(roof.sum()),
+                                   "nse_area_m2": None if mpp is None else area_px * mpp * mpp}, by=self.name)
+        overlay = mosaic.copy()
+        overlay[nse] = (0.4 * overlay[nse] + 0.6 * np.array([0, 0, 255])).astype(np.uint8)
+        contours, _ = cv2.findContours(roof.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        cv2.drawContours(overlay, contours, -1, (0, 255, 0), max(2, overlay.shape[1] // 800))
+        side = max(overlay.shape[:2])
+        if side > 2000:
+            overlay = cv2.resize(overlay, None, fx=2000 / side, fy=2000 / side, interpolation=cv2.INTER_AREA)
+        picture = ds.write_picture(self.name, "nse_overlay.jpg", overlay)
+        return StageOutput(figures={
+            "objects": Figure(n_obj, "objects", "connected NSE regions on the roof"),
+            "nse_area_m2": Figure(None if mpp is None else round(area_px * mpp * mpp, 3), "m2", "NSE area on the roof"),
+            "backend": Figure(backend, "", "NSE backend"),
+            "height_test": Figure("yes" if height is not None else "no", "", "SfM height above the roof used"),
+        }, pictures=[picture], notes=notes)

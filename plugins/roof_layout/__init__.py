@@ -1,0 +1,121 @@
+"""Roof layout and NSE occupancy: occupancy = area(NSE inside the roof) / area(roof), in percent.
+
+Both areas are counted on the mosaic (``stitch``) and turned into square metres through its
+metres per pixel (the GSD measured at the roof); the paper's released code divided object pixels
+by roof pixels without intersecting them, here an object pixel outside the roof does not count.
+Each connected NSE region is one object with its pixel box, its centre in site ENU metres (when
+the mosaic is anchored on the telemetry) and its area. Writes ``roof_layout.json`` and
+``figures/roof_layout_overlay.jpg``; the roof mask on the mosaic is ``stitch/roof_mask.png``
+(the stitch stage fuses it, since it holds the frame warps).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from uvrsab_gcs.stages import Figure, NoSettings, Stage, StageOutput
+
+
+def layout_objects(nse_in_roof: np.ndarray, m_per_px: float | None, enu_from_canvas) -> list[dict]:
+    n, labels, stats, centroids = cv2.connectedComponentsWithStats(nse_in_roof.astype(np.uint8), connectivity=8)
+    A = None if enu_from_canvas is None else np.asarray(enu_from_canvas, float)
+    out = []
+    for k in range(1, n):
+        x, y, w, h, area = (int(v) for v in stats[k])
+        cx, cy = (float(v) for v in centroids[k])
+        obj = {"id": k, "bbox_px": [x, y, w, h], "centre_px": [round(cx, 2), round(cy, 2)], "area_px": area,
+               "area_m2": None if m_per_px is None else round(area * m_per_px * m_per_px, 4),
+               "centre_enu": None}
+        if A is not None:
+            obj["centre_enu"] = [round(float(A[0, 0] * cx + A[0, 1] * cy + A[0, 2]), 3),
+                                 round(float(A[1, 0] * cx + A[1, 1] * cy + A[1, 2]), 3)]
+            obj["size_m"] = [round(w * m_per_px, 3), round(h * m_per_px, 3)]
+        out.append(obj)
+    return sorted(out, key=lambda o: -o["area_px"])
+
+
+def occupancy(roof: np.ndarray, nse: np.ndarray, m_per_px: float | None) -> dict:
+    roof = np.asarray(roof, bool)
+    inside = np.asarray(nse, bool) & roof
+    roof_px, nse_px = int(roof.sum()), int(inside.sum())
+    a = None if m_per_px is None else m_per_px * m_per_px
+    return {"roof_px": roof_px, "nse_px": nse_px, "nse_outside_roof_px": int((np.asarray(nse, bool) & ~roof).sum()),
+            "occupancy_pct": None if roof_px == 0 else 100.0 * nse_px / roof_px,
+            "roof_area_m2": None if a is None else roof_px * a, "nse_area_m2": None if a is None else nse_px * a}
+
+
+class RoofLayoutStage(Stage):
+    name = "roof_layout"
+    description = "roof layout: NSE objects with areas and positions, occupancy = NSE inside the roof / roof"
+    version = "1"
+    reads = ("stitch/mosaic.png", "stitch/mosaic.json", "stitch/roof_mask.png", "stitch/nse_mask.png")
+    optional_reads = ("roof_area.json",)
+    writes = ("roof_layout.json", "figures/roof_layout_overlay.jpg")
+    modes = ("roof",)
+    libraries = ("opencv-python-headless",)
+    Settings = NoSettings
+
+    def run(self, ctx) -> StageOutput:
+        ds = ctx.dataset
+        info = ds.read_json("stitch/mosaic.json")
+        roof = ds.read_image("stitch/roof_mask.png", cv2.IMREAD_GRAYSCALE) > 127
+        nse = ds.read_image("stitch/nse_mask.png", cv2.IMREAD_GRAYSCALE) > 127
+        if roof.shape != nse.shape:
+            raise ValueError(f"the NSE mask ({nse.shape[1]}x{nse.shape[0]}) and the roof mask "
+                             f"({roof.shape[1]}x{roof.shape[0]}) differ in size: re-run nse after stitch")
+        if not roof.any():
+            raise ValueError("no roof on the mosaic: run the roof_mask stage (or give the site) and re-run stitch")
+        mpp = info.get("m_per_px")
+        occ = occupancy(roof, nse, mpp)
+        objects = layout_objects(nse & roof, mpp, info.get("enu_from_canvas"))
+        notes = []
+        if not info.get("anchored"):
+            notes.append("the mosaic is not anchored on the telemetry: areas in pixels only, no ENU positions")
+        if len(info.get("mosaics", [])) > 1:
+            notes.append(f"the chain broke into {len(info['mosaics'])} mosaics: occupancy of the largest "
+                         f"({info.get('frames_used')} of {info.get('frames_total')} frames)")
+        if str(info.get("roof_source", "")).startswith("site outline"):
+            notes.append("the roof is the site outline (a rough map): run the roof_mask stage for a measured roof")
+        other = None
+        if ds.has("roof_area.json"):
+            ra = ds.read_json("roof_area.json")
+            other = ra.get("roof_area_m2") if isinstance(ra, dict) else None
+            if isinstance(other, (int, float)) and occ["roof_area_m2"]:
+                notes.append(f"roof area on the mosaic {occ['roof_area_m2']:.1f} m2, roof_area stage {other:.1f} m2")
+        record = {
+            "occupancy_pct": occ["occupancy_pct"], "roof_area_m2": occ["roof_area_m2"],
+            "nse_area_m2": occ["nse_area_m2"], "roof_px": occ["roof_px"], "nse_px": occ["nse_px"],
+            "nse_outside_roof_px": occ["nse_outside_roof_px"], "m_per_px": mpp, "anchored": bool(info.get("anchored")),
+            "roof_source": info.get("roof_source"), "frames_used": info.get("frames_used"),
+            "mosaic_rmse_px": info.get("rmse_px"), "objects": objects, "roof_area_stage_m2": other,
+        }
+        ds.write_json("roof_layout.json", record, by=self.name)
+        mosaic = ds.read_image("stitch/mosaic.png", cv2.IMREAD_COLOR)
+        picture = ds.write_picture(self.name, "roof_layout_overlay.jpg", overlay_picture(mosaic, roof, nse, objects))
+        r = lambda v, d: None if v is None else round(v, d)  # noqa: E731
+        return StageOutput(figures={
+            "occupancy_pct": Figure(r(occ["occupancy_pct"], 3), "%", "NSE area inside the roof over the roof area"),
+            "roof_area_m2": Figure(r(occ["roof_area_m2"], 2), "m2", "roof area on the mosaic (through the measured GSD)"),
+            "nse_area_m2": Figure(r(occ["nse_area_m2"], 3), "m2", "NSE area inside the roof"),
+            "objects": Figure(len(objects), "objects", "connected NSE regions on the roof"),
+            "frames_used": Figure(info.get("frames_used"), "frames", "frames in the mosaic"),
+            "mosaic_rmse_px": Figure(info.get("rmse_px"), "px", "RMS disagreement of matched points in the mosaic"),
+            "anchored": Figure("yes" if info.get("anchored") else "no", "", "mosaic placed on the GPS track and yaw"),
+        }, pictures=[picture], notes=notes)
+
+
+def overlay_picture(mosaic: np.ndarray, roof: np.ndarray, nse: np.ndarray, objects: list[dict]) -> np.ndarray:
+    out = mosaic.copy()
+    tint = roof & ~nse
+    out[tint] = (0.75 * out[tint] + 0.25 * np.array([0, 200, 0])).astype(np.uint8)
+    inside = nse & roof
+    out[inside] = (0.4 * out[inside] + 0.6 * np.array([0, 0, 255])).astype(np.uint8)
+    t = max(2, out.shape[1] // 700)
+    for o in objects:
+        x, y, w, h = o["bbox_px"]
+        cv2.rectangle(out, (x, y), (x + w, y + h), (0, 255, 255), t)
+    side = max(out.shape[:2])
+    if side > 2000:
+        out = cv2.resize(out, None, fx=2000 / side, fy=2000 / side, interpolation=cv2.INTER_AREA)
+    return out
