@@ -197,8 +197,10 @@ def test_survey_rows_keep_the_best_measurement_and_map_the_gap(tmp_path):
         figs = {"gap_m": {"value": gap, "unit": "m"}, "uncertainty_m": {"value": unc, "unit": "m"}}
         stages = {"distance": {"status": "ok", "figures": figs}}
         if area is not None:
-            stages["roof_area"] = {"status": "ok", "figures": {"area_m2": {"value": area, "unit": "m2"},
-                                                               "shape_class": {"value": "rectangular", "unit": ""}}}
+            stages["roof_area"] = {"status": "ok", "figures": {  # the first building plain, the others prefixed
+                "area_m2": {"value": area, "unit": "m2"}, "shape_class": {"value": "rectangular", "unit": ""},
+                "reentrant_ratio": {"value": 0.0, "unit": "ratio"}, "B.area_m2": {"value": 180.0, "unit": "m2"},
+                "B.reentrant_ratio": {"value": 0.3, "unit": "ratio"}, "B.shape_class": {"value": "L", "unit": ""}}}
         return {"name": name, "dataset": name, "status": "done",
                 "capture": {"mode": mode, "buildings": ["A", "B"], "site": site}, "stages": stages}
 
@@ -207,12 +209,20 @@ def test_survey_rows_keep_the_best_measurement_and_map_the_gap(tmp_path):
             {"name": "x", "dataset": "x", "status": "failed", "error": "video file not found", "capture": {},
              "stages": {}, "buildings_listed": ["A", "C"]}]
     rows = survey_rows(recs)
-    pair, failed = rows
+    pair, a, b, failed = rows
     assert (pair["gap_m"], pair["gap_uncertainty_m"], pair["gap_dataset"], pair["gap_mode"]) == (2.98, 0.03, "i", "in-between")
-    assert pair["roof_area_m2"] == 250.0 and pair["shape_class"] == "rectangular" and pair["roof_dataset"] == "r"
     assert pair["gap_flights"] == "f (frontal): 3.05; i (in-between): 2.98; r (roof): 3.2"
+    assert "roof_area_m2" not in pair and pair["datasets"] == ["f", "i", "r"]
+    assert (a["subject"], a["roof_area_m2"], a["shape_class"], a["roof_dataset"]) == ("A", 250.0, "rectangular", "r")
+    assert (b["subject"], b["roof_area_m2"], b["shape_class"], b["datasets"]) == ("B", 180.0, "L", ["r"])
+    # indicative screening (the report's rules): the demo pair is 12 m and 9 m tall, IS 1893 asks for
+    # R x 0.004 x (12 + 9) = 0.42 m, which a 2.98 m gap clears; B's 0.3 re-entrant projection is beyond 15 %
+    assert (pair["screen_pounding_is1893"], pair["screen_pounding_is1893_required_m"]) == (False, 0.42)
+    assert (a["screen_plan_irregularity_is1893"], b["screen_plan_irregularity_is1893"]) == (False, True)
     assert (failed["kind"], failed["subject"], failed["error"]) == ("failed flight", "A / C", "video file not found")
-    (feature,) = survey_geojson(rows)["features"]
+    features = survey_geojson(rows)["features"]
+    assert [f["properties"]["subject"] for f in features] == ["A / B", "A", "B"]
+    feature = features[0]
     # the pair's feature is the strip between the facing facades: 3 m wide on the demo site
     from shapely.geometry import shape
 

@@ -382,13 +382,18 @@ def _group_values(figs: dict, group: str, prefix: str = "") -> dict | None:
             "stage": stage}
 
 
-def _subjects(rec: dict, buildings: list[str]) -> list[tuple[str, tuple[str, ...], str]]:
-    """(kind, building names, figure-name prefix) that a flight's figures describe."""
-    kind = {0: "flight", 1: "building", 2: "pair"}.get(len(buildings), "buildings")
-    out = [(kind, tuple(buildings) or (rec["name"],), "")]
-    if len(buildings) > 1:
-        out += [("building", (b,), f"{b}.") for b in buildings]
-    return out
+def _subjects(rec: dict, buildings: list[str]) -> list[tuple[str, tuple[str, ...], str, tuple[str, ...]]]:
+    """(kind, building names, figure-name prefix, groups) that a flight's figures describe.
+
+    As in the report: a stage that measures several buildings reports the first one's figures
+    plain and prefixes the others' with their names (``B.area_m2``); a gap and an occupancy
+    without a prefix are the flight's buildings together."""
+    every = tuple(GROUP_KEY)
+    if len(buildings) < 2:
+        return [("building" if buildings else "flight", tuple(buildings) or (rec["name"],), "", every)]
+    out = [("pair" if len(buildings) == 2 else "buildings", tuple(buildings), "", ("gap", "occupancy")),
+           ("building", (buildings[0],), "", ("roof",))]
+    return out + [("building", (b,), f"{b}.", ("roof", "occupancy")) for b in buildings]
 
 
 def survey_rows(records: list[dict]) -> list[dict]:
@@ -404,14 +409,15 @@ def survey_rows(records: list[dict]) -> list[dict]:
         if not cap:
             continue
         site, figs = _site_id(cap.get("site")), figures_of(rec)
-        for kind, names, prefix in _subjects(rec, list(cap.get("buildings") or [])):
-            groups = {g: v for g in GROUP_KEY if (v := _group_values(figs, g, prefix))}
+        for kind, names, prefix, allowed in _subjects(rec, list(cap.get("buildings") or [])):
+            groups = {g: v for g in allowed if (v := _group_values(figs, g, prefix))}
             key = (site, kind, names)
-            if prefix and not groups:
-                continue
+            if kind == "building" and len(names) == 1 and names != tuple(cap.get("buildings") or []) and not groups:
+                continue  # a building of a pair flight gets a row only for what was measured of it alone
             row = rows.setdefault(key, {"site": site, "kind": kind, "subject": " / ".join(names), "datasets": [],
                                         "_site": cap.get("site"), "_names": names})
-            row["datasets"].append(rec["name"])
+            if rec["name"] not in row["datasets"]:
+                row["datasets"].append(rec["name"])
             for g, v in groups.items():
                 found.setdefault(key, {}).setdefault(g, []).append({**v, "dataset": rec["name"],
                                                                      "mode": cap.get("mode")})
@@ -436,6 +442,46 @@ def survey_rows(records: list[dict]) -> list[dict]:
         out.append({"site": _site_id((rec.get("capture") or {}).get("site")), "kind": "failed flight",
                     "subject": " / ".join(rec.get("buildings_listed") or []) or rec["name"],
                     "datasets": [rec["name"]], "status": "failed", "error": rec.get("error")})
+    _add_screening(out)
+    return out
+
+
+def _add_screening(rows: list[dict]) -> None:
+    """Indicative screening columns (``uvrsab_gcs.screening``, the report's rules) from each row's
+    measured gap, re-entrant ratio and occupancy; heights from the site file, as in the report:
+    ``screen_<indicator>_<rule>`` is True (raised), False (clear) or empty (cannot be judged), and
+    ``..._required_<unit>`` the limit it was held against."""
+    from .screening import screening_indicators
+
+    for row in rows:
+        names = list(row.get("_names") or ())
+        found = []
+        if row["kind"] in ("pair", "building") and "gap_m" in row:
+            found.append({"kind": "gap", "subject": names, "value": row["gap_m"]})
+        if "reentrant_ratio" in row or "shape_class" in row:
+            found.append({"kind": "plan", "subject": names, "value": row.get("reentrant_ratio"),
+                          "shape_class": row.get("shape_class")})
+        if "occupancy_pct" in row:
+            found.append({"kind": "occupancy", "subject": names, "value": row["occupancy_pct"]})
+        if not found:
+            continue
+        for ind in screening_indicators(found, _heights(row.get("_site")), "site file"):
+            rule = ind.get("rule", "")
+            code = "is1893" if "IS 1893" in rule else "fema_p154" if "FEMA" in rule else "note"
+            col = "screen_" + _slug(ind["indicator"].split(" (")[0]).replace("-", "_").lower() + "_" + code
+            unit = {"m": "_m", "%": "_pct", "m2": "_m2", "ratio": "_ratio"}.get(ind.get("unit"), "")
+            row[col] = ind.get("flag")
+            row[f"{col}_required{unit}"] = ind.get("required")
+
+
+def _heights(site: dict | None) -> dict[str, float]:
+    if not site:
+        return {}
+    out = {}
+    for f in site.get("features", []):
+        p = f.get("properties") or {}
+        if isinstance(p.get("height_m"), (int, float)):
+            out[str(p.get("name"))] = float(p["height_m"])
     return out
 
 
