@@ -72,22 +72,22 @@ def _latlon(lat: float, lon: float) -> tuple[float, float] | None:
     return float(lat), float(lon)
 
 
-def snapshot_enu(snap: TelemetrySnapshot, frame) -> tuple[float, float] | None:
-    """The vehicle's position in the frame's ENU metres, ``None`` before a fix."""
-    ll = _latlon(snap.lat, snap.lon)
+def _enu(lat: float, lon: float, frame) -> tuple[float, float] | None:
+    ll = _latlon(lat, lon)
     if ll is None or frame is None:
         return None
     e, n, _ = frame.to_enu(ll[0], ll[1], frame.alt0_m)
     return float(e), float(n)
+
+
+def snapshot_enu(snap: TelemetrySnapshot, frame) -> tuple[float, float] | None:
+    """The vehicle's position in the frame's ENU metres, ``None`` before a fix."""
+    return _enu(snap.lat, snap.lon, frame)
 
 
 def home_enu(snap: TelemetrySnapshot, frame) -> tuple[float, float] | None:
     """The home the vehicle reports (HOME_POSITION), in the frame's ENU metres."""
-    ll = _latlon(snap.home_lat, snap.home_lon)
-    if ll is None or frame is None:
-        return None
-    e, n, _ = frame.to_enu(ll[0], ll[1], frame.alt0_m)
-    return float(e), float(n)
+    return _enu(snap.home_lat, snap.home_lon, frame)
 
 
 def far_frame(snap: TelemetrySnapshot, site_frame, far_m: float):

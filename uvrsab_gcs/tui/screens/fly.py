@@ -352,15 +352,13 @@ class FlyScreen(Screen):
         def progress(fraction: float) -> None:
             bar.update(progress=round(100 * max(0.0, min(1.0, fraction))))
 
+        async def upload():
+            link_mod.refuse_far_vehicle(self.link.snapshot(), mission, override=None)  # as uvrsab fly
+            return await self.link.upload(mission, progress)
+
         self.message("uploading …")
-        try:
-            link_mod.refuse_far_vehicle(self.link.snapshot(), mission, override=None)
-            result = await self.link.upload(mission, progress)
-        except UserError as exc:
-            self.message(f"upload failed: {exc}", error=True)
-            return
-        except Exception as exc:
-            self.message(f"upload failed: {type(exc).__name__}: {exc}", error=True)
+        ok, result = await self._attempt("upload", "failed", upload())
+        if not ok:
             return
         bar.update(total=100, progress=100)
         self.uploaded = mission
@@ -399,13 +397,8 @@ class FlyScreen(Screen):
             self.link.reset_progress()  # as uvrsab fly: the new flight is followed from item 0
             if self.tlog_path is None:
                 await self._start_recording()
-        try:
-            await getattr(self.link, method)()
-        except UserError as exc:
-            self.message(f"{name} refused: {exc}", error=True)
-            return
-        except Exception as exc:
-            self.message(f"{name} failed: {type(exc).__name__}: {exc}", error=True)
+        ok, _ = await self._attempt(name, "refused", getattr(self.link, method)())
+        if not ok:
             return
         self.paused = name == "pause"
         if name == "start":
@@ -414,6 +407,16 @@ class FlyScreen(Screen):
             self.mission_done = False
             self._fly()
         self.message(f"{name}: accepted")
+
+    async def _attempt(self, what: str, refused: str, coro) -> tuple[bool, object]:
+        """Await ``coro``: (True, its result), or (False, None) with the reason shown in one line."""
+        try:
+            return True, await coro
+        except UserError as exc:
+            self.message(f"{what} {refused}: {exc}", error=True)
+        except Exception as exc:
+            self.message(f"{what} failed: {type(exc).__name__}: {exc}", error=True)
+        return False, None
 
     async def on_unmount(self) -> None:
         self.workers.cancel_node(self)
