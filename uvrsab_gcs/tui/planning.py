@@ -49,6 +49,19 @@ def plan(site, mode: str, buildings: list[str], camera_name: str, settings: dict
     return plan_mission(site, mode, list(buildings), camera, dict(settings))
 
 
+MISSIONS_FOLDER = "missions"
+
+
+def default_mission_path(site, mode: str, cwd: Path | None = None) -> Path:
+    """Where the Plan screen saves and exports unless told otherwise: a ``missions/`` folder
+    beside the site file (for the built-in demo site, in the current folder), named
+    ``SITE-MODE.json``; the mission-file field changes it."""
+    name = f"{site.name if site else 'mission'}-{mode}.json"
+    source = Path(site.source) if site is not None and site.source else None
+    base = source.parent if source is not None and source.is_file() else (cwd or Path())
+    return base / MISSIONS_FOLDER / name
+
+
 def camera_choices() -> list[tuple[str, str]]:
     return [(name, name) for name in CAMERAS]
 
@@ -74,9 +87,12 @@ def violation_text(v: Violation) -> str:
     return f"{v.code}: {v.message}" if v.code and v.code not in v.message else v.message
 
 
-def upload_block_reason(mission) -> str | None:
-    """Why ``mission`` must not be uploaded, or ``None`` when it may be."""
+def upload_block_reason(mission: Mission | None, problem: str | None = None) -> str | None:
+    """Why ``mission`` must not be uploaded, or ``None`` when it may be; ``problem`` is why the
+    Plan screen has no mission (an invalid field, the planner's reason), said instead of "none"."""
     if mission is None:
+        if problem:
+            return f"{problem} (fix it on the Plan screen, F3)"
         return "no mission planned yet (plan one on the Plan screen, F3)"
     if mission.violations:
         return "infeasible: " + "; ".join(violation_text(v) for v in mission.violations)

@@ -26,6 +26,7 @@ class Session:
     camera_name: str = DEFAULT_CAMERA
     settings_text: dict[str, dict[str, str]] = field(default_factory=dict)  # mode -> field -> typed text
     mission: object | None = None  # missions.model.Mission of the last good plan
+    plan_problem: str | None = None  # why there is no plan: the invalid field or the planner's reason
     mission_path: Path | None = None
     url: str | None = None
     sim_url: str | None = None  # where the built-in simulated vehicle listens (``--sim``)

@@ -15,10 +15,20 @@ from textual.widgets import Button, DirectoryTree, Input, Label, Static
 from .session import SITE_SUFFIXES
 
 
-class MessageLine(Static):
-    """One line for the outcome of the last action: info, or an error with its reason."""
+def summarise_error(text: str) -> str:
+    """An error as the message line shows it: a leading file path (``/a/b/site.geojson: ...``)
+    cut to the file's name, so that the reason, not the folder, fills the lines."""
+    head, sep, rest = text.partition(": ")
+    if sep and ("/" in head or "\\" in head) and " " not in head.strip():
+        return f"{Path(head).name}: {rest}"
+    return text
 
-    DEFAULT_CSS = "MessageLine { height: auto; max-height: 3; }"
+
+class MessageLine(Static):
+    """One line for the outcome of the last action: info, or an error with its reason
+    (wrapped, up to five lines; a long path is cut to the file's name)."""
+
+    DEFAULT_CSS = "MessageLine { height: auto; max-height: 5; }"
 
     def info(self, text: str) -> None:
         self.remove_class("error")
@@ -26,7 +36,7 @@ class MessageLine(Static):
 
     def error(self, text: str) -> None:
         self.add_class("error")
-        self.update(Text("✗ " + text))
+        self.update(Text("✗ " + summarise_error(text)))
 
     @property
     def text(self) -> str:

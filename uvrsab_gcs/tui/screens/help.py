@@ -11,6 +11,8 @@ from textual.widgets import Markdown
 HELP_TEXT = """\
 # uvrsab ground station
 
+**Close this help with escape, q or F1.** Scroll with the arrows or page up/down.
+
 Plan a capture flight for one building or an adjacent pair, fly it, watch it.
 
 **F2 Site** — open a site file (`o`: file picker; GeoJSON or KML footprints with `height_m`).
@@ -22,8 +24,8 @@ most: an adjacent pair).
 Edit the form: the summary and the map redraw as you type; a red field says why it is wrong.
 Choices (camera, capture, trigger...) open with enter. Violations are listed in red and
 block upload; their message says what to change. **ctrl+s** saves the mission file named at the
-bottom left, **ctrl+o** loads one, **ctrl+e** exports QGC `.plan`, WPL `.waypoints` and `.kml`
-next to it.
+bottom left (by default in a `missions/` folder beside the site file), **ctrl+o** loads one,
+**ctrl+e** exports QGC `.plan`, WPL `.waypoints` and `.kml` next to it; the path is shown.
 
 **F4 Fly** — connection URL (remembered; with `--sim` the built-in simulated vehicle's),
 **c** connects, **u** uploads the plan (progress, then read back and compared), **s** start,

@@ -84,8 +84,7 @@ class PlanScreen(Screen):
     def _default_out(self) -> str:
         if self.session.mission_path:
             return str(self.session.mission_path)
-        site = self.session.site.name if self.session.site else "mission"
-        return f"{site}-{self.session.mode}.json"
+        return str(planning.default_mission_path(self.session.site, self.session.mode))
 
     # --- the form ------------------------------------------------------------------------------
 
@@ -184,7 +183,8 @@ class PlanScreen(Screen):
                 pass
         if errors or not self.specs:
             reasons = "; ".join(f"{name.replace('_', ' ')} {why}" for name, why in errors.items())
-            self._show(None, f"fix the form: {reasons}" if errors else None, self.generation)
+            field = "field" if len(errors) == 1 else "fields"
+            self._show(None, f"invalid {field}: {reasons}" if errors else None, self.generation)
             return
         self._plan_worker(self.session.site, self.session.mode, list(self.session.selected),
                           self.session.camera_name, values, self.generation)
@@ -204,6 +204,7 @@ class PlanScreen(Screen):
             return  # an edit came in meanwhile; its own plan follows
         self.shown_generation = generation
         self.plan_error = error
+        self.session.plan_problem = error
         site = self.session.site
         summary = self.query_one("#plan-summary", Static)
         viol = self.query_one("#plan-violations", Static)
@@ -242,7 +243,7 @@ class PlanScreen(Screen):
             status.error(f"could not save (internal error): {type(exc).__name__}: {exc}")
             return
         self.session.mission_path = path
-        status.info(f"saved {path}")
+        status.info(f"saved {path.resolve()}")
 
     def action_export(self) -> None:
         status = self.query_one("#plan-status", MessageLine)
@@ -257,7 +258,7 @@ class PlanScreen(Screen):
         except Exception as exc:  # an exporter bug is shown, never a traceback
             status.error(f"could not export (internal error): {type(exc).__name__}: {exc}")
             return
-        status.info("exported " + ", ".join(p.name for p in paths) + f" in {paths[0].parent}")
+        status.info("exported " + ", ".join(p.name for p in paths) + f" in {paths[0].parent.resolve()}")
 
     @work
     async def action_load(self) -> None:

@@ -69,7 +69,10 @@ class SiteScreen(Screen):
             table.add_row(mark, name, f"{height:g}", roof, f"{area:.0f}", key=name)
         if table.row_count:
             table.move_cursor(row=min(max(cursor, 0), table.row_count - 1))
-        status.info(f"{site.name}: {len(site.buildings)} buildings. " + selection_summary(site, self.session.selected))
+        if site.warnings:
+            status.error("warning: " + "; ".join(site.warnings))
+        else:
+            status.info(f"{site.name}: {len(site.buildings)} buildings. " + selection_summary(site, self.session.selected))
         self.query_one("#site-map", MapCanvas).layers = layers_for(site, self.session.selected)
 
     def load(self, path: str | Path) -> None:
