@@ -25,7 +25,8 @@ from simlogs.vehicle import SET_MODES, start_sim_vehicle_process
 from uvrsab_gcs import mavlink_adapter as ad
 from uvrsab_gcs.cli import main
 from uvrsab_gcs.errors import UserError
-from uvrsab_gcs.link import mission_progress, refuse_far_vehicle
+from uvrsab_gcs.link import (LinkError, fly_mission, mission_progress, refuse_far_vehicle,
+                             tell_vehicle_on_interrupt)
 from uvrsab_gcs.link_relay import free_udp_port
 from uvrsab_gcs.link_state import TelemetrySnapshot
 from uvrsab_gcs.rotations import euler_deg_to_quat, quat_to_euler_deg
@@ -282,3 +283,74 @@ def test_one_quaternion_conversion():
     assert pitch == pytest.approx(-90.0) and roll == pytest.approx(0.0, abs=1e-9)
     arrays = quat_to_euler_deg(*np.array([euler_deg_to_quat(10.0, 20.0, 30.0)] * 3).T)
     assert np.allclose(np.array(arrays).T, [10.0, 20.0, 30.0])
+
+
+# --- the flight policy's other endings ---------------------------------------------------------
+
+class _StubLink:
+    def __init__(self, fail: bool = False):
+        self.told: list[str] = []
+        self.fail = fail
+
+    def progress(self):
+        return mission_progress([{"seq": 0, "command": ad.mav.MAV_CMD_NAV_WAYPOINT},
+                                 {"seq": 1, "command": ad.mav.MAV_CMD_NAV_WAYPOINT}], 1)
+
+    async def pause(self):
+        self._tell("hold")
+
+    async def return_to_launch(self):
+        self._tell("rtl")
+
+    def _tell(self, what):
+        if self.fail:
+            raise LinkError("pause mission: no answer from the vehicle within 10 s")
+        self.told.append(what)
+
+
+async def test_an_interrupt_says_what_the_vehicle_was_told():
+    for action, words in (("hold", "told to hold position and confirmed it (at waypoint 2 of 2)"),
+                          ("rtl", "told to return to launch and confirmed it"),
+                          ("continue", "told nothing and flies on with its mission")):
+        link = _StubLink()
+        assert words in await tell_vehicle_on_interrupt(link, action, started=True)
+        assert link.told == ([] if action == "continue" else [action])
+    link = _StubLink()
+    assert "nothing was sent" in await tell_vehicle_on_interrupt(link, "hold", started=False) and not link.told
+    said = await tell_vehicle_on_interrupt(_StubLink(fail=True), "hold", started=True)
+    assert "did not confirm it" in said and "no answer" in said
+
+
+@pytest.mark.slow
+async def test_a_landing_before_the_last_item_ends_the_flight_with_the_reason(tmp_path):
+    import asyncio
+
+    from simlogs.vehicle import NoiseModel, SimVehicle
+
+    port = free_udp_port()
+    home = (26.5123, 80.2329, 126.0)
+    v = SimVehicle(f"udpout://127.0.0.1:{port}", home=home, speedup=20.0,
+                   noise=NoiseModel(gps_noise_m=0.0, baro_noise_m=0.0))
+    served = asyncio.create_task(v.run())
+    frame = v.frame
+    items = [dict(seq=0, frame=6, command=22, current=1, autocontinue=1, param1=0.0, param2=0.0, param3=0.0,
+                  param4=math.nan, x=0, y=0, z=15.0, mission_type=0)]
+    for k, (e, n) in enumerate([(200.0, 0.0), (200.0, 200.0)], start=1):
+        lat, lon, _ = frame.to_wgs84(e, n, 0.0)
+        items.append(dict(items[0], seq=k, command=16, current=0, param2=1.0, param4=math.nan,
+                          x=int(round(float(lat) * 1e7)), y=int(round(float(lon) * 1e7))))
+    items.append(dict(items[0], seq=3, command=20, current=0, z=0.0))
+    try:
+        flight = asyncio.create_task(fly_mission(f"udpin://127.0.0.1:{port}", items, record=tmp_path / "f.tlog",
+                                                 timeout_s=120))
+        t0 = time.monotonic()
+        while v.copter.pos_m[0] < 30.0:  # on the first leg
+            assert time.monotonic() - t0 < 40 and not flight.done(), "the flight did not get going"
+            await asyncio.sleep(0.05)
+        v.runner.land()  # a failsafe landing, as the vehicle decides it
+        with pytest.raises(LinkError, match="landed before waypoint|landed at waypoint 1 of 2"):
+            await asyncio.wait_for(flight, 30)
+        assert (tmp_path / "f.tlog").exists() and not (tmp_path / "f.tlog.part").exists()
+    finally:
+        v.stop()
+        await asyncio.wait_for(served, 15)
