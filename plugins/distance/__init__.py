@@ -1,0 +1,259 @@
+"""Distance between adjacent buildings (pounding risk), or between the facing wings of one
+concave building: the paper's headline measurement, on the sfm stage's metric point cloud.
+
+1. The cloud (``sfm/points.ply``, ENU metres in the site frame) is cleaned: the ground level
+   (the densest level among the lowest points) and everything within ``ground_tolerance_m`` of
+   it, vegetation-coloured points (ExGR on the point colours: a second guard after the sfm
+   stage's masked tree pixels) and isolated points go.
+2. DBSCAN on a ``cluster_voxel_m`` grid cuts it into clusters. With a site, a cluster is named
+   after the footprint (grown by ``footprint_margin_m``) that holds most of it; without one the
+   two largest clusters are the pair.
+3. The pair's points are cut at the widest empty band across the gap (the cloud's own gap;
+   the footprints only say where to look and which facades face each other).
+4. Each side is sliced parallel to the plane of interest and a vertical plane RANSACed per
+   slice; the facing planes with parallel normals and most inliers are kept (walls, seen in
+   the gap or from the front). Where a side shows no wall, its boundary is the end of the
+   surface seen from the camera (a roof edge from above, a facade corner from the front).
+5. Distances at ``samples`` places along the overlap (L1..Ln); the gap is their mean, with a
+   1-sigma uncertainty from the plane fits and the scale (``gap * scale_uncertainty_pct / 100``).
+
+No footprint coordinate enters a reported number: shifting the footprints by a metre, growing
+them by a few percent or changing their heights leaves the gap as it is (tested).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from uvrsab_gcs.errors import UserError
+from uvrsab_gcs.site import facing_facades, facing_wings
+from uvrsab_gcs.stages import Figure, Stage, StageOutput
+
+from . import cloud as cl
+from . import pictures
+from .planes import GapError, GapSettings, measure_gap, perp, split_at_gap, unit
+
+
+@dataclass
+class DistanceSettings:
+    voxel_m: float = 0.03  # one point per voxel before anything else
+    ground_tolerance_m: float = 0.3  # points this close above the ground level are ground
+    exgr_threshold: float = 0.1  # vegetation colour index above which a point is dropped
+    cluster_voxel_m: float = 0.25
+    cluster_eps_m: float = 0.6
+    cluster_min_points: int = 8
+    footprint_margin_m: float = 2.0  # footprints are a rough map: grown this much to name clusters
+    search_margin_m: float = 2.5  # how far from the map's facades the cloud's gap is looked for
+    low_points_m: float = 1.6  # points below this above the ground are ignored when finding the gap (shrubs)
+    slice_m: float = 0.6
+    search_m: float = 8.0  # depth behind a side's boundary that is sliced
+    plane_tolerance_m: float = 0.05
+    max_normal_angle_deg: float = 20.0
+    parallel_tolerance_deg: float = 5.0
+    min_plane_points: int = 60
+    edge_band_m: float = 0.8
+    samples: int = 5
+    min_points: int = 300
+
+
+class DistanceStage(Stage):
+    name = "distance"
+    description = "gap between adjacent buildings (or a building's facing wings) from the metric point cloud"
+    version = "1"
+    reads = ("sfm/points.ply", "sfm/cameras_enu.json", "sfm/scale.json")
+    writes = ("distance.json", "distance/points.ply", "figures/distance_top.png", "figures/distance_along_gap.png")
+    libraries = ("open3d", "scipy", "opencv-python-headless")
+    Settings = DistanceSettings
+
+    def run(self, ctx) -> StageOutput:
+        s: DistanceSettings = ctx.settings
+        ds = ctx.dataset
+        points, colours = cl.read_ply(ds.path("sfm/points.ply"))
+        cameras = ds.read_json("sfm/cameras_enu.json")
+        scale = ds.read_json("sfm/scale.json")
+        if len(points) < s.min_points:
+            raise UserError(f"too few points in sfm/points.ply ({len(points)}, at least {s.min_points}); "
+                            "sample more frames (ingest --fps) or densify in the sfm stage")
+        ctx.progress(0.1, "cleaning the cloud")
+        clean = cl.clean_cloud(points, colours, s.ground_tolerance_m, s.exgr_threshold, s.voxel_m)
+        if len(clean.points) < s.min_points:
+            raise UserError(f"only {len(clean.points)} points are left without ground and vegetation "
+                            f"(of {len(points)}); the flight may not see the facades")
+        ctx.progress(0.3, "clustering")
+        labels = cl.cluster_labels(clean.points, s.cluster_voxel_m, s.cluster_eps_m, s.cluster_min_points)
+        target = choose_sides(ds, clean, labels, s)
+        ctx.progress(0.6, "fitting planes")
+        try:
+            m = measure_gap(target.pa, target.pb, target.n0, _gap_settings(s))
+        except GapError as exc:
+            raise UserError(f"{' / '.join(target.between)}: {exc}") from None
+        result = _result(ds, m, target, scale, cameras, clean, points)
+        _write(ds, self.name, m, target, clean, labels, result)
+        f = result["figures"]
+        notes = m.notes + target.notes
+        if not result["scale"].get("scale_uncertainty_pct"):
+            notes.append("the sfm scale carries no uncertainty: uncertainty_m is the plane fits' alone")
+        return StageOutput(figures={
+            "gap_m": Figure(f["gap_m"], "m", f"mean gap between {' and '.join(target.between)} over "
+                                              f"{len(m.distances)} places"),
+            "min_gap_m": Figure(f["min_gap_m"], "m", "smallest sampled gap"),
+            "max_gap_m": Figure(f["max_gap_m"], "m", "largest sampled gap"),
+            "uncertainty_m": Figure(f["uncertainty_m"], "m", "1 sigma: plane fits and scale"),
+            "scale_uncertainty_pct": Figure(f["scale_uncertainty_pct"], "%", "the sfm scale's 1-sigma uncertainty"),
+            "scale_sources": Figure(f["scale_sources"], "", "what fixed the metric scale"),
+            "registered_frames": Figure(len(cameras), "frames", "frames registered by the sfm stage"),
+            "points": Figure(len(points), "points", "points in the sfm cloud"),
+        }, pictures=["figures/distance_top.png", "figures/distance_along_gap.png"], notes=notes)
+
+
+def _gap_settings(s: DistanceSettings) -> GapSettings:
+    return GapSettings(slice_m=s.slice_m, search_m=s.search_m, plane_tolerance_m=s.plane_tolerance_m,
+                       max_normal_angle_deg=s.max_normal_angle_deg, parallel_tolerance_deg=s.parallel_tolerance_deg,
+                       min_plane_points=s.min_plane_points, edge_band_m=s.edge_band_m, samples=s.samples)
+
+
+# ---------------------------------------------------------------------------------------------
+# what to measure
+
+
+@dataclass
+class Target:
+    kind: str  # pair | wings
+    between: list[str]
+    pa: np.ndarray
+    pb: np.ndarray
+    n0: np.ndarray
+    members: np.ndarray  # bool per clean point: on side A (1), side B (2), else 0
+    notes: list[str]
+
+
+def choose_sides(ds, clean: cl.CleanCloud, labels: np.ndarray, s: DistanceSettings) -> Target:
+    """The two sides to measure: the capture's pair, the wings of its one concave building, or
+    (no site) the two largest clusters."""
+    site = ds.site()
+    names = list(dict.fromkeys(ds.capture.get("buildings") or []))
+    pts = clean.points
+    ground = clean.ground_m if clean.ground_m is not None else 0.0
+    if site is None or not names or any(n not in site.buildings for n in names):
+        return _largest_two(pts, labels, ground, s)
+    if len(names) > 2:
+        raise UserError(f"the capture names {len(names)} buildings ({', '.join(names)}); the distance is "
+                        "measured for one pair or the wings of one building")
+    footprints = {n: b.footprint_enu for n, b in site.buildings.items()}
+    named = cl.name_clusters(pts, labels, footprints, s.footprint_margin_m)
+    on = np.isin(labels, [c for c, n in named.items() if n in names])
+    if len(names) == 2:
+        a, b = site.building(names[0]), site.building(names[1])
+        pair = facing_facades(a, b)
+        kind, between = "pair", names
+    else:
+        wings = sorted(facing_wings(site.building(names[0])), key=lambda w: -w.overlap_length_m)
+        if not wings:
+            raise UserError(f"nothing to measure: building {names[0]!r} has no wings facing each other "
+                            "(give a pair with --building twice, or a U-shaped building)")
+        pair = wings[0]
+        kind, between = "wings", [names[0], names[0]]
+    return _split_pair(pts, on, pair, ground, s, kind, between)
+
+
+def _split_pair(pts, on, pair, ground, s: DistanceSettings, kind, between) -> Target:
+    n0 = unit(pair.normal_a)
+    u = perp(n0)
+    t_rough = np.array([p @ u for p, _ in pair.profile])
+    sa = float(np.mean([p @ n0 for p, _ in pair.profile]))
+    sb = sa + pair.gap_m
+    if kind == "wings":  # keep clear of the courtyard's closed end and of the wing tips
+        t_lo, t_hi = t_rough.min() + s.search_margin_m, t_rough.max() - 0.5
+    else:
+        t_lo, t_hi = t_rough.min() - s.search_margin_m, t_rough.max() + s.search_margin_m
+    t = pts[:, :2] @ u
+    roi = on & (t >= t_lo) & (t <= t_hi)
+    if roi.sum() < 2 * s.min_plane_points:
+        raise UserError(f"{' / '.join(between)}: only {int(roi.sum())} cloud points on the facing sides; "
+                        "the reconstruction does not cover them (fly the gap, or check the building names)")
+    sel = pts[roi]
+    try:
+        split, width = split_at_gap(sel, n0, sa - s.search_margin_m, sb + s.search_margin_m,
+                                    min_height_m=ground + s.low_points_m)
+    except GapError as exc:
+        raise UserError(f"{' / '.join(between)}: {exc}") from None
+    if width < 0.2:
+        raise UserError(f"{' / '.join(between)}: the cloud shows no empty gap between them (the widest is "
+                        f"{width:.2f} m); vegetation or noise may fill it: check masks/vegetation")
+    across = sel[:, :2] @ n0
+    pa, pb = sel[across < split], sel[across > split]
+    if min(len(pa), len(pb)) < s.min_plane_points:
+        raise UserError(f"{' / '.join(between)}: only one side has points ({len(pa)} and {len(pb)}); "
+                        "one cluster only: the flight did not see both")
+    members = np.zeros(len(pts), np.uint8)
+    idx = np.nonzero(roi)[0]
+    members[idx[across < split]] = 1
+    members[idx[across > split]] = 2
+    return Target(kind, between, pa, pb, n0, members, [f"empty band in the cloud {width:.2f} m wide"])
+
+
+def _largest_two(pts, labels, ground, s: DistanceSettings) -> Target:
+    ids, counts = np.unique(labels[labels >= 0], return_counts=True)
+    big = ids[counts >= max(s.min_plane_points, 0.05 * len(pts))]
+    if len(big) < 2:
+        raise UserError(f"only {len(big)} building cluster in the cloud (of {len(ids)} clusters); "
+                        "a pair needs two: give the site and the buildings (ingest --site, --building)")
+    pa, pb = pts[labels == big[0]], pts[labels == big[1]]
+    n0 = unit(np.median(pb[:, :2], axis=0) - np.median(pa[:, :2], axis=0))
+    members = np.where(labels == big[0], 1, np.where(labels == big[1], 2, 0)).astype(np.uint8)
+    return Target("pair", ["cluster 1", "cluster 2"], pa, pb, n0, members,
+                  ["no site: the two largest clusters are the pair"])
+
+
+# ---------------------------------------------------------------------------------------------
+# results
+
+
+def _result(ds, m, target: Target, scale: dict, cameras: list, clean, points) -> dict:
+    metres = m.metres
+    gap = float(metres.mean())
+    pct = scale.get("scale_uncertainty_pct")
+    scale_sigma = gap * float(pct) / 100.0 if pct is not None else 0.0
+    sigma = math.sqrt(m.fit_sigma_m ** 2 + scale_sigma ** 2)
+    sources = scale.get("scale_sources") or []
+    planes = []
+    for key, name, pts in (("a", target.between[0], target.pa), ("b", target.between[1], target.pb)):
+        p = m.planes[key]
+        sup = pts[p.inliers]
+        centre = sup.mean(axis=0)
+        normal = p.normal if key == "a" else p.normal
+        planes.append({"building": name, "side": key.upper(), "kind": p.kind,
+                       "normal_enu": [round(float(normal[0]), 6), round(float(normal[1]), 6), 0.0],
+                       "point_enu": [round(float(v), 4) for v in centre],
+                       "inliers": int(len(p.inliers)), "rms_m": round(float(p.rms_m), 5)})
+    figures = {"gap_m": round(gap, 4), "min_gap_m": round(float(metres.min()), 4),
+               "max_gap_m": round(float(metres.max()), 4), "uncertainty_m": round(sigma, 4),
+               "scale_uncertainty_pct": pct, "scale_sources": ", ".join(map(str, sources)) if isinstance(
+                   sources, (list, tuple)) else str(sources)}
+    return {"mode": ds.mode, "kind": target.kind, "between": target.between, **figures,
+            "fit_sigma_m": round(m.fit_sigma_m, 5), "scale_sigma_m": round(scale_sigma, 5),
+            "direction_enu": [round(float(m.n[0]), 6), round(float(m.n[1]), 6), 0.0], "places_along": m.axis,
+            "distances": m.distances, "planes": planes, "scale": scale,
+            "cloud": {"points": int(len(points)), "clean_points": int(len(clean.points)),
+                      "ground_m": clean.ground_m, "removed": clean.removed},
+            "registered_frames": len(cameras), "figures": figures}
+
+
+def _write(ds, stage: str, m, target: Target, clean, labels, result: dict) -> None:
+    out = {k: v for k, v in result.items() if k != "figures"}
+    colours = np.where(labels[:, None] >= 0, 0.55, 0.3) * np.ones((1, 3))
+    colours[target.members == 1] = (0.85, 0.2, 0.2)
+    colours[target.members == 2] = (0.2, 0.4, 0.85)
+    with ds.writing("distance/points.ply", by=stage) as tmp:
+        path = tmp.with_name(tmp.name + ".ply")  # open3d picks the format from the extension
+        cl.write_ply(path, clean.points, colours)
+        path.replace(tmp)
+    title = (f"{' / '.join(target.between)} ({target.kind}, {result['mode']}): gap {result['gap_m']:.3f} m "
+             f"+- {result['uncertainty_m']:.3f} (min {result['min_gap_m']:.3f}, max {result['max_gap_m']:.3f})")
+    others = clean.points[target.members == 0]
+    ds.write_picture(stage, "distance_top.png", pictures.top_view(others, target.pa, target.pb, m, title))
+    ds.write_picture(stage, "distance_along_gap.png", pictures.along_gap_view(target.pa, target.pb, m, title))
+    ds.write_json("distance.json", out, by=stage)

@@ -1,0 +1,207 @@
+"""The distance stage against the synthetic world's truth, on point clouds sampled from the
+world as the planned, flown mission's cameras see it (``simlogs.cloud``), written as a
+dataset's sfm artefacts; and the world's own completions (wings in truth.json, trees in gaps)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from plugins.distance import DistanceStage
+from plugins.distance.cloud import write_ply
+from simlogs.cloud import world_cloud
+from simlogs.demo_site import demo_site_geojson
+from simlogs.gen_sites import pair_site_geojson, rough_site_geojson
+from simlogs.world import world_from_geojson, world_truth
+from uvrsab_gcs.dataset import FlightDataset
+from uvrsab_gcs.stages import run_stages
+
+SCALE = {"scale": 1.0, "scale_uncertainty_pct": 0.3, "scale_sources": ["gps", "baro"], "residual_m": 0.01,
+         "inlier_frames": 20, "rejected_frames": 0, "method": "test"}
+
+
+def make_dataset(root, mode, site, buildings, points, colours, poses, scale=SCALE) -> FlightDataset:
+    capture = {"mode": mode, "site": site, "buildings": list(buildings)}
+    ds = FlightDataset.create(root, capture={k: v for k, v in capture.items() if v is not None})
+    with ds.writing("sfm/points.ply", by="sfm") as tmp:
+        path = tmp.with_name(tmp.name + ".ply")
+        write_ply(path, points, colours)
+        path.replace(tmp)
+    ds.write_json("sfm/cameras_enu.json", poses, by="sfm")
+    ds.write_json("sfm/scale.json", scale, by="sfm")
+    return ds
+
+
+def run_distance(ds, **settings) -> dict:
+    res = run_stages(ds, ["distance"], settings={"distance": settings} if settings else None,
+                     stages={"distance": DistanceStage()})
+    return res["stages"]["distance"]
+
+
+@pytest.fixture(scope="module")
+def demo_world():
+    return world_from_geojson(demo_site_geojson())
+
+
+@pytest.fixture(scope="module")
+def demo_truth(demo_world):
+    return world_truth(demo_world, pairs=[("A", "B")])
+
+
+@pytest.fixture(scope="module")
+def clouds(demo_world):
+    cache = {}
+
+    def get(mode, buildings=("A", "B")):
+        key = (mode, tuple(buildings))
+        if key not in cache:
+            cache[key] = world_cloud(demo_world, mode, list(buildings), density_per_m2=60.0, views=30)
+        return cache[key]
+
+    return get
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", ["in-between", "frontal", "roof"])
+def test_gap_against_truth(mode, clouds, demo_truth, tmp_path):
+    pts, cols, labels, poses = clouds(mode)
+    ds = make_dataset(tmp_path / "ds", mode, demo_site_geojson(), ["A", "B"], pts, cols, poses)
+    e = run_distance(ds)
+    assert e["status"] == "ok", e.get("error")
+    truth = demo_truth["pairs"][0]
+    f = {k: v["value"] for k, v in e["figures"].items()}
+    assert abs(f["gap_m"] - truth["gap_m"]) < 0.01 * truth["gap_m"], (f, truth["gap_m"])
+    assert f["min_gap_m"] <= f["gap_m"] <= f["max_gap_m"]
+    # 1 sigma: the scale term alone is gap * 0.3 %
+    assert f["uncertainty_m"] >= f["gap_m"] * 0.003 - 1e-4 and f["uncertainty_m"] < 0.05
+    assert f["registered_frames"] == len(poses) and f["points"] == len(pts)
+    assert f["scale_sources"] == "gps, baro" and f["scale_uncertainty_pct"] == 0.3
+    d = ds.read_json("distance.json")
+    assert d["mode"] == mode and d["between"] == ["A", "B"]
+    assert [x["label"] for x in d["distances"]] == ["L1", "L2", "L3", "L4", "L5"]
+    assert np.mean([x["metres"] for x in d["distances"]]) == pytest.approx(f["gap_m"], abs=1e-3)
+    assert {p["building"] for p in d["planes"]} == {"A", "B"} and all(p["inliers"] > 0 for p in d["planes"])
+    assert d["scale"] == SCALE
+    for name in ("distance/points.ply", "figures/distance_top.png", "figures/distance_along_gap.png"):
+        assert ds.has(name), name
+
+
+@pytest.mark.slow
+def test_rough_footprints_give_the_same_gap(clouds, tmp_path):
+    """Footprints shifted 1 m, grown 4 %, heights 0.8 m off: they only say where to look."""
+    pts, cols, _, poses = clouds("in-between")
+    exact = run_distance(make_dataset(tmp_path / "exact", "in-between", demo_site_geojson(), ["A", "B"],
+                                      pts, cols, poses))
+    rough_site = rough_site_geojson(demo_site_geojson(), shift_m=(1.0, 0.0), grow_pct=4.0, height_error_m=0.8)
+    rough = run_distance(make_dataset(tmp_path / "rough", "in-between", rough_site, ["A", "B"], pts, cols, poses))
+    turned = rough_site_geojson(demo_site_geojson(), shift_m=(-0.7, 0.7), grow_pct=-3.0, height_error_m=-0.8)
+    other = run_distance(make_dataset(tmp_path / "other", "in-between", turned, ["A", "B"], pts, cols, poses))
+    assert exact["status"] == rough["status"] == other["status"] == "ok"
+    g = [e["figures"]["gap_m"]["value"] for e in (exact, rough, other)]
+    assert max(g) - min(g) < 0.002, g
+
+
+@pytest.mark.slow
+def test_generated_pair_turned(tmp_path):
+    """A generated site: a 6.5 m gap turned 33 degrees, planned on a rough map."""
+    exact = pair_site_geojson(6.5, 33.0)
+    world = world_from_geojson(exact)
+    truth = world_truth(world, pairs=[("P", "Q")])["pairs"][0]["gap_m"]
+    pts, cols, _, poses = world_cloud(world, "in-between", ["P", "Q"], density_per_m2=40.0, views=20)
+    ds = make_dataset(tmp_path / "ds", "in-between", rough_site_geojson(exact), ["P", "Q"], pts, cols, poses)
+    e = run_distance(ds)
+    assert e["status"] == "ok", e.get("error")
+    assert abs(e["figures"]["gap_m"]["value"] - truth) < 0.01 * truth
+
+
+@pytest.mark.slow
+def test_u_building_wings(demo_world, tmp_path):
+    truth = world_truth(demo_world)["wings"]
+    assert len(truth) == 1 and truth[0]["building"] == "C"
+    assert truth[0]["gap_m"] == pytest.approx(16.0, abs=1e-3)
+    assert set(truth[0]) >= {"building", "facades", "gap_m", "min_gap_m", "max_gap_m"}
+    pts, cols, _, poses = world_cloud(demo_world, "roof", ["C"], density_per_m2=30.0, views=20)
+    rough = rough_site_geojson(demo_site_geojson())
+    ds = make_dataset(tmp_path / "ds", "roof", rough, ["C"], pts, cols, poses)
+    e = run_distance(ds)
+    assert e["status"] == "ok", e.get("error")
+    assert abs(e["figures"]["gap_m"]["value"] - truth[0]["gap_m"]) < 0.01 * truth[0]["gap_m"]
+    assert ds.read_json("distance.json")["kind"] == "wings"
+
+
+def _failed(e: dict, needle: str) -> None:
+    assert e["status"] == "failed" and needle in e["error"], e.get("error")
+    assert e["figures"] == {} and "Traceback" not in e["error"]
+
+
+def test_too_few_points(tmp_path):
+    rng = np.random.default_rng(0)
+    ds = make_dataset(tmp_path / "ds", "in-between", None, [], rng.uniform(0, 5, (100, 3)),
+                      np.full((100, 3), 0.5), [])
+    _failed(run_distance(ds), "too few points")
+    assert not ds.has("distance.json")
+
+
+def _box_walls(x0, x1, y0, y1, h, rng, step=0.08):
+    """Points on the four walls and the roof of a box building, grey."""
+    out = []
+    for xa, ya, xb, yb in ((x0, y0, x1, y0), (x1, y0, x1, y1), (x1, y1, x0, y1), (x0, y1, x0, y0)):
+        n = int(np.hypot(xb - xa, yb - ya) * h / step ** 2)
+        f, z = rng.random(n), rng.uniform(0, h, n)
+        out.append(np.column_stack([xa + f * (xb - xa), ya + f * (yb - ya), z]))
+    n = int((x1 - x0) * (y1 - y0) / step ** 2)
+    out.append(np.column_stack([rng.uniform(x0, x1, n), rng.uniform(y0, y1, n), np.full(n, h)]))
+    return np.vstack(out) + rng.normal(size=(sum(len(o) for o in out), 3)) * 0.01
+
+
+def test_boxes_without_a_site(tmp_path):
+    """No site: the two largest clusters; the gap between two box buildings 4.0 m apart."""
+    rng = np.random.default_rng(1)
+    pts = np.vstack([_box_walls(-10, -2, -5, 5, 6, rng), _box_walls(2, 9, -4, 6, 5, rng)])
+    ds = make_dataset(tmp_path / "ds", "in-between", None, [], pts, np.full((len(pts), 3), 0.5), [])
+    e = run_distance(ds)
+    assert e["status"] == "ok", e.get("error")
+    assert e["figures"]["gap_m"]["value"] == pytest.approx(4.0, abs=0.01)
+    assert ds.read_json("distance.json")["between"] == ["cluster 1", "cluster 2"]
+
+
+def test_one_cluster(tmp_path):
+    rng = np.random.default_rng(2)
+    pts = _box_walls(-10, -2, -5, 5, 6, rng)
+    ds = make_dataset(tmp_path / "ds", "in-between", None, [], pts, np.full((len(pts), 3), 0.5), [])
+    _failed(run_distance(ds), "only 1 building cluster")
+
+
+def test_no_facing_planes(tmp_path):
+    """Two scattered blobs (grey bushes the masks missed: no wall, no edge): a failure, no number."""
+    rng = np.random.default_rng(3)
+    pts = np.vstack([rng.normal(size=(20000, 3)) * 1.2 + [-5, 0, 4], rng.normal(size=(20000, 3)) * 1.2 + [5, 0, 4]])
+    ds = make_dataset(tmp_path / "ds", "in-between", None, [], pts, np.full((len(pts), 3), 0.5), [])
+    _failed(run_distance(ds), "no facing wall or edge")
+
+
+def test_nothing_to_measure_on_a_convex_building(clouds, tmp_path):
+    rng = np.random.default_rng(4)
+    pts = _box_walls(-10, -2, -5, 5, 6, rng)
+    ds = make_dataset(tmp_path / "ds", "roof", demo_site_geojson(), ["B"], pts, np.full((len(pts), 3), 0.5), [])
+    _failed(run_distance(ds), "no wings facing each other")
+
+
+def test_gap_vegetation_on_a_user_site():
+    """A user site without tree Points gets shrubs in the gap and trees at its ends, the same
+    for the same seed, none touching a footprint, and none with vegetation="none"."""
+    site = pair_site_geojson(4.0, 20.0)
+    w1, w2 = world_from_geojson(site, seed=5), world_from_geojson(site, seed=5)
+    kinds = [v.kind for v in w1.vegetation]
+    assert kinds.count("shrub") == 2 and kinds.count("tree") == 2
+    assert [(v.east_m, v.north_m, v.height_m) for v in w1.vegetation] == \
+        [(v.east_m, v.north_m, v.height_m) for v in w2.vegetation]
+    from shapely.geometry import Point
+
+    for v in w1.vegetation:
+        for b in w1.site.buildings.values():
+            assert b.footprint_enu.distance(Point(v.east_m, v.north_m)) > v.crown_radius_m
+    assert max(v.height_m for v in w1.vegetation if v.kind == "shrub") <= 1.4
+    assert world_from_geojson(site, seed=5, vegetation="none").vegetation == []
+    assert world_from_geojson(pair_site_geojson(1.2, 0.0)).vegetation  # trees at the ends still fit
+    assert not [v for v in world_from_geojson(pair_site_geojson(1.2, 0.0)).vegetation if v.kind == "shrub"]
