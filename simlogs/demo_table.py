@@ -50,10 +50,37 @@ def _find(stages: dict, name: str) -> list[tuple[str, str | None, object]]:
     return out
 
 
+# the artefact that comes with each figure in the stages' contracts: its writer is the stage to ask
+CONTRACT_ARTEFACT = {"gap_m": "distance.json", "area_m2": "roof_area.json", "shape_class": "roof_area.json",
+                     "occupancy_pct": "roof_layout.json"}
+
+
+def _writers(artefact: str) -> list[str]:
+    from uvrsab_gcs.stages import discover_stages
+
+    return [n for n, st in discover_stages()[0].items() if artefact in st.writes]
+
+
 def _why_missing(stages: dict, name: str) -> str:
-    bad = [f"{s} {e['status']}: {e.get('error')}" for s, e in stages.items()
-           if e.get("status") in ("failed", "blocked")]
-    return "; ".join(bad) if bad else f"no stage reported {name}"
+    """Why no stage gave ``name``: the status and reason of the stage that writes its artefact."""
+    artefact = CONTRACT_ARTEFACT.get(name)
+    writers = _writers(artefact) if artefact else []
+    if artefact and not writers:
+        return f"no installed stage writes {artefact}"
+    bad = []
+    for s, e in stages.items():
+        if e.get("status") not in ("failed", "blocked", "not-applicable") or (writers and s not in writers):
+            continue
+        if e["status"] == "blocked":  # say what blocked it: the upstream stage's own reason
+            ups = [u for u in stages if f"from stage {u}," in (e.get("error") or "")]
+            bad.append(f"{s} blocked by " + "; ".join(f"{u} {stages[u]['status']}: {stages[u].get('error')}"
+                                                      for u in ups) if ups else f"{s} blocked: {e.get('error')}")
+        else:
+            bad.append(f"{s} {e['status']}: {e.get('error')}")
+    if bad:
+        return "; ".join(bad)
+    missing = [w for w in writers if w not in stages]
+    return f"stage {', '.join(missing)} did not run" if missing else f"no stage reported {name}"
 
 
 def _row(parameter, mode, measured, truth, unit, error, goal, within, note=""):
@@ -86,7 +113,7 @@ def demo_table(summary: dict) -> list[dict]:
                 rows.append(_row(f"gap {'/'.join(pairs[0]['buildings'])}", mode, m, true_gap, "m",
                                  f"{m - true_gap:+.3f} m ({err_pct:+.2f} %)", f"≤ {GOALS['gap_pct']:g} %",
                                  abs(err_pct) <= GOALS["gap_pct"]))
-            elif mode != "roof" or _find(stages, "area_m2"):  # every mode measures the gap
+            else:  # every mode measures the gap
                 rows.append(_row(f"gap {'/'.join(pairs[0]['buildings'])}", mode, None, true_gap, "m", None,
                                  f"≤ {GOALS['gap_pct']:g} %", False, _why_missing(stages, "gap_m")))
         if mode == "roof":
@@ -110,7 +137,10 @@ def demo_table(summary: dict) -> list[dict]:
                     rows.append(_row(f"plan class {name}", mode, shapes[name], tc, "", "same" if shapes[name] == tc
                                      else "different", "same class", shapes[name] == tc))
             if not occ:
-                rows.append(_row("NSE occupancy", mode, None, None, "%", None,
+                tvals = [truth["buildings"][n] for n in summary.get("buildings") or [] if n in truth["buildings"]]
+                t = 100.0 * sum(tb.get("nse_occupancy_pct", 0) * tb["roof_area_m2"] / 100 for tb in tvals) / max(
+                    sum(tb["roof_area_m2"] for tb in tvals), 1e-9) if tvals else None
+                rows.append(_row(f"NSE occupancy {'+'.join(summary.get('buildings') or [])}", mode, None, t, "%", None,
                                  f"≤ {GOALS['occupancy_points']:g} points", False, _why_missing(stages, "occupancy_pct")))
             for b, v in occ.items():
                 names = [b] if b in truth["buildings"] else list(summary.get("buildings") or [])

@@ -4,27 +4,56 @@ import json
 
 import pytest
 
-from simlogs.demo import DemoSettings, run_demo
+from simlogs.demo import run_demo
 from uvrsab_gcs.cli import main
 from uvrsab_gcs.errors import UserError
 
 
+# The quick demo's goals: the stage issues' accuracy goals, relaxed only where the quick settings
+# (320x180 video at 2 fps instead of 640x360 at 4 fps, so 4x coarser pixels and half the frames)
+# honestly need it:
+# - gap: 2.5 % per mode (issue 10: none over 2.5 %, mean 1 %) -> 5 % per mode, 2.5 % mean;
+# - roof area: 2 % (issue 11) -> 4 %: a pixel of roof outline at 320 px is 4x the area of one at 640;
+# - NSE occupancy: 2 points (issue 12) -> 3 points: small tanks are a few pixels across at 320x180;
+# - plan class: the same class (not relaxed);
+# - sync: within one video frame (0.5 s at 2 fps; not relaxed in frames);
+# - camera positions: 2 m horizontal RMS, the GPS noise model's bias (not relaxed).
+QUICK_GOALS = {"gap": 5.0, "gap_mean": 2.5, "roof area": 4.0, "NSE occupancy": 3.0}
+
+
+def _pct(row) -> float:
+    return 100.0 * abs(row["measured"] - row["truth"]) / row["truth"]
+
+
 @pytest.mark.slow
-def test_demo_in_between_end_to_end(tmp_path):
+def test_quick_demo_table_within_the_goals(tmp_path, capsys):
     out = tmp_path / "demo"
-    summary = run_demo(out, ("in-between",), DemoSettings(width_px=320, height_px=180, video_fps=4.0, speedup=40))
-    e = summary["modes"]["in-between"]
-    assert e["flown"]["items_reached"] == e["flown"]["items_uploaded"] > 10
-    assert e["ingested"]["frames_kept"] >= 60
-    tc = e["truth_check"]
-    assert tc["poses_compared"] == e["ingested"]["frames_kept"]
-    # the consumer-drone noise model: 0.3 m white GPS noise plus a bias walking to ~1 m
-    assert tc["position_rms_horizontal_m"] < 2.0 and tc["position_rms_vertical_m"] < 0.6
-    assert tc["sync_error_s"] <= 1.0 / 4.0  # within one video frame
-    assert e["stages"]["vegetation"]["status"] == "ok"
-    assert e["truth_gap_m"] == pytest.approx(3.0, abs=1e-3)
-    assert (out / "in-between" / "dataset" / "report.html").exists()
-    assert json.loads((out / "summary.json").read_text())["modes"]["in-between"]["waypoints"] == e["waypoints"]
+    assert main(["demo", "--quick", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    summary = json.loads((out / "summary.json").read_text())
+    for mode, e in summary["modes"].items():
+        assert e["flown"]["items_reached"] == e["flown"]["items_uploaded"] > 5, mode
+        assert e["ingested"]["frames_kept"] >= 20, mode
+    table = summary["table"]
+    assert "measured against the synthetic truth" in printed and printed.rstrip().endswith(summary["report"])
+    assert (out / "report.html").exists() and summary["report"] == str(out / "report.html")
+    rows = {(r["parameter"], r["mode"]): r for r in table}
+    # every parameter the issue lists is in the table, for every mode where it is measured
+    for mode in ("roof", "frontal", "in-between"):
+        assert ("gap A/B", mode) in rows and ("sync offset", mode) in rows and ("camera position RMS", mode) in rows
+    assert any(p.startswith("roof area") for p, _ in rows) and any(p.startswith("NSE occupancy") for p, _ in rows)
+    assert any(p.startswith("plan class") for p, _ in rows)
+    missing = [f"{p} ({m}): {r['note']}" for (p, m), r in rows.items() if r["measured"] is None]
+    assert not missing, "not measured: " + "; ".join(missing)
+    gaps = [_pct(r) for (p, _), r in rows.items() if p.startswith("gap")]
+    assert max(gaps) <= QUICK_GOALS["gap"] and sum(gaps) / len(gaps) <= QUICK_GOALS["gap_mean"], gaps
+    for (p, m), r in rows.items():
+        if p.startswith("roof area"):
+            assert _pct(r) <= QUICK_GOALS["roof area"], (p, r)
+        elif p.startswith("NSE occupancy"):
+            assert abs(r["measured"] - r["truth"]) <= QUICK_GOALS["NSE occupancy"], (p, r)
+        elif p.startswith("plan class") or p in ("sync offset", "camera position RMS"):
+            assert r["within_goal"], (p, m, r)
 
 
 def test_demo_refuses_a_used_folder(tmp_path, capsys):

@@ -221,7 +221,8 @@ def _mosaic_body(entry: dict, ds: FlightDataset, stages: list[str]) -> str:
 
 def _findings_table(report: dict) -> str:
     if not report["findings"]:
-        return "<p>No measured finding yet: the analysis stages have not produced a gap, roof area or occupancy.</p>"
+        return ("<p>No measured finding yet: the analysis stages have not produced a gap, roof area or occupancy "
+                "(the <a href='#warnings'>warnings</a> say why).</p>")
     rows = []
     for f in report["findings"]:
         value = fmt_value(f["value"], f["unit"] if f["unit"] not in ("ratio",) else "")
@@ -256,11 +257,18 @@ def _screening_body(report: dict) -> str:
 def _parameters_body(report: dict) -> str:
     if not report["parameters"]:
         return "<p>No parameter yet.</p>"
-    rows = [[esc(r["dataset"]), esc(str(r["mode"])), esc(r["stage"]), esc(r["parameter"]), esc(fmt_value(r["value"])),
-             esc(r["unit"]), esc(fmt_value(r["uncertainty"])), esc(r["method"]), esc(r["description"])]
-            for r in report["parameters"]]
-    return _table(["dataset", "flight", "stage", "parameter", "value", "unit", "uncertainty", "method", "meaning"],
-                  rows, (4, 6))
+    head = "".join(f"<th>{h}</th>" for h in ("parameter", "value", "unit", "uncertainty", "meaning"))
+    parts, group = [f"<table><tr>{head}</tr>"], None
+    for r in report["parameters"]:
+        if (r["dataset"], r["stage"]) != group:  # one header row per dataset and stage, with its method
+            group = (r["dataset"], r["stage"])
+            parts.append(f"<tr><th colspan='5'>{esc(r['dataset'])} ({esc(str(r['mode']))}) · {esc(r['stage'])}"
+                         f" <small>— method: {esc(r['method'])}</small></th></tr>")
+        parts.append(f"<tr><td>{esc(r['parameter'])}</td><td class='num'>{esc(fmt_value(r['value']))}</td>"
+                     f"<td>{esc(r['unit'])}</td><td class='num'>{esc(fmt_value(r['uncertainty']))}</td>"
+                     f"<td>{esc(r['description'])}</td></tr>")
+    parts.append("</table>")
+    return "".join(parts)
 
 
 def _provenance_body(report: dict) -> str:
