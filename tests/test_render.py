@@ -160,8 +160,20 @@ def test_shadows_darken_the_ground_behind_a_building(box_world):
     centre = (slice(80, 100), slice(150, 170))
     assert (lit.labels[centre] == LABELS["ground"]).all()
     ratio = shaded.rgb[centre].astype(float).mean() / lit.rgb[centre].astype(float).mean()
-    # Lambert: sun term 0.62 * sin(35 deg) = 0.36 is removed from 0.42 + 0.12 + 0.36 -> 0.6
-    assert ratio == pytest.approx((0.42 + 0.12) / (0.42 + 0.12 + 0.62 * math.sin(math.radians(35.0))), abs=0.02)
+    assert ratio < 0.8  # the sun's share is gone, the sky's stays
+    # the shadow's far edge lies where the geometry puts it: 8 m / tan(35 deg) = 11.43 m north of
+    # the wall (each ground pixel's position from its ray, independent of the shading)
+    dirs = r_no.dirs_cam @ world_from_camera(pose.yaw_deg, pose.pitch_deg).T
+    north_m = (pose.north_m - pose.up_m * dirs[:, 1] / dirs[:, 2]).reshape(lit.labels.shape)
+    east_m = (pose.east_m - pose.up_m * dirs[:, 0] / dirs[:, 2]).reshape(lit.labels.shape)
+    pix_ratio = shaded.rgb.astype(float).mean(axis=2) / np.maximum(lit.rgb.astype(float).mean(axis=2), 1.0)
+    strip = (lit.labels == LABELS["ground"]) & (np.abs(east_m - cx) < 2.0) & (north_m > north)
+    dark = strip & (pix_ratio < 0.9)
+    assert dark.sum() > 50 and (strip & ~dark).sum() > 50
+    shadow_m = float(north_m[dark].max() - north)
+    assert shadow_m == pytest.approx(8.0 / math.tan(math.radians(35.0)), abs=0.3)
+    beyond = strip & (north_m > north + shadow_m + 0.5)
+    assert beyond.sum() > 50 and (pix_ratio[beyond] > 0.95).all()  # lit beyond the edge
     # the roof is lit in both
     roof = lit.labels == LABELS["roof"]
     assert roof.any() and np.array_equal(lit.rgb[roof], shaded.rgb[roof])

@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib
 import json
 import sys
+import time
 from dataclasses import dataclass
 
 import pytest
@@ -15,6 +16,7 @@ from uvrsab_gcs.stages import (Figure, Stage, StageOutput, discover_stages, make
                                parse_set_options, plan_stages, run_stages)
 
 CALLS: list[str] = []
+REPORT_SLEEP_S = 0.05
 
 
 @dataclass
@@ -57,6 +59,7 @@ class Report(Stage):
 
     def run(self, ctx):
         CALLS.append(self.name)
+        time.sleep(REPORT_SLEEP_S)  # a known minimum run time for the wall-time record
         ctx.dataset.write_json("summary.json", {"n": len(ctx.dataset.read_json("scaled.json"))})
         return StageOutput()
 
@@ -135,7 +138,7 @@ def test_run_records_figures_settings_wall_time_and_versions(ds):
     assert st["scale"]["figures"]["total_m"] == {"value": 18.0, "unit": "m", "description": ""}
     assert st["scale"]["settings"] == {"factor": 3.0, "label": "x", "enabled": True}
     assert st["source"]["figures"]["count"]["value"] == 3
-    assert st["report"]["wall_s"] >= 0 and st["report"]["versions"]["uvrsab"]
+    assert REPORT_SLEEP_S <= st["report"]["wall_s"] < REPORT_SLEEP_S + 5.0 and st["report"]["versions"]["uvrsab"]
     assert set(st["scale"]["inputs"]) == {"numbers.json"}
     assert ds.read_json("summary.json") == {"n": 3}
     kinds = [(e.kind, e.stage) for e in events if e.kind != "plan"]
@@ -187,7 +190,9 @@ def test_missing_input_and_not_applicable(tmp_path):
     results = run_stages(d, ["source", "roof_only"], stages=stages(Source, RoofOnly))
     assert results["stages"]["source"]["status"] == "failed"
     assert "missing input input.json" in results["stages"]["source"]["error"]
-    assert results["stages"]["roof_only"]["status"] in ("blocked", "not-applicable")
+    # the mode is checked first: a roof-only stage on a frontal capture does not apply (whatever it reads)
+    roof_only = results["stages"]["roof_only"]
+    assert roof_only["status"] == "not-applicable" and "this dataset is frontal" in roof_only["error"]
     # running all stages on a frontal capture leaves the roof-only stage out
     assert [s.name for s in plan_stages(stages(Source, RoofOnly), None, "frontal")] == ["source"]
 

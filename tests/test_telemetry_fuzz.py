@@ -60,10 +60,14 @@ def test_damaged_samples_never_raise_other_exceptions(sample, tmp_path):
     src = TEL / sample
     if not src.exists():
         pytest.skip(f"real sample {src} is absent (../shared/data not mounted)")
-    outcomes = [_check(p) for p in damaged_copies(src, tmp_path, seed=SAMPLES.index(sample))]
-    assert len(outcomes) == 6
-    # the 81 % truncation keeps most records, so every reader gives a partial table there
+    copies = damaged_copies(src, tmp_path, seed=SAMPLES.index(sample))
+    outcomes = [_check(p) for p in copies]
+    # the 81 % truncation keeps most records, so every reader gives a partial table there: at
+    # least half the intact log's samples and none it does not have, from the same start
     assert outcomes[2] == "table"
+    full, partial = read_telemetry(src), read_telemetry(copies[2])
+    assert 0.5 * len(full) <= len(partial) <= len(full)
+    assert partial.t_s[0] == pytest.approx(full.t_s[0]) and partial.t_s[-1] <= full.t_s[-1] + 1e-9
 
 
 def test_damaged_photo_folder(tmp_path):
