@@ -20,7 +20,7 @@ import os
 from pathlib import Path
 from typing import Iterable
 
-from .dataset import FlightDataset, atomic_write_bytes, atomic_write_json
+from .dataset import FlightDataset, atomic_write_bytes, dumps
 from .errors import UserError
 from .screening import screening_indicators
 
@@ -326,7 +326,17 @@ def write_report(datasets: FlightDataset | Iterable[FlightDataset], out_html: Pa
     json_path = html_path.with_suffix(".json")
     csv_path = html_path.with_suffix(".csv")
     report["files"] = {"html": str(html_path), "json": str(json_path), "csv": str(csv_path)}
-    atomic_write_bytes(html_path, render_html(report, dss).encode())
-    atomic_write_json(json_path, report)
-    atomic_write_bytes(csv_path, parameters_csv(report).encode())
+    _write_files(dss, {html_path: render_html(report, dss).encode(), json_path: dumps(report).encode(),
+                       csv_path: parameters_csv(report).encode()})
     return html_path, json_path, report
+
+
+def _write_files(dss: list[FlightDataset], files: dict[Path, bytes]) -> None:
+    """A one-dataset report in its dataset's root goes through the dataset (artefacts made by
+    ``report``); elsewhere (a site's report over several flights, ``--out``) atomic files."""
+    inside = len(dss) == 1 and all(p.parent.resolve() == dss[0].root.resolve() for p in files)
+    for path, data in files.items():
+        if inside:
+            dss[0].write_bytes(path.name, data, by="report")
+        else:
+            atomic_write_bytes(path, data)
