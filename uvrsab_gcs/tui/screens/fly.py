@@ -299,7 +299,7 @@ class FlyScreen(Screen):
             bar = self.query_one("#fly-progress", ProgressBar)
             total = self.last_progress.items if self.last_progress is not None else 1
             bar.update(total=total or 1, progress=total or 1)
-            self.message("mission complete: landed; the recording is closed")
+            self.message("mission complete: landed; the recording is closed; F5 processes it")
             self.run_worker(self._finish_recording("mission complete"), group="record")
         else:
             self.message(f"flight ended: {event.error}; the recording is closed", error=True)
