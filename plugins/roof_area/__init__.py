@@ -41,6 +41,7 @@ class RoofAreaSettings:
     border_px: int = 2
     min_pair_baseline_m: float = 2.0  # parallax pairs: at least this far apart (and 8 % of the altitude)
     max_pairs: int = 12
+    relative_pose: str = "image"  # parallax pairs: relative pose from the images (essential matrix) or the log
     simplify_m: float | None = None  # plan polygon simplification tolerance (None: 1.5 % of its size)
     use_sfm: bool = True  # the roof plane from sfm/points.ply when the sfm stage ran
 
@@ -244,7 +245,8 @@ class RoofAreaStage(Stage):
                     p = _footprint_px(other, fi.pose, K, (w, h))
                     if p is not None:
                         not_ground |= p
-            got = pair_roof_distance(image(fi), gray(fj), picked[fi.file], not_ground, fi.pose, fj.pose, K, dist)
+            got = pair_roof_distance(image(fi), gray(fj), picked[fi.file], not_ground, fi.pose, fj.pose, K, dist,
+                                     relative_pose=s.relative_pose)
             if got is not None:
                 out.append({"frame": fi.file, "with": fj.file, **{k: round(v, 4) if isinstance(v, float) else v
                                                                    for k, v in got.items()}})

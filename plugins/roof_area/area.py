@@ -120,7 +120,7 @@ def _peak(values: np.ndarray, rel_bin: float = 0.01) -> float:
     width = rel_bin * scale
     bins = max(1, int(math.ceil((v.max() - v.min()) / width)))
     hist, edges = np.histogram(v, bins=bins)
-    hist = np.convolve(hist, np.ones(3), mode="same")
+    hist = np.convolve(np.pad(hist, 1), np.ones(3), mode="valid")
     c = 0.5 * (edges[:-1] + edges[1:])[int(np.argmax(hist))]
     near = v[np.abs(v - c) <= 3 * width]
     return float(np.median(near)) if len(near) else float(c)
@@ -133,7 +133,7 @@ def _farthest_peak(values: np.ndarray, rel_bin: float = 0.01, min_share: float =
     width = rel_bin * max(float(np.median(np.abs(v))), 1e-6)
     bins = max(1, int(math.ceil((v.max() - v.min()) / width)))
     hist, edges = np.histogram(v, bins=bins)
-    hist = np.convolve(hist, np.ones(5), mode="same")
+    hist = np.convolve(np.pad(hist, 2), np.ones(5), mode="valid")
     centres = 0.5 * (edges[:-1] + edges[1:])
     peaks = [i for i in range(len(hist)) if hist[i] >= min_share * hist.max()
              and hist[i] >= (hist[i - 1] if i else 0) and hist[i] >= (hist[i + 1] if i + 1 < len(hist) else 0)]
@@ -150,6 +150,27 @@ def _exgr_vegetation(image_bgr: np.ndarray) -> np.ndarray:
     return (exgr > 0.05) & (g >= b)
 
 
+def _edge_height(below: np.ndarray, edge_px: np.ndarray) -> float:
+    """Depth of the roof at its outline: a line fitted to depth against distance from the outline
+    (level on a flat roof, rising up a pitched one towards the ridge), taken at the outline; two
+    passes, the second without the points beyond 3 MADs (rooftop objects, stray tracks)."""
+    centre = _peak(below)
+    keep = np.abs(below - centre) < 0.1 * centre
+    x, y = edge_px[keep], below[keep]
+    if len(x) < 8 or np.ptp(x) < 2:
+        return centre
+    for _ in range(2):
+        A = np.column_stack([np.ones(len(x)), x])
+        coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+        res = y - A @ coef
+        mad = 1.4826 * float(np.median(np.abs(res - np.median(res)))) + 1e-9
+        ok = np.abs(res) < 3 * mad
+        if ok.sum() < 8:
+            break
+        x, y = x[ok], y[ok]
+    return float(coef[0])
+
+
 def _track(gray_i, gray_j, region: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
     """Corners of ``region`` in frame i tracked into frame j (forward-backward checked)."""
     pts = cv2.goodFeaturesToTrack(gray_i, count, 0.01, 5, mask=region.astype(np.uint8))
@@ -164,8 +185,8 @@ def _track(gray_i, gray_j, region: np.ndarray, count: int) -> tuple[np.ndarray, 
 
 
 def pair_roof_distance(image_i: np.ndarray, gray_j: np.ndarray, roof_i: np.ndarray, not_ground_i: np.ndarray,
-                       pose_i, pose_j, K: np.ndarray, dist, band_frac: float = 0.12,
-                       min_points: int = 12) -> dict | None:
+                       pose_i, pose_j, K: np.ndarray, dist, band_frac: float = 0.2,
+                       min_points: int = 12, relative_pose: str = "image") -> dict | None:
     """Vertical distance from frame i's camera to the roof edge by parallax with frame j (see the
     module docstring), or None when the pair cannot tell (too few roof or ground points).
 
@@ -176,6 +197,7 @@ def pair_roof_distance(image_i: np.ndarray, gray_j: np.ndarray, roof_i: np.ndarr
     if C_i is None or C_j is None or pose_i.up_m is None or pose_i.up_m <= 0:
         return None
     gray_i = cv2.cvtColor(image_i, cv2.COLOR_BGR2GRAY)
+    h, w = roof_i.shape
     size = math.sqrt(max(roof_i.sum(), 1))
     band = max(3.0, band_frac * size)
     depth_in = cv2.distanceTransform(roof_i.astype(np.uint8), cv2.DIST_L2, 3)
@@ -192,17 +214,39 @@ def pair_roof_distance(image_i: np.ndarray, gray_j: np.ndarray, roof_i: np.ndarr
         d = np.asarray(dist, float)
         p_i = cv2.undistortPoints(p_i[:, None, :], K, d, P=K)[:, 0, :]
         p_j = cv2.undistortPoints(p_j[:, None, :], K, d, P=K)[:, 0, :]
-    Pi = camera_matrix(K, pose_rotation(pose_i), C_i)
-    Pj = camera_matrix(K, pose_rotation(pose_j), C_j)
-    X = cv2.triangulatePoints(Pi, Pj, p_i.T, p_j.T)
-    X = (X[:3] / X[3]).T
-    below = C_i[2] - X[:, 2]  # depth below the camera (positive)
-    good = np.isfinite(below) & (below > 0)
-    is_roof = np.arange(len(below)) < len(r_i)
+    is_roof = np.arange(len(p_i)) < len(r_i)
+    edge_px = np.concatenate([depth_in[np.clip(np.round(r_i[:, 1]).astype(int), 0, h - 1),
+                                       np.clip(np.round(r_i[:, 0]).astype(int), 0, w - 1)], np.zeros(len(g_i))])
+    down_cam = pose_rotation(pose_i).T @ np.array([0.0, 0.0, -1.0])  # the log's gravity, in camera i's axes
+    if relative_pose == "image":
+        # relative rotation and baseline direction from the images (essential matrix): the log's
+        # attitude noise (a few pixels) would otherwise bias the depths; the scale cancels in the ratio
+        E, inl = cv2.findEssentialMat(p_i, p_j, K, cv2.RANSAC, 0.999, 0.75)
+        if E is None or E.shape != (3, 3):
+            return None
+        _, R, t, inl2 = cv2.recoverPose(E, p_i, p_j, K, mask=inl.copy())
+        Pi = K @ np.hstack([np.eye(3), np.zeros((3, 1))])
+        Pj = K @ np.hstack([R, t])
+        X = cv2.triangulatePoints(Pi, Pj, p_i.T, p_j.T)
+        X = (X[:3] / X[3]).T
+        below = X @ down_cam
+        keep = inl2[:, 0] > 0
+    else:
+        Pi = camera_matrix(K, pose_rotation(pose_i), C_i)
+        Pj = camera_matrix(K, pose_rotation(pose_j), C_j)
+        X = cv2.triangulatePoints(Pi, Pj, p_i.T, p_j.T)
+        X = (X[:3] / X[3]).T
+        below = C_i[2] - X[:, 2]  # depth below the camera (positive)
+        keep = np.ones(len(below), bool)
+    good = np.isfinite(below) & (below > 0) & keep
     rb, gb = below[is_roof & good], below[~is_roof & good]
     if len(rb) < min_points or len(gb) < min_points:
         return None
-    ratio = _peak(rb) / _farthest_peak(gb)
+    ground = _farthest_peak(gb)
+    roof = _edge_height(rb, edge_px[is_roof & good])
+    if not (np.isfinite(roof) and ground > 0):
+        return None
+    ratio = roof / ground
     if not 0.05 < ratio < 1.0:
         return None
     d_m = float(pose_i.up_m) * ratio

@@ -38,7 +38,9 @@ class RoofMaskSettings:
     threshold: float = 0.5
     use_site: bool = True  # seed and bound the search with the site footprint projected into the frame
     work_px: int = 640  # longest side of the image the classical segmenter works on
-    margin_frac: float = 0.15  # undecided band around the seed, share of the seed's size
+    margin_frac: float = 0.15  # undecided band around a seed without a known scale, share of its size
+    prior_error_m: float = 1.5  # how far a site footprint may be off (shift, turn, growth) ...
+    prior_error_frac: float = 0.06  # ... plus this share of its size
     grabcut_iterations: int = 4
     refine_edges: bool = True  # sub-pixel edges at full resolution (local colour matting in a thin band)
     fill_holes_frac: float = 0.15  # holes (rooftop objects) below this share of the roof are roof
@@ -128,8 +130,10 @@ class RoofMaskStage(Stage):
         return cache[key]
 
     def segment_image(self, image_bgr: np.ndarray, settings: Any = None, prior: np.ndarray | None = None,
-                      camera: tuple[np.ndarray, Any] | None = None, exclude: np.ndarray | None = None) -> np.ndarray:
-        """Roof probability, float32 (H, W) in [0, 1] (see ``uvrsab_gcs.segmentation``)."""
+                      camera: tuple[np.ndarray, Any] | None = None, exclude: np.ndarray | None = None,
+                      margin_px: float | None = None) -> np.ndarray:
+        """Roof probability, float32 (H, W) in [0, 1] (see ``uvrsab_gcs.segmentation``); ``margin_px``:
+        how far the prior may be off, in pixels (default: ``margin_frac`` of the prior's size)."""
         s = self.settings_of(settings)
         img = _check_image(image_bgr)
         h, w = img.shape[:2]
@@ -161,7 +165,7 @@ class RoofMaskStage(Stage):
             pr = None if pe is None or prior is None else pe[..., 0] > 0
             ex = None if pe is None or exclude is None else pe[..., 1] > 0
             return classical_probability(im, pr, s.work_px, s.margin_frac, s.grabcut_iterations, exclude=ex,
-                                         refine=s.refine_edges)
+                                         refine=s.refine_edges, margin_px=margin_px)
 
         prob = tta_average(one, img, both) if s.tta else one(img, both)
         if maps is not None:
@@ -245,6 +249,16 @@ class RoofMaskStage(Stage):
             "tta": Figure("on" if s.tta else "off", "", "test-time augmentation (4 rotations x 2 flips)"),
         }, pictures=pictures, notes=notes)
 
+    @staticmethod
+    def _margin_px(b, pose, K, s) -> float:
+        """How far the footprint may be off in the frame: ``prior_error_m`` plus a share of its size,
+        plus the drop from the roof top to the eaves of a pitched roof, at the roof's distance."""
+        d_m = max(1.0, float(pose.enu_m[2]) - b.height_m)
+        size_m = float(np.sqrt(b.footprint_enu.area))
+        drop = 0.35 * b.height_m if b.roof in ("gable", "hip") else 0.0  # eaves below height_m
+        grow = drop / max(1.0, d_m - drop) * size_m / 2  # the footprint drawn at height_m looks larger
+        return (s.prior_error_m + s.prior_error_frac * size_m + grow) * float(K[0, 0]) / d_m
+
     def _frame_mask(self, img, frame, buildings, K, dist, s, site_buildings=None):
         """The frame's roof mask (union over the target buildings seen in it) and their names."""
         h, w = img.shape[:2]
@@ -263,14 +277,15 @@ class RoofMaskStage(Stage):
             return self.mask_from_probability(prob, s, None), []
         out = np.zeros((h, w), bool)
         for name, p in priors:
+            margin = self._margin_px(next(b for b in buildings if b.name == name), frame.pose, K, s)
             # the other buildings' footprints, well inside, are certain background (a rough map: eroded)
-            erode = max(3, int(2 * s.margin_frac * np.sqrt(p.sum())))
+            erode = max(3, int(2 * margin))
             ex = np.zeros((h, w), bool)
             for other, q in others:
                 if other != name:
                     ex |= cv2.erode(q.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (erode, erode))) > 0
             ex &= ~p
-            prob = self.segment_image(img, s, p, camera, ex if ex.any() else None)
+            prob = self.segment_image(img, s, p, camera, ex if ex.any() else None, margin)
             out |= self.mask_from_probability(prob, s, p)
         return out, [n for n, _ in priors]
 

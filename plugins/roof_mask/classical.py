@@ -207,9 +207,11 @@ def refine_edges(image_bgr: np.ndarray, prob: np.ndarray, band_px: int = 3, min_
 
 def classical_probability(image_bgr: np.ndarray, prior: np.ndarray | None = None, work_px: int = 640,
                           margin_frac: float = 0.15, iterations: int = 4, seed_px: int = 256,
-                          exclude: np.ndarray | None = None, refine: bool = True) -> np.ndarray:
+                          exclude: np.ndarray | None = None, refine: bool = True,
+                          margin_px: float | None = None) -> np.ndarray:
     """Roof probability (float32, the image's size) from the classical segmenter (module docstring).
-    ``exclude``: certain background (e.g. the other buildings' footprints, eroded)."""
+    ``exclude``: certain background (e.g. the other buildings' footprints, eroded). ``margin_px``:
+    how far (full-resolution pixels) the prior may be off (default ``margin_frac`` of its size)."""
     h, w = image_bgr.shape[:2]
     if float(image_bgr.std()) < 2.0:  # a flat image: nothing to find
         return np.zeros((h, w), np.float32)
@@ -223,7 +225,7 @@ def classical_probability(image_bgr: np.ndarray, prior: np.ndarray | None = None
     if prior is not None and np.asarray(prior).any():
         p = cv2.resize(np.asarray(prior).astype(np.uint8), (sw, sh), interpolation=cv2.INTER_NEAREST) > 0
         veg_bg = veg & ~cv2.erode(p.astype(np.uint8), _disc(2)).astype(bool)
-        margin = max(3.0, margin_frac * float(np.sqrt(max(p.sum(), 1))))
+        margin = max(3.0, margin_frac * float(np.sqrt(max(p.sum(), 1))) if margin_px is None else margin_px * scale)
         prob = grabcut_probability(small, p, margin, iterations, veg_bg)
     else:
         prob = centre_probability(small, veg, margin_frac, iterations, seed_px)
