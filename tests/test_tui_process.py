@@ -66,6 +66,24 @@ def rendered_flight(tmp_path_factory):
     return out
 
 
+def test_stage_settings_from_the_form():
+    from uvrsab_gcs.tui.processing import stage_choices, stage_settings
+
+    class Counted(Stage):
+        name = "counted"
+
+        @dataclass
+        class Settings:
+            sequential_overlap: int = 10  # a count of neighbours, not a fraction
+            voxel_m: float = 0.05
+
+    choices, _ = stage_choices("roof", {"counted": Counted()})
+    assert stage_settings(choices, {"counted": {"sequential_overlap": "20"}}) == ({"counted": {"sequential_overlap": 20}}, {})
+    assert stage_settings(choices, {"counted": {"voxel_m": "0.05"}}) == ({}, {})  # the default: nothing to pass
+    _, errors = stage_settings(choices, {"counted": {"voxel_m": "fine"}})
+    assert "not a number" in errors["counted.voxel_m"]
+
+
 async def test_results_screen_shows_every_parameter_pictures_and_writes_the_report(tmp_path):
     ds = make_dataset(tmp_path / "ds", "roof", ("distance", "roof_area", "roof_layout", "broken"))
     app = build_app(demo=True, start_screen="results")

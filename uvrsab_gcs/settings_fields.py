@@ -11,8 +11,8 @@ for the planner, ``setting STAGE.NAME: ...`` for a stage, next to the field in a
 Rules: a choice matches without regard to case; for a field that may be ``None``, ``""``,
 ``auto``, ``none``, ``null`` and ``default`` mean ``None``; for one that may not, ``auto`` and
 ``default`` (and ``None``: not given) mean its default and ``""`` needs a value; numbers must be finite, whole for an
-``int``, and within the range; an overlap (a name with ``overlap`` and no range given) is a
-fraction in [0, 1); ``-0`` is below a minimum of 0; a ``*_path`` setting names an existing file.
+``int``, and within the range; an overlap (a ``float`` with ``overlap`` in its name and no range
+given) is a fraction in [0, 1) (an ``int`` one, e.g. ``sequential_overlap``, counts neighbours); ``-0`` is below a minimum of 0; a ``*_path`` setting names an existing file.
 """
 
 from __future__ import annotations
@@ -23,6 +23,9 @@ import types
 import typing
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
+
+from .errors import UserError
 
 BLANKS = ("auto", "none", "null", "default")
 YES = ("yes", "y", "true", "1", "on")
@@ -126,6 +129,18 @@ def convert_value(field: SettingField, raw):
     return value
 
 
+def convert_values(known: dict[str, SettingField], values: dict, label: Callable[[str], str]) -> dict:
+    """Every value of ``values`` converted (``convert_value``); a ``UserError``
+    ``setting LABEL: REASON`` at the first bad one (``label(name)`` names the field for the user)."""
+    out = {}
+    for name, raw in values.items():
+        try:
+            out[name] = convert_value(known[name], raw)
+        except ValueError as exc:
+            raise UserError(f"setting {label(name)}: {exc}") from None
+    return out
+
+
 def _number(kind: str, raw) -> float | int:
     if isinstance(raw, bool):
         raise ValueError(f"must be a number, got {raw!r}")
@@ -144,7 +159,7 @@ def _number(kind: str, raw) -> float | int:
 
 def _check_range(field: SettingField, x: float | int):
     lo, hi, below = field.minimum, field.maximum, field.below
-    if lo is None and hi is None and below is None and "overlap" in field.name:
+    if lo is None and hi is None and below is None and "overlap" in field.name and field.kind == "float":
         lo, below = 0.0, 1.0
     negative = x < 0 or (x == 0 and math.copysign(1.0, x) < 0)  # "-0." is a typo, not zero
     if lo == 0.0 and below == 1.0 and (negative or x >= 1.0):

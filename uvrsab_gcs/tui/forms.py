@@ -28,7 +28,7 @@ class FieldSpec(SettingField):
         for suffix, unit in UNIT_SUFFIXES.items():
             if self.name.endswith(suffix):
                 return unit
-        if "overlap" in self.name:
+        if "overlap" in self.name and self.kind == "float":
             return "0..1"
         return ""
 

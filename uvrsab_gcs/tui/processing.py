@@ -60,7 +60,7 @@ def stage_settings(choices: list[StageChoice], texts: dict[str, dict[str, str]])
     settings, errors = {}, {}
     for c in choices:
         given = texts.get(c.name, {})
-        values, errs = parse_form(c.fields, given)
+        values, errs = parse_form([f for f in c.fields if f.name in given], given)  # only what was typed
         for k, why in errs.items():
             errors[f"{c.name}.{k}"] = why
         changed = {f.name: values[f.name] for f in c.fields
