@@ -130,7 +130,8 @@ def mission_upload_items(mission: Mission) -> tuple[list[dict], list[dict]]:
     Uses the planner's exporter (``missions.export.mavlink_items`` / ``geofence_items``)."""
     from missions import export
 
-    return [_item_dict(i) for i in export.mavlink_items(mission)], [_item_dict(i) for i in export.geofence_items(mission)]
+    items = [_item_dict(i) for i in export.mavlink_items(mission)]
+    return items, [_item_dict(i) for i in export.geofence_items(mission)]
 
 
 def ardupilot_home_item(snap: TelemetrySnapshot) -> dict:
