@@ -571,11 +571,21 @@ def stitch_chain(greys: list[np.ndarray], scale: float, size_px: tuple[int, int]
     comps = _components(n, list(pairs), [init[k] is not None for k in range(n)])
     transforms: list[np.ndarray | None] = [None] * n
     all_rms, all_gps = [], []
+    gsd_final = gsd
     for comp in comps:
         if len(comp) == 1:
             transforms[comp[0]] = init[comp[0]]
             continue
         T, info = solve_least_squares(n, plist, fixes, yaws, gsd, centre, s, init, comp, gsd if anchored else 1.0)
+        if anchored:
+            # the pairs' GSD is noisy (short baselines): the whole component against its GPS track
+            # measures the scale over the full extent; one more solve at that scale
+            refined = _component_scale(T, comp, fixes, centre, s)
+            if refined is not None:
+                T, info = solve_least_squares(n, plist, fixes, yaws, gsd * refined, centre, s, init, comp,
+                                              gsd * refined)
+                if comp is comps[0]:
+                    gsd_final = gsd * refined
         for k, M in zip(comp, T):
             transforms[k] = M
         all_rms += info["pair_rms_px"]
@@ -584,10 +594,26 @@ def stitch_chain(greys: list[np.ndarray], scale: float, size_px: tuple[int, int]
     if len(comps) > 1:
         notes.append(f"the frames form {len(comps)} separate mosaics (sizes {', '.join(str(len(c)) for c in comps)})")
     return ChainResult(
-        transforms=transforms, units="m" if anchored else "px", gsd_m=gsd, components=comps, pairs=plist,
+        transforms=transforms, units="m" if anchored else "px", gsd_m=gsd_final, components=comps, pairs=plist,
         breaks=breaks, rmse_px=float(np.sqrt(np.mean(np.square(all_rms)))) if all_rms else 0.0, anchored=anchored,
         gps_residual_m=float(np.sqrt(np.mean(np.square(all_gps)))) if all_gps else None,
         placement_ms=placement_ms, notes=notes)
+
+
+def _component_scale(T: list[np.ndarray], comp: list[int], fixes: list, centre: np.ndarray,
+                     s: ChainSettings) -> float | None:
+    """Scale correction of a solved component: its frame centres fitted (Umeyama) to their fixes,
+    when they spread over more than four GPS sigmas."""
+    have = [(M, fixes[k]) for M, k in zip(T, comp) if fixes[k] is not None]
+    if len(have) < 5:
+        return None
+    src = np.array([_apply(M, centre[None])[0] for M, _ in have])
+    dst = np.array([[f[0], -f[1]] for _, f in have])
+    if float(np.sqrt(((dst - dst.mean(0)) ** 2).sum(1).mean())) < 4 * s.gps_sigma_m:
+        return None
+    S = umeyama_2d(src, dst)
+    c = math.hypot(S[0, 0], S[1, 0])
+    return c if 0.8 < c < 1.25 else None
 
 
 def _initial_placement(n, pairs, fixes, yaws, gsd, centre, notes) -> list[np.ndarray | None]:
