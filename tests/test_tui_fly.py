@@ -194,3 +194,32 @@ async def test_upload_is_refused_when_the_vehicle_is_far_from_the_mission(tmp_pa
             assert fly.uploaded is None and fly.query_one("#fly-message").has_class("error")
     finally:
         stop_sim(proc)
+
+
+async def test_a_return_ends_the_flight_through_the_same_policy(tmp_path):
+    proc, url = start_sim(SPEEDUP)
+    try:
+        app = build_app(demo=True, url=url, sim_url=url, sim_process=proc, tlog_dir=tmp_path / "flights")
+        async with app.run_test(size=SIZE) as pilot:
+            await wait_for(pilot, lambda: app.session.mission is not None, 20, "the plan")
+            await pilot.press("f4")
+            await pilot.pause()
+            fly = app.screen
+            await pilot.press("c")
+            await wait_for(pilot, lambda: "ready to fly" in text(fly, "#fly-status"), 30, "health")
+            await pilot.press("u")
+            await wait_for(pilot, lambda: fly.uploaded is not None, 30, "the upload")
+            await pilot.press("s", "y")
+            await wait_for(pilot, lambda: fly.flying and fly.last_progress.waypoint, 30, "the first waypoint")
+            hud = text(fly, "#fly-hud")
+            assert f"/{len(fly.uploaded.waypoints)} · item " in hud  # waypoints, the unit planned
+            await pilot.press("t", "y")
+            await wait_for(pilot, lambda: not fly.flying, 60, "the end of the flight")
+            message = text(fly, "#fly-message")
+            assert "flight ended: the vehicle landed at waypoint" in message and "before the end" in message
+            assert not fly.query_one("#fly-message").has_class("error") and not fly.mission_done
+            await wait_for(pilot, lambda: fly.recorded_path is not None, 10, "the recording")
+            assert fly.recorded_path.exists() and not fly.recorded_path.with_name(
+                fly.recorded_path.name + ".part").exists()
+    finally:
+        stop_sim(proc)

@@ -86,6 +86,7 @@ class FlyScreen(Screen):
         self.track: list[tuple[float, float]] = []
         self.last_snapshot = None
         self.last_progress = None
+        self.last_command: str | None = None  # the last command the vehicle accepted
         self.uploaded = None  # the mission that the vehicle holds (verified)
         self.flying = False  # a start was sent and the mission is not finished
         self.paused = False  # holding after p
@@ -301,8 +302,9 @@ class FlyScreen(Screen):
             bar.update(total=total or 1, progress=total or 1)
             self.message("mission complete: landed; the recording is closed; F5 processes it")
             self.run_worker(self._finish_recording("mission complete"), group="record")
-        else:
-            self.message(f"flight ended: {event.error}; the recording is closed", error=True)
+        else:  # after the operator's own return or landing, an early touch-down is no error
+            self.message(f"flight ended: {event.error}; the recording is closed",
+                         error=self.last_command not in ("return", "land"))
             self.run_worker(self._finish_recording("flight ended"), group="record")
         if self.link is not None:
             self._watch()
@@ -401,6 +403,7 @@ class FlyScreen(Screen):
         if not ok:
             return
         self.paused = name == "pause"
+        self.last_command = name
         if name == "start":
             self.track.clear()
             self.flying = True
