@@ -16,7 +16,7 @@ import typing
 from dataclasses import asdict, dataclass, field, fields
 
 from uvrsab_gcs.errors import UserError
-from uvrsab_gcs.settings_fields import convert_value, setting_fields
+from uvrsab_gcs.settings_fields import convert_values, setting_fields
 
 
 def _f(default, help: str, choices: tuple[str, ...] | None = None, minimum: float | None = None,
@@ -171,13 +171,7 @@ def coerce_settings(mode: str, value=None):
     given = dict(value)
     if mode == "roof" and str(given.get("preset", "survey")).strip().lower() == "layout":
         given = {**ROOF_LAYOUT_DEFAULTS, **{k: v for k, v in given.items() if v is not None}}
-    vals = {}
-    for name, v in given.items():
-        try:
-            vals[name] = convert_value(known[name], v)
-        except ValueError as exc:
-            raise UserError(f"setting {name} ({mode}): {exc}") from None
-    return cls(**vals)
+    return cls(**convert_values(known, given, lambda name: f"{name} ({mode})"))
 
 
 def settings_help(mode: str) -> list[dict]:

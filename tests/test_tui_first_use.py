@@ -10,28 +10,12 @@ import textwrap
 
 import pytest
 
+from test_tui_plan import _config_dir, settle  # noqa: F401  (the fixture and the wait, shared)
 from uvrsab_gcs.tui import build_app
 from uvrsab_gcs.tui.widgets import summarise_error
 
 SIZE = (80, 24)
 pytestmark = pytest.mark.slow  # each drives the real planner (2-4 s)
-
-
-@pytest.fixture(autouse=True)
-def _config_dir(tmp_path, monkeypatch):
-    monkeypatch.setenv("UVRSAB_CONFIG_DIR", str(tmp_path / "config"))
-    monkeypatch.chdir(tmp_path)
-
-
-async def settle(pilot, timeout_s: float = 15.0):
-    screen = pilot.app.screen
-    for _ in range(int(timeout_s / 0.05)):
-        await pilot.pause(0.05)
-        if screen.shown_generation == screen.generation and not screen._timer:
-            await pilot.pause()
-            if screen.shown_generation == screen.generation:
-                return
-    raise AssertionError("the plan did not settle")
 
 
 def text(screen, selector: str) -> str:

@@ -36,7 +36,7 @@ from typing import Any, Callable, ClassVar
 from . import __version__
 from .dataset import FlightDataset
 from .errors import UserError
-from .settings_fields import convert_value, setting_fields
+from .settings_fields import convert_values, setting_fields
 
 ENTRY_POINT_GROUP = "uvrsab.stages"
 
@@ -162,13 +162,7 @@ def make_settings(cls: type, values: dict | None, stage_name: str = "") -> Any:
     if unknown:
         raise UserError(f"stage {stage_name!r} has no setting {', '.join(sorted(unknown))} "
                         f"(settings: {', '.join(sorted(known)) or 'none'})")
-    converted = {}
-    for key, raw in values.items():
-        try:
-            converted[key] = convert_value(known[key], raw)
-        except ValueError as exc:
-            raise UserError(f"setting {stage_name}.{key}: {exc}") from None
-    return cls(**converted)
+    return cls(**convert_values(known, values, lambda key: f"{stage_name}.{key}"))
 
 
 def check_stage_settings(stages: dict[str, "Stage"], settings: dict[str, dict]) -> None:
