@@ -45,7 +45,7 @@ def roof():
 
 
 def _home(mission) -> tuple[float, float, float]:
-    return mission.home["lat"], mission.home["lon"], mission.home["alt_amsl_m"]
+    return mission.home.lat, mission.home.lon, mission.home.alt_amsl_m
 
 
 def _snap(lat, lon, home_lat=None, home_lon=None) -> TelemetrySnapshot:
