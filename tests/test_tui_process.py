@@ -177,6 +177,7 @@ async def test_process_run_is_cancellable(tmp_path):
         await pilot.press("x")
         await wait_for(pilot, lambda: not proc.running, 10, "the cancel")
         assert "cancelled" in text(proc, "#proc-message")
+        assert text(proc, "#row-slow .row-status") == "stopped" and text(proc, "#row-distance .row-status") == "not run"
     assert "slow" not in ds.read_results()["stages"] and not ds.has("slow.json")
 
 

@@ -133,6 +133,20 @@ class RenderedFlight:
     frames: int
 
 
+def rendered_before(out_dir: str | Path) -> RenderedFlight | None:
+    """The render ``render_flown`` made into ``out_dir`` before, when complete."""
+    import json
+
+    d = Path(out_dir) / "render"
+    try:
+        frames = len(json.loads((d / "frames_truth" / "poses.json").read_text())["frames"])
+    except (OSError, ValueError, KeyError):
+        return None
+    if not (d / "video.mp4").is_file():
+        return None
+    return RenderedFlight(d / "video.mp4", d / "flight.tlog", d / "flight.SRT", d / "mission.json", frames)
+
+
 def render_flown(session, out_dir: Path, truth_path: Path | None, width_px: int = 640, height_px: int = 360,
                  fps: float = 4.0, progress: Callable[[float, str], None] | None = None) -> RenderedFlight:
     """``--sim``: the flight just flown, rendered with the synthetic camera along the simulated

@@ -46,7 +46,10 @@ class StageRow(Horizontal):
         yield ProgressBar(total=100, show_eta=False, show_percentage=False)
         yield Static("waiting", classes="row-status")
 
+    state = "waiting"  # waiting | running | a finished kind (done, failed, ...)
+
     def set(self, fraction: float | None = None, status: str | None = None, kind: str | None = None) -> None:
+        self.state = kind or ("running" if status not in (None, "waiting") else self.state)
         if fraction is not None:
             self.query_one(ProgressBar).update(progress=round(100 * max(0.0, min(1.0, fraction))))
         if status is not None:
@@ -238,11 +241,9 @@ class ProcessScreen(Screen):
     @work(thread=True, exclusive=True, group="process")
     def _render_flown(self, tlog: Path) -> None:
         out_dir = Path(self.app.tlog_dir) / "processed" / tlog.stem
-        if (out_dir / "render" / "video.mp4").is_file():
-            rendered = processing.RenderedFlight(out_dir / "render" / "video.mp4", out_dir / "render" / "flight.tlog",
-                                                 out_dir / "render" / "flight.SRT", out_dir / "render" / "mission.json",
-                                                 0)
-            self.app.call_from_thread(self._rendered, rendered, out_dir)
+        earlier = processing.rendered_before(out_dir)
+        if earlier is not None:  # this flight was rendered already (the render is kept beside the log)
+            self.app.call_from_thread(self._rendered, earlier, out_dir)
             return
         self.running = True
         self.app.call_from_thread(self._reset_rows, ["render"])
@@ -317,8 +318,10 @@ class ProcessScreen(Screen):
             return
         self.job = job
         self.running = True
-        rows = ([] if (job.dataset_dir / "manifest.json").is_file() else ["ingest"])
-        self._reset_rows(rows)
+        exists = (job.dataset_dir / "manifest.json").is_file()
+        self._reset_rows([] if exists else ["ingest"])
+        if exists:
+            self._show_sync()
         self.message(f"processing into {job.dataset_dir} … (x cancels)")
         self._process(job)
 
@@ -392,6 +395,11 @@ class ProcessScreen(Screen):
         self.result = result
         self._show_sync()
         if error is not None:
+            for row in self.query(StageRow):  # what the cancel or the failure left undone
+                if row.state == "running":
+                    row.set(None, "stopped" if result is None else None, "failed")
+                elif row.state == "waiting":
+                    row.set(None, "not run")
             self.message(error, error=True)
             return
         self.session.dataset_dir = Path(result.dataset)
