@@ -41,7 +41,7 @@ class NseSettings:
     shadow_ratio_range: tuple[float, float] = (0.35, 0.85)
     shadow_chroma_sigmas: float = 3.0
     min_area_m2: float = 0.15
-    smooth_m: float = 0.05
+    smooth_m: float = 0.02
     open_m: float = 0.06
     close_m: float = 0.12
     edge_margin_m: float = 0.10

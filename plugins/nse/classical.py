@@ -21,7 +21,7 @@ import numpy as np
 
 @dataclass
 class ClassicalNseSettings:
-    smooth_m: float = 0.05  # Gaussian sigma of the smoothing before the colour test
+    smooth_m: float = 0.02  # Gaussian sigma of the smoothing before the colour test
     colour_sigmas: float = 4.0  # robust sigmas from the roof's colour that make an object
     min_sigma: float = 3.0  # floor on the roof lightness's spread (CIELAB units)
     min_chroma_sigma: float = 1.5  # floor on the spread of a and b (a uniform roof's MAD can be 0)

@@ -1,0 +1,263 @@
+"""NSE detection and occupancy: the classical backend on a painted roof (objects and their shadows),
+the ONNX backend on tiny graphs built here (class masks and YOLO-style boxes), the class vocabulary,
+``uvrsab nse-mask``, and stitch -> nse -> roof_layout against the painted truth."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import cv2
+import numpy as np
+import onnx
+import pytest
+from onnx import TensorProto, helper
+
+from plugins.nse.onnx_backend import is_nse_class
+from plugins.roof_layout import layout_objects, occupancy
+from uvrsab_gcs.cli import main
+from uvrsab_gcs.dataset import FlightDataset
+from uvrsab_gcs.errors import UserError
+from uvrsab_gcs.stages import discover_stages, run_stages
+
+M_PER_PX = 0.02
+
+
+def concrete(shape, seed=0):
+    rng = np.random.default_rng(seed)
+    h, w = shape
+    acc = np.zeros((h, w), np.float32)
+    for cell, amp in ((60, 10.0), (12, 8.0), (3, 6.0)):
+        small = rng.normal(0, 1, (h // cell + 2, w // cell + 2)).astype(np.float32)
+        acc += amp * cv2.resize(small, (w, h), interpolation=cv2.INTER_CUBIC)
+    grey = np.clip(165 + acc, 0, 255)
+    return np.dstack([grey - 4, grey, grey + 6]).clip(0, 255).astype(np.uint8)  # a warm grey
+
+
+def painted_roof(shape=(600, 800), seed=0, shadow_ratio=0.6, offset_px=(0, 0)):
+    """A concrete roof (the whole image but a 40 px border of grass) with a black tank, a blue
+    solar panel and a light AC unit, each casting a shadow to the north-west; returns the image,
+    the roof mask, the objects' truth and the shadows' truth."""
+    img = concrete(shape, seed)
+    h, w = shape
+    roof = np.zeros(shape, bool)
+    roof[40:h - 40, 40:w - 40] = True
+    img[~roof] = (40, 120, 50)
+    objects = np.zeros(shape, np.uint8)
+    shadows = np.zeros(shape, np.uint8)
+    ox, oy = offset_px
+    items = [("circle", (220 + ox, 220 + oy), 55, (35, 35, 38)),
+             ("rect", (420 + ox, 330 + oy, 620 + ox, 430 + oy), None, (120, 60, 30)),
+             ("rect", (250 + ox, 420 + oy, 320 + ox, 470 + oy), None, (215, 205, 195))]  # bluish metal
+    for kind, a, b, colour in items:
+        obj = np.zeros(shape, np.uint8)
+        if kind == "circle":
+            cv2.circle(obj, a, b, 1, -1)
+        else:
+            cv2.rectangle(obj, a[:2], a[2:], 1, -1)
+        shadow = np.roll(np.roll(obj, -30, axis=0), -30, axis=1) & (1 - obj)
+        shadows |= shadow
+        objects |= obj
+        img[obj > 0] = colour
+    sh = (shadows > 0) & (objects == 0)
+    img[sh] = (img[sh] * shadow_ratio).astype(np.uint8)
+    return img, roof, objects > 0, sh
+
+
+def iou(a, b):
+    return (a & b).sum() / max(1, (a | b).sum())
+
+
+def nse_stage():
+    return discover_stages()[0]["nse"]
+
+
+def test_classical_finds_the_objects_and_not_their_shadows():
+    img, roof, truth, shadows = painted_roof()
+    mask = nse_stage().detect(img, roof, m_per_px=M_PER_PX)
+    assert iou(mask, truth) > 0.88  # the smoothing softens the outlines by a pixel or two
+    assert (mask & shadows).sum() < 0.05 * shadows.sum()
+    assert not (mask & ~roof).any()
+    occ = occupancy(roof, mask, M_PER_PX)
+    true_pct = 100 * truth.sum() / roof.sum()
+    assert occ["occupancy_pct"] == pytest.approx(true_pct, abs=1.0)
+
+
+def test_a_bare_roof_has_no_objects():
+    img = concrete((400, 500), seed=3)
+    roof = np.ones((400, 500), bool)
+    mask = nse_stage().detect(img, roof, m_per_px=M_PER_PX)
+    assert mask.sum() < 0.002 * mask.size
+
+
+def test_occupancy_counts_only_nse_inside_the_roof():
+    roof = np.zeros((100, 100), bool)
+    roof[:, :50] = True
+    nse = np.zeros((100, 100), bool)
+    nse[40:60, 40:60] = True  # half inside the roof
+    occ = occupancy(roof, nse, 0.1)
+    assert occ["nse_px"] == 200 and occ["nse_outside_roof_px"] == 200
+    assert occ["occupancy_pct"] == pytest.approx(100 * 200 / 5000)
+    assert occ["roof_area_m2"] == pytest.approx(50.0) and occ["nse_area_m2"] == pytest.approx(2.0)
+    objs = layout_objects(nse & roof, 0.1, [[0.1, 0, 100.0], [0, -0.1, 50.0]])
+    assert len(objs) == 1 and objs[0]["bbox_px"] == [40, 40, 10, 20] and objs[0]["area_m2"] == pytest.approx(2.0)
+    assert objs[0]["centre_enu"] == pytest.approx([100 + 0.1 * 44.5, 50 - 0.1 * 49.5])
+
+
+def test_nse_vocabulary():
+    for name in ("AC unit", "water_tank", "PV module", "chimney", "ladder", "unknown", "Solar-Panel", "vent"):
+        assert is_nse_class(name), name
+    for name in ("roof", "background", "tree", "window", "dormer", "shadow"):
+        assert not is_nse_class(name), name
+
+
+def _save(model, path):
+    model.ir_version = 8
+    onnx.save(model, str(path))
+    return str(path)
+
+
+def tiny_mask_model(path, size=64):
+    """Two classes (roof, ac_unit): logit(ac_unit) = 10 r - 5, logit(roof) = 0."""
+    w = helper.make_tensor("w", TensorProto.FLOAT, [2, 3, 1, 1], [0, 0, 0, 10.0, 0, 0])
+    b = helper.make_tensor("b", TensorProto.FLOAT, [2], [0.0, -5.0])
+    node = helper.make_node("Conv", ["image", "w", "b"], ["scores"])
+    graph = helper.make_graph([node], "red_is_nse",
+                              [helper.make_tensor_value_info("image", TensorProto.FLOAT, [1, 3, size, size])],
+                              [helper.make_tensor_value_info("scores", TensorProto.FLOAT, [1, 2, size, size])], [w, b])
+    return _save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)]), path)
+
+
+def tiny_box_model(path, rows, size=64, transposed=False):
+    """A detector that always answers ``rows`` (cx, cy, w, h, class scores...; input pixels)."""
+    arr = np.asarray(rows, np.float32)[None]
+    if transposed:
+        arr = arr.transpose(0, 2, 1)
+    const = helper.make_tensor("boxes_value", TensorProto.FLOAT, list(arr.shape), arr.ravel().tolist())
+    # the image goes through a zero-weighted sum so the graph uses its input
+    nodes = [helper.make_node("ReduceSum", ["image"], ["total"], keepdims=0),
+             helper.make_node("Mul", ["total", "zero"], ["nothing"]),
+             helper.make_node("Constant", [], ["boxes_raw"], value=const),
+             helper.make_node("Add", ["boxes_raw", "nothing"], ["boxes"])]
+    zero = helper.make_tensor("zero", TensorProto.FLOAT, [], [0.0])
+    graph = helper.make_graph(nodes, "fixed_boxes",
+                              [helper.make_tensor_value_info("image", TensorProto.FLOAT, [1, 3, size, size])],
+                              [helper.make_tensor_value_info("boxes", TensorProto.FLOAT, list(arr.shape))], [zero])
+    return _save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)]), path)
+
+
+def test_onnx_mask_backend(tmp_path):
+    path = tiny_mask_model(tmp_path / "seg.onnx")
+    img = np.full((128, 160, 3), 90, np.uint8)
+    img[30:70, 40:100] = (0, 0, 255)  # red (BGR)
+    settings = {"backend": f"onnx:{path}", "onnx_classes": "roof,ac_unit"}
+    mask = nse_stage().detect(img, None, settings)
+    truth = np.zeros(img.shape[:2], bool)
+    truth[30:70, 40:100] = True
+    assert mask.shape == truth.shape and iou(mask, truth) > 0.85
+    roof = np.zeros(img.shape[:2], bool)
+    roof[:, :70] = True
+    assert not (nse_stage().detect(img, roof, settings) & ~roof).any()
+
+
+@pytest.mark.parametrize("transposed", [False, True])
+def test_onnx_box_backend_maps_classes_and_suppresses(tmp_path, transposed):
+    rows = [[16, 16, 8, 8, 0.9, 0.05],  # an AC unit
+            [17, 16, 8, 8, 0.8, 0.05],  # the same one again (suppressed)
+            [44, 44, 10, 10, 0.1, 0.95]]  # a tree: not NSE
+    path = tiny_box_model(tmp_path / "det.onnx", rows, transposed=transposed)
+    img = np.zeros((128, 128, 3), np.uint8)  # twice the model's input: boxes scale by 2
+    mask = nse_stage().detect(img, None, {"backend": f"onnx:{path}", "onnx_classes": "ac_unit,tree"})
+    truth = np.zeros((128, 128), bool)
+    truth[24:40, 24:40] = True
+    assert iou(mask, truth) > 0.8 and not mask[80:100, 80:100].any()
+
+
+def test_onnx_backend_bad_input(tmp_path):
+    stage = nse_stage()
+    img = np.zeros((64, 64, 3), np.uint8)
+    with pytest.raises(UserError, match="not found"):
+        stage.detect(img, None, {"backend": f"onnx:{tmp_path / 'none.onnx'}", "onnx_classes": "ac_unit"})
+    bad = tmp_path / "bad.onnx"
+    bad.write_bytes(b"not a model")
+    with pytest.raises(UserError, match="not a loadable ONNX model"):
+        stage.detect(img, None, {"backend": f"onnx:{bad}", "onnx_classes": "ac_unit"})
+    path = tiny_mask_model(tmp_path / "seg.onnx")
+    with pytest.raises(UserError, match="class names"):
+        stage.detect(img, None, {"backend": f"onnx:{path}"})
+    with pytest.raises(UserError, match="rooftop object"):
+        stage.detect(img, None, {"backend": f"onnx:{path}", "onnx_classes": "roof,tree"})
+    with pytest.raises(UserError, match="classical"):
+        stage.detect(img, None, {"backend": "yolo"})
+
+
+def test_nse_mask_cli(tmp_path, capsys):
+    img, roof, truth, _ = painted_roof()
+    ip, rp, out = tmp_path / "roof.png", tmp_path / "roof_mask.png", tmp_path / "nse.png"
+    cv2.imwrite(str(ip), img)
+    cv2.imwrite(str(rp), roof.astype(np.uint8) * 255)
+    assert main(["nse-mask", str(ip), "--roof", str(rp), "--out", str(out), "--m-per-px", "0.02", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    mask = cv2.imread(str(out), cv2.IMREAD_GRAYSCALE)
+    assert mask.shape == img.shape[:2] and mask.dtype == np.uint8 and set(np.unique(mask)) <= {0, 255}
+    assert iou(mask > 127, truth) > 0.9 and summary["objects"] == 3
+    # bad input: exit 2, one line, no file
+    junk = tmp_path / "junk.png"
+    junk.write_text("no image")
+    assert main(["nse-mask", str(junk), "--out", str(tmp_path / "a.png")]) == 2
+    small = tmp_path / "small.png"
+    cv2.imwrite(str(small), np.zeros((10, 10), np.uint8))
+    assert main(["nse-mask", str(ip), "--roof", str(small), "--out", str(tmp_path / "b.png")]) == 2
+    assert main(["nse-mask", str(ip), "--out", str(tmp_path / "c.jpg")]) == 2
+    assert main(["nse-mask", str(tmp_path / "missing.png"), "--out", str(tmp_path / "d.png")]) == 2
+    err = capsys.readouterr().err
+    assert "not a readable image" in err and "roof mask is 10x10" in err
+    assert not any((tmp_path / n).exists() for n in ("a.png", "b.png", "c.jpg", "d.png"))
+
+
+def test_stitch_nse_roof_layout_against_the_painted_truth(tmp_path):
+    """Frames cut from a painted roof plane -> stitch -> nse -> roof_layout: occupancy and objects."""
+    from tests.test_stitch import FRAME_PX, lawnmower, plane_from_frame, render_frame
+
+    # the texture is 2 cm per pixel (44 x 32 m), the objects painted in the middle of the flown area
+    tex, roof_tex, truth_tex, _ = painted_roof(shape=(1600, 2200), seed=4, offset_px=(600, 400))
+    poses = lawnmower(lanes_north_m=(-8.0, -15.0, -22.0), east_m=(8.0, 36.0), step_m=2.0)
+    rng = np.random.default_rng(0)
+    frames, masks, fixes, yaws = [], [], [], []
+    for e, n, y in poses:
+        M = plane_from_frame(e, n, y)
+        frames.append(render_frame(tex, M))
+        masks.append(render_frame(roof_tex.astype(np.uint8)[..., None].repeat(3, 2) * 255, M)[..., 0] > 127)
+        fixes.append((e + rng.normal(0, 0.3), n + rng.normal(0, 0.3)))
+        yaws.append(y + rng.normal(0, 1.0))
+    ds = FlightDataset.create(tmp_path / "ds", capture={"mode": "roof"})
+    poses_d = [{"east_m": e, "north_m": n, "up_m": 30.0, "yaw_deg": y, "gimbal_yaw_deg": y, "has_position": True}
+               for (e, n), y in zip(fixes, yaws)]
+    written = ds.write_frames([(f"f_{k:03d}.png", img) for k, img in enumerate(frames)], poses=poses_d)
+    with ds.writing_masks("roof_mask") as mw:
+        for f, m in zip(written, masks):
+            mw.write(f, m)
+    results = run_stages(ds, ["roof_layout"])
+    for name in ("stitch", "nse", "roof_layout"):
+        assert results["stages"][name]["status"] == "ok", results["stages"][name].get("error")
+    figures = {k: v["value"] for k, v in results["stages"]["roof_layout"]["figures"].items()}
+    assert set(figures) == {"occupancy_pct", "roof_area_m2", "nse_area_m2", "objects", "frames_used",
+                            "mosaic_rmse_px", "anchored"}
+    # the truth on the plane, seen by the frames (the texture's covered part)
+    covered = np.zeros(tex.shape[:2], bool)
+    for M in (plane_from_frame(e, n, y) for e, n, y in poses):
+        inv = np.vstack([M / 0.02, [0, 0, 1]])[:2]
+        corner = np.array([[0, 0], [FRAME_PX[0], 0], [FRAME_PX[0], FRAME_PX[1]], [0, FRAME_PX[1]]], float)
+        cv2.fillPoly(covered.view(np.uint8), [np.round(corner @ inv[:, :2].T + inv[:, 2]).astype(np.int32)], 1)
+    roof_true = roof_tex & covered
+    true_pct = 100 * (truth_tex & roof_true).sum() / roof_true.sum()
+    assert figures["occupancy_pct"] == pytest.approx(true_pct, abs=1.0)
+    assert figures["roof_area_m2"] == pytest.approx(roof_true.sum() * 0.02 ** 2, rel=0.04)
+    assert figures["objects"] == 3 and figures["anchored"] == "yes"
+    layout = ds.read_json("roof_layout.json")
+    centres = [o["centre_enu"] for o in layout["objects"]]
+    # the tank is painted at texture pixel (820, 620): east 16.4 m, north -12.4 m, 2.2 m across
+    tank = min(layout["objects"], key=lambda o: math.hypot(o["centre_enu"][0] - 16.4, o["centre_enu"][1] + 12.4))
+    assert math.hypot(tank["centre_enu"][0] - 16.4, tank["centre_enu"][1] + 12.4) < 0.15
+    assert tank["area_m2"] == pytest.approx(math.pi * 1.1 ** 2, rel=0.1)
+    assert ds.has("figures/roof_layout_overlay.jpg") and ds.has("stitch/nse_mask.png") and len(centres) == 3
