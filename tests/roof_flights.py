@@ -1,4 +1,4 @@
-"""Synthetic roof flights for the roof-area benchmark and tests: a slow straight pass over one
+"""Synthetic roof flights for tests/test_roof_area.py and benchmarks/bench_roof_area.py: a slow straight pass over one
 building at a chosen height above its roof and gimbal pitch, planned on a rough copy of the site
 (footprints grown, shifted, heights off) and flown and rendered in the exact world, then
 ingested with the rough site, as a user's flight would be.

@@ -42,7 +42,7 @@ def principal_angle_deg(poly: Polygon) -> float:
     return math.degrees(math.atan2(long[1], long[0]))
 
 
-def plan_shape(poly: Polygon, notch_frac: float = 0.08) -> dict:
+def plan_shape(poly: Polygon, notch_frac: float = 0.12) -> dict:
     """Shape figures of a plan polygon in metres (see the module docstring)."""
     angle = principal_angle_deg(poly)
     c = poly.centroid

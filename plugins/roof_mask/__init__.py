@@ -278,12 +278,19 @@ class RoofMaskStage(Stage):
         out = np.zeros((h, w), bool)
         for name, p in priors:
             margin = self._margin_px(next(b for b in buildings if b.name == name), frame.pose, K, s)
-            # the other buildings' footprints, well inside, are certain background (a rough map: eroded)
+            # certain background: the other buildings' footprints, eroded (a rough map), and every
+            # pixel nearer to another footprint than to this one (the search stops half-way)
             erode = max(3, int(2 * margin))
             ex = np.zeros((h, w), bool)
+            theirs = np.zeros((h, w), bool)
             for other, q in others:
                 if other != name:
+                    theirs |= q
                     ex |= cv2.erode(q.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (erode, erode))) > 0
+            if theirs.any():
+                d_own = cv2.distanceTransform((~p).astype(np.uint8), cv2.DIST_L2, 3)
+                d_other = cv2.distanceTransform((~theirs).astype(np.uint8), cv2.DIST_L2, 3)
+                ex |= d_other < d_own
             ex &= ~p
             prob = self.segment_image(img, s, p, camera, ex if ex.any() else None, margin)
             out |= self.mask_from_probability(prob, s, p)

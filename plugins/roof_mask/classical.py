@@ -181,6 +181,8 @@ def refine_edges(image_bgr: np.ndarray, prob: np.ndarray, band_px: int = 3, min_
     inner = cv2.erode(m, k).astype(np.float32)
     outer = (1 - cv2.dilate(m, k)).astype(np.float32)
     band = (cv2.dilate(m, _disc(band_px)) - cv2.erode(m, _disc(band_px))) > 0
+    if not band.any():
+        return prob
     ys, xs = np.nonzero(band)
     pad = 6 * band_px + 4
     y0, y1 = max(0, ys.min() - pad), min(m.shape[0], ys.max() + pad + 1)

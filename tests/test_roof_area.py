@@ -1,0 +1,185 @@
+"""Roof area and plan shape: the geometry on exact numbers, then a rendered roof flight planned on
+rough footprints (area against the world's truth, the same area with exact footprints), and the
+recorded failures for a roof that never fits in the frame and for a log without position."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from shapely import affinity
+from shapely.geometry import Polygon, box
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+
+# -- plan shape -------------------------------------------------------------------------------
+
+U_PLAN = Polygon([(-20, 25), (20, 25), (20, 50), (8, 50), (8, 35), (-8, 35), (-8, 50), (-20, 50)])
+L_PLAN = Polygon([(0, 0), (20, 0), (20, 8), (8, 8), (8, 16), (0, 16)])
+T_PLAN = Polygon([(0, 12), (0, 20), (30, 20), (30, 12), (19, 12), (19, 0), (11, 0), (11, 12)])
+
+
+@pytest.mark.parametrize("poly,cls,ratio,irregular", [
+    (box(0, 0, 20, 16), "rectangular", 0.0, False),
+    (L_PLAN, "L", min(12 / 20, 8 / 16), True),
+    (T_PLAN, "T", min(11 / 30, 12 / 20), True),
+    (U_PLAN, "U/C", min(16 / 40, 15 / 25), True),
+    (Polygon([(0, 0), (20, 0), (20, 14), (18, 14), (18, 16), (0, 16)]), "rectangular", 0.1, False),  # small notch
+    (affinity.rotate(L_PLAN, 33, origin="centroid"), "L", 0.5, True),
+])
+def test_plan_shape(poly, cls, ratio, irregular):
+    from plugins.roof_area.shape import plan_shape
+
+    s = plan_shape(poly)
+    assert s["shape_class"] == cls
+    assert s["reentrant_ratio"] == pytest.approx(ratio, abs=0.02)
+    assert s["plan_irregular"] is irregular
+    assert s["rectangularity"] == pytest.approx(poly.area / poly.minimum_rotated_rectangle.area, abs=0.02)
+
+
+def test_formula_and_back_projection_agree_at_nadir_and_back_projection_is_exact_oblique():
+    from plugins.roof_area.area import backproject, formula_area_m2
+    from uvrsab_gcs.camera_pose import project_enu, world_from_camera
+
+    K = np.array([[900.0, 0, 640], [0, 900.0, 360], [0, 0, 1]])
+    roof = np.array([[0, 0], [20, 0], [20, 8], [8, 8], [8, 16], [0, 16]], float)  # L plan, 10 m up
+    pts = np.column_stack([roof, np.full(len(roof), 10.0)])
+    for pitch, centre in [(-90.0, (10.0, 8.0, 50.0)), (-60.0, (10.0, 8.0 - 40 * math.tan(math.radians(30)), 50.0))]:
+        R = world_from_camera(0.0, pitch)
+        uv, z = project_enu(K, R, np.array(centre), pts)
+        assert (z > 0).all()
+        px = Polygon(uv)
+        back = backproject(px, K, R, np.array(centre), 10.0)
+        assert back.area == pytest.approx(L_PLAN.area, rel=1e-9)
+        if pitch == -90.0:
+            assert formula_area_m2(px.area, 40.0, 900.0) == pytest.approx(L_PLAN.area, rel=1e-9)
+        else:  # the formula does not hold for an oblique view
+            assert abs(formula_area_m2(px.area, 40.0, 900.0) / L_PLAN.area - 1) > 0.1
+
+
+def test_outline_follows_pixel_edges():
+    from plugins.roof_area.area import outline_px
+
+    m = np.zeros((60, 80), bool)
+    m[10:40, 20:70] = True
+    m[20:25, 30:35] = False  # a hole (a rooftop object left out)
+    poly = outline_px(m)
+    assert poly.area == pytest.approx(m.sum(), abs=1.0)
+
+
+# -- a rendered flight --------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def roof_flight_ds(tmp_path_factory):
+    from roof_flights import roof_flight
+
+    out = tmp_path_factory.mktemp("roofA")
+    ds_dir, truth = roof_flight(out, "A", 40.0, -90.0, resolution=(640, 360), fps=2.0, length_m=6.0, shadows=False)
+    return ds_dir, truth
+
+
+def _run(ds_dir, stage="roof_area", settings=None):
+    from uvrsab_gcs.dataset import FlightDataset
+    from uvrsab_gcs.stages import run_stages
+
+    ds = FlightDataset(ds_dir)
+    return ds, run_stages(ds, [stage], settings or {})["stages"]
+
+
+@pytest.mark.slow
+def test_roof_area_of_a_rendered_flight_and_rough_footprints(roof_flight_ds, tmp_path):
+    ds_dir, truth = roof_flight_ds
+    ds, res = _run(ds_dir)
+    assert res["roof_mask"]["status"] == "ok" and res["roof_area"]["status"] == "ok", res["roof_area"].get("error")
+    fig = {k: v["value"] for k, v in res["roof_area"]["figures"].items()}
+    units = {k: v["unit"] for k, v in res["roof_area"]["figures"].items()}
+    assert set(fig) >= {"area_m2", "area_uncertainty_m2", "method", "d_m", "f_px", "frames_used", "shape_class",
+                        "rectangularity", "reentrant_ratio", "plan_irregular"}
+    assert units["area_m2"] == "m2" and units["d_m"] == "m" and units["f_px"] == "px"
+    true_area = truth["buildings"]["A"]["roof_area_m2"]
+    assert fig["area_m2"] == pytest.approx(true_area, rel=0.03)  # half resolution, rough footprints
+    assert fig["method"] == "formula" and fig["shape_class"] == "rectangular" and fig["plan_irregular"] is False
+    assert fig["d_m"] == pytest.approx(40.0, abs=1.5)  # measured by parallax, not the site's height
+    assert fig["f_px"] == pytest.approx(4.49 / 6.17 * 640, rel=1e-6)
+    art = ds.read_json("roof_area.json")
+    assert art["roof_plane"]["source"] == "parallax"
+    assert {"frame", "area_m2", "d_m", "contour_px", "touches_border"} <= set(art["per_frame"][0])
+    plan = ds.read_json("roof_plan.geojson")
+    ring = plan["features"][0]["geometry"]["coordinates"][0]
+    assert len(ring) >= 5 and all(abs(lon - 80.233) < 0.01 and abs(lat - 26.512) < 0.01 for lon, lat in ring)
+    assert Polygon(art["polygon_enu"]).area == pytest.approx(true_area, rel=0.05)
+    assert any(p.endswith(".png") or p.endswith(".jpg") for p in res["roof_area"]["pictures"])
+    masks = ds.read_json("roof_mask.json")["frames"]
+    assert {"backend", "tta", "touches_border", "roof_fraction"} <= set(masks[0])
+
+    # the same flight with the exact footprints: the same area (the footprints only seed the search)
+    exact_dir = tmp_path / "exact"
+    shutil.copytree(ds_dir, exact_dir)
+    from simlogs.demo_site import demo_site_geojson
+    from uvrsab_gcs.dataset import FlightDataset
+
+    FlightDataset(exact_dir).update_capture({"site": demo_site_geojson()})
+    _, res2 = _run(exact_dir, settings={})
+    fig2 = {k: v["value"] for k, v in res2["roof_area"]["figures"].items()}
+    assert res2["roof_mask"]["status"] == "ok"
+    assert fig2["area_m2"] == pytest.approx(fig["area_m2"], rel=0.005)
+
+
+def _derived_dataset(src_dir, out_dir, crop=None, drop_position=False):
+    """A dataset made from another's frames: centre crops (the principal point moved with them) or
+    poses without position."""
+    import cv2
+
+    from uvrsab_gcs.dataset import FlightDataset
+
+    src = FlightDataset(src_dir)
+    frames = src.frames()
+    images, poses = [], []
+    for f in frames:
+        img = src.frame_image(f)
+        if crop:
+            h, w = img.shape[:2]
+            img = np.ascontiguousarray(img[(h - crop[1]) // 2:(h + crop[1]) // 2, (w - crop[0]) // 2:(w + crop[0]) // 2])
+        images.append((Path(f.file).name, img))
+        p = {k: getattr(f.pose, k) for k in f.pose.__dataclass_fields__}
+        if drop_position:
+            p.update(has_position=False, east_m=None, north_m=None, up_m=None, alt_rel_m=None)
+        poses.append(p)
+    ds = FlightDataset.create(out_dir, capture=src.capture)
+    ds.write_frames(images, poses=poses)
+    cam = src.read_json("camera.json")
+    if crop:
+        w, h = cam["frame_width_px"], cam["frame_height_px"]
+        cam["K"][0][2] -= (w - crop[0]) // 2
+        cam["K"][1][2] -= (h - crop[1]) // 2
+        cam["frame_width_px"], cam["frame_height_px"] = crop
+    ds.write_json("camera.json", cam)
+    _ = cv2
+    return out_dir
+
+
+@pytest.mark.slow
+def test_bad_input_is_a_recorded_failure(roof_flight_ds, tmp_path):
+    ds_dir, _ = roof_flight_ds
+    cropped = _derived_dataset(ds_dir, tmp_path / "cropped", crop=(240, 140))
+    _, res = _run(cropped)
+    assert res["roof_mask"]["status"] in ("ok", "failed"), res["roof_mask"]
+    assert res["roof_area"]["status"] == "failed"
+    assert "touches the frame border" in res["roof_area"]["error"]
+    blind = _derived_dataset(ds_dir, tmp_path / "blind", drop_position=True)
+    _, res = _run(blind)
+    assert res["roof_area"]["status"] == "failed" and "no altitude" in res["roof_area"]["error"]
+    # a model that is not a model: the mask stage fails with the reason, the area stage is blocked
+    junk = tmp_path / "m.onnx"
+    junk.write_bytes(b"junk")
+    _, res = _run(blind, settings={"roof_mask": {"backend": f"onnx:{junk}"}})
+    assert res["roof_mask"]["status"] == "failed" and "not a loadable ONNX model" in res["roof_mask"]["error"]
+    assert res["roof_area"]["status"] == "blocked"
+    assert json.loads((Path(blind) / "results.json").read_text())["stages"]["roof_area"]["status"] == "blocked"
