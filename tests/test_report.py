@@ -115,3 +115,14 @@ def test_report_in_headless_chromium(tmp_path, capsys):
     assert img is not None and img.shape[:2] == (2400, 1200)
     ink = (img.min(axis=2) < 200).mean()  # share of pixels that are not (nearly) white
     assert ink > 0.03, f"screenshot is nearly blank ({ink:.1%} ink)"
+
+
+def test_report_mistakes_are_one_line(tmp_path, capsys):
+    assert main(["report", str(tmp_path / "nowhere")]) == 2
+    assert "not a flight dataset" in capsys.readouterr().err
+    ds = make_dataset(tmp_path / "ds", "roof", ("distance",))
+    assert main(["report", str(ds.root), "--out", str(tmp_path / "no" / "such" / "r.html")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert main(["report", str(ds.root), "--out", str(tmp_path / "r.pdf")]) == 2
+    assert "ending in .html" in capsys.readouterr().err
+    assert not (tmp_path / "r.pdf").exists()

@@ -317,12 +317,14 @@ def write_report(datasets: FlightDataset | Iterable[FlightDataset], out_html: Pa
     from .report_html import render_html
 
     dss = [datasets] if isinstance(datasets, FlightDataset) else list(datasets)
-    report = build_report(dss)
+    if not dss:
+        raise UserError("give at least one flight dataset")
     html_path = Path(out_html) if out_html else default_report_path(dss)
     if html_path.suffix.lower() not in (".html", ".htm"):
         raise UserError("the report is an HTML file: give --out a name ending in .html", html_path)
     if not html_path.parent.is_dir():
         raise UserError("the folder for the report does not exist", html_path.parent)
+    report = build_report(dss)
     json_path = html_path.with_suffix(".json")
     csv_path = html_path.with_suffix(".csv")
     report["files"] = {"html": str(html_path), "json": str(json_path), "csv": str(csv_path)}
