@@ -95,7 +95,7 @@ def run_plan(mode: str, values: dict) -> int:
     bad = mission.violations
     if values.get("strict") and bad:
         for v in bad:
-            print(f"uvrsab plan: violation: {v['message']}", file=sys.stderr)
+            print(f"uvrsab plan: violation: {v.message}", file=sys.stderr)
         print(f"uvrsab: error: the plan has {len(bad)} violation(s) and --strict was given; nothing written",
               file=sys.stderr)
         return 2
@@ -146,25 +146,26 @@ def _prepare_dji_exports(mission, values: dict) -> list[tuple[Path, bytes]]:
 def _print_summary(mission) -> None:
     s = mission.summary
     print(f"{mission.mode} mission over {', '.join(mission.buildings)}: {len(mission.waypoints)} waypoints, "
-          f"{s['mission_item_count']} MAVLink items")
+          f"{s.mission_item_count} MAVLink items")
 
     def fmt(v, unit="", nd=2):
         return "auto" if v is None else f"{v:.{nd}f}{unit}"
 
+    frames = s.extra.get("frame_count")
     rows = [
-        ("photos", str(s.get("photo_count", 0)) + (f" (video frames {s['frame_count']})" if "frame_count" in s else "")),
-        ("path length", fmt(s["length_m"], " m", 1)),
-        ("duration", fmt(s["duration_s"] / 60, " min", 1) + f" ({s['battery_pct_used']:.0f} % battery)"),
-        ("GSD", fmt(s["gsd_cm_px"], " cm/px", 3)),
-        ("lane spacing", fmt(s["lane_spacing_m"], " m")),
-        ("trigger distance", fmt(s["trigger_distance_m"], " m")),
-        ("front / side overlap", f"{fmt(s['front_overlap'], '', 3)} / {fmt(s['side_overlap'], '', 3)}"),
-        ("min clearance", fmt(s["min_clearance_m"], " m")),
+        ("photos", str(s.photo_count) + (f" (video frames {frames})" if frames is not None else "")),
+        ("path length", fmt(s.length_m, " m", 1)),
+        ("duration", fmt(s.duration_s / 60, " min", 1) + f" ({s.battery_pct_used:.0f} % battery)"),
+        ("GSD", fmt(s.gsd_cm_px, " cm/px", 3)),
+        ("lane spacing", fmt(s.lane_spacing_m, " m")),
+        ("trigger distance", fmt(s.trigger_distance_m, " m")),
+        ("front / side overlap", f"{fmt(s.front_overlap, '', 3)} / {fmt(s.side_overlap, '', 3)}"),
+        ("min clearance", fmt(s.min_clearance_m, " m")),
     ]
     for k, v in rows:
         print(f"  {k:<22}{v}")
     for v in mission.violations:
-        print(f"  VIOLATION {v['code']}: {v['message']}", file=sys.stderr)
+        print(f"  VIOLATION {v.code}: {v.message}", file=sys.stderr)
     if not mission.violations:
         print("  feasibility: ok")
 

@@ -187,8 +187,8 @@ def layers_for(site=None, selected=(), mission=None, buffer_m: float | None = No
     if mission is not None:
         path = tuple((w.east_m, w.north_m) for w in mission.waypoints)
         photos = tuple((w.east_m, w.north_m) for w in mission.waypoints if w.photo)
-        if mission.home and "east_m" in mission.home:
-            home = (float(mission.home["east_m"]), float(mission.home["north_m"]))
+        if mission.home is not None and mission.home.has_enu:
+            home = (float(mission.home.east_m), float(mission.home.north_m))
     if home_given is not None:
         home = (float(home_given[0]), float(home_given[1]))
     return MapLayers(footprints=footprints, selected=tuple(selected), buffers=buffers, path=path,
