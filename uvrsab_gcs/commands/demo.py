@@ -25,6 +25,9 @@ def register(app: typer.Typer) -> None:
                                                           "flight): what CI runs; replaces --resolution/--fps/--speedup"),
     ) -> None:
         """Plan, fly (simulated vehicle via MAVSDK), render, ingest, analyse and report the demo site."""
+        import os
+
+        os.environ.setdefault("GLOG_minloglevel", "1")  # pycolmap's INFO lines would bury the demo's progress
         from simlogs.demo import MODES, DemoSettings, run_demo
         from simlogs.synthetic import parse_resolution
 

@@ -22,6 +22,9 @@ def register(app: typer.Typer) -> None:
                                                              "the simulated vehicle flies."),
     ) -> None:
         """Open the Textual ground station (--sim: with the built-in simulated vehicle and demo site)."""
+        import os
+
+        os.environ.setdefault("GLOG_minloglevel", "2")  # pycolmap's log lines would land on the screen
         from ..errors import UserError
         from ..tui import build_app
         from ..tui.sim import start_sim
