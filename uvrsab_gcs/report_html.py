@@ -211,10 +211,13 @@ def _mosaic_body(entry: dict, ds: FlightDataset, stages: list[str]) -> str:
     parts.append(_stage_figures_table(entry, producer) if producer else "")
     objs = layout.get("objects") or []
     if objs:
-        rows = [[esc(str(o.get("id", i + 1))), esc(str(o.get("kind", o.get("label", "")))),
-                 esc(fmt_value(o.get("area_m2"))),
-                 esc(fmt_value([round(v, 2) for v in o.get("centre_enu") or []]))] for i, o in enumerate(objs)]
-        parts.append(_table(["object", "kind", "area (m²)", "centre (E, N m)"], rows, (2,)))
+        shown = sorted(objs, key=lambda o: -(o.get("area_m2") or 0))[:30]
+        rows = [[esc(str(o.get("id", i + 1))), esc(str(o.get("kind") or o.get("label") or "")),
+                 esc(fmt_value(o.get("area_m2"))), esc(fmt_value(o.get("size_m"))),
+                 esc(fmt_value([round(v, 2) for v in o.get("centre_enu") or []]))] for i, o in enumerate(shown)]
+        parts.append(_table(["object", "kind", "area (m²)", "size (m)", "centre (E, N m)"], rows, (2,)))
+        if len(objs) > len(shown):
+            parts.append(f"<p><small>the {len(shown)} largest of {len(objs)} objects</small></p>")
     parts.append(_pictures(entry, ds, stages))
     return "\n".join(parts)
 
