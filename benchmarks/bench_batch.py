@@ -83,6 +83,10 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=40, help="video frames rendered per flight (4 fps)")
     ap.add_argument("--stage", action="append", default=None, help="stages to run (default: all)")
     ap.add_argument("--keep", type=Path, default=None, help="render into / reuse this folder")
+    ap.add_argument("--pair-frames", default="roof=154,frontal=442,in-between=255",
+                    help="frames ingested from the full flights of one pair, for the projection (default: the "
+                         "demo pair's flights as flown by 'uvrsab demo', videos of 154, 221 and 85 s, at the "
+                         "default ingest rates of 1, 2 and 3 frames/s)")
     args = ap.parse_args()
     w, h = (int(x) for x in args.resolution.split("x"))
     cores = os.cpu_count() or 1
@@ -121,10 +125,48 @@ def main() -> None:
                      for m in times}
     print("  ingest + report + task overhead per flight: " +
           ", ".join(f"{m} {v:.1f} s" for m, v in sorted(ingest_report.items())))
-    frames = {f["capture"].get("mode"): len(json.loads((Path(f["dataset"]) / "frames.json").read_text())["frames"])
-              for f in runs[0]["summary"].flights}
+    frames = {f["capture"].get("mode"): sum(e["kept"] for e in json.loads(
+        (Path(f["dataset"]) / "frames.json").read_text())["frames"]) for f in runs[0]["summary"].flights}
     print("  frames ingested per flight: " + ", ".join(f"{m} {n}" for m, n in sorted(frames.items())))
+    print("  stage seconds per ingested frame: " + "; ".join(
+        f"{m}: " + ", ".join(f"{k} {v / max(1, frames.get(m, 1)):.3f}" for k, v in sorted(st.items()))
+        for m, st in sorted(times.items())))
+    status = defaultdict(set)
+    for f in runs[0]["summary"].flights:
+        for k, e in f.get("stages", {}).items():
+            status[k].add(e.get("status"))
+    print("  stage outcomes: " + ", ".join(f"{k} {'/'.join(sorted(v))}" for k, v in sorted(status.items())))
+    project(runs[0]["summary"].flights, frames, args.pair_frames, cores)
     print(f"\nfiles: {root}")
+
+
+def project(records: list[dict], frames: dict[str, int], pair_frames: str, cores: int) -> None:
+    """A district of 1,000 buildings (500 pairs, a roof, a frontal and an in-between flight each)
+    from the measured CPU seconds per ingested frame of every step (ingest, each stage, report)."""
+    per_frame: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
+    for r in records:
+        mode = (r.get("capture") or {}).get("mode")
+        for step, cpu in (r.get("cpu_s_by_step") or {}).items():
+            per_frame[mode][step].append(cpu / max(1, frames.get(mode, 1)))
+    full = {m: int(n) for m, n in (kv.split("=") for kv in pair_frames.split(","))}
+    print(f"\nCPU seconds per ingested frame (1 worker, 1 thread), and per full flight ({pair_frames} frames):")
+    pair_cpu, by_step = 0.0, defaultdict(float)
+    for mode, steps in sorted(per_frame.items()):
+        mean = {k: statistics.mean(v) for k, v in steps.items()}
+        flight = {k: v * full.get(mode, 0) for k, v in mean.items()}
+        pair_cpu += sum(flight.values())
+        for k, v in flight.items():
+            by_step[k] += v
+        print(f"  {mode}: " + ", ".join(f"{k} {v:.3f}" for k, v in sorted(mean.items(), key=lambda kv: -kv[1]))
+              + f" -> {sum(flight.values()):.0f} CPU s per flight")
+    if not pair_cpu:
+        return
+    total = 500 * pair_cpu
+    top = max(by_step, key=by_step.get)
+    print(f"  one pair (3 flights): {pair_cpu:.0f} CPU s; dominant step: {top} ({100 * by_step[top] / pair_cpu:.0f} %)")
+    for label, workers in ((f"one laptop ({cores} cores)", cores), ("50 workers (1 core each)", 50)):
+        print(f"  1,000 buildings (500 pairs, 1,500 flights) on {label}: {total / workers / 3600:.1f} h "
+              f"({total / 3600:.0f} CPU h in all)")
 
 
 if __name__ == "__main__":

@@ -119,7 +119,7 @@ def test_a_worker_killed_mid_task_is_retried_and_leaves_no_partial_dataset(fligh
             deadline = time.monotonic() + 120
             while time.monotonic() < deadline and not killed:
                 staging = list((out / "flights").glob(".victim.tmp-*")) if (out / "flights").is_dir() else []
-                busy = [w for w, keys in client.processing().items() if "flight-victim" in keys]
+                busy = [w for w, keys in client.processing().items() if any("flight-victim-" in k for k in keys)]
                 if staging and busy:  # the victim's dataset is being written right now
                     pid = client.run(os.getpid, workers=busy)[busy[0]]
                     os.kill(pid, signal.SIGKILL)

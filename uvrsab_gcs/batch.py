@@ -186,9 +186,19 @@ def run_flight_task(flight: dict, stages: list[str] | None, settings: dict | Non
         cv2.setNumThreads(int(threads))
     t0, c0 = time.perf_counter(), time.process_time()
     record = {"name": flight["name"], "dataset": flight["dataset"], "status": "failed", "error": None,
-              "ran": [], "stages": {}, "capture": {}, "worker_pid": os.getpid(), "threads": threads}
+              "ran": [], "stages": {}, "capture": {}, "worker_pid": os.getpid(), "threads": threads,
+              "cpu_s_by_step": {}}
+    started: dict[str, float] = {}
+
+    def on_event(ev) -> None:  # CPU seconds of this process (all its threads) per step: ingest, stages, report
+        if ev.kind == "start":
+            started[ev.stage] = time.process_time()
+        elif ev.stage in started and ev.kind in ("done", "failed"):
+            record["cpu_s_by_step"][ev.stage] = round(time.process_time() - started.pop(ev.stage), 3)
+
     try:
-        res = process_flight(flight["dataset"], **flight["inputs"], stages=stages, settings=settings)
+        res = process_flight(flight["dataset"], **flight["inputs"], stages=stages, settings=settings,
+                             on_event=on_event)
         record.update(status=res.status, error=res.error, ran=res.ran, stages=res.stages, report=res.report)
     except UserError as exc:
         record["error"] = str(exc)
@@ -290,8 +300,9 @@ def run_batch(survey: str | Path, out_dir: str | Path, scheduler: str = "local",
     settings = with_thread_settings(settings, threads)
     records: dict[str, dict] = {}
     with dask_client(scheduler, workers, threads) as client:
-        futures = {client.submit(run_flight_task, vars(f), stages, settings, threads, key=f"flight-{f.name}",
-                                 pure=False): f for f in flights}
+        run_id = os.urandom(3).hex()  # two surveys on one scheduler must not share task keys
+        futures = {client.submit(run_flight_task, vars(f), stages, settings, threads,
+                                 key=f"flight-{f.name}-{run_id}", pure=False): f for f in flights}
         for n, fut in enumerate(as_completed(futures), 1):
             f = futures[fut]
             try:
