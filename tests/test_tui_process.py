@@ -222,3 +222,23 @@ async def test_plan_fly_process_results_with_the_simulated_vehicle(tmp_path):
             assert res.dataset is not None and res.query_one("#res-table").row_count > 3
     finally:
         stop_sim(proc_handle)
+
+
+async def test_pictures_through_textual_image_when_the_terminal_shows_graphics(tmp_path, monkeypatch):
+    from textual_image.widget import HalfcellImage
+
+    from uvrsab_gcs.tui import pictures
+
+    monkeypatch.setattr(pictures, "_GRAPHICS", HalfcellImage)  # as prepare() picks TGP or sixel in such a terminal
+    ds = make_dataset(tmp_path / "ds", "roof", ("distance",))
+    app = build_app(demo=True, start_screen="results")
+    app.session.dataset_dir = ds.root
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.pause(0.3)
+        await pilot.press("n")
+        await pilot.pause(0.3)
+        shown = list(app.screen.query(HalfcellImage))
+        assert len(shown) == 1 and not app.screen.query_one("#res-picture").display
+        await pilot.press("n")
+        await pilot.pause(0.3)
+        assert len(list(app.screen.query(HalfcellImage))) == 1  # the previous picture's widget is replaced
