@@ -79,8 +79,8 @@ class CleanCloud:
 
 
 def clean_cloud(points: np.ndarray, colours: np.ndarray, ground_tolerance_m: float = 0.3,
-                exgr_threshold: float = 0.1, voxel_m: float = 0.03, outlier_neighbours: int = 12,
-                outlier_radius_m: float = 0.5) -> CleanCloud:
+                exgr_threshold: float = 0.1, voxel_m: float = 0.03, outlier_neighbours: int = 8,
+                outlier_sigmas: float = 3.0) -> CleanCloud:
     """Ground, vegetation-coloured and isolated points removed, thinned to one point per voxel."""
     removed = {}
     finite = np.all(np.isfinite(points), axis=1)
@@ -97,10 +97,14 @@ def clean_cloud(points: np.ndarray, colours: np.ndarray, ground_tolerance_m: flo
     veg = vegetation_colour(colours, exgr_threshold)
     removed["vegetation_colour"] = int(veg.sum())
     points, colours = points[~veg], colours[~veg]
-    if len(points) > outlier_neighbours:
-        tree = cKDTree(points)
-        counts = tree.query_ball_point(points, outlier_radius_m, return_length=True)
-        dense = counts > outlier_neighbours
+    if len(points) > 4 * outlier_neighbours:
+        # statistical outlier removal: a point far from its neighbours compared with the cloud's
+        # own spacing (a sparse SfM cloud and a dense one alike)
+        dist, _ = cKDTree(points).query(points, k=outlier_neighbours + 1)
+        mean = dist[:, 1:].mean(axis=1)
+        med = float(np.median(mean))
+        mad = 1.4826 * float(np.median(np.abs(mean - med)))
+        dense = mean <= med + outlier_sigmas * max(mad, 0.1 * med)
         removed["isolated"] = int((~dense).sum())
         points, colours = points[dense], colours[dense]
     return CleanCloud(points, colours, ground, removed)
@@ -114,6 +118,10 @@ def cluster_labels(points: np.ndarray, voxel_m: float = 0.25, eps_m: float = 0.6
     if len(points) == 0:
         return np.zeros(0, int)
     rep = voxel_indices(points, voxel_m)
+    if len(rep) > 10:
+        # a sparse cloud: the neighbourhood grows with its spacing (a wall must stay one piece)
+        spacing, _ = cKDTree(points[rep]).query(points[rep], k=min(min_points, len(rep) - 1) + 1)
+        eps_m = min(max(eps_m, 1.5 * float(np.median(spacing[:, -1]))), max(eps_m, 1.2))
     pc = o3d.geometry.PointCloud()
     pc.points = o3d.utility.Vector3dVector(points[rep])
     lab = np.asarray(pc.cluster_dbscan(eps=eps_m, min_points=min_points, print_progress=False))
