@@ -97,8 +97,18 @@ def test_survey_on_a_local_cluster_matches_analyze_and_resumes(flights, tmp_path
     assert [(r["kind"], r["subject"], r["datasets"]) for r in rows] == [("pair", "A / B", "roof-1;frontal-1;roof-2")]
     gj = json.loads((out / "survey.geojson").read_text())
     assert gj["type"] == "FeatureCollection" and gj["features"][0]["geometry"]["type"] == "Polygon"
+    # interrupted before roof-2 was written: a re-run redoes roof-2 only and touches nothing else
+    import shutil
+
+    shutil.rmtree(out / "flights" / "roof-2")
+    stamps = {p: p.stat().st_mtime_ns for p in (out / "flights").rglob("*") if p.is_file()}
+    assert main(["batch", str(survey), "--out", str(out), "--workers", "2", "--stage", "vegetation"]) == 0
+    line = capsys.readouterr().out.strip().splitlines()[-1]
+    assert line.startswith("survey: 3 flights (1 done, 2 skipped, 0 failed)")
+    assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
+    assert FlightDataset(out / "flights" / "roof-2").read_results()["stages"]["vegetation"]["status"] == "ok"
     # a finished survey re-run: nothing to do, no dataset touched
-    stamps = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file() and p.parent.name != "out"}
+    stamps = {p: p.stat().st_mtime_ns for p in (out / "flights").rglob("*") if p.is_file()}
     assert main(["batch", str(survey), "--out", str(out), "--workers", "2", "--stage", "vegetation"]) == 0
     line = capsys.readouterr().out.strip().splitlines()[-1]
     assert line.startswith("survey: nothing to do: all 3 flights up to date (0 done, 3 skipped, 0 failed)")
