@@ -34,7 +34,8 @@ NO = ("no", "n", "false", "0", "off")
 
 @dataclass(frozen=True)
 class SettingField:
-    """One setting: ``kind`` is float, int, bool, str, choice (with ``choices``) or list (of ``item``)."""
+    """One setting: ``kind`` is float, int, bool, str, choice (with ``choices``), list or tuple (of
+    ``item``), or other (passed through)."""
 
     name: str
     kind: str
@@ -62,7 +63,7 @@ def _kind_of(tp) -> tuple[str, bool, str]:
         return "choice", optional, ""
     if origin in (list, tuple):
         inner = (typing.get_args(tp) or (str,))[0]
-        return "list", optional, {int: "int", float: "float"}.get(inner, "str")
+        return origin.__name__, optional, {int: "int", float: "float"}.get(inner, "str")
     names = {bool: "bool", int: "int", float: "float", str: "str"}
     return names.get(tp, "other"), optional, ""
 
@@ -120,9 +121,10 @@ def convert_value(field: SettingField, raw):
         if low in NO:
             return False
         raise ValueError(f"must be yes or no, got {raw!r}")
-    if field.kind == "list":
+    if field.kind in ("list", "tuple"):
         items = raw.split(",") if isinstance(raw, str) else list(raw)
-        return tuple(_number(field.item, x) if field.item in ("float", "int") else str(x).strip() for x in items)
+        kind = list if field.kind == "list" else tuple
+        return kind(_number(field.item, x) if field.item in ("float", "int") else str(x).strip() for x in items)
     value = text if text is not None else raw
     if field.kind == "str" and field.name.endswith("_path") and not Path(str(value)).expanduser().is_file():
         raise ValueError(f"file not found: {value}")
