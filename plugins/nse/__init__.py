@@ -42,7 +42,7 @@ class NseSettings:
     shadow_chroma_sigmas: float = 3.0
     min_area_m2: float = 0.15
     smooth_m: float = 0.02
-    open_m: float = 0.06
+    open_m: float = 0.2  # parts narrower than this are not objects (slivers along the roof edge)
     close_m: float = 0.12
     edge_margin_m: float = 0.10
     use_height: bool = True  # points of sfm/points.ply above the roof plane are objects

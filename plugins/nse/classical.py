@@ -28,7 +28,7 @@ class ClassicalNseSettings:
     shadow_ratio_range: tuple[float, float] = (0.35, 0.85)  # lightness of a shadow over the lit roof
     shadow_chroma_sigmas: float = 3.0
     min_area_m2: float = 0.15
-    open_m: float = 0.06
+    open_m: float = 0.2  # parts narrower than this are not objects (slivers along the roof edge)
     close_m: float = 0.12
     edge_margin_m: float = 0.10  # the roof's own border (parapet, segmentation edge) is not an object
     min_height_m: float = 0.3

@@ -1,0 +1,285 @@
+"""Roof stitching and occupancy against baselines, in one run.
+
+1. **Speed and geometry**: the same frames (default: the 98 frames of a synthetic 1280x720 roof
+   flight of the demo site's building C) stitched by the ``stitch`` stage and by OpenCV's
+   ``cv2.Stitcher_create(cv2.Stitcher_SCANS)``; wall and CPU seconds of each, the ratio, the median
+   time to place a new frame on our chain, and the frame-corner error against the synthetic truth
+   (corners projected on the roof plane with the true poses) in % of the mosaic's extent: after one
+   best-fit similarity for both (the mosaic's own geometry), and absolute in ENU for ours.
+2. **Occupancy**: ``analyze --stage roof_layout`` on synthetic roof flights (DATASET:TRUTH.json:BUILDING
+   cases) against ``truth.json``: case, truth, measured, error in points.
+3. **RID** (``../shared/data/rid``): occupancy of NSE (pv module, ladder, chimney, unknown) inside
+   the roof outline from our classical detector against the masks, beside the empty-mask baseline.
+4. **Brighton beach** (``../shared/data/brighton_beach``): mosaic frame centres against the GPS of
+   the 18 photos (residual in metres after a best-fit similarity), ours (with and without the
+   telemetry) beside SCANS.
+
+Usage::
+
+    python benchmarks/bench_stitch.py --speed DATASET --truth-poses FLIGHT/frames_truth/poses.json \\
+        --truth FLIGHT/truth.json --building C [--occupancy DATASET:TRUTH:BUILDING ...] [--rid] [--brighton]
+
+DATASET is a flight dataset from ``uvrsab ingest`` (e.g. ``uvrsab sim flight --site demo --mode roof
+-b C --fps 2 --out F`` then ``uvrsab ingest --video F/video.mp4 --log F/flight.tlog --mission
+F/mission.json --fps 0.7 --camera sim_720p --out DATASET``: 98 frames).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from uvrsab_gcs.dataset import FlightDataset  # noqa: E402
+from uvrsab_gcs.stages import discover_stages, run_stages  # noqa: E402
+
+SHARED = REPO.parent / "shared" / "data"
+
+
+def cpu_s() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
+def umeyama(src, dst):
+    mu_s, mu_d = src.mean(0), dst.mean(0)
+    xs, xd = src - mu_s, dst - mu_d
+    U, S, Vt = np.linalg.svd(xd.T @ xs / len(src))
+    d = np.sign(np.linalg.det(U @ Vt))
+    D = np.diag([1.0, d])
+    R = U @ D @ Vt
+    c = float((S * np.diag(D)).sum() / ((xs ** 2).sum() / len(src)))
+    return np.hstack([c * R, (mu_d - c * R @ mu_s)[:, None]])
+
+
+def aligned_error(ours, truth):
+    S = umeyama(ours, truth)
+    return np.linalg.norm(ours @ S[:, :2].T + S[:, 2] - truth, axis=1)
+
+
+def true_corners(frames, truth_poses: dict, roof_z_m: float, size_px):
+    """Per dataset frame: the true frame corners on the roof plane, (X east, Y south) metres."""
+    K = np.asarray(truth_poses["K"], float)
+    Ki = np.linalg.inv(K)
+    tv = np.array([f["t_video_s"] for f in truth_poses["frames"]])
+    w, h = size_px
+    cs = np.array([[0, 0], [w, 0], [w, h], [0, h]], float)
+    out = []
+    for f in frames:
+        tf = truth_poses["frames"][int(np.argmin(np.abs(tv - f.t_video_s)))]
+        R = np.asarray(tf["R_world_from_camera"], float)
+        C = np.array([tf["east_m"], tf["north_m"], tf["up_m"]])
+        d = (R @ (Ki @ np.c_[cs, np.ones(4)].T)).T
+        P = C + d * ((roof_z_m - C[2]) / d[:, 2])[:, None]
+        out.append(np.c_[P[:, 0], -P[:, 1]])
+    return out
+
+
+def scans(images):
+    """OpenCV's SCANS stitcher: (status, panorama, per-image 3x3 transforms at registration scale or None)."""
+    st = cv2.Stitcher_create(cv2.Stitcher_SCANS)
+    status, pano = st.stitch(images)
+    if status != cv2.Stitcher_OK:
+        return status, None, None, None
+    kept = list(np.asarray(st.component()).ravel())
+    cams = st.cameras()
+    return status, pano, {int(k): np.asarray(c.R, float) for k, c in zip(kept, cams)}, st.workScale()
+
+
+def speed_and_geometry(ds_path: Path, truth_poses_path: Path, truth_path: Path, building: str,
+                       max_frames: int | None):
+    ds = FlightDataset(ds_path)
+    frames = ds.frames()[: max_frames or None]
+    images = [ds.frame_image(f) for f in frames]
+    size = (images[0].shape[1], images[0].shape[0])
+    truth = json.loads(truth_path.read_text())
+    roof_z = float(truth["buildings"][building]["height_m"])
+    tcorn = true_corners(frames, json.loads(truth_poses_path.read_text()), roof_z, size)
+    # which frames see the roof: the true centre ray lands inside the true footprint
+    from shapely.geometry import Point, Polygon
+
+    fp = Polygon(truth["buildings"][building]["footprint_enu"])
+    on_roof = [fp.contains(Point(c.mean(0)[0], -c.mean(0)[1])) for c in tcorn]
+    stitch = discover_stages()[0]["stitch"]
+    fixes = [(f.pose.east_m, f.pose.north_m) if f.pose and f.pose.enu_m is not None else None for f in frames]
+    yaws = [(f.pose.gimbal_yaw_deg if f.pose.gimbal_yaw_deg is not None else f.pose.yaw_deg) if f.pose else None
+            for f in frames]
+    load = os.getloadavg()
+    t0, c0 = time.perf_counter(), cpu_s()
+    res = stitch.stitch_images(images, fixes_en=fixes, yaws_deg=yaws)
+    ours_wall, ours_cpu = time.perf_counter() - t0, cpu_s() - c0
+    t0, c0 = time.perf_counter(), cpu_s()
+    status, pano, H, work_scale = scans(images)
+    scans_wall, scans_cpu = time.perf_counter() - t0, cpu_s() - c0
+    print(f"\n== speed and geometry: {len(frames)} frames {size[0]}x{size[1]} ({ds_path}); load average "
+          f"{load[0]:.1f} {load[1]:.1f} {load[2]:.1f} before, {os.getloadavg()[0]:.1f} after; {os.cpu_count()} cores")
+    print(f"{'method':<28}{'wall s':>9}{'cpu s':>9}{'frames':>8}{'corner err % (aligned)':>24}{'max %':>8}"
+          f"{'on-roof %':>11}{'abs ENU %':>11}")
+    rows = []
+    comp = res.components[0]
+    ours = np.vstack([np.array([[0, 0], [size[0], 0], [size[0], size[1]], [0, size[1]]], float)
+                      @ res.chain.transforms[k][:, :2].T + res.chain.transforms[k][:, 2] for k in comp])
+    tru = np.vstack([tcorn[k] for k in comp])
+    extent = float(np.max(tru.max(0) - tru.min(0)))
+    e = aligned_error(ours, tru)
+    roof_idx = np.concatenate([np.arange(4 * q, 4 * q + 4) for q, k in enumerate(comp) if on_roof[k]])
+    e_roof = aligned_error(ours[roof_idx], tru[roof_idx]) if len(roof_idx) >= 12 else np.array([np.nan])
+    e_abs = np.linalg.norm(ours - tru, axis=1)
+    rows.append(("ours (stitch stage)", ours_wall, ours_cpu, len(comp), 100 * e.mean() / extent,
+                 100 * e.max() / extent, 100 * e_roof.mean() / extent, 100 * e_abs.mean() / extent))
+    if H is not None:
+        kept = sorted(H)
+        cs = np.array([[0, 0], [size[0], 0], [size[0], size[1]], [0, size[1]]], float) * work_scale
+        sc = np.vstack([(np.c_[cs, np.ones(4)] @ H[k].T)[:, :2] / (np.c_[cs, np.ones(4)] @ H[k].T)[:, 2:] for k in kept])
+        st = np.vstack([tcorn[k] for k in kept])
+        ext_s = float(np.max(st.max(0) - st.min(0)))
+        es = aligned_error(sc, st)
+        ridx = np.concatenate([np.arange(4 * q, 4 * q + 4) for q, k in enumerate(kept) if on_roof[k]] or [[]]).astype(int)
+        es_roof = aligned_error(sc[ridx], st[ridx]) if len(ridx) >= 12 else np.array([np.nan])
+        rows.append(("cv2 Stitcher SCANS", scans_wall, scans_cpu, len(kept), 100 * es.mean() / ext_s,
+                     100 * es.max() / ext_s, 100 * es_roof.mean() / ext_s, float("nan")))
+    else:
+        rows.append(("cv2 Stitcher SCANS", scans_wall, scans_cpu, 0, float("nan"), float("nan"), float("nan"),
+                     float("nan")))
+        print(f"SCANS failed with status {status}")
+    for name, w, c, n, em, ex, er, ea in rows:
+        print(f"{name:<28}{w:>9.2f}{c:>9.2f}{n:>8}{em:>24.3f}{ex:>8.3f}{er:>11.3f}{ea:>11.3f}")
+    print(f"speed ratio SCANS/ours: wall {scans_wall / ours_wall:.1f}x, cpu {scans_cpu / ours_cpu:.1f}x")
+    pm = np.asarray(res.chain.placement_ms)
+    print(f"ours: per-frame placement (features + track + RANSAC) median {np.median(pm):.1f} ms, 90th percentile "
+          f"{np.percentile(pm, 90):.1f} ms; read {res.timing['read_s']:.2f} s, place {res.timing['place_s']:.2f} s, "
+          f"blend {res.timing['blend_s']:.2f} s; mosaic {res.images[0].shape[1]}x{res.images[0].shape[0]} px; "
+          f"measured GSD {res.chain.gsd_m:.5f} m/px; {len(res.components)} mosaics (largest {len(comp)} frames), "
+          f"{len(res.chain.breaks)} chain breaks; rmse {res.chain.rmse_px:.2f} px; extent {extent:.1f} m")
+    print("  (aligned: after one best-fit similarity to the true corners; on-roof: frames whose centre ray hits "
+          "the roof; abs ENU: no alignment, ours only)")
+
+
+def occupancy_cases(cases: list[str]):
+    print("\n== occupancy against truth.json (roof_layout on the dataset)")
+    print(f"{'case':<44}{'truth %':>9}{'measured %':>12}{'error pts':>11}{'roof m2 truth':>15}{'measured':>10}"
+          f"{'objects':>9}{'roof from':>12}")
+    for case in cases:
+        ds_path, truth_path, building = case.rsplit(":", 2)
+        ds = FlightDataset(ds_path)
+        t0 = time.perf_counter()
+        results = run_stages(ds, ["roof_layout"])
+        wall = time.perf_counter() - t0
+        entry = results["stages"]["roof_layout"]
+        truth = json.loads(Path(truth_path).read_text())["buildings"][building]
+        if entry["status"] != "ok":
+            print(f"{case:<44} failed: {entry.get('error')}")
+            continue
+        f = {k: v["value"] for k, v in entry["figures"].items()}
+        src = (ds.read_json("stitch/mosaic.json").get("roof_source") or "").split(" ")[0]
+        print(f"{Path(ds_path).name + ' ' + building:<44}{truth['nse_occupancy_pct']:>9.2f}{f['occupancy_pct']:>12.2f}"
+              f"{f['occupancy_pct'] - truth['nse_occupancy_pct']:>+11.2f}{truth['roof_area_m2']:>15.1f}"
+              f"{f['roof_area_m2']:>10.1f}{f['objects']:>5}/{len(truth['nse']):<3}{src:>12}  ({wall:.0f} s)")
+
+
+RID_NSE_CLASSES = (0, 3, 4, 7)  # pv module, ladder, chimney, unknown
+
+
+def rid():
+    root = SHARED / "rid"
+    if not root.is_dir():
+        print(f"\n== RID: skipped ({root} absent)")
+        return
+    nse = discover_stages()[0]["nse"]
+    print(f"\n== RID occupancy of NSE (classes pv module, ladder, chimney, unknown) inside the roof outline "
+          f"({root}); m_per_px 0.1 assumed")
+    print(f"{'image':<10}{'truth %':>9}{'ours %':>9}{'|err|':>8}{'empty |err|':>13}{'IoU':>7}")
+    errs, base = [], []
+    for p in sorted((root / "images").glob("*.png")):
+        img = cv2.imread(str(p), cv2.IMREAD_COLOR)
+        outline = cv2.imread(str(root / "roof_outlines" / p.name), cv2.IMREAD_GRAYSCALE) == 0
+        labels = cv2.imread(str(root / "superstructure_masks" / p.name), cv2.IMREAD_GRAYSCALE)
+        truth = np.isin(labels, RID_NSE_CLASSES) & outline
+        mask = nse.detect(img, outline, m_per_px=0.1)
+        t = 100 * truth.sum() / max(1, outline.sum())
+        o = 100 * (mask & outline).sum() / max(1, outline.sum())
+        iou = (mask & truth).sum() / max(1, (mask | truth).sum())
+        errs.append(abs(o - t))
+        base.append(t)
+        print(f"{p.stem:<10}{t:>9.2f}{o:>9.2f}{abs(o - t):>8.2f}{t:>13.2f}{iou:>7.2f}")
+    print(f"{'mean':<10}{'':>9}{'':>9}{np.mean(errs):>8.2f}{np.mean(base):>13.2f}   (goal: within 3 points)")
+
+
+def brighton():
+    root = SHARED / "brighton_beach"
+    if not root.is_dir():
+        print(f"\n== Brighton: skipped ({root} absent)")
+        return
+    from uvrsab_gcs.ingest import Capture, ingest_photos
+
+    print(f"\n== Brighton beach: mosaic frame centres against the photos' GPS ({root})")
+    with tempfile.TemporaryDirectory() as tmp:
+        ingest_photos(root, Path(tmp) / "ds", Capture(mode="roof"), telemetry=root / "telemetry.csv")
+        ds = FlightDataset(Path(tmp) / "ds")
+        frames = ds.frames()
+        images = [ds.frame_image(f) for f in frames]
+        size = (images[0].shape[1], images[0].shape[0])
+        gps = np.array([[f.pose.east_m, -f.pose.north_m] for f in frames])
+        centre = np.array([size[0] / 2, size[1] / 2])
+        stitch = discover_stages()[0]["stitch"]
+        fixes = [(f.pose.east_m, f.pose.north_m) for f in frames]
+        yaws = [f.pose.gimbal_yaw_deg if f.pose.gimbal_yaw_deg is not None else f.pose.yaw_deg for f in frames]
+        print(f"{'method':<34}{'wall s':>8}{'frames':>8}{'centre vs GPS rms m':>22}{'max m':>8}")
+        for name, kw in (("ours, anchored on GPS+yaw", {"fixes_en": fixes, "yaws_deg": yaws}),
+                         ("ours, images only", {})):
+            t0 = time.perf_counter()
+            res = stitch.stitch_images(images, **kw)
+            wall = time.perf_counter() - t0
+            comp = res.components[0]
+            c = np.array([res.chain.transforms[k][:, :2] @ centre + res.chain.transforms[k][:, 2] for k in comp])
+            e = aligned_error(c, gps[comp]) if len(comp) >= 3 else np.array([np.nan])
+            print(f"{name:<34}{wall:>8.1f}{len(comp):>8}{np.sqrt(np.mean(e ** 2)):>22.2f}{e.max():>8.2f}"
+                  f"   ({len(res.components)} mosaics, gsd {res.chain.gsd_m or float('nan'):.4f} m/px)")
+        t0 = time.perf_counter()
+        status, pano, H, ws = scans(images)
+        wall = time.perf_counter() - t0
+        if H is None:
+            print(f"{'cv2 Stitcher SCANS':<34}{wall:>8.1f}{0:>8}   failed, status {status}")
+        else:
+            kept = sorted(H)
+            c = np.array([(H[k] @ [centre[0] * ws, centre[1] * ws, 1])[:2] / (H[k] @ [centre[0] * ws, centre[1] * ws, 1])[2]
+                          for k in kept])
+            e = aligned_error(c, gps[kept]) if len(kept) >= 3 else np.array([np.nan])
+            print(f"{'cv2 Stitcher SCANS':<34}{wall:>8.1f}{len(kept):>8}{np.sqrt(np.mean(e ** 2)):>22.2f}{e.max():>8.2f}")
+        print("  (after one best-fit similarity from mosaic centres to the GPS track; GPS itself is good to a few metres)")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--speed", type=Path, help="roof flight dataset for the speed/geometry comparison")
+    ap.add_argument("--truth-poses", type=Path, help="the flight's frames_truth/poses.json")
+    ap.add_argument("--truth", type=Path, help="the flight's truth.json")
+    ap.add_argument("--building", default="C")
+    ap.add_argument("--max-frames", type=int, default=98)
+    ap.add_argument("--occupancy", nargs="*", default=[], help="DATASET:TRUTH.json:BUILDING cases")
+    ap.add_argument("--rid", action="store_true")
+    ap.add_argument("--brighton", action="store_true")
+    a = ap.parse_args()
+    if a.speed:
+        speed_and_geometry(a.speed, a.truth_poses, a.truth, a.building, a.max_frames)
+    if a.occupancy:
+        occupancy_cases(a.occupancy)
+    if a.rid:
+        rid()
+    if a.brighton:
+        brighton()
+
+
+if __name__ == "__main__":
+    main()
