@@ -38,6 +38,7 @@ def pycolmap_defaults(image_dir: Path, names: list[str], work: Path):
     """pycolmap with every option at its default; the largest model."""
     import pycolmap
 
+    work.mkdir(parents=True, exist_ok=True)
     db = work / "database.db"
     pycolmap.extract_features(db, image_dir, image_names=names, device=pycolmap.Device.cpu)
     pycolmap.match_exhaustive(db, device=pycolmap.Device.cpu)
@@ -83,6 +84,7 @@ def strecha_part(draws: int, max_image_px: int) -> None:
                                     K, [], size, ColmapOptions(max_image_px=max_image_px))
             rec = models[0]
             t_ours = time.perf_counter() - t0
+            print(f"{scene}: ours {t_ours:.0f} s", file=sys.stderr, flush=True)
             ours_idx, ours_c, ours_R = centres_of(rec, names)
             t0 = time.perf_counter()
             base = pycolmap_defaults(STRECHA / scene / "images", names, tmp / "base")

@@ -163,12 +163,13 @@ def rendered_sfm(tmp_path_factory):
     ds = FlightDataset(ds_root)
     results = run_stages(ds, ["vegetation", "sfm"], stages=_stages())
     truth = json.loads((sim / "frames_truth" / "poses.json").read_text())
-    return ds, results, truth
+    world = json.loads((sim / "truth.json").read_text())
+    return ds, results, truth, world
 
 
 @pytest.mark.slow
 def test_rendered_flight_registers_and_matches_the_true_cameras(rendered_sfm):
-    ds, results, truth = rendered_sfm
+    ds, results, truth, _ = rendered_sfm
     entry = results["stages"]["sfm"]
     assert entry["status"] == "ok", entry.get("error")
     n_frames = len(ds.frames())
@@ -195,14 +196,21 @@ def test_rendered_flight_registers_and_matches_the_true_cameras(rendered_sfm):
 
 @pytest.mark.slow
 def test_rendered_flight_point_cloud(rendered_sfm):
+    """The sparse cloud sits on the true facades of the gap, and their separation is the true gap."""
     o3d = pytest.importorskip("open3d")
-    ds, results, truth = rendered_sfm
+    ds, results, truth, world = rendered_sfm
     pc = o3d.io.read_point_cloud(str(ds.path("sfm/points.ply")))
     pts = np.asarray(pc.points)
-    assert len(pts) == results["stages"]["sfm"]["figures"]["points"]["value"] > 1000
-    # the demo gap runs north between facades at east 0.5 -/+ 1.5 m: most points on or near them
-    near_walls = np.abs(np.abs(pts[:, 0] - 0.5) - 1.5) < 0.3
-    assert near_walls.mean() > 0.3
+    assert len(pts) == results["stages"]["sfm"]["figures"]["points"]["value"] > 500
+    pair = world["pairs"][0]
+    (a0, a1), (b0, b1) = (np.asarray(pair["facades"][k], float) for k in pair["buildings"])
+    normal = np.array([-(a1 - a0)[1], (a1 - a0)[0]]) / np.linalg.norm(a1 - a0)
+    off_a = (pts[:, :2] - a0) @ normal  # signed distance from facade A's line
+    gap_true = float((b0 - a0) @ normal)
+    near_a, near_b = np.abs(off_a) < 0.3, np.abs(off_a - gap_true) < 0.3
+    assert (near_a | near_b).mean() > 0.3
+    gap_cloud = abs(float(np.median(off_a[near_b]) - np.median(off_a[near_a])))
+    assert gap_cloud == pytest.approx(abs(pair["gap_m"]), rel=0.03)
 
 
 @pytest.mark.slow

@@ -38,7 +38,9 @@ class SfmSettings:
     max_image_px: int = 1280  # long side of the images given to SIFT (0: full size)
     max_features: int = 4096  # SIFT features per image
     matching: str = "auto"  # auto (video: sequential, few photos: exhaustive) | sequential | exhaustive
-    sequential_overlap: int = 10  # neighbours matched per frame (plus quadratic jumps)
+    sequential_overlap: int = 10  # neighbours matched per frame
+    quadratic_overlap: bool = True  # also frames 2, 4, 8 ... apart (loops back along a pass)
+    sift_first_octave: int = -1  # -1: SIFT also on the image upsampled 2x (finer features, slower); 0: not
     fix_intrinsics: bool = True  # hold camera.json's intrinsics fixed (False: pycolmap guesses them)
     mask_vegetation: bool = True  # no features on masks/vegetation pixels
     mask_dilate_px: int = 5
@@ -81,15 +83,17 @@ class SfmStage(Stage):
         cam, K, size = ds.camera()
         distortion = [] if ds.read_json("camera.json").get("undistorted") else list(cam.distortion)
         use_masks = s.mask_vegetation and ds.has("masks/vegetation")
-        images = [ImageInput(f"{i:05d}.jpg", ds.frame_image(f),
-                             ds.read_mask("vegetation", f) if use_masks and ds.has_mask("vegetation", f) else None)
-                  for i, f in enumerate(frames)]
+        def loader(f):
+            return lambda: (ds.frame_image(f), ds.read_mask("vegetation", f)
+                            if use_masks and ds.has_mask("vegetation", f) else None)
+
+        images = [ImageInput(f"{i:05d}.jpg", load=loader(f)) for i, f in enumerate(frames)]
         opt = ColmapOptions(max_image_px=s.max_image_px, max_features=s.max_features, matching=s.matching,
-                            sequential_overlap=s.sequential_overlap, fix_intrinsics=s.fix_intrinsics,
+                            sequential_overlap=s.sequential_overlap, quadratic_overlap=s.quadratic_overlap,
+                            sift_first_octave=s.sift_first_octave, fix_intrinsics=s.fix_intrinsics,
                             mask_dilate_px=s.mask_dilate_px, num_threads=s.num_threads, seed=s.seed)
         with tempfile.TemporaryDirectory(prefix="uvrsab-sfm-") as work:
             models, _ = reconstruct(work, images, K, distortion, size, opt, lambda f, m="": ctx.progress(0.85 * f, m))
-            del images
             ctx.progress(0.87, "aligning to the log")
             vertical_ref = ds.read_json("poses.json").get("vertical_reference")
             table = ds.telemetry() if ds.has("telemetry.npz") else None
@@ -272,6 +276,8 @@ def place_in_enu(centres, R_cams, meas: align.Measurements, s: SfmSettings) -> a
         raise ValueError("the camera centres lie on a straight line and the log has no gimbal attitude: the "
                          "rotation about the track is free; fly altitude steps or log the gimbal")
     fused = align.fuse_sim3(centres, R_cams, meas, fit, reject_sigma=s.reject_sigma)
+    for i in np.flatnonzero(~ok):
+        fused.rejected_reasons[int(i)] = "no logged position at this frame's time"
     if not math.isfinite(fused.scale_sigma_rel):
         raise ValueError("the scale is not determined by the log (degenerate geometry)")
     return fused
@@ -351,7 +357,9 @@ def top_view(xyz: np.ndarray, rgb: np.ndarray, cameras: list[dict], size_px: int
     if len(pts):
         q = to_px(pts)
         ok = (q[:, 0] >= 0) & (q[:, 0] < size_px) & (q[:, 1] >= 0) & (q[:, 1] < size_px)
-        img[q[ok, 1], q[ok, 0]] = rgb[ok][:, ::-1]
+        for dy in (0, 1):  # 2x2 pixel dots
+            for dx in (0, 1):
+                img[np.clip(q[ok, 1] + dy, 0, size_px - 1), np.clip(q[ok, 0] + dx, 0, size_px - 1)] = rgb[ok][:, ::-1]
     for c, q in zip(cameras, to_px(cams) if len(cams) else []):
         if c["inlier"]:
             cv2.circle(img, (int(q[0]), int(q[1])), 3, (0, 0, 255), -1)

@@ -23,6 +23,8 @@ class ColmapOptions:
     max_features: int = 4096
     matching: str = "auto"  # auto | sequential | exhaustive
     sequential_overlap: int = 10
+    quadratic_overlap: bool = True  # also match frames 2, 4, 8 ... 2^overlap apart
+    sift_first_octave: int = -1  # -1: SIFT on the image upsampled 2x (small features, 3-4x the time), 0: not
     exhaustive_max_frames: int = 40  # auto: exhaustive matching up to this many frames
     fix_intrinsics: bool = True  # a single shared PINHOLE/OPENCV camera from camera.json, not refined
     mask_dilate_px: int = 5  # grow the vegetation mask (features on crown edges are unstable)
@@ -32,9 +34,17 @@ class ColmapOptions:
 
 @dataclass
 class ImageInput:
-    name: str  # file name inside the work folder's images/
-    image_bgr: np.ndarray
-    mask: np.ndarray | None  # True where features must not be taken (vegetation)
+    """One image for SfM: ``name`` in the work folder, and either the image (BGR) and its mask
+    (True where no features may be taken: vegetation) or ``load`` returning both, called once
+    when the image is written (so that a long flight is never held in memory)."""
+
+    name: str
+    image_bgr: np.ndarray | None = None
+    mask: np.ndarray | None = None
+    load: Callable[[], tuple[np.ndarray, np.ndarray | None]] | None = None
+
+    def get(self) -> tuple[np.ndarray, np.ndarray | None]:
+        return self.load() if self.load is not None else (self.image_bgr, self.mask)
 
 
 def scale_for(size_px: tuple[int, int], max_image_px: int) -> float:
@@ -58,26 +68,24 @@ def colmap_camera(K: np.ndarray, distortion, factor: float) -> tuple[str, str]:
 def write_inputs(work: Path, images: list[ImageInput], factor: float, dilate_px: int) -> tuple[Path, Path | None]:
     img_dir, mask_dir = work / "images", work / "masks"
     img_dir.mkdir(parents=True, exist_ok=True)
-    any_mask = any(i.mask is not None for i in images)
-    if any_mask:
-        mask_dir.mkdir(exist_ok=True)
+    mask_dir.mkdir(exist_ok=True)
+    any_mask = False
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * dilate_px + 1,) * 2) if dilate_px > 0 else None
     for item in images:
-        img = item.image_bgr
+        img, mask = item.get()
         if factor != 1.0:
             img = cv2.resize(img, (round(img.shape[1] * factor), round(img.shape[0] * factor)),
                              interpolation=cv2.INTER_AREA)
         if not cv2.imwrite(str(img_dir / item.name), img, [cv2.IMWRITE_JPEG_QUALITY, 95]):
             raise RuntimeError(f"could not write {item.name} for SfM")
-        if any_mask:
-            m = np.zeros(img.shape[:2], np.uint8)
-            if item.mask is not None:
-                m = cv2.resize(item.mask.astype(np.uint8), (img.shape[1], img.shape[0]),
-                               interpolation=cv2.INTER_NEAREST)
-                if kernel is not None:
-                    m = cv2.dilate(m, kernel)
-            # COLMAP: features only where the mask image is non-zero
-            cv2.imwrite(str(mask_dir / f"{item.name}.png"), np.where(m > 0, 0, 255).astype(np.uint8))
+        m = np.zeros(img.shape[:2], np.uint8)
+        if mask is not None:
+            any_mask = True
+            m = cv2.resize(mask.astype(np.uint8), (img.shape[1], img.shape[0]), interpolation=cv2.INTER_NEAREST)
+            if kernel is not None:
+                m = cv2.dilate(m, kernel)
+        # COLMAP: features only where the mask image is non-zero
+        cv2.imwrite(str(mask_dir / f"{item.name}.png"), np.where(m > 0, 0, 255).astype(np.uint8))
     return img_dir, (mask_dir if any_mask else None)
 
 
@@ -100,6 +108,7 @@ def reconstruct(work: Path, images: list[ImageInput], K: np.ndarray, distortion,
         reader.mask_path = str(mask_dir)
     ext = pycolmap.FeatureExtractionOptions()
     ext.sift.max_num_features = int(opt.max_features)
+    ext.sift.first_octave = int(opt.sift_first_octave)
     ext.max_image_size = -1  # the images are already the size we want
     ext.num_threads = opt.num_threads
     progress(0.05, "SIFT features")
@@ -117,7 +126,7 @@ def reconstruct(work: Path, images: list[ImageInput], K: np.ndarray, distortion,
     elif mode == "sequential":
         pairing = pycolmap.SequentialPairingOptions()
         pairing.overlap = int(opt.sequential_overlap)
-        pairing.quadratic_overlap = True
+        pairing.quadratic_overlap = bool(opt.quadratic_overlap)
         pycolmap.match_sequential(db, matching_options=match, pairing_options=pairing, device=pycolmap.Device.cpu)
     else:
         raise ValueError(f"sfm.matching must be auto, sequential or exhaustive, not {opt.matching!r}")
