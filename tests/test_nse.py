@@ -261,3 +261,76 @@ def test_stitch_nse_roof_layout_against_the_painted_truth(tmp_path):
     assert math.hypot(tank["centre_enu"][0] - 16.4, tank["centre_enu"][1] + 12.4) < 0.15
     assert tank["area_m2"] == pytest.approx(math.pi * 1.1 ** 2, rel=0.1)
     assert ds.has("figures/roof_layout_overlay.jpg") and ds.has("stitch/nse_mask.png") and len(centres) == 3
+
+
+# ---------------------------------------------------------------------------------------------
+# the synthetic world: rooftop objects on any user site, so occupancy has a truth everywhere
+
+
+def _user_site(rotation_deg=25.0):
+    from simlogs.gen_sites import pair_site_geojson
+
+    return pair_site_geojson(3.0, rotation_deg, size_a_m=(24.0, 20.0))
+
+
+def test_world_puts_objects_on_user_flat_roofs_deterministically():
+    from shapely.geometry import Polygon
+
+    from simlogs.world import world_from_geojson, world_truth
+
+    site = _user_site()
+    a = world_from_geojson(site, seed=4, nse="default", vegetation="none")
+    b = world_from_geojson(site, seed=4, nse="default", vegetation="none")
+    c = world_from_geojson(site, seed=5, nse="default", vegetation="none")
+    assert [o.footprint_enu.wkt for o in a.nse] == [o.footprint_enu.wkt for o in b.nse]
+    assert [o.footprint_enu.wkt for o in a.nse] != [o.footprint_enu.wkt for o in c.nse]
+    truth = world_truth(a)
+    for name, bt in truth["buildings"].items():
+        fp = Polygon(bt["footprint_enu"])
+        assert 1 <= len(bt["nse"]) <= 8
+        for o in bt["nse"]:
+            poly = Polygon(o["footprint_enu"])
+            assert fp.buffer(-0.7).contains(poly) and o["kind"] in ("water_tank", "ac_unit", "solar_panel", "vent")
+        covered = sum(o["area_m2"] for o in bt["nse"])  # they do not overlap
+        assert bt["nse_occupancy_pct"] == pytest.approx(100 * covered / bt["roof_area_m2"], rel=1e-3)
+    assert not world_from_geojson(site, seed=4, nse="none", vegetation="none").nse
+    assert not world_from_geojson(site, seed=4, vegetation="none").nse  # build_world's own default: the file's only
+
+
+def test_world_nse_file_and_the_demo_keeps_its_own(tmp_path):
+    from simlogs.demo_site import demo_site_geojson
+    from simlogs.world import load_nse_file, world_from_geojson
+
+    path = tmp_path / "nse.json"
+    path.write_text(json.dumps({"P": [{"kind": "box", "center_m": [0, 0], "size_m": [2, 1, 1]}]}))
+    w = world_from_geojson(_user_site(), nse=load_nse_file(path), vegetation="none")
+    assert [(o.building, o.kind) for o in w.nse] == [("P", "box")]
+    bad = tmp_path / "bad.json"
+    bad.write_text("[1, 2]")
+    with pytest.raises(UserError, match="NSE file"):
+        load_nse_file(bad)
+    demo = world_from_geojson(demo_site_geojson(), nse="default", vegetation="none")
+    assert len(demo.nse) == 9  # the demo's own objects, none generated
+
+
+@pytest.mark.slow
+def test_occupancy_of_a_rendered_user_site_roof_flight(tmp_path):
+    """sim flight (a user site turned 25 degrees, generated rooftop objects) -> ingest -> roof_layout:
+    occupancy within 2 points of truth.json."""
+    from simlogs.synthetic import FlightSettings, synthetic_flight
+    from tests.conftest import write_geojson
+    from uvrsab_gcs.ingest import capture_from_options, ingest_video
+
+    site = write_geojson(tmp_path / "site.geojson", _user_site())
+    settings = FlightSettings(fps=1.0, width_px=640, height_px=360, seed=3, nse="default", vegetation="none")
+    out = tmp_path / "flight"
+    synthetic_flight(site, "roof", ["P"], out, settings)
+    truth = json.loads((out / "truth.json").read_text())["buildings"]["P"]
+    ds_path = tmp_path / "ds"
+    ingest_video(out / "video.mp4", out / "flight.tlog", ds_path, capture_from_options(mission=out / "mission.json"),
+                 fps_hz=1.0, camera="sim_720p")
+    results = run_stages(FlightDataset(ds_path), ["roof_layout"])
+    entry = results["stages"]["roof_layout"]
+    assert entry["status"] == "ok", entry.get("error")
+    occ = entry["figures"]["occupancy_pct"]["value"]
+    assert occ == pytest.approx(truth["nse_occupancy_pct"], abs=2.0), (occ, truth["nse_occupancy_pct"])
