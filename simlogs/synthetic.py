@@ -71,7 +71,15 @@ class FlightSettings:
     write_depth: bool = False
     write_labels: bool = False
     max_frames: int | None = None  # render only the first frames (tests, previews)
+    nse: str = "default"  # rooftop objects: default (the site's, else generated on flat roofs), none, or a JSON file
     planner_settings: dict = field(default_factory=dict)
+
+
+def _nse_choice(nse: str):
+    """``FlightSettings.nse`` for ``build_world``: default, none, or the objects of a JSON file."""
+    from .world import load_nse_file
+
+    return nse if nse in ("default", "none", "site") else load_nse_file(nse)
 
 
 def parse_resolution(text: str) -> tuple[int, int]:
@@ -402,9 +410,9 @@ def synthetic_flight(site_path: str | Path | None, mode: str, buildings: list[st
             from .demo_site import demo_site_geojson
             from .world import world_from_geojson
 
-            world = world_from_geojson(demo_site_geojson(), seed=s.seed, name="demo")
+            world = world_from_geojson(demo_site_geojson(), seed=s.seed, name="demo", nse=_nse_choice(s.nse))
         else:
-            world = load_world(site_path, seed=s.seed)
+            world = load_world(site_path, seed=s.seed, nse=_nse_choice(s.nse))
     site = world.site
     camera = load_camera(s.camera).with_video(s.width_px, s.height_px, s.fps)
     if mission is None:

@@ -359,6 +359,70 @@ def _nse_from_props(b, props: dict, source) -> list[dict]:
     return out
 
 
+# kinds and sizes (width east, length north, height; metres) as on the demo site's roofs
+_NSE_CATALOGUE = (
+    ("water_tank", (2.0, 2.5), None, (1.6, 2.0), 0.3),
+    ("ac_unit", (1.2, 1.5), (0.8, 1.0), (1.0, 1.1), 0.35),
+    ("solar_panel", (4.0, 5.0), (2.0, 3.0), (0.4, 0.5), 0.2),
+    ("vent", (0.8, 0.8), None, (1.2, 1.2), 0.15),
+)
+NSE_MARGIN_M = 0.8  # from the roof edge and between objects
+
+
+def generated_nse(b, seed: int = 0) -> list[dict]:
+    """Rooftop objects for a flat roof whose site entry lists none: about one per 120 m2 (1 to 8),
+    kinds and sizes as on the demo site, boxes aligned with the longest edge, none touching the
+    roof edge or each other. Deterministic for a given seed and building name."""
+    if b.roof in ("gable", "hip") and _pitched_roof(b.footprint_enu, b.roof, b.height_m) is not None:
+        return []
+    rng = np.random.default_rng([seed, 29, int(_name_key(b.name) * 997)])
+    fp = b.footprint_enu
+    minx, miny, maxx, maxy = fp.bounds
+    cx, cy = 0.5 * (minx + maxx), 0.5 * (miny + maxy)
+    ring = np.asarray(fp.exterior.coords)[:, :2]
+    edges = np.diff(ring, axis=0)
+    e = edges[int(np.argmax(np.hypot(edges[:, 0], edges[:, 1])))]
+    yaw = -math.degrees(math.atan2(e[1], e[0]))
+    yaw = (yaw + 45.0) % 90.0 - 45.0  # the box's own symmetry: the smallest turn that aligns it
+    weights = np.array([c[4] for c in _NSE_CATALOGUE])
+    placed: list[Polygon] = []
+    out = []
+    for _ in range(int(np.clip(round(fp.area / 120.0), 1, 8))):
+        kind, wr, lr, hr, _w = _NSE_CATALOGUE[int(rng.choice(len(_NSE_CATALOGUE), p=weights / weights.sum()))]
+        w = float(rng.uniform(*wr))
+        size = [w, w if lr is None else float(rng.uniform(*lr)), float(rng.uniform(*hr))]
+        for _try in range(60):
+            c = (float(rng.uniform(minx, maxx)), float(rng.uniform(miny, maxy)))
+            poly = Polygon(_nse_outline(kind, c, size, yaw))
+            if fp.buffer(-NSE_MARGIN_M).contains(poly) and all(poly.distance(q) > NSE_MARGIN_M for q in placed):
+                placed.append(poly)
+                out.append({"kind": kind, "center_m": [round(c[0] - cx, 3), round(c[1] - cy, 3)],
+                            "size_m": [round(v, 3) for v in size], "yaw_deg": round(yaw, 3)})
+                break
+    return out
+
+
+def load_nse_file(path: str | Path) -> dict[str, list[dict]]:
+    """``--nse FILE``: JSON ``{"BUILDING": [{"kind", "center_m", "size_m", "yaw_deg"}, ...]}``."""
+    from uvrsab_gcs.dataset import read_json_file
+
+    obj = read_json_file(path, "NSE file")
+    if not isinstance(obj, dict) or not all(isinstance(v, list) for v in obj.values()):
+        raise UserError('NSE file must map building names to lists of objects: {"A": [{"kind": ...}]}', path)
+    return obj
+
+
+def _nse_items(b, props: dict, source, nse, seed: int) -> list[dict]:
+    """The objects on one roof for the ``nse`` choice of ``build_world``."""
+    if isinstance(nse, dict):
+        return _nse_from_props(b, {"nse": nse.get(b.name, [])}, source)
+    if nse == "none":
+        return []
+    if nse == "default" and "nse" not in props:
+        return generated_nse(b, seed)
+    return _nse_from_props(b, props, source)
+
+
 def _add_nse(mb: _MeshBuilder, b_index: int, b, items: list[dict]) -> list[NSEObject]:
     minx, miny, maxx, maxy = b.footprint_enu.bounds
     cx, cy = 0.5 * (minx + maxx), 0.5 * (miny + maxy)
@@ -458,9 +522,14 @@ def _ground(mb: _MeshBuilder, site: Site, cell_m: float = 0.25):
 # the world
 
 
-def build_world(site: Site, features: list[dict] | None = None, seed: int = 0) -> World:
+def build_world(site: Site, features: list[dict] | None = None, seed: int = 0, nse: str | dict = "site") -> World:
     """The world for ``site``; ``features`` are the site file's GeoJSON features (for ``nse``
     and vegetation; a KML site has neither). Deterministic for a given seed."""
+    # nse: "site" (the file's nse lists only), "default" (those, else generated_nse on flat roofs),
+    # "none", or {building: [objects]} (an NSE file)
+    nse_choice = nse
+    if not isinstance(nse_choice, dict) and nse_choice not in ("site", "default", "none"):
+        raise UserError(f"nse must be site, default, none or a mapping, not {nse_choice!r}")
     features = features or []
     props_by_name = {}
     for feat in features:
@@ -475,7 +544,7 @@ def build_world(site: Site, features: list[dict] | None = None, seed: int = 0) -
     nse: list[NSEObject] = []
     for bi, b in enumerate(site.buildings.values()):
         _add_building(mb, facades, bi, b, roof_built, eaves)
-        items = _nse_from_props(b, props_by_name.get(b.name, {}), site.source)
+        items = _nse_items(b, props_by_name.get(b.name, {}), site.source, nse_choice, seed)
         nse += _add_nse(mb, bi, b, items)
     vegetation = _vegetation_from_features(features, site)
     for v in vegetation:
@@ -489,7 +558,7 @@ def build_world(site: Site, features: list[dict] | None = None, seed: int = 0) -
                  ground_map_cell_m=gcell, facade_table=table)
 
 
-def load_world(path: str | Path, seed: int = 0) -> World:
+def load_world(path: str | Path, seed: int = 0, nse: str | dict = "site") -> World:
     """Read a site file (GeoJSON with optional ``nse`` and tree/shrub Points, or KML) and build its world."""
     site = load_site(path)
     features = []
@@ -499,12 +568,12 @@ def load_world(path: str | Path, seed: int = 0) -> World:
             features = obj.get("features", []) if isinstance(obj, dict) else []
         except (UnicodeDecodeError, json.JSONDecodeError):
             features = []
-    return build_world(site, features, seed)
+    return build_world(site, features, seed, nse=nse)
 
 
-def world_from_geojson(obj: dict, seed: int = 0, name: str = "site") -> World:
+def world_from_geojson(obj: dict, seed: int = 0, name: str = "site", nse: str | dict = "site") -> World:
     """The world for an in-memory site GeoJSON."""
-    return build_world(site_from_geojson(obj, name=name), obj.get("features", []), seed)
+    return build_world(site_from_geojson(obj, name=name), obj.get("features", []), seed, nse=nse)
 
 
 # ---------------------------------------------------------------------------------------------

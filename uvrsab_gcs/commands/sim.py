@@ -95,6 +95,9 @@ def flight(
     sun: str = typer.Option("135,55", "--sun", help="sun direction AZIMUTH,ELEVATION in degrees (azimuth "
                             "clockwise from north)"),
     max_frames: int = typer.Option(0, "--max-frames", help="render only the first N frames (0: all)"),
+    nse: str = typer.Option("default", "--nse",
+                            help="rooftop objects: default (the site's nse lists, else generated on flat roofs), "
+                                 "none, or a JSON file {BUILDING: [{kind, center_m, size_m, yaw_deg}]}"),
     mission: str = typer.Option(None, "--mission", help="fly this mission.json instead of planning one"),
     trajectory: str = typer.Option(None, "--trajectory",
                                    help="render along this flown trajectory (.npz, e.g. the simulated vehicle's) "
@@ -122,7 +125,7 @@ def flight(
     settings = FlightSettings(fps=fps, width_px=width, height_px=height, camera=camera, seed=seed,
                               shadows=not no_shadows, sun_azimuth_deg=sun_az, sun_elevation_deg=sun_el,
                               write_depth=depth, write_labels=labels,
-                              max_frames=max_frames or None)
+                              max_frames=max_frames or None, nse=nse)
 
     def progress(stage: str, k: int, total: int) -> None:
         if not json_ and (k == total or k % 25 == 0):
