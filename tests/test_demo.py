@@ -17,7 +17,7 @@ from uvrsab_gcs.errors import UserError
 # - NSE occupancy: 2 points (issue 12) -> 3 points: small tanks are a few pixels across at 320x180;
 # - plan class: the same class (not relaxed);
 # - sync: within one video frame (0.5 s at 2 fps; not relaxed in frames);
-# - camera positions: 2 m horizontal RMS, the GPS noise model's bias (not relaxed).
+# - camera positions: 2.5 m horizontal RMS, the bound of the GPS noise model that made them (not relaxed).
 QUICK_GOALS = {"gap": 5.0, "gap_mean": 2.5, "roof area": 4.0, "NSE occupancy": 3.0}
 
 
