@@ -60,60 +60,82 @@ def centres_of(rec, names: list[str]) -> tuple[list[int], np.ndarray, np.ndarray
 # Strecha
 
 
-def strecha_part(draws: int, max_image_px: int) -> None:
+def reconstruct_scene(scene: str, max_image_px: int, cache: Path | None) -> dict:
+    """Both pipelines' camera centres for one Strecha scene (cached as .npz when ``cache``)."""
+    from plugins.sfm.reconstruct import ColmapOptions, ImageInput, reconstruct
+    from strecha_data import strecha_dataset
+
+    path = cache / f"{scene}-{max_image_px}.npz" if cache else None
+    if path is not None and path.is_file():
+        return dict(np.load(path))
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        ds, cams = strecha_dataset(STRECHA / scene, tmp / "ds")
+        names = sorted(cams)
+        frames = ds.frames()
+        _, K, size = ds.camera()
+        t0 = time.perf_counter()
+        models, _ = reconstruct(tmp / "ours", [ImageInput(n, ds.frame_image(f), None) for n, f in zip(names, frames)],
+                                K, [], size, ColmapOptions(max_image_px=max_image_px))
+        t_ours = time.perf_counter() - t0
+        print(f"{scene}: ours {t_ours:.0f} s", file=sys.stderr, flush=True)
+        ours_idx, ours_c, ours_R = centres_of(models[0], names)
+        t0 = time.perf_counter()
+        base = pycolmap_defaults(STRECHA / scene / "images", names, tmp / "base")
+        t_base = time.perf_counter() - t0
+        print(f"{scene}: pycolmap defaults {t_base:.0f} s", file=sys.stderr, flush=True)
+        base_idx, base_c, _ = centres_of(base, names)
+    out = {"C_true": np.array([cams[n]["C"] for n in names]), "ours_idx": np.array(ours_idx), "ours_c": ours_c,
+           "ours_R": ours_R, "base_idx": np.array(base_idx), "base_c": base_c, "t_ours": t_ours, "t_base": t_base}
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez(path, **out)
+    return out
+
+
+def strecha_part(draws: int, max_image_px: int, cache: Path | None) -> None:
     from plugins.sfm import SfmSettings, log_measurements, place_in_enu
     from plugins.sfm.align import umeyama
-    from plugins.sfm.reconstruct import ColmapOptions, ImageInput, reconstruct
-    from strecha_data import noisy_poses, strecha_dataset
-    from uvrsab_gcs.dataset import _frame_pose
+    from strecha_data import gt_cameras, noisy_poses
+    from uvrsab_gcs.dataset import Frame, _frame_pose
 
     if not STRECHA.is_dir():
         print(f"skipped: {STRECHA} is absent")
         return
     rows = []
     for scene in ("castle-P19", "fountain-P11"):
-        with tempfile.TemporaryDirectory() as tmp:
-            tmp = Path(tmp)
-            ds, cams = strecha_dataset(STRECHA / scene, tmp / "ds")
-            names = sorted(cams)
-            C_true = np.array([cams[n]["C"] for n in names])
-            frames = ds.frames()
-            cam, K, size = ds.camera()
-            t0 = time.perf_counter()
-            models, _ = reconstruct(tmp / "ours", [ImageInput(n, ds.frame_image(f), None) for n, f in zip(names, frames)],
-                                    K, [], size, ColmapOptions(max_image_px=max_image_px))
-            rec = models[0]
-            t_ours = time.perf_counter() - t0
-            print(f"{scene}: ours {t_ours:.0f} s", file=sys.stderr, flush=True)
-            ours_idx, ours_c, ours_R = centres_of(rec, names)
-            t0 = time.perf_counter()
-            base = pycolmap_defaults(STRECHA / scene / "images", names, tmp / "base")
-            t_base = time.perf_counter() - t0
-            base_idx, base_c, _ = centres_of(base, names)
-            s_true_ours = umeyama(ours_c, C_true[ours_idx])[0]
-            s_true_base = umeyama(base_c, C_true[base_idx])[0]
-            spread = float(np.ptp(C_true, axis=0).max())
-            for sigma in (0.3, 1.0):
-                err_ours, err_base, unc = [], [], []
-                settings = SfmSettings(gps_sigma_m=sigma, gps_vertical_sigma_m=sigma)
-                for seed in range(draws):
-                    poses = noisy_poses(cams, sigma, 1000 + seed)
-                    noisy = np.array([[p["east_m"], p["north_m"], p["up_m"]] for p in poses])
-                    reg = [type(f)(f.index, f.file, f.t_video_s, f.t_s, _frame_pose(poses[i])) for i, f in
-                           enumerate(frames) if i in set(ours_idx)]
+        r = reconstruct_scene(scene, max_image_px, cache)
+        cams = gt_cameras(STRECHA / scene)
+        C_true, ours_idx, ours_c, ours_R = r["C_true"], list(r["ours_idx"]), r["ours_c"], r["ours_R"]
+        base_idx, base_c = list(r["base_idx"]), r["base_c"]
+        s_true_ours = umeyama(ours_c, C_true[ours_idx])[0]
+        s_true_base = umeyama(base_c, C_true[base_idx])[0]
+        spread = float(np.ptp(C_true, axis=0).max())
+        for sigma in (0.3, 1.0):
+            err_ours, err_base, unc, failed = [], [], [], 0
+            settings = SfmSettings(gps_sigma_m=sigma, gps_vertical_sigma_m=sigma)
+            for seed in range(draws):
+                poses = noisy_poses(cams, sigma, 1000 + seed)
+                noisy = np.array([[p["east_m"], p["north_m"], p["up_m"]] for p in poses])
+                reg = [Frame(int(i), f"frames/{i:04d}.jpg", None, float(i), _frame_pose(poses[i])) for i in ours_idx]
+                try:
                     fused = place_in_enu(ours_c, ours_R, log_measurements(reg, settings, None, None), settings)
-                    err_ours.append(fused.scale / s_true_ours - 1)
-                    unc.append(fused.scale_sigma_rel)
-                    err_base.append(umeyama(base_c, noisy[base_idx])[0] / s_true_base - 1)
-                e_o, e_b = np.abs(err_ours) * 100, np.abs(err_base) * 100
-                rows.append((scene, spread, sigma, len(ours_idx), len(base_idx), e_o.mean(), np.percentile(e_o, 95),
-                             100 * np.mean(unc), e_b.mean(), np.percentile(e_b, 95), t_ours, t_base))
+                except ValueError:
+                    failed += 1
+                    continue
+                err_ours.append(fused.scale / s_true_ours - 1)
+                unc.append(fused.scale_sigma_rel)
+                err_base.append(umeyama(base_c, noisy[base_idx])[0] / s_true_base - 1)
+            e_o, e_b = np.abs(err_ours) * 100, np.abs(err_base) * 100
+            rows.append((scene, spread, sigma, len(ours_idx), len(base_idx), e_o.mean(), np.percentile(e_o, 95),
+                         100 * np.mean(unc), e_b.mean(), np.percentile(e_b, 95), float(r["t_ours"]), float(r["t_base"]),
+                         failed))
     print(f"\nStrecha scale error of the aligned model, {draws} GPS noise draws each (white, per axis)")
-    print(f"{'scene':13s} {'spread_m':>8s} {'gps_m':>5s} {'reg ours/base':>13s} {'ours mean%':>10s} {'ours p95%':>9s} "
-          f"{'ours 1sig%':>10s} {'base mean%':>10s} {'base p95%':>9s} {'t ours s':>8s} {'t base s':>8s}")
+    print(f"{'scene':13s} {'extent_m':>8s} {'gps_m':>5s} {'reg ours/base':>13s} {'ours mean%':>10s} {'ours p95%':>9s} "
+          f"{'ours 1sig%':>10s} {'base mean%':>10s} {'base p95%':>9s} {'t ours s':>8s} {'t base s':>8s} {'failed':>6s}")
     for r in rows:
         print(f"{r[0]:13s} {r[1]:8.1f} {r[2]:5.1f} {r[3]:>6d}/{r[4]:<6d} {r[5]:10.3f} {r[6]:9.3f} {r[7]:10.3f} "
-              f"{r[8]:10.3f} {r[9]:9.3f} {r[10]:8.1f} {r[11]:8.1f}")
+              f"{r[8]:10.3f} {r[9]:9.3f} {r[10]:8.1f} {r[11]:8.1f} {r[12]:6d}")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -185,9 +207,10 @@ def main() -> None:
     ap.add_argument("--draws", type=int, default=50, help="GPS noise draws per Strecha case")
     ap.add_argument("--max-image-px", type=int, default=1280, help="ours: long side of the SfM images")
     ap.add_argument("--frames", type=int, default=60, help="frames of the rendered flight")
+    ap.add_argument("--cache", type=Path, default=None, help="keep the Strecha reconstructions here (.npz)")
     args = ap.parse_args()
     if args.part in ("strecha", "all"):
-        strecha_part(args.draws, args.max_image_px)
+        strecha_part(args.draws, args.max_image_px, args.cache)
     if args.part in ("speed", "all"):
         speed_part(args.frames)
 

@@ -49,7 +49,7 @@ class SfmSettings:
     min_registered_pct: float = 30.0  # of the frames given
     point_max_error_px: float = 2.0  # points kept in points.ply: mean reprojection error
     point_min_track: int = 3  # ... and images that see them
-    outlier_threshold_m: float = 2.0  # robust Sim3: a frame further than this from its logged position is out
+    outlier_threshold_m: float = 2.0  # robust Sim3: a frame further than this (or 3 sigma) from its logged position is out
     gps_sigma_m: float = 0.5  # horizontal GPS error per axis (white noise plus slow bias), 1 sigma
     gps_vertical_sigma_m: float = 1.0  # used when the heights are GPS altitudes
     baro_sigma_m: float = 0.15  # barometric height, 1 sigma
@@ -264,12 +264,15 @@ def place_in_enu(centres, R_cams, meas: align.Measurements, s: SfmSettings) -> a
     if ok.sum() < 3:
         raise ValueError(f"only {int(ok.sum())} registered frames have a logged position (3 needed); check that "
                          "the log covers the video (ingest --offset-s)")
-    robust = align.robust_sim3(centres[ok], meas.enu_m[ok], s.outlier_threshold_m, seed=s.seed)
+    # a frame is out when further off than the setting, or than 3 sigma of the logged position's noise
+    sig = np.sqrt(np.nanmean(np.sum(meas.sigma_enu_m[ok] ** 2, axis=1)))
+    threshold_m = max(s.outlier_threshold_m, 3.0 * float(sig))
+    robust = align.robust_sim3(centres[ok], meas.enu_m[ok], threshold_m, seed=s.seed)
     inl = np.zeros(len(centres), bool)
     inl[np.flatnonzero(ok)[robust.inliers]] = True
     if inl.sum() < max(3, 0.5 * ok.sum()):
         raise ValueError(f"only {int(inl.sum())} of {int(ok.sum())} registered frames lie within "
-                         f"{s.outlier_threshold_m:g} m of their logged positions: the model and the log disagree "
+                         f"{threshold_m:.2g} m of their logged positions: the model and the log disagree "
                          "(check the sync, or raise sfm.outlier_threshold_m for a poor GPS)")
     fit = align.RobustFit(robust.scale, robust.R, robust.t, inl, np.full(len(centres), np.nan))
     if meas.up_cam is None and align.track_linearity(centres[inl]) < 0.02:
