@@ -46,6 +46,7 @@ def demo_mission(tmp_path_factory):
 # --- ingest: the flight must match the world ---------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_ingest_refuses_a_log_from_another_city(demo_mission, shared_data, tmp_path):
     """The PX4 sample log (Zurich) against a mission planned near Kanpur: exit 2, one line with the
     distance; --force ingests it anyway."""
@@ -65,6 +66,7 @@ def test_ingest_refuses_a_log_from_another_city(demo_mission, shared_data, tmp_p
     assert "km from the mission's site" not in forced.stderr
 
 
+@pytest.mark.slow
 def test_ingest_accepts_a_log_flown_over_the_site(demo_mission, tmp_path):
     """The helpers' .tlog is flown at the demo site's origin: no refusal, a dataset."""
     tlog = write_tlog(tmp_path / "flight.tlog", duration_s=10.0)
@@ -187,6 +189,7 @@ def test_axis_aligned_rectangles_do_not_warn():
 # --- exit codes and messages ------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_plan_site_demo_is_the_built_in_site(tmp_path):
     res = uvrsab("plan", "roof", "--site", "demo", "-b", "A", "--json", cwd=tmp_path)
     assert res.returncode == 0, res.stderr
@@ -210,10 +213,13 @@ def empty_dataset(tmp_path):
     ("vegetation.model_path=missing.onnx", "file not found: missing.onnx"),
     ("nosuchstage.x=1", "unknown stage nosuchstage"),
 ])
-def test_stage_setting_mistakes_exit_2_once(empty_dataset, setting, words):
-    res = uvrsab("analyze", empty_dataset, "--set", setting)
-    assert res.returncode == 2, res.stderr
-    err = errors(res)
+def test_stage_setting_mistakes_exit_2_once(empty_dataset, setting, words, capsys, monkeypatch):
+    from uvrsab_gcs.cli import main
+
+    monkeypatch.chdir(empty_dataset.parent)
+    code = main(["analyze", str(empty_dataset), "--set", setting])
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert code == 2, err
     assert len(err) == 1 and words in err[0], err
     assert not (empty_dataset / "results.json").exists()  # nothing ran
 
