@@ -64,6 +64,9 @@ def test_ingest_refuses_a_log_from_another_city(demo_mission, shared_data, tmp_p
                     "--offset-s", "0", "--out", out, "--force")
     # forced, the check no longer stops it: whatever happens next is not the distance refusal
     assert "km from the mission's site" not in forced.stderr
+    wide = uvrsab("ingest", "--video", demo_mission["video"], "--log", ulg, "--mission", demo_mission["mission"],
+                  "--offset-s", "0", "--out", out, "--max-log-distance-m", "10000000")
+    assert "km from the mission's site" not in wide.stderr  # the limit is a setting
 
 
 @pytest.mark.slow

@@ -252,9 +252,10 @@ def ingest_video(video: str | Path, log: str | Path, out: str | Path, capture: C
                  camera: str | Path | None = None, undistort: bool = False, equalize: bool = False,
                  blur_ratio: float = 0.5, window_s: float = 0.05, max_width_px: int | None = None,
                  flow_rate_hz: float = 10.0, subtitle: str | Path | None = None,
-                 progress: Progress | None = None, force: bool = False) -> dict:
+                 progress: Progress | None = None, force: bool = False,
+                 max_log_distance_m: float = MAX_LOG_DISTANCE_M) -> dict:
     """Video + flight log -> flight dataset at ``out``; returns a summary (see the module doc).
-    A log flown far from the capture's site is refused unless ``force``."""
+    A log flown farther than ``max_log_distance_m`` from the capture's site is refused unless ``force``."""
     progress = progress or (lambda f, m="": None)
     capture = capture or Capture()
     fps_hz = default_fps_hz(capture.mode) if fps_hz is None else fps_hz
@@ -264,7 +265,7 @@ def ingest_video(video: str | Path, log: str | Path, out: str | Path, capture: C
     table = read_telemetry(log)
     if not table.has_position:
         raise UserError("the log has no position", log)
-    check_log_near_site(table, capture, force)
+    check_log_near_site(table, capture, force, max_log_distance_m)
     cam = load_camera(camera) if camera is not None else (capture.camera or load_camera(None))
     cam = cam.with_video(info.width_px, info.height_px, info.fps)
     frame = local_frame_for(capture, table)
@@ -367,9 +368,10 @@ def _match_rows(names: list[str], table: TelemetryTable) -> list[int]:
 def ingest_photos(photos: str | Path, out: str | Path, capture: Capture | None = None, *,
                   telemetry: str | Path | None = None, camera: str | Path | None = None,
                   undistort: bool = False, equalize: bool = False, max_width_px: int | None = None,
-                  progress: Progress | None = None, force: bool = False) -> dict:
+                  progress: Progress | None = None, force: bool = False,
+                  max_log_distance_m: float = MAX_LOG_DISTANCE_M) -> dict:
     """A folder of geotagged photos (poses from EXIF/XMP or a CSV) -> flight dataset at ``out``.
-    Photos taken far from the capture's site are refused unless ``force``."""
+    Photos taken farther than ``max_log_distance_m`` from the capture's site are refused unless ``force``."""
     progress = progress or (lambda f, m="": None)
     capture = capture or Capture()
     staging = _Staging(out)
@@ -377,7 +379,7 @@ def ingest_photos(photos: str | Path, out: str | Path, capture: Capture | None =
     table = read_telemetry(telemetry) if telemetry is not None else read_telemetry(photos, format="photos")
     names = [i.path.name for i in infos]
     rows = _match_rows(names, table)
-    check_log_near_site(table, capture, force)
+    check_log_near_site(table, capture, force, max_log_distance_m)
     sizes = {(i.width_px, i.height_px) for i in infos}
     if len(sizes) > 1:
         raise UserError(f"photos come in {len(sizes)} sizes; ingest one camera setting at a time", photos)

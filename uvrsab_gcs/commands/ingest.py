@@ -40,6 +40,9 @@ def register(app: typer.Typer) -> None:
         json_out: bool = typer.Option(False, "--json", help="print the summary as JSON"),
         force: bool = typer.Option(False, "--force", help="ingest a log whose positions are far from the site "
                                                           "or mission (refused otherwise)"),
+        max_log_distance_m: float = typer.Option(None, "--max-log-distance-m", min=0.0,
+                                                 help="refuse a log whose nearest position is farther than this "
+                                                      "from the site or mission (default 1000)"),
     ) -> None:
         """Sample video frames, read the log, time-sync them and write a flight dataset."""
         from ..ingest import capture_from_options, ingest_photos, ingest_video
@@ -51,17 +54,18 @@ def register(app: typer.Typer) -> None:
         if photos is not None and log is not None:
             raise UserError("with --photos, give a CSV as --telemetry (not --log)")
         capture = capture_from_options(mission, mode, site, building or [])
+        near = {"force": force} if max_log_distance_m is None else {"force": force,
+                                                                    "max_log_distance_m": max_log_distance_m}
         for w in capture.site.warnings if capture.site else ():
             typer.echo(f"uvrsab ingest: warning: {capture.site.source}: {w}", err=True)
         if video is not None:
             summary = ingest_video(video, log, out, capture, fps_hz=fps, offset_s=offset_s,
                                    auto_sync=not no_auto_sync, subtitle=srt, camera=camera, undistort=undistort,
                                    equalize=equalize, blur_ratio=blur_ratio, window_s=window_s,
-                                   max_width_px=max_width, force=force)
+                                   max_width_px=max_width, **near)
         else:
             summary = ingest_photos(photos, out, capture, telemetry=telemetry, camera=camera,
-                                    undistort=undistort, equalize=equalize, max_width_px=max_width,
-                                    force=force)
+                                    undistort=undistort, equalize=equalize, max_width_px=max_width, **near)
         if json_out:
             print_json(summary)
             return
