@@ -667,6 +667,8 @@ async def follow_mission(link: Link, timeout_s: float = 3600.0, link_lost_s: flo
         if time.monotonic() - t0 > timeout_s:
             raise LinkError(f"mission did not complete within {timeout_s:g} s "
                             f"(at item {snap.mission_item} of {n})")
+    else:  # the telemetry ended: the link was closed under the flight
+        raise LinkError(f"the link was closed during the flight ({_progress_words(link.progress())})")
     return {"items_uploaded": n, "items_reached": link.items_reached(), "duration_s": round(time.monotonic() - t0, 3)}
 
 

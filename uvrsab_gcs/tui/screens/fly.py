@@ -200,9 +200,10 @@ class FlyScreen(Screen):
         status = self.query_one("#fly-status", Static)
         status.update(f"connecting to {url} …")
         try:
-            if self.link is not None:
-                await self.link.close()
-                self.link = None
+            if self.link is not None:  # a new connection: the old one's flight and recording end here
+                self.workers.cancel_group(self, "telemetry")
+                self.flying = False
+                await self.disconnect()
             self.link = await link_mod.Link.connect(url, timeout_s=self.app.connect_timeout_s)
             health = self.link.health_now()
         except UserError as exc:
