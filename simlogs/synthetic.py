@@ -349,6 +349,20 @@ def load_trajectory(path: str | Path):
     return traj
 
 
+def in_site_frame(traj, frame: LocalFrame):
+    """A trajectory in the site's ENU frame: the simulated vehicle records its path relative to its
+    home (``frame["enu_origin"] == "home"``), which is metres away from the site's origin."""
+    import dataclasses
+
+    info = traj.frame or {}
+    home = info.get("home")
+    if info.get("enu_origin") != "home" or not home:
+        return traj
+    e, n, u = (float(v) for v in frame.to_enu(home["lat"], home["lon"], home.get("alt_amsl_m", frame.alt0_m)))
+    return dataclasses.replace(traj, east_m=traj.east_m + e, north_m=traj.north_m + n, up_m=traj.up_m + u,
+                               frame={**info, "enu_origin": "site", "home_enu_m": [e, n, u]})
+
+
 def _check_out_dir(out_dir: Path) -> None:
     if out_dir.exists() and (not out_dir.is_dir() or any(out_dir.iterdir())):
         raise UserError("output folder exists and is not empty (choose another --out)", out_dir)
@@ -429,6 +443,7 @@ def synthetic_flight(site_path: str | Path | None, mode: str, buildings: list[st
         traj = trajectory
     else:
         traj = load_trajectory(trajectory)
+    traj = in_site_frame(traj, site.frame)
     times = frame_times_s(traj, s.fps, s.max_frames)
     poses = camera_poses(traj, times)
     rng = np.random.default_rng([s.seed, 3])
