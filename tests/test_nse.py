@@ -334,3 +334,34 @@ def test_occupancy_of_a_rendered_user_site_roof_flight(tmp_path):
     assert entry["status"] == "ok", entry.get("error")
     occ = entry["figures"]["occupancy_pct"]["value"]
     assert occ == pytest.approx(truth["nse_occupancy_pct"], abs=2.0), (occ, truth["nse_occupancy_pct"])
+
+
+def test_height_above_the_roof_plane_from_sfm_points():
+    """A grey box on a grey roof fails the colour test; SfM points standing on it mark it."""
+    from plugins.nse import height_map_from_points, read_ply_xyz
+
+    img = concrete((300, 400), seed=8)
+    roof = np.ones((300, 400), bool)
+    # the canvas: 2 cm pixels, pixel (0, 0) at east 0, north 0 (north decreases downwards)
+    A = [[0.02, 0.0, 0.0], [0.0, -0.02, 0.0]]
+    rng = np.random.default_rng(1)
+    e = rng.uniform(0, 8, 3000)
+    n = -rng.uniform(0, 6, 3000)
+    box = (e > 3) & (e < 4.2) & (n < -2) & (n > -3)  # a 1.2 x 1 m box, 1 m tall, roof at 10 m
+    z = 10.0 + rng.normal(0, 0.03, 3000) + box * 1.0
+    xyz = np.column_stack([e, n, z]).astype(np.float32)
+    header = (f"ply\nformat binary_little_endian 1.0\nelement vertex {len(xyz)}\nproperty float x\n"
+              "property float y\nproperty float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\n"
+              "end_header\n").encode()
+    rec = np.zeros(len(xyz), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("r", "u1"), ("g", "u1"), ("b", "u1")])
+    rec["x"], rec["y"], rec["z"] = xyz.T
+    back = read_ply_xyz(header + rec.tobytes())
+    assert np.allclose(back, xyz, atol=1e-5)
+    height = height_map_from_points(back, roof, A, splat_m=0.1)
+    stage = nse_stage()
+    without = stage.detect(img, roof, m_per_px=0.02)
+    with_h = stage.detect(img, roof, m_per_px=0.02, height_above_roof_m=height)
+    truth = np.zeros_like(roof)
+    truth[100:150, 150:210] = True  # rows: north -2..-3 m, columns: east 3..4.2 m
+    assert without.sum() < 0.01 * roof.sum()
+    assert iou(with_h, truth) > 0.7
