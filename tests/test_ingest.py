@@ -259,7 +259,7 @@ def test_video_with_its_srt(inputs, tmp_path):
     srt = tmp_path / "flight.SRT"
     srt.write_text("\n".join(blocks))
     out = tmp_path / "ds"
-    res = uvrsab("ingest", "--video", inputs["video"], "--log", srt, "--out", out, "--blur-ratio", "0")
+    res = uvrsab("ingest", "--video", inputs["video"], "--log", srt, "--out", out, "--blur-ratio", "0", "--fps", "1")
     assert res.returncode == 0, res.stderr
     ds = FlightDataset(out)
     assert ds.read_json("sync.json")["method"] == "srt"
