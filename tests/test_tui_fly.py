@@ -169,6 +169,18 @@ async def test_connection_errors_are_shown_and_the_url_is_remembered(tmp_path):
         assert again.screen.query_one("#fly-url").value == f"udpin://127.0.0.1:{port}"
 
 
+async def connect_and_upload(pilot, app):
+    """On the Fly screen with the planned mission: connect, wait for health, press u; the screen."""
+    await wait_for(pilot, lambda: app.session.mission is not None, 20, "the plan")
+    await pilot.press("f4")
+    await pilot.pause()
+    fly = app.screen
+    await pilot.press("c")
+    await wait_for(pilot, lambda: "ready to fly" in text(fly, "#fly-status"), 30, "health")
+    await pilot.press("u")
+    return fly
+
+
 async def test_upload_is_refused_when_the_vehicle_is_far_from_the_mission(tmp_path):
     from simlogs.vehicle import start_sim_vehicle_process
 
@@ -181,13 +193,7 @@ async def test_upload_is_refused_when_the_vehicle_is_far_from_the_mission(tmp_pa
     try:
         app = build_app(demo=True, url=url, sim_url=url, tlog_dir=tmp_path / "flights")
         async with app.run_test(size=SIZE) as pilot:
-            await wait_for(pilot, lambda: app.session.mission is not None, 20, "the plan")
-            await pilot.press("f4")
-            await pilot.pause()
-            fly = app.screen
-            await pilot.press("c")
-            await wait_for(pilot, lambda: "ready to fly" in text(fly, "#fly-status"), 30, "health")
-            await pilot.press("u")
+            fly = await connect_and_upload(pilot, app)
             await wait_for(pilot, lambda: "refusing to upload" in text(fly, "#fly-message"), 20, "the refusal")
             message = text(fly, "#fly-message")
             assert " km from the mission's first waypoint" in message and "--force" not in message
@@ -201,13 +207,7 @@ async def test_a_return_ends_the_flight_through_the_same_policy(tmp_path):
     try:
         app = build_app(demo=True, url=url, sim_url=url, sim_process=proc, tlog_dir=tmp_path / "flights")
         async with app.run_test(size=SIZE) as pilot:
-            await wait_for(pilot, lambda: app.session.mission is not None, 20, "the plan")
-            await pilot.press("f4")
-            await pilot.pause()
-            fly = app.screen
-            await pilot.press("c")
-            await wait_for(pilot, lambda: "ready to fly" in text(fly, "#fly-status"), 30, "health")
-            await pilot.press("u")
+            fly = await connect_and_upload(pilot, app)
             await wait_for(pilot, lambda: fly.uploaded is not None, 30, "the upload")
             await pilot.press("s", "y")
             await wait_for(pilot, lambda: fly.flying and fly.last_progress.waypoint, 30, "the first waypoint")
