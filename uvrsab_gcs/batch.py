@@ -409,10 +409,8 @@ def _subjects(rec: dict, buildings: list[str]) -> list[tuple[str, tuple[str, ...
 
 def survey_rows(records: list[dict]) -> list[dict]:
     """One row per (site, building or pair) with the best value of each group of figures (the
-    smallest uncertainty over the flights that measured it), plus a row per failed flight.
-
-    Unprefixed figures describe the flight's buildings together (a pair's gap and roofs; one
-    building's wing gap and roof); a figure named ``BUILDING.NAME`` describes that building."""
+    smallest uncertainty over the flights that measured it; ``GROUP_flights`` lists them all when
+    several did), plus a row per failed flight. Which row a figure lands in: ``_subjects``."""
     rows: dict[tuple, dict] = {}
     found: dict[tuple, dict[str, list]] = {}
     for rec in records:
