@@ -205,3 +205,28 @@ def test_gap_vegetation_on_a_user_site():
     assert world_from_geojson(site, seed=5, vegetation="none").vegetation == []
     assert world_from_geojson(pair_site_geojson(1.2, 0.0)).vegetation  # trees at the ends still fit
     assert not [v for v in world_from_geojson(pair_site_geojson(1.2, 0.0)).vegetation if v.kind == "shrub"]
+
+
+@pytest.mark.slow
+def test_end_to_end_rendered_in_between_flight(tmp_path):
+    """The real chain on a short rendered flight: video and log -> ingest -> vegetation, sfm,
+    distance (45 frames of 640x360 along the demo gap, 3 frames/s: about 2 minutes on 2 cores)."""
+    from simlogs.synthetic import FlightSettings, synthetic_flight
+    from uvrsab_gcs.ingest import capture_from_options, ingest_video
+
+    flight = tmp_path / "flight"
+    synthetic_flight(None, "in-between", ["A", "B"], flight,
+                     FlightSettings(fps=3.0, width_px=640, height_px=360, max_frames=45))
+    ingest_video(flight / "video.mp4", flight / "flight.tlog", tmp_path / "ds",
+                 capture_from_options(mission=flight / "mission.json"), subtitle=flight / "flight.SRT")
+    ds = FlightDataset(tmp_path / "ds")
+    stages = run_stages(ds, ["distance"])["stages"]
+    assert stages["sfm"]["status"] == "ok", stages["sfm"].get("error")
+    e = stages["distance"]
+    assert e["status"] == "ok", e.get("error")
+    f = {k: v["value"] for k, v in e["figures"].items()}
+    assert set(f) == {"gap_m", "min_gap_m", "max_gap_m", "uncertainty_m", "scale_uncertainty_pct", "scale_sources",
+                      "registered_frames", "points"}
+    truth = __import__("json").loads((flight / "truth.json").read_text())["pairs"][0]["gap_m"]
+    assert abs(f["gap_m"] - truth) < 0.02 * truth, (f, truth)
+    assert f["registered_frames"] >= 30 and f["points"] > 500
