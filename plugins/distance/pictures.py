@@ -91,11 +91,12 @@ def along_gap_view(pa: np.ndarray, pb: np.ndarray, m: GapMeasurement, title: str
     for key, pts in (("a", a), ("b", b)):
         off = float(np.median(pts[m.planes[key].inliers, 0]))
         c.line((off, zlo), (off, zhi), _PLANE, 2)
-    for d in m.distances:
+    for i, d in enumerate(m.distances):
         s0 = float(np.asarray(d["at_enu"][:2]) @ m.n)
         z = d["at_enu"][2]
         c.line((s0, z), (s0 + d["metres"], z), (0, 0, 0), 1)
-        c.text((s0 + d["metres"] + 0.1, z), f"{d['label']} {d['metres']:.3f}", size=0.4)
+        end = c.px((s0 + d["metres"], z))[0]
+        c.text((end[0] + 8, 60 + 16 * i), f"{d['label']} {d['metres']:.3f} m (at {z:.1f} m up)", raw=True, size=0.4)
     c.text((10, 25), title, raw=True, size=0.6)
     c.text((10, c.img.shape[0] - 10), "along the gap: across-gap position right, height up", raw=True, size=0.45)
     return c.img
