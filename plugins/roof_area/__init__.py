@@ -6,8 +6,10 @@ nearest the centre. Frames whose roof touches the frame border are flagged and l
 others the area is computed two ways (see ``area``): the paper's ``C (D/f)^2`` and the
 perspective-correct back-projection onto the roof plane; ``method="auto"`` takes the formula for
 nadir frames (camera within ``nadir_tolerance_deg`` of straight down) and the back-projection
-otherwise. The frames combine by their median; the uncertainty adds the spread over frames
-(1.4826 MAD / sqrt(n)), the roof plane's height uncertainty and half a pixel along the outline.
+otherwise. The frames combine by their median; the uncertainty (1 sigma) adds the spread over
+frames (1.4826 MAD, not divided by sqrt(n): the frames share the roof and the segmenter, so
+their errors are correlated), the roof plane's height uncertainty and half a pixel along the
+outline.
 
 The plan polygon is the back-projected outline of the frame whose area is nearest the median,
 simplified, in ENU and WGS84 (``roof_plan.geojson``), with its shape class, rectangularity and
@@ -163,10 +165,12 @@ class RoofAreaStage(Stage):
         areas = np.array([e["area_m2"] for e in used])
         area = float(np.median(areas))
         n = len(areas)
-        spread = 1.4826 * float(np.median(np.abs(areas - area))) / math.sqrt(n) if n > 1 else 0.0
+        # the frames see the same roof with the same segmenter: their errors are correlated, so the
+        # spread is not divided by sqrt(n)
+        spread = 1.4826 * float(np.median(np.abs(areas - area))) if n > 1 else 0.0
         d_med = float(np.median([e["d_m"] for e in used]))
         plane_rel = 2.0 * plane["sigma_m"] / d_med
-        edge = float(np.median([0.5 * e["perimeter_px"] * e["gsd_m"] ** 2 for e in used])) / math.sqrt(n)
+        edge = float(np.median([0.5 * e["perimeter_px"] * e["gsd_m"] ** 2 for e in used]))
         unc = math.sqrt(spread ** 2 + (plane_rel * area) ** 2 + edge ** 2)
         best = min(used, key=lambda e: (abs(e["area_m2"] - area), e["frame"]))
         poly = best.get("_polygon")

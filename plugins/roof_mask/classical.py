@@ -2,11 +2,12 @@
 
 ``prior`` (the site footprint projected into the frame) seeds and bounds the search: its eroded
 core is certain roof, a band of ``margin`` around its outline is undecided, the rest is certain
-background. Without a prior the seed is the roof nearest the image centre: the mean-shift
-smoothed image is flood-filled from the centre (the tolerance widened until the region is a
-plausible roof), closed and filled, and used as the prior. In both cases GrabCut (colour
-models plus an edge-sensitive graph cut) decides every undecided pixel; vegetation (ExGR) is
-certain background. The result is a probability: 1 certain roof, 0.75 roof by GrabCut, 0.25
+background; the colour models start from the certain zones only. Without a prior the roof is
+the one nearest the image centre: the middle half of the image is undecided, the rest certain
+background, and a seed flood-filled from the centre of the mean-shift smoothed image (the
+tolerance widened until the region is a plausible roof) is certain roof. In both cases GrabCut
+(colour models plus an edge-sensitive graph cut) decides every undecided pixel; vegetation
+(ExGR) is certain background; edges are then refined at full resolution (``refine_edges``). The result is a probability: 1 certain roof, 0.75 roof by GrabCut, 0.25
 background by GrabCut, 0 certain background, so that averaging over test-time augmentations
 and thresholding at 0.5 is a vote.
 """
@@ -150,24 +151,47 @@ def grabcut_probability(image_bgr: np.ndarray, prior: np.ndarray, margin_px: flo
 
 
 def centre_probability(small: np.ndarray, veg: np.ndarray, margin_frac: float, iterations: int,
-                       seed_px: int = 256, grow_frac: float = 0.6) -> np.ndarray:
-    """The roof nearest the centre: a flood-filled seed (on an image of ``seed_px``), a first
-    GrabCut with a wide undecided band (``grow_frac`` of the seed's size: a gable's other face,
-    a wing in another colour), then a second one around the first's result."""
+                       seed_px: int = 256, rect_frac: float = 0.5) -> np.ndarray:
+    """The roof nearest the centre, without a site: GrabCut in the middle ``rect_frac`` of the image
+    (the roof is centred and smaller than that), with a flood-filled seed at the centre (found on
+    an image of ``seed_px``) as certain roof and vegetation as certain background."""
     sh, sw = small.shape[:2]
     k = min(1.0, seed_px / max(sh, sw))
     tiny = cv2.resize(small, (max(1, round(sw * k)), max(1, round(sh * k))), interpolation=cv2.INTER_AREA) if k < 1 else small
     seed = centre_seed(tiny, vegetation(tiny))
     if k < 1:
         seed = cv2.resize(seed.astype(np.uint8), (sw, sh), interpolation=cv2.INTER_NEAREST) > 0
-    size = float(np.sqrt(max(seed.sum(), 1)))
-    first = grabcut_probability(small, seed, max(4.0, grow_frac * size), iterations, veg, sure_fg_px=2)
-    p = component_at(first >= 0.5, point_xy=((sw - 1) / 2, (sh - 1) / 2))
-    if not p.any():
-        return first
-    p = fill_holes(p)
-    size = float(np.sqrt(max(p.sum(), 1)))
-    return grabcut_probability(small, p, max(3.0, margin_frac * size), iterations, veg)
+    gc = np.full((sh, sw), cv2.GC_BGD, np.uint8)
+    f = (1.0 - rect_frac) / 2
+    gc[int(sh * f):int(sh * (1 - f)), int(sw * f):int(sw * (1 - f))] = cv2.GC_PR_FGD
+    core = cv2.erode(seed.astype(np.uint8), _disc(2)) > 0
+    gc[core] = cv2.GC_FGD
+    gc[veg & ~core] = cv2.GC_BGD
+    return _grabcut(small, gc, iterations + 1)
+
+
+def _grabcut(image_bgr: np.ndarray, gc: np.ndarray, iterations: int) -> np.ndarray:
+    """GrabCut from an initial label mask, over the bounding box of the undecided zone only;
+    the labels mapped to a probability (1, 0.75, 0.25, 0)."""
+    ys, xs = np.nonzero(gc != cv2.GC_BGD)
+    out = np.zeros(gc.shape, np.float32)
+    if len(ys) == 0:
+        return out
+    pad = 8
+    y0, y1 = max(0, ys.min() - pad), min(gc.shape[0], ys.max() + pad + 1)
+    x0, x1 = max(0, xs.min() - pad), min(gc.shape[1], xs.max() + pad + 1)
+    sub = np.ascontiguousarray(gc[y0:y1, x0:x1])
+    bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
+    if (sub == cv2.GC_BGD).any() or (sub == cv2.GC_PR_BGD).any():
+        try:
+            cv2.grabCut(np.ascontiguousarray(image_bgr[y0:y1, x0:x1]), sub, None, bgd, fgd, iterations,
+                        cv2.GC_INIT_WITH_MASK)
+        except cv2.error:
+            pass  # degenerate colour models (a flat image): keep the seeds as they are
+    lut = np.zeros(4, np.float32)
+    lut[cv2.GC_FGD], lut[cv2.GC_PR_FGD], lut[cv2.GC_PR_BGD], lut[cv2.GC_BGD] = 1.0, 0.75, 0.25, 0.0
+    out[y0:y1, x0:x1] = lut[sub]
+    return out
 
 
 def refine_edges(image_bgr: np.ndarray, prob: np.ndarray, band_px: int = 3, min_contrast: float = 12.0) -> np.ndarray:

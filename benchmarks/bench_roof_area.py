@@ -1,0 +1,298 @@
+"""Roof area and roof segmentation: accuracy and speed against baselines, printed as tables.
+
+1. Synthetic roof flights (default noise; planned on rough footprints grown 4 %, shifted 1 m,
+   heights 0.8 m off; rendered in the exact world; ingested with the rough site): flat, gable,
+   hip, L and U plans, nadir at 30 to 100 m above the roof and oblique (gimbal -60 degrees);
+   table: case, truth, measured, error, method.
+2. RID (``../shared/data/rid``, roof outlines as truth, the roof at the image centre): IoU of the
+   classical backend without a site beside a plain GrabCut on a centred rectangle (the middle
+   half of the image), both on the same images.
+3. Brighton (``../shared/data/brighton_beach``, nadir photos, no buildings): the ground-sampling
+   distance D/f from the EXIF focal length and the XMP relative altitude beside the GSD measured
+   from the imagery (the GPS distance between overlapping photos over their image shift).
+4. Speed: one 1280x720 frame, classical backend, without and with test-time augmentation,
+   beside the plain GrabCut baseline; the load average is printed with the timings.
+
+Usage: ``python benchmarks/bench_roof_area.py [--quick] [--work DIR] [--only synthetic,rid,brighton,speed]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
+DATA = ROOT.parent / "shared" / "data"
+
+CASES = [  # name, building, height above roof (m), gimbal pitch (deg), site
+    ("flat A nadir 30 m", "A", 30.0, -90.0, "demo"),
+    ("flat A nadir 60 m", "A", 60.0, -90.0, "demo"),
+    ("flat A nadir 100 m", "A", 100.0, -90.0, "demo"),
+    ("flat B nadir 50 m", "B", 50.0, -90.0, "demo"),
+    ("U plan C nadir 60 m", "C", 60.0, -90.0, "demo"),
+    ("U plan C nadir 100 m", "C", 100.0, -90.0, "demo"),
+    ("gable G nadir 40 m", "G", 40.0, -90.0, "shapes"),
+    ("gable G nadir 80 m", "G", 80.0, -90.0, "shapes"),
+    ("hip H nadir 40 m", "H", 40.0, -90.0, "shapes"),
+    ("L plan L nadir 40 m", "L", 40.0, -90.0, "shapes"),
+    ("flat A oblique -60 40 m", "A", 40.0, -60.0, "demo"),
+    ("gable G oblique -60 40 m", "G", 40.0, -60.0, "shapes"),
+    ("hip H oblique -60 50 m", "H", 50.0, -60.0, "shapes"),
+    ("U plan C oblique -60 80 m", "C", 80.0, -60.0, "demo"),
+]
+QUICK = {"flat A nadir 30 m", "flat A nadir 100 m", "gable G nadir 40 m", "U plan C nadir 60 m",
+         "flat A oblique -60 40 m", "gable G oblique -60 40 m"}
+
+
+def load_avg() -> str:
+    return " ".join(f"{x:.1f}" for x in os.getloadavg())
+
+
+# -- 1. synthetic --------------------------------------------------------------------------------
+
+
+def synthetic(work: Path, quick: bool) -> list[dict]:
+    from roof_flights import roof_flight, roof_shapes_site_geojson
+    from uvrsab_gcs.dataset import FlightDataset
+    from uvrsab_gcs.stages import run_stages
+
+    rows = []
+    for name, b, h, pitch, site in CASES:
+        if quick and name not in QUICK:
+            continue
+        out = work / name.replace(" ", "_")
+        geo = roof_shapes_site_geojson() if site == "shapes" else None
+        if not (out / "ds" / "frames.json").exists():
+            import shutil
+
+            shutil.rmtree(out, ignore_errors=True)
+            # a longer pass from higher up, so that frame pairs have a baseline for the parallax
+            roof_flight(out, b, h, pitch, site_geojson=geo, length_m=max(8.0, 0.16 * (h + 12.0)))
+        truth = json.loads((out / "sim" / "truth.json").read_text())["buildings"][b]
+        ds = FlightDataset(out / "ds")
+        t0 = time.perf_counter()
+        res = run_stages(ds, ["roof_area"], {}, force=True)["stages"]
+        wall = time.perf_counter() - t0
+        ra = res["roof_area"]
+        row = {"case": name, "roof": truth["roof"], "truth_m2": truth["roof_area_m2"], "wall_s": round(wall, 1)}
+        if ra["status"] != "ok":
+            row.update(measured_m2=None, error_pct=None, method=ra.get("error", ra["status"])[:60])
+        else:
+            f = {k: v["value"] for k, v in ra["figures"].items()}
+            plane = ds.read_json("roof_area.json")["roof_plane"]["source"]
+            row.update(measured_m2=f["area_m2"], unc_m2=f["area_uncertainty_m2"],
+                       error_pct=100.0 * (f["area_m2"] / truth["roof_area_m2"] - 1.0), method=f["method"],
+                       plane=plane, d_m=f["d_m"], frames=f["frames_used"], shape=f["shape_class"],
+                       reentrant=f["reentrant_ratio"], irregular=f["plan_irregular"])
+        rows.append(row)
+        print(_synthetic_line(row), flush=True)
+    return rows
+
+
+def _synthetic_line(r: dict) -> str:
+    if r["measured_m2"] is None:
+        return f"| {r['case']:<26} | {r['truth_m2']:8.1f} | {'failed':>8} | {'':>7} | {r['method']}"
+    return (f"| {r['case']:<26} | {r['truth_m2']:8.1f} | {r['measured_m2']:8.1f} | {r['error_pct']:+6.2f}% | "
+            f"{r['method']:<11} | ±{r['unc_m2']:5.1f} | D {r['d_m']:6.2f} m ({r['plane']}) | {r['frames']} frames | "
+            f"{r['shape']} re-entrant {r['reentrant']:.2f}{' irregular' if r['irregular'] else ''} | {r['wall_s']} s")
+
+
+# -- 2. RID --------------------------------------------------------------------------------------
+
+
+def _centre_component(mask: np.ndarray) -> np.ndarray:
+    from plugins.roof_mask.classical import component_at
+
+    return component_at(mask)
+
+
+def grabcut_centred_rectangle(img: np.ndarray, iterations: int = 5) -> np.ndarray:
+    """The baseline: GrabCut initialised with the middle half of the image as the rectangle."""
+    h, w = img.shape[:2]
+    mask = np.zeros((h, w), np.uint8)
+    bgd, fgd = np.zeros((1, 65)), np.zeros((1, 65))
+    cv2.grabCut(img, mask, (w // 4, h // 4, w // 2, h // 2), bgd, fgd, iterations, cv2.GC_INIT_WITH_RECT)
+    return _centre_component((mask == cv2.GC_FGD) | (mask == cv2.GC_PR_FGD))
+
+
+def rid(settings: dict | None = None) -> dict | None:
+    folder = DATA / "rid"
+    if not folder.is_dir():
+        print(f"RID: skipped ({folder} is absent)")
+        return None
+    from uvrsab_gcs.segmentation import roof_segmenter
+
+    seg = roof_segmenter()
+    rows = []
+    for f in sorted(glob.glob(str(folder / "images" / "*.png"))):
+        img = cv2.imread(f, cv2.IMREAD_COLOR)
+        outline = cv2.imread(f.replace("images", "roof_outlines"), cv2.IMREAD_GRAYSCALE)
+        truth = _centre_component(outline == 0)  # 0 = roof; the roof at the image centre
+        cv2.setRNGSeed(0)
+        t0 = time.perf_counter()
+        try:
+            ours = seg.roof_mask_image(img, settings or {})
+        except Exception:  # no roof found: IoU 0
+            ours = np.zeros_like(truth)
+        t_ours = time.perf_counter() - t0
+        cv2.setRNGSeed(0)
+        t0 = time.perf_counter()
+        base = grabcut_centred_rectangle(img)
+        t_base = time.perf_counter() - t0
+        iou = lambda a: float((a & truth).sum() / max(1, (a | truth).sum()))  # noqa: E731
+        rows.append({"image": Path(f).name, "ours": iou(ours), "grabcut_rect": iou(base), "ours_s": t_ours,
+                     "grabcut_s": t_base})
+        print(f"| {Path(f).name:<9} | {rows[-1]['ours']:.3f} | {rows[-1]['grabcut_rect']:.3f} |", flush=True)
+    mean = {k: float(np.mean([r[k] for r in rows])) for k in ("ours", "grabcut_rect", "ours_s", "grabcut_s")}
+    print(f"RID mean IoU: classical (no site) {mean['ours']:.3f}, plain GrabCut centred rectangle "
+          f"{mean['grabcut_rect']:.3f} ({len(rows)} images; {mean['ours_s']:.2f} s vs {mean['grabcut_s']:.2f} s "
+          f"per image, load {load_avg()})")
+    return {"rows": rows, "mean": mean}
+
+
+# -- 3. Brighton ---------------------------------------------------------------------------------
+
+
+def brighton(work: Path) -> dict | None:
+    folder = DATA / "brighton_beach"
+    if not folder.is_dir():
+        print(f"Brighton: skipped ({folder} is absent)")
+        return None
+    from uvrsab_gcs.dataset import FlightDataset
+    from uvrsab_gcs.ingest import capture_from_options, ingest_photos
+
+    out = work / "brighton_ds"
+    if not (out / "frames.json").exists():
+        import shutil
+
+        shutil.rmtree(out, ignore_errors=True)
+        ingest_photos(folder, out, capture_from_options(None, "roof"))
+    ds = FlightDataset(out)
+    cam, K, (w, h) = ds.camera()
+    f_px = float(K[0, 0])
+    f_exif_px = cam.focal_length_mm / cam.sensor_width_mm * w
+    frames = ds.frames()
+    orb = cv2.ORB_create(4000)
+    rows = []
+    for a, b in zip(frames[:-1], frames[1:]):
+        pa, pb = a.pose, b.pose
+        if pa.enu_m is None or pb.enu_m is None:
+            continue
+        base_m = float(np.hypot(*(pb.enu_m[:2] - pa.enu_m[:2])))
+        if base_m < 3.0:
+            continue
+        ia = cv2.cvtColor(ds.frame_image(a), cv2.COLOR_BGR2GRAY)
+        ib = cv2.cvtColor(ds.frame_image(b), cv2.COLOR_BGR2GRAY)
+        ka, da = orb.detectAndCompute(ia, None)
+        kb, db = orb.detectAndCompute(ib, None)
+        if da is None or db is None:
+            continue
+        matches = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True).match(da, db)
+        if len(matches) < 30:
+            continue
+        src = np.float32([ka[m.queryIdx].pt for m in matches])
+        dst = np.float32([kb[m.trainIdx].pt for m in matches])
+        M, inl = cv2.estimateAffinePartial2D(src, dst, method=cv2.RANSAC, ransacReprojThreshold=3.0)
+        if M is None or inl.sum() < 30:
+            continue
+        # the image shift of the ground, rotation removed: where the first image's centre goes
+        c = np.array([w / 2, h / 2, 1.0])
+        shift_px = float(np.hypot(*(M @ c - c[:2])))
+        d_m = 0.5 * (pa.alt_rel_m + pb.alt_rel_m)
+        rows.append({"pair": f"{Path(a.file).name}-{Path(b.file).name}", "baseline_m": base_m, "shift_px": shift_px,
+                     "gsd_image_m": base_m / shift_px, "gsd_formula_m": d_m / f_px, "d_m": d_m,
+                     "inliers": int(inl.sum())})
+    if not rows:
+        print("Brighton: no overlapping pairs")
+        return None
+    g_img = float(np.median([r["gsd_image_m"] for r in rows]))
+    g_formula = float(np.median([r["gsd_formula_m"] for r in rows]))
+    d = float(np.median([r["d_m"] for r in rows]))
+    print(f"Brighton: f {f_px:.1f} px (EXIF {cam.focal_length_mm} mm on {cam.sensor_width_mm} mm sensor at {w} px: "
+          f"{f_exif_px:.1f} px), D {d:.2f} m (XMP relative altitude); GSD D/f {100 * g_formula:.3f} cm/px, "
+          f"camera formula {100 * cam.gsd_m(d, 'photo') * cam.image_width_px / w:.3f} cm/px, measured from "
+          f"{len(rows)} photo pairs (GPS baseline / image shift) {100 * g_img:.3f} cm/px: "
+          f"{100 * (g_formula / g_img - 1):+.2f} % (GPS and ground height limit this check)")
+    return {"rows": rows, "gsd_image_m": g_img, "gsd_formula_m": g_formula, "f_px": f_px, "d_m": d}
+
+
+# -- 4. speed ------------------------------------------------------------------------------------
+
+
+def speed(work: Path) -> dict:
+    from uvrsab_gcs.segmentation import roof_segmenter
+
+    seg = roof_segmenter()
+    path = work / "flat_A_nadir_60_m" / "ds" / "frames"
+    frames = sorted(path.glob("*.jpg")) if path.is_dir() else []
+    if frames:
+        img = cv2.imread(str(frames[len(frames) // 2]))
+    else:  # no rendered flight in the work folder: a RID image scaled up to 1280x720
+        rid_imgs = sorted(glob.glob(str(DATA / "rid" / "images" / "*.png")))
+        img = cv2.resize(cv2.imread(rid_imgs[0]), (1280, 720)) if rid_imgs else None
+    if img is None:
+        print("speed: no image")
+        return {}
+    img = cv2.resize(img, (1280, 720)) if img.shape[:2] != (720, 1280) else img
+
+    def best_of(fn, n=3):
+        times = []
+        for _ in range(n):
+            t0 = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t0)
+        return min(times)
+
+    t_plain = best_of(lambda: seg.segment_image(img, {"tta": False}))
+    t_tta = best_of(lambda: seg.segment_image(img, {"tta": True}), n=1)
+    t_base = best_of(lambda: grabcut_centred_rectangle(img))
+    print(f"speed (1280x720, classical, no site): {t_plain:.3f} s without TTA, {t_tta:.3f} s with TTA "
+          f"({t_tta / t_plain:.1f}x); plain GrabCut on a centred rectangle at full size {t_base:.3f} s; "
+          f"load average {load_avg()} on {os.cpu_count()} CPUs")
+    return {"no_tta_s": t_plain, "tta_s": t_tta, "grabcut_rect_s": t_base, "load": load_avg()}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer synthetic cases")
+    ap.add_argument("--work", type=Path, default=None, help="folder for the rendered flights (kept between runs)")
+    ap.add_argument("--only", default="synthetic,rid,brighton,speed")
+    args = ap.parse_args()
+    work = args.work or Path(tempfile.gettempdir()) / "uvrsab_bench_roof_area"
+    work.mkdir(parents=True, exist_ok=True)
+    parts = set(args.only.split(","))
+    out = {}
+    if "synthetic" in parts:
+        print("| case | truth m2 | measured m2 | error | method | 1 sigma | D | frames | plan | wall |")
+        out["synthetic"] = synthetic(work, args.quick)
+        ok = [r for r in out["synthetic"] if r["error_pct"] is not None]
+        if ok:
+            nadir = [abs(r["error_pct"]) for r in ok if "nadir" in r["case"]]
+            obl = [abs(r["error_pct"]) for r in ok if "oblique" in r["case"]]
+            print(f"synthetic: nadir max |error| {max(nadir, default=math.nan):.2f} % (mean "
+                  f"{np.mean(nadir) if nadir else math.nan:.2f} %), oblique max |error| "
+                  f"{max(obl, default=math.nan):.2f} %; {len(out['synthetic']) - len(ok)} failed")
+    if "rid" in parts:
+        print("| RID image | IoU classical (no site) | IoU GrabCut centred rectangle |")
+        out["rid"] = rid()
+    if "brighton" in parts:
+        out["brighton"] = brighton(work)
+    if "speed" in parts:
+        out["speed"] = speed(work)
+    (work / "bench_roof_area.json").write_text(json.dumps(out, indent=1, default=float))
+
+
+if __name__ == "__main__":
+    main()
