@@ -84,6 +84,18 @@ def test_stage_settings_from_the_form():
     assert "not a number" in errors["counted.voxel_m"]
 
 
+def test_capture_of_a_picked_video_comes_from_the_plan():
+    from uvrsab_gcs.errors import UserError
+    from uvrsab_gcs.tui.processing import capture_for
+    from uvrsab_gcs.tui.session import Session, demo_site
+
+    site = demo_site()
+    cap = capture_for(Session(site=site, selected=["A", "B"], mode="frontal"), None)
+    assert (cap.mode, cap.buildings, cap.site is site) == ("frontal", ["A", "B"], True)
+    with pytest.raises(UserError, match="no mission file and no site"):
+        capture_for(Session(), None)
+
+
 async def test_results_screen_shows_every_parameter_pictures_and_writes_the_report(tmp_path):
     ds = make_dataset(tmp_path / "ds", "roof", ("distance", "roof_area", "roof_layout", "broken"))
     app = build_app(demo=True, start_screen="results")
