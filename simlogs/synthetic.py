@@ -71,6 +71,7 @@ class FlightSettings:
     write_depth: bool = False
     write_labels: bool = False
     max_frames: int | None = None  # render only the first frames (tests, previews)
+    vegetation: str = "auto"  # auto: the site's trees, else generated in the gaps; none: no vegetation
     nse: str = "default"  # rooftop objects: default (the site's, else generated on flat roofs), none, or a JSON file
     planner_settings: dict = field(default_factory=dict)
 
@@ -424,9 +425,10 @@ def synthetic_flight(site_path: str | Path | None, mode: str, buildings: list[st
             from .demo_site import demo_site_geojson
             from .world import world_from_geojson
 
-            world = world_from_geojson(demo_site_geojson(), seed=s.seed, name="demo", nse=_nse_choice(s.nse))
+            world = world_from_geojson(demo_site_geojson(), seed=s.seed, name="demo", vegetation=s.vegetation,
+                                       nse=_nse_choice(s.nse))
         else:
-            world = load_world(site_path, seed=s.seed, nse=_nse_choice(s.nse))
+            world = load_world(site_path, seed=s.seed, vegetation=s.vegetation, nse=_nse_choice(s.nse))
     site = world.site
     camera = load_camera(s.camera).with_video(s.width_px, s.height_px, s.fps)
     if mission is None:

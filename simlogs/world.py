@@ -12,7 +12,9 @@ so the renderer can texture any hit with a few gathers. Facades know their bay w
 height and top so that windows, doors and ledges are laid out per facade.
 
 ``world_truth(world)`` computes ``truth.json`` from the geometry itself (roof triangles, NSE
-outlines, distances between facade meshes), never from a render.
+outlines, distances between facade meshes, between the facing wings of a U-shaped building),
+never from a render. A site file without tree or shrub Points gets shrubs and trees in and at
+the ends of each pair's gap (``gap_vegetation``), unless ``vegetation="none"``.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from shapely.geometry import Polygon
 from shapely.ops import unary_union
 
 from uvrsab_gcs.errors import UserError
-from uvrsab_gcs.site import Site, facing_facades, load_site, site_from_geojson
+from uvrsab_gcs.site import Site, facing_facades, facing_wings, load_site, site_from_geojson
 
 from .textures import MATERIAL_ID
 
@@ -489,6 +491,53 @@ def _vegetation_from_features(features: list[dict], site: Site) -> list[Vegetati
     return out
 
 
+GAP_SHRUB_MAX_HEIGHT_M = 1.4  # below the in-between planner's lowest row (2 m)
+
+
+def gap_vegetation(site: Site, seed: int = 0) -> list[Vegetation]:
+    """Shrubs inside, and trees at both ends of, every adjacent pair's gap where they fit (the
+    paper's vegetation problem), for a site file that has no tree or shrub Points of its own.
+    Deterministic for a given seed; nothing is put where it would touch a footprint."""
+    rng = np.random.default_rng([seed, 17])
+    names = list(site.buildings)
+    union = unary_union([b.footprint_enu for b in site.buildings.values()])
+    out: list[Vegetation] = []
+
+    def free(e: float, n: float, r: float) -> bool:
+        disc = shapely.Point(e, n).buffer(r + 0.3)
+        return not disc.intersects(union) and all(
+            math.hypot(e - v.east_m, n - v.north_m) > r + v.crown_radius_m for v in out)
+
+    for i, na in enumerate(names):
+        for nb in names[i + 1:]:
+            a, b = site.buildings[na], site.buildings[nb]
+            if a.footprint_enu.distance(b.footprint_enu) >= PAIR_MAX_GAP_M:
+                continue
+            try:
+                pair = facing_facades(a, b)
+            except UserError:
+                continue
+            p0, p1 = pair.profile[0][0], pair.profile[-1][0]
+            along = (p1 - p0) / max(float(np.hypot(*(p1 - p0))), 1e-9)
+            half = 0.5 * pair.min_gap_m
+            mid = lambda p, g: p + 0.5 * g * pair.normal_a  # noqa: E731 - a point on the centreline
+            r_shrub = min(0.8, half - 0.4)
+            if r_shrub >= 0.3:
+                for f in (0.3, 0.7):
+                    k = int(round(f * (len(pair.profile) - 1)))
+                    c = mid(*pair.profile[k]) + along * rng.uniform(-0.5, 0.5)
+                    r = r_shrub * rng.uniform(0.8, 1.0)
+                    if free(c[0], c[1], r):
+                        out.append(Vegetation("shrub", float(c[0]), float(c[1]), float(r),
+                                              float(rng.uniform(1.0, GAP_SHRUB_MAX_HEIGHT_M))))
+            for (p, g), sign in ((pair.profile[0], -1.0), (pair.profile[-1], 1.0)):
+                r = float(rng.uniform(1.8, 2.8))
+                c = mid(p, g) + sign * along * (r + rng.uniform(3.0, 5.0))
+                if free(c[0], c[1], r):
+                    out.append(Vegetation("tree", float(c[0]), float(c[1]), r, float(rng.uniform(6.0, 9.0))))
+    return out
+
+
 # ---------------------------------------------------------------------------------------------
 # ground
 
@@ -522,9 +571,13 @@ def _ground(mb: _MeshBuilder, site: Site, cell_m: float = 0.25):
 # the world
 
 
-def build_world(site: Site, features: list[dict] | None = None, seed: int = 0, nse: str | dict = "site") -> World:
+def build_world(site: Site, features: list[dict] | None = None, seed: int = 0,
+                vegetation: str = "auto", nse: str | dict = "site") -> World:
     """The world for ``site``; ``features`` are the site file's GeoJSON features (for ``nse``
-    and vegetation; a KML site has neither). Deterministic for a given seed."""
+    and vegetation; a KML site has neither). ``vegetation``: ``auto`` (the file's tree and
+    shrub Points, else ``gap_vegetation``) or ``none``. Deterministic for a given seed."""
+    if vegetation not in ("auto", "none"):
+        raise UserError(f"vegetation must be auto or none, not {vegetation!r}")
     # nse: "site" (the file's nse lists only), "default" (those, else generated_nse on flat roofs),
     # "none", or {building: [objects]} (an NSE file)
     nse_choice = nse
@@ -546,19 +599,21 @@ def build_world(site: Site, features: list[dict] | None = None, seed: int = 0, n
         _add_building(mb, facades, bi, b, roof_built, eaves)
         items = _nse_items(b, props_by_name.get(b.name, {}), site.source, nse_choice, seed)
         nse += _add_nse(mb, bi, b, items)
-    vegetation = _vegetation_from_features(features, site)
-    for v in vegetation:
+    plants = _vegetation_from_features(features, site) if vegetation == "auto" else []
+    if vegetation == "auto" and not plants:
+        plants = gap_vegetation(site, seed)
+    for v in plants:
         _add_vegetation(mb, v)
     gmap, gorigin, gcell = _ground(mb, site)
     arrays = mb.arrays()
     table = np.array([[f.length_m, f.bay_width_m, f.floor_height_m, f.wall_top_m, f.door_bay, f.key]
                       for f in facades], np.float32).reshape(-1, 6)
-    return World(site=site, seed=seed, **arrays, facades=facades, nse=nse, vegetation=vegetation,
+    return World(site=site, seed=seed, **arrays, facades=facades, nse=nse, vegetation=plants,
                  roof_built=roof_built, eave_m=eaves, ground_map=gmap, ground_map_origin_m=gorigin,
                  ground_map_cell_m=gcell, facade_table=table)
 
 
-def load_world(path: str | Path, seed: int = 0, nse: str | dict = "site") -> World:
+def load_world(path: str | Path, seed: int = 0, vegetation: str = "auto", nse: str | dict = "site") -> World:
     """Read a site file (GeoJSON with optional ``nse`` and tree/shrub Points, or KML) and build its world."""
     site = load_site(path)
     features = []
@@ -568,12 +623,14 @@ def load_world(path: str | Path, seed: int = 0, nse: str | dict = "site") -> Wor
             features = obj.get("features", []) if isinstance(obj, dict) else []
         except (UnicodeDecodeError, json.JSONDecodeError):
             features = []
-    return build_world(site, features, seed, nse=nse)
+    return build_world(site, features, seed, vegetation=vegetation, nse=nse)
 
 
-def world_from_geojson(obj: dict, seed: int = 0, name: str = "site", nse: str | dict = "site") -> World:
+def world_from_geojson(obj: dict, seed: int = 0, name: str = "site", vegetation: str = "auto",
+                       nse: str | dict = "site") -> World:
     """The world for an in-memory site GeoJSON."""
-    return build_world(site_from_geojson(obj, name=name), obj.get("features", []), seed, nse=nse)
+    return build_world(site_from_geojson(obj, name=name), obj.get("features", []), seed, vegetation=vegetation,
+                       nse=nse)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -618,6 +675,42 @@ def pair_gap_from_geometry(world: World, name_a: str, name_b: str) -> dict:
     }
 
 
+def wing_gaps_from_geometry(world: World, name: str) -> list[dict]:
+    """The gaps between the facing wings of one concave building (``site.facing_wings``),
+    measured on the mesh like ``pair_gap_from_geometry``: from points along the first wing's
+    facade (half-way up the eave) to the triangles of the facing wing's facade."""
+    import open3d as o3d
+
+    b = world.site.building(name)
+    bi = world.building_names.index(name)
+    out = []
+    for pair in facing_wings(b):
+        e0, e1 = np.asarray(pair.edge_b[0]), np.asarray(pair.edge_b[1])
+        match = [k for k, f in enumerate(world.facades) if f.building == name
+                 and min(np.hypot(*(np.asarray(f.start_enu) - e0)) + np.hypot(*(np.asarray(f.end_enu) - e1)),
+                         np.hypot(*(np.asarray(f.start_enu) - e1)) + np.hypot(*(np.asarray(f.end_enu) - e0))) < 1e-3]
+        tris = (world.label == LABELS["facade"]) & (world.building == bi) & np.isin(world.facade, match)
+        if not match or not tris.any():
+            continue
+        scene = o3d.t.geometry.RaycastingScene()
+        mesh = o3d.t.geometry.TriangleMesh()
+        mesh.vertex.positions = o3d.core.Tensor(world.vertices)
+        mesh.triangle.indices = o3d.core.Tensor(world.triangles[tris])
+        scene.add_triangles(mesh)
+        z = 0.5 * world.eave_m[name]
+        pts = np.array([[p[0], p[1], z] for p, _ in pair.profile], np.float32)
+        metres = scene.compute_distance(o3d.core.Tensor(pts)).numpy().astype(float)
+        out.append({
+            "building": name,
+            "facades": [[list(map(float, q)) for q in pair.edge_a], [list(map(float, q)) for q in pair.edge_b]],
+            "normal_a": [float(v) for v in pair.normal_a],
+            "gap_m": float(metres.mean()), "min_gap_m": float(metres.min()), "max_gap_m": float(metres.max()),
+            "profile": [{"at_enu": [float(x), float(y), float(zz)], "metres": float(m)}
+                        for (x, y, zz), m in zip(pts, metres)],
+        })
+    return out
+
+
 def world_truth(world: World, pairs: list[tuple[str, str]] | None = None) -> dict:
     """``truth.json`` from the geometry: per building height, plan roof area (sum of the roof
     triangles' plan areas), footprints, NSE outlines and occupancy; per pair the facing facades
@@ -660,4 +753,6 @@ def world_truth(world: World, pairs: list[tuple[str, str]] | None = None) -> dic
             out_pairs.append(pair_gap_from_geometry(world, na, nb))
         except UserError:
             continue  # buildings that do not face each other have no gap
-    return {"site": site.name, "frame": site.frame.as_dict(), "buildings": buildings, "pairs": out_pairs}
+    wings = [w for name in names for w in wing_gaps_from_geometry(world, name)]
+    return {"site": site.name, "frame": site.frame.as_dict(), "buildings": buildings, "pairs": out_pairs,
+            "wings": wings}

@@ -175,4 +175,6 @@ def test_world_from_a_kml_site(tmp_path):
     assert truth["buildings"]["P"]["height_m"] == pytest.approx(9.0, abs=1e-4)
     assert truth["buildings"]["Q"]["nse"] == [] and truth["buildings"]["Q"]["nse_occupancy_pct"] == 0.0
     assert truth["pairs"][0]["gap_m"] == pytest.approx(2.5, abs=2e-3)
-    assert w.vegetation == []
+    # no tree Points in a KML site: shrubs in the 2.5 m gap, trees at its ends (none touching a footprint)
+    assert {v.kind for v in w.vegetation} == {"shrub", "tree"}
+    assert load_world(path, vegetation="none").vegetation == []

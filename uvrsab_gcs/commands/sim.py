@@ -95,6 +95,9 @@ def flight(
     sun: str = typer.Option("135,55", "--sun", help="sun direction AZIMUTH,ELEVATION in degrees (azimuth "
                             "clockwise from north)"),
     max_frames: int = typer.Option(0, "--max-frames", help="render only the first N frames (0: all)"),
+    vegetation: str = typer.Option("auto", "--vegetation",
+                                   help="auto: the site's trees and shrubs, else some generated in and at the "
+                                        "ends of each pair's gap; none: no vegetation"),
     nse: str = typer.Option("default", "--nse",
                             help="rooftop objects: default (the site's nse lists, else generated on flat roofs), "
                                  "none, or a JSON file {BUILDING: [{kind, center_m, size_m, yaw_deg}]}"),
@@ -116,6 +119,8 @@ def flight(
         raise UserError(f"--mode must be roof, frontal or in-between, not {mode!r}")
     if max_frames < 0:
         raise UserError("--max-frames must be 0 (all) or positive")
+    if vegetation not in ("auto", "none"):
+        raise UserError(f"--vegetation must be auto or none, not {vegetation!r}")
     width, height = parse_resolution(resolution)
     try:
         sun_az, sun_el = (float(x) for x in sun.split(","))
@@ -125,7 +130,7 @@ def flight(
     settings = FlightSettings(fps=fps, width_px=width, height_px=height, camera=camera, seed=seed,
                               shadows=not no_shadows, sun_azimuth_deg=sun_az, sun_elevation_deg=sun_el,
                               write_depth=depth, write_labels=labels,
-                              max_frames=max_frames or None, nse=nse)
+                              max_frames=max_frames or None, vegetation=vegetation, nse=nse)
 
     def progress(stage: str, k: int, total: int) -> None:
         if not json_ and (k == total or k % 25 == 0):
