@@ -162,36 +162,40 @@ def speed_part(frames_n: int) -> None:
                  for f in json.loads((sim / "frames_truth" / "poses.json").read_text())["frames"]}
         stages, _ = discover_stages()
         run_stages(ds, ["vegetation"], stages=stages)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = run_stages(ds, ["sfm"], stages=stages)["stages"]["sfm"]
-        t_ours = time.perf_counter() - t0
+        t_ours, cpu_ours = time.perf_counter() - t0, time.process_time() - c0
         if res["status"] != "ok":
             print(f"ours failed: {res.get('error')}")
             return
         cams = [c for c in ds.read_json("sfm/cameras_enu.json") if c["inlier"]]
+        timings = ds.read_json("sfm/scale.json").get("timings_s")
         est = np.array([[c["east_m"], c["north_m"], c["up_m"]] for c in cams])
         tru = np.array([truth[c["frame"]] for c in cams])
         ours = _accuracy(est, tru, umeyama, apply) + (res["figures"]["registered_frames"]["value"],)
 
         frames = ds.frames()
         names = [Path(f.file).name for f in frames]
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         with tempfile.TemporaryDirectory() as work:
             rec = pycolmap_defaults(ds.path("frames"), names, Path(work))
             idx, c, _ = centres_of(rec, names)
             logged = np.array([frames[i].pose.enu_m for i in idx])
             s, R, t = umeyama(c, logged)  # plain Sim3 to the log, every frame
             est_b = apply(s, R, t, c)
-        t_base = time.perf_counter() - t0
+        t_base, cpu_base = time.perf_counter() - t0, time.process_time() - c0
         base = _accuracy(est_b, np.array([truth[frames[i].index] for i in idx]), umeyama, apply) + (len(idx),)
     load = os.getloadavg()
     print(f"\nSpeed: rendered in-between flight, {len(frames)} frames 1280x720 at 2 frames/s "
           f"(load average {load[0]:.1f} {load[1]:.1f} {load[2]:.1f}, {os.cpu_count()} CPUs)")
-    print(f"{'pipeline':42s} {'wall s':>7s} {'registered':>10s} {'shape rms m':>11s} {'abs rms m':>9s} {'scale err %':>11s}")
-    for label, t, a in (("ours (sfm stage: seq. matching, 4096 SIFT, K fixed)", t_ours, ours),
-                        ("pycolmap defaults + plain Sim3 to the log", t_base, base)):
-        print(f"{label:42s} {t:7.1f} {a[3]:>10d} {a[0]:11.3f} {a[1]:9.3f} {a[2]:11.3f}")
-    print(f"speed ratio (defaults / ours): {t_base / t_ours:.2f}x")
+    print(f"{'pipeline':42s} {'wall s':>7s} {'cpu s':>7s} {'registered':>10s} {'shape rms m':>11s} {'abs rms m':>9s} "
+          f"{'scale err %':>11s}")
+    for label, t, c, a in (("ours (sfm stage)", t_ours, cpu_ours, ours),
+                           ("pycolmap defaults + plain Sim3 to the log", t_base, cpu_base, base)):
+        print(f"{label:42s} {t:7.1f} {c:7.1f} {a[3]:>10d} {a[0]:11.3f} {a[1]:9.3f} {a[2]:11.3f}")
+    print(f"ours, steps (wall s): {timings}")
+    print(f"speed ratio (defaults / ours): wall {t_base / t_ours:.2f}x, cpu {cpu_base / cpu_ours:.2f}x "
+          "(cpu: all threads of this process, less sensitive to other load)")
 
 
 def _accuracy(est, tru, umeyama, apply):

@@ -40,7 +40,8 @@ class SfmSettings:
     matching: str = "auto"  # auto (video: sequential, few photos: exhaustive) | sequential | exhaustive
     sequential_overlap: int = 10  # neighbours matched per frame
     quadratic_overlap: bool = True  # also frames 2, 4, 8 ... apart (loops back along a pass)
-    sift_first_octave: int = -1  # -1: SIFT also on the image upsampled 2x (finer features, slower); 0: not
+    sift_first_octave: int | None = None  # -1: SIFT also on the image upsampled 2x (3x slower), 0: not;
+    # None: -1 for images up to 800 px on their long side, else 0 (at 960x540: 3x faster, scale 0.14 % vs 0.02 %)
     fix_intrinsics: bool = True  # hold camera.json's intrinsics fixed (False: pycolmap guesses them)
     mask_vegetation: bool = True  # no features on masks/vegetation pixels
     mask_dilate_px: int = 5
@@ -93,7 +94,9 @@ class SfmStage(Stage):
                             sift_first_octave=s.sift_first_octave, fix_intrinsics=s.fix_intrinsics,
                             mask_dilate_px=s.mask_dilate_px, num_threads=s.num_threads, seed=s.seed)
         with tempfile.TemporaryDirectory(prefix="uvrsab-sfm-") as work:
-            models, _ = reconstruct(work, images, K, distortion, size, opt, lambda f, m="": ctx.progress(0.85 * f, m))
+            timings: dict = {}
+            models, _ = reconstruct(work, images, K, distortion, size, opt, lambda f, m="": ctx.progress(0.85 * f, m),
+                                    timings)
             ctx.progress(0.87, "aligning to the log")
             vertical_ref = ds.read_json("poses.json").get("vertical_reference")
             table = ds.telemetry() if ds.has("telemetry.npz") else None
@@ -108,6 +111,7 @@ class SfmStage(Stage):
             xyz, rgb = np.vstack(xyz), np.vstack(rgb)
             cameras.sort(key=lambda c: (c["t_s"] if c["t_s"] is not None else 0.0, c["frame"]))
             scale = scale_record(placed, frames, len(models))
+            scale["timings_s"] = timings
             ctx.progress(0.95, "writing")
             with ds.writing("sfm/model", folder=True, by=self.name) as folder:
                 placed[0].rec.write(str(folder))

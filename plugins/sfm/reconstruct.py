@@ -24,12 +24,16 @@ class ColmapOptions:
     matching: str = "auto"  # auto | sequential | exhaustive
     sequential_overlap: int = 10
     quadratic_overlap: bool = True  # also match frames 2, 4, 8 ... 2^overlap apart
-    sift_first_octave: int = -1  # -1: SIFT on the image upsampled 2x (small features, 3-4x the time), 0: not
+    sift_first_octave: int | None = None  # -1: SIFT also on the image upsampled 2x (3-4x the time), 0: not;
+    # None: -1 for images up to UPSAMPLE_MAX_PX on their long side, else 0
     exhaustive_max_frames: int = 40  # auto: exhaustive matching up to this many frames
     fix_intrinsics: bool = True  # a single shared PINHOLE/OPENCV camera from camera.json, not refined
     mask_dilate_px: int = 5  # grow the vegetation mask (features on crown edges are unstable)
     num_threads: int = -1
     seed: int = 0
+
+
+UPSAMPLE_MAX_PX = 800
 
 
 @dataclass
@@ -90,14 +94,20 @@ def write_inputs(work: Path, images: list[ImageInput], factor: float, dilate_px:
 
 
 def reconstruct(work: Path, images: list[ImageInput], K: np.ndarray, distortion, size_px: tuple[int, int],
-                opt: ColmapOptions, progress: Callable[[float, str], None] = lambda f, m="": None):
+                opt: ColmapOptions, progress: Callable[[float, str], None] = lambda f, m="": None,
+                timings_s: dict | None = None):
     """(the pycolmap models, largest first; image scale factor). A flight whose frames cannot
-    all be chained (a turn on the spot, a view of open ground) gives several models."""
+    all be chained (a turn on the spot, a view of open ground) gives several models.
+    ``timings_s`` (if given) receives each step's wall time."""
+    import time
+
     import pycolmap
 
     pycolmap.logging.minloglevel = max(int(pycolmap.logging.minloglevel), 2)  # its progress chatter: errors only
     work = Path(work)
     factor = scale_for(size_px, opt.max_image_px)
+    timings_s = {} if timings_s is None else timings_s
+    t0 = time.perf_counter()
     progress(0.02, "writing images")
     img_dir, mask_dir = write_inputs(work, images, factor, opt.mask_dilate_px)
     db = work / "database.db"
@@ -108,13 +118,20 @@ def reconstruct(work: Path, images: list[ImageInput], K: np.ndarray, distortion,
         reader.mask_path = str(mask_dir)
     ext = pycolmap.FeatureExtractionOptions()
     ext.sift.max_num_features = int(opt.max_features)
-    ext.sift.first_octave = int(opt.sift_first_octave)
+    octave = opt.sift_first_octave
+    if octave is None:
+        octave = -1 if max(size_px) * factor <= UPSAMPLE_MAX_PX else 0
+    ext.sift.first_octave = int(octave)
     ext.max_image_size = -1  # the images are already the size we want
     ext.num_threads = opt.num_threads
+    timings_s["write_images"] = round(time.perf_counter() - t0, 3)
+    t0 = time.perf_counter()
     progress(0.05, "SIFT features")
     pycolmap.extract_features(db, img_dir, image_names=[i.name for i in images],
                               camera_mode=pycolmap.CameraMode.SINGLE, reader_options=reader,
                               extraction_options=ext, device=pycolmap.Device.cpu)
+    timings_s["features"] = round(time.perf_counter() - t0, 3)
+    t0 = time.perf_counter()
     progress(0.3, "matching")
     match = pycolmap.FeatureMatchingOptions()
     match.num_threads = opt.num_threads
@@ -130,6 +147,8 @@ def reconstruct(work: Path, images: list[ImageInput], K: np.ndarray, distortion,
         pycolmap.match_sequential(db, matching_options=match, pairing_options=pairing, device=pycolmap.Device.cpu)
     else:
         raise ValueError(f"sfm.matching must be auto, sequential or exhaustive, not {opt.matching!r}")
+    timings_s["matching"] = round(time.perf_counter() - t0, 3)
+    t0 = time.perf_counter()
     progress(0.55, "incremental mapping")
     pipe = pycolmap.IncrementalPipelineOptions()
     pipe.num_threads = opt.num_threads
@@ -144,6 +163,7 @@ def reconstruct(work: Path, images: list[ImageInput], K: np.ndarray, distortion,
     out = work / "sparse"
     out.mkdir(exist_ok=True)
     models = pycolmap.incremental_mapping(db, img_dir, out, options=pipe)
+    timings_s["mapping"] = round(time.perf_counter() - t0, 3)
     progress(0.9, "mapping done")
     return sorted(models.values(), key=lambda r: -r.num_reg_images()), factor
 
