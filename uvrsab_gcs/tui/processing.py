@@ -168,11 +168,16 @@ def render_flown(session, out_dir: Path, truth_path: Path | None, width_px: int 
     save_mission(mission, out_dir / "planned_mission.json")
     say = progress or (lambda f, m="": None)
     trajectory = truth_path if truth_path is not None and Path(truth_path).is_file() else None
+    camera = "sim_720p"
+    if mission.camera:  # film with the camera the mission was planned for (ingest reads it from the mission)
+        camera = str(out_dir / "camera.json")
+        atomic_write_json(Path(camera), mission.camera)
     render_dir = out_dir / "render"
     say(0.0, "rendering along the vehicle's true path" if trajectory else "rendering the mission's playback")
     summary = synthetic_flight(site_path, mission.mode, list(mission.buildings), render_dir, mission=mission,
                                trajectory=trajectory,
-                               settings=FlightSettings(fps=fps, width_px=width_px, height_px=height_px),
+                               settings=FlightSettings(fps=fps, width_px=width_px, height_px=height_px,
+                                                       camera=camera),
                                progress=lambda what, k, total: say(k / max(total, 1), f"{what} {k}/{total}"))
     return RenderedFlight(render_dir / "video.mp4", render_dir / "flight.tlog", render_dir / "flight.SRT",
                           render_dir / "mission.json", int(summary["frames"]))
