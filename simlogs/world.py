@@ -492,6 +492,7 @@ def _vegetation_from_features(features: list[dict], site: Site) -> list[Vegetati
 
 
 GAP_SHRUB_MAX_HEIGHT_M = 1.4  # below the in-between planner's lowest row (2 m)
+GAP_VEGETATION_MAX_GAP_M = 20.0
 
 
 def gap_vegetation(site: Site, seed: int = 0) -> list[Vegetation]:
@@ -511,7 +512,7 @@ def gap_vegetation(site: Site, seed: int = 0) -> list[Vegetation]:
     for i, na in enumerate(names):
         for nb in names[i + 1:]:
             a, b = site.buildings[na], site.buildings[nb]
-            if a.footprint_enu.distance(b.footprint_enu) >= PAIR_MAX_GAP_M:
+            if a.footprint_enu.distance(b.footprint_enu) >= GAP_VEGETATION_MAX_GAP_M:
                 continue
             try:
                 pair = facing_facades(a, b)
@@ -531,8 +532,9 @@ def gap_vegetation(site: Site, seed: int = 0) -> list[Vegetation]:
                         out.append(Vegetation("shrub", float(c[0]), float(c[1]), float(r),
                                               float(rng.uniform(1.0, GAP_SHRUB_MAX_HEIGHT_M))))
             for (p, g), sign in ((pair.profile[0], -1.0), (pair.profile[-1], 1.0)):
-                r = float(rng.uniform(1.8, 2.8))
-                c = mid(p, g) + sign * along * (r + rng.uniform(3.0, 5.0))
+                # past the in-between run-out (3 m) and inside the frontal plane (8 m out), as on the demo
+                r = float(rng.uniform(1.4, 1.8))
+                c = mid(p, g) + sign * along * (3.0 + 1.25 * r + rng.uniform(0.0, 0.3))
                 if free(c[0], c[1], r):
                     out.append(Vegetation("tree", float(c[0]), float(c[1]), r, float(rng.uniform(6.0, 9.0))))
     return out

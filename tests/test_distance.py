@@ -203,6 +203,15 @@ def test_gap_vegetation_on_a_user_site():
             assert b.footprint_enu.distance(Point(v.east_m, v.north_m)) > v.crown_radius_m
     assert max(v.height_m for v in w1.vegetation if v.kind == "shrub") <= 1.4
     assert world_from_geojson(site, seed=5, vegetation="none").vegetation == []
+    from missions.plan import plan_mission
+    from simlogs.kinematics import fly_waypoints
+
+    for mode in ("in-between", "frontal"):  # off the flight paths, as on the demo site
+        traj = fly_waypoints(plan_mission(w1.site, mode, ["P", "Q"], "sim_720p"))
+        pos = traj.positions_m()[traj.up_m > 0.5]
+        for v in w1.vegetation:
+            d = np.hypot(pos[:, 0] - v.east_m, pos[:, 1] - v.north_m)
+            assert not ((d < v.crown_radius_m * 1.2) & (pos[:, 2] < v.height_m * 1.1)).any(), (mode, v)
     assert world_from_geojson(pair_site_geojson(1.2, 0.0)).vegetation  # trees at the ends still fit
     assert not [v for v in world_from_geojson(pair_site_geojson(1.2, 0.0)).vegetation if v.kind == "shrub"]
 
