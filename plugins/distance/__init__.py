@@ -224,7 +224,7 @@ def _result(ds, m, target: Target, scale: dict, cameras: list, clean, points) ->
         p = m.planes[key]
         sup = pts[p.inliers]
         centre = sup.mean(axis=0)
-        normal = p.normal if key == "a" else p.normal
+        normal = p.normal  # each side's own, pointing to the other side
         planes.append({"building": name, "side": key.upper(), "kind": p.kind,
                        "normal_enu": [round(float(normal[0]), 6), round(float(normal[1]), 6), 0.0],
                        "point_enu": [round(float(v), 4) for v in centre],
