@@ -236,7 +236,7 @@ def speed(work: Path) -> dict:
 
     seg = roof_segmenter()
     path = work / "flat_A_nadir_60_m" / "ds" / "frames"
-    frames = sorted(path.glob("*.jpg")) if path.is_dir() else []
+    frames = sorted(path.glob("*.jpg")) if path.is_dir() else []  # the same frame as _speed_prior's
     if frames:
         img = cv2.imread(str(frames[len(frames) // 2]))
     else:  # no rendered flight in the work folder: a RID image scaled up to 1280x720
@@ -248,20 +248,45 @@ def speed(work: Path) -> dict:
     img = cv2.resize(img, (1280, 720)) if img.shape[:2] != (720, 1280) else img
 
     def best_of(fn, n=3):
-        times = []
+        """Best wall time and best CPU time of n runs (CPU time is what a loaded machine leaves honest)."""
+        walls, cpus = [], []
         for _ in range(n):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             fn()
-            times.append(time.perf_counter() - t0)
-        return min(times)
+            walls.append(time.perf_counter() - t0)
+            cpus.append(time.process_time() - c0)
+        return min(walls), min(cpus)
 
-    t_plain = best_of(lambda: seg.segment_image(img, {"tta": False}))
-    t_tta = best_of(lambda: seg.segment_image(img, {"tta": True}), n=1)
-    t_base = best_of(lambda: grabcut_centred_rectangle(img))
-    print(f"speed (1280x720, classical, no site): {t_plain:.3f} s without TTA, {t_tta:.3f} s with TTA "
-          f"({t_tta / t_plain:.1f}x); plain GrabCut on a centred rectangle at full size {t_base:.3f} s; "
-          f"load average {load_avg()} on {os.cpu_count()} CPUs")
-    return {"no_tta_s": t_plain, "tta_s": t_tta, "grabcut_rect_s": t_base, "load": load_avg()}
+    cv2.setNumThreads(1)
+    (t_plain, c_plain) = best_of(lambda: seg.segment_image(img, {"tta": False}))
+    (t_tta, c_tta) = best_of(lambda: seg.segment_image(img, {"tta": True}), n=1)
+    (t_base, c_base) = best_of(lambda: grabcut_centred_rectangle(img))
+    prior = _speed_prior(work, img.shape)
+    t_site = c_site = math.nan
+    if prior is not None:
+        (t_site, c_site) = best_of(lambda: seg.segment_image(img, {"tta": False}, prior=prior))
+    cv2.setNumThreads(-1)
+    print(f"speed (1280x720, classical, one OpenCV thread), wall / CPU seconds: no site {t_plain:.3f} / "
+          f"{c_plain:.3f} s, with the site prior {t_site:.3f} / {c_site:.3f} s, with TTA (no site) {t_tta:.3f} / "
+          f"{c_tta:.3f} s ({c_tta / c_plain:.1f}x CPU); plain GrabCut on a centred rectangle at full size "
+          f"{t_base:.3f} / {c_base:.3f} s; load average {load_avg()} on {os.cpu_count()} CPUs")
+    return {"no_tta_s": t_plain, "no_tta_cpu_s": c_plain, "site_s": t_site, "site_cpu_s": c_site, "tta_s": t_tta,
+            "tta_cpu_s": c_tta, "grabcut_rect_s": t_base, "grabcut_rect_cpu_s": c_base, "load": load_avg()}
+
+
+def _speed_prior(work: Path, shape) -> np.ndarray | None:
+    """The footprint prior of the speed frame (the 60 m flight over A), as the stage makes it."""
+    ds_dir = work / "flat_A_nadir_60_m" / "ds"
+    if not (ds_dir / "frames.json").exists():
+        return None
+    from plugins.roof_mask import footprint_prior
+    from uvrsab_gcs.dataset import FlightDataset
+
+    ds = FlightDataset(ds_dir)
+    frames = ds.frames()
+    f = frames[len(frames) // 2]
+    _, K, size = ds.camera()
+    return footprint_prior(ds.site().building("A"), f.pose, K, size)
 
 
 def main() -> None:
