@@ -183,3 +183,26 @@ def test_bad_input_is_a_recorded_failure(roof_flight_ds, tmp_path):
     assert res["roof_mask"]["status"] == "failed" and "not a loadable ONNX model" in res["roof_mask"]["error"]
     assert res["roof_area"]["status"] == "blocked"
     assert json.loads((Path(blind) / "results.json").read_text())["stages"]["roof_area"]["status"] == "blocked"
+
+
+def test_roof_plane_from_an_sfm_cloud():
+    """Cloud points that project into the roof mask's edge band give the roof height."""
+    import cv2
+
+    from plugins.roof_area.area import sfm_roof_height
+    from uvrsab_gcs.camera_pose import project_enu, world_from_camera
+
+    K = np.array([[800.0, 0, 400], [0, 800.0, 300], [0, 0, 1]])
+    R, C = world_from_camera(0.0, -90.0), np.array([0.0, 0.0, 50.0])
+    corners = np.array([[-10, -8, 12], [10, -8, 12], [10, 8, 12], [-10, 8, 12]], float)
+    uv, _ = project_enu(K, R, C, corners)
+    mask = np.zeros((600, 800), np.uint8)
+    cv2.fillPoly(mask, [np.round(uv).astype(np.int32)], 1)
+    rng = np.random.default_rng(0)
+    roof = np.column_stack([rng.uniform(-10, 10, 3000), rng.uniform(-8, 8, 3000), 12 + rng.normal(0, 0.05, 3000)])
+    ground = np.column_stack([rng.uniform(-25, 25, 3000), rng.uniform(-18, 18, 3000), rng.normal(0, 0.05, 3000)])
+    ground = ground[(np.abs(ground[:, 0]) > 11) | (np.abs(ground[:, 1]) > 9)]
+    cams = [{"frame": 0, "file": "frames/f0.jpg", "east_m": 0.0, "north_m": 0.0, "up_m": 50.0,
+             "R_world_from_camera": R.tolist()}]
+    got = sfm_roof_height(np.vstack([roof, ground]), cams, {"frames/f0.jpg": mask > 0}, K, (800, 600))
+    assert got is not None and got["z_roof_m"] == pytest.approx(12.0, abs=0.05)

@@ -261,7 +261,7 @@ def sfm_roof_height(points_enu: np.ndarray, cams: list[dict], masks: dict, K: np
     w, h = size_px
     heights = []
     for cam in cams:
-        mask = masks.get(cam.get("frame"))
+        mask = masks.get(cam.get("file")) if cam.get("file") else None  # masks by frame file
         if mask is None or not mask.any():
             continue
         R = np.asarray(cam["R_world_from_camera"], float)
