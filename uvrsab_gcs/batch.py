@@ -448,8 +448,9 @@ def survey_rows(records: list[dict]) -> list[dict]:
         if bad:
             row["error"] = "; ".join(f"{r['name']}: {r.get('error')}" for r in bad)
     for rec in failures:
-        out.append({"site": _site_id((rec.get("capture") or {}).get("site")), "kind": "failed flight",
-                    "subject": " / ".join(rec.get("buildings_listed") or []) or rec["name"],
+        cap = rec.get("capture") or {}
+        names = cap.get("buildings") or rec.get("buildings_listed") or []
+        out.append({"site": _site_id(cap.get("site")), "kind": "failed flight", "subject": " / ".join(names) or rec["name"],
                     "datasets": [rec["name"]], "status": "failed", "error": rec.get("error")})
     _add_screening(out)
     return out
