@@ -97,6 +97,11 @@ def scans(images):
     return status, pano, {int(k): np.asarray(c.R, float) for k, c in zip(kept, cams)}, st.workScale()
 
 
+def show(row):
+    name, w, c, n, em, ex, er, ea = row
+    print(f"{name:<28}{w:>9.2f}{c:>9.2f}{n:>8}{em:>24.3f}{ex:>8.3f}{er:>11.3f}{ea:>11.3f}", flush=True)
+
+
 def speed_and_geometry(ds_path: Path, truth_poses_path: Path, truth_path: Path, building: str,
                        max_frames: int | None):
     ds = FlightDataset(ds_path)
@@ -119,11 +124,8 @@ def speed_and_geometry(ds_path: Path, truth_poses_path: Path, truth_path: Path, 
     t0, c0 = time.perf_counter(), cpu_s()
     res = stitch.stitch_images(images, fixes_en=fixes, yaws_deg=yaws)
     ours_wall, ours_cpu = time.perf_counter() - t0, cpu_s() - c0
-    t0, c0 = time.perf_counter(), cpu_s()
-    status, pano, H, work_scale = scans(images)
-    scans_wall, scans_cpu = time.perf_counter() - t0, cpu_s() - c0
     print(f"\n== speed and geometry: {len(frames)} frames {size[0]}x{size[1]} ({ds_path}); load average "
-          f"{load[0]:.1f} {load[1]:.1f} {load[2]:.1f} before, {os.getloadavg()[0]:.1f} after; {os.cpu_count()} cores")
+          f"{load[0]:.1f} {load[1]:.1f} {load[2]:.1f} before ours, {os.getloadavg()[0]:.1f} after; {os.cpu_count()} cores")
     print(f"{'method':<28}{'wall s':>9}{'cpu s':>9}{'frames':>8}{'corner err % (aligned)':>24}{'max %':>8}"
           f"{'on-roof %':>11}{'abs ENU %':>11}")
     rows = []
@@ -138,6 +140,16 @@ def speed_and_geometry(ds_path: Path, truth_poses_path: Path, truth_path: Path, 
     e_abs = np.linalg.norm(ours - tru, axis=1)
     rows.append(("ours (stitch stage)", ours_wall, ours_cpu, len(comp), 100 * e.mean() / extent,
                  100 * e.max() / extent, 100 * e_roof.mean() / extent, 100 * e_abs.mean() / extent))
+    show(rows[-1])
+    pm = np.asarray(res.chain.placement_ms)
+    print(f"ours: per-frame placement (features + track + RANSAC) median {np.median(pm):.1f} ms, 90th percentile "
+          f"{np.percentile(pm, 90):.1f} ms; read {res.timing_s['read_s']:.2f} s, place {res.timing_s['place_s']:.2f} s, "
+          f"blend {res.timing_s['blend_s']:.2f} s; mosaic {res.images[0].shape[1]}x{res.images[0].shape[0]} px; "
+          f"measured GSD {res.chain.gsd_m:.5f} m/px; {len(res.components)} mosaics (largest {len(comp)} frames), "
+          f"{len(res.chain.breaks)} chain breaks; rmse {res.chain.rmse_px:.2f} px; extent {extent:.1f} m", flush=True)
+    t0, c0 = time.perf_counter(), cpu_s()
+    status, pano, H, work_scale = scans(images)
+    scans_wall, scans_cpu = time.perf_counter() - t0, cpu_s() - c0
     if H is not None:
         kept = sorted(H)
         cs = np.array([[0, 0], [size[0], 0], [size[0], size[1]], [0, size[1]]], float) * work_scale
@@ -153,15 +165,9 @@ def speed_and_geometry(ds_path: Path, truth_poses_path: Path, truth_path: Path, 
         rows.append(("cv2 Stitcher SCANS", scans_wall, scans_cpu, 0, float("nan"), float("nan"), float("nan"),
                      float("nan")))
         print(f"SCANS failed with status {status}")
-    for name, w, c, n, em, ex, er, ea in rows:
-        print(f"{name:<28}{w:>9.2f}{c:>9.2f}{n:>8}{em:>24.3f}{ex:>8.3f}{er:>11.3f}{ea:>11.3f}")
-    print(f"speed ratio SCANS/ours: wall {scans_wall / ours_wall:.1f}x, cpu {scans_cpu / ours_cpu:.1f}x")
-    pm = np.asarray(res.chain.placement_ms)
-    print(f"ours: per-frame placement (features + track + RANSAC) median {np.median(pm):.1f} ms, 90th percentile "
-          f"{np.percentile(pm, 90):.1f} ms; read {res.timing['read_s']:.2f} s, place {res.timing['place_s']:.2f} s, "
-          f"blend {res.timing['blend_s']:.2f} s; mosaic {res.images[0].shape[1]}x{res.images[0].shape[0]} px; "
-          f"measured GSD {res.chain.gsd_m:.5f} m/px; {len(res.components)} mosaics (largest {len(comp)} frames), "
-          f"{len(res.chain.breaks)} chain breaks; rmse {res.chain.rmse_px:.2f} px; extent {extent:.1f} m")
+    show(rows[-1])
+    print(f"speed ratio SCANS/ours: wall {scans_wall / ours_wall:.1f}x, cpu {scans_cpu / ours_cpu:.1f}x; "
+          f"load average now {os.getloadavg()[0]:.1f}")
     print("  (aligned: after one best-fit similarity to the true corners; on-roof: frames whose centre ray hits "
           "the roof; abs ENU: no alignment, ours only)")
 
@@ -236,7 +242,10 @@ def brighton():
         fixes = [(f.pose.east_m, f.pose.north_m) for f in frames]
         yaws = [f.pose.gimbal_yaw_deg if f.pose.gimbal_yaw_deg is not None else f.pose.yaw_deg for f in frames]
         print(f"{'method':<34}{'wall s':>8}{'frames':>8}{'centre vs GPS rms m':>22}{'max m':>8}")
-        for name, kw in (("ours, anchored on GPS+yaw", {"fixes_en": fixes, "yaws_deg": yaws}),
+        from plugins.stitch import altitude_gsd
+
+        prior = altitude_gsd(frames, ds.camera()[1])
+        for name, kw in (("ours, anchored on GPS+yaw", {"fixes_en": fixes, "yaws_deg": yaws, "gsd_prior_m": prior}),
                          ("ours, images only", {})):
             t0 = time.perf_counter()
             res = stitch.stitch_images(images, **kw)

@@ -100,11 +100,14 @@ class StitchStage(Stage):
 
     def stitch_images(self, images: list[np.ndarray] | Callable[[int], np.ndarray], count: int | None = None,
                       fixes_en: list | None = None, yaws_deg: list | None = None, settings: Any = None,
-                      progress: Callable[[float, str], None] = lambda f, m="": None) -> MosaicResult:
+                      progress: Callable[[float, str], None] = lambda f, m="": None,
+                      gsd_prior_m: float | None = None) -> MosaicResult:
         """Mosaics of nadir frames (BGR arrays, or a callable ``k -> image`` and ``count``).
 
         ``fixes_en[k]``: (east_m, north_m) of frame k's camera, ``yaws_deg[k]``: its yaw (image up
-        = heading); both optional (without them the mosaic is in pixels, not anchored)."""
+        = heading); both optional (without them the mosaic is in pixels, not anchored).
+        ``gsd_prior_m``: metres per pixel from the altitude, used only when too few pairs track to
+        measure it from the GPS against the image."""
         s = settings if isinstance(settings, StitchSettings) else make_settings(StitchSettings, settings or {}, self.name)
         get = images if callable(images) else (lambda k: images[k])
         n = count if count is not None else len(images)
@@ -127,7 +130,7 @@ class StitchStage(Stage):
         if not s.use_telemetry:
             fixes_en, yaws_deg = None, None
         chain = stitch_chain(greys, scale, size_px, fixes_en, yaws_deg, chain_settings(s),
-                             progress=lambda f, m="": progress(0.8 * f, m))
+                             progress=lambda f, m="": progress(0.8 * f, m), gsd_prior_m=gsd_prior_m)
         t2 = time.perf_counter()
         images_out, coverage, canvases, matrices = [], [], [], {}
         weight = feather_weight(size_px)
@@ -200,7 +203,7 @@ class StitchStage(Stage):
         notes = []
         if not any(fixes):
             notes.append("no synced GPS positions: the mosaic is in pixels, not anchored")
-        res = self.stitch_images(get, len(frames), fixes, yaws, s, ctx.progress)
+        res = self.stitch_images(get, len(frames), fixes, yaws, s, ctx.progress, altitude_gsd(frames, K))
         info = res.info
         info["frames"] = [{"file": frames[k].file, "index": frames[k].index,
                            "mosaic": next((q for q, c in enumerate(res.components) if k in c), None),
@@ -271,6 +274,17 @@ class StitchStage(Stage):
                     cv2.fillPoly(roof, [np.round(np.column_stack([x, y])).astype(np.int32)], 1)
             return (roof > 0) & res.coverage[0], "site outline (a rough map: run the roof_mask stage for a measured roof)"
         return res.coverage[0].copy(), "none (no roof masks, no anchored site outline): the whole mosaic"
+
+
+def altitude_gsd(frames, K) -> float | None:
+    """Metres per pixel at the ground from the median height above take-off and the focal length
+    (a prior only: the roof is nearer than the ground)."""
+    if K is None:
+        return None
+    h = [f.pose.alt_rel_m if f.pose.alt_rel_m is not None else f.pose.up_m for f in frames
+         if f.pose is not None and (f.pose.alt_rel_m is not None or f.pose.up_m is not None)]
+    h = [v for v in h if v is not None and v > 1.0]
+    return float(np.median(h)) / float(K[0, 0]) if h else None
 
 
 def _fill_holes(mask: np.ndarray) -> np.ndarray:

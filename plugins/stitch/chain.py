@@ -189,7 +189,8 @@ def _orb(fa: FrameFeatures, fb: FrameFeatures):
     kb, db = fb.orb()
     if da is None or db is None or len(ka) < 10 or len(kb) < 10:
         return None
-    matches = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True).match(da, db)
+    pairs = cv2.BFMatcher(cv2.NORM_HAMMING).knnMatch(da, db, k=2)
+    matches = [m[0] for m in pairs if len(m) == 2 and m[0].distance < 0.8 * m[1].distance]  # Lowe's ratio
     if len(matches) < 10:
         return None
     pa = np.float32([ka[m.queryIdx].pt for m in matches])
@@ -486,7 +487,7 @@ def measure_gsd(pairs: list[PairMatch], fixes: list, yaws: list, centre_px: np.n
 
 def stitch_chain(greys: list[np.ndarray], scale: float, size_px: tuple[int, int], fixes_en: list | None = None,
                  yaws_deg: list | None = None, settings: ChainSettings | None = None,
-                 progress=lambda f, m="": None) -> ChainResult:
+                 progress=lambda f, m="": None, gsd_prior_m: float | None = None) -> ChainResult:
     """Place every frame (work-scale greys of full-res frames of ``size_px``) on one plane.
 
     ``fixes_en[k]``: (east_m, north_m) of frame k's camera or None; ``yaws_deg[k]``: the camera's
@@ -516,6 +517,11 @@ def stitch_chain(greys: list[np.ndarray], scale: float, size_px: tuple[int, int]
         progress(0.5 * (k + 1) / n, f"tracking frame {k + 1}/{n}")
     # 2. the scale at the roof from GPS against the image; failed pairs retried on the telemetry's guess
     gsd = measure_gsd(list(pairs.values()), fixes, yaws, centre, s.gps_relative_sigma_m)
+    if gsd is None and gsd_prior_m and sum(f is not None for f in fixes) >= 3:
+        # too few pairs to measure it: the altitude's GSD seeds the guided matching; each
+        # component's scale is then measured against its GPS track
+        gsd = float(gsd_prior_m)
+        notes.append(f"too few tracked pairs to measure the GSD: started from the altitude's {gsd:.4f} m/px")
     anchored = gsd is not None
     if not anchored and any(f is not None for f in fixes):
         notes.append("the GPS track does not move enough against the image to measure the scale: "
