@@ -180,8 +180,9 @@ def _distance_body(entry: dict, ds: FlightDataset, stages: list[str]) -> str:
                esc(fmt_value(p.get("rms_m")))] for p in d.get("planes", [])]
     if planes:
         parts.append(_table(["plane of building", "normal (ENU)", "point (ENU m)", "inliers", "RMS (m)"], planes))
-    if d.get("scale"):
-        parts.append(f"<p>metric scale: {esc(fmt_value(d['scale']))}</p>")
+    scale = {k: v for k, v in (d.get("scale") or {}).items() if not isinstance(v, (list, dict))}
+    if scale:  # the scalars (the per-frame lists stay in distance.json)
+        parts.append(f"<p>metric scale: {esc(fmt_value(scale))}</p>")
     producer = entry["producers"].get("distance.json")
     parts.append(_stage_figures_table(entry, producer) if producer else "")
     parts.append(_pictures(entry, ds, stages))
