@@ -135,8 +135,6 @@ def test_roof_area_of_a_rendered_flight_and_rough_footprints(roof_flight_ds, tmp
 def _derived_dataset(src_dir, out_dir, crop=None, drop_position=False):
     """A dataset made from another's frames: centre crops (the principal point moved with them) or
     poses without position."""
-    import cv2
-
     from uvrsab_gcs.dataset import FlightDataset
 
     src = FlightDataset(src_dir)
@@ -161,7 +159,6 @@ def _derived_dataset(src_dir, out_dir, crop=None, drop_position=False):
         cam["K"][1][2] -= (h - crop[1]) // 2
         cam["frame_width_px"], cam["frame_height_px"] = crop
     ds.write_json("camera.json", cam)
-    _ = cv2
     return out_dir
 
 

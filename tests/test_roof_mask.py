@@ -68,6 +68,15 @@ def test_classical_prior_seeds_and_bounds(stage):
     assert abs(int(exact.sum()) - int(moved.sum())) < 0.01 * truth.sum()
 
 
+def test_classical_tta_with_a_prior(stage):
+    """Eight views of the image and of the prior, each segmented and turned back, then the vote."""
+    img, truth = synthetic_roof()
+    rough = np.zeros_like(truth)
+    rough[68:174, 104:240] = True
+    mask = stage.roof_mask_image(img, {"tta": True}, prior=rough)
+    assert _iou(mask, truth) > 0.97
+
+
 def test_other_building_excluded(stage):
     """A neighbour of the same colour is kept out when its (eroded) footprint is given as background."""
     img, truth = synthetic_roof(w=400)
