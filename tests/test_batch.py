@@ -19,7 +19,8 @@ from uvrsab_gcs.cli import main
 from uvrsab_gcs.dataset import FlightDataset
 from uvrsab_gcs.errors import UserError
 
-pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
+pytestmark = [pytest.mark.filterwarnings("ignore::DeprecationWarning"),
+              pytest.mark.filterwarnings("ignore:Port .* is already in use")]  # the cluster's HTTP port moves
 
 
 @pytest.fixture(scope="module")
@@ -126,15 +127,17 @@ def test_a_worker_killed_mid_task_is_retried_and_leaves_no_partial_dataset(fligh
 
     def kill_during_ingest() -> None:
         with Client(cluster.scheduler_address) as client:
+            pids = client.run(os.getpid)  # worker address -> PID, asked before the run starts
             deadline = time.monotonic() + 120
-            while time.monotonic() < deadline and not killed:
-                staging = list((out / "flights").glob(".victim.tmp-*")) if (out / "flights").is_dir() else []
-                busy = [w for w, keys in client.processing().items() if any("flight-victim-" in k for k in keys)]
-                if staging and busy:  # the victim's dataset is being written right now
-                    pid = client.run(os.getpid, workers=busy)[busy[0]]
-                    os.kill(pid, signal.SIGKILL)
-                    killed.update(pid=pid, worker=busy[0])
-                time.sleep(0.005)
+            while time.monotonic() < deadline:
+                # poll the file system only (fast): the victim's dataset is being written right now
+                if (out / "flights").is_dir() and any((out / "flights").glob(".victim.tmp-*")):
+                    busy = [w for w, keys in client.processing().items() if any("flight-victim-" in k for k in keys)]
+                    if busy:
+                        os.kill(pids[busy[0]], signal.SIGKILL)
+                        killed.update(pid=pids[busy[0]], worker=busy[0])
+                        return
+                time.sleep(0.001)
 
     watcher = threading.Thread(target=kill_during_ingest, daemon=True)
     watcher.start()
