@@ -77,9 +77,14 @@ class RoofAreaStage(Stage):
             raise UserError("no altitude: the frames have no synced position (the log lacks position or "
                             "altitude; re-ingest with a log that has them)", ds.root)
         masks = {f.file: ds.read_mask(MASK_STAGE, f) for f in frames}
-        results, pictures = {}, []
-        for b in targets:
-            results[b.name if b else "roof"] = self._building(ds, b, site, frames, masks, K, dist, size, s, ctx)
+        results, pictures, skipped = {}, [], []
+        for i, b in enumerate(targets):
+            try:
+                results[b.name if b else "roof"] = self._building(ds, b, site, frames, masks, K, dist, size, s, ctx)
+            except (ValueError, UserError) as exc:
+                if i == 0:
+                    raise  # the flight's first building is the one its figures describe
+                skipped.append(f"{b.name}: no area ({exc})")
         main_name = next(iter(results))
         main = results[main_name]
         frame_ref = self._wgs84_frame(ds, site)
@@ -98,7 +103,7 @@ class RoofAreaStage(Stage):
         for name, r in list(results.items())[1:]:
             for k, fig in self._figures(r, f_px).items():
                 figures[f"{name}.{k}"] = fig
-        notes = [n for r in results.values() for n in r.get("notes", [])]
+        notes = [n for r in results.values() for n in r.get("notes", [])] + skipped
         return StageOutput(figures=figures, pictures=pictures, notes=notes)
 
     # -- one building ----------------------------------------------------------------------------
