@@ -17,7 +17,8 @@ two methods; the host finds it with ``roof_segmenter()`` (through ``discover_sta
     so the image is undistorted before segmentation (the result is in the input's pixel grid).
     ``exclude``: optional bool (H, W) mask of certain background (e.g. the other buildings'
     footprints, eroded, so a neighbouring roof of the same colour is not taken).
-    Returns the roof probability, float32 (H, W) in [0, 1]; threshold at 0.5.
+    Returns the roof probability, float32 (H, W) in [0, 1]; threshold at 0.5. (The roof_mask
+    stage also takes ``margin_px``: how far the prior may be off, in pixels.)
 
 ``roof_mask_image(image_bgr, settings=None, prior=None, camera=None, exclude=None)``
     The same, thresholded and cleaned: a bool (H, W) mask of the single roof region (the one
