@@ -293,13 +293,12 @@ def run_batch(survey: str | Path, out_dir: str | Path, scheduler: str = "local",
     out = Path(out_dir)
     flights = load_survey(survey, out)
     _check_stages(stages, settings)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / FLIGHTS_DIR).mkdir(exist_ok=True)
     if threads is None and scheduler == "local":
         threads = default_threads(workers)
     settings = with_thread_settings(settings, threads)
     records: dict[str, dict] = {}
     with dask_client(scheduler, workers, threads) as client:
+        (out / FLIGHTS_DIR).mkdir(parents=True, exist_ok=True)  # only once the cluster is there
         run_id = os.urandom(3).hex()  # two surveys on one scheduler must not share task keys
         futures = {client.submit(run_flight_task, vars(f), stages, settings, threads,
                                  key=f"flight-{f.name}-{run_id}", pure=False): f for f in flights}
