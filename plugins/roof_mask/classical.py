@@ -154,7 +154,8 @@ def centre_probability(small: np.ndarray, veg: np.ndarray, margin_frac: float, i
                        seed_px: int = 256, rect_frac: float = 0.5) -> np.ndarray:
     """The roof nearest the centre, without a site: GrabCut in the middle ``rect_frac`` of the image
     (the roof is centred and smaller than that), with a flood-filled seed at the centre (found on
-    an image of ``seed_px``) as certain roof and vegetation as certain background."""
+    an image of ``seed_px``) as certain roof and vegetation as certain background; then a second
+    GrabCut seeded by the first one's centre roof, with a band of ``margin_frac`` of its size."""
     sh, sw = small.shape[:2]
     k = min(1.0, seed_px / max(sh, sw))
     tiny = cv2.resize(small, (max(1, round(sw * k)), max(1, round(sh * k))), interpolation=cv2.INTER_AREA) if k < 1 else small
@@ -167,7 +168,14 @@ def centre_probability(small: np.ndarray, veg: np.ndarray, margin_frac: float, i
     core = cv2.erode(seed.astype(np.uint8), _disc(2)) > 0
     gc[core] = cv2.GC_FGD
     gc[veg & ~core] = cv2.GC_BGD
-    return _grabcut(small, gc, iterations + 1)
+    first = _grabcut(small, gc, iterations + 1)
+    # a second pass around the first roof, its colour models from the certain zones only (as with
+    # a site prior): the window's other colours no longer sit in the roof's model
+    roof = component_at(first >= 0.5, point_xy=((sw - 1) / 2, (sh - 1) / 2))
+    if not roof.any():
+        return first
+    roof = fill_holes(roof)
+    return grabcut_probability(small, roof, max(3.0, margin_frac * float(np.sqrt(roof.sum()))), iterations, veg)
 
 
 def _grabcut(image_bgr: np.ndarray, gc: np.ndarray, iterations: int) -> np.ndarray:
