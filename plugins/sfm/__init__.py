@@ -208,7 +208,8 @@ def check_registered(n_reg: int, n_frames: int, s: SfmSettings, pct: bool = True
 
 
 def log_measurements(frames, s: SfmSettings, vertical_reference: str | None, table) -> align.Measurements:
-    """Positions, displacements and camera up directions from the log for the registered frames."""
+    """Positions, the integrated velocity track and camera up directions from the log for the
+    registered frames."""
     n = len(frames)
     enu = np.full((n, 3), np.nan)
     for k, f in enumerate(frames):

@@ -15,7 +15,9 @@ Measurements, each with its own noise (1 sigma, metres or radians):
 
 ``robust_sim3`` rejects gross outlier frames (RANSAC over minimal triples of camera centres
 against the positions, then a refit on the inliers); ``fuse_sim3`` then solves for
-(scale, rotation, translation) by weighted least squares over all the measurements, drops
+(scale, rotation, translation, one offset per velocity stretch and the video-to-log clock
+shift, which moves each frame along its velocity) by weighted least squares over all the
+measurements, drops
 frames whose residuals are many sigmas off, and reports the scale's uncertainty from the
 solution's covariance (inflated by the reduced chi-square when the data disagree with the noise
 model).
