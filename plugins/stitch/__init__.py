@@ -250,13 +250,21 @@ class StitchStage(Stage):
         first = ds.frame_image(frames[comp[0]])
         fsize = (first.shape[1], first.shape[0])
         mats = [res.matrices[k] for k in comp]
-        if all(ds.has_mask("roof_mask", frames[k]) for k in comp) and comp:
+        have = [ds.has_mask("roof_mask", frames[k]) for k in comp]
+        if comp and sum(have) >= max(1, len(comp) // 3):
+            # frames where the segmentation found no roof have no mask: they do not vote
             def mask(q):
+                if not have[q]:
+                    return None
                 m = ds.read_mask("roof_mask", frames[comp[q]]).astype(np.uint8)
                 return (undistort(m) if undistort else m).astype(np.float32)
             vote = fuse_masks(mask, mats, cv_, fsize)
             roof = (vote >= s.roof_threshold) & res.coverage[0]
-            return _fill_holes(roof), "roof_mask stage (per-frame masks warped and fused)"
+            # a neighbour's roof segmented in a few frames is not this roof: keep the largest
+            # region per building of the capture
+            roof = _largest_regions(roof, max(1, len(ds.capture.get("buildings") or [])))
+            return _fill_holes(roof), (f"roof_mask stage (per-frame masks warped and fused, {sum(have)} of "
+                                       f"{len(comp)} frames)")
         site = ds.site()
         if res.chain.anchored and site is not None:
             from shapely.geometry import Polygon
@@ -285,6 +293,14 @@ def altitude_gsd(frames, K) -> float | None:
          if f.pose is not None and (f.pose.alt_rel_m is not None or f.pose.up_m is not None)]
     h = [v for v in h if v is not None and v > 1.0]
     return float(np.median(h)) / float(K[0, 0]) if h else None
+
+
+def _largest_regions(mask: np.ndarray, count: int) -> np.ndarray:
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    if n <= 1 + count:
+        return mask
+    keep = 1 + np.argsort(-stats[1:, cv2.CC_STAT_AREA])[:count]
+    return np.isin(labels, keep)
 
 
 def _fill_holes(mask: np.ndarray) -> np.ndarray:
