@@ -151,7 +151,7 @@ def grabcut_probability(image_bgr: np.ndarray, prior: np.ndarray, margin_px: flo
 
 
 def centre_probability(small: np.ndarray, veg: np.ndarray, margin_frac: float, iterations: int,
-                       seed_px: int = 256, rect_frac: float = 0.5) -> np.ndarray:
+                       seed_px: int = 256, rect_frac: float = 0.5, first_px: int = 400) -> np.ndarray:
     """The roof nearest the centre, without a site: GrabCut in the middle ``rect_frac`` of the image
     (the roof is centred and smaller than that), with a flood-filled seed at the centre (found on
     an image of ``seed_px``) as certain roof and vegetation as certain background; then a second
@@ -160,15 +160,21 @@ def centre_probability(small: np.ndarray, veg: np.ndarray, margin_frac: float, i
     k = min(1.0, seed_px / max(sh, sw))
     tiny = cv2.resize(small, (max(1, round(sw * k)), max(1, round(sh * k))), interpolation=cv2.INTER_AREA) if k < 1 else small
     seed = centre_seed(tiny, vegetation(tiny))
-    if k < 1:
-        seed = cv2.resize(seed.astype(np.uint8), (sw, sh), interpolation=cv2.INTER_NEAREST) > 0
-    gc = np.full((sh, sw), cv2.GC_BGD, np.uint8)
+    # the first, coarse pass on an image of at most first_px
+    k = min(1.0, first_px / max(sh, sw))
+    tiny = cv2.resize(small, (max(1, round(sw * k)), max(1, round(sh * k))), interpolation=cv2.INTER_AREA) if k < 1 else small
+    veg_tiny = vegetation(tiny)
+    th, tw = tiny.shape[:2]
+    seed = cv2.resize(seed.astype(np.uint8), (tw, th), interpolation=cv2.INTER_NEAREST) > 0
+    gc = np.full((th, tw), cv2.GC_BGD, np.uint8)
     f = (1.0 - rect_frac) / 2
-    gc[int(sh * f):int(sh * (1 - f)), int(sw * f):int(sw * (1 - f))] = cv2.GC_PR_FGD
-    core = cv2.erode(seed.astype(np.uint8), _disc(2)) > 0
+    gc[int(th * f):int(th * (1 - f)), int(tw * f):int(tw * (1 - f))] = cv2.GC_PR_FGD
+    core = cv2.erode(seed.astype(np.uint8), _disc(1)) > 0
     gc[core] = cv2.GC_FGD
-    gc[veg & ~core] = cv2.GC_BGD
-    first = _grabcut(small, gc, iterations + 1)
+    gc[veg_tiny & ~core] = cv2.GC_BGD
+    first = _grabcut(tiny, gc, iterations + 1)
+    if k < 1:
+        first = cv2.resize(first, (sw, sh), interpolation=cv2.INTER_NEAREST)
     # a second pass around the first roof, its colour models from the certain zones only (as with
     # a site prior): the window's other colours no longer sit in the roof's model
     roof = component_at(first >= 0.5, point_xy=((sw - 1) / 2, (sh - 1) / 2))
