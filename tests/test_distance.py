@@ -165,6 +165,21 @@ def test_boxes_without_a_site(tmp_path):
     assert ds.read_json("distance.json")["between"] == ["cluster 1", "cluster 2"]
 
 
+def test_doubled_wall_is_flagged(tmp_path):
+    """Two SfM models placed 0.25 m apart show A's wall twice: the copy with the most points is
+    measured, the note says so and half the separation enters the uncertainty."""
+    rng = np.random.default_rng(5)
+    a = _box_walls(-10, -2, -5, 5, 6, rng)
+    ghost = a[np.abs(a[:, 0] + 2) < 0.05][::2] - [0.25, 0, 0]  # half as many points, behind the wall
+    pts = np.vstack([a, ghost, _box_walls(2, 9, -4, 6, 5, rng)])
+    ds = make_dataset(tmp_path / "ds", "in-between", None, [], pts, np.full((len(pts), 3), 0.5), [])
+    e = run_distance(ds)
+    assert e["status"] == "ok", e.get("error")
+    assert e["figures"]["gap_m"]["value"] == pytest.approx(4.0, abs=0.01)
+    assert e["figures"]["uncertainty_m"]["value"] >= 0.12
+    assert any("appears twice, 0.25 m apart" in n for n in e["notes"]), e["notes"]
+
+
 def test_one_cluster(tmp_path):
     rng = np.random.default_rng(2)
     pts = _box_walls(-10, -2, -5, 5, 6, rng)

@@ -180,9 +180,13 @@ def _split_pair(pts, on, pair, ground, s: DistanceSettings, kind, between) -> Ta
                                     min_height_m=ground + s.low_points_m)
     except GapError as exc:
         raise UserError(f"{' / '.join(between)}: {exc}") from None
+    notes = [f"empty band in the cloud {width:.2f} m wide"]
     if width < 0.2:
-        raise UserError(f"{' / '.join(between)}: the cloud shows no empty gap between them (the widest is "
-                        f"{width:.2f} m); vegetation or noise may fill it: check masks/vegetation")
+        # points fill the gap (trees the masks missed, stray points): cut at the map's centreline
+        # instead; it only sorts points into sides, the planes found on each side give the number
+        split = 0.5 * (sa + sb)
+        notes = [f"no empty band across the gap in the cloud (widest {width:.2f} m): the sides are cut at "
+                 "the map's centreline; check masks/vegetation"]
     across = sel[:, :2] @ n0
     pa, pb = sel[across < split], sel[across > split]
     if min(len(pa), len(pb)) < s.min_plane_points:
@@ -192,7 +196,7 @@ def _split_pair(pts, on, pair, ground, s: DistanceSettings, kind, between) -> Ta
     idx = np.nonzero(roi)[0]
     members[idx[across < split]] = 1
     members[idx[across > split]] = 2
-    return Target(kind, between, pa, pb, n0, members, [f"empty band in the cloud {width:.2f} m wide"])
+    return Target(kind, between, pa, pb, n0, members, notes)
 
 
 def _largest_two(pts, labels, ground, s: DistanceSettings) -> Target:

@@ -39,6 +39,7 @@ class SidePlane:
     inliers: np.ndarray  # indices into the side's points
     rms_m: float
     kind: str  # wall | edge
+    ghost_m: float = 0.0  # a parallel copy of the wall this far behind it (SfM models that disagree)
 
 
 @dataclass
@@ -118,6 +119,26 @@ def _line_ransac(xy: np.ndarray, tol_m: float, rng: np.random.Generator, iterati
     return nrm[k], float(off[k]), int(counts[k])
 
 
+def _parallel_copy(xy: np.ndarray, normal: np.ndarray, off: float, inl: np.ndarray, tol_m: float,
+                   ghost_m: float, z: np.ndarray, min_share: float = 0.3):
+    """(separation, indices) of a parallel copy of the plane up to ``ghost_m`` behind it, with
+    at least ``min_share`` of its points, along the same stretch and height of wall (a roof
+    seen edge-on behind a wall is no copy); None without one."""
+    t = xy @ perp(normal)
+    lo, hi = np.quantile(t[inl], [0.02, 0.98])
+    d = xy @ normal - off
+    behind = np.nonzero((d < -3 * tol_m) & (d > -ghost_m) & (t >= lo) & (t <= hi))[0]
+    if len(behind) < min_share * len(inl):
+        return None
+    hist, edges = np.histogram(d[behind], bins=np.arange(-ghost_m, -3 * tol_m + tol_m, tol_m))
+    k = int(np.argmax(hist))
+    centre = 0.5 * (edges[k] + edges[k + 1])
+    near = behind[np.abs(d[behind] - centre) < tol_m]
+    if len(near) < min_share * len(inl) or not fills_plane(np.column_stack([t[near], z[near]]), 0.5):
+        return None  # too few, or not a wall (a roof seen edge-on behind the wall, a strip)
+    return float(-np.median(d[near])), near
+
+
 def _fit_vertical_plane(xy: np.ndarray) -> tuple[np.ndarray, float]:
     """Least-squares line through ``xy``: (unit normal, offset)."""
     c = xy.mean(axis=0)
@@ -147,7 +168,8 @@ def fills_plane(uv: np.ndarray, min_fill: float = 0.25) -> bool:
 
 def wall_plane(points: np.ndarray, n: np.ndarray, slice_m: float = 0.6, search_m: float = 8.0,
                tol_m: float = 0.05, max_angle_deg: float = 20.0, min_points: int = 60,
-               min_extent_m: float = 1.0, keep_share: float = 0.3, seed: int = 0) -> SidePlane | None:
+               min_extent_m: float = 1.0, keep_share: float = 0.3, ghost_m: float = 0.6,
+               seed: int = 0) -> SidePlane | None:
     """The facing wall of a side whose boundary is at the largest ``s = p . n`` (see the module
     docstring), or None when no slice holds a vertical plane along ``n``."""
     if len(points) < min_points:
@@ -181,22 +203,39 @@ def wall_plane(points: np.ndarray, n: np.ndarray, slice_m: float = 0.6, search_m
             continue  # a curve (the cut through a round object), not a wall
         t_all = xy @ perp(normal)
         beyond = (xy @ normal > off + max(3 * tol_m, 0.15)) & (t_all >= along.min()) & (t_all <= along.max())
-        if beyond.sum() > 0.2 * len(inl):
-            continue  # the side goes on past it (a rooftop object's side, a recess): not the facing wall
-        candidates.append((len(inl), off, normal, inl))
+        candidates.append((len(inl), off, normal, inl, beyond.sum() / len(inl)))
     if not candidates:
         return None
     most = max(c[0] for c in candidates)
-    count, off, normal, inl = max((c for c in candidates if c[0] >= keep_share * most), key=lambda c: c[1])
-    for _ in range(2):  # refine on every point of the side near the plane
-        normal, off = _fit_vertical_plane(xy[inl])
-        if normal @ n < 0:
-            normal, off = -normal, -off
-        inl = np.nonzero(np.abs(xy @ normal - off) < tol_m)[0]
-        if len(inl) < 3:
-            return None
+    strong = [c for c in candidates if c[0] >= keep_share * most]
+    # the facing wall is the outermost strong plane that the side does not go on past (past a
+    # rooftop object's side or a recess it does)
+    outer = [c for c in strong if c[4] <= 0.2]
+    if not outer:
+        return None
+    count, off, normal, inl, _ = max(outer, key=lambda c: c[1])
+    ghost = 0.0
+    for attempt in range(2):
+        for _ in range(2):  # refine on every point of the side near the plane
+            normal, off = _fit_vertical_plane(xy[inl])
+            if normal @ n < 0:
+                normal, off = -normal, -off
+            inl = np.nonzero(np.abs(xy @ normal - off) < tol_m)[0]
+            if len(inl) < 3:
+                return None
+        if attempt:
+            break
+        # a parallel copy just behind it is the same wall from another SfM model placed a little
+        # apart: keep the copy with the most points and say how far apart they are
+        copy = _parallel_copy(xy, normal, off, inl, tol_m, ghost_m, points[:, 2])
+        if copy is None:
+            break
+        ghost, copy_inl = copy
+        if len(copy_inl) <= len(inl):
+            break
+        inl = copy_inl
     res = xy[inl] @ normal - off
-    return SidePlane(normal, float(off), inl, float(np.sqrt(np.mean(res ** 2))), "wall")
+    return SidePlane(normal, float(off), inl, float(np.sqrt(np.mean(res ** 2))), "wall", float(ghost))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -464,6 +503,12 @@ def _sample(pa, pb, n, planes, g: GapSettings, notes) -> GapMeasurement:
         out.append({"label": f"L{i + 1}", "metres": round(float(metres), 4),
                     "at_enu": [round(float(xy[0]), 4), round(float(xy[1]), 4), round(z, 4)]})
     sig = [planes[key].rms_m / math.sqrt(max(len(planes[key].inliers), 1)) for key in ("a", "b")]
+    # a doubled wall: which copy is right is not known, half their separation counts as 1 sigma
+    sig += [0.5 * planes[key].ghost_m for key in ("a", "b")]
+    for key in ("a", "b"):
+        if planes[key].ghost_m:
+            notes.append(f"side {key.upper()}: the wall appears twice, {planes[key].ghost_m:.2f} m apart (SfM models "
+                         "placed apart); the copy with the most points is used")
     fit_sigma = math.sqrt(sum(x * x for x in sig) + (float(np.std([d["metres"] for d in out])) ** 2 / k))
     return GapMeasurement(n, out, planes, fit_sigma, axis, notes)
 
