@@ -139,6 +139,7 @@ def grabcut_probability(image_bgr: np.ndarray, prior: np.ndarray, margin_px: flo
     bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
     if (sub == cv2.GC_BGD).any() or (sub == cv2.GC_PR_BGD).any():
         try:
+            cv2.setRNGSeed(0)  # GrabCut's k-means draws from OpenCV's global RNG: the same frame, the same mask
             cv2.grabCut(np.ascontiguousarray(image_bgr[y0:y1, x0:x1]), sub, None, bgd, fgd, iterations,
                         cv2.GC_INIT_WITH_MASK)
         except cv2.error:
@@ -198,6 +199,7 @@ def _grabcut(image_bgr: np.ndarray, gc: np.ndarray, iterations: int) -> np.ndarr
     bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
     if (sub == cv2.GC_BGD).any() or (sub == cv2.GC_PR_BGD).any():
         try:
+            cv2.setRNGSeed(0)  # GrabCut's k-means draws from OpenCV's global RNG: the same frame, the same mask
             cv2.grabCut(np.ascontiguousarray(image_bgr[y0:y1, x0:x1]), sub, None, bgd, fgd, iterations,
                         cv2.GC_INIT_WITH_MASK)
         except cv2.error:
