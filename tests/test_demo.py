@@ -26,6 +26,7 @@ def _pct(row) -> float:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1800)  # three flights end to end: minutes on 2 idle cores, far more on a loaded machine
 def test_quick_demo_table_within_the_goals(tmp_path, capsys):
     out = tmp_path / "demo"
     assert main(["demo", "--quick", "--out", str(out)]) == 0
