@@ -442,7 +442,8 @@ def measure_gap(pa: np.ndarray, pb: np.ndarray, n0: np.ndarray, g: GapSettings |
                 raise GapError(f"the facing walls are {angle:.1f} degrees from parallel (at most "
                                f"{g.parallel_tolerance_deg:g}); check the building pair or raise "
                                "distance.parallel_tolerance_deg")
-            n = unit(wa.normal - wb.normal)
+            # the common normal, the better-supported wall weighing more
+            n = unit(wa.normal * len(wa.inliers) - wb.normal * len(wb.inliers))
         else:
             found = [d for d in (edge_direction(pa, n), _neg(edge_direction(pb, -n)),
                                  facade_direction(pa, n), facade_direction(pb, n)) if d is not None]
@@ -523,14 +524,10 @@ def _local_offset(support: np.ndarray, t: np.ndarray, centre: float, half: float
         # the plane's own orientation: a wall not quite parallel to the other changes the gap along it
         if len(s) >= 10:
             return float(np.mean(s))
-        t_at = centre if axis == "along" else float(np.median(support[:, :2] @ u))
-        return _plane_offset_at(plane, n, u, t_at)
+        # too few points here: the wall's mean offset across the gap, not its plane carried on
+        # (a sparse patch's small tilt grows over the length of a facade)
+        return float(np.mean(support[:, :2] @ n))
     if len(s) < 600:  # an edge found from few points is a matter of counting: the whole side's edge
         return plane.offset_m
     found = edge_position(s, g.edge_band_m, g.plane_tolerance_m)
     return found[0] if found is not None else plane.offset_m
-
-
-def _plane_offset_at(plane: SidePlane, n: np.ndarray, u: np.ndarray, t: float) -> float:
-    """``s`` of the plane at ``t`` along ``u``: ``p = s n + t u`` with ``p . normal = offset``."""
-    return (plane.offset_m - t * float(plane.normal @ u)) / max(float(plane.normal @ n), 1e-6)
