@@ -103,12 +103,13 @@ def main() -> None:
     print(f"\n{args.flights} flights, stages: {', '.join(args.stage) if args.stage else 'all installed'}; "
           f"{cores} cores")
     print(f"{'workers':>7} {'threads':>7} {'wall s':>8} {'flights/h':>9} {'vs 1w1t':>7} {'vs 1w':>6} "
-          f"{'CPU s/flight':>12} {'failed':>6} {'load avg':>13}")
+          f"{'CPU s/flight':>12} {'failed':>6} {'cluster start s':>15} {'load avg':>13}")
     for r in runs:
         s = r["summary"]
         cpu = statistics.mean(float(f.get("cpu_s") or 0) for f in s.flights)
         print(f"{r['workers']:>7} {r['threads']:>7} {r['wall_s']:>8.1f} {3600 * args.flights / r['wall_s']:>9.0f} "
               f"{base_1t / r['wall_s']:>6.2f}x {base_all / r['wall_s']:>5.2f}x {cpu:>12.1f} {s.counts['failed']:>6} "
+              f"{s.startup_s:>15.1f} "
               f"{r['load_before']:>6.1f}->{r['load_after']:<5.1f}")
     for r in runs:
         for f in r["summary"].flights:

@@ -273,6 +273,7 @@ class BatchSummary:
     wall_s: float
     counts: dict[str, int]
     outputs: dict[str, str]
+    startup_s: float = 0.0  # of wall_s: until the cluster was there (workers start and import)
 
     @property
     def line(self) -> str:
@@ -298,6 +299,12 @@ def run_batch(survey: str | Path, out_dir: str | Path, scheduler: str = "local",
     settings = with_thread_settings(settings, threads)
     records: dict[str, dict] = {}
     with dask_client(scheduler, workers, threads) as client:
+        try:
+            client.wait_for_workers(1, timeout=120)
+        except TimeoutError:
+            raise UserError(f"no Dask worker joined the scheduler at {scheduler} within 120 s; start one "
+                            f"with 'dask worker {scheduler}'") from None
+        startup_s = time.perf_counter() - t0
         (out / FLIGHTS_DIR).mkdir(parents=True, exist_ok=True)  # only once the cluster is there
         run_id = os.urandom(3).hex()  # two surveys on one scheduler must not share task keys
         futures = {client.submit(run_flight_task, vars(f), stages, settings, threads,
@@ -318,7 +325,7 @@ def run_batch(survey: str | Path, out_dir: str | Path, scheduler: str = "local",
     ordered = [records[f.name] for f in flights]
     outputs = write_survey(ordered, out)
     counts = {k: sum(r["status"] == k for r in ordered) for k in ("done", "skipped", "failed")}
-    return BatchSummary(ordered, str(out), round(time.perf_counter() - t0, 2), counts, outputs)
+    return BatchSummary(ordered, str(out), round(time.perf_counter() - t0, 2), counts, outputs, round(startup_s, 2))
 
 
 def with_thread_settings(settings: dict | None, threads: int | None) -> dict:
