@@ -86,10 +86,18 @@ def true_corners(frames, truth_poses: dict, roof_z_m: float, size_px):
     return out
 
 
+SCANS_COMPOSE = True
+
+
 def scans(images):
-    """OpenCV's SCANS stitcher: (status, panorama, per-image 3x3 transforms at registration scale or None)."""
+    """OpenCV's SCANS stitcher: (status, panorama, per-image 3x3 transforms at registration scale or None).
+    With ``SCANS_COMPOSE`` False only its registration runs (``estimateTransform``): on 98 frames of
+    1280x720 its full ``stitch`` ran out of memory (23 GB) on the 2-core, 24 GB build machine."""
     st = cv2.Stitcher_create(cv2.Stitcher_SCANS)
-    status, pano = st.stitch(images)
+    if SCANS_COMPOSE:
+        status, pano = st.stitch(images)
+    else:
+        status, pano = st.estimateTransform(images), None
     if status != cv2.Stitcher_OK:
         return status, None, None, None
     kept = list(np.asarray(st.component()).ravel())
@@ -277,9 +285,13 @@ def main():
     ap.add_argument("--building", default="C")
     ap.add_argument("--max-frames", type=int, default=98)
     ap.add_argument("--occupancy", nargs="*", default=[], help="DATASET:TRUTH.json:BUILDING cases")
+    ap.add_argument("--scans-register-only", action="store_true",
+                    help="time SCANS's registration (estimateTransform) only, not its compositing")
     ap.add_argument("--rid", action="store_true")
     ap.add_argument("--brighton", action="store_true")
     a = ap.parse_args()
+    global SCANS_COMPOSE
+    SCANS_COMPOSE = not a.scans_register_only
     if a.speed:
         speed_and_geometry(a.speed, a.truth_poses, a.truth, a.building, a.max_frames)
     if a.occupancy:
