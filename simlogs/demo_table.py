@@ -125,8 +125,13 @@ def demo_table(summary: dict) -> list[dict]:
             shapes = {b or main: v for _, b, v in _find(stages, "shape_class")}
             occ = {b or "all": v for _, b, v in _find(stages, "occupancy_pct")}
             if not areas:
-                rows.append(_row(f"roof area {main}", mode, None, truth["buildings"].get(main, {}).get("roof_area_m2"),
-                                 "m²", None, f"≤ {GOALS['area_pct']:g} %", False, _why_missing(stages, "area_m2")))
+                tb = truth["buildings"].get(main, {})
+                why = _why_missing(stages, "area_m2")
+                rows.append(_row(f"roof area {main}", mode, None, tb.get("roof_area_m2"), "m²", None,
+                                 f"≤ {GOALS['area_pct']:g} %", False, why))
+                if "footprint_enu" in tb:
+                    rows.append(_row(f"plan class {main}", mode, None, truth_shape_class(tb["footprint_enu"]), "",
+                                     None, "same class", False, why))
             for _, b, v in areas:
                 name = b or main
                 tb = truth["buildings"].get(name, {})
