@@ -26,6 +26,7 @@ import numpy as np
 import open3d as o3d
 
 from uvrsab_gcs.camera import Camera
+from uvrsab_gcs.camera_pose import world_from_camera  # also imported from here by simlogs' callers
 
 from .noise import NO_NOISE, NoiseModel, add_sensor_noise
 from .textures import MATERIAL_ID, facade_layout, texture_bank
@@ -123,18 +124,6 @@ def build_shadow_map(scene, world: World, sun_enu: np.ndarray, cell_m: float = 0
         top[j0:j0 + len(jb)] = np.where(ok, lift - t, -np.inf).reshape(len(jb), w)
     return ShadowMap(a.astype(np.float32), b.astype(np.float32), s.astype(np.float32), float(a0), float(b0),
                      float(cell), top)
-
-
-def world_from_camera(yaw_deg: float, pitch_deg: float, roll_deg: float = 0.0) -> np.ndarray:
-    """Rotation (3x3) taking camera axes (x right, y down, z forward, OpenCV) to ENU."""
-    y, p, r = (math.radians(a) for a in (yaw_deg, pitch_deg, roll_deg))
-    forward = np.array([math.sin(y) * math.cos(p), math.cos(y) * math.cos(p), math.sin(p)])
-    right = np.array([math.cos(y), -math.sin(y), 0.0])
-    down = np.cross(forward, right)
-    if roll_deg:
-        c, s = math.cos(r), math.sin(r)
-        right, down = c * right + s * down, -s * right + c * down
-    return np.column_stack([right, down, forward])
 
 
 def undistort_normalised(xy_d: np.ndarray, dist, iterations: int = 100) -> np.ndarray:

@@ -22,6 +22,26 @@ import numpy as np
 from .errors import UserError
 
 
+def open_onnx_image_model(path: str | Path, what: str = "model"):
+    """An onnxruntime CPU session for a model with one NCHW image input: ``(session, input name,
+    (width, height) of a fixed input or None)``; ``UserError`` naming the file otherwise."""
+    import onnxruntime as ort
+
+    p = Path(path)
+    if not p.is_file():
+        raise UserError(f"{what} file not found", p)
+    try:
+        session = ort.InferenceSession(str(p), providers=["CPUExecutionProvider"])
+    except Exception as exc:  # onnxruntime raises its own exception types for bad files
+        raise UserError(f"not a loadable ONNX model ({str(exc).splitlines()[0][:200]})", p) from None
+    inputs = session.get_inputs()
+    if len(inputs) != 1 or len(inputs[0].shape) != 4:
+        raise UserError("expected an ONNX model with one NCHW image input", p)
+    shape = inputs[0].shape
+    fixed = (shape[3], shape[2]) if isinstance(shape[2], int) and isinstance(shape[3], int) else None
+    return session, inputs[0].name, fixed
+
+
 class MaskModel(Protocol):
     name: str
 
@@ -40,22 +60,9 @@ class OnnxMaskModel:
     name: str = field(default="onnx", init=False)
 
     def __post_init__(self):
-        import onnxruntime as ort
-
         p = Path(self.path)
-        if not p.is_file():
-            raise UserError("model file not found", p)
-        try:
-            self._session = ort.InferenceSession(str(p), providers=["CPUExecutionProvider"])
-        except Exception as exc:  # onnxruntime raises its own exception types for bad files
-            raise UserError(f"not a loadable ONNX model ({str(exc).splitlines()[0][:200]})", p) from None
-        inputs = self._session.get_inputs()
-        if len(inputs) != 1 or len(inputs[0].shape) != 4:
-            raise UserError("expected an ONNX model with one NCHW image input", p)
-        self._input = inputs[0].name
-        shape = inputs[0].shape
-        if self.input_size_px is None and isinstance(shape[2], int) and isinstance(shape[3], int):
-            self.input_size_px = (shape[3], shape[2])
+        self._session, self._input, fixed = open_onnx_image_model(p)
+        self.input_size_px = self.input_size_px or fixed
         self.name = f"onnx:{p.name}"
 
     def predict_mask(self, image_bgr: np.ndarray) -> np.ndarray:

@@ -24,6 +24,7 @@ import cv2
 import numpy as np
 
 from uvrsab_gcs.errors import UserError
+from uvrsab_gcs.models import open_onnx_image_model
 
 NSE_VOCABULARY = {
     "nse", "ac", "ac_unit", "air_conditioner", "airconditioner", "hvac", "water_tank", "tank", "cistern",
@@ -49,22 +50,9 @@ class OnnxNseDetector:
     name: str = field(default="onnx", init=False)
 
     def __post_init__(self):
-        import onnxruntime as ort
-
         p = Path(self.path)
-        if not p.is_file():
-            raise UserError("NSE model file not found", p)
-        try:
-            self._session = ort.InferenceSession(str(p), providers=["CPUExecutionProvider"])
-        except Exception as exc:  # onnxruntime raises its own types for a bad file
-            raise UserError(f"not a loadable ONNX model ({str(exc).splitlines()[0][:200]})", p) from None
-        inputs = self._session.get_inputs()
-        if len(inputs) != 1 or len(inputs[0].shape) != 4:
-            raise UserError("expected an ONNX model with one NCHW image input", p)
-        self._input = inputs[0].name
-        shape = inputs[0].shape
-        if self.input_size_px is None and isinstance(shape[2], int) and isinstance(shape[3], int):
-            self.input_size_px = (shape[3], shape[2])
+        self._session, self._input, fixed = open_onnx_image_model(p, "NSE model")
+        self.input_size_px = self.input_size_px or fixed
         if not self.classes:
             raise UserError("the NSE model needs its class names (setting onnx_classes, comma-separated)", p)
         self._nse = np.array([is_nse_class(c) for c in self.classes])

@@ -30,6 +30,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from uvrsab_gcs.camera_pose import world_from_camera
+
 
 # ---------------------------------------------------------------------------------------------
 # closed-form similarity
@@ -324,20 +326,6 @@ def per_source_scale(centres, m: Measurements, use) -> dict[str, float]:
 
 # ---------------------------------------------------------------------------------------------
 # from the log
-
-
-def world_from_camera(yaw_deg: float, pitch_deg: float, roll_deg: float = 0.0) -> np.ndarray:
-    """Camera axes (x right, y down, z forward, OpenCV) to ENU for a camera heading ``yaw_deg``
-    (clockwise from north), pitched ``pitch_deg`` (0 level, -90 straight down), rolled
-    ``roll_deg``: the convention of the synthetic ``frames_truth/poses.json``."""
-    y, p, r = (math.radians(a) for a in (yaw_deg, pitch_deg, roll_deg))
-    forward = np.array([math.sin(y) * math.cos(p), math.cos(y) * math.cos(p), math.sin(p)])
-    right = np.array([math.cos(y), -math.sin(y), 0.0])
-    down = np.cross(forward, right)
-    if roll_deg:
-        c, s_ = math.cos(r), math.sin(r)
-        right, down = c * right + s_ * down, -s_ * right + c * down
-    return np.column_stack([right, down, forward])
 
 
 def up_in_camera(pitch_deg: float, roll_deg: float = 0.0) -> np.ndarray:
