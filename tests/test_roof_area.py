@@ -203,3 +203,41 @@ def test_roof_plane_from_an_sfm_cloud():
              "R_world_from_camera": R.tolist()}]
     got = sfm_roof_height(np.vstack([roof, ground]), cams, {"frames/f0.jpg": mask > 0}, K, (800, 600))
     assert got is not None and got["z_roof_m"] == pytest.approx(12.0, abs=0.05)
+
+
+def test_area_from_the_stitched_roof_when_no_frame_holds_the_whole_roof(tmp_path):
+    """A survey at low height: the roof on the stitch stage's mosaic (scale measured there) gives
+    the area; a roof drawn from the site outline is never taken for a measured one."""
+    from types import SimpleNamespace
+
+    from plugins.roof_area import _mosaic_roof
+    from uvrsab_gcs.dataset import FlightDataset
+
+    ds = FlightDataset.create(tmp_path / "ds", capture={"mode": "roof"})
+    mask = np.zeros((300, 400), np.uint8)
+    mask[50:250, 100:260] = 255  # 200 x 160 px
+    mask[120:180, 300:340] = 255  # another building's roof
+    ds.write_image("stitch/roof_mask.png", mask)
+    mpp = 0.05
+    info = {"m_per_px": mpp, "enu_from_canvas": [[mpp, 0.0, -10.0], [0.0, -mpp, 10.0]], "frames_used": 42,
+            "roof_source": "roof_mask stage (per-frame masks warped and fused, 42 of 42 frames)"}
+    ds.write_json("stitch/mosaic.json", info)
+    settings = SimpleNamespace(border_px=2, simplify_m=0.1)
+    # the roof spans east -5..3, north -2.5..7.5; the footprint (a rough map, metres off) only picks it
+    footprint = Polygon([(-4.0, -2.0), (-1.0, -2.0), (-1.0, 8.0), (-4.0, 8.0)])
+    r = _mosaic_roof(ds, SimpleNamespace(footprint_enu=footprint), settings, "A")
+    assert r["method"] == "mosaic" and r["frames_used"] == 42
+    assert r["area_m2"] == pytest.approx(200 * 160 * mpp * mpp, rel=1e-3)  # 80 m2, not the other roof's
+    assert r["shape"]["shape_class"] == "rectangular"
+    xs = [p[0] for p in r["polygon_enu"]]
+    assert min(xs) == pytest.approx(-5.0, abs=0.06) and max(xs) == pytest.approx(3.0, abs=0.06)
+    info["roof_source"] = "site outline (a rough map: run the roof_mask stage for a measured roof)"
+    ds.write_json("stitch/mosaic.json", info)
+    assert _mosaic_roof(ds, SimpleNamespace(footprint_enu=footprint), settings, "A") is None
+    info["roof_source"] = "roof_mask stage (fused)"
+    ds.write_json("stitch/mosaic.json", info)
+    edge = mask.copy()
+    edge[0:60, 100:260] = 255  # the roof runs off the mosaic: not all of it was flown over
+    ds.write_image("stitch/roof_mask.png", edge)
+    with pytest.raises(ValueError, match="edge of the stitched mosaic"):
+        _mosaic_roof(ds, SimpleNamespace(footprint_enu=footprint), settings, "A")

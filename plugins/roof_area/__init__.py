@@ -53,7 +53,7 @@ class RoofAreaStage(Stage):
     description = "roof area (C (D/f)^2 and perspective back-projection), plan polygon and shape class"
     version = "1"
     reads = ("masks/roof_mask", "frames.json", "poses.json", "camera.json")
-    optional_reads = ("sfm/points.ply", "sfm/cameras_enu.json", "frames")
+    optional_reads = ("sfm/points.ply", "sfm/cameras_enu.json", "frames", "stitch/roof_mask.png", "stitch/mosaic.json")
     writes = ("roof_area.json", "roof_plan.geojson")
     modes = ("roof",)
     libraries = ("opencv-python-headless", "shapely")
@@ -166,7 +166,19 @@ class RoofAreaStage(Stage):
         if not used:
             why = "every frame's roof touches the frame border (roof not fully visible): no confident area" \
                 if any(e["touches_border"] for e in per_frame) else "no frame gives an area"
-            raise ValueError(f"{label}: {why}; fly higher or centre the roof")
+            for e in per_frame:
+                e.pop("_polygon", None)
+            mosaic = _mosaic_roof(ds, b, s, label)  # a survey at low height: no frame holds the whole roof
+            if mosaic is None:
+                raise ValueError(f"{label}: {why}; fly higher or centre the roof (or run the stitch stage)")
+            d_seen = [e["d_m"] for e in per_frame if e.get("d_m") is not None]
+            mosaic.update({"d_m": round(float(np.median(d_seen)), 3) if d_seen else None,
+                           "roof_plane": {k: v for k, v in plane.items() if k != "notes"},
+                           "frames_seen": len(per_frame),
+                           "frames_touching_border": sum(1 for e in per_frame if e["touches_border"]),
+                           "per_frame": per_frame,
+                           "notes": notes + [f"{label}: {why}; the area is the roof on the stitched mosaic"]})
+            return mosaic
         areas = np.array([e["area_m2"] for e in used])
         area = float(np.median(areas))
         n = len(areas)
@@ -307,6 +319,50 @@ class RoofAreaStage(Stage):
         if plans:
             out.append(ds.write_picture(self.name, "roof_plan.png", _plan_picture(plans)))
         return out
+
+
+def _mosaic_roof(ds, b, s, label: str) -> dict | None:
+    """The roof's area and plan from the stitch stage's fused roof mask on the mosaic (metres per
+    pixel measured there against the GPS track); None when there is no mosaic or it has no scale.
+    The footprint only picks which roof region is this building's."""
+    if not (ds.has("stitch/roof_mask.png") and ds.has("stitch/mosaic.json")):
+        return None
+    info = ds.read_json("stitch/mosaic.json")
+    mpp, A = info.get("m_per_px"), info.get("enu_from_canvas")
+    if not mpp or A is None or not str(info.get("roof_source", "")).startswith("roof_mask stage"):
+        return None  # only a roof measured in the frames counts, never the site outline drawn on the mosaic
+    A = np.asarray(A, float)[:2]
+    roof = ds.read_image("stitch/roof_mask.png", cv2.IMREAD_GRAYSCALE) > 127
+    n, labels = cv2.connectedComponents(roof.astype(np.uint8), connectivity=8)
+    if n < 2:
+        return None
+    if b is not None:
+        inv = np.linalg.inv(np.vstack([A, [0.0, 0.0, 1.0]]))[:2]
+        ring = np.asarray(b.footprint_enu.exterior.coords)
+        px = (inv[:, :2] @ ring.T + inv[:, 2:]).T
+        prior = np.zeros(roof.shape, np.uint8)
+        cv2.fillPoly(prior, [np.round(px).astype(np.int32)], 1)
+        votes = np.bincount(labels[prior > 0].ravel(), minlength=n)[1:]
+        if not votes.any():
+            return None
+        k = 1 + int(np.argmax(votes))
+    else:
+        k = 1 + int(np.argmax(np.bincount(labels.ravel(), minlength=n)[1:]))
+    comp = labels == k
+    if touches_border(comp, s.border_px):
+        raise ValueError(f"{label}: the roof reaches the edge of the stitched mosaic (not all of it was flown over)")
+    area = float(comp.sum()) * mpp * mpp
+    outline = outline_px(comp)
+    xy = np.asarray(outline.exterior.coords)
+    enu = (A[:, :2] @ xy.T + A[:, 2:]).T
+    poly_s = simplify_polygon(Polygon(enu), s.simplify_m)
+    edge_m2 = 0.5 * outline.length * mpp * mpp  # half a pixel along the outline
+    scale_rel = float(info.get("m_per_px_rel_uncertainty") or 0.01)  # assumed 1 % where stitch gives none
+    unc = math.hypot(edge_m2, 2.0 * scale_rel * area)
+    return {"area_m2": round(area, 3), "area_uncertainty_m2": round(unc, 3), "method": "mosaic",
+            "frames_used": info.get("frames_used"),
+            "plan_frame": None, "polygon_enu": [[round(x, 3), round(y, 3)] for x, y in poly_s.exterior.coords],
+            "shape": plan_shape(poly_s), "m_per_px": mpp}
 
 
 def _flat(r: dict) -> dict:
