@@ -13,13 +13,10 @@ import pytest
 from test_tui_plan import _config_dir, settle  # noqa: F401  (the fixture and the wait, shared)
 from uvrsab_gcs.tui import build_app
 from uvrsab_gcs.tui.widgets import summarise_error
+from tui_helpers import text
 
 SIZE = (80, 24)
 pytestmark = pytest.mark.slow  # each drives the real planner (2-4 s)
-
-
-def text(screen, selector: str) -> str:
-    return str(screen.query_one(selector).render())
 
 
 async def test_upload_names_the_invalid_field():

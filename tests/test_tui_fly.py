@@ -7,7 +7,6 @@ from __future__ import annotations
 import math
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -17,6 +16,7 @@ from uvrsab_gcs.link_state import read_tlog_positions
 from uvrsab_gcs.tui import build_app
 from uvrsab_gcs.tui.config import load_config
 from uvrsab_gcs.tui.sim import free_udp_port, start_sim, stop_sim
+from tui_helpers import text, wait_for
 
 pytestmark = pytest.mark.slow
 SIZE = (80, 24)
@@ -28,19 +28,6 @@ DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 def _config_dir(tmp_path, monkeypatch):
     monkeypatch.setenv("UVRSAB_CONFIG_DIR", str(tmp_path / "config"))
     monkeypatch.chdir(tmp_path)
-
-
-async def wait_for(pilot, condition, timeout_s: float, what: str):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        await pilot.pause(0.1)
-        if condition():
-            return
-    raise AssertionError(f"timed out waiting for {what}")
-
-
-def text(screen, selector: str) -> str:
-    return str(screen.query_one(selector).render())
 
 
 async def test_connect_upload_start_and_follow_to_the_end(tmp_path):

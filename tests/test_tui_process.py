@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from results_fixtures import FAKE_STAGES, make_dataset
+from tui_helpers import text, wait_for
 from uvrsab_gcs.stages import Figure, Stage, StageOutput
 from uvrsab_gcs.tui import build_app
 
@@ -22,19 +23,6 @@ SIZE = (80, 24)
 def _config_dir(tmp_path, monkeypatch):
     monkeypatch.setenv("UVRSAB_CONFIG_DIR", str(tmp_path / "config"))
     monkeypatch.chdir(tmp_path)
-
-
-async def wait_for(pilot, condition, timeout_s: float, what: str):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        await pilot.pause(0.1)
-        if condition():
-            return
-    raise AssertionError(f"timed out waiting for {what}")
-
-
-def text(screen, selector: str) -> str:
-    return str(screen.query_one(selector).render())
 
 
 class Slow(Stage):
