@@ -244,7 +244,8 @@ def test_end_to_end_rendered_in_between_flight(tmp_path):
     ingest_video(flight / "video.mp4", flight / "flight.tlog", tmp_path / "ds",
                  capture_from_options(mission=flight / "mission.json"), subtitle=flight / "flight.SRT")
     ds = FlightDataset(tmp_path / "ds")
-    stages = run_stages(ds, ["distance"])["stages"]
+    # one sfm thread: COLMAP's multi-threaded matching and mapping are not deterministic
+    stages = run_stages(ds, ["distance"], settings={"sfm": {"num_threads": 1}})["stages"]
     assert stages["sfm"]["status"] == "ok", stages["sfm"].get("error")
     e = stages["distance"]
     assert e["status"] == "ok", e.get("error")

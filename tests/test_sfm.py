@@ -161,7 +161,9 @@ def rendered_sfm(tmp_path_factory):
     ingest_video(sim / "video.mp4", sim / "flight.tlog", ds_root,
                  capture_from_options(mission=sim / "mission.json"), fps_hz=2.0)
     ds = FlightDataset(ds_root)
-    results = run_stages(ds, ["vegetation", "sfm"], stages=_stages())
+    # one thread: COLMAP's multi-threaded matching and mapping are not deterministic, and a test must
+    # give the same answer on every run (seeded, single-threaded it does)
+    results = run_stages(ds, ["vegetation", "sfm"], {"sfm": {"num_threads": 1}}, stages=_stages())
     truth = json.loads((sim / "frames_truth" / "poses.json").read_text())
     world = json.loads((sim / "truth.json").read_text())
     return ds, results, truth, world
@@ -187,7 +189,9 @@ def test_rendered_flight_registers_and_matches_the_true_cameras(rendered_sfm):
     assert scale_err < 0.01 and scale_err < 3 * sigma + 0.002
     assert abs_rms < 1.0  # absolute placement: bounded by the GPS bias
     R_true = {f["index"]: f["R_world_from_camera"] for f in truth["frames"]}
-    assert max(_angle_deg(c["R_world_from_camera"], R_true[c["frame"]]) for c in inliers) < 2.0
+    angles = [_angle_deg(c["R_world_from_camera"], R_true[c["frame"]]) for c in inliers]
+    print(f"rotation error: median {np.median(angles):.3f}, max {max(angles):.3f} deg")
+    assert max(angles) < 2.0
     scale = ds.read_json("sfm/scale.json")
     assert {"gps", "barometer", "gnss_velocity", "attitude_gravity"} <= set(scale["scale_sources"])
     assert len(scale["inlier_frames"]) == len(inliers)
