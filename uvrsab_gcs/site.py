@@ -361,39 +361,15 @@ def facing_facades(a: Building, b: Building, samples: int = 21) -> FacadePair:
     if a.footprint_enu.intersects(b.footprint_enu):
         raise UserError(f"buildings {a.name!r} and {b.name!r} touch or overlap: there is no gap to measure")
     best = None
-    cos_max = math.cos(math.radians(FACING_MAX_ANGLE_DEG))
-    for ea in a.edges():
-        da = ea[1] - ea[0]
-        la = float(np.hypot(*da))
-        if la < 1e-6:
+    for ea, eb, na, overlap, pts, gaps in _opposed_edges(((ea, eb) for ea in a.edges() for eb in b.edges()),
+                                                         samples):
+        # a facade hidden behind another part of either building is not facing
+        mid = pts[samples // 2] + 0.5 * gaps[samples // 2] * na
+        if a.footprint_enu.contains(Point(mid)) or b.footprint_enu.contains(Point(mid)):
             continue
-        ua = da / la
-        na = np.array([ua[1], -ua[0]])  # outward for a counter-clockwise ring
-        for eb in b.edges():
-            db = eb[1] - eb[0]
-            lb = float(np.hypot(*db))
-            if lb < 1e-6:
-                continue
-            ub = db / lb
-            nb = np.array([ub[1], -ub[0]])
-            if float(na @ nb) > -cos_max:
-                continue
-            tb = [(p - ea[0]) @ ua for p in eb]
-            lo, hi = max(0.0, min(tb)), min(la, max(tb))
-            if hi - lo < 0.5:
-                continue
-            ts = np.linspace(lo, hi, samples)
-            pts = ea[0] + ts[:, None] * ua
-            gaps = _ray_to_segment(pts, na, eb)
-            if not np.all(np.isfinite(gaps)) or np.any(gaps <= 0):
-                continue
-            # a facade hidden behind another part of either building is not facing
-            mid = pts[samples // 2] + 0.5 * gaps[samples // 2] * na
-            if a.footprint_enu.contains(Point(mid)) or b.footprint_enu.contains(Point(mid)):
-                continue
-            score = float(gaps.mean())
-            if best is None or score < best[0]:
-                best = (score, ea, eb, na, hi - lo, gaps, pts)
+        score = float(gaps.mean())
+        if best is None or score < best[0]:
+            best = (score, ea, eb, na, overlap, gaps, pts)
     if best is None:
         raise UserError(f"buildings {a.name!r} and {b.name!r} have no facades facing each other")
     score, ea, eb, na, overlap, gaps, pts = best
@@ -412,40 +388,49 @@ def facing_wings(b: Building, samples: int = 21, max_gap_m: float = 60.0) -> lis
     ring order; an L or a convex footprint has none."""
     edges = b.edges()
     poly = b.footprint_enu
-    cos_max = math.cos(math.radians(FACING_MAX_ANGLE_DEG))
     out = []
-    for i, ea in enumerate(edges):
-        la = float(np.hypot(*(ea[1] - ea[0])))
-        if la < 1e-6:
+    pairs = ((ea, eb) for i, ea in enumerate(edges) for eb in edges[i + 1:])
+    for ea, eb, na, overlap, pts, gaps in _opposed_edges(pairs, samples):
+        if gaps.max() > max_gap_m:
             continue
-        ua = (ea[1] - ea[0]) / la
-        na = np.array([ua[1], -ua[0]])
-        for eb in edges[i + 1:]:
-            lb = float(np.hypot(*(eb[1] - eb[0])))
-            if lb < 1e-6:
-                continue
-            ub = (eb[1] - eb[0]) / lb
-            if float(na @ np.array([ub[1], -ub[0]])) > -cos_max:
-                continue
-            tb = [(p - ea[0]) @ ua for p in eb]
-            lo, hi = max(0.0, min(tb)), min(la, max(tb))
-            if hi - lo < 0.5:
-                continue
-            ts = np.linspace(lo, hi, samples)
-            pts = ea[0] + ts[:, None] * ua
-            gaps = _ray_to_segment(pts, na, eb)
-            if not np.all(np.isfinite(gaps)) or np.any(gaps <= 0) or gaps.max() > max_gap_m:
-                continue
-            k = samples // 2
-            between = [pts[k] + f * gaps[k] * na for f in (0.25, 0.5, 0.75)]
-            if any(poly.contains(Point(q)) for q in between):
-                continue  # the building itself lies between them: outer walls, not a courtyard
-            out.append(FacadePair(
-                building_a=b.name, building_b=b.name, edge_a=(ea[0].copy(), ea[1].copy()),
-                edge_b=(eb[0].copy(), eb[1].copy()), normal_a=na, overlap_length_m=float(hi - lo),
-                gap_m=float(gaps.mean()), min_gap_m=float(gaps.min()), max_gap_m=float(gaps.max()),
-                profile=[(p, float(g)) for p, g in zip(pts, gaps)]))
+        k = samples // 2
+        between = [pts[k] + f * gaps[k] * na for f in (0.25, 0.5, 0.75)]
+        if any(poly.contains(Point(q)) for q in between):
+            continue  # the building itself lies between them: outer walls, not a courtyard
+        out.append(FacadePair(
+            building_a=b.name, building_b=b.name, edge_a=(ea[0].copy(), ea[1].copy()),
+            edge_b=(eb[0].copy(), eb[1].copy()), normal_a=na, overlap_length_m=float(overlap),
+            gap_m=float(gaps.mean()), min_gap_m=float(gaps.min()), max_gap_m=float(gaps.max()),
+            profile=[(p, float(g)) for p, g in zip(pts, gaps)]))
     return out
+
+
+def _opposed_edges(pairs, samples: int):
+    """The edge pairs ``(ea, eb)`` that face each other: outward normals (counter-clockwise
+    rings) within ``FACING_MAX_ANGLE_DEG`` of opposite, overlapping by 0.5 m or more along
+    ``ea``, with B's edge in front of A's all along. For each, ``(ea, eb, na, overlap_m, pts,
+    gaps)``: A's outward normal, the overlap's length, ``samples`` points along it on A's edge and
+    the gap from each along ``na`` to B's edge."""
+    cos_max = math.cos(math.radians(FACING_MAX_ANGLE_DEG))
+    for ea, eb in pairs:
+        da, db = ea[1] - ea[0], eb[1] - eb[0]
+        la, lb = float(np.hypot(*da)), float(np.hypot(*db))
+        if la < 1e-6 or lb < 1e-6:
+            continue
+        ua, ub = da / la, db / lb
+        na = np.array([ua[1], -ua[0]])  # outward for a counter-clockwise ring
+        if float(na @ np.array([ub[1], -ub[0]])) > -cos_max:
+            continue
+        tb = [(p - ea[0]) @ ua for p in eb]
+        lo, hi = max(0.0, min(tb)), min(la, max(tb))
+        if hi - lo < 0.5:
+            continue
+        ts = np.linspace(lo, hi, samples)
+        pts = ea[0] + ts[:, None] * ua
+        gaps = _ray_to_segment(pts, na, eb)
+        if not np.all(np.isfinite(gaps)) or np.any(gaps <= 0):
+            continue
+        yield ea, eb, na, hi - lo, pts, gaps
 
 
 def _ray_to_segment(points: np.ndarray, direction: np.ndarray, seg) -> np.ndarray:
