@@ -31,6 +31,7 @@ from uvrsab_gcs.camera import Camera
 from uvrsab_gcs.errors import UserError
 from uvrsab_gcs.site import Building, Site, facing_facades
 
+from .capture import add_capture_counts, survey_speed
 from .feasibility import VehicleProfile
 from .geometry import heading_deg, heading_vector, left_normal, stations
 from .model import Waypoint
@@ -139,15 +140,7 @@ def plan_frontal(site: Site, names: list[str], camera: Camera, s: FrontalSetting
         raise UserError(f"frontal: the roofs ({top_m:.1f} m) plus top margin {top_margin:.1f} m are not "
                         f"above min_alt_m {z_lo:.1f} m")
     yaw = heading_deg(-n)
-    if mode == "video":
-        speed = s.speed_m_s if s.speed_m_s is not None else s.fps * trigger_m
-        speed = min(speed, vehicle.max_speed_m_s)
-        frame_step = speed / s.fps
-        front = 1.0 - frame_step / along_len
-    else:
-        speed = s.speed_m_s if s.speed_m_s is not None else vehicle.cruise_speed_m_s
-        frame_step = trigger_m
-        front = s.front_overlap
+    speed, frame_step, front = survey_speed(s, vehicle, trigger_m, along_len)
     base = {"yaw_deg": yaw, "gimbal_pitch_deg": s.gimbal_pitch_deg, "speed_m_s": speed,
             "acceptance_radius_m": s.acceptance_radius_m}
 
@@ -217,9 +210,5 @@ def plan_frontal(site: Site, names: list[str], camera: Camera, s: FrontalSetting
         "footprint_m": [width_m, height_m],
         "speed_m_s": speed,
     }
-    if mode == "video":
-        summary["frame_count"] = int(math.floor(video_len / frame_step)) + len(passes)
-        summary["photo_count"] = 0
-    else:
-        summary["photo_count"] = photo_count
-    return verts, summary
+    frame_count = int(math.floor(video_len / frame_step)) + len(passes)
+    return verts, add_capture_counts(summary, mode, frame_count, photo_count)

@@ -29,6 +29,7 @@ from uvrsab_gcs.camera import Camera
 from uvrsab_gcs.errors import UserError
 from uvrsab_gcs.site import Site, facing_facades
 
+from .capture import add_capture_counts
 from .feasibility import VehicleProfile
 from .geometry import heading_deg, left_normal, stations
 from .model import Waypoint
@@ -186,9 +187,5 @@ def plan_in_between(site: Site, names: list[str], camera: Camera, s: InBetweenSe
         "centreline": {"origin_en": origin.tolist(), "direction_en": d.tolist(), "s_range_m": [lo, hi]},
         "speed_m_s": speed,
     }
-    if mode == "video":
-        summary["frame_count"] = len(passes) * (int(math.floor(gap_len / step_m)) + 1)
-        summary["photo_count"] = 0
-    else:
-        summary["photo_count"] = photo_count
-    return verts, summary
+    frame_count = len(passes) * (int(math.floor(gap_len / step_m)) + 1)
+    return verts, add_capture_counts(summary, mode, frame_count, photo_count)

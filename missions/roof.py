@@ -23,6 +23,7 @@ from shapely.geometry import MultiPoint
 from uvrsab_gcs.camera import Camera
 from uvrsab_gcs.site import Site
 
+from .capture import add_capture_counts, survey_speed
 from .feasibility import VehicleProfile
 from .geometry import (dominant_heading_deg, footprints_union, from_grid, heading_deg, heading_vector,
                        lawnmower_lanes, serpentine, stations)
@@ -53,15 +54,7 @@ def plan_roof(site: Site, names: list[str], camera: Camera, s: RoofSettings,
     along_m = length_m / 2 if s.margin_m is None else s.margin_m
     lanes = serpentine(lawnmower_lanes(region, u, lane_m, width_m / 2, across_m, along_m))
 
-    if mode == "video":
-        frame_step_m = trigger_m
-        speed = s.speed_m_s if s.speed_m_s is not None else s.fps * frame_step_m
-        speed = min(speed, vehicle.max_speed_m_s)
-        frame_step_m = speed / s.fps
-        front = 1.0 - frame_step_m / length_m
-    else:
-        speed = s.speed_m_s if s.speed_m_s is not None else vehicle.cruise_speed_m_s
-        front = s.front_overlap
+    speed, frame_step_m, front = survey_speed(s, vehicle, trigger_m, length_m)
     base = {"gimbal_pitch_deg": s.gimbal_pitch_deg, "speed_m_s": speed, "acceptance_radius_m": s.acceptance_radius_m}
     verts: list[Waypoint] = []
     photo_count = 0
@@ -102,7 +95,7 @@ def plan_roof(site: Site, names: list[str], camera: Camera, s: RoofSettings,
         verts[-2].camera_action = "stop_video"
     summary = {
         "lane_spacing_m": lane_m,
-        "trigger_distance_m": frame_step_m if mode == "video" else trigger_m,
+        "trigger_distance_m": frame_step_m,
         "gsd_cm_px": camera.gsd_m(dist_m, mode) * 100.0,
         "gsd_lowest_roof_cm_px": camera.gsd_m(alt_m - low_m, mode) * 100.0,
         "front_overlap": front,
@@ -114,12 +107,8 @@ def plan_roof(site: Site, names: list[str], camera: Camera, s: RoofSettings,
         "footprint_m": [width_m, length_m],
         "speed_m_s": speed,
     }
-    if mode == "video":
-        summary["frame_count"] = int(math.floor(video_length_m / frame_step_m)) + len(lanes)
-        summary["photo_count"] = 0
-    else:
-        summary["photo_count"] = photo_count
-    return verts, summary
+    frame_count = int(math.floor(video_length_m / frame_step_m)) + len(lanes)
+    return verts, add_capture_counts(summary, mode, frame_count, photo_count)
 
 
 def _p(s_m: float, t_m: float, alt_m: float, u: np.ndarray) -> np.ndarray:

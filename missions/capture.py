@@ -1,0 +1,34 @@
+"""What the survey planners (roof, frontal) share about the capture: the speed, the distance
+between captures and the front overlap that follow from the settings; the capture counts of the
+mode's summary (all three planners)."""
+
+from __future__ import annotations
+
+from .feasibility import VehicleProfile
+
+
+def survey_speed(s, vehicle: VehicleProfile, trigger_m: float, along_m: float) -> tuple[float, float, float]:
+    """``(speed_m_s, capture_step_m, front_overlap)`` of a pass for settings ``s`` (``capture``,
+    ``speed_m_s``, ``fps``, ``front_overlap``). Photos: the given speed or the vehicle's cruise
+    speed, one photo every ``trigger_m``. Video: the speed at which frames sampled at ``fps`` are
+    ``trigger_m`` apart (or the given speed), capped at the vehicle's maximum; the frames are then
+    ``speed / fps`` apart, and the front overlap is what that leaves of ``along_m``, the image's
+    footprint along the pass."""
+    if s.capture == "video":
+        speed = s.speed_m_s if s.speed_m_s is not None else s.fps * trigger_m
+        speed = min(speed, vehicle.max_speed_m_s)
+        step_m = speed / s.fps
+        return speed, step_m, 1.0 - step_m / along_m
+    speed = s.speed_m_s if s.speed_m_s is not None else vehicle.cruise_speed_m_s
+    return speed, trigger_m, s.front_overlap
+
+
+def add_capture_counts(summary: dict, mode: str, frame_count: int, photo_count: int) -> dict:
+    """The summary's last keys: ``frame_count`` and ``photo_count`` 0 for video, else
+    ``photo_count``."""
+    if mode == "video":
+        summary["frame_count"] = frame_count
+        summary["photo_count"] = 0
+    else:
+        summary["photo_count"] = photo_count
+    return summary
