@@ -365,3 +365,35 @@ def test_height_above_the_roof_plane_from_sfm_points():
     truth[100:150, 150:210] = True  # rows: north -2..-3 m, columns: east 3..4.2 m
     assert without.sum() < 0.01 * roof.sum()
     assert iou(with_h, truth) > 0.7
+
+
+def test_height_cue_two_roofs_at_their_own_heights_and_stray_points():
+    """A pair of flat roofs at 12 m and 9 m (one mosaic, one roof mask of two parts) with a noisy
+    sparse cloud and a few stray high points: no object but the one box standing on the high roof
+    (the demo's A+B flight read the whole 12 m roof as 3 m above one shared plane)."""
+    from plugins.nse import height_map_from_points
+
+    h, w = 300, 700
+    roof = np.zeros((h, w), bool)
+    roof[20:280, 20:330] = True  # A, 12 m, east 0.4..6.6 m
+    roof[20:280, 370:680] = True  # B, 9 m, east 7.4..13.6 m
+    A = [[0.02, 0.0, 0.0], [0.0, -0.02, 0.0]]
+    rng = np.random.default_rng(3)
+    e = rng.uniform(0.5, 13.5, 4000)
+    n = -rng.uniform(0.5, 5.5, 4000)
+    on_a, on_b = e < 6.5, e > 7.5
+    z = np.where(on_a, 12.0 + rng.normal(0, 0.12, 4000), 9.0 + rng.normal(0, 0.04, 4000))
+    box = on_a & (e > 2) & (e < 3) & (n < -2) & (n > -3)  # 1 x 1 m, 1.2 m tall
+    z = z + box * 1.2
+    keep = on_a | on_b
+    stray = np.array([[10.0, -1.5, 10.5], [5.0, -4.5, 13.2], [12.0, -4.0, 9.8]])  # single spikes
+    xyz = np.vstack([np.column_stack([e, n, z])[keep], stray])
+    height = height_map_from_points(xyz, roof, A, splat_m=0.1)
+    stage = nse_stage()
+    img = concrete((h, w), seed=2)
+    found = stage.detect(img, roof, m_per_px=0.02, height_above_roof_m=height)
+    truth = np.zeros_like(roof)
+    truth[100:150, 100:150] = True
+    assert iou(found, truth) > 0.6, iou(found, truth)
+    near = cv2.dilate(truth.astype(np.uint8), np.ones((15, 15), np.uint8)) > 0  # the splat's reach
+    assert (found & ~near).sum() < 0.001 * roof.sum()

@@ -21,6 +21,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+from scipy.spatial import cKDTree
 
 from uvrsab_gcs.errors import UserError
 from uvrsab_gcs.stages import Figure, Stage, StageOutput, make_settings
@@ -56,12 +57,37 @@ def classical_settings(s: NseSettings) -> ClassicalNseSettings:
     return ClassicalNseSettings(**vals)
 
 
+def roof_plane_fit(e: np.ndarray, n: np.ndarray, z: np.ndarray, iterations: int = 5) -> tuple[np.ndarray, float]:
+    """Robust plane z = a e + b n + c through one roof's points: least squares on the points within
+    three robust sigmas of the current plane, started from the median height (objects and stray
+    points do not pull it). Returns the coefficients (a, b, c) and the residuals' robust sigma (m)."""
+    coef = np.array([0.0, 0.0, float(np.median(z))])
+    design = np.column_stack([e, n, np.ones_like(e)])
+    resid = z - design @ coef
+    sigma = max(0.01, 1.4826 * float(np.median(np.abs(resid))))
+    for _ in range(iterations):
+        keep = np.abs(resid) < 3.0 * sigma
+        if keep.sum() < 10:
+            break
+        coef = np.linalg.lstsq(design[keep], z[keep], rcond=None)[0]
+        resid = z - design @ coef
+        sigma = max(0.01, 1.4826 * float(np.median(np.abs(resid[np.abs(resid) < 3.0 * sigma]))))
+    return coef, sigma
+
+
 def height_map_from_points(xyz: np.ndarray, roof: np.ndarray, enu_from_canvas: np.ndarray,
-                           splat_m: float = 0.25) -> np.ndarray | None:
+                           splat_m: float = 0.25, noise_sigmas: float = 4.0, min_points: int = 3,
+                           support_m: float = 0.6, edge_margin_m: float = 0.5) -> np.ndarray | None:
     """Height above the roof plane (metres) per mosaic pixel from ENU points, NaN where no point.
 
-    The roof plane is the median height of the points that fall on the roof; a point is splatted
-    over ``splat_m`` around it (the sparse cloud has gaps)."""
+    Each roof region (a connected part of ``roof``: two roofs of a pair stand at different
+    heights) has its own plane, fitted robustly to the points that fall on it. A point counts as
+    standing on the roof only when it is above the plane by more than ``noise_sigmas`` times that
+    roof's own scatter (a sparse cloud from small frames is noisy) and at least ``min_points``
+    such points lie within ``support_m`` of each other (one stray point is not an object); points
+    within ``edge_margin_m`` of the roof's border (parapets, facade tops, the mask's edge) are
+    left out. Those points are splatted over ``splat_m`` around them; the other roof points
+    read 0 (on the plane)."""
     A = np.asarray(enu_from_canvas, float)
     x = (xyz[:, 0] - A[0, 2]) / A[0, 0]
     y = (xyz[:, 1] - A[1, 2]) / A[1, 1]
@@ -69,17 +95,37 @@ def height_map_from_points(xyz: np.ndarray, roof: np.ndarray, enu_from_canvas: n
     inside = (x >= 0) & (y >= 0) & (x < w) & (y < h)
     if inside.sum() < 20:
         return None
-    xi, yi, z = x[inside].astype(int), y[inside].astype(int), xyz[inside, 2]
-    on_roof = roof[yi, xi]
-    if on_roof.sum() < 20:
-        return None
-    plane = float(np.median(z[on_roof]))
+    mpp = abs(float(A[0, 0]))
+    margin = int(round(edge_margin_m / mpp))
+    core = roof.astype(np.uint8)
+    if margin > 0:
+        core = cv2.erode(core, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * margin + 1, 2 * margin + 1)))
+    n_regions, regions = cv2.connectedComponents(roof.astype(np.uint8), connectivity=8)
+    xi, yi, pts = x[inside].astype(int), y[inside].astype(int), xyz[inside]
+    region = regions[yi, xi]
+    in_core = core[yi, xi] > 0
     out = np.full((h, w), np.nan, np.float32)
-    r = max(1, int(round(splat_m / A[0, 0])))
-    for u, v, zz in zip(xi[on_roof], yi[on_roof], z[on_roof]):
-        out[max(0, v - r):v + r + 1, max(0, u - r):u + r + 1] = np.fmax(out[max(0, v - r):v + r + 1,
-                                                                             max(0, u - r):u + r + 1], zz - plane)
-    return out
+    r = max(1, int(round(splat_m / mpp)))
+    fitted = 0
+    for k in range(1, n_regions):
+        on = (region == k) & in_core
+        if on.sum() < 20:
+            continue
+        fitted += 1
+        e, nn, z = pts[on, 0], pts[on, 1], pts[on, 2]
+        coef, sigma = roof_plane_fit(e, nn, z)
+        height = z - (coef[0] * e + coef[1] * nn + coef[2])
+        u, v = xi[on], yi[on]
+        out[v, u] = np.fmax(out[v, u], 0.0)
+        tall = height > noise_sigmas * sigma
+        if tall.sum() < min_points:
+            continue
+        near = cKDTree(np.column_stack([e[tall], nn[tall]]))
+        supported = np.array([len(c) for c in near.query_ball_point(near.data, support_m)]) >= min_points
+        for uu, vv, hh in zip(u[tall][supported], v[tall][supported], height[tall][supported]):
+            win = out[max(0, vv - r):vv + r + 1, max(0, uu - r):uu + r + 1]
+            np.fmax(win, hh, out=win)
+    return out if fitted else None
 
 
 def read_ply_xyz(data: bytes) -> np.ndarray:
