@@ -300,6 +300,18 @@ def gimbal_yaw_to_earth(columns: dict[str, np.ndarray], relative: np.ndarray | N
     columns["gimbal_yaw_deg"] = g
 
 
+GIMBAL_YAW_RELATIVE = "_gimbal_yaw_relative"  # a gimbal stream's per-row flag column: 1 where its yaw is relative
+
+
+def gimbal_flags_to_earth(columns: dict[str, np.ndarray], sources: dict[str, str], gimbal_stream: str) -> None:
+    """After ``merge_streams``: drop the ``GIMBAL_YAW_RELATIVE`` flag column and, when the gimbal
+    yaw comes from ``gimbal_stream`` (the stream that carries the flags), turn its flagged rows
+    to the earth frame (in place)."""
+    rel = columns.pop(GIMBAL_YAW_RELATIVE, None)
+    sources.pop(GIMBAL_YAW_RELATIVE, None)
+    if rel is not None and sources.get("gimbal_yaw_deg") == gimbal_stream:
+        gimbal_yaw_to_earth(columns, np.nan_to_num(rel) > 0.5)
+
 def sanitize(columns: dict[str, np.ndarray], warnings: list[str]) -> dict[str, np.ndarray]:
     """Replace physically impossible values (from corrupt records) by NaN, with a warning."""
     limits = {"lat": (-90, 90), "lon": (-180, 180), "alt_amsl_m": (-1000, 20000), "alt_rel_m": (-5000, 20000),

@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import UserError
-from .table import (GIMBAL_YAW_EARTH_FLAGS, TelemetryTable, baro_alt_from_pressure_m, finish_table, gimbal_yaw_to_earth,
-                    merge_streams, quat_to_euler_deg)
+from .table import (GIMBAL_YAW_EARTH_FLAGS, GIMBAL_YAW_RELATIVE, TelemetryTable, baro_alt_from_pressure_m, finish_table,
+                    gimbal_flags_to_earth, merge_streams, quat_to_euler_deg)
 
 FORMAT = "tlog"
 WANTED = ("GLOBAL_POSITION_INT", "GPS_RAW_INT", "ATTITUDE", "SCALED_PRESSURE", "GIMBAL_DEVICE_ATTITUDE_STATUS",
@@ -111,7 +111,7 @@ def read_tlog(path: str | Path) -> TelemetryTable:
         relative = (flags.astype(np.int64) & GIMBAL_YAW_EARTH_FLAGS) == 0
         streams.append(("GIMBAL_DEVICE_ATTITUDE_STATUS", times(gd),
                         {"gimbal_roll_deg": rr, "gimbal_pitch_deg": pp, "gimbal_yaw_deg": yy,
-                         "_gimbal_yaw_relative": relative.astype(float)}))
+                         GIMBAL_YAW_RELATIVE: relative.astype(float)}))
     mo = sel["MOUNT_ORIENTATION"]
     if mo:
         streams.append(("MOUNT_ORIENTATION", times(mo), {"gimbal_roll_deg": col(mo, "roll"),
@@ -124,9 +124,6 @@ def read_tlog(path: str | Path) -> TelemetryTable:
                                                     "gimbal_yaw_deg": col(ms, "pointing_c", 0.01)}))
     own: dict = {}
     t, merged, sources = merge_streams(streams, own_samples=own)
-    rel = merged.pop("_gimbal_yaw_relative", None)
-    sources.pop("_gimbal_yaw_relative", None)
-    if rel is not None and sources.get("gimbal_yaw_deg") == "GIMBAL_DEVICE_ATTITUDE_STATUS":
-        gimbal_yaw_to_earth(merged, np.nan_to_num(rel) > 0.5)
+    gimbal_flags_to_earth(merged, sources, "GIMBAL_DEVICE_ATTITUDE_STATUS")
     return finish_table(t, merged, FORMAT, path, warnings,
                         position_fix=own.get("lat"), utc_s=t + t0, utc_start_s=t0, sources=sources)

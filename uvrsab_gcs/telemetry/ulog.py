@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import UserError
-from .table import (GIMBAL_YAW_EARTH_FLAGS, TelemetryTable, finish_table, gimbal_yaw_to_earth, merge_streams,
-                    quat_to_euler_deg)
+from .table import (GIMBAL_YAW_EARTH_FLAGS, GIMBAL_YAW_RELATIVE, TelemetryTable, finish_table, gimbal_flags_to_earth,
+                    merge_streams, quat_to_euler_deg)
 
 FORMAT = "ulog"
 TOPICS = ("vehicle_global_position", "vehicle_gps_position", "sensor_gps", "home_position", "vehicle_local_position",
@@ -100,7 +100,7 @@ def read_ulog(path: str | Path) -> TelemetryTable:
         cols = {"gimbal_roll_deg": r, "gimbal_pitch_deg": p, "gimbal_yaw_deg": y}
         if "device_flags" in gim.data:
             rel = (np.asarray(gim.data["device_flags"]).astype(np.int64) & GIMBAL_YAW_EARTH_FLAGS) == 0
-            cols["_gimbal_yaw_relative"] = rel.astype(float)
+            cols[GIMBAL_YAW_RELATIVE] = rel.astype(float)
         streams.append(("gimbal_device_attitude_status", ts(gim), cols))
     mnt = _topic(ulog, "mount_orientation")
     if mnt is not None and "attitude_euler_angle[1]" in mnt.data:
@@ -110,10 +110,7 @@ def read_ulog(path: str | Path) -> TelemetryTable:
             "gimbal_yaw_deg": np.degrees(_col(mnt, "attitude_euler_angle[2]"))}))
     own: dict = {}
     t, cols, sources = merge_streams(streams, own_samples=own)
-    rel = cols.pop("_gimbal_yaw_relative", None)
-    sources.pop("_gimbal_yaw_relative", None)
-    if rel is not None and sources.get("gimbal_yaw_deg") == "gimbal_device_attitude_status":
-        gimbal_yaw_to_earth(cols, np.nan_to_num(rel) > 0.5)
+    gimbal_flags_to_earth(cols, sources, "gimbal_device_attitude_status")
     if "alt_rel_m" not in cols and "alt_amsl_m" in cols:
         a = cols["alt_amsl_m"]
         first = a[np.isfinite(a)][0]
