@@ -87,6 +87,12 @@ def load_vehicle(name: str | VehicleProfile | None) -> VehicleProfile:
     return VEHICLES[key]
 
 
+_LIMIT_SETTINGS = {  # planner setting -> the Limits field it sets
+    "min_clearance_m": "min_clearance_m", "max_alt_m": "max_alt_m", "min_alt_m": "min_alt_m",
+    "geofence_radius_m": "geofence_radius_m", "reserve_pct": "reserve_pct", "gsd_target_cm_px": "max_gsd_cm_px",
+}
+
+
 @dataclass(frozen=True)
 class Limits:
     """The numbers the check compares against; ``None`` switches a check off."""
@@ -102,20 +108,7 @@ class Limits:
     def from_settings(cls, settings: dict | None) -> "Limits":
         """Limits taken from a mission's settings (same field names where they exist)."""
         s = settings or {}
-        vals = {}
-        if s.get("min_clearance_m") is not None:
-            vals["min_clearance_m"] = float(s["min_clearance_m"])
-        if s.get("max_alt_m") is not None:
-            vals["max_alt_m"] = float(s["max_alt_m"])
-        if s.get("min_alt_m") is not None:
-            vals["min_alt_m"] = float(s["min_alt_m"])
-        if s.get("geofence_radius_m") is not None:
-            vals["geofence_radius_m"] = float(s["geofence_radius_m"])
-        if s.get("reserve_pct") is not None:
-            vals["reserve_pct"] = float(s["reserve_pct"])
-        if s.get("gsd_target_cm_px") is not None:
-            vals["max_gsd_cm_px"] = float(s["gsd_target_cm_px"])
-        return cls(**vals)
+        return cls(**{limit: float(s[name]) for name, limit in _LIMIT_SETTINGS.items() if s.get(name) is not None})
 
     def as_dict(self) -> dict:
         return {f.name: getattr(self, f.name) for f in fields(self)}
