@@ -187,11 +187,18 @@ def test_default_rate_follows_the_mode(inputs, tmp_path):
     assert [f["target_s"] for f in frames["frames"][:4]] == pytest.approx([0.0, 1 / 3, 2 / 3, 1.0])
 
 
-@pytest.mark.realdata
-def test_photo_ingest_brighton(tmp_path):
+@pytest.fixture
+def brighton() -> Path:
+    """The brighton_beach photo folder of the shared data (skip when it is absent)."""
     folder = DATA / "brighton_beach"
     if not folder.exists():
         pytest.skip("brighton_beach is absent (../shared/data not mounted)")
+    return folder
+
+
+@pytest.mark.realdata
+def test_photo_ingest_brighton(tmp_path, brighton):
+    folder = brighton
     out = tmp_path / "ds"
     res = uvrsab("ingest", "--photos", folder, "--mode", "roof", "--out", out, "--json")
     assert res.returncode == 0, res.stderr
@@ -222,10 +229,8 @@ def test_photo_ingest_brighton(tmp_path):
 
 
 @pytest.mark.realdata
-def test_photo_ingest_reencodes_when_asked(tmp_path):
-    folder = DATA / "brighton_beach"
-    if not folder.exists():
-        pytest.skip("brighton_beach is absent (../shared/data not mounted)")
+def test_photo_ingest_reencodes_when_asked(tmp_path, brighton):
+    folder = brighton
     import shutil
 
     src = tmp_path / "photos"
