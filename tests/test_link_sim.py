@@ -85,6 +85,14 @@ async def _wait(cond, timeout_s, what):
         await asyncio.sleep(0.05)
 
 
+async def _on_first_leg_then_landed(v, east_m: float, command):
+    """Once the square's first leg is past ``east_m``, send ``command`` (a Link coroutine
+    function, no arguments); then wait for the touch-down."""
+    await _wait(lambda: v.copter.pos_m[0] > east_m, 20, f"{east_m} m along the first leg")
+    await command()
+    await _wait(lambda: v.runner.landed, 30, "touch-down")
+
+
 async def test_connect_reports_health_and_home():
     port = free_udp_port()
     async with vehicle_in_process(port):
@@ -202,9 +210,7 @@ async def test_pause_holds_position_and_resume_completes():
 @pytest.mark.slow
 async def test_return_to_launch_lands_at_home():
     async with flying_square(side_m=100.0, speedup=10.0) as (v, link, items):
-        await _wait(lambda: v.copter.pos_m[0] > 20.0, 20, "half of the first leg")
-        await link.return_to_launch()
-        await _wait(lambda: v.runner.landed, 30, "landing")
+        await _on_first_leg_then_landed(v, 20.0, link.return_to_launch)
         assert math.hypot(*v.copter.pos_m[:2]) < 1.5 and abs(v.copter.pos_m[2]) < 0.05
         reached = {i for _, k, i in v.events if k == "reached"}
         assert 1 not in reached  # it never got to the first corner
@@ -216,9 +222,7 @@ async def test_return_to_launch_lands_at_home():
 @pytest.mark.slow
 async def test_land_comes_down_where_it_is_and_battery_drains():
     async with flying_square(side_m=60.0, speedup=20.0) as (v, link, items):
-        await _wait(lambda: v.copter.pos_m[0] > 30.0, 20, "the middle of the first leg")
-        await link.land()
-        await _wait(lambda: v.runner.landed, 30, "touch-down")
+        await _on_first_leg_then_landed(v, 30.0, link.land)
         e, n, u = v.copter.pos_m
         assert e > 30.0 and abs(u) < 0.05  # down where it was, not at home
         # battery model: drained by (1 + 0.03 speed) / endurance per second in the air
