@@ -241,3 +241,54 @@ def test_area_from_the_stitched_roof_when_no_frame_holds_the_whole_roof(tmp_path
     ds.write_image("stitch/roof_mask.png", edge)
     with pytest.raises(ValueError, match="edge of the stitched mosaic"):
         _mosaic_roof(ds, SimpleNamespace(footprint_enu=footprint), settings, "A")
+
+
+def _views_of_roofs(roofs, centres, K, size_px, rng=None, pos_sigma_m=0.0):
+    """Nadir frames (camera heading north) over flat rectangular roofs ``[(box, z_m)]``: per frame
+    and roof the mask of its pixels whose centres fall on the roof (true pose), and the pose it is
+    logged with."""
+    from uvrsab_gcs.camera_pose import intersect_plane, rays_enu, world_from_camera
+
+    R = world_from_camera(0.0, -90.0)
+    w, h = size_px
+    vv, uu = np.mgrid[0:h, 0:w]
+    rays = rays_enu(K, R, np.column_stack([uu.ravel(), vv.ravel()]).astype(float))
+    views = {i: [] for i in range(len(roofs))}
+    for c in centres:
+        c = np.asarray(c, float)
+        logged = c + (np.r_[rng.normal(0, pos_sigma_m, 2), 0.0] if rng is not None else 0.0)
+        for i, (poly, z) in enumerate(roofs):
+            p = intersect_plane(c, rays, np.array([0.0, 0.0, 1.0]), z)  # pixel centres on the roof plane
+            x0, y0, x1, y1 = poly.bounds
+            m = (p[:, 0] >= x0) & (p[:, 0] < x1) & (p[:, 1] >= y0) & (p[:, 1] < y1)
+            views[i].append((m.reshape(h, w), R, logged))
+    return views
+
+
+def test_fusion_on_each_roofs_own_plane_when_no_frame_holds_a_whole_roof():
+    """Two roofs at different heights, never whole in one frame: each fused on its own plane from
+    the logged poses gives its area, also with the positions 0.3 m off; a roof not all flown over
+    is refused."""
+    from plugins.roof_area.fuse import fuse_roof_plane, roof_component
+
+    K = np.array([[230.0, 0, 160], [0, 230.0, 90], [0, 0, 1]])
+    size = (320, 180)
+    roofs = [(box(-21, -28, -1, -12), 12.0), (box(2, -27, 18, -11), 9.0)]  # 320 and 256 m2
+    lanes = np.arange(-34.0, -4.0, 4.5)
+    centres = [(x, y, 27.0) for y in lanes for x in np.arange(-28.0, 24.0, 2.2)]
+    for sigma, rel in [(0.0, 0.01), (0.3, 0.02)]:
+        views = _views_of_roofs(roofs, centres, K, size, np.random.default_rng(1), sigma)
+        for i, (poly, z) in enumerate(roofs):
+            bounds = poly.buffer(5).bounds
+            frac, seen, G = fuse_roof_plane(views[i], K, z, bounds, 0.04)
+            prior = np.zeros(frac.shape, bool)
+            prior[frac.shape[0] // 2, frac.shape[1] // 2] = True
+            comp, why = roof_component(frac, seen, prior)
+            assert why is None
+            assert comp.sum() * 0.04 ** 2 == pytest.approx(poly.area, rel=rel), (i, sigma)
+    half = [c for c in centres if c[1] < -20]  # the lanes stop before the roofs' north halves
+    views = _views_of_roofs(roofs, half, K, size)
+    frac, seen, _ = fuse_roof_plane(views[0], K, 12.0, roofs[0][0].buffer(5).bounds, 0.04)
+    prior = np.zeros(frac.shape, bool)
+    prior[-60, frac.shape[1] // 2] = True
+    assert "no frame saw" in roof_component(frac, seen, prior)[1]

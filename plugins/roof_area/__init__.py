@@ -31,6 +31,7 @@ from uvrsab_gcs.stages import Figure, Stage, StageOutput
 
 from .area import (backproject, component_at, formula_area_m2, outline_px, pair_roof_distance,
                    sfm_roof_height, touches_border, undistort_polygon)
+from .fuse import fuse_roof_plane, roof_component, undistort_mask
 from .shape import plan_shape, simplify_polygon
 
 MASK_STAGE = "roof_mask"
@@ -51,7 +52,7 @@ class RoofAreaSettings:
 class RoofAreaStage(Stage):
     name = "roof_area"
     description = "roof area (C (D/f)^2 and perspective back-projection), plan polygon and shape class"
-    version = "1"
+    version = "2"
     reads = ("masks/roof_mask", "frames.json", "poses.json", "camera.json")
     optional_reads = ("sfm/points.ply", "sfm/cameras_enu.json", "frames", "stitch/roof_mask.png", "stitch/mosaic.json")
     writes = ("roof_area.json", "roof_plan.geojson")
@@ -168,16 +169,22 @@ class RoofAreaStage(Stage):
                 if any(e["touches_border"] for e in per_frame) else "no frame gives an area"
             for e in per_frame:
                 e.pop("_polygon", None)
-            mosaic = _mosaic_roof(ds, b, s, label)  # a survey at low height: no frame holds the whole roof
+            # a survey at low height: no frame holds the whole roof; fuse the frames on the roof plane
+            mosaic, fuse_why = self._fused(b, frames, masks, picked, plane, K, dist, size, s, label)
+            if mosaic is None and b is None:
+                mosaic = _mosaic_roof(ds, b, s, label)  # no site: the stitched mosaic's largest roof
             if mosaic is None:
-                raise ValueError(f"{label}: {why}; fly higher or centre the roof (or run the stitch stage)")
+                raise ValueError(f"{label}: {why}; {fuse_why or 'the frames do not fuse'}; fly higher or "
+                                 "centre the roof")
             d_seen = [e["d_m"] for e in per_frame if e.get("d_m") is not None]
             mosaic.update({"d_m": round(float(np.median(d_seen)), 3) if d_seen else None,
                            "roof_plane": {k: v for k, v in plane.items() if k != "notes"},
                            "frames_seen": len(per_frame),
                            "frames_touching_border": sum(1 for e in per_frame if e["touches_border"]),
                            "per_frame": per_frame,
-                           "notes": notes + [f"{label}: {why}; the area is the roof on the stitched mosaic"]})
+                           "notes": notes + [f"{label}: {why}; the area is the roof "
+                                             + ("fused from the frames on its roof plane" if mosaic["method"] == "fused"
+                                                else "on the stitched mosaic")]})
             return mosaic
         areas = np.array([e["area_m2"] for e in used])
         area = float(np.median(areas))
@@ -208,6 +215,57 @@ class RoofAreaStage(Stage):
             [[round(x, 3), round(y, 3)] for x, y in poly_s.exterior.coords],
             "shape": shape, "per_frame": per_frame, "notes": notes,
         }
+
+    def _fused(self, b, frames, masks, picked, plane, K, dist, size, s, label) -> tuple[dict | None, str | None]:
+        """Area and plan of a roof that no frame holds whole: the frames' roof masks voted on the
+        building's measured roof plane (see ``fuse``); (None, why) when they cannot give it."""
+        if b is None:
+            return None, "without a site the frames' roofs cannot be told apart"
+        z = float(plane["z_roof_m"])
+        views = []
+        for f in frames:
+            pose = f.pose
+            if pose is None or pose.enu_m is None or pose.up_m is None:
+                continue
+            mask = picked.get(f.file)
+            mask = np.zeros(masks[f.file].shape, bool) if mask is None else mask
+            views.append((undistort_mask(mask, K, dist), pose_rotation(pose), np.asarray(pose.enu_m, float)))
+        d = [float(C[2]) - z for _, _, C in views if float(C[2]) - z > 0.5]
+        if not d:
+            return None, "no frame is above the roof plane"
+        fp = b.footprint_enu
+        x0, y0, x1, y1 = fp.bounds
+        pad = max(5.0, 0.3 * max(x1 - x0, y1 - y0))
+        bounds = (x0 - pad, y0 - pad, x1 + pad, y1 + pad)
+        cell = max(0.5 * min(d) / float(K[0, 0]), max(bounds[2] - bounds[0], bounds[3] - bounds[1]) / 2000.0)
+
+        def fuse(vs):
+            frac, seen, G = fuse_roof_plane(vs, K, z, bounds, cell, s.border_px)
+            prior = np.zeros(frac.shape, np.uint8)
+            inv = np.linalg.inv(G)
+            ring = np.asarray(fp.exterior.coords)[:, :2]
+            px = (inv[:2, :2] @ ring.T + inv[:2, 2:]).T
+            cv2.fillPoly(prior, [np.round(px * 4).astype(np.int32)], 1, shift=2)
+            comp, why = roof_component(frac, seen, prior > 0)
+            return comp, why, G
+
+        comp, why, G = fuse(views)
+        if why is not None:
+            return None, why
+        area = float(comp.sum()) * cell * cell
+        halves = [fuse(views[0::2])[0].sum() * cell * cell, fuse(views[1::2])[0].sum() * cell * cell]
+        outline = outline_px(comp)
+        xy = np.asarray(outline.exterior.coords)
+        enu = (G[:2, :2] @ xy.T + G[:2, 2:]).T
+        poly_s = simplify_polygon(Polygon(enu), s.simplify_m)
+        d_med = float(np.median(d))
+        unc = math.sqrt((0.5 * outline.length * cell * cell) ** 2 + (2.0 * plane["sigma_m"] / d_med * area) ** 2
+                        + (0.5 * (halves[0] - halves[1])) ** 2)
+        return {"area_m2": round(area, 3), "area_uncertainty_m2": round(unc, 3), "method": "fused",
+                "frames_used": len(views), "plan_frame": None, "cell_m": round(cell, 4),
+                "split_half_m2": [round(float(a), 3) for a in halves],
+                "polygon_enu": [[round(x, 3), round(y, 3)] for x, y in poly_s.exterior.coords],
+                "shape": plan_shape(poly_s)}, None
 
     def _roof_plane(self, ds, b, site, frames, picked, masks, K, dist, size, s) -> dict:
         """Height of the roof plane (ENU up, metres): sfm cloud, else parallax, else the site (flagged)."""

@@ -261,6 +261,8 @@ def sfm_roof_height(points_enu: np.ndarray, cams: list[dict], masks: dict, K: np
     w, h = size_px
     heights = []
     for cam in cams:
+        if cam.get("inlier") is False:
+            continue  # a camera the reconstruction's alignment rejected sits in the wrong place
         mask = masks.get(cam.get("file")) if cam.get("file") else None  # masks by frame file
         if mask is None or not mask.any():
             continue
