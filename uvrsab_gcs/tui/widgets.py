@@ -1,4 +1,5 @@
-"""Small widgets shared by the screens: the message line, the file picker, the confirm dialog."""
+"""Small widgets shared by the screens: the message line (and a screen that reports on one), the
+file picker, the confirm dialog."""
 
 from __future__ import annotations
 
@@ -9,7 +10,8 @@ from rich.text import Text
 from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical
-from textual.screen import ModalScreen
+from textual.css.query import NoMatches
+from textual.screen import ModalScreen, Screen
 from textual.widgets import Button, DirectoryTree, Input, Label, Static
 
 from .session import SITE_SUFFIXES
@@ -41,6 +43,20 @@ class MessageLine(Static):
     @property
     def text(self) -> str:
         return str(self.render())
+
+
+class MessageScreen(Screen):
+    """A screen that reports the outcome of its actions on its ``MessageLine`` (``MESSAGE_ID``)."""
+
+    MESSAGE_ID = ""  # the selector of the screen's MessageLine, "#fly-message"
+
+    def message(self, text: str, error: bool = False) -> None:
+        """Show the outcome of the last action (workers may finish after the screen is gone)."""
+        try:
+            line = self.query_one(self.MESSAGE_ID, MessageLine)
+        except NoMatches:
+            return
+        line.error(text) if error else line.info(text)
 
 
 class SiteTree(DirectoryTree):

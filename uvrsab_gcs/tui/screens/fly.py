@@ -18,9 +18,7 @@ from textual import on, work
 from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical
-from textual.css.query import NoMatches
 from textual.message import Message
-from textual.screen import Screen
 from textual.widgets import Button, Footer, Header, Input, Label, ProgressBar, Static
 
 from ... import link as link_mod
@@ -28,7 +26,7 @@ from ...errors import UserError
 from .. import flying, planning
 from ..config import DEFAULT_URL, load_config, remember
 from ..mapview import MapCanvas, layers_for
-from ..widgets import Confirm, MessageLine
+from ..widgets import Confirm, MessageLine, MessageScreen
 
 MAP_REDRAW_S = 0.25
 TRACK_MIN_STEP_M = 0.3
@@ -57,8 +55,10 @@ class FlightEnded(Message):
         self.error = error
 
 
-class FlyScreen(Screen):
+class FlyScreen(MessageScreen):
     """Connect, upload, fly and follow."""
+
+    MESSAGE_ID = "#fly-message"
 
     AUTO_FOCUS = "#fly-connect"  # not the URL field: letters must reach the key bindings
 
@@ -135,14 +135,6 @@ class FlyScreen(Screen):
 
     def on_screen_resume(self) -> None:
         self.refresh_plan()
-
-    def message(self, text: str, error: bool = False) -> None:
-        """Show the outcome of the last action (workers may finish after the screen is gone)."""
-        try:
-            line = self.query_one("#fly-message", MessageLine)
-        except NoMatches:
-            return
-        line.error(text) if error else line.info(text)
 
     def refresh_plan(self) -> None:
         """Show which mission would be uploaded, or why none can be."""

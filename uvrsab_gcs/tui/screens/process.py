@@ -11,14 +11,13 @@ from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical, VerticalScroll
 from textual.css.query import NoMatches
-from textual.screen import Screen
 from textual.widgets import Footer, Header, Input, Label, ProgressBar, SelectionList, Static
 from textual.widgets.selection_list import Selection
 
 from ...errors import UserError
 from .. import processing
 from ..forms import parse_value
-from ..widgets import MessageLine
+from ..widgets import MessageLine, MessageScreen
 
 STATUS_TEXT = {"start": "running", "done": "ok", "skipped": "up to date", "failed": "FAILED",
                "blocked": "blocked", "not-applicable": "not for this mode"}
@@ -59,8 +58,10 @@ class StageRow(Horizontal):
                 self.set_class(kind == k, k)
 
 
-class ProcessScreen(Screen):
+class ProcessScreen(MessageScreen):
     """Ingest and analyse a flight."""
+
+    MESSAGE_ID = "#proc-message"
 
     AUTO_FOCUS = "#proc-stages"  # not a path field: letters must reach the key bindings
 
@@ -145,13 +146,6 @@ class ProcessScreen(Screen):
 
     def on_screen_resume(self) -> None:
         self._show_source()
-
-    def message(self, text: str, error: bool = False) -> None:
-        try:
-            line = self.query_one("#proc-message", MessageLine)
-        except NoMatches:
-            return
-        line.error(text) if error else line.info(text)
 
     # --- stages and their settings ---------------------------------------------------------------
 

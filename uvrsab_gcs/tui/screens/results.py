@@ -10,13 +10,11 @@ from textual import on, work
 from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical
-from textual.css.query import NoMatches
-from textual.screen import Screen
 from textual.widgets import DataTable, Footer, Header, Input, Label, Static, TabbedContent, TabPane
 
 from ...errors import UserError
 from ..pictures import HalfBlockPicture, graphics_widget
-from ..widgets import MessageLine
+from ..widgets import MessageLine, MessageScreen
 
 
 def _value_text(value, unc, unit: str) -> str:
@@ -69,8 +67,10 @@ def picture_list(report: dict) -> list[tuple[str, str]]:
     return out
 
 
-class ResultsScreen(Screen):
+class ResultsScreen(MessageScreen):
     """Read the findings of a flight dataset."""
+
+    MESSAGE_ID = "#res-message"
 
     AUTO_FOCUS = "#res-table"
 
@@ -133,13 +133,6 @@ class ResultsScreen(Screen):
 
     def on_screen_resume(self) -> None:
         self._load_session_dataset()
-
-    def message(self, text: str, error: bool = False) -> None:
-        try:
-            line = self.query_one("#res-message", MessageLine)
-        except NoMatches:
-            return
-        line.error(text) if error else line.info(text)
 
     def _load_session_dataset(self) -> None:
         d = self.session.dataset_dir
