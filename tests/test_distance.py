@@ -14,19 +14,26 @@ from simlogs.demo_site import demo_site_geojson
 from simlogs.gen_sites import pair_site_geojson, rough_site_geojson
 from simlogs.world import world_from_geojson, world_truth
 from uvrsab_gcs.dataset import FlightDataset
+from uvrsab_gcs.point_cloud import write_ply_bytes
 from uvrsab_gcs.stages import run_stages
 
 SCALE = {"scale": 1.0, "scale_uncertainty_pct": 0.3, "scale_sources": ["gps", "baro"], "residual_m": 0.01,
          "inlier_frames": 20, "rejected_frames": 0, "method": "test"}
 
 
-def make_dataset(root, mode, site, buildings, points, colours, poses, scale=SCALE) -> FlightDataset:
+def make_dataset(root, mode, site, buildings, points, colours, poses, scale=SCALE, models=None) -> FlightDataset:
+    """A dataset with the sfm stage's artefacts; ``models``: the SfM model of each point (as the sfm stage
+    writes it) or None (a cloud written by another tool, without that property)."""
     capture = {"mode": mode, "site": site, "buildings": list(buildings)}
     ds = FlightDataset.create(root, capture={k: v for k, v in capture.items() if v is not None})
-    with ds.writing("sfm/points.ply", by="sfm") as tmp:
-        path = tmp.with_name(tmp.name + ".ply")
-        write_ply(path, points, colours)
-        path.replace(tmp)
+    if models is not None:
+        rgb = np.clip(np.asarray(colours) * 255, 0, 255).astype(np.uint8)
+        ds.write_bytes("sfm/points.ply", write_ply_bytes(points, rgb, models), by="sfm")
+    else:
+        with ds.writing("sfm/points.ply", by="sfm") as tmp:
+            path = tmp.with_name(tmp.name + ".ply")
+            write_ply(path, points, colours)
+            path.replace(tmp)
     ds.write_json("sfm/cameras_enu.json", poses, by="sfm")
     ds.write_json("sfm/scale.json", scale, by="sfm")
     return ds
@@ -178,6 +185,46 @@ def test_doubled_wall_is_flagged(tmp_path):
     assert e["figures"]["gap_m"]["value"] == pytest.approx(4.0, abs=0.01)
     assert e["figures"]["uncertainty_m"]["value"] >= 0.12
     assert any("appears twice, 0.25 m apart" in n for n in e["notes"]), e["notes"]
+
+
+def _two_models_scale(pct0=0.3, pct1=0.6):
+    return {**SCALE, "models": [{"model": 0, "scale_uncertainty_pct": pct0}, {"model": 1, "scale_uncertainty_pct": pct1}]}
+
+
+def test_models_placed_apart_are_measured_each_on_its_own(tmp_path):
+    """Two SfM models of the same pair, the second placed 0.4 m east by the log's noise: in one cloud
+    every wall is doubled; measured model by model each gives the 4.0 m gap, and the two combine."""
+    rng = np.random.default_rng(7)
+    one = np.vstack([_box_walls(-10, -2, -5, 5, 6, rng), _box_walls(2, 9, -4, 6, 5, rng)])
+    two = np.vstack([_box_walls(-10, -2, -5, 5, 6, rng), _box_walls(2, 9, -4, 6, 5, rng)])[::2] + [0.4, 0, 0]
+    pts = np.vstack([one, two])
+    models = np.r_[np.zeros(len(one), np.uint16), np.ones(len(two), np.uint16)]
+    ds = make_dataset(tmp_path / "ds", "in-between", None, [], pts, np.full((len(pts), 3), 0.5), [],
+                      scale=_two_models_scale(), models=models)
+    e = run_distance(ds)
+    assert e["status"] == "ok", e.get("error")
+    assert e["figures"]["gap_m"]["value"] == pytest.approx(4.0, abs=0.01)
+    parts = ds.read_json("distance.json")["parts"]
+    assert [p["cloud"] for p in parts] == ["model 0", "model 1"]
+    assert [p["scale_uncertainty_pct"] for p in parts] == [0.3, 0.6]  # each model's own scale
+    assert all(p["gap_m"] == pytest.approx(4.0, abs=0.01) for p in parts)
+    assert any(n.startswith("the gap combines model 0") for n in e["notes"]), e["notes"]
+
+
+def test_sides_seen_by_different_models_are_measured_together(tmp_path):
+    """One model sees only A, the other only B (a frontal pass broken in two): no model measures the
+    gap alone, so the models are measured together, and the notes say why each alone could not."""
+    rng = np.random.default_rng(8)
+    a, b = _box_walls(-10, -2, -5, 5, 6, rng), _box_walls(2, 9, -4, 6, 5, rng)
+    pts = np.vstack([a, b])
+    models = np.r_[np.zeros(len(a), np.uint16), np.ones(len(b), np.uint16)]
+    ds = make_dataset(tmp_path / "ds", "in-between", None, [], pts, np.full((len(pts), 3), 0.5), [],
+                      scale=_two_models_scale(), models=models)
+    e = run_distance(ds)
+    assert e["status"] == "ok", e.get("error")
+    assert e["figures"]["gap_m"]["value"] == pytest.approx(4.0, abs=0.01)
+    assert [p["cloud"] for p in ds.read_json("distance.json")["parts"]] == ["all models"]
+    assert sum("not measured on model" in n for n in e["notes"]) == 2, e["notes"]
 
 
 def test_one_cluster(tmp_path):

@@ -10,7 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from plugins.sfm import SfmStage, ply_bytes
+from plugins.sfm import SfmStage
+from uvrsab_gcs.point_cloud import ply_colours, ply_points, read_ply_vertices, write_ply_bytes
 from uvrsab_gcs.dataset import FlightDataset
 from plugins.sfm import align
 
@@ -111,10 +112,18 @@ def test_ply_reads_back_with_open3d(tmp_path):
     o3d = pytest.importorskip("open3d")
     xyz = np.array([[1.0, 2.0, 3.0], [-4.5, 0.25, 9.0]])
     rgb = np.array([[255, 0, 10], [1, 2, 3]], np.uint8)
-    (tmp_path / "p.ply").write_bytes(ply_bytes(xyz, rgb))
-    pc = o3d.io.read_point_cloud(str(tmp_path / "p.ply"))
+    data = write_ply_bytes(xyz, rgb, np.array([0, 3], np.uint16))
+    (tmp_path / "p.ply").write_bytes(data)
+    pc = o3d.io.read_point_cloud(str(tmp_path / "p.ply"))  # the model property does not bother other readers
     assert np.allclose(np.asarray(pc.points), xyz, atol=1e-6)
     assert np.allclose(np.asarray(pc.colors) * 255, rgb, atol=0.5)
+    v = read_ply_vertices(data)
+    assert np.allclose(ply_points(v), xyz, atol=1e-6) and np.allclose(ply_colours(v) * 255, rgb, atol=1e-6)
+    assert list(v["model"]) == [0, 3]
+    with pytest.raises(ValueError, match="truncated"):
+        read_ply_vertices(data[:-3])
+    with pytest.raises(ValueError, match="not a PLY"):
+        read_ply_vertices(b"\x89PNG not a cloud")
 
 
 # ---------------------------------------------------------------------------------------------

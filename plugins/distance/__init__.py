@@ -27,8 +27,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from shapely.ops import unary_union
 
 from uvrsab_gcs.errors import UserError
+from uvrsab_gcs.point_cloud import ply_colours, ply_points, read_ply_vertices
 from uvrsab_gcs.site import facing_facades, facing_wings
 from uvrsab_gcs.stages import Figure, Stage, StageOutput
 
@@ -38,7 +40,7 @@ from .planes import GapError, GapSettings, measure_gap, perp, split_at_gap, unit
 
 
 @dataclass
-class DistanceSettings:
+class DistanceSettings(GapSettings):  # the plane-fitting settings (slice_m ... samples) and these
     voxel_m: float = 0.03  # one point per voxel before anything else
     ground_tolerance_m: float = 0.3  # points this close above the ground level are ground
     exgr_threshold: float = 0.1  # vegetation colour index above which a point is dropped
@@ -48,15 +50,8 @@ class DistanceSettings:
     footprint_margin_m: float = 2.0  # footprints are a rough map: grown this much to name clusters
     search_margin_m: float = 2.5  # how far from the map's facades the cloud's gap is looked for
     low_points_m: float = 1.6  # points below this above the ground are ignored when finding the gap (shrubs)
-    slice_m: float = 0.6
-    search_m: float = 8.0  # depth behind a side's boundary that is sliced
-    plane_tolerance_m: float = 0.05
-    max_normal_angle_deg: float = 20.0
-    parallel_tolerance_deg: float = 5.0
-    min_plane_points: int = 60
-    edge_band_m: float = 0.8
-    samples: int = 5
     min_points: int = 300
+    per_model: bool = True  # measure each separately placed SfM model on its own, then combine
 
 
 class DistanceStage(Stage):
@@ -71,34 +66,45 @@ class DistanceStage(Stage):
     def run(self, ctx) -> StageOutput:
         s: DistanceSettings = ctx.settings
         ds = ctx.dataset
-        points, colours = cl.read_ply(ds.path("sfm/points.ply"))
+        points, colours, model_ids = read_cloud(ds.read_bytes("sfm/points.ply"))
         cameras = ds.read_json("sfm/cameras_enu.json")
         scale = ds.read_json("sfm/scale.json")
         if len(points) < s.min_points:
             raise UserError(f"too few points in sfm/points.ply ({len(points)}, at least {s.min_points}); "
                             "sample more frames (ingest --fps) or densify in the sfm stage")
-        ctx.progress(0.1, "cleaning the cloud")
-        clean = cl.clean_cloud(points, colours, s.ground_tolerance_m, s.exgr_threshold, s.voxel_m)
-        if len(clean.points) < s.min_points:
-            raise UserError(f"only {len(clean.points)} points are left without ground and vegetation "
-                            f"(of {len(points)}); the flight may not see the facades")
-        ctx.progress(0.3, "clustering")
-        labels = cl.cluster_labels(clean.points, s.cluster_voxel_m, s.cluster_eps_m, s.cluster_min_points)
-        target = choose_sides(ds, clean, labels, s)
-        ctx.progress(0.6, "fitting planes")
-        try:
-            m = measure_gap(target.pa, target.pb, target.n0, _gap_settings(s))
-        except GapError as exc:
-            raise UserError(f"{' / '.join(target.between)}: {exc}") from None
-        result = _result(ds, m, target, scale, cameras, clean, points)
-        _write(ds, self.name, m, target, clean, labels, result)
+        measured, failures = [], []
+        parts = cloud_parts(model_ids, s)
+        for k, (label, sel) in enumerate(parts):
+            if label == "all models" and measured:
+                break  # one model saw both sides: never mix models placed apart by the log's noise
+            ctx.progress(0.1 + 0.8 * k / len(parts), f"measuring {label or 'the cloud'}")
+            try:
+                part = measure_part(ds, label, points[sel], colours[sel], _model_scale_pct(scale, label), s)
+                if label == "all models":  # each side may come from another model: their placement counts
+                    residual = float(scale.get("residual_m") or 0.0)
+                    part.placement_sigma_m = residual if math.isfinite(residual) else 0.0
+                    part.m.notes.append(f"the sides come from separately placed SfM models: their relative "
+                                        f"placement ({part.placement_sigma_m:.2f} m, the camera centres' RMS against "
+                                        "the log) is in the uncertainty")
+                measured.append(part)
+            except UserError as exc:
+                failures.append(f"{label}: {exc}" if label else str(exc))
+        if not measured:
+            raise UserError(failures[0] if len(failures) == 1 else "; ".join(failures))
+        best = min(measured, key=lambda p: p.sigma_m)
+        result = _result(ds, measured, best, scale, cameras, points)
+        _write(ds, self.name, best, result)
         f = result["figures"]
-        notes = m.notes + target.notes
+        notes = best.m.notes + best.target.notes + [f"not measured on {why}" for why in failures]
+        if len(measured) > 1:
+            notes.append("the gap combines " + ", ".join(f"{p.label} {p.gap_m:.3f} +- {p.sigma_m:.3f} m"
+                                                         for p in measured))
         if not result["scale"].get("scale_uncertainty_pct"):
             notes.append("the sfm scale carries no uncertainty: uncertainty_m is the plane fits' alone")
+        between = best.target.between
         return StageOutput(figures={
-            "gap_m": Figure(f["gap_m"], "m", f"mean gap between {' and '.join(target.between)} over "
-                                              f"{len(m.distances)} places"),
+            "gap_m": Figure(f["gap_m"], "m", f"mean gap between {' and '.join(between)} over "
+                                              f"{len(result['distances'])} places"),
             "min_gap_m": Figure(f["min_gap_m"], "m", "smallest sampled gap"),
             "max_gap_m": Figure(f["max_gap_m"], "m", "largest sampled gap"),
             "uncertainty_m": Figure(f["uncertainty_m"], "m", "1 sigma: plane fits and scale"),
@@ -109,10 +115,85 @@ class DistanceStage(Stage):
         }, pictures=["figures/distance_top.png", "figures/distance_along_gap.png"], notes=notes)
 
 
-def _gap_settings(s: DistanceSettings) -> GapSettings:
-    return GapSettings(slice_m=s.slice_m, search_m=s.search_m, plane_tolerance_m=s.plane_tolerance_m,
-                       max_normal_angle_deg=s.max_normal_angle_deg, parallel_tolerance_deg=s.parallel_tolerance_deg,
-                       min_plane_points=s.min_plane_points, edge_band_m=s.edge_band_m, samples=s.samples)
+def read_cloud(data: bytes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Points, colours (0..1) and the SfM model of each point (0 when the cloud does not say)."""
+    try:
+        v = read_ply_vertices(data)
+    except ValueError as exc:
+        raise UserError(f"sfm/points.ply: {exc}; run the sfm stage again") from None
+    pts = ply_points(v)
+    models = v["model"].astype(int) if "model" in v else np.zeros(len(pts), int)
+    return pts, ply_colours(v), models
+
+
+def cloud_parts(model_ids: np.ndarray, s: DistanceSettings) -> list[tuple[str, np.ndarray]]:
+    """What to measure, in order: each SfM model with enough points (largest first), then, only
+    when no single model sees both sides, the models together."""
+    ids, counts = np.unique(model_ids, return_counts=True)
+    everything = ("all models" if len(ids) > 1 else "", np.ones(len(model_ids), bool))
+    if len(ids) < 2 or not s.per_model:
+        return [everything]
+    big = [int(k) for k, c in sorted(zip(ids, counts), key=lambda kc: -kc[1]) if c >= s.min_points]
+    return [(f"model {k}", model_ids == k) for k in big] + [everything]
+
+
+def _model_scale_pct(scale: dict, label: str) -> float | None:
+    if label.startswith("model "):
+        k = int(label.split()[1])
+        for rec in scale.get("models") or []:
+            if rec.get("model") == k:
+                return rec.get("scale_uncertainty_pct")
+    return scale.get("scale_uncertainty_pct")
+
+
+@dataclass
+class Part:
+    """One cloud (an SfM model, or all of them) measured."""
+    label: str
+    m: object  # planes.GapMeasurement
+    target: "Target"
+    clean: cl.CleanCloud
+    labels: np.ndarray
+    scale_pct: float | None
+    points: int
+    placement_sigma_m: float = 0.0  # across separately placed models: how well the log places one against another
+
+    @property
+    def gap_m(self) -> float:
+        return float(self.m.metres.mean())
+
+    @property
+    def scale_sigma_m(self) -> float:
+        return self.gap_m * float(self.scale_pct) / 100.0 if self.scale_pct is not None else 0.0
+
+    @property
+    def sigma_m(self) -> float:
+        return math.sqrt(self.m.fit_sigma_m ** 2 + self.scale_sigma_m ** 2 + self.placement_sigma_m ** 2)
+
+
+def measure_part(ds, label: str, points, colours, scale_pct, s: DistanceSettings) -> Part:
+    clean = cl.clean_cloud(points, colours, s.ground_tolerance_m, s.exgr_threshold, s.voxel_m)
+    if len(clean.points) < s.min_points:
+        raise UserError(f"only {len(clean.points)} points are left without ground and vegetation "
+                        f"(of {len(points)}); the flight may not see the facades")
+    labels = cl.cluster_labels(clean.points, s.cluster_voxel_m, s.cluster_eps_m, s.cluster_min_points)
+    target = choose_sides(ds, clean, labels, s)
+    try:
+        m = measure_gap(target.pa, target.pb, target.n0, s)
+    except GapError as exc:
+        raise UserError(f"{' / '.join(target.between)}: {exc}") from None
+    return Part(label, m, target, clean, labels, scale_pct, len(points))
+
+
+def combine(parts: list[Part]) -> tuple[float, float, float]:
+    """(gap, 1-sigma uncertainty, Birge ratio): the inverse-variance mean of the parts, its
+    uncertainty inflated by how much more the parts disagree than their own sigmas say."""
+    gaps = np.array([p.gap_m for p in parts])
+    w = 1.0 / np.maximum([p.sigma_m for p in parts], 1e-4) ** 2
+    gap = float((w * gaps).sum() / w.sum())
+    sigma = math.sqrt(1.0 / w.sum())
+    birge = math.sqrt(float((w * (gaps - gap) ** 2).sum()) / (len(parts) - 1)) if len(parts) > 1 else 1.0
+    return gap, sigma * max(1.0, birge), birge
 
 
 # ---------------------------------------------------------------------------------------------
@@ -144,7 +225,10 @@ def choose_sides(ds, clean: cl.CleanCloud, labels: np.ndarray, s: DistanceSettin
                         "measured for one pair or the wings of one building")
     footprints = {n: b.footprint_enu for n, b in site.buildings.items()}
     named = cl.name_clusters(pts, labels, footprints, s.footprint_margin_m)
-    on = np.isin(labels, [c for c, n in named.items() if n in names])
+    # a cluster joined across the gap (stray points, shrubs) lies in neither footprint but in both
+    joined = cl.name_clusters(pts, labels, {"pair": unary_union([footprints[n] for n in names])},
+                              s.footprint_margin_m)
+    on = np.isin(labels, [c for c, n in named.items() if n in names] + list(joined))
     if len(names) == 2:
         a, b = site.building(names[0]), site.building(names[1])
         pair = facing_facades(a, b)
@@ -216,12 +300,11 @@ def _largest_two(pts, labels, ground, s: DistanceSettings) -> Target:
 # results
 
 
-def _result(ds, m, target: Target, scale: dict, cameras: list, clean, points) -> dict:
-    metres = m.metres
-    gap = float(metres.mean())
-    pct = scale.get("scale_uncertainty_pct")
-    scale_sigma = gap * float(pct) / 100.0 if pct is not None else 0.0
-    sigma = math.sqrt(m.fit_sigma_m ** 2 + scale_sigma ** 2)
+def _result(ds, parts: list[Part], best: Part, scale: dict, cameras: list, points) -> dict:
+    gap, sigma, birge = combine(parts)
+    m, target = best.m, best.target
+    sampled = np.concatenate([p.m.metres for p in parts])
+    pct = max((p.scale_pct for p in parts if p.scale_pct is not None), default=None)
     sources = scale.get("scale_sources") or []
     planes = []
     for key, name, pts in (("a", target.between[0], target.pa), ("b", target.between[1], target.pb)):
@@ -233,20 +316,25 @@ def _result(ds, m, target: Target, scale: dict, cameras: list, clean, points) ->
                        "normal_enu": [round(float(normal[0]), 6), round(float(normal[1]), 6), 0.0],
                        "point_enu": [round(float(v), 4) for v in centre],
                        "inliers": int(len(p.inliers)), "rms_m": round(float(p.rms_m), 5)})
-    figures = {"gap_m": round(gap, 4), "min_gap_m": round(float(metres.min()), 4),
-               "max_gap_m": round(float(metres.max()), 4), "uncertainty_m": round(sigma, 4),
+    figures = {"gap_m": round(gap, 4), "min_gap_m": round(float(sampled.min()), 4),
+               "max_gap_m": round(float(sampled.max()), 4), "uncertainty_m": round(sigma, 4),
                "scale_uncertainty_pct": pct, "scale_sources": ", ".join(map(str, sources)) if isinstance(
                    sources, (list, tuple)) else str(sources)}
     return {"mode": ds.mode, "kind": target.kind, "between": target.between, **figures,
-            "fit_sigma_m": round(m.fit_sigma_m, 5), "scale_sigma_m": round(scale_sigma, 5),
+            "fit_sigma_m": round(m.fit_sigma_m, 5), "scale_sigma_m": round(best.scale_sigma_m, 5),
             "direction_enu": [round(float(m.n[0]), 6), round(float(m.n[1]), 6), 0.0], "places_along": m.axis,
             "distances": m.distances, "planes": planes, "scale": scale,
-            "cloud": {"points": int(len(points)), "clean_points": int(len(clean.points)),
-                      "ground_m": clean.ground_m, "removed": clean.removed},
+            "parts": [{"cloud": p.label or "all", "gap_m": round(p.gap_m, 4), "uncertainty_m": round(p.sigma_m, 4),
+                       "fit_sigma_m": round(p.m.fit_sigma_m, 5), "scale_uncertainty_pct": p.scale_pct,
+                       "points": p.points, "places": len(p.m.distances)} for p in parts],
+            "birge_ratio": round(birge, 3), "pictured": best.label or "all",
+            "cloud": {"points": int(len(points)), "clean_points": int(len(best.clean.points)),
+                      "ground_m": best.clean.ground_m, "removed": best.clean.removed},
             "registered_frames": len(cameras), "figures": figures}
 
 
-def _write(ds, stage: str, m, target: Target, clean, labels, result: dict) -> None:
+def _write(ds, stage: str, best: Part, result: dict) -> None:
+    m, target, clean, labels = best.m, best.target, best.clean, best.labels
     out = {k: v for k, v in result.items() if k != "figures"}
     colours = np.where(labels[:, None] >= 0, 0.55, 0.3) * np.ones((1, 3))
     colours[target.members == 1] = (0.85, 0.2, 0.2)

@@ -73,7 +73,7 @@ def perp(n: np.ndarray) -> np.ndarray:
 def split_at_gap(points: np.ndarray, n: np.ndarray, lo_m: float, hi_m: float, bin_m: float = 0.1,
                  min_height_m: float | None = None) -> tuple[float, float]:
     """(split position, empty width) along ``n``: the centre of the widest run of (nearly)
-    empty bins of ``s = p . n`` between ``lo_m`` and ``hi_m``. ``min_height_m`` ignores low
+    empty bins of ``s = p . n`` between ``lo_m`` and ``hi_m`` with points on both sides. ``min_height_m`` ignores low
     points (shrubs left in the gap)."""
     pts = points if min_height_m is None else points[points[:, 2] > min_height_m]
     s = pts[:, :2] @ n
@@ -90,7 +90,8 @@ def split_at_gap(points: np.ndarray, n: np.ndarray, lo_m: float, hi_m: float, bi
         if e and start is None:
             start = k
         elif not e and start is not None:
-            if k - start > best[1] - best[0]:
+            inside = start > 0 and k < len(empty)  # a gap has points on both sides, not a window end
+            if inside and k - start > best[1] - best[0]:
                 best = (start, k)
             start = None
     width = (best[1] - best[0]) * bin_m

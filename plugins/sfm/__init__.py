@@ -10,7 +10,8 @@ positions, the barometric heights, the GNSS velocity integrated between frames a
 direction from the gimbal attitude fixes the scale, reporting its uncertainty and its sources.
 
 Artefacts: ``sfm/model`` (the pycolmap model in ENU metres), ``sfm/points.ply`` (ENU metres,
-float x/y/z and uchar RGB), ``sfm/cameras_enu.json`` (one entry per registered frame:
+float x/y/z, uchar RGB and ushort ``model``: the placed model a point belongs to, the ``model``
+of ``cameras_enu.json``), ``sfm/cameras_enu.json`` (one entry per registered frame:
 ``frame`` (the frame's index, as ``frames_truth/poses.json`` numbers video frames), ``file``,
 ``t_s``, ``east_m``, ``north_m``, ``up_m``, ``R_world_from_camera`` (camera axes x right, y
 down, z forward to ENU), ``inlier``), ``sfm/scale.json`` and the picture ``figures/sfm_cloud.png``.
@@ -27,6 +28,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from uvrsab_gcs.point_cloud import write_ply_bytes
 from uvrsab_gcs.stages import Figure, Stage, StageOutput
 
 from . import align
@@ -101,21 +103,22 @@ class SfmStage(Stage):
             vertical_ref = ds.read_json("poses.json").get("vertical_reference")
             table = ds.telemetry() if ds.has("telemetry.npz") else None
             placed, notes = place_models(models, frames, s, vertical_ref, table)
-            xyz, rgb, cameras = [], [], []
+            xyz, rgb, model_ids, cameras = [], [], [], []
             for p in placed:
                 transform_model(p.rec, p.fused.scale, p.fused.R, p.fused.t)
                 x, c = points_xyz_rgb(p.rec, s.point_max_error_px, s.point_min_track)
                 xyz.append(x)
                 rgb.append(c)
+                model_ids.append(np.full(len(x), p.model, np.uint16))
                 cameras += cameras_enu(p.frames, p.centres, p.R_cams, p.fused, p.model)
-            xyz, rgb = np.vstack(xyz), np.vstack(rgb)
+            xyz, rgb, model_ids = np.vstack(xyz), np.vstack(rgb), np.concatenate(model_ids)
             cameras.sort(key=lambda c: (c["t_s"] if c["t_s"] is not None else 0.0, c["frame"]))
             scale = scale_record(placed, frames, len(models))
             scale["timings_s"] = timings
             ctx.progress(0.95, "writing")
             with ds.writing("sfm/model", folder=True, by=self.name) as folder:
                 placed[0].rec.write(str(folder))
-        ds.write_bytes("sfm/points.ply", ply_bytes(xyz, rgb), by=self.name)
+        ds.write_bytes("sfm/points.ply", write_ply_bytes(xyz, rgb, model_ids), by=self.name)
         ds.write_json("sfm/cameras_enu.json", cameras, by=self.name)
         ds.write_json("sfm/scale.json", scale, by=self.name)
         picture = ds.write_picture(self.name, "sfm_cloud.png", top_view(xyz, rgb, cameras))
@@ -333,19 +336,6 @@ def scale_record(placed: list[PlacedModel], frames, n_models: int) -> dict:
                   "squares over " + ", ".join(sources),
         "models": per_model, "models_reconstructed": n_models,
     }
-
-
-def ply_bytes(xyz: np.ndarray, rgb: np.ndarray) -> bytes:
-    """Binary little-endian PLY: float x, y, z and uchar red, green, blue per vertex."""
-    n = len(xyz)
-    header = ("ply\nformat binary_little_endian 1.0\n"
-              f"element vertex {n}\nproperty float x\nproperty float y\nproperty float z\n"
-              "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n").encode()
-    rec = np.zeros(n, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("r", "u1"), ("g", "u1"), ("b", "u1")])
-    if n:
-        rec["x"], rec["y"], rec["z"] = xyz[:, 0], xyz[:, 1], xyz[:, 2]
-        rec["r"], rec["g"], rec["b"] = rgb[:, 0], rgb[:, 1], rgb[:, 2]
-    return header + rec.tobytes()
 
 
 def top_view(xyz: np.ndarray, rgb: np.ndarray, cameras: list[dict], size_px: int = 900) -> np.ndarray:
