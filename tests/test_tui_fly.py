@@ -16,7 +16,7 @@ from uvrsab_gcs.link_state import read_tlog_positions
 from uvrsab_gcs.tui import build_app
 from uvrsab_gcs.tui.config import load_config
 from uvrsab_gcs.tui.sim import free_udp_port, start_sim, stop_sim
-from tui_helpers import text, wait_for
+from tui_helpers import connect_and_upload, text, wait_for
 
 pytestmark = pytest.mark.slow
 SIZE = (80, 24)
@@ -154,18 +154,6 @@ async def test_connection_errors_are_shown_and_the_url_is_remembered(tmp_path):
     async with again.run_test(size=SIZE) as pilot:
         await pilot.pause()
         assert again.screen.query_one("#fly-url").value == f"udpin://127.0.0.1:{port}"
-
-
-async def connect_and_upload(pilot, app):
-    """On the Fly screen with the planned mission: connect, wait for health, press u; the screen."""
-    await wait_for(pilot, lambda: app.session.mission is not None, 20, "the plan")
-    await pilot.press("f4")
-    await pilot.pause()
-    fly = app.screen
-    await pilot.press("c")
-    await wait_for(pilot, lambda: "ready to fly" in text(fly, "#fly-status"), 30, "health")
-    await pilot.press("u")
-    return fly
 
 
 async def test_upload_is_refused_when_the_vehicle_is_far_from_the_mission(tmp_path):

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from results_fixtures import FAKE_STAGES, make_dataset
-from tui_helpers import text, wait_for
+from tui_helpers import connect_and_upload, text, wait_for
 from uvrsab_gcs.stages import Figure, Stage, StageOutput
 from uvrsab_gcs.tui import build_app
 
@@ -194,13 +194,7 @@ async def test_plan_fly_process_results_with_the_simulated_vehicle(tmp_path):
         app.render_size, app.render_fps = (320, 180), 2.0
         app.installed_stages = {n: FAKE_STAGES[n] for n in ("roof_area", "roof_layout")}
         async with app.run_test(size=SIZE) as pilot:
-            await wait_for(pilot, lambda: app.session.mission is not None, 30, "the plan")
-            await pilot.press("f4")
-            await pilot.pause()
-            fly = app.screen
-            await pilot.press("c")
-            await wait_for(pilot, lambda: "ready to fly" in text(fly, "#fly-status"), 40, "the connection")
-            await pilot.press("u")
+            fly = await connect_and_upload(pilot, app, plan_s=30, health_s=40)
             await wait_for(pilot, lambda: fly.uploaded is not None, 30, "the upload")
             await pilot.press("s", "y")
             await wait_for(pilot, lambda: fly.mission_done, 120, "the end of the mission")
