@@ -22,24 +22,42 @@ import numpy as np
 from .errors import UserError
 
 
-def open_onnx_image_model(path: str | Path, what: str = "model"):
-    """An onnxruntime CPU session for a model with one NCHW image input: ``(session, input name,
-    (width, height) of a fixed input or None)``; ``UserError`` naming the file otherwise."""
+def open_onnx_session(path: str | Path, what: str = "model"):
+    """An onnxruntime CPU session for the ONNX file at ``path``; ``UserError`` naming the file
+    (``what`` names the model) when it is missing or not a loadable model."""
     import onnxruntime as ort
 
     p = Path(path)
     if not p.is_file():
         raise UserError(f"{what} file not found", p)
     try:
-        session = ort.InferenceSession(str(p), providers=["CPUExecutionProvider"])
+        return ort.InferenceSession(str(p), providers=["CPUExecutionProvider"])
     except Exception as exc:  # onnxruntime raises its own exception types for bad files
         raise UserError(f"not a loadable ONNX model ({str(exc).splitlines()[0][:200]})", p) from None
+
+
+def open_onnx_image_model(path: str | Path, what: str = "model"):
+    """An onnxruntime CPU session for a model with one NCHW image input: ``(session, input name,
+    (width, height) of a fixed input or None)``; ``UserError`` naming the file otherwise."""
+    p = Path(path)
+    session = open_onnx_session(p, what)
     inputs = session.get_inputs()
     if len(inputs) != 1 or len(inputs[0].shape) != 4:
         raise UserError("expected an ONNX model with one NCHW image input", p)
     shape = inputs[0].shape
     fixed = (shape[3], shape[2]) if isinstance(shape[2], int) and isinstance(shape[3], int) else None
     return session, inputs[0].name, fixed
+
+
+def image_tensor(image_bgr: np.ndarray, size_px: tuple[int, int] | None, mean, std, layout: str = "nchw") -> np.ndarray:
+    """An image as a model's input: RGB scaled to 0..1, resized to ``size_px`` (width, height;
+    None: as it is), less ``mean`` over ``std``; a contiguous float32 (1, 3, H, W) array, or
+    (1, H, W, 3) for ``layout="nhwc"``."""
+    rgb = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2RGB)
+    if size_px:
+        rgb = cv2.resize(rgb, size_px, interpolation=cv2.INTER_AREA)
+    x = (rgb.astype(np.float32) / 255.0 - np.float32(mean)) / np.float32(std)
+    return np.ascontiguousarray(x[None] if layout == "nhwc" else x.transpose(2, 0, 1)[None])
 
 
 class MaskModel(Protocol):
@@ -67,11 +85,7 @@ class OnnxMaskModel:
 
     def predict_mask(self, image_bgr: np.ndarray) -> np.ndarray:
         h, w = image_bgr.shape[:2]
-        rgb = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2RGB)
-        if self.input_size_px:
-            rgb = cv2.resize(rgb, self.input_size_px, interpolation=cv2.INTER_AREA)
-        x = (rgb.astype(np.float32) / 255.0 - np.float32(self.mean)) / np.float32(self.std)
-        x = np.ascontiguousarray(x.transpose(2, 0, 1)[None])
+        x = image_tensor(image_bgr, self.input_size_px, self.mean, self.std)
         out = np.asarray(self._session.run(None, {self._input: x})[0])
         if out.ndim != 4 or out.shape[0] != 1:
             raise UserError(f"model output has shape {out.shape}, expected (1, C, H, W)", self.path)

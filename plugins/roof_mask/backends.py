@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 
 from uvrsab_gcs.errors import UserError
+from uvrsab_gcs.models import image_tensor, open_onnx_session
 
 OUTPUT_KINDS = ("auto", "sigmoid", "probability", "softmax")
 
@@ -70,19 +71,12 @@ class OnnxRoofModel:
                  mean: tuple[float, float, float] = (0.485, 0.456, 0.406),
                  std: tuple[float, float, float] = (0.229, 0.224, 0.225), output: str = "auto",
                  roof_channel: int = 1, layout: str = "nchw"):
-        import onnxruntime as ort
-
         self.path = Path(path)
         if output not in OUTPUT_KINDS:
             raise UserError(f"onnx output must be one of {', '.join(OUTPUT_KINDS)}, not {output!r}")
         if layout not in ("nchw", "nhwc"):
             raise UserError(f"onnx layout must be nchw or nhwc, not {layout!r}")
-        if not self.path.is_file():
-            raise UserError("ONNX model file not found", self.path)
-        try:
-            self.session = ort.InferenceSession(str(self.path), providers=["CPUExecutionProvider"])
-        except Exception as exc:  # onnxruntime has its own exception types for unreadable files
-            raise UserError(f"not a loadable ONNX model ({str(exc).splitlines()[0][:160]})", self.path) from None
+        self.session = open_onnx_session(self.path, "ONNX model")
         ins, outs = self.session.get_inputs(), self.session.get_outputs()
         if len(ins) != 1 or len(ins[0].shape) != 4:
             raise UserError(f"expected one 4-D image input, the model has {len(ins)} input(s) "
@@ -109,13 +103,9 @@ class OnnxRoofModel:
 
     def probability(self, image_bgr: np.ndarray) -> np.ndarray:
         h, w = image_bgr.shape[:2]
-        rgb = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2RGB)
-        if self.input_size_px:
-            rgb = cv2.resize(rgb, self.input_size_px, interpolation=cv2.INTER_AREA)
-        x = (rgb.astype(np.float32) / 255.0 - self.mean) / self.std
-        x = x[None] if self.layout == "nhwc" else x.transpose(2, 0, 1)[None]
+        x = image_tensor(image_bgr, self.input_size_px, self.mean, self.std, self.layout)
         try:
-            out = np.asarray(self.session.run(None, {self.input_name: np.ascontiguousarray(x)})[0], np.float32)
+            out = np.asarray(self.session.run(None, {self.input_name: x})[0], np.float32)
         except Exception as exc:
             raise UserError(f"the model failed on a {x.shape} input ({str(exc).splitlines()[0][:160]})",
                             self.path) from None
