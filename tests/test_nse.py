@@ -397,3 +397,51 @@ def test_height_cue_two_roofs_at_their_own_heights_and_stray_points():
     assert iou(found, truth) > 0.6, iou(found, truth)
     near = cv2.dilate(truth.astype(np.uint8), np.ones((15, 15), np.uint8)) > 0  # the splat's reach
     assert (found & ~near).sum() < 0.001 * roof.sum()
+
+
+def _two_face_roof(tile_bgr, shape=(300, 500), seed=5):
+    """A pitched roof of two faces lit differently (the north face, 40 % of the roof, at 55 % of the
+    south one's light), a grid of solar modules (dark blue-grey frames, lighter cells) on the south
+    face and a cast shadow on it; returns the image, the roof mask and the panel's truth. (When the
+    shaded face is the larger part, the lit face reads as an object: a known limit.)"""
+    rng = np.random.default_rng(seed)
+    h, w = shape
+    img = np.clip(np.array(tile_bgr, np.float32) + rng.normal(0, 6, (h, w, 1)), 0, 255)
+    img[: int(0.4 * h)] *= 0.55
+    panel = np.zeros(shape, bool)
+    panel[170:260, 60:300] = True
+    cells = np.full((90, 240, 3), (150, 120, 110), np.float32)  # bluish grey module cells
+    cells[::15] = cells[:, ::20] = (90, 70, 65)  # module frames
+    img[170:260, 60:300] = cells
+    img[160:280, 340:420] *= 0.5  # a shadow of something off the roof
+    return img.astype(np.uint8), np.ones(shape, bool), panel
+
+
+@pytest.mark.parametrize("tile_bgr", [(60, 80, 150), (95, 100, 110)], ids=["red tiles", "grey concrete"])
+def test_solar_modules_on_a_roof_of_two_faces(tile_bgr):
+    """The roof's lit and shaded faces widen its colour spread: the modules are found by their
+    colour (bluer than the roof and neutral, or neutral on a coloured roof), the shaded face and
+    the shadow are not objects."""
+    img, roof, panel = _two_face_roof(tile_bgr)
+    found = nse_stage().detect(img, roof, m_per_px=0.05)
+    assert iou(found, panel) > 0.8, iou(found, panel)
+    assert (found & ~panel).sum() < 0.01 * roof.sum()
+
+
+def test_rid_occupancy_against_the_masks(shared_data):
+    """RID (13 real roofs, classes pv module, ladder, chimney, unknown inside the roof outline):
+    the classical detector's mean occupancy error (5.3 points) is well below an empty mask's
+    (20.9 points); the goal, 3 points, is not met."""
+    root = shared_data / "rid"
+    errs, empty = [], []
+    stage = nse_stage()
+    for p in sorted((root / "images").glob("*.png")):
+        img = cv2.imread(str(p), cv2.IMREAD_COLOR)
+        outline = cv2.imread(str(root / "roof_outlines" / p.name), cv2.IMREAD_GRAYSCALE) == 0
+        labels = cv2.imread(str(root / "superstructure_masks" / p.name), cv2.IMREAD_GRAYSCALE)
+        truth = 100 * (np.isin(labels, (0, 3, 4, 7)) & outline).sum() / outline.sum()
+        found = 100 * (stage.detect(img, outline, m_per_px=0.1) & outline).sum() / outline.sum()
+        errs.append(abs(found - truth))
+        empty.append(truth)
+    assert len(errs) == 13
+    assert np.mean(errs) < 7.0 and np.mean(errs) < 0.4 * np.mean(empty), (np.mean(errs), np.mean(empty))

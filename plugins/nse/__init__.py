@@ -48,6 +48,9 @@ class NseSettings:
     edge_margin_m: float = 0.10
     use_height: bool = True  # points of sfm/points.ply above the roof plane are objects
     min_height_m: float = 0.3
+    blue_margin: float | None = 2.0  # solar-panel cue: CIELAB b below the roof's and neutral's; None: off
+    neutral_roof_chroma: float | None = 4.0  # solar-panel cue on coloured roofs; None: off
+    neutral_frac: float = 0.35
 
 
 def classical_settings(s: NseSettings) -> ClassicalNseSettings:
@@ -163,7 +166,7 @@ def read_ply_xyz(data: bytes) -> np.ndarray:
 class NseStage(Stage):
     name = "nse"
     description = "rooftop objects (NSE) on the roof mosaic: classical colour/shadow/height test, or an ONNX model"
-    version = "2"
+    version = "3"
     reads = ("stitch/mosaic.png", "stitch/mosaic.json", "stitch/roof_mask.png")
     optional_reads = ("sfm/points.ply",)
     writes = ("stitch/nse_mask.png", "nse.json", "figures/nse_overlay.jpg")

@@ -5,7 +5,12 @@ Inside the roof segment the roof surface is the majority: its colour is estimate
 candidate object. A cast shadow darkens the roof without changing its hue, so a pixel that is
 darker than the roof by a shadow's factor (``shadow_ratio_range``: ambient light over full
 light) with the roof's chroma is a shadow, not an object; a very dark object (a black water
-tank) is darker than any shadow and stays. Morphology and a minimum area in square metres
+tank) is darker than any shadow and stays. Two colour cues of solar panels (PV modules are blue to
+neutral; roofs are tile-red, brown or grey) do not depend on the roof's spread, which a roof of
+faces lit differently makes wide: a pixel bluer than both the roof and neutral grey
+(``blue_margin``), and, on a coloured roof (median chroma at least ``neutral_roof_chroma``), a
+pixel that keeps less than ``neutral_frac`` of the roof's chroma for its lightness while not
+darker than a shadow. Morphology and a minimum area in square metres
 (through the mosaic's metres per pixel) remove speckle; holes inside an object are filled.
 When a height map above the roof plane is given (from the ``sfm`` stage's points), pixels more
 than ``min_height_m`` above the roof are objects whatever their colour.
@@ -32,6 +37,9 @@ class ClassicalNseSettings:
     close_m: float = 0.12
     edge_margin_m: float = 0.10  # the roof's own border (parapet, segmentation edge) is not an object
     min_height_m: float = 0.3
+    blue_margin: float | None = 2.0  # CIELAB b below both the roof's and 0 (neutral) makes a panel; None: off
+    neutral_roof_chroma: float | None = 4.0  # a roof this chromatic (CIELAB) has the neutral test; None: off
+    neutral_frac: float = 0.35  # chroma per lightness kept, relative to the roof's, below which a pixel is neutral
 
 
 def _odd(px: float) -> int:
@@ -73,7 +81,7 @@ def detect_classical(image_bgr: np.ndarray, roof: np.ndarray, m_per_px: float | 
     ratio = lab[..., 0] / max(float(med[0]), 1.0)
     lo, hi = s.shadow_ratio_range
     shadow = (ratio >= lo) & (ratio <= hi) & (chroma < s.shadow_chroma_sigmas)
-    objects = (dist > s.colour_sigmas) & ~shadow & inner
+    objects = ((dist > s.colour_sigmas) & ~shadow | panel_like(lab, med, s)) & inner
     if height_above_roof_m is not None:
         objects |= (np.nan_to_num(height_above_roof_m, nan=0.0) > s.min_height_m) & inner
     m = objects.astype(np.uint8)
@@ -88,6 +96,24 @@ def detect_classical(image_bgr: np.ndarray, roof: np.ndarray, m_per_px: float | 
     keep = np.zeros(n, bool)
     keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= min_px
     return keep[lab_img] & roof
+
+
+def panel_like(lab: np.ndarray, med: np.ndarray, s: ClassicalNseSettings) -> np.ndarray:
+    """Pixels coloured like solar panels against this roof: bluer than the roof and than neutral
+    grey, or (on a coloured roof) nearly neutral for their lightness and not in a shadow's range.
+    ``lab``: OpenCV 8-bit CIELAB as float (a, b offset by 128); ``med``: the roof's median."""
+    a, b, light = lab[..., 1] - 128.0, lab[..., 2] - 128.0, lab[..., 0]
+    out = np.zeros(lab.shape[:2], bool)
+    if s.blue_margin is not None:
+        out |= b < min(0.0, float(med[2]) - 128.0) - s.blue_margin
+    roof_ab = np.array([med[1] - 128.0, med[2] - 128.0])
+    chroma = float(np.hypot(*roof_ab))
+    if s.neutral_roof_chroma is not None and chroma >= s.neutral_roof_chroma:
+        u = roof_ab / chroma
+        kept = (a * u[0] + b * u[1]) / np.maximum(light, 20.0)  # chroma along the roof's hue, per lightness
+        lit = light >= s.shadow_ratio_range[1] * float(med[0])
+        out |= lit & (kept < s.neutral_frac * chroma / max(float(med[0]), 20.0))
+    return out
 
 
 def fill_holes(mask: np.ndarray) -> np.ndarray:
