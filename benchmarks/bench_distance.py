@@ -75,7 +75,7 @@ def plan_on_rough(rough: dict, mode: str, buildings: list[str]):
 
 def run_cloud_case(name: str, work: Path) -> dict:
     from plugins.distance import DistanceStage
-    from plugins.distance.cloud import write_ply
+    from plugins.distance.cloud import write_ply_artefact
     from simlogs.cloud import world_cloud
     from simlogs.world import world_from_geojson
     from uvrsab_gcs.dataset import FlightDataset
@@ -89,10 +89,7 @@ def run_cloud_case(name: str, work: Path) -> dict:
     mission = plan_on_rough(rough, mode, buildings)
     pts, cols, _, poses = world_cloud(world, mode, buildings, density_per_m2=60.0, views=30, mission=mission)
     ds = FlightDataset.create(work / name, capture={"mode": mode, "site": rough, "buildings": buildings})
-    with ds.writing("sfm/points.ply", by="sfm") as tmp:
-        path = tmp.with_name(tmp.name + ".ply")
-        write_ply(path, pts, cols)
-        path.replace(tmp)
+    write_ply_artefact(ds, "sfm/points.ply", pts, cols, by="sfm")
     ds.write_json("sfm/cameras_enu.json", poses, by="sfm")
     ds.write_json("sfm/scale.json", SCALE, by="sfm")
     t0 = time.perf_counter()

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from plugins.distance import DistanceStage
-from plugins.distance.cloud import write_ply
+from plugins.distance.cloud import write_ply_artefact
 from simlogs.cloud import world_cloud
 from simlogs.demo_site import demo_site_geojson
 from simlogs.gen_sites import pair_site_geojson, rough_site_geojson
@@ -30,10 +30,7 @@ def make_dataset(root, mode, site, buildings, points, colours, poses, scale=SCAL
         rgb = np.clip(np.asarray(colours) * 255, 0, 255).astype(np.uint8)
         ds.write_bytes("sfm/points.ply", write_ply_bytes(points, rgb, models), by="sfm")
     else:
-        with ds.writing("sfm/points.ply", by="sfm") as tmp:
-            path = tmp.with_name(tmp.name + ".ply")
-            write_ply(path, points, colours)
-            path.replace(tmp)
+        write_ply_artefact(ds, "sfm/points.ply", points, colours, by="sfm")
     ds.write_json("sfm/cameras_enu.json", poses, by="sfm")
     ds.write_json("sfm/scale.json", scale, by="sfm")
     return ds

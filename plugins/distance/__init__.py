@@ -339,10 +339,7 @@ def _write(ds, stage: str, best: Part, result: dict) -> None:
     colours = np.where(labels[:, None] >= 0, 0.55, 0.3) * np.ones((1, 3))
     colours[target.members == 1] = (0.85, 0.2, 0.2)
     colours[target.members == 2] = (0.2, 0.4, 0.85)
-    with ds.writing("distance/points.ply", by=stage) as tmp:
-        path = tmp.with_name(tmp.name + ".ply")  # open3d picks the format from the extension
-        cl.write_ply(path, clean.points, colours)
-        path.replace(tmp)
+    cl.write_ply_artefact(ds, "distance/points.ply", clean.points, colours, by=stage)
     title = (f"{' / '.join(target.between)} ({target.kind}, {result['mode']}): gap {result['gap_m']:.3f} m "
              f"+- {result['uncertainty_m']:.3f} (min {result['min_gap_m']:.3f}, max {result['max_gap_m']:.3f})")
     others = clean.points[target.members == 0]

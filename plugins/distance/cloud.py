@@ -33,6 +33,14 @@ def write_ply(path, points: np.ndarray, colours: np.ndarray) -> None:
         raise RuntimeError(f"could not write the point cloud {path}")
 
 
+def write_ply_artefact(ds, name: str, points: np.ndarray, colours: np.ndarray, by: str) -> None:
+    """The cloud as the dataset artefact ``name`` (a ``.ply``), written atomically."""
+    with ds.writing(name, by=by) as tmp:
+        path = tmp.with_name(tmp.name + ".ply")  # open3d picks the format from the extension
+        write_ply(path, points, colours)
+        path.replace(tmp)
+
+
 def voxel_indices(points: np.ndarray, voxel_m: float) -> np.ndarray:
     """One representative point index per occupied voxel (the first in the array's order)."""
     if voxel_m <= 0 or len(points) == 0:
