@@ -13,7 +13,7 @@ import pytest
 from test_tui_plan import _config_dir, settle  # noqa: F401  (the fixture and the wait, shared)
 from uvrsab_gcs.tui import build_app
 from uvrsab_gcs.tui.widgets import summarise_error
-from tui_helpers import text
+from tui_helpers import focus_field, load_site_file, text
 
 SIZE = (80, 24)
 pytestmark = pytest.mark.slow  # each drives the real planner (2-4 s)
@@ -23,8 +23,7 @@ async def test_upload_names_the_invalid_field():
     app = build_app(demo=True)
     async with app.run_test(size=SIZE) as pilot:
         await settle(pilot)
-        inp = app.screen.field_input("side_overlap")
-        inp.focus()
+        inp = focus_field(app.screen, "side_overlap")
         inp.value = "-0."
         await settle(pilot)
         assert inp.has_class("-invalid") and app.session.mission is None
@@ -45,8 +44,7 @@ async def test_keystrokes_after_clearing_with_backspace_are_kept():
     app = build_app(demo=True)
     async with app.run_test(size=SIZE) as pilot:
         await settle(pilot)
-        inp = app.screen.field_input("height_above_roof_m")
-        inp.focus()
+        inp = focus_field(app.screen, "height_above_roof_m")
         inp.cursor_position = len(inp.value)
         for _ in range(len(inp.value)):
             await pilot.press("backspace")
@@ -113,10 +111,7 @@ async def test_bad_site_error_keeps_its_reason_at_80x24(tmp_path):
     app = build_app(demo=True, start_screen="site")
     async with app.run_test(size=SIZE) as pilot:
         await pilot.pause()
-        app.screen.load(bad)
-        await pilot.pause()
-        status = app.screen.query_one("#site-status")
-        shown = str(status.render())
+        status, shown = await load_site_file(pilot, bad)
         assert "invalid JSON" in shown and "line 1 column" in shown and "a-rather-long-folder" not in shown
         # the whole message fits: wrapped at the widget's width it needs no more lines than it has
         assert 0 < len(textwrap.wrap(shown, status.size.width)) <= status.size.height

@@ -12,6 +12,7 @@ from missions.plan import plan_mission
 from uvrsab_gcs.camera import load_camera
 from uvrsab_gcs.tui import build_app
 from uvrsab_gcs.tui.mapview import MapCanvas
+from tui_helpers import focus_field
 
 SIZE = (80, 24)
 pytestmark = pytest.mark.slow  # each drives the real planner several times (2-4 s)
@@ -36,8 +37,7 @@ async def settle(pilot, timeout_s: float = 10.0):
 
 
 async def set_field(pilot, name: str, text: str):
-    inp = pilot.app.screen.field_input(name)
-    inp.focus()
+    inp = focus_field(pilot.app.screen, name)
     inp.value = ""
     await pilot.pause()
     for ch in text:

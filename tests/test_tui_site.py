@@ -7,6 +7,7 @@ import json
 import pytest
 
 from simlogs.demo_site import write_demo_site
+from tui_helpers import load_site_file
 from uvrsab_gcs.tui import build_app
 from uvrsab_gcs.tui.mapview import MapCanvas
 
@@ -71,10 +72,7 @@ async def test_bad_site_file_shows_the_reason_and_keeps_the_old_site(tmp_path, d
     app = build_app(site_path=demo_file, start_screen="site")
     async with app.run_test(size=SIZE) as pilot:
         await pilot.pause()
-        app.screen.load(bad)
-        await pilot.pause()
-        status = app.screen.query_one("#site-status")
-        text = str(status.render())
+        status, text = await load_site_file(pilot, bad)
         assert "missing property height_m" in text and "bad.geojson" in text
         assert status.has_class("error")
         assert list(app.session.site.buildings) == ["A", "B", "C"]
