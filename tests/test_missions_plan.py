@@ -14,6 +14,7 @@ from missions.coverage import coverage_report, required_views
 from missions.feasibility import VEHICLES
 from missions.plan import plan_mission
 from missions.settings import coerce_settings, settings_class
+from site_helpers import enu_site_geojson
 from uvrsab_gcs.camera import CAMERAS
 from uvrsab_gcs.errors import UserError
 from uvrsab_gcs.geo import LocalFrame
@@ -35,15 +36,7 @@ def rot(points, deg, centre=(0.0, 0.0)):
 
 def make_site(buildings, name="test"):
     """A site from (name, ENU ring, height_m) tuples, written as WGS84 GeoJSON and read back."""
-    feats = []
-    for bname, ring, h in buildings:
-        coords = []
-        for e, n in list(ring) + [ring[0]]:
-            lat, lon, _ = ORIGIN.to_wgs84(e, n, 0.0)
-            coords.append([float(lon), float(lat)])
-        feats.append({"type": "Feature", "properties": {"name": bname, "height_m": h},
-                      "geometry": {"type": "Polygon", "coordinates": [coords]}})
-    return site_from_geojson({"type": "FeatureCollection", "features": feats}, name=name)
+    return site_from_geojson(enu_site_geojson(buildings, ORIGIN), name=name)
 
 
 def rect(x0, y0, x1, y1):

@@ -14,27 +14,16 @@ from simlogs.demo_site import DEMO_ORIGIN, demo_site_geojson
 from simlogs.noise import DEFAULT_NOISE, NO_NOISE
 from simlogs.render import CameraPose, Renderer, camera_rays, world_from_camera
 from simlogs.world import LABELS, world_from_geojson
+from site_helpers import enu_site_geojson
 from uvrsab_gcs.camera import CAMERAS
 
 CAM = CAMERAS["sim_720p"]
 
 
-def _site(rings):
-    feats = []
-    for name, ring, height in rings:
-        coords = []
-        for e, n in list(ring) + [ring[0]]:
-            lat, lon, _ = DEMO_ORIGIN.to_wgs84(e, n, 0.0)
-            coords.append([float(lon), float(lat)])
-        feats.append({"type": "Feature", "properties": {"name": name, "height_m": height},
-                      "geometry": {"type": "Polygon", "coordinates": [coords]}})
-    return {"type": "FeatureCollection", "features": feats}
-
-
 @pytest.fixture(scope="module")
 def box_world():
     """One plain 16 x 10 m building, 8 m high, no NSE or trees."""
-    return world_from_geojson(_site([("K", [(0, 0), (16, 0), (16, 10), (0, 10)], 8.0)]))
+    return world_from_geojson(enu_site_geojson([("K", [(0, 0), (16, 0), (16, 10), (0, 10)], 8.0)], DEMO_ORIGIN))
 
 
 @pytest.fixture(scope="module")

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from site_helpers import enu_polygon
 from uvrsab_gcs.errors import UserError
 from uvrsab_gcs.geo import LocalFrame
 from uvrsab_gcs.site import facing_facades, load_site, site_from_geojson, site_to_geojson
@@ -20,12 +21,7 @@ def rect(name, e0, n0, e1, n1, height=10.0, **props):
 
 
 def poly(name, ring_enu, height=10.0, frame=FRAME, **props):
-    coords = []
-    for e, n in list(ring_enu) + [ring_enu[0]]:
-        lat, lon, _ = frame.to_wgs84(e, n, 0.0)
-        coords.append([float(lon), float(lat)])
-    p = {"name": name, "height_m": height, **props}
-    return {"type": "Feature", "properties": p, "geometry": {"type": "Polygon", "coordinates": [coords]}}
+    return enu_polygon(name, ring_enu, height, frame, **props)
 
 
 def fc(*features):
