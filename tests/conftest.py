@@ -19,6 +19,15 @@ def shared_data() -> Path:
     return SHARED_DATA
 
 
+@pytest.fixture(scope="module")
+def demo():
+    """The demo site as a ``Site`` (once per test module)."""
+    from simlogs.demo_site import demo_site_geojson
+    from uvrsab_gcs.site import site_from_geojson
+
+    return site_from_geojson(demo_site_geojson())
+
+
 @pytest.fixture
 def demo_site_path(tmp_path) -> Path:
     from simlogs.demo_site import write_demo_site

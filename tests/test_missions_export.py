@@ -14,17 +14,10 @@ from pymavlink.dialects.v20 import common as mav
 from missions.export import (geofence_items, mavlink_items, mission_from_mavlink_items, read_qgc_plan, read_wpl,
                              write_kml, write_qgc_plan, write_wpl)
 from missions.plan import plan_mission
-from simlogs.demo_site import demo_site_geojson
 from uvrsab_gcs.camera import CAMERAS
 from uvrsab_gcs.errors import UserError
-from uvrsab_gcs.site import site_from_geojson
 
 CAM = CAMERAS["mavic_mini"]
-
-
-@pytest.fixture(scope="module")
-def demo():
-    return site_from_geojson(demo_site_geojson())
 
 
 @pytest.fixture(scope="module")

@@ -25,11 +25,6 @@ CAM = CAMERAS["mavic_mini"]
 
 
 @pytest.fixture(scope="module")
-def demo():
-    return site_from_geojson(demo_site_geojson())
-
-
-@pytest.fixture(scope="module")
 def roof_plan(demo):
     m = plan_mission(demo, "roof", ["A", "B"], CAM)
     assert m.violations == []

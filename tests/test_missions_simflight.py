@@ -10,9 +10,7 @@ import shapely
 from missions.coverage import shots
 from missions.feasibility import VEHICLES
 from missions.plan import plan_mission
-from simlogs.demo_site import demo_site_geojson
 from uvrsab_gcs.camera import CAMERAS
-from uvrsab_gcs.site import site_from_geojson
 
 kinematics = pytest.importorskip("simlogs.kinematics")
 
@@ -24,11 +22,6 @@ CASES = [
     ("in-between", ["A", "B"], {}),
     ("in-between", ["A", "B"], {"capture": "photo", "trigger": "distance"}),
 ]
-
-
-@pytest.fixture(scope="module")
-def demo():
-    return site_from_geojson(demo_site_geojson())
 
 
 @pytest.mark.parametrize("mode,names,settings", CASES)
