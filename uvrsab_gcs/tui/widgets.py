@@ -1,5 +1,5 @@
-"""Small widgets shared by the screens: the message line (and a screen that reports on one), the
-file picker, the confirm dialog."""
+"""Small widgets shared by the screens: the message line, the file picker, the confirm dialog;
+and the screens' bases (the session they share, the message line they report on)."""
 
 from __future__ import annotations
 
@@ -45,7 +45,15 @@ class MessageLine(Static):
         return str(self.render())
 
 
-class MessageScreen(Screen):
+class SessionScreen(Screen):
+    """One of the app's screens: they all work on the app's ``Session``."""
+
+    @property
+    def session(self):
+        return self.app.session
+
+
+class MessageScreen(SessionScreen):
     """A screen that reports the outcome of its actions on its ``MessageLine`` (``MESSAGE_ID``)."""
 
     MESSAGE_ID = ""  # the selector of the screen's MessageLine, "#fly-message"

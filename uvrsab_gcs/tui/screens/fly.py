@@ -122,10 +122,6 @@ class FlyScreen(MessageScreen):
             yield MapCanvas(id="fly-map")
         yield Footer(compact=True, show_command_palette=False)  # the keys fill 80 columns; ctrl+p still works
 
-    @property
-    def session(self):
-        return self.app.session
-
     def _initial_url(self) -> str:
         return self.session.url or self.session.sim_url or load_config().get("url") or DEFAULT_URL
 

@@ -9,7 +9,6 @@ from textual import on, work
 from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical, VerticalScroll
-from textual.screen import Screen
 from textual.widgets import Footer, Header, Input, Label, Select, Static, Tab, Tabs
 
 from ...errors import UserError
@@ -17,13 +16,13 @@ from ...site import site_from_geojson
 from .. import planning
 from ..forms import FieldSpec, parse_form
 from ..mapview import MapCanvas, layers_for
-from ..widgets import FilePicker, MessageLine
+from ..widgets import FilePicker, MessageLine, SessionScreen
 
 MODES = tuple(planning.MODE_TITLES)
 DEBOUNCE_S = 0.12
 
 
-class PlanScreen(Screen):
+class PlanScreen(SessionScreen):
     """Plan roof, frontal and in-between missions with a live preview."""
 
     BINDINGS = [
@@ -70,10 +69,6 @@ class PlanScreen(Screen):
                 yield Static("", id="plan-violations")
                 yield MessageLine(id="plan-status")
         yield Footer(compact=True)
-
-    @property
-    def session(self):
-        return self.app.session
 
     def on_mount(self) -> None:
         self._build_form()

@@ -109,10 +109,6 @@ class ProcessScreen(MessageScreen):
         self.result = None  # the last pipeline result
         self.running = False
 
-    @property
-    def session(self):
-        return self.app.session
-
     def compose(self) -> ComposeResult:
         yield Header()
         with Horizontal(classes="proc-row"):

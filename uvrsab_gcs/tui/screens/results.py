@@ -105,10 +105,6 @@ class ResultsScreen(MessageScreen):
         self.picture_index = 0
         self.report_path: Path | None = None
 
-    @property
-    def session(self):
-        return self.app.session
-
     def compose(self) -> ComposeResult:
         yield Header()
         with Horizontal(id="res-row"):

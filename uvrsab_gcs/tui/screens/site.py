@@ -8,16 +8,15 @@ from textual import on, work
 from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical
-from textual.screen import Screen
 from textual.widgets import DataTable, Footer, Header, Input
 
 from ...errors import UserError
 from ..mapview import MapCanvas, layers_for
 from ..session import building_rows, open_site, selection_summary, toggle_selection
-from ..widgets import FilePicker, MessageLine
+from ..widgets import FilePicker, MessageLine, SessionScreen
 
 
-class SiteScreen(Screen):
+class SiteScreen(SessionScreen):
     """Buildings of the open site and their map."""
 
     AUTO_FOCUS = "#buildings"
@@ -46,10 +45,6 @@ class SiteScreen(Screen):
 
     def on_screen_resume(self) -> None:
         self.refresh_from_session()
-
-    @property
-    def session(self):
-        return self.app.session
 
     def refresh_from_session(self) -> None:
         """Redraw the table, status and map from the session."""
