@@ -20,10 +20,15 @@ def _picture(ds, stage, name, colour):
     return ds.write_picture(stage, name, img)
 
 
-class FakeDistance(Stage):
+class StandIn(Stage):
+    """A stand-in analysis stage: like the real ones, it reads the frames."""
+
+    reads = ("frames",)
+
+
+class FakeDistance(StandIn):
     name = "distance"
     description = "facing planes in the SfM cloud, scaled by the flight log"
-    reads = ("frames",)
     writes = ("distance.json",)
 
     @dataclass
@@ -51,10 +56,9 @@ class FakeDistance(Stage):
             "registered_frames": Figure(40, "", "frames in the reconstruction")}, pictures=pics)
 
 
-class FakeRoofArea(Stage):
+class FakeRoofArea(StandIn):
     name = "roof_area"
     description = "roof segmentation, Area = C (D/f)^2"
-    reads = ("frames",)
     writes = ("roof_area.json", "roof_plan.geojson")
 
     def run(self, ctx):
@@ -73,10 +77,9 @@ class FakeRoofArea(Stage):
             "B.reentrant_ratio": Figure(0.2, "", "ratio")}, pictures=[pic])
 
 
-class FakeRoofLayout(Stage):
+class FakeRoofLayout(StandIn):
     name = "roof_layout"
     description = "stitched roof mosaic with NSE detections"
-    reads = ("frames",)
     writes = ("roof_layout.json",)
 
     def run(self, ctx):
@@ -89,10 +92,9 @@ class FakeRoofLayout(Stage):
                                     "nse_area_m2": Figure(4.1, "m²", "NSE area")}, pictures=[pic])
 
 
-class Broken(Stage):
+class Broken(StandIn):
     name = "broken"
     description = "a stage that fails"
-    reads = ("frames",)
     writes = ("broken.json",)
 
     def run(self, ctx):
