@@ -184,8 +184,13 @@ def test_doubled_wall_is_flagged(tmp_path):
     assert any("appears twice, 0.25 m apart" in n for n in e["notes"]), e["notes"]
 
 
-def _two_models_scale(pct0=0.3, pct1=0.6):
-    return {**SCALE, "models": [{"model": 0, "scale_uncertainty_pct": pct0}, {"model": 1, "scale_uncertainty_pct": pct1}]}
+def _two_models_dataset(root, model_0, model_1) -> FlightDataset:
+    """An in-between dataset whose cloud (grey) holds two SfM models, the points ``model_0`` and
+    ``model_1``, with their own scale uncertainties (0.3 and 0.6 %)."""
+    pts = np.vstack([model_0, model_1])
+    models = np.r_[np.zeros(len(model_0), np.uint16), np.ones(len(model_1), np.uint16)]
+    scale = {**SCALE, "models": [{"model": 0, "scale_uncertainty_pct": 0.3}, {"model": 1, "scale_uncertainty_pct": 0.6}]}
+    return make_dataset(root, "in-between", None, [], pts, np.full((len(pts), 3), 0.5), [], scale=scale, models=models)
 
 
 def test_models_placed_apart_are_measured_each_on_its_own(tmp_path):
@@ -194,10 +199,7 @@ def test_models_placed_apart_are_measured_each_on_its_own(tmp_path):
     rng = np.random.default_rng(7)
     one = np.vstack([_box_walls(-10, -2, -5, 5, 6, rng), _box_walls(2, 9, -4, 6, 5, rng)])
     two = np.vstack([_box_walls(-10, -2, -5, 5, 6, rng), _box_walls(2, 9, -4, 6, 5, rng)])[::2] + [0.4, 0, 0]
-    pts = np.vstack([one, two])
-    models = np.r_[np.zeros(len(one), np.uint16), np.ones(len(two), np.uint16)]
-    ds = make_dataset(tmp_path / "ds", "in-between", None, [], pts, np.full((len(pts), 3), 0.5), [],
-                      scale=_two_models_scale(), models=models)
+    ds = _two_models_dataset(tmp_path / "ds", one, two)
     e = run_distance(ds)
     assert e["status"] == "ok", e.get("error")
     assert e["figures"]["gap_m"]["value"] == pytest.approx(4.0, abs=0.01)
@@ -213,10 +215,7 @@ def test_sides_seen_by_different_models_are_measured_together(tmp_path):
     gap alone, so the models are measured together, and the notes say why each alone could not."""
     rng = np.random.default_rng(8)
     a, b = _box_walls(-10, -2, -5, 5, 6, rng), _box_walls(2, 9, -4, 6, 5, rng)
-    pts = np.vstack([a, b])
-    models = np.r_[np.zeros(len(a), np.uint16), np.ones(len(b), np.uint16)]
-    ds = make_dataset(tmp_path / "ds", "in-between", None, [], pts, np.full((len(pts), 3), 0.5), [],
-                      scale=_two_models_scale(), models=models)
+    ds = _two_models_dataset(tmp_path / "ds", a, b)
     e = run_distance(ds)
     assert e["status"] == "ok", e.get("error")
     assert e["figures"]["gap_m"]["value"] == pytest.approx(4.0, abs=0.01)
