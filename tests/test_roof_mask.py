@@ -57,6 +57,18 @@ def test_classical_centre_roof_without_site(stage):
     assert mask[75:165, 105:225].all()
 
 
+def test_a_frame_that_is_all_roof_gives_a_whole_frame_mask(stage):
+    """A low flight over a large roof (the demo's U building C at 15 m): the footprint covers the
+    whole frame. The edge refinement once failed there ("zero-size array to reduction operation
+    minimum": a mask without an outline has no edge band); it is a mask, with TTA too."""
+    rng = np.random.default_rng(3)
+    img = np.clip(np.full((180, 320, 3), 150.0) + rng.normal(0, 6, (180, 320, 3)), 0, 255).astype(np.uint8)
+    prior = np.ones((180, 320), bool)
+    for settings in ({}, {"tta": True}):
+        prob = stage.segment_image(img, settings, prior)
+        assert stage.mask_from_probability(prob, settings, prior).all()
+
+
 def test_classical_prior_seeds_and_bounds(stage):
     """A prior shifted by 6 px and grown by 4 % gives the same roof as an exact one: the image decides."""
     img, truth = synthetic_roof()
