@@ -445,3 +445,38 @@ def test_rid_occupancy_against_the_masks(shared_data):
         empty.append(truth)
     assert len(errs) == 13
     assert np.mean(errs) < 7.0 and np.mean(errs) < 0.4 * np.mean(empty), (np.mean(errs), np.mean(empty))
+
+
+def _u_mosaic(shape=(420, 448), seed=0):
+    """A whole mosaic of a U-shaped building: grass, an asphalt apron, a concrete U roof whose
+    courtyard (asphalt) holds the image centre, a black tank on the roof, no data along the top."""
+    rng = np.random.default_rng(seed)
+    h, w = shape
+    img = np.clip(np.array((50, 130, 60), np.float32) + rng.normal(0, 8, (h, w, 1)), 0, 255).astype(np.uint8)
+    apron = np.clip(np.array((105, 100, 98), np.float32) + rng.normal(0, 5, (h, w, 1)), 0, 255).astype(np.uint8)
+    img[42:h - 42, 42:w - 42] = apron[42:h - 42, 42:w - 42]
+    roof = np.zeros(shape, np.uint8)
+    s = w / 640
+    u = np.array([[120, 120], [260, 120], [260, 300], [380, 300], [380, 120], [520, 120], [520, 480], [120, 480]]) * s
+    cv2.fillPoly(roof, [np.round(u).astype(np.int32)], 1)
+    roof = roof > 0
+    img[roof] = concrete(shape, seed)[roof]
+    tank = np.zeros(shape, np.uint8)
+    cv2.circle(tank, (int(150 * s), int(430 * s)), 14, 1, -1)
+    img[tank > 0] = (30, 30, 32)
+    img[:20] = 0
+    return img, roof, tank > 0
+
+
+def test_nse_mask_without_roof_on_a_u_mosaic_takes_the_roof_not_the_courtyard(tmp_path, capsys):
+    """Without --roof the roof segmentation seeds at the image centre, which on a whole mosaic of a
+    U-shaped building is the courtyard; the roof around it is taken instead."""
+    img, roof, tank = _u_mosaic()
+    ip, out = tmp_path / "u.png", tmp_path / "nse.png"
+    cv2.imwrite(str(ip), img)
+    assert main(["nse-mask", str(ip), "--out", str(out), "--m-per-px", "0.05", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert "courtyard" in summary["roof_source"]
+    assert summary["roof_px"] == pytest.approx(roof.sum(), rel=0.05) and summary["objects"] == 1
+    mask = cv2.imread(str(out), cv2.IMREAD_GRAYSCALE) > 127
+    assert iou(mask, tank) > 0.7

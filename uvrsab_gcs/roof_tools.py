@@ -191,7 +191,70 @@ def _find_roof(img: np.ndarray, warn) -> tuple[np.ndarray, str]:
         warn(f"{exc}: the whole image is taken as roof (give --roof)")
         return np.ones(img.shape[:2], bool), "whole image (no roof segmentation installed)"
     try:
-        return seg.roof_mask_image(img), "roof segmentation"
+        centre = seg.roof_mask_image(img)
     except UserError as exc:
-        warn(f"{exc}: the whole image is taken as roof (give --roof)")
+        centre, why = None, exc
+    around = _roof_around(seg, img, centre)
+    if around is not None:
+        return around, "roof segmentation (the roof around the image centre: the centre is a courtyard)"
+    if centre is None:
+        warn(f"{why}: the whole image is taken as roof (give --roof)")
         return np.ones(img.shape[:2], bool), "whole image (no roof found)"
+    return centre, "roof segmentation"
+
+
+def _roof_around(seg, img: np.ndarray, centre: np.ndarray | None, tries: int = 3) -> np.ndarray | None:
+    """The roof of a U- or L-shaped building whose image centre falls on the ground between its
+    wings (a whole mosaic of its roof): a large uniform region inside the image (``_regions``)
+    seeds the segmentation, and its roof is taken when the centre's region lies within that
+    roof's convex hull without being part of it. None when the centre's region stands alone."""
+    for region in _regions(img, colours=(3, 5))[:tries]:
+        if centre is not None and ((region & centre).sum() > 0.2 * centre.sum() or region.sum() < centre.sum()):
+            continue
+        try:
+            roof = seg.roof_mask_image(img, prior=region)
+        except UserError:
+            continue
+        if centre is None:
+            return roof if roof.sum() >= 0.5 * region.sum() else None
+        hull = np.zeros(img.shape[:2], np.uint8)
+        contours, _ = cv2.findContours(roof.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        cv2.fillPoly(hull, [cv2.convexHull(np.vstack(contours))], 1)
+        inside = (centre & (hull > 0)).sum() >= 0.5 * centre.sum()
+        if inside and (roof & centre).sum() < 0.2 * centre.sum() and roof.sum() > centre.sum():
+            return roof
+    return None
+
+
+def _regions(img: np.ndarray, work_px: int = 320, colours: tuple[int, ...] = (3, 5),
+             min_frac: float = 0.02) -> list[np.ndarray]:
+    """Uniform regions (k-means colour clusters of the smoothed image, for each count of
+    ``colours``, split into connected parts) that do not touch the image's border or its no-data
+    (black) part, largest first, one of each nearly equal pair."""
+    h, w = img.shape[:2]
+    scale = min(1.0, work_px / max(h, w))
+    small = cv2.resize(img, (max(1, round(w * scale)), max(1, round(h * scale))), interpolation=cv2.INTER_AREA)
+    valid = small.any(axis=2)
+    if valid.sum() < 100:
+        return []
+    lab = cv2.cvtColor(cv2.GaussianBlur(small, (0, 0), 2.0), cv2.COLOR_BGR2LAB).reshape(-1, 3).astype(np.float32)
+    criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 20, 1.0)
+    border = ~(cv2.erode(valid.astype(np.uint8), np.ones((3, 3), np.uint8), borderValue=0) > 0)
+    out: list[np.ndarray] = []
+    for k in colours:
+        cv2.setRNGSeed(1)
+        _, found, _ = cv2.kmeans(lab[valid.ravel()], k, None, criteria, 2, cv2.KMEANS_PP_CENTERS)
+        labels = np.full(valid.size, -1)
+        labels[valid.ravel()] = found.ravel()
+        labels = labels.reshape(valid.shape)
+        for c in range(k):
+            part = cv2.morphologyEx((labels == c).astype(np.uint8), cv2.MORPH_OPEN, np.ones((5, 5), np.uint8))
+            n, comp, stats, _ = cv2.connectedComponentsWithStats(part, connectivity=8)
+            for j in range(1, n):
+                region = comp == j
+                if stats[j, cv2.CC_STAT_AREA] < min_frac * valid.sum() or (region & border).any():
+                    continue
+                if not any((region & o).sum() > 0.8 * (region | o).sum() for o in out):
+                    out.append(region)
+    out.sort(key=lambda r: -int(r.sum()))
+    return [cv2.resize(r.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0 for r in out]
