@@ -1,4 +1,5 @@
-"""Camera models: named profiles for survey drones, intrinsics, and the survey formulas.
+"""Camera models: named profiles for survey drones (``cameras.json``, in the format of a user's
+camera file, read by the same ``Camera.from_dict``), intrinsics, and the survey formulas.
 
 The formulas are QGroundControl's (``CameraCalc``):
 
@@ -144,24 +145,9 @@ def _check_overlap(value: float, name: str) -> None:
         raise UserError(f"{name} must be in [0, 1), got {value}")
 
 
-CAMERAS: dict[str, Camera] = {c.name: c for c in [
-    Camera("mavic_mini", 6.17, 4.55, 4.49, 4000, 3000, 2720, 1530, 30.0,
-           description="DJI Mavic Mini (FC7103), 1/2.3\" 12 MP, 24 mm equiv.; the paper's aircraft"),
-    Camera("mini_2", 6.17, 4.55, 4.49, 4000, 3000, 3840, 2160, 30.0,
-           description="DJI Mini 2 (FC7303), 1/2.3\" 12 MP, 24 mm equiv."),
-    Camera("phantom3_fc300s", 6.17, 4.55, 3.61, 4000, 3000, 2704, 1520, 30.0,
-           description="DJI Phantom 3 Advanced (FC300S), 1/2.3\" 12 MP, 20 mm equiv."),
-    Camera("phantom4_pro", 13.2, 8.8, 8.8, 5472, 3648, 3840, 2160, 30.0,
-           description="DJI Phantom 4 Pro / V2 (FC6310), 1\" 20 MP, 24 mm equiv."),
-    Camera("mavic2_pro", 13.2, 8.8, 10.26, 5472, 3648, 3840, 2160, 30.0,
-           description="DJI Mavic 2 Pro (L1D-20c), 1\" 20 MP, 28 mm equiv."),
-    Camera("air_2s", 13.2, 8.8, 8.38, 5472, 3648, 3840, 2160, 30.0,
-           description="DJI Air 2S (FC3411), 1\" 20 MP, 22 mm equiv."),
-    Camera("mavic3", 17.3, 13.0, 12.29, 5280, 3956, 3840, 2160, 30.0,
-           description="DJI Mavic 3 (L2D-20c), 4/3\" 20 MP, 24 mm equiv."),
-    Camera("sim_720p", 6.17, 4.55, 4.49, 4000, 3000, 1280, 720, 30.0,
-           description="Mavic Mini optics recording 1280x720 video: the synthetic renderer's default"),
-]}
+PROFILES_FILE = Path(__file__).with_name("cameras.json")  # the built-in profiles, as camera files are written
+CAMERAS: dict[str, Camera] = {d["name"]: Camera.from_dict(d, source=str(PROFILES_FILE))
+                              for d in read_json_file(PROFILES_FILE, "camera profiles")}
 
 DEFAULT_CAMERA = "mavic_mini"
 
