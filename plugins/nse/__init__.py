@@ -4,8 +4,9 @@ One interface, ``NseStage.detect(image_bgr, roof_mask, settings=None, m_per_px=N
 height_above_roof_m=None, valid=None) -> bool mask``, two backends:
 
 * ``classical`` (default, no weights, see ``classical``): colour outliers inside the roof
-  segment, shadows excluded, plus (when the ``sfm`` stage has run) points standing more than
-  ``min_height_m`` above the roof plane;
+  segment, shadows excluded, solar-panel colours, plus (when the ``sfm`` stage has run) points
+  standing more than ``min_height_m`` and their roof's own noise above that roof's plane (each
+  roof region of the mosaic its own plane, see ``height_map_from_points``);
 * ``onnx:PATH``: a detector (YOLO-style boxes) or a segmenter (class masks) run with onnxruntime,
   its classes (``onnx_classes``) mapped onto NSE (see ``onnx_backend``).
 
