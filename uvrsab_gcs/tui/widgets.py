@@ -45,6 +45,11 @@ class MessageLine(Static):
         return str(self.render())
 
 
+def labelled(label: str, widget, **row) -> Horizontal:
+    """A row of a label and the widget it names; ``row``: the row's ``id`` and ``classes``."""
+    return Horizontal(Label(label), widget, **row)
+
+
 class SessionScreen(Screen):
     """One of the app's screens: they all work on the app's ``Session``."""
 

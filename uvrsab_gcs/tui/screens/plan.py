@@ -9,14 +9,14 @@ from textual import on, work
 from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical, VerticalScroll
-from textual.widgets import Footer, Header, Input, Label, Select, Static, Tab, Tabs
+from textual.widgets import Footer, Header, Input, Select, Static, Tab, Tabs
 
 from ...errors import UserError
 from ...site import site_from_geojson
 from .. import planning
 from ..forms import FieldSpec, parse_form
 from ..mapview import MapCanvas, layers_for
-from ..widgets import FilePicker, MessageLine, SessionScreen
+from ..widgets import FilePicker, MessageLine, SessionScreen, labelled
 
 MODES = tuple(planning.MODE_TITLES)
 DEBOUNCE_S = 0.12
@@ -55,14 +55,12 @@ class PlanScreen(SessionScreen):
         with Horizontal(id="plan-body"):
             with Vertical(id="plan-left", classes="side"):
                 with VerticalScroll(id="plan-form"):
-                    with Horizontal(classes="form-row"):
-                        yield Label("camera")
-                        yield Select(planning.camera_choices(), value=self.app.session.camera_name,
-                                     allow_blank=False, id="plan-camera", compact=True)
+                    yield labelled("camera", Select(planning.camera_choices(), value=self.app.session.camera_name,
+                                                    allow_blank=False, id="plan-camera", compact=True),
+                                   classes="form-row")
                     yield Vertical(id="plan-fields")
-                with Horizontal(classes="form-row", id="plan-out-row"):
-                    yield Label("mission file")
-                    yield Input(self._default_out(), id="plan-out", compact=True)
+                yield labelled("mission file", Input(self._default_out(), id="plan-out", compact=True),
+                               classes="form-row", id="plan-out-row")
             with Vertical(id="plan-right"):
                 yield MapCanvas(id="plan-map")
                 yield Static("", id="plan-summary")
@@ -111,7 +109,7 @@ class PlanScreen(SessionScreen):
             else:
                 widget = Input(text, id=f"f-{spec.name}", compact=True, tooltip=spec.help or None,
                                placeholder="auto" if spec.optional else "")
-            rows.append(Horizontal(Label(spec.label[:22]), widget, classes="form-row"))
+            rows.append(labelled(spec.label[:22], widget, classes="form-row"))
         await box.mount_all(rows)
         self.specs = specs
         self._schedule(0)

@@ -17,10 +17,18 @@ from textual.widgets.selection_list import Selection
 from ...errors import UserError
 from .. import processing
 from ..forms import parse_value
-from ..widgets import MessageLine, MessageScreen
+from ..widgets import MessageLine, MessageScreen, labelled
 
 STATUS_TEXT = {"start": "running", "done": "ok", "skipped": "up to date", "failed": "FAILED",
                "blocked": "blocked", "not-applicable": "not for this mode"}
+
+
+SOURCE_ROWS = (  # (label, input id, placeholder): what a flight is ingested from, and where to
+    ("video", "proc-video", "video.mp4 (f: the flight just flown)"),
+    ("log", "proc-log", ".tlog / .ulg / .bin / DJI .SRT / CSV"),
+    ("mission", "proc-mission", "mission.json (empty: the plan on the Plan screen)"),
+    ("dataset", "proc-dataset", "output folder (default datasets/NAME)"),
+)
 
 
 class StageRow(Horizontal):
@@ -111,19 +119,8 @@ class ProcessScreen(MessageScreen):
 
     def compose(self) -> ComposeResult:
         yield Header()
-        with Horizontal(classes="proc-row"):
-            yield Label("video")
-            yield Input(id="proc-video", compact=True, placeholder="video.mp4 (f: the flight just flown)")
-        with Horizontal(classes="proc-row"):
-            yield Label("log")
-            yield Input(id="proc-log", compact=True, placeholder=".tlog / .ulg / .bin / DJI .SRT / CSV")
-        with Horizontal(classes="proc-row"):
-            yield Label("mission")
-            yield Input(id="proc-mission", compact=True,
-                        placeholder="mission.json (empty: the plan on the Plan screen)")
-        with Horizontal(classes="proc-row"):
-            yield Label("dataset")
-            yield Input(id="proc-dataset", compact=True, placeholder="output folder (default datasets/NAME)")
+        for label, input_id, placeholder in SOURCE_ROWS:
+            yield labelled(label, Input(id=input_id, compact=True, placeholder=placeholder), classes="proc-row")
         yield Static("", id="proc-source")
         with Horizontal(id="proc-body"):
             with Vertical(id="proc-left"):
@@ -183,7 +180,7 @@ class ProcessScreen(MessageScreen):
                         tooltip=f.help or None)
             inp.spec = f  # type: ignore[attr-defined]
             inp.stage = stage  # type: ignore[attr-defined]
-            rows.append(Horizontal(Label(f.label[:17]), inp, classes="form-row"))
+            rows.append(labelled(f.label[:17], inp, classes="form-row"))
         form.mount_all(rows)
 
     @on(Input.Changed)

@@ -9,12 +9,12 @@ from pathlib import Path
 from textual import on, work
 from textual.app import ComposeResult
 from textual.binding import Binding
-from textual.containers import Horizontal, Vertical
-from textual.widgets import DataTable, Footer, Header, Input, Label, Static, TabbedContent, TabPane
+from textual.containers import Vertical
+from textual.widgets import DataTable, Footer, Header, Input, Static, TabbedContent, TabPane
 
 from ...errors import UserError
 from ..pictures import HalfBlockPicture, graphics_widget
-from ..widgets import MessageLine, MessageScreen
+from ..widgets import MessageLine, MessageScreen, labelled
 
 
 def _value_text(value, unc, unit: str) -> str:
@@ -107,9 +107,8 @@ class ResultsScreen(MessageScreen):
 
     def compose(self) -> ComposeResult:
         yield Header()
-        with Horizontal(id="res-row"):
-            yield Label("dataset")
-            yield Input(id="res-dataset", compact=True, placeholder="a flight dataset folder (enter opens it)")
+        yield labelled("dataset", Input(id="res-dataset", compact=True, placeholder="a flight dataset folder (enter opens it)"),
+                       id="res-row")
         with TabbedContent(id="res-tabs"):
             with TabPane("Parameters", id="res-tab-params"):
                 yield DataTable(id="res-table", zebra_stripes=True, cursor_type="row")
