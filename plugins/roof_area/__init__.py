@@ -14,6 +14,11 @@ outline.
 The plan polygon is the back-projected outline of the frame whose area is nearest the median,
 simplified, in ENU and WGS84 (``roof_plan.geojson``), with its shape class, rectangularity and
 re-entrant projections (see ``shape``).
+
+When no frame holds the whole roof (a survey below the height that would), the frames' roof masks
+are fused on the building's measured roof plane with their poses (method ``fused``, see ``fuse``);
+the stitched mosaic's roof (method ``mosaic``) only without a site, whose buildings tell the
+frames' roofs apart.
 """
 
 from __future__ import annotations
@@ -52,7 +57,7 @@ class RoofAreaSettings:
 class RoofAreaStage(Stage):
     name = "roof_area"
     description = "roof area (C (D/f)^2 and perspective back-projection), plan polygon and shape class"
-    version = "2"
+    version = "3"
     reads = ("masks/roof_mask", "frames.json", "poses.json", "camera.json")
     optional_reads = ("sfm/points.ply", "sfm/cameras_enu.json", "frames", "stitch/roof_mask.png", "stitch/mosaic.json")
     writes = ("roof_area.json", "roof_plan.geojson")
@@ -290,8 +295,11 @@ class RoofAreaStage(Stage):
                         "reconstruction and no site height (fly a pass with some baseline, or give the site)", ds.root)
 
     def _parallax(self, ds, b, site, frames, picked, masks, K, dist, s) -> list[dict]:
-        usable = [f for f in frames if f.file in picked and f.pose is not None and f.pose.enu_m is not None
-                  and f.pose.up_m is not None and not touches_border(picked[f.file], s.border_px)]
+        posed = [f for f in frames if f.file in picked and f.pose is not None and f.pose.enu_m is not None
+                 and f.pose.up_m is not None]
+        # frames that hold the whole roof; in a survey below that height, the frames that see part of
+        # it (the roof band along its outline is still roof edge; the frame border is not used)
+        usable = [f for f in posed if not touches_border(picked[f.file], s.border_px)] or posed
         if len(usable) < 2 or not ds.has("frames"):
             return []
         w, h = masks[usable[0].file].shape[::-1]
