@@ -84,6 +84,49 @@ def test_outlier_frames_are_rejected_and_the_fused_scale_beats_gps_alone():
     assert "gnss_velocity" in fused.sources
 
 
+def test_a_model_joined_wrongly_is_split_into_two_placed_parts(monkeypatch):
+    """SfM joined the lowest pass one facade bay (11 m) off the others: the log rejects those 20
+    frames, and they agree among themselves, so they are placed on their own (their points kept
+    with them, not smeared into the rest)."""
+    import dataclasses
+    from types import SimpleNamespace
+
+    import plugins.sfm as sfm
+
+    rng = np.random.default_rng(4)
+    t, enu, R_cams = _track(n=60)
+    centres, cams = _model_of(enu, R_cams)
+    centres = centres.copy()
+    centres[:20] += np.array([11.0, 0.0, 0.0]) / 0.37
+    meas = _measure(t, enu, R_cams, rng)
+
+    def log_of(frames, *_):
+        idx = [f.index for f in frames]
+        return dataclasses.replace(meas, **{k: getattr(meas, k)[idx] for k in (
+            "enu_m", "sigma_enu_m", "track_m", "track_segment", "sigma_track_m", "up_cam")})
+
+    monkeypatch.setattr(sfm, "log_measurements", log_of)
+    frames = [SimpleNamespace(index=i, file=f"frames/frame_{i:06d}.jpg") for i in range(60)]
+    s = sfm.SfmSettings()
+    whole = sfm.PlacedModel(0, None, frames, centres, cams, sfm.place_in_enu(centres, cams, log_of(frames), s),
+                            [f"{i:05d}.jpg" for i in range(60)])
+    assert not whole.fused.inliers[:20].any() and whole.fused.inliers[20:].all()
+    notes = []
+    parts = sfm.split_off_rejected(whole, s, None, None, 1, notes)
+    assert len(parts) == 1 and parts[0].model == 1 and parts[0].part_of == 0, notes
+    part = parts[0]
+    assert part.fused.inliers.sum() >= 18 and part.inlier_images <= {f"{i:05d}.jpg" for i in range(20)}
+    def rms_m(p):  # placed frames against the true track (the GPS bias, 0.5 m, stays in both)
+        C = align.apply(p.fused.scale, p.fused.R, p.fused.t, p.centres)
+        return np.sqrt(np.mean(np.sum((C - enu[[f.index for f in p.frames]]) ** 2, axis=1)))
+
+    whole_part = dataclasses.replace(whole, frames=frames[:20], centres=centres[:20])
+    assert rms_m(part) < 0.8 and rms_m(whole_part) > 10.0
+    assert "placed on their own as model 1" in notes[0]
+    # a model the log agrees with everywhere is not split
+    assert sfm.split_off_rejected(parts[0], s, None, None, 2, []) == []
+
+
 def test_straight_track_rotation_from_gravity():
     """Centres on a line leave the roll about it free; the cameras' up direction fixes it."""
     rng = np.random.default_rng(5)

@@ -104,14 +104,15 @@ class SfmStage(Stage):
             table = ds.telemetry() if ds.has("telemetry.npz") else None
             placed, notes = place_models(models, frames, s, vertical_ref, table)
             xyz, rgb, model_ids, cameras = [], [], [], []
-            for p in placed:
-                transform_model(p.rec, p.fused.scale, p.fused.R, p.fused.t)
-                x, c = points_xyz_rgb(p.rec, s.point_max_error_px, s.point_min_track)
-                xyz.append(x)
+            for p in placed:  # every part's points in ENU, before the written model is transformed
+                x, c = points_xyz_rgb(p.rec, s.point_max_error_px, s.point_min_track, p.inlier_images)
+                xyz.append(align.apply(p.fused.scale, p.fused.R, p.fused.t, x) if len(x) else x)
                 rgb.append(c)
                 model_ids.append(np.full(len(x), p.model, np.uint16))
                 cameras += cameras_enu(p.frames, p.centres, p.R_cams, p.fused, p.model)
             xyz, rgb, model_ids = np.vstack(xyz), np.vstack(rgb), np.concatenate(model_ids)
+            cameras = list({c["frame"]: c for c in cameras}.values())  # a split-off part's placement wins
+            transform_model(placed[0].rec, placed[0].fused.scale, placed[0].fused.R, placed[0].fused.t)
             cameras.sort(key=lambda c: (c["t_s"] if c["t_s"] is not None else 0.0, c["frame"]))
             scale = scale_record(placed, frames, len(models))
             scale["timings_s"] = timings
@@ -143,12 +144,19 @@ class SfmStage(Stage):
 
 @dataclass
 class PlacedModel:
-    model: int
+    """A reconstruction, or a consistent part of one, placed in ENU by the log."""
+    model: int  # the id written with its cameras and points
     rec: object
     frames: list  # the registered dataset frames, in model order
     centres: np.ndarray
     R_cams: np.ndarray
     fused: align.FusedFit
+    names: list[str]  # the reconstruction's image names of ``frames``
+    part_of: int | None = None  # the reconstruction this part was split from
+
+    @property
+    def inlier_images(self) -> set[str]:
+        return {n for n, ok in zip(self.names, self.fused.inliers) if ok}
 
 
 def place_models(models, frames, s: SfmSettings, vertical_ref, table) -> tuple[list[PlacedModel], list[str]]:
@@ -180,9 +188,36 @@ def place_models(models, frames, s: SfmSettings, vertical_ref, table) -> tuple[l
             notes.append(f"model {k} ({len(order)} frames) left out: scale uncertainty "
                          f"{100 * fused.scale_sigma_rel:.2f} % over {s.max_extra_model_uncertainty_pct:g} %")
             continue
-        placed.append(PlacedModel(k, rec, reg, centres, R_cams, fused))
-    check_registered(sum(len(p.frames) for p in placed), len(frames), s)
+        names = [f"{i:05d}.jpg" for i in order]
+        placed.append(PlacedModel(k, rec, reg, centres, R_cams, fused, names))
+        parts = sum(q.part_of is not None for q in placed)
+        placed += split_off_rejected(placed[-1], s, vertical_ref, table, len(models) + parts, notes)
+    check_registered(sum(len(p.frames) for p in placed if p.part_of is None), len(frames), s)
     return placed, notes
+
+
+def split_off_rejected(p: PlacedModel, s: SfmSettings, vertical_ref, table, new_id: int,
+                       notes: list[str]) -> list[PlacedModel]:
+    """The frames of a model that the log rejects, placed on their own when they agree among
+    themselves: a model joined wrongly (a repetitive facade matched one window bay off) is two
+    consistent parts with different placements, and each part's points are kept with it."""
+    out = np.flatnonzero(~p.fused.inliers)
+    if len(out) < max(s.min_registered_frames, 10):
+        return []
+    reg = [p.frames[i] for i in out]
+    try:
+        fused = place_in_enu(p.centres[out], p.R_cams[out], log_measurements(reg, s, vertical_ref, table), s)
+    except ValueError as exc:
+        notes.append(f"model {p.model}: {len(out)} rejected frames do not place on their own either ({exc})")
+        return []
+    if 100 * fused.scale_sigma_rel > s.max_extra_model_uncertainty_pct:
+        notes.append(f"model {p.model}: {len(out)} rejected frames placed on their own have a scale uncertainty "
+                     f"of {100 * fused.scale_sigma_rel:.2f} %: left out")
+        return []
+    part = PlacedModel(new_id, p.rec, reg, p.centres[out], p.R_cams[out], fused, [p.names[i] for i in out], p.model)
+    notes.append(f"model {p.model}: {int(fused.inliers.sum())} of its {len(out)} rejected frames agree among "
+                 f"themselves and are placed on their own as model {new_id} (the model joined two parts wrongly)")
+    return [part]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -311,15 +346,18 @@ def cameras_enu(frames, centres, R_cams, fused: align.FusedFit, model: int = 0) 
 
 def scale_record(placed: list[PlacedModel], frames, n_models: int) -> dict:
     per_model, inliers, rejected, res2, n_res = [], [], [], 0.0, 0
+    moved = {fr.file for p in placed if p.part_of is not None for fr, ok in zip(p.frames, p.fused.inliers) if ok}
     for p in placed:
         f = p.fused
         inliers += [fr.file for fr, ok in zip(p.frames, f.inliers) if ok]
         rejected += [{"file": p.frames[i].file, "frame": p.frames[i].index, "model": p.model, "reason": why}
-                     for i, why in sorted(f.rejected_reasons.items())]
+                     for i, why in sorted(f.rejected_reasons.items())
+                     if p.part_of is not None or p.frames[i].file not in moved]
         k = int(f.inliers.sum())
         if math.isfinite(f.residual_m):
             res2, n_res = res2 + k * f.residual_m ** 2, n_res + k
-        per_model.append({"model": p.model, "frames": len(p.frames), "inlier_frames": k, "scale": f.scale,
+        per_model.append({"model": p.model, "part_of": p.part_of, "frames": len(p.frames), "inlier_frames": k,
+                          "scale": f.scale,
                           "scale_uncertainty_pct": 100 * f.scale_sigma_rel, "residual_m": f.residual_m,
                           "chi2_per_dof": f.chi2_dof, "time_shift_s": f.time_shift_s, "scale_sources": f.sources,
                           "per_source_scale": f.per_source_scale, "R_enu_from_model": f.R.tolist(),
