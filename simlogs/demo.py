@@ -46,7 +46,8 @@ class DemoSettings:
     width_px: int = 640
     height_px: int = 360
     video_fps: float = 4.0
-    sample_rate_hz: float = 1.0  # frames ingested per second of video, as in the paper
+    sample_rate_hz: float | None = None  # frames ingested per second of video; None: ingest's default for
+    # the mode (what SfM needs: 2 to 3 per second), at most the video's frame rate
     speedup: float = 25.0  # simulated seconds per real second while flying through MAVSDK
     fly_via_mavsdk: bool = True  # False: kinematic playback only (no MAVLink)
     seed: int = 0
@@ -57,11 +58,17 @@ class DemoSettings:
         return cls(**{"width_px": 320, "height_px": 180, "video_fps": 2.0, "speedup": 40.0, **changes})
 
 
+def ingest_rate_hz(mode: str, s: DemoSettings) -> float:
+    from uvrsab_gcs.ingest import default_fps_hz
+
+    return s.sample_rate_hz if s.sample_rate_hz is not None else min(s.video_fps, default_fps_hz(mode))
+
+
 def planner_settings(mode: str, s: DemoSettings) -> dict:
     """Video capture sampled at the ingest rate. Below 1280 px wide the synthetic camera cannot
     reach the 1 cm/px that distance work wants at the default standoffs (640x360 gives about
     1.7 cm/px), so the demo's GSD target follows its resolution instead of failing the plan."""
-    settings = {"fps": s.sample_rate_hz}
+    settings = {"fps": ingest_rate_hz(mode, s)}
     if mode != "in-between":
         settings["capture"] = "video"
     if mode != "roof" and s.width_px < 1280:
@@ -182,7 +189,7 @@ def run_demo(out_dir: str | Path, modes: tuple[str, ...] = MODES, settings: Demo
         say(f"{mode}: ingesting {rendered['frames']} frames with the flight log, analysing, reporting")
         processed = process_flight(mode_dir / "dataset", video=render_dir / "video.mp4",
                                    log=render_dir / "flight.tlog", mission=render_dir / "mission.json",
-                                   subtitle=render_dir / "flight.SRT", fps_hz=s.sample_rate_hz,
+                                   subtitle=render_dir / "flight.SRT", fps_hz=ingest_rate_hz(mode, s),
                                    on_event=lambda ev: ev.kind == "start" and say(f"{mode}: {ev.stage}"))
         entry["ingested"] = {k: processed.ingested[k] for k in ("frames_kept", "frames_rejected")}
         entry["stages"] = stage_figures(processed.stages)

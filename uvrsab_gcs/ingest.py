@@ -237,8 +237,9 @@ def _camera_dict(cam: Camera, w: int, h: int, mode: str, undistorted: bool, equa
 
 
 # frames per second sampled when ``--fps`` is not given: SfM needs neighbouring frames that overlap
-# well; in the gap the walls are a few metres away and sweep fast through the image
-DEFAULT_FPS_BY_MODE = {"in-between": 3.0, "frontal": 2.0, "roof": 1.0}
+# well (at 1 frame/s a roof or in-between flight barely registers); in the gap the walls are a few
+# metres away and sweep fast through the image
+DEFAULT_FPS_BY_MODE = {"in-between": 3.0, "frontal": 2.0, "roof": 2.0}
 DEFAULT_FPS = 2.0  # a capture without a mode
 
 

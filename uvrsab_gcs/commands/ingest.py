@@ -19,7 +19,7 @@ def register(app: typer.Typer) -> None:
         photos: Path = typer.Option(None, "--photos", help="folder of geotagged JPEGs (instead of --video)"),
         telemetry: Path = typer.Option(None, "--telemetry", help="with --photos: CSV with a row per photo"),
         fps: float = typer.Option(None, "--fps", help="frames sampled per second of video (default by mode: "
-                                                      "in-between 3, frontal 2, roof 1, none given 2)"),
+                                                      "in-between 3, frontal 2, roof 2, none given 2)"),
         offset_s: float = typer.Option(None, "--offset-s", help="log time minus video time, seconds "
                                                                   "(skips the automatic estimate)"),
         no_auto_sync: bool = typer.Option(False, "--no-auto-sync", help="do not estimate the offset from optical flow"),
