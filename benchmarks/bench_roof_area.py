@@ -13,7 +13,8 @@
 4. Speed: one 1280x720 frame, classical backend, without and with test-time augmentation,
    beside the plain GrabCut baseline; the load average is printed with the timings.
 
-Usage: ``python benchmarks/bench_roof_area.py [--quick] [--work DIR] [--only synthetic,rid,brighton,speed]``
+Usage: ``python benchmarks/bench_roof_area.py [--quick] [--sfm] [--work DIR] [--only synthetic,rid,brighton,speed]``
+(``--sfm``: the synthetic flights with the sfm stage first, the roof plane from its cloud.)
 """
 
 from __future__ import annotations
@@ -63,7 +64,7 @@ def load_avg() -> str:
 # -- 1. synthetic --------------------------------------------------------------------------------
 
 
-def synthetic(work: Path, quick: bool) -> list[dict]:
+def synthetic(work: Path, quick: bool, with_sfm: bool = False) -> list[dict]:
     from roof_flights import roof_flight, roof_shapes_site_geojson
     from uvrsab_gcs.dataset import FlightDataset
     from uvrsab_gcs.stages import run_stages
@@ -83,7 +84,8 @@ def synthetic(work: Path, quick: bool) -> list[dict]:
         truth = json.loads((out / "sim" / "truth.json").read_text())["buildings"][b]
         ds = FlightDataset(out / "ds")
         t0 = time.perf_counter()
-        res = run_stages(ds, ["roof_area"], {}, force=True)["stages"]
+        # with_sfm: the roof plane from the reconstruction (the sfm stage first), else by parallax
+        res = run_stages(ds, ["sfm", "roof_area"] if with_sfm else ["roof_area"], {}, force=True)["stages"]
         wall = time.perf_counter() - t0
         ra = res["roof_area"]
         row = {"case": name, "roof": truth["roof"], "truth_m2": truth["roof_area_m2"], "wall_s": round(wall, 1)}
@@ -294,6 +296,7 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="fewer synthetic cases")
     ap.add_argument("--work", type=Path, default=None, help="folder for the rendered flights (kept between runs)")
     ap.add_argument("--only", default="synthetic,rid,brighton,speed")
+    ap.add_argument("--sfm", action="store_true", help="synthetic: run the sfm stage first (roof plane from the cloud)")
     args = ap.parse_args()
     work = args.work or Path(tempfile.gettempdir()) / "uvrsab_bench_roof_area"
     work.mkdir(parents=True, exist_ok=True)
@@ -301,7 +304,7 @@ def main() -> None:
     out = {}
     if "synthetic" in parts:
         print("| case | truth m2 | measured m2 | error | method | 1 sigma | D | frames | plan | wall |")
-        out["synthetic"] = synthetic(work, args.quick)
+        out["synthetic"] = synthetic(work, args.quick, args.sfm)
         ok = [r for r in out["synthetic"] if r["error_pct"] is not None]
         if ok:
             nadir = [abs(r["error_pct"]) for r in ok if "nadir" in r["case"]]
@@ -312,6 +315,8 @@ def main() -> None:
     if "rid" in parts:
         print("| RID image | IoU classical (no site) | IoU GrabCut centred rectangle |")
         out["rid"] = rid()
+        print("| RID image | IoU classical with TTA (no site) | IoU GrabCut centred rectangle |")
+        out["rid_tta"] = rid({"tta": True})  # the paper's 4 rotations x 2 flips, 8 times the cost
     if "brighton" in parts:
         out["brighton"] = brighton(work)
     if "speed" in parts:

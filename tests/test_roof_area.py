@@ -292,3 +292,31 @@ def test_fusion_on_each_roofs_own_plane_when_no_frame_holds_a_whole_roof():
     prior = np.zeros(frac.shape, bool)
     prior[-60, frac.shape[1] // 2] = True
     assert "no frame saw" in roof_component(frac, seen, prior)[1]
+
+
+def test_plan_from_the_vote_of_the_frames_not_one_frames_ragged_edge():
+    """Frames that each hold the whole roof: one frame's mask misses a corner (as a ragged edge
+    of paving or shadow does); the plan voted on the roof plane stays rectangular."""
+    from types import SimpleNamespace
+
+    from plugins.roof_area import _voted_outline
+    from plugins.roof_area.shape import plan_shape, simplify_polygon
+
+    K = np.array([[230.0, 0, 160], [0, 230.0, 90], [0, 0, 1]])
+    roof = box(-10, -6, 10, 6)
+    centres = [(x, 0.0, 60.0) for x in (-3.0, -1.5, 0.0, 1.5, 3.0)]
+    views = _views_of_roofs([(roof, 12.0)], centres, K, (320, 180))[0]
+    frames, picked, used = [], {}, []
+    for k, (mask, _, c) in enumerate(views):
+        if k == 2:
+            mask = mask.copy()
+            ys, xs = np.nonzero(mask)
+            mask[ys.min():ys.min() + 12, xs.min():xs.min() + 25] = False  # a notch in one frame only
+        f = SimpleNamespace(file=f"frames/f{k}.jpg", pose=SimpleNamespace(
+            enu_m=np.asarray(c), gimbal_yaw_deg=0.0, yaw_deg=0.0, gimbal_pitch_deg=-90.0))
+        frames.append(f)
+        picked[f.file] = mask
+        used.append({"frame": f.file, "gsd_m": 48.0 / 230.0, "_polygon": roof})
+    poly = _voted_outline(used, picked, frames, K, None, 12.0, 2)
+    assert poly is not None and poly.area == pytest.approx(roof.area, rel=0.03)
+    assert plan_shape(simplify_polygon(poly))["shape_class"] == "rectangular"

@@ -203,6 +203,11 @@ class RoofAreaStage(Stage):
         unc = math.sqrt(spread ** 2 + (plane_rel * area) ** 2 + edge ** 2)
         best = min(used, key=lambda e: (abs(e["area_m2"] - area), e["frame"]))
         poly = best.get("_polygon")
+        if len(used) >= 3:
+            # the plan from all the frames used, voted on the roof plane: one frame's ragged edge
+            # (paving taken for roof along part of a side) does not make a notch in the plan
+            voted = _voted_outline(used, picked, frames, K, dist, plane["z_roof_m"], s.border_px)
+            poly = voted if voted is not None else poly
         shape, poly_s = {}, None
         if poly is not None and not poly.is_empty:
             poly_s = simplify_polygon(poly, s.simplify_m)
@@ -385,6 +390,34 @@ class RoofAreaStage(Stage):
         if plans:
             out.append(ds.write_picture(self.name, "roof_plan.png", _plan_picture(plans)))
         return out
+
+
+def _voted_outline(used: list[dict], picked: dict, frames, K, dist, z_roof_m: float, border_px: int) -> Polygon | None:
+    """The roof outline (ENU) voted on the roof plane by the frames used (each holds the whole roof);
+    None when the vote gives no single roof."""
+    by_file = {f.file: f for f in frames}
+    polys = [e["_polygon"] for e in used if e.get("_polygon") is not None and not e["_polygon"].is_empty]
+    if not polys:
+        return None
+    x0, y0, x1, y1 = np.array([p.bounds for p in polys]).T
+    pad = 0.1 * max(np.median(x1 - x0), np.median(y1 - y0))
+    bounds = (float(x0.min() - pad), float(y0.min() - pad), float(x1.max() + pad), float(y1.max() + pad))
+    gsd = min(e["gsd_m"] for e in used)
+    cell = max(0.5 * gsd, max(bounds[2] - bounds[0], bounds[3] - bounds[1]) / 1500.0)
+    views = [(undistort_mask(picked[e["frame"]], K, dist), pose_rotation(by_file[e["frame"]].pose),
+              np.asarray(by_file[e["frame"]].pose.enu_m, float)) for e in used]
+    frac, seen, G = fuse_roof_plane(views, K, z_roof_m, bounds, cell, border_px)
+    centre = np.linalg.inv(G) @ np.array([*np.median([[p.centroid.x, p.centroid.y] for p in polys], axis=0), 1.0])
+    prior = np.zeros(frac.shape, bool)
+    r, c = int(round(centre[1])), int(round(centre[0]))
+    if not (0 <= r < frac.shape[0] and 0 <= c < frac.shape[1]):
+        return None
+    prior[r, c] = True
+    comp, why = roof_component(frac, seen, prior)
+    if why is not None or not comp[r, c]:
+        return None
+    xy = np.asarray(outline_px(comp).exterior.coords)
+    return Polygon((G[:2, :2] @ xy.T + G[:2, 2:]).T)
 
 
 def _mosaic_roof(ds, b, s, label: str) -> dict | None:
