@@ -48,7 +48,8 @@ class RoofAreaSettings:
     nadir_tolerance_deg: float = 3.0  # auto: the formula within this of straight down
     border_px: int = 2
     min_pair_baseline_m: float = 2.0  # parallax pairs: at least this far apart (and 8 % of the altitude)
-    max_pairs: int = 12
+    max_pairs: int = 24
+    pair_partners: int = 2  # parallax pairs per frame (their median over all pairs is the roof height)
     relative_pose: str = "image"  # parallax pairs: relative pose from the images (essential matrix) or the log
     simplify_m: float | None = None  # plan polygon simplification tolerance (None: 1.5 % of its size)
     use_sfm: bool = True  # the roof plane from sfm/points.ply when the sfm stage ran
@@ -57,7 +58,7 @@ class RoofAreaSettings:
 class RoofAreaStage(Stage):
     name = "roof_area"
     description = "roof area (C (D/f)^2 and perspective back-projection), plan polygon and shape class"
-    version = "3"
+    version = "4"
     reads = ("masks/roof_mask", "frames.json", "poses.json", "camera.json")
     optional_reads = ("sfm/points.ply", "sfm/cameras_enu.json", "frames", "stitch/roof_mask.png", "stitch/mosaic.json")
     writes = ("roof_area.json", "roof_plan.geojson")
@@ -321,13 +322,16 @@ class RoofAreaStage(Stage):
         candidates = []
         for i, fi in enumerate(usable):
             need = max(s.min_pair_baseline_m, 0.08 * float(fi.pose.up_m))
+            mine = []
             for fj in frames:
                 if fj.pose is None or fj.pose.enu_m is None or fj is fi:
                     continue
                 base = float(np.linalg.norm(fj.pose.enu_m - fi.pose.enu_m))
                 if need <= base <= 0.6 * float(fi.pose.up_m):
-                    candidates.append((abs(base - 0.25 * float(fi.pose.up_m)), fi, fj))
-                    break
+                    mine.append((abs(base - 0.25 * float(fi.pose.up_m)), fi, fj))
+            # the partners whose baseline is nearest a quarter of the height (parallax enough, overlap kept)
+            mine.sort(key=lambda c: (c[0], c[2].file))
+            candidates += mine[:s.pair_partners]
         step = max(1, len(candidates) // s.max_pairs)
         out = []
         for _, fi, fj in sorted(candidates[::step], key=lambda c: c[1].file)[: s.max_pairs]:
