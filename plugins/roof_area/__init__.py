@@ -248,7 +248,7 @@ class RoofAreaStage(Stage):
         x0, y0, x1, y1 = fp.bounds
         pad = max(5.0, 0.3 * max(x1 - x0, y1 - y0))
         bounds = (x0 - pad, y0 - pad, x1 + pad, y1 + pad)
-        cell = max(0.5 * min(d) / float(K[0, 0]), max(bounds[2] - bounds[0], bounds[3] - bounds[1]) / 2000.0)
+        cell = max(min(d) / float(K[0, 0]), max(bounds[2] - bounds[0], bounds[3] - bounds[1]) / 1500.0)
 
         def fuse(vs):
             frac, seen, G = fuse_roof_plane(vs, K, z, bounds, cell, s.border_px)
