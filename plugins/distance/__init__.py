@@ -23,6 +23,7 @@ them by a few percent or changing their heights leaves the gap as it is (tested)
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -36,7 +37,8 @@ from uvrsab_gcs.stages import Figure, Stage, StageOutput
 
 from . import cloud as cl
 from . import pictures
-from .planes import GapError, GapSettings, measure_gap, perp, split_at_gap, unit
+from .edges import image_edge
+from .planes import GapError, GapSettings, measure_gap, perp, sample_gap, split_at_gap, unit
 
 
 @dataclass
@@ -52,6 +54,9 @@ class DistanceSettings(GapSettings):  # the plane-fitting settings (slice_m ... 
     low_points_m: float = 1.6  # points below this above the ground are ignored when finding the gap (shrubs)
     min_points: int = 300
     per_model: bool = True  # measure each separately placed SfM model on its own, then combine
+    edges_in_images: bool = True  # a side measured on an edge: find the edge in the frames' pixels
+    edge_search_m: float = 0.25  # ... this far either side of the cloud's edge
+    edge_pixel_sigma_m: float = 0.01  # ... and count this much for the pixel edge's own bias
 
 
 class DistanceStage(Stage):
@@ -59,6 +64,7 @@ class DistanceStage(Stage):
     description = "gap between adjacent buildings (or a building's facing wings) from the metric point cloud"
     version = "1"
     reads = ("sfm/points.ply", "sfm/cameras_enu.json", "sfm/scale.json")
+    optional_reads = ("frames", "frames.json", "camera.json")  # edges found in the frames' pixels
     writes = ("distance.json", "distance/points.ply", "figures/distance_top.png", "figures/distance_along_gap.png")
     libraries = ("open3d", "scipy", "opencv-python-headless")
     Settings = DistanceSettings
@@ -79,7 +85,8 @@ class DistanceStage(Stage):
                 break  # one model saw both sides: never mix models placed apart by the log's noise
             ctx.progress(0.1 + 0.8 * k / len(parts), f"measuring {label or 'the cloud'}")
             try:
-                part = measure_part(ds, label, points[sel], colours[sel], _model_scale_pct(scale, label), s)
+                part = measure_part(ds, label, points[sel], colours[sel], _model_scale_pct(scale, label), s,
+                                    _cameras_of(cameras, label))
                 if label == "all models":  # each side may come from another model: their placement counts
                     residual = float(scale.get("residual_m") or 0.0)
                     part.placement_sigma_m = residual if math.isfinite(residual) else 0.0
@@ -171,7 +178,13 @@ class Part:
         return math.sqrt(self.m.fit_sigma_m ** 2 + self.scale_sigma_m ** 2 + self.placement_sigma_m ** 2)
 
 
-def measure_part(ds, label: str, points, colours, scale_pct, s: DistanceSettings) -> Part:
+def _cameras_of(cameras: list[dict], label: str) -> list[dict]:
+    """The placed, log-agreeing cameras of one SfM model (all of them for the models together)."""
+    k = int(label.split()[1]) if label.startswith("model ") else None
+    return [c for c in cameras if c.get("inlier", True) and (k is None or c.get("model", 0) == k)]
+
+
+def measure_part(ds, label: str, points, colours, scale_pct, s: DistanceSettings, cameras=()) -> Part:
     clean = cl.clean_cloud(points, colours, s.ground_tolerance_m, s.exgr_threshold, s.voxel_m)
     if len(clean.points) < s.min_points:
         raise UserError(f"only {len(clean.points)} points are left without ground and vegetation "
@@ -180,9 +193,34 @@ def measure_part(ds, label: str, points, colours, scale_pct, s: DistanceSettings
     target = choose_sides(ds, clean, labels, s)
     try:
         m = measure_gap(target.pa, target.pb, target.n0, s)
+        if (s.edges_in_images and cameras and ds.has("frames.json") and ds.has("camera.json")
+                and any(p.kind == "edge" for p in m.planes.values())):
+            m = refine_edges_in_images(ds, m, target, list(cameras), s)
     except GapError as exc:
         raise UserError(f"{' / '.join(target.between)}: {exc}") from None
     return Part(label, m, target, clean, labels, scale_pct, len(points))
+
+
+def refine_edges_in_images(ds, m, target: "Target", cameras: list[dict], s: DistanceSettings):
+    """Each side measured on an edge (not a wall) gets its edge from the frames' pixels
+    (``edges.image_edge``); the places L1..Ln are sampled again on the refined boundaries."""
+    planes, notes = dict(m.planes), list(m.notes)
+    for key, pts in (("a", target.pa), ("b", target.pb)):
+        p = planes[key]
+        if p.kind != "edge":
+            continue
+        found = image_edge(ds, cameras, pts[p.inliers], p.normal, p.offset_m, s.edge_search_m)
+        if found is None:
+            notes.append(f"side {key.upper()}: too few frames show its edge clearly; the cloud's edge is used")
+            continue
+        sigma = math.hypot(found.sigma_m, s.edge_pixel_sigma_m)
+        planes[key] = dataclasses.replace(p, offset_m=p.offset_m + found.shift_m,
+                                          rms_m=sigma * math.sqrt(max(len(p.inliers), 1)), from_pixels=True)
+        notes.append(f"side {key.upper()}: edge found in {found.views} views of the frames, "
+                     f"{found.shift_m * 100:+.1f} cm from the cloud's")
+    refined = sample_gap(target.pa, target.pb, m.n, planes, s, [])
+    refined.notes = notes
+    return refined
 
 
 def combine(parts: list[Part]) -> tuple[float, float, float]:

@@ -40,6 +40,7 @@ class SidePlane:
     rms_m: float
     kind: str  # wall | edge
     ghost_m: float = 0.0  # a parallel copy of the wall this far behind it (SfM models that disagree)
+    from_pixels: bool = False  # an edge whose offset was found in the frames' pixels (distance.edges)
 
 
 @dataclass
@@ -243,9 +244,11 @@ def wall_plane(points: np.ndarray, n: np.ndarray, slice_m: float = 0.6, search_m
 # edges
 
 
-def edge_position(s: np.ndarray, band_m: float = 0.8, tol_m: float = 0.05, min_points: int = 20) -> tuple[float, float] | None:
+def edge_position(s: np.ndarray, band_m: float = 0.8, tol_m: float = 0.05, min_points: int = 20,
+                  max_blur_m: float | None = None) -> tuple[float, float] | None:
     """(edge, sigma) of a surface that ends at the largest ``s``: see the module docstring. A
-    wall seen along the edge (a spike of points at one ``s``) is taken as the edge itself."""
+    wall seen along the edge (a spike of points at one ``s``) is taken as the edge itself.
+    ``max_blur_m``: the most the points can be blurred across the edge (their noise)."""
     s = np.asarray(s, float)
     if len(s) < min_points:
         return None
@@ -259,13 +262,16 @@ def edge_position(s: np.ndarray, band_m: float = 0.8, tol_m: float = 0.05, min_p
     if hist[k] > 0.35 * len(band) and edges[k] > e0 - 3 * tol_m:
         on = band[np.abs(band - 0.5 * (edges[k] + edges[k + 1])) < tol_m]
         return float(on.mean()), float(on.std() / math.sqrt(len(on)))
-    return _fit_blurred_edge(s, e0, band_m)
+    return _fit_blurred_edge(s, e0, band_m, max_blur_m)
 
 
-def _fit_blurred_edge(s: np.ndarray, e0: float, band_m: float) -> tuple[float, float] | None:
+def _fit_blurred_edge(s: np.ndarray, e0: float, band_m: float, max_blur_m: float | None = None) -> tuple[float, float] | None:
     """Maximum-likelihood edge of a surface of uniform density ending at ``e``, blurred by
     Gaussian noise ``sigma``: the points beyond ``a = e0 - band_m`` have the density
-    ``Phi((e - s) / sigma)`` normalised over ``[a, inf)``. Returns (e, its standard error)."""
+    ``Phi((e - s) / sigma)`` normalised over ``[a, inf)``. Returns (e, its standard error).
+    A sparse cloud thins out towards a corner (fewer features there), which the fit would read
+    as blur and put the edge inside the surface: ``sigma`` is held to ``max_blur_m``, the
+    points' own noise, when given."""
     from scipy.optimize import minimize
     from scipy.special import log_ndtr, ndtr
 
@@ -288,6 +294,11 @@ def _fit_blurred_edge(s: np.ndarray, e0: float, band_m: float) -> tuple[float, f
         if best is None or fit.fun < best.fun:
             best = fit
     e, log_sig = best.x
+    if max_blur_m is not None and math.exp(log_sig) > max_blur_m:
+        log_sig = math.log(max(max_blur_m, 1e-4))
+        fit = minimize(lambda q: nll([q[0], log_sig]), [float(e0)], method="Nelder-Mead",
+                       options={"xatol": 1e-5, "fatol": 1e-6, "maxiter": 200})
+        e = float(fit.x[0])
     sig = min(max(math.exp(log_sig), 1e-4), 0.5)
     if not (a < e < e0 + band_m / 2):
         return None
@@ -351,7 +362,7 @@ def edge_plane(points: np.ndarray, n: np.ndarray, band_m: float = 0.8, tol_m: fl
         e1 = np.cross(normal, [n[0], n[1], 0.0])  # in the surface, across n
         if not fills_plane(np.column_stack([points[inl, :2] @ n, points[inl] @ e1])):
             continue
-        edge = edge_position(s[inl], band_m, tol_m)
+        edge = edge_position(s[inl], band_m, tol_m, max_blur_m=max(scatter, 0.01))
         if edge is None:
             continue
         # no surface reaches past the boundary, and one seen thinly near its end (hidden by the
@@ -462,7 +473,7 @@ def measure_gap(pa: np.ndarray, pb: np.ndarray, n0: np.ndarray, g: GapSettings |
     kinds = {planes["a"].kind, planes["b"].kind}
     if kinds != {"wall"}:
         notes.append("measured on edges (" + ", ".join(f"{k.upper()} {p.kind}" for k, p in planes.items()) + ")")
-    return _sample(pa, pb, n, planes, g, notes)
+    return sample_gap(pa, pb, n, planes, g, notes)
 
 
 def _neg(v):
@@ -473,7 +484,7 @@ def _support(pts: np.ndarray, plane: SidePlane) -> np.ndarray:
     return pts[plane.inliers]
 
 
-def _sample(pa, pb, n, planes, g: GapSettings, notes) -> GapMeasurement:
+def sample_gap(pa, pb, n, planes, g: GapSettings, notes) -> GapMeasurement:
     u = perp(n)
     sa, sb = _support(pa, planes["a"]), _support(pb, planes["b"])
     ta, tb = sa[:, :2] @ u, sb[:, :2] @ u
@@ -528,7 +539,7 @@ def _local_offset(support: np.ndarray, t: np.ndarray, centre: float, half: float
         # too few points here: the wall's mean offset across the gap, not its plane carried on
         # (a sparse patch's small tilt grows over the length of a facade)
         return float(np.mean(support[:, :2] @ n))
-    if len(s) < 600:  # an edge found from few points is a matter of counting: the whole side's edge
+    if len(s) < 600 or plane.from_pixels:  # few points: the whole side's edge; found in pixels: that one
         return plane.offset_m
     found = edge_position(s, g.edge_band_m, g.plane_tolerance_m)
     return found[0] if found is not None else plane.offset_m

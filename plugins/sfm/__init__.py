@@ -63,6 +63,8 @@ class SfmSettings:
     attitude_sigma_deg: float = 1.0  # camera up direction from the gimbal, 1 sigma
     reject_sigma: float = 5.0  # frames with residuals over this many sigmas are dropped
     max_extra_model_uncertainty_pct: float = 1.0  # a second, separate model is kept only below this
+    min_inlier_share: float = 0.3  # of a model's frames that must agree with the log (the rest may be
+    # a wrongly joined part, placed on its own)
     num_threads: int = -1
     seed: int = 0
 
@@ -178,7 +180,8 @@ def place_models(models, frames, s: SfmSettings, vertical_ref, table) -> tuple[l
         R_cams = np.array([poses[f"{i:05d}.jpg"][1] for i in order])
         reg = [frames[i] for i in order]
         try:
-            fused = place_in_enu(centres, R_cams, log_measurements(reg, s, vertical_ref, table), s)
+            fused = place_in_enu(centres, R_cams, log_measurements(reg, s, vertical_ref, table), s,
+                                 s.min_inlier_share)
         except ValueError as exc:
             if k == 0:
                 raise
@@ -190,8 +193,12 @@ def place_models(models, frames, s: SfmSettings, vertical_ref, table) -> tuple[l
             continue
         names = [f"{i:05d}.jpg" for i in order]
         placed.append(PlacedModel(k, rec, reg, centres, R_cams, fused, names))
-        parts = sum(q.part_of is not None for q in placed)
-        placed += split_off_rejected(placed[-1], s, vertical_ref, table, len(models) + parts, notes)
+        for _ in range(2):  # a model joined wrongly twice has three parts
+            parts = sum(q.part_of is not None for q in placed)
+            split = split_off_rejected(placed[-1], s, vertical_ref, table, len(models) + parts, notes)
+            if not split:
+                break
+            placed += split
     check_registered(sum(len(p.frames) for p in placed if p.part_of is None), len(frames), s)
     return placed, notes
 
@@ -206,7 +213,8 @@ def split_off_rejected(p: PlacedModel, s: SfmSettings, vertical_ref, table, new_
         return []
     reg = [p.frames[i] for i in out]
     try:
-        fused = place_in_enu(p.centres[out], p.R_cams[out], log_measurements(reg, s, vertical_ref, table), s)
+        fused = place_in_enu(p.centres[out], p.R_cams[out], log_measurements(reg, s, vertical_ref, table), s,
+                             s.min_inlier_share)
     except ValueError as exc:
         notes.append(f"model {p.model}: {len(out)} rejected frames do not place on their own either ({exc})")
         return []
@@ -214,7 +222,8 @@ def split_off_rejected(p: PlacedModel, s: SfmSettings, vertical_ref, table, new_
         notes.append(f"model {p.model}: {len(out)} rejected frames placed on their own have a scale uncertainty "
                      f"of {100 * fused.scale_sigma_rel:.2f} %: left out")
         return []
-    part = PlacedModel(new_id, p.rec, reg, p.centres[out], p.R_cams[out], fused, [p.names[i] for i in out], p.model)
+    part = PlacedModel(new_id, p.rec, reg, p.centres[out], p.R_cams[out], fused, [p.names[i] for i in out],
+                       p.model if p.part_of is None else p.part_of)
     notes.append(f"model {p.model}: {int(fused.inliers.sum())} of its {len(out)} rejected frames agree among "
                  f"themselves and are placed on their own as model {new_id} (the model joined two parts wrongly)")
     return [part]
@@ -302,7 +311,7 @@ def _add_gravity(m: align.Measurements, frames, s: SfmSettings) -> None:
         m.sources.append("attitude_gravity")
 
 
-def place_in_enu(centres, R_cams, meas: align.Measurements, s: SfmSettings) -> align.FusedFit:
+def place_in_enu(centres, R_cams, meas: align.Measurements, s: SfmSettings, min_share: float = 0.5) -> align.FusedFit:
     ok = np.isfinite(meas.enu_m).all(axis=1)
     if ok.sum() < 3:
         raise ValueError(f"only {int(ok.sum())} registered frames have a logged position (3 needed); check that "
@@ -313,7 +322,7 @@ def place_in_enu(centres, R_cams, meas: align.Measurements, s: SfmSettings) -> a
     robust = align.robust_sim3(centres[ok], meas.enu_m[ok], threshold_m, seed=s.seed)
     inl = np.zeros(len(centres), bool)
     inl[np.flatnonzero(ok)[robust.inliers]] = True
-    if inl.sum() < max(3, 0.5 * ok.sum()):
+    if inl.sum() < max(3, min_share * ok.sum()):
         raise ValueError(f"only {int(inl.sum())} of {int(ok.sum())} registered frames lie within "
                          f"{threshold_m:.2g} m of their logged positions: the model and the log disagree "
                          "(check the sync, or raise sfm.outlier_threshold_m for a poor GPS)")
@@ -345,14 +354,14 @@ def cameras_enu(frames, centres, R_cams, fused: align.FusedFit, model: int = 0) 
 
 
 def scale_record(placed: list[PlacedModel], frames, n_models: int) -> dict:
-    per_model, inliers, rejected, res2, n_res = [], [], [], 0.0, 0
+    per_model, inliers, rejected, res2, n_res = [], [], {}, 0.0, 0
     moved = {fr.file for p in placed if p.part_of is not None for fr, ok in zip(p.frames, p.fused.inliers) if ok}
     for p in placed:
         f = p.fused
         inliers += [fr.file for fr, ok in zip(p.frames, f.inliers) if ok]
-        rejected += [{"file": p.frames[i].file, "frame": p.frames[i].index, "model": p.model, "reason": why}
-                     for i, why in sorted(f.rejected_reasons.items())
-                     if p.part_of is not None or p.frames[i].file not in moved]
+        rejected.update({p.frames[i].file: {"file": p.frames[i].file, "frame": p.frames[i].index, "model": p.model,
+                                            "reason": why}  # a frame no part takes: the last part's reason
+                         for i, why in sorted(f.rejected_reasons.items()) if p.frames[i].file not in moved})
         k = int(f.inliers.sum())
         if math.isfinite(f.residual_m):
             res2, n_res = res2 + k * f.residual_m ** 2, n_res + k
@@ -368,7 +377,7 @@ def scale_record(placed: list[PlacedModel], frames, n_models: int) -> dict:
     return {
         "scale": main.scale, "scale_uncertainty_pct": max(m["scale_uncertainty_pct"] for m in per_model),
         "scale_sources": sources, "residual_m": math.sqrt(res2 / n_res) if n_res else math.nan,
-        "inlier_frames": inliers, "rejected_frames": rejected,
+        "inlier_frames": inliers, "rejected_frames": list(rejected.values()),
         "unregistered_frames": [f.file for f in frames if f.file not in placed_files],
         "method": "per model: RANSAC Sim3 of the camera centres to the logged positions, then weighted least "
                   "squares over " + ", ".join(sources),
