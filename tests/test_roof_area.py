@@ -320,3 +320,35 @@ def test_plan_from_the_vote_of_the_frames_not_one_frames_ragged_edge():
     poly = _voted_outline(used, picked, frames, K, None, 12.0, 2)
     assert poly is not None and poly.area == pytest.approx(roof.area, rel=0.03)
     assert plan_shape(simplify_polygon(poly))["shape_class"] == "rectangular"
+
+
+@pytest.mark.slow
+def test_low_survey_fused_on_the_roof_plane_and_rough_footprints(tmp_path):
+    """The demo's kind of roof flight: a lawnmower survey so low that no frame holds the whole roof
+    (320x180). The area is fused from the frames on the roof plane and is the same with footprints
+    grown 4 %, shifted 1 m and 0.8 m too high (they only pick the roof and bound the search)."""
+    from roof_flights import rough_site_geojson
+    from uvrsab_gcs.cli import main
+    from uvrsab_gcs.dataset import FlightDataset
+
+    sim, ds_dir = tmp_path / "sim", tmp_path / "ds"
+    assert main(["sim", "flight", "--site", "demo", "--mode", "roof", "-b", "A", "--resolution", "320x180",
+                 "--fps", "1", "--no-shadows", "--out", str(sim)]) == 0
+    assert main(["ingest", "--out", str(ds_dir), "--video", str(sim / "video.mp4"), "--log", str(sim / "flight.tlog"),
+                 "--mission", str(sim / "mission.json"), "--fps", "1"]) == 0
+    truth = json.loads((sim / "truth.json").read_text())["buildings"]["A"]["roof_area_m2"]
+    rough_dir = tmp_path / "rough"
+    shutil.copytree(ds_dir, rough_dir)
+    rough = FlightDataset(rough_dir)
+    rough.update_capture({"site": rough_site_geojson(rough.capture["site"])})
+    areas = []
+    for d in (ds_dir, rough_dir):
+        ds, res = _run(d)
+        assert res["roof_area"]["status"] == "ok", res["roof_area"].get("error")
+        a = ds.read_json("roof_area.json")["buildings"]["A"]
+        assert a["method"] == "fused" and a["frames_touching_border"] == a["frames_seen"] > 5
+        assert a["shape"]["shape_class"] == "rectangular"
+        areas.append(a["area_m2"])
+    print(f"fused area {areas[0]:.1f} m2 (exact footprints), {areas[1]:.1f} m2 (rough), truth {truth:.1f} m2")
+    assert areas[0] == pytest.approx(truth, rel=0.04)  # the quick demo's goal at 320x180
+    assert areas[1] == pytest.approx(areas[0], rel=0.01)
