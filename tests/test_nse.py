@@ -480,3 +480,29 @@ def test_nse_mask_without_roof_on_a_u_mosaic_takes_the_roof_not_the_courtyard(tm
     assert summary["roof_px"] == pytest.approx(roof.sum(), rel=0.05) and summary["objects"] == 1
     mask = cv2.imread(str(out), cv2.IMREAD_GRAYSCALE) > 127
     assert iou(mask, tank) > 0.7
+
+
+def test_height_cue_per_sfm_model():
+    """One roof seen by two SfM models that the log placed 0.8 m apart in height: together, a fifth of the
+    roof's points stand 0.8 m above its plane and read as objects everywhere; model by model the roof
+    is flat and only the box stands on it."""
+    from plugins.nse import height_map_by_model, height_map_from_points
+    from uvrsab_gcs.point_cloud import write_ply_bytes
+
+    h, w = 300, 350
+    roof = np.zeros((h, w), bool)
+    roof[20:280, 20:330] = True
+    A = [[0.02, 0.0, 0.0], [0.0, -0.02, 0.0]]
+    rng = np.random.default_rng(4)
+    e, n = rng.uniform(0.5, 6.5, 6000), -rng.uniform(0.5, 5.5, 6000)
+    model = (rng.random(6000) < 0.2).astype(np.uint16)  # the second model sees a fifth of the roof
+    box = (e > 2) & (e < 3) & (n < -2) & (n > -3)
+    z = 12.0 + 0.8 * model + rng.normal(0, 0.03, 6000) + 1.2 * box
+    xyz = np.column_stack([e, n, z])
+    ply = write_ply_bytes(xyz, np.full((6000, 3), 128, np.uint8), model)
+    together = height_map_from_points(xyz, roof, A, splat_m=0.1)
+    apart = height_map_by_model(ply, roof, A)
+    off_box = roof.copy()
+    off_box[80:170, 80:170] = False  # the box and the 0.25 m splat around its points
+    assert np.nanmax(apart[off_box]) < 0.1 <= np.nanmax(apart[100:150, 100:150]) - 1.0
+    assert np.nanmean(together[off_box] > 0.1) > 0.05  # the second copy of the roof, read as objects

@@ -25,6 +25,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from uvrsab_gcs.errors import UserError
+from uvrsab_gcs.point_cloud import ply_points, read_ply_vertices
 from uvrsab_gcs.stages import Figure, Stage, StageOutput, make_settings
 
 from .classical import ClassicalNseSettings, detect_classical
@@ -77,6 +78,21 @@ def roof_plane_fit(e: np.ndarray, n: np.ndarray, z: np.ndarray, iterations: int 
         resid = z - design @ coef
         sigma = max(0.01, 1.4826 * float(np.median(np.abs(resid[np.abs(resid) < 3.0 * sigma]))))
     return coef, sigma
+
+
+def height_map_by_model(ply: bytes, roof: np.ndarray, enu_from_canvas: np.ndarray) -> np.ndarray | None:
+    """``height_map_from_points`` for each SfM model of the cloud on its own (models placed apart
+    by the log's noise put one roof at slightly different heights: together, the higher copy
+    would read as objects), then the highest reading per pixel."""
+    v = read_ply_vertices(ply)
+    xyz = ply_points(v)
+    models = v["model"] if "model" in v else np.zeros(len(xyz), int)
+    maps = [height_map_from_points(xyz[models == k], roof, enu_from_canvas) for k in np.unique(models)]
+    maps = [m for m in maps if m is not None]
+    if not maps:
+        return None
+    with np.errstate(invalid="ignore"):
+        return np.fmax.reduce(maps) if len(maps) > 1 else maps[0]
 
 
 def height_map_from_points(xyz: np.ndarray, roof: np.ndarray, enu_from_canvas: np.ndarray,
@@ -167,7 +183,7 @@ def read_ply_xyz(data: bytes) -> np.ndarray:
 class NseStage(Stage):
     name = "nse"
     description = "rooftop objects (NSE) on the roof mosaic: classical colour/shadow/height test, or an ONNX model"
-    version = "3"
+    version = "4"
     reads = ("stitch/mosaic.png", "stitch/mosaic.json", "stitch/roof_mask.png")
     optional_reads = ("sfm/points.ply",)
     writes = ("stitch/nse_mask.png", "nse.json", "figures/nse_overlay.jpg")
@@ -229,8 +245,7 @@ class NseStage(Stage):
         height = None
         if s.use_height and ds.has("sfm/points.ply") and info.get("enu_from_canvas"):
             try:
-                xyz = read_ply_xyz(ds.read_bytes("sfm/points.ply"))
-                height = height_map_from_points(xyz, roof, np.asarray(info["enu_from_canvas"]))
+                height = height_map_by_model(ds.read_bytes("sfm/points.ply"), roof, np.asarray(info["enu_from_canvas"]))
             except (ValueError, KeyError) as exc:
                 notes.append(f"sfm/points.ply unreadable ({exc}): colour test only")
             if height is None:

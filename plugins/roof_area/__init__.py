@@ -32,6 +32,7 @@ from shapely.geometry import Polygon
 
 from uvrsab_gcs.camera_pose import camera_angles_deg, pose_rotation, project_enu
 from uvrsab_gcs.errors import UserError
+from uvrsab_gcs.point_cloud import ply_points, read_ply_vertices
 from uvrsab_gcs.stages import Figure, Stage, StageOutput
 
 from .area import (backproject, component_at, formula_area_m2, outline_px, pair_roof_distance,
@@ -58,7 +59,7 @@ class RoofAreaSettings:
 class RoofAreaStage(Stage):
     name = "roof_area"
     description = "roof area (C (D/f)^2 and perspective back-projection), plan polygon and shape class"
-    version = "4"
+    version = "5"
     reads = ("masks/roof_mask", "frames.json", "poses.json", "camera.json")
     optional_reads = ("sfm/points.ply", "sfm/cameras_enu.json", "frames", "stitch/roof_mask.png", "stitch/mosaic.json")
     writes = ("roof_area.json", "roof_plan.geojson")
@@ -281,10 +282,10 @@ class RoofAreaStage(Stage):
     def _roof_plane(self, ds, b, site, frames, picked, masks, K, dist, size, s) -> dict:
         """Height of the roof plane (ENU up, metres): sfm cloud, else parallax, else the site (flagged)."""
         if s.use_sfm and ds.has("sfm/points.ply") and ds.has("sfm/cameras_enu.json"):
-            pts = _read_ply_points(ds.path("sfm/points.ply"))
+            pts, models = _read_ply_points(ds.read_bytes("sfm/points.ply"))
             cams = ds.read_json("sfm/cameras_enu.json")
             cams = cams.get("cameras", cams) if isinstance(cams, dict) else cams
-            got = sfm_roof_height(pts, list(cams), picked, K, size) if len(pts) else None
+            got = sfm_roof_height(pts, list(cams), picked, K, size, point_models=models) if len(pts) else None
             if got is not None:
                 return {"source": "sfm", "z_roof_m": got["z_roof_m"], "sigma_m": got["sigma_m"], "points": got["points"]}
         pairs = self._parallax(ds, b, site, frames, picked, masks, K, dist, s)
@@ -496,14 +497,13 @@ def _to_wgs84(poly: Polygon, frame) -> list[list[float]] | None:
     return [[round(float(lo), 9), round(float(la), 9)] for lo, la in zip(np.atleast_1d(lon), np.atleast_1d(lat))]
 
 
-def _read_ply_points(path) -> np.ndarray:
+def _read_ply_points(data: bytes) -> tuple[np.ndarray, np.ndarray | None]:
+    """The cloud's points and each point's SfM model (None when the cloud does not say)."""
     try:
-        import open3d as o3d
-
-        pc = o3d.io.read_point_cloud(str(path))
-        return np.asarray(pc.points, float)
-    except Exception:  # an unreadable cloud: the roof plane comes from parallax instead
-        return np.zeros((0, 3))
+        v = read_ply_vertices(data)
+    except ValueError:  # an unreadable cloud: the roof plane comes from parallax instead
+        return np.zeros((0, 3)), None
+    return ply_points(v), (v["model"].astype(int) if "model" in v else None)
 
 
 def _plan_picture(plans: list[tuple[str, dict]], size_px: int = 700) -> np.ndarray:

@@ -255,9 +255,11 @@ def pair_roof_distance(image_i: np.ndarray, gray_j: np.ndarray, roof_i: np.ndarr
 
 
 def sfm_roof_height(points_enu: np.ndarray, cams: list[dict], masks: dict, K: np.ndarray, size_px: tuple[int, int],
-                    band_frac: float = 0.12) -> dict | None:
+                    band_frac: float = 0.12, point_models: np.ndarray | None = None) -> dict | None:
     """Roof-edge height from the reconstruction: cloud points that project into the roof masks'
-    edge band of the registered frames; their densest height."""
+    edge band of the registered frames; their densest height. With ``point_models`` (the SfM model
+    of each point), a camera sees only its own model's points (models are placed apart by the
+    log's noise: another model's roof stands a little higher or lower)."""
     w, h = size_px
     heights = []
     for cam in cams:
@@ -270,6 +272,8 @@ def sfm_roof_height(points_enu: np.ndarray, cams: list[dict], masks: dict, K: np
         C = np.array([cam["east_m"], cam["north_m"], cam["up_m"]], float)
         uv, z = project_enu(K, R, C, points_enu)
         ok = (z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+        if point_models is not None:
+            ok &= point_models == cam.get("model", 0)
         u, v = uv[ok, 0].astype(int), uv[ok, 1].astype(int)
         depth_in = cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 3)
         band = max(3.0, band_frac * math.sqrt(mask.sum()))

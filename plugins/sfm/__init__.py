@@ -63,8 +63,8 @@ class SfmSettings:
     attitude_sigma_deg: float = 1.0  # camera up direction from the gimbal, 1 sigma
     reject_sigma: float = 5.0  # frames with residuals over this many sigmas are dropped
     max_extra_model_uncertainty_pct: float = 1.0  # a second, separate model is kept only below this
-    min_inlier_share: float = 0.3  # of a model's frames that must agree with the log (the rest may be
-    # a wrongly joined part, placed on its own)
+    min_inlier_share: float = 0.2  # of a model's frames (and at least 10) that must agree with the log;
+    # the rest may be wrongly joined parts, each placed on its own
     num_threads: int = -1
     seed: int = 0
 
@@ -72,7 +72,7 @@ class SfmSettings:
 class SfmStage(Stage):
     name = "sfm"
     description = "pycolmap reconstruction, robustly placed and scaled in ENU by the flight log"
-    version = "1"
+    version = "2"
     reads = ("frames", "frames.json", "poses.json", "camera.json")
     optional_reads = ("masks/vegetation", "telemetry.npz")
     writes = ("sfm/model", "sfm/points.ply", "sfm/cameras_enu.json", "sfm/scale.json", "figures/sfm_cloud.png")
@@ -193,7 +193,7 @@ def place_models(models, frames, s: SfmSettings, vertical_ref, table) -> tuple[l
             continue
         names = [f"{i:05d}.jpg" for i in order]
         placed.append(PlacedModel(k, rec, reg, centres, R_cams, fused, names))
-        for _ in range(2):  # a model joined wrongly twice has three parts
+        for _ in range(3):  # a model joined wrongly three times has four parts
             parts = sum(q.part_of is not None for q in placed)
             split = split_off_rejected(placed[-1], s, vertical_ref, table, len(models) + parts, notes)
             if not split:
@@ -322,7 +322,8 @@ def place_in_enu(centres, R_cams, meas: align.Measurements, s: SfmSettings, min_
     robust = align.robust_sim3(centres[ok], meas.enu_m[ok], threshold_m, seed=s.seed)
     inl = np.zeros(len(centres), bool)
     inl[np.flatnonzero(ok)[robust.inliers]] = True
-    if inl.sum() < max(3, min_share * ok.sum()):
+    n_ok = int(ok.sum())
+    if inl.sum() < (max(3, 0.5 * n_ok) if n_ok < 20 else max(10, min_share * n_ok)):
         raise ValueError(f"only {int(inl.sum())} of {int(ok.sum())} registered frames lie within "
                          f"{threshold_m:.2g} m of their logged positions: the model and the log disagree "
                          "(check the sync, or raise sfm.outlier_threshold_m for a poor GPS)")
