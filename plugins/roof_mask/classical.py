@@ -131,24 +131,7 @@ def grabcut_probability(image_bgr: np.ndarray, prior: np.ndarray, margin_px: flo
             return np.zeros(prior.shape, np.float32)
         gc[int(np.median(ys)), int(np.median(xs))] = cv2.GC_FGD
     # GrabCut only over the undecided zone's bounding box (plus a border of certain background)
-    ys, xs = np.nonzero(gc != cv2.GC_BGD)
-    pad = 2 * m + 4
-    y0, y1 = max(0, ys.min() - pad), min(gc.shape[0], ys.max() + pad + 1)
-    x0, x1 = max(0, xs.min() - pad), min(gc.shape[1], xs.max() + pad + 1)
-    sub = np.ascontiguousarray(gc[y0:y1, x0:x1])
-    bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
-    if (sub == cv2.GC_BGD).any() or (sub == cv2.GC_PR_BGD).any():
-        try:
-            cv2.setRNGSeed(0)  # GrabCut's k-means draws from OpenCV's global RNG: the same frame, the same mask
-            cv2.grabCut(np.ascontiguousarray(image_bgr[y0:y1, x0:x1]), sub, None, bgd, fgd, iterations,
-                        cv2.GC_INIT_WITH_MASK)
-        except cv2.error:
-            pass  # degenerate colour models (a flat image): keep the seeds as they are
-    out = np.zeros(gc.shape, np.float32)
-    lut = np.zeros(4, np.float32)
-    lut[cv2.GC_FGD], lut[cv2.GC_PR_FGD], lut[cv2.GC_PR_BGD], lut[cv2.GC_BGD] = 1.0, 0.75, 0.25, 0.0
-    out[y0:y1, x0:x1] = lut[sub]
-    return out
+    return _grabcut(image_bgr, gc, iterations, pad_px=2 * m + 4)
 
 
 def centre_probability(small: np.ndarray, veg: np.ndarray, margin_frac: float, iterations: int,
@@ -185,14 +168,14 @@ def centre_probability(small: np.ndarray, veg: np.ndarray, margin_frac: float, i
     return grabcut_probability(small, roof, max(3.0, margin_frac * float(np.sqrt(roof.sum()))), iterations, veg)
 
 
-def _grabcut(image_bgr: np.ndarray, gc: np.ndarray, iterations: int) -> np.ndarray:
-    """GrabCut from an initial label mask, over the bounding box of the undecided zone only;
-    the labels mapped to a probability (1, 0.75, 0.25, 0)."""
+def _grabcut(image_bgr: np.ndarray, gc: np.ndarray, iterations: int, pad_px: int = 8) -> np.ndarray:
+    """GrabCut from an initial label mask, over the bounding box of the undecided zone only
+    (``pad_px`` wider); the labels mapped to a probability (1, 0.75, 0.25, 0)."""
     ys, xs = np.nonzero(gc != cv2.GC_BGD)
     out = np.zeros(gc.shape, np.float32)
     if len(ys) == 0:
         return out
-    pad = 8
+    pad = pad_px
     y0, y1 = max(0, ys.min() - pad), min(gc.shape[0], ys.max() + pad + 1)
     x0, x1 = max(0, xs.min() - pad), min(gc.shape[1], xs.max() + pad + 1)
     sub = np.ascontiguousarray(gc[y0:y1, x0:x1])
