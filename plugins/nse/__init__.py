@@ -149,35 +149,8 @@ def height_map_from_points(xyz: np.ndarray, roof: np.ndarray, enu_from_canvas: n
 
 
 def read_ply_xyz(data: bytes) -> np.ndarray:
-    """x, y, z of a PLY point cloud (binary little-endian or ASCII, float/double coordinates)."""
-    end = data.find(b"end_header")
-    if end < 0:
-        raise ValueError("not a PLY file")
-    header = data[:end].decode("ascii", "replace").splitlines()
-    body = data[data.index(b"\n", end) + 1:]
-    n = 0
-    props = []
-    fmt = "ascii"
-    in_vertex = False
-    for line in header:
-        parts = line.split()
-        if parts[:1] == ["format"]:
-            fmt = parts[1]
-        elif parts[:2] == ["element", "vertex"]:
-            n, in_vertex = int(parts[2]), True
-        elif parts[:1] == ["element"]:
-            in_vertex = False
-        elif parts[:1] == ["property"] and in_vertex:
-            props.append((parts[-1], parts[1]))
-    names = [p for p, _ in props]
-    if fmt == "ascii":
-        arr = np.array([list(map(float, ln.split())) for ln in body.decode().splitlines()[:n]]).reshape(n, -1)
-        return arr[:, [names.index(c) for c in "xyz"]]
-    types = {"float": "<f4", "float32": "<f4", "double": "<f8", "float64": "<f8", "uchar": "u1", "uint8": "u1",
-             "char": "i1", "int": "<i4", "int32": "<i4", "uint": "<u4", "short": "<i2", "ushort": "<u2"}
-    dtype = np.dtype([(p, types[t]) for p, t in props])
-    rec = np.frombuffer(body[: n * dtype.itemsize], dtype=dtype, count=n)
-    return np.column_stack([rec["x"], rec["y"], rec["z"]]).astype(float)
+    """x, y, z of a PLY point cloud (binary little-endian or ASCII; ``uvrsab_gcs.point_cloud``'s reader)."""
+    return ply_points(read_ply_vertices(data))
 
 
 class NseStage(Stage):
