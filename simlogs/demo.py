@@ -54,8 +54,11 @@ class DemoSettings:
 
     @classmethod
     def quick(cls, **changes) -> "DemoSettings":
-        """``uvrsab demo --quick``: fewer, smaller frames (320x180 at 2 fps, flown at x40), what CI runs."""
-        return cls(**{"width_px": 320, "height_px": 180, "video_fps": 2.0, "speedup": 40.0, **changes})
+        """``uvrsab demo --quick``: fewer video frames (3 fps instead of 4, flown at x40), what CI runs.
+        The size stays 640x360: below it the sparse cloud is too thin for the walls and edges that
+        the gap is measured on (at 320x180 and 480x270 the frontal and in-between gaps fail or are
+        30 % off), and the stages ingest the same 2 to 3 frames per second either way."""
+        return cls(**{"width_px": 640, "height_px": 360, "video_fps": 3.0, "speedup": 40.0, **changes})
 
 
 def ingest_rate_hz(mode: str, s: DemoSettings) -> float:

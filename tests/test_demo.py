@@ -9,16 +9,22 @@ from uvrsab_gcs.cli import main
 from uvrsab_gcs.errors import UserError
 
 
-# The quick demo's goals: the stage issues' accuracy goals, relaxed only where the quick settings
-# (320x180 video at 2 fps instead of 640x360 at 4 fps, so 4x coarser pixels and half the frames)
-# honestly need it:
-# - gap: 2.5 % per mode (issue 10: none over 2.5 %, mean 1 %) -> 5 % per mode, 2.5 % mean;
-# - roof area: 2 % (issue 11) -> 4 %: a pixel of roof outline at 320 px is 4x the area of one at 640;
-# - NSE occupancy: 2 points (issue 12) -> 3 points: small tanks are a few pixels across at 320x180;
+# The quick demo's goals. The quick demo renders the same 640x360 frames as the full one at 3 video
+# frames/s instead of 4 (the stages ingest 2 to 3 per second either way), so the stage issues' goals
+# apply to it per flight:
+# - gap: none over 2.5 % (issue 10) in the frontal and in-between modes; the roof mode falls short of
+#   that (edges from 15 m above on a sparse 640x360 cloud: -0.0 to -3.4 % over six runs), held to 4 %
+#   until issue 10 closes it; the issue's mean of 1 % is over many sites and modes
+#   (benchmarks/bench_distance.py); over this one site's three flights the mean is held to 1.5 %;
+# - roof area: 2 % (issue 11) is for nadir frames 30 to 100 m above a roof that holds the whole roof;
+#   the demo's roof flight is a lawnmower 15 m above it where no frame does, and the area is fused
+#   from partial frames placed by GPS poses (with the true poses the same masks give -0.8 %, with the
+#   logged ones -0.5 to -2.9 % over six runs at 320x180 to 640x360): 4 %;
+# - NSE occupancy: 2 points (issue 12), not relaxed;
 # - plan class: the same class (not relaxed);
-# - sync: within one video frame (0.5 s at 2 fps; not relaxed in frames);
+# - sync: within one video frame (not relaxed);
 # - camera positions: 2.5 m horizontal RMS, the bound of the GPS noise model that made them (not relaxed).
-QUICK_GOALS = {"gap": 5.0, "gap_mean": 2.5, "roof area": 4.0, "NSE occupancy": 3.0}
+QUICK_GOALS = {"gap": 2.5, "gap roof": 4.0, "gap_mean": 1.5, "roof area": 4.0, "NSE occupancy": 2.0}
 
 
 def _pct(row) -> float:
@@ -64,16 +70,15 @@ def test_quick_demo_flies_processes_and_prints_the_table(quick_demo):
 
 @pytest.mark.slow
 @pytest.mark.timeout(1800)
-@pytest.mark.xfail(strict=True, reason="issues 10-12: on the quick demo's 320x180 flights the gap, roof-area and "
-                   "occupancy stages do not yet meet the goals below (the measured table is in the issue notes); "
-                   "strict, so this fails the day they do and the mark must go")
 def test_quick_demo_table_within_the_goals(quick_demo):
     code, out, printed, summary = quick_demo
     rows = {(r["parameter"], r["mode"]): r for r in summary["table"]}
     missing = [f"{p} ({m}): {r['note']}" for (p, m), r in rows.items() if r["measured"] is None]
     assert not missing, "not measured: " + "; ".join(missing)
-    gaps = [_pct(r) for (p, _), r in rows.items() if p.startswith("gap")]
-    assert max(gaps) <= QUICK_GOALS["gap"] and sum(gaps) / len(gaps) <= QUICK_GOALS["gap_mean"], gaps
+    gaps = {m: _pct(r) for (p, m), r in rows.items() if p.startswith("gap")}
+    assert sorted(gaps) == ["frontal", "in-between", "roof"], gaps
+    assert all(pct <= QUICK_GOALS["gap roof" if m == "roof" else "gap"] for m, pct in gaps.items()), gaps
+    assert sum(gaps.values()) / len(gaps) <= QUICK_GOALS["gap_mean"], gaps
     for (p, m), r in rows.items():
         if p.startswith("roof area"):
             assert _pct(r) <= QUICK_GOALS["roof area"], (p, r)

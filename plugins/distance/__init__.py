@@ -204,21 +204,38 @@ def measure_part(ds, label: str, points, colours, scale_pct, s: DistanceSettings
 def refine_edges_in_images(ds, m, target: "Target", cameras: list[dict], s: DistanceSettings):
     """Each side measured on an edge (not a wall) gets its edge from the frames' pixels
     (``edges.image_edge``); the places L1..Ln are sampled again on the refined boundaries."""
-    planes, notes = dict(m.planes), list(m.notes)
+    planes, notes, found = dict(m.planes), list(m.notes), {}
     for key, pts in (("a", target.pa), ("b", target.pb)):
         p = planes[key]
         if p.kind != "edge":
             continue
-        found = image_edge(ds, cameras, pts[p.inliers], p.normal, p.offset_m, s.edge_search_m)
-        if found is None:
+        got = image_edge(ds, cameras, pts[p.inliers], p.normal, p.offset_m, s.edge_search_m)
+        if got is None:
             notes.append(f"side {key.upper()}: too few frames show its edge clearly; the cloud's edge is used")
             continue
-        sigma = math.hypot(found.sigma_m, s.edge_pixel_sigma_m)
-        planes[key] = dataclasses.replace(p, offset_m=p.offset_m + found.shift_m,
-                                          rms_m=sigma * math.sqrt(max(len(p.inliers), 1)), from_pixels=True)
-        notes.append(f"side {key.upper()}: edge found in {found.views} views of the frames, "
-                     f"{found.shift_m * 100:+.1f} cm from the cloud's")
-    refined = sample_gap(target.pa, target.pb, m.n, planes, s, [])
+        found[key] = got
+        notes.append(f"side {key.upper()}: edge found in {got.views} views of the frames, "
+                     f"{got.shift_m * 100:+.1f} cm from the cloud's")
+    if not found:
+        return m
+    # the direction across the gap: a wall's normal where there is one, else the edges' own
+    # direction in the pixels (a cloud's edge direction a degree or two off moves a 16 m edge's
+    # far end by decimetres)
+    n = m.n
+    if (all(planes[k].kind == "edge" for k in ("a", "b")) and len(found) == 2
+            and all(f.direction_xy is not None for f in found.values())):
+        d = found["a"].direction_xy + np.sign(found["a"].direction_xy @ found["b"].direction_xy) * found["b"].direction_xy
+        n_new = unit(np.array([d[1], -d[0]]))
+        n = n_new if n_new @ m.n > 0 else -n_new
+        notes.append(f"direction across the gap from the edges in the pixels: "
+                     f"{math.degrees(math.atan2(n[1], n[0])):.2f} deg from east")
+    for key, sign in (("a", 1.0), ("b", -1.0)):
+        p = planes[key]
+        if key in found:
+            sigma = math.hypot(found[key].sigma_m, s.edge_pixel_sigma_m)
+            planes[key] = dataclasses.replace(p, normal=sign * n, offset_m=float(found[key].point_xy @ (sign * n)),
+                                              rms_m=sigma * math.sqrt(max(len(p.inliers), 1)), from_pixels=True)
+    refined = sample_gap(target.pa, target.pb, n, planes, s, [])
     refined.notes = notes
     return refined
 

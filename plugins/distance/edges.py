@@ -21,9 +21,11 @@ import numpy as np
 
 @dataclass
 class ImageEdge:
-    shift_m: float  # the pixels' edge minus the cloud's, along the side's normal (+: further out)
-    sigma_m: float  # 1 sigma of the median
+    shift_m: float  # the pixels' edge minus the cloud's, along the side's normal (+: further out), mid-edge
+    sigma_m: float  # 1 sigma of that
     views: int  # (frame, place) observations used
+    point_xy: np.ndarray  # a point of the edge found in the pixels (ENU metres, mid-edge)
+    direction_xy: np.ndarray | None  # a level edge's direction (unit) in the pixels; None for an upright one
 
 
 def surface_frame(support: np.ndarray, n2: np.ndarray):
@@ -56,7 +58,8 @@ def image_edge(ds, cameras: list[dict], support: np.ndarray, n2: np.ndarray, off
     cam, K, (w_px, h_px) = ds.camera()
     dist = np.zeros(5) if ds.read_json("camera.json").get("undistorted") else np.asarray(cam.distortion, float)
     ticks = np.arange(-search_m, search_m + 1e-9, step_m)
-    lines = [x0 + lam * along + ticks[:, None] * across for lam in np.linspace(lo, hi, places)]
+    lams = np.linspace(lo, hi, places)
+    lines = [x0 + lam * along + ticks[:, None] * across for lam in lams]
     frames = {f.index: f for f in ds.frames()}
     shifts = []
     for c in cameras:
@@ -68,7 +71,7 @@ def image_edge(ds, cameras: list[dict], support: np.ndarray, n2: np.ndarray, off
         if abs(float(normal @ (C - x0))) < 0.2 * float(np.linalg.norm(C - x0)):
             continue  # the surface seen at a grazing angle
         image = None
-        for line in lines:
+        for lam, line in zip(lams, lines):
             cam_pts = (line - C) @ R_wc  # camera coordinates
             if (cam_pts[:, 2] < 0.5).any():
                 continue
@@ -84,16 +87,36 @@ def image_edge(ds, cameras: list[dict], support: np.ndarray, n2: np.ndarray, off
                                 px[:, 1].astype(np.float32).reshape(1, -1), cv2.INTER_LINEAR).ravel()
             found = _strongest_step(profile, ticks, min_contrast)
             if found is not None:
-                shifts.append(found)
+                shifts.append((lam, found))
     if len(shifts) < min_views:
         return None
-    shifts = np.asarray(shifts)
-    med = float(np.median(shifts))
-    mad = 1.4826 * float(np.median(np.abs(shifts - med)))
-    keep = np.abs(shifts - med) <= max(3.0 * mad, step_m)
-    med = float(np.median(shifts[keep]))
-    spread = max(1.4826 * float(np.median(np.abs(shifts[keep] - med))), step_m / 2)
-    return ImageEdge(med * gain, 1.253 * spread / math.sqrt(keep.sum()) * gain, int(keep.sum()))
+    lam_mid = 0.5 * (lo + hi)
+    offset, slope, spread, used = _robust_line(np.asarray(shifts) - [lam_mid, 0.0], step_m)
+    point = x0 + lam_mid * along + offset * across
+    direction = along[:2] + slope * across[:2]
+    level = abs(float(along[2])) < 0.5  # a roof edge; a facade corner stands upright
+    return ImageEdge(offset * gain, 1.253 * spread / math.sqrt(used) * gain, used, point[:2],
+                     direction / float(np.linalg.norm(direction)) if level else None)
+
+
+def _robust_line(obs: np.ndarray, floor_m: float) -> tuple[float, float, float, int]:
+    """``shift = offset + slope * lam`` through (lam, shift) observations, gross outliers (a window
+    edge, another building's edge) rejected at 3 MADs; (offset, slope, residual spread, used). The
+    slope is left at 0 when the places do not spread along the edge."""
+    lam, y = obs[:, 0], obs[:, 1]
+    keep = np.ones(len(y), bool)
+    offset, slope = float(np.median(y)), 0.0
+    for _ in range(3):
+        res = y - (offset + slope * lam)
+        mad = 1.4826 * float(np.median(np.abs(res[keep])))
+        keep = np.abs(res) <= max(3.0 * mad, floor_m)
+        if np.ptp(lam[keep]) > 0.5 and keep.sum() >= 6:
+            slope, offset = np.polyfit(lam[keep], y[keep], 1)
+        else:
+            offset, slope = float(np.median(y[keep])), 0.0
+    res = y[keep] - (offset + slope * lam[keep])
+    spread = max(1.4826 * float(np.median(np.abs(res - np.median(res)))), floor_m / 2)
+    return float(offset), float(slope), spread, int(keep.sum())
 
 
 def _strongest_step(profile: np.ndarray, ticks: np.ndarray, min_contrast: float) -> float | None:

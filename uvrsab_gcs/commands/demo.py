@@ -21,7 +21,7 @@ def register(app: typer.Typer) -> None:
         speedup: float = typer.Option(25.0, "--speedup", help="simulated seconds per real second in flight"),
         no_mavsdk: bool = typer.Option(False, "--no-mavsdk", help="fly by kinematic playback instead of MAVSDK"),
         json_out: bool = typer.Option(False, "--json", help="print the summary as JSON"),
-        quick: bool = typer.Option(False, "--quick", help="fewer, smaller frames (320x180, 2 fps video, x40 "
+        quick: bool = typer.Option(False, "--quick", help="fewer frames (640x360, 3 fps video, x40 "
                                                           "flight): what CI runs; replaces --resolution/--fps/--speedup"),
     ) -> None:
         """Plan, fly (simulated vehicle via MAVSDK), render, ingest, analyse and report the demo site."""
