@@ -201,40 +201,51 @@ def measure_part(ds, label: str, points, colours, scale_pct, s: DistanceSettings
     return Part(label, m, target, clean, labels, scale_pct, len(points))
 
 
-def refine_edges_in_images(ds, m, target: "Target", cameras: list[dict], s: DistanceSettings):
+def refine_edges_in_images(ds, m, target: "Target", cameras: list[dict], s: DistanceSettings, passes: int = 3):
     """Each side measured on an edge (not a wall) gets its edge from the frames' pixels
-    (``edges.image_edge``); the places L1..Ln are sampled again on the refined boundaries."""
-    planes, notes, found = dict(m.planes), list(m.notes), {}
-    for key, pts in (("a", target.pa), ("b", target.pb)):
-        p = planes[key]
-        if p.kind != "edge":
+    (``edges.image_edge``); the places L1..Ln are sampled again on the refined boundaries. Two
+    level edges (roof edges) also give the direction across the gap; the search is repeated on
+    the refined lines, since a cloud's direction a degree or two off moves a 16 m edge's ends by
+    more than the search window."""
+    planes, notes, found, n = dict(m.planes), list(m.notes), {}, m.n
+    for _ in range(passes):
+        found = {}
+        for key, pts in (("a", target.pa), ("b", target.pb)):
+            p = planes[key]
+            if m.planes[key].kind == "edge":
+                got = image_edge(ds, cameras, pts[p.inliers], p.normal, p.offset_m, s.edge_search_m)
+                if got is not None:
+                    found[key] = got
+        if not found:
+            break
+        if (len(found) == 2 and all(m.planes[k].kind == "edge" for k in ("a", "b"))
+                and all(f.direction_xy is not None for f in found.values())):
+            da, db = found["a"].direction_xy, found["b"].direction_xy
+            d = da + np.sign(da @ db) * db
+            n_new = unit(np.array([d[1], -d[0]]))
+            n = n_new if n_new @ m.n > 0 else -n_new
+        for key, sign in (("a", 1.0), ("b", -1.0)):
+            if key in found:
+                sigma = math.hypot(found[key].sigma_m, s.edge_pixel_sigma_m)
+                planes[key] = dataclasses.replace(planes[key], normal=sign * n,
+                                                  offset_m=float(found[key].point_xy @ (sign * n)),
+                                                  rms_m=sigma * math.sqrt(max(len(planes[key].inliers), 1)),
+                                                  from_pixels=True)
+    for key in ("a", "b"):
+        if m.planes[key].kind != "edge":
             continue
-        got = image_edge(ds, cameras, pts[p.inliers], p.normal, p.offset_m, s.edge_search_m)
-        if got is None:
+        if key not in found:
             notes.append(f"side {key.upper()}: too few frames show its edge clearly; the cloud's edge is used")
+            planes[key] = m.planes[key]
             continue
-        found[key] = got
-        notes.append(f"side {key.upper()}: edge found in {got.views} views of the frames, "
-                     f"{got.shift_m * 100:+.1f} cm from the cloud's")
-    if not found:
+        moved = (f", {(planes[key].offset_m - m.planes[key].offset_m) * 100:+.1f} cm from the cloud's"
+                 if np.allclose(n, m.n) else "")
+        notes.append(f"side {key.upper()}: edge found in {found[key].views} views of the frames{moved}")
+    if not any(p.from_pixels for p in planes.values()):
         return m
-    # the direction across the gap: a wall's normal where there is one, else the edges' own
-    # direction in the pixels (a cloud's edge direction a degree or two off moves a 16 m edge's
-    # far end by decimetres)
-    n = m.n
-    if (all(planes[k].kind == "edge" for k in ("a", "b")) and len(found) == 2
-            and all(f.direction_xy is not None for f in found.values())):
-        d = found["a"].direction_xy + np.sign(found["a"].direction_xy @ found["b"].direction_xy) * found["b"].direction_xy
-        n_new = unit(np.array([d[1], -d[0]]))
-        n = n_new if n_new @ m.n > 0 else -n_new
+    if not np.allclose(n, m.n):
         notes.append(f"direction across the gap from the edges in the pixels: "
                      f"{math.degrees(math.atan2(n[1], n[0])):.2f} deg from east")
-    for key, sign in (("a", 1.0), ("b", -1.0)):
-        p = planes[key]
-        if key in found:
-            sigma = math.hypot(found[key].sigma_m, s.edge_pixel_sigma_m)
-            planes[key] = dataclasses.replace(p, normal=sign * n, offset_m=float(found[key].point_xy @ (sign * n)),
-                                              rms_m=sigma * math.sqrt(max(len(p.inliers), 1)), from_pixels=True)
     refined = sample_gap(target.pa, target.pb, n, planes, s, [])
     refined.notes = notes
     return refined
