@@ -13,7 +13,7 @@ from uvrsab_gcs.errors import UserError
 # frames/s instead of 4 (the stages ingest 2 to 3 per second either way), so the stage issues' goals
 # apply to it per flight:
 # - gap: none over 2.5 % (issue 10) in the frontal and in-between modes; the roof mode falls short of
-#   that (edges from 15 m above on a sparse 640x360 cloud: -0.0 to -3.4 % over seven runs), held to 4 %
+#   that (edges from 15 m above on a sparse 640x360 cloud: -0.0 to -3.4 % over eight runs), held to 4 %
 #   until issue 10 closes it; the issue's mean of 1 % is over many sites and modes
 #   (benchmarks/bench_distance.py); over this one site's three flights the mean is held to 1.5 %;
 # - roof area: 2 % (issue 11) is for nadir frames 30 to 100 m above a roof that holds the whole roof;

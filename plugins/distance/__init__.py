@@ -209,7 +209,7 @@ def refine_edges_in_images(ds, m, target: "Target", cameras: list[dict], s: Dist
     more than the search window."""
     planes, notes, found, n = dict(m.planes), list(m.notes), {}, m.n
     for _ in range(passes):
-        found = {}
+        found, turned = {}, False
         for key, pts in (("a", target.pa), ("b", target.pb)):
             p = planes[key]
             if m.planes[key].kind == "edge":
@@ -224,6 +224,7 @@ def refine_edges_in_images(ds, m, target: "Target", cameras: list[dict], s: Dist
             d = da + np.sign(da @ db) * db
             n_new = unit(np.array([d[1], -d[0]]))
             n = n_new if n_new @ m.n > 0 else -n_new
+            turned = True
         for key, sign in (("a", 1.0), ("b", -1.0)):
             if key in found:
                 sigma = math.hypot(found[key].sigma_m, s.edge_pixel_sigma_m)
@@ -231,6 +232,8 @@ def refine_edges_in_images(ds, m, target: "Target", cameras: list[dict], s: Dist
                                                   offset_m=float(found[key].point_xy @ (sign * n)),
                                                   rms_m=sigma * math.sqrt(max(len(planes[key].inliers), 1)),
                                                   from_pixels=True)
+        if not turned:
+            break  # an upright edge (a facade corner) or a wall opposite: one search is all there is
     for key in ("a", "b"):
         if m.planes[key].kind != "edge":
             continue
