@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from plugins.distance.edges import image_edge
+from plugins.distance.edges import FrameSource, image_edge
 from uvrsab_gcs.camera import load_camera
 from uvrsab_gcs.dataset import FlightDataset
 
@@ -51,7 +51,7 @@ def facade(tmp_path_factory):
 
 def test_the_edge_in_the_pixels_corrects_the_clouds_inset(facade):
     ds, cameras, support = facade
-    found = image_edge(ds, cameras, support, np.array([1.0, 0.0]), -0.06)
+    found = image_edge(FrameSource(ds), cameras, support, np.array([1.0, 0.0]), -0.06)
     assert found is not None and found.views >= 20
     assert found.shift_m == pytest.approx(0.06, abs=0.01)  # the corner at x = 0, not the cloud's -0.06
     assert 0.0 < found.sigma_m < 0.01
@@ -61,10 +61,10 @@ def test_the_edge_is_found_from_the_other_side_too(facade):
     """Side B's view of the same boundary: its normal points the other way, so the search runs
     over the dark side first; the edge is still the corner."""
     ds, cameras, support = facade
-    found = image_edge(ds, cameras, support, np.array([1.0, 0.0]), 0.05)  # the cloud's edge 5 cm out
+    found = image_edge(FrameSource(ds), cameras, support, np.array([1.0, 0.0]), 0.05)  # the cloud's edge 5 cm out
     assert found is not None and found.shift_m == pytest.approx(-0.05, abs=0.01)
 
 
 def test_too_few_views_give_no_edge(facade):
     ds, cameras, support = facade
-    assert image_edge(ds, cameras[:3], support, np.array([1.0, 0.0]), -0.06) is None
+    assert image_edge(FrameSource(ds), cameras[:3], support, np.array([1.0, 0.0]), -0.06) is None

@@ -37,7 +37,7 @@ from uvrsab_gcs.stages import Figure, Stage, StageOutput
 
 from . import cloud as cl
 from . import pictures
-from .edges import image_edge
+from .edges import FrameSource, image_edge
 from .planes import GapError, GapSettings, measure_gap, perp, sample_gap, split_at_gap, unit
 
 
@@ -208,12 +208,13 @@ def refine_edges_in_images(ds, m, target: "Target", cameras: list[dict], s: Dist
     the refined lines, since a cloud's direction a degree or two off moves a 16 m edge's ends by
     more than the search window."""
     planes, notes, found, n = dict(m.planes), list(m.notes), {}, m.n
+    source = FrameSource(ds)
     for _ in range(passes):
         found, turned = {}, False
         for key, pts in (("a", target.pa), ("b", target.pb)):
             p = planes[key]
             if m.planes[key].kind == "edge":
-                got = image_edge(ds, cameras, pts[p.inliers], p.normal, p.offset_m, s.edge_search_m)
+                got = image_edge(source, cameras, pts[p.inliers], p.normal, p.offset_m, s.edge_search_m)
                 if got is not None:
                     found[key] = got
         if not found:

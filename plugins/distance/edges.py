@@ -41,7 +41,23 @@ def surface_frame(support: np.ndarray, n2: np.ndarray):
     return centre, normal, across, along
 
 
-def image_edge(ds, cameras: list[dict], support: np.ndarray, n2: np.ndarray, offset_m: float,
+class FrameSource:
+    """The dataset's camera and frames for the edge search, read once: each edge is searched on
+    both sides and up to three times, over the same frames (grey images kept, 8-bit, up to
+    ``cache_frames`` of them)."""
+
+    def __init__(self, ds, cache_frames: int = 256):
+        from functools import lru_cache
+
+        cam, self.K, self.size_px = ds.camera()
+        self.distortion = (np.zeros(5) if ds.read_json("camera.json").get("undistorted")
+                           else np.asarray(cam.distortion, float))
+        self.frames = {f.index: f for f in ds.frames()}
+        self.grey = lru_cache(maxsize=cache_frames)(
+            lambda index: cv2.cvtColor(ds.frame_image(self.frames[index]), cv2.COLOR_BGR2GRAY))
+
+
+def image_edge(source: FrameSource, cameras: list[dict], support: np.ndarray, n2: np.ndarray, offset_m: float,
                search_m: float = 0.25, step_m: float = 0.01, places: int = 7, min_views: int = 8,
                min_contrast: float = 8.0) -> ImageEdge | None:
     """The edge of the surface ``support`` (points, ENU) at ``offset_m = p . n2`` refined in the
@@ -55,16 +71,13 @@ def image_edge(ds, cameras: list[dict], support: np.ndarray, n2: np.ndarray, off
     lo, hi = np.quantile(t, [0.1, 0.9])
     if hi - lo < 0.5:
         return None
-    cam, K, (w_px, h_px) = ds.camera()
-    dist = np.zeros(5) if ds.read_json("camera.json").get("undistorted") else np.asarray(cam.distortion, float)
+    K, dist, (w_px, h_px) = source.K, source.distortion, source.size_px
     ticks = np.arange(-search_m, search_m + 1e-9, step_m)
     lams = np.linspace(lo, hi, places)
     lines = [x0 + lam * along + ticks[:, None] * across for lam in lams]
-    frames = {f.index: f for f in ds.frames()}
     shifts = []
     for c in cameras:
-        f = frames.get(c["frame"])
-        if f is None:
+        if c["frame"] not in source.frames:
             continue
         C = np.array([c["east_m"], c["north_m"], c["up_m"]])
         R_wc = np.asarray(c["R_world_from_camera"], float)
@@ -82,7 +95,7 @@ def image_edge(ds, cameras: list[dict], support: np.ndarray, n2: np.ndarray, off
             if float(np.linalg.norm(px[-1] - px[0])) < 4.0:
                 continue  # the search window is under a few pixels wide here
             if image is None:
-                image = cv2.cvtColor(ds.frame_image(f), cv2.COLOR_BGR2GRAY).astype(np.float32)
+                image = source.grey(c["frame"]).astype(np.float32)
             profile = cv2.remap(image, px[:, 0].astype(np.float32).reshape(1, -1),
                                 px[:, 1].astype(np.float32).reshape(1, -1), cv2.INTER_LINEAR).ravel()
             found = _strongest_step(profile, ticks, min_contrast)
