@@ -44,9 +44,9 @@ def surface_frame(support: np.ndarray, n2: np.ndarray):
 class FrameSource:
     """The dataset's camera and frames for the edge search, read once: each edge is searched on
     both sides and up to three times, over the same frames (grey images kept, 8-bit, up to
-    ``cache_frames`` of them)."""
+    ``cache_frames`` of them: about 120 MB at 1280x720, 30 MB at 640x360)."""
 
-    def __init__(self, ds, cache_frames: int = 256):
+    def __init__(self, ds, cache_frames: int = 128):
         from functools import lru_cache
 
         cam, self.K, self.size_px = ds.camera()
