@@ -40,6 +40,15 @@ class ClassicalNseSettings:
     blue_margin: float | None = 2.0  # CIELAB b below both the roof's and 0 (neutral) makes a panel; None: off
     neutral_roof_chroma: float | None = 4.0  # a roof this chromatic (CIELAB) has the neutral test; None: off
     neutral_frac: float = 0.35  # chroma per lightness kept, relative to the roof's, below which a pixel is neutral
+    array_gap_m: float | None = 0.4  # gaps this wide between found parts are closed (an array's modules); None: off
+    array_fill_frac: float = 0.5
+    min_region_frac: float = 0.05
+    face_clusters: int = 3  # colour clusters sought per roof for its faces; below 2: one face
+    face_smooth_m: float = 0.5
+    face_min_frac: float = 0.15  # a face holds at least this share of its roof
+    face_min_step: float = 10.0  # CIELAB distance between two faces' colours
+    face_hue_deg: float = 25.0
+    face_open_m: float = 1.0  # a roof region with this share of the roof has its own colour statistics
 
 
 def _odd(px: float) -> int:
@@ -53,6 +62,123 @@ def roof_colour(lab: np.ndarray, roof: np.ndarray, s: ClassicalNseSettings) -> t
     med = np.median(pix, axis=0)
     mad = 1.4826 * np.median(np.abs(pix - med), axis=0)
     return med, np.maximum(mad, [s.min_sigma, s.min_chroma_sigma, s.min_chroma_sigma])
+
+
+def roof_reference(lab: np.ndarray, roof: np.ndarray, inner: np.ndarray, mpp: float,
+                   s: ClassicalNseSettings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-pixel roof colour (median) and spread: each connected roof region (two roofs in one
+    outline are of different tiles) its own, from its inner pixels, and within a region each face
+    of the roof its own (see ``roof_faces``); a region too small for statistics takes the whole
+    roof's. Also per pixel the colour distance (robust sigmas) to the nearest of its region's
+    faces in colour: a dormer's face lit like the roof's other side is roof, not an object."""
+    med0, spread0 = roof_colour(lab, inner, s)
+    med = np.broadcast_to(med0, lab.shape).copy()
+    spread = np.broadcast_to(spread0, lab.shape).copy()
+    roof_like = np.zeros(lab.shape[:2], bool)
+    n, regions = cv2.connectedComponents(roof.astype(np.uint8), connectivity=8)
+    for k in range(1, n):
+        part = regions == k if n > 2 else roof
+        core = part & inner
+        if core.sum() < max(50, s.min_region_frac * inner.sum()):
+            continue
+        faces = roof_faces(lab, part, core, mpp, s)
+        if faces is None:
+            med[part], spread[part] = roof_colour(lab, core, s)
+            continue
+        owner, masks = faces
+        stats = [roof_colour(lab, face & core, s) for face in masks]
+        for j, (fm, fs) in enumerate(stats):
+            here = part & (owner == j)
+            med[here], spread[here] = fm, fs
+        roof_like[part] = same_material(lab[part], stats, s)
+    return med, spread, roof_like
+
+
+def same_material(pix: np.ndarray, stats: list[tuple[np.ndarray, np.ndarray]], s: ClassicalNseSettings) -> np.ndarray:
+    """Pixels (N x 3 CIELAB) of a roof's material in any light between its faces' (a dormer's
+    face, the roof's ridge in half light): within ``colour_sigmas`` of one of the faces, or with
+    the main face's hue and chroma per lightness (``_compatible_face``) and a lightness between the
+    darkest and the brightest face's."""
+    out = np.zeros(len(pix), bool)
+    for fm, fs in stats:
+        out |= np.sqrt((((pix - fm) / fs) ** 2).sum(-1)) <= s.colour_sigmas
+    lo = min(fm[0] - s.colour_sigmas * fs[0] for fm, fs in stats)
+    hi = max(fm[0] + s.colour_sigmas * fs[0] for fm, fs in stats)
+    return out | ((pix[:, 0] >= lo) & (pix[:, 0] <= hi) & _compatible_face(pix, stats[0][0], s))
+
+
+def _compatible_face(c: np.ndarray, main: np.ndarray, s: ClassicalNseSettings) -> np.ndarray:
+    """Colours (OpenCV CIELAB, ... x 3) of the main face's material in another light: the same hue
+    (within ``face_hue_deg``) and chroma per lightness within a factor of two (neutral when the
+    main face is neutral), not bluer than the main face and neutral grey (a solar array)."""
+    c = np.asarray(c, np.float32)
+    ab, ab0 = c[..., 1:] - 128.0, np.asarray(main[1:], np.float32) - 128.0
+    ch, ch0 = np.hypot(ab[..., 0], ab[..., 1]), float(np.hypot(*ab0))
+    neutral = s.neutral_roof_chroma or 4.0
+    ok = np.ones(ch.shape, bool)
+    if s.blue_margin is not None:
+        ok &= ab[..., 1] >= min(0.0, float(ab0[1])) - s.blue_margin
+    if ch0 < neutral:
+        return ok & (ch < neutral)
+    cos = (ab @ ab0) / np.maximum(ch * ch0, 1e-6)
+    ratio = (ch / np.maximum(c[..., 0], 20.0)) / (ch0 / max(float(main[0]), 20.0))
+    return ok & (cos > np.cos(np.radians(s.face_hue_deg))) & (ratio > 0.5) & (ratio < 2.0)
+
+
+def roof_faces(lab: np.ndarray, part: np.ndarray, core: np.ndarray, mpp: float,
+               s: ClassicalNseSettings) -> tuple[np.ndarray, list[np.ndarray]] | None:
+    """The faces of one roof lit differently (a pitched roof's sunny and shaded sides): the roof's
+    colours, smoothed over ``face_smooth_m``, in ``face_clusters`` k-means clusters; the largest
+    is the main face, and a cluster holding at least ``face_min_frac`` of the roof whose colour is
+    the main face's material in another light (``_compatible_face``) and differs from it by at
+    least ``face_min_step`` (CIELAB) is a face too. Returns per pixel the index of the nearest
+    face and the faces' masks, or None for a roof of one face."""
+    if s.face_clusters < 2:
+        return None
+    sig = max(1.0, s.face_smooth_m / mpp)
+    ys, xs = np.nonzero(part)
+    y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
+    pad = int(3 * sig)
+    win = (slice(max(0, y0 - pad), y1 + pad), slice(max(0, x0 - pad), x1 + pad))
+    w = core[win].astype(np.float32)
+    num = cv2.GaussianBlur(lab[win] * w[..., None], (0, 0), sig)
+    den = cv2.GaussianBlur(w, (0, 0), sig)[..., None]
+    smooth = num / np.maximum(den, 1e-3)
+    pix = smooth[core[win]]
+    step = max(1, len(pix) // 20000)
+    cv2.setRNGSeed(0)
+    crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 0.1)
+    _, lab_k, centres = cv2.kmeans(np.ascontiguousarray(pix[::step]), s.face_clusters, None, crit, 3,
+                                   cv2.KMEANS_PP_CENTERS)
+    share = np.bincount(lab_k.ravel(), minlength=s.face_clusters) / len(lab_k)
+    order = np.argsort(-share)
+    main = centres[order[0]]
+    faces = [order[0]]
+    for j in order[1:]:
+        if share[j] < s.face_min_frac or np.linalg.norm(centres[j] - main) < s.face_min_step:
+            continue
+        if _compatible_face(centres[j], main, s).item():
+            faces.append(j)
+    if len(faces) < 2:
+        return None
+    nearest = np.argmin(((smooth[..., None, :] - centres[None, None]) ** 2).sum(-1), axis=-1)
+    k_open = _odd(s.face_open_m / mpp)
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k_open, k_open))
+    masks, dists = [], []
+    for j in faces:
+        m = ((nearest == j) & core[win]).astype(np.uint8)
+        m = cv2.morphologyEx(m, cv2.MORPH_OPEN, kernel)
+        if m.sum() < 0.5 * s.face_min_frac * core[win].sum():
+            continue
+        full = np.zeros(part.shape, bool)
+        full[win] = m > 0
+        masks.append(full)
+        dists.append(cv2.distanceTransform((1 - m).astype(np.uint8), cv2.DIST_L2, 3))
+    if len(masks) < 2:
+        return None
+    owner = np.zeros(part.shape, np.int32)
+    owner[win] = np.argmin(np.stack(dists), axis=0)
+    return owner, masks
 
 
 def detect_classical(image_bgr: np.ndarray, roof: np.ndarray, m_per_px: float | None,
@@ -74,14 +200,14 @@ def detect_classical(image_bgr: np.ndarray, roof: np.ndarray, m_per_px: float | 
     inner = cv2.erode(roof.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (margin, margin))) > 0
     if inner.sum() < 50:
         inner = roof
-    med, spread = roof_colour(lab, inner, s)
+    med, spread, roof_like = roof_reference(lab, roof, inner, mpp, s)
     z = (lab - med) / spread
     dist = np.sqrt((z ** 2).sum(-1))
     chroma = np.sqrt((z[..., 1:] ** 2).sum(-1))
-    ratio = lab[..., 0] / max(float(med[0]), 1.0)
+    ratio = lab[..., 0] / np.maximum(med[..., 0], 1.0)
     lo, hi = s.shadow_ratio_range
     shadow = (ratio >= lo) & (ratio <= hi) & (chroma < s.shadow_chroma_sigmas)
-    objects = ((dist > s.colour_sigmas) & ~shadow | panel_like(lab, med, s)) & inner
+    objects = ((dist > s.colour_sigmas) & ~roof_like & ~shadow | panel_like(lab, med, s)) & inner
     if height_above_roof_m is not None:
         objects |= (np.nan_to_num(height_above_roof_m, nan=0.0) > s.min_height_m) & inner
     m = objects.astype(np.uint8)
@@ -90,6 +216,7 @@ def detect_classical(image_bgr: np.ndarray, roof: np.ndarray, m_per_px: float | 
         m = cv2.morphologyEx(m, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k_open, k_open)))
     if k_close > 1:
         m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k_close, k_close)))
+    m = join_arrays(m, mpp, s)
     m = fill_holes(m)
     min_px = s.min_area_m2 / (mpp * mpp)
     n, lab_img, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
@@ -98,21 +225,41 @@ def detect_classical(image_bgr: np.ndarray, roof: np.ndarray, m_per_px: float | 
     return keep[lab_img] & roof
 
 
+def join_arrays(m: np.ndarray, mpp: float, s: ClassicalNseSettings) -> np.ndarray:
+    """Modules of an array found one by one (the gaps between them read as roof) joined into the
+    array: a closing over ``array_gap_m``, kept where the parts found fill at least
+    ``array_fill_frac`` of the joined region (two objects far apart are not joined, a bridge
+    between two near ones adds little)."""
+    if s.array_gap_m is None:
+        return m
+    k = _odd(s.array_gap_m / mpp)
+    if k <= 1:
+        return m
+    closed = fill_holes(cv2.morphologyEx(m, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))))
+    n, regions, stats, _ = cv2.connectedComponentsWithStats(closed, connectivity=8)
+    found = np.bincount(regions[m > 0], minlength=n)
+    ok = np.zeros(n, bool)
+    ok[1:] = found[1:] >= s.array_fill_frac * stats[1:, cv2.CC_STAT_AREA]
+    return np.where(ok[regions], closed, m).astype(np.uint8)
+
+
 def panel_like(lab: np.ndarray, med: np.ndarray, s: ClassicalNseSettings) -> np.ndarray:
     """Pixels coloured like solar panels against this roof: bluer than the roof and than neutral
     grey, or (on a coloured roof) nearly neutral for their lightness and not in a shadow's range.
     ``lab``: OpenCV 8-bit CIELAB as float (a, b offset by 128); ``med``: the roof's median."""
     a, b, light = lab[..., 1] - 128.0, lab[..., 2] - 128.0, lab[..., 0]
+    med = np.broadcast_to(med, lab.shape)
     out = np.zeros(lab.shape[:2], bool)
     if s.blue_margin is not None:
-        out |= b < min(0.0, float(med[2]) - 128.0) - s.blue_margin
-    roof_ab = np.array([med[1] - 128.0, med[2] - 128.0])
-    chroma = float(np.hypot(*roof_ab))
-    if s.neutral_roof_chroma is not None and chroma >= s.neutral_roof_chroma:
-        u = roof_ab / chroma
-        kept = (a * u[0] + b * u[1]) / np.maximum(light, 20.0)  # chroma along the roof's hue, per lightness
-        lit = light >= s.shadow_ratio_range[1] * float(med[0])
-        out |= lit & (kept < s.neutral_frac * chroma / max(float(med[0]), 20.0))
+        out |= b < np.minimum(0.0, med[..., 2] - 128.0) - s.blue_margin
+    ra, rb = med[..., 1] - 128.0, med[..., 2] - 128.0
+    chroma = np.hypot(ra, rb)
+    if s.neutral_roof_chroma is not None:
+        coloured = chroma >= s.neutral_roof_chroma
+        safe = np.maximum(chroma, 1e-6)
+        kept = (a * ra + b * rb) / safe / np.maximum(light, 20.0)  # chroma along the roof's hue, per lightness
+        lit = light >= s.shadow_ratio_range[1] * med[..., 0]
+        out |= coloured & lit & (kept < s.neutral_frac * chroma / np.maximum(med[..., 0], 20.0))
     return out
 
 
