@@ -142,3 +142,31 @@ def test_cli_bad_site_is_one_line_and_status_2(tmp_path, capsys):
     assert main(["tui", "--site", str(tmp_path / "missing.geojson")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "site file not found" in err[0] and "missing.geojson" in err[0]
+
+
+@pytest.mark.parametrize("screen", ["site", "plan", "fly", "process", "results"])
+async def test_screen_keys_and_footer_fit_80_columns(screen):
+    """F1 to F6 on the top line of every screen, the current one marked; the screen's own keys
+    in the footer, all inside 80 columns; a click on a screen key switches to it."""
+    from textual.widgets import Footer
+
+    from uvrsab_gcs.tui.widgets import ScreenBar
+
+    app = build_app(start_screen=screen)
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.pause()
+        bar = app.screen.query_one(ScreenBar)
+        line = bar.line()
+        assert line.plain.startswith(" F1 Help  F2 Site  F3 Plan  F4 Fly  F5 Process  F6 Results")
+        assert len(line.plain) <= SIZE[0]
+        marked = [line.plain[s.start:s.end].strip() for s in line.spans if getattr(s.style, "reverse", False)]
+        assert screen.capitalize() in marked
+        items = [c for c in app.screen.query_one(Footer).children if getattr(c, "description", "")]
+        assert items and all(c.region.right <= SIZE[0] for c in items), \
+            [(c.description, c.region.right) for c in items]
+        assert not {"Site", "Plan", "Fly", "Process", "Results"} & {c.description for c in items}
+        target = "results" if screen != "results" else "site"
+        x = line.plain.index({"results": "F6", "site": "F2"}[target]) + 1
+        await pilot.click(ScreenBar, offset=(x, 0))
+        await pilot.pause()
+        assert app.current_mode == target

@@ -1,6 +1,6 @@
 """The Textual ground station: an ``App`` with five screens (Site, Plan, Fly, Process, Results) as modes.
 
-Keyboard first (bindings in the footer, F1 help, ctrl+p the command palette), usable at
+Keyboard first (F1 to F6 on the top line, the screen's keys in the footer, ctrl+p the palette), usable at
 80x24, mouse too. The app holds the ``Session``; screens call library functions through it.
 """
 
@@ -25,12 +25,13 @@ class GroundStationApp(App):
     TITLE = "uvrsab ground station"
     ENABLE_COMMAND_PALETTE = True
     BINDINGS = [
-        Binding("f1", "help", "Help"),
-        Binding("f2", "switch_mode('site')", "Site"),
-        Binding("f3", "switch_mode('plan')", "Plan"),
-        Binding("f4", "switch_mode('fly')", "Fly"),
-        Binding("f5", "switch_mode('process')", "Process"),
-        Binding("f6", "switch_mode('results')", "Results"),
+        # the screen keys are on every screen's top line (widgets.ScreenBar), not in the footer
+        Binding("f1", "help", "Help", show=False),
+        Binding("f2", "switch_mode('site')", "Site", show=False),
+        Binding("f3", "switch_mode('plan')", "Plan", show=False),
+        Binding("f4", "switch_mode('fly')", "Fly", show=False),
+        Binding("f5", "switch_mode('process')", "Process", show=False),
+        Binding("f6", "switch_mode('results')", "Results", show=False),
         Binding("ctrl+q", "quit", "Quit", priority=True, show=False),
     ]
 

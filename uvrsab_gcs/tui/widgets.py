@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Iterable
 
+from rich.style import Style
 from rich.text import Text
 from textual.app import ComposeResult
 from textual.binding import Binding
@@ -48,6 +49,38 @@ class MessageLine(Static):
 def labelled(label: str, widget, **row) -> Horizontal:
     """A row of a label and the widget it names; ``row``: the row's ``id`` and ``classes``."""
     return Horizontal(Label(label), widget, **row)
+
+
+SCREEN_KEYS = (("f1", "Help", "help"), ("f2", "Site", "site"), ("f3", "Plan", "plan"), ("f4", "Fly", "fly"),
+               ("f5", "Process", "process"), ("f6", "Results", "results"))
+
+
+class ScreenBar(Static):
+    """The top line of every screen: the screen keys F1 to F6 (the current screen marked, each
+    one clickable), then the site's name. The footer below is left to the screen's own
+    keys, so that both fit 80 columns."""
+
+    DEFAULT_CSS = "ScreenBar { height: 1; background: $panel; }"
+
+    def __init__(self, current: str, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self.current = current
+
+    def on_mount(self) -> None:
+        self.watch(self.app, "sub_title", lambda _: self.update(self.line()))
+
+    def line(self) -> Text:
+        text = Text(no_wrap=True, overflow="ellipsis")
+        for key, label, target in SCREEN_KEYS:
+            click = Style.from_meta({"@click": "app.help" if target == "help" else f"app.switch_mode('{target}')"})
+            here = Style(reverse=True) if target == self.current else Style()
+            text.append(f" {key.upper()} ", style=Style(bold=True) + here + click)
+            text.append(f"{label} ", style=here + click)
+        text.append("  uvrsab" + (f" · {self.app.sub_title}" if self.app.sub_title else ""), style="dim")
+        return text
+
+    def render(self) -> Text:
+        return self.line()
 
 
 class SessionScreen(Screen):

@@ -19,14 +19,14 @@ from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical
 from textual.message import Message
-from textual.widgets import Button, Footer, Header, Input, Label, ProgressBar, Static
+from textual.widgets import Button, Footer, Input, Label, ProgressBar, Static
 
 from ... import link as link_mod
 from ...errors import UserError
 from .. import flying, planning
 from ..config import DEFAULT_URL, load_config, remember
 from ..mapview import MapCanvas, layers_for
-from ..widgets import Confirm, MessageLine, MessageScreen
+from ..widgets import Confirm, MessageLine, MessageScreen, ScreenBar
 
 MAP_REDRAW_S = 0.25
 TRACK_MIN_STEP_M = 0.3
@@ -100,7 +100,7 @@ class FlyScreen(MessageScreen):
         self.vehicle_home: tuple[float, float] | None = None  # ENU of the home the vehicle reports
 
     def compose(self) -> ComposeResult:
-        yield Header()
+        yield ScreenBar("fly")
         with Horizontal(id="fly-url-row"):
             yield Label("URL ")
             yield Input(self._initial_url(), id="fly-url", compact=True,

@@ -9,14 +9,14 @@ from textual import on, work
 from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical, VerticalScroll
-from textual.widgets import Footer, Header, Input, Select, Static, Tab, Tabs
+from textual.widgets import Footer, Input, Select, Static, Tab, Tabs
 
 from ...errors import UserError
 from ...site import site_from_geojson
 from .. import planning
 from ..forms import FieldSpec, parse_form
 from ..mapview import MapCanvas, layers_for
-from ..widgets import FilePicker, MessageLine, SessionScreen, labelled
+from ..widgets import FilePicker, MessageLine, ScreenBar, SessionScreen, labelled
 
 MODES = tuple(planning.MODE_TITLES)
 DEBOUNCE_S = 0.12
@@ -49,7 +49,7 @@ class PlanScreen(SessionScreen):
         self._timer = None
 
     def compose(self) -> ComposeResult:
-        yield Header()
+        yield ScreenBar("plan")
         yield Tabs(*(Tab(planning.MODE_TITLES[m], id=f"mode-{m}") for m in MODES), id="plan-modes",
                    active=f"mode-{self.app.session.mode}")
         with Horizontal(id="plan-body"):

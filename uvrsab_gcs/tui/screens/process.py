@@ -11,13 +11,13 @@ from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical, VerticalScroll
 from textual.css.query import NoMatches
-from textual.widgets import Footer, Header, Input, Label, ProgressBar, SelectionList, Static
+from textual.widgets import Footer, Input, Label, ProgressBar, SelectionList, Static
 from textual.widgets.selection_list import Selection
 
 from ...errors import UserError
 from .. import processing
 from ..forms import parse_value
-from ..widgets import MessageLine, MessageScreen, labelled
+from ..widgets import MessageLine, MessageScreen, ScreenBar, labelled
 
 STATUS_TEXT = {"start": "running", "done": "ok", "skipped": "up to date", "failed": "FAILED",
                "blocked": "blocked", "not-applicable": "not for this mode"}
@@ -118,7 +118,7 @@ class ProcessScreen(MessageScreen):
         self.running = False
 
     def compose(self) -> ComposeResult:
-        yield Header()
+        yield ScreenBar("process")
         for label, input_id, placeholder in SOURCE_ROWS:
             yield labelled(label, Input(id=input_id, compact=True, placeholder=placeholder), classes="proc-row")
         yield Static("", id="proc-source")

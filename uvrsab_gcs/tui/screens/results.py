@@ -10,11 +10,11 @@ from textual import on, work
 from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import Vertical
-from textual.widgets import DataTable, Footer, Header, Input, Static, TabbedContent, TabPane
+from textual.widgets import DataTable, Footer, Input, Static, TabbedContent, TabPane
 
 from ...errors import UserError
 from ..pictures import HalfBlockPicture, graphics_widget
-from ..widgets import MessageLine, MessageScreen, labelled
+from ..widgets import MessageLine, MessageScreen, ScreenBar, labelled
 
 
 def _value_text(value, unc, unit: str) -> str:
@@ -106,7 +106,7 @@ class ResultsScreen(MessageScreen):
         self.report_path: Path | None = None
 
     def compose(self) -> ComposeResult:
-        yield Header()
+        yield ScreenBar("results")
         yield labelled("dataset", Input(id="res-dataset", compact=True, placeholder="a flight dataset folder (enter opens it)"),
                        id="res-row")
         with TabbedContent(id="res-tabs"):

@@ -8,12 +8,12 @@ from textual import on, work
 from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical
-from textual.widgets import DataTable, Footer, Header, Input
+from textual.widgets import DataTable, Footer, Input
 
 from ...errors import UserError
 from ..mapview import MapCanvas, layers_for
 from ..session import building_rows, open_site, selection_summary, toggle_selection
-from ..widgets import FilePicker, MessageLine, SessionScreen
+from ..widgets import FilePicker, MessageLine, ScreenBar, SessionScreen
 
 
 class SiteScreen(SessionScreen):
@@ -28,7 +28,7 @@ class SiteScreen(SessionScreen):
     ]
 
     def compose(self) -> ComposeResult:
-        yield Header()
+        yield ScreenBar("site")
         with Horizontal(id="site-body"):
             with Vertical(id="site-left", classes="side"):
                 yield Input(placeholder="site file (.geojson/.kml), enter opens", id="site-path", compact=True)
