@@ -10,16 +10,28 @@ maps it onto the true camera centres.
 * baseline: pycolmap defaults (camera guessed and refined, 8192 features, full resolution,
   exhaustive matching) and a plain Sim3 (Umeyama) to the noisy centres.
 
+The scale is printed beside its lower bound (``scale_bound``): the least error any Sim3 from
+those camera centres and that GPS noise can have, so a scene too small for its noise shows as
+such rather than as a weak alignment.
+
+Walls (the same scenes and draws): each model's points (the tracks the sfm stage keeps)
+triangulated again with the ground-truth cameras give a reference cloud in the true frame; the
+dominant near-vertical planes of the two pipelines' reference clouds together are the walls;
+each pipeline's distances between walls, on the same point ids in its model placed by the
+noisy log, are compared with the same distances on its reference points.
+
 Speed (a rendered 60-frame 1280x720 in-between flight of the demo pair at 2 frames/s): the sfm
 stage against pycolmap defaults (exhaustive matching, full resolution, 8192 features) plus a
 plain Sim3 to the logged positions, wall time and accuracy against the renderer's true cameras.
 
-    .venv/bin/python benchmarks/bench_sfm.py [--part strecha|speed|all] [--draws 50]
+    .venv/bin/python benchmarks/bench_sfm.py [--part strecha|walls|speed|all] [--draws 50] [--cache DIR]
+        [--scene castle-P19|fountain-P11]
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import tempfile
@@ -32,6 +44,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "tests"))
 STRECHA = REPO.parent / "shared" / "data" / "strecha"
+SCENES = ["castle-P19", "fountain-P11"]
 
 
 def pycolmap_defaults(image_dir: Path, names: list[str], work: Path):
@@ -60,82 +73,242 @@ def centres_of(rec, names: list[str]) -> tuple[list[int], np.ndarray, np.ndarray
 # Strecha
 
 
-def reconstruct_scene(scene: str, max_image_px: int, cache: Path | None) -> dict:
-    """Both pipelines' camera centres for one Strecha scene (cached as .npz when ``cache``)."""
-    from plugins.sfm.reconstruct import ColmapOptions, ImageInput, reconstruct
-    from strecha_data import strecha_dataset
+def _cached_model(folder: Path | None, build):
+    """(pycolmap model, info dict) from ``folder`` (``model/`` and ``info.json``) when it holds
+    one, else ``build()`` -> (model, info), written there (a finished model only)."""
+    import json
 
-    path = cache / f"{scene}-{max_image_px}.npz" if cache else None
-    if path is not None and path.is_file():
-        return dict(np.load(path))
-    with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
-        ds, cams = strecha_dataset(STRECHA / scene, tmp / "ds")
-        names = sorted(cams)
-        frames = ds.frames()
-        _, K, size = ds.camera()
-        t0 = time.perf_counter()
-        models, _ = reconstruct(tmp / "ours", [ImageInput(n, ds.frame_image(f), None) for n, f in zip(names, frames)],
-                                K, [], size, ColmapOptions(max_image_px=max_image_px))
-        t_ours = time.perf_counter() - t0
-        print(f"{scene}: ours {t_ours:.0f} s", file=sys.stderr, flush=True)
-        ours_idx, ours_c, ours_R = centres_of(models[0], names)
-        t0 = time.perf_counter()
-        base = pycolmap_defaults(STRECHA / scene / "images", names, tmp / "base")
-        t_base = time.perf_counter() - t0
-        print(f"{scene}: pycolmap defaults {t_base:.0f} s", file=sys.stderr, flush=True)
-        base_idx, base_c, _ = centres_of(base, names)
-    out = {"C_true": np.array([cams[n]["C"] for n in names]), "ours_idx": np.array(ours_idx), "ours_c": ours_c,
-           "ours_R": ours_R, "base_idx": np.array(base_idx), "base_c": base_c, "t_ours": t_ours, "t_base": t_base}
-    if path is not None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        np.savez(path, **out)
+    import pycolmap
+
+    if folder is not None and (folder / "info.json").is_file():
+        return pycolmap.Reconstruction(str(folder / "model")), json.loads((folder / "info.json").read_text())
+    rec, info = build()
+    if folder is not None and rec is not None:
+        (folder / "model").mkdir(parents=True, exist_ok=True)
+        rec.write(str(folder / "model"))
+        (folder / "info.json").write_text(json.dumps(info))
+    return rec, info
+
+
+def scene_models(scene: str, max_image_px: int, cache: Path | None) -> dict:
+    """Both pipelines' models of one Strecha scene: ``names`` (sorted photo names, the order of
+    gt_cameras and noisy_poses), ``ours`` (the sfm stage's largest model; image names
+    ``NAME``, images scaled by ``ours_factor``), ``base`` (pycolmap defaults on the full-size
+    photos) and their wall times. With ``cache`` each model is kept in
+    ``CACHE/SCENE-ours-PX/`` and ``CACHE/SCENE-defaults/`` and reconstructed only once."""
+    from plugins.sfm.reconstruct import ColmapOptions, ImageInput, reconstruct
+    from strecha_data import gt_cameras, strecha_dataset
+
+    names = sorted(gt_cameras(STRECHA / scene))
+
+    def build_ours():
+        with tempfile.TemporaryDirectory() as tmp:
+            ds, _ = strecha_dataset(STRECHA / scene, Path(tmp) / "ds")
+            _, K, size = ds.camera()
+            t0 = time.perf_counter()
+            models, factor = reconstruct(Path(tmp) / "ours", [ImageInput(n, ds.frame_image(f), None)
+                                                              for n, f in zip(names, ds.frames())],
+                                         K, [], size, ColmapOptions(max_image_px=max_image_px))
+            t = time.perf_counter() - t0
+        print(f"{scene}: ours {t:.0f} s", file=sys.stderr, flush=True)
+        return models[0], {"t_s": t, "factor": factor}
+
+    def build_base():
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            rec = pycolmap_defaults(STRECHA / scene / "images", names, Path(tmp))
+            t = time.perf_counter() - t0
+        print(f"{scene}: pycolmap defaults {t:.0f} s", file=sys.stderr, flush=True)
+        return rec, {"t_s": t, "factor": 1.0}
+
+    ours, info_o = _cached_model(cache / f"{scene}-ours-{max_image_px}" if cache else None, build_ours)
+    base, info_b = _cached_model(cache / f"{scene}-defaults" if cache else None, build_base)
+    return {"names": names, "ours": ours, "base": base, "ours_factor": info_o["factor"],
+            "t_ours": info_o["t_s"], "t_base": info_b["t_s"]}
+
+
+def reconstruct_scene(scene: str, max_image_px: int, cache: Path | None) -> dict:
+    """Both pipelines' camera centres for one Strecha scene (see ``scene_models``)."""
+    from strecha_data import gt_cameras
+
+    m = scene_models(scene, max_image_px, cache)
+    names = m["names"]
+    cams = gt_cameras(STRECHA / scene)
+    ours_idx, ours_c, ours_R = centres_of(m["ours"], names)
+    base_idx, base_c, _ = centres_of(m["base"], names)
+    return {"C_true": np.array([cams[n]["C"] for n in names]), "ours_idx": np.array(ours_idx), "ours_c": ours_c,
+            "ours_R": ours_R, "base_idx": np.array(base_idx), "base_c": base_c, "t_ours": m["t_ours"],
+            "t_base": m["t_base"], "models": m}
+
+
+def scale_bound(C_true: np.ndarray, sigma_m: float) -> float:
+    """The least relative standard deviation of a Sim3 scale from camera centres ``C_true``
+    (N, 3, metres) against positions with white isotropic noise ``sigma_m`` per axis, the
+    model's own centres taken as exact (Cramer-Rao).
+
+    The log says p_i = s R c_i + t + e_i, e_i ~ N(0, sigma^2 I). Per centre, the mean's
+    derivatives are R c_i (scale), I (translation) and s [w]x R c_i (rotation w); about the
+    centroid, sum R(c_i - c_mean) = 0 and (w x v) . v = 0, so the Fisher information of the
+    scale decouples from the other six: I_ss = sum |R (c_i - c_mean)|^2 / sigma^2. In metres
+    (s c_i = C_i), std(s) / s >= sigma / sqrt(sum |C_i - C_mean|^2). Least squares (Umeyama:
+    linear in the positions once R is fixed) attains it; no estimator from those positions
+    alone does better. For a normal error, mean |err| = sqrt(2/pi) x that, 95th pct 1.96 x."""
+    C = np.asarray(C_true, float)
+    return float(sigma_m / np.sqrt(np.sum((C - C.mean(axis=0)) ** 2)))
+
+
+def placements(r: dict, cams: dict, sigma: float, draws: int):
+    """Per GPS noise draw: (ours (s, R, t) or None when the stage's alignment fails, defaults
+    (s, R, t)): our sfm stage's robust, weighted placement of its model by the noisy log, and a
+    plain Sim3 (Umeyama) of the defaults' model to the same noisy positions."""
+    from plugins.sfm import SfmSettings, log_measurements, place_in_enu
+    from plugins.sfm.align import umeyama
+    from strecha_data import noisy_poses
+    from uvrsab_gcs.dataset import Frame, _frame_pose
+
+    ours_idx, base_idx = list(r["ours_idx"]), list(r["base_idx"])
+    settings = SfmSettings(gps_sigma_m=sigma, gps_vertical_sigma_m=sigma)
+    out = []
+    for seed in range(draws):
+        poses = noisy_poses(cams, sigma, 1000 + seed)
+        noisy = np.array([[p["east_m"], p["north_m"], p["up_m"]] for p in poses])
+        reg = [Frame(int(i), f"frames/{i:04d}.jpg", None, float(i), _frame_pose(poses[i])) for i in ours_idx]
+        try:
+            f = place_in_enu(r["ours_c"], r["ours_R"], log_measurements(reg, settings, None, None), settings)
+            ours = (f.scale, f.R, f.t, f.scale_sigma_rel)
+        except ValueError:
+            ours = None
+        out.append((ours, umeyama(r["base_c"], noisy[base_idx])))
     return out
 
 
 def strecha_part(draws: int, max_image_px: int, cache: Path | None) -> None:
-    from plugins.sfm import SfmSettings, log_measurements, place_in_enu
     from plugins.sfm.align import umeyama
-    from strecha_data import gt_cameras, noisy_poses
-    from uvrsab_gcs.dataset import Frame, _frame_pose
+    from strecha_data import gt_cameras
 
     if not STRECHA.is_dir():
         print(f"skipped: {STRECHA} is absent")
         return
     rows = []
-    for scene in ("castle-P19", "fountain-P11"):
+    for scene in SCENES:
         r = reconstruct_scene(scene, max_image_px, cache)
         cams = gt_cameras(STRECHA / scene)
-        C_true, ours_idx, ours_c, ours_R = r["C_true"], list(r["ours_idx"]), r["ours_c"], r["ours_R"]
+        C_true, ours_idx, ours_c = r["C_true"], list(r["ours_idx"]), r["ours_c"]
         base_idx, base_c = list(r["base_idx"]), r["base_c"]
         s_true_ours = umeyama(ours_c, C_true[ours_idx])[0]
         s_true_base = umeyama(base_c, C_true[base_idx])[0]
         spread = float(np.ptp(C_true, axis=0).max())
+        rms = float(np.sqrt(np.mean(np.sum((C_true - C_true.mean(axis=0)) ** 2, axis=1))))
         for sigma in (0.3, 1.0):
             err_ours, err_base, unc, failed = [], [], [], 0
-            settings = SfmSettings(gps_sigma_m=sigma, gps_vertical_sigma_m=sigma)
-            for seed in range(draws):
-                poses = noisy_poses(cams, sigma, 1000 + seed)
-                noisy = np.array([[p["east_m"], p["north_m"], p["up_m"]] for p in poses])
-                reg = [Frame(int(i), f"frames/{i:04d}.jpg", None, float(i), _frame_pose(poses[i])) for i in ours_idx]
-                try:
-                    fused = place_in_enu(ours_c, ours_R, log_measurements(reg, settings, None, None), settings)
-                except ValueError:
+            for ours, base in placements(r, cams, sigma, draws):
+                if ours is None:
                     failed += 1
-                    continue
-                err_ours.append(fused.scale / s_true_ours - 1)
-                unc.append(fused.scale_sigma_rel)
-                err_base.append(umeyama(base_c, noisy[base_idx])[0] / s_true_base - 1)
+                else:
+                    err_ours.append(ours[0] / s_true_ours - 1)
+                    unc.append(ours[3])
+                err_base.append(base[0] / s_true_base - 1)
             e_o, e_b = np.abs(err_ours) * 100, np.abs(err_base) * 100
-            rows.append((scene, spread, sigma, len(ours_idx), len(base_idx), e_o.mean(), np.percentile(e_o, 95),
-                         100 * np.mean(unc), e_b.mean(), np.percentile(e_b, 95), float(r["t_ours"]), float(r["t_base"]),
-                         failed))
+            bound = 100 * scale_bound(C_true[ours_idx], sigma)
+            rows.append((scene, spread, rms, sigma, len(ours_idx), len(base_idx), e_o.mean(), np.percentile(e_o, 95),
+                         100 * np.mean(unc), e_b.mean(), np.percentile(e_b, 95), math.sqrt(2 / math.pi) * bound,
+                         1.96 * bound, float(r["t_ours"]), float(r["t_base"]), failed))
     print(f"\nStrecha scale error of the aligned model, {draws} GPS noise draws each (white, per axis)")
-    print(f"{'scene':13s} {'extent_m':>8s} {'gps_m':>5s} {'reg ours/base':>13s} {'ours mean%':>10s} {'ours p95%':>9s} "
-          f"{'ours 1sig%':>10s} {'base mean%':>10s} {'base p95%':>9s} {'t ours s':>8s} {'t base s':>8s} {'failed':>6s}")
+    print("bound: the least error any Sim3 from these centres and this noise can have (Cramer-Rao, "
+          "see scale_bound): its mean |err| and 95th pct")
+    print(f"{'scene':13s} {'extent_m':>8s} {'rms_m':>6s} {'gps_m':>5s} {'reg ours/base':>13s} {'ours mean%':>10s} "
+          f"{'ours p95%':>9s} {'ours 1sig%':>10s} {'base mean%':>10s} {'base p95%':>9s} {'bound mean%':>11s} "
+          f"{'bound p95%':>10s} {'t ours s':>8s} {'t base s':>8s} {'failed':>6s}")
     for r in rows:
-        print(f"{r[0]:13s} {r[1]:8.1f} {r[2]:5.1f} {r[3]:>6d}/{r[4]:<6d} {r[5]:10.3f} {r[6]:9.3f} {r[7]:10.3f} "
-              f"{r[8]:10.3f} {r[9]:9.3f} {r[10]:8.1f} {r[11]:8.1f} {r[12]:6d}")
+        print(f"{r[0]:13s} {r[1]:8.1f} {r[2]:6.2f} {r[3]:5.1f} {r[4]:>6d}/{r[5]:<6d} {r[6]:10.3f} {r[7]:9.3f} "
+              f"{r[8]:10.3f} {r[9]:10.3f} {r[10]:9.3f} {r[11]:11.3f} {r[12]:10.3f} {r[13]:8.1f} {r[14]:8.1f} "
+              f"{r[15]:6d}")
+    print("GPS noise at which the bound's mean |err| is 0.5 %: "
+          + ", ".join(f"{r[0]} {0.5 / r[11] * r[3]:.2f} m" for r in rows if r[3] == 0.3))
+
+
+# ---------------------------------------------------------------------------------------------
+# wall planes: the models' points against the same tracks triangulated with the true cameras
+
+
+def walls_part(draws: int, max_image_px: int, cache: Path | None, max_planes: int = 5,
+               min_distance_m: float = 0.3) -> None:
+    from plugins.sfm.align import apply, umeyama
+    from strecha_data import gt_cameras, reference_points, wall_planes
+    from wall_geometry import assign_to_planes, model_tracks, plane_distances
+
+    if not STRECHA.is_dir():
+        print(f"skipped: {STRECHA} is absent")
+        return
+    lines = []
+    for scene in SCENES:
+        r = reconstruct_scene(scene, max_image_px, cache)
+        m = r["models"]
+        names, cams = m["names"], gt_cameras(STRECHA / scene)
+        C_true = r["C_true"]
+        clouds = {}
+        for label, rec, factor in (("ours", m["ours"], m["ours_factor"]), ("defaults", m["base"], 1.0)):
+            xyz, tracks = model_tracks(rec, names, factor)
+            ref, ok = reference_points(tracks, [cams[n] for n in names])
+            clouds[label] = (xyz[ok], ref[ok])
+        # the walls of both reference clouds together (the same walls for both pipelines)
+        union = np.vstack([clouds["ours"][1], clouds["defaults"][1]])
+        walls, tol = wall_planes(union, C_true, max_planes, min_apart_m=min_distance_m)
+        groups = {label: assign_to_planes(ref, walls, union, tol, 10 * tol) for label, (_, ref) in clouds.items()}
+        keep = [k for k in range(len(walls)) if min(len(g[k]) for g in groups.values()) >= 30]
+        groups = {label: [g[k] for k in keep] for label, g in groups.items()}
+        ref_d = {label: plane_distances(clouds[label][1], g) for label, g in groups.items()}
+        pairs = [k for k, d in enumerate(ref_d["ours"]) if d["metres"] >= min_distance_m]
+        lines.append(f"\n{scene}: {len(keep)} walls (tolerance {100 * tol:.1f} cm; points ours/defaults: "
+                     + ", ".join(f"{len(groups['ours'][k])}/{len(groups['defaults'][k])}" for k in range(len(keep)))
+                     + f"), {len(pairs)} pairs at least {min_distance_m} m apart")
+        for k in range(len(keep)):
+            w = walls[keep[k]]
+            lines.append(f"  wall {k}: normal {np.round(w.normal, 3).tolist()}, centre {np.round(w.centroid, 2).tolist()}, "
+                         f"rms {100 * w.rms_m:.1f} cm")
+        # the shape alone: each model placed on the true centres
+        shape = {}
+        for label, idx, c in (("ours", r["ours_idx"], r["ours_c"]), ("defaults", r["base_idx"], r["base_c"])):
+            sRt = umeyama(c, C_true[list(idx)])
+            shape[label] = _wall_errors(apply(*sRt, clouds[label][0]), groups[label], ref_d[label], pairs)
+        res = {}
+        for sigma in (0.3, 1.0):
+            errs = {"ours": [], "defaults": []}
+            for ours, base in placements(r, cams, sigma, draws):
+                if ours is not None:
+                    errs["ours"].append(_wall_errors(apply(*ours[:3], clouds["ours"][0]), groups["ours"],
+                                                     ref_d["ours"], pairs))
+                errs["defaults"].append(_wall_errors(apply(*base, clouds["defaults"][0]), groups["defaults"],
+                                                     ref_d["defaults"], pairs))
+            res[sigma] = {k: np.abs(np.array(v)) * 100 for k, v in errs.items()}
+        lines.append(f"  {'pair':5s} {'kind':8s} {'ref m':>7s} {'ref dflt m':>10s} {'shape ours%':>11s} "
+                     f"{'shape dflt%':>11s}" + "".join(
+                         f" {f'{g:g}m ours mean/p95%':>19s} {f'{g:g}m dflt mean/p95%':>19s}" for g in res))
+        for j, k in enumerate(pairs):
+            d = ref_d["ours"][k]
+            row = (f"  {'%d-%d' % d['pair']:5s} {d['kind']:8s} {d['metres']:7.3f} {ref_d['defaults'][k]['metres']:10.3f} "
+                   f"{100 * abs(shape['ours'][j]):11.3f} {100 * abs(shape['defaults'][j]):11.3f}")
+            for g in res:
+                o, b = res[g]["ours"][:, j], res[g]["defaults"][:, j]
+                row += f" {o.mean():9.3f}/{np.percentile(o, 95):<9.3f} {b.mean():9.3f}/{np.percentile(b, 95):<9.3f}"
+            lines.append(row)
+        for g in res:
+            o, b = res[g]["ours"], res[g]["defaults"]
+            lines.append(f"  all pairs, {g:g} m GPS: ours mean {o.mean():.3f} % (share of pair-draws within 1 %: "
+                         f"{100 * (o <= 1).mean():.0f} %), defaults mean {b.mean():.3f} % "
+                         f"({100 * (b <= 1).mean():.0f} %); {len(o)} / {len(b)} draws placed")
+    print(f"\nStrecha wall-plane distances: each model's points (error <= 2 px, >= 3 views) against the same "
+          f"tracks triangulated with the true cameras; {draws} GPS noise draws; relative error |d / d_ref - 1|")
+    print("kind parallel: separation of the two walls' centroids along their mean normal; cross: mean of "
+          "each wall's distance to the other's centroid. shape: the model placed on the true centres.")
+    print("\n".join(lines))
+
+
+def _wall_errors(points: np.ndarray, groups, ref_d: list[dict], pairs: list[int]) -> list[float]:
+    from wall_geometry import plane_distances
+
+    d = plane_distances(points, groups)
+    return [d[k]["metres"] / ref_d[k]["metres"] - 1 for k in pairs]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -207,14 +380,21 @@ def _accuracy(est, tru, umeyama, apply):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--part", choices=("strecha", "speed", "all"), default="all")
+    ap.add_argument("--part", choices=("strecha", "walls", "speed", "all"), default="all")
     ap.add_argument("--draws", type=int, default=50, help="GPS noise draws per Strecha case")
     ap.add_argument("--max-image-px", type=int, default=1280, help="ours: long side of the SfM images")
     ap.add_argument("--frames", type=int, default=60, help="frames of the rendered flight")
     ap.add_argument("--cache", type=Path, default=None, help="keep the Strecha reconstructions here (.npz)")
+    ap.add_argument("--min-wall-distance-m", type=float, default=0.3,
+                    help="walls: pairs of walls at least this far apart (fountain's are relief layers of one facade)")
+    ap.add_argument("--scene", choices=SCENES, action="append", help="only this Strecha scene (repeatable)")
     args = ap.parse_args()
+    if args.scene:
+        SCENES[:] = args.scene
     if args.part in ("strecha", "all"):
         strecha_part(args.draws, args.max_image_px, args.cache)
+    if args.part in ("walls", "all"):
+        walls_part(args.draws, args.max_image_px, args.cache, min_distance_m=args.min_wall_distance_m)
     if args.part in ("speed", "all"):
         speed_part(args.frames)
 

@@ -66,3 +66,42 @@ def strecha_dataset(scene_dir: Path, root: Path, gps_sigma_m: float = 0.3, seed:
     ds.write_frames(images, poses=noisy_poses(cams, gps_sigma_m, seed))
     ds.write_json("camera.json", camera_json(first["K"], first["size_px"]), by="ingest")
     return ds, cams
+
+
+def reference_points(tracks, cams: list[dict], max_error_px: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
+    """Tracks (per point a list of (photo index, x_px, y_px) in the full-size photos) triangulated
+    with the ground-truth cameras ``cams`` (in photo order): (points (N, 3) in the true frame,
+    usable (N,): in front of every camera that sees it and reprojected within ``max_error_px``)."""
+    from wall_geometry import pad_tracks, projection, triangulate
+
+    P = np.array([projection(c["K"], c["R"], c["C"]) for c in cams])
+    X, err, ok = triangulate(P, *pad_tracks(tracks))
+    return X, ok & (err < max_error_px)
+
+
+def wall_planes(ref: np.ndarray, C_true: np.ndarray, max_planes: int = 5, max_tilt_deg: float = 25.0,
+                min_apart_m: float = 0.3):
+    """(walls, tolerance_m): the dominant near-vertical planes of a cloud in the true frame
+    (``wall_geometry.dominant_planes``), largest first, at most ``max_planes``. The tolerance is
+    1 % of the median distance from a point to its nearest camera (7 cm on both scenes, at
+    7 m). The vertical is the true frame's z axis (Strecha's cameras are level: their
+    image-down axis is within 2 to 14 degrees of +z); a plane whose normal is more than
+    ``max_tilt_deg`` from horizontal (the ground, a sloping roof) is not a wall. A plane within
+    10 degrees of a larger wall and less than ``min_apart_m`` from it (``plane_distances``) is a
+    layer of that wall's relief (a window recess, a pilaster), not another wall."""
+    import math
+
+    from wall_geometry import dominant_planes, plane_distances
+
+    depth = np.linalg.norm(ref[:, None, :] - np.asarray(C_true)[None], axis=2).min(axis=1)
+    tol = 0.01 * float(np.median(depth))
+    planes = dominant_planes(ref, tol, max_planes=3 * max_planes, min_inliers=100, min_share=0.01)
+    walls = []
+    for p in planes:
+        if abs(p.normal[2]) >= math.sin(math.radians(max_tilt_deg)):
+            continue
+        layer = any(d["angle_deg"] <= 10 and d["metres"] < min_apart_m
+                    for d in (plane_distances(ref, [w.inliers, p.inliers])[0] for w in walls))
+        if not layer:
+            walls.append(p)
+    return walls[:max_planes], tol
