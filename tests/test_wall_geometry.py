@@ -102,14 +102,16 @@ def test_walls_found_and_their_distances_known_and_scaled_by_a_similarity():
 
 @pytest.mark.slow
 def test_strecha_fountain_walls_of_the_sfm_stage(shared_data, tmp_path):
-    """The sfm stage on fountain-P11 (1024 px, GPS 0.3 m as the log): its model's wall planes
+    """The sfm stage on fountain-P11 (its defaults, GPS 0.3 m as the log): its model's wall planes
     against the same tracks triangulated with the true cameras. Placed on the true centres,
     every distance between walls is within 1 %: the shape is right. Placed by the noisy log,
     they are off by the scale's error (GPS alone over an 11-photo arc: a few %), which the
     stage's reported uncertainty covers."""
     import pycolmap
 
+    from plugins.sfm import SfmSettings
     from plugins.sfm.align import apply, umeyama
+    from plugins.sfm.reconstruct import scale_for
     from strecha_data import reference_points, strecha_dataset, wall_planes
     from uvrsab_gcs.stages import discover_stages, run_stages
     from wall_geometry import assign_to_planes, model_tracks
@@ -119,13 +121,13 @@ def test_strecha_fountain_walls_of_the_sfm_stage(shared_data, tmp_path):
         pytest.skip(f"{scene} is absent")
     ds, cams = strecha_dataset(scene, tmp_path / "fountain", gps_sigma_m=0.3, seed=2)
     stages, _ = discover_stages()
-    entry = run_stages(ds, ["sfm"], stages=stages, settings={"sfm": {"gps_sigma_m": 0.3, "gps_vertical_sigma_m": 0.3,
-                                                                     "max_image_px": 1024}})["stages"]["sfm"]
+    entry = run_stages(ds, ["sfm"], stages=stages,
+                       settings={"sfm": {"gps_sigma_m": 0.3, "gps_vertical_sigma_m": 0.3}})["stages"]["sfm"]
     assert entry["status"] == "ok", entry.get("error")
     true = [cams[n] for n in sorted(cams)]
     names = [f"{i:05d}.jpg" for i in range(len(true))]  # the stage's image names: frame order
     rec = pycolmap.Reconstruction(str(ds.path("sfm/model")))  # in ENU, placed by the noisy log
-    xyz, tracks = model_tracks(rec, names, 1024 / 1536)
+    xyz, tracks = model_tracks(rec, names, scale_for(true[0]["size_px"], SfmSettings().max_image_px))
     ref, ok = reference_points(tracks, true)
     assert ok.mean() > 0.95 and len(xyz) > 1000
     xyz, ref = xyz[ok], ref[ok]
@@ -135,7 +137,7 @@ def test_strecha_fountain_walls_of_the_sfm_stage(shared_data, tmp_path):
     assert len(groups) >= 3
     ref_d = plane_distances(ref, groups)
     far = [k for k, d in enumerate(ref_d) if d["metres"] >= 0.3]
-    assert len(far) >= 2 and max(ref_d[k]["metres"] for k in far) > 1.5
+    assert len(far) >= 2  # which walls (relief layers of the one facade) depends on the run: 0.3 to 2.5 m
     cams_enu = {c["frame"]: c for c in ds.read_json("sfm/cameras_enu.json")}
     frames = ds.frames()
     est = np.array([[cams_enu[f.index][k] for k in ("east_m", "north_m", "up_m")] for f in frames])
@@ -148,3 +150,56 @@ def test_strecha_fountain_walls_of_the_sfm_stage(shared_data, tmp_path):
     for k in far:  # placed by the log: the scale's error, which its uncertainty covers
         err = logged[k]["metres"] / ref_d[k]["metres"] - 1
         assert abs(err - (1 / s_fix - 1)) < 0.01 and abs(err) < 3 * sigma
+
+
+def _bench_sfm():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_sfm.py"
+    spec = importlib.util.spec_from_file_location("bench_sfm", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _arc():
+    """11 cameras on a 7 m radius arc, like fountain-P11's (about 4 m rms about their centre)."""
+    ang = np.linspace(-0.6, 0.6, 11)
+    return np.column_stack([7 * np.sin(ang), 7 * (1 - np.cos(ang)), np.zeros(11)])
+
+
+def test_scale_bound_is_what_a_sim3_to_noisy_centres_attains():
+    """bench_sfm.scale_bound (sigma / sqrt(sum |C - C_mean|^2)) against the scatter of
+    Umeyama's scale over noise draws."""
+    from plugins.sfm.align import umeyama
+
+    C, sigma = _arc(), 0.3
+    expect = _bench_sfm().scale_bound(C, sigma)
+    assert expect == pytest.approx(sigma / math.sqrt(np.sum((C - C.mean(axis=0)) ** 2)))
+    rng = np.random.default_rng(0)
+    s_ume = [umeyama(0.25 * C, C + rng.normal(size=C.shape) * sigma)[0] * 0.25 for _ in range(2000)]
+    assert np.std(s_ume) == pytest.approx(expect, rel=0.08) and np.mean(s_ume) == pytest.approx(1.0, abs=3 * expect / 40)
+
+
+@pytest.mark.slow
+def test_the_sfm_stage_alignment_attains_the_scale_bound():
+    """The sfm stage's robust, weighted placement (GPS alone, white noise) scatters its scale
+    no more than the bound allows: there is no better weighting of these positions to find."""
+    from plugins.sfm import SfmSettings, log_measurements, place_in_enu
+    from uvrsab_gcs.dataset import Frame, _frame_pose
+
+    C, sigma = _arc(), 0.3
+    expect = _bench_sfm().scale_bound(C, sigma)
+    rng = np.random.default_rng(1)
+    model = 0.25 * C  # the model's own units: a quarter of metres
+    R_cams = np.tile(np.eye(3), (11, 1, 1))
+    settings = SfmSettings(gps_sigma_m=sigma, gps_vertical_sigma_m=sigma)
+    s_ours = []
+    for k in range(150):
+        noisy = C + rng.normal(size=C.shape) * sigma
+        frames = [Frame(i, f"frames/{i:04d}.jpg", None, float(i),
+                        _frame_pose({"east_m": e, "north_m": n, "up_m": u, "has_position": True}))
+                  for i, (e, n, u) in enumerate(noisy)]
+        s_ours.append(place_in_enu(model, R_cams, log_measurements(frames, settings, None, None), settings).scale * 0.25)
+    assert np.std(s_ours) == pytest.approx(expect, rel=0.2)  # at the bound
