@@ -15,7 +15,9 @@ Two levels:
 * ``full``: the real chain, ``uvrsab sim flight --site EXACT --mission PLANNED_ON_ROUGH`` ->
   ``ingest`` -> ``analyze --stage distance`` (vegetation, sfm, distance). Minutes per case.
 
-Prints: case, truth, measured, error (m and %), uncertainty (1 sigma), wall time; then the mean
+Prints: case, truth, measured, error (m and %), uncertainty (1 sigma), wall time (full: also the
+video-to-gap time, ingest plus analysis; `--fps 2 --ingest-fps 2 --max-video-s 30` is the issue's
+60-frame budget of 4 minutes); then the mean
 absolute error per level. Run: ``python benchmarks/bench_distance.py [--level full] [--cases ...]``.
 """
 
@@ -97,7 +99,8 @@ def run_cloud_case(name: str, work: Path) -> dict:
     return _row(name, mode, truth, e, time.perf_counter() - t0, f"{len(pts)} pts")
 
 
-def run_full_case(name: str, work: Path, fps: float, resolution: str) -> dict:
+def run_full_case(name: str, work: Path, fps: float, resolution: str, ingest_fps: float | None = None,
+                  max_video_s: float = 0.0) -> dict:
     from missions.model import save_mission
     from simlogs.world import world_from_geojson
     from uvrsab_gcs.dataset import FlightDataset
@@ -112,25 +115,31 @@ def run_full_case(name: str, work: Path, fps: float, resolution: str) -> dict:
     truth = truth_gap(world_from_geojson(exact), buildings)
     uv = [str(ROOT / ".venv/bin/uvrsab")] if (ROOT / ".venv/bin/uvrsab").exists() else ["uvrsab"]
     bflags = [x for b in buildings for x in ("-b", b)]
-    t0 = time.perf_counter()
+    rate = ["--fps", str(ingest_fps)] if ingest_fps else []  # else the mode's default rate
     steps = [
         uv + ["sim", "flight", "--site", str(d / "exact.geojson"), "--mode", mode, *bflags, "--mission",
-              str(d / "mission.json"), "--out", str(d / "flight"), "--fps", str(fps), "--resolution", resolution],
+              str(d / "mission.json"), "--out", str(d / "flight"), "--fps", str(fps), "--resolution", resolution,
+              "--max-frames", str(int(round(max_video_s * fps)))],
         uv + ["ingest", "--video", str(d / "flight/video.mp4"), "--log", str(d / "flight/flight.tlog"),
-              "--mission", str(d / "mission.json"), "--out", str(d / "ds")],
+              "--mission", str(d / "mission.json"), "--out", str(d / "ds"), *rate],
     ]
+    times = []
     for cmd in steps:
+        t0 = time.perf_counter()
         r = subprocess.run(cmd, capture_output=True, text=True)
+        times.append(time.perf_counter() - t0)
         if r.returncode != 0:
             return {"case": name, "mode": mode, "truth": truth, "error": r.stderr.strip()[-300:]}
     t1 = time.perf_counter()
     r = subprocess.run(uv + ["analyze", str(d / "ds"), "--stage", "distance"], capture_output=True, text=True)
     wall = time.perf_counter() - t1
-    res = FlightDataset(d / "ds").read_results()["stages"]
+    ds = FlightDataset(d / "ds")
+    res = ds.read_results()["stages"]
     e = res.get("distance", {"status": "missing", "error": r.stderr.strip()[-300:]})
     sfm = res.get("sfm", {})
-    extra = f"render+ingest {t1 - t0:.0f} s; sfm {sfm.get('wall_s', 0):.0f} s, " \
-            f"{(sfm.get('figures', {}).get('registered_frames') or {}).get('value')} frames"
+    extra = f"render {times[0]:.0f} s; video to gap {times[1] + wall:.0f} s (ingest {times[1]:.0f}); " \
+            f"sfm {sfm.get('wall_s', 0):.0f} s, " \
+            f"{(sfm.get('figures', {}).get('registered_frames') or {}).get('value')} of {len(ds.frames())} frames"
     return _row(name, mode, truth, e, wall, extra)
 
 
@@ -151,6 +160,10 @@ def main() -> None:
     ap.add_argument("--cases", nargs="*", default=list(CASES), choices=list(CASES))
     ap.add_argument("--fps", type=float, default=6.0, help="full: rendered video frame rate")
     ap.add_argument("--resolution", default="1280x720", help="full: rendered video size")
+    ap.add_argument("--ingest-fps", type=float, help="full: frames sampled per second (default: the mode's)")
+    ap.add_argument("--max-video-s", type=float, default=0.0,
+                    help="full: render only the first N seconds of each flight (0: all), e.g. 30 s at "
+                         "--ingest-fps 2 for the issue's 60-frame video-to-gap budget")
     ap.add_argument("--keep", help="full/cloud: work folder to keep (default: a temporary one)")
     args = ap.parse_args()
     work = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="bench_distance_"))
@@ -160,7 +173,8 @@ def main() -> None:
           f"{'1 sigma':>8s} {'wall s':>7s}  notes")
     rows = []
     for name in args.cases:
-        row = run_cloud_case(name, work) if args.level == "cloud" else run_full_case(name, work, args.fps, args.resolution)
+        row = (run_cloud_case(name, work) if args.level == "cloud" else
+               run_full_case(name, work, args.fps, args.resolution, args.ingest_fps, args.max_video_s))
         rows.append(row)
         if "error" in row:
             print(f"{name:28s} {row['mode']:10s} {row['truth']:8.3f} {'FAILED':>9s}  {row['error']}", flush=True)
