@@ -100,6 +100,24 @@ def test_anchored_mosaic_corners_within_half_a_percent_of_the_extent():
     assert res.canvases[0].height_px == pytest.approx(h_m / GSD_M, abs=8)
 
 
+def test_a_lane_logged_as_turned_takes_the_images_direction():
+    """The middle lane flown backwards (the camera kept facing east) but logged with the yaw of a
+    turned aircraft (270 deg): its images move against the logged heading, so the log's yaw is
+    replaced by the images' direction along the GPS track; one mosaic, corners as accurate."""
+    poses = lawnmower()
+    true_poses = [(e, n, 90.0) for e, n, _ in poses]  # every lane's images face east
+    frames, truth, fixes, _ = flight(poses=true_poses)
+    yaws = [y + np.random.default_rng(7).normal(0, 1.0) for _, _, y in poses]  # the log: lane 2 at 270
+    res = stitch_stage().stitch_images(frames, fixes_en=fixes, yaws_deg=yaws)
+    chain = res.chain
+    assert any("logged yaw is" in note for note in chain.notes), chain.notes
+    assert len(res.components) == 1 and len(res.components[0]) == len(frames)
+    true_c = np.vstack([corners(M) for M in truth])
+    ours = np.vstack([corners(chain.transforms[k]) for k in range(len(frames))])
+    extent = float(np.max(true_c.max(0) - true_c.min(0)))
+    assert np.linalg.norm(ours - true_c, axis=1).max() < 0.005 * extent
+
+
 def test_mosaic_pixels_match_the_plane():
     """The blended mosaic shows the texture where the truth says (feathering leaves no seams to speak of)."""
     frames, truth, fixes, yaws = flight(seed=2)

@@ -516,6 +516,7 @@ def stitch_chain(greys: list[np.ndarray], scale: float, size_px: tuple[int, int]
         placement_ms.append(1000 * (time.perf_counter() - t0))
         progress(0.5 * (k + 1) / n, f"tracking frame {k + 1}/{n}")
     # 2. the scale at the roof from GPS against the image; failed pairs retried on the telemetry's guess
+    yaws = correct_yaws(n, pairs, fixes, yaws, centre, s, notes)
     gsd = measure_gsd(list(pairs.values()), fixes, yaws, centre, s.gps_relative_sigma_m)
     if gsd is None and gsd_prior_m and sum(f is not None for f in fixes) >= 3:
         # too few pairs to measure it: the altitude's GSD seeds the guided matching; each
@@ -564,13 +565,34 @@ def stitch_chain(greys: list[np.ndarray], scale: float, size_px: tuple[int, int]
         scored.sort(reverse=True)
         cand += [(i, j) for _, j in scored[: s.lane_pairs_per_frame]]
     lane_pairs = 0
+    segment = np.cumsum([k == 0 or (k - 1, k) not in pairs for k in range(n)])  # chains placed on their own
+    held: dict[tuple[int, int], list[tuple[PairMatch, np.ndarray]]] = {}
     for q, (i, j) in enumerate(cand):
         guess = compose(cv2.invertAffineTransform(init[i]), init[j])  # j px -> i px
         match, _ = match_pair(feats[i], feats[j], scale, s, i, j, guess, allow_orb=False, allow_unguided=False)
         if match is not None and _agrees(match.M_ji, guess, size_px, max_px=_lane_tolerance_px(s, gsd, size_px)):
             pairs[(i, j)] = match
             lane_pairs += 1
+        elif match is not None and gsd is not None and segment[i] != segment[j] and _agrees(
+                match.M_ji, guess, size_px, max_px=_lane_tolerance_px(s, gsd, size_px, same_chain=False)):
+            # two chains each placed on their own fixes are off by the GPS's absolute error: such
+            # matches count when at least two of them agree on that offset
+            moved = _apply(init[i], _apply(match.M_ji, centre[None]))[0] - _apply(init[j], centre[None])[0]
+            held.setdefault((segment[i], segment[j]), []).append((match, moved))
         progress(0.5 + 0.4 * (q + 1) / max(1, len(cand)), "lane-to-lane overlaps")
+    joined = _components(n, list(pairs), [True] * n)
+    part_of = {k: q for q, comp in enumerate(joined) for k in comp}
+    for group in held.values():  # only chains that no match within the tolerance joined
+        offsets = np.array([o for _, o in group])
+        agree = np.linalg.norm(offsets[:, None] - offsets[None], axis=2) < 2 * s.gps_relative_sigma_m
+        best = int(np.argmax(agree.sum(1)))
+        a, b = part_of[group[0][0].i], part_of[group[0][0].j]
+        if agree[best].sum() >= 2 and a != b:
+            for (match, _), ok in zip(group, agree[best]):
+                if ok:
+                    pairs[(match.i, match.j)] = match
+                    lane_pairs += 1
+            part_of = {k: (a if q == b else q) for k, q in part_of.items()}
     notes.append(f"{lane_pairs} lane-to-lane matches of {len(cand)} tried")
     # 5. components of the match graph, each solved by least squares
     plist = list(pairs.values())
@@ -604,6 +626,51 @@ def stitch_chain(greys: list[np.ndarray], scale: float, size_px: tuple[int, int]
         breaks=breaks, rmse_px=float(np.sqrt(np.mean(np.square(all_rms)))) if all_rms else 0.0, anchored=anchored,
         gps_residual_m=float(np.sqrt(np.mean(np.square(all_gps)))) if all_gps else None,
         placement_ms=placement_ms, notes=notes)
+
+
+def correct_yaws(n: int, pairs: dict, fixes: list, yaws: list, centre: np.ndarray, s: ChainSettings,
+                 notes: list[str]) -> list:
+    """Yaws that the images contradict, replaced by the images' own. Each chain of consecutive
+    matches is fitted to its GPS fixes (rotation from the track, not the yaw); a frame's image
+    direction then follows from the chain, and a run of at least three consecutive frames whose
+    logged yaw is off that direction by the same amount, more than three absolute yaw sigmas (a
+    camera logged as turned for a lane flown backwards), takes the images' direction."""
+    out = list(yaws)
+    seg_of, chain = [], []
+    for k in range(n):
+        if k > 0 and (k - 1, k) in pairs:
+            chain.append(compose(chain[-1], pairs[(k - 1, k)].M_ji))
+            seg_of[-1].append(k)
+        else:
+            chain.append(np.array([[1.0, 0, 0], [0, 1.0, 0]]))
+            seg_of.append([k])
+    for seg in seg_of:
+        have = [k for k in seg if fixes[k] is not None and yaws[k] is not None]
+        if len(have) < 3:
+            continue
+        src = np.array([_apply(chain[k], centre[None])[0] for k in have])
+        dst = np.array([[fixes[k][0], -fixes[k][1]] for k in have])
+        if float(np.sqrt(((dst - dst.mean(0)) ** 2).sum(1).mean())) < 3 * s.gps_sigma_m:
+            continue
+        S = umeyama_2d(src, dst)
+        theta = math.atan2(S[1, 0], S[0, 0])
+        off = np.array([math.degrees(float(_wrap(theta + math.atan2(chain[k][1, 0], chain[k][0, 0])
+                                                 - math.radians(yaws[k])))) for k in have])
+        q = 0
+        while q < len(have):
+            r = q
+            while r + 1 < len(have) and abs(_wrap(math.radians(off[r + 1] - off[q]))) < math.radians(
+                    3 * s.yaw_sigma_deg):
+                r += 1
+            run = off[q:r + 1]
+            mid = math.degrees(math.atan2(np.mean(np.sin(np.radians(run))), np.mean(np.cos(np.radians(run)))))
+            if r - q + 1 >= 3 and abs(mid) > 3 * s.yaw_sigma_deg:
+                for k in have[q:r + 1]:
+                    out[k] = (yaws[k] + mid + 180.0) % 360.0 - 180.0
+                notes.append(f"frames {have[q]}-{have[r]}: the logged yaw is {mid:+.0f} deg off the images' "
+                             "direction along the GPS track: the images' direction used")
+            q = r + 1
+    return out
 
 
 def _component_scale(T: list[np.ndarray], comp: list[int], fixes: list, centre: np.ndarray,
@@ -670,9 +737,13 @@ def _matches_telemetry(M: np.ndarray, guess: np.ndarray, s: ChainSettings, gsd: 
     return shift_px < 3.0 * s.gps_relative_sigma_m / gsd and turn_deg < 3.0 * s.yaw_relative_sigma_deg
 
 
-def _lane_tolerance_px(s: ChainSettings, gsd: float | None, size_px) -> float:
-    """How far a lane-to-lane match's frame corners may land from the prediction."""
-    return 0.2 * size_px[0] if gsd is None else 4.0 * s.gps_relative_sigma_m / gsd
+def _lane_tolerance_px(s: ChainSettings, gsd: float | None, size_px, same_chain: bool = True) -> float:
+    """How far a lane-to-lane match's frame corners may land from the prediction: four relative GPS
+    sigmas within one chain of matches, four absolute ones between two chains that were each
+    placed on their own fixes (photo lanes flown minutes apart)."""
+    if gsd is None:
+        return 0.2 * size_px[0]
+    return 4.0 * (s.gps_relative_sigma_m if same_chain else s.gps_sigma_m) / gsd
 
 
 def _agrees(M: np.ndarray, guess: np.ndarray, size_px, max_px: float) -> bool:
