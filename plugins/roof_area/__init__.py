@@ -35,9 +35,11 @@ from uvrsab_gcs.errors import UserError
 from uvrsab_gcs.point_cloud import ply_points, read_ply_vertices
 from uvrsab_gcs.stages import Figure, Stage, StageOutput
 
-from .area import (backproject, component_at, formula_area_m2, outline_px, pair_roof_distance,
+from .area import (backproject, component_at, formula_area_m2, ground_region_px, outline_px, pair_ground_homography,
+                   pair_roof_distance,
                    sfm_roof_height, touches_border, undistort_polygon)
 from .fuse import fuse_roof_plane, roof_component, undistort_mask
+from .height_mask import apply_removal, height_votes, not_roof_pixels, prepare_gray, redistort_mask
 from .shape import plan_shape, simplify_polygon
 
 MASK_STAGE = "roof_mask"
@@ -51,9 +53,18 @@ class RoofAreaSettings:
     min_pair_baseline_m: float = 2.0  # parallax pairs: at least this far apart (and 8 % of the altitude)
     max_pairs: int = 24
     pair_partners: int = 2  # parallax pairs per frame (their median over all pairs is the roof height)
-    relative_pose: str = "image"  # parallax pairs: relative pose from the images (essential matrix) or the log
+    # parallax pairs: plane (the ground's homography takes out the rotation; the baseline from the
+    # log), image (relative pose from the essential matrix) or log (the log's poses)
+    relative_pose: str = "plane"
+    baseline_smoothing_s: float = 4.0  # parallax baselines from the positions smoothed over this (0: raw)
     simplify_m: float | None = None  # plan polygon simplification tolerance (None: 1.5 % of its size)
     use_sfm: bool = True  # the roof plane from sfm/points.ply when the sfm stage ran
+    # the masks' height check (see height_mask): pixels near the outline that partner frames see
+    # below the roof's measured height (paving, a facade) leave the mask
+    height_check: bool = True
+    height_check_baselines: tuple[float, ...] = (0.1, 0.15, 0.2)  # partner baselines, shares of the height
+    height_check_band_frac: float = 0.1  # how far inside the outline it looks, share of the roof's size
+    height_check_max_removed: float = 0.35  # a check that would remove more of a mask is not trusted
 
 
 class RoofAreaStage(Stage):
@@ -131,6 +142,9 @@ class RoofAreaStage(Stage):
             raise ValueError(f"no roof found for {label} in any frame (roof_mask found none there)")
         plane = self._roof_plane(ds, b, site, frames, picked, masks, K, dist, size, s)
         notes += plane.get("notes", [])
+        checked = {}
+        if s.height_check and plane["source"] in ("parallax", "sfm") and ds.has("frames"):
+            picked, checked = self._height_check(ds, site, frames, picked, masks, plane, K, dist, size, s)
         per_frame = []
         for f in frames:
             if f.file not in picked:
@@ -138,6 +152,8 @@ class RoofAreaStage(Stage):
             mask = picked[f.file]
             entry = {"frame": f.file, "touches_border": touches_border(mask, s.border_px),
                      "pixels": int(mask.sum()), "area_m2": None, "d_m": None, "contour_px": None}
+            if f.file in checked:
+                entry["height_check"] = checked[f.file]
             poly_px = outline_px(mask)
             entry["contour_px"] = [[round(x, 1), round(y, 1)] for x, y in np.asarray(poly_px.exterior.coords)[::max(1, len(poly_px.exterior.coords) // 200)]] if not poly_px.is_empty else None
             pose = f.pose
@@ -301,6 +317,84 @@ class RoofAreaStage(Stage):
         raise UserError("no roof height: no frame pair shows parallax between roof and ground, no sfm "
                         "reconstruction and no site height (fly a pass with some baseline, or give the site)", ds.root)
 
+    def _height_check(self, ds, site, frames, picked, masks, plane, K, dist, size, s) -> tuple[dict, dict]:
+        """The frames' roof masks (those clear of the border) less the pixels near their outline that
+        partner frames see below the roof's measured height (see ``height_mask``); and per frame what
+        the check did."""
+        z = float(plane["z_roof_m"])  # the roof's height above the ground (the log's heights are above it)
+        table = ds.telemetry() if ds.has("telemetry.npz") else None
+        smooth = velocity_track_poses(frames, table) or smoothed_poses(frames, s.baseline_smoothing_s)
+        posed = [f for f in frames if f.pose is not None and f.pose.enu_m is not None and f.pose.up_m is not None]
+        cache: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+
+        def grays(f):
+            if f.file not in cache:
+                img = ds.frame_image(f)
+                cache[f.file] = (cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), prepare_gray(img, K, dist), img)
+            return cache[f.file]
+
+        out, info = dict(picked), {}
+        for f in posed:
+            mask = picked.get(f.file)
+            if mask is None or touches_border(mask, s.border_px) or z <= 0.5:
+                continue
+            pose_i = smooth.get(f.file, f.pose)
+            d = float(pose_i.up_m)
+            if d - z <= 0.5:
+                continue
+            g8_i, gf_i, img_i = grays(f)
+            size_px = math.sqrt(float(mask.sum()))
+            not_ground = masks[f.file] | self._other_footprints(site, f.pose, K, size)
+            region = ground_region_px(img_i, not_ground, max(3.0, 0.2 * size_px))
+            mask_und = undistort_mask(mask, K, dist)
+            band = max(6.0, s.height_check_band_frac * size_px)
+            ys, xs = np.nonzero(mask_und)
+            if len(ys) == 0:
+                continue
+            pad = int(band) + 8
+            h, w = mask.shape
+            x0, y0 = max(0, xs.min() - pad), max(0, ys.min() - pad)
+            crop = gf_i[y0:min(h, ys.max() + pad + 1), x0:min(w, xs.max() + pad + 1)]
+            votes, chosen = [], []
+            for share in s.height_check_baselines:
+                options = [(abs(float(np.linalg.norm(smooth.get(g.file, g.pose).enu_m - pose_i.enu_m)) - share * d), g.file, g)
+                           for g in posed if g is not f and g.file not in chosen]
+                if not options:
+                    break
+                _, _, g = min(options, key=lambda o: (o[0], o[1]))
+                pose_j = smooth.get(g.file, g.pose)
+                if float(np.linalg.norm(pose_j.enu_m - pose_i.enu_m)) < 0.04 * d:
+                    continue  # too little parallax to tell a roof from the ground
+                chosen.append(g.file)
+                g8_j, gf_j, _ = grays(g)
+                Hn = pair_ground_homography(g8_i, g8_j, region, K, dist)
+                if Hn is not None:
+                    votes.append(height_votes(crop, gf_j, (x0, y0), Hn, K, pose_i, pose_j, z))
+            if not votes:
+                info[f.file] = {"partners": 0, "removed_px": 0}
+                continue
+            remove = redistort_mask(not_roof_pixels(mask_und, votes, (x0, y0), band), K, dist) & mask
+            removed = int(remove.sum())
+            entry = {"partners": len(votes), "removed_px": removed}
+            if removed and removed <= s.height_check_max_removed * mask.sum():
+                out[f.file] = apply_removal(mask, remove)
+                entry["removed_px"] = int(mask.sum() - out[f.file].sum())
+            elif removed:
+                entry["refused"] = "it would remove too much of the mask"
+            info[f.file] = entry
+        return out, info
+
+    @staticmethod
+    def _other_footprints(site, pose, K, size) -> np.ndarray:
+        w, h = size
+        out = np.zeros((h, w), bool)
+        if site is not None:
+            for other in site.buildings.values():
+                p = _footprint_px(other, pose, K, (w, h))
+                if p is not None:
+                    out |= p
+        return out
+
     def _parallax(self, ds, b, site, frames, picked, masks, K, dist, s) -> list[dict]:
         posed = [f for f in frames if f.file in picked and f.pose is not None and f.pose.enu_m is not None
                  and f.pose.up_m is not None]
@@ -320,6 +414,8 @@ class RoofAreaStage(Stage):
         def gray(f):
             return cv2.cvtColor(image(f), cv2.COLOR_BGR2GRAY)
 
+        table = ds.telemetry() if ds.has("telemetry.npz") else None
+        smooth = velocity_track_poses(frames, table) or smoothed_poses(frames, s.baseline_smoothing_s)
         candidates = []
         for i, fi in enumerate(usable):
             need = max(s.min_pair_baseline_m, 0.08 * float(fi.pose.up_m))
@@ -342,8 +438,8 @@ class RoofAreaStage(Stage):
                     p = _footprint_px(other, fi.pose, K, (w, h))
                     if p is not None:
                         not_ground |= p
-            got = pair_roof_distance(image(fi), gray(fj), picked[fi.file], not_ground, fi.pose, fj.pose, K, dist,
-                                     relative_pose=s.relative_pose)
+            got = pair_roof_distance(image(fi), gray(fj), picked[fi.file], not_ground, smooth.get(fi.file, fi.pose),
+                                     smooth.get(fj.file, fj.pose), K, dist, relative_pose=s.relative_pose)
             if got is not None:
                 out.append({"frame": fi.file, "with": fj.file, **{k: round(v, 4) if isinstance(v, float) else v
                                                                    for k, v in got.items()}})
@@ -395,6 +491,61 @@ class RoofAreaStage(Stage):
         if plans:
             out.append(ds.write_picture(self.name, "roof_plan.png", _plan_picture(plans)))
         return out
+
+
+def velocity_track_poses(frames, table, max_gap_s: float = 1.0) -> dict:
+    """Frame file -> pose whose position is the log's GNSS velocity integrated to the frame's log
+    time, anchored on the frames' mean logged position: a Doppler velocity integrated over a few
+    seconds gives the baselines between frames to centimetres, where differenced GPS fixes are
+    decimetres off. Empty when the log has no velocity or a gap over ``max_gap_s`` in it."""
+    import dataclasses
+
+    cols = ("vel_e_m_s", "vel_n_m_s", "vel_d_m_s")
+    if table is None or len(table) < 2 or not all(table.has(c) for c in cols):
+        return {}
+    posed = [f for f in frames if f.pose is not None and f.pose.enu_m is not None and f.t_s is not None]
+    if len(posed) < 2:
+        return {}
+    t_log = np.asarray(table.t_s, float)
+    vel = np.column_stack([table["vel_e_m_s"], table["vel_n_m_s"], -np.asarray(table["vel_d_m_s"], float)])
+    ok = np.isfinite(vel).all(axis=1) & np.isfinite(t_log)
+    t_log, vel = t_log[ok], vel[ok]
+    t = np.array([float(f.t_s) for f in posed])
+    inside = (t_log >= t.min() - max_gap_s) & (t_log <= t.max() + max_gap_s)
+    if inside.sum() < 2 or np.diff(t_log[inside]).max() > max_gap_s or t.min() < t_log[0] or t.max() > t_log[-1]:
+        return {}
+    steps = 0.5 * (vel[1:] + vel[:-1]) * np.diff(t_log)[:, None]
+    track = np.vstack([np.zeros(3), np.cumsum(steps, axis=0)])
+    at = np.column_stack([np.interp(t, t_log, track[:, k]) for k in range(3)])
+    logged = np.array([f.pose.enu_m for f in posed])
+    at += logged.mean(axis=0) - at.mean(axis=0)
+    return {f.file: dataclasses.replace(f.pose, east_m=float(e), north_m=float(n), up_m=float(u))
+            for f, (e, n, u) in zip(posed, at)}
+
+
+def smoothed_poses(frames, window_s: float, min_frames: int = 5) -> dict:
+    """Frame file -> pose with its position replaced by a quadratic fit in time over the frames
+    within ``window_s`` either side (the GPS's white noise, a few decimetres per fix, is most of a
+    short baseline's error; the flight path is smooth over seconds). Frames without a time or
+    with too few neighbours keep their pose."""
+    import dataclasses
+
+    posed = [f for f in frames if f.pose is not None and f.pose.enu_m is not None and f.t_s is not None]
+    if window_s <= 0 or len(posed) < min_frames:
+        return {}
+    t = np.array([float(f.t_s) for f in posed])
+    P = np.array([f.pose.enu_m for f in posed])
+    out = {}
+    for k, f in enumerate(posed):
+        near = np.abs(t - t[k]) <= window_s
+        if near.sum() < min_frames:
+            continue
+        dt = t[near] - t[k]
+        A = np.column_stack([np.ones(near.sum()), dt])
+        coef, *_ = np.linalg.lstsq(A, P[near], rcond=None)
+        e, n, u = coef[0]
+        out[f.file] = dataclasses.replace(f.pose, east_m=float(e), north_m=float(n), up_m=float(u))
+    return out
 
 
 def _voted_outline(used: list[dict], picked: dict, frames, K, dist, z_roof_m: float, border_px: int) -> Polygon | None:

@@ -150,12 +150,15 @@ def _exgr_vegetation(image_bgr: np.ndarray) -> np.ndarray:
     return (exgr > 0.05) & (g >= b)
 
 
-def _edge_height(below: np.ndarray, edge_px: np.ndarray) -> float:
+def _edge_height(below: np.ndarray, edge_px: np.ndarray, ground: float | None = None) -> float:
     """Depth of the roof at its outline: a line fitted to depth against distance from the outline
     (level on a flat roof, rising up a pitched one towards the ridge), taken at the outline; two
-    passes, the second without the points beyond 3 MADs (rooftop objects, stray tracks)."""
+    passes, the second without the points beyond 3 MADs (rooftop objects, stray tracks). Points
+    nearer the ``ground`` depth than the roof's (ground tracked along a mask that spills over the
+    eaves) are left out first."""
     centre = _peak(below)
-    keep = np.abs(below - centre) < 0.1 * centre
+    window = 0.1 * centre if ground is None else 0.5 * max(ground - centre, 1e-6)
+    keep = np.abs(below - centre) < window
     x, y = edge_px[keep], below[keep]
     if len(x) < 8 or np.ptp(x) < 2:
         return centre
@@ -184,6 +187,106 @@ def _track(gray_i, gray_j, region: np.ndarray, count: int) -> tuple[np.ndarray, 
     return pts[ok, 0].astype(np.float64), nxt[ok, 0].astype(np.float64)
 
 
+def ground_homography(p_i: np.ndarray, p_j: np.ndarray, K: np.ndarray, threshold_px: float = 1.0) -> np.ndarray | None:
+    """The ground plane's homography from frame i to frame j in normalised camera coordinates,
+    scaled as ``R + t n^T / d`` (its middle singular value 1, ground points in front of camera j);
+    None when the points do not fit one."""
+    H = _deepest_plane(p_i, p_j, threshold_px)
+    if H is None:
+        return None
+    Hn = np.linalg.inv(K) @ H @ K
+    Hn = Hn / np.linalg.svd(Hn, compute_uv=False)[1]
+    x = np.column_stack([p_i, np.ones(len(p_i))]) @ np.linalg.inv(K).T
+    if np.median((x @ Hn.T)[:, 2]) < 0:
+        Hn = -Hn
+    return Hn
+
+
+def _deepest_plane(p_i: np.ndarray, p_j: np.ndarray, threshold_px: float, min_share: float = 0.2,
+                   planes: int = 3) -> np.ndarray | None:
+    """The pixel homography of the deepest plane among the points (up to ``planes`` planes, each
+    with at least ``min_share`` of them): without a site, other roofs are in the ground region,
+    and the ground is the plane that the others stand above (their motion relative to it is
+    along the epipolar direction, the ground's relative to theirs against it)."""
+    found = []
+    left = np.ones(len(p_i), bool)
+    for _ in range(planes):
+        if left.sum() < max(12, min_share * len(p_i)):
+            break
+        H, inl = cv2.findHomography(p_i[left], p_j[left], cv2.RANSAC, threshold_px, maxIters=4000, confidence=0.999)
+        if H is None or inl is None or inl.sum() < max(12, min_share * len(p_i)):
+            break
+        idx = np.flatnonzero(left)[inl[:, 0] > 0]
+        found.append((H, idx))
+        left[idx] = False
+    if not found:
+        return None
+    if len(found) == 1:
+        return found[0][0]
+    # a point of a deeper plane moves less than the nearer plane's homography predicts along
+    # the flow: the deepest plane's points lag every other plane's prediction
+    def lag(H, idx):
+        pred = cv2.perspectiveTransform(p_i[idx][:, None, :], H)[:, 0]
+        flow = pred - p_i[idx]
+        return float(np.median(((p_j[idx] - pred) * flow).sum(1) / np.maximum((flow * flow).sum(1), 1e-9)))
+    depth_rank = [sum(lag(Ha, idx_b) for k, (Ha, _) in enumerate(found) if k != kb)
+                  for kb, (_, idx_b) in enumerate(found)]
+    return found[int(np.argmin(depth_rank))][0]
+
+
+def plane_parallax_below(p_i: np.ndarray, p_j: np.ndarray, is_ground: np.ndarray, K: np.ndarray, pose_i,
+                         pose_j) -> np.ndarray | None:
+    """Depth below camera i (metres, along the log's gravity) of each tracked point, by plane plus
+    parallax: the ground's homography between the frames (from the ground points) takes out the
+    relative rotation, whatever the log's attitude noise; what is left of a point's motion is its
+    parallax, along the baseline and in proportion to its height over the ground divided by its
+    depth (``beta = h / Z``). The baseline (camera j's position relative to camera i over the
+    camera's height above the ground) comes from the log; its error scales the heights, not the
+    camera's height ``pose_i.up_m``, so a 3 % baseline error moves a 5 m roof by 15 cm. None when
+    the ground gives no homography."""
+    Hn = ground_homography(p_i[is_ground], p_j[is_ground], K)
+    if Hn is None:
+        return None
+    d = float(pose_i.up_m)
+    R_i, R_j = pose_rotation(pose_i), pose_rotation(pose_j)
+    tau = R_j.T @ (np.asarray(pose_i.enu_m, float) - np.asarray(pose_j.enu_m, float)) / d
+    n = R_i.T @ np.array([0.0, 0.0, -1.0])  # the ground's normal (down) in camera i's axes
+    Kinv = np.linalg.inv(K)
+    x = np.column_stack([p_i, np.ones(len(p_i))]) @ Kinv.T
+    m = (np.column_stack([p_j, np.ones(len(p_j))]) @ Kinv.T)[:, :2]
+    a = x @ Hn.T
+    # m (a_z + beta tau_z) = a_xy + beta tau_xy, least squares in beta
+    u = m * tau[2] - tau[None, :2]
+    v = a[:, :2] - m * a[:, 2:3]
+    beta = (u * v).sum(1) / np.maximum((u * u).sum(1), 1e-12)
+    nx = x @ n
+    with np.errstate(divide="ignore", invalid="ignore"):
+        below = d * nx / (nx + beta)
+    return np.where(np.isfinite(below) & (nx > 0), below, np.nan)
+
+
+def ground_region_px(image_i: np.ndarray, not_ground_i: np.ndarray, band_px: float) -> np.ndarray:
+    """Where frame i's ground is: away (``band_px``) from every roof and off vegetation (trees
+    stand above the ground)."""
+    grow = cv2.dilate(not_ground_i.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (int(band_px) | 1,) * 2))
+    veg = cv2.dilate(_exgr_vegetation(image_i).astype(np.uint8), np.ones((9, 9), np.uint8)) > 0
+    return (grow == 0) & ~veg
+
+
+def pair_ground_homography(gray_i: np.ndarray, gray_j: np.ndarray, region_i: np.ndarray, K: np.ndarray,
+                           dist) -> np.ndarray | None:
+    """The ground's normalised homography from frame i to frame j (see ``ground_homography``)
+    from corners of ``region_i`` tracked into frame j, undistorted; None when they give none."""
+    g_i, g_j = _track(gray_i, gray_j, region_i, 1500)
+    if len(g_i) < 12:
+        return None
+    if dist is not None and np.any(np.asarray(dist, float) != 0):
+        d = np.asarray(dist, float)
+        g_i = cv2.undistortPoints(g_i[:, None, :], K, d, P=K)[:, 0, :]
+        g_j = cv2.undistortPoints(g_j[:, None, :], K, d, P=K)[:, 0, :]
+    return ground_homography(g_i, g_j, K)
+
+
 def pair_roof_distance(image_i: np.ndarray, gray_j: np.ndarray, roof_i: np.ndarray, not_ground_i: np.ndarray,
                        pose_i, pose_j, K: np.ndarray, dist, band_frac: float = 0.2,
                        min_points: int = 12, relative_pose: str = "image") -> dict | None:
@@ -202,9 +305,7 @@ def pair_roof_distance(image_i: np.ndarray, gray_j: np.ndarray, roof_i: np.ndarr
     band = max(3.0, band_frac * size)
     depth_in = cv2.distanceTransform(roof_i.astype(np.uint8), cv2.DIST_L2, 3)
     roof_region = roof_i & (depth_in <= band) & (depth_in >= 2)
-    grow = cv2.dilate(not_ground_i.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (int(band) | 1,) * 2))
-    veg = cv2.dilate(_exgr_vegetation(image_i).astype(np.uint8), np.ones((9, 9), np.uint8)) > 0
-    ground_region = (grow == 0) & ~veg
+    ground_region = ground_region_px(image_i, not_ground_i, band)
     r_i, r_j = _track(gray_i, gray_j, roof_region, 1500)
     g_i, g_j = _track(gray_i, gray_j, ground_region, 1500)
     if len(r_i) < min_points or len(g_i) < min_points:
@@ -218,7 +319,12 @@ def pair_roof_distance(image_i: np.ndarray, gray_j: np.ndarray, roof_i: np.ndarr
     edge_px = np.concatenate([depth_in[np.clip(np.round(r_i[:, 1]).astype(int), 0, h - 1),
                                        np.clip(np.round(r_i[:, 0]).astype(int), 0, w - 1)], np.zeros(len(g_i))])
     down_cam = pose_rotation(pose_i).T @ np.array([0.0, 0.0, -1.0])  # the log's gravity, in camera i's axes
-    if relative_pose == "image":
+    if relative_pose == "plane":
+        below = plane_parallax_below(p_i, p_j, ~is_roof, K, pose_i, pose_j)
+        if below is None:
+            return None
+        keep = np.ones(len(below), bool)
+    elif relative_pose == "image":
         # relative rotation and baseline direction from the images (essential matrix): the log's
         # attitude noise (a few pixels) would otherwise bias the depths; the scale cancels in the ratio
         E, inl = cv2.findEssentialMat(p_i, p_j, K, cv2.RANSAC, 0.999, 0.75)
@@ -243,7 +349,7 @@ def pair_roof_distance(image_i: np.ndarray, gray_j: np.ndarray, roof_i: np.ndarr
     if len(rb) < min_points or len(gb) < min_points:
         return None
     ground = _farthest_peak(gb)
-    roof = _edge_height(rb, edge_px[is_roof & good])
+    roof = _edge_height(rb, edge_px[is_roof & good], ground)
     if not (np.isfinite(roof) and ground > 0):
         return None
     ratio = roof / ground
