@@ -399,15 +399,14 @@ def test_height_cue_two_roofs_at_their_own_heights_and_stray_points():
     assert (found & ~near).sum() < 0.001 * roof.sum()
 
 
-def _two_face_roof(tile_bgr, shape=(300, 500), seed=5):
-    """A pitched roof of two faces lit differently (the north face, 40 % of the roof, at 55 % of the
-    south one's light), a grid of solar modules (dark blue-grey frames, lighter cells) on the south
-    face and a cast shadow on it; returns the image, the roof mask and the panel's truth. (When the
-    shaded face is the larger part, the lit face reads as an object: a known limit.)"""
+def _two_face_roof(tile_bgr, shape=(300, 500), seed=5, shaded_frac=0.4):
+    """A pitched roof of two faces lit differently (the north face, ``shaded_frac`` of the roof, at
+    55 % of the south one's light), a grid of solar modules (dark blue-grey frames, lighter cells)
+    on the south face and a cast shadow on it; returns the image, the roof mask and the panel's truth."""
     rng = np.random.default_rng(seed)
     h, w = shape
     img = np.clip(np.array(tile_bgr, np.float32) + rng.normal(0, 6, (h, w, 1)), 0, 255)
-    img[: int(0.4 * h)] *= 0.55
+    img[: int(shaded_frac * h)] *= 0.55
     panel = np.zeros(shape, bool)
     panel[170:260, 60:300] = True
     cells = np.full((90, 240, 3), (150, 120, 110), np.float32)  # bluish grey module cells
@@ -428,10 +427,50 @@ def test_solar_modules_on_a_roof_of_two_faces(tile_bgr):
     assert (found & ~panel).sum() < 0.01 * roof.sum()
 
 
+def test_the_lit_face_of_a_roof_mostly_in_shade_is_roof():
+    """The shaded face is 60 % of the roof: its colour is the roof's median, and the lit face (the
+    same tiles in full light) would read as an object; found as a face of its own (a colour cluster
+    of the roof's hue, 15 % of the roof or more), it is judged against its own colour."""
+    rng = np.random.default_rng(5)
+    img = np.clip(np.array((60, 80, 150), np.float32) + rng.normal(0, 6, (300, 500, 1)), 0, 255)
+    img[:180] *= 0.55
+    img = img.astype(np.uint8)
+    roof = np.ones((300, 500), bool)
+    panel = np.zeros(roof.shape, bool)
+    panel[200:280, 100:340] = True
+    cells = np.full((80, 240, 3), (150, 120, 110), np.uint8)
+    cells[::16] = cells[:, ::20] = (90, 70, 65)
+    img[200:280, 100:340] = cells
+    found = nse_stage().detect(img, roof, m_per_px=0.05)
+    assert iou(found, panel) > 0.8, iou(found, panel)
+    assert (found & ~panel).sum() < 0.01 * roof.sum(), (found & ~panel).sum() / roof.sum()
+
+
+def test_an_array_found_module_by_module_is_one_array():
+    """Solar modules 1 x 1.6 m with 0.2 m gaps of roof between them (at 0.1 m pixels the gaps read as
+    roof): the array, gaps included, is one object; two boxes 1.5 m apart stay two."""
+    roof = np.ones((300, 400), bool)
+    img = concrete(roof.shape, 3)
+    array = np.zeros(roof.shape, bool)
+    array[40:40 + 3 * 18 - 2, 40:40 + 6 * 12 - 2] = True
+    for r in range(3):
+        for c in range(6):
+            img[40 + 18 * r:40 + 18 * r + 16, 40 + 12 * c:40 + 12 * c + 10] = (120, 70, 50)  # blue modules
+    boxes = np.zeros(roof.shape, bool)
+    for x0 in (250, 275):  # 10 px boxes, 15 px (1.5 m) apart
+        img[200:210, x0:x0 + 10] = (235, 235, 235)
+        boxes[200:210, x0:x0 + 10] = True
+    found = nse_stage().detect(img, roof, m_per_px=0.1)
+    assert iou(found & ~boxes, array) > 0.9, iou(found & ~boxes, array)
+    n_boxes = cv2.connectedComponents((found & ~array).astype(np.uint8))[0] - 1
+    assert n_boxes == 2 and iou(found & ~array, boxes) > 0.7
+
+
 def test_rid_occupancy_against_the_masks(shared_data):
     """RID (13 real roofs, classes pv module, ladder, chimney, unknown inside the roof outline):
-    the classical detector's mean occupancy error (5.3 points) is well below an empty mask's
-    (20.9 points); the goal, 3 points, is not met."""
+    the classical detector's mean occupancy error (3.7 points) is well below an empty mask's
+    (20.9 points); the goal, 3 points, is not met (ladders, chimneys and ridge strips, 1-3 pixels
+    wide, are not colour outliers; roof windows and dormers read as objects)."""
     root = shared_data / "rid"
     errs, empty = [], []
     stage = nse_stage()
@@ -444,7 +483,7 @@ def test_rid_occupancy_against_the_masks(shared_data):
         errs.append(abs(found - truth))
         empty.append(truth)
     assert len(errs) == 13
-    assert np.mean(errs) < 7.0 and np.mean(errs) < 0.4 * np.mean(empty), (np.mean(errs), np.mean(empty))
+    assert np.mean(errs) < 4.5 and np.mean(errs) < 0.25 * np.mean(empty), (np.mean(errs), np.mean(empty))
 
 
 def _u_mosaic(shape=(420, 448), seed=0):
