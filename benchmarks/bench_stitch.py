@@ -228,6 +228,13 @@ def rid():
         base.append(t)
         print(f"{p.stem:<10}{t:>9.2f}{o:>9.2f}{abs(o - t):>8.2f}{t:>13.2f}{iou:>7.2f}")
     print(f"{'mean':<10}{'':>9}{'':>9}{np.mean(errs):>8.2f}{np.mean(base):>13.2f}   (goal: within 3 points)")
+    # a split for settings sweeps: vary a setting, judge it on the images in the 1st, 3rd, 5th ...
+    # place (sorted by name), read the others as held out. (The faces and the array joining were
+    # designed while looking at all 13 images: the held-out half is not independent of that.)
+    print(f"{'tuning':<10}{'':>9}{'':>9}{np.mean(errs[0::2]):>8.2f}{np.mean(base[0::2]):>13.2f}   "
+          f"(images 1, 3, 5 ... by name: {len(errs[0::2])})")
+    print(f"{'held out':<10}{'':>9}{'':>9}{np.mean(errs[1::2]):>8.2f}{np.mean(base[1::2]):>13.2f}   "
+          f"(images 2, 4, 6 ... by name: {len(errs[1::2])})")
 
 
 def brighton():
