@@ -352,3 +352,105 @@ def test_low_survey_fused_on_the_roof_plane_and_rough_footprints(tmp_path):
     print(f"fused area {areas[0]:.1f} m2 (exact footprints), {areas[1]:.1f} m2 (rough), truth {truth:.1f} m2")
     assert areas[0] == pytest.approx(truth, rel=0.04)  # the quick demo's goal at 320x180
     assert areas[1] == pytest.approx(areas[0], rel=0.01)
+
+
+# -- roof height by plane plus parallax, the masks' height check ------------------------------
+
+
+def _nadir_pose(e, n, up, yaw=0.0, pitch=-90.0):
+    from uvrsab_gcs.dataset import FramePose
+
+    return FramePose(east_m=e, north_m=n, up_m=up, alt_rel_m=up, yaw_deg=yaw, gimbal_pitch_deg=pitch,
+                     gimbal_yaw_deg=yaw, has_position=True)
+
+
+def _turned(R, deg_x, deg_y):
+    import cv2
+
+    return R @ cv2.Rodrigues(np.radians([deg_x, deg_y, 0.0]))[0]
+
+
+def test_plane_parallax_height_ignores_the_logs_attitude_error_and_finds_the_ground_under_other_roofs():
+    """Points on the ground, on the roof (12 m) and on a larger lower roof (9 m, most of the
+    'ground' points, as without a site) seen by two cameras 10 m apart whose true attitude is
+    0.4 degrees off the log's: the roof's depth below camera i comes out within 5 cm."""
+    from plugins.roof_area.area import plane_parallax_below
+    from uvrsab_gcs.camera_pose import pose_rotation, project_enu
+
+    rng = np.random.default_rng(3)
+    K = np.array([[900.0, 0, 640], [0, 900.0, 360], [0, 0, 1]])
+    log_i, log_j = _nadir_pose(0.0, 0.0, 60.0), _nadir_pose(0.0, 10.0, 60.0)
+    R_i, R_j = _turned(pose_rotation(log_i), 0.4, -0.3), _turned(pose_rotation(log_j), -0.2, 0.4)
+    ground = np.column_stack([rng.uniform(-30, 30, 300), rng.uniform(-15, 25, 300), np.zeros(300)])
+    low_roof = np.column_stack([rng.uniform(5, 25, 500), rng.uniform(-10, 20, 500), np.full(500, 9.0)])
+    roof = np.column_stack([rng.uniform(-15, -5, 200), rng.uniform(-5, 10, 200), np.full(200, 12.0)])
+    pts = np.vstack([ground, low_roof, roof])
+    p_i = project_enu(K, R_i, log_i.enu_m, pts)[0] + rng.normal(0, 0.1, (len(pts), 2))
+    p_j = project_enu(K, R_j, log_j.enu_m, pts)[0] + rng.normal(0, 0.1, (len(pts), 2))
+    is_ground = np.arange(len(pts)) < len(ground) + len(low_roof)
+    below = plane_parallax_below(p_i, p_j, is_ground, K, log_i, log_j)
+    assert abs(np.median(below[~is_ground]) - 48.0) < 0.05
+    assert abs(np.median(below[:len(ground)]) - 60.0) < 0.05  # the ground, not the larger 9 m roof
+
+
+def _render(K, pose, roof_box, z_roof, texture, cell_m, size=(320, 240)):
+    """A nadir view of a textured ground with a box roof of the same texture at ``z_roof``."""
+    import cv2
+
+    from uvrsab_gcs.camera_pose import intersect_plane, pose_rotation, rays_enu
+
+    w, h = size
+    ys, xs = np.mgrid[0:h, 0:w]
+    rays = rays_enu(K, pose_rotation(pose), np.column_stack([xs.ravel() + 0.0, ys.ravel() + 0.0]))
+    C = pose.enu_m
+    hit_r = intersect_plane(C, rays, np.array([0, 0, 1.0]), z_roof)
+    hit_g = intersect_plane(C, rays, np.array([0, 0, 1.0]), 0.0)
+    e0, n0, e1, n1 = roof_box
+    on_roof = (hit_r[:, 0] >= e0) & (hit_r[:, 0] <= e1) & (hit_r[:, 1] >= n0) & (hit_r[:, 1] <= n1)
+    hit = np.where(on_roof[:, None], hit_r, hit_g)
+    mx = ((hit[:, 0] + 40.0) / cell_m).reshape(h, w).astype(np.float32)
+    my = ((hit[:, 1] + 40.0) / cell_m).reshape(h, w).astype(np.float32)
+    img = cv2.remap(texture, mx, my, cv2.INTER_LINEAR)
+    return cv2.cvtColor(img, cv2.COLOR_GRAY2BGR), on_roof.reshape(h, w)
+
+
+def test_height_check_takes_paving_of_the_roofs_texture_off_the_mask():
+    """A flat roof (9 m) on a ground of the same texture, and a mask that took a 1.2 m strip of
+    the ground along one side for roof: the plane sweep against three partner frames removes the
+    strip and keeps the roof."""
+    import cv2
+
+    from plugins.roof_area.area import pair_ground_homography
+    from plugins.roof_area.height_mask import apply_removal, height_votes, not_roof_pixels, prepare_gray
+
+    rng = np.random.default_rng(5)
+    cell = 0.05
+    # texture at several scales (paving and roof both), so that the tracker's pyramid has some
+    tex = sum(cv2.GaussianBlur(rng.uniform(0, 1, (1600, 1600)).astype(np.float32), (0, 0), s) * s
+              for s in (2.0, 8.0, 24.0))
+    tex = cv2.normalize(tex, None, 20, 235, cv2.NORM_MINMAX).astype(np.uint8)
+    K = np.array([[300.0, 0, 160], [0, 300.0, 120], [0, 0, 1]])
+    roof_box, z = (-4.0, -3.0, 4.0, 3.0), 9.0
+    pose_i = _nadir_pose(0.0, -1.0, 30.0)
+    img_i, roof_i = _render(K, pose_i, roof_box, z, tex, cell)
+    # the mask: the roof and a strip of ground along its east side (1.2 m at the ground's scale)
+    strip_px = int(round(1.2 * 300.0 / 30.0))
+    cols = np.nonzero(roof_i.any(axis=0))[0]
+    rows = np.nonzero(roof_i.any(axis=1))[0]
+    mask = roof_i.copy()
+    mask[rows.min():rows.max() + 1, cols.max() + 1:cols.max() + 1 + strip_px] = True
+    assert mask.sum() > 1.08 * roof_i.sum()
+    gray_i8 = cv2.cvtColor(img_i, cv2.COLOR_BGR2GRAY)
+    gf_i = prepare_gray(img_i, K, None)
+    region = ~cv2.dilate(mask.astype(np.uint8), np.ones((15, 15), np.uint8)).astype(bool)
+    votes = []
+    for base in (2.0, 2.5, 3.0):
+        pose_j = _nadir_pose(0.0, -1.0 + base, 30.0)
+        img_j, _ = _render(K, pose_j, roof_box, z, tex, cell)
+        Hn = pair_ground_homography(gray_i8, cv2.cvtColor(img_j, cv2.COLOR_BGR2GRAY), region, K, None)
+        assert Hn is not None
+        votes.append(height_votes(gf_i, prepare_gray(img_j, K, None), (0, 0), Hn, K, pose_i, pose_j, z))
+    remove = not_roof_pixels(mask, votes, (0, 0), band_px=max(6.0, 0.1 * math.sqrt(mask.sum())) + strip_px)
+    out = apply_removal(mask, remove)
+    assert abs(out.sum() / roof_i.sum() - 1.0) < 0.02
+    assert (out & roof_i).sum() > 0.98 * roof_i.sum()

@@ -70,7 +70,7 @@ class RoofAreaSettings:
 class RoofAreaStage(Stage):
     name = "roof_area"
     description = "roof area (C (D/f)^2 and perspective back-projection), plan polygon and shape class"
-    version = "5"
+    version = "6"
     reads = ("masks/roof_mask", "frames.json", "poses.json", "camera.json")
     optional_reads = ("sfm/points.ply", "sfm/cameras_enu.json", "frames", "stitch/roof_mask.png", "stitch/mosaic.json")
     writes = ("roof_area.json", "roof_plan.geojson")

@@ -119,8 +119,13 @@ def not_roof_pixels(mask_und: np.ndarray, votes: list[tuple[np.ndarray, np.ndarr
 
 
 def apply_removal(mask: np.ndarray, remove: np.ndarray) -> np.ndarray:
-    """The mask less ``remove``, specks of the cut opened away, its largest component kept."""
-    out = mask & ~remove
+    """The mask less the parts of ``remove`` that reach its outline (paving and facades lie along a
+    roof's edge; a patch inside the roof that the test doubts is no hole in it), specks of the cut
+    opened away, its largest component kept."""
+    n, lab = cv2.connectedComponents((remove & mask).astype(np.uint8), connectivity=8)
+    outside = cv2.dilate((~mask).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    edge_parts = np.unique(lab[outside & (lab > 0)])
+    out = mask & ~np.isin(lab, edge_parts[edge_parts > 0])
     out = cv2.morphologyEx(out.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)) > 0
     n, lab = cv2.connectedComponents(out.astype(np.uint8), connectivity=8)
     if n > 2:
