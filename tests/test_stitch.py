@@ -260,3 +260,20 @@ def test_stitch_cli_on_a_video_without_log(tmp_path, capsys):
     summary = json.loads(capsys.readouterr().out)
     assert summary["frames_total"] >= 10 and summary["frames_used"] == summary["frames_total"]
     assert not summary["anchored"]
+
+
+def test_blending_lets_the_most_central_frame_dominate():
+    """Two overlapping frames that disagree (an object above the roof seen shifted from one view to
+    the next): with the feather weight to the 4th power, a canvas pixel a quarter of the overlap
+    towards one frame's centre takes at least 90 % of that frame (to the 1st power: 75 %), so
+    the object is not blended into a ghost; on the equal-weight line it is the mean."""
+    from plugins.stitch.canvas import Canvas, blend, feather_weight
+
+    size = (101, 101)
+    a, b = np.full((101, 101, 3), 200, np.uint8), np.zeros((101, 101, 3), np.uint8)
+    mats = [np.array([[1.0, 0, 0], [0, 1.0, 0]]), np.array([[1.0, 0, 50], [0, 1.0, 0]])]  # b 50 px right
+    canvas = Canvas(151, 101, (0.0, 0.0), 1.0)
+    for power, share in ((4.0, 0.9), (1.0, 0.74)):
+        out, _ = blend([a, b], mats, canvas, size, feather_weight(size, power))
+        assert out[50, 62, 0] >= share * 200, (power, out[50, 62, 0])  # nearer a's centre (50) than b's (100)
+        assert out[50, 75, 0] == pytest.approx(100, abs=2)

@@ -48,6 +48,7 @@ class StitchSettings:
     lane_pairs_per_frame: int = 2
     min_inliers: int = 25
     roof_threshold: float = 0.5  # fused roof-mask vote
+    blend_power: float = 4.0  # feather weight to this power; higher: the most central frame dominates
 
 
 def chain_settings(s: StitchSettings) -> ChainSettings:
@@ -133,7 +134,7 @@ class StitchStage(Stage):
                              progress=lambda f, m="": progress(0.8 * f, m), gsd_prior_m=gsd_prior_m)
         t2 = time.perf_counter()
         images_out, coverage, canvases, matrices = [], [], [], {}
-        weight = feather_weight(size_px)
+        weight = feather_weight(size_px, s.blend_power)
         comps = [c for c in chain.components if len(c) >= 2] or chain.components[:1]
         for comp in comps:
             upp = chain.gsd_m if chain.anchored else 1.0

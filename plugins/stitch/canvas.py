@@ -46,13 +46,16 @@ def plan_canvas(transforms: list[np.ndarray], size_px: tuple[int, int], units_pe
     return Canvas(width, height, origin, upp)
 
 
-def feather_weight(size_px: tuple[int, int]) -> np.ndarray:
-    """Per-pixel blending weight: distance to the frame border, normalised to 1 at the centre."""
+def feather_weight(size_px: tuple[int, int], power: float = 1.0) -> np.ndarray:
+    """Per-pixel blending weight: distance to the frame border, normalised to 1 at the centre, to
+    the ``power`` (above 1: the frame whose centre is nearest dominates a canvas pixel, so
+    an object standing above the roof, seen shifted from view to view, is not blended into ghosts;
+    seams still blend over the frames' equal-weight line)."""
     w, h = size_px
     inner = np.ones((h, w), np.uint8)
     inner[0, :] = inner[-1, :] = inner[:, 0] = inner[:, -1] = 0
     d = cv2.distanceTransform(inner, cv2.DIST_L2, 3)
-    return (d / max(float(d.max()), 1.0)).astype(np.float32)
+    return ((d / max(float(d.max()), 1.0)) ** power).astype(np.float32)
 
 
 def _roi(C: np.ndarray, size_px, canvas: Canvas):
