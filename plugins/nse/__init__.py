@@ -156,7 +156,7 @@ def read_ply_xyz(data: bytes) -> np.ndarray:
 class NseStage(Stage):
     name = "nse"
     description = "rooftop objects (NSE) on the roof mosaic: classical colour/shadow/height test, or an ONNX model"
-    version = "4"
+    version = "5"
     reads = ("stitch/mosaic.png", "stitch/mosaic.json", "stitch/roof_mask.png")
     optional_reads = ("sfm/points.ply",)
     writes = ("stitch/nse_mask.png", "nse.json", "figures/nse_overlay.jpg")

@@ -89,7 +89,7 @@ def _undistorter(camera_info, size_px):
 class StitchStage(Stage):
     name = "stitch"
     description = "roof mosaic: chained LK/RANSAC stitching anchored on the telemetry, global least squares"
-    version = "1"
+    version = "2"
     reads = ("frames", "frames.json")
     optional_reads = ("camera.json", "poses.json", "masks/roof_mask")
     writes = ("stitch/mosaic.png", "stitch/mosaic.json", "stitch/roof_mask.png", "figures/stitch_mosaic.jpg")
