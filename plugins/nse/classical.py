@@ -161,7 +161,7 @@ def roof_faces(lab: np.ndarray, part: np.ndarray, core: np.ndarray, mpp: float,
             faces.append(j)
     if len(faces) < 2:
         return None
-    nearest = np.argmin(((smooth[..., None, :] - centres[None, None]) ** 2).sum(-1), axis=-1)
+    nearest = np.argmin(np.stack([((smooth - c) ** 2).sum(-1) for c in centres]), axis=0)
     k_open = _odd(s.face_open_m / mpp)
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k_open, k_open))
     masks, dists = [], []
