@@ -262,7 +262,8 @@ def plane_parallax_below(p_i: np.ndarray, p_j: np.ndarray, is_ground: np.ndarray
     nx = x @ n
     with np.errstate(divide="ignore", invalid="ignore"):
         below = d * nx / (nx + beta)
-    return np.where(np.isfinite(below) & (nx > 0), below, np.nan)
+    # nothing lies above the camera or twice as deep as the ground: a track gone astray
+    return np.where(np.isfinite(below) & (nx > 0) & (below > 0) & (below < 2.0 * d), below, np.nan)
 
 
 def ground_region_px(image_i: np.ndarray, not_ground_i: np.ndarray, band_px: float) -> np.ndarray:
