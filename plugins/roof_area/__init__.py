@@ -6,8 +6,11 @@ nearest the centre. Frames whose roof touches the frame border are flagged and l
 others the area is computed two ways (see ``area``): the paper's ``C (D/f)^2`` and the
 perspective-correct back-projection onto the roof plane; ``method="auto"`` takes the formula for
 nadir frames (camera within ``nadir_tolerance_deg`` of straight down) and the back-projection
-otherwise. The frames combine by their median; the uncertainty (1 sigma) adds the spread over
-frames (1.4826 MAD, not divided by sqrt(n): the frames share the roof and the segmenter, so
+otherwise. Before that, each of those frames' masks gets a height check against three partner
+frames once the roof plane is measured (``height_mask``): pixels along the outline that the
+partners see below the roof's height (paving or a facade the segmenter took for roof) leave it;
+``per_frame[].height_check`` says how many pixels went. The frames combine by their median;
+the uncertainty (1 sigma) adds the spread over frames (1.4826 MAD, not divided by sqrt(n): the frames share the roof and the segmenter, so
 their errors are correlated), the roof plane's height uncertainty and half a pixel along the
 outline.
 
