@@ -277,3 +277,24 @@ def test_blending_lets_the_most_central_frame_dominate():
         out, _ = blend([a, b], mats, canvas, size, feather_weight(size, power))
         assert out[50, 62, 0] >= share * 200, (power, out[50, 62, 0])  # nearer a's centre (50) than b's (100)
         assert out[50, 75, 0] == pytest.approx(100, abs=2)
+
+
+def test_lanes_placed_on_their_own_fixes_are_joined_by_agreeing_lane_matches():
+    """Each lane's GPS off by its own 2-3 m (lanes flown minutes apart): the turns disagree with the
+    log, the chain breaks into lanes, and a lane match lands farther from the prediction than
+    four relative GPS sigmas; within four absolute sigmas, lane matches that agree on one offset
+    join the lanes into one mosaic as accurate as the frames."""
+    poses = lawnmower()
+    frames, truth, fixes, yaws = flight(poses=poses)
+    per_lane = len(poses) // 3
+    bias = [(0.0, 0.0), (2.5, 1.5), (-1.0, 2.5)]
+    fixes = [(e + bias[k // per_lane][0], n + bias[k // per_lane][1]) for k, (e, n) in enumerate(fixes)]
+    res = stitch_stage().stitch_images(frames, fixes_en=fixes, yaws_deg=yaws)
+    assert res.chain.breaks and len(res.components) == 1 and len(res.components[0]) == len(frames)
+    true_c = np.vstack([corners(M) for M in truth])
+    ours = np.vstack([corners(res.chain.transforms[k]) for k in range(len(frames))])
+    from plugins.stitch.chain import umeyama_2d
+
+    S = umeyama_2d(ours, true_c)
+    extent = float(np.max(true_c.max(0) - true_c.min(0)))
+    assert np.linalg.norm(ours @ S[:, :2].T + S[:, 2] - true_c, axis=1).max() < 0.005 * extent
