@@ -12,10 +12,10 @@ from uvrsab_gcs.errors import UserError
 # The quick demo's goals. The quick demo renders the same 640x360 frames as the full one at 3 video
 # frames/s instead of 4 (the stages ingest 2 to 3 per second either way), so the stage issues' goals
 # apply to it per flight:
-# - gap: none over 2.5 % (issue 10) in the frontal and in-between modes; the roof mode falls short of
-#   that (edges from 15 m above on a sparse 640x360 cloud: -0.0 to -3.4 % over eight runs), held to 4 %
-#   until issue 10 closes it; the issue's mean of 1 % is over many sites and modes
-#   (benchmarks/bench_distance.py); over this one site's three flights the mean is held to 1.5 %;
+# - gap: none over 2.5 % (issue 10) in any mode, not relaxed (the roof mode, edges found in the pixels
+#   from 15 m above: -0.7 to +0.1 % over nine flights at 640x360); the issue's mean of 1 % is over many
+#   sites and modes (benchmarks/bench_distance.py); over this one site's three flights the mean is held
+#   to 1.5 %;
 # - roof area: 2 % (issue 11) is for nadir frames 30 to 100 m above a roof that holds the whole roof;
 #   the demo's roof flight is a lawnmower 15 m above it where no frame does, and the area is fused
 #   from partial frames placed by GPS poses (with the true poses the same masks give -0.8 %, with the
@@ -24,7 +24,7 @@ from uvrsab_gcs.errors import UserError
 # - plan class: the same class (not relaxed);
 # - sync: within one video frame (not relaxed);
 # - camera positions: 2.5 m horizontal RMS, the bound of the GPS noise model that made them (not relaxed).
-QUICK_GOALS = {"gap": 2.5, "gap roof": 4.0, "gap_mean": 1.5, "roof area": 4.0, "NSE occupancy": 2.0}
+QUICK_GOALS = {"gap": 2.5, "gap_mean": 1.5, "roof area": 4.0, "NSE occupancy": 2.0}
 
 
 def _pct(row) -> float:
@@ -77,7 +77,7 @@ def test_quick_demo_table_within_the_goals(quick_demo):
     assert not missing, "not measured: " + "; ".join(missing)
     gaps = {m: _pct(r) for (p, m), r in rows.items() if p.startswith("gap")}
     assert sorted(gaps) == ["frontal", "in-between", "roof"], gaps
-    assert all(pct <= QUICK_GOALS["gap roof" if m == "roof" else "gap"] for m, pct in gaps.items()), gaps
+    assert all(pct <= QUICK_GOALS["gap"] for pct in gaps.values()), gaps
     assert sum(gaps.values()) / len(gaps) <= QUICK_GOALS["gap_mean"], gaps
     for (p, m), r in rows.items():
         if p.startswith("roof area"):
