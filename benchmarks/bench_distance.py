@@ -137,6 +137,8 @@ def run_full_case(name: str, work: Path, fps: float, resolution: str, ingest_fps
     res = ds.read_results()["stages"]
     e = res.get("distance", {"status": "missing", "error": r.stderr.strip()[-300:]})
     sfm = res.get("sfm", {})
+    if e.get("status") != "ok" and sfm.get("status") not in (None, "ok"):
+        e = {"status": e.get("status"), "error": f"sfm: {sfm.get('error')}"}  # the cause, not "needs sfm/..."
     extra = f"render {times[0]:.0f} s; video to gap {times[1] + wall:.0f} s (ingest {times[1]:.0f}); " \
             f"sfm {sfm.get('wall_s', 0):.0f} s, " \
             f"{(sfm.get('figures', {}).get('registered_frames') or {}).get('value')} of {len(ds.frames())} frames"
