@@ -349,6 +349,8 @@ def pair_roof_distance(image_i: np.ndarray, gray_j: np.ndarray, roof_i: np.ndarr
     rb, gb = below[is_roof & good], below[~is_roof & good]
     if len(rb) < min_points or len(gb) < min_points:
         return None
+    if relative_pose == "plane" and len(gb) < 5 * min_points:
+        return None  # the ground's homography from a few dozen points, in a frame that roofs fill, is no ground
     ground = _farthest_peak(gb)
     roof = _edge_height(rb, edge_px[is_roof & good], ground)
     if not (np.isfinite(roof) and ground > 0):
