@@ -298,3 +298,38 @@ def test_end_to_end_rendered_in_between_flight(tmp_path):
     truth = __import__("json").loads((flight / "truth.json").read_text())["pairs"][0]["gap_m"]
     assert abs(f["gap_m"] - truth) < 0.02 * truth, (f, truth)
     assert f["registered_frames"] >= 30 and f["points"] > 500
+
+
+def _boundary_sides(corner_t_m: float, edge_t_m: tuple[float, float], rng):
+    """Side A: an upright facade corner (x = 0, z 0.5..10 m) at along = ``corner_t_m``; side B: a
+    level roof edge (x = 15 m, z = 7.8 m) running along ``edge_t_m``: the facing walls are 15 m
+    apart, but the two boundaries share no stretch along the facade nor in height."""
+    from plugins.distance.planes import SidePlane
+
+    z = rng.uniform(0.5, 10.0, 130)
+    pa = np.column_stack([rng.normal(0, 0.01, 130), corner_t_m + rng.normal(0, 0.02, 130), z])
+    t = rng.uniform(*edge_t_m, 60)
+    pb = np.column_stack([15.0 + rng.normal(0, 0.01, 60), t, 7.8 + rng.normal(0, 0.03, 60)])
+    n = np.array([1.0, 0.0])
+    planes = {"a": SidePlane(n, float(np.median(pa[:, 0])), np.arange(130), 0.01, "edge"),
+              "b": SidePlane(-n, float(-np.median(pb[:, 0])), np.arange(60), 0.01, "edge")}
+    return pa, pb, n, planes
+
+
+def test_an_upright_corner_and_a_level_edge_that_share_no_stretch_are_measured_between_their_lines():
+    """A frontal flight that sees A's front corner and only B's roof edge along its side wall (the
+    benchmark's 15 m gap at -50 degrees): measured once between the lines, with the walls' possible
+    tilt over the stretch between them in the uncertainty; too far apart, a clear failure."""
+    from plugins.distance.planes import GapError, GapSettings, sample_gap
+
+    rng = np.random.default_rng(4)
+    pa, pb, n, planes = _boundary_sides(7.0, (-6.6, 4.7), rng)
+    notes = []
+    m = sample_gap(pa, pb, n, planes, GapSettings(), notes)
+    assert m.axis == "apart" and len(m.distances) == 1
+    assert abs(m.distances[0]["metres"] - 15.0) < 0.01
+    assert 0.03 < m.fit_sigma_m < 0.06  # 2.3 m apart x tan(1 deg) = 4 cm
+    assert "share no stretch" in notes[-1]
+    pa, pb, n, planes = _boundary_sides(12.0, (-6.6, 4.7), rng)  # 7.3 m past the edge's end
+    with pytest.raises(GapError, match="do not overlap"):
+        sample_gap(pa, pb, n, planes, GapSettings(), [])

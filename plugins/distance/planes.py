@@ -49,7 +49,7 @@ class GapMeasurement:
     distances: list[dict]  # label, metres, at_enu
     planes: dict[str, SidePlane]  # "a", "b"
     fit_sigma_m: float
-    axis: str  # along | up: where the places L1..Ln are spread
+    axis: str  # along | up: where the places L1..Ln are spread; apart: one place between boundaries that share no stretch
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -495,8 +495,7 @@ def sample_gap(pa, pb, n, planes, g: GapSettings, notes) -> GapMeasurement:
         ta, tb = sa[:, 2], sb[:, 2]
         lo, hi = max(np.quantile(ta, 0.02), np.quantile(tb, 0.02)), min(np.quantile(ta, 0.98), np.quantile(tb, 0.98))
         if hi - lo < 0.5:
-            raise GapError("the facing boundaries of the two sides do not overlap; "
-                           "fly a pass that sees both")
+            return _sample_apart(sa, sb, n, u, planes, notes)
     k = max(1, int(g.samples))
     margin = 0.05 * (hi - lo)
     centres = np.linspace(lo + margin, hi - margin, k) if k > 1 else np.array([0.5 * (lo + hi)])
@@ -524,6 +523,47 @@ def sample_gap(pa, pb, n, planes, g: GapSettings, notes) -> GapMeasurement:
                          "placed apart); the copy with the most points is used")
     fit_sigma = math.sqrt(sum(x * x for x in sig) + (float(np.std([d["metres"] for d in out])) ** 2 / k))
     return GapMeasurement(n, out, planes, fit_sigma, axis, notes)
+
+
+def _span(v: np.ndarray) -> float:
+    lo, hi = np.quantile(v, [0.02, 0.98])
+    return float(hi - lo)
+
+
+def _sample_apart(sa, sb, n, u, planes, notes, max_apart_m: float = 3.0,
+                  tilt_sigma_deg: float = 1.0) -> GapMeasurement:
+    """Two boundaries that share no stretch along the facade nor in height: an upright one (a
+    facade corner seen from the front) and a level one (the other building's roof edge running
+    away from the camera, its wall below unseen). Both lie on their side walls, which the
+    measurement takes as upright and parallel everywhere, so the gap is the distance across it
+    between the two lines, at one place between them; the walls' possible tilt over the stretch
+    between the lines (``tilt_sigma_deg``) is added to the uncertainty. Not more than
+    ``max_apart_m`` apart, else ``GapError``."""
+    def kind(sup):
+        along, up = _span(sup[:, :2] @ u), _span(sup[:, 2])
+        return "upright" if along < 1.5 and up >= 1.5 else "level" if up < 0.5 and along >= 1.5 else "other"
+
+    kinds = [kind(sa), kind(sb)]
+    if sorted(kinds) != ["level", "upright"]:
+        raise GapError("the facing boundaries of the two sides do not overlap; fly a pass that sees both")
+    up, lv = (sa, sb) if kinds[0] == "upright" else (sb, sa)
+    t_up, z_lv = float(np.median(up[:, :2] @ u)), float(np.median(lv[:, 2]))
+    t_lv = float(np.clip(t_up, *np.quantile(lv[:, :2] @ u, [0.02, 0.98])))  # the level line's nearest end
+    z_up = float(np.clip(z_lv, *np.quantile(up[:, 2], [0.02, 0.98])))
+    apart_m = math.hypot(t_up - t_lv, z_lv - z_up)
+    if apart_m > max_apart_m:
+        raise GapError(f"the facing boundaries of the two sides do not overlap (an upright corner and a level "
+                       f"edge {apart_m:.1f} m apart); fly a pass that sees both")
+    off_a, off_b = planes["a"].offset_m, -planes["b"].offset_m
+    xy = off_a * n + 0.5 * (t_up + t_lv) * u
+    distances = [{"label": "L1", "metres": round(float(off_b - off_a), 4),
+                  "at_enu": [round(float(xy[0]), 4), round(float(xy[1]), 4), round(0.5 * (z_up + z_lv), 4)]}]
+    sig = [planes[k].rms_m / math.sqrt(max(len(planes[k].inliers), 1)) for k in ("a", "b")]
+    sig.append(apart_m * math.tan(math.radians(tilt_sigma_deg)))
+    notes.append(f"the facing boundaries share no stretch: side {'A' if kinds[0] == 'upright' else 'B'}'s upright "
+                 f"corner and the other's level edge are {apart_m:.2f} m apart; measured once between the two "
+                 f"lines, the walls taken as parallel over that stretch")
+    return GapMeasurement(n, distances, planes, math.sqrt(sum(x * x for x in sig)), "apart", notes)
 
 
 def _local_offset(support: np.ndarray, t: np.ndarray, centre: float, half: float, n: np.ndarray,
