@@ -62,7 +62,7 @@ class DistanceSettings(GapSettings):  # the plane-fitting settings (slice_m ... 
 class DistanceStage(Stage):
     name = "distance"
     description = "gap between adjacent buildings (or a building's facing wings) from the metric point cloud"
-    version = "2"
+    version = "3"
     reads = ("sfm/points.ply", "sfm/cameras_enu.json", "sfm/scale.json")
     optional_reads = ("frames", "frames.json", "camera.json")  # edges found in the frames' pixels
     writes = ("distance.json", "distance/points.ply", "figures/distance_top.png", "figures/distance_along_gap.png")
