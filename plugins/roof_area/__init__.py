@@ -26,6 +26,7 @@ frames' roofs apart.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -328,13 +329,15 @@ class RoofAreaStage(Stage):
         table = ds.telemetry() if ds.has("telemetry.npz") else None
         smooth = velocity_track_poses(frames, table) or smoothed_poses(frames, s.baseline_smoothing_s)
         posed = [f for f in frames if f.pose is not None and f.pose.enu_m is not None and f.pose.up_m is not None]
-        cache: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        by_file = {f.file: f for f in frames}
+
+        @functools.lru_cache(maxsize=24)  # a frame and its partners; not the whole flight (7 MB a frame at 1280x720)
+        def _images(file: str):
+            img = ds.frame_image(by_file[file])
+            return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), prepare_gray(img, K, dist), img
 
         def grays(f):
-            if f.file not in cache:
-                img = ds.frame_image(f)
-                cache[f.file] = (cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), prepare_gray(img, K, dist), img)
-            return cache[f.file]
+            return _images(f.file)
 
         out, info = dict(picked), {}
         for f in posed:
