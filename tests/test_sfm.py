@@ -251,6 +251,44 @@ def test_rendered_flight_registers_and_matches_the_true_cameras(rendered_sfm):
 
 
 @pytest.mark.slow
+def test_model_built_on_the_logged_poses_matches_the_true_cameras(rendered_sfm, tmp_path):
+    """The fallback for flights that incremental mapping folds (sfm.rebuild_on_log, forced here
+    with "always"): every frame placed at its logged pose, the tracks triangulated and adjusted
+    with the positions as priors; the shape comes from the images, not the log's 0.3 m noise."""
+    import shutil
+
+    from uvrsab_gcs.stages import run_stages
+
+    ds0, _, truth, _ = rendered_sfm
+    shutil.copytree(ds0.root, tmp_path / "ds")
+    ds = FlightDataset(tmp_path / "ds")
+    entry = run_stages(ds, ["sfm"], {"sfm": {"num_threads": 1, "rebuild_on_log": "always"}}, stages=_stages(),
+                       force=True)["stages"]["sfm"]
+    assert entry["status"] == "ok", entry.get("error")
+    assert any("built on the log's poses" in n for n in entry["notes"]), entry["notes"]
+    inliers = [c for c in ds.read_json("sfm/cameras_enu.json") if c["inlier"]]
+    assert len(inliers) >= 0.75 * len(ds.frames())
+    by_frame = {f["index"]: np.array([f["east_m"], f["north_m"], f["up_m"]]) for f in truth["frames"]}
+    s, shape_rms, abs_rms = _similarity_to(inliers, by_frame)
+    frames = {f.index: f for f in ds.frames()}
+    logged = [dict(zip(("frame", "east_m", "north_m", "up_m"), (c["frame"], *frames[c["frame"]].pose.enu_m)))
+              for c in inliers]
+    _, log_shape_rms, _ = _similarity_to(logged, by_frame)
+    print(f"built on the log: shape {shape_rms:.3f} m (the log's own {log_shape_rms:.3f} m), scale {s:.4f}")
+    assert shape_rms < 0.10 and shape_rms < 0.5 * log_shape_rms
+    assert abs(s - 1.0) < 0.01 and abs_rms < 1.0
+    R_true = {f["index"]: f["R_world_from_camera"] for f in truth["frames"]}
+    assert max(_angle_deg(c["R_world_from_camera"], R_true[c["frame"]]) for c in inliers) < 2.0
+
+
+def test_rebuild_setting_is_checked(tmp_path):
+    from plugins.sfm import SfmSettings, place_or_rebuild
+
+    with pytest.raises(ValueError, match="rebuild_on_log must be auto, always or never"):
+        place_or_rebuild(tmp_path, [], [], SfmSettings(rebuild_on_log="sometimes"), None, None)
+
+
+@pytest.mark.slow
 def test_rendered_flight_point_cloud(rendered_sfm):
     """The sparse cloud sits on the true facades of the gap, and their separation is the true gap."""
     o3d = pytest.importorskip("open3d")

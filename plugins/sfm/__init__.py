@@ -24,15 +24,18 @@ from __future__ import annotations
 import math
 import tempfile
 from dataclasses import dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
 
+from uvrsab_gcs.camera_pose import pose_rotation
 from uvrsab_gcs.point_cloud import write_ply_bytes
 from uvrsab_gcs.stages import Figure, Stage, StageOutput
 
 from . import align
-from .reconstruct import ColmapOptions, ImageInput, camera_poses, points_xyz_rgb, reconstruct, transform_model
+from .reconstruct import (ColmapOptions, ImageInput, camera_poses, from_logged_poses, points_xyz_rgb, reconstruct,
+                          transform_model)
 
 
 @dataclass
@@ -65,6 +68,11 @@ class SfmSettings:
     max_extra_model_uncertainty_pct: float = 1.0  # a second, separate model is kept only below this
     min_inlier_share: float = 0.2  # of a model's frames (and at least 10) that must agree with the log;
     # the rest may be wrongly joined parts, each placed on its own
+    # auto: when the grown models leave under rebuild_below_share of the frames placed in agreement
+    # with the log, the model is built again on the log's poses (``from_logged_poses``) and kept if it
+    # places more; always: that model in every case; never
+    rebuild_on_log: str = "auto"
+    rebuild_below_share: float = 0.5
     num_threads: int = -1
     seed: int = 0
 
@@ -72,7 +80,7 @@ class SfmSettings:
 class SfmStage(Stage):
     name = "sfm"
     description = "pycolmap reconstruction, robustly placed and scaled in ENU by the flight log"
-    version = "2"
+    version = "3"
     reads = ("frames", "frames.json", "poses.json", "camera.json")
     optional_reads = ("masks/vegetation", "telemetry.npz")
     writes = ("sfm/model", "sfm/points.ply", "sfm/cameras_enu.json", "sfm/scale.json", "figures/sfm_cloud.png")
@@ -104,7 +112,8 @@ class SfmStage(Stage):
             ctx.progress(0.87, "aligning to the log")
             vertical_ref = ds.read_json("poses.json").get("vertical_reference")
             table = ds.telemetry() if ds.has("telemetry.npz") else None
-            placed, notes = place_models(models, frames, s, vertical_ref, table)
+            placed, notes = place_or_rebuild(Path(work), models, frames, s, vertical_ref, table,
+                                             lambda: ctx.progress(0.88, "rebuilding on the log's poses"))
             xyz, rgb, model_ids, cameras = [], [], [], []
             for p in placed:  # every part's points in ENU, before the written model is transformed
                 x, c = points_xyz_rgb(p.rec, s.point_max_error_px, s.point_min_track, p.inlier_images)
@@ -201,6 +210,44 @@ def place_models(models, frames, s: SfmSettings, vertical_ref, table) -> tuple[l
             placed += split
     check_registered(sum(len(p.frames) for p in placed if p.part_of is None), len(frames), s)
     return placed, notes
+
+
+def _agreeing(placed: list[PlacedModel]) -> int:
+    return sum(int(p.fused.inliers.sum()) for p in placed)
+
+
+def place_or_rebuild(work: Path, models, frames, s: SfmSettings, vertical_ref, table,
+                     on_rebuild=lambda: None) -> tuple[list[PlacedModel], list[str]]:
+    """``place_models`` on the grown models; where they leave most frames disagreeing with the log
+    (or none placed), the model built on the log's poses instead, when it places more."""
+    if s.rebuild_on_log not in ("auto", "always", "never"):
+        raise ValueError(f"sfm.rebuild_on_log must be auto, always or never, not {s.rebuild_on_log!r}")
+    placed, notes, failure = [], [], None
+    try:
+        placed, notes = place_models(models, frames, s, vertical_ref, table)
+    except ValueError as exc:
+        failure = exc
+    grown = _agreeing(placed)
+    if s.rebuild_on_log == "never" or (s.rebuild_on_log == "auto" and grown >= s.rebuild_below_share * len(frames)):
+        if failure is not None:
+            raise failure
+        return placed, notes
+    on_rebuild()
+    poses = {f"{i:05d}.jpg": (np.asarray(f.pose.enu_m, float), pose_rotation(f.pose))
+             for i, f in enumerate(frames) if f.pose is not None and f.pose.enu_m is not None}
+    try:
+        rec = from_logged_poses(work, poses, (s.gps_sigma_m, s.gps_sigma_m, s.gps_vertical_sigma_m))
+        rebuilt, rebuilt_notes = place_models([rec], frames, s, vertical_ref, table)
+    except (ValueError, RuntimeError) as exc:
+        if failure is not None:
+            raise ValueError(f"{failure}; built on the log's poses instead: {exc}") from None
+        return placed, notes + [f"building the model on the log's poses failed too: {exc}"]
+    if s.rebuild_on_log == "auto" and _agreeing(rebuilt) <= grown:
+        return placed, notes + [f"a model built on the log's poses placed no more frames ({_agreeing(rebuilt)})"]
+    why = f"failed ({failure})" if failure is not None else f"placed {grown} of {len(frames)} frames in agreement with the log"
+    return rebuilt, rebuilt_notes + [f"the grown models {why}; the model was built on the log's poses instead "
+                                     f"(triangulated, then adjusted with the positions as priors): "
+                                     f"{_agreeing(rebuilt)} frames agree"]
 
 
 def split_off_rejected(p: PlacedModel, s: SfmSettings, vertical_ref, table, new_id: int,

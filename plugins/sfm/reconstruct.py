@@ -214,3 +214,62 @@ def transform_model(rec, s: float, R: np.ndarray, t: np.ndarray) -> None:
 def reprojection_px(rec) -> float:
     v = rec.compute_mean_reprojection_error()
     return float(v) if math.isfinite(v) else math.nan
+
+
+def from_logged_poses(work: Path, poses: dict[str, tuple[np.ndarray, np.ndarray]], sigma_m: tuple[float, float, float],
+                      max_error_px: tuple[float, ...] = (16.0, 8.0, 4.0, 2.0, 2.0)):
+    """A model built on the log's poses instead of grown from an initial pair: each image (name ->
+    (ENU centre, R_world_from_camera) in ``poses``) is placed where the log has it, the matched
+    tracks (``work``'s database after ``reconstruct``) are triangulated loosely (the log is a metre
+    off), then bundle-adjusted with the logged positions as priors (``sigma_m`` east, north, up),
+    the points worst reprojected dropped between rounds (``max_error_px``). Where incremental
+    mapping folds a flight (a wide flat roof, a facade seen square-on), the log holds its shape
+    while the images refine it."""
+    import pycolmap
+
+    work = Path(work)
+    db = pycolmap.Database.open(str(work / "database.db"))
+    try:
+        cameras, images = db.read_all_cameras(), db.read_all_images()
+    finally:
+        db.close()
+    rec = pycolmap.Reconstruction()
+    for camera in cameras:
+        rec.add_camera_with_trivial_rig(camera)
+    priors = []
+    cov = np.diag(np.square(np.asarray(sigma_m, float)))
+    for image in images:
+        if image.name not in poses:
+            continue
+        centre, R_wc = (np.asarray(a, float) for a in poses[image.name])
+        image.frame_id = image.image_id
+        rec.add_image_with_trivial_frame(image, pycolmap.Rigid3d(pycolmap.Rotation3d(R_wc.T), -R_wc.T @ centre))
+        priors.append(pycolmap.PosePrior(position=centre, position_covariance=cov, corr_data_id=image.data_id,
+                                         coordinate_system=pycolmap.PosePriorCoordinateSystem.CARTESIAN))
+    if len(priors) < 3:
+        raise ValueError(f"only {len(priors)} frames have a logged pose to build on")
+    opt = pycolmap.IncrementalPipelineOptions()
+    opt.triangulation.create_max_angle_error = 5.0
+    opt.triangulation.continue_max_angle_error = 5.0
+    opt.triangulation.merge_max_reproj_error = 20.0
+    opt.triangulation.complete_max_reproj_error = 20.0
+    opt.mapper.filter_max_reproj_error = 30.0
+    out = work / "from_log"
+    out.mkdir(exist_ok=True)
+    rec = pycolmap.triangulate_points(rec, work / "database.db", work / "images", out, options=opt)
+    for threshold in max_error_px:
+        ba = pycolmap.BundleAdjustmentOptions()
+        ba.refine_focal_length = ba.refine_principal_point = ba.refine_extra_params = False
+        config = pycolmap.BundleAdjustmentConfig()
+        for image_id in rec.images:
+            config.add_image(image_id)
+        for camera_id in rec.cameras:
+            config.set_constant_cam_intrinsics(camera_id)
+        pycolmap.create_pose_prior_bundle_adjuster(ba, pycolmap.PosePriorBundleAdjustmentOptions(), config,
+                                                   priors, rec).solve()
+        rec.update_point_3d_errors()
+        for point_id in [k for k, p in rec.points3D.items() if p.error > threshold or p.track.length() < 2]:
+            rec.delete_point3D(point_id)
+    if not rec.points3D:
+        raise ValueError("no tracks could be triangulated on the log's poses")
+    return rec
