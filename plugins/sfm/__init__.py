@@ -69,7 +69,7 @@ class SfmSettings:
     min_inlier_share: float = 0.2  # of a model's frames (and at least 10) that must agree with the log;
     # the rest may be wrongly joined parts, each placed on its own
     # auto: when the grown models leave under rebuild_below_share of the frames placed in agreement
-    # with the log, the model is built again on the log's poses (``from_logged_poses``) and kept if it
+    # with the log, or one was joined wrongly (split into parts), the model is built again on the log's poses (``from_logged_poses``) and kept if it
     # places more; always: that model in every case; never
     rebuild_on_log: str = "auto"
     rebuild_below_share: float = 0.5
@@ -218,8 +218,9 @@ def _agreeing(placed: list[PlacedModel]) -> int:
 
 def place_or_rebuild(work: Path, models, frames, s: SfmSettings, vertical_ref, table,
                      on_rebuild=lambda: None) -> tuple[list[PlacedModel], list[str]]:
-    """``place_models`` on the grown models; where they leave most frames disagreeing with the log
-    (or none placed), the model built on the log's poses instead, when it places more."""
+    """``place_models`` on the grown models; where they leave most frames disagreeing with the log,
+    one was joined wrongly, or none could be placed: the model built on the log's poses instead,
+    when it places more."""
     if s.rebuild_on_log not in ("auto", "always", "never"):
         raise ValueError(f"sfm.rebuild_on_log must be auto, always or never, not {s.rebuild_on_log!r}")
     placed, notes, failure = [], [], None
@@ -228,7 +229,9 @@ def place_or_rebuild(work: Path, models, frames, s: SfmSettings, vertical_ref, t
     except ValueError as exc:
         failure = exc
     grown = _agreeing(placed)
-    if s.rebuild_on_log == "never" or (s.rebuild_on_log == "auto" and grown >= s.rebuild_below_share * len(frames)):
+    joined_wrongly = any(p.part_of is not None for p in placed)  # a model split into parts placed apart
+    if s.rebuild_on_log == "never" or (s.rebuild_on_log == "auto" and not joined_wrongly
+                                       and grown >= s.rebuild_below_share * len(frames)):
         if failure is not None:
             raise failure
         return placed, notes
@@ -244,7 +247,9 @@ def place_or_rebuild(work: Path, models, frames, s: SfmSettings, vertical_ref, t
         return placed, notes + [f"building the model on the log's poses failed too: {exc}"]
     if s.rebuild_on_log == "auto" and _agreeing(rebuilt) <= grown:
         return placed, notes + [f"a model built on the log's poses placed no more frames ({_agreeing(rebuilt)})"]
-    why = f"failed ({failure})" if failure is not None else f"placed {grown} of {len(frames)} frames in agreement with the log"
+    why = (f"failed ({failure})" if failure is not None else
+           f"placed {grown} of {len(frames)} frames in agreement with the log"
+           + (" (one was joined wrongly and split)" if joined_wrongly else ""))
     return rebuilt, rebuilt_notes + [f"the grown models {why}; the model was built on the log's poses instead "
                                      f"(triangulated, then adjusted with the positions as priors): "
                                      f"{_agreeing(rebuilt)} frames agree"]
