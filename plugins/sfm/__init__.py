@@ -69,8 +69,9 @@ class SfmSettings:
     min_inlier_share: float = 0.2  # of a model's frames (and at least 10) that must agree with the log;
     # the rest may be wrongly joined parts, each placed on its own
     # auto: when the grown models leave under rebuild_below_share of the frames placed in agreement
-    # with the log, or one was joined wrongly (split into parts), the model is built again on the log's poses (``from_logged_poses``) and kept if it
-    # places more; always: that model in every case; never
+    # with the log, or one was joined wrongly (split into parts), the model is built again on the
+    # log's poses (``from_logged_poses``) and kept if it places more; always: that model in every
+    # case; never
     rebuild_on_log: str = "auto"
     rebuild_below_share: float = 0.5
     num_threads: int = -1
@@ -244,7 +245,7 @@ def place_or_rebuild(work: Path, models, frames, s: SfmSettings, vertical_ref, t
     except (ValueError, RuntimeError) as exc:
         if failure is not None:
             raise ValueError(f"{failure}; built on the log's poses instead: {exc}") from None
-        return placed, notes + [f"building the model on the log's poses failed too: {exc}"]
+        return placed, notes + [f"building the model on the log's poses failed ({exc}): the grown models are kept"]
     if s.rebuild_on_log == "auto" and _agreeing(rebuilt) <= grown:
         return placed, notes + [f"a model built on the log's poses placed no more frames ({_agreeing(rebuilt)})"]
     why = (f"failed ({failure})" if failure is not None else
