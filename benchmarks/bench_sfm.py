@@ -182,6 +182,93 @@ def placements(r: dict, cams: dict, sigma: float, draws: int):
     return out
 
 
+def log_placements(r: dict, cams: dict, sigma: float, draws: int, noise=None):
+    """Per simulated flight log (``tests/flight_log_sim.py``: the vehicle flies through the true
+    centres, GPS ``sigma`` per axis, barometer and GNSS velocity at the sfm stage's default
+    noise): (GPS only, fused), each the sfm stage's own placement of our model (``FusedFit``,
+    None when the stage's alignment fails): GPS only from the log's GPS fixes alone (as ingest
+    gives them without a barometer: GPS altitude), fused from the whole log through the stage's
+    ``log_measurements`` (barometric heights, the integrated GNSS velocity) and ``place_in_enu``."""
+    from flight_log_sim import STRECHA_TO_ENU, LogNoise, gps_only, log_frames, simulated_log
+    from plugins.sfm import SfmSettings, log_measurements, place_in_enu
+
+    noise = noise or LogNoise()
+    noise = LogNoise(**{**noise.__dict__, "gps_sigma_m": sigma})
+    settings = SfmSettings(gps_sigma_m=sigma, gps_vertical_sigma_m=sigma)  # barometer, velocity: defaults
+    enu = r["C_true"] @ STRECHA_TO_ENU.T
+    out = []
+    for seed in range(draws):
+        table, photo_t = simulated_log(enu, noise, 2000 + seed)
+        fits = []
+        for tab, given in ((gps_only(table), None), (table, table)):
+            frames, vertical = log_frames(tab, photo_t, r["ours_idx"])
+            try:
+                fits.append(place_in_enu(r["ours_c"], r["ours_R"], log_measurements(frames, settings, vertical, given),
+                                         settings))
+            except ValueError:
+                fits.append(None)
+        out.append(tuple(fits))
+    return out
+
+
+def flight_log_part(draws: int, max_image_px: int, cache: Path | None, noise=None) -> None:
+    """The sfm stage's scale on each Strecha scene from a simulated full flight log: GPS alone
+    against GPS, barometer and GNSS velocity fused, on the same draws."""
+    from flight_log_sim import LogNoise, flight_path
+    from plugins.sfm import SfmSettings
+    from plugins.sfm.align import umeyama
+
+    if not STRECHA.is_dir():
+        print(f"skipped: {STRECHA} is absent")
+        return
+    noise = noise or LogNoise()
+    d = SfmSettings()
+    rows = []
+    for scene in SCENES:
+        r = reconstruct_scene(scene, max_image_px, cache)
+        cams = _strecha_cams(scene)
+        C_true, idx = r["C_true"], list(r["ours_idx"])
+        s_true = umeyama(r["ours_c"], C_true[idx])[0]
+        ts, _, _, photo_t = flight_path(C_true, noise)
+        path_m = float(np.linalg.norm(np.diff(C_true, axis=0), axis=1).sum())
+        for sigma in (0.3, 1.0):
+            err = {"gps": [], "fused": []}
+            unc = {"gps": [], "fused": []}
+            sources, failed = {}, {"gps": 0, "fused": 0}
+            for fits in log_placements(r, cams, sigma, draws, noise):
+                for key, f in zip(("gps", "fused"), fits):
+                    if f is None:
+                        failed[key] += 1
+                        continue
+                    err[key].append(100 * abs(f.scale / s_true - 1))
+                    unc[key].append(100 * f.scale_sigma_rel)
+                    sources[key] = "+".join(f.sources)
+            bound = 100 * scale_bound(C_true[idx], sigma)
+            rows.append((scene, sigma, len(idx), float(photo_t[-1] - photo_t[0]), path_m, err, unc, sources, failed,
+                         math.sqrt(2 / math.pi) * bound, 1.96 * bound))
+    print(f"\nStrecha scale error from a simulated full flight log, {draws} draws each: the sfm stage's "
+          "log_measurements + place_in_enu on our model")
+    print(f"noise: {noise.describe()}")
+    print(f"stage settings: gps_sigma_m = gps_vertical_sigma_m = the GPS noise, baro_sigma_m {d.baro_sigma_m:g}, "
+          f"velocity_sigma_m_s {d.velocity_sigma_m_s:g} (defaults); GPS only: the log's GPS fixes and GPS altitude")
+    print("1sig: the stage's own reported 1-sigma (mean over draws); bound: the least error any Sim3 from "
+          "GPS alone can have (scale_bound), mean |err| and 95th pct")
+    print(f"{'scene':13s} {'gps_m':>5s} {'frames':>6s} {'photos_s':>8s} {'path_m':>6s} {'gps mean%':>9s} "
+          f"{'gps p95%':>8s} {'gps 1sig%':>9s} {'fused mean%':>11s} {'fused p95%':>10s} {'fused 1sig%':>11s} "
+          f"{'bound mean%':>11s} {'bound p95%':>10s} {'failed g/f':>10s}  fused sources")
+    for (scene, sigma, n, dur, path_m, err, unc, sources, failed, b_mean, b_p95) in rows:
+        g, f = np.array(err["gps"]), np.array(err["fused"])
+        print(f"{scene:13s} {sigma:5.1f} {n:6d} {dur:8.1f} {path_m:6.1f} {g.mean():9.3f} {np.percentile(g, 95):8.3f} "
+              f"{np.mean(unc['gps']):9.3f} {f.mean():11.3f} {np.percentile(f, 95):10.3f} {np.mean(unc['fused']):11.3f} "
+              f"{b_mean:11.3f} {b_p95:10.3f} {failed['gps']:>4d}/{failed['fused']:<5d}  {sources.get('fused', '-')}")
+
+
+def _strecha_cams(scene: str) -> dict:
+    from strecha_data import gt_cameras
+
+    return gt_cameras(STRECHA / scene)
+
+
 def strecha_part(draws: int, max_image_px: int, cache: Path | None) -> None:
     from plugins.sfm.align import umeyama
     from strecha_data import gt_cameras
@@ -380,7 +467,7 @@ def _accuracy(est, tru, umeyama, apply):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--part", choices=("strecha", "walls", "speed", "all"), default="all")
+    ap.add_argument("--part", choices=("strecha", "log", "walls", "speed", "all"), default="all")
     ap.add_argument("--draws", type=int, default=50, help="GPS noise draws per Strecha case")
     ap.add_argument("--max-image-px", type=int, default=1280, help="ours: long side of the SfM images")
     ap.add_argument("--frames", type=int, default=60, help="frames of the rendered flight")
@@ -393,6 +480,8 @@ def main() -> None:
         SCENES[:] = args.scene
     if args.part in ("strecha", "all"):
         strecha_part(args.draws, args.max_image_px, args.cache)
+    if args.part in ("log", "all"):
+        flight_log_part(args.draws, args.max_image_px, args.cache)
     if args.part in ("walls", "all"):
         walls_part(args.draws, args.max_image_px, args.cache, min_distance_m=args.min_wall_distance_m)
     if args.part in ("speed", "all"):
