@@ -15,15 +15,35 @@ from simlogs.gen_sites import pair_site_geojson, rough_site_geojson
 from simlogs.world import world_from_geojson, world_truth
 from uvrsab_gcs.dataset import FlightDataset
 from uvrsab_gcs.point_cloud import write_ply_bytes
+from uvrsab_gcs.site import site_from_geojson
 from uvrsab_gcs.stages import run_stages
 
 SCALE = {"scale": 1.0, "scale_uncertainty_pct": 0.3, "scale_sources": ["gps", "baro"], "residual_m": 0.01,
          "inlier_frames": 20, "rejected_frames": 0, "method": "test"}
 
 
-def make_dataset(root, mode, site, buildings, points, colours, poses, scale=SCALE, models=None) -> FlightDataset:
+def in_site_frame(points, poses, cloud_site: dict, site: dict):
+    """Points and camera poses in ``cloud_site``'s ENU frame moved into ``site``'s, as a dataset
+    ingested with ``site`` holds them: the site frame's origin is the footprints' mean vertex, so a
+    rough map shifted 1 m moves the frame, and the true buildings appear 1 m off its footprints."""
+    a, b = site_from_geojson(cloud_site).frame, site_from_geojson(site).frame
+    pts = np.asarray(points, float)
+    e, n, u = b.to_enu(*a.to_wgs84(pts[:, 0], pts[:, 1], pts[:, 2]))
+    moved = []
+    for p in poses:
+        pe, pn, pu = b.to_enu(*a.to_wgs84(p["east_m"], p["north_m"], p["up_m"]))
+        moved.append({**p, "east_m": float(pe), "north_m": float(pn), "up_m": float(pu)})
+    return np.column_stack([e, n, u]), moved
+
+
+def make_dataset(root, mode, site, buildings, points, colours, poses, scale=SCALE, models=None,
+                 cloud_site=None) -> FlightDataset:
     """A dataset with the sfm stage's artefacts; ``models``: the SfM model of each point (as the sfm stage
-    writes it) or None (a cloud written by another tool, without that property)."""
+    writes it) or None (a cloud written by another tool, without that property). ``cloud_site``: the
+    site GeoJSON whose frame the points and poses are in (the exact world's, where ``site`` is a rough
+    map of it); they are moved into ``site``'s frame."""
+    if cloud_site is not None and site is not None:
+        points, poses = in_site_frame(points, poses, cloud_site, site)
     capture = {"mode": mode, "site": site, "buildings": list(buildings)}
     ds = FlightDataset.create(root, capture={k: v for k, v in capture.items() if v is not None})
     if models is not None:
@@ -97,9 +117,11 @@ def test_rough_footprints_give_the_same_gap(clouds, tmp_path):
     exact = run_distance(make_dataset(tmp_path / "exact", "in-between", demo_site_geojson(), ["A", "B"],
                                       pts, cols, poses))
     rough_site = rough_site_geojson(demo_site_geojson(), shift_m=(1.0, 0.0), grow_pct=4.0, height_error_m=0.8)
-    rough = run_distance(make_dataset(tmp_path / "rough", "in-between", rough_site, ["A", "B"], pts, cols, poses))
+    rough = run_distance(make_dataset(tmp_path / "rough", "in-between", rough_site, ["A", "B"], pts, cols, poses,
+                                      cloud_site=demo_site_geojson()))
     turned = rough_site_geojson(demo_site_geojson(), shift_m=(-0.7, 0.7), grow_pct=-3.0, height_error_m=-0.8)
-    other = run_distance(make_dataset(tmp_path / "other", "in-between", turned, ["A", "B"], pts, cols, poses))
+    other = run_distance(make_dataset(tmp_path / "other", "in-between", turned, ["A", "B"], pts, cols, poses,
+                                      cloud_site=demo_site_geojson()))
     assert exact["status"] == rough["status"] == other["status"] == "ok"
     g = [e["figures"]["gap_m"]["value"] for e in (exact, rough, other)]
     assert max(g) - min(g) < 0.002, g
@@ -112,7 +134,8 @@ def test_generated_pair_turned(tmp_path):
     world = world_from_geojson(exact)
     truth = world_truth(world, pairs=[("P", "Q")])["pairs"][0]["gap_m"]
     pts, cols, _, poses = world_cloud(world, "in-between", ["P", "Q"], density_per_m2=40.0, views=20)
-    ds = make_dataset(tmp_path / "ds", "in-between", rough_site_geojson(exact), ["P", "Q"], pts, cols, poses)
+    ds = make_dataset(tmp_path / "ds", "in-between", rough_site_geojson(exact), ["P", "Q"], pts, cols, poses,
+                      cloud_site=exact)
     e = run_distance(ds)
     assert e["status"] == "ok", e.get("error")
     assert abs(e["figures"]["gap_m"]["value"] - truth) < 0.01 * truth
@@ -126,11 +149,31 @@ def test_u_building_wings(demo_world, tmp_path):
     assert set(truth[0]) >= {"building", "facades", "gap_m", "min_gap_m", "max_gap_m"}
     pts, cols, _, poses = world_cloud(demo_world, "roof", ["C"], density_per_m2=30.0, views=20)
     rough = rough_site_geojson(demo_site_geojson())
-    ds = make_dataset(tmp_path / "ds", "roof", rough, ["C"], pts, cols, poses)
+    ds = make_dataset(tmp_path / "ds", "roof", rough, ["C"], pts, cols, poses, cloud_site=demo_site_geojson())
     e = run_distance(ds)
     assert e["status"] == "ok", e.get("error")
     assert abs(e["figures"]["gap_m"]["value"] - truth[0]["gap_m"]) < 0.01 * truth[0]["gap_m"]
     assert ds.read_json("distance.json")["kind"] == "wings"
+
+
+@pytest.mark.slow
+def test_u_building_wings_on_a_map_reaching_into_the_closed_end(demo_world, tmp_path):
+    """A rough map 1 m south puts the courtyard's map end 1 m into the U's closed end (C's base,
+    south, at the high end of the facing edge's run). The base's roof edge, blurred in a sparse
+    SfM cloud, spills roof-height points 0.75 m into the courtyard: they must stay out of the
+    search, or no empty band splits the wings."""
+    truth = world_truth(demo_world)["wings"][0]["gap_m"]
+    pts, cols, _, poses = world_cloud(demo_world, "roof", ["C"], density_per_m2=30.0, views=20)
+    rng = np.random.default_rng(5)
+    spill = np.column_stack([rng.uniform(-7.5, 8.5, 300), rng.uniform(14.0, 14.75, 300), np.full(300, 10.0)])
+    pts, cols = np.vstack([pts, spill]), np.vstack([cols, np.full((300, 3), 0.6)])
+    rough = rough_site_geojson(demo_site_geojson(), shift_m=(0.0, -1.0), grow_pct=4.0, height_error_m=0.8)
+    e = run_distance(make_dataset(tmp_path / "ds", "roof", rough, ["C"], pts, cols, poses,
+                                  cloud_site=demo_site_geojson()))
+    assert e["status"] == "ok", e.get("error")
+    assert abs(e["figures"]["gap_m"]["value"] - truth) < 0.01 * truth
+    band = [n for n in e["notes"] if n.startswith("empty band in the cloud")]
+    assert band and float(band[0].split()[-3]) > 15.0, e["notes"]  # the courtyard, not a cut at the map's line
 
 
 def _failed(e: dict, needle: str) -> None:

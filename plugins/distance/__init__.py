@@ -28,6 +28,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from shapely.geometry import Point
 from shapely.ops import unary_union
 
 from uvrsab_gcs.errors import UserError
@@ -62,7 +63,7 @@ class DistanceSettings(GapSettings):  # the plane-fitting settings (slice_m ... 
 class DistanceStage(Stage):
     name = "distance"
     description = "gap between adjacent buildings (or a building's facing wings) from the metric point cloud"
-    version = "3"
+    version = "4"
     reads = ("sfm/points.ply", "sfm/cameras_enu.json", "sfm/scale.json")
     optional_reads = ("frames", "frames.json", "camera.json")  # edges found in the frames' pixels
     writes = ("distance.json", "distance/points.ply", "figures/distance_top.png", "figures/distance_along_gap.png")
@@ -310,17 +311,34 @@ def choose_sides(ds, clean: cl.CleanCloud, labels: np.ndarray, s: DistanceSettin
                             "(give a pair with --building twice, or a U-shaped building)")
         pair = wings[0]
         kind, between = "wings", [names[0], names[0]]
-    return _split_pair(pts, on, pair, ground, s, kind, between)
+    return _split_pair(pts, on, pair, ground, s, kind, between,
+                       footprints[names[0]] if kind == "wings" else None)
 
 
-def _split_pair(pts, on, pair, ground, s: DistanceSettings, kind, between) -> Target:
+def _closed_ends(pair, footprint, u: np.ndarray, n0: np.ndarray, step_m: float = 1.0) -> tuple[bool, bool]:
+    """Which ends of a courtyard's overlap (its low and high ``t = p . u``) the building closes:
+    a point in the courtyard's middle, ``step_m`` past that end, lies in the footprint. Where the
+    map cannot tell (no footprint, or it holds neither or both), both ends are treated as closed."""
+    if footprint is None:
+        return True, True
+    profile = sorted(pair.profile, key=lambda pg: float(pg[0] @ u))
+    ends = []
+    for (p, gap), sign in ((profile[0], -1.0), (profile[-1], 1.0)):
+        q = np.asarray(p, float)[:2] + 0.5 * gap * n0 + sign * step_m * u
+        ends.append(bool(footprint.contains(Point(q))))
+    return (True, True) if ends[0] == ends[1] else (ends[0], ends[1])
+
+
+def _split_pair(pts, on, pair, ground, s: DistanceSettings, kind, between, footprint=None) -> Target:
     n0 = unit(pair.normal_a)
     u = perp(n0)
     t_rough = np.array([p @ u for p, _ in pair.profile])
     sa = float(np.mean([p @ n0 for p, _ in pair.profile]))
     sb = sa + pair.gap_m
     if kind == "wings":  # keep clear of the courtyard's closed end and of the wing tips
-        t_lo, t_hi = t_rough.min() + s.search_margin_m, t_rough.max() - 0.5
+        closed_lo, closed_hi = _closed_ends(pair, footprint, u, n0)
+        t_lo = t_rough.min() + (s.search_margin_m if closed_lo else 0.5)
+        t_hi = t_rough.max() - (s.search_margin_m if closed_hi else 0.5)
     else:
         t_lo, t_hi = t_rough.min() - s.search_margin_m, t_rough.max() + s.search_margin_m
     t = pts[:, :2] @ u
