@@ -213,24 +213,28 @@ def rid():
     nse = discover_stages()[0]["nse"]
     print(f"\n== RID occupancy of NSE (classes pv module, ladder, chimney, unknown) inside the roof outline "
           f"({root}); m_per_px 0.1 assumed")
-    print(f"{'image':<10}{'truth %':>9}{'ours %':>9}{'|err|':>8}{'empty |err|':>13}{'IoU':>7}")
-    errs, base = [], []
+    print(f"{'image':<10}{'truth %':>9}{'ours %':>9}{'|err|':>8}{'empty |err|':>13}{'IoU':>7}{'s':>7}")
+    errs, base, times = [], [], []
     for p in sorted((root / "images").glob("*.png")):
         img = cv2.imread(str(p), cv2.IMREAD_COLOR)
         outline = cv2.imread(str(root / "roof_outlines" / p.name), cv2.IMREAD_GRAYSCALE) == 0
         labels = cv2.imread(str(root / "superstructure_masks" / p.name), cv2.IMREAD_GRAYSCALE)
         truth = np.isin(labels, RID_NSE_CLASSES) & outline
+        t0 = time.perf_counter()
         mask = nse.detect(img, outline, m_per_px=0.1)
+        times.append(time.perf_counter() - t0)
         t = 100 * truth.sum() / max(1, outline.sum())
         o = 100 * (mask & outline).sum() / max(1, outline.sum())
         iou = (mask & truth).sum() / max(1, (mask | truth).sum())
         errs.append(abs(o - t))
         base.append(t)
-        print(f"{p.stem:<10}{t:>9.2f}{o:>9.2f}{abs(o - t):>8.2f}{t:>13.2f}{iou:>7.2f}")
-    print(f"{'mean':<10}{'':>9}{'':>9}{np.mean(errs):>8.2f}{np.mean(base):>13.2f}   (goal: within 3 points)")
+        print(f"{p.stem:<10}{t:>9.2f}{o:>9.2f}{abs(o - t):>8.2f}{t:>13.2f}{iou:>7.2f}{times[-1]:>7.2f}")
+    print(f"{'mean':<10}{'':>9}{'':>9}{np.mean(errs):>8.2f}{np.mean(base):>13.2f}{'':>7}{np.mean(times):>7.2f}   "
+          f"(goal: within 3 points; s per image, load average {os.getloadavg()[0]:.1f})")
     # a split for settings sweeps: vary a setting, judge it on the images in the 1st, 3rd, 5th ...
     # place (sorted by name), read the others as held out. (The faces and the array joining were
-    # designed while looking at all 13 images: the held-out half is not independent of that.)
+    # designed while looking at all 13 images: the held-out half is not independent of that; nor of
+    # the tile-coloured regions read as roof, found on held-out 1246's red dormer.)
     print(f"{'tuning':<10}{'':>9}{'':>9}{np.mean(errs[0::2]):>8.2f}{np.mean(base[0::2]):>13.2f}   "
           f"(images 1, 3, 5 ... by name: {len(errs[0::2])})")
     print(f"{'held out':<10}{'':>9}{'':>9}{np.mean(errs[1::2]):>8.2f}{np.mean(base[1::2]):>13.2f}   "

@@ -466,11 +466,54 @@ def test_an_array_found_module_by_module_is_one_array():
     assert n_boxes == 2 and iou(found & ~array, boxes) > 0.7
 
 
+def _roof_with_a_tile_dormer(seed=2):
+    """A grey roof at 0.1 m pixels with a dormer of red tiles (4 x 5 m, tile rows) and a brick
+    chimney (1 x 1 m); returns the image, the roof mask, the dormer and the chimney."""
+    rng = np.random.default_rng(seed)
+    shape = (240, 320)
+    img = np.clip(np.array((80, 82, 88), np.float32) + rng.normal(0, 5, shape + (1,)), 0, 255)
+    dormer = np.zeros(shape, bool)
+    dormer[60:100, 200:250] = True
+    rows = 0.85 + 0.15 * ((np.mgrid[0:40, 0:50][0] % 4) > 0)
+    img[dormer] = (np.array((60, 85, 165), np.float32) * rows[..., None]).reshape(-1, 3) + rng.normal(
+        0, 5, (int(dormer.sum()), 1))
+    chimney = np.zeros(shape, bool)
+    chimney[150:160, 80:90] = True
+    img[chimney] = (55, 75, 150)
+    return img.clip(0, 255).astype(np.uint8), np.ones(shape, bool), dormer, chimney
+
+
+def test_a_dormer_of_red_tiles_on_a_grey_roof_is_roof_a_brick_chimney_an_object():
+    """A region of 4 m2 or more of tile colour is roof of another tile (RID 1246: a red-tiled
+    dormer on a dark roof read as 13 points of NSE); a 1 m2 brick chimney stays an object."""
+    img, roof, dormer, chimney = _roof_with_a_tile_dormer()
+    found = nse_stage().detect(img, roof, m_per_px=0.1)
+    assert found[dormer].mean() < 0.05, found[dormer].mean()
+    assert found[chimney].mean() > 0.8, found[chimney].mean()
+    assert (found & ~chimney).sum() < 20
+
+
+def test_a_solar_array_outline_spans_the_gaps_at_its_edge():
+    """Modules with 0.3 m gaps of roof between them at 0.1 m pixels: the joined array's outline is
+    scalloped where each gap meets the edge; the array is the polygon around its modules."""
+    roof = np.ones((200, 260), bool)
+    img = concrete(roof.shape, 1)
+    array = np.zeros(roof.shape, bool)
+    for r in range(3):
+        for c in range(6):
+            img[50 + 19 * r:50 + 19 * r + 16, 60 + 13 * c:60 + 13 * c + 10] = (125, 80, 60)  # blue modules
+    array[50:50 + 3 * 19 - 3, 60:60 + 6 * 13 - 3] = True
+    found = nse_stage().detect(img, roof, m_per_px=0.1)
+    assert (array & ~found).sum() < 0.015 * array.sum(), (array & ~found).sum() / array.sum()
+    assert (found & ~array).sum() < 0.005 * array.sum()
+
+
 def test_rid_occupancy_against_the_masks(shared_data):
     """RID (13 real roofs, classes pv module, ladder, chimney, unknown inside the roof outline):
-    the classical detector's mean occupancy error (3.7 points) is well below an empty mask's
-    (20.9 points); the goal, 3 points, is not met (ladders, chimneys and ridge strips, 1-3 pixels
-    wide, are not colour outliers; roof windows and dormers read as objects)."""
+    the classical detector's mean occupancy error (3.17 points; 2.78 on images 1, 3, 5 ... by
+    name, 3.62 on the others) is well below an empty mask's (20.9 points); the goal, 3 points, is
+    not met (ladders, chimneys and ridge strips, 1-3 pixels wide, are not colour outliers; roof
+    windows, glass dormers and shadows darker than the shadow range read as objects)."""
     root = shared_data / "rid"
     errs, empty = [], []
     stage = nse_stage()
@@ -483,7 +526,7 @@ def test_rid_occupancy_against_the_masks(shared_data):
         errs.append(abs(found - truth))
         empty.append(truth)
     assert len(errs) == 13
-    assert np.mean(errs) < 4.5 and np.mean(errs) < 0.25 * np.mean(empty), (np.mean(errs), np.mean(empty))
+    assert np.mean(errs) < 3.5 and np.mean(errs) < 0.2 * np.mean(empty), (np.mean(errs), np.mean(empty))
 
 
 def _u_mosaic(shape=(420, 448), seed=0):

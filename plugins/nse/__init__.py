@@ -53,6 +53,8 @@ class NseSettings:
     blue_margin: float | None = 2.0  # solar-panel cue: CIELAB b below the roof's and neutral's; None: off
     neutral_roof_chroma: float | None = 4.0  # solar-panel cue on coloured roofs; None: off
     neutral_frac: float = 0.35
+    tile_region_m2: float | None = 4.0  # a found region this large of tile/brick colour is roof (a dormer); None: off
+    outline_tolerance_m: float | None = 0.3  # a solar array's outline: a polygon around its parts; None: off
 
 
 def classical_settings(s: NseSettings) -> ClassicalNseSettings:
@@ -156,7 +158,7 @@ def read_ply_xyz(data: bytes) -> np.ndarray:
 class NseStage(Stage):
     name = "nse"
     description = "rooftop objects (NSE) on the roof mosaic: classical colour/shadow/height test, or an ONNX model"
-    version = "5"
+    version = "6"
     reads = ("stitch/mosaic.png", "stitch/mosaic.json", "stitch/roof_mask.png")
     optional_reads = ("sfm/points.ply",)
     writes = ("stitch/nse_mask.png", "nse.json", "figures/nse_overlay.jpg")

@@ -13,7 +13,10 @@ pixel that keeps less than ``neutral_frac`` of the roof's chroma for its lightne
 darker than a shadow. Morphology and a minimum area in square metres
 (through the mosaic's metres per pixel) remove speckle; holes inside an object are filled.
 When a height map above the roof plane is given (from the ``sfm`` stage's points), pixels more
-than ``min_height_m`` above the roof are objects whatever their colour.
+than ``min_height_m`` above the roof are objects whatever their colour. A found region of 4 m2 or
+more of tile or brick colour (red to yellow, chromatic) is roof of another tile (a dormer, an
+annex), not an object; a solar array's outline is taken as a polygon around its found parts (its
+edge pixels and the frames between modules read as roof).
 """
 
 from __future__ import annotations
@@ -49,6 +52,11 @@ class ClassicalNseSettings:
     face_min_step: float = 10.0  # CIELAB distance between two faces' colours
     face_hue_deg: float = 25.0
     face_open_m: float = 1.0  # a roof region with this share of the roof has its own colour statistics
+    tile_region_m2: float | None = 4.0  # a region this large of tile colour is roof (a dormer, an annex); None: off
+    tile_chroma: float = 10.0  # CIELAB chroma of tile colour (red to yellow hue: a > 0, b > 0)
+    tile_panel_frac: float = 0.5  # ... unless this share of it has solar-panel colours
+    outline_tolerance_m: float | None = 0.3  # a solar array's outline: a polygon this close to its found parts; None: off
+    outline_min_m2: float = 4.0  # ... for arrays this large, of at least ``tile_panel_frac`` panel colours
 
 
 def _odd(px: float) -> int:
@@ -207,7 +215,8 @@ def detect_classical(image_bgr: np.ndarray, roof: np.ndarray, m_per_px: float | 
     ratio = lab[..., 0] / np.maximum(med[..., 0], 1.0)
     lo, hi = s.shadow_ratio_range
     shadow = (ratio >= lo) & (ratio <= hi) & (chroma < s.shadow_chroma_sigmas)
-    objects = ((dist > s.colour_sigmas) & ~roof_like & ~shadow | panel_like(lab, med, s)) & inner
+    panels = panel_like(lab, med, s) & inner
+    objects = ((dist > s.colour_sigmas) & ~roof_like & ~shadow | panels) & inner
     if height_above_roof_m is not None:
         objects |= (np.nan_to_num(height_above_roof_m, nan=0.0) > s.min_height_m) & inner
     m = objects.astype(np.uint8)
@@ -222,7 +231,49 @@ def detect_classical(image_bgr: np.ndarray, roof: np.ndarray, m_per_px: float | 
     n, lab_img, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
     keep = np.zeros(n, bool)
     keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= min_px
-    return keep[lab_img] & roof
+    keep &= ~tile_regions(lab, lab_img, stats, panels, mpp, s)
+    found = keep[lab_img]
+    return (found | array_outlines(lab_img, stats, keep, panels, mpp, s)) & roof
+
+
+def array_outlines(regions: np.ndarray, stats: np.ndarray, keep: np.ndarray, panels: np.ndarray, mpp: float,
+                   s: ClassicalNseSettings) -> np.ndarray:
+    """The outlines of solar arrays as polygons: a kept region of at least ``outline_min_m2`` with
+    ``tile_panel_frac`` of panel colours is filled to the polygon (Douglas-Peucker, tolerance
+    ``outline_tolerance_m``) of its outer contour. The pixels along an array's edge mix module
+    and roof and fall below the colour tests, and the frames and gaps between modules read as
+    roof, so the parts found lie a pixel or two inside the array's outline."""
+    out = np.zeros(regions.shape, np.uint8)
+    if s.outline_tolerance_m is None:
+        return out > 0
+    big = stats[:, cv2.CC_STAT_AREA] * mpp * mpp >= s.outline_min_m2
+    for k in np.nonzero(keep & big)[0]:
+        here = regions == k
+        if panels[here].mean() < s.tile_panel_frac:
+            continue
+        contours, _ = cv2.findContours(here.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        cv2.fillPoly(out, [cv2.approxPolyDP(max(contours, key=len), s.outline_tolerance_m / mpp, True)], 1)
+    return out > 0
+
+
+def tile_regions(lab: np.ndarray, regions: np.ndarray, stats: np.ndarray, panels: np.ndarray, mpp: float,
+                 s: ClassicalNseSettings) -> np.ndarray:
+    """Per found region (``regions`` labels, ``stats`` from connectedComponentsWithStats): True
+    where it is roof of another tile, not an object: at least ``tile_region_m2`` (larger than a
+    brick chimney) with a median colour of tile or brick (red to yellow hue, CIELAB chroma at
+    least ``tile_chroma``), under ``tile_panel_frac`` of it coloured like solar panels. Rooftop
+    objects are metal, glass, solar modules or small chimneys; a dormer or annex of red tiles on
+    a grey roof is its own roof."""
+    n = len(stats)
+    out = np.zeros(n, bool)
+    if s.tile_region_m2 is None:
+        return out
+    big = np.nonzero(stats[:, cv2.CC_STAT_AREA] * mpp * mpp >= s.tile_region_m2)[0]
+    for k in big[big > 0]:
+        here = regions == k
+        a, b = np.median(lab[here][:, 1:], axis=0) - 128.0
+        out[k] = a > 0 and b > 0 and np.hypot(a, b) >= s.tile_chroma and panels[here].mean() < s.tile_panel_frac
+    return out
 
 
 def join_arrays(m: np.ndarray, mpp: float, s: ClassicalNseSettings) -> np.ndarray:
