@@ -8,7 +8,9 @@ both sides), plus ``approach_m`` outside at each end to enter and leave the gap 
 Rows are stacked from ``min_alt_m`` up to the lower roof less ``top_margin_m``, serpentine,
 climbing outside the gap. The camera faces forward along the path (as in the paper), or toward
 a facade (``yaw_mode``; ``alternate`` flies every level twice, out looking at A and back looking
-at B). Overlap for a forward camera is counted at ``look_distance_m`` ahead: consecutive frames
+at B). The default, ``auto``, is forward where a forward camera sees both facades within
+``look_distance_m`` ahead (a gap up to about 11 m with the default camera) and ``alternate`` in a
+wider gap, where a forward camera would see little more than the walls' far ends. Overlap for a forward camera is counted at ``look_distance_m`` ahead: consecutive frames
 are ``look_distance_m * (1 - front_overlap)`` apart (so the speed is that times ``fps``, capped
 at ``max_speed_m_s``), rows are the frame height at ``look_distance_m``
 times ``(1 - side_overlap)`` apart. A camera turned to a facade counts overlap on the facade at
@@ -76,6 +78,20 @@ def gap_centreline(site: Site, a_name: str, b_name: str) -> dict:
             "normal_a": n_a, "pair": pair}
 
 
+def forward_sight_m(camera: Camera, capture: str, half_gap_m: float) -> float:
+    """How far ahead along the gap a forward camera first sees a facade ``half_gap_m`` to its side:
+    where the facade enters the frame's edge, ``half_gap / tan(HFOV / 2)``."""
+    hfov_deg, _ = camera.fov_deg(capture)
+    return half_gap_m / math.tan(math.radians(hfov_deg) / 2.0)
+
+
+def auto_yaw_mode(camera: Camera, capture: str, half_gap_m: float, look_distance_m: float) -> str:
+    """``forward`` (the paper's camera) where it sees both facades within ``look_distance_m``
+    ahead; in a wider gap a forward camera sees little more than the walls' far ends, so the
+    camera is turned to the facades (``alternate``)."""
+    return "forward" if forward_sight_m(camera, capture, half_gap_m) <= look_distance_m else "alternate"
+
+
 def plan_in_between(site: Site, names: list[str], camera: Camera, s: InBetweenSettings,
                     vehicle: VehicleProfile) -> tuple[list[Waypoint], dict]:
     """Vertices and the mode's summary figures for a pair; refuses a gap too narrow to fly."""
@@ -96,6 +112,8 @@ def plan_in_between(site: Site, names: list[str], camera: Camera, s: InBetweenSe
         raise UserError(f"in-between: the lower roof ({min(a.height_m, b.height_m):.1f} m) less top_margin_m "
                         f"{s.top_margin_m:.1f} m is below min_alt_m {z_lo:.1f} m: no row fits")
     n_a = cl["normal_a"]
+    if s.yaw_mode == "auto":  # s is the planner's own copy: the mission records the choice made
+        s.yaw_mode = auto_yaw_mode(camera, mode, max(cl["half_gap_m"]), s.look_distance_m)
     facing = s.yaw_mode != "forward"
     # a forward camera counts overlap at look_distance_m ahead; a camera turned to a facade
     # counts it on the facade, at the narrowest half gap (the nearest the facade comes)

@@ -116,8 +116,10 @@ class InBetweenSettings(CommonSettings):
                               minimum=0.0, below=1.0)
     side_overlap: float = _f(0.5, "overlap between rows, at look_distance_m (0..1)", minimum=0.0, below=1.0)
     max_speed_m_s: float = _f(1.5, "speed cap inside the gap", minimum=0.1)
-    yaw_mode: str = _f("forward", "camera heading: forward along the path, toward_a, toward_b, or "
-                       "alternate (rows alternately toward A and B)", ("forward", "toward_a", "toward_b", "alternate"))
+    yaw_mode: str = _f("auto", "camera heading: forward along the path, toward_a, toward_b, alternate (rows "
+                       "alternately toward A and B), or auto (forward where a forward camera sees both facades "
+                       "within look_distance_m, else alternate)",
+                       ("auto", "forward", "toward_a", "toward_b", "alternate"))
     gimbal_pitch_deg: float = _f(0.0, "gimbal pitch (0 level, negative down)", minimum=-90.0, maximum=30.0)
     approach_m: float = _f(3.0, "run-in and run-out outside the gap at each row end", minimum=0.0)
     gsd_target_cm_px: float | None = _f(1.0, "coarsest acceptable ground-sampling distance at look_distance_m",

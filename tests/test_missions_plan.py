@@ -339,6 +339,22 @@ def test_in_between_yaw_modes(rotated_pair):
     assert all(abs(w.yaw_deg - 60.0) < 0.5 for w in toward_b.waypoints if w.segment == "gap")
 
 
+def test_in_between_auto_yaw_turns_the_camera_to_the_facades_in_a_wide_gap():
+    """A forward camera (HFOV 69 degrees) sees a facade 7.5 m to its side only from 10.9 m ahead,
+    past look_distance_m (8 m): in a 15 m gap the default plan faces the walls, every level out
+    toward A and back toward B; in a 4.2 m gap (first sight 3.1 m ahead) it stays forward."""
+    from simlogs.gen_sites import pair_site_geojson
+
+    for gap_m, want in ((15.0, "alternate"), (4.2, "forward")):
+        site = site_from_geojson(pair_site_geojson(gap_m, 0.0))
+        m = plan_mission(site, "in-between", ["P", "Q"], CAM)
+        assert m.settings["yaw_mode"] == want, gap_m
+        yaws = {round(w.yaw_deg) % 360 for w in m.waypoints if w.segment == "gap"}
+        # P's facing facade looks east at Q: toward P is west (270), toward Q east (90); forward is
+        # along the north-south gap
+        assert yaws == ({90, 270} if want == "alternate" else {0, 180}), (gap_m, yaws)
+
+
 # ---------------------------------------------------------------------------------------------
 # requests that cannot be planned, and settings
 
