@@ -64,7 +64,7 @@ def load_avg() -> str:
 # -- 1. synthetic --------------------------------------------------------------------------------
 
 
-def synthetic(work: Path, quick: bool, with_sfm: bool = False) -> list[dict]:
+def synthetic(work: Path, quick: bool, with_sfm: bool = False, cases: str | None = None) -> list[dict]:
     from roof_flights import roof_flight, roof_shapes_site_geojson
     from uvrsab_gcs.dataset import FlightDataset
     from uvrsab_gcs.stages import run_stages
@@ -72,6 +72,8 @@ def synthetic(work: Path, quick: bool, with_sfm: bool = False) -> list[dict]:
     rows = []
     for name, b, h, pitch, site in CASES:
         if quick and name not in QUICK:
+            continue
+        if cases and not any(c.strip() and c.strip() in name for c in cases.split(",")):
             continue
         out = work / name.replace(" ", "_")
         geo = roof_shapes_site_geojson() if site == "shapes" else None
@@ -297,6 +299,8 @@ def main() -> None:
     ap.add_argument("--work", type=Path, default=None, help="folder for the rendered flights (kept between runs)")
     ap.add_argument("--only", default="synthetic,rid,brighton,speed")
     ap.add_argument("--sfm", action="store_true", help="synthetic: run the sfm stage first (roof plane from the cloud)")
+    ap.add_argument("--cases", default=None, help="synthetic: only the cases whose name holds one of these "
+                    "comma-separated parts (e.g. 'oblique' or 'gable G oblique,nadir 30 m')")
     args = ap.parse_args()
     work = args.work or Path(tempfile.gettempdir()) / "uvrsab_bench_roof_area"
     work.mkdir(parents=True, exist_ok=True)
@@ -304,7 +308,7 @@ def main() -> None:
     out = {}
     if "synthetic" in parts:
         print("| case | truth m2 | measured m2 | error | method | 1 sigma | D | frames | plan | wall |")
-        out["synthetic"] = synthetic(work, args.quick, args.sfm)
+        out["synthetic"] = synthetic(work, args.quick, args.sfm, args.cases)
         ok = [r for r in out["synthetic"] if r["error_pct"] is not None]
         if ok:
             nadir = [abs(r["error_pct"]) for r in ok if "nadir" in r["case"]]

@@ -454,3 +454,96 @@ def test_height_check_takes_paving_of_the_roofs_texture_off_the_mask():
     out = apply_removal(mask, remove)
     assert abs(out.sum() / roof_i.sum() - 1.0) < 0.02
     assert (out & roof_i).sum() > 0.98 * roof_i.sum()
+
+
+def _render_gable(K, pose, box_m, eave_m, top_m, tex, cell_m, size):
+    """A view of a gable-roofed house (ridge east-west, walls and ground) by ray casting; textures
+    from ``tex`` (roof and ground by plan position, walls by position along them and height); and
+    the roof's pixels."""
+    import cv2
+
+    from uvrsab_gcs.camera_pose import pose_rotation, rays_enu
+
+    w, h = size
+    ys, xs = np.mgrid[0:h, 0:w]
+    d = rays_enu(K, pose_rotation(pose), np.column_stack([xs.ravel() + 0.0, ys.ravel() + 0.0]))
+    C = np.asarray(pose.enu_m, float)
+    e0, n0, e1, n1 = box_m
+    nc = 0.5 * (n0 + n1)
+    best = np.full(len(d), np.inf)
+    u, v, kind = np.zeros(len(d)), np.zeros(len(d)), np.zeros(len(d), int)
+
+    def hit(t, ok, uu, vv, k):
+        ok = ok & (t > 0) & (t < best)
+        best[ok], u[ok], v[ok], kind[ok] = t[ok], uu[ok], vv[ok], k
+
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = -C[2] / d[:, 2]  # the ground
+        p = C + t[:, None] * d
+        hit(t, np.isfinite(t), p[:, 0], p[:, 1], 0)
+        for sign in (-1.0, 1.0):  # the two slopes: up = eave + (top - eave) (1 - |n - nc| / half)
+            half = 0.5 * (n1 - n0)
+            a = (top_m - eave_m) / half  # up = top - a * sign * (n - nc) on the slope's side
+            t = (top_m + a * sign * nc - C[2] - a * sign * C[1]) / (d[:, 2] + a * sign * d[:, 1])
+            p = C + t[:, None] * d
+            side = (p[:, 1] - nc) * sign >= 0
+            hit(t, side & (p[:, 0] >= e0) & (p[:, 0] <= e1) & (np.abs(p[:, 1] - nc) <= half), p[:, 0], p[:, 1], 1)
+        for n_wall in (n0, n1):  # long walls up to the eaves
+            t = (n_wall - C[1]) / d[:, 1]
+            p = C + t[:, None] * d
+            hit(t, (p[:, 0] >= e0) & (p[:, 0] <= e1) & (p[:, 2] >= 0) & (p[:, 2] <= eave_m), p[:, 0] + 13.0, p[:, 2] + 30.0, 2)
+        for e_wall in (e0, e1):  # gable ends up to the roof line
+            t = (e_wall - C[0]) / d[:, 0]
+            p = C + t[:, None] * d
+            roof_up = top_m - (top_m - eave_m) * np.abs(p[:, 1] - nc) / (0.5 * (n1 - n0))
+            hit(t, (p[:, 1] >= n0) & (p[:, 1] <= n1) & (p[:, 2] >= 0) & (p[:, 2] <= roof_up), p[:, 1] + 27.0,
+                p[:, 2] + 30.0, 2)
+    mx = ((u + 40.0) / cell_m).reshape(h, w).astype(np.float32)
+    my = ((v + 40.0) / cell_m).reshape(h, w).astype(np.float32)
+    img = cv2.remap(tex, mx, my, cv2.INTER_LINEAR)
+    img = np.where((kind == 1).reshape(h, w), np.clip(img.astype(np.int16) * 0.8 + 40, 0, 255), img).astype(np.uint8)
+    return cv2.cvtColor(img, cv2.COLOR_GRAY2BGR), (kind == 1).reshape(h, w)
+
+
+def test_oblique_gable_outline_on_its_own_heights_not_the_eaves_plane():
+    """A gable roof (14 x 10 m, eaves 5.7 m, ridge 8 m) seen at -60 degrees from 40 m above it:
+    its outline back-projected onto the eaves' plane puts each gable end's apex rise / tan(60)
+    farther off and the area comes out about 3 % over; each vertex on the height measured
+    against three partner frames (the roof_area stage's outline heights) gives it within 1 %."""
+    import cv2
+
+    from plugins.roof_area import RoofAreaStage
+    from plugins.roof_area.area import backproject, outline_px, pair_ground_homography
+    from plugins.roof_area.height_mask import prepare_gray
+    from plugins.roof_area.outline_height import backproject_heights
+    from uvrsab_gcs.camera_pose import pose_rotation
+
+    rng = np.random.default_rng(7)
+    cell = 0.05
+    tex = sum(cv2.GaussianBlur(rng.uniform(0, 1, (1800, 1800)).astype(np.float32), (0, 0), s) * s
+              for s in (2.0, 8.0, 24.0))
+    tex = cv2.normalize(tex, None, 20, 235, cv2.NORM_MINMAX).astype(np.uint8)
+    K = np.array([[600.0, 0, 240], [0, 600.0, 180], [0, 0, 1]])
+    box_m, eave, top = (-7.0, -5.0, 7.0, 5.0), 5.7, 8.0
+    back = 40.0 * math.tan(math.radians(30.0))
+    pose_i = _nadir_pose(0.0, -back, top + 40.0, pitch=-60.0)
+    img_i, roof_i = _render_gable(K, pose_i, box_m, eave, top, tex, cell, (480, 360))
+    assert not roof_i[:2].any() and not roof_i[-2:].any() and not roof_i[:, :2].any() and not roof_i[:, -2:].any()
+    gray_i8 = cv2.cvtColor(img_i, cv2.COLOR_BGR2GRAY)
+    region = ~cv2.dilate(roof_i.astype(np.uint8), np.ones((41, 41), np.uint8)).astype(bool)
+    partners = []
+    for base in (4.8, 7.2, 9.6):
+        pose_j = _nadir_pose(0.0, -back + base, top + 40.0, pitch=-60.0)
+        img_j, _ = _render_gable(K, pose_j, box_m, eave, top, tex, cell, (480, 360))
+        Hn = pair_ground_homography(gray_i8, cv2.cvtColor(img_j, cv2.COLOR_BGR2GRAY), region, K, None)
+        assert Hn is not None
+        partners.append((prepare_gray(img_j, K, None), Hn, pose_j))
+    truth = 14.0 * 10.0
+    R = pose_rotation(pose_i)
+    on_plane = backproject(outline_px(roof_i), K, R, pose_i.enu_m, eave)
+    assert on_plane.area / truth - 1 > 0.02  # the eaves' plane alone: the gable ends bulge out
+    oz = RoofAreaStage._outline_heights(roof_i, prepare_gray(img_i, K, None), partners, K, None, pose_i, eave)
+    assert oz is not None and oz["summary"]["max_above_plane_m"] > 1.5  # the apexes found above the eaves
+    own = backproject_heights(oz["ring_px"], oz["z_m"], K, R, pose_i.enu_m)
+    print(f"eaves plane {100 * (on_plane.area / truth - 1):+.2f} %, own heights {100 * (own.area / truth - 1):+.2f} %")
+    assert abs(own.area / truth - 1) < 0.01

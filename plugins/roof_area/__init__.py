@@ -9,7 +9,10 @@ nadir frames (camera within ``nadir_tolerance_deg`` of straight down) and the ba
 otherwise. Before that, each of those frames' masks gets a height check against three partner
 frames once the roof plane is measured (``height_mask``): pixels along the outline that the
 partners see below the roof's height (paving or a facade the segmenter took for roof) leave it;
-``per_frame[].height_check`` says how many pixels went. The frames combine by their median;
+``per_frame[].height_check`` says how many pixels went. For the back-projected frames the same
+partners give each outline vertex its own height (``outline_height``; setting ``outline_heights``):
+a gable's ends rise to the ridge, and onto the eaves' plane alone they would bulge the plan out
+(``per_frame[].height_check.outline_heights`` says how far). The frames combine by their median;
 the uncertainty (1 sigma) adds the spread over frames (1.4826 MAD, not divided by sqrt(n): the frames share the roof and the segmenter, so
 their errors are correlated), the roof plane's height uncertainty and half a pixel along the
 outline.
@@ -44,6 +47,7 @@ from .area import (backproject, component_at, formula_area_m2, ground_region_px,
                    sfm_roof_height, touches_border, undistort_polygon)
 from .fuse import fuse_roof_plane, roof_component, undistort_mask
 from .height_mask import apply_removal, height_votes, not_roof_pixels, prepare_gray, redistort_mask
+from .outline_height import backproject_heights, densify_ring, edge_heights, smooth_heights
 from .shape import plan_shape, simplify_polygon
 
 MASK_STAGE = "roof_mask"
@@ -69,12 +73,15 @@ class RoofAreaSettings:
     height_check_baselines: tuple[float, ...] = (0.1, 0.15, 0.2)  # partner baselines, shares of the height
     height_check_band_frac: float = 0.1  # how far inside the outline it looks, share of the roof's size
     height_check_max_removed: float = 0.35  # a check that would remove more of a mask is not trusted
+    # perspective: each outline vertex back-projected onto its own height, measured against the
+    # height check's partner frames (a gable's ends rise to the ridge above the eaves' plane)
+    outline_heights: bool = True
 
 
 class RoofAreaStage(Stage):
     name = "roof_area"
     description = "roof area (C (D/f)^2 and perspective back-projection), plan polygon and shape class"
-    version = "6"
+    version = "7"
     reads = ("masks/roof_mask", "frames.json", "poses.json", "camera.json")
     optional_reads = ("sfm/points.ply", "sfm/cameras_enu.json", "frames", "stitch/roof_mask.png", "stitch/mosaic.json")
     writes = ("roof_area.json", "roof_plan.geojson")
@@ -146,9 +153,9 @@ class RoofAreaStage(Stage):
             raise ValueError(f"no roof found for {label} in any frame (roof_mask found none there)")
         plane = self._roof_plane(ds, b, site, frames, picked, masks, K, dist, size, s)
         notes += plane.get("notes", [])
-        checked = {}
+        checked, outline_z = {}, {}
         if s.height_check and plane["source"] in ("parallax", "sfm") and ds.has("frames"):
-            picked, checked = self._height_check(ds, site, frames, picked, masks, plane, K, dist, size, s)
+            picked, checked, outline_z = self._height_check(ds, site, frames, picked, masks, plane, K, dist, size, s)
         per_frame = []
         for f in frames:
             if f.file not in picked:
@@ -176,6 +183,14 @@ class RoofAreaStage(Stage):
                 continue
             a_formula = formula_area_m2(und.area, d_m, float(K[0, 0]))
             ground = backproject(und, K, R, pose.enu_m, plane["z_roof_m"])
+            if f.file in outline_z:  # each outline vertex on its own measured height (a gable's ends)
+                oz = outline_z[f.file]
+                own = backproject_heights(oz["ring_px"], oz["z_m"], K, R, pose.enu_m)
+                if own is not None and ground is not None and oz["holes_px"]:
+                    # the holes (rooftop objects left out of the mask) stay as on the plane
+                    outer = backproject(Polygon(und.exterior).buffer(0), K, R, pose.enu_m, plane["z_roof_m"])
+                    own = own.difference(outer.difference(ground)) if outer is not None else None
+                ground = own if own is not None else ground
             a_persp = float(ground.area) if ground is not None else None
             nadir = abs(pitch + 90.0) <= s.nadir_tolerance_deg
             method = s.method if s.method != "auto" else ("formula" if nadir else "perspective")
@@ -339,7 +354,7 @@ class RoofAreaStage(Stage):
         def grays(f):
             return _images(f.file)
 
-        out, info = dict(picked), {}
+        out, info, outline_z = dict(picked), {}, {}
         for f in posed:
             mask = picked.get(f.file)
             if mask is None or touches_border(mask, s.border_px) or z <= 0.5:
@@ -361,7 +376,7 @@ class RoofAreaStage(Stage):
             h, w = mask.shape
             x0, y0 = max(0, xs.min() - pad), max(0, ys.min() - pad)
             crop = gf_i[y0:min(h, ys.max() + pad + 1), x0:min(w, xs.max() + pad + 1)]
-            votes, chosen = [], []
+            votes, chosen, partners = [], [], []
             for share in s.height_check_baselines:
                 options = [(abs(float(np.linalg.norm(smooth.get(g.file, g.pose).enu_m - pose_i.enu_m)) - share * d), g.file, g)
                            for g in posed if g is not f and g.file not in chosen]
@@ -376,6 +391,7 @@ class RoofAreaStage(Stage):
                 Hn = pair_ground_homography(g8_i, g8_j, region, K, dist)
                 if Hn is not None:
                     votes.append(height_votes(crop, gf_j, (x0, y0), Hn, K, pose_i, pose_j, z))
+                    partners.append((gf_j, Hn, pose_j))
             if not votes:
                 info[f.file] = {"partners": 0, "removed_px": 0}
                 continue
@@ -387,8 +403,36 @@ class RoofAreaStage(Stage):
                 entry["removed_px"] = int(mask.sum() - out[f.file].sum())
             elif removed:
                 entry["refused"] = "it would remove too much of the mask"
+            if s.outline_heights and self._perspective(f.pose, s):
+                got = self._outline_heights(out[f.file], gf_i, partners, K, dist, pose_i, z)
+                if got is not None:
+                    outline_z[f.file] = got
+                    entry["outline_heights"] = got["summary"]
             info[f.file] = entry
-        return out, info
+        return out, info, outline_z
+
+    @staticmethod
+    def _perspective(pose, s) -> bool:
+        """Whether a frame's area comes from the back-projection (see ``method``)."""
+        if s.method != "auto":
+            return s.method == "perspective"
+        return abs(camera_angles_deg(pose)[1] + 90.0) > s.nadir_tolerance_deg
+
+    @staticmethod
+    def _outline_heights(mask, gray_i, partners, K, dist, pose_i, z: float) -> dict | None:
+        """The outline of ``mask`` (undistorted, densified) and each vertex's height measured against
+        the partner frames (see ``outline_height``), smoothed along the outline; None without one."""
+        und = undistort_polygon(outline_px(mask), K, dist)
+        if und.is_empty or und.geom_type != "Polygon":
+            return None
+        ring = densify_ring(np.asarray(und.exterior.coords))
+        raw = edge_heights(gray_i, partners, K, pose_i, ring, undistort_mask(mask, K, dist), z)
+        measured = np.isfinite(raw)
+        zs = smooth_heights(raw, z)
+        return {"ring_px": ring, "z_m": zs, "holes_px": [np.asarray(r.coords) for r in und.interiors],
+                "summary": {"vertices": int(len(ring)), "measured": int(measured.sum()),
+                            "median_above_plane_m": round(float(np.median(zs) - z), 3),
+                            "max_above_plane_m": round(float(np.max(zs) - z), 3)}}
 
     @staticmethod
     def _other_footprints(site, pose, K, size) -> np.ndarray:
