@@ -57,6 +57,28 @@ def test_classical_centre_roof_without_site(stage):
     assert mask[75:165, 105:225].all()
 
 
+def test_centre_seed_stops_before_a_widening_that_leaks_into_paving():
+    """A small roof and, next to it, a large paving of nearly its colour (14 Lab levels lighter):
+    the flood fill's tolerance is widened while the roof is under the target share of the image;
+    the widening that takes in the paving grows the seed sevenfold at once, and the seed before
+    it, the roof alone, is kept."""
+    from plugins.roof_mask.classical import centre_seed
+
+    rng = np.random.default_rng(0)
+    img = np.full((256, 256, 3), 40, np.uint8)
+    img[108:148, 108:148] = (90, 100, 120)  # the roof: 2.4 % of the image
+    img[108:148, 148:250] = (102, 113, 133)  # paving beside it
+    img[148:230, 108:250] = (102, 113, 133)
+    img = np.clip(img + rng.normal(0, 1.0, img.shape), 0, 255).astype(np.uint8)
+    roof = np.zeros((256, 256), bool)
+    roof[108:148, 108:148] = True
+    seed = centre_seed(img, np.zeros((256, 256), bool))
+    assert (seed & roof).sum() > 0.8 * roof.sum()
+    assert (seed & ~roof).sum() < 0.2 * roof.sum()  # a pixel or two along its edge (smoothing, closing)
+    leaked = centre_seed(img, np.zeros((256, 256), bool), max_jump=0.0)  # without the rule
+    assert (leaked & ~roof).sum() > 2 * roof.sum()
+
+
 def test_a_frame_that_is_all_roof_gives_a_whole_frame_mask(stage):
     """A low flight over a large roof (the demo's U building C at 15 m): the footprint covers the
     whole frame. The edge refinement once failed there ("zero-size array to reduction operation

@@ -95,7 +95,7 @@ def footprint_prior(building, pose, K: np.ndarray, size_px: tuple[int, int], dis
 class RoofMaskStage(Stage):
     name = "roof_mask"
     description = "roof mask per frame (classical GrabCut seeded by the site, or an ONNX segmenter; optional TTA)"
-    version = "1"
+    version = "2"
     reads = ("frames", "frames.json", "camera.json")
     optional_reads = ("poses.json",)
     writes = ("masks/roof_mask", "roof_mask.json")

@@ -5,7 +5,9 @@ core is certain roof, a band of ``margin`` around its outline is undecided, the 
 background; the colour models start from the certain zones only. Without a prior the roof is
 the one nearest the image centre: the middle half of the image is undecided, the rest certain
 background, and a seed flood-filled from the centre of the mean-shift smoothed image (the
-tolerance widened until the region is a plausible roof) is certain roof. In both cases GrabCut
+tolerance widened until the region is a plausible roof, but not past a widening that grows it
+more than 2.5 times at once: that one leaked into paving or shadow of the roof's colour) is
+certain roof. In both cases GrabCut
 (colour models plus an edge-sensitive graph cut) decides every undecided pixel; vegetation
 (ExGR) is certain background; edges are then refined at full resolution (``refine_edges``). The result is a probability: 1 certain roof, 0.75 roof by GrabCut, 0.25
 background by GrabCut, 0 certain background, so that averaging over test-time augmentations
@@ -69,9 +71,12 @@ def component_at(mask: np.ndarray, prior: np.ndarray | None = None, point_xy: tu
     return lab == best
 
 
-def centre_seed(image_bgr: np.ndarray, veg: np.ndarray, min_frac: float = 0.01, max_frac: float = 0.45) -> np.ndarray:
+def centre_seed(image_bgr: np.ndarray, veg: np.ndarray, min_frac: float = 0.01, max_frac: float = 0.45,
+                target_frac: float = 0.04, max_jump: float = 2.5) -> np.ndarray:
     """A first guess of the roof at the image centre: flood fill of the smoothed image from a
-    few seeds near the centre, the tolerance widened until the region is a plausible size."""
+    few seeds near the centre, the tolerance widened until the region is ``target_frac`` of the
+    image; a widening that grows the region more than ``max_jump`` times at once (0: no limit)
+    has leaked past the roof's edge into paving or shadow of its colour: the previous one is kept."""
     h, w = image_bgr.shape[:2]
     smooth = cv2.pyrMeanShiftFiltering(image_bgr, 8, 18, maxLevel=1)
     lab = cv2.cvtColor(smooth, cv2.COLOR_BGR2LAB)
@@ -93,8 +98,10 @@ def centre_seed(image_bgr: np.ndarray, veg: np.ndarray, min_frac: float = 0.01, 
         frac = region.mean()
         if frac > max_frac:
             break
+        if max_jump > 0 and best is not None and best.mean() >= min_frac / 4 and frac > max_jump * best.mean():
+            break
         best = region
-        if frac >= 4 * min_frac:
+        if frac >= target_frac:
             break
     if best is None or best.mean() < min_frac / 4:
         best = np.zeros((h, w), bool)
