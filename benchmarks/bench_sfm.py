@@ -14,17 +14,33 @@ The scale is printed beside its lower bound (``scale_bound``): the least error a
 those camera centres and that GPS noise can have, so a scene too small for its noise shows as
 such rather than as a weak alignment.
 
+Flight log (``--part log``): GPS alone cannot scale fountain-P11 (its bound at 0.3 m is
+1.4 %), so each scene also gets a simulated full flight log, as a drone would write it
+(``tests/flight_log_sim.py``): the vehicle flies through the true centres in order (straight
+legs, minimum-jerk, peak 1 m/s, hovering 1 s at each centre, the photo mid-hover), logged at
+10 Hz with GPS (the column's noise per axis, Gauss-Markov with 1 s correlation: independent
+from photo to photo, not averaged down within a hover), a barometric relative altitude
+(0.15 m, 1 s correlation, plus a -0.8 m offset) and GNSS velocity (0.05 m/s per axis, white
+per sample). The barometer's and velocity's noise are the sfm stage's default settings, not
+chosen to meet a goal; note that white velocity noise is the optimistic case (a receiver's is
+correlated over about a second, which integrates to a larger drift). The log is a
+``TelemetryTable``; the photos' poses come from it through ingest's ``poses_at`` and the
+placement through the stage's own ``log_measurements`` and ``place_in_enu``: GPS alone (the
+log's fixes and GPS altitude) and the whole log fused, on the same draws, each with the
+stage's reported 1-sigma. Strecha's frame has z down; the log's ENU is (x, -y, -z).
+
 Walls (the same scenes and draws): each model's points (the tracks the sfm stage keeps)
 triangulated again with the ground-truth cameras give a reference cloud in the true frame; the
 dominant near-vertical planes of the two pipelines' reference clouds together are the walls;
 each pipeline's distances between walls, on the same point ids in its model placed by the
-noisy log, are compared with the same distances on its reference points.
+noisy log, are compared with the same distances on its reference points; ours also placed by
+the simulated full flight log (``fused``).
 
 Speed (a rendered 60-frame 1280x720 in-between flight of the demo pair at 2 frames/s): the sfm
 stage against pycolmap defaults (exhaustive matching, full resolution, 8192 features) plus a
 plain Sim3 to the logged positions, wall time and accuracy against the renderer's true cameras.
 
-    .venv/bin/python benchmarks/bench_sfm.py [--part strecha|walls|speed|all] [--draws 50] [--cache DIR]
+    .venv/bin/python benchmarks/bench_sfm.py [--part strecha|log|walls|speed|all] [--draws 50] [--cache DIR]
         [--scene castle-P19|fountain-P11]
 """
 
@@ -248,7 +264,8 @@ def flight_log_part(draws: int, max_image_px: int, cache: Path | None, noise=Non
                          math.sqrt(2 / math.pi) * bound, 1.96 * bound))
     print(f"\nStrecha scale error from a simulated full flight log, {draws} draws each: the sfm stage's "
           "log_measurements + place_in_enu on our model")
-    print(f"noise: {noise.describe()}")
+    print(f"noise: {noise.describe()} (white velocity noise is the optimistic case: a receiver's is correlated "
+          "over about a second)")
     print(f"stage settings: gps_sigma_m = gps_vertical_sigma_m = the GPS noise, baro_sigma_m {d.baro_sigma_m:g}, "
           f"velocity_sigma_m_s {d.velocity_sigma_m_s:g} (defaults); GPS only: the log's GPS fixes and GPS altitude")
     print("1sig: the stage's own reported 1-sigma (mean over draws); bound: the least error any Sim3 from "
@@ -360,32 +377,43 @@ def walls_part(draws: int, max_image_px: int, cache: Path | None, max_planes: in
             shape[label] = _wall_errors(apply(*sRt, clouds[label][0]), groups[label], ref_d[label], pairs)
         res = {}
         for sigma in (0.3, 1.0):
-            errs = {"ours": [], "defaults": []}
+            errs = {"ours": [], "defaults": [], "fused": []}
             for ours, base in placements(r, cams, sigma, draws):
                 if ours is not None:
                     errs["ours"].append(_wall_errors(apply(*ours[:3], clouds["ours"][0]), groups["ours"],
                                                      ref_d["ours"], pairs))
                 errs["defaults"].append(_wall_errors(apply(*base, clouds["defaults"][0]), groups["defaults"],
                                                      ref_d["defaults"], pairs))
+            for _, f in log_placements(r, cams, sigma, draws):  # ours, placed by the full simulated log
+                if f is not None:
+                    errs["fused"].append(_wall_errors(apply(f.scale, f.R, f.t, clouds["ours"][0]), groups["ours"],
+                                                      ref_d["ours"], pairs))
             res[sigma] = {k: np.abs(np.array(v)) * 100 for k, v in errs.items()}
         lines.append(f"  {'pair':5s} {'kind':8s} {'ref m':>7s} {'ref dflt m':>10s} {'shape ours%':>11s} "
                      f"{'shape dflt%':>11s}" + "".join(
-                         f" {f'{g:g}m ours mean/p95%':>19s} {f'{g:g}m dflt mean/p95%':>19s}" for g in res))
+                         f" {f'{g:g}m ours mean/p95%':>19s} {f'{g:g}m dflt mean/p95%':>19s} "
+                         f"{f'{g:g}m fused mean/p95%':>20s}" for g in res))
         for j, k in enumerate(pairs):
             d = ref_d["ours"][k]
             row = (f"  {'%d-%d' % d['pair']:5s} {d['kind']:8s} {d['metres']:7.3f} {ref_d['defaults'][k]['metres']:10.3f} "
                    f"{100 * abs(shape['ours'][j]):11.3f} {100 * abs(shape['defaults'][j]):11.3f}")
             for g in res:
-                o, b = res[g]["ours"][:, j], res[g]["defaults"][:, j]
-                row += f" {o.mean():9.3f}/{np.percentile(o, 95):<9.3f} {b.mean():9.3f}/{np.percentile(b, 95):<9.3f}"
+                o, b, f = res[g]["ours"][:, j], res[g]["defaults"][:, j], res[g]["fused"][:, j]
+                row += (f" {o.mean():9.3f}/{np.percentile(o, 95):<9.3f} {b.mean():9.3f}/{np.percentile(b, 95):<9.3f}"
+                        f" {f.mean():10.3f}/{np.percentile(f, 95):<9.3f}")
             lines.append(row)
         for g in res:
-            o, b = res[g]["ours"], res[g]["defaults"]
+            o, b, f = res[g]["ours"], res[g]["defaults"], res[g]["fused"]
             lines.append(f"  all pairs, {g:g} m GPS: ours mean {o.mean():.3f} % (share of pair-draws within 1 %: "
                          f"{100 * (o <= 1).mean():.0f} %), defaults mean {b.mean():.3f} % "
-                         f"({100 * (b <= 1).mean():.0f} %); {len(o)} / {len(b)} draws placed")
+                         f"({100 * (b <= 1).mean():.0f} %), ours by the full log mean {f.mean():.3f} % "
+                         f"({100 * (f <= 1).mean():.0f} %); {len(o)} / {len(b)} / {len(f)} draws placed")
+    from flight_log_sim import LogNoise
+
     print(f"\nStrecha wall-plane distances: each model's points (error <= 2 px, >= 3 views) against the same "
           f"tracks triangulated with the true cameras; {draws} GPS noise draws; relative error |d / d_ref - 1|")
+    print("ours, dflt: placed by GPS alone (white per photo); fused: ours placed by the sfm stage from a simulated "
+          f"full flight log ({LogNoise().describe()}; GPS at the column's noise)")
     print("kind parallel: separation of the two walls' centroids along their mean normal; cross: mean of "
           "each wall's distance to the other's centroid. shape: the model placed on the true centres.")
     print("\n".join(lines))

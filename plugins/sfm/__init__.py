@@ -344,11 +344,14 @@ def _add_velocity(m: align.Measurements, frames, s: SfmSettings, table) -> None:
     for g in np.unique(seg[seg >= 0]):
         idx = np.flatnonzero(seg == g)
         span_s = float(t[idx].max() - t[idx].min())
-        # white velocity noise integrates to a random walk: about half the stretch's spread about its middle
+        # white velocity noise integrates to a random walk: about half the stretch's spread about its
+        # middle (the fit's weights and outlier test; the scale's uncertainty counts the walk itself, below)
         sigma[idx] = np.sqrt(s.centre_sigma_m ** 2 + s.velocity_sigma_m_s ** 2 * max(tel_dt, 1e-3) * span_s / 4)
     ok_v = np.isfinite(vel).all(axis=1)
     v_at = np.column_stack([np.interp(np.nan_to_num(t), table.t_s[ok_v], vel[ok_v, k]) for k in range(3)])
     m.track_m, m.track_segment, m.sigma_track_m = track, seg, sigma
+    # the scale's uncertainty counts the track's error as a random walk, correlated from frame to frame
+    m.track_t_s, m.track_walk_m2_s, m.track_white_m = t, s.velocity_sigma_m_s ** 2 * max(tel_dt, 1e-3), s.centre_sigma_m
     m.vel_m_s, m.sigma_shift_s = v_at, s.sync_sigma_s
     m.sources.append("gnss_velocity")
 
@@ -423,6 +426,9 @@ def scale_record(placed: list[PlacedModel], frames, n_models: int) -> dict:
                           "scale": f.scale,
                           "scale_uncertainty_pct": 100 * f.scale_sigma_rel, "residual_m": f.residual_m,
                           "chi2_per_dof": f.chi2_dof, "time_shift_s": f.time_shift_s, "scale_sources": f.sources,
+                          "track_frame_sigma_m": (f.track_frame_sigma_m if math.isfinite(f.track_frame_sigma_m)
+                                                  else None),
+                          "track_walk_m2_s": f.track_walk_m2_s if math.isfinite(f.track_walk_m2_s) else None,
                           "per_source_scale": f.per_source_scale, "R_enu_from_model": f.R.tolist(),
                           "t_enu_m": f.t.tolist()})
     main = placed[0].fused

@@ -9,7 +9,12 @@ Measurements, each with its own noise (1 sigma, metres or radians):
   offset absorbed by the translation,
 * ``gnss_velocity``: the log's GNSS velocity integrated over time, a relative track known up
   to one offset per unbroken stretch of the log (Doppler velocities are far better than
-  differenced fixes; its error grows slowly, as a random walk),
+  differenced fixes). The fit weights its frames independently (robust to a model bent over a
+  long loop, and to a velocity better than its setting); the scale's uncertainty counts the
+  track's error as what it is, white velocity noise integrated: a random walk, correlated from
+  frame to frame and growing with the time flown, plus the model's own per-frame centre error
+  (raised where the track's residuals say it is larger). Counted as independent per frame, a
+  short track's scale was claimed twice as certain as it was,
 * ``attitude_gravity``: each camera's up direction from the gimbal pitch (and roll): it fixes
   the rotation about a straight track, which positions on a line leave free; it carries no scale.
 
@@ -25,6 +30,7 @@ model).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -152,6 +158,24 @@ class Measurements:
     vel_m_s: np.ndarray | None = None  # (N, 3) velocity at each frame: a clock error moves it along this
     sigma_shift_s: float = 0.2  # prior on the video-to-log clock error
     sources: list[str] = field(default_factory=list)
+    # the fit weights the track's frames independently by sigma_track_m; with track_walk_m2_s > 0
+    # and track_t_s (N,) the frames' log times, the scale's uncertainty counts its errors as what
+    # they are: white velocity noise integrated, a random walk along each stretch (variance
+    # growing by track_walk_m2_s per second: the velocity's noise squared times its sample
+    # interval), correlated from frame to frame, plus track_white_m per frame (the model's own
+    # centre noise, raised where the track's residuals say so)
+    track_t_s: np.ndarray | None = None
+    track_walk_m2_s: float = 0.0
+    track_white_m: float = 0.0
+
+    def track_covariance(self, idx: np.ndarray) -> np.ndarray:
+        """The covariance (per axis, m^2) of the track errors of the frames ``idx`` of one stretch."""
+        tau = self.track_t_s[idx] - self.track_t_s[idx].min()  # the offset is free: counted from the first frame
+        return self.track_walk_m2_s * np.minimum.outer(tau, tau) + max(self.track_white_m, 1e-3) ** 2 * np.eye(len(idx))
+
+    def track_whiteners(self, segs: list[np.ndarray]) -> list[np.ndarray]:
+        """Per stretch, W with W^T W the inverse of ``track_covariance``."""
+        return [np.linalg.inv(np.linalg.cholesky(self.track_covariance(idx))) for idx in segs]
 
     def segments(self, use: np.ndarray) -> list[np.ndarray]:
         """Frame indices of each track stretch with at least 2 used frames."""
@@ -174,6 +198,8 @@ class FusedFit:
     sources: list[str]
     per_source_scale: dict[str, float]
     rejected_reasons: dict[int, str]
+    track_frame_sigma_m: float = math.nan  # the model's per-frame error beside the track's walk (set or estimated)
+    track_walk_m2_s: float = math.nan  # the track's random-walk rate: velocity_sigma^2 x the log's interval
 
 
 def _rotvec_to_R(v: np.ndarray) -> np.ndarray:
@@ -265,7 +291,12 @@ def fuse_sim3(centres: np.ndarray, R_cams: np.ndarray, m: Measurements, fit: Rob
     chi2_dof = float(r @ r / dof)
     J = sol.jac
     try:
-        cov = np.linalg.inv(J.T @ J) * max(1.0, chi2_dof)
+        A_inv = np.linalg.inv(J.T @ J)
+        # the working weights' estimate, its covariance under the noise as it is (the track's errors
+        # a random walk, correlated from frame to frame: a sandwich), inflated where the data
+        # disagree with that noise
+        B, chi2_model, m = _walk_sandwich(J, r, m, use, segs, len(sol.x))
+        cov = A_inv @ B @ A_inv * max(1.0, chi2_model) if B is not None else A_inv * max(1.0, chi2_dof)
         sigma_log_s = float(math.sqrt(max(cov[0, 0], 0.0)))
     except np.linalg.LinAlgError:
         sigma_log_s = math.inf
@@ -275,7 +306,59 @@ def fuse_sim3(centres: np.ndarray, R_cams: np.ndarray, m: Measurements, fit: Rob
     res = np.linalg.norm(apply(s, R, t, centres[use][okp]) - pos[okp] - vel * shift, axis=1)
     sources = [src for src in m.sources if src != "gnss_velocity" or segs]
     return FusedFit(s, R, t, sigma_log_s, use, float(np.sqrt(np.mean(res ** 2))) if len(res) else math.nan,
-                    chi2_dof, shift, sources, per_source_scale(centres, m, use), reasons)
+                    chi2_dof, shift, sources, per_source_scale(centres, m, use), reasons,
+                    *((m.track_white_m, m.track_walk_m2_s) if segs and m.track_walk_m2_s > 0 else (math.nan, math.nan)))
+
+
+def _walk_sandwich(J, r, m: Measurements, use, segs, n_params: int):
+    """For a walk-weighted track (``m.track_walk_m2_s``): (B = J^T C J, with C the covariance of the
+    working-weighted residuals ``r`` under the random walk plus per-frame noise, the reduced
+    chi-square of the residuals whitened by that covariance, ``m`` with ``track_white_m`` raised
+    to what the track's residuals say where they disagree with the setting: a model bent by
+    decimetres over a long loop). (None, nan, m) when the track is not walk-weighted."""
+    if not segs or m.track_walk_m2_s <= 0 or m.track_t_s is None:
+        return None, math.nan, m
+    start = 1 + int(np.isfinite(m.enu_m[use]).sum())  # the clock prior, then the positions
+    blocks, k0 = [], start
+    for idx in segs:  # each stretch's residuals, (frames, 3), in metres again
+        blocks.append((k0, idx, r[k0:k0 + 3 * len(idx)].reshape(-1, 3) * m.sigma_track_m[idx, None]))
+        k0 += 3 * len(idx)
+    m = dataclasses.replace(m, track_white_m=_track_frame_sigma(m, segs, [b[2] for b in blocks]))
+    B = J.T @ J
+    chi2 = float(r @ r) - sum(float(np.sum(r[k:k + 3 * len(idx)] ** 2)) for k, idx, _ in blocks)
+    for W, (k, idx, res) in zip(m.track_whiteners(segs), blocks):
+        d = 1.0 / m.sigma_track_m[idx]
+        C = d[:, None] * m.track_covariance(idx) * d[None]  # the walk's covariance, in working units
+        rows = k + 3 * np.arange(len(idx))
+        for a in range(3):
+            Ja = J[rows + a]
+            B += Ja.T @ (C - np.eye(len(idx))) @ Ja
+        chi2 += float(np.sum((W @ res) ** 2))
+    return B, chi2 / max(len(r) - n_params, 1), m
+
+
+def _track_frame_sigma(m: Measurements, segs, res: list[np.ndarray]) -> float:
+    """The per-frame error (metres) beside the velocity's random walk at which the track's
+    residuals ``res`` (per stretch, (frames, 3)), whitened by the walk, have a reduced
+    chi-square of 1; ``m.track_white_m`` where they already fit."""
+    dof = 3 * sum(len(idx) for idx in segs) - 3 * len(segs) - 4  # each stretch's offsets; scale, rotation
+    if dof < 3:
+        return m.track_white_m
+
+    def chi2_dof(sigma_m: float) -> float:
+        total = 0.0
+        for W, r in zip(dataclasses.replace(m, track_white_m=sigma_m).track_whiteners(segs), res):
+            wr, w1 = W @ r, W @ np.ones(len(r))
+            total += float(np.sum((wr - np.outer(w1, w1 @ wr / (w1 @ w1))) ** 2))  # the offset refitted, weighted
+        return total / dof
+
+    lo, hi = max(m.track_white_m, 1e-3), 100.0
+    if chi2_dof(lo) <= 1.0:
+        return m.track_white_m
+    for _ in range(30):  # chi-square falls as the frame error grows: bisect on its logarithm
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if chi2_dof(mid) > 1.0 else (lo, mid)
+    return hi
 
 
 def _n_res(m, use, segs) -> int:
