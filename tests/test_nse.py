@@ -506,6 +506,11 @@ def test_a_solar_array_outline_spans_the_gaps_at_its_edge():
     found = nse_stage().detect(img, roof, m_per_px=0.1)
     assert (array & ~found).sum() < 0.015 * array.sum(), (array & ~found).sum() / array.sum()
     assert (found & ~array).sum() < 0.005 * array.sum()
+    # a splat of SfM points next to the array's corner is an object, not a corner of the array's outline
+    height = np.zeros(roof.shape, np.float32)
+    height[88:100, 45:60] = 1.0
+    found = nse_stage().detect(img, roof, m_per_px=0.1, height_above_roof_m=height)
+    assert found[height > 0].mean() > 0.9 and (found & ~array & ~(height > 0)).sum() < 10
 
 
 def test_rid_occupancy_against_the_masks(shared_data):

@@ -217,8 +217,10 @@ def detect_classical(image_bgr: np.ndarray, roof: np.ndarray, m_per_px: float | 
     shadow = (ratio >= lo) & (ratio <= hi) & (chroma < s.shadow_chroma_sigmas)
     panels = panel_like(lab, med, s) & inner
     objects = ((dist > s.colour_sigmas) & ~roof_like & ~shadow | panels) & inner
+    by_height = np.zeros(objects.shape, bool)
     if height_above_roof_m is not None:
-        objects |= (np.nan_to_num(height_above_roof_m, nan=0.0) > s.min_height_m) & inner
+        by_height = (np.nan_to_num(height_above_roof_m, nan=0.0) > s.min_height_m) & inner & ~objects
+        objects |= by_height
     m = objects.astype(np.uint8)
     k_open, k_close = _odd(s.open_m / mpp), _odd(s.close_m / mpp)
     if k_open > 1:
@@ -233,14 +235,15 @@ def detect_classical(image_bgr: np.ndarray, roof: np.ndarray, m_per_px: float | 
     keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= min_px
     keep &= ~tile_regions(lab, lab_img, stats, panels, mpp, s)
     found = keep[lab_img]
-    return (found | array_outlines(lab_img, stats, keep, panels, mpp, s)) & roof
+    return (found | array_outlines(np.where(by_height, 0, lab_img), stats, keep, panels, mpp, s)) & roof
 
 
 def array_outlines(regions: np.ndarray, stats: np.ndarray, keep: np.ndarray, panels: np.ndarray, mpp: float,
                    s: ClassicalNseSettings) -> np.ndarray:
     """The outlines of solar arrays as polygons: a kept region of at least ``outline_min_m2`` with
     ``tile_panel_frac`` of panel colours is filled to the polygon (Douglas-Peucker, tolerance
-    ``outline_tolerance_m``) of its outer contour. The pixels along an array's edge mix module
+    ``outline_tolerance_m``) of its outer contour (``regions`` without the pixels only the height
+    test found: its splats are not the array's edge). The pixels along an array's edge mix module
     and roof and fall below the colour tests, and the frames and gaps between modules read as
     roof, so the parts found lie a pixel or two inside the array's outline."""
     out = np.zeros(regions.shape, np.uint8)
