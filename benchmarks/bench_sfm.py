@@ -210,7 +210,9 @@ def log_placements(r: dict, cams: dict, sigma: float, draws: int, noise=None):
 
     noise = noise or LogNoise()
     noise = LogNoise(**{**noise.__dict__, "gps_sigma_m": sigma})
-    settings = SfmSettings(gps_sigma_m=sigma, gps_vertical_sigma_m=sigma)  # barometer, velocity: defaults
+    # the GPS's whole error (white and slow bias) as the stage's GPS sigma; barometer, velocity: defaults
+    gps_m = math.hypot(sigma, noise.gps_bias_sigma_m)
+    settings = SfmSettings(gps_sigma_m=gps_m, gps_vertical_sigma_m=gps_m)
     enu = r["C_true"] @ STRECHA_TO_ENU.T
     out = []
     for seed in range(draws):
@@ -266,7 +268,8 @@ def flight_log_part(draws: int, max_image_px: int, cache: Path | None, noise=Non
           "log_measurements + place_in_enu on our model")
     print(f"noise: {noise.describe()} (white velocity noise is the optimistic case: a receiver's is correlated "
           "over about a second)")
-    print(f"stage settings: gps_sigma_m = gps_vertical_sigma_m = the GPS noise, baro_sigma_m {d.baro_sigma_m:g}, "
+    print(f"stage settings: gps_sigma_m = gps_vertical_sigma_m = the GPS noise (with a bias: hypot of both), "
+          f"baro_sigma_m {d.baro_sigma_m:g}, "
           f"velocity_sigma_m_s {d.velocity_sigma_m_s:g} (defaults); GPS only: the log's GPS fixes and GPS altitude")
     print("1sig: the stage's own reported 1-sigma (mean over draws); bound: the least error any Sim3 from "
           "GPS alone can have (scale_bound), mean |err| and 95th pct")
@@ -500,6 +503,8 @@ def main() -> None:
     ap.add_argument("--max-image-px", type=int, default=1280, help="ours: long side of the SfM images")
     ap.add_argument("--frames", type=int, default=60, help="frames of the rendered flight")
     ap.add_argument("--cache", type=Path, default=None, help="keep the Strecha reconstructions here (.npz)")
+    ap.add_argument("--gps-bias-m", type=float, default=0.0,
+                    help="log: a slowly varying GPS bias per horizontal axis (Gauss-Markov, 120 s), 1 sigma")
     ap.add_argument("--min-wall-distance-m", type=float, default=0.3,
                     help="walls: pairs of walls at least this far apart (fountain's are relief layers of one facade)")
     ap.add_argument("--scene", choices=SCENES, action="append", help="only this Strecha scene (repeatable)")
@@ -509,7 +514,9 @@ def main() -> None:
     if args.part in ("strecha", "all"):
         strecha_part(args.draws, args.max_image_px, args.cache)
     if args.part in ("log", "all"):
-        flight_log_part(args.draws, args.max_image_px, args.cache)
+        from flight_log_sim import LogNoise
+
+        flight_log_part(args.draws, args.max_image_px, args.cache, LogNoise(gps_bias_sigma_m=args.gps_bias_m))
     if args.part in ("walls", "all"):
         walls_part(args.draws, args.max_image_px, args.cache, min_distance_m=args.min_wall_distance_m)
     if args.part in ("speed", "all"):
