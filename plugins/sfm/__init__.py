@@ -16,7 +16,10 @@ of ``cameras_enu.json``), ``sfm/cameras_enu.json`` (one entry per registered fra
 ``t_s``, ``east_m``, ``north_m``, ``up_m``, ``R_world_from_camera`` (camera axes x right, y
 down, z forward to ENU), ``inlier``), ``sfm/scale.json`` and the picture ``figures/sfm_cloud.png``.
 
-Not done here: densification (the sparse cloud is what ``points.ply`` holds).
+Where the sparse cloud is thin (``densify``: fewer than ``densify_below_points_per_frame`` points
+per placed frame, or always), two-view stereo between neighbouring placed frames adds dense points
+to ``points.ply`` (``densify``: rectified pairs, semi-global matching refined to sub-pixel, fused
+on a grid where two pairs agree); dense multi-view stereo would need CUDA and is not used.
 """
 
 from __future__ import annotations
@@ -74,6 +77,12 @@ class SfmSettings:
     # case; never
     rebuild_on_log: str = "auto"
     rebuild_below_share: float = 0.5
+    # two-view stereo between neighbouring placed frames (``densify``): auto when the sparse cloud
+    # has fewer than densify_below_points_per_frame points per placed frame; always; never
+    densify: str = "auto"
+    densify_below_points_per_frame: float = 40.0
+    dense_baseline_ratio: float = 0.08  # stereo baseline / the scene's median depth
+    dense_voxel_m: float = 0.05  # dense points fused on this grid, kept where two pairs agree
     num_threads: int = -1
     seed: int = 0
 
@@ -81,7 +90,7 @@ class SfmSettings:
 class SfmStage(Stage):
     name = "sfm"
     description = "pycolmap reconstruction, robustly placed and scaled in ENU by the flight log"
-    version = "3"
+    version = "5"
     reads = ("frames", "frames.json", "poses.json", "camera.json")
     optional_reads = ("masks/vegetation", "telemetry.npz")
     writes = ("sfm/model", "sfm/points.ply", "sfm/cameras_enu.json", "sfm/scale.json", "figures/sfm_cloud.png")
@@ -126,6 +135,13 @@ class SfmStage(Stage):
             cameras = list({c["frame"]: c for c in cameras}.values())  # a split-off part's placement wins
             transform_model(placed[0].rec, placed[0].fused.scale, placed[0].fused.R, placed[0].fused.t)
             cameras.sort(key=lambda c: (c["t_s"] if c["t_s"] is not None else 0.0, c["frame"]))
+            n_sparse = len(xyz)
+            if wants_dense(s, n_sparse, len(cameras)):
+                ctx.progress(0.9, "densifying")
+                dxyz, drgb, dids, pairs = densify_cloud(ds, frames, cameras, K, size, xyz, s)
+                xyz, rgb, model_ids = np.vstack([xyz, dxyz]), np.vstack([rgb, drgb]), np.concatenate([model_ids, dids])
+                notes.append(f"densified: {len(dxyz)} points from {pairs} stereo pairs of neighbouring frames "
+                             f"(the sparse cloud had {n_sparse / max(len(cameras), 1):.0f} points per frame)")
             scale = scale_record(placed, frames, len(models))
             scale["timings_s"] = timings
             ctx.progress(0.95, "writing")
@@ -140,12 +156,13 @@ class SfmStage(Stage):
             notes.append(f"{len(frames) - n_reg} of {len(frames)} frames are not in the placed models")
         if scale["rejected_frames"]:
             notes.append(f"{len(scale['rejected_frames'])} registered frames rejected as outliers against the log")
-        notes.append("sparse cloud only (no densification)")
         return StageOutput(figures={
             "registered_frames": Figure(n_reg, "frames", f"frames registered by SfM and placed in ENU, of {len(frames)}"),
             "inlier_frames": Figure(len(scale["inlier_frames"]), "frames", "registered frames that agree with the log"),
             "models": Figure(len(placed), "models", "separate SfM models placed by the log (largest: sfm/model)"),
-            "points": Figure(int(len(xyz)), "points", "sparse points in sfm/points.ply"),
+            "points": Figure(int(len(xyz)), "points", "points in sfm/points.ply (sparse and dense)"),
+            "dense_points": Figure(int(len(xyz) - n_sparse), "points",
+                                   "of those, from two-view stereo (sfm.densify; 0: the sparse cloud only)"),
             "scale_residual_m": Figure(round(scale["residual_m"], 4), "m",
                                        "RMS of the inlier camera centres against the logged positions"),
             "scale_uncertainty_pct": Figure(round(scale["scale_uncertainty_pct"], 4), "%",
@@ -397,6 +414,33 @@ def place_in_enu(centres, R_cams, meas: align.Measurements, s: SfmSettings, min_
 
 # ---------------------------------------------------------------------------------------------
 # artefacts
+
+
+def wants_dense(s: SfmSettings, n_points: int, n_cameras: int) -> bool:
+    if s.densify not in ("auto", "always", "never"):
+        raise ValueError(f"sfm.densify must be auto, always or never, not {s.densify!r}")
+    thin = n_points < s.densify_below_points_per_frame * max(n_cameras, 1)
+    return s.densify == "always" or (s.densify == "auto" and thin)
+
+
+def densify_cloud(ds, frames, cameras: list[dict], K: np.ndarray, size, sparse_xyz: np.ndarray, s: SfmSettings):
+    """Two-view stereo (``densify``) over the placed frames that agree with the log, in flight order."""
+    from .densify import DenseOptions, View, dense_cloud
+
+    by_file = {f.file: f for f in frames}
+    use_masks = s.mask_vegetation and ds.has("masks/vegetation")
+
+    def loader(f):
+        return lambda: (ds.frame_image(f), ds.read_mask("vegetation", f)
+                        if use_masks and ds.has_mask("vegetation", f) else None)
+
+    stored = ds.read_json("camera.json")
+    dist = (0.0,) * 5 if stored.get("undistorted") else tuple(ds.camera()[0].distortion)
+    views = [View(c["frame"], c["model"], np.array([c["east_m"], c["north_m"], c["up_m"]]),
+                  np.array(c["R_world_from_camera"]), K, loader(by_file[c["file"]]), dist)
+             for c in cameras if c["inlier"] and c["file"] in by_file]
+    opts = DenseOptions(baseline_ratio=s.dense_baseline_ratio, voxel_m=s.dense_voxel_m)
+    return dense_cloud(views, sparse_xyz, tuple(size), opts)
 
 
 def cameras_enu(frames, centres, R_cams, fused: align.FusedFit, model: int = 0) -> list[dict]:
