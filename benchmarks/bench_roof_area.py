@@ -163,7 +163,14 @@ def rid(settings: dict | None = None) -> dict | None:
     print(f"RID mean IoU: classical (no site) {mean['ours']:.3f}, plain GrabCut centred rectangle "
           f"{mean['grabcut_rect']:.3f} ({len(rows)} images; {mean['ours_s']:.2f} s vs {mean['grabcut_s']:.2f} s "
           f"per image, load {load_avg()})")
-    return {"rows": rows, "mean": mean}
+    # the classical backend's settings were chosen on the odd indices (by name) only: the even ones
+    # are held out, so that a gain there is not one fitted to these images
+    halves = {k: {h: float(np.mean([r[k] for r in rows[i::2]])) for h, i in (("tuning", 1), ("held_out", 0))}
+              for k in ("ours", "grabcut_rect")}
+    print(f"RID halves: tuning (odd indices, {len(rows[1::2])} images) classical {halves['ours']['tuning']:.3f}, "
+          f"GrabCut {halves['grabcut_rect']['tuning']:.3f}; held out (even indices, {len(rows[0::2])} images) "
+          f"classical {halves['ours']['held_out']:.3f}, GrabCut {halves['grabcut_rect']['held_out']:.3f}")
+    return {"rows": rows, "mean": mean, "halves": halves}
 
 
 # -- 3. Brighton ---------------------------------------------------------------------------------
