@@ -105,3 +105,43 @@ def test_a_bent_model_is_found_by_the_track_and_its_scale_uncertainty_still_cove
     err = np.array([f.scale / s_shape - 1 for _, f in fits])
     assert np.sqrt(np.mean((err / np.array([f.scale_sigma_rel for _, f in fits])) ** 2)) < 1.3
     assert np.mean(np.abs(err)) < 0.004
+
+
+@pytest.mark.slow
+def test_strecha_fountain_with_a_full_log_through_the_dataset(shared_data, tmp_path):
+    """The stage itself on fountain-P11's photos, the simulated log stored as ingest stores a
+    real one (telemetry.npz, the photos' poses from it with their log times): it uses the
+    barometer and the integrated velocity, and its scale is as good as its 1 sigma says."""
+    import cv2
+
+    from flight_log_sim import STRECHA_TO_ENU
+    from strecha_data import camera_json, gt_cameras
+    from uvrsab_gcs.dataset import FlightDataset
+    from uvrsab_gcs.ingest import Capture, local_frame_for, poses_at
+    from uvrsab_gcs.stages import discover_stages, run_stages
+
+    scene = shared_data / "strecha" / "fountain-P11"
+    if not scene.is_dir():
+        pytest.skip(f"{scene} is absent")
+    cams = gt_cameras(scene)
+    names = sorted(cams)
+    enu = np.array([cams[n]["C"] for n in names]) @ STRECHA_TO_ENU.T
+    table, photo_t = simulated_log(enu, LogNoise(gps_sigma_m=0.3), 2001)
+    poses, _ = poses_at(table, photo_t, local_frame_for(Capture(), table))
+    ds = FlightDataset.create(tmp_path / "ds", capture={"mode": "frontal", "site": None, "buildings": []})
+    ds.write_frames([(n, cv2.imread(str(scene / "images" / n))) for n in names], poses=poses, times_s=list(photo_t))
+    ds.write_json("camera.json", camera_json(cams[names[0]]["K"], cams[names[0]]["size_px"]), by="ingest")
+    ds.write_arrays("telemetry.npz", by="ingest", **table.to_arrays())
+    stages, _ = discover_stages()
+    entry = run_stages(ds, ["sfm"], stages=stages, settings={"sfm": {
+        "gps_sigma_m": 0.3, "gps_vertical_sigma_m": 0.3, "max_image_px": 1024, "densify": "never"}})["stages"]["sfm"]
+    assert entry["status"] == "ok", entry.get("error")
+    scale = ds.read_json("sfm/scale.json")
+    assert scale["scale_sources"] == ["gps", "barometer", "gnss_velocity"]
+    est = ds.read_json("sfm/cameras_enu.json")
+    assert len(est) == 11
+    placed = np.array([[c["east_m"], c["north_m"], c["up_m"]] for c in est])
+    s = align.umeyama(placed, enu[[c["frame"] for c in est]])[0]
+    sigma = scale["scale_uncertainty_pct"] / 100
+    # GPS alone here: 1.4 % mean (its bound); the full log: about 0.5 %, which its 1 sigma covers
+    assert 0.003 < sigma < 0.012 and abs(1 / s - 1) < 3 * sigma
