@@ -91,8 +91,10 @@ def vertex_heights(gray_i: np.ndarray, partners: list, K: np.ndarray, pose_i, ri
     grid = np.column_stack([gx.ravel(), gy.ravel()]).astype(float)
     pts = centres[:, None, :] + grid[None]  # (n, m, 2)
     vi = _sample(gray_i, pts)
-    ok &= np.isfinite(vi).all(1) & (np.nanstd(vi, axis=1) >= min_texture)
-    vi = vi - np.nanmean(vi, axis=1, keepdims=True)
+    ok &= np.isfinite(vi).all(1)
+    vi = np.where(ok[:, None], vi, 0.0)
+    ok &= vi.std(axis=1) >= min_texture
+    vi = vi - vi.mean(axis=1, keepdims=True)
     top = above_m if above_m is not None else max(1.5, 0.6 * z_roof_m)
     heights = z_roof_m + np.arange(-below_m, top + 0.5 * step_m, step_m)
     flat = pts.reshape(-1, 1, 2)
@@ -111,8 +113,8 @@ def vertex_heights(gray_i: np.ndarray, partners: list, K: np.ndarray, pose_i, ri
     # outline metres off: most of an outline lies at the eaves, the plane's height, so a partner
     # whose median height along it is far from the plane is left out
     tol = max(0.5, max_offset_frac * z_roof_m)
-    kept = [e for e in errs if np.isfinite(e).all(0).any()
-            and abs(float(np.median(heights[np.argmin(e[:, np.isfinite(e).all(0)], axis=0)])) - z_roof_m) <= tol]
+    kept = [e for e in errs if (np.isfinite(e).all(0) & ok).any()
+            and abs(float(np.median(heights[np.argmin(e[:, np.isfinite(e).all(0) & ok], axis=0)])) - z_roof_m) <= tol]
     if not kept:
         return np.full(n, np.nan)
     err = np.mean(kept, axis=0)
