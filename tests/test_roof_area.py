@@ -491,7 +491,8 @@ def _render_gable(K, pose, box_m, eave_m, top_m, tex, cell_m, size):
         for n_wall in (n0, n1):  # long walls up to the eaves
             t = (n_wall - C[1]) / d[:, 1]
             p = C + t[:, None] * d
-            hit(t, (p[:, 0] >= e0) & (p[:, 0] <= e1) & (p[:, 2] >= 0) & (p[:, 2] <= eave_m), p[:, 0] + 13.0, p[:, 2] + 30.0, 2)
+            on = (p[:, 0] >= e0) & (p[:, 0] <= e1) & (p[:, 2] >= 0) & (p[:, 2] <= eave_m)
+            hit(t, on, p[:, 0] + 13.0, p[:, 2] + 30.0, 2)
         for e_wall in (e0, e1):  # gable ends up to the roof line
             t = (e_wall - C[0]) / d[:, 0]
             p = C + t[:, None] * d
