@@ -357,6 +357,16 @@ def test_low_survey_fused_on_the_roof_plane_and_rough_footprints(tmp_path):
 # -- roof height by plane plus parallax, the masks' height check ------------------------------
 
 
+def _multiscale_texture(seed: int, size_px: int) -> np.ndarray:
+    """Random texture at 2, 8 and 24 px scales, grey levels 20..235."""
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    tex = sum(cv2.GaussianBlur(rng.uniform(0, 1, (size_px, size_px)).astype(np.float32), (0, 0), s) * s
+              for s in (2.0, 8.0, 24.0))
+    return cv2.normalize(tex, None, 20, 235, cv2.NORM_MINMAX).astype(np.uint8)
+
+
 def _nadir_pose(e, n, up, yaw=0.0, pitch=-90.0):
     from uvrsab_gcs.dataset import FramePose
 
@@ -423,12 +433,9 @@ def test_height_check_takes_paving_of_the_roofs_texture_off_the_mask():
     from plugins.roof_area.area import pair_ground_homography
     from plugins.roof_area.height_mask import apply_removal, height_votes, not_roof_pixels, prepare_gray
 
-    rng = np.random.default_rng(5)
     cell = 0.05
     # texture at several scales (paving and roof both), so that the tracker's pyramid has some
-    tex = sum(cv2.GaussianBlur(rng.uniform(0, 1, (1600, 1600)).astype(np.float32), (0, 0), s) * s
-              for s in (2.0, 8.0, 24.0))
-    tex = cv2.normalize(tex, None, 20, 235, cv2.NORM_MINMAX).astype(np.uint8)
+    tex = _multiscale_texture(5, 1600)
     K = np.array([[300.0, 0, 160], [0, 300.0, 120], [0, 0, 1]])
     roof_box, z = (-4.0, -3.0, 4.0, 3.0), 9.0
     pose_i = _nadir_pose(0.0, -1.0, 30.0)
@@ -519,11 +526,8 @@ def test_oblique_gable_outline_on_its_own_heights_not_the_eaves_plane():
     from plugins.roof_area.outline_height import backproject_heights
     from uvrsab_gcs.camera_pose import pose_rotation
 
-    rng = np.random.default_rng(7)
     cell = 0.05
-    tex = sum(cv2.GaussianBlur(rng.uniform(0, 1, (1800, 1800)).astype(np.float32), (0, 0), s) * s
-              for s in (2.0, 8.0, 24.0))
-    tex = cv2.normalize(tex, None, 20, 235, cv2.NORM_MINMAX).astype(np.uint8)
+    tex = _multiscale_texture(7, 1800)
     K = np.array([[600.0, 0, 240], [0, 600.0, 180], [0, 0, 1]])
     box_m, eave, top = (-7.0, -5.0, 7.0, 5.0), 5.7, 8.0
     back = 40.0 * math.tan(math.radians(30.0))
