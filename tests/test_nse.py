@@ -13,6 +13,7 @@ import onnx
 import pytest
 from onnx import TensorProto, helper
 
+from plugins.nse.classical import ClassicalNseSettings, detect_classical
 from plugins.nse.onnx_backend import is_nse_class
 from plugins.roof_layout import layout_objects, occupancy
 from uvrsab_gcs.cli import main
@@ -511,6 +512,66 @@ def test_a_solar_array_outline_spans_the_gaps_at_its_edge():
     height[88:100, 45:60] = 1.0
     found = nse_stage().detect(img, roof, m_per_px=0.1, height_above_roof_m=height)
     assert found[height > 0].mean() > 0.9 and (found & ~array & ~(height > 0)).sum() < 10
+
+
+def _framed_array(frame_bgr, seed=3):
+    """A dark grey roof at 0.1 m pixels with 3 x 6 blue modules in a 2 px frame a little lighter
+    than the roof (2 to 4 of the roof's sigmas: the frame mixed with roof in its pixels); returns
+    the image, the roof mask and the array with its frame."""
+    rng = np.random.default_rng(seed)
+    shape = (160, 220)
+    img = np.clip(np.array((92, 95, 100), np.float32) + rng.normal(0, 4, shape + (1,)), 0, 255)
+    array = np.zeros(shape, bool)
+    array[40:40 + 4 + 3 * 17, 50:50 + 4 + 6 * 11] = True
+    img[array] = frame_bgr
+    for r in range(3):
+        for c in range(6):
+            img[42 + 17 * r:42 + 17 * r + 16, 52 + 11 * c:52 + 11 * c + 10] = (125, 80, 60)
+    return img.astype(np.uint8), np.ones(shape, bool), array
+
+
+def test_a_solar_array_takes_its_frame():
+    """The frame around an array is neither panel-coloured nor a colour outlier (RID: the arrays'
+    outer 1-3 pixels missed, 2-3.5 points of several roofs); the array grows into the pixels off
+    the roof's colour along its edge, and not into the roof."""
+    img, roof, array = _framed_array((101, 104, 109))
+    found = nse_stage().detect(img, roof, m_per_px=0.1)
+    assert (array & ~found).sum() < 0.04 * array.sum(), (array & ~found).sum() / array.sum()
+    assert (found & ~array).sum() < 0.005 * array.sum()
+    without = detect_classical(img, roof, 0.1, ClassicalNseSettings(array_edge_m=None))
+    assert (array & ~without).sum() > 0.12 * array.sum()  # the frame, missed without the growth
+
+
+def _module_grid(cells, hidden=(), seed=6):
+    """Blue modules (1 x 1.6 m, 0.1 m gaps) on concrete at 0.1 m pixels at grid ``cells`` (row,
+    column); the ``hidden`` ones are in glare, roof-coloured. Returns the image and the roof mask."""
+    roof = np.ones((200, 300), bool)
+    img = concrete(roof.shape, seed)
+    for r, c in cells:
+        if (r, c) not in hidden:
+            img[40 + 17 * r:40 + 17 * r + 16, 40 + 11 * c:40 + 11 * c + 10] = (125, 80, 60)
+    return img, roof
+
+
+def test_a_solar_array_that_nearly_fills_its_rectangle_is_the_rectangle():
+    """Modules are laid in rows and columns: an array of 3 x 8 modules with two edge modules in
+    glare (read as roof, notches in the found outline) is its rectangle; an L of modules (half
+    its rectangle) stays an L."""
+    img, roof = _module_grid([(r, c) for r in range(3) for c in range(8)], hidden={(0, 3), (2, 5)})
+    rect = np.zeros(roof.shape, bool)
+    rect[40:40 + 3 * 17 - 1, 40:40 + 8 * 11 - 1] = True
+    found = nse_stage().detect(img, roof, m_per_px=0.1)
+    assert (rect & ~found).sum() < 0.01 * rect.sum(), (rect & ~found).sum() / rect.sum()
+    assert (found & ~rect).sum() < 0.03 * rect.sum()
+    without = detect_classical(img, roof, 0.1, ClassicalNseSettings(array_rect_fill=None))
+    assert (rect & ~without).sum() > 0.05 * rect.sum()  # the glare modules' notches
+    cells = [(r, c) for r in range(3) for c in range(8) if r == 2 or c < 2]
+    img, roof = _module_grid(cells)
+    ell = np.zeros(roof.shape, bool)
+    for r, c in cells:
+        ell[40 + 17 * r:40 + 17 * r + 17, 40 + 11 * c:40 + 11 * c + 11] = True
+    found = nse_stage().detect(img, roof, m_per_px=0.1)
+    assert iou(found, ell) > 0.85 and (found & ~ell).sum() < 0.08 * ell.sum(), (iou(found, ell), (found & ~ell).sum())
 
 
 def test_rid_occupancy_against_the_masks(shared_data):

@@ -55,6 +55,8 @@ class NseSettings:
     neutral_frac: float = 0.35
     tile_region_m2: float | None = 4.0  # a found region this large of tile/brick colour is roof (a dormer); None: off
     outline_tolerance_m: float | None = 0.3  # a solar array's outline: a polygon around its parts; None: off
+    array_rect_fill: float | None = 0.8  # an array filling this share of its minimum-area rectangle is it; None: off
+    array_edge_m: float | None = 0.2  # an array grows this far into pixels off the roof's colour (its frame); None: off
 
 
 def classical_settings(s: NseSettings) -> ClassicalNseSettings:
@@ -158,7 +160,7 @@ def read_ply_xyz(data: bytes) -> np.ndarray:
 class NseStage(Stage):
     name = "nse"
     description = "rooftop objects (NSE) on the roof mosaic: classical colour/shadow/height test, or an ONNX model"
-    version = "6"
+    version = "7"
     reads = ("stitch/mosaic.png", "stitch/mosaic.json", "stitch/roof_mask.png")
     optional_reads = ("sfm/points.ply",)
     writes = ("stitch/nse_mask.png", "nse.json", "figures/nse_overlay.jpg")

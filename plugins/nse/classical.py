@@ -16,7 +16,8 @@ When a height map above the roof plane is given (from the ``sfm`` stage's points
 than ``min_height_m`` above the roof are objects whatever their colour. A found region of 4 m2 or
 more of tile or brick colour (red to yellow, chromatic) is roof of another tile (a dormer, an
 annex), not an object; a solar array's outline is taken as a polygon around its found parts (its
-edge pixels and the frames between modules read as roof).
+edge pixels and the frames between modules read as roof), its minimum-area rectangle where the
+parts fill most of it, grown by its frame (pixels off the roof's colour along its edge).
 """
 
 from __future__ import annotations
@@ -57,6 +58,9 @@ class ClassicalNseSettings:
     tile_panel_frac: float = 0.5  # ... unless this share of it has solar-panel colours
     outline_tolerance_m: float | None = 0.3  # a solar array's outline: a polygon this close to its found parts; None: off
     outline_min_m2: float = 4.0  # ... for arrays this large, of at least ``tile_panel_frac`` panel colours
+    array_rect_fill: float | None = 0.8  # an array filling this share of its minimum-area rectangle is that rectangle; None: off
+    array_edge_m: float | None = 0.2  # a solar array grows this far into pixels off the roof's colour (its frame); None: off
+    array_edge_sigmas: float = 2.0  # ... pixels this many robust sigmas from the roof's colour
 
 
 def _odd(px: float) -> int:
@@ -235,14 +239,33 @@ def detect_classical(image_bgr: np.ndarray, roof: np.ndarray, m_per_px: float | 
     keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= min_px
     keep &= ~tile_regions(lab, lab_img, stats, panels, mpp, s)
     found = keep[lab_img]
-    return (found | array_outlines(np.where(by_height, 0, lab_img), stats, keep, panels, mpp, s)) & roof
+    arrays = array_outlines(np.where(by_height, 0, lab_img), stats, keep, panels, mpp, s)
+    arrays = grow_arrays(arrays, (dist > s.array_edge_sigmas) & ~roof_like & ~shadow & inner, mpp, s)
+    return (found | arrays) & roof
+
+
+def grow_arrays(arrays: np.ndarray, off_roof: np.ndarray, mpp: float, s: ClassicalNseSettings) -> np.ndarray:
+    """Solar arrays grown pixel by pixel, up to ``array_edge_m``, into the pixels next to them that
+    are off the roof's colour (``off_roof``): a module's frame (light aluminium, or dark) at the
+    array's edge is neither panel-coloured nor roof; the outline drawn around an array is its
+    frame's outer edge."""
+    if s.array_edge_m is None or not arrays.any():
+        return arrays
+    out = arrays.astype(np.uint8)
+    allowed = (off_roof | arrays).astype(np.uint8)
+    cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+    for _ in range(int(round(s.array_edge_m / mpp))):
+        out = cv2.dilate(out, cross) & allowed
+    return out > 0
 
 
 def array_outlines(regions: np.ndarray, stats: np.ndarray, keep: np.ndarray, panels: np.ndarray, mpp: float,
                    s: ClassicalNseSettings) -> np.ndarray:
     """The outlines of solar arrays as polygons: a kept region of at least ``outline_min_m2`` with
-    ``tile_panel_frac`` of panel colours is filled to the polygon (Douglas-Peucker, tolerance
-    ``outline_tolerance_m``) of its outer contour (``regions`` without the pixels only the height
+    ``tile_panel_frac`` of panel colours is filled to its minimum-area rectangle where it fills
+    ``array_rect_fill`` of it (modules are laid in rows and columns: the rectangle's missing
+    share is edge modules and gaps the colour tests did not find), else to the polygon
+    (Douglas-Peucker, tolerance ``outline_tolerance_m``) of its outer contour (``regions`` without the pixels only the height
     test found: its splats are not the array's edge). The pixels along an array's edge mix module
     and roof and fall below the colour tests, and the frames and gaps between modules read as
     roof, so the parts found lie a pixel or two inside the array's outline."""
@@ -255,8 +278,27 @@ def array_outlines(regions: np.ndarray, stats: np.ndarray, keep: np.ndarray, pan
         if panels[here].mean() < s.tile_panel_frac:
             continue
         contours, _ = cv2.findContours(here.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-        cv2.fillPoly(out, [cv2.approxPolyDP(max(contours, key=len), s.outline_tolerance_m / mpp, True)], 1)
+        box = panel_rectangle(here, panels, s)
+        if box is not None:
+            cv2.fillPoly(out, [box], 1)
+        else:
+            cv2.fillPoly(out, [cv2.approxPolyDP(max(contours, key=len), s.outline_tolerance_m / mpp, True)], 1)
     return out > 0
+
+
+def panel_rectangle(region: np.ndarray, panels: np.ndarray, s: ClassicalNseSettings) -> np.ndarray | None:
+    """The minimum-area rectangle (4 x 2 int32 corners) around a region's panel-coloured pixels
+    (its modules; pixels joined to it by the closing are not the array's edge) when the region
+    fills at least ``array_rect_fill`` of it; else None."""
+    if s.array_rect_fill is None:
+        return None
+    ys, xs = np.nonzero(region & panels)
+    if len(xs) < 3:
+        return None
+    box = np.round(cv2.boxPoints(cv2.minAreaRect(np.column_stack([xs, ys]).astype(np.float32)))).astype(np.int32)
+    inside = np.zeros(region.shape, np.uint8)
+    cv2.fillPoly(inside, [box], 1)
+    return box if (region & (inside > 0)).sum() >= s.array_rect_fill * inside.sum() else None
 
 
 def tile_regions(lab: np.ndarray, regions: np.ndarray, stats: np.ndarray, panels: np.ndarray, mpp: float,
