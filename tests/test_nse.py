@@ -576,10 +576,11 @@ def test_a_solar_array_that_nearly_fills_its_rectangle_is_the_rectangle():
 
 def test_rid_occupancy_against_the_masks(shared_data):
     """RID (13 real roofs, classes pv module, ladder, chimney, unknown inside the roof outline):
-    the classical detector's mean occupancy error (3.17 points; 2.78 on images 1, 3, 5 ... by
-    name, 3.62 on the others) is well below an empty mask's (20.9 points); the goal, 3 points, is
-    not met (ladders, chimneys and ridge strips, 1-3 pixels wide, are not colour outliers; roof
-    windows, glass dormers and shadows darker than the shadow range read as objects)."""
+    the classical detector's mean occupancy error (2.94 points; 2.62 on images 1, 3, 5 ... by
+    name, 3.31 on the others) is within the goal, 3 points, and well below an empty mask's (20.9
+    points). What is left: ladders, chimneys and ridge strips (1-3 pixels wide, not colour
+    outliers) missed; roof windows, glass dormers and shadows darker than the shadow range read
+    as objects."""
     root = shared_data / "rid"
     errs, empty = [], []
     stage = nse_stage()
@@ -592,7 +593,8 @@ def test_rid_occupancy_against_the_masks(shared_data):
         errs.append(abs(found - truth))
         empty.append(truth)
     assert len(errs) == 13
-    assert np.mean(errs) < 3.5 and np.mean(errs) < 0.2 * np.mean(empty), (np.mean(errs), np.mean(empty))
+    assert np.mean(errs) < 3.0 and np.mean(errs) < 0.2 * np.mean(empty), (np.mean(errs), np.mean(empty))
+    assert np.mean(errs[0::2]) < 2.7 and np.mean(errs[1::2]) < 3.4, (np.mean(errs[0::2]), np.mean(errs[1::2]))
 
 
 def _u_mosaic(shape=(420, 448), seed=0):
