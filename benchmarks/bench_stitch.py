@@ -235,7 +235,9 @@ def rid():
     # place (sorted by name), read the others as held out. (The faces and the array joining were
     # designed while looking at all 13 images: the held-out half is not independent of that; nor of
     # the tile-coloured regions read as roof, found on held-out 1246's red dormer; nor of the
-    # arrays' rectangles and frames, designed on the overlays of all 13, 453 and 1556 held out.)
+    # arrays' rectangles and frames, designed on the overlays of all 13, 453 and 1556 held out.
+    # The rectangle's fill threshold is on a knife edge: 811's main array fills 0.795 of its
+    # rectangle, 453's right one 0.835; array_rect_fill 0.75 gives a mean of 3.26, 0.85 3.08.)
     print(f"{'tuning':<10}{'':>9}{'':>9}{np.mean(errs[0::2]):>8.2f}{np.mean(base[0::2]):>13.2f}   "
           f"(images 1, 3, 5 ... by name: {len(errs[0::2])})")
     print(f"{'held out':<10}{'':>9}{'':>9}{np.mean(errs[1::2]):>8.2f}{np.mean(base[1::2]):>13.2f}   "
