@@ -32,7 +32,8 @@ from .classical import classical_probability, component_at, fill_holes
 @dataclass
 class RoofMaskSettings:
     backend: str = "classical"  # classical, or onnx:PATH (a LEDNet-style roof segmenter)
-    tta: bool = False  # 4 rotations x 2 flips averaged (8x the time)
+    tta: bool = False  # 4 rotations x 2 flips averaged (8x the CPU time)
+    tta_threads: int = 2  # the 8 views on this many threads (the same answer; about half the wall time on 2 cores)
     undistort: bool = True  # from the camera model (no-op without distortion or when ingest undistorted)
     clahe: bool = True  # CLAHE equalisation of the lightness before segmentation
     threshold: float = 0.5
@@ -41,7 +42,8 @@ class RoofMaskSettings:
     margin_frac: float = 0.15  # undecided band around a seed without a known scale, share of its size
     prior_error_m: float = 1.5  # how far a site footprint may be off (shift, turn, growth) ...
     prior_error_frac: float = 0.06  # ... plus this share of its size
-    grabcut_iterations: int = 4
+    grabcut_iterations: int = 4  # with a site prior
+    centre_iterations: int = 3  # without: of each of the two GrabCut passes around the image centre
     refine_edges: bool = True  # sub-pixel edges at full resolution (local colour matting in a thin band)
     fill_holes_frac: float = 0.15  # holes (rooftop objects) below this share of the roof are roof
     min_roof_frac: float = 0.0005  # a region below this share of the image is no roof
@@ -95,7 +97,7 @@ def footprint_prior(building, pose, K: np.ndarray, size_px: tuple[int, int], dis
 class RoofMaskStage(Stage):
     name = "roof_mask"
     description = "roof mask per frame (classical GrabCut seeded by the site, or an ONNX segmenter; optional TTA)"
-    version = "2"
+    version = "3"
     reads = ("frames", "frames.json", "camera.json")
     optional_reads = ("poses.json",)
     writes = ("masks/roof_mask", "roof_mask.json")
@@ -165,9 +167,10 @@ class RoofMaskStage(Stage):
             pr = None if pe is None or prior is None else pe[..., 0] > 0
             ex = None if pe is None or exclude is None else pe[..., 1] > 0
             return classical_probability(im, pr, s.work_px, s.margin_frac, s.grabcut_iterations, exclude=ex,
-                                         refine=s.refine_edges, margin_px=margin_px)
+                                         refine=s.refine_edges, margin_px=margin_px,
+                                         centre_iterations=s.centre_iterations)
 
-        prob = tta_average(one, img, both) if s.tta else one(img, both)
+        prob = tta_average(one, img, both, s.tta_threads) if s.tta else one(img, both)
         if maps is not None:
             prob = cv2.remap(prob, *maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         return prob.astype(np.float32)

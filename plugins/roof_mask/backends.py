@@ -46,22 +46,34 @@ def undistort_maps(K: np.ndarray, dist, size_px: tuple[int, int]):
 
 
 def tta_average(fn: Callable[[np.ndarray], np.ndarray], image: np.ndarray,
-                prior: np.ndarray | None = None) -> np.ndarray:
+                prior: np.ndarray | None = None, threads: int = 1) -> np.ndarray:
     """Mean of ``fn`` over 4 rotations x (none, horizontal, vertical flip) of ``image`` (and of
     ``prior``), each result turned back: 8 distinct views of the dihedral group (a rotation by 180
-    degrees of a horizontal flip is a vertical flip, so 4 rotations x 2 flips = 8 views)."""
-    acc = np.zeros(image.shape[:2], np.float32)
-    n = 0
-    for flip in (False, True):
+    degrees of a horizontal flip is a vertical flip, so 4 rotations x 2 flips = 8 views).
+    ``threads`` > 1: the views run side by side on that many threads (OpenCV and onnxruntime let
+    go of Python's lock; OpenCV's random generator is per thread); the sum in the same order."""
+    views = [(flip, k) for flip in (False, True) for k in range(4)]
+
+    def one(view):
+        flip, k = view
         im_f = image[:, ::-1] if flip else image
         pr_f = None if prior is None else (prior[:, ::-1] if flip else prior)
-        for k in range(4):
-            im = np.ascontiguousarray(np.rot90(im_f, k))
-            pr = None if pr_f is None else np.ascontiguousarray(np.rot90(pr_f, k))
-            out = np.rot90(fn(im, pr), -k)
-            acc += out[:, ::-1] if flip else out
-            n += 1
-    return acc / n
+        im = np.ascontiguousarray(np.rot90(im_f, k))
+        pr = None if pr_f is None else np.ascontiguousarray(np.rot90(pr_f, k))
+        out = np.rot90(fn(im, pr), -k)
+        return out[:, ::-1] if flip else out
+
+    if threads > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=min(int(threads), len(views))) as pool:
+            outs = list(pool.map(one, views))
+    else:
+        outs = [one(v) for v in views]
+    acc = np.zeros(image.shape[:2], np.float32)
+    for out in outs:
+        acc += out
+    return acc / len(outs)
 
 
 class OnnxRoofModel:

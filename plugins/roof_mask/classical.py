@@ -137,16 +137,19 @@ def grabcut_probability(image_bgr: np.ndarray, prior: np.ndarray, margin_px: flo
         if len(ys) == 0:
             return np.zeros(prior.shape, np.float32)
         gc[int(np.median(ys)), int(np.median(xs))] = cv2.GC_FGD
-    # GrabCut only over the undecided zone's bounding box (plus a border of certain background)
-    return _grabcut(image_bgr, gc, iterations, pad_px=2 * m + 4)
+    # GrabCut only over the undecided zone's bounding box plus a border of certain background as
+    # wide as the band (the background's colour model; twice that cost 10 % more time for no IoU)
+    return _grabcut(image_bgr, gc, iterations, pad_px=m + 4)
 
 
-def centre_probability(small: np.ndarray, veg: np.ndarray, margin_frac: float, iterations: int,
-                       seed_px: int = 256, rect_frac: float = 0.5, first_px: int = 400) -> np.ndarray:
+def centre_probability(small: np.ndarray, veg: np.ndarray, margin_frac: float, iterations: int = 3,
+                       seed_px: int = 200, rect_frac: float = 0.5, first_px: int = 400) -> np.ndarray:
     """The roof nearest the centre, without a site: GrabCut in the middle ``rect_frac`` of the image
     (the roof is centred and smaller than that), with a flood-filled seed at the centre (found on
     an image of ``seed_px``) as certain roof and vegetation as certain background; then a second
-    GrabCut seeded by the first one's centre roof, with a band of ``margin_frac`` of its size."""
+    GrabCut seeded by the first one's centre roof, with a band of ``margin_frac`` of its size.
+    ``iterations``: of each GrabCut (3: the mask has settled by then; the 5 and 4 of before took 30 %
+    more time for a lower RID IoU)."""
     sh, sw = small.shape[:2]
     k = min(1.0, seed_px / max(sh, sw))
     tiny = cv2.resize(small, (max(1, round(sw * k)), max(1, round(sh * k))), interpolation=cv2.INTER_AREA) if k < 1 else small
@@ -163,7 +166,7 @@ def centre_probability(small: np.ndarray, veg: np.ndarray, margin_frac: float, i
     core = cv2.erode(seed.astype(np.uint8), _disc(1)) > 0
     gc[core] = cv2.GC_FGD
     gc[veg_tiny & ~core] = cv2.GC_BGD
-    first = _grabcut(tiny, gc, iterations + 1)
+    first = _grabcut(tiny, gc, iterations)
     if k < 1:
         first = cv2.resize(first, (sw, sh), interpolation=cv2.INTER_NEAREST)
     # a second pass around the first roof, its colour models from the certain zones only (as with
@@ -238,18 +241,19 @@ def refine_edges(image_bgr: np.ndarray, prob: np.ndarray, band_px: int = 3, min_
 
 
 def classical_probability(image_bgr: np.ndarray, prior: np.ndarray | None = None, work_px: int = 640,
-                          margin_frac: float = 0.15, iterations: int = 4, seed_px: int = 256,
+                          margin_frac: float = 0.15, iterations: int = 4, seed_px: int = 200,
                           exclude: np.ndarray | None = None, refine: bool = True,
-                          margin_px: float | None = None) -> np.ndarray:
+                          margin_px: float | None = None, centre_iterations: int = 3) -> np.ndarray:
     """Roof probability (float32, the image's size) from the classical segmenter (module docstring).
     ``exclude``: certain background (e.g. the other buildings' footprints, eroded). ``margin_px``:
-    how far (full-resolution pixels) the prior may be off (default ``margin_frac`` of its size)."""
+    how far (full-resolution pixels) the prior may be off (default ``margin_frac`` of its size).
+    ``iterations``: GrabCut's with a prior; ``centre_iterations``: each of the two passes' without."""
     h, w = image_bgr.shape[:2]
-    if float(image_bgr.std()) < 2.0:  # a flat image: nothing to find
-        return np.zeros((h, w), np.float32)
     scale = min(1.0, work_px / max(h, w))
     small = cv2.resize(image_bgr, (max(1, round(w * scale)), max(1, round(h * scale))),
                        interpolation=cv2.INTER_AREA) if scale < 1 else image_bgr
+    if float(image_bgr[::2, ::2].std()) < 2.0:  # a flat image: nothing to find (every other pixel tells)
+        return np.zeros((h, w), np.float32)
     sh, sw = small.shape[:2]
     veg = vegetation(small)
     if exclude is not None and np.asarray(exclude).any():
@@ -260,7 +264,7 @@ def classical_probability(image_bgr: np.ndarray, prior: np.ndarray | None = None
         margin = max(3.0, margin_frac * float(np.sqrt(max(p.sum(), 1))) if margin_px is None else margin_px * scale)
         prob = grabcut_probability(small, p, margin, iterations, veg_bg)
     else:
-        prob = centre_probability(small, veg, margin_frac, iterations, seed_px)
+        prob = centre_probability(small, veg, margin_frac, centre_iterations, seed_px)
     if scale < 1:
         prob = cv2.resize(prob, (w, h), interpolation=cv2.INTER_LINEAR)
     if refine:
