@@ -310,7 +310,7 @@ def brighton(work: Path) -> dict | None:
 
 def speed(work: Path, baseline: types.ModuleType | None = None) -> dict:
     """Seconds per 1280x720 frame (wall and CPU, best of 5, one OpenCV thread): the rendered
-    frame over A (no site and with its footprint prior) and RID images 700 and 453 scaled up to
+    frame over A (no site and with its footprint prior) and RID images 700, 453, 1246 scaled up to
     1280x720 (no site); with ``baseline``, the same with its classical segmenter, in this process."""
     from uvrsab_gcs.segmentation import roof_segmenter
 
@@ -320,7 +320,7 @@ def speed(work: Path, baseline: types.ModuleType | None = None) -> dict:
     images = {}
     if frames:
         images["rendered A 60 m"] = cv2.imread(str(frames[len(frames) // 2]))
-    for name in ("700", "453"):
+    for name in ("700", "453", "1246"):  # 1246: the slowest RID roof (several materials)
         f = DATA / "rid" / "images" / f"{name}.png"
         if f.exists():
             images[f"RID {name} scaled"] = cv2.imread(str(f))
@@ -340,9 +340,9 @@ def speed(work: Path, baseline: types.ModuleType | None = None) -> dict:
             cpus.append(time.process_time() - c0)
         return min(walls), min(cpus)
 
-    def timed(img, pr=None, mod=None, tta=False, n=3):
+    def timed(img, pr=None, mod=None, tta=False, n=3, tta_threads=2):
         with classical_from(mod):
-            return best_of(lambda: seg.segment_image(img, {"tta": tta}, prior=pr), n)
+            return best_of(lambda: seg.segment_image(img, {"tta": tta, "tta_threads": tta_threads}, prior=pr), n)
 
     def timed_pair(img, pr=None, n=5):
         """Ours and the baseline's best of n, run in turns (a load that comes and goes hits both)."""
@@ -370,14 +370,16 @@ def speed(work: Path, baseline: types.ModuleType | None = None) -> dict:
             print(line + f"  [load {load_avg()}]", flush=True)
     first = next(iter(images.values()))
     t_plain, c_plain = out["frames"][next(iter(out["frames"]))]["ours"]
-    t_tta, c_tta = timed(first, tta=True, n=1)
+    t_tta, c_tta = timed(first, tta=True, n=2)  # the 8 views on 2 threads (tta_threads, the default)
+    t_tta1, c_tta1 = timed(first, tta=True, n=2, tta_threads=1)
     t_base, c_base = best_of(lambda: grabcut_centred_rectangle(first))
     cv2.setNumThreads(-1)
-    print(f"  with TTA (no site, {next(iter(images))}) {t_tta:.3f} / {c_tta:.3f} s ({c_tta / c_plain:.1f}x the CPU "
-          f"without); plain GrabCut on a centred rectangle at full size {t_base:.3f} / {c_base:.3f} s; load average "
+    print(f"  with TTA (no site, {next(iter(images))}): the 8 views on 2 threads {t_tta:.3f} / {c_tta:.3f} s, on one "
+          f"{t_tta1:.3f} / {c_tta1:.3f} s ({c_tta1 / c_plain:.1f}x the CPU without, {t_tta / t_plain:.1f}x the wall on 2 "
+          f"threads); plain GrabCut on a centred rectangle at full size {t_base:.3f} / {c_base:.3f} s; load average "
           f"{load_avg()}")
-    out.update(no_tta_s=t_plain, no_tta_cpu_s=c_plain, tta_s=t_tta, tta_cpu_s=c_tta, grabcut_rect_s=t_base,
-               grabcut_rect_cpu_s=c_base, load=load_avg())
+    out.update(no_tta_s=t_plain, no_tta_cpu_s=c_plain, tta_s=t_tta, tta_cpu_s=c_tta, tta_one_thread_s=t_tta1,
+               tta_one_thread_cpu_s=c_tta1, grabcut_rect_s=t_base, grabcut_rect_cpu_s=c_base, load=load_avg())
     return out
 
 
