@@ -46,16 +46,26 @@ def test_centre_passes_run_the_centre_iterations(stage, grabcut_calls):
     assert [it for _, it in grabcut_calls] == [4]
 
 
-def test_grabcut_box_is_the_band_plus_a_border_as_wide(grabcut_calls):
+def test_grabcut_box_is_the_band_plus_a_border(grabcut_calls):
     from plugins.roof_mask.classical import grabcut_probability
 
     img = np.random.default_rng(0).integers(0, 255, (400, 400, 3), dtype=np.uint8)
     prior = np.zeros((400, 400), bool)
     prior[150:250, 150:250] = True  # 100 px
-    grabcut_probability(img, prior, margin_px=10.0)
-    (shape, _), = grabcut_calls
-    # the undecided zone reaches 10 px out, the certain background around it 10 + 4 more
-    assert shape == (100 + 2 * 10 + 2 * 14, 100 + 2 * 10 + 2 * 14)
+    grabcut_probability(img, prior, margin_px=10.0)  # as with a site prior: a border of twice the band
+    grabcut_probability(img, prior, margin_px=10.0, border_px=14)  # as in the second pass without a site
+    # the undecided zone reaches 10 px out, the certain background around it 24 or 14 px more
+    assert [shape for shape, _ in grabcut_calls] == [(100 + 2 * 10 + 2 * 24,) * 2, (100 + 2 * 10 + 2 * 14,) * 2]
+
+
+def test_second_centre_pass_box_is_its_band_plus_one_band(stage, grabcut_calls):
+    img, truth = synthetic_roof()
+    stage.roof_mask_image(img)
+    (_, _), (shape, _) = grabcut_calls
+    # the first pass finds the roof, 130 x 100 px, perhaps with the 8 px facade strip beside it: the
+    # band is 0.15 of its size; a border of twice the band would make the box 2 m wider (~250 px)
+    m = 0.15 * np.sqrt(138 * 100)
+    assert max(shape) < 138 + 2 * m + 2 * (m + 4) + 6
 
 
 def test_tta_on_two_threads_gives_the_same_probability(stage):

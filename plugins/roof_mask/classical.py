@@ -114,9 +114,11 @@ def centre_seed(image_bgr: np.ndarray, veg: np.ndarray, min_frac: float = 0.01, 
 
 def grabcut_probability(image_bgr: np.ndarray, prior: np.ndarray, margin_px: float, iterations: int = 4,
                         veg: np.ndarray | None = None, sure_fg_px: float | None = None,
-                        band_starts_background: bool = True) -> np.ndarray:
+                        band_starts_background: bool = True, border_px: float | None = None) -> np.ndarray:
     """GrabCut seeded by ``prior``: eroded core certain roof, ``margin_px`` around the outline
-    undecided, the rest (and vegetation) certain background. Returns the probability map."""
+    undecided, the rest (and vegetation) certain background. Returns the probability map.
+    GrabCut runs on the undecided zone's box plus ``border_px`` of certain background (the
+    background's colour model; default twice the margin)."""
     prior = prior.astype(np.uint8)
     m = max(1, int(round(margin_px)))
     inner = cv2.erode(prior, _disc(int(round(sure_fg_px if sure_fg_px is not None else m))))
@@ -137,9 +139,9 @@ def grabcut_probability(image_bgr: np.ndarray, prior: np.ndarray, margin_px: flo
         if len(ys) == 0:
             return np.zeros(prior.shape, np.float32)
         gc[int(np.median(ys)), int(np.median(xs))] = cv2.GC_FGD
-    # GrabCut only over the undecided zone's bounding box plus a border of certain background as
-    # wide as the band (the background's colour model; twice that cost 10 % more time for no IoU)
-    return _grabcut(image_bgr, gc, iterations, pad_px=m + 4)
+    # GrabCut only over the undecided zone's bounding box (plus a border of certain background)
+    pad = 2 * m + 4 if border_px is None else int(round(border_px))
+    return _grabcut(image_bgr, gc, iterations, pad_px=pad)
 
 
 def centre_probability(small: np.ndarray, veg: np.ndarray, margin_frac: float, iterations: int = 3,
@@ -175,7 +177,10 @@ def centre_probability(small: np.ndarray, veg: np.ndarray, margin_frac: float, i
     if not roof.any():
         return first
     roof = fill_holes(roof)
-    return grabcut_probability(small, roof, max(3.0, margin_frac * float(np.sqrt(roof.sum()))), iterations, veg)
+    # a border of certain background as wide as the band (twice that, as with a site prior, took
+    # 10 % more time here for no better RID IoU)
+    m = max(3.0, margin_frac * float(np.sqrt(roof.sum())))
+    return grabcut_probability(small, roof, m, iterations, veg, border_px=max(1, int(round(m))) + 4)
 
 
 def _grabcut(image_bgr: np.ndarray, gc: np.ndarray, iterations: int, pad_px: int = 8) -> np.ndarray:
