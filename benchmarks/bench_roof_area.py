@@ -354,7 +354,8 @@ def speed(work: Path, baseline: types.ModuleType | None = None) -> dict:
     print(f"speed (1280x720, classical, one OpenCV thread, best of 5), wall / CPU seconds; load average "
           f"{out['load_before']} on {os.cpu_count()} CPUs")
     for name, img in images.items():
-        cases = [("no site", None)] + ([("site prior", prior)] if prior is not None and name.startswith("rendered") else [])
+        with_site = prior is not None and name.startswith("rendered")
+        cases = [("no site", None)] + ([("site prior", prior)] if with_site else [])
         for label, pr in cases:
             if baseline is not None:
                 ours, base = timed_pair(img, pr)
@@ -375,8 +376,8 @@ def speed(work: Path, baseline: types.ModuleType | None = None) -> dict:
     t_base, c_base = best_of(lambda: grabcut_centred_rectangle(first))
     cv2.setNumThreads(-1)
     print(f"  with TTA (no site, {next(iter(images))}): the 8 views on 2 threads {t_tta:.3f} / {c_tta:.3f} s, on one "
-          f"{t_tta1:.3f} / {c_tta1:.3f} s ({c_tta1 / c_plain:.1f}x the CPU without, {t_tta / t_plain:.1f}x the wall on 2 "
-          f"threads); plain GrabCut on a centred rectangle at full size {t_base:.3f} / {c_base:.3f} s; load average "
+          f"{t_tta1:.3f} / {c_tta1:.3f} s ({c_tta1 / c_plain:.1f}x the CPU without, {t_tta / t_plain:.1f}x the wall "
+          f"on 2 threads); plain GrabCut on a centred rectangle at full size {t_base:.3f} / {c_base:.3f} s; load average "
           f"{load_avg()}")
     out.update(no_tta_s=t_plain, no_tta_cpu_s=c_plain, tta_s=t_tta, tta_cpu_s=c_tta, tta_one_thread_s=t_tta1,
                tta_one_thread_cpu_s=c_tta1, grabcut_rect_s=t_base, grabcut_rect_cpu_s=c_base, load=load_avg())
