@@ -95,13 +95,20 @@ def scans(images):
     1280x720 its full ``stitch`` ran out of memory (23 GB) on the 2-core, 24 GB build machine."""
     st = cv2.Stitcher_create(cv2.Stitcher_SCANS)
     if SCANS_COMPOSE:
-        status, pano = st.stitch(images)
+        try:
+            status, pano = st.stitch(images)
+        except cv2.error as exc:  # its compositing: a drifted canvas over 32767 px fails in remap
+            print(f"SCANS compositing failed after its registration: {str(exc).strip().splitlines()[-1][:160]}")
+            status, pano = cv2.Stitcher_OK, None
     else:
         status, pano = st.estimateTransform(images), None
     if status != cv2.Stitcher_OK:
         return status, None, None, None
-    kept = list(np.asarray(st.component()).ravel())
-    cams = st.cameras()
+    try:
+        kept = list(np.asarray(st.component()).ravel())
+        cams = st.cameras()
+    except cv2.error:
+        return status, pano, None, None
     return status, pano, {int(k): np.asarray(c.R, float) for k, c in zip(kept, cams)}, st.workScale()
 
 
