@@ -277,11 +277,11 @@ def array_outlines(regions: np.ndarray, stats: np.ndarray, keep: np.ndarray, pan
         here = regions == k
         if panels[here].mean() < s.tile_panel_frac:
             continue
-        contours, _ = cv2.findContours(here.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         box = panel_rectangle(here, panels, s)
         if box is not None:
             cv2.fillPoly(out, [box], 1)
         else:
+            contours, _ = cv2.findContours(here.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
             cv2.fillPoly(out, [cv2.approxPolyDP(max(contours, key=len), s.outline_tolerance_m / mpp, True)], 1)
     return out > 0
 

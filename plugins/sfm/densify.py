@@ -119,7 +119,7 @@ def _scaled(img: np.ndarray, mask, K: np.ndarray, long_px: int):
 def pair_points(a: View, b: View, depth_m: float, o: DenseOptions) -> tuple[np.ndarray, np.ndarray]:
     """Points (ENU m) and their colours (RGB 0..255) from one rectified, block-matched pair."""
     img_a, mask_a, K = _scaled(*a.load(), a.K, o.image_px)
-    img_b, mask_b, _ = _scaled(*b.load(), b.K, o.image_px)
+    img_b, _, _ = _scaled(*b.load(), b.K, o.image_px)  # only the reference's mask is used
     h, w = img_a.shape[:2]
     R = b.R_wc.T @ a.R_wc  # camera a's coordinates to camera b's
     T = b.R_wc.T @ (a.centre_m - b.centre_m)
