@@ -16,21 +16,12 @@ import typing
 from dataclasses import asdict, dataclass, field, fields
 
 from uvrsab_gcs.errors import UserError
-from uvrsab_gcs.settings_fields import convert_values, setting_fields
+from uvrsab_gcs.settings_fields import convert_values, setting, setting_fields
 
 
 def _f(default, help: str, choices: tuple[str, ...] | None = None, minimum: float | None = None,
        maximum: float | None = None, below: float | None = None):
-    meta = {"help": help}
-    if choices:
-        meta["choices"] = choices
-    if minimum is not None:
-        meta["minimum"] = minimum
-    if maximum is not None:
-        meta["maximum"] = maximum
-    if below is not None:
-        meta["below"] = below
-    return field(default=default, metadata=meta)
+    return setting(default, help, choices=choices, minimum=minimum, maximum=maximum, below=below)
 
 
 @dataclass

@@ -27,7 +27,8 @@ def test_report_html_and_json(tmp_path, capsys):
     run_stages(ds, None, stages={"gap": Gap()})
     assert main(["report", str(ds.root), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["stages"][0]["figures"]["gap_m"] == {"value": 3.04, "unit": "m", "description": "mean gap <A & B>"}
+    assert out["stages"][0]["figures"]["gap_m"] == {"value": 3.04, "unit": "m", "description": "mean gap <A & B>",
+                                                       "provenance": "measured", "source": ""}
     html = (ds.root / "report.html").read_text()
     assert "3.04" in html and "<td>m</td>" in html and "mean gap &lt;A &amp; B&gt;" in html
     png = base64.b64encode(ds.path("figures/gap.png").read_bytes()).decode()

@@ -12,8 +12,8 @@ import pytest
 
 from uvrsab_gcs.dataset import FlightDataset
 from uvrsab_gcs.errors import UserError
-from uvrsab_gcs.stages import (Figure, Stage, StageOutput, discover_stages, make_settings,
-                               parse_set_options, plan_stages, run_stages)
+from uvrsab_gcs.stages import (Figure, MeasurementUnavailable, Stage, StageOutput, discover_stages,
+                               make_settings, parse_set_options, plan_stages, run_stages)
 
 CALLS: list[str] = []
 REPORT_SLEEP_S = 0.05
@@ -135,7 +135,8 @@ def test_run_records_figures_settings_wall_time_and_versions(ds):
     assert CALLS == ["source", "scale", "report"]
     st = results["stages"]
     assert st["scale"]["status"] == "ok"
-    assert st["scale"]["figures"]["total_m"] == {"value": 18.0, "unit": "m", "description": ""}
+    assert st["scale"]["figures"]["total_m"] == {"value": 18.0, "unit": "m", "description": "",
+                                                 "provenance": "measured", "source": ""}
     assert st["scale"]["settings"] == {"factor": 3.0, "label": "x", "enabled": True}
     assert st["source"]["figures"]["count"]["value"] == 3
     assert REPORT_SLEEP_S <= st["report"]["wall_s"] < REPORT_SLEEP_S + 5.0 and st["report"]["versions"]["uvrsab"]
@@ -268,3 +269,49 @@ def test_cli_stages_and_analyze(installed_plugin, ds, capsys):
     assert main(["analyze", str(ds.root), "--stage", "nope"]) == 2
     assert "unknown stage nope" in capsys.readouterr().err
     assert main(["analyze", str(ds.root), "--set", "oops"]) == 2
+
+
+class NeedsRoofHeight(Stage):
+    name = "needs_height"
+    reads = ("numbers.json",)
+    writes = ("height.json",)
+
+    def run(self, ctx):
+        raise MeasurementUnavailable("no roof height measured for building A", "run the sfm stage first")
+
+
+class MapAndMeasured(Stage):
+    name = "mixed"
+    reads = ("numbers.json",)
+    writes = ("mixed.json",)
+
+    def run(self, ctx):
+        ctx.dataset.write_json("mixed.json", {})
+        return StageOutput(figures={
+            "gap_m": Figure(3.0, "m", "gap"),
+            "height_m": Figure(9.0, "m", "building height", provenance="map", source="site file height_m")})
+
+
+def test_a_figure_must_say_where_it_came_from():
+    assert Figure(1.0, "m").provenance == "measured"
+    with pytest.raises(ValueError, match="provenance must be one of measured, map, assumed, simulated"):
+        Figure(1.0, "m", provenance="guessed")
+
+
+def test_a_missing_measurement_is_a_failure_with_the_fix_never_a_value(ds):
+    results = run_stages(ds, ["needs_height"], stages=stages(Source, NeedsRoofHeight))
+    entry = results["stages"]["needs_height"]
+    assert entry["status"] == "failed" and entry["figures"] == {}
+    assert "no roof height measured for building A" in entry["error"]
+    assert entry["fix"] == "run the sfm stage first" and "Traceback" not in entry.get("traceback", "")
+
+
+def test_figures_keep_their_provenance_and_a_simulated_flight_says_so(ds):
+    figs = run_stages(ds, ["mixed"], stages=stages(Source, MapAndMeasured))["stages"]["mixed"]["figures"]
+    assert figs["gap_m"]["provenance"] == "measured"
+    assert figs["height_m"] == {"value": 9.0, "unit": "m", "description": "building height",
+                                "provenance": "map", "source": "site file height_m"}
+    ds.update_capture({"simulated": "uvrsab sim flight"})
+    figs = run_stages(ds, ["mixed"], stages=stages(Source, MapAndMeasured), force=True)["stages"]["mixed"]["figures"]
+    assert figs["gap_m"]["provenance"] == "simulated" and "uvrsab sim flight" in figs["gap_m"]["source"]
+    assert figs["height_m"]["provenance"] == "map"

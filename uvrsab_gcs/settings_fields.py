@@ -47,6 +47,23 @@ class SettingField:
     maximum: float | None = None
     below: float | None = None
     item: str = "str"  # the kind of a list's items
+    unit: str = ""  # e.g. "m", "deg", "px", "s", "fraction"; "" for a choice, a flag or a count
+
+
+def setting(default, help: str, unit: str = "", choices: tuple | None = None, minimum: float | None = None,
+            maximum: float | None = None, below: float | None = None):
+    """A settings dataclass field that declares its one-line ``help``, its ``unit`` and its
+    ``choices`` or bounds (``minimum``/``maximum`` inclusive, ``below`` exclusive): what the
+    runner checks before a stage runs and what the TUI's forms and ``uvrsab stages`` show."""
+    meta: dict = {"help": help, "unit": unit}
+    for key, value in (("choices", tuple(choices) if choices else None), ("minimum", minimum),
+                       ("maximum", maximum), ("below", below)):
+        if value is not None:
+            meta[key] = value
+    if isinstance(default, (list, dict, set)):
+        frozen = type(default)(default)
+        return dataclasses.field(default_factory=lambda: type(frozen)(frozen), metadata=meta)
+    return dataclasses.field(default=default, metadata=meta)
 
 
 def _kind_of(tp) -> tuple[str, bool, str]:
@@ -91,7 +108,8 @@ def setting_fields(cls: type) -> list[SettingField]:
         if choices and kind in ("str", "choice"):
             kind = "choice"
         out.append(SettingField(f.name, kind, default, optional, choices, str(meta.get("help", "")),
-                                meta.get("minimum"), meta.get("maximum"), meta.get("below"), item))
+                                meta.get("minimum"), meta.get("maximum"), meta.get("below"), item,
+                                str(meta.get("unit", ""))))
     return out
 
 

@@ -41,16 +41,43 @@ from .settings_fields import convert_values, setting_fields
 ENTRY_POINT_GROUP = "uvrsab.stages"
 
 
+PROVENANCES = ("measured", "map", "assumed", "simulated")
+"""Where a figure came from: ``measured`` from this flight's pixels, point cloud or log; ``map``
+from the site file (a rough map: footprints a metre off, heights guessed); ``assumed`` a default
+or a constant the stage did not measure; ``simulated`` measured, but on a simulated flight (the
+imagery and the log came from ``simlogs``, not from an aircraft)."""
+
+
 @dataclass
 class Figure:
-    """One reported number with its unit and what it means."""
+    """One reported number with its unit, what it means and where it came from
+    (``provenance``, one of ``PROVENANCES``, and ``source``: the input or rule it came from)."""
 
     value: float | int | str | None
     unit: str
     description: str = ""
+    provenance: str = "measured"
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        if self.provenance not in PROVENANCES:
+            raise ValueError(f"figure provenance must be one of {', '.join(PROVENANCES)}, "
+                             f"got {self.provenance!r}")
 
     def as_dict(self) -> dict:
-        return {"value": self.value, "unit": self.unit, "description": self.description}
+        return {"value": self.value, "unit": self.unit, "description": self.description,
+                "provenance": self.provenance, "source": self.source}
+
+
+class MeasurementUnavailable(Exception):
+    """Raised by a stage whose measurement needs an input it does not have (a roof mask, a roof
+    height, a metric scale): the runner records the stage as failed with ``reason`` and ``fix``
+    (what to run), and never a value from the map in its place."""
+
+    def __init__(self, reason: str, fix: str = "") -> None:
+        super().__init__(reason + (f" ({fix})" if fix else ""))
+        self.reason = reason
+        self.fix = fix
 
 
 @dataclass
@@ -140,14 +167,21 @@ def discover_stages() -> tuple[dict[str, Stage], dict[str, str]]:
 
 
 def settings_schema(cls: type) -> dict:
+    """Each setting's type, default, unit, choices or bounds and help (``uvrsab stages --json``)."""
     if not dataclasses.is_dataclass(cls):
         return {}
     hints = typing.get_type_hints(cls)
     out = {}
-    for f in dataclasses.fields(cls):
-        default = f.default if f.default is not dataclasses.MISSING else (
-            f.default_factory() if f.default_factory is not dataclasses.MISSING else None)
-        out[f.name] = {"type": getattr(hints[f.name], "__name__", str(hints[f.name])), "default": default}
+    for f in setting_fields(cls):
+        entry = {"type": getattr(hints[f.name], "__name__", str(hints[f.name])),
+                 "default": None if f.default is dataclasses.MISSING else f.default,
+                 "unit": f.unit, "help": f.help}
+        if f.choices:
+            entry["choices"] = list(f.choices)
+        for key in ("minimum", "maximum", "below"):
+            if getattr(f, key) is not None:
+                entry[key] = getattr(f, key)
+        out[f.name] = entry
     return out
 
 
@@ -337,11 +371,30 @@ def _run_one(dataset, stage, raw_settings, i, total, emit, force, made_by_failed
         absent = [w for w in stage.writes if not dataset.has(w)]
         if absent:
             raise RuntimeError(f"stage finished without writing {', '.join(absent)}")
+    except MeasurementUnavailable as exc:
+        return finish("failed", error=str(exc), fix=exc.fix, wall_s=round(time.perf_counter() - t0, 3))
     except Exception as exc:
         wall = time.perf_counter() - t0
         reason = str(exc) if isinstance(exc, UserError) else f"{type(exc).__name__}: {exc}"
         tb = "" if isinstance(exc, UserError) else traceback.format_exc(limit=8)
         return finish("failed", error=reason, traceback=tb, wall_s=round(wall, 3))
     wall = time.perf_counter() - t0
-    return finish("ok", figures={k: f.as_dict() for k, f in out.figures.items()}, pictures=out.pictures,
+    return finish("ok", figures=published_figures(out.figures, dataset.capture), pictures=out.pictures,
                   notes=out.notes, wall_s=round(wall, 3), fingerprint=fp)
+
+
+def published_figures(figures: dict[str, Figure], capture: dict) -> dict[str, dict]:
+    """The figures as ``results.json`` holds them. On a simulated flight (``capture["simulated"]``,
+    set by ingest) a measured figure is published as ``simulated``: measured, but on imagery and
+    a log that no aircraft recorded."""
+    out = {}
+    simulated = capture.get("simulated")
+    for key, fig in figures.items():
+        if not isinstance(fig, Figure):
+            raise TypeError(f"figure {key!r} is a {type(fig).__name__}, not a Figure")
+        d = fig.as_dict()
+        if simulated and fig.provenance == "measured":
+            d["provenance"] = "simulated"
+            d["source"] = "; ".join(x for x in (fig.source, f"simulated flight ({simulated})") if x)
+        out[key] = d
+    return out
