@@ -374,3 +374,37 @@ def test_unregistrable_frames_are_a_recorded_failure(tmp_path):
     entry = run_stages(ds, ["sfm"], stages=_stages())["stages"]["sfm"]
     assert entry["status"] == "failed" and "registered" in entry["error"] and "try" in entry["error"]
     assert entry["figures"] == {} and not ds.has("sfm/model")
+
+
+def test_frames_registered_by_two_models_count_once():
+    """Two SfM models that registered some of the same frames (as a held-out flight's did: 105
+    'inlier frames' of 99, 94 registered): each frame is counted once, inlier when some placement
+    agrees with the log, and inlier_frames <= registered_frames <= frames."""
+    from types import SimpleNamespace
+
+    import plugins.sfm as sfm
+
+    frames = [SimpleNamespace(index=i, file=f"frames/frame_{i:06d}.jpg", t_s=0.5 * i) for i in range(30)]
+
+    def placed(model, idx, bad):
+        fused = SimpleNamespace(scale=1.0, R=np.eye(3), t=np.zeros(3), scale_sigma_rel=0.001,
+                                inliers=np.array([i not in bad for i in idx]), residual_m=0.2, chi2_dof=1.0,
+                                time_shift_s=0.0, sources=["gps"], per_source_scale={},
+                                rejected_reasons={k: "far from the log" for k, i in enumerate(idx) if i in bad},
+                                track_frame_sigma_m=math.nan, track_walk_m2_s=math.nan)
+        return sfm.PlacedModel(model, None, [frames[i] for i in idx], np.zeros((len(idx), 3)),
+                               np.tile(np.eye(3), (len(idx), 1, 1)), fused, [f"{i:05d}.jpg" for i in idx])
+
+    # model 0: frames 0..23, 3 rejected; model 1: frames 14..27 (10 shared), frame 2 is not in it
+    models = [placed(0, list(range(0, 24)), {2, 20, 21}), placed(1, list(range(14, 28)), {15, 26})]
+    cameras = sfm.merge_placements([c for p in models for c in sfm.cameras_enu(p.frames, p.centres, p.R_cams,
+                                                                                p.fused, p.model)])
+    record = sfm.scale_record(models, frames, 2)
+    registered = {c["file"] for c in cameras}
+    assert len(cameras) == len(registered) == 28
+    assert len(record["inlier_frames"]) == len(set(record["inlier_frames"])) == sum(c["inlier"] for c in cameras)
+    assert len(record["inlier_frames"]) <= len(registered) <= len(frames)
+    # 20 and 21 agree in model 1, 15 in model 0: only 2 and 26 agree nowhere
+    assert sorted(r["frame"] for r in record["rejected_frames"]) == [2, 26]
+    assert len(record["inlier_frames"]) == 26
+    assert sfm._agreeing(models) == 26

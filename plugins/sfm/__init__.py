@@ -132,7 +132,7 @@ class SfmStage(Stage):
                 model_ids.append(np.full(len(x), p.model, np.uint16))
                 cameras += cameras_enu(p.frames, p.centres, p.R_cams, p.fused, p.model)
             xyz, rgb, model_ids = np.vstack(xyz), np.vstack(rgb), np.concatenate(model_ids)
-            cameras = list({c["frame"]: c for c in cameras}.values())  # a split-off part's placement wins
+            cameras = merge_placements(cameras)  # one placement per frame (models may share frames)
             transform_model(placed[0].rec, placed[0].fused.scale, placed[0].fused.R, placed[0].fused.t)
             cameras.sort(key=lambda c: (c["t_s"] if c["t_s"] is not None else 0.0, c["frame"]))
             n_sparse = len(xyz)
@@ -226,12 +226,13 @@ def place_models(models, frames, s: SfmSettings, vertical_ref, table) -> tuple[l
             if not split:
                 break
             placed += split
-    check_registered(sum(len(p.frames) for p in placed if p.part_of is None), len(frames), s)
+    check_registered(len({fr.file for p in placed if p.part_of is None for fr in p.frames}), len(frames), s)
     return placed, notes
 
 
 def _agreeing(placed: list[PlacedModel]) -> int:
-    return sum(int(p.fused.inliers.sum()) for p in placed)
+    """Frames some placement puts in agreement with the log, each once (models may share frames)."""
+    return len({fr.file for p in placed for fr, ok in zip(p.frames, p.fused.inliers) if ok})
 
 
 def place_or_rebuild(work: Path, models, frames, s: SfmSettings, vertical_ref, table,
@@ -454,15 +455,34 @@ def cameras_enu(frames, centres, R_cams, fused: align.FusedFit, model: int = 0) 
     return out
 
 
+def merge_placements(cameras: list[dict]) -> list[dict]:
+    """One placement per frame. Separate SfM models can register the same frame, and a split-off
+    part holds frames its model was rejected on: a frame's placement is the last one that agrees
+    with the log, else the last one (so a frame counts once, and ``inlier`` says whether any
+    placement of it agrees with the log)."""
+    out: dict = {}
+    for c in cameras:
+        if c["frame"] not in out or c["inlier"] or not out[c["frame"]]["inlier"]:
+            out[c["frame"]] = c
+    return list(out.values())
+
+
 def scale_record(placed: list[PlacedModel], frames, n_models: int) -> dict:
-    per_model, inliers, rejected, res2, n_res = [], [], {}, 0.0, 0
-    moved = {fr.file for p in placed if p.part_of is not None for fr, ok in zip(p.frames, p.fused.inliers) if ok}
+    """The scale and placement record (``sfm/scale.json``). ``inlier_frames``: the frames (each
+    once, however many models or parts registered it) that some placement puts in agreement with
+    the log; ``rejected_frames``: the registered frames that none does."""
+    per_model, res2, n_res = [], 0.0, 0
+    inliers: dict[str, None] = {}
+    reasons: dict[str, dict] = {}
     for p in placed:
         f = p.fused
-        inliers += [fr.file for fr, ok in zip(p.frames, f.inliers) if ok]
-        rejected.update({p.frames[i].file: {"file": p.frames[i].file, "frame": p.frames[i].index, "model": p.model,
-                                            "reason": why}  # a frame no part takes: the last part's reason
-                         for i, why in sorted(f.rejected_reasons.items()) if p.frames[i].file not in moved})
+        inliers.update({fr.file: None for fr, ok in zip(p.frames, f.inliers) if ok})
+        reasons.update({p.frames[i].file: {"file": p.frames[i].file, "frame": p.frames[i].index, "model": p.model,
+                                           "reason": why}  # a frame no model or part takes: the last reason
+                        for i, why in sorted(f.rejected_reasons.items())})
+    rejected = {file: r for file, r in reasons.items() if file not in inliers}
+    for p in placed:
+        f = p.fused
         k = int(f.inliers.sum())
         if math.isfinite(f.residual_m):
             res2, n_res = res2 + k * f.residual_m ** 2, n_res + k
@@ -481,7 +501,7 @@ def scale_record(placed: list[PlacedModel], frames, n_models: int) -> dict:
     return {
         "scale": main.scale, "scale_uncertainty_pct": max(m["scale_uncertainty_pct"] for m in per_model),
         "scale_sources": sources, "residual_m": math.sqrt(res2 / n_res) if n_res else math.nan,
-        "inlier_frames": inliers, "rejected_frames": list(rejected.values()),
+        "inlier_frames": list(inliers), "rejected_frames": list(rejected.values()),
         "unregistered_frames": [f.file for f in frames if f.file not in placed_files],
         "method": "per model: RANSAC Sim3 of the camera centres to the logged positions, then weighted least "
                   "squares over " + ", ".join(sources),
