@@ -25,12 +25,11 @@ def register(app: typer.Typer) -> None:
         alt_amsl_m, alt_rel_m, roll_deg, pitch_deg, yaw_deg, gimbal_pitch_deg, gimbal_yaw_deg,
         and image (a photo's file name).
         """
-        from ..telemetry import read_telemetry
+        from ..telemetry import no_position_message, read_telemetry
 
         table = read_telemetry(file, format=format)
         if not table.has_position:
-            what = "no photo has a GPS position (EXIF GPS or DJI XMP)" if table.format == "photos" else "the log has no position"
-            raise UserError(what, file)
+            raise UserError(no_position_message(table), file)
         s = table.summary()
         if json_out:
             print_json(s)

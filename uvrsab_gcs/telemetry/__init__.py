@@ -48,4 +48,15 @@ def read_telemetry(path: str | Path, format: str | None = None) -> TelemetryTabl
         raise UserError(f"damaged {fmt} data ({type(exc).__name__}: {exc})", path) from None
 
 
-__all__ = ["COLUMNS", "FORMATS", "TelemetryTable", "detect_format", "read_telemetry"]
+def no_position_message(table: TelemetryTable) -> str:
+    """Why a table read without error cannot place anything: the words for the user's error."""
+    if table.format == "photos":
+        return "no photo has a GPS position (EXIF GPS or DJI XMP)"
+    why = "; ".join(table.warnings)
+    if table.format == "dji-srt":
+        return (f"the DJI subtitle file records no GPS ({why or 'no record has a position'}): it cannot place the "
+                "frames; give a flight log with positions as --log (and this file as --srt for its clock)")
+    return f"the log has no position ({why})" if why else "the log has no position"
+
+
+__all__ = ["COLUMNS", "FORMATS", "TelemetryTable", "detect_format", "no_position_message", "read_telemetry"]

@@ -56,10 +56,10 @@ def detect_format(path: str | Path) -> str:
     if text.lstrip().startswith("FMT,"):
         return "dataflash-text"
     from .csvlog import looks_like_csv
-    from .srt import looks_like_srt
+    from .srt import looks_like_dji_subtitle, looks_like_srt
 
-    if looks_like_srt(text):
-        return "dji-srt"
+    if looks_like_srt(text) or looks_like_dji_subtitle(text):
+        return "dji-srt"  # a subtitle without GPS: its reader says so
     if looks_like_csv(text):
         return "csv"
     suffix = path.suffix.lower()

@@ -60,10 +60,21 @@ _KEYS = {  # (regex, column)
 }
 
 
+# what DJI writes in every subtitle record, GPS or not (camera settings, frame counter, heights)
+_DJI_MARKERS = re.compile(r"FrameCnt|DiffTime|\[\s*iso\s*:|\[\s*shutter\s*:|\[\s*fnum\s*:|\bISO\s*:\s*\d|"
+                          r"\bShutter\s*:|\bFnum\s*:|rel_alt\s*:|BAROMETER\s*:|HOME\s*\(|\bF\.PRY|\bG\.PRY")
+
+
 def looks_like_srt(text: str) -> bool:
     """True when ``text`` (the start of a file) holds DJI subtitle telemetry."""
     return bool(_GPS.search(text) or _KEYS["lat"].search(text)) and bool(
         _TIMECODE.search(text) or _DATETIME.search(text))
+
+
+def looks_like_dji_subtitle(text: str) -> bool:
+    """True when ``text`` is a DJI subtitle file even without a position in it (subtitle time
+    codes and DJI's camera or flight fields): a video recorded without GPS writes such files."""
+    return bool(_TIMECODE.search(text)) and bool(_DJI_MARKERS.search(text))
 
 
 def _datetime(m) -> dt.datetime | None:
@@ -120,7 +131,9 @@ def parse_srt_text(text: str, path: str | Path = "") -> TelemetryTable:
     if incomplete:
         warnings.append(f"{incomplete} of {len(blocks)} subtitle records have no complete position and were skipped")
     if not recs:
-        raise UserError("no DJI telemetry records (GPS or latitude/longitude) in the subtitle file", path)
+        raise UserError(f"the DJI subtitle file records no GPS: none of its {len(blocks)} subtitle records has a "
+                        "position (GPS(...) or latitude/longitude), so it cannot place the frames; give a flight "
+                        "log with positions as --log (and this file as --srt for its clock)", path)
     n = len(recs)
     clocks = [r.get("clock") for r in recs]
     clock0 = next((c for c in clocks if c is not None), None)
