@@ -37,7 +37,9 @@ Artefacts written (names relative to the dataset root; all JSON numbers in SI un
 
 and the manifest's ``capture``: ``mode``, ``site`` (GeoJSON or null), ``buildings``,
 ``camera`` (as in camera.json), ``mission`` (the planner's mission.json or null), ``sources``
-(input files and the log format) and ``ingest`` (the settings used).
+(input files and the log format), ``ingest`` (the settings used) and ``simulated`` (null, or what
+rendered the flight: ``uvrsab sim flight`` writes ``simulated.json`` beside its video and log, and
+ingest records its description; the stages then publish their measured figures as ``simulated``).
 """
 
 from __future__ import annotations
@@ -58,7 +60,7 @@ from .errors import UserError
 from .geo import LocalFrame
 from .site import Site, load_site, site_from_geojson, site_to_geojson
 from .sync import SyncResult, choose_offset, sidecar_subtitle
-from .telemetry import TelemetryTable, read_telemetry
+from .telemetry import TelemetryTable, no_position_message, read_telemetry
 from .telemetry.photos import photo_infos
 from .video import prepare_frame, probe_video, reject_blurred, sample_frames, undistort_maps
 
@@ -119,6 +121,39 @@ def capture_from_options(mission: str | Path | None = None, mode: str | None = N
     if s is not None and mode is None:
         raise UserError("--site needs --mode (roof, frontal or in-between)")
     return Capture(mode, s, buildings, None, None, 0.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# was this flight simulated?
+
+SIMULATED_MARKER = "simulated.json"  # written by simlogs.synthetic beside the video and the log
+
+
+def simulated_marker(*inputs: str | Path | None) -> str | None:
+    """The description in ``simulated.json`` beside (or, for a folder of photos, inside) any of
+    ``inputs``, e.g. "uvrsab simulator, noise default, seed 0"; None when there is none.
+    ``UserError`` when the marker is there but unreadable."""
+    import json
+
+    seen = set()
+    for item in inputs:
+        if item is None:
+            continue
+        item = Path(item)
+        for folder in ([item] if item.is_dir() else []) + [item.parent]:
+            marker = folder / SIMULATED_MARKER
+            if marker in seen or not marker.is_file():
+                continue
+            seen.add(marker)
+            try:
+                obj = json.loads(marker.read_text())
+            except (OSError, UnicodeDecodeError, ValueError) as exc:
+                raise UserError(f"not a readable simulator marker ({exc})", marker) from None
+            desc = obj.get("description") if isinstance(obj, dict) else None
+            if not isinstance(desc, str) or not desc.strip():
+                raise UserError("a simulator marker needs a \"description\" (what rendered the flight)", marker)
+            return desc.strip()
+    return None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -254,18 +289,20 @@ def ingest_video(video: str | Path, log: str | Path, out: str | Path, capture: C
                  blur_ratio: float = 0.5, window_s: float = 0.05, max_width_px: int | None = None,
                  flow_rate_hz: float = 10.0, subtitle: str | Path | None = None,
                  progress: Progress | None = None, force: bool = False,
-                 max_log_distance_m: float = MAX_LOG_DISTANCE_M) -> dict:
+                 max_log_distance_m: float = MAX_LOG_DISTANCE_M, force_sync: bool = False) -> dict:
     """Video + flight log -> flight dataset at ``out``; returns a summary (see the module doc).
-    A log flown farther than ``max_log_distance_m`` from the capture's site is refused unless ``force``."""
+    A log flown farther than ``max_log_distance_m`` from the capture's site is refused unless ``force``;
+    a DJI subtitle log whose length does not match the video's (``sync.srt_sync``) unless ``force_sync``."""
     progress = progress or (lambda f, m="": None)
     capture = capture or Capture()
     fps_hz = default_fps_hz(capture.mode) if fps_hz is None else fps_hz
     video, log = Path(video), Path(log)
     staging = _Staging(out)  # refuses a non-empty --out before any work
+    simulated = simulated_marker(video, log)
     info = probe_video(video)
     table = read_telemetry(log)
     if not table.has_position:
-        raise UserError("the log has no position", log)
+        raise UserError(no_position_message(table), log)
     check_log_near_site(table, capture, force, max_log_distance_m)
     cam = load_camera(camera) if camera is not None else (capture.camera or load_camera(None))
     cam = cam.with_video(info.width_px, info.height_px, info.fps)
@@ -275,6 +312,9 @@ def ingest_video(video: str | Path, log: str | Path, out: str | Path, capture: C
         raise UserError("subtitle file not found", subtitle)
     subtitle = subtitle if subtitle is not None else subtitle_beside(video, log)
     sync = choose_offset(video, table, offset_s, auto=auto_sync, flow_rate_hz=flow_rate_hz, subtitle=subtitle)
+    if sync.details.get("mismatch") and not force_sync:
+        raise UserError(f"{sync.details['mismatch']}; give the video's own .SRT, or --force-sync to ingest "
+                        "it anyway (sync.json then says so)", log)
     progress(0.2, "sampling frames")
     samples = sample_frames(video, fps_hz, window_s,
                             progress=lambda f, m="": progress(0.2 + 0.6 * f, m))
@@ -319,10 +359,12 @@ def ingest_video(video: str | Path, log: str | Path, out: str | Path, capture: C
         ds.write_arrays("telemetry.npz", by="ingest", **table.to_arrays())
         ds.update_capture({**capture.as_dict(), "camera": cam_d,
                            "sources": {"video": str(video), "log": str(log), "log_format": table.format},
+                           "simulated": simulated,
                            "ingest": {"fps_hz": fps_hz, "blur_ratio": blur_ratio, "window_s": window_s,
-                                      "undistort": undistort, "equalize": equalize, "max_width_px": max_width_px}})
+                                      "undistort": undistort, "equalize": equalize, "max_width_px": max_width_px,
+                                      "force_sync": force_sync, "sync_warning": sync.details.get("warning")}})
     progress(1.0, "done")
-    return _summary(out, entries, poses, sync, table)
+    return {**_summary(out, entries, poses, sync, table), "simulated": simulated}
 
 
 def subtitle_beside(video: Path, log: Path) -> Path | None:
@@ -376,6 +418,7 @@ def ingest_photos(photos: str | Path, out: str | Path, capture: Capture | None =
     progress = progress or (lambda f, m="": None)
     capture = capture or Capture()
     staging = _Staging(out)
+    simulated = simulated_marker(photos, telemetry)
     infos = photo_infos(photos)
     table = read_telemetry(telemetry) if telemetry is not None else read_telemetry(photos, format="photos")
     names = [i.path.name for i in infos]
@@ -432,5 +475,6 @@ def ingest_photos(photos: str | Path, out: str | Path, capture: Capture | None =
         ds.update_capture({**capture.as_dict(), "camera": cam_d,
                            "sources": {"photos": str(photos), "log": str(telemetry) if telemetry else None,
                                        "log_format": table.format},
+                           "simulated": simulated,
                            "ingest": {"undistort": undistort, "equalize": equalize, "max_width_px": max_width_px}})
-    return _summary(out, entries, poses, sync, table)
+    return {**_summary(out, entries, poses, sync, table), "simulated": simulated}

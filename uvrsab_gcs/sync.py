@@ -8,6 +8,8 @@ confidence reaches ``MIN_CONFIDENCE``; the one searched near a clock hint goes f
 
 * ``user``: an offset the user gives (``--offset-s``);
 * ``srt``: the log is the video's own DJI subtitle file, whose times *are* video times (0 s);
+  checked against the video's length and motion (``srt_sync``): a subtitle log of another
+  length is a ``mismatch`` (confidence 0, refused by ingest unless forced);
 * ``recording-flag``: the log marks when the camera started recording (Airdata's ``isVideo``):
   the first start, good to the log's sample step;
 * ``optical-flow``: ``estimate_offset`` correlates the camera's image motion (sparse
@@ -488,7 +490,7 @@ def choose_offset(video: str | Path, table: TelemetryTable, user_offset_s: float
     if user_offset_s is not None:
         return SyncResult(float(user_offset_s), "user", 1.0, {})
     if table.time_base == "video":
-        return SyncResult(0.0, "srt", 1.0, {"note": "the subtitle records carry the video's own times"})
+        return srt_sync(video, table, auto=auto, flow_rate_hz=flow_rate_hz)
     starts = recording_starts_s(table)
     if len(starts):
         step = float(np.median(np.diff(table.t_s))) if len(table) > 1 else 0.0
@@ -530,6 +532,59 @@ def choose_offset(video: str | Path, table: TelemetryTable, user_offset_s: float
                           {**c.details, "warning": "low confidence: check the offset or give --offset-s"})
     return SyncResult(0.0, "none", 0.0, {"warning": "no way to sync: video and log assumed to start together; "
                                                    "give --offset-s", "candidates": [c.as_dict() for c in candidates]})
+
+
+# A video's own DJI subtitle file covers the video: one record per frame or per second from 0 s
+# to its end. One that covers a length this far from the video's is another clip's.
+SRT_DURATION_TOLERANCE_S = 2.0
+SRT_DURATION_TOLERANCE_FRACTION = 0.1  # of the video's duration, when that is more
+SRT_MOTION_MAX_S = 60.0  # the motion check looks at the video's first minute
+SRT_MOTION_SEARCH_S = 5.0  # lags searched around 0 s
+SRT_MOTION_MAX_LAG_S = 1.0  # a confident best fit farther than this from 0 s: not this video's times
+
+
+def srt_span_s(table: TelemetryTable) -> tuple[float, float]:
+    """(first record's time, end of the last record) of a subtitle log, video seconds; the last
+    record is taken to last one record step."""
+    t = np.asarray(table.t_s, dtype=float)
+    step = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    return float(t[0]), float(t[-1] + max(step, 0.0))
+
+
+def srt_sync(video: str | Path, table: TelemetryTable, auto: bool = True, flow_rate_hz: float = 30.0) -> SyncResult:
+    """The offset for a log that is a DJI subtitle file (its times are video times: 0 s), checked
+    against the video: ``mismatch`` (in the details, with a ``warning``; confidence 0) when the
+    subtitles cover a length more than ``SRT_DURATION_TOLERANCE_S`` (or
+    ``SRT_DURATION_TOLERANCE_FRACTION`` of the video) away from the video's, which ingest refuses
+    unless forced; and, with ``auto``, the optical flow of the video's first
+    ``SRT_MOTION_MAX_S`` searched within ``SRT_MOTION_SEARCH_S`` of 0 s: a confident fit
+    (``MIN_CONFIDENCE``) farther than ``SRT_MOTION_MAX_LAG_S`` from 0 s is a warning (``motion_check``)."""
+    details: dict = {"note": "the subtitle records carry the video's own times"}
+    video_s = float(probe_video(video).duration_s or 0.0)
+    first_s, end_s = srt_span_s(table)
+    details.update({"video_duration_s": round(video_s, 3), "log_first_s": round(first_s, 3),
+                    "log_end_s": round(end_s, 3)})
+    tol = max(SRT_DURATION_TOLERANCE_S, SRT_DURATION_TOLERANCE_FRACTION * video_s)
+    if video_s > 0 and (abs(end_s - video_s) > tol or first_s > tol):
+        what = (f"the subtitle log covers {first_s:.1f} to {end_s:.1f} s but the video lasts {video_s:.1f} s "
+                f"(they may differ by {tol:.1f} s): it was not recorded with this video")
+        return SyncResult(0.0, "srt", 0.0, {**details, "mismatch": what,
+                                           "warning": what + "; the offset 0 s is a guess"})
+    if auto:
+        _, lsigs = log_signals(table)
+        if lsigs:
+            motion = video_motion(video, flow_rate_hz, SRT_MOTION_MAX_S)
+            est = estimate_offset(motion, table, search_s=(-SRT_MOTION_SEARCH_S, SRT_MOTION_SEARCH_S))
+            check = {"offset_s": round(est.offset_s, 3), "confidence": round(est.confidence, 3),
+                     "peak_correlation": est.details.get("peak_correlation"),
+                     "log_signal": est.details.get("log_signal")}
+            details["motion_check"] = _finite(check)
+            if est.confidence >= MIN_CONFIDENCE and abs(est.offset_s) > SRT_MOTION_MAX_LAG_S:
+                details["warning"] = (f"the video's motion fits the subtitle log best at {est.offset_s:+.2f} s, not "
+                                      f"0 s (confidence {est.confidence:.2f}): check that this is the video's own "
+                                      "subtitle file, or give --offset-s")
+                return SyncResult(0.0, "srt", min(1.0, 1.0 - est.confidence), details)
+    return SyncResult(0.0, "srt", 1.0, details)
 
 
 def _bounded_by_clock(motion: VideoMotion, table: TelemetryTable, clock: SyncResult, flow: SyncResult,

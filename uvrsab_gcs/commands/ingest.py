@@ -40,6 +40,8 @@ def register(app: typer.Typer) -> None:
         json_out: bool = typer.Option(False, "--json", help="print the summary as JSON"),
         force: bool = typer.Option(False, "--force", help="ingest a log whose positions are far from the site "
                                                           "or mission (refused otherwise)"),
+        force_sync: bool = typer.Option(False, "--force-sync", help="ingest a DJI subtitle log whose length does "
+                                                                    "not match the video's (refused otherwise)"),
         max_log_distance_m: float = typer.Option(None, "--max-log-distance-m", min=0.0,
                                                  help="refuse a log whose nearest position is farther than this "
                                                       "from the site or mission (default 1000)"),
@@ -62,7 +64,7 @@ def register(app: typer.Typer) -> None:
             summary = ingest_video(video, log, out, capture, fps_hz=fps, offset_s=offset_s,
                                    auto_sync=not no_auto_sync, subtitle=srt, camera=camera, undistort=undistort,
                                    equalize=equalize, blur_ratio=blur_ratio, window_s=window_s,
-                                   max_width_px=max_width, **near)
+                                   max_width_px=max_width, force_sync=force_sync, **near)
         else:
             summary = ingest_photos(photos, out, capture, telemetry=telemetry, camera=camera,
                                     undistort=undistort, equalize=equalize, max_width_px=max_width, **near)
@@ -77,3 +79,4 @@ def register(app: typer.Typer) -> None:
             typer.echo(f"  warning: {w}")
         if s.get("warning"):
             typer.echo(f"  warning: {s['warning']}")
+            typer.echo(f"uvrsab ingest: warning: sync: {s['warning']}", err=True)
