@@ -330,7 +330,7 @@ def test_occupancy_of_a_rendered_user_site_roof_flight(tmp_path):
     ds_path = tmp_path / "ds"
     ingest_video(out / "video.mp4", out / "flight.tlog", ds_path, capture_from_options(mission=out / "mission.json"),
                  fps_hz=1.0, camera="sim_720p")
-    results = run_stages(FlightDataset(ds_path), ["roof_layout"])
+    results = run_stages(FlightDataset(ds_path), ["roof_mask", "roof_layout"])  # the roof measured, not the map
     entry = results["stages"]["roof_layout"]
     assert entry["status"] == "ok", entry.get("error")
     occ = entry["figures"]["occupancy_pct"]["value"]

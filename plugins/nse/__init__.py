@@ -11,7 +11,9 @@ height_above_roof_m=None, valid=None) -> bool mask``, two backends:
   its classes (``onnx_classes``) mapped onto NSE (see ``onnx_backend``).
 
 The stage reads the mosaic and its roof mask from ``stitch`` and writes ``stitch/nse_mask.png``
-(255 = NSE, the mosaic's size), ``nse.json`` and ``figures/nse_overlay.jpg``.
+(255 = NSE, the mosaic's size), ``nse.json`` and ``figures/nse_overlay.jpg``. The roof mask must be
+measured (the ``roof_mask`` stage's masks fused by ``stitch``): without one the stage records a
+failure saying what to run, never a figure on the site outline (a rough map).
 """
 
 from __future__ import annotations
@@ -25,8 +27,13 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from uvrsab_gcs.errors import UserError
+from uvrsab_gcs.overlay_legend import tinted, with_legend
 from uvrsab_gcs.point_cloud import ply_points, read_ply_vertices
+from uvrsab_gcs.settings_fields import setting
 from uvrsab_gcs.stages import Figure, Stage, StageOutput, make_settings
+
+from ..roof_layout import boundary_px  # half a pixel along the outline: the area's 1 sigma
+from ..stitch import measured_roof_mask
 
 from .classical import ClassicalNseSettings, detect_classical
 from .onnx_backend import OnnxNseDetector
@@ -34,29 +41,47 @@ from .onnx_backend import OnnxNseDetector
 
 @dataclass
 class NseSettings:
-    backend: str = "classical"  # classical, or onnx:PATH
-    onnx_classes: tuple[str, ...] = ()  # the model's class names in output order
-    onnx_score_threshold: float = 0.4
-    onnx_objectness: bool = False  # YOLOv5 rows carry an objectness column
-    colour_sigmas: float = 4.0
-    min_sigma: float = 3.0
-    min_chroma_sigma: float = 1.5
-    shadow_ratio_range: tuple[float, float] = (0.35, 0.85)
-    shadow_chroma_sigmas: float = 3.0
-    min_area_m2: float = 0.15
-    smooth_m: float = 0.02
-    open_m: float = 0.2  # parts narrower than this are not objects (slivers along the roof edge)
-    close_m: float = 0.12
-    edge_margin_m: float = 0.10
-    use_height: bool = True  # points of sfm/points.ply above the roof plane are objects
-    min_height_m: float = 0.3
-    blue_margin: float | None = 2.0  # solar-panel cue: CIELAB b below the roof's and neutral's; None: off
-    neutral_roof_chroma: float | None = 4.0  # solar-panel cue on coloured roofs; None: off
-    neutral_frac: float = 0.35
-    tile_region_m2: float | None = 4.0  # a found region this large of tile/brick colour is roof (a dormer); None: off
-    outline_tolerance_m: float | None = 0.3  # a solar array's outline: a polygon around its parts; None: off
-    array_rect_fill: float | None = 0.8  # an array filling this share of its minimum-area rectangle is it; None: off
-    array_edge_m: float | None = 0.2  # an array grows this far into pixels off the roof's colour (its frame); None: off
+    backend: str = setting("classical", "classical (colour, shadow and height tests), or onnx:PATH (a detector or "
+                           "segmenter)", choices=("classical", "onnx:PATH"))
+    onnx_classes: tuple[str, ...] = setting((), "the ONNX model's class names in output order, comma-separated")
+    onnx_score_threshold: float = setting(0.4, "the ONNX model's score above which an object counts", "fraction",
+                                          minimum=0.0, maximum=1.0)
+    onnx_objectness: bool = setting(False, "the ONNX model's rows carry an objectness column (YOLOv5)")
+    colour_sigmas: float = setting(4.0, "robust sigmas from the roof's colour that make an object", "sigma",
+                                   minimum=0.5, maximum=50.0)
+    min_sigma: float = setting(3.0, "floor on the roof lightness's spread", "CIELAB L", minimum=0.0, maximum=100.0)
+    min_chroma_sigma: float = setting(1.5, "floor on the spread of CIELAB a and b (a uniform roof's MAD can be 0)",
+                                      "CIELAB", minimum=0.0, maximum=100.0)
+    shadow_ratio_range: tuple[float, float] = setting((0.35, 0.85), "lightness of a shadow over the lit roof's "
+                                                      "(low,high)", "ratio", minimum=0.0, maximum=1.0)
+    shadow_chroma_sigmas: float = setting(3.0, "a shadow's colour within this many robust sigmas of the roof's",
+                                          "sigma", minimum=0.0, maximum=50.0)
+    min_area_m2: float = setting(0.15, "smallest object", "m²", minimum=0.0, maximum=1000.0)
+    smooth_m: float = setting(0.02, "Gaussian sigma of the smoothing before the colour test", "m", minimum=0.0,
+                              maximum=1.0)
+    open_m: float = setting(0.2, "parts narrower than this are not objects (slivers along the roof edge)", "m",
+                            minimum=0.0, maximum=5.0)
+    close_m: float = setting(0.12, "gaps narrower than this inside an object are closed", "m", minimum=0.0,
+                             maximum=5.0)
+    edge_margin_m: float = setting(0.10, "the roof's own border (parapet, segmentation edge) is not an object", "m",
+                                   minimum=0.0, maximum=5.0)
+    use_height: bool = setting(True, "points of sfm/points.ply above the roof plane are objects")
+    min_height_m: float = setting(0.3, "height test: points this far above their roof's plane (and its noise) are "
+                                  "objects", "m", minimum=0.0, maximum=20.0)
+    blue_margin: float | None = setting(2.0, "solar-panel cue: CIELAB b this far below the roof's and neutral's "
+                                        "(none: off)", "CIELAB b", minimum=0.0, maximum=100.0)
+    neutral_roof_chroma: float | None = setting(4.0, "solar-panel cue on roofs at least this chromatic (none: off)",
+                                                "CIELAB", minimum=0.0, maximum=150.0)
+    neutral_frac: float = setting(0.35, "chroma per lightness, relative to the roof's, below which a pixel is "
+                                  "neutral", "ratio", minimum=0.0, maximum=1.0)
+    tile_region_m2: float | None = setting(4.0, "a found region this large of tile/brick colour is roof (a dormer; "
+                                           "none: off)", "m²", minimum=0.0, maximum=10000.0)
+    outline_tolerance_m: float | None = setting(0.3, "a solar array's outline: a polygon this close to its found "
+                                                "parts (none: off)", "m", minimum=0.0, maximum=5.0)
+    array_rect_fill: float | None = setting(0.8, "an array filling this share of its minimum-area rectangle is "
+                                            "that rectangle (none: off)", "fraction", minimum=0.0, maximum=1.0)
+    array_edge_m: float | None = setting(0.2, "an array grows this far into pixels off the roof's colour (its "
+                                         "frame; none: off)", "m", minimum=0.0, maximum=5.0)
 
 
 def classical_settings(s: NseSettings) -> ClassicalNseSettings:
@@ -161,8 +186,8 @@ class NseStage(Stage):
     name = "nse"
     description = "rooftop objects (NSE) on the roof mosaic: classical colour/shadow/height test, or an ONNX model"
     version = "7"
-    reads = ("stitch/mosaic.png", "stitch/mosaic.json", "stitch/roof_mask.png")
-    optional_reads = ("sfm/points.ply",)
+    reads = ("stitch/mosaic.png", "stitch/mosaic.json")
+    optional_reads = ("stitch/roof_mask.png", "sfm/points.ply")  # no measured roof mask: a recorded failure
     writes = ("stitch/nse_mask.png", "nse.json", "figures/nse_overlay.jpg")
     modes = ("roof",)
     libraries = ("opencv-python-headless", "onnxruntime")
@@ -210,13 +235,10 @@ class NseStage(Stage):
     def run(self, ctx) -> StageOutput:
         s: NseSettings = ctx.settings
         ds = ctx.dataset
-        mosaic = ds.read_image("stitch/mosaic.png", cv2.IMREAD_COLOR)
-        roof = ds.read_image("stitch/roof_mask.png", cv2.IMREAD_GRAYSCALE) > 127
         info = ds.read_json("stitch/mosaic.json")
+        roof = measured_roof_mask(ds, info, self.name)
+        mosaic = ds.read_image("stitch/mosaic.png", cv2.IMREAD_COLOR)
         notes = []
-        if not roof.any():
-            raise ValueError("no roof on the mosaic (stitch/roof_mask.png is empty): run the roof_mask stage, "
-                             "or give the site")
         valid = mosaic.any(axis=2)
         mpp = info.get("m_per_px")
         height = None
@@ -232,9 +254,11 @@ class NseStage(Stage):
         ds.write_image("stitch/nse_mask.png", nse.astype(np.uint8) * 255, by=self.name)
         n_obj = cv2.connectedComponents(nse.astype(np.uint8), connectivity=8)[0] - 1
         area_px = int(nse.sum())
+        edge_px = boundary_px(nse)
         backend = "classical" if s.backend == "classical" else self.model_of(s).name
         ds.write_json("nse.json", {"backend": backend, "height_test": height is not None, "objects": n_obj,
-                                   "nse_px": area_px, "roof_px": int(roof.sum()),
+                                   "nse_px": area_px, "nse_boundary_px": edge_px,
+                                   "roof_px": int(roof.sum()), "roof_boundary_px": boundary_px(roof),
                                    "nse_area_m2": None if mpp is None else area_px * mpp * mpp}, by=self.name)
         overlay = mosaic.copy()
         overlay[nse] = (0.4 * overlay[nse] + 0.6 * np.array([0, 0, 255])).astype(np.uint8)
@@ -243,10 +267,16 @@ class NseStage(Stage):
         side = max(overlay.shape[:2])
         if side > 2000:
             overlay = cv2.resize(overlay, None, fx=2000 / side, fy=2000 / side, interpolation=cv2.INTER_AREA)
+        overlay = with_legend(overlay, [(tinted((128, 128, 128), (0, 0, 255), 0.6), "rooftop objects (NSE) found"),
+                                        ((0, 255, 0), "roof outline (measured roof mask)")],
+                              outline=("roof outline (measured roof mask)",))
         picture = ds.write_picture(self.name, "nse_overlay.jpg", overlay)
         return StageOutput(figures={
             "objects": Figure(n_obj, "objects", "connected NSE regions on the roof"),
             "nse_area_m2": Figure(None if mpp is None else round(area_px * mpp * mpp, 3), "m2", "NSE area on the roof"),
+            "nse_area_uncertainty_m2": Figure(None if mpp is None else round(0.5 * edge_px * mpp * mpp, 3), "m2",
+                                              "1 sigma: half a pixel along the objects' outlines "
+                                              "(their boundary pixels)"),
             "backend": Figure(backend, "", "NSE backend"),
             "height_test": Figure("yes" if height is not None else "no", "", "SfM height above the roof used"),
         }, pictures=[picture], notes=notes)

@@ -6,7 +6,10 @@ by roof pixels without intersecting them, here an object pixel outside the roof 
 Each connected NSE region is one object with its pixel box, its centre in site ENU metres (when
 the mosaic is anchored on the telemetry) and its area. Writes ``roof_layout.json`` and
 ``figures/roof_layout_overlay.jpg``; the roof mask on the mosaic is ``stitch/roof_mask.png``
-(the stitch stage fuses it, since it holds the frame warps).
+(the stitch stage fuses the roof_mask stage's masks, since it holds the frame warps). Without a
+measured roof mask the stage records a failure saying what to run: the site outline (a rough map)
+never stands in for the roof. When ``roof_area`` has run, its areas (``roof_area.json``:
+``buildings[name].area_m2``) are set beside the mosaic's (``roof_area_stage_m2``, their sum).
 """
 
 from __future__ import annotations
@@ -15,6 +18,8 @@ import cv2
 import numpy as np
 
 from uvrsab_gcs.stages import Figure, NoSettings, Stage, StageOutput
+
+from ..stitch import measured_roof_mask
 
 
 def layout_objects(nse_in_roof: np.ndarray, m_per_px: float | None, enu_from_canvas) -> list[dict]:
@@ -35,22 +40,46 @@ def layout_objects(nse_in_roof: np.ndarray, m_per_px: float | None, enu_from_can
     return sorted(out, key=lambda o: -o["area_px"])
 
 
+def boundary_px(mask: np.ndarray) -> int:
+    """Pixels of ``mask`` with a 4-neighbour outside it (the image's edge counts as outside)."""
+    m = np.pad(np.asarray(mask, bool), 1)
+    inner = m[1:-1, 1:-1] & m[:-2, 1:-1] & m[2:, 1:-1] & m[1:-1, :-2] & m[1:-1, 2:]
+    return int((np.asarray(mask, bool) & ~inner).sum())
+
+
 def occupancy(roof: np.ndarray, nse: np.ndarray, m_per_px: float | None) -> dict:
+    """Occupancy and the two areas, each with its 1-sigma uncertainty.
+
+    The uncertainty is the masks' outline error: a segmented region's area is uncertain by about
+    half a pixel along its outline, so the NSE area by 0.5 x its boundary pixels (``nse_edge_px``,
+    the pixels with a 4-neighbour outside) and the roof area by 0.5 x the roof's; taken as
+    independent, occupancy o = N / R has sigma_o = sqrt((sigma_N / R)^2 + (o sigma_R / R)^2). It
+    does not cover an object the detector missed or took wrongly (no truth to measure that on a
+    user's roof): a small occupancy made of many small objects has a large share of boundary
+    pixels, so its 1 sigma is large, as it should be."""
     roof = np.asarray(roof, bool)
     inside = np.asarray(nse, bool) & roof
     roof_px, nse_px = int(roof.sum()), int(inside.sum())
+    nse_edge, roof_edge = boundary_px(inside), boundary_px(roof)
     a = None if m_per_px is None else m_per_px * m_per_px
+    occ = sigma = None
+    if roof_px:
+        occ = 100.0 * nse_px / roof_px
+        sigma = 100.0 * float(np.hypot(0.5 * nse_edge / roof_px, (nse_px / roof_px) * 0.5 * roof_edge / roof_px))
     return {"roof_px": roof_px, "nse_px": nse_px, "nse_outside_roof_px": int((np.asarray(nse, bool) & ~roof).sum()),
-            "occupancy_pct": None if roof_px == 0 else 100.0 * nse_px / roof_px,
-            "roof_area_m2": None if a is None else roof_px * a, "nse_area_m2": None if a is None else nse_px * a}
+            "nse_edge_px": nse_edge, "roof_edge_px": roof_edge,
+            "occupancy_pct": occ, "occupancy_uncertainty_pct": sigma,
+            "roof_area_m2": None if a is None else roof_px * a, "nse_area_m2": None if a is None else nse_px * a,
+            "roof_area_uncertainty_m2": None if a is None else 0.5 * roof_edge * a,
+            "nse_area_uncertainty_m2": None if a is None else 0.5 * nse_edge * a}
 
 
 class RoofLayoutStage(Stage):
     name = "roof_layout"
     description = "roof layout: NSE objects with areas and positions, occupancy = NSE inside the roof / roof"
     version = "1"
-    reads = ("stitch/mosaic.png", "stitch/mosaic.json", "stitch/roof_mask.png", "stitch/nse_mask.png")
-    optional_reads = ("roof_area.json",)
+    reads = ("stitch/mosaic.png", "stitch/mosaic.json", "stitch/nse_mask.png")
+    optional_reads = ("stitch/roof_mask.png", "roof_area.json")  # no measured roof mask: a recorded failure
     writes = ("roof_layout.json", "figures/roof_layout_overlay.jpg")
     modes = ("roof",)
     libraries = ("opencv-python-headless",)
@@ -59,13 +88,11 @@ class RoofLayoutStage(Stage):
     def run(self, ctx) -> StageOutput:
         ds = ctx.dataset
         info = ds.read_json("stitch/mosaic.json")
-        roof = ds.read_image("stitch/roof_mask.png", cv2.IMREAD_GRAYSCALE) > 127
+        roof = measured_roof_mask(ds, info, self.name)
         nse = ds.read_image("stitch/nse_mask.png", cv2.IMREAD_GRAYSCALE) > 127
         if roof.shape != nse.shape:
             raise ValueError(f"the NSE mask ({nse.shape[1]}x{nse.shape[0]}) and the roof mask "
                              f"({roof.shape[1]}x{roof.shape[0]}) differ in size: re-run nse after stitch")
-        if not roof.any():
-            raise ValueError("no roof on the mosaic: run the roof_mask stage (or give the site) and re-run stitch")
         mpp = info.get("m_per_px")
         occ = occupancy(roof, nse, mpp)
         objects = layout_objects(nse & roof, mpp, info.get("enu_from_canvas"))
@@ -75,20 +102,20 @@ class RoofLayoutStage(Stage):
         if len(info.get("mosaics", [])) > 1:
             notes.append(f"the chain broke into {len(info['mosaics'])} mosaics: occupancy of the largest "
                          f"({info.get('frames_used')} of {info.get('frames_total')} frames)")
-        if str(info.get("roof_source", "")).startswith("site outline"):
-            notes.append("the roof is the site outline (a rough map): run the roof_mask stage for a measured roof")
-        other = None
+        other, per_building = None, None
         if ds.has("roof_area.json"):
-            ra = ds.read_json("roof_area.json")
-            other = ra.get("roof_area_m2") if isinstance(ra, dict) else None
-            if isinstance(other, (int, float)) and occ["roof_area_m2"]:
-                notes.append(f"roof area on the mosaic {occ['roof_area_m2']:.1f} m2, roof_area stage {other:.1f} m2")
+            other, per_building, missing = roof_area_stage_areas(ds.read_json("roof_area.json"))
+            if other is not None and occ["roof_area_m2"]:
+                notes.append(f"roof area on the mosaic {occ['roof_area_m2']:.1f} m2, roof_area stage {other:.1f} m2"
+                             + (f" (no area there for {', '.join(missing)})" if missing else ""))
         record = {
-            "occupancy_pct": occ["occupancy_pct"], "roof_area_m2": occ["roof_area_m2"],
+            "occupancy_pct": occ["occupancy_pct"], "occupancy_uncertainty_pct": occ["occupancy_uncertainty_pct"],
+            "roof_area_m2": occ["roof_area_m2"],
             "nse_area_m2": occ["nse_area_m2"], "roof_px": occ["roof_px"], "nse_px": occ["nse_px"],
             "nse_outside_roof_px": occ["nse_outside_roof_px"], "m_per_px": mpp, "anchored": bool(info.get("anchored")),
             "roof_source": info.get("roof_source"), "frames_used": info.get("frames_used"),
             "mosaic_rmse_px": info.get("rmse_px"), "objects": objects, "roof_area_stage_m2": other,
+            "roof_area_stage_buildings_m2": per_building,
         }
         ds.write_json("roof_layout.json", record, by=self.name)
         mosaic = ds.read_image("stitch/mosaic.png", cv2.IMREAD_COLOR)
@@ -96,6 +123,8 @@ class RoofLayoutStage(Stage):
         r = lambda v, d: None if v is None else round(v, d)  # noqa: E731
         return StageOutput(figures={
             "occupancy_pct": Figure(r(occ["occupancy_pct"], 3), "%", "NSE area inside the roof over the roof area"),
+            "occupancy_uncertainty_pct": Figure(r(occ["occupancy_uncertainty_pct"], 3), "%",
+                                                "1 sigma: half a pixel along the NSE and roof outlines"),
             "roof_area_m2": Figure(r(occ["roof_area_m2"], 2), "m2", "roof area on the mosaic (through the measured GSD)"),
             "nse_area_m2": Figure(r(occ["nse_area_m2"], 3), "m2", "NSE area inside the roof"),
             "objects": Figure(len(objects), "objects", "connected NSE regions on the roof"),
@@ -105,7 +134,25 @@ class RoofLayoutStage(Stage):
         }, pictures=[picture], notes=notes)
 
 
+def roof_area_stage_areas(ra) -> tuple[float | None, dict | None, list[str]]:
+    """The roof_area stage's areas as ``roof_area.json`` holds them: their sum over the buildings
+    with an area (m2), the area per building, and the buildings without one. (None, None, [])
+    for a file that holds no area."""
+    if not isinstance(ra, dict):
+        return None, None, []
+    buildings = ra.get("buildings")
+    if not isinstance(buildings, dict) or not buildings:
+        a = ra.get("area_m2")  # a single roof, flat
+        return (float(a), None, []) if isinstance(a, (int, float)) else (None, None, [])
+    per = {name: float(b["area_m2"]) for name, b in buildings.items()
+           if isinstance(b, dict) and isinstance(b.get("area_m2"), (int, float))}
+    missing = sorted(set(buildings) - set(per)) + sorted((ra.get("buildings_without_area") or {}).keys())
+    return (sum(per.values()) if per else None), (per or None), missing
+
+
 def overlay_picture(mosaic: np.ndarray, roof: np.ndarray, nse: np.ndarray, objects: list[dict]) -> np.ndarray:
+    from uvrsab_gcs.overlay_legend import tinted, with_legend
+
     out = mosaic.copy()
     tint = roof & ~nse
     out[tint] = (0.75 * out[tint] + 0.25 * np.array([0, 200, 0])).astype(np.uint8)
@@ -118,4 +165,6 @@ def overlay_picture(mosaic: np.ndarray, roof: np.ndarray, nse: np.ndarray, objec
     side = max(out.shape[:2])
     if side > 2000:
         out = cv2.resize(out, None, fx=2000 / side, fy=2000 / side, interpolation=cv2.INTER_AREA)
-    return out
+    return with_legend(out, [(tinted((128, 128, 128), (0, 200, 0), 0.25), "roof (measured roof mask)"),
+                             (tinted((128, 128, 128), (0, 0, 255), 0.6), "rooftop objects (NSE) on the roof"),
+                             ((0, 255, 255), "object boxes")], outline=("object boxes",))

@@ -10,8 +10,12 @@ transforms and feather-blends the frames. Writes:
                           of the canvas origin (``enu_from_canvas``: east = a x + c, north = d y + f),
                           the mosaics when the chain breaks (``mosaics``, ``breaks``), ``rmse_px``
 ``stitch/roof_mask.png``  the roof on the mosaic (255 = roof): the per-frame roof masks of the
-                          ``roof_mask`` stage warped and fused, or the site outline when that stage
-                          has not run (a rough map: said so in ``roof_source``)
+                          ``roof_mask`` stage warped and fused. Written only from those measured
+                          masks: without them there is no roof mask on the mosaic (never the site
+                          outline, a rough map), and ``mosaic.json`` says so (``roof_source``,
+                          ``roof_mask``: the file or null, ``roof_measured``); the stages that
+                          measure on the roof (``nse``, ``roof_layout``) then record a failure
+                          with what to run (``measured_roof_mask``)
 ``figures/stitch_mosaic.jpg``  the mosaic for the report
 
 Other mosaics of a broken chain go to ``stitch/mosaic_partN.png``. The public
@@ -29,7 +33,8 @@ import cv2
 import numpy as np
 
 from uvrsab_gcs.errors import UserError
-from uvrsab_gcs.stages import Figure, Stage, StageOutput, make_settings
+from uvrsab_gcs.settings_fields import setting
+from uvrsab_gcs.stages import Figure, MeasurementUnavailable, Stage, StageOutput, make_settings
 
 from .canvas import Canvas, blend, feather_weight, fuse_masks, plan_canvas
 from .chain import ChainResult, ChainSettings, stitch_chain, work_grey
@@ -37,18 +42,25 @@ from .chain import ChainResult, ChainSettings, stitch_chain, work_grey
 
 @dataclass
 class StitchSettings:
-    work_width_px: int = 640  # tracking resolution
-    mosaic_m_per_px: float | None = None  # None: the frames' own GSD at the roof
-    max_side_px: int = 8000  # the canvas is coarsened to stay within this
-    use_telemetry: bool = True  # anchor on the GPS track and yaw when the poses have them
-    gps_sigma_m: float = 1.5
-    gps_relative_sigma_m: float = 0.4
-    yaw_sigma_deg: float = 3.0
-    lane_overlap_min: float = 0.25
-    lane_pairs_per_frame: int = 2
-    min_inliers: int = 25
-    roof_threshold: float = 0.5  # fused roof-mask vote
-    blend_power: float = 4.0  # feather weight to this power; higher: the most central frame dominates
+    work_width_px: int = setting(640, "width of the frames the tracker works on", "px", minimum=64, maximum=8192)
+    mosaic_m_per_px: float | None = setting(None, "the mosaic's resolution (none: the frames' own GSD at the roof)",
+                                            "m/px", minimum=0.0001, maximum=10.0)
+    max_side_px: int = setting(8000, "the canvas is coarsened to stay within this on its long side", "px",
+                               minimum=256, maximum=32000)
+    use_telemetry: bool = setting(True, "anchor on the GPS track and yaw when the poses have them")
+    gps_sigma_m: float = setting(1.5, "GPS position error (bias and noise), 1 sigma", "m", minimum=0.001,
+                                 maximum=100.0)
+    gps_relative_sigma_m: float = setting(0.4, "GPS error between two fixes a second or two apart, 1 sigma", "m",
+                                          minimum=0.001, maximum=100.0)
+    yaw_sigma_deg: float = setting(3.0, "compass yaw error, 1 sigma", "°", minimum=0.01, maximum=180.0)
+    lane_overlap_min: float = setting(0.25, "frames of neighbouring lanes are matched when their footprints "
+                                      "overlap by this share", "fraction", minimum=0.0, maximum=1.0)
+    lane_pairs_per_frame: int = setting(2, "cross-lane matches per frame", minimum=0, maximum=50)
+    min_inliers: int = setting(25, "fewest RANSAC inliers for a frame-to-frame match", minimum=4, maximum=10000)
+    roof_threshold: float = setting(0.5, "share of the frames' roof masks that must vote roof on the mosaic",
+                                    "fraction", minimum=0.0, maximum=1.0)
+    blend_power: float = setting(4.0, "feather weight to this power; higher: the most central frame dominates",
+                                 minimum=0.0, maximum=64.0)
 
 
 def chain_settings(s: StitchSettings) -> ChainSettings:
@@ -92,7 +104,8 @@ class StitchStage(Stage):
     version = "2"
     reads = ("frames", "frames.json")
     optional_reads = ("camera.json", "poses.json", "masks/roof_mask")
-    writes = ("stitch/mosaic.png", "stitch/mosaic.json", "stitch/roof_mask.png", "figures/stitch_mosaic.jpg")
+    # stitch/roof_mask.png too, but only when the roof_mask stage's masks are there (see the docstring)
+    writes = ("stitch/mosaic.png", "stitch/mosaic.json", "figures/stitch_mosaic.jpg")
     modes = ("roof",)
     libraries = ("opencv-python-headless", "scipy")
     Settings = StitchSettings
@@ -212,11 +225,17 @@ class StitchStage(Stage):
                           for k in range(len(frames))]
         roof, source = self._roof_on_mosaic(ds, frames, res, s, undistort)
         info["roof_source"] = source
+        info["roof_measured"] = roof is not None
+        info["roof_mask"] = ROOF_MASK if roof is not None else None
         info["roof_threshold"] = s.roof_threshold
         ds.write_image("stitch/mosaic.png", res.images[0], by=self.name)
         for q in range(1, len(res.images)):
             ds.write_image(f"stitch/mosaic_part{q + 1}.png", res.images[q], by=self.name)
-        ds.write_image("stitch/roof_mask.png", (roof > 0).astype(np.uint8) * 255, by=self.name)
+        if roof is not None:
+            ds.write_image(ROOF_MASK, (roof > 0).astype(np.uint8) * 255, by=self.name)
+        else:  # a roof mask of an earlier run (from masks since removed) is not this mosaic's
+            ds.path(ROOF_MASK).unlink(missing_ok=True)
+            notes.append(f"no roof mask on the mosaic: {source}")
         ds.write_json("stitch/mosaic.json", info, by=self.name)
         preview = res.images[0]
         side = max(preview.shape[:2])
@@ -244,10 +263,13 @@ class StitchStage(Stage):
         }
         return StageOutput(figures=figures, pictures=[picture], notes=notes)
 
-    def _roof_on_mosaic(self, ds, frames, res: MosaicResult, s: StitchSettings, undistort) -> tuple[np.ndarray, str]:
+    def _roof_on_mosaic(self, ds, frames, res: MosaicResult, s: StitchSettings,
+                        undistort) -> tuple[np.ndarray | None, str]:
+        """The roof on the largest mosaic from the roof_mask stage's per-frame masks, and where it
+        came from; (None, why) without enough of them (the site's footprints are a rough map: they
+        never stand in for a measured roof)."""
         comp = res.components[0]
         cv_ = res.canvases[0]
-        size = (res.images[0].shape[1], res.images[0].shape[0])
         first = ds.frame_image(frames[comp[0]])
         fsize = (first.shape[1], first.shape[0])
         mats = [res.matrices[k] for k in comp]
@@ -266,23 +288,30 @@ class StitchStage(Stage):
             roof = _largest_regions(roof, max(1, len(ds.capture.get("buildings") or [])))
             return _fill_holes(roof), (f"roof_mask stage (per-frame masks warped and fused, {sum(have)} of "
                                        f"{len(comp)} frames)")
-        site = ds.site()
-        if res.chain.anchored and site is not None:
-            from shapely.geometry import Polygon
+        return None, (f"none: the roof_mask stage's masks cover {sum(have)} of the mosaic's {len(comp)} frames "
+                      f"(at least {max(1, len(comp) // 3)} needed; the site outline is a map and is not used)")
 
-            names = ds.capture.get("buildings") or list(site.buildings)
-            roof = np.zeros((size[1], size[0]), np.uint8)
-            for name in names:
-                b = site.buildings.get(name)
-                if b is None:
-                    continue
-                for poly in getattr(b.footprint_enu, "geoms", [b.footprint_enu]):
-                    ring = np.asarray(Polygon(poly).exterior.coords)[:, :2]
-                    x = (ring[:, 0] - cv_.origin_xy[0]) / cv_.units_per_px
-                    y = (-ring[:, 1] - cv_.origin_xy[1]) / cv_.units_per_px
-                    cv2.fillPoly(roof, [np.round(np.column_stack([x, y])).astype(np.int32)], 1)
-            return (roof > 0) & res.coverage[0], "site outline (a rough map: run the roof_mask stage for a measured roof)"
-        return res.coverage[0].copy(), "none (no roof masks, no anchored site outline): the whole mosaic"
+
+ROOF_MASK = "stitch/roof_mask.png"
+
+
+def measured_roof_mask(ds, info: dict, stage: str) -> np.ndarray:
+    """The measured roof on the mosaic (bool, the mosaic's size) for a stage that measures on it;
+    ``MeasurementUnavailable`` with what to run when stitch wrote none (no roof masks) or it is
+    empty. A mosaic.json of an older stitch (no ``roof_measured``) counts only a roof that its
+    ``roof_source`` says came from the roof_mask stage."""
+    fix = f"run the roof_mask stage before stitch: uvrsab analyze {ds.root} --stage roof_mask,stitch,{stage}"
+    measured = info.get("roof_measured")
+    if measured is None:
+        measured = str(info.get("roof_source", "")).startswith("roof_mask stage")
+    if not measured or not ds.has(ROOF_MASK):
+        why = info.get("roof_source") or "no roof masks"
+        raise MeasurementUnavailable(f"no measured roof on the mosaic ({why})", fix)
+    roof = ds.read_image(ROOF_MASK, cv2.IMREAD_GRAYSCALE) > 127
+    if not roof.any():
+        raise MeasurementUnavailable(f"no roof on the mosaic: {ROOF_MASK} is empty (the roof masks fused to no roof)",
+                                     fix + " (look at the masks in masks/roof_mask)")
+    return roof
 
 
 def altitude_gsd(frames, K) -> float | None:
