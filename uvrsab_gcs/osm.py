@@ -22,6 +22,8 @@ DEFAULT_STOREY_HEIGHT_M = 3.0
 FEET_M = 0.3048
 ROOF_SHAPES = {"flat": "flat", "gabled": "gable", "saltbox": "gable", "gambrel": "gable", "round": "gable",
                "hipped": "hip", "half-hipped": "hip", "pyramidal": "hip", "mansard": "hip"}
+GEOJSON_GEOMETRY_TYPES = ("Point", "MultiPoint", "LineString", "MultiLineString", "Polygon", "MultiPolygon",
+                          "GeometryCollection")
 _HEIGHT = re.compile(r"^\s*([-+]?\d+(?:[.,]\d+)?)\s*(m|meters?|metres?|ft|feet|')?\s*$", re.I)
 
 
@@ -91,15 +93,23 @@ def _check_heights(records: list[dict], path) -> None:
 def records_from_osm_geojson(obj: dict, path, storey_height_m: float = DEFAULT_STOREY_HEIGHT_M) -> list[dict]:
     """Site records (``{"index", "ring", "props"}``) from an overpass-turbo GeoJSON export."""
     records = []
+    not_areas = []  # building features drawn as a point or a line: no footprint to plan on
     for i, feat in enumerate(obj.get("features") or []):
         props = dict((feat or {}).get("properties") or {})
         tags = {**props, **props.get("tags", {})} if isinstance(props.get("tags"), dict) else props
         if "building" not in tags and "building:part" not in tags:
             continue
         geom = (feat or {}).get("geometry") or {}
-        polygons = [geom.get("coordinates")] if geom.get("type") == "Polygon" else (
-            geom.get("coordinates") or [] if geom.get("type") == "MultiPolygon" else [])
         osm_id = _osm_id(feat, props)
+        kind = geom.get("type") if isinstance(geom, dict) else None
+        where = f"feature {i}" + (f" ({osm_id})" if osm_id else "")
+        if kind not in GEOJSON_GEOMETRY_TYPES:
+            raise UserError(f"{where}: geometry type {kind!r} is not a GeoJSON geometry type (a building "
+                            "needs \"Polygon\" or \"MultiPolygon\"; check the spelling)", path)
+        if kind not in ("Polygon", "MultiPolygon"):
+            not_areas.append(f"{where} is a {kind}")
+            continue
+        polygons = [geom.get("coordinates")] if kind == "Polygon" else (geom.get("coordinates") or [])
         for k, poly in enumerate(polygons):
             if not poly or not poly[0]:
                 continue
@@ -108,6 +118,9 @@ def records_from_osm_geojson(obj: dict, path, storey_height_m: float = DEFAULT_S
                 p["name"] = f"{p['name']} #{k + 1}"
             records.append({"index": i, "ring": poly[0], "props": p})
     if not records:
+        if not_areas:
+            shown = "; ".join(not_areas[:5]) + (f" and {len(not_areas) - 5} more" if len(not_areas) > 5 else "")
+            raise UserError(f"no OSM building with a footprint (Polygon or MultiPolygon): {shown}", path)
         raise UserError("no OSM buildings (features tagged building) in the file", path)
     _unique_names(records)
     _check_heights(records, path)
