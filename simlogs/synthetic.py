@@ -12,6 +12,10 @@ writes, atomically (a temporary folder renamed into place at the end):
 ``flight.SRT``        DJI-style subtitles, one per video frame (Mini 3 / Mavic 3 layout)
 ``mission.json``      the planned mission
 ``truth.json``        ground truth from the world's geometry (``simlogs.world.world_truth``)
+``simulated.json``    the marker that says the flight was rendered here (``{"simulator", "noise",
+                      "seed", "description"}``, no truth): ingest finds it beside the video or log
+                      and records ``capture["simulated"]``, so the stages publish their figures
+                      as ``simulated``
 ``frames_truth/``     ``poses.json`` (per frame: true time, position, camera rotation, K) and the
                       true telemetry offset; ``depth/NNNNN.npy`` and ``labels/NNNNN.png`` if asked
 
@@ -53,6 +57,7 @@ DEFAULT_RESOLUTION = (1280, 720)
 LOG_START_UTC = dt.datetime(2022, 3, 15, 4, 30, 0, tzinfo=dt.timezone.utc)  # 10:00 at Kanpur
 BOOT_BEFORE_START_S = 30.0  # the autopilot booted this long before the trajectory starts
 SYSID, AUTOPILOT_COMP, CAMERA_COMP, GIMBAL_COMP = 1, 1, 100, 154
+SIMULATED_MARKER = "simulated.json"  # uvrsab_gcs.ingest.SIMULATED_MARKER reads it
 
 
 @dataclass
@@ -468,6 +473,7 @@ def synthetic_flight(site_path: str | Path | None, mode: str, buildings: list[st
             (ftruth / "labels").mkdir()
         save_mission(mission, tmp / "mission.json")
         atomic_write_json(tmp / "truth.json", truth)
+        atomic_write_json(tmp / SIMULATED_MARKER, simulated_marker(noise, s))
         renderer = Renderer(world, camera, s.width_px, s.height_px, distortion=s.distortion, shadows=s.shadows,
                             sun_azimuth_deg=s.sun_azimuth_deg, sun_elevation_deg=s.sun_elevation_deg)
         n_msgs = write_tlog(tmp / "flight.tlog", traj, tel, site.frame, mission.home or {}, video_logged, photos)
@@ -484,12 +490,32 @@ def synthetic_flight(site_path: str | Path | None, mode: str, buildings: list[st
         raise
     return {
         "out": str(out_dir), "mode": mode, "buildings": list(buildings), "frames": n, "fps": s.fps,
+        "simulated": simulated_marker(noise, s)["description"],
         "resolution": [s.width_px, s.height_px], "duration_s": traj.duration_s,
         "video_s": [v0_true, v1_true], "tlog_messages": n_msgs, "waypoints": len(mission.waypoints),
-        "violations": len(mission.violations), "noise": str(noise) if isinstance(noise, (str, Path)) else ("default" if noise is None else "custom"),
+        "violations": len(mission.violations), "noise": _noise_name(noise),
         "truth": {"pairs": [{"buildings": p["buildings"], "gap_m": p["gap_m"]} for p in truth["pairs"]],
                   "roof_area_m2": {k: b["roof_area_m2"] for k, b in truth["buildings"].items()}},
     }
+
+
+def _noise_name(noise) -> str:
+    """``default``, ``none``, the noise file's path, or ``custom``."""
+    from .noise import DEFAULT_NOISE, NO_NOISE
+
+    if isinstance(noise, (str, Path)):
+        return str(noise)
+    if noise is None or noise == DEFAULT_NOISE:
+        return "default"
+    return "none" if noise == NO_NOISE else "custom"
+
+
+def simulated_marker(noise, s: FlightSettings) -> dict:
+    """What ``simulated.json`` holds: which simulator rendered the flight and with what noise;
+    nothing of the truth."""
+    name = _noise_name(noise)
+    return {"simulator": "uvrsab sim flight", "noise": name, "seed": int(s.seed),
+            "description": f"uvrsab simulator, noise {name}, seed {int(s.seed)}"}
 
 
 def _poses_truth(renderer: Renderer, poses, times, s: FlightSettings, model: NoiseModel, v0_true: float,
