@@ -1,18 +1,25 @@
 """``uvrsab demo``: the whole flow on the built-in demo site, with nothing but this machine.
 
+The demo is planned and ingested on a ROUGH map of the demo site, as a user's would be
+(``site.geojson``: each footprint shifted up to 1 m, turned 2 degrees, grown 4 %, its height 0.5 m
+off; ``simlogs.gen_sites.rough_map_geojson``, seeded), while the world is rendered from the EXACT
+site (``world.geojson``); the figures are compared with the exact world's truth (``truth.json``).
+
 For each capture mode (roof, frontal, in-between) over the demo pair A/B:
 
-1. plan the mission (``missions.plan.plan_mission``), video capture, with the synthetic camera;
+1. plan the mission (``missions.plan.plan_mission``) on the rough map, video capture, with the
+   synthetic camera;
 2. fly it through MAVSDK against the simulated vehicle (``simlogs.vehicle``, a child process on
    loopback UDP, faster than real time), recording the link's ``.tlog``; the vehicle writes its
    true trajectory;
-3. render the video along that true trajectory and write the noisy flight log the way a consumer
-   drone would (``simlogs.synthetic``, with a hidden video-to-log offset);
+3. render the video of the exact world along that true trajectory and write the noisy flight log
+   the way a consumer drone would (``simlogs.synthetic``, with a hidden video-to-log offset);
 4.-5. ``uvrsab_gcs.pipeline.process_flight``, the function ``uvrsab batch`` and the TUI's Process
    screen call too: ingest video + log into a flight dataset (frame sampling at 1 Hz, time sync,
-   poses), run the installed analysis stages and write the HTML report;
+   poses; the site is the rough map the mission carries), run the installed analysis stages and
+   write the HTML report;
 6. compare with the ground truth: the time offset found against the hidden one, the ingested
-   camera positions against the true ones.
+   camera positions against the true ones, each figure against the exact world's.
 
 The summary lists each figure with its unit; every step is the same function the CLI and the TUI
 call.
@@ -35,7 +42,7 @@ from uvrsab_gcs.errors import UserError
 from uvrsab_gcs.pipeline import process_flight, stage_figures
 from uvrsab_gcs.site import load_site
 
-from .demo_site import write_demo_site
+from .demo_site import demo_site_geojson, write_demo_site
 
 MODES = ("roof", "frontal", "in-between")
 PAIR = ["A", "B"]
@@ -51,6 +58,9 @@ class DemoSettings:
     speedup: float = 25.0  # simulated seconds per real second while flying through MAVSDK
     fly_via_mavsdk: bool = True  # False: kinematic playback only (no MAVLink)
     seed: int = 0
+    rough_map: bool = True  # plan and ingest on a rough map of the site (False: on the exact world's footprints)
+    max_frames: int | None = None  # render only the first frames (tests)
+    stages: list[str] | None = None  # the stages to run (None: every installed one; []: none, tests)
 
     @classmethod
     def quick(cls, **changes) -> "DemoSettings":
@@ -77,6 +87,34 @@ def planner_settings(mode: str, s: DemoSettings) -> dict:
     if mode != "roof" and s.width_px < 1280:
         settings["gsd_target_cm_px"] = round(1.0 * 1280 / s.width_px, 2)
     return settings
+
+
+def demo_sites(out: Path, s: DemoSettings) -> dict:
+    """Write the exact world (``world.geojson``, what the renderer builds and the truth is taken
+    from) and the map the demo plans and ingests on (``site.geojson``: a rough copy of it, unless
+    ``s.rough_map`` is False). Returns {"site": map path, "world": world path, "map": what the map's
+    errors are}."""
+    from uvrsab_gcs.dataset import atomic_write_json
+
+    from .gen_sites import ROUGH_MAP, rough_map_geojson
+
+    world = write_demo_site(out / "world.geojson")
+    if not s.rough_map:
+        site = write_demo_site(out / "site.geojson")
+        return {"site": site, "world": world, "map": {
+            "rough": False, "errors": {}, "description": "planned and ingested on the exact world's footprints "
+                                                         "(every hint equal to the truth)"}}
+    rough, errors = rough_map_geojson(demo_site_geojson(), seed=s.seed)
+    rough["name"] = f"uvrsab demo site, rough map (seed {s.seed})"
+    site = out / "site.geojson"
+    atomic_write_json(site, rough)
+    r = ROUGH_MAP
+    return {"site": site, "world": world, "map": {
+        "rough": True, "seed": s.seed, **r, "errors": errors,
+        "description": f"planned and ingested on a rough map ({site.name}: each footprint shifted up to "
+                       f"{r['max_shift_m']:g} m, turned {r['turn_deg']:g} degrees, grown {r['grow_pct']:g} %, "
+                       f"its height {r['height_error_m']:g} m off; seed {s.seed}); rendered from the exact "
+                       f"world ({world.name}), and the truth is the exact world's"}}
 
 
 def fly_with_simulated_vehicle(mission, out_dir: Path, speedup: float) -> tuple[dict, Path]:
@@ -119,19 +157,32 @@ def true_sync_offset_s(dataset: FlightDataset, truth: dict) -> float:
     return float(truth["video_start_true_s"]) - (float(table.utc_start_s) - log_start_unix)
 
 
-def compare_with_truth(dataset: FlightDataset, render_dir: Path) -> dict:
-    """Sync error against the true offset and position error of the ingested camera poses."""
+def compare_with_truth(dataset: FlightDataset, render_dir: Path, world_frame=None) -> dict:
+    """Sync error against the true offset and position error of the ingested camera poses. The
+    true positions are in the world's ENU frame (``world_frame``, a ``LocalFrame``; None: the
+    dataset's own), the ingested ones in the frame of the site they were ingested with (a rough
+    map's origin is not the world's): the truth is moved into the dataset's frame first."""
+    from uvrsab_gcs.geo import LocalFrame
+
     truth = json.loads((render_dir / "frames_truth" / "poses.json").read_text())
     found = float(dataset.sync()["offset_s"])
     true = true_sync_offset_s(dataset, truth)
-    true_by_index = {f["index"]: f for f in truth["frames"]}
+    ds_frame = LocalFrame.from_dict(dataset.read_json("poses.json")["frame"])
+    true_by_index = {}
+    for f in truth["frames"]:
+        e, n, u = f["east_m"], f["north_m"], f["up_m"]
+        if world_frame is not None:
+            lat, lon, alt = world_frame.to_wgs84(e, n, u)
+            e, n, _ = ds_frame.to_enu(lat, lon, alt)
+            u = u + world_frame.alt0_m - ds_frame.alt0_m  # heights above each frame's ground
+        true_by_index[f["index"]] = (float(e), float(n), float(u))
     errs = []
     for frame in dataset.frames():
         t = true_by_index.get(frame.index)
         enu = frame.pose.enu_m if frame.pose else None
         if t is None or enu is None:
             continue
-        errs.append([enu[0] - t["east_m"], enu[1] - t["north_m"], enu[2] - t["up_m"]])
+        errs.append([enu[0] - t[0], enu[1] - t[1], enu[2] - t[2]])
     e = np.asarray(errs) if errs else np.zeros((0, 3))
     return {
         "sync_offset_found_s": round(found, 3),
@@ -161,10 +212,14 @@ def run_demo(out_dir: str | Path, modes: tuple[str, ...] = MODES, settings: Demo
     if unknown:
         raise UserError(f"unknown mode {', '.join(unknown)} (modes: {', '.join(MODES)})")
     out.mkdir(parents=True, exist_ok=True)
-    site_path = write_demo_site(out / "site.geojson")
-    site = load_site(site_path)
+    sites = demo_sites(out, s)
+    site_path, world_path = sites["site"], sites["world"]
+    site = load_site(site_path)  # the map: what the user has
+    world = load_site(world_path)  # the exact footprints: what the renderer builds
     camera = load_camera("sim_720p").with_video(s.width_px, s.height_px, s.video_fps)
-    summary = {"out": str(out), "site": str(site_path), "buildings": PAIR, "modes": {}}
+    summary = {"out": str(out), "site": str(site_path), "world": str(world_path), "map": sites["map"],
+               "buildings": PAIR, "modes": {}}
+    say(sites["map"]["description"])
     for mode in modes:
         t0 = time.perf_counter()
         mode_dir = out / mode
@@ -183,21 +238,23 @@ def run_demo(out_dir: str | Path, modes: tuple[str, ...] = MODES, settings: Demo
                 f"x{s.speedup:g})")
             flown, trajectory = fly_with_simulated_vehicle(mission, mode_dir, s.speedup)
             entry["flown"] = flown
-        say(f"{mode}: rendering the video and writing the flight log")
+        say(f"{mode}: rendering the video of the exact world and writing the flight log")
         render_dir = mode_dir / "flight"
-        rendered = synthetic_flight(site_path, mode, PAIR, render_dir, mission=mission, trajectory=trajectory,
+        rendered = synthetic_flight(world_path, mode, PAIR, render_dir, mission=mission, trajectory=trajectory,
                                     settings=FlightSettings(fps=s.video_fps, width_px=s.width_px,
-                                                            height_px=s.height_px, seed=s.seed))
+                                                            height_px=s.height_px, seed=s.seed,
+                                                            max_frames=s.max_frames))
         entry["rendered"] = {k: rendered[k] for k in ("frames", "fps", "resolution", "duration_s")}
         say(f"{mode}: ingesting {rendered['frames']} frames with the flight log, analysing, reporting")
         processed = process_flight(mode_dir / "dataset", video=render_dir / "video.mp4",
                                    log=render_dir / "flight.tlog", mission=render_dir / "mission.json",
                                    subtitle=render_dir / "flight.SRT", fps_hz=ingest_rate_hz(mode, s),
+                                   stages=s.stages,
                                    on_event=lambda ev: ev.kind == "start" and say(f"{mode}: {ev.stage}"))
         entry["ingested"] = {k: processed.ingested[k] for k in ("frames_kept", "frames_rejected")}
         entry["stages"] = stage_figures(processed.stages)
         entry["report"] = processed.report
-        entry["truth_check"] = compare_with_truth(FlightDataset(processed.dataset), render_dir)
+        entry["truth_check"] = compare_with_truth(FlightDataset(processed.dataset), render_dir, world.frame)
         entry["truth_gap_m"] = rendered["truth"]["pairs"][0]["gap_m"] if rendered["truth"]["pairs"] else None
         entry["wall_s"] = round(time.perf_counter() - t0, 1)
         summary["modes"][mode] = entry

@@ -5,6 +5,11 @@ the summary holds them, the sync and pose checks) and the truth the renderer wro
 (``MODE/flight/truth.json``); it knows the figures by the names in the stages' contracts
 (``gap_m``, ``area_m2``, ``shape_class``, ``occupancy_pct``, a building's own as
 ``BUILDING.area_m2``), not the stages. A parameter no stage measured is a row that says why.
+
+The truth is the EXACT world's (``truth.json``, written by the renderer from ``world.geojson``);
+the demo plans and ingests on a rough map of it (``site.geojson``), and each row says what that map
+holds (``map``: the gap between the map's footprints, a footprint's area) so a reader sees a figure
+that only echoes the map. ``table_heading(summary)`` says which map it was.
 """
 
 from __future__ import annotations
@@ -86,9 +91,39 @@ def _why_missing(stages: dict, name: str) -> str:
     return f"stage {', '.join(missing)} did not run" if missing else f"no stage reported {name}"
 
 
-def _row(parameter, mode, measured, truth, unit, error, goal, within, note=""):
+def _row(parameter, mode, measured, truth, unit, error, goal, within, note="", map_value=None):
     return {"parameter": parameter, "mode": mode, "measured": measured, "truth": truth, "unit": unit,
-            "error": error, "goal": goal, "within_goal": within, "note": note}
+            "error": error, "goal": goal, "within_goal": within, "note": note, "map": map_value}
+
+
+def _map_site(summary: dict):
+    """The site the demo planned and ingested on (``summary["site"]``), or None."""
+    from uvrsab_gcs.errors import UserError
+    from uvrsab_gcs.site import load_site
+
+    try:
+        return load_site(summary["site"]) if summary.get("site") else None
+    except (UserError, OSError):  # the table is the demo's last word: a missing map only loses its column
+        return None
+
+
+def _map_gap_m(site, pair) -> float | None:
+    if not all(n in site.buildings for n in pair):
+        return None
+    a, b = (site.building(n).footprint_enu for n in pair)
+    return round(float(a.distance(b)), 3)
+
+
+def _map_area_m2(site, name) -> float | None:
+    return round(site.building(name).roof_area_m2, 1) if name in site.buildings else None
+
+
+def table_heading(summary: dict) -> str:
+    """What the table compares: the exact world's truth, and the map the demo planned and ingested on."""
+    m = summary.get("map") or {}
+    if not m:
+        return "measured against the synthetic truth"
+    return f"measured against the synthetic truth of the exact world; {m.get('description', '')}".rstrip("; ")
 
 
 def _main_building(out: Path, mode: str, fallback: str | None) -> str | None:
@@ -102,6 +137,7 @@ def _main_building(out: Path, mode: str, fallback: str | None) -> str | None:
 def demo_table(summary: dict) -> list[dict]:
     """One row per measured parameter and mode: measured, truth, error, the goal and whether it is met."""
     out = Path(summary["out"])
+    site = _map_site(summary)
     rows = []
     for mode, e in summary["modes"].items():
         stages = e.get("stages", {})
@@ -110,15 +146,17 @@ def demo_table(summary: dict) -> list[dict]:
         true_gap = pairs[0]["gap_m"] if pairs else None
         found = _find(stages, "gap_m")
         if true_gap is not None:
+            map_gap = _map_gap_m(site, pairs[0]["buildings"]) if site else None
             if found:
                 m = found[0][2]
                 err_pct = 100.0 * (m - true_gap) / true_gap
                 rows.append(_row(f"gap {'/'.join(pairs[0]['buildings'])}", mode, m, true_gap, "m",
                                  f"{m - true_gap:+.3f} m ({err_pct:+.2f} %)", f"≤ {GOALS['gap_pct']:g} %",
-                                 abs(err_pct) <= GOALS["gap_pct"]))
+                                 abs(err_pct) <= GOALS["gap_pct"], map_value=map_gap))
             else:  # every mode measures the gap
                 rows.append(_row(f"gap {'/'.join(pairs[0]['buildings'])}", mode, None, true_gap, "m", None,
-                                 f"≤ {GOALS['gap_pct']:g} %", False, _why_missing(stages, "gap_m")))
+                                 f"≤ {GOALS['gap_pct']:g} %", False, _why_missing(stages, "gap_m"),
+                                 map_value=map_gap))
         if mode == "roof":
             main = _main_building(out, mode, (summary.get("buildings") or [None])[0])
             areas = _find(stages, "area_m2")
@@ -128,7 +166,8 @@ def demo_table(summary: dict) -> list[dict]:
                 tb = truth["buildings"].get(main, {})
                 why = _why_missing(stages, "area_m2")
                 rows.append(_row(f"roof area {main}", mode, None, tb.get("roof_area_m2"), "m²", None,
-                                 f"≤ {GOALS['area_pct']:g} %", False, why))
+                                 f"≤ {GOALS['area_pct']:g} %", False, why,
+                                 map_value=_map_area_m2(site, main) if site else None))
                 if "footprint_enu" in tb:
                     rows.append(_row(f"plan class {main}", mode, None, truth_shape_class(tb["footprint_enu"]), "",
                                      None, "same class", False, why))
@@ -139,7 +178,8 @@ def demo_table(summary: dict) -> list[dict]:
                 err = None if ta is None or v is None else 100.0 * (v - ta) / ta
                 rows.append(_row(f"roof area {name}", mode, v, ta, "m²",
                                  None if err is None else f"{v - ta:+.1f} m² ({err:+.2f} %)",
-                                 f"≤ {GOALS['area_pct']:g} %", err is not None and abs(err) <= GOALS["area_pct"]))
+                                 f"≤ {GOALS['area_pct']:g} %", err is not None and abs(err) <= GOALS["area_pct"],
+                                 map_value=_map_area_m2(site, name) if site else None))
                 if name in shapes and "footprint_enu" in tb:
                     tc = truth_shape_class(tb["footprint_enu"])
                     rows.append(_row(f"plan class {name}", mode, shapes[name], tc, "", "same" if shapes[name] == tc
@@ -187,10 +227,11 @@ def _fmt(v) -> str:
 
 
 def format_table(rows: list[dict]) -> str:
-    """The rows as a plain-text table (one line each, a note line under a row that has one)."""
-    head = ("parameter", "mode", "measured", "truth", "unit", "error", "goal", "ok")
-    cells = [(r["parameter"], r["mode"], _fmt(r["measured"]), _fmt(r["truth"]), r["unit"], r["error"] or "—",
-              r["goal"], "yes" if r["within_goal"] else "NO") for r in rows]
+    """The rows as a plain-text table (one line each, a note line under a row that has one); ``map``
+    is what the map the demo planned on holds (not a measurement)."""
+    head = ("parameter", "mode", "measured", "truth", "map", "unit", "error", "goal", "ok")
+    cells = [(r["parameter"], r["mode"], _fmt(r["measured"]), _fmt(r["truth"]), _fmt(r.get("map")), r["unit"],
+              r["error"] or "—", r["goal"], "yes" if r["within_goal"] else "NO") for r in rows]
     widths = [max(len(str(x)) for x in col) for col in zip(head, *cells)] if cells else [len(h) for h in head]
     line = lambda c: "  ".join(str(x).ljust(w) for x, w in zip(c, widths)).rstrip()  # noqa: E731
     out = [line(head), line(["-" * w for w in widths])]

@@ -11,32 +11,7 @@ import json
 import math
 from pathlib import Path
 
-import numpy as np
-
-
-def rough_site_geojson(site: dict, grow: float = 1.04, shift_m: tuple[float, float] = (1.0, 0.0),
-                       height_off_m: float = 0.8, frame=None) -> dict:
-    """A copy of a site GeoJSON with every building's footprint scaled by ``grow`` about its
-    centroid, moved by ``shift_m`` (east, north) and its height raised by ``height_off_m``."""
-    from shapely.geometry import Polygon
-
-    from uvrsab_gcs.site import site_from_geojson
-
-    frame = frame or site_from_geojson(site, name="x").frame
-    out = json.loads(json.dumps(site))
-    for feat in out["features"]:
-        if (feat.get("geometry") or {}).get("type") != "Polygon":
-            continue
-        ring = np.asarray(feat["geometry"]["coordinates"][0], float)
-        e, n, _ = frame.to_enu(ring[:, 1], ring[:, 0], 0.0)
-        c = Polygon(np.column_stack([e, n])).centroid
-        e2 = c.x + grow * (np.asarray(e) - c.x) + shift_m[0]
-        n2 = c.y + grow * (np.asarray(n) - c.y) + shift_m[1]
-        lat, lon, _ = frame.to_wgs84(e2, n2, 0.0)
-        feat["geometry"]["coordinates"] = [[[round(float(lo), 9), round(float(la), 9)] for lo, la in zip(lon, lat)]]
-        if "height_m" in feat.get("properties", {}):
-            feat["properties"]["height_m"] = float(feat["properties"]["height_m"]) + height_off_m
-    return out
+from simlogs.gen_sites import rough_site_geojson  # noqa: F401 (tests/test_roof_area.py imports it from here)
 
 
 def pass_mission(site, building: str, height_above_roof_m: float, gimbal_pitch_deg: float = -90.0,

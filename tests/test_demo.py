@@ -97,3 +97,84 @@ def test_demo_refuses_a_used_folder(tmp_path, capsys):
     assert (tmp_path / "old.txt").read_text() == "keep"
     assert main(["demo", "--out", str(tmp_path / "new"), "--mode", "sideways"]) == 2
     assert not (tmp_path / "new").exists()
+
+
+def _rings(site) -> dict:
+    import numpy as np
+
+    return {n: np.asarray(b.footprint_enu.exterior.coords)[:-1] for n, b in site.buildings.items()}
+
+
+def test_demo_plans_on_a_rough_map_of_the_world_it_renders(tmp_path):
+    """The map the demo plans and ingests on differs from the world it renders by the issue's amounts:
+    each footprint shifted up to 1 m, turned 2 degrees, grown 4 %, its height 0.5 m off; seeded."""
+    import numpy as np
+    from shapely.geometry import Polygon
+
+    from simlogs.demo import DemoSettings, demo_sites
+    from uvrsab_gcs.site import load_site
+
+    sites = demo_sites(tmp_path, DemoSettings())
+    world, rough = load_site(sites["world"]), load_site(sites["site"])
+    assert sites["map"]["rough"] and set(sites["map"]["errors"]) == set(world.buildings) == set(rough.buildings)
+    rings_w = _rings(world)
+    for name, ring_map in _rings(rough).items():
+        # the map's ENU frame is not the world's (its origin is the mean of its vertices): into the world's
+        lat, lon, _ = rough.frame.to_wgs84(ring_map[:, 0], ring_map[:, 1], 0.0)
+        e, n, _ = world.frame.to_enu(lat, lon, 0.0)
+        ring_r, ring_w = np.column_stack([e, n]), rings_w[name]
+        pw, pr = Polygon(ring_w), Polygon(ring_r)
+        shift = float(np.hypot(pr.centroid.x - pw.centroid.x, pr.centroid.y - pw.centroid.y))
+        assert 0.5 - 1e-3 <= shift <= 1.0 + 1e-3, (name, shift)
+        assert pr.area / pw.area == pytest.approx(1.04 ** 2, rel=1e-4), name
+        dw, dr = np.diff(ring_w, axis=0), np.diff(ring_r, axis=0)  # the same vertex order: every edge turned
+        turn = (np.degrees(np.arctan2(dr[:, 1], dr[:, 0]) - np.arctan2(dw[:, 1], dw[:, 0])) + 180.0) % 360.0 - 180.0
+        assert np.allclose(np.abs(turn), 2.0, atol=0.01), (name, turn)
+        assert abs(rough.building(name).height_m - world.building(name).height_m) == pytest.approx(0.5), name
+    again = demo_sites(tmp_path / "again", DemoSettings())
+    assert again["site"].read_text() == sites["site"].read_text()  # the same seed, the same map
+    other = demo_sites(tmp_path / "other", DemoSettings(seed=1))
+    assert other["site"].read_text() != sites["site"].read_text()
+    exact = demo_sites(tmp_path / "exact", DemoSettings(rough_map=False))  # --exact-map: the world's footprints
+    assert not exact["map"]["rough"]
+    assert all(np.allclose(r, rings_w[k]) for k, r in _rings(load_site(exact["site"])).items())
+
+
+def test_demo_renders_the_exact_world_and_its_table_takes_that_truth(tmp_path):
+    """A tiny demo (no MAVSDK, a few frames, no stages): the video is rendered from the exact world,
+    the mission and the dataset hold the rough map, and the table's truth is the exact world's
+    (the map's own value is beside it, never in its place)."""
+    import numpy as np
+
+    from simlogs.demo import DemoSettings
+    from simlogs.demo_table import format_table, table_heading
+    from uvrsab_gcs.dataset import FlightDataset
+    from uvrsab_gcs.site import load_site, site_from_geojson
+
+    s = DemoSettings(width_px=96, height_px=54, video_fps=2.0, fly_via_mavsdk=False, max_frames=4, stages=[])
+    summary = run_demo(tmp_path / "demo", ("roof",), s)
+    out = tmp_path / "demo"
+    world, rough = load_site(out / "world.geojson"), load_site(out / "site.geojson")
+    truth = json.loads((out / "roof" / "flight" / "truth.json").read_text())
+    for name, b in world.buildings.items():  # truth.json is the exact world's
+        assert truth["buildings"][name]["roof_area_m2"] == pytest.approx(b.roof_area_m2, rel=1e-4)
+        assert abs(truth["buildings"][name]["roof_area_m2"] - rough.building(name).roof_area_m2) > 10.0
+    mission = json.loads((out / "roof" / "flight" / "mission.json").read_text())
+    ds = FlightDataset(out / "roof" / "dataset")
+    for held in (mission["site"], ds.capture["site"]):  # planned and ingested on the map
+        site = site_from_geojson(held, name="held")
+        for name, b in rough.buildings.items():
+            assert site.building(name).roof_area_m2 == pytest.approx(b.roof_area_m2, rel=1e-6)
+            assert site.building(name).height_m == pytest.approx(b.height_m)
+    assert ds.capture["simulated"].startswith("uvrsab simulator")
+    rows = {(r["parameter"], r["mode"]): r for r in summary["table"]}
+    area = rows[("roof area A", "roof")]
+    assert area["truth"] == pytest.approx(world.building("A").roof_area_m2, rel=1e-4)
+    assert area["map"] == pytest.approx(rough.building("A").roof_area_m2, abs=0.1) and area["measured"] is None
+    gap = rows[("gap A/B", "roof")]
+    assert gap["truth"] == pytest.approx(3.0, abs=1e-3) and abs(gap["map"] - 3.0) > 0.05
+    heading = table_heading(summary)
+    assert "rough map" in heading and "exact world" in heading
+    assert "map" in format_table(summary["table"]).splitlines()[0]
+    assert summary["modes"]["roof"]["truth_check"]["position_rms_horizontal_m"] < 1.0
+    assert np.isfinite(summary["modes"]["roof"]["truth_check"]["sync_error_s"])

@@ -20,6 +20,9 @@ def register(app: typer.Typer) -> None:
         fps: float = typer.Option(4.0, "--fps", help="rendered video frame rate"),
         speedup: float = typer.Option(25.0, "--speedup", help="simulated seconds per real second in flight"),
         no_mavsdk: bool = typer.Option(False, "--no-mavsdk", help="fly by kinematic playback instead of MAVSDK"),
+        exact_map: bool = typer.Option(False, "--exact-map",
+                                       help="plan and ingest on the exact world's footprints instead of a rough "
+                                            "map of them (every hint equal to the truth: not an honest test)"),
         json_out: bool = typer.Option(False, "--json", help="print the summary as JSON"),
         quick: bool = typer.Option(False, "--quick", help="fewer frames (640x360, 3 fps video, x40 "
                                                           "flight): what CI runs; replaces --resolution/--fps/--speedup"),
@@ -36,8 +39,9 @@ def register(app: typer.Typer) -> None:
             import datetime as dt
 
             out = Path("demo-out") / dt.datetime.now().strftime("run-%Y%m%d-%H%M%S")
-        settings = DemoSettings.quick(fly_via_mavsdk=not no_mavsdk) if quick else DemoSettings(
-            width_px=w, height_px=h, video_fps=fps, speedup=speedup, fly_via_mavsdk=not no_mavsdk)
+        common = {"fly_via_mavsdk": not no_mavsdk, "rough_map": not exact_map}
+        settings = DemoSettings.quick(**common) if quick else DemoSettings(
+            width_px=w, height_px=h, video_fps=fps, speedup=speedup, **common)
         t0 = time.perf_counter()
         summary = run_demo(out, tuple(mode) or MODES, settings,
                            progress=lambda msg: print(f"demo: {msg}", file=sys.stderr))
@@ -47,9 +51,9 @@ def register(app: typer.Typer) -> None:
             return
         _print_summary(summary)
         if summary.get("table") is not None:
-            from simlogs.demo_table import format_table
+            from simlogs.demo_table import format_table, table_heading
 
-            print(f"\nmeasured against the synthetic truth ({summary['wall_s']:.0f} s in all):")
+            print(f"\n{table_heading(summary)} ({summary['wall_s']:.0f} s in all):")
             print(format_table(summary["table"]))
         if summary.get("report"):
             print(f"\nreport: {summary['report']}")
@@ -57,6 +61,8 @@ def register(app: typer.Typer) -> None:
 
 def _print_summary(summary: dict) -> None:
     print(f"uvrsab demo: site {summary['site']}, pair {' / '.join(summary['buildings'])}")
+    if summary.get("map"):
+        print(f"  {summary['map']['description']}")
     for mode, e in summary["modes"].items():
         tc, flown, p = e["truth_check"], e.get("flown"), e["planned"]
         print(f"\n{mode}: {e['waypoints']} waypoints, {p['length_m']:.0f} m, GSD {p['gsd_cm_px']:.2f} cm/px, "
@@ -78,5 +84,5 @@ def _print_summary(summary: dict) -> None:
         print(f"  report: {e['report']}")
     first = next(iter(summary["modes"].values()), None)
     if first and first.get("truth_gap_m") is not None:
-        print(f"\ntruth: A/B gap {first['truth_gap_m']:.3f} m (from the world geometry)")
+        print(f"\ntruth: A/B gap {first['truth_gap_m']:.3f} m (from the exact world's geometry)")
     print(f"summary: {Path(summary['out']) / 'summary.json'}")
