@@ -15,7 +15,7 @@ For each capture mode (roof, frontal, in-between) over the demo pair A/B:
 3. render the video of the exact world along that true trajectory and write the noisy flight log
    the way a consumer drone would (``simlogs.synthetic``, with a hidden video-to-log offset);
 4.-5. ``uvrsab_gcs.pipeline.process_flight``, the function ``uvrsab batch`` and the TUI's Process
-   screen call too: ingest video + log into a flight dataset (frame sampling at 1 Hz, time sync,
+   screen call too: ingest video + log into a flight dataset (frames sampled at the mode's rate, time sync,
    poses; the site is the rough map the mission carries), run the installed analysis stages and
    write the HTML report;
 6. compare with the ground truth: the time offset found against the hidden one, the ingested
