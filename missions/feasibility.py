@@ -24,6 +24,11 @@ item and the numbers. Codes:
 * ``gsd``: the ground-sampling distance is coarser than the target (the paper's distance work
   needs about 1 cm/px).
 * ``speed``: a leg is faster than the vehicle's maximum speed.
+* ``photo_interval``: photos (at waypoints or by distance) come faster than the camera can take
+  them: the estimated time between two photos (``waypoint_times_s``, or the trigger distance over
+  the leg's speed) is below the camera's ``min_photo_interval_s`` (2 s unless the camera profile
+  says otherwise). One violation for the mission, at the first such photo, with the shortest
+  interval as its value.
 """
 
 from __future__ import annotations
@@ -144,6 +149,7 @@ def check_mission(mission: Mission, site: Site, vehicle: VehicleProfile | str | 
     out += _check_altitude(pts, limits)
     out += _check_geofence(mission, pts, site, home, limits)
     out += _check_speed(wps, vehicle)
+    out += _check_photo_interval(mission, vehicle)
     duration_s = estimate_duration_s(mission, vehicle)
     usable_pct = 100.0 - limits.reserve_pct
     used_pct = 100.0 * duration_s / vehicle.flight_time_s
@@ -355,6 +361,42 @@ def path_length_m(mission: Mission) -> float:
     return float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum()) if len(pts) > 1 else 0.0
 
 
+def _timeline(mission: Mission, vehicle: VehicleProfile) -> tuple[np.ndarray, np.ndarray, float]:
+    """(time each waypoint is reached, seconds from take-off; each leg's flying time (the leg
+    leaving waypoint i, the last 0); time leaving the last waypoint): the model of
+    ``estimate_duration_s``."""
+    wps = mission.waypoints
+    pts = waypoint_points(wps)
+    home = home_point(mission, pts)
+    t = max(0.0, pts[0, 2] - home[2]) / vehicle.max_climb_m_s
+    speed = vehicle.cruise_speed_m_s
+    t += float(np.hypot(*(pts[0, :2] - home[:2]))) / speed
+    arrive, legs = np.zeros(len(pts)), np.zeros(len(pts))
+    for i in range(len(pts)):
+        arrive[i] = t
+        t += wps[i].hold_s
+        if wps[i].speed_m_s:
+            speed = min(wps[i].speed_m_s, vehicle.max_speed_m_s)
+        if i + 1 == len(pts):
+            break
+        d = pts[i + 1] - pts[i]
+        h = float(np.hypot(d[0], d[1]))
+        rate = vehicle.max_climb_m_s if d[2] > 0 else vehicle.max_descent_m_s
+        leg_s = max(h / speed, abs(float(d[2])) / rate)
+        legs[i] = leg_s
+        t += leg_s
+        if 0 < i and leg_s > 0 and _turn_deg(pts[i - 1], pts[i], pts[i + 1]) > SHARP_TURN_DEG:
+            t += math.hypot(h, float(d[2])) / leg_s / ACCEL_M_S2
+    return arrive, legs, float(t)
+
+
+def waypoint_times_s(mission: Mission, vehicle: VehicleProfile | str | None = None) -> np.ndarray:
+    """Estimated time (seconds from take-off) at which the vehicle reaches each waypoint."""
+    if not mission.waypoints:
+        return np.zeros(0)
+    return _timeline(mission, load_vehicle(vehicle))[0]
+
+
 def estimate_duration_s(mission: Mission, vehicle: VehicleProfile) -> float:
     """Flight time estimate: takeoff climb, every leg at its speed (horizontal and vertical
     limits), braking and re-accelerating at each sharp corner (``v / ACCEL_M_S2``), waypoint
@@ -368,26 +410,57 @@ def estimate_duration_s(mission: Mission, vehicle: VehicleProfile) -> float:
         return 0.0
     pts = waypoint_points(wps)
     home = home_point(mission, pts)
-    t = max(0.0, pts[0, 2] - home[2]) / vehicle.max_climb_m_s
-    speed = vehicle.cruise_speed_m_s
-    t += float(np.hypot(*(pts[0, :2] - home[:2]))) / speed
-    for i in range(len(pts)):
-        t += wps[i].hold_s
-        if wps[i].speed_m_s:
-            speed = min(wps[i].speed_m_s, vehicle.max_speed_m_s)
-        if i + 1 == len(pts):
-            break
-        d = pts[i + 1] - pts[i]
-        h = float(np.hypot(d[0], d[1]))
-        rate = vehicle.max_climb_m_s if d[2] > 0 else vehicle.max_descent_m_s
-        leg_s = max(h / speed, abs(float(d[2])) / rate)
-        t += leg_s
-        if 0 < i and leg_s > 0 and _turn_deg(pts[i - 1], pts[i], pts[i + 1]) > SHARP_TURN_DEG:
-            t += math.hypot(h, float(d[2])) / leg_s / ACCEL_M_S2
+    t = _timeline(mission, vehicle)[2]
     # return to launch at cruise speed, then descend
     t += float(np.hypot(*(pts[-1, :2] - home[:2]))) / vehicle.cruise_speed_m_s
     t += max(0.0, pts[-1, 2] - home[2]) / vehicle.max_descent_m_s
     return float(t)
+
+
+DEFAULT_MIN_PHOTO_INTERVAL_S = 2.0  # uvrsab_gcs.camera.Camera.min_photo_interval_s's default
+
+
+def photo_intervals_s(mission: Mission, vehicle: VehicleProfile | str | None = None) -> list[tuple[int, float]]:
+    """(waypoint index, seconds since the previous photo) for every photo a photo-mode mission
+    takes: photos at waypoints from the estimated arrival times, photos by distance from the
+    trigger distance over the speed of each leg that triggers them."""
+    wps = mission.waypoints
+    if not wps or mission.camera_mode != "photo":
+        return []
+    arrive, legs, _ = _timeline(mission, load_vehicle(vehicle))
+    pts = waypoint_points(wps)
+    out, last, every_m = [], None, None
+    for i, w in enumerate(wps):
+        if w.photo:  # taken after the waypoint's hold, in every export
+            at_s = float(arrive[i] + (w.hold_s or 0.0))
+            if last is not None:
+                out.append((i, at_s - last))
+            last = at_s
+        if w.camera_action == "photo_distance" and w.photo_distance_m:
+            every_m = float(w.photo_distance_m)
+        elif w.camera_action == "stop_photo_distance":
+            every_m = None
+        if every_m and i + 1 < len(wps) and legs[i] > 0:
+            length = float(np.linalg.norm(pts[i + 1] - pts[i]))
+            if length >= every_m:  # at least two photos on the leg
+                out.append((i, every_m * legs[i] / length))
+    return out
+
+
+def _check_photo_interval(mission: Mission, vehicle: VehicleProfile) -> list[Violation]:
+    need = float((mission.camera or {}).get("min_photo_interval_s") or DEFAULT_MIN_PHOTO_INTERVAL_S)
+    fast = [(i, dt) for i, dt in photo_intervals_s(mission, vehicle) if dt < need - 1e-9]
+    if not fast:
+        return []
+    first = fast[0][0]
+    worst_i, worst = min(fast, key=lambda x: x[1])
+    rate = f"{1.0 / worst:.1f} photos a second" if worst > 0 else "photos at no interval"
+    cam = (mission.camera or {}).get("name", "camera")
+    return [_v("photo_interval", first,
+               f"{len(fast)} photo(s) from waypoint {first} come faster than the {cam} can take them: "
+               f"{worst:.2f} s apart at waypoint {worst_i} ({rate}); it needs at least {need:g} s between photos "
+               "(lower the front overlap, fly slower, or capture video)",
+               value=round(worst, 3), limit=need, photos=len(fast))]
 
 
 def _turn_deg(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> float:

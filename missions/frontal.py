@@ -140,7 +140,7 @@ def plan_frontal(site: Site, names: list[str], camera: Camera, s: FrontalSetting
         raise UserError(f"frontal: the roofs ({top_m:.1f} m) plus top margin {top_margin:.1f} m are not "
                         f"above min_alt_m {z_lo:.1f} m")
     yaw = heading_deg(-n)
-    speed, frame_step, front = survey_speed(s, vehicle, trigger_m, along_len)
+    speed, frame_step, front = survey_speed(s, vehicle, trigger_m, along_len, camera.min_photo_interval_s)
     base = {"yaw_deg": yaw, "gimbal_pitch_deg": s.gimbal_pitch_deg, "speed_m_s": speed,
             "acceptance_radius_m": s.acceptance_radius_m}
 

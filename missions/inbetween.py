@@ -31,9 +31,9 @@ from uvrsab_gcs.camera import Camera
 from uvrsab_gcs.errors import UserError
 from uvrsab_gcs.site import Site, facing_facades
 
-from .capture import add_capture_counts
+from .capture import add_capture_counts, photo_speed_m_s
 from .feasibility import VehicleProfile
-from .geometry import heading_deg, left_normal, stations
+from .geometry import heading_deg, left_normal
 from .model import Waypoint
 from .settings import InBetweenSettings
 
@@ -133,6 +133,12 @@ def plan_in_between(site: Site, names: list[str], camera: Camera, s: InBetweenSe
     step_m = along_m * (1.0 - s.front_overlap)
     speed = s.speed_m_s if s.speed_m_s is not None else s.fps * step_m
     speed = min(speed, s.max_speed_m_s, vehicle.max_speed_m_s)
+    # photos at waypoints: the gap's length in equal steps of at most step_m (a last, shorter step
+    # would leave the camera less than its photo interval there)
+    n_steps = max(1, int(math.ceil((hi - lo) / step_m - 1e-9))) if hi > lo else 1
+    photo_step_m = (hi - lo) / n_steps if mode == "photo" and s.trigger != "distance" and hi > lo else step_m
+    if mode == "photo" and s.speed_m_s is None:  # the camera's photo interval
+        speed = photo_speed_m_s(speed, photo_step_m, camera.min_photo_interval_s)
     if mode == "video":
         step_m = speed / s.fps
     front = 1.0 - step_m / along_m
@@ -160,8 +166,7 @@ def plan_in_between(site: Site, names: list[str], camera: Camera, s: InBetweenSe
                 verts[-1].camera_action = "start_video"
             verts += [Waypoint.at(at(s0), **base, segment="approach"), Waypoint.at(at(s1), **base, segment="gap")]
         else:
-            st = stations(s0, s1, step_m)
-            st[-1] = s1  # never leave the gap part with facades on both sides
+            st = np.linspace(s0, s1, n_steps + 1)  # ends at s1: never leave the gap part with facades on both sides
             if s.trigger == "distance":
                 verts.append(Waypoint.at(at(s0), **base, segment="approach", camera_action="photo_distance",
                                          photo_distance_m=step_m))

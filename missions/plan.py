@@ -10,6 +10,7 @@ plan is returned with ``mission.violations`` filled; an impossible request raise
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import asdict
 
@@ -69,12 +70,41 @@ def plan_mission(site: Site, mode: str, buildings: list[str], camera: Camera | s
         settings=asdict(s), camera_mode=s.capture,
     )
     mission.geofence = _geofence(site, home_en, s.geofence_margin_m)
+    if s.capture == "photo":
+        _hold_for_photo_interval(mission, veh, cam.min_photo_interval_s)
     table = mission_clearances(mission, site)
     _fill_summary(mission, site, summary, s, veh, table)
     mission.summary.coverage = coverage_report(mission, site, cam, max_samples=SUMMARY_SAMPLES)
     mission.violations = check_mission(mission, site, veh, clearance_table=table)
     mission.summary.planning_time_s = time.perf_counter() - t0
     return mission
+
+
+def _hold_for_photo_interval(mission: Mission, vehicle: VehicleProfile, min_interval_s: float) -> None:
+    """On vertical passes (frontal columns) the vehicle climbs at its climb rate whatever the
+    survey speed: hold at a photo waypoint (the photo follows the hold, in every export) long
+    enough that it comes at least the camera's ``min_interval_s`` after the previous photo.
+    Horizontal passes get their interval from the survey speed (``missions.capture.photo_speed_m_s``);
+    what is still too fast is the check's ``photo_interval``."""
+    from .feasibility import waypoint_times_s
+
+    wps = mission.waypoints
+    arrive = waypoint_times_s(mission, vehicle)  # before any hold added here
+    shift, last, last_photo_s = 0.0, None, 0.0
+    for j, w in enumerate(wps):
+        if not w.photo:
+            continue
+        at_s = arrive[j] + shift + float(w.hold_s or 0.0)
+        if last is not None and at_s - last_photo_s < min_interval_s - 1e-9:
+            vertical = all(abs(wps[k + 1].up_m - wps[k].up_m) > math.hypot(wps[k + 1].east_m - wps[k].east_m,
+                                                                             wps[k + 1].north_m - wps[k].north_m)
+                           for k in range(last, j))
+            if vertical:
+                extra = min_interval_s - (at_s - last_photo_s)
+                w.hold_s = float(w.hold_s or 0.0) + extra
+                shift += extra
+                at_s += extra
+        last, last_photo_s = j, at_s
 
 
 def _site_geojson(site: Site) -> dict:

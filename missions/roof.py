@@ -54,7 +54,7 @@ def plan_roof(site: Site, names: list[str], camera: Camera, s: RoofSettings,
     along_m = length_m / 2 if s.margin_m is None else s.margin_m
     lanes = serpentine(lawnmower_lanes(region, u, lane_m, width_m / 2, across_m, along_m))
 
-    speed, frame_step_m, front = survey_speed(s, vehicle, trigger_m, length_m)
+    speed, frame_step_m, front = survey_speed(s, vehicle, trigger_m, length_m, camera.min_photo_interval_s)
     base = {"gimbal_pitch_deg": s.gimbal_pitch_deg, "speed_m_s": speed, "acceptance_radius_m": s.acceptance_radius_m}
     verts: list[Waypoint] = []
     photo_count = 0

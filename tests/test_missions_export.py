@@ -57,7 +57,9 @@ def test_mavlink_item_structure(plans):
     gimbal = by_command(items, mav.MAV_CMD_DO_MOUNT_CONTROL)
     assert len(gimbal) == 1 and gimbal[0].param1 == -90.0 and gimbal[0].z == mav.MAV_MOUNT_MODE_MAVLINK_TARGETING
     speed = by_command(items, mav.MAV_CMD_DO_CHANGE_SPEED)
-    assert len(speed) == 1 and speed[0].param2 == pytest.approx(5.0)
+    # the cruise speed, slowed to give the camera its photo interval between photos a trigger distance apart
+    expected = min(5.0, m.summary["trigger_distance_m"] / CAM.min_photo_interval_s)
+    assert len(speed) == 1 and speed[0].param2 == pytest.approx(expected) and expected < 5.0
     mgr = by_command(mavlink_items(m, gimbal="manager"), mav.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW)
     assert len(mgr) == 1 and mgr[0].param1 == -90.0
     assert m.summary["mission_item_count"] == len(items)

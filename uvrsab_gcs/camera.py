@@ -45,6 +45,9 @@ class Camera:
     video_fps: float = 30.0
     distortion: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
     description: str = ""
+    # the shortest time between two photos the camera takes (saving a 12 MP JPEG): DJI's interval
+    # shots start at 2 s on the Mini/Mavic class; the planner's check flags a plan that asks for less
+    min_photo_interval_s: float = 2.0
 
     def size_px(self, mode: str = "photo") -> tuple[int, int]:
         if mode == "photo":

@@ -100,25 +100,34 @@ def run_plan(mode: str, values: dict) -> int:
               file=sys.stderr)
         return 2
     dji_files = _prepare_dji_exports(mission, values)
+    written: list[tuple[str, Path]] = []
     if values.get("out"):
         save_mission(mission, values["out"])
+        written.append(("mission", values["out"]))
     if values.get("qgc"):
         write_qgc_plan(mission, values["qgc"])
+        written.append(("QGroundControl plan", values["qgc"]))
     if values.get("wpl"):
         write_wpl(mission, values["wpl"])
+        written.append(("QGC WPL 110 waypoints", values["wpl"]))
     if values.get("kml"):
         write_kml(mission, site, values["kml"])
-    for path, data in dji_files:
+        written.append(("KML preview", values["kml"]))
+    for what, path, data in dji_files:
         atomic_write_bytes(path, data)
+        written.append((what, path))
     if values.get("json_"):
         print_json(mission_figures(mission))
     else:
         _print_summary(mission)
+    out = sys.stderr if values.get("json_") else sys.stdout  # --json keeps stdout one JSON object
+    for what, path in written:
+        print(f"wrote {what}: {path}", file=out)
     return 0
 
 
-def _prepare_dji_exports(mission, values: dict) -> list[tuple[Path, bytes]]:
-    """--litchi and --wpml as (path, bytes), checked against the formats' limits and the
+def _prepare_dji_exports(mission, values: dict) -> list[tuple[str, Path, bytes]]:
+    """--litchi and --wpml as (what, path, bytes), checked against the formats' limits and the
     feasibility check before anything is written."""
     from missions.dji import LITCHI_MAX_WAYPOINTS, check_feasible, dji_waypoints, litchi_csv_texts, \
         litchi_part_paths, wpml_kmz_bytes
@@ -128,11 +137,13 @@ def _prepare_dji_exports(mission, values: dict) -> list[tuple[Path, bytes]]:
     check_feasible(mission, values.get("force", False))
     files = []
     if values.get("wpml"):
-        files.append((Path(values["wpml"]), wpml_kmz_bytes(mission, values.get("dji_aircraft") or "mini4pro")))
+        files.append(("DJI WPML mission", Path(values["wpml"]),
+                      wpml_kmz_bytes(mission, values.get("dji_aircraft") or "mini4pro")))
     if values.get("litchi"):
         texts = litchi_csv_texts(mission)
         paths = litchi_part_paths(values["litchi"], len(texts))
-        files += [(p, t.encode()) for p, t in zip(paths, texts)]
+        files += [("Litchi mission" + (f" part {k + 1} of {len(paths)}" if len(paths) > 1 else ""), p, t.encode())
+                  for k, (p, t) in enumerate(zip(paths, texts))]
         if len(paths) > 1:
             print(f"uvrsab plan: Litchi takes {LITCHI_MAX_WAYPOINTS} waypoints per mission: {len(paths)} parts, "
                   f"each starting where the last ended: {', '.join(str(p) for p in paths)}", file=sys.stderr)
