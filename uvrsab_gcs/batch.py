@@ -346,14 +346,16 @@ def with_thread_settings(settings: dict | None, threads: int | None) -> dict:
 
 
 def _check_stages(stages: list[str] | None, settings: dict | None) -> None:
-    """Unknown stage names are the user's mistake for the whole survey, not one flight's failure."""
-    from .stages import discover_stages
+    """Unknown stage names and bad setting values (a choice not offered, a number out of bounds)
+    are the user's mistake for the whole survey, not each flight's failure."""
+    from .stages import check_stage_settings, discover_stages
 
     installed, _ = discover_stages()
     unknown = [n for n in list(stages or []) + list(settings or {}) if n not in installed]
     if unknown:
         raise UserError(f"unknown stage {', '.join(unknown)} (installed: {', '.join(installed) or 'none'}; "
                         "see 'uvrsab stages')")
+    check_stage_settings(installed, settings or {})
 
 
 def _sweep_staging(folder: Path) -> None:

@@ -10,8 +10,9 @@ for the planner, ``setting STAGE.NAME: ...`` for a stage, next to the field in a
 
 Rules: a choice matches without regard to case; for a field that may be ``None``, ``""``,
 ``auto``, ``none``, ``null`` and ``default`` mean ``None``; for one that may not, ``auto`` and
-``default`` (and ``None``: not given) mean its default and ``""`` needs a value; numbers must be finite, whole for an
-``int``, and within the range; an overlap (a ``float`` with ``overlap`` in its name and no range
+``default`` (and ``None``: not given) mean its default and ``""`` needs a value; a choice ``PREFIX:PATH``
+(``onnx:PATH``) takes the prefix followed by the path of an existing file; numbers (and each number
+of a list or tuple, which has its fixed length) must be finite, whole for an ``int``, and within the range; an overlap (a ``float`` with ``overlap`` in its name and no range
 given) is a fraction in [0, 1) (an ``int`` one, e.g. ``sequential_overlap``, counts neighbours); ``-0`` is below a minimum of 0; a ``*_path`` setting names an existing file.
 """
 
@@ -28,6 +29,7 @@ from typing import Callable
 from .errors import UserError
 
 BLANKS = ("auto", "none", "null", "default")
+PATH_CHOICE = "PATH"  # a choice "onnx:PATH" takes "onnx:" followed by the path of an existing file
 YES = ("yes", "y", "true", "1", "on")
 NO = ("no", "n", "false", "0", "off")
 
@@ -47,7 +49,37 @@ class SettingField:
     maximum: float | None = None
     below: float | None = None
     item: str = "str"  # the kind of a list's items
-    unit: str = ""  # e.g. "m", "deg", "px", "s", "fraction"; "" for a choice, a flag or a count
+    unit: str = ""  # e.g. "m", "°", "px", "s", "fraction"; "" for a choice, a flag or a count
+    length: int | None = None  # a fixed-length tuple's length (``tuple[float, float]``: 2)
+
+    @property
+    def bounds_text(self) -> str:
+        """The choices (``a, b or c``) or the range (``0 to 1``, ``at least 0``, ``0 to below 1``) in
+        words; ``""`` when the field declares neither."""
+        if self.choices:
+            names = [str(c) for c in self.choices]
+            return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " or " + names[-1]
+        lo, hi, below = (None if x is None else number_text(x) for x in (self.minimum, self.maximum, self.below))
+        if lo is not None and hi is not None:
+            return f"{lo} to {hi}"
+        if lo is not None and below is not None:
+            return f"{lo} to below {below}"
+        if lo is not None:
+            return f"at least {lo}"
+        if hi is not None:
+            return f"at most {hi}"
+        if below is not None:
+            return f"below {below}"
+        return ""
+
+
+def number_text(x: float | int) -> str:
+    """A bound or a default as a person types it: ``1000000``, ``0.0005``, ``2.5``."""
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        return str(x)
+    if float(x).is_integer() and abs(x) < 1e15:
+        return str(int(x))
+    return f"{x:.6g}"
 
 
 def setting(default, help: str, unit: str = "", choices: tuple | None = None, minimum: float | None = None,
@@ -85,6 +117,15 @@ def _kind_of(tp) -> tuple[str, bool, str]:
     return names.get(tp, "other"), optional, ""
 
 
+def _tuple_length(tp) -> int | None:
+    """The length of a fixed-length tuple hint (``tuple[int, int] | None``: 2; ``tuple[float, ...]``: None)."""
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        tp = args[0] if len(args) == 1 else tp
+    args = typing.get_args(tp) if typing.get_origin(tp) is tuple else ()
+    return len(args) if args and Ellipsis not in args else None
+
+
 def setting_fields(cls: type) -> list[SettingField]:
     """The fields of a settings dataclass in declaration order (``[]`` for a non-dataclass)."""
     if not dataclasses.is_dataclass(cls):
@@ -101,6 +142,7 @@ def setting_fields(cls: type) -> list[SettingField]:
         else:
             default = dataclasses.MISSING
         kind, optional, item = _kind_of(hints.get(f.name, str))
+        length = _tuple_length(hints.get(f.name, str)) if kind == "tuple" else None
         meta = f.metadata or {}
         choices = tuple(meta.get("choices") or ())
         if typing.get_origin(hints.get(f.name)) is typing.Literal:
@@ -109,7 +151,7 @@ def setting_fields(cls: type) -> list[SettingField]:
             kind = "choice"
         out.append(SettingField(f.name, kind, default, optional, choices, str(meta.get("help", "")),
                                 meta.get("minimum"), meta.get("maximum"), meta.get("below"), item,
-                                str(meta.get("unit", ""))))
+                                str(meta.get("unit", "")), length))
     return out
 
 
@@ -120,6 +162,14 @@ def convert_value(field: SettingField, raw):
         for c in field.choices:
             if str(c).lower() == str(raw).strip().lower():
                 return c
+        for c in field.choices:  # "onnx:PATH": onnx: and the path of an existing file
+            prefix = str(c)[: -len(PATH_CHOICE)]
+            if str(c).endswith(PATH_CHOICE) and prefix and str(raw).strip().lower().startswith(prefix.lower()):
+                path = str(raw).strip()[len(prefix):].strip()
+                if path and not Path(path).expanduser().is_file():
+                    raise ValueError(f"file not found: {path} (from {str(raw).strip()!r})")
+                if path:
+                    return prefix + path
         if not (text is not None and text.lower() in BLANKS + ("",) and field.optional):
             raise ValueError(f"must be one of {', '.join(map(str, field.choices))}, got {raw!r}")
     if raw is None or (text is not None and text.lower() in BLANKS + ("",)):
@@ -141,8 +191,11 @@ def convert_value(field: SettingField, raw):
         raise ValueError(f"must be yes or no, got {raw!r}")
     if field.kind in ("list", "tuple"):
         items = raw.split(",") if isinstance(raw, str) else list(raw)
+        if field.length is not None and len(items) != field.length:
+            raise ValueError(f"needs {field.length} comma-separated values, got {len(items)} in {raw!r}")
         kind = list if field.kind == "list" else tuple
-        return kind(_number(field.item, x) if field.item in ("float", "int") else str(x).strip() for x in items)
+        return kind(_check_range(field, _number(field.item, x)) if field.item in ("float", "int") else str(x).strip()
+                    for x in items)
     value = text if text is not None else raw
     if field.kind == "str" and field.name.endswith("_path") and not Path(str(value)).expanduser().is_file():
         raise ValueError(f"file not found: {value}")

@@ -178,9 +178,11 @@ def settings_schema(cls: type) -> dict:
                  "unit": f.unit, "help": f.help}
         if f.choices:
             entry["choices"] = list(f.choices)
-        for key in ("minimum", "maximum", "below"):
+        for key in ("minimum", "maximum", "below", "length"):
             if getattr(f, key) is not None:
                 entry[key] = getattr(f, key)
+        if f.optional:
+            entry["optional"] = True  # none (or auto) is a value: the stage's own default rule
         out[f.name] = entry
     return out
 
@@ -304,9 +306,9 @@ def run_stages(
     if stages is None:
         stages, _ = discover_stages()
     settings = settings or {}
-    unknown = set(settings) - set(stages)
-    if unknown:
-        raise UserError(f"--set names unknown stage {', '.join(sorted(unknown))}")
+    # every value checked (choices, bounds, types) before any stage runs: a typo is the user's
+    # mistake (exit 2 naming the setting and its choices), never a stage that runs another branch
+    check_stage_settings(stages, settings)
     mode = dataset.capture.get("mode")
     plan = plan_stages(stages, names, mode)
     emit = on_event or (lambda e: None)

@@ -33,6 +33,7 @@ from shapely.ops import unary_union
 
 from uvrsab_gcs.errors import UserError
 from uvrsab_gcs.point_cloud import ply_colours, ply_points, read_ply_vertices
+from uvrsab_gcs.settings_fields import setting
 from uvrsab_gcs.site import facing_facades, facing_wings
 from uvrsab_gcs.stages import Figure, Stage, StageOutput
 
@@ -44,20 +45,29 @@ from .planes import GapError, GapSettings, measure_gap, perp, sample_gap, split_
 
 @dataclass
 class DistanceSettings(GapSettings):  # the plane-fitting settings (slice_m ... samples) and these
-    voxel_m: float = 0.03  # one point per voxel before anything else
-    ground_tolerance_m: float = 0.3  # points this close above the ground level are ground
-    exgr_threshold: float = 0.1  # vegetation colour index above which a point is dropped
-    cluster_voxel_m: float = 0.25
-    cluster_eps_m: float = 0.6
-    cluster_min_points: int = 8
-    footprint_margin_m: float = 2.0  # footprints are a rough map: grown this much to name clusters
-    search_margin_m: float = 2.5  # how far from the map's facades the cloud's gap is looked for
-    low_points_m: float = 1.6  # points below this above the ground are ignored when finding the gap (shrubs)
-    min_points: int = 300
-    per_model: bool = True  # measure each separately placed SfM model on its own, then combine
-    edges_in_images: bool = True  # a side measured on an edge: find the edge in the frames' pixels
-    edge_search_m: float = 0.25  # ... this far either side of the cloud's edge
-    edge_pixel_sigma_m: float = 0.01  # ... and count this much for the pixel edge's own bias
+    voxel_m: float = setting(0.03, "one point per voxel of this size before anything else", "m",
+                             minimum=0.001, maximum=1.0)
+    ground_tolerance_m: float = setting(0.3, "points this close above the ground level are ground", "m",
+                                        minimum=0.0, maximum=5.0)
+    exgr_threshold: float = setting(0.1, "vegetation colour index (ExGR) above which a point is dropped", "index",
+                                    minimum=-3.0, maximum=3.0)
+    cluster_voxel_m: float = setting(0.25, "the grid on which DBSCAN cuts the cloud into clusters", "m",
+                                     minimum=0.01, maximum=5.0)
+    cluster_eps_m: float = setting(0.6, "DBSCAN neighbourhood radius", "m", minimum=0.01, maximum=20.0)
+    cluster_min_points: int = setting(8, "DBSCAN: fewest grid points to start a cluster", minimum=1, maximum=100000)
+    footprint_margin_m: float = setting(2.0, "footprints are a rough map: grown this much to name clusters", "m",
+                                        minimum=0.0, maximum=50.0)
+    search_margin_m: float = setting(2.5, "how far from the map's facades the cloud's gap is looked for", "m",
+                                     minimum=0.0, maximum=50.0)
+    low_points_m: float = setting(1.6, "points below this above the ground are ignored when finding the gap "
+                                  "(shrubs)", "m", minimum=0.0, maximum=50.0)
+    min_points: int = setting(300, "fewest points a side needs to be measured", minimum=10, maximum=10000000)
+    per_model: bool = setting(True, "measure each separately placed SfM model on its own, then combine")
+    edges_in_images: bool = setting(True, "a side measured on an edge: find the edge in the frames' pixels")
+    edge_search_m: float = setting(0.25, "the pixel edge is sought this far either side of the cloud's edge", "m",
+                                   minimum=0.0, maximum=5.0)
+    edge_pixel_sigma_m: float = setting(0.01, "the pixel edge's own bias counted in its uncertainty, 1 sigma", "m",
+                                        minimum=0.0, maximum=1.0)
 
 
 class DistanceStage(Stage):

@@ -24,6 +24,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from uvrsab_gcs.settings_fields import setting
+
 
 class GapError(ValueError):
     """Nothing measurable: the reason and what to try."""
@@ -423,14 +425,21 @@ def facade_direction(points: np.ndarray, n: np.ndarray, tol_m: float = 0.05, see
 
 @dataclass
 class GapSettings:
-    slice_m: float = 0.6
-    search_m: float = 8.0
-    plane_tolerance_m: float = 0.05
-    max_normal_angle_deg: float = 20.0
-    parallel_tolerance_deg: float = 5.0
-    min_plane_points: int = 60
-    edge_band_m: float = 0.8
-    samples: int = 5
+    slice_m: float = setting(0.6, "thickness of the slabs (parallel to the wall) in which a wall plane is sought",
+                             "m", minimum=0.05, maximum=10.0)
+    search_m: float = setting(8.0, "how deep into a side, from its boundary, the wall is sought", "m",
+                              minimum=0.1, maximum=100.0)
+    plane_tolerance_m: float = setting(0.05, "RANSAC inlier distance of a wall or edge plane", "m",
+                                       minimum=0.001, maximum=1.0)
+    max_normal_angle_deg: float = setting(20.0, "a wall's normal at most this far from the direction across the "
+                                          "gap", "°", minimum=0.0, maximum=90.0)
+    parallel_tolerance_deg: float = setting(5.0, "the two facing walls count as parallel within this", "°",
+                                            minimum=0.0, maximum=90.0)
+    min_plane_points: int = setting(60, "fewest points on a wall plane", minimum=3, maximum=1000000)
+    edge_band_m: float = setting(0.8, "width of the band in which a side's edge (roof edge, corner) is sought",
+                                 "m", minimum=0.05, maximum=10.0)
+    samples: int = setting(5, "places along the overlap where the gap is measured (L1..Ln)", minimum=1,
+                           maximum=1000)
 
 
 def _side_planes(pa: np.ndarray, pb: np.ndarray, n: np.ndarray, g: GapSettings):

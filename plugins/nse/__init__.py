@@ -73,7 +73,7 @@ class NseSettings:
     neutral_roof_chroma: float | None = setting(4.0, "solar-panel cue on roofs at least this chromatic (none: off)",
                                                 "CIELAB", minimum=0.0, maximum=150.0)
     neutral_frac: float = setting(0.35, "chroma per lightness, relative to the roof's, below which a pixel is "
-                                  "neutral", "ratio", minimum=0.0, maximum=1.0)
+                                  "neutral", "fraction", minimum=0.0, maximum=1.0)
     tile_region_m2: float | None = setting(4.0, "a found region this large of tile/brick colour is roof (a dormer; "
                                            "none: off)", "m²", minimum=0.0, maximum=10000.0)
     outline_tolerance_m: float | None = setting(0.3, "a solar array's outline: a polygon this close to its found "

@@ -40,6 +40,7 @@ from shapely.geometry import Polygon
 from uvrsab_gcs.camera_pose import camera_angles_deg, pose_rotation, project_enu
 from uvrsab_gcs.errors import UserError
 from uvrsab_gcs.point_cloud import ply_points, read_ply_vertices
+from uvrsab_gcs.settings_fields import setting
 from uvrsab_gcs.stages import Figure, Stage, StageOutput
 
 from .area import (backproject, component_at, formula_area_m2, ground_region_px, outline_px, pair_ground_homography,
@@ -55,27 +56,43 @@ MASK_STAGE = "roof_mask"
 
 @dataclass
 class RoofAreaSettings:
-    method: str = "auto"  # auto, formula (C (D/f)^2), perspective (back-projection onto the roof plane)
-    nadir_tolerance_deg: float = 3.0  # auto: the formula within this of straight down
-    border_px: int = 2
-    min_pair_baseline_m: float = 2.0  # parallax pairs: at least this far apart (and 8 % of the altitude)
-    max_pairs: int = 24
-    pair_partners: int = 2  # parallax pairs per frame (their median over all pairs is the roof height)
+    method: str = setting("auto", "auto (the formula near nadir, else perspective), formula (C (D/f)^2) or "
+                          "perspective (back-projection onto the roof plane)",
+                          choices=("auto", "formula", "perspective"))
+    nadir_tolerance_deg: float = setting(3.0, "auto: the formula within this of straight down", "°",
+                                         minimum=0.0, maximum=45.0)
+    border_px: int = setting(2, "a mask within this many pixels of the frame edge touches the border", "px",
+                             minimum=1, maximum=100)
+    min_pair_baseline_m: float = setting(2.0, "parallax pairs: at least this far apart (and 8 % of the altitude)",
+                                         "m", minimum=0.0, maximum=500.0)
+    max_pairs: int = setting(24, "most parallax pairs measured", minimum=1, maximum=10000)
+    pair_partners: int = setting(2, "parallax partners per frame (the median over all pairs is the roof height)",
+                                 minimum=1, maximum=100)
     # parallax pairs: plane (the ground's homography takes out the rotation; the baseline from the
     # log), image (relative pose from the essential matrix) or log (the log's poses)
-    relative_pose: str = "plane"
-    baseline_smoothing_s: float = 4.0  # parallax baselines from the positions smoothed over this (0: raw)
-    simplify_m: float | None = None  # plan polygon simplification tolerance (None: 1.5 % of its size)
-    use_sfm: bool = True  # the roof plane from sfm/points.ply when the sfm stage ran
+    relative_pose: str = setting("plane", "parallax pairs' relative pose: plane (the ground's homography, the "
+                                 "baseline from the log), image (essential matrix) or log (the log's poses)",
+                                 choices=("plane", "image", "log"))
+    baseline_smoothing_s: float = setting(4.0, "parallax baselines from the positions smoothed over this (0: raw)",
+                                          "s", minimum=0.0, maximum=600.0)
+    simplify_m: float | None = setting(None, "plan polygon simplification tolerance (none: 1.5 % of its size)", "m",
+                                       minimum=0.0, maximum=50.0)
+    use_sfm: bool = setting(True, "the roof plane from sfm/points.ply when the sfm stage ran")
     # the masks' height check (see height_mask): pixels near the outline that partner frames see
     # below the roof's measured height (paving, a facade) leave the mask
-    height_check: bool = True
-    height_check_baselines: tuple[float, ...] = (0.1, 0.15, 0.2)  # partner baselines, shares of the height
-    height_check_band_frac: float = 0.1  # how far inside the outline it looks, share of the roof's size
-    height_check_max_removed: float = 0.35  # a check that would remove more of a mask is not trusted
+    height_check: bool = setting(True, "mask pixels near the outline that partner frames see below the roof's "
+                                 "height (paving, a facade) leave the mask")
+    height_check_baselines: tuple[float, ...] = setting((0.1, 0.15, 0.2), "height check: partner baselines, "
+                                                        "shares of the height", "fraction", minimum=0.01,
+                                                        maximum=2.0)
+    height_check_band_frac: float = setting(0.1, "height check: how far inside the outline it looks, share of the "
+                                            "roof's size", "fraction", minimum=0.0, maximum=1.0)
+    height_check_max_removed: float = setting(0.35, "a height check that would remove more than this share of a "
+                                              "mask is not trusted", "fraction", minimum=0.0, maximum=1.0)
     # perspective: each outline vertex back-projected onto its own height, measured against the
     # height check's partner frames (a gable's ends rise to the ridge above the eaves' plane)
-    outline_heights: bool = True
+    outline_heights: bool = setting(True, "perspective: each outline vertex back-projected onto its own measured "
+                                    "height (a gable's ends rise to the ridge)")
 
 
 class RoofAreaStage(Stage):

@@ -23,6 +23,7 @@ import numpy as np
 
 from uvrsab_gcs.camera_pose import pose_rotation, project_enu
 from uvrsab_gcs.errors import UserError
+from uvrsab_gcs.settings_fields import setting
 from uvrsab_gcs.stages import Figure, Stage, StageOutput, make_settings
 
 from .backends import OnnxRoofModel, clahe, tta_average, undistort_maps
@@ -31,29 +32,45 @@ from .classical import classical_probability, component_at, fill_holes
 
 @dataclass
 class RoofMaskSettings:
-    backend: str = "classical"  # classical, or onnx:PATH (a LEDNet-style roof segmenter)
-    tta: bool = False  # 4 rotations x 2 flips averaged (8x the CPU time)
-    tta_threads: int = 2  # the 8 views on this many threads (the same answer; about half the wall time on 2 cores)
-    undistort: bool = True  # from the camera model (no-op without distortion or when ingest undistorted)
-    clahe: bool = True  # CLAHE equalisation of the lightness before segmentation
-    threshold: float = 0.5
-    use_site: bool = True  # seed and bound the search with the site footprint projected into the frame
-    work_px: int = 640  # longest side of the image the classical segmenter works on
-    margin_frac: float = 0.15  # undecided band around a seed without a known scale, share of its size
-    prior_error_m: float = 1.5  # how far a site footprint may be off (shift, turn, growth) ...
-    prior_error_frac: float = 0.06  # ... plus this share of its size
-    grabcut_iterations: int = 4  # with a site prior
-    centre_iterations: int = 3  # without: of each of the two GrabCut passes around the image centre
-    refine_edges: bool = True  # sub-pixel edges at full resolution (local colour matting in a thin band)
-    fill_holes_frac: float = 0.15  # holes (rooftop objects) below this share of the roof are roof
-    min_roof_frac: float = 0.0005  # a region below this share of the image is no roof
-    border_px: int = 2  # a mask within this many pixels of the frame edge touches the border
-    onnx_input_size_px: tuple[int, int] | None = None  # (width, height); None: the model's or the image's
-    onnx_mean: tuple[float, float, float] = (0.485, 0.456, 0.406)
-    onnx_std: tuple[float, float, float] = (0.229, 0.224, 0.225)
-    onnx_output: str = "auto"  # auto, sigmoid, probability, softmax
-    onnx_roof_channel: int = 1
-    onnx_layout: str = "nchw"  # nchw or nhwc
+    backend: str = setting("classical", "classical (GrabCut seeded by the site), or onnx:PATH (a LEDNet-style roof "
+                           "segmenter)", choices=("classical", "onnx:PATH"))
+    tta: bool = setting(False, "test-time augmentation: 4 rotations x 2 flips averaged (8x the CPU time)")
+    tta_threads: int = setting(2, "threads for the 8 augmented views (the same answer; about half the wall time "
+                               "on 2 cores)", minimum=1, maximum=64)
+    undistort: bool = setting(True, "undistort from the camera model (no-op without distortion or when ingest "
+                              "undistorted)")
+    clahe: bool = setting(True, "CLAHE equalisation of the lightness before segmentation")
+    threshold: float = setting(0.5, "roof probability at or above which a pixel is roof", "fraction",
+                               minimum=0.0, maximum=1.0)
+    use_site: bool = setting(True, "seed and bound the search with the site footprint projected into the frame")
+    work_px: int = setting(640, "longest side of the image the classical segmenter works on", "px",
+                           minimum=64, maximum=8192)
+    margin_frac: float = setting(0.15, "undecided band around a seed without a known scale, share of its size",
+                                 "fraction", minimum=0.0, maximum=1.0)
+    prior_error_m: float = setting(1.5, "how far a site footprint may be off (shift, turn, growth) ...", "m",
+                                   minimum=0.0, maximum=50.0)
+    prior_error_frac: float = setting(0.06, "... plus this share of its size", "fraction", minimum=0.0, maximum=1.0)
+    grabcut_iterations: int = setting(4, "GrabCut iterations with a site prior", minimum=1, maximum=50)
+    centre_iterations: int = setting(3, "GrabCut iterations of each of the two passes around the image centre "
+                                     "(no site prior)", minimum=1, maximum=50)
+    refine_edges: bool = setting(True, "sub-pixel edges at full resolution (local colour matting in a thin band)")
+    fill_holes_frac: float = setting(0.15, "holes (rooftop objects) below this share of the roof are roof",
+                                     "fraction", minimum=0.0, maximum=1.0)
+    min_roof_frac: float = setting(0.0005, "a region below this share of the image is no roof", "fraction",
+                                   minimum=0.0, maximum=1.0)
+    border_px: int = setting(2, "a mask within this many pixels of the frame edge touches the border", "px",
+                             minimum=1, maximum=100)
+    onnx_input_size_px: tuple[int, int] | None = setting(None, "the ONNX model's input width,height; none: the "
+                                                         "model's or the image's", "px", minimum=16, maximum=8192)
+    onnx_mean: tuple[float, float, float] = setting((0.485, 0.456, 0.406), "the ONNX model's input mean per "
+                                                    "channel (R,G,B, on 0..1)", minimum=0.0, maximum=1.0)
+    onnx_std: tuple[float, float, float] = setting((0.229, 0.224, 0.225), "the ONNX model's input standard "
+                                                   "deviation per channel (R,G,B, on 0..1)", minimum=1e-6,
+                                                   maximum=10.0)
+    onnx_output: str = setting("auto", "the ONNX model's output: auto, sigmoid (logits), probability or softmax "
+                               "(C channels)", choices=("auto", "sigmoid", "probability", "softmax"))
+    onnx_roof_channel: int = setting(1, "the roof's channel of a softmax output", minimum=0, maximum=1000)
+    onnx_layout: str = setting("nchw", "the ONNX model's tensor layout", choices=("nchw", "nhwc"))
 
 
 def touches_border(mask: np.ndarray, border_px: int = 2) -> bool:

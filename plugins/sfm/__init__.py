@@ -34,6 +34,7 @@ import numpy as np
 
 from uvrsab_gcs.camera_pose import pose_rotation
 from uvrsab_gcs.point_cloud import write_ply_bytes
+from uvrsab_gcs.settings_fields import setting
 from uvrsab_gcs.stages import Figure, Stage, StageOutput
 
 from . import align
@@ -43,48 +44,75 @@ from .reconstruct import (ColmapOptions, ImageInput, camera_poses, from_logged_p
 
 @dataclass
 class SfmSettings:
-    max_image_px: int = 1280  # long side of the images given to SIFT (0: full size)
-    max_features: int = 4096  # SIFT features per image
-    matching: str = "auto"  # auto (video: sequential, few photos: exhaustive) | sequential | exhaustive
-    sequential_overlap: int = 10  # neighbours matched per frame
-    quadratic_overlap: bool = True  # also frames 2, 4, 8 ... apart (loops back along a pass)
-    sift_first_octave: int | None = None  # -1: SIFT also on the image upsampled 2x (3x slower), 0: not;
+    max_image_px: int = setting(1280, "long side of the images given to SIFT (0: full size)", "px",
+                                minimum=0, maximum=20000)
+    max_features: int = setting(4096, "SIFT features per image", minimum=100, maximum=100000)
+    matching: str = setting("auto", "auto (video: sequential, few photos: exhaustive), sequential or exhaustive",
+                            choices=("auto", "sequential", "exhaustive"))
+    sequential_overlap: int = setting(10, "neighbours matched per frame (sequential matching)", minimum=1, maximum=200)
+    quadratic_overlap: bool = setting(True, "also match frames 2, 4, 8 ... apart (loops back along a pass)")
     # None: -1 for images up to 800 px on their long side, else 0 (at 960x540: 3x faster, scale 0.14 % vs 0.02 %)
-    fix_intrinsics: bool = True  # hold camera.json's intrinsics fixed (False: pycolmap guesses them)
-    mask_vegetation: bool = True  # no features on masks/vegetation pixels
-    mask_dilate_px: int = 5
-    min_frames: int = 5
-    min_registered_frames: int = 5
-    min_registered_pct: float = 30.0  # of the frames given
-    point_max_error_px: float = 2.0  # points kept in points.ply: mean reprojection error
-    point_min_track: int = 3  # ... and images that see them
-    outlier_threshold_m: float = 2.0  # robust Sim3: a frame further than this (or 3 sigma) from its logged position is out
-    gps_sigma_m: float = 0.5  # horizontal GPS error per axis (white noise plus slow bias), 1 sigma
-    gps_vertical_sigma_m: float = 1.0  # used when the heights are GPS altitudes
-    baro_sigma_m: float = 0.15  # barometric height, 1 sigma
-    velocity_sigma_m_s: float = 0.05  # GNSS velocity per axis, 1 sigma (white)
-    sync_sigma_s: float = 0.2  # video-to-log clock error, 1 sigma: a prior on the clock shift solved for
-    centre_sigma_m: float = 0.02  # camera centre noise in the model, metres
-    max_log_gap_s: float = 1.0  # a velocity gap longer than this starts a new stretch of the track
-    attitude_sigma_deg: float = 1.0  # camera up direction from the gimbal, 1 sigma
-    reject_sigma: float = 5.0  # frames with residuals over this many sigmas are dropped
-    max_extra_model_uncertainty_pct: float = 1.0  # a second, separate model is kept only below this
-    min_inlier_share: float = 0.2  # of a model's frames (and at least 10) that must agree with the log;
+    sift_first_octave: int | None = setting(None, "-1: SIFT also on the image upsampled 2x (3x slower), 0: not; "
+                                            "auto: -1 up to 800 px long side, else 0", minimum=-1, maximum=0)
+    fix_intrinsics: bool = setting(True, "hold camera.json's intrinsics fixed (no: pycolmap guesses them)")
+    mask_vegetation: bool = setting(True, "no features on masks/vegetation pixels")
+    mask_dilate_px: int = setting(5, "the vegetation mask grown by this before features are masked", "px",
+                                  minimum=0, maximum=200)
+    min_frames: int = setting(5, "fewest frames in the dataset to attempt a reconstruction", minimum=3, maximum=10000)
+    min_registered_frames: int = setting(5, "fewest frames the reconstruction must register", minimum=3,
+                                         maximum=10000)
+    min_registered_pct: float = setting(30.0, "share of the frames given that must register", "%",
+                                        minimum=0.0, maximum=100.0)
+    point_max_error_px: float = setting(2.0, "points kept in points.ply: mean reprojection error at most this",
+                                        "px", minimum=0.1, maximum=50.0)
+    point_min_track: int = setting(3, "points kept in points.ply: seen in at least this many images",
+                                   minimum=2, maximum=1000)
+    outlier_threshold_m: float = setting(2.0, "robust Sim3: a frame further than this (or 3 sigma) from its "
+                                         "logged position is out", "m", minimum=0.01, maximum=1000.0)
+    gps_sigma_m: float = setting(0.5, "horizontal GPS error per axis (white noise plus slow bias), 1 sigma", "m",
+                                 minimum=0.001, maximum=100.0)
+    gps_vertical_sigma_m: float = setting(1.0, "vertical GPS error, 1 sigma (when the heights are GPS altitudes)",
+                                          "m", minimum=0.001, maximum=100.0)
+    baro_sigma_m: float = setting(0.15, "barometric height error, 1 sigma", "m", minimum=0.001, maximum=100.0)
+    velocity_sigma_m_s: float = setting(0.05, "GNSS velocity error per axis, 1 sigma (white)", "m/s",
+                                        minimum=0.001, maximum=10.0)
+    sync_sigma_s: float = setting(0.2, "video-to-log clock error, 1 sigma: a prior on the clock shift solved for",
+                                  "s", minimum=0.001, maximum=60.0)
+    centre_sigma_m: float = setting(0.02, "camera centre noise in the model, 1 sigma", "m",
+                                    minimum=0.0001, maximum=10.0)
+    max_log_gap_s: float = setting(1.0, "a velocity gap longer than this starts a new stretch of the track", "s",
+                                   minimum=0.01, maximum=600.0)
+    attitude_sigma_deg: float = setting(1.0, "camera up direction from the gimbal, 1 sigma", "°",
+                                        minimum=0.01, maximum=45.0)
+    reject_sigma: float = setting(5.0, "frames with residuals over this many sigmas are dropped", "sigma",
+                                  minimum=1.0, maximum=100.0)
+    max_extra_model_uncertainty_pct: float = setting(1.0, "a second, separate model is kept only when its scale "
+                                                     "uncertainty is below this", "%", minimum=0.0, maximum=100.0)
     # the rest may be wrongly joined parts, each placed on its own
+    min_inlier_share: float = setting(0.2, "share of a model's frames (and at least 10) that must agree with "
+                                      "the log", "fraction", minimum=0.0, maximum=1.0)
     # auto: when the grown models leave under rebuild_below_share of the frames placed in agreement
     # with the log, or one was joined wrongly (split into parts), the model is built again on the
     # log's poses (``from_logged_poses``) and kept if it places more; always: that model in every
     # case; never
-    rebuild_on_log: str = "auto"
-    rebuild_below_share: float = 0.5
+    rebuild_on_log: str = setting("auto", "build the model again on the log's poses: auto (when few frames "
+                                  "agree with the log or one was joined wrongly), always or never",
+                                  choices=("auto", "always", "never"))
+    rebuild_below_share: float = setting(0.5, "auto rebuild when under this share of the frames agree with the log",
+                                         "fraction", minimum=0.0, maximum=1.0)
     # two-view stereo between neighbouring placed frames (``densify``): auto when the sparse cloud
     # has fewer than densify_below_points_per_frame points per placed frame; always; never
-    densify: str = "auto"
-    densify_below_points_per_frame: float = 40.0
-    dense_baseline_ratio: float = 0.08  # stereo baseline / the scene's median depth
-    dense_voxel_m: float = 0.05  # dense points fused on this grid, kept where two pairs agree
-    num_threads: int = -1
-    seed: int = 0
+    densify: str = setting("auto", "two-view stereo between neighbouring frames: auto (when the sparse cloud is "
+                           "thin), always or never", choices=("auto", "always", "never"))
+    densify_below_points_per_frame: float = setting(40.0, "auto densify: the sparse cloud has fewer points than "
+                                                    "this per placed frame", "points/frame",
+                                                    minimum=0.0, maximum=1e6)
+    dense_baseline_ratio: float = setting(0.08, "stereo baseline over the scene's median depth", "ratio",
+                                          minimum=0.001, maximum=1.0)
+    dense_voxel_m: float = setting(0.05, "dense points fused on this grid, kept where two pairs agree", "m",
+                                   minimum=0.001, maximum=5.0)
+    num_threads: int = setting(-1, "threads for pycolmap (-1: every core)", minimum=-1, maximum=1024)
+    seed: int = setting(0, "random seed (RANSAC, matching)", minimum=0, maximum=2**31 - 1)
 
 
 class SfmStage(Stage):

@@ -14,6 +14,7 @@ import cv2
 import numpy as np
 
 from uvrsab_gcs.models import OnnxMaskModel
+from uvrsab_gcs.settings_fields import setting
 from uvrsab_gcs.stages import Figure, Stage, StageOutput
 
 def exgr_mask(image_bgr: np.ndarray, threshold: float = 0.1, open_px: int = 3, close_px: int = 7,
@@ -47,12 +48,17 @@ def exgr_mask(image_bgr: np.ndarray, threshold: float = 0.1, open_px: int = 3, c
 
 @dataclass
 class VegetationSettings:
-    exgr_threshold: float = 0.1
-    open_px: int = 3
-    close_px: int = 7
-    fill_holes_frac: float = 0.01  # holes in a mask region smaller than this share of the frame are filled
-    model_path: str | None = None  # ONNX segmenter; None: the classical ExGR index
-    model_threshold: float = 0.5
+    exgr_threshold: float = setting(0.1, "ExGR index above which a pixel is vegetation (higher: fewer pixels)",
+                                    "index", minimum=-3.0, maximum=3.0)
+    open_px: int = setting(3, "morphological opening that removes isolated green pixels (0 or 1: off)", "px",
+                           minimum=0, maximum=101)
+    close_px: int = setting(7, "morphological closing that joins the gaps between leaves (0 or 1: off)", "px",
+                            minimum=0, maximum=101)
+    fill_holes_frac: float = setting(0.01, "holes in a mask region smaller than this share of the frame are "
+                                     "filled (0: off)", "fraction", minimum=0.0, maximum=1.0)
+    model_path: str | None = setting(None, "ONNX segmenter; none: the classical ExGR index")
+    model_threshold: float = setting(0.5, "the ONNX segmenter's probability above which a pixel is vegetation",
+                                     "fraction", minimum=0.0, maximum=1.0)
 
 
 class VegetationStage(Stage):

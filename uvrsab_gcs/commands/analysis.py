@@ -2,35 +2,39 @@
 
 from __future__ import annotations
 
+import dataclasses
+import shutil
 import sys
+import textwrap
 from pathlib import Path
 from typing import Optional
 
 import typer
 
 from ..dataset import FlightDataset
+from ..errors import UserError
+from ..settings_fields import number_text, setting_fields
 from ..stages import ProgressEvent, check_stage_settings, discover_stages, parse_set_options, run_stages
 from .common import print_json
 
 
 def register(app: typer.Typer) -> None:
     @app.command()
-    def stages(json_out: bool = typer.Option(False, "--json", help="Print the stages as JSON.")) -> None:
-        """List the installed analysis stages (entry-point group uvrsab.stages)."""
+    def stages(
+        names: list[str] = typer.Argument(None, help="Show only these stages (default: all)."),
+        json_out: bool = typer.Option(False, "--json", help="Print the stages as JSON."),
+    ) -> None:
+        """List the installed analysis stages (entry-point group uvrsab.stages) and their settings:
+        unit, default, choices or bounds and help, wrapped to the terminal's width (COLUMNS)."""
         found, broken = discover_stages()
+        unknown = [n for n in names or [] if n not in found]
+        if unknown:
+            raise UserError(f"unknown stage {', '.join(unknown)} (installed: {', '.join(found) or 'none'})")
+        shown = {n: s for n, s in found.items() if not names or n in names}
         if json_out:
-            print_json({"stages": [s.describe() for s in found.values()], "broken": broken})
+            print_json({"stages": [s.describe() for s in shown.values()], "broken": broken})
             return
-        from rich.console import Console
-        from rich.table import Table
-
-        table = Table(title="installed analysis stages")
-        for col in ("name", "reads", "writes", "modes", "description"):
-            table.add_column(col)
-        for s in found.values():
-            table.add_row(s.name, ", ".join(s.reads), ", ".join(s.writes),
-                          ", ".join(s.modes) if s.modes else "all", s.description)
-        Console().print(table)
+        sys.stdout.write(stages_text(shown, shutil.get_terminal_size((100, 24)).columns))
         for name, why in broken.items():
             print(f"broken plugin {name}: {why}", file=sys.stderr)
 
@@ -58,6 +62,67 @@ def register(app: typer.Typer) -> None:
             _print_summary(ran)
         if any(v.get("status") == "failed" for v in ran.values()):
             raise typer.Exit(1)
+
+
+def _value_text(value) -> str:
+    """A default as ``--set`` takes it: yes/no, none, comma-separated lists, numbers as typed."""
+    if value is None:
+        return "none"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, (list, tuple)):
+        return ",".join(_value_text(v) for v in value) or "(empty)"
+    return number_text(value) if isinstance(value, (int, float)) else str(value)
+
+
+def _kind_text(f) -> str:
+    kinds = {"float": "number", "int": "whole number", "bool": "yes/no", "choice": "one of", "str": "text"}
+    if f.kind in ("list", "tuple"):
+        items = {"float": "numbers", "int": "whole numbers"}.get(f.item, "names")
+        text = f"{f.length} {items}" if f.length else f"{items}, comma-separated"
+    else:
+        text = "file path" if f.kind == "str" and f.name.endswith("_path") else kinds.get(f.kind, f.kind)
+    return text + (" or none" if f.optional else "")
+
+
+def stages_text(stages: dict, width: int = 100) -> str:
+    """``uvrsab stages`` as text no wider than ``width`` (at least 40): per stage its description,
+    modes, reads and writes, then per setting a line with its unit, default and choices or bounds
+    and its help below it, every line wrapped (never cut)."""
+    width = max(40, int(width))
+
+    def wrap(text: str, indent: str, rest: str | None = None) -> list[str]:
+        return textwrap.wrap(text, width, initial_indent=indent, subsequent_indent=rest or indent,
+                             break_on_hyphens=False) or [indent.rstrip()]
+
+    out: list[str] = []
+    for s in stages.values():
+        head = f"{s.name}: "
+        out += wrap(s.description or "(no description)", head, " " * len(head))
+        out += wrap(", ".join(s.modes) if s.modes else "all", "  modes: ", "         ")
+        reads = ", ".join(s.reads) + (f"; optional: {', '.join(s.optional_reads)}" if s.optional_reads else "")
+        out += wrap(reads or "nothing", "  reads: ", "         ")
+        out += wrap(", ".join(s.writes) or "nothing", "  writes: ", "          ")
+        fields = setting_fields(s.Settings)
+        if not fields:
+            out += ["  settings: none", ""]
+            continue
+        out += wrap(f"settings (--set {s.name}.NAME=VALUE):", "  ")
+        for f in fields:
+            default = "(required)" if f.default is dataclasses.MISSING else _value_text(f.default)
+            symbol = 0 < len(f.unit) <= 4  # m, px, s, °, %, m/s, m²: after the value; fraction, sigma: in words
+            unit = "" if not symbol or f.default is None else (f.unit if f.unit in ("°", "%") else f" {f.unit}")
+            line = f"{f.name} = {default}{unit}"
+            detail = [_kind_text(f)]
+            if f.bounds_text:
+                each = "each " if f.kind in ("list", "tuple") else ""
+                detail[0] += f" {f.bounds_text}" if f.kind == "choice" else f", {each}{f.bounds_text}"
+            if f.unit and not unit:
+                detail.append(f.unit)
+            out += wrap(f"{line}  [{'; '.join(detail)}]", "    ", "        ")
+            out += wrap(f.help or "(no help)", "        ")
+        out.append("")
+    return "\n".join(out) + ("\n" if out else "no stages installed\n")
 
 
 def _plain_events(ev: ProgressEvent) -> None:

@@ -11,6 +11,8 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+from textual.widgets import Static
+
 from ..settings_fields import SettingField, convert_value, setting_fields
 
 UNIT_SUFFIXES = {
@@ -24,13 +26,15 @@ class FieldSpec(SettingField):
     """One form field (a ``SettingField``): ``kind`` is float, int, bool, str or choice."""
 
     @property
-    def unit(self) -> str:
+    def form_unit(self) -> str:
+        """The unit the form shows: the name's suffix, else "0..1" for an overlap, else the
+        declared ``unit`` (``SettingField.unit``, which this class must not shadow)."""
         for suffix, unit in UNIT_SUFFIXES.items():
             if self.name.endswith(suffix):
                 return unit
         if "overlap" in self.name and self.kind == "float":
             return "0..1"
-        return ""
+        return self.unit if self.unit not in ("", "fraction") else ""
 
     @property
     def label(self) -> str:
@@ -39,7 +43,7 @@ class FieldSpec(SettingField):
             if base.endswith(suffix):
                 base = base[: -len(suffix)]
                 break
-        unit = self.unit
+        unit = self.form_unit
         return base.replace("_", " ") + (f" ({unit})" if unit else "")
 
     def default_text(self) -> str:
@@ -83,3 +87,37 @@ def parse_form(specs: list[FieldSpec], texts: dict[str, str]) -> tuple[dict, dic
         except ValueError as exc:
             errors[spec.name] = str(exc)
     return values, errors
+
+
+def help_text(spec: FieldSpec) -> str:
+    """The field's help on one line, then its unit and its choices or bounds in brackets (what
+    the form shows under the field and in its tooltip): ``long side of the images [px; 0 to 20000]``."""
+    unit = spec.unit if spec.unit and f"({spec.unit})" not in spec.label else ""  # the label shows m, px ...
+    bounds = spec.bounds_text
+    if spec.choices and all(str(c) in (spec.help or "") for c in spec.choices):
+        bounds = ""  # the help names them already
+    extra = [x for x in (unit, bounds) if x]
+    if spec.optional and spec.kind != "choice":
+        extra.append("empty: auto")
+    tail = f" [{'; '.join(extra)}]" if extra else ""
+    return (spec.help or spec.name.replace("_", " ")) + tail
+
+
+def field_rows(label: str, widget, spec: FieldSpec, **row) -> list:
+    """A form row (the label and ``widget``, ``row``: its ``id`` and ``classes``) and under it
+    the field's help in dim text (``FieldHelp``, wrapped to the form's width), which is also the
+    widget's tooltip."""
+    from .widgets import labelled
+
+    widget.tooltip = help_text(spec)
+    return [labelled(label, widget, **row), FieldHelp(spec)]
+
+
+class FieldHelp(Static):
+    """The dim help line (``help_text``) under a form field; ``spec`` is the field it explains."""
+
+    DEFAULT_CSS = "FieldHelp { color: $text-muted; height: auto; padding: 0 0 0 1; }"
+
+    def __init__(self, spec: FieldSpec, **kwargs) -> None:
+        super().__init__(help_text(spec), markup=False, classes="form-help", **kwargs)
+        self.spec = spec

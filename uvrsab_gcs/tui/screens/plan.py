@@ -14,7 +14,7 @@ from textual.widgets import Footer, Input, Select, Static, Tab, Tabs
 from ...errors import UserError
 from ...site import site_from_geojson
 from .. import planning
-from ..forms import FieldSpec, parse_form
+from ..forms import FieldSpec, field_rows, parse_form
 from ..mapview import MapCanvas, layers_for
 from ..widgets import FilePicker, MessageLine, ScreenBar, SessionScreen, labelled
 
@@ -109,7 +109,7 @@ class PlanScreen(SessionScreen):
             else:
                 widget = Input(text, id=f"f-{spec.name}", compact=True, tooltip=spec.help or None,
                                placeholder="auto" if spec.optional else "")
-            rows.append(labelled(spec.label[:22], widget, classes="form-row"))
+            rows += field_rows(spec.label[:22], widget, spec, classes="form-row")  # the row, then its help (dim)
         await box.mount_all(rows)
         self.specs = specs
         self._schedule(0)

@@ -16,7 +16,7 @@ from textual.widgets.selection_list import Selection
 
 from ...errors import UserError
 from .. import processing
-from ..forms import parse_value
+from ..forms import field_rows, help_text, parse_value
 from ..widgets import MessageLine, MessageScreen, ScreenBar, labelled
 
 STATUS_TEXT = {"start": "running", "done": "ok", "skipped": "up to date", "failed": "FAILED",
@@ -180,7 +180,7 @@ class ProcessScreen(MessageScreen):
                         tooltip=f.help or None)
             inp.spec = f  # type: ignore[attr-defined]
             inp.stage = stage  # type: ignore[attr-defined]
-            rows.append(labelled(f.label[:17], inp, classes="form-row"))
+            rows += field_rows(f.label[:17], inp, f, classes="form-row")  # the row, then its help (dim)
         form.mount_all(rows)
 
     @on(Input.Changed)
@@ -192,7 +192,7 @@ class ProcessScreen(MessageScreen):
         try:
             parse_value(spec, event.value)
             event.input.remove_class("-invalid")
-            event.input.tooltip = spec.help or None
+            event.input.tooltip = help_text(spec)
         except ValueError as exc:
             event.input.add_class("-invalid")
             event.input.tooltip = str(exc)
