@@ -242,8 +242,9 @@ def test_stitch_nse_roof_layout_against_the_painted_truth(tmp_path):
     for name in ("stitch", "nse", "roof_layout"):
         assert results["stages"][name]["status"] == "ok", results["stages"][name].get("error")
     figures = {k: v["value"] for k, v in results["stages"]["roof_layout"]["figures"].items()}
-    assert set(figures) == {"occupancy_pct", "roof_area_m2", "nse_area_m2", "objects", "frames_used",
-                            "mosaic_rmse_px", "anchored"}
+    assert set(figures) == {"occupancy_pct", "occupancy_uncertainty_pct", "roof_area_m2", "nse_area_m2", "objects",
+                            "frames_used", "mosaic_rmse_px", "anchored"}
+    assert 0 < figures["occupancy_uncertainty_pct"] < 0.5 * figures["occupancy_pct"]
     # the truth on the plane, seen by the frames (the texture's covered part)
     covered = np.zeros(tex.shape[:2], bool)
     for M in (plane_from_frame(e, n, y) for e, n, y in poses):

@@ -74,7 +74,8 @@ def test_report_brings_several_flights_together(tmp_path):
     rep = build_report([roof, frontal])
     kinds = [(f["kind"], f["mode"]) for f in rep["findings"]]
     assert kinds == [("gap", "roof"), ("roof area", "roof"), ("plan", "roof"), ("roof area", "roof"),
-                     ("plan", "roof"), ("occupancy", "roof"), ("gap", "frontal")]
+                     ("plan", "roof"), ("occupancy", "roof"), ("gap", "frontal"),
+                     ("building height", None), ("building height", None)]  # the site file's, for the screening
     assert [f["subject"] for f in rep["findings"] if f["kind"] == "roof area"] == [["A"], ["B"]]
     plan_b = [s for s in rep["screening"] if s["subject"] == "B" and "re-entrant" in s["indicator"]]
     assert [s["flag"] for s in plan_b] == [True, False]  # 0.2: beyond IS 1893's 15 %, within FEMA's 25 %

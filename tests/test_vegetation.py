@@ -88,7 +88,8 @@ def test_vegetation_stage_through_the_runner(tmp_path):
     for m, t in zip(masks, truths):
         assert iou(cv2.imread(str(m), cv2.IMREAD_GRAYSCALE) > 0, t) > 0.95
     assert res["pictures"] == ["figures/vegetation_overlay.jpg"]
-    assert ds.read_image("figures/vegetation_overlay.jpg").shape[:2] == (240, 640)
+    shape = ds.read_image("figures/vegetation_overlay.jpg").shape[:2]
+    assert shape[1] == 640 and 240 < shape[0] < 300  # frame and overlay side by side, a legend strip below
     expected = 100 * np.mean([t.mean() for t in truths])
     assert res["figures"]["vegetation_fraction_mean"]["value"] == pytest.approx(expected, abs=1.0)
 

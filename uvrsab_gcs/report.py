@@ -8,6 +8,13 @@ together across datasets, and the screening indicators (``uvrsab_gcs.screening``
 ``write_report`` writes it as one self-contained HTML file (``report_html``), its JSON twin and a
 CSV of the parameters. The report knows no stage by name: it groups what ``results.json`` holds,
 and its distance, roof and mosaic sections appear when their artefacts exist.
+
+What a reader must know is said where the figure is: each figure's provenance (``measured``,
+``map``, ``assumed``, ``simulated``) and source; a banner when any input is simulated; a building
+height from OSM ``building:levels`` marked *estimated* (the site keeps ``height_estimated``);
+every uncertainty as ``VALUE UNIT ± SIGMA UNIT (1 sigma)``, the value rounded to its sigma; m² in
+the text (the JSON's unit strings stay as the stages wrote them); an area whose own stage says
+it has no confident area shown with that warning and no error bar.
 """
 
 from __future__ import annotations
@@ -16,7 +23,9 @@ import csv
 import datetime as dt
 import hashlib
 import io
+import math
 import os
+import re
 from pathlib import Path
 from typing import Iterable
 
@@ -34,8 +43,84 @@ UNIT_SUFFIXES = ("_m2", "_px", "_pct", "_deg", "_s", "_m")
 LOW_SYNC_CONFIDENCE = 0.3
 
 
+# one unit style in the text a person reads (the JSON keeps the stages' unit strings)
+HUMAN_UNITS = {"m2": "m²", "m^2": "m²", "sq m": "m²", "m3": "m³", "m^3": "m³", "deg": "°"}
+# a stage's note or figure saying its area is not to be trusted as a measurement
+NOT_CONFIDENT = re.compile(r"no confident|not confident", re.I)
+PROVENANCE_MARKS = {"measured": "", "simulated": "simulated", "map": "from the map", "assumed": "assumed"}
+# what each of the project's pictures shows and what to look at in it (a plugin's own picture is
+# captioned with its stage's description)
+PICTURE_CAPTIONS = {
+    "figures/distance_top.png": "Top view of the two facades' points with the fitted planes: the lines L1..Ln "
+                                "are the measured gaps; check that each plane lies on its facade.",
+    "figures/distance_along_gap.png": "Looking along the gap: the two facades as vertical bands; the gap is the "
+                                      "space between the yellow planes at each height.",
+    "figures/roof_mask_overlay.jpg": "The frame that shows the roof best (whole roof in view, largest roof share), "
+                                     "roof mask tinted: check the tint covers the roof and nothing beside it.",
+    "figures/roof_area_mask.jpg": "The frame the roof plan was taken from, measured roof mask tinted: the "
+                                  "outline should follow the roof edge all round.",
+    "figures/roof_plan.png": "The measured roof plan (north up) with edge lengths and area: compare its shape "
+                             "with the building.",
+    "figures/nse_overlay.jpg": "The roof mosaic with the rooftop objects found (red) inside the roof outline "
+                               "(green): check every tank, AC unit or panel is red and little else is.",
+    "figures/roof_layout_overlay.jpg": "Roof layout: roof tinted green, objects red with their boxes; the "
+                                       "occupancy is the red area over the roof area.",
+    "figures/vegetation_overlay.jpg": "The frame with the most vegetation (left) and its vegetation mask "
+                                      "(magenta, right): check the mask keeps to trees and grass.",
+    "figures/stitch_mosaic.jpg": "The stitched roof mosaic (largest piece): look for doubled edges or tears, "
+                                 "which mean the frames were placed wrong.",
+    "figures/sfm_cloud.png": "Top view of the reconstructed point cloud with the camera centres: the roof and "
+                             "walls should be sharp, the cameras on the flown track.",
+}
+
+
+def human_unit(unit: str) -> str:
+    """The unit as the report's text writes it (m² for m2)."""
+    return HUMAN_UNITS.get(unit, unit) if isinstance(unit, str) else unit
+
+
+def human_text(text: str) -> str:
+    """A stage's note or description in the report's one unit style: m² for m2, ± for +-."""
+    text = re.sub(r"(?<![\w/.])m2\b", "m²", str(text))
+    text = re.sub(r"(?<![\w/.])m\^2\b", "m²", text)
+    return _PM.sub(_pm_text, text)
+
+
+_PM = re.compile(r"(?P<v>-?\d+(?:\.\d+)?)(?: ?(?P<u1>m²|mm|cm|km|ms|m|%|px|s|°))? ?(?:\+-|\+/-|±) ?(?P<s>\d+(?:\.\d+)?)"
+                 r"(?: ?(?P<u2>m²|mm|cm|km|ms|m|%|px|s|°)(?![\w²]))?(?P<one> ?\(1 sigma)?")
+
+
+def _pm_text(m: re.Match) -> str:
+    """``2.991 +- 0.015 m`` in a stage's note as ``2.991 m ± 0.015 m (1 sigma)``."""
+    unit = m.group("u1") or m.group("u2") or ""
+    sep = " " if unit else ""
+    one = m.group("one") or " (1 sigma)"
+    return f"{m.group('v')}{sep}{unit} ± {m.group('s')}{sep}{unit}{one}"
+
+
+def fmt_pm(value, sigma, unit: str = "") -> str:
+    """A value with its 1-sigma uncertainty as a person writes it: ``2.991 m ± 0.015 m (1 sigma)``.
+    The sigma is given to two significant digits and the value to the same decimal place."""
+    unit = human_unit(unit or "")
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or value != value:
+        return fmt_value(value, unit)
+    if not isinstance(sigma, (int, float)) or isinstance(sigma, bool) or sigma != sigma or sigma < 0:
+        return fmt_value(value, unit)
+    if sigma == 0:
+        decimals = 3
+    else:
+        decimals = 1 - math.floor(math.log10(sigma))
+    sep = " " if unit else ""
+    if decimals <= 0:
+        v, sg = f"{round(value, decimals):.0f}", f"{round(sigma, decimals):.0f}"
+    else:
+        v, sg = f"{value:.{decimals}f}", f"{sigma:.{decimals}f}"
+    return f"{v}{sep}{unit} ± {sg}{sep}{unit} (1 sigma)"
+
+
 def fmt_value(value, unit: str = "") -> str:
     """A value as a person writes it: numbers rounded to what they mean, lists joined, no reprs."""
+    unit = human_unit(unit) if unit else unit
     if value is None:
         return "—"
     if isinstance(value, bool):
@@ -121,6 +206,7 @@ def parameter_rows(ds_entry: dict, descriptions: dict[str, str]) -> list[dict]:
                 "value": f.get("value"), "unit": f.get("unit", ""),
                 "uncertainty": unc.get("value") if unc else None, "method": method,
                 "description": f.get("description", ""),
+                "provenance": f.get("provenance") or "measured", "source": f.get("source") or "",
             })
     return rows
 
@@ -165,6 +251,7 @@ def dataset_entry(ds: FlightDataset) -> dict:
             "figures": e.get("figures", {}), "settings": e.get("settings", {}),
             "inputs": sorted(e.get("inputs", {})), "pictures": [p for p in e.get("pictures", []) if ds.has(p)],
             "wall_s": e.get("wall_s"), "versions": e.get("versions", {}), "notes": e.get("notes", []),
+            "fix": e.get("fix"),
         })
     artefacts = {}
     for names in SECTION_ARTEFACTS.values():
@@ -209,51 +296,160 @@ def _value(figures: dict, building: str | None, name: str):
     return f.get("value") if isinstance(f, dict) else None
 
 
-def findings(entries: list[dict]) -> list[dict]:
-    """The site's findings across datasets: each gap, roof plan and occupancy, with where it came from."""
+def _figure(figures: dict, building: str | None, name: str) -> dict:
+    f = figures.get(f"{building}.{name}" if building else name)
+    return f if isinstance(f, dict) else {}
+
+
+def _stage_of(entry: dict, name: str) -> dict:
+    return next((st for st in entry["stages"] if st["stage"] == name), {"notes": [], "figures": {}})
+
+
+def _related_notes(entry: dict, stage: str, subject: list[str], pattern: re.Pattern) -> list[str]:
+    """The stage's notes matching ``pattern`` that are about ``subject``: a note that names one of
+    the subject's buildings, or that names none of the dataset's buildings (about the whole flight)."""
+    names = [str(b) for b in entry["buildings"]]
+    out = []
+    for note in _stage_of(entry, stage).get("notes") or []:
+        if not pattern.search(str(note)):
+            continue
+        named = [b for b in names if re.search(rf"(?<![\w]){re.escape(b)}(?![\w])", str(note))]
+        if not named or any(b in named for b in subject):
+            out.append(human_text(note))
+    return out
+
+
+def _confident(figs: dict, building: str | None, base: str) -> bool | None:
+    """False when the stage says so in a figure (``BASE_confident`` or ``confident``)."""
+    for key in (f"{base}_confident", "confident"):
+        v = _value(figs, building, key)
+        if v is not None:
+            return str(v).lower() not in ("false", "no", "0")
+    return None
+
+
+def _finding(kind: str, subject: list, value_fig: dict, unit: str, sigma, entry: dict | None, stage: str | None,
+             **extra) -> dict:
+    prov = value_fig.get("provenance") or "measured"
+    marks = [PROVENANCE_MARKS[prov]] if PROVENANCE_MARKS.get(prov) else []
+    out = {"kind": kind, "subject": subject, "dataset": entry["name"] if entry else None,
+           "value": value_fig.get("value"), "unit": unit, "uncertainty": sigma,
+           "uncertainty_unit": unit if sigma is not None else None,
+           "provenance": prov, "figure_source": value_fig.get("source") or "", "marks": marks,
+           "confident": True, "warnings": [],
+           "mode": entry["mode"] if entry else None,
+           "source": f"{entry['name']} ({entry['mode']})" if entry else "site file", "stage": stage}
+    out.update(extra)
+    return out
+
+
+def finding_text(f: dict) -> str:
+    """The finding's value as the report writes it: with its unit and 1 sigma, or the reason it
+    has none (an area its stage calls not confident)."""
+    unit = "" if f["unit"] in ("ratio", "") else f["unit"]
+    if f.get("shape_class"):
+        return f"shape {f['shape_class']}, re-entrant ratio {fmt_value(f['value'])}"
+    if f.get("uncertainty") is not None and f.get("confident", True):
+        return fmt_pm(f["value"], f["uncertainty"], unit)
+    text = fmt_value(f["value"], unit)
+    if not f.get("confident", True):
+        text += " (no confident area: no 1 sigma given)"
+    return text
+
+
+def findings(entries: list[dict], heights: dict[str, dict] | None = None) -> list[dict]:
+    """The site's findings across datasets: each gap, roof plan and occupancy, with where it came
+    from (provenance, source) and what it rests on; then the building heights the screening
+    uses (from the site file: a map, marked *estimated* when from OSM storeys)."""
     out = []
     for e in entries:
-        src = f"{e['name']} ({e['mode']})"
         dist = e["artefacts"].get("distance.json") or {}
         for stage, _, figs in _per_building(e, "gap_m")[:1]:
             pair = list(dist.get("between") or e["buildings"][:2])
-            out.append({"kind": "gap", "subject": pair, "value": _value(figs, None, "gap_m"), "unit": "m",
-                        "uncertainty": _value(figs, None, "uncertainty_m"), "mode": e["mode"], "source": src,
-                        "stage": stage})
+            out.append(_finding("gap", pair, _figure(figs, None, "gap_m"), "m", _value(figs, None, "uncertainty_m"),
+                                e, stage))
         roof = e["artefacts"].get("roof_area.json") or {}
         main = roof.get("main") if isinstance(roof, dict) else None
         for stage, building, figs in _per_building(e, "area_m2"):
             who = [building] if building else ([main] if main else e["buildings"])
-            out.append({"kind": "roof area", "subject": who, "value": _value(figs, building, "area_m2"),
-                        "unit": "m²", "uncertainty": _value(figs, building, "area_uncertainty_m2"),
-                        "mode": e["mode"], "source": src, "stage": stage})
+            f = _finding("roof area", who, _figure(figs, building, "area_m2"), "m²",
+                         _value(figs, building, "area_uncertainty_m2"), e, stage,
+                         figure=f"{building}.area_m2" if building else "area_m2")
+            doubts = _related_notes(e, stage, [str(b) for b in who], NOT_CONFIDENT)
+            if _confident(figs, building, "area") is False or doubts:
+                f["confident"] = False
+                f["uncertainty_stage"] = f["uncertainty"]
+                f["uncertainty"] = f["uncertainty_unit"] = None
+                f["warnings"] = doubts or ["the stage marks this area as not confident"]
+                f["marks"].append("not confident")
+            out.append(f)
             ratio = _value(figs, building, "reentrant_ratio")
             shape = _value(figs, building, "shape_class")
             if ratio is not None or shape is not None:
-                out.append({"kind": "plan", "subject": who, "value": ratio, "unit": "ratio", "shape_class": shape,
-                            "mode": e["mode"], "source": src, "stage": stage})
+                out.append(_finding("plan", who, _figure(figs, building, "reentrant_ratio"), "ratio", None, e, stage,
+                                    shape_class=shape))
         for stage, building, figs in _per_building(e, "occupancy_pct"):
-            out.append({"kind": "occupancy", "subject": [building] if building else e["buildings"],
-                        "value": _value(figs, building, "occupancy_pct"), "unit": "%", "uncertainty": None,
-                        "mode": e["mode"], "source": src, "stage": stage})
+            out.append(_finding("occupancy", [building] if building else e["buildings"],
+                                _figure(figs, building, "occupancy_pct"), "%",
+                                _value(figs, building, "occupancy_uncertainty_pct"), e, stage))
+    chosen = list(dict.fromkeys(b for e in entries for b in e["buildings"]))
+    for name in chosen:
+        h = (heights or {}).get(name)
+        if not h:
+            continue
+        fig = {"value": h["height_m"], "provenance": "map", "source": h["source"]}
+        f = _finding("building height", [name], fig, "m", None, None, None)
+        f["marks"] = ["estimated"] if h["estimated"] else ["from the map"]
+        out.append(f)
+    for f in out:
+        f["text"] = finding_text(f)
     return out
 
 
-def _heights(datasets: list[FlightDataset]) -> dict[str, float]:
+def height_records(datasets: list[FlightDataset]) -> dict[str, dict]:
+    """Each building's height from the site file, with where it came from: ``estimated`` when the
+    site has it from OSM ``building:levels`` (storeys x a storey height), else the file's
+    ``height_m`` (a map's value: not measured by the flights either)."""
     for ds in datasets:
         site = ds.site()
         if site is not None:
-            return {n: b.height_m for n, b in site.buildings.items()}
+            return {n: {"height_m": b.height_m, "estimated": bool(b.height_estimated),
+                        "source": ("site file: estimated from OSM building:levels x storey height"
+                                   if b.height_estimated else "site file: height_m (a map, not measured)")}
+                    for n, b in site.buildings.items()}
     return {}
+
+
+def _heights(datasets: list[FlightDataset]) -> dict[str, float]:
+    return {n: h["height_m"] for n, h in height_records(datasets).items()}
+
+
+def simulated_inputs(entries: list[dict]) -> list[dict]:
+    """The datasets whose inputs are simulated: the capture says so (``capture["simulated"]``,
+    set by ingest from the simulator's marker), or a figure is published as ``simulated``."""
+    out = []
+    for e in entries:
+        why = e["capture"].get("simulated")
+        figs = [f"{st['stage']}.{k}" for st in e["stages"] for k, f in st["figures"].items()
+                if isinstance(f, dict) and f.get("provenance") == "simulated"]
+        if why or figs:
+            out.append({"dataset": e["name"], "simulated": why if isinstance(why, str) else (bool(why) or None),
+                        "figures_simulated": len(figs)})
+    return out
 
 
 def warnings(entry: dict) -> list[str]:
     out = []
+    if entry["capture"].get("simulated"):
+        out.append(f"simulated flight ({entry['capture']['simulated']}): its figures measure the method on "
+                   "simulated imagery and log, not a real building")
     for st in entry["stages"]:
         if st["status"] in ("failed", "blocked"):
-            out.append(f"stage {st['stage']} {st['status']}: {st['error']}")
+            fix = st.get("fix")
+            out.append(f"stage {st['stage']} {st['status']}: {human_text(st['error'])}" + (f" ({fix})" if fix and
+                       fix not in str(st["error"]) else ""))
         for note in st["notes"]:
-            out.append(f"stage {st['stage']}: {note}")
+            out.append(f"stage {st['stage']}: {human_text(note)}")
     for fl in entry["frames_flagged"]:
         out.append(f"{fl['count']} frame(s) left out: {fl['reason']}")
     sync = entry["sync"]
@@ -272,18 +468,33 @@ def build_report(datasets: FlightDataset | Iterable[FlightDataset]) -> dict:
         raise UserError("give at least one flight dataset")
     descriptions = _stage_descriptions()
     entries = [dataset_entry(ds) for ds in dss]
-    found = findings(entries)
-    heights = _heights(dss)
+    for e in entries:  # one line per picture saying what to look at
+        for st in e["stages"]:
+            st["captions"] = {p: picture_caption(p, st["stage"], descriptions.get(st["stage"], ""))
+                              for p in st["pictures"]}
+    records = height_records(dss)
+    heights = {n: h["height_m"] for n, h in records.items()}
+    found = findings(entries, records)
     sites = sorted({e["site"] for e in entries if e["site"]})
     rows = [r for e in entries for r in parameter_rows(e, descriptions)]
+    doubtful = {(f["dataset"], f["stage"], f["figure"]): f["warnings"] for f in found
+                if not f.get("confident", True) and f.get("figure")}
+    for r in rows:  # an area its stage calls not confident: its 1 sigma is not shown as one
+        why = doubtful.get((r["dataset"], r["stage"], r["parameter"]))
+        if why is not None:
+            r["confident"], r["warnings"] = False, why
     report = {
         "title": f"Inspection report: {', '.join(sites) or 'flights'}",
         "generated_utc": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
         "sites": sites, "datasets": entries, "findings": found,
-        "screening": screening_indicators(found, heights, "site file (heights are not measured by the flights)"),
+        "screening": screening_indicators([f for f in found if f["kind"] != "building height"], heights,
+                                          "site file (heights are not measured by the flights)",
+                                          estimated={n for n, h in records.items() if h["estimated"]}),
         "parameters": rows,
         "warnings": {e["name"]: warnings(e) for e in entries},
         "heights_m": heights,
+        "heights": records,
+        "simulated": simulated_inputs(entries),
     }
     if len(sites) > 1:
         report["warnings"]["(all)"] = [f"the datasets are of different sites: {', '.join(sites)}"]
@@ -292,9 +503,17 @@ def build_report(datasets: FlightDataset | Iterable[FlightDataset]) -> dict:
     return report
 
 
+def picture_caption(picture: str, stage: str, description: str = "") -> str:
+    """One line saying what the picture shows and what to look at (never its file path)."""
+    if picture in PICTURE_CAPTIONS:
+        return PICTURE_CAPTIONS[picture]
+    return f"{stage}: {human_text(description)}" if description else f"a picture of stage {stage}"
+
+
 def parameters_csv(report: dict) -> str:
     buf = io.StringIO()
-    cols = ["dataset", "mode", "stage", "parameter", "value", "unit", "uncertainty", "method", "description"]
+    cols = ["dataset", "mode", "stage", "parameter", "value", "unit", "uncertainty", "method", "description",
+            "provenance", "source"]
     w = csv.DictWriter(buf, fieldnames=cols, lineterminator="\n")
     w.writeheader()
     for r in report["parameters"]:

@@ -12,18 +12,31 @@ import html
 import io
 
 from .dataset import FlightDataset
-from .report import SECTION_ARTEFACTS, fmt_value
+from .report import SECTION_ARTEFACTS, fmt_pm, fmt_value, human_text, human_unit, uncertainty_of
 
 esc = html.escape
 
 _CSS = """body{font-family:system-ui,sans-serif;margin:2em auto;max-width:76em;color:#222;padding:0 1em}
 h1{font-size:1.5em}h2{font-size:1.2em;margin-top:2em;border-bottom:2px solid #446}h3{font-size:1em}
-table{border-collapse:collapse;margin:.5em 0}td,th{border:1px solid #ddd;padding:.25em .6em;text-align:left;vertical-align:top}
-th{background:#f0f0f4}td.num{text-align:right;font-variant-numeric:tabular-nums}
+table{border-collapse:collapse;margin:.5em 0;max-width:100%;break-inside:avoid;page-break-inside:avoid}
+tr,td,th{break-inside:avoid;page-break-inside:avoid}thead{display:table-header-group}
+td,th{border:1px solid #ddd;padding:.25em .6em;text-align:left;vertical-align:top;overflow-wrap:break-word}
+th{background:#f0f0f4}td.num{text-align:right;font-variant-numeric:tabular-nums;white-space:nowrap}
 .ok,.clear{color:#070}.failed,.blocked,.raised{color:#b00;font-weight:bold}.skipped,.not-applicable,.unknown{color:#777}
-img{max-width:100%;border:1px solid #ccc;margin:.3em 0}figure{display:inline-block;margin:.5em;max-width:48%;vertical-align:top}
-figcaption{font-size:.85em;color:#555}code{font-size:.85em}.indicative{background:#fff6d5;border:1px solid #e0c060;padding:.5em 1em}
-.warn li{color:#8a4b00}small{color:#666}"""
+img{max-width:100%;height:auto;border:1px solid #ccc;margin:.3em 0}
+figure{display:inline-block;margin:.5em;max-width:48%;vertical-align:top;break-inside:avoid;page-break-inside:avoid}
+figure svg{max-width:100%;height:auto}
+figcaption{font-size:.85em;color:#555}code{font-size:.85em;overflow-wrap:anywhere;word-break:break-all}
+.indicative{background:#fff6d5;border:1px solid #e0c060;padding:.5em 1em}
+.banner{background:#ffe3e0;border:2px solid #c0392b;padding:.6em 1em;margin:1em 0;font-size:1.05em}
+.prov{font-size:.8em;padding:0 .35em;border-radius:.3em;white-space:nowrap}
+.prov-measured{background:#e3f4e3}.prov-simulated{background:#ffe3e0}.prov-map{background:#fff0c8}
+.prov-assumed{background:#eee2f7}.mark{color:#8a4b00;font-weight:bold}
+.warn,.warn li{color:#8a4b00}small{color:#666}
+@page{size:A4;margin:14mm}
+@media print{body{max-width:none;margin:0;padding:0;font-size:10pt}h2{break-after:avoid;page-break-after:avoid}
+h3{break-after:avoid;page-break-after:avoid}figure{max-width:46%}
+table{font-size:8.5pt}code{font-size:7.5pt}.banner{-webkit-print-color-adjust:exact;print-color-adjust:exact}}"""
 
 MODE_COLOURS = {"roof": "tab:blue", "frontal": "tab:green", "in-between": "tab:purple"}
 
@@ -36,11 +49,21 @@ def _table(header: list[str], rows: list[list], num_cols: tuple[int, ...] = ()) 
     return f"<table><tr>{head}</tr>{body}</table>"
 
 
-def _img(data: bytes, name: str, caption: str = "") -> str:
+def _img(data: bytes, name: str, caption: str, who: str = "") -> str:
+    """One embedded picture with its one-line caption (what to look at); the file's name only in
+    the alt text."""
     mime = "image/jpeg" if name.lower().endswith((".jpg", ".jpeg")) else "image/png"
     b64 = base64.b64encode(data).decode()
+    lead = f"<b>{esc(who)}</b> · " if who else ""
     return (f"<figure><img src='data:{mime};base64,{b64}' alt='{esc(name)}'>"
-            f"<figcaption>{esc(caption or name)}</figcaption></figure>")
+            f"<figcaption>{lead}{esc(caption)}</figcaption></figure>")
+
+
+def _prov(fig: dict) -> str:
+    """A figure's provenance as a small tag, with its source as the tag's title."""
+    prov = str(fig.get("provenance") or "measured")
+    src = str(fig.get("source") or "")
+    return f"<span class='prov prov-{esc(prov)}' title='{esc(src)}'>{esc(prov)}</span>"
 
 
 def _section(key: str, title: str, body: str) -> str:
@@ -62,14 +85,21 @@ def site_map_png(datasets: list[FlightDataset], entries: list[dict]) -> bytes | 
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 5.5), dpi=90)
+    from matplotlib.patches import Patch
+
     chosen = {b for e in entries for b in e["buildings"]}
+    extra = []
     if site is not None:
         for name, b in site.buildings.items():
             x, y = b.footprint_enu.exterior.xy
             ax.fill(x, y, color="#f3d36b" if name in chosen else "#dddddd", alpha=0.6, lw=0)
             ax.plot(x, y, color="#555", lw=1)
             c = b.footprint_enu.centroid
-            ax.text(c.x, c.y, f"{name}\n{b.height_m:g} m", ha="center", va="center", fontsize=9)
+            est = " (est.)" if b.height_estimated else ""
+            ax.text(c.x, c.y, f"{name}\n{b.height_m:g} m{est}", ha="center", va="center", fontsize=9)
+        extra.append(Patch(color="#f3d36b", alpha=0.6, label="building flown (site file footprint)"))
+        if set(site.buildings) - chosen:
+            extra.append(Patch(color="#dddddd", alpha=0.6, label="other building (site file)"))
     for e in entries:
         if e["track_enu"]:
             xs, ys = zip(*e["track_enu"])
@@ -78,16 +108,20 @@ def site_map_png(datasets: list[FlightDataset], entries: list[dict]) -> bytes | 
         for d in (e["artefacts"].get("distance.json") or {}).get("distances", []):
             at = d.get("at_enu")
             if at and len(at) >= 2:
-                ax.plot(at[0], at[1], "x", color="tab:red", ms=5)
+                ax.plot(at[0], at[1], "x", color="tab:red", ms=5,
+                        label="measured gap position" if not ax.get_legend_handles_labels()[1].count(
+                            "measured gap position") else None)
                 ax.annotate(d.get("label", ""), (at[0], at[1]), fontsize=7, color="tab:red",
                             xytext=(3, 3), textcoords="offset points")
     ax.set_aspect("equal")
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
     ax.grid(alpha=0.3)
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize=7, loc="best")
-    ax.set_title("site: footprints from the site file (a map), tracks flown (ingested poses)", fontsize=9)
+    handles = extra + ax.get_legend_handles_labels()[0]
+    if handles:
+        ax.legend(handles=handles, fontsize=7, loc="best")
+    ax.set_title("site: footprints and heights from the site file (a map; est. = estimated from storeys), "
+                 "tracks flown", fontsize=8)
     buf = io.BytesIO()
     fig.tight_layout()
     fig.savefig(buf, format="png")
@@ -117,7 +151,8 @@ def plan_svg(geojson: dict, caption: str) -> str:
     s = 260.0 / max(w, h)
     pts = [" ".join(f"{(x - min(xs)) * kx * s + 10:.1f},{(max(ys) - y) * s + 10:.1f}" for x, y in r) for r in rings]
     polys = "".join(f"<polygon points='{p}' fill='#9ecae1' stroke='#08519c' stroke-width='2'/>" for p in pts)
-    return (f"<figure><svg width='{w * s + 20:.0f}' height='{h * s + 20:.0f}'>"
+    return (f"<figure><svg width='{w * s + 20:.0f}' height='{h * s + 20:.0f}' "
+            f"viewBox='0 0 {w * s + 20:.0f} {h * s + 20:.0f}'>"
             f"{polys}</svg><figcaption>{esc(caption)}</figcaption></figure>")
 
 
@@ -151,22 +186,51 @@ def _pictures(entry: dict, ds: FlightDataset, stage_names: list[str]) -> str:
     for st in entry["stages"]:
         if st["stage"] in stage_names:
             for pic in st["pictures"]:
-                parts.append(_img(ds.path(pic).read_bytes(), pic, f"{entry['name']} · {st['stage']}: {pic}"))
+                caption = (st.get("captions") or {}).get(pic) or f"a picture of stage {st['stage']}"
+                parts.append(_img(ds.path(pic).read_bytes(), pic, caption, f"{entry['name']} · {st['stage']}"))
     return "".join(parts)
 
 
-def _stage_figures_table(entry: dict, stage: str) -> str:
+def _doubts(report: dict, entry: dict, stage: str) -> dict[str, list[str]]:
+    """The figures of ``stage`` whose own stage says they are not confident, with its words."""
+    return {f["figure"]: f["warnings"] for f in report["findings"]
+            if f.get("dataset") == entry["name"] and f.get("stage") == stage and not f.get("confident", True)
+            and f.get("figure")}
+
+
+def figure_text(name: str, fig: dict, figures: dict, doubt: list[str] | None = None) -> str:
+    """A figure's value as the report writes it: with its unit and its 1 sigma when the stage gives
+    one (``BASE_uncertainty_UNIT``), rounded to it; an area its stage calls not confident without."""
+    unc = uncertainty_of(name, figures)
+    unit = "" if fig.get("unit") in ("ratio",) else fig.get("unit", "")
+    if unc is not None and unc.get("value") is not None and doubt is None:
+        return fmt_pm(fig.get("value"), unc.get("value"), unit)
+    text = fmt_value(fig.get("value"), unit)
+    return text + (" (no confident area: no 1 sigma given)" if doubt is not None else "")
+
+
+def _stage_figures_table(report: dict, entry: dict, stage: str) -> str:
     st = next((s for s in entry["stages"] if s["stage"] == stage), None)
     if st is None:
         return ""
     if st["status"] != "ok":
-        return f"<p class='{esc(st['status'])}'>stage {esc(stage)} {esc(st['status'])}: {esc(str(st['error']))}</p>"
-    rows = [[esc(k), esc(fmt_value(f.get("value"))), esc(f.get("unit", "")), esc(f.get("description", ""))]
-            for k, f in st["figures"].items() if isinstance(f, dict)]
-    return _table(["figure", "value", "unit", "meaning"], rows, (1,)) if rows else ""
+        return f"<p class='{esc(st['status'])}'>stage {esc(stage)} {esc(st['status'])}: {esc(human_text(st['error']))}</p>"
+    doubts = _doubts(report, entry, stage)
+    figs = st["figures"]
+    beside = {id(uncertainty_of(n, figs)) for n in figs}  # a figure's 1 sigma is shown beside the figure
+    rows = []
+    for k, f in figs.items():
+        if not isinstance(f, dict) or id(f) in beside:
+            continue
+        doubt = doubts.get(k)
+        warn = "".join(f"<br><span class='mark'>{esc(w)}</span>" for w in doubt or [])
+        rows.append([esc(k), esc(figure_text(k, f, st["figures"], doubt)) + warn, _prov(f),
+                     esc(human_text(f.get("description", ""))) + (f"<br><small>source: {esc(f['source'])}</small>"
+                                                                 if f.get("source") else "")])
+    return _table(["figure", "value", "provenance", "meaning"], rows) if rows else ""
 
 
-def _distance_body(entry: dict, ds: FlightDataset, stages: list[str]) -> str:
+def _distance_body(report: dict, entry: dict, ds: FlightDataset, stages: list[str]) -> str:
     d = entry["artefacts"].get("distance.json") or {}
     parts = [f"<h3>{esc(entry['name'])}: {esc(str(entry['mode']))} flight, "
              f"between {esc(' and '.join(map(str, d.get('between') or entry['buildings'])))}"
@@ -184,32 +248,39 @@ def _distance_body(entry: dict, ds: FlightDataset, stages: list[str]) -> str:
     if scale:  # the scalars (the per-frame lists stay in distance.json)
         parts.append(f"<p>metric scale: {esc(fmt_value(scale))}</p>")
     producer = entry["producers"].get("distance.json")
-    parts.append(_stage_figures_table(entry, producer) if producer else "")
+    parts.append(_stage_figures_table(report, entry, producer) if producer else "")
     parts.append(_pictures(entry, ds, stages))
     return "\n".join(parts)
 
 
-def _roof_body(entry: dict, ds: FlightDataset, stages: list[str]) -> str:
+def _roof_body(report: dict, entry: dict, ds: FlightDataset, stages: list[str]) -> str:
     parts = [f"<h3>{esc(entry['name'])}: {esc(str(entry['mode']))} flight over "
              f"{esc(' + '.join(entry['buildings']))}</h3>"]
     producer = entry["producers"].get("roof_area.json") or entry["producers"].get("roof_plan.geojson")
+    areas = [f for f in report["findings"] if f["kind"] == "roof area" and f.get("dataset") == entry["name"]
+             and f.get("stage") == producer]
+    for f in areas:
+        if not f.get("confident", True):
+            parts.append(f"<p class='warn'><b>{esc(' / '.join(map(str, f['subject'])))}: {esc(f['text'])}.</b> "
+                         f"{esc('; '.join(f['warnings']))}</p>")
     plan = entry["artefacts"].get("roof_plan.geojson")
     if plan:
-        area = next((st["figures"].get("area_m2", {}).get("value") for st in entry["stages"]
-                     if st["stage"] == producer), None)
+        main = areas[0] if areas else None
         shape = next((st["figures"].get("shape_class", {}).get("value") for st in entry["stages"]
                       if st["stage"] == producer), None)
-        parts.append(plan_svg(plan, f"measured plan polygon: {fmt_value(area, 'm²')}, shape class {fmt_value(shape)}"))
-    parts.append(_stage_figures_table(entry, producer) if producer else "")
+        area = main["text"] if main else "—"
+        parts.append(plan_svg(plan, f"The measured roof outline (north up): area {area}, shape class "
+                                    f"{fmt_value(shape)}; compare its shape with the building."))
+    parts.append(_stage_figures_table(report, entry, producer) if producer else "")
     parts.append(_pictures(entry, ds, stages))
     return "\n".join(parts)
 
 
-def _mosaic_body(entry: dict, ds: FlightDataset, stages: list[str]) -> str:
+def _mosaic_body(report: dict, entry: dict, ds: FlightDataset, stages: list[str]) -> str:
     layout = entry["artefacts"].get("roof_layout.json") or {}
     parts = [f"<h3>{esc(entry['name'])}: roof mosaic</h3>"]
     producer = entry["producers"].get("roof_layout.json")
-    parts.append(_stage_figures_table(entry, producer) if producer else "")
+    parts.append(_stage_figures_table(report, entry, producer) if producer else "")
     objs = layout.get("objects") or []
     if objs:
         shown = sorted(objs, key=lambda o: -(o.get("area_m2") or 0))[:30]
@@ -223,20 +294,27 @@ def _mosaic_body(entry: dict, ds: FlightDataset, stages: list[str]) -> str:
     return "\n".join(parts)
 
 
+def _marks(f: dict) -> str:
+    prov = f.get("provenance") or "measured"
+    tag = _prov({"provenance": prov, "source": f.get("figure_source", "")})
+    extra = [m for m in f.get("marks") or [] if m not in (prov, "from the map" if prov == "map" else None)]
+    return tag + "".join(f" <span class='mark'>{esc(m)}</span>" for m in extra)
+
+
 def _findings_table(report: dict) -> str:
-    if not report["findings"]:
-        return ("<p>No measured finding yet: the analysis stages have not produced a gap, roof area or occupancy "
+    if not any(f["kind"] != "building height" for f in report["findings"]):
+        lead = ("<p>No measured finding yet: the analysis stages have not produced a gap, roof area or occupancy "
                 "(the <a href='#warnings'>warnings</a> say why).</p>")
+    else:
+        lead = ""
     rows = []
     for f in report["findings"]:
-        value = fmt_value(f["value"], f["unit"] if f["unit"] not in ("ratio",) else "")
-        if f.get("uncertainty") is not None:
-            value += f" ± {fmt_value(f['uncertainty'])}"
-        if f.get("shape_class"):
-            value = f"shape {f['shape_class']}, re-entrant ratio {fmt_value(f['value'])}"
-        rows.append([esc(f["kind"]), esc(" / ".join(map(str, f["subject"]))), esc(value), esc(str(f["mode"])),
-                     esc(f["source"])])
-    return _table(["finding", "buildings", "measured", "flight", "from"], rows)
+        value = esc(f["text"]) + "".join(f"<br><span class='mark'>{esc(w)}</span>" for w in f.get("warnings") or [])
+        src = esc(f["source"]) + (f"<br><small>{esc(human_text(f['figure_source']))}</small>"
+                                  if f.get("figure_source") else "")
+        rows.append([esc(f["kind"]), esc(" / ".join(map(str, f["subject"]))), value, _marks(f),
+                     esc(str(f["mode"] or "—")), src])
+    return lead + (_table(["finding", "buildings", "value", "provenance", "flight", "from"], rows) if rows else "")
 
 
 def _screening_body(report: dict) -> str:
@@ -250,29 +328,47 @@ def _screening_body(report: dict) -> str:
     for s in report["screening"]:
         cls = "unknown" if s["flag"] is None else ("raised" if s["flag"] else "clear")
         unit = "" if s["unit"] == "ratio" else s["unit"]
-        rows.append([esc(s["indicator"]), esc(s["subject"]), esc(fmt_value(s["measured"], unit)),
-                     esc(fmt_value(s["required"], unit)), f"<span class='{cls}'>{esc(s['result'])}</span>",
+        marks = [m for m in s.get("marks") or [] if m != "threshold from an estimated height"]
+        measured = esc(fmt_value(s["measured"], unit)) + "".join(f" <span class='mark'>{esc(m)}</span>" for m in marks)
+        required = esc(fmt_value(s["required"], unit)) + (
+            " <span class='mark'>estimated height</span>" if s.get("heights_estimated") else "")
+        rows.append([esc(s["indicator"]), esc(s["subject"]), measured, required,
+                     f"<span class='{cls}'>{esc(s['result'])}</span>",
                      esc(s["rule"]) + f"<br><small>{esc(s['basis'])}</small>"])
     parts.append(_table(["indicator", "buildings", "measured", "threshold", "result", "rule cited (assumption)"],
-                        rows, (2, 3)))
+                        rows))
     return "\n".join(parts)
 
 
 def _parameters_body(report: dict) -> str:
+    """One table per dataset and stage (a table a page can hold whole), with the method."""
     if not report["parameters"]:
         return "<p>No parameter yet.</p>"
-    head = "".join(f"<th>{h}</th>" for h in ("parameter", "value", "unit", "uncertainty", "meaning"))
-    parts, group = [f"<table><tr>{head}</tr>"], None
+    groups: dict[tuple, list[dict]] = {}
     for r in report["parameters"]:
-        if (r["dataset"], r["stage"]) != group:  # one header row per dataset and stage, with its method
-            group = (r["dataset"], r["stage"])
-            parts.append(f"<tr><th colspan='5'>{esc(r['dataset'])} ({esc(str(r['mode']))}) · {esc(r['stage'])}"
-                         f" <small>— method: {esc(r['method'])}</small></th></tr>")
-        parts.append(f"<tr><td>{esc(r['parameter'])}</td><td class='num'>{esc(fmt_value(r['value']))}</td>"
-                     f"<td>{esc(r['unit'])}</td><td class='num'>{esc(fmt_value(r['uncertainty']))}</td>"
-                     f"<td>{esc(r['description'])}</td></tr>")
-    parts.append("</table>")
-    return "".join(parts)
+        groups.setdefault((r["dataset"], r["mode"], r["stage"], r["method"]), []).append(r)
+    doubt_of = {(r["dataset"], r["stage"], r["parameter"]) for r in report["parameters"] if r.get("confident") is False}
+    parts = []
+    for (dataset, mode, stage, method), rows in groups.items():
+        body = []
+        for r in rows:
+            unit = "" if r["unit"] in ("ratio",) else r["unit"]
+            doubtful = (r["dataset"], r["stage"], r["parameter"]) in doubt_of
+            if r["uncertainty"] is not None and not doubtful:
+                value = fmt_pm(r["value"], r["uncertainty"], unit)
+            else:
+                value = fmt_value(r["value"], unit) + (" (no confident area)" if doubtful else "")
+            if "uncertainty" in r["parameter"] and any(
+                    (r["dataset"], r["stage"], p) in doubt_of
+                    for p in (r["parameter"].replace("_uncertainty", ""),)):
+                value += " (the stage's spread; the area is not confident)"
+            body.append([esc(r["parameter"]), esc(value), esc(human_unit(r["unit"])),
+                         _prov(r) + (f"<br><small>{esc(r['source'])}</small>" if r.get("source") else ""),
+                         esc(human_text(r["description"]))])
+        parts.append(f"<h3>{esc(dataset)} ({esc(str(mode))}) · {esc(stage)} <small>— method: "
+                     f"{esc(human_text(method))}</small></h3>"
+                     + _table(["parameter", "value", "unit", "provenance", "meaning"], body))
+    return "\n".join(parts)
 
 
 def _provenance_body(report: dict) -> str:
@@ -286,7 +382,8 @@ def _provenance_body(report: dict) -> str:
         info = [["mode", esc(str(e["mode"]))], ["buildings", esc(fmt_value(e["buildings"]))],
                 ["camera", esc(str(e["camera"]))], ["frames", esc(str(e["frames"]))],
                 ["ingest", esc(fmt_value(e["ingest"]))],
-                ["time sync", esc(fmt_value(e["sync"]))]]
+                ["time sync", esc(fmt_value(e["sync"]))],
+                ["simulated", esc(str(e["capture"].get("simulated") or "no: recorded by an aircraft"))]]
         parts.append(_table(["", ""], info))
         rows = [[esc(st["stage"]), f"<span class='{esc(str(st['status']))}'>{esc(str(st['status']))}</span>",
                  esc(fmt_value(st["wall_s"])), f"<code>{esc(fmt_value(st['settings']))}</code>",
@@ -294,6 +391,13 @@ def _provenance_body(report: dict) -> str:
                 for st in e["stages"]]
         if rows:
             parts.append(_table(["stage", "status", "wall (s)", "settings", "inputs", "versions"], rows, (2,)))
+    heights = report.get("heights") or {}
+    if heights:
+        rows = [[esc(n), esc(fmt_value(h["height_m"], "m")),
+                 ("<span class='mark'>estimated</span> " if h["estimated"] else "") + esc(h["source"])]
+                for n, h in heights.items()]
+        parts.append("<h3>Building heights (site file)</h3>"
+                     + _table(["building", "height", "where it came from"], rows, (1,)))
     return "\n".join(parts)
 
 
@@ -301,9 +405,23 @@ def _warnings_body(report: dict) -> str:
     parts = []
     for name, items in report["warnings"].items():
         if items:
-            parts.append(f"<h3>{esc(name)}</h3><ul class='warn'>" + "".join(f"<li>{esc(w)}</li>" for w in items)
+            parts.append(f"<h3>{esc(name)}</h3><ul class='warn'>" + "".join(f"<li>{esc(human_text(w))}</li>"
+                                                                             for w in items)
                          + "</ul>")
     return "\n".join(parts) or "<p>None: every stage ran and no frame was left out.</p>"
+
+
+def _banner(report: dict) -> str:
+    """The first thing a reader sees when any input is simulated."""
+    sims = report.get("simulated") or []
+    if not sims:
+        return ""
+    what = "; ".join(f"{s['dataset']}" + (f" ({s['simulated']})" if isinstance(s.get("simulated"), str) else "")
+                     for s in sims)
+    return ("<div class='banner' id='simulated'><b>Simulated input.</b> The imagery and flight log of "
+            f"{esc(what)} were made by a simulator, not recorded by an aircraft: the figures measured on "
+            "them (provenance <i>simulated</i>) show what the method does, not the state of a real "
+            "building.</div>")
 
 
 def render_html(report: dict, datasets: list[FlightDataset]) -> str:
@@ -312,7 +430,8 @@ def render_html(report: dict, datasets: list[FlightDataset]) -> str:
     head = [f"<!doctype html><html lang='en'><meta charset='utf-8'><title>{esc(report['title'])}</title>"
             f"<style>{_CSS}</style><body>",
             f"<h1>{esc(report['title'])}</h1>",
-            f"<p><small>uvrsab, {esc(report['generated_utc'])}; {len(entries)} flight dataset(s)</small></p>"]
+            f"<p><small>uvrsab, {esc(report['generated_utc'])}; {len(entries)} flight dataset(s)</small></p>",
+            _banner(report)]
     flights = [[esc(e["name"]), esc(str(e["mode"])), esc(fmt_value(e["buildings"])), esc(str(e["frames"])),
                 esc(fmt_value((e["sync"] or {}).get("offset_s"), "s")), esc(str((e["sync"] or {}).get("method", "—"))),
                 esc(fmt_value((e["sync"] or {}).get("confidence"))),
@@ -320,8 +439,10 @@ def render_html(report: dict, datasets: list[FlightDataset]) -> str:
     body = [_section("summary", "Findings", _findings_table(report) + _table(
         ["dataset", "flight", "buildings", "frames", "sync offset", "sync method", "confidence", "stages"], flights))]
     png = site_map_png(datasets, entries)
-    body.append(_section("site", "Site map", _img(png, "site_map.png", "footprints, flown tracks and measured "
-                                                  "distances (L1...Ln)") if png else "<p>No site or track.</p>"))
+    body.append(_section("site", "Site map", _img(png, "site_map.png", "The site file's footprints (a map) with "
+                                                  "the tracks flown and the measured gaps (x): check each track "
+                                                  "passes over the building it was for.")
+                         if png else "<p>No site or track.</p>"))
     titles = {"distance": "Gap between the buildings", "roof": "Roof: plan shape and area",
               "mosaic": "Roof mosaic, NSE and occupancy"}
     makers = {"distance": _distance_body, "roof": _roof_body, "mosaic": _mosaic_body}
@@ -332,7 +453,7 @@ def render_html(report: dict, datasets: list[FlightDataset]) -> str:
         claim = _section_stages(e)
         for key, names in SECTION_ARTEFACTS.items():
             if any(n in e["artefacts"] for n in names):
-                sections[key].append(makers[key](e, ds, claim[key]))
+                sections[key].append(makers[key](report, e, ds, claim[key]))
         pics = _pictures(e, ds, claim["other"])
         if pics:
             others.append(f"<h3>{esc(e['name'])}</h3>{pics}")

@@ -98,25 +98,38 @@ def nse_occupancy(occupancy_pct: float | None) -> dict:
 
 
 def screening_indicators(findings: list[dict], heights_m: dict[str, float],
-                         heights_source: str = "site file") -> list[dict]:
+                         heights_source: str = "site file", estimated: set[str] | frozenset = frozenset()
+                         ) -> list[dict]:
     """All indicators for the findings of one site.
 
     ``findings``: dicts with ``kind`` (``gap``, ``plan``, ``occupancy``), ``subject`` (building
-    names), ``value`` and, for plans, ``shape_class``; ``heights_m`` by building name.
+    names), ``value`` and, for plans, ``shape_class`` (and, from the report, ``provenance``,
+    ``marks`` and ``confident``, carried onto the indicator); ``heights_m`` by building name;
+    ``estimated``: the buildings whose height is estimated (OSM storeys x a storey height), said
+    in the indicator's basis and marks.
     """
     out = []
     for f in findings:
         subject = f["subject"]
+        carried = {"provenance": f.get("provenance", "measured"), "marks": list(f.get("marks") or []),
+                   "confident": f.get("confident", True)}
         if f["kind"] == "gap" and len(subject) == 2 and all(b in heights_m for b in subject):
             ha, hb = heights_m[subject[0]], heights_m[subject[1]]
+            guessed = [b for b in subject if b in estimated]
             for ind in (pounding_is1893(f["value"], ha, hb), pounding_fema(f["value"], ha, hb)):
                 ind["basis"] += f"; heights from the {heights_source}"
-                out.append({**ind, "subject": " / ".join(subject), "source": f.get("source")})
+                if guessed:
+                    ind["basis"] += (f"; height of {' and '.join(guessed)} estimated from OSM building:levels "
+                                     "x storey height, not measured")
+                marks = carried["marks"] + (["threshold from an estimated height"] if guessed else [])
+                out.append({**ind, **carried, "marks": marks, "heights_estimated": guessed,
+                            "subject": " / ".join(subject), "source": f.get("source")})
         elif f["kind"] == "plan":
             for ind in plan_irregularity(f["value"], f.get("shape_class")):
-                out.append({**ind, "subject": " + ".join(subject), "source": f.get("source")})
+                out.append({**ind, **carried, "subject": " + ".join(subject), "source": f.get("source")})
         elif f["kind"] == "occupancy":
-            out.append({**nse_occupancy(f["value"]), "subject": " + ".join(subject), "source": f.get("source")})
+            out.append({**nse_occupancy(f["value"]), **carried, "subject": " + ".join(subject),
+                        "source": f.get("source")})
     for ind in out:
         ind["indicative"] = True
     return out

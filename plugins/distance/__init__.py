@@ -439,8 +439,11 @@ def _write(ds, stage: str, best: Part, result: dict) -> None:
     colours[target.members == 2] = (0.2, 0.4, 0.85)
     cl.write_ply_artefact(ds, "distance/points.ply", clean.points, colours, by=stage)
     title = (f"{' / '.join(target.between)} ({target.kind}, {result['mode']}): gap {result['gap_m']:.3f} m "
-             f"+- {result['uncertainty_m']:.3f} (min {result['min_gap_m']:.3f}, max {result['max_gap_m']:.3f})")
+             f"+/- {result['uncertainty_m']:.3f} m (1 sigma; min {result['min_gap_m']:.3f} m, "
+             f"max {result['max_gap_m']:.3f} m)")
     others = clean.points[target.members == 0]
-    ds.write_picture(stage, "distance_top.png", pictures.top_view(others, target.pa, target.pb, m, title))
-    ds.write_picture(stage, "distance_along_gap.png", pictures.along_gap_view(target.pa, target.pb, m, title))
+    ds.write_picture(stage, "distance_top.png", pictures.top_view(others, target.pa, target.pb, m, title,
+                                                                     target.between))
+    ds.write_picture(stage, "distance_along_gap.png", pictures.along_gap_view(target.pa, target.pb, m, title,
+                                                                               target.between))
     ds.write_json("distance.json", out, by=stage)

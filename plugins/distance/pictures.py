@@ -6,10 +6,18 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from uvrsab_gcs.overlay_legend import with_legend
+
 from .planes import GapMeasurement, perp
 
 _GREY, _A, _B = (150, 150, 150), (60, 60, 220), (220, 120, 40)  # BGR
 _PLANE, _TEXT = (0, 200, 255), (20, 20, 20)
+
+
+def _legend(names, others: bool = True) -> list:
+    a, b = (list(names) + ["A", "B"])[:2] if names else ("A", "B")
+    items = [(_A, f"{a}'s facade points"), (_B, f"{b}'s facade points"), (_PLANE, "fitted planes")]
+    return items + ([(_GREY, "other points")] if others else []) + [((0, 0, 0), "measured distances L1..Ln")]
 
 
 class _Canvas:
@@ -52,7 +60,8 @@ def _thin(pts: np.ndarray, n: int = 60000) -> np.ndarray:
     return pts if len(pts) <= n else pts[np.linspace(0, len(pts) - 1, n).astype(int)]
 
 
-def top_view(others: np.ndarray, pa: np.ndarray, pb: np.ndarray, m: GapMeasurement, title: str) -> np.ndarray:
+def top_view(others: np.ndarray, pa: np.ndarray, pb: np.ndarray, m: GapMeasurement, title: str,
+             names=None) -> np.ndarray:
     both = np.vstack([pa, pb])[:, :2]
     lo, hi = both.min(axis=0) - 3.0, both.max(axis=0) + 3.0
     c = _Canvas(lo, hi)
@@ -72,11 +81,11 @@ def top_view(others: np.ndarray, pa: np.ndarray, pb: np.ndarray, m: GapMeasureme
         c.line(a, b, (0, 0, 0), 1)
         c.text(b + 0.3 * u, f"{d['label']} {d['metres']:.3f} m", size=0.45)
     c.text((10, 25), title, raw=True, size=0.6)
-    c.text((10, c.img.shape[0] - 10), "top view (north up); red A, blue B, yellow fitted planes", raw=True, size=0.45)
-    return c.img
+    c.text((10, c.img.shape[0] - 10), "top view (north up)", raw=True, size=0.45)
+    return with_legend(c.img, _legend(names))
 
 
-def along_gap_view(pa: np.ndarray, pb: np.ndarray, m: GapMeasurement, title: str) -> np.ndarray:
+def along_gap_view(pa: np.ndarray, pb: np.ndarray, m: GapMeasurement, title: str, names=None) -> np.ndarray:
     """Looking along the gap: across-gap position (s) right, height up."""
     def sz(p):
         return np.column_stack([p[:, :2] @ m.n, p[:, 2]])
@@ -99,4 +108,4 @@ def along_gap_view(pa: np.ndarray, pb: np.ndarray, m: GapMeasurement, title: str
         c.text((end[0] + 8, 60 + 16 * i), f"{d['label']} {d['metres']:.3f} m (at {z:.1f} m up)", raw=True, size=0.4)
     c.text((10, 25), title, raw=True, size=0.6)
     c.text((10, c.img.shape[0] - 10), "along the gap: across-gap position right, height up", raw=True, size=0.45)
-    return c.img
+    return with_legend(c.img, _legend(names, others=False))

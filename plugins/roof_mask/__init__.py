@@ -23,6 +23,7 @@ import numpy as np
 
 from uvrsab_gcs.camera_pose import pose_rotation, project_enu
 from uvrsab_gcs.errors import UserError
+from uvrsab_gcs.overlay_legend import tinted, with_legend
 from uvrsab_gcs.settings_fields import setting
 from uvrsab_gcs.stages import Figure, Stage, StageOutput, make_settings
 
@@ -76,6 +77,15 @@ class RoofMaskSettings:
 def touches_border(mask: np.ndarray, border_px: int = 2) -> bool:
     b = max(1, int(border_px))
     return bool(mask[:b].any() or mask[-b:].any() or mask[:, :b].any() or mask[:, -b:].any())
+
+
+def example_rank(entry: dict) -> tuple | None:
+    """How well a frame shows its roof, for the stage's example picture (None: no roof): a mask
+    clear of the border (the whole roof in view) first, then the largest share of the frame that
+    is roof (the roof seen big, not a small blob on the paving beside it)."""
+    if not entry.get("roof_fraction"):
+        return None
+    return (not entry.get("touches_border"), float(entry["roof_fraction"]))
 
 
 def footprint_prior(building, pose, K: np.ndarray, size_px: tuple[int, int], dist=None) -> np.ndarray | None:
@@ -242,8 +252,9 @@ class RoofMaskStage(Stage):
                          "roof_fraction": round(float(mask.mean()), 6), "buildings": used,
                          "seed": "site" if used else "centre"}
                 per_frame.append(entry)
-                if mask.any() and (pictures_src is None or (not entry["touches_border"] and pictures_src[2])):
-                    pictures_src = (img, mask, bool(entry["touches_border"]))
+                rank = example_rank(entry)
+                if rank is not None and (pictures_src is None or rank > pictures_src[2]):
+                    pictures_src = (img, mask, rank)
                 ctx.progress((i + 1) / len(frames), frame.file)
         found = [e for e in per_frame if e["roof_fraction"] > 0]
         ds.write_json("roof_mask.json", {"settings": dataclasses.asdict(s), "frames": per_frame}, by=self.name)
@@ -256,6 +267,8 @@ class RoofMaskStage(Stage):
             overlay[mask] = (0.5 * overlay[mask] + 0.5 * np.array([0, 0, 255])).astype(np.uint8)
             contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
             cv2.drawContours(overlay, contours, -1, (0, 255, 255), max(1, img.shape[1] // 400))
+            overlay = with_legend(overlay, [(tinted((128, 128, 128), (0, 0, 255), 0.5), "roof mask"),
+                                            ((0, 255, 255), "mask outline")], outline=("mask outline",))
             pictures.append(ds.write_picture(self.name, "roof_mask_overlay.jpg", overlay))
         clear = [e for e in found if not e["touches_border"]]
         if not clear:

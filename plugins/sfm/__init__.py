@@ -564,6 +564,8 @@ def top_view(xyz: np.ndarray, rgb: np.ndarray, cameras: list[dict], size_px: int
             cv2.drawMarker(img, (int(q[0]), int(q[1])), (128, 128, 128), cv2.MARKER_CROSS, 9, 2)
     bar = 5.0 if span > 15 else 1.0
     cv2.line(img, (20, size_px - 10), (20 + int(bar * px_per_m), size_px - 10), (0, 0, 0), 2)
-    cv2.putText(img, f"{bar:g} m   (east right, north up; red: cameras)", (24, size_px - 14),
+    cv2.putText(img, f"{bar:g} m   (east right, north up)", (24, size_px - 14),
                 cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1)
-    return img
+    from uvrsab_gcs.overlay_legend import with_legend
+
+    return with_legend(img, [((0, 0, 255), "camera centres (inliers)"), ((128, 128, 128), "rejected cameras (+)")])

@@ -15,6 +15,7 @@ import numpy as np
 
 from uvrsab_gcs.models import OnnxMaskModel
 from uvrsab_gcs.settings_fields import setting
+from uvrsab_gcs.overlay_legend import tinted, with_legend
 from uvrsab_gcs.stages import Figure, Stage, StageOutput
 
 def exgr_mask(image_bgr: np.ndarray, threshold: float = 0.1, open_px: int = 3, close_px: int = 7,
@@ -90,7 +91,9 @@ class VegetationStage(Stage):
         mask = ctx.dataset.read_mask(self.name, frames[k])
         overlay = img.copy()
         overlay[mask] = (0.5 * overlay[mask] + 0.5 * np.array([255, 0, 255])).astype(np.uint8)
-        picture = ctx.dataset.write_picture(self.name, "vegetation_overlay.jpg", np.hstack([img, overlay]))
+        legend = [(tinted((128, 128, 128), (255, 0, 255), 0.5), "vegetation mask (right half; left: the frame)")]
+        picture = ctx.dataset.write_picture(self.name, "vegetation_overlay.jpg",
+                                            with_legend(np.hstack([img, overlay]), legend))
         mean = float(np.mean(fractions))
         return StageOutput(figures={
             "frames_masked": Figure(len(frames), "frames", "frames with a vegetation mask"),
