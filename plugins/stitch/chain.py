@@ -75,6 +75,9 @@ class ChainResult:
     gps_residual_m: float | None  # RMS of frame centres vs GPS fixes after the solve
     placement_ms: list[float] = field(default_factory=list)  # per consecutive pair: track + RANSAC + compose
     notes: list[str] = field(default_factory=list)
+    # False when the scale is the altitude's prior (height above take-off over the focal length):
+    # too few pairs measured it and the largest component's GPS track did not either
+    gsd_measured: bool = True
 
 
 # ---------------------------------------------------------------------------------------------
@@ -518,6 +521,7 @@ def stitch_chain(greys: list[np.ndarray], scale: float, size_px: tuple[int, int]
     # 2. the scale at the roof from GPS against the image; failed pairs retried on the telemetry's guess
     yaws = correct_yaws(n, pairs, fixes, yaws, centre, s, notes)
     gsd = measure_gsd(list(pairs.values()), fixes, yaws, centre, s.gps_relative_sigma_m)
+    gsd_measured = gsd is not None
     if gsd is None and gsd_prior_m and sum(f is not None for f in fixes) >= 3:
         # too few pairs to measure it: the altitude's GSD seeds the guided matching; each
         # component's scale is then measured against its GPS track
@@ -614,18 +618,33 @@ def stitch_chain(greys: list[np.ndarray], scale: float, size_px: tuple[int, int]
                                               gsd * refined)
                 if comp is comps[0]:
                     gsd_final = gsd * refined
+                    gsd_measured = True  # the component's extent against its GPS track
         for k, M in zip(comp, T):
             transforms[k] = M
         all_rms += info["pair_rms_px"]
         all_gps += info["gps_residual_m"]
     progress(0.95, "solved")
-    if len(comps) > 1:
-        notes.append(f"the frames form {len(comps)} separate mosaics (sizes {', '.join(str(len(c)) for c in comps)})")
+    notes += component_notes(comps)
     return ChainResult(
         transforms=transforms, units="m" if anchored else "px", gsd_m=gsd_final, components=comps, pairs=plist,
         breaks=breaks, rmse_px=float(np.sqrt(np.mean(np.square(all_rms)))) if all_rms else 0.0, anchored=anchored,
         gps_residual_m=float(np.sqrt(np.mean(np.square(all_gps)))) if all_gps else None,
-        placement_ms=placement_ms, notes=notes)
+        placement_ms=placement_ms, notes=notes, gsd_measured=bool(anchored and gsd_measured))
+
+
+def component_notes(comps: list[list[int]]) -> list[str]:
+    """What the chain's components mean for the mosaics: a component of two frames or more is a
+    mosaic (the stage's ``mosaics`` figure counts these), a frame that matched no other is left
+    out of every mosaic (said so, not counted as a mosaic)."""
+    mosaics = [c for c in comps if len(c) >= 2]
+    single = sorted(c[0] for c in comps if len(c) == 1)
+    notes = []
+    if len(mosaics) > 1:
+        notes.append(f"the frames form {len(mosaics)} separate mosaics (sizes {', '.join(str(len(c)) for c in mosaics)})")
+    if single and mosaics:
+        shown = ", ".join(map(str, single[:10])) + (" ..." if len(single) > 10 else "")
+        notes.append(f"{len(single)} frame(s) matched no other frame and are left out of the mosaic (frames {shown})")
+    return notes
 
 
 def correct_yaws(n: int, pairs: dict, fixes: list, yaws: list, centre: np.ndarray, s: ChainSettings,
