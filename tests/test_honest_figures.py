@@ -50,12 +50,13 @@ def test_no_roof_masks_no_roof_on_the_mosaic_and_no_occupancy(tmp_path):
     info = ds.read_json("stitch/mosaic.json")
     assert info["anchored"]  # the mosaic itself is fine without masks
     assert info["roof_measured"] is False and info["roof_mask"] is None
+    assert info["gsd_measured"] is True and results["stitch"]["figures"]["gsd_m"]["provenance"] == "measured"
     assert "site outline is a map and is not used" in info["roof_source"]
     assert not ds.has("stitch/roof_mask.png")
     nse = results["nse"]
     assert nse["status"] == "failed" and nse["figures"] == {}
     assert "no measured roof on the mosaic" in nse["error"] and "traceback" not in nse
-    assert f"uvrsab analyze {ds.root} --stage roof_mask,stitch,nse" in nse["fix"]
+    assert f"uvrsab analyze {ds.root} --stage roof_mask --stage stitch --stage nse" in nse["fix"]
     assert results["roof_layout"]["status"] in ("failed", "blocked") and results["roof_layout"]["figures"] == {}
     assert not ds.has("roof_layout.json") and not ds.has("nse.json")
 
@@ -95,13 +96,13 @@ def test_a_roof_mask_drawn_from_the_site_outline_is_refused(tmp_path):
     ds = _mosaic_dataset(tmp_path, "site outline (a rough map: run the roof_mask stage for a measured roof)")
     with pytest.raises(MeasurementUnavailable) as err:
         _roof_layout(ds)
-    assert "--stage roof_mask,stitch,roof_layout" in err.value.fix and not ds.has("roof_layout.json")
+    assert "--stage roof_mask --stage stitch --stage roof_layout" in err.value.fix and not ds.has("roof_layout.json")
     ds.write_json("stitch/mosaic.json", {**ds.read_json("stitch/mosaic.json"), "roof_source": "roof_mask stage",
                                          "roof_measured": False})
     with pytest.raises(MeasurementUnavailable):
         measured_roof_mask(ds, ds.read_json("stitch/mosaic.json"), "nse")
     results = run_stages(ds, ["nse"], stages={"nse": discover_stages()[0]["nse"]})["stages"]["nse"]
-    assert results["status"] == "failed" and "roof_mask,stitch,nse" in results["fix"]
+    assert results["status"] == "failed" and "--stage roof_mask --stage stitch --stage nse" in results["fix"]
     # a measured roof mask that fused to nothing is no roof either
     ds.write_json("stitch/mosaic.json", {**ds.read_json("stitch/mosaic.json"), "roof_measured": True})
     ds.write_image("stitch/roof_mask.png", np.zeros((200, 300), np.uint8))
@@ -130,3 +131,148 @@ def test_roof_layout_cross_check_reads_the_roof_area_stages_areas(tmp_path):
     ds.write_json("roof_area.json", roof_area)
     _roof_layout(ds)
     assert ds.read_json("roof_layout.json")["roof_area_stage_m2"] == pytest.approx(33.1)
+
+
+# -- roof_area: no area from the site's height_m; an area's 1 sigma that agrees with its warnings ----
+
+
+def test_roof_plane_without_sfm_or_parallax_is_unavailable_not_the_sites_height(tmp_path):
+    """No sfm cloud, no frame pair with parallax: the roof plane is not measured, and the site's
+    height_m (a map value) does not stand in for it."""
+    from types import SimpleNamespace
+
+    from plugins.roof_area import RoofAreaSettings, RoofAreaStage
+
+    ds = FlightDataset.create(tmp_path / "ds", capture={"mode": "roof"})
+    K = np.array([[230.0, 0, 160], [0, 230.0, 90], [0, 0, 1]])
+    b = SimpleNamespace(name="A", height_m=9.0, footprint_enu=None)
+    with pytest.raises(MeasurementUnavailable) as err:
+        RoofAreaStage()._roof_plane(ds, b, None, [], {}, {}, K, None, (320, 180), RoofAreaSettings(use_sfm=False))
+    assert "A: roof height not measured" in err.value.reason and "height_m" in err.value.reason
+    assert f"uvrsab analyze {ds.root} --stage sfm --stage roof_area" in err.value.fix
+
+
+def _roof_area_dataset(tmp_path):
+    """Three nadir frames with a roof mask each, a site of two buildings, camera and poses."""
+    from tests.strecha_data import camera_json
+
+    K = np.array([[230.0, 0, 160], [0, 230.0, 90], [0, 0, 1]])
+    geo = _site_geojson([(-5, -4), (5, -4), (5, 4), (-5, 4)])
+    geo["features"].append({**geo["features"][0], "properties": {**geo["features"][0]["properties"], "name": "B"}})
+    ds = FlightDataset.create(tmp_path / "ds", capture={"mode": "roof", "site": geo, "buildings": ["A", "B"]})
+    poses = [{"east_m": float(e), "north_m": 0.0, "up_m": 40.0, "alt_rel_m": 40.0, "yaw_deg": 0.0,
+              "gimbal_yaw_deg": 0.0, "gimbal_pitch_deg": -90.0, "has_position": True} for e in (-1.0, 0.0, 1.0)]
+    written = ds.write_frames([(f"f_{k}.png", np.full((180, 320, 3), 120, np.uint8)) for k in range(3)], poses=poses)
+    mask = np.zeros((180, 320), bool)
+    mask[60:120, 110:210] = True
+    with ds.writing_masks("roof_mask") as mw:
+        for f in written:
+            mw.write(f, mask)
+    ds.write_json("camera.json", camera_json(K, (320, 180)))
+    return ds
+
+
+def test_a_building_without_a_measured_roof_height_gets_no_area(tmp_path, monkeypatch):
+    """roof_area on two buildings: B's roof height cannot be measured, so B gets no area (its
+    reason in the notes and in roof_area.json), A's stands; when the flight's own building cannot
+    be measured the stage records the failure and what to run, never the site's height."""
+    from plugins.roof_area import RoofAreaSettings, RoofAreaStage
+
+    ds = _roof_area_dataset(tmp_path)
+    stage = RoofAreaStage()
+    real = RoofAreaStage._roof_plane
+
+    def plane(self, ds_, b, site, frames, picked, masks, K, dist, size, s):
+        if b.name == "A":  # as if measured by parallax
+            return {"source": "parallax", "z_roof_m": 9.0, "sigma_m": 0.05, "pairs": []}
+        return real(self, ds_, b, site, [], {}, masks, K, dist, size, s)  # no pair, no sfm
+
+    monkeypatch.setattr(RoofAreaStage, "_roof_plane", plane)
+    settings = RoofAreaSettings(use_sfm=False, height_check=False)
+    out = stage.run(StageContext(ds, settings))
+    art = ds.read_json("roof_area.json")
+    assert set(art["buildings"]) == {"A"} and art["buildings"]["A"]["area_m2"] > 0
+    assert "roof height not measured" in art["buildings_without_area"]["B"]
+    assert any(n.startswith("B: no area") and "--stage sfm --stage roof_area" in n for n in out.notes)
+    assert "area_m2" in out.figures and not any(k.startswith("B.") for k in out.figures)
+
+    def plane_a_unmeasured(self, ds_, b, site, frames, picked, masks, K, dist, size, s):
+        return real(self, ds_, b, site, [], {}, masks, K, dist, size, s)
+
+    monkeypatch.setattr(RoofAreaStage, "_roof_plane", plane_a_unmeasured)
+    res = run_stages(ds, ["roof_area"], {"roof_area": {"use_sfm": "false", "height_check": "false"}},
+                     stages={"roof_area": stage})["stages"]["roof_area"]
+    assert res["status"] == "failed" and res["figures"] == {} and "traceback" not in res
+    assert "A: roof height not measured" in res["error"] and "--stage sfm --stage roof_area" in res["fix"]
+
+
+def test_a_fused_area_has_the_error_bar_of_its_frames_disagreement():
+    """No frame holds the roof whole (320x180 frames 15 m above it): each frame's mask is grown or
+    shrunk by its own few pixels (a segmenter's frame-to-frame jitter, with a bias). The fused area
+    is off by about the bias along the outline; its 1 sigma must cover that, not half a cell."""
+    import cv2 as _cv2
+    from shapely.geometry import box
+    from types import SimpleNamespace
+
+    from plugins.roof_area import RoofAreaSettings, RoofAreaStage
+    from tests.test_roof_area import _nadir_pose, _views_of_roofs
+
+    K = np.array([[230.0, 0, 160], [0, 230.0, 90], [0, 0, 1]])
+    size = (320, 180)
+    roof = box(-10, -8, 10, 8)  # 320 m2, 72 m around
+    centres = [(x, y, 27.0) for y in np.arange(-14.0, 15.0, 4.5) for x in np.arange(-16.0, 17.0, 2.2)]
+    views = _views_of_roofs([(roof, 12.0)], centres, K, size)[0]
+    rng = np.random.default_rng(7)
+    frames, masks, picked = [], {}, {}
+    for k, ((mask, _, _), c) in enumerate(zip(views, centres)):
+        grow = int(rng.integers(-1, 6))  # -1 .. 5 px: 2 px too large on average, frames 1.4 px apart
+        m = mask.astype(np.uint8)
+        kernel = np.ones((2 * abs(grow) + 1,) * 2, np.uint8)
+        m = _cv2.dilate(m, kernel) if grow > 0 else _cv2.erode(m, kernel) if grow < 0 else m
+        f = SimpleNamespace(file=f"frames/f_{k:03d}.png", pose=_nadir_pose(*c))
+        frames.append(f)
+        masks[f.file] = m > 0
+        if m.any():
+            picked[f.file] = m > 0
+    b = SimpleNamespace(name="A", footprint_enu=roof)
+    plane = {"z_roof_m": 12.0, "sigma_m": 0.02}
+    r, why = RoofAreaStage()._fused(b, frames, masks, picked, plane, K, None, size,
+                                    RoofAreaSettings(simplify_m=0.1), "A")
+    assert why is None and r["method"] == "fused"
+    gsd = 15.0 / 230.0
+    error = r["area_m2"] - roof.area
+    assert error > 1.0 * gsd * 72  # the bias shows: the fused roof is about a pixel or more too large
+    assert abs(error) <= 2.0 * r["area_uncertainty_m2"], (r["area_m2"], r["area_uncertainty_m2"], r.get("edge_sigma_m"))
+    assert r["edge_sigma_m"] >= 1.0 * gsd and r["edge_offset_frames"] >= 10
+
+
+def test_areas_through_an_unmeasured_mosaic_scale_are_marked_assumed(tmp_path):
+    """When stitch could not measure the GSD (it started from the altitude's and the GPS track did
+    not measure it either), the areas counted on the mosaic are published as assumed, with the
+    reason; the occupancy (a ratio of pixels) stays measured. roof_area's mosaic method, whose
+    scale uncertainty stitch does not give, marks its 1 sigma assumed."""
+    from types import SimpleNamespace
+
+    from shapely.geometry import Polygon
+
+    from plugins.roof_area import RoofAreaStage, _mosaic_roof
+    from plugins.stitch import gsd_figure
+
+    ds = _mosaic_dataset(tmp_path, "roof_mask stage (per-frame masks warped and fused, 12 of 12 frames)",
+                         roof_measured=True)
+    info = ds.read_json("stitch/mosaic.json")
+    assert _roof_layout(ds).figures["roof_area_m2"].provenance == "measured"
+    info.update(gsd_m=0.05, gsd_measured=False)
+    ds.write_json("stitch/mosaic.json", info)
+    figs = _roof_layout(ds).figures
+    assert figs["roof_area_m2"].provenance == figs["nse_area_m2"].provenance == "assumed"
+    assert "altitude" in figs["roof_area_m2"].source and figs["occupancy_pct"].provenance == "measured"
+    g = gsd_figure(info)
+    assert g.provenance == "assumed" and g.value == 0.05 and "take-off" in g.source
+    assert gsd_figure({**info, "gsd_measured": True}).provenance == "measured"
+    # roof_area on the mosaic (no site): the scale's 1 % is an assumption, and the area too here
+    b = SimpleNamespace(footprint_enu=Polygon([(-2, 1), (2, 1), (2, 3), (-2, 3)]))
+    r = _mosaic_roof(ds, b, SimpleNamespace(border_px=2, simplify_m=0.1), "A")
+    figs = RoofAreaStage._figures({**r, "d_m": None, "roof_plane": {"source": "sfm"}}, 230.0)
+    assert figs["area_m2"].provenance == "assumed" and figs["area_uncertainty_m2"].provenance == "assumed"
+    assert "1 %" in figs["area_uncertainty_m2"].source

@@ -33,7 +33,7 @@ from uvrsab_gcs.settings_fields import setting
 from uvrsab_gcs.stages import Figure, Stage, StageOutput, make_settings
 
 from ..roof_layout import boundary_px  # half a pixel along the outline: the area's 1 sigma
-from ..stitch import measured_roof_mask
+from ..stitch import measured_roof_mask, mosaic_area_provenance
 
 from .classical import ClassicalNseSettings, detect_classical
 from .onnx_backend import OnnxNseDetector
@@ -273,7 +273,8 @@ class NseStage(Stage):
         picture = ds.write_picture(self.name, "nse_overlay.jpg", overlay)
         return StageOutput(figures={
             "objects": Figure(n_obj, "objects", "connected NSE regions on the roof"),
-            "nse_area_m2": Figure(None if mpp is None else round(area_px * mpp * mpp, 3), "m2", "NSE area on the roof"),
+            "nse_area_m2": Figure(None if mpp is None else round(area_px * mpp * mpp, 3), "m2", "NSE area on the roof",
+                                  **mosaic_area_provenance(info)),
             "nse_area_uncertainty_m2": Figure(None if mpp is None else round(0.5 * edge_px * mpp * mpp, 3), "m2",
                                               "1 sigma: half a pixel along the objects' outlines "
                                               "(their boundary pixels)"),

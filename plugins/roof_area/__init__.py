@@ -41,12 +41,12 @@ from uvrsab_gcs.camera_pose import camera_angles_deg, pose_rotation, project_enu
 from uvrsab_gcs.errors import UserError
 from uvrsab_gcs.point_cloud import ply_points, read_ply_vertices
 from uvrsab_gcs.settings_fields import setting
-from uvrsab_gcs.stages import Figure, Stage, StageOutput
+from uvrsab_gcs.stages import Figure, MeasurementUnavailable, Stage, StageOutput
 
 from .area import (backproject, component_at, formula_area_m2, ground_region_px, outline_px, pair_ground_homography,
                    pair_roof_distance,
                    sfm_roof_height, touches_border, undistort_polygon)
-from .fuse import fuse_roof_plane, roof_component, undistort_mask
+from .fuse import edge_offsets_m, fuse_roof_plane, roof_component, undistort_mask
 from .height_mask import apply_removal, height_votes, not_roof_pixels, prepare_gray, redistort_mask
 from .outline_height import backproject_heights, densify_ring, edge_heights, smooth_heights
 from .shape import plan_shape, simplify_polygon
@@ -124,14 +124,16 @@ class RoofAreaStage(Stage):
             raise UserError("no altitude: the frames have no synced position (the log lacks position or "
                             "altitude; re-ingest with a log that has them)", ds.root)
         masks = {f.file: ds.read_mask(MASK_STAGE, f) for f in frames}
-        results, pictures, skipped = {}, [], []
+        results, pictures, skipped, without = {}, [], [], {}
         for i, b in enumerate(targets):
             try:
                 results[b.name if b else "roof"] = self._building(ds, b, site, frames, masks, K, dist, size, s, ctx)
-            except (ValueError, UserError) as exc:
+            except (ValueError, UserError, MeasurementUnavailable) as exc:
                 if i == 0:
                     raise  # the flight's first building is the one its figures describe
-                skipped.append(f"{b.name}: no area ({exc})")
+                why = exc.reason if isinstance(exc, MeasurementUnavailable) else str(exc)
+                without[b.name] = why + (f" ({exc.fix})" if isinstance(exc, MeasurementUnavailable) and exc.fix else "")
+                skipped.append(f"{b.name}: no area ({without[b.name]})")
         main_name = next(iter(results))
         main = results[main_name]
         frame_ref = self._wgs84_frame(ds, site)
@@ -143,7 +145,8 @@ class RoofAreaStage(Stage):
                 features.append({"type": "Feature", "properties": {
                     "name": name, "area_m2": r["area_m2"], "shape_class": r["shape"]["shape_class"],
                     "method": r["method"]}, "geometry": {"type": "Polygon", "coordinates": [r["polygon_wgs84"]]}})
-        ds.write_json("roof_area.json", {"buildings": results, "main": main_name, **_flat(main)}, by=self.name)
+        ds.write_json("roof_area.json", {"buildings": results, "main": main_name, **_flat(main),
+                                         "buildings_without_area": without}, by=self.name)
         ds.write_json("roof_plan.geojson", {"type": "FeatureCollection", "features": features}, by=self.name)
         pictures += self._pictures(ds, frames, masks, results)
         figures = self._figures(main, f_px)
@@ -224,7 +227,7 @@ class RoofAreaStage(Stage):
             per_frame.append(entry)
         used = [e for e in per_frame if e.get("area_m2") is not None and "excluded" not in e]
         if not used:
-            why = "every frame's roof touches the frame border (roof not fully visible): no confident area" \
+            why = "every frame's roof touches the frame border (no frame holds the whole roof)" \
                 if any(e["touches_border"] for e in per_frame) else "no frame gives an area"
             for e in per_frame:
                 e.pop("_polygon", None)
@@ -233,8 +236,8 @@ class RoofAreaStage(Stage):
             if mosaic is None and b is None:
                 mosaic = _mosaic_roof(ds, b, s, label)  # no site: the stitched mosaic's largest roof
             if mosaic is None:
-                raise ValueError(f"{label}: {why}; {fuse_why or 'the frames do not fuse'}; fly higher or "
-                                 "centre the roof")
+                raise ValueError(f"{label}: {why}: no confident area; {fuse_why or 'the frames do not fuse'}; "
+                                 "fly higher or centre the roof")
             d_seen = [e["d_m"] for e in per_frame if e.get("d_m") is not None]
             mosaic.update({"d_m": round(float(np.median(d_seen)), 3) if d_seen else None,
                            "roof_plane": {k: v for k, v in plane.items() if k != "notes"},
@@ -242,7 +245,10 @@ class RoofAreaStage(Stage):
                            "frames_touching_border": sum(1 for e in per_frame if e["touches_border"]),
                            "per_frame": per_frame,
                            "notes": notes + [f"{label}: {why}; the area is the roof "
-                                             + ("fused from the frames on its roof plane" if mosaic["method"] == "fused"
+                                             + (f"fused from the frames on its roof plane, its 1 sigma with how far "
+                                                f"the frames' own edges lie from the fused one "
+                                                f"({mosaic['edge_sigma_m']:.2f} m 1 sigma along "
+                                                f"the outline)" if mosaic["method"] == "fused"
                                                 else "on the stitched mosaic")]})
             return mosaic
         areas = np.array([e["area_m2"] for e in used])
@@ -323,16 +329,32 @@ class RoofAreaStage(Stage):
         enu = (G[:2, :2] @ xy.T + G[:2, 2:]).T
         poly_s = simplify_polygon(Polygon(enu), s.simplify_m)
         d_med = float(np.median(d))
+        # no frame holds the whole roof, so no frame's area checks the fused one; what does is where
+        # each frame puts the part of the edge it sees well against the fused edge: their spread
+        # (not divided by sqrt(n): the frames share the segmenter and the log) along the outline
+        offsets = edge_offsets_m(views, K, z, comp, G, s.border_px)
+        if len(offsets) >= 3:
+            med = float(np.median(offsets))
+            edge_sigma = math.hypot(med, 1.4826 * float(np.median(np.abs(offsets - med))))
+        elif len(offsets):
+            edge_sigma = float(np.sqrt(np.mean(offsets ** 2)))
+        else:
+            edge_sigma = 0.0
+        edge_sigma = max(edge_sigma, cell)  # at least a cell of the grid (a frame pixel at the nearest)
+        perimeter_m = outline.length * cell
         unc = math.sqrt((0.5 * outline.length * cell * cell) ** 2 + (2.0 * plane["sigma_m"] / d_med * area) ** 2
-                        + (0.5 * (halves[0] - halves[1])) ** 2)
+                        + (0.5 * (halves[0] - halves[1])) ** 2 + (edge_sigma * perimeter_m) ** 2)
         return {"area_m2": round(area, 3), "area_uncertainty_m2": round(unc, 3), "method": "fused",
                 "frames_used": len(views), "plan_frame": None, "cell_m": round(cell, 4),
                 "split_half_m2": [round(float(a), 3) for a in halves],
+                "edge_sigma_m": round(edge_sigma, 4), "edge_offset_frames": int(len(offsets)),
                 "polygon_enu": [[round(x, 3), round(y, 3)] for x, y in poly_s.exterior.coords],
                 "shape": plan_shape(poly_s)}, None
 
     def _roof_plane(self, ds, b, site, frames, picked, masks, K, dist, size, s) -> dict:
-        """Height of the roof plane (ENU up, metres): sfm cloud, else parallax, else the site (flagged)."""
+        """Height of the roof plane (ENU up, metres), measured: the sfm cloud, else parallax between
+        frames. ``MeasurementUnavailable`` when neither gives it: the site's ``height_m`` is a map
+        value (a guess, or from ``building:levels``) and never stands in for the measured plane."""
         if s.use_sfm and ds.has("sfm/points.ply") and ds.has("sfm/cameras_enu.json"):
             pts, models = _read_ply_points(ds.read_bytes("sfm/points.ply"))
             cams = ds.read_json("sfm/cameras_enu.json")
@@ -346,12 +368,17 @@ class RoofAreaStage(Stage):
             zm = float(np.median(z))
             sigma = 1.4826 * float(np.median(np.abs(z - zm))) / math.sqrt(len(z)) if len(z) > 1 else 0.3
             return {"source": "parallax", "z_roof_m": zm, "sigma_m": max(sigma, 0.02), "pairs": pairs}
-        if b is not None:
-            return {"source": "site height_m (last resort: not measured)", "z_roof_m": float(b.height_m),
-                    "sigma_m": 1.0, "notes": [f"{b.name}: roof height not measured (no frame pair with parallax, "
-                                               f"no sfm); the site's height_m {b.height_m:g} m used, area uncertain"]}
-        raise UserError("no roof height: no frame pair shows parallax between roof and ground, no sfm "
-                        "reconstruction and no site height (fly a pass with some baseline, or give the site)", ds.root)
+        label = b.name if b is not None else "the roof"
+        sfm_why = ("sfm is off (roof_area.use_sfm=false)" if not s.use_sfm else
+                   "the sfm cloud has no points on it" if ds.has("sfm/points.ply") else "sfm has not run")
+        ups = [float(f.pose.up_m) for f in frames if f.pose is not None and f.pose.up_m is not None]
+        need = max(s.min_pair_baseline_m, 0.08 * float(np.median(ups))) if ups else s.min_pair_baseline_m
+        raise MeasurementUnavailable(
+            f"{label}: roof height not measured: {sfm_why}, and no pair of frames shows parallax between the "
+            "roof and the ground (the site's height_m is a map value and is not used for the area)",
+            f"run sfm first: uvrsab analyze {ds.root} --stage sfm --stage roof_area; or fly the roof with frames "
+            f"{need:.1f} m or more apart (a quarter of the height is best) that each see the roof clear of the "
+            "frame border and some ground beside it")
 
     def _height_check(self, ds, site, frames, picked, masks, plane, K, dist, size, s) -> tuple[dict, dict]:
         """The frames' roof masks (those clear of the border) less the pixels near their outline that
@@ -517,10 +544,22 @@ class RoofAreaStage(Stage):
     @staticmethod
     def _figures(r: dict, f_px: float) -> dict[str, Figure]:
         sh = r.get("shape") or {}
+        how = {"fused": ("roof plan area fused from the frames on the measured roof plane (no frame holds it whole)",
+                         "1 sigma: the frames' own edges against the fused one along the outline, roof plane "
+                         "height, the two halves of the frames, half a cell along the outline"),
+               "mosaic": ("roof plan area on the stitched mosaic (its measured scale)",
+                          "1 sigma: half a pixel along the outline, the mosaic's scale")}
+        what, sigma = how.get(r["method"], ("roof plan area (outline minus holes), median over frames",
+                                            "1 sigma: spread over frames, roof plane height, half a pixel along "
+                                            "the outline"))
+        # a mosaic whose scale was not measured: its area is assumed; an assumed scale uncertainty: its sigma
+        assumed = r.get("assumed") or []
+        scale_assumed = [a for a in assumed if "altitude" in a]
+        area_kw = {"provenance": "assumed", "source": "; ".join(scale_assumed)} if scale_assumed else {}
+        sigma_kw = {"provenance": "assumed", "source": "; ".join(assumed)} if assumed else {}
         return {
-            "area_m2": Figure(r["area_m2"], "m2", "roof plan area (outline minus holes), median over frames"),
-            "area_uncertainty_m2": Figure(r["area_uncertainty_m2"], "m2", "1 sigma: spread over frames, roof plane "
-                                          "height, half a pixel along the outline"),
+            "area_m2": Figure(r["area_m2"], "m2", what, **area_kw),
+            "area_uncertainty_m2": Figure(r["area_uncertainty_m2"], "m2", sigma, **sigma_kw),
             "method": Figure(r["method"], "", "formula: C (D/f)^2 (nadir); perspective: back-projection onto the "
                              f"roof plane (roof plane from {r['roof_plane']['source']})"),
             "d_m": Figure(r["d_m"], "m", "camera distance above the roof plane (median over the frames used)"),
@@ -553,6 +592,10 @@ class RoofAreaStage(Stage):
             overlay[mask] = (0.55 * overlay[mask] + 0.45 * np.array([0, 0, 255])).astype(np.uint8)
             contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
             cv2.drawContours(overlay, contours, -1, (0, 255, 255), max(1, img.shape[1] // 500))
+            from uvrsab_gcs.overlay_legend import tinted, with_legend
+
+            overlay = with_legend(overlay, [(tinted((128, 128, 128), (0, 0, 255), 0.45), "roof mask measured"),
+                                            ((0, 255, 255), "outline and holes")], outline=("outline and holes",))
             out.append(ds.write_picture(self.name, "roof_area_mask.jpg", overlay))
         plans = [(n, r) for n, r in results.items() if r.get("polygon_enu")]
         if plans:
@@ -680,11 +723,15 @@ def _mosaic_roof(ds, b, s, label: str) -> dict | None:
     poly_s = simplify_polygon(Polygon(enu), s.simplify_m)
     edge_m2 = 0.5 * outline.length * mpp * mpp  # half a pixel along the outline
     scale_rel = float(info.get("m_per_px_rel_uncertainty") or 0.01)  # assumed 1 % where stitch gives none
+    assumed = [why for why, yes in (("the mosaic's scale is the altitude's GSD, not measured",
+                                     not info.get("gsd_measured", True)),
+                                    ("the mosaic's scale uncertainty is assumed 1 % (stitch does not give one)",
+                                     not info.get("m_per_px_rel_uncertainty"))) if yes]
     unc = math.hypot(edge_m2, 2.0 * scale_rel * area)
     return {"area_m2": round(area, 3), "area_uncertainty_m2": round(unc, 3), "method": "mosaic",
             "frames_used": info.get("frames_used"),
             "plan_frame": None, "polygon_enu": [[round(x, 3), round(y, 3)] for x, y in poly_s.exterior.coords],
-            "shape": plan_shape(poly_s), "m_per_px": mpp}
+            "shape": plan_shape(poly_s), "m_per_px": mpp, "assumed": assumed}
 
 
 def _flat(r: dict) -> dict:
@@ -694,7 +741,9 @@ def _flat(r: dict) -> dict:
 
 
 def _footprint_px(b, pose, K, size_px) -> np.ndarray | None:
-    """The footprint at roof height projected into the frame (pinhole; for picking, so rough is fine)."""
+    """The footprint at the site's roof height projected into the frame (pinhole). Map values (the
+    footprint, ``height_m``): they only pick which mask component is this building's and which
+    pixels are not ground; no reported figure comes from them, so rough is fine."""
     if pose is None or pose.enu_m is None:
         return None
     ring = np.asarray(b.footprint_enu.exterior.coords)[:, :2]

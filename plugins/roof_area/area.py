@@ -12,7 +12,7 @@ from parallax between frame pairs: points tracked (Lucas-Kanade) from one frame 
 triangulated with the log's poses; the ratio of the roof-edge points' depth below the camera to
 the ground's removes the baseline's scale error, and the log's relative altitude (the camera's
 height above the site's ground) gives ``D = A * depth_roof / depth_ground``. The site's
-``height_m`` is only a flagged last resort.
+``height_m`` (a map value) is never used for the plane: without a measured one there is no area.
 """
 
 from __future__ import annotations

@@ -99,3 +99,33 @@ def undistort_mask(mask: np.ndarray, K: np.ndarray, dist) -> np.ndarray:
     maps = cv2.initUndistortRectifyMap(K, np.asarray(dist, float), None, K, (w, h), cv2.CV_32FC1)
     out = cv2.remap(mask.astype(np.uint8) * 255, maps[0], maps[1], cv2.INTER_LINEAR)
     return out >= 128
+
+
+def edge_offsets_m(views: list[tuple[np.ndarray, np.ndarray, np.ndarray]], K: np.ndarray, z_roof_m: float,
+                   comp: np.ndarray, G: np.ndarray, border_px: int = 2, core_px: float = 8.0,
+                   min_edge_cells: int = 12) -> np.ndarray:
+    """How far each frame's own roof edge lies outside the fused roof's (metres; negative: inside),
+    over the part of the outline the frame sees well (``core_px`` or more from its border): the
+    frame's roof area there less the fused roof's, over the fused outline's length there. Frames
+    whose mask is empty (the roof not in them) or that see under ``min_edge_cells`` of the outline
+    give none. Their spread says how far the frames disagree about where the edge is, which a
+    vote over them does not take away (the frames share the segmenter and the log's noise)."""
+    ny, nx = comp.shape
+    cell = abs(float(G[0, 0]))
+    edge = comp & ~cv2.erode(comp.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    out, wimg = [], None
+    for mask, R, C in views:
+        if not mask.any() or C[2] <= z_roof_m + 0.5:
+            continue
+        if wimg is None or wimg.shape != mask.shape:
+            wimg = border_weight((mask.shape[1], mask.shape[0]), border_px)
+        H = plane_homography(K, R, C, z_roof_m) @ G
+        flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+        core = cv2.warpPerspective(wimg, H, (nx, ny), flags=flags) >= core_px
+        n_edge = int((edge & core).sum())
+        if n_edge < min_edge_cells:
+            continue
+        m = cv2.warpPerspective(mask.astype(np.float32), H, (nx, ny), flags=flags) >= 0.5
+        diff = int((m & core).sum()) - int((comp & core).sum())
+        out.append(diff * cell / n_edge)
+    return np.asarray(out, float)

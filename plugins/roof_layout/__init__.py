@@ -19,7 +19,7 @@ import numpy as np
 
 from uvrsab_gcs.stages import Figure, NoSettings, Stage, StageOutput
 
-from ..stitch import measured_roof_mask
+from ..stitch import measured_roof_mask, mosaic_area_provenance
 
 
 def layout_objects(nse_in_roof: np.ndarray, m_per_px: float | None, enu_from_canvas) -> list[dict]:
@@ -125,8 +125,10 @@ class RoofLayoutStage(Stage):
             "occupancy_pct": Figure(r(occ["occupancy_pct"], 3), "%", "NSE area inside the roof over the roof area"),
             "occupancy_uncertainty_pct": Figure(r(occ["occupancy_uncertainty_pct"], 3), "%",
                                                 "1 sigma: half a pixel along the NSE and roof outlines"),
-            "roof_area_m2": Figure(r(occ["roof_area_m2"], 2), "m2", "roof area on the mosaic (through the measured GSD)"),
-            "nse_area_m2": Figure(r(occ["nse_area_m2"], 3), "m2", "NSE area inside the roof"),
+            "roof_area_m2": Figure(r(occ["roof_area_m2"], 2), "m2", "roof area on the mosaic (the roof_mask stage's "
+                                   "masks fused, through the mosaic's GSD)", **mosaic_area_provenance(info)),
+            "nse_area_m2": Figure(r(occ["nse_area_m2"], 3), "m2", "NSE area inside the roof",
+                                  **mosaic_area_provenance(info)),
             "objects": Figure(len(objects), "objects", "connected NSE regions on the roof"),
             "frames_used": Figure(info.get("frames_used"), "frames", "frames in the mosaic"),
             "mosaic_rmse_px": Figure(info.get("rmse_px"), "px", "RMS disagreement of matched points in the mosaic"),

@@ -183,6 +183,7 @@ class StitchStage(Stage):
         left_out = sorted(set(range(n)) - {k for c in comps for k in c})
         return {
             "anchored": chain.anchored, "units": chain.units, "gsd_m": chain.gsd_m,
+            "gsd_measured": chain.gsd_measured,  # False: the altitude's prior (see gsd_figure)
             "m_per_px": canvases[0].units_per_px if chain.anchored else None,
             "canvas_px": [canvases[0].width_px, canvases[0].height_px],
             "origin_enu_m": mosaics[0].get("origin_enu_m"), "enu_from_canvas": mosaics[0].get("enu_from_canvas"),
@@ -254,8 +255,7 @@ class StitchStage(Stage):
             "mosaics": Figure(len(res.images), "", "separate mosaics (more than one when the chain breaks)"),
             "mosaic_rmse_px": Figure(info["rmse_px"], "px", "RMS disagreement of matched points after the solve"),
             "anchored": Figure("yes" if info["anchored"] else "no", "", "placed on the GPS track and yaw"),
-            "gsd_m": Figure(None if info["gsd_m"] is None else round(info["gsd_m"], 5), "m/px",
-                            "measured ground-sampling distance at the roof (GPS metres over image pixels)"),
+            "gsd_m": gsd_figure(info),
             "gps_residual_m": Figure(info["gps_residual_m"], "m", "RMS of frame centres against their GPS fixes"),
             "placement_ms": Figure(None if info["timing"]["placement_ms_median"] is None
                                    else round(info["timing"]["placement_ms_median"], 1), "ms",
@@ -300,7 +300,8 @@ def measured_roof_mask(ds, info: dict, stage: str) -> np.ndarray:
     ``MeasurementUnavailable`` with what to run when stitch wrote none (no roof masks) or it is
     empty. A mosaic.json of an older stitch (no ``roof_measured``) counts only a roof that its
     ``roof_source`` says came from the roof_mask stage."""
-    fix = f"run the roof_mask stage before stitch: uvrsab analyze {ds.root} --stage roof_mask,stitch,{stage}"
+    fix = (f"run the roof_mask stage before stitch: uvrsab analyze {ds.root} --stage roof_mask --stage stitch "
+           f"--stage {stage}")
     measured = info.get("roof_measured")
     if measured is None:
         measured = str(info.get("roof_source", "")).startswith("roof_mask stage")
@@ -312,6 +313,25 @@ def measured_roof_mask(ds, info: dict, stage: str) -> np.ndarray:
         raise MeasurementUnavailable(f"no roof on the mosaic: {ROOF_MASK} is empty (the roof masks fused to no roof)",
                                      fix + " (look at the masks in masks/roof_mask)")
     return roof
+
+
+def gsd_figure(info: dict) -> Figure:
+    """The mosaic's metres per pixel at the roof: measured (GPS metres over image pixels), or, when
+    the flight did not measure it, assumed from the altitude above take-off and the focal length."""
+    value = None if info.get("gsd_m") is None else round(info["gsd_m"], 5)
+    if info.get("gsd_measured", True) or value is None:
+        return Figure(value, "m/px", "measured ground-sampling distance at the roof (GPS metres over image pixels)")
+    return Figure(value, "m/px", "ground-sampling distance assumed from the altitude (not measured: too few "
+                  "tracked pairs)", provenance="assumed",
+                  source="median height above take-off / focal length (the roof is nearer: too coarse)")
+
+
+def mosaic_area_provenance(info: dict) -> dict:
+    """``Figure`` keywords for an area counted on the mosaic: measured when its scale was measured,
+    else assumed (the altitude's GSD, see ``gsd_figure``)."""
+    if info.get("gsd_measured", True):
+        return {}
+    return {"provenance": "assumed", "source": "the mosaic's scale is the altitude's GSD, not measured"}
 
 
 def altitude_gsd(frames, K) -> float | None:
