@@ -47,21 +47,74 @@ def register(app: typer.Typer) -> None:
         json_out: bool = typer.Option(False, "--json", help="Print results.json's stage entries as JSON."),
     ) -> None:
         """Run analysis stages on a flight dataset, writing DATASET/results.json."""
+        if not dataset.exists():
+            raise UserError("not a flight dataset: the folder does not exist (make one with 'uvrsab ingest')",
+                            dataset)
+        if not dataset.is_dir():
+            raise UserError("not a flight dataset: this is a file, not a folder (made by 'uvrsab ingest')", dataset)
         ds = FlightDataset(dataset)
         settings = parse_set_options(set_)
-        check_stage_settings(discover_stages()[0], settings)  # a bad --set is the user's mistake: exit 2
-        if json_out or not sys.stderr.isatty():
-            results = run_stages(ds, stage or None, settings, force=force,
-                                 on_event=None if json_out else _plain_events)
-        else:
-            results = _run_with_progress_bar(ds, stage or None, settings, force)
+        installed = discover_stages()[0]
+        check_stage_settings(installed, settings)  # a bad --set is the user's mistake: exit 2
+        watch = _Watch()
+        try:
+            if json_out or not sys.stderr.isatty():
+                results = run_stages(ds, stage or None, settings, force=force,
+                                     on_event=watch.wrap(None if json_out else _plain_events))
+            else:
+                results = _run_with_progress_bar(ds, stage or None, settings, force, watch)
+        except KeyboardInterrupt:
+            print(f"uvrsab analyze: interrupted; {watch.kept_text(ds.root)}", file=sys.stderr)
+            raise typer.Exit(130) from None
         ran = {k: v for k, v in results.get("stages", {}).items()}
+        skipped = {} if stage else not_applicable(installed, ds.capture.get("mode"))
         if json_out:
-            print_json({"dataset": str(dataset), "stages": ran})
+            print_json({"dataset": str(dataset), "stages": ran, "not_applicable": skipped})
         else:
-            _print_summary(ran)
+            _print_summary(ran, skipped)
         if any(v.get("status") == "failed" for v in ran.values()):
             raise typer.Exit(1)
+
+
+def not_applicable(installed: dict, mode: str | None) -> dict[str, str]:
+    """Stage name -> why it was not run: the installed stages whose modes leave out this
+    dataset's capture mode (``run_stages`` leaves them out of a full run)."""
+    if mode is None:
+        return {}
+    return {n: f"does not apply: {n} is for {', '.join(s.modes)} captures, this dataset is {mode}"
+            for n, s in installed.items() if s.modes is not None and mode not in s.modes}
+
+
+class _Watch:
+    """Which stages finished (and were recorded in results.json) and which one is running, for
+    the line printed when the user presses Ctrl-C."""
+
+    FINISHED = {"done": "ok", "skipped": "up to date", "failed": "failed", "blocked": "blocked",
+                "not-applicable": "not applicable"}
+
+    def __init__(self):
+        self.finished: dict[str, str] = {}
+        self.running: str | None = None
+
+    def wrap(self, inner):
+        def on_event(ev: ProgressEvent) -> None:
+            if ev.kind == "start":
+                self.running = ev.stage
+            elif ev.kind in self.FINISHED:
+                self.finished[ev.stage] = self.FINISHED[ev.kind]
+                if self.running == ev.stage:
+                    self.running = None
+            if inner is not None:
+                inner(ev)
+        return on_event
+
+    def kept_text(self, root) -> str:
+        kept = ", ".join(f"{n} ({s})" for n, s in self.finished.items())
+        running = (f"{self.running} was running and is not recorded (run analyze again to redo it); "
+                   if self.running else "")
+        if not kept:
+            return running + "no stage had finished: results.json is as it was"
+        return running + f"kept in {root / 'results.json'}: {kept}"
 
 
 def _value_text(value) -> str:
@@ -131,7 +184,7 @@ def _plain_events(ev: ProgressEvent) -> None:
         print(f"[{ev.index + 1}/{ev.total}] {ev.stage} {ev.kind}{extra}", file=sys.stderr)
 
 
-def _run_with_progress_bar(ds, names, settings, force) -> dict:
+def _run_with_progress_bar(ds, names, settings, force, watch: "_Watch | None" = None) -> dict:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[note]}"),
@@ -150,11 +203,18 @@ def _run_with_progress_bar(ds, names, settings, force) -> dict:
             else:
                 bar.update(t, completed=1.0, note=ev.kind + (f": {ev.message}" if ev.message else ""))
 
-        return run_stages(ds, names, settings, force=force, on_event=on_event)
+        return run_stages(ds, names, settings, force=force, on_event=watch.wrap(on_event) if watch else on_event)
 
 
-def _print_summary(entries: dict) -> None:
+def _print_summary(entries: dict, not_applicable: dict[str, str] | None = None) -> None:
+    """Each stage's status and figures (rounded by unit, with the provenance and source of any
+    figure not measured), then the stages left out because they do not apply to this capture."""
+    from .common import figure_text
+
     for name, e in entries.items():
         print(f"{name}: {e.get('status')}" + (f" ({e['error']})" if e.get("error") else ""))
         for fig, v in e.get("figures", {}).items():
-            print(f"  {fig} = {v['value']} {v['unit']}")
+            print(f"  {figure_text(fig, v)}")
+    for name, why in (not_applicable or {}).items():
+        if name not in entries:
+            print(f"{name}: skipped ({why})")

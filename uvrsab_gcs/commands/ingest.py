@@ -47,7 +47,7 @@ def register(app: typer.Typer) -> None:
                                                       "from the site or mission (default 1000)"),
     ) -> None:
         """Sample video frames, read the log, time-sync them and write a flight dataset."""
-        from ..ingest import capture_from_options, ingest_photos, ingest_video
+        from ..ingest import capture_from_options
 
         if (video is None) == (photos is None):
             raise UserError("give --video VIDEO --log LOG, or --photos DIR")
@@ -60,14 +60,12 @@ def register(app: typer.Typer) -> None:
                                                                     "max_log_distance_m": max_log_distance_m}
         for w in capture.site.warnings if capture.site else ():
             typer.echo(f"uvrsab ingest: warning: {capture.site.source}: {w}", err=True)
-        if video is not None:
-            summary = ingest_video(video, log, out, capture, fps_hz=fps, offset_s=offset_s,
-                                   auto_sync=not no_auto_sync, subtitle=srt, camera=camera, undistort=undistort,
-                                   equalize=equalize, blur_ratio=blur_ratio, window_s=window_s,
-                                   max_width_px=max_width, force_sync=force_sync, **near)
-        else:
-            summary = ingest_photos(photos, out, capture, telemetry=telemetry, camera=camera,
-                                    undistort=undistort, equalize=equalize, max_width_px=max_width, **near)
+        try:
+            summary = _ingest(video, photos, log, out, capture, fps, offset_s, no_auto_sync, srt, camera, undistort,
+                              equalize, blur_ratio, window_s, max_width, telemetry, force_sync, near)
+        except KeyboardInterrupt:
+            typer.echo(f"uvrsab ingest: interrupted; {_left_behind(out)}", err=True)
+            raise typer.Exit(130) from None
         if json_out:
             print_json(summary)
             return
@@ -80,3 +78,28 @@ def register(app: typer.Typer) -> None:
         if s.get("warning"):
             typer.echo(f"  warning: {s['warning']}")
             typer.echo(f"uvrsab ingest: warning: sync: {s['warning']}", err=True)
+
+
+def _ingest(video, photos, log, out, capture, fps, offset_s, no_auto_sync, srt, camera, undistort, equalize,
+            blur_ratio, window_s, max_width, telemetry, force_sync, near) -> dict:
+    from ..ingest import ingest_photos, ingest_video
+
+    if video is not None:
+        return ingest_video(video, log, out, capture, fps_hz=fps, offset_s=offset_s, auto_sync=not no_auto_sync,
+                            subtitle=srt, camera=camera, undistort=undistort, equalize=equalize,
+                            blur_ratio=blur_ratio, window_s=window_s, max_width_px=max_width,
+                            force_sync=force_sync, **near)
+    return ingest_photos(photos, out, capture, telemetry=telemetry, camera=camera, undistort=undistort,
+                         equalize=equalize, max_width_px=max_width, **near)
+
+
+def _left_behind(out: Path) -> str:
+    """What an interrupted ingest kept: the dataset is built in a hidden folder beside ``out``
+    and renamed into place only when complete, so either all of it or nothing."""
+    import shutil
+
+    for stale in out.parent.glob(f".{out.name}.tmp-*"):  # removed by ingest itself; make sure
+        shutil.rmtree(stale, ignore_errors=True)
+    if (out / "manifest.json").is_file():
+        return f"the dataset at {out} was complete before the interrupt and is kept"
+    return f"nothing was kept: no partial dataset at {out} (its temporary folder was removed)"
