@@ -9,9 +9,11 @@ file system) and writes
     one row per flight: name, dataset, status (``done``, ``skipped`` when everything was up to
     date, ``failed``), the reason, wall and CPU seconds, the worker that ran it;
 ``DIR/survey.csv``
-    one row per building and per pair of buildings (and per failed flight, saying why): gap, roof
-    area, plan class, occupancy, screening indicators, each with its unit in the column name,
-    its uncertainty and the dataset it came from;
+    one row per building and per pair of buildings (and per failed flight, saying why): the site
+    (its name and file; ``site_id`` a hash of its footprints), gap, roof area, plan class,
+    occupancy, screening indicators (yes/no/cannot be judged, and the finding in words), each with
+    its unit in the column name, its uncertainty, the dataset it came from and every flight that
+    measured it (``GROUP_flights``);
 ``DIR/survey.geojson``
     the same rows as Polygon features (a building's footprint; a pair's gap strip between the
     facing facades), WGS84 lon/lat, for QGIS or any GIS;
@@ -141,6 +143,7 @@ def _flight_from_row(row: dict, number: int, survey: Path, out_dir: Path) -> Fli
     val = {k: (v.strip() if isinstance(v, str) else v) for k, v in row.items() if v not in (None, "", [])}
     if ("video" in val) == ("photos" in val):
         raise UserError(f"{origin}: give a video (with its log) or a photos folder", survey)
+    _check_capture_columns(val, origin, survey)
     base = survey.parent
     inputs: dict[str, Any] = {}
     for col in PATH_COLUMNS:
@@ -165,6 +168,28 @@ def _flight_from_row(row: dict, number: int, survey: Path, out_dir: Path) -> Fli
     name = _slug(str(val["name"])) if "name" in val else _slug(str(Path(source).with_suffix("")))
     return Flight(name=name, dataset=str((out_dir / FLIGHTS_DIR / name).resolve()), inputs=inputs,
                   buildings=inputs["buildings"], origin=origin)
+
+
+def _check_capture_columns(val: dict, origin: str, survey: Path) -> None:
+    """The capture columns of one row, checked in the survey's own words (column names, not the
+    ingest command's flags)."""
+    from missions.model import MODES
+
+    if "mission" in val:
+        clash = [c for c in ("mode", "site", "buildings") if c in val]
+        if clash:
+            raise UserError(f"{origin}: columns mission and {', '.join(clash)} conflict: the mission file holds the "
+                            f"mode, site and buildings; fill either mission or {', '.join(clash)}, not both", survey)
+    if "mode" in val and str(val["mode"]) not in MODES:
+        raise UserError(f"{origin}: column mode is {val['mode']!r}; it must be one of {', '.join(MODES)}", survey)
+    if "buildings" in val and "site" not in val:
+        raise UserError(f"{origin}: column buildings needs column site (the site file that has them)", survey)
+    if "site" in val and "mode" not in val:
+        raise UserError(f"{origin}: column site needs column mode ({', '.join(MODES)})", survey)
+    if "video" in val and "log" not in val:
+        raise UserError(f"{origin}: column video needs column log (the flight log or the video's DJI .SRT)", survey)
+    if "photos" in val and "log" in val:
+        raise UserError(f"{origin}: with column photos, give a CSV in column telemetry (not log)", survey)
 
 
 def _slug(text: str) -> str:
@@ -318,6 +343,8 @@ def run_batch(survey: str | Path, out_dir: str | Path, scheduler: str = "local",
                        "capture": {}, "error": f"{type(exc).__name__}: {exc}"}
             rec["origin"] = f.origin
             rec["buildings_listed"] = f.buildings
+            rec["site_file"] = f.inputs.get("site") or None
+            rec["mission_file"] = f.inputs.get("mission") or None
             records[f.name] = rec
             if on_flight:
                 on_flight(rec, n, len(flights))
@@ -374,6 +401,22 @@ def _site_id(site: dict | None) -> str:
     return hashlib.sha1(json.dumps(site, sort_keys=True).encode()).hexdigest()[:8]
 
 
+def site_label(rec: dict) -> str:
+    """The site as a person names it in survey.csv: its name and the file it came from
+    (``campus (campus_osm.geojson)``, ``demo (in mission.json)``); ``site_id`` keeps the hash
+    that tells two versions of a file apart."""
+    site = (rec.get("capture") or {}).get("site")
+    name = site.get("name") if isinstance(site, dict) and isinstance(site.get("name"), str) else None
+    if rec.get("site_file"):
+        file = Path(rec["site_file"]).name
+        return file if not name or name == Path(file).stem else f"{name} ({file})"
+    if rec.get("mission_file"):
+        return f"{name or 'the site'} (in {Path(rec['mission_file']).name})"
+    if name:
+        return name
+    return f"site {_site_id(site)}" if site else ""
+
+
 def figures_of(rec: dict) -> dict[str, tuple[str, dict]]:
     """Figure name -> (stage, figure dict) over a flight's stages that ran ok (first stage wins)."""
     out: dict[str, tuple[str, dict]] = {}
@@ -426,13 +469,14 @@ def survey_rows(records: list[dict]) -> list[dict]:
         if not cap:
             continue
         site, figs = _site_id(cap.get("site")), figures_of(rec)
+        label = site_label(rec)
         for kind, names, prefix, allowed in _subjects(rec, list(cap.get("buildings") or [])):
             groups = {g: v for g in allowed if (v := _group_values(figs, g, prefix))}
             key = (site, kind, names)
             if kind == "building" and len(names) == 1 and names != tuple(cap.get("buildings") or []) and not groups:
                 continue  # a building of a pair flight gets a row only for what was measured of it alone
-            row = rows.setdefault(key, {"site": site, "kind": kind, "subject": " / ".join(names), "datasets": [],
-                                        "_site": cap.get("site"), "_names": names})
+            row = rows.setdefault(key, {"site": label, "site_id": site, "kind": kind, "subject": " / ".join(names),
+                                        "datasets": [], "_site": cap.get("site"), "_names": names})
             if rec["name"] not in row["datasets"]:
                 row["datasets"].append(rec["name"])
             for g, v in groups.items():
@@ -444,10 +488,10 @@ def survey_rows(records: list[dict]) -> list[dict]:
                                              c["uncertainty"] if isinstance(c["uncertainty"], (int, float)) else 0))
             row.update(best["values"])
             row[f"{group}_dataset"], row[f"{group}_mode"] = best["dataset"], best["mode"]
-            if len(cands) > 1:
-                row[f"{group}_flights"] = "; ".join(
-                    f"{c['dataset']} ({c['mode']}): {c['values'].get(FIGURE_COLUMNS[GROUP_KEY[group]][1])}"
-                    for c in cands)
+            # every flight that measured it, the chosen one too (one flight: that one)
+            row[f"{group}_flights"] = "; ".join(
+                f"{c['dataset']} ({c['mode']}): {c['values'].get(FIGURE_COLUMNS[GROUP_KEY[group]][1])}"
+                for c in cands)
     out = list(rows.values())
     failures = [r for r in records if r["status"] == "failed"]
     for row in out:
@@ -458,7 +502,8 @@ def survey_rows(records: list[dict]) -> list[dict]:
     for rec in failures:
         cap = rec.get("capture") or {}
         names = cap.get("buildings") or rec.get("buildings_listed") or []
-        out.append({"site": _site_id(cap.get("site")), "kind": "failed flight", "subject": " / ".join(names) or rec["name"],
+        out.append({"site": site_label(rec), "site_id": _site_id(cap.get("site")), "kind": "failed flight",
+                    "subject": " / ".join(names) or rec["name"],
                     "datasets": [rec["name"]], "status": "failed", "error": rec.get("error")})
     _add_screening(out)
     return out
@@ -467,7 +512,8 @@ def survey_rows(records: list[dict]) -> list[dict]:
 def _add_screening(rows: list[dict]) -> None:
     """Indicative screening columns (``uvrsab_gcs.screening``, the report's rules) from each row's
     measured gap, re-entrant ratio and occupancy; heights from the site file, as in the report:
-    ``screen_<indicator>_<rule>`` is True (raised), False (clear) or empty (cannot be judged), and
+    ``screen_<indicator>_<rule>`` is True (raised), False (clear) or None (cannot be judged; in
+    survey.csv: yes, no, cannot be judged), ``..._finding`` the finding in words and
     ``..._required_<unit>`` the limit it was held against."""
     from .screening import screening_indicators
 
@@ -490,6 +536,7 @@ def _add_screening(rows: list[dict]) -> None:
             unit = {"m": "_m", "%": "_pct", "m2": "_m2", "ratio": "_ratio"}.get(ind.get("unit"), "")
             row[col] = ind.get("flag")
             row[f"{col}_required{unit}"] = ind.get("required")
+            row[f"{col}_finding"] = ind.get("result")
 
 
 def _heights(site: dict | None) -> dict[str, float]:
@@ -503,10 +550,23 @@ def _heights(site: dict | None) -> dict[str, float]:
     return out
 
 
-CSV_HEAD = ("site", "kind", "subject", "datasets", "gap_m", "gap_uncertainty_m", "gap_min_m", "gap_max_m", "gap_dataset",
+CSV_HEAD = ("site", "site_id", "kind", "subject", "datasets", "gap_m", "gap_uncertainty_m", "gap_min_m", "gap_max_m", "gap_dataset",
             "gap_mode", "gap_flights", "roof_area_m2", "roof_area_uncertainty_m2", "shape_class",
             "plan_irregular", "reentrant_ratio", "roof_dataset", "roof_mode", "occupancy_pct",
             "occupancy_uncertainty_pct", "occupancy_dataset", "occupancy_mode")
+
+
+def _csv_cell(key: str, value) -> str:
+    """A value as survey.csv writes it: a flag as yes/no (a screening flag that cannot be judged
+    as such), lists joined with ';', a missing value empty."""
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if value is None:
+        return "cannot be judged" if key.startswith("screen_") and "_required" not in key and \
+            not key.endswith("_finding") else ""
+    if isinstance(value, list):
+        return ";".join(str(v) for v in value)
+    return value
 
 
 def _csv_text(rows: list[dict], head: tuple[str, ...], tail: tuple[str, ...] = ("status", "error")) -> str:
@@ -516,7 +576,7 @@ def _csv_text(rows: list[dict], head: tuple[str, ...], tail: tuple[str, ...] = (
     w = csv.DictWriter(buf, fieldnames=cols, extrasaction="ignore", lineterminator="\n")
     w.writeheader()
     for r in rows:
-        w.writerow({k: (";".join(v) if isinstance(v, list) else "" if v is None else v) for k, v in r.items()})
+        w.writerow({k: _csv_cell(k, v) for k, v in r.items()})
     return buf.getvalue()
 
 
@@ -533,12 +593,13 @@ def survey_geojson(rows: list[dict]) -> dict:
         site_gj = row.get("_site")
         if not site_gj or row["kind"] == "failed flight":
             continue
-        if row["site"] not in sites:
+        sid = row.get("site_id") or row["site"]
+        if sid not in sites:
             try:
-                sites[row["site"]] = site_from_geojson(site_gj)
+                sites[sid] = site_from_geojson(site_gj)
             except UserError:
-                sites[row["site"]] = None
-        site = sites[row["site"]]
+                sites[sid] = None
+        site = sites[sid]
         names = row["_names"]
         if site is None or not all(n in site.buildings for n in names):
             continue
