@@ -134,6 +134,19 @@ def test_the_tui_stage_form_refuses_a_bad_choice_and_an_out_of_bounds_number():
     assert settings == {"sfm": {"max_features": 2048}}
 
 
+def test_form_labels_take_the_declared_unit_over_the_names_suffix():
+    from uvrsab_gcs.tui.forms import form_fields, help_text
+
+    specs = {f"{n}.{f.name}": f for n, st in _installed().items() for f in form_fields(st.Settings)}
+    assert specs["stitch.lane_overlap_min"].label == "lane overlap min (0..1)"  # a fraction, not minutes
+    assert specs["roof_mask.fill_holes_frac"].label == "fill holes (0..1)"
+    assert specs["stitch.mosaic_m_per_px"].label == "mosaic (m/px)"
+    assert specs["sfm.reject_sigma"].label == "reject sigma"  # not "reject sigma (sigma)"
+    assert specs["nse.min_sigma"].label == "min sigma (CIELAB L)"
+    assert specs["sfm.max_image_px"].label == "max image (px)"
+    assert help_text(specs["roof_area.max_pairs"]) == "most parallax pairs measured [1 to 10000]"
+
+
 def _words(text: str) -> str:
     return " ".join(text.split())
 

@@ -15,9 +15,9 @@ from textual.widgets import Static
 
 from ..settings_fields import SettingField, convert_value, setting_fields
 
-UNIT_SUFFIXES = {
-    "_cm_px": "cm/px", "_m_s": "m/s", "_m2": "m²", "_deg": "°", "_px": "px", "_s": "s", "_m": "m", "_hz": "Hz", "_fps": "fps",
-    "_pct": "%", "_mah": "mAh", "_min": "min", "_wh": "Wh",
+UNIT_SUFFIXES = {  # the first suffix a name ends with gives its unit
+    "_m_per_px": "m/px", "_cm_px": "cm/px", "_frac": "0..1", "_m_s": "m/s", "_m2": "m²", "_deg": "°", "_px": "px",
+    "_s": "s", "_m": "m", "_hz": "Hz", "_fps": "fps", "_pct": "%", "_mah": "mAh", "_min": "min", "_wh": "Wh",
 }
 
 
@@ -26,23 +26,32 @@ class FieldSpec(SettingField):
     """One form field (a ``SettingField``): ``kind`` is float, int, bool, str or choice."""
 
     @property
-    def form_unit(self) -> str:
-        """The unit the form shows: the name's suffix, else "0..1" for an overlap, else the
-        declared ``unit`` (``SettingField.unit``, which this class must not shadow)."""
+    def suffix_unit(self) -> tuple[str, str]:
+        """(the name's unit suffix, its unit), ``("", "")`` without one."""
         for suffix, unit in UNIT_SUFFIXES.items():
             if self.name.endswith(suffix):
-                return unit
+                return suffix, unit
+        return "", ""
+
+    @property
+    def form_unit(self) -> str:
+        """The unit the form shows: the name's suffix unless the field declares another unit
+        (``SettingField.unit``, which this class must not shadow: ``lane_overlap_min`` is a
+        fraction, not minutes); a declared fraction shows as 0..1, a declared unit the name
+        already says (``reject_sigma``) not at all; else "0..1" for an overlap."""
+        suffix_unit = self.suffix_unit[1]
+        if suffix_unit and self.unit in ("", suffix_unit):
+            return suffix_unit
+        if self.unit:
+            return "0..1" if self.unit == "fraction" else ("" if self.unit in self.name else self.unit)
         if "overlap" in self.name and self.kind == "float":
             return "0..1"
-        return self.unit if self.unit not in ("", "fraction") else ""
+        return ""
 
     @property
     def label(self) -> str:
-        base = self.name
-        for suffix in UNIT_SUFFIXES:
-            if base.endswith(suffix):
-                base = base[: -len(suffix)]
-                break
+        suffix, unit = self.suffix_unit
+        base = self.name[: -len(suffix)] if suffix and unit == self.form_unit else self.name
         unit = self.form_unit
         return base.replace("_", " ") + (f" ({unit})" if unit else "")
 
@@ -92,7 +101,7 @@ def parse_form(specs: list[FieldSpec], texts: dict[str, str]) -> tuple[dict, dic
 def help_text(spec: FieldSpec) -> str:
     """The field's help on one line, then its unit and its choices or bounds in brackets (what
     the form shows under the field and in its tooltip): ``long side of the images [px; 0 to 20000]``."""
-    unit = spec.unit if spec.unit and f"({spec.unit})" not in spec.label else ""  # the label shows m, px ...
+    unit = spec.unit if spec.unit and not spec.form_unit and spec.unit not in spec.name else ""  # else the label says it
     bounds = spec.bounds_text
     if spec.choices and all(str(c) in (spec.help or "") for c in spec.choices):
         bounds = ""  # the help names them already
