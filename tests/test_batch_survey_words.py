@@ -76,3 +76,18 @@ def test_a_site_from_a_mission_or_a_dataset_folder_is_named_too(tmp_path):
     from uvrsab_gcs.batch import site_label
 
     assert site_label({**base, "name": "d", "dataset": "d"}) == site["name"]  # a folder of datasets: no file
+
+
+def test_survey_csvs_say_where_each_figure_came_from(tmp_path):
+    from simlogs.demo_site import demo_site_geojson
+
+    figs = {"area_m2": {"value": 250.0, "unit": "m2", "provenance": "map", "source": "site file footprint"},
+            "occupancy_pct": {"value": 1.3, "unit": "%", "provenance": "simulated", "source": "simulated flight"}}
+    rec = {"name": "r", "dataset": "r", "status": "done", "stages": {"roof_area": {"status": "ok", "figures": figs}},
+           "capture": {"mode": "roof", "buildings": ["A"], "site": demo_site_geojson()}}
+    (row,) = _survey_csv(tmp_path, [rec])
+    assert row["roof_provenance"] == "map: site file footprint"
+    assert row["occupancy_provenance"] == "simulated: simulated flight"
+    figures = list(csv.DictReader(io.StringIO((tmp_path / "out" / "survey_figures.csv").read_text())))
+    assert {(f["figure"], f["provenance"], f["source"]) for f in figures} == {
+        ("area_m2", "map", "site file footprint"), ("occupancy_pct", "simulated", "simulated flight")}

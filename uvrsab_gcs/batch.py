@@ -13,12 +13,14 @@ file system) and writes
     (its name and file; ``site_id`` a hash of its footprints), gap, roof area, plan class,
     occupancy, screening indicators (yes/no/cannot be judged, and the finding in words), each with
     its unit in the column name, its uncertainty, the dataset it came from and every flight that
-    measured it (``GROUP_flights``);
+    measured it (``GROUP_flights``) and where the chosen value came from (``GROUP_provenance``:
+    measured, or map / assumed / simulated with its source);
 ``DIR/survey.geojson``
     the same rows as Polygon features (a building's footprint; a pair's gap strip between the
     facing facades), WGS84 lon/lat, for QGIS or any GIS;
 ``DIR/survey_figures.csv``
-    every figure of every stage of every flight (stage, figure, value, unit, status).
+    every figure of every stage of every flight (stage, figure, value, unit, provenance, source,
+    status).
 
 Listed flights are ingested into ``DIR/flights/NAME`` (built in a hidden temporary folder and
 renamed into place by ingest); a folder of datasets is analysed in place. Resuming is the stage
@@ -440,8 +442,10 @@ def _group_values(figs: dict, group: str, prefix: str = "") -> dict | None:
         if g == group and hit is not None and hit[0] == stage:
             values[col] = hit[1].get("value")
     unc = figs.get(prefix + GROUP_UNCERTAINTY[group])
+    prov = key[1].get("provenance") or "measured"
+    source = key[1].get("source") or ""
     return {"values": values, "uncertainty": unc[1].get("value") if unc and unc[0] == stage else None,
-            "stage": stage}
+            "stage": stage, "provenance": f"{prov}: {source}" if source and prov != "measured" else prov}
 
 
 def _subjects(rec: dict, buildings: list[str]) -> list[tuple[str, tuple[str, ...], str, tuple[str, ...]]]:
@@ -488,6 +492,7 @@ def survey_rows(records: list[dict]) -> list[dict]:
                                              c["uncertainty"] if isinstance(c["uncertainty"], (int, float)) else 0))
             row.update(best["values"])
             row[f"{group}_dataset"], row[f"{group}_mode"] = best["dataset"], best["mode"]
+            row[f"{group}_provenance"] = best["provenance"]  # measured, or map / assumed / simulated and the source
             # every flight that measured it, the chosen one too (one flight: that one)
             row[f"{group}_flights"] = "; ".join(
                 f"{c['dataset']} ({c['mode']}): {c['values'].get(FIGURE_COLUMNS[GROUP_KEY[group]][1])}"
@@ -632,7 +637,8 @@ def figure_rows(records: list[dict]) -> list[dict]:
             for name, fig in figs.items():
                 rows.append({"flight": rec["name"], "dataset": rec["dataset"], "stage": stage,
                              "status": entry.get("status"), "figure": name, "value": fig.get("value"),
-                             "unit": fig.get("unit"), "description": fig.get("description")})
+                             "unit": fig.get("unit"), "description": fig.get("description"),
+                             "provenance": fig.get("provenance") or "measured", "source": fig.get("source") or ""})
             if not figs:
                 rows.append({"flight": rec["name"], "dataset": rec["dataset"], "stage": stage,
                              "status": entry.get("status"), "error": entry.get("error")})
@@ -652,5 +658,6 @@ def write_survey(records: list[dict], out: Path) -> dict[str, str]:
     atomic_write_bytes(paths["survey_csv"], _csv_text(rows, CSV_HEAD).encode())
     atomic_write_json(paths["survey_geojson"], survey_geojson(rows))
     atomic_write_bytes(paths["figures_csv"], _csv_text(
-        figure_rows(records), ("flight", "dataset", "stage", "figure", "value", "unit", "description")).encode())
+        figure_rows(records), ("flight", "dataset", "stage", "figure", "value", "unit", "description", "provenance",
+                               "source")).encode())
     return {k: str(p) for k, p in paths.items()}
