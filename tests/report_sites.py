@@ -87,7 +87,12 @@ def osm_export(path: Path) -> Path:
 
 def flight(root: Path, site: dict, simulated: str | None, stages=("distance", "roof_area", "roof_layout"),
            mode: str = "roof") -> FlightDataset:
-    capture = {"mode": mode, "buildings": ["A", "B"], "site": site, "camera": {"name": "sim_720p"}}
+    root.parent.mkdir(parents=True, exist_ok=True)
+    video, log = root.parent / f"{root.name}_DJI_20250314153012_0001_V.MP4", root.parent / f"{root.name}_DJI_0001.SRT"
+    video.write_bytes(b"\0" * 2048)
+    log.write_text("1\n00:00:00,000 --> 00:00:00,033\n")
+    capture = {"mode": mode, "buildings": ["A", "B"], "site": site, "camera": {"name": "sim_720p"},
+               "sources": {"video": str(video), "log": str(log), "log_format": "dji-srt"}}
     if simulated:
         capture["simulated"] = simulated
     ds = FlightDataset.create(root, capture=capture)

@@ -316,8 +316,11 @@ def test_report_json_keeps_its_contract(user):
     for key in ("title", "sites", "datasets", "findings", "screening", "parameters", "warnings", "heights_m",
                 "dataset", "capture", "stages"):
         assert key in rep
+    assert {"heights", "simulated"} <= set(rep)  # added
     f = rep["findings"][0]
     assert {"kind", "subject", "value", "unit", "uncertainty", "mode", "source", "stage"} <= set(f)
+    assert {"provenance", "figure_source", "marks", "confident", "warnings", "uncertainty_unit", "text"} <= set(f)
+    assert {"provenance", "source"} <= set(rep["parameters"][0])
     assert json.loads(json.dumps(rep, default=str))
 
 
