@@ -173,3 +173,44 @@ async def test_save_load_and_export(tmp_path):
         assert app2.session.selected == ["A", "B"] and app2.session.mode == "roof"
         assert app2.screen.field_input("side_overlap").value == "0.6"
         assert len(app2.session.mission.waypoints) == len(saved["waypoints"])
+
+
+@pytest.mark.parametrize("size,tries", [((100, 30), (0, 8, 24)), ((80, 24), (24,))])
+async def test_two_quick_ctrl_t_leave_the_in_between_tab_its_own_values(size, tries):
+    """ctrl+t twice within a second (issue 26): the second key comes while the Frontal form is
+    being mounted and its fields' Changed messages still bubble. The In-between tab showed the
+    Frontal values (photo capture, overlap 0.8/0.7, clearance 3) or the app crashed in Select.
+    The keys are posted a few event-loop turns apart, as a fast hand does, to hit that window."""
+    import asyncio
+
+    from textual import events
+
+    from uvrsab_gcs.tui import planning
+
+    specs = planning.mode_fields("in-between")
+    frontal = {s.name: s.default_text() for s in planning.mode_fields("frontal")}
+    differing = [s.name for s in specs if s.name in frontal and frontal[s.name] != s.default_text()]
+    assert {"capture", "front_overlap", "side_overlap", "min_clearance_m"} <= set(differing)
+    app = build_app(demo=True)
+    async with app.run_test(size=size) as pilot:
+        await settle(pilot)
+        screen = app.screen
+        for turns in tries:  # 0 and 8 crashed the app in Select, 16 to 40 showed the Frontal values
+            assert app.session.mode == "roof"
+            app.post_message(events.Key("ctrl+t", None))
+            for _ in range(turns):
+                await asyncio.sleep(0)
+            app.post_message(events.Key("ctrl+t", None))
+            await pilot.pause(0.1)
+            await settle(pilot)
+            assert app.session.mode == "in-between", turns
+            shown = {s.name: str(screen.field_input(s.name).value) for s in specs}
+            assert shown == {s.name: s.default_text() for s in specs}, turns
+            typed = app.session.settings_text.get("in-between", {})
+            assert all(typed[n] != frontal[n] for n in differing if n in typed), turns
+            mission = app.session.mission
+            assert mission is not None and mission.mode == "in-between" and not mission.violations, turns
+            assert "ready to upload" in str(screen.query_one("#plan-violations").render())
+            if turns != tries[-1]:
+                await pilot.press("ctrl+t")  # back to Roof for the next try
+                await settle(pilot)

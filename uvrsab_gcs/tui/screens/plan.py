@@ -47,6 +47,11 @@ class PlanScreen(SessionScreen):
         self.generation = 0  # bumped on every edit; a plan from an older edit is dropped
         self.shown_generation = -1  # the edit whose plan (or error) is on the screen
         self._timer = None
+        self.form_request = 0  # rebuilds asked for (a mode change, a mission loaded)
+        self.form_built = 0  # the last one mounted
+        self.form_serial = 0  # the serial of the form on the screen
+        self.form_mode: str | None = None  # the mode of the form on the screen (None while rebuilding)
+        self._form_busy = False
 
     def compose(self) -> ComposeResult:
         yield ScreenBar("plan")
@@ -82,20 +87,39 @@ class PlanScreen(SessionScreen):
     # --- the form ------------------------------------------------------------------------------
 
     def _build_form(self) -> None:
-        """Replace the form with the current mode's fields (then replan)."""
-        self.generation += 1  # a plan of the old form must not be shown
-        self._rebuild_form(self.session.mode)
+        """Replace the form with the current mode's fields (then replan).
 
-    @work(exclusive=True, group="form")
-    async def _rebuild_form(self, mode: str) -> None:
+        One rebuild at a time, never cancelled half-way: a request that comes while one runs
+        (ctrl+t twice within a second) is served when it ends, with the mode current then. A
+        rebuild cancelled inside its mount left the old form's widgets half-mounted (the app
+        crashed in Select) or let their ``Changed`` messages, still bubbling, write the old
+        mode's values into the new mode's settings."""
+        self.generation += 1  # a plan of the old form must not be shown
+        self.form_request += 1
+        if not self._form_busy:
+            self._form_busy = True
+            self._rebuild_form()
+
+    @work(group="form")
+    async def _rebuild_form(self) -> None:
+        try:
+            while self.form_built < self.form_request:
+                serial = self.form_request
+                await self._mount_form(self.session.mode, serial)
+                self.form_built = serial
+        finally:
+            self._form_busy = False
+        self._schedule(0)
+
+    async def _mount_form(self, mode: str, serial: int) -> None:
         box = self.query_one("#plan-fields", Vertical)
         status = self.query_one("#plan-status", MessageLine)
         self.specs = []
+        self.form_mode = None  # no widget's Changed counts until the new form is up
         await box.remove_children()
         try:
             specs = planning.mode_fields(mode)
         except UserError as exc:
-            self.specs = []
             status.error(str(exc))
             return
         texts = self.session.settings_text.setdefault(mode, {})
@@ -109,10 +133,21 @@ class PlanScreen(SessionScreen):
             else:
                 widget = Input(text, id=f"f-{spec.name}", compact=True, tooltip=spec.help or None,
                                placeholder="auto" if spec.optional else "")
+            widget.form_serial = serial  # type: ignore[attr-defined]
             rows += field_rows(spec.label[:22], widget, spec, classes="form-row")  # the row, then its help (dim)
         await box.mount_all(rows)
         self.specs = specs
-        self._schedule(0)
+        self.form_mode = mode
+        self.form_serial = serial
+
+    def _current_field(self, widget) -> str | None:
+        """The setting a form widget edits, or ``None`` for a widget of a form that is gone or
+        not up yet (its ``Changed`` messages arrive late and must not count)."""
+        if not (widget.id or "").startswith("f-") or self.form_mode != self.session.mode:
+            return None
+        if getattr(widget, "form_serial", None) != self.form_serial:
+            return None
+        return widget.id[2:]
 
     def field_input(self, name: str):
         """The form widget of a settings field (an ``Input``, or a ``Select`` for choices)."""
@@ -129,14 +164,21 @@ class PlanScreen(SessionScreen):
             self._build_form()
 
     def action_next_mode(self) -> None:
-        i = MODES.index(self.session.mode)
+        # from the tab shown, not the session's mode: a second ctrl+t may come before the first
+        # one's TabActivated is handled, and must then go on to the mode after
+        tabs = self.query_one("#plan-modes", Tabs)
+        shown = (tabs.active or "").removeprefix("mode-")
+        i = MODES.index(shown if shown in MODES else self.session.mode)
         self.query_one("#plan-modes", Tabs).active = f"mode-{MODES[(i + 1) % len(MODES)]}"
 
     @on(Input.Changed)
     def _field_changed(self, event: Input.Changed) -> None:
-        if event.input.id and event.input.id.startswith("f-"):
-            self.session.settings_text.setdefault(self.session.mode, {})[event.input.id[2:]] = event.value
-            self._schedule()
+        name = self._current_field(event.input)
+        if name is not None:
+            texts = self.session.settings_text.setdefault(self.session.mode, {})
+            if texts.get(name) != event.value:
+                texts[name] = event.value
+                self._schedule()
 
     @on(Select.Changed)
     def _select_changed(self, event: Select.Changed) -> None:
@@ -146,9 +188,8 @@ class PlanScreen(SessionScreen):
             if event.value != self.session.camera_name:
                 self.session.camera_name = str(event.value)
                 self._schedule()
-        elif event.select.id and event.select.id.startswith("f-"):
+        elif (name := self._current_field(event.select)) is not None:
             texts = self.session.settings_text.setdefault(self.session.mode, {})
-            name = event.select.id[2:]
             if texts.get(name) != str(event.value):
                 texts[name] = str(event.value)
                 self._schedule()
