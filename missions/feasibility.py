@@ -456,11 +456,18 @@ def _check_photo_interval(mission: Mission, vehicle: VehicleProfile) -> list[Vio
     worst_i, worst = min(fast, key=lambda x: x[1])
     rate = f"{1.0 / worst:.1f} photos a second" if worst > 0 else "photos at no interval"
     cam = (mission.camera or {}).get("name", "camera")
+    pts = waypoint_points(mission.waypoints)
+    a, b = (worst_i, worst_i + 1) if worst_i + 1 < len(pts) else (worst_i - 1, worst_i)
+    d = pts[b] - pts[a]
+    if abs(float(d[2])) > float(np.hypot(d[0], d[1])):  # a vertical pass: the climb rate sets the pace
+        fix = ("the vehicle climbs and descends at its own rate on vertical passes: lower the front overlap, "
+               "use trigger=waypoints (the planner then holds for the camera), or capture video")
+    else:
+        fix = "lower the front overlap, fly slower, or capture video"
     return [_v("photo_interval", first,
                f"{len(fast)} photo(s) from waypoint {first} come faster than the {cam} can take them: "
                f"{worst:.2f} s apart at waypoint {worst_i} ({rate}); it needs at least {need:g} s between photos "
-               "(lower the front overlap, fly slower, or capture video)",
-               value=round(worst, 3), limit=need, photos=len(fast))]
+               f"({fix})", value=round(worst, 3), limit=need, photos=len(fast))]
 
 
 def _turn_deg(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> float:

@@ -84,27 +84,29 @@ def _hold_for_photo_interval(mission: Mission, vehicle: VehicleProfile, min_inte
     """On vertical passes (frontal columns) the vehicle climbs at its climb rate whatever the
     survey speed: hold at a photo waypoint (the photo follows the hold, in every export) long
     enough that it comes at least the camera's ``min_interval_s`` after the previous photo.
-    Horizontal passes get their interval from the survey speed (``missions.capture.photo_speed_m_s``);
-    what is still too fast is the check's ``photo_interval``."""
-    from .feasibility import waypoint_times_s
-
+    An autopilot counts a waypoint reached within its acceptance radius, so only the climb beyond
+    both waypoints' radii is counted as time between the photos (at a column's end the turn
+    waypoint lies within the first photo's radius). Horizontal passes get their interval from the
+    survey speed (``missions.capture.photo_speed_m_s``); what is still too fast is the check's
+    ``photo_interval``."""
     wps = mission.waypoints
-    arrive = waypoint_times_s(mission, vehicle)  # before any hold added here
-    shift, last, last_photo_s = 0.0, None, 0.0
+    last = None
     for j, w in enumerate(wps):
         if not w.photo:
             continue
-        at_s = arrive[j] + shift + float(w.hold_s or 0.0)
-        if last is not None and at_s - last_photo_s < min_interval_s - 1e-9:
-            vertical = all(abs(wps[k + 1].up_m - wps[k].up_m) > math.hypot(wps[k + 1].east_m - wps[k].east_m,
-                                                                             wps[k + 1].north_m - wps[k].north_m)
-                           for k in range(last, j))
-            if vertical:
-                extra = min_interval_s - (at_s - last_photo_s)
-                w.hold_s = float(w.hold_s or 0.0) + extra
-                shift += extra
-                at_s += extra
-        last, last_photo_s = j, at_s
+        if last is not None:
+            legs = range(last, j)
+            rise = [wps[k + 1].up_m - wps[k].up_m for k in legs]
+            flat = [math.hypot(wps[k + 1].east_m - wps[k].east_m, wps[k + 1].north_m - wps[k].north_m) for k in legs]
+            if all(abs(dz) > h for dz, h in zip(rise, flat)):
+                length = sum(math.hypot(dz, h) for dz, h in zip(rise, flat))
+                rate = vehicle.max_climb_m_s if sum(rise) > 0 else vehicle.max_descent_m_s
+                sure_m = max(0.0, length - wps[last].acceptance_radius_m - w.acceptance_radius_m)
+                between_s = sure_m / rate + sum(float(wps[k].hold_s or 0.0) for k in range(last + 1, j))
+                need = min_interval_s - between_s
+                if float(w.hold_s or 0.0) < need - 1e-9:
+                    w.hold_s = float(need)
+        last = j
 
 
 def _site_geojson(site: Site) -> dict:

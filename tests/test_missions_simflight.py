@@ -17,7 +17,10 @@ kinematics = pytest.importorskip("simlogs.kinematics")
 CASES = [
     ("roof", ["A", "B"], {}),
     ("roof", ["C"], {"trigger": "distance"}),
-    ("frontal", ["A", "B"], {"trigger": "distance", "passes": "columns"}),
+    # photos by distance on vertical passes come at the climb rate: a front overlap that leaves the
+    # camera its 2 s (photo_interval), and photos at waypoints, where the planner holds for the camera
+    ("frontal", ["A", "B"], {"trigger": "distance", "passes": "columns", "front_overlap": 0.5}),
+    ("frontal", ["A", "B"], {"passes": "columns"}),
     ("frontal", ["A", "B"], {"capture": "video"}),
     ("in-between", ["A", "B"], {}),
     ("in-between", ["A", "B"], {"capture": "photo", "trigger": "distance"}),
@@ -48,6 +51,9 @@ def test_flown_mission_matches_plan(demo, mode, names, settings):
         taken = np.array([[tr.interpolate(t)[k] for k in ("east_m", "north_m", "up_m")] for t, _, _ in photos])
         gaps = np.min(np.linalg.norm(taken[:, None, :] - planned[None, :, :], axis=2), axis=1)
         assert gaps.max() <= radius + 0.1
+        # and no faster than the camera takes them
+        times = np.sort([t for t, _, _ in photos])
+        assert np.diff(times).min() >= CAMERAS["mavic_mini"].min_photo_interval_s - 0.05
     if m.camera_mode == "video":
         assert len(tr.events_of("video_start")) == 1 and len(tr.events_of("video_stop")) == 1
     # the planner's estimate is within 30 % of the simulated flight (the kinematic model brakes at
