@@ -214,7 +214,10 @@ def _stage_figures_table(report: dict, entry: dict, stage: str) -> str:
     if st is None:
         return ""
     if st["status"] != "ok":
-        return f"<p class='{esc(st['status'])}'>stage {esc(stage)} {esc(st['status'])}: {esc(human_text(st['error']))}</p>"
+        fix = st.get("fix")
+        how = f" <small>(to measure it: {esc(fix)})</small>" if fix and fix not in str(st["error"]) else ""
+        return (f"<p class='{esc(st['status'])}'>stage {esc(stage)} {esc(st['status'])}: "
+                f"{esc(human_text(st['error']))}{how}</p>")
     doubts = _doubts(report, entry, stage)
     figs = st["figures"]
     beside = {id(uncertainty_of(n, figs)) for n in figs}  # a figure's 1 sigma is shown beside the figure
