@@ -325,11 +325,14 @@ def test_plan_from_the_vote_of_the_frames_not_one_frames_ragged_edge():
 @pytest.mark.slow
 def test_low_survey_fused_on_the_roof_plane_and_rough_footprints(tmp_path):
     """The demo's kind of roof flight: a lawnmower survey so low that no frame holds the whole roof
-    (320x180). The area is fused from the frames on the roof plane and is the same with footprints
-    grown 4 %, shifted 1 m and 0.8 m too high (they only pick the roof and bound the search)."""
+    (320x180). No frame pair shows enough ground for the parallax height: without sfm there is no
+    area (the site's height_m is not used). With sfm's roof plane the area is fused from the frames,
+    its 1 sigma covers its error, and it is the same with footprints grown 4 %, shifted 1 m and
+    0.8 m too high (they only pick the roof and bound the search)."""
     from roof_flights import rough_site_geojson
     from uvrsab_gcs.cli import main
     from uvrsab_gcs.dataset import FlightDataset
+    from uvrsab_gcs.stages import run_stages
 
     sim, ds_dir = tmp_path / "sim", tmp_path / "ds"
     assert main(["sim", "flight", "--site", "demo", "--mode", "roof", "-b", "A", "--resolution", "320x180",
@@ -337,18 +340,32 @@ def test_low_survey_fused_on_the_roof_plane_and_rough_footprints(tmp_path):
     assert main(["ingest", "--out", str(ds_dir), "--video", str(sim / "video.mp4"), "--log", str(sim / "flight.tlog"),
                  "--mission", str(sim / "mission.json"), "--fps", "1"]) == 0
     truth = json.loads((sim / "truth.json").read_text())["buildings"]["A"]["roof_area_m2"]
+    ds, res = _run(ds_dir)
+    assert res["roof_area"]["status"] == "failed" and res["roof_area"]["figures"] == {}
+    assert "roof height not measured" in res["roof_area"]["error"] and "--stage sfm" in res["roof_area"]["fix"]
+    res = run_stages(ds, ["sfm", "roof_area"])["stages"]
+    # the rough map: the same frames, poses and sfm (which do not read the site); the masks again
     rough_dir = tmp_path / "rough"
     shutil.copytree(ds_dir, rough_dir)
     rough = FlightDataset(rough_dir)
     rough.update_capture({"site": rough_site_geojson(rough.capture["site"])})
+    run_stages(rough, ["roof_mask"], force=True)
     areas = []
-    for d in (ds_dir, rough_dir):
-        ds, res = _run(d)
+    for d in (ds, rough):
+        if d is rough:
+            events = []
+            res = run_stages(rough, ["sfm", "roof_area"], on_event=events.append)["stages"]
+            assert res["sfm"]["status"] == "ok"
+            assert any(e.kind == "skipped" and e.stage == "sfm" for e in events)  # up to date, not run again
         assert res["roof_area"]["status"] == "ok", res["roof_area"].get("error")
-        a = ds.read_json("roof_area.json")["buildings"]["A"]
+        a = d.read_json("roof_area.json")["buildings"]["A"]
+        assert a["roof_plane"]["source"] == "sfm"
         assert a["method"] == "fused" and a["frames_touching_border"] == a["frames_seen"] > 5
         assert a["shape"]["shape_class"] == "rectangular"
         areas.append(a["area_m2"])
+        # the 1 sigma of an area no frame holds whole covers its error (it was 309.0 +- 1.7 m2, 6.5 sigma off)
+        assert abs(a["area_m2"] - truth) <= 2.0 * a["area_uncertainty_m2"], (a["area_m2"], a["area_uncertainty_m2"])
+        print(f"fused {a['area_m2']:.1f} +- {a['area_uncertainty_m2']:.1f} m2 (1 sigma; edges {a['edge_sigma_m']} m)")
     print(f"fused area {areas[0]:.1f} m2 (exact footprints), {areas[1]:.1f} m2 (rough), truth {truth:.1f} m2")
     assert areas[0] == pytest.approx(truth, rel=0.04)  # the quick demo's goal at 320x180
     assert areas[1] == pytest.approx(areas[0], rel=0.01)

@@ -171,7 +171,13 @@ class RoofAreaStage(Stage):
                 picked[f.file] = comp
         if not picked:
             raise ValueError(f"no roof found for {label} in any frame (roof_mask found none there)")
-        plane = self._roof_plane(ds, b, site, frames, picked, masks, K, dist, size, s)
+        try:
+            plane = self._roof_plane(ds, b, site, frames, picked, masks, K, dist, size, s)
+        except MeasurementUnavailable as exc:
+            if all(touches_border(m, s.border_px) for m in picked.values()):
+                raise MeasurementUnavailable(exc.reason + "; and every frame's roof touches the frame border (no "
+                                             "frame holds the whole roof)", exc.fix) from None
+            raise
         notes += plane.get("notes", [])
         checked, outline_z = {}, {}
         if s.height_check and plane["source"] in ("parallax", "sfm") and ds.has("frames"):
@@ -564,7 +570,10 @@ class RoofAreaStage(Stage):
                              f"roof plane (roof plane from {r['roof_plane']['source']})"),
             "d_m": Figure(r["d_m"], "m", "camera distance above the roof plane (median over the frames used)"),
             "f_px": Figure(round(f_px, 3), "px", "focal length in pixels"),
-            "frames_used": Figure(r["frames_used"], "frames", "frames in the combination (roof clear of the border)"),
+            "frames_used": Figure(r["frames_used"], "frames", {"fused": "frames voted on the roof plane (none holds "
+                                                              "the roof whole)",
+                                                              "mosaic": "frames in the stitched mosaic"}.get(
+                r["method"], "frames in the combination (roof clear of the border)")),
             "shape_class": Figure(sh.get("shape_class"), "", "plan class: rectangular, L, T, U/C, other"),
             "rectangularity": Figure(sh.get("rectangularity"), "ratio", "plan area / minimum-area rectangle"),
             "reentrant_ratio": Figure(sh.get("reentrant_ratio"), "ratio", "largest re-entrant corner projection, "
