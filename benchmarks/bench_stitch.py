@@ -6,7 +6,7 @@
    time to place a new frame on our chain, and the frame-corner error against the synthetic truth
    (corners projected on the roof plane with the true poses) in % of the mosaic's extent: after one
    best-fit similarity for both (the mosaic's own geometry), and absolute in ENU for ours.
-2. **Occupancy**: ``analyze --stage roof_layout`` on synthetic roof flights (DATASET:TRUTH.json:BUILDING
+2. **Occupancy**: ``analyze --stage roof_mask --stage roof_layout`` on synthetic roof flights (DATASET:TRUTH.json:BUILDING
    cases) against ``truth.json``: case, truth, measured, error in points.
 3. **RID** (``../shared/data/rid``): occupancy of NSE (pv module, ladder, chimney, unknown) inside
    the roof outline from our classical detector against the masks, beside the empty-mask baseline.
@@ -195,7 +195,7 @@ def occupancy_cases(cases: list[str]):
         ds_path, truth_path, building = case.rsplit(":", 2)
         ds = FlightDataset(ds_path)
         t0 = time.perf_counter()
-        results = run_stages(ds, ["roof_layout"])
+        results = run_stages(ds, ["roof_mask", "roof_layout"])  # the roof measured: stitch never takes the map's
         wall = time.perf_counter() - t0
         entry = results["stages"]["roof_layout"]
         truth = json.loads(Path(truth_path).read_text())["buildings"][building]
