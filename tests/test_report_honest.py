@@ -262,40 +262,63 @@ def test_the_vegetation_overlay_has_a_legend(tmp_path):
     assert (np.abs(strip.astype(int) - swatch).max(axis=2) <= 12).sum() > 20  # the magenta swatch (JPEG)
 
 
-def test_the_example_roof_mask_is_the_frame_that_shows_the_roof(tmp_path, monkeypatch):
-    """A first frame with a small blob on the paving (clear of the border) and a later frame
-    whose mask is the whole roof: the example picture is the later one."""
+def _example_roof_mask(tmp_path, monkeypatch, masks, used):
+    """The roof_mask stage's example picture (its frame part) for frames of grey 40, 120, 200...
+    whose masks (and the site's buildings seeding them) are ``masks`` and ``used``."""
     from plugins.roof_mask import RoofMaskStage
     from uvrsab_gcs.camera import load_camera
     from uvrsab_gcs.dataset import FlightDataset
     from uvrsab_gcs.stages import run_stages
 
-    H, W = 90, 120
+    H, W = masks[0].shape
     ds = FlightDataset.create(tmp_path / "ds", capture={"mode": "roof"})
-    frames = [np.full((H, W, 3), v, np.uint8) for v in (40, 120, 200)]
-    ds.write_frames([(f"f{k}.png", f) for k, f in enumerate(frames)])
+    ds.write_frames([(f"f{k}.png", np.full((H, W, 3), 40 + 80 * k, np.uint8)) for k in range(len(masks))])
     K = np.array([[100.0, 0, W / 2], [0, 100.0, H / 2], [0, 0, 1]])
     ds.write_json("camera.json", {**load_camera("sim_720p").as_dict(), "distortion": [0.0] * 5, "K": K.tolist(),
                                   "frame_width_px": W, "frame_height_px": H}, by="ingest")
-    masks = []
-    for k in range(3):
-        m = np.zeros((H, W), bool)
-        if k == 0:
-            m[60:66, 10:18] = True  # a blob on the paving
-        elif k == 1:
-            m[15:75, 20:100] = True  # the roof, whole
-        else:
-            m[0:80, 0:110] = True  # the roof cut by the border
-        masks.append(m)
-    calls = iter(range(3))
-    monkeypatch.setattr(RoofMaskStage, "_frame_mask", lambda self, img, *a, **k: (masks[next(calls)], []))
+    calls = iter(range(len(masks)))
+
+    def fake(self, img, *a, **k):
+        i = next(calls)
+        return masks[i], used[i]
+
+    monkeypatch.setattr(RoofMaskStage, "_frame_mask", fake)
     res = run_stages(ds, ["roof_mask"], stages={"roof_mask": RoofMaskStage()})["stages"]["roof_mask"]
     assert res["status"] == "ok", res.get("error")
-    pic = ds.read_image("figures/roof_mask_overlay.jpg")[:H]
-    inside = pic[20:70, 25:95].astype(int)
-    # the roof of frame 1 (grey 120) tinted red: red high, blue and green about half of 120
-    assert abs(inside[..., 2].mean() - (0.5 * 120 + 0.5 * 255)) < 12 and abs(inside[..., 0].mean() - 60) < 12
-    assert ds.read_image("figures/roof_mask_overlay.jpg").shape[0] > H  # the legend strip below
+    pic = ds.read_image("figures/roof_mask_overlay.jpg")
+    assert pic.shape[0] > H  # the legend strip below
+    return pic[:H]
+
+
+def _tinted_grey(pic, region, grey) -> bool:
+    """The region holds frame grey ``grey`` tinted red by the overlay (red high, blue half the grey)."""
+    inside = pic[region].astype(int)
+    return abs(inside[..., 2].mean() - (0.5 * grey + 0.5 * 255)) < 12 and abs(inside[..., 0].mean() - grey / 2) < 12
+
+
+def test_the_example_roof_mask_is_the_frame_that_shows_the_roof(tmp_path, monkeypatch):
+    """A first frame with a small blob on the paving (clear of the border) and a later frame
+    whose mask is the whole roof: the example picture is the later one."""
+    H, W = 90, 120
+    masks = [np.zeros((H, W), bool) for _ in range(3)]
+    masks[0][60:66, 10:18] = True  # a blob on the paving
+    masks[1][15:75, 20:100] = True  # the roof, whole
+    masks[2][0:80, 0:110] = True  # the roof cut by the border
+    pic = _example_roof_mask(tmp_path, monkeypatch, masks, [[], [], []])
+    assert _tinted_grey(pic, np.s_[20:70, 25:95], 120)
+
+
+def test_the_example_roof_mask_is_of_a_building_flown(tmp_path, monkeypatch):
+    """A low roof flight: no frame holds the flown roof whole. A frame with no footprint in view
+    (its mask seeded at the centre: another roof, or paving) must not be the example; of the
+    frames seeded by the flown building, the one with most of the roof and of its edge."""
+    H, W = 90, 120
+    masks = [np.zeros((H, W), bool) for _ in range(3)]
+    masks[0][20:70, 30:90] = True  # clear of the border, but seeded at the centre (no building in view)
+    masks[1][0:90, 0:120] = True  # building A filling the frame: no edge seen
+    masks[2][0:60, 0:80] = True  # building A cut on two sides, its other two edges in view
+    pic = _example_roof_mask(tmp_path, monkeypatch, masks, [[], ["A"], ["A"]])
+    assert _tinted_grey(pic, np.s_[10:50, 10:70], 200)
 
 
 def test_mosaic_count_and_the_chain_notes_agree():

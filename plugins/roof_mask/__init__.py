@@ -79,13 +79,25 @@ def touches_border(mask: np.ndarray, border_px: int = 2) -> bool:
     return bool(mask[:b].any() or mask[-b:].any() or mask[:, :b].any() or mask[:, -b:].any())
 
 
-def example_rank(entry: dict) -> tuple | None:
-    """How well a frame shows its roof, for the stage's example picture (None: no roof): a mask
-    clear of the border (the whole roof in view) first, then the largest share of the frame that
-    is roof (the roof seen big, not a small blob on the paving beside it)."""
+def example_rank(entry: dict, mask: np.ndarray | None = None) -> tuple | None:
+    """How well a frame shows its roof, for the stage's example picture (None: no roof), best
+    highest: the mask of a building the flight is for (seeded from the site's footprint) before a
+    mask seeded at the frame's centre (with no footprint in view: a roof that may not be the one
+    flown, or a patch of paving); then a mask clear of the border (the whole roof in view); then
+    the largest share of the frame that is roof, less the part of its outline on the frame's
+    border (the roof seen big, and as much of its edge as the frame holds)."""
     if not entry.get("roof_fraction"):
         return None
-    return (not entry.get("touches_border"), float(entry["roof_fraction"]))
+    share = float(entry["roof_fraction"])
+    if mask is not None and entry.get("touches_border"):
+        m = np.pad(np.asarray(mask, bool), 1)
+        inner = m[1:-1, 1:-1] & m[:-2, 1:-1] & m[2:, 1:-1] & m[1:-1, :-2] & m[1:-1, 2:]
+        edge = np.asarray(mask, bool) & ~inner
+        ring = np.zeros_like(edge)
+        ring[[0, -1], :] = ring[:, [0, -1]] = True
+        total = int(edge.sum())
+        share *= 1.0 - (int((edge & ring).sum()) / total if total else 1.0)
+    return (bool(entry.get("buildings")), not entry.get("touches_border"), share)
 
 
 def footprint_prior(building, pose, K: np.ndarray, size_px: tuple[int, int], dist=None) -> np.ndarray | None:
@@ -252,7 +264,7 @@ class RoofMaskStage(Stage):
                          "roof_fraction": round(float(mask.mean()), 6), "buildings": used,
                          "seed": "site" if used else "centre"}
                 per_frame.append(entry)
-                rank = example_rank(entry)
+                rank = example_rank(entry, mask)
                 if rank is not None and (pictures_src is None or rank > pictures_src[2]):
                     pictures_src = (img, mask, rank)
                 ctx.progress((i + 1) / len(frames), frame.file)
