@@ -75,8 +75,8 @@ def osm_export(path: Path) -> Path:
     from simlogs.demo_site import demo_site_geojson
 
     demo = {f["properties"]["name"]: f for f in demo_site_geojson()["features"] if f["properties"].get("name")}
-    feats = [{"type": "Feature", "id": "way/101", "properties": {"building": "yes", "building:levels": "4", "name": "A"},
-              "geometry": demo["A"]["geometry"]},
+    feats = [{"type": "Feature", "id": "way/101",
+              "properties": {"building": "yes", "building:levels": "4", "name": "A"}, "geometry": demo["A"]["geometry"]},
              {"type": "Feature", "id": "way/102", "properties": {"building": "yes", "height": "9", "name": "B"},
               "geometry": demo["B"]["geometry"]}]
     path.write_text(json.dumps({"type": "FeatureCollection", "generator": "overpass-turbo",

@@ -30,7 +30,8 @@ A4_PT = (595.28, 841.89)
 # what the browser measures, written into the DOM for --dump-dom to return (ATTR: the attribute)
 PROBE = """<script>(function(){var d=document.documentElement,cw=d.clientWidth,wide=[];
 document.querySelectorAll('body *').forEach(function(el){var r=el.getBoundingClientRect();
-if(el.id!=='a4probe'&&r.width>0&&r.right>cw+1){wide.push(el.tagName+(el.id?'#'+el.id:'')+' right '+Math.round(r.right));}});
+if(el.id!=='a4probe'&&r.width>0&&r.right>cw+1){
+wide.push(el.tagName+(el.id?'#'+el.id:'')+' right '+Math.round(r.right));}});
 TARGET.setAttribute('ATTR',JSON.stringify({sw:d.scrollWidth,cw:cw,wide:wide.slice(0,8),
 banner:!!document.querySelector('.banner'),text:document.body.innerText.slice(0,200000)}));})();</script>"""
 

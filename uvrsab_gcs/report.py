@@ -86,8 +86,9 @@ def human_text(text: str) -> str:
     return _PM.sub(_pm_text, text)
 
 
-_PM = re.compile(r"(?P<v>-?\d+(?:\.\d+)?)(?: ?(?P<u1>m²|mm|cm|km|ms|m|%|px|s|°))? ?(?:\+-|\+/-|±) ?(?P<s>\d+(?:\.\d+)?)"
-                 r"(?: ?(?P<u2>m²|mm|cm|km|ms|m|%|px|s|°)(?![\w²]))?(?P<one> ?\(1 sigma)?")
+_UNITS_RE = r"m²|mm|cm|km|ms|m|%|px|s|°"
+_PM = re.compile(rf"(?P<v>-?\d+(?:\.\d+)?)(?: ?(?P<u1>{_UNITS_RE}))? ?(?:\+-|\+/-|±) ?(?P<s>\d+(?:\.\d+)?)"
+                 rf"(?: ?(?P<u2>{_UNITS_RE})(?![\w²]))?(?P<one> ?\(1 sigma)?")
 
 
 def _pm_text(m: re.Match) -> str:

@@ -238,7 +238,8 @@ def _distance_body(report: dict, entry: dict, ds: FlightDataset, stages: list[st
     parts = [f"<h3>{esc(entry['name'])}: {esc(str(entry['mode']))} flight, "
              f"between {esc(' and '.join(map(str, d.get('between') or entry['buildings'])))}"
              f" <small>({esc(str(d.get('mode', '')))})</small></h3>"]
-    rows = [[esc(str(x.get("label", ""))), esc(fmt_value(x.get("metres"))),
+    rows = [[esc(str(x.get("label", ""))),
+             esc(f"{x['metres']:.3f}" if isinstance(x.get("metres"), (int, float)) else fmt_value(x.get("metres"))),
              esc(fmt_value([round(v, 2) for v in x.get("at_enu") or []]))] for x in d.get("distances", [])]
     if rows:
         parts.append(_table(["distance", "metres", "at (E, N, U m)"], rows, (1,)))
@@ -436,7 +437,8 @@ def render_html(report: dict, datasets: list[FlightDataset]) -> str:
             f"<p><small>uvrsab, {esc(report['generated_utc'])}; {len(entries)} flight dataset(s)</small></p>",
             _banner(report)]
     flights = [[esc(e["name"]), esc(str(e["mode"])), esc(fmt_value(e["buildings"])), esc(str(e["frames"])),
-                esc(fmt_value((e["sync"] or {}).get("offset_s"), "s")), esc(str((e["sync"] or {}).get("method", "—"))),
+                esc(fmt_value((e["sync"] or {}).get("offset_s"), "s")),
+                esc(str((e["sync"] or {}).get("method", "—"))),
                 esc(fmt_value((e["sync"] or {}).get("confidence"))),
                 esc(", ".join(f"{st['stage']} {st['status']}" for st in e["stages"]) or "none run")] for e in entries]
     body = [_section("summary", "Findings", _findings_table(report) + _table(
