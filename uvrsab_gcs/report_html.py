@@ -318,7 +318,13 @@ def _findings_table(report: dict) -> str:
                                   if f.get("figure_source") else "")
         rows.append([esc(f["kind"]), esc(" / ".join(map(str, f["subject"]))), value, _marks(f),
                      esc(str(f["mode"] or "—")), src])
-    return lead + (_table(["finding", "buildings", "value", "provenance", "flight", "from"], rows) if rows else "")
+    key = ("<p><small>Provenance: <span class='prov prov-measured'>measured</span> from this flight's images, "
+           "point cloud or log; <span class='prov prov-map'>map</span> from the site file (footprints a metre "
+           "off, heights given or estimated); <span class='prov prov-assumed'>assumed</span> a default or constant "
+           "not measured; <span class='prov prov-simulated'>simulated</span> measured, but on a simulated flight. "
+           "Each uncertainty given is one standard deviation (1 sigma).</small></p>")
+    return lead + (_table(["finding", "buildings", "value", "provenance", "flight", "from"], rows) + key
+                   if rows else "")
 
 
 def _screening_body(report: dict) -> str:
