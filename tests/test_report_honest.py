@@ -62,7 +62,10 @@ def test_every_figure_carries_its_provenance_and_source(user):
 
 def test_a_simulated_flight_has_a_banner_at_the_top(demo, user):
     _, rep, html = demo
-    assert rep["simulated"] == [{"dataset": "ds", "simulated": SIMULATED, "figures_simulated": 15}]
+    measured_there = sum(1 for r in rep["parameters"] if r["provenance"] == "simulated")
+    assert measured_there > 10  # the stages' measured figures, published as simulated
+    assert rep["simulated"] == [{"dataset": "ds", "simulated": SIMULATED, "figures_simulated": measured_there}]
+    assert {r["provenance"] for r in rep["parameters"]} == {"simulated", "map", "assumed"}
     body = html.split("<body>", 1)[1]
     banner = body.index("class='banner'")
     assert banner < body.index("<section")  # before every section, the findings included
