@@ -161,6 +161,9 @@ def test_occupancy_uncertainty_from_the_outlines():
     assert o["nse_edge_px"] == 4 * 40 - 4 and o["roof_edge_px"] == 4 * 160 - 4
     assert o["occupancy_uncertainty_pct"] == pytest.approx(expect)
     assert o["nse_area_uncertainty_m2"] == pytest.approx(0.5 * o["nse_edge_px"] * 0.05 ** 2)
+    # edges known less well (a blurred mosaic, a detector that moves them): a larger 1 sigma, in proportion
+    wide = occupancy(roof, one, 0.05, nse_edge_sigma_px=3.0, roof_edge_sigma_px=3.0)
+    assert wide["occupancy_uncertainty_pct"] == pytest.approx(6 * o["occupancy_uncertainty_pct"])
 
 
 def test_the_roof_layout_stage_publishes_occupancy_with_its_one_sigma(tmp_path):
@@ -181,11 +184,19 @@ def test_the_roof_layout_stage_publishes_occupancy_with_its_one_sigma(tmp_path):
                                          "roof_source": "roof_mask stage", "roof_mask": "stitch/roof_mask.png",
                                          "enu_from_canvas": [[0.05, 0, 0], [0, -0.05, 0]], "frames_used": 9,
                                          "frames_total": 9, "mosaics": [{}], "rmse_px": 0.4}, by="stitch")
+    ds.write_json("nse.json", {"backend": "classical", "edge_sigma_px": 2.0}, by="nse")
     res = run_stages(ds, ["roof_layout"], stages={"roof_layout": RoofLayoutStage()})["stages"]["roof_layout"]
     assert res["status"] == "ok", res.get("error")
     figs = res["figures"]
     assert figs["occupancy_pct"]["value"] == pytest.approx(100 * 600 / 9600, abs=1e-3)
     assert 0 < figs["occupancy_uncertainty_pct"]["value"] < figs["occupancy_pct"]["value"]
+    # the objects' edges as far off as nse says (2 px), the roof's by the mosaic's misfit and half a pixel
+    from plugins.roof_layout import edge_sigma_px, occupancy
+
+    expect = occupancy(roof > 0, nse > 0, 0.05, 2.0, edge_sigma_px(0.4))["occupancy_uncertainty_pct"]
+    assert figs["occupancy_uncertainty_pct"]["value"] == pytest.approx(expect, abs=1e-3)
+    assert edge_sigma_px(0.4) == pytest.approx(np.hypot(0.5, 0.4))
+    assert expect > 3 * occupancy(roof > 0, nse > 0, 0.05)["occupancy_uncertainty_pct"]  # not half a pixel
     assert ds.read_json("roof_layout.json")["occupancy_uncertainty_pct"] == pytest.approx(
         figs["occupancy_uncertainty_pct"]["value"], abs=1e-3)
     occ = next(f for f in build_report(ds)["findings"] if f["kind"] == "occupancy")

@@ -23,7 +23,7 @@ def with_legend(image_bgr: np.ndarray, items: list[tuple[tuple[int, int, int], s
     if img.ndim == 2:
         img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
     h, w = img.shape[:2]
-    scale = float(np.clip(w / 1000.0, 0.5, 1.2))
+    scale = float(np.clip(w / 800.0, 0.55, 2.2))
     thick = max(1, int(round(2 * scale)))
     box = max(8, int(round(22 * scale)))
     pad = max(4, int(round(10 * scale)))

@@ -269,12 +269,13 @@ def _roof_body(report: dict, entry: dict, ds: FlightDataset, stages: list[str]) 
                          f"{esc('; '.join(f['warnings']))}</p>")
     plan = entry["artefacts"].get("roof_plan.geojson")
     if plan:
-        main = areas[0] if areas else None
-        shape = next((st["figures"].get("shape_class", {}).get("value") for st in entry["stages"]
-                      if st["stage"] == producer), None)
-        area = main["text"] if main else "—"
-        parts.append(plan_svg(plan, f"The measured roof outline (north up): area {area}, shape class "
-                                    f"{fmt_value(shape)}; compare its shape with the building."))
+        plans = {tuple(f["subject"]): f for f in report["findings"] if f["kind"] == "plan"
+                 and f.get("dataset") == entry["name"] and f.get("stage") == producer}
+        each = "; ".join(f"{' / '.join(map(str, a['subject']))} {a['text']}"
+                         + (f", {plans[tuple(a['subject'])]['shape_class']}" if tuple(a["subject"]) in plans
+                            and plans[tuple(a["subject"])].get("shape_class") else "") for a in areas) or "—"
+        parts.append(plan_svg(plan, f"The measured roof outline(s), north up: {each}; compare each shape with "
+                                    "its building."))
     parts.append(_stage_figures_table(report, entry, producer) if producer else "")
     parts.append(_pictures(entry, ds, stages))
     return "\n".join(parts)

@@ -32,7 +32,7 @@ from uvrsab_gcs.point_cloud import ply_points, read_ply_vertices
 from uvrsab_gcs.settings_fields import setting
 from uvrsab_gcs.stages import Figure, Stage, StageOutput, make_settings
 
-from ..roof_layout import boundary_px  # half a pixel along the outline: the area's 1 sigma
+from ..roof_layout import boundary_px, edge_sigma_px  # the outline's error: the area's 1 sigma
 from ..stitch import measured_roof_mask, mosaic_area_provenance
 
 from .classical import ClassicalNseSettings, detect_classical
@@ -255,9 +255,11 @@ class NseStage(Stage):
         n_obj = cv2.connectedComponents(nse.astype(np.uint8), connectivity=8)[0] - 1
         area_px = int(nse.sum())
         edge_px = boundary_px(nse)
+        # an object's edge: quantisation, the mosaic's misfit and (classical) the closing radius
+        edge_sigma = edge_sigma_px(info.get("rmse_px"), s.close_m / mpp if mpp and s.backend == "classical" else 0.0)
         backend = "classical" if s.backend == "classical" else self.model_of(s).name
         ds.write_json("nse.json", {"backend": backend, "height_test": height is not None, "objects": n_obj,
-                                   "nse_px": area_px, "nse_boundary_px": edge_px,
+                                   "nse_px": area_px, "nse_boundary_px": edge_px, "edge_sigma_px": round(edge_sigma, 3),
                                    "roof_px": int(roof.sum()), "roof_boundary_px": boundary_px(roof),
                                    "nse_area_m2": None if mpp is None else area_px * mpp * mpp}, by=self.name)
         overlay = mosaic.copy()
@@ -275,9 +277,10 @@ class NseStage(Stage):
             "objects": Figure(n_obj, "objects", "connected NSE regions on the roof"),
             "nse_area_m2": Figure(None if mpp is None else round(area_px * mpp * mpp, 3), "m2", "NSE area on the roof",
                                   **mosaic_area_provenance(info)),
-            "nse_area_uncertainty_m2": Figure(None if mpp is None else round(0.5 * edge_px * mpp * mpp, 3), "m2",
-                                              "1 sigma: half a pixel along the objects' outlines "
-                                              "(their boundary pixels)"),
+            "nse_area_uncertainty_m2": Figure(None if mpp is None else round(edge_sigma * edge_px * mpp * mpp, 3),
+                                              "m2", "1 sigma: the objects' outlines (their boundary pixels) each "
+                                              f"{edge_sigma:.1f} px off (half a pixel, the mosaic's misfit, the "
+                                              "detector's closing)"),
             "backend": Figure(backend, "", "NSE backend"),
             "height_test": Figure("yes" if height is not None else "no", "", "SfM height above the roof used"),
         }, pictures=[picture], notes=notes)

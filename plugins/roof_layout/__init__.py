@@ -47,31 +47,45 @@ def boundary_px(mask: np.ndarray) -> int:
     return int((np.asarray(mask, bool) & ~inner).sum())
 
 
-def occupancy(roof: np.ndarray, nse: np.ndarray, m_per_px: float | None) -> dict:
+def edge_sigma_px(mosaic_rmse_px: float | None = None, detector_px: float = 0.0) -> float:
+    """How far (1 sigma, mosaic pixels) a mask's edge on the mosaic may lie from the true edge:
+    half a pixel of quantisation, the mosaic's registration misfit (``rmse_px``: a frame's edge
+    lands that far from another frame's) and the detector's own edge scale (``detector_px``: for
+    the classical NSE detector its closing radius, within which the morphology moves an edge),
+    taken as independent."""
+    return float(np.sqrt(0.25 + float(mosaic_rmse_px or 0.0) ** 2 + float(detector_px) ** 2))
+
+
+def occupancy(roof: np.ndarray, nse: np.ndarray, m_per_px: float | None, nse_edge_sigma_px: float = 0.5,
+              roof_edge_sigma_px: float = 0.5) -> dict:
     """Occupancy and the two areas, each with its 1-sigma uncertainty.
 
-    The uncertainty is the masks' outline error: a segmented region's area is uncertain by about
-    half a pixel along its outline, so the NSE area by 0.5 x its boundary pixels (``nse_edge_px``,
-    the pixels with a 4-neighbour outside) and the roof area by 0.5 x the roof's; taken as
-    independent, occupancy o = N / R has sigma_o = sqrt((sigma_N / R)^2 + (o sigma_R / R)^2). It
-    does not cover an object the detector missed or took wrongly (no truth to measure that on a
-    user's roof): a small occupancy made of many small objects has a large share of boundary
-    pixels, so its 1 sigma is large, as it should be."""
+    The uncertainty is the masks' outline error: a region's area is uncertain by its edge's 1
+    sigma (``*_edge_sigma_px``, see ``edge_sigma_px``; half a pixel at the least) times its
+    boundary pixels (``nse_edge_px``, ``roof_edge_px``: the pixels with a 4-neighbour outside);
+    taken as independent, occupancy o = N / R has sigma_o = sqrt((sigma_N / R)^2 + (o sigma_R / R)^2).
+    It does not cover an object the detector missed or took wrongly (no truth to measure that on a
+    user's roof); a small occupancy made of many small objects has a large share of boundary
+    pixels, so its 1 sigma is large, as it should be. On the quick demo's A+B roof (classical
+    detector, mosaic 3.7 cm/px, misfit 1.4 px): 2.75 % +- 0.6 % against a truth of 2.10 %."""
     roof = np.asarray(roof, bool)
     inside = np.asarray(nse, bool) & roof
     roof_px, nse_px = int(roof.sum()), int(inside.sum())
     nse_edge, roof_edge = boundary_px(inside), boundary_px(roof)
+    sn, sr = nse_edge_sigma_px * nse_edge, roof_edge_sigma_px * roof_edge  # the areas' 1 sigma, px
     a = None if m_per_px is None else m_per_px * m_per_px
     occ = sigma = None
     if roof_px:
         occ = 100.0 * nse_px / roof_px
-        sigma = 100.0 * float(np.hypot(0.5 * nse_edge / roof_px, (nse_px / roof_px) * 0.5 * roof_edge / roof_px))
+        sigma = 100.0 * float(np.hypot(sn / roof_px, (nse_px / roof_px) * sr / roof_px))
     return {"roof_px": roof_px, "nse_px": nse_px, "nse_outside_roof_px": int((np.asarray(nse, bool) & ~roof).sum()),
             "nse_edge_px": nse_edge, "roof_edge_px": roof_edge,
+            "nse_edge_sigma_px": round(float(nse_edge_sigma_px), 3),
+            "roof_edge_sigma_px": round(float(roof_edge_sigma_px), 3),
             "occupancy_pct": occ, "occupancy_uncertainty_pct": sigma,
             "roof_area_m2": None if a is None else roof_px * a, "nse_area_m2": None if a is None else nse_px * a,
-            "roof_area_uncertainty_m2": None if a is None else 0.5 * roof_edge * a,
-            "nse_area_uncertainty_m2": None if a is None else 0.5 * nse_edge * a}
+            "roof_area_uncertainty_m2": None if a is None else sr * a,
+            "nse_area_uncertainty_m2": None if a is None else sn * a}
 
 
 class RoofLayoutStage(Stage):
@@ -79,7 +93,8 @@ class RoofLayoutStage(Stage):
     description = "roof layout: NSE objects with areas and positions, occupancy = NSE inside the roof / roof"
     version = "1"
     reads = ("stitch/mosaic.png", "stitch/mosaic.json", "stitch/nse_mask.png")
-    optional_reads = ("stitch/roof_mask.png", "roof_area.json")  # no measured roof mask: a recorded failure
+    # no measured roof mask: a recorded failure; nse.json: the objects' edge error
+    optional_reads = ("stitch/roof_mask.png", "roof_area.json", "nse.json")
     writes = ("roof_layout.json", "figures/roof_layout_overlay.jpg")
     modes = ("roof",)
     libraries = ("opencv-python-headless",)
@@ -94,7 +109,11 @@ class RoofLayoutStage(Stage):
             raise ValueError(f"the NSE mask ({nse.shape[1]}x{nse.shape[0]}) and the roof mask "
                              f"({roof.shape[1]}x{roof.shape[0]}) differ in size: re-run nse after stitch")
         mpp = info.get("m_per_px")
-        occ = occupancy(roof, nse, mpp)
+        rmse = info.get("rmse_px")
+        nse_info = ds.read_json("nse.json") if ds.has("nse.json") else {}
+        nse_sigma = nse_info.get("edge_sigma_px") if isinstance(nse_info, dict) else None
+        occ = occupancy(roof, nse, mpp, nse_sigma if isinstance(nse_sigma, (int, float)) else edge_sigma_px(rmse),
+                        edge_sigma_px(rmse))
         objects = layout_objects(nse & roof, mpp, info.get("enu_from_canvas"))
         notes = []
         if not info.get("anchored"):
@@ -110,6 +129,7 @@ class RoofLayoutStage(Stage):
                              + (f" (no area there for {', '.join(missing)})" if missing else ""))
         record = {
             "occupancy_pct": occ["occupancy_pct"], "occupancy_uncertainty_pct": occ["occupancy_uncertainty_pct"],
+            "nse_edge_sigma_px": occ["nse_edge_sigma_px"], "roof_edge_sigma_px": occ["roof_edge_sigma_px"],
             "roof_area_m2": occ["roof_area_m2"],
             "nse_area_m2": occ["nse_area_m2"], "roof_px": occ["roof_px"], "nse_px": occ["nse_px"],
             "nse_outside_roof_px": occ["nse_outside_roof_px"], "m_per_px": mpp, "anchored": bool(info.get("anchored")),
@@ -124,7 +144,8 @@ class RoofLayoutStage(Stage):
         return StageOutput(figures={
             "occupancy_pct": Figure(r(occ["occupancy_pct"], 3), "%", "NSE area inside the roof over the roof area"),
             "occupancy_uncertainty_pct": Figure(r(occ["occupancy_uncertainty_pct"], 3), "%",
-                                                "1 sigma: half a pixel along the NSE and roof outlines"),
+                                                "1 sigma: the NSE and roof outlines' edge error (half a pixel, "
+                                                "the mosaic's misfit, the detector's closing) along their length"),
             "roof_area_m2": Figure(r(occ["roof_area_m2"], 2), "m2", "roof area on the mosaic (the roof_mask stage's "
                                    "masks fused, through the mosaic's GSD)", **mosaic_area_provenance(info)),
             "nse_area_m2": Figure(r(occ["nse_area_m2"], 3), "m2", "NSE area inside the roof",
