@@ -77,16 +77,43 @@ def ingest_rate_hz(mode: str, s: DemoSettings) -> float:
     return s.sample_rate_hz if s.sample_rate_hz is not None else min(s.video_fps, default_fps_hz(mode))
 
 
-def planner_settings(mode: str, s: DemoSettings) -> dict:
+def planner_settings(mode: str, s: DemoSettings, site=None) -> dict:
     """Video capture sampled at the ingest rate. Below 1280 px wide the synthetic camera cannot
     reach the 1 cm/px that distance work wants at the default standoffs (640x360 gives about
-    1.7 cm/px), so the demo's GSD target follows its resolution instead of failing the plan."""
+    1.7 cm/px), so the demo's GSD target follows its resolution instead of failing the plan. In the
+    gap, the clearance follows the map (``site``, see ``inbetween_clearance_m``)."""
     settings = {"fps": ingest_rate_hz(mode, s)}
     if mode != "in-between":
         settings["capture"] = "video"
     if mode != "roof" and s.width_px < 1280:
         settings["gsd_target_cm_px"] = round(1.0 * 1280 / s.width_px, 2)
+    if mode == "in-between" and site is not None:
+        clearance = inbetween_clearance_m(site)
+        if clearance is not None:
+            settings["min_clearance_m"] = clearance
     return settings
+
+
+def inbetween_clearance_m(site, margin_m: float = 0.1) -> float | None:
+    """The clearance to plan the gap with when the map's gap is too narrow for the planner's
+    default (None when it is not): a rough map narrows the demo's 3.0 m gap (seed 0: 1.84 m at
+    its narrowest, footprints grown and moved towards each other), and the planner refuses it at
+    its default 1 m, as it would a user's; a user lowers ``min_clearance_m`` to what the map's gap
+    allows, and so does the demo (half of the gap less the vehicle and ``margin_m``, in 5 cm steps).
+    Below 0.3 m it is left to the planner to refuse."""
+    import math
+
+    from missions.feasibility import load_vehicle
+    from missions.settings import InBetweenSettings
+    from uvrsab_gcs.site import facing_facades
+
+    default = InBetweenSettings().min_clearance_m
+    size = load_vehicle(None).size_m
+    gap = facing_facades(site.building(PAIR[0]), site.building(PAIR[1])).min_gap_m
+    if gap >= 2 * default + size:
+        return None
+    fit = math.floor(((gap - size) / 2 - margin_m) * 20 + 1e-9) / 20
+    return fit if fit >= 0.3 else None
 
 
 def demo_sites(out: Path, s: DemoSettings) -> dict:
@@ -225,7 +252,7 @@ def run_demo(out_dir: str | Path, modes: tuple[str, ...] = MODES, settings: Demo
         mode_dir = out / mode
         mode_dir.mkdir()
         say(f"{mode}: planning")
-        mission = plan_mission(site, mode, PAIR, camera, planner_settings(mode, s))
+        mission = plan_mission(site, mode, PAIR, camera, planner_settings(mode, s, site))
         save_mission(mission, mode_dir / "mission.json")
         planned = mission.summary
         entry = {"waypoints": len(mission.waypoints), "violations": [v.as_dict() for v in mission.violations],

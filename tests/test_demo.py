@@ -178,3 +178,25 @@ def test_demo_renders_the_exact_world_and_its_table_takes_that_truth(tmp_path):
     assert "map" in format_table(summary["table"]).splitlines()[0]
     assert summary["modes"]["roof"]["truth_check"]["position_rms_horizontal_m"] < 1.0
     assert np.isfinite(summary["modes"]["roof"]["truth_check"]["sync_error_s"])
+
+
+def test_demo_plans_the_gap_of_its_rough_map_as_a_user_would(tmp_path):
+    """The rough map narrows the 3.0 m gap below what the planner's default 1 m clearance flies: the
+    demo lowers the clearance to what the map's gap allows (a user's fix), instead of failing."""
+    from missions.plan import plan_mission
+    from simlogs.demo import PAIR, DemoSettings, demo_sites, planner_settings
+    from uvrsab_gcs.camera import load_camera
+    from uvrsab_gcs.site import facing_facades, load_site
+
+    s = DemoSettings.quick()
+    rough = load_site(demo_sites(tmp_path, s)["site"])
+    gap = facing_facades(rough.building("A"), rough.building("B")).min_gap_m
+    cam = load_camera("sim_720p").with_video(s.width_px, s.height_px, s.video_fps)
+    with pytest.raises(UserError, match="use frontal or roof mode"):
+        plan_mission(rough, "in-between", PAIR, cam, planner_settings("in-between", s))
+    settings = planner_settings("in-between", s, rough)
+    assert 0.3 <= settings["min_clearance_m"] < 1.0 and 2 * settings["min_clearance_m"] + 0.3 <= gap
+    mission = plan_mission(rough, "in-between", PAIR, cam, settings)
+    assert not mission.violations
+    exact = load_site(tmp_path / "world.geojson")  # the exact 3.0 m gap keeps the planner's default
+    assert "min_clearance_m" not in planner_settings("in-between", s, exact)
