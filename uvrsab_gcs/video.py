@@ -282,28 +282,3 @@ def mp4_creation_time_unix_s(path: str | Path) -> float | None:
                     return float(ct - MP4_EPOCH_TO_UNIX_S) if ct else None
             return None
     return None
-
-    def boxes(buf, start, end):
-        pos = start
-        while pos + 8 <= end:
-            size, kind = struct.unpack(">I4s", buf[pos:pos + 8])
-            head = 8
-            if size == 1 and pos + 16 <= end:
-                size = struct.unpack(">Q", buf[pos + 8:pos + 16])[0]
-                head = 16
-            elif size == 0:
-                size = end - pos
-            if size < head:
-                return
-            yield kind, pos + head, min(pos + size, end)
-            pos += size
-
-    for kind, s, e in boxes(data, 0, len(data)):
-        if kind == b"moov":
-            for k2, s2, e2 in boxes(data, s, e):
-                if k2 == b"mvhd" and e2 - s2 >= 12:
-                    version = data[s2]
-                    ct = struct.unpack(">Q", data[s2 + 4:s2 + 12])[0] if version == 1 else \
-                        struct.unpack(">I", data[s2 + 4:s2 + 8])[0]
-                    return float(ct - 2082844800) if ct else None
-    return None
