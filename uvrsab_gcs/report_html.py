@@ -46,7 +46,7 @@ def _table(header: list[str], rows: list[list], num_cols: tuple[int, ...] = ()) 
     body = "".join("<tr>" + "".join(
         f"<td class='num'>{c}</td>" if i in num_cols else f"<td>{c}</td>" for i, c in enumerate(r)) + "</tr>"
         for r in rows)
-    return f"<table><tr>{head}</tr>{body}</table>"
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"  # the head repeats on each page
 
 
 def _img(data: bytes, name: str, caption: str, who: str = "") -> str:
