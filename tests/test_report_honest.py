@@ -369,3 +369,12 @@ def test_cli_report_of_a_simulated_flight(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["simulated"][0]["simulated"] == SIMULATED
     assert any(w.startswith("simulated flight") for w in out["warnings"]["ds"])
+    assert main(["report", str(ds.root)]) == 0
+    assert "simulated input (ds): the report says so in a banner" in capsys.readouterr().out
+
+
+def test_cli_report_says_which_heights_are_estimated(tmp_path, capsys):
+    ds = user_site_flight(tmp_path / "ds")
+    assert main(["report", str(ds.root)]) == 0
+    out = capsys.readouterr().out
+    assert "height of A estimated from OSM building:levels" in out and "simulated" not in out

@@ -33,3 +33,9 @@ def register(app: typer.Typer) -> None:
               f"{len(data['screening'])} screening indicators, {n_raised} raised; "
               f"{html_path.stat().st_size / 1e6:.1f} MB in {time.perf_counter() - t0:.1f} s)")
         print(f"        {json_path} and {html_path.with_suffix('.csv')}")
+        if data.get("simulated"):
+            print("        simulated input (" + ", ".join(x["dataset"] for x in data["simulated"])
+                  + "): the report says so in a banner at the top")
+        guessed = [n for n, h in (data.get("heights") or {}).items() if h.get("estimated")]
+        if guessed:
+            print(f"        height of {', '.join(guessed)} estimated from OSM building:levels (marked in the report)")
