@@ -28,7 +28,11 @@ Artefacts written (names relative to the dataset root; all JSON numbers in SI un
 ``camera.json``
     ``Camera.as_dict()`` plus ``frame_width_px``, ``frame_height_px`` (the size written),
     ``K`` (3x3 for that size), ``camera_mode`` (``video``/``photo``), ``undistorted``,
-    ``equalized``.
+    ``equalized``. The nominal camera comes from the files where they say (photos: EXIF focal
+    length, sensor size and image size over the profile of the EXIF model; video: the DJI
+    subtitle's ``focal_len``) and ``sources`` says where each value came from (``focal_length``,
+    ``sensor_size``, ``image_size``, ``principal_point``, ``distortion``, ``video_crop``,
+    ``profile``); ``calibrated`` is true only when the user's camera file says so.
 ``sync.json``
     ``{"offset_s", "method", "confidence", ...}`` (see ``uvrsab_gcs.sync``).
 ``telemetry.npz``
@@ -47,21 +51,22 @@ from __future__ import annotations
 import os
 import secrets
 import shutil
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
 import cv2
 import numpy as np
 
-from .camera import CAMERAS, Camera, load_camera
+from .camera import CAMERAS, DEFAULT_CAMERA, Camera, load_camera, nominal_photo_camera, nominal_video_camera
 from .dataset import FlightDataset
 from .errors import UserError
 from .geo import LocalFrame
 from .site import Site, load_site, site_from_geojson, site_to_geojson
 from .sync import SyncResult, choose_offset, sidecar_subtitle
 from .telemetry import TelemetryTable, no_position_message, read_telemetry
-from .telemetry.photos import photo_infos
+from .telemetry.photos import PhotoInfo, photo_infos
+from .telemetry.srt import srt_focal_length_35mm
 from .video import prepare_frame, probe_video, reject_blurred, sample_frames, undistort_maps
 
 Progress = Callable[[float, str], None]
@@ -298,19 +303,20 @@ def ingest_video(video: str | Path, log: str | Path, out: str | Path, capture: C
     fps_hz = default_fps_hz(capture.mode) if fps_hz is None else fps_hz
     video, log = Path(video), Path(log)
     staging = _Staging(out)  # refuses a non-empty --out before any work
+    chosen = chosen_camera(camera, capture)  # a bad camera file is refused before any work too
     simulated = simulated_marker(video, log)
     info = probe_video(video)
     table = read_telemetry(log)
     if not table.has_position:
         raise UserError(no_position_message(table), log)
     check_log_near_site(table, capture, force, max_log_distance_m)
-    cam = load_camera(camera) if camera is not None else (capture.camera or load_camera(None))
-    cam = cam.with_video(info.width_px, info.height_px, info.fps)
     frame = local_frame_for(capture, table)
     progress(0.05, "time sync")
     if subtitle is not None and not Path(subtitle).is_file():
         raise UserError("subtitle file not found", subtitle)
     subtitle = subtitle if subtitle is not None else subtitle_beside(video, log)
+    cam = video_camera(chosen, info.width_px, info.height_px, info.fps,
+                       log if table.format == "dji-srt" else subtitle)
     sync = choose_offset(video, table, offset_s, auto=auto_sync, flow_rate_hz=flow_rate_hz, subtitle=subtitle)
     if sync.details.get("mismatch") and not force_sync:
         raise UserError(f"{sync.details['mismatch']}; give the video's own .SRT, or --force-sync to ingest "
@@ -367,6 +373,72 @@ def ingest_video(video: str | Path, log: str | Path, out: str | Path, capture: C
     return {**_summary(out, entries, poses, sync, table), "simulated": simulated}
 
 
+def chosen_camera(camera: str | Path | None, capture: Capture) -> tuple[Camera | None, str, bool]:
+    """(camera, why, is a profile) from ``--camera`` or the mission; (None, ...) when neither
+    names one. A user's camera file is used as given; a profile is a nominal start."""
+    if camera is not None:
+        if str(camera) in CAMERAS:
+            return CAMERAS[str(camera)], "named with --camera", True
+        cam = load_camera(camera)
+        return cam, f"camera file {camera}", False
+    if capture.camera is not None:
+        return capture.camera, "the mission's camera", not capture.camera.calibrated
+    return None, "", True
+
+
+def video_camera(chosen: tuple[Camera | None, str, bool], width_px: int, height_px: int, fps: float,
+                 subtitle: str | Path | None) -> Camera:
+    """The nominal camera of the video (``nominal_video_camera``) from the ``chosen_camera``:
+    the user's camera file as given; a profile (named, the mission's, else the default) with the
+    DJI subtitle's focal length."""
+    cam, why, is_profile = chosen
+    default = cam is None
+    if default:
+        cam, why = CAMERAS[DEFAULT_CAMERA], "the default profile: no --camera given"
+    focal = srt_focal_length_35mm(subtitle) if subtitle is not None and is_profile else None
+    return nominal_video_camera(cam, width_px, height_px, fps, camera_why=why, from_profile=is_profile,
+                                default_profile=default, srt_focal_35mm_mm=focal[0] if focal else None,
+                                srt_detail=f"{Path(subtitle).name}, {focal[1]}" if focal else "")
+
+
+def _focal_plane_sensor_mm(info: PhotoInfo) -> tuple[float, float] | None:
+    """The sensor's size along the file's width and height from EXIF FocalPlaneXResolution (square
+    pixels), matching ExifImageWidth/Length to the stored pixels' orientation."""
+    if not (info.focal_plane_px_per_mm and info.exif_width_px and info.exif_height_px):
+        return None
+    ew, eh = info.exif_width_px, info.exif_height_px
+    if (ew > eh) != (info.width_px > info.height_px) and ew != eh:
+        ew, eh = eh, ew
+    return ew / info.focal_plane_px_per_mm, eh / info.focal_plane_px_per_mm
+
+
+def photo_camera(chosen: tuple[Camera | None, str, bool], infos: list[PhotoInfo], w: int, h: int) -> Camera:
+    """The nominal camera of the photos (``nominal_photo_camera``) from the ``chosen_camera``: the
+    user's camera file as given; else the EXIF focal length, sensor and image size over a profile
+    (named, the mission's, else the one of the EXIF model)."""
+    cam, why, is_profile = chosen
+    first = infos[0]
+    if not is_profile:
+        src = dict(cam.sources) or {k: why for k in ("focal_length", "principal_point", "distortion")}
+        return replace(cam, sources=src)
+    if cam is None:
+        cam = _guess_camera(first.model)
+        why = f"EXIF model {first.model}" if cam else ""
+    focals = sorted({round(i.focal_length_mm, 3) for i in infos if i.focal_length_mm})
+    nominal = nominal_photo_camera(w, h, model=first.model, focal_length_mm=first.focal_length_mm,
+                                   focal_length_35mm_mm=first.focal_length_35mm_mm,
+                                   focal_plane_sensor_mm=_focal_plane_sensor_mm(first),
+                                   exif_size_px=(first.exif_width_px, first.exif_height_px)
+                                   if first.exif_width_px and first.exif_height_px else None,
+                                   profile=cam, profile_why=why)
+    if len(focals) > 1:
+        src = dict(nominal.sources)
+        src["focal_length"] += (f" (of the first photo; the photos' EXIF focal lengths are {', '.join(map(str, focals))} "
+                                "mm: ingest one zoom setting at a time for one camera)")
+        nominal = replace(nominal, sources=src)
+    return nominal
+
+
 def subtitle_beside(video: Path, log: Path) -> Path | None:
     """The DJI subtitle recorded with the video: ``VIDEO.SRT``, else the only ``.SRT`` in the
     video's folder (``uvrsab sim flight`` writes ``flight.SRT`` beside ``video.mp4``); the log
@@ -418,6 +490,7 @@ def ingest_photos(photos: str | Path, out: str | Path, capture: Capture | None =
     progress = progress or (lambda f, m="": None)
     capture = capture or Capture()
     staging = _Staging(out)
+    chosen = chosen_camera(camera, capture)  # a bad camera file is refused before any work
     simulated = simulated_marker(photos, telemetry)
     infos = photo_infos(photos)
     table = read_telemetry(telemetry) if telemetry is not None else read_telemetry(photos, format="photos")
@@ -428,8 +501,7 @@ def ingest_photos(photos: str | Path, out: str | Path, capture: Capture | None =
     if len(sizes) > 1:
         raise UserError(f"photos come in {len(sizes)} sizes; ingest one camera setting at a time", photos)
     w, h = sizes.pop()
-    cam = load_camera(camera) if camera is not None else (capture.camera or _guess_camera(infos[0].model)
-                                                          or load_camera(None))
+    cam = photo_camera(chosen, infos, w, h)
     frame = local_frame_for(capture, table)
     maps = None
     if undistort and any(cam.distortion):

@@ -1,5 +1,9 @@
 """Photo telemetry: EXIF GPS and DJI XMP from a folder of JPEGs (an alternative to video + log).
 
+``photo_infos`` also reads what the nominal camera needs: EXIF ``Make``/``Model``, ``FocalLength``,
+``FocalLengthIn35mmFilm``, ``ExifImageWidth``/``ExifImageLength`` and ``FocalPlaneXResolution``
+(with its unit), the sensor's pixel density.
+
 Per photo: EXIF ``GPSLatitude``/``GPSLongitude``/``GPSAltitude`` (AMSL) and
 ``DateTimeOriginal`` (+ ``SubSecTimeOriginal``), and DJI's XMP ``drone-dji:`` attributes
 ``RelativeAltitude``, ``AbsoluteAltitude``, ``GimbalPitchDegree``/``GimbalYawDegree``/
@@ -42,6 +46,19 @@ class PhotoInfo:
     height_px: int
     model: str
     focal_length_mm: float | None
+    make: str = ""
+    focal_length_35mm_mm: float | None = None  # EXIF FocalLengthIn35mmFilm
+    # EXIF ExifImageWidth/Height: the size the camera wrote (a downscaled copy keeps them)
+    exif_width_px: int | None = None
+    exif_height_px: int | None = None
+    # EXIF FocalPlaneXResolution in pixels per millimetre of the sensor, at exif_width_px
+    focal_plane_px_per_mm: float | None = None
+
+    def sensor_width_from_focal_plane_mm(self) -> float | None:
+        """The sensor's width that EXIF FocalPlaneXResolution and ExifImageWidth give, or None."""
+        if not (self.focal_plane_px_per_mm and self.exif_width_px):
+            return None
+        return self.exif_width_px / self.focal_plane_px_per_mm
 
 
 def list_photos(folder: str | Path) -> list[Path]:
@@ -120,10 +137,46 @@ def read_photo_exif(path: Path) -> tuple[dict, dt.datetime | None, dict]:
                 when += dt.timedelta(seconds=int(s) / 10 ** len(s))
         except ValueError:
             when = None
-    focal = tags.get("EXIF FocalLength")
-    extra = {"model": str(tags["Image Model"].values).strip() if "Image Model" in tags else "",
-             "focal_length_mm": _ratio(focal.values[0]) if focal is not None and focal.values else None}
+    extra = {"model": _text(tags.get("Image Model")), "make": _text(tags.get("Image Make")),
+             "focal_length_mm": _positive(tags.get("EXIF FocalLength")),
+             "focal_length_35mm_mm": _positive(tags.get("EXIF FocalLengthIn35mmFilm")),
+             "exif_width_px": _positive_int(tags.get("EXIF ExifImageWidth")),
+             "exif_height_px": _positive_int(tags.get("EXIF ExifImageLength")),
+             "focal_plane_px_per_mm": _focal_plane_px_per_mm(tags)}
     return cols, when, extra
+
+
+def _text(tag) -> str:
+    return str(tag.values).strip() if tag is not None else ""
+
+
+def _positive(tag) -> float | None:
+    """A tag's first value as a positive number; None when absent, zero (EXIF's "unknown") or damaged."""
+    if tag is None or not getattr(tag, "values", None):
+        return None
+    try:
+        v = tag.values[0] if isinstance(tag.values, (list, tuple)) else tag.values
+        v = _ratio(v) if hasattr(v, "den") else float(v)
+    except (ValueError, TypeError, ZeroDivisionError, IndexError):
+        return None
+    return v if np.isfinite(v) and v > 0 else None
+
+
+def _positive_int(tag) -> int | None:
+    v = _positive(tag)
+    return int(round(v)) if v is not None else None
+
+
+# EXIF FocalPlaneResolutionUnit: 2 inch, 3 centimetre (4 mm and 5 um are written by some cameras)
+_FOCAL_PLANE_UNIT_MM = {2: 25.4, 3: 10.0, 4: 1.0, 5: 0.001}
+
+
+def _focal_plane_px_per_mm(tags) -> float | None:
+    res = _positive(tags.get("EXIF FocalPlaneXResolution"))
+    unit = _positive_int(tags.get("EXIF FocalPlaneResolutionUnit")) or 2
+    if res is None or unit not in _FOCAL_PLANE_UNIT_MM:
+        return None
+    return res / _FOCAL_PLANE_UNIT_MM[unit]
 
 
 def photo_infos(folder: str | Path) -> list[PhotoInfo]:
@@ -138,7 +191,7 @@ def photo_infos(folder: str | Path) -> list[PhotoInfo]:
         except Exception:  # PIL raises many kinds on damaged files
             raise UserError("not a readable JPEG image", p) from None
         _, _, extra = read_photo_exif(p)
-        out.append(PhotoInfo(p, int(w), int(h), extra["model"], extra["focal_length_mm"]))
+        out.append(PhotoInfo(p, int(w), int(h), **extra))
     return out
 
 

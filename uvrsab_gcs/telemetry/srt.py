@@ -191,3 +191,30 @@ def read_srt(path: str | Path) -> TelemetryTable:
         raise UserError("the subtitle file is empty", path)
     text = raw.decode("utf-8-sig", errors="replace")
     return parse_srt_text(text, path)
+
+
+_FOCAL_LEN = re.compile(r"focal_len\s*:\s*(\d+(?:\.\d+)?)", re.I)
+
+
+def srt_focal_length_35mm(path: str | Path) -> tuple[float, str] | None:
+    """The lens focal length that a DJI subtitle file records (``[focal_len : 240]`` on the Air 2
+    and Mini 2 generation, ``[focal_len: 24.00]`` on the Mini 3 / Mavic 3 generation): a 35 mm
+    equivalent in millimetres, written in tenths of a millimetre where it has no decimal point and
+    is 100 or more. ``(median mm, how it was read)``, or None when the file has none."""
+    try:
+        text = Path(path).read_bytes().decode("utf-8-sig", errors="replace")
+    except OSError:
+        return None
+    raw = _FOCAL_LEN.findall(text)
+    if not raw:
+        return None
+    mm = np.asarray([float(v) / 10.0 if ("." not in v and float(v) >= 100) else float(v) for v in raw])
+    mm = mm[mm > 0]
+    if not len(mm):
+        return None
+    med = float(np.median(mm))
+    lo, hi = float(mm.min()), float(mm.max())
+    detail = f"written as {raw[0]} in {len(raw)} records"
+    if hi > lo * 1.01:
+        detail += f"; it varies {lo:g}-{hi:g} mm (zoom): the median is used"
+    return med, detail
