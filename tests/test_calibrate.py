@@ -289,3 +289,35 @@ def test_calibrate_charuco(tmp_path):
     cam = _calibrated(out)
     assert cam.focal_px() == pytest.approx(F_PX, rel=0.005) and abs(cam.distortion[0] - DIST[0]) < 0.02
     assert d["calibration"]["board"] == "charuco:7x5:0.04:0.03:DICT_5X5_100"
+
+
+def _calibration(f_px=F_PX, cx=CX, cy=CY, dist=DIST, rms=0.1):
+    from uvrsab_gcs.calibrate import Calibration
+
+    K = np.array([[f_px, 0, cx], [0, f_px, cy], [0, 0, 1.0]])
+    return Calibration(K, np.asarray(dist, float), rms, [rms] * 6, {"fx": 0.5}, SIZE, [f"v{k}" for k in range(6)])
+
+
+@pytest.mark.parametrize("kwargs, needle", [
+    ({"f_px": -40.0}, "focal length is -40.0 px"),
+    ({"f_px": 1e6}, "focal length is 1000000.0 px"),
+    ({"cx": 5.0}, "principal point (5, 293) px is far from the centre"),
+])
+def test_a_fit_that_is_no_camera_did_not_converge(kwargs, needle):
+    from uvrsab_gcs.calibrate import check_calibration
+
+    with pytest.raises(UserError, match=needle.replace("(", r"\(").replace(")", r"\)")) as e:
+        check_calibration(_calibration(**kwargs), "board.mp4")
+    assert "board.mp4" in str(e.value) and "did not converge" in str(e.value)
+
+
+def test_a_folding_calibration_writes_nothing(board_photos, tmp_path, monkeypatch):
+    """A fit whose k1 (-0.9) folds the image inside the frame (r_d(r) turns at r = 0.61, where it is
+    0.41; the corner is at 0.73) is refused by the camera file check, and no file is written."""
+    import uvrsab_gcs.calibrate as calib
+
+    monkeypatch.setattr(calib, "calibrate_views", lambda *a, **k: _calibration(dist=(-0.9, 0, 0, 0, 0)))
+    out = tmp_path / "camera.json"
+    with pytest.raises(UserError, match="k1=-0.9, k2=0, k3=0 folds the image") as e:
+        calib.calibrate(board_photos, BOARD, out)
+    assert "calibration result" in str(e.value) and not out.exists() and not list(tmp_path.iterdir())

@@ -221,3 +221,28 @@ def test_ingest_refuses_a_folding_distortion(tmp_path, capsys):
     err = capsys.readouterr().err
     assert rc == 2 and str(bad) in err and "folds the image" in err and "k1=-0.6" in err
     assert not (tmp_path / "ds").exists()
+
+
+def test_video_ingest_writes_the_subtitle_focal_and_its_sources(tmp_path):
+    """A video with its DJI subtitle (Mini 3 layout, focal_len 28.00): the dataset's camera.json
+    has the focal length from the subtitle on the default profile's sensor, and says so."""
+    from test_ingest_helpers import ALT_REL_M, flight_truth, make_pan_video
+
+    video = make_pan_video(tmp_path / "DJI_0002.mp4", 0.0, duration_s=4.0, fps=10.0)
+    truth = flight_truth(np.arange(0, 5) + 0.0)
+    srt = tmp_path / "DJI_0002.SRT"
+    srt.write_text("\n".join(
+        f"{k + 1}\n00:00:{k:02d},000 --> 00:00:{k + 1:02d},000\n<font size=\"28\">FrameCnt: {k + 1}\n"
+        f"[iso: 100] [fnum: 2.8] [focal_len: 28.00] [latitude: {truth['lat'][k]:.7f}] "
+        f"[longitude: {truth['lon'][k]:.7f}] [rel_alt: {ALT_REL_M:.3f} abs_alt: 130.0]</font>\n" for k in range(5)))
+    out = tmp_path / "ds"
+    assert main(["ingest", "--video", str(video), "--log", str(srt), "--out", str(out), "--fps", "1",
+                 "--blur-ratio", "0"]) == 0
+    cam = json.loads((out / "camera.json").read_text())
+    f_mm = 28.0 * math.hypot(6.17, 4.55) / FULL_FRAME_DIAGONAL_MM
+    assert cam["focal_length_mm"] == pytest.approx(f_mm)
+    assert cam["K"][0][0] == pytest.approx(f_mm / 6.17 * cam["frame_width_px"])
+    assert cam["calibrated"] is False and cam["camera_mode"] == "video"
+    assert cam["sources"]["focal_length"].startswith("srt focal_len 28 mm (35 mm equivalent, DJI_0002.SRT")
+    assert cam["sources"]["profile"] == "mavic_mini (the default profile: no --camera given)"
+    assert cam["sources"]["video_crop"] == "the whole sensor (6.17 x 4.55 mm; a 4:3 video)"  # 320 x 240

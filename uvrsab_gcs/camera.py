@@ -352,16 +352,23 @@ def nominal_photo_camera(width_px: int, height_px: int, *, model: str = "", foca
 
 
 def video_crop_text(cam: Camera) -> str:
-    """Which part of the sensor the video mode records (the full width, the height cropped)."""
+    """Which part of the sensor the video mode records: the full width, the height cropped to the
+    video's aspect (the whole sensor when the aspects agree within 3 %)."""
     w, h = cam.video_width_px, cam.video_height_px
-    aspect = f"{w / math.gcd(w, h):g}:{h / math.gcd(w, h):g}" if math.gcd(w, h) > 1 else f"{w}x{h}"
+    g = math.gcd(w, h)
+    aspect = f"{w // g}:{h // g}" if g > 1 else f"{w}x{h}"
     if cam.sensor_width_mm:
-        crop_h = cam.sensor_width_mm * h / w
-        return (f"the sensor's full width ({cam.sensor_width_mm:.4g} mm), its height cropped to {aspect}: "
-                f"{cam.sensor_width_mm:.4g} x {crop_h:.3g} mm of {cam.sensor_width_mm:.4g} x {cam.sensor_height_mm:.4g} mm")
-    crop_rows = cam.image_width_px * h / w
-    return (f"the image's full width ({cam.image_width_px} px), its height cropped to {aspect}: "
-            f"{crop_rows:.0f} of {cam.image_height_px} rows")
+        width, height, unit = cam.sensor_width_mm, cam.sensor_height_mm, "mm"
+    else:
+        width, height, unit = cam.image_width_px, cam.image_height_px, "px"
+    crop_h = width * h / w
+    if abs(crop_h / height - 1.0) <= 0.03:
+        return f"the whole sensor ({width:.4g} x {height:.4g} {unit}; a {aspect} video)"
+    if crop_h > height:
+        return (f"assumed: the sensor's full width ({width:.4g} {unit}); a {aspect} video is taller than the "
+                f"sensor's {width:.4g} x {height:.4g} {unit}, which this model does not crop: check the focal length")
+    return (f"the sensor's full width ({width:.4g} {unit}), its height cropped to {aspect}: "
+            f"{width:.4g} x {crop_h:.3g} {unit} of {width:.4g} x {height:.4g} {unit}")
 
 
 # DJI quotes (and its subtitles write) 35 mm equivalents rounded to the millimetre: 24 mm for the
