@@ -370,7 +370,7 @@ def ingest_video(video: str | Path, log: str | Path, out: str | Path, capture: C
                                       "undistort": undistort, "equalize": equalize, "max_width_px": max_width_px,
                                       "force_sync": force_sync, "sync_warning": sync.details.get("warning")}})
     progress(1.0, "done")
-    return {**_summary(out, entries, poses, sync, table), "simulated": simulated}
+    return {**_summary(out, entries, poses, sync, table), "simulated": simulated, "camera": _camera_summary(cam_d)}
 
 
 def chosen_camera(camera: str | Path | None, capture: Capture) -> tuple[Camera | None, str, bool]:
@@ -449,6 +449,12 @@ def subtitle_beside(video: Path, log: Path) -> Path | None:
     srts = [p for p in Path(video).parent.iterdir()
             if p.suffix.lower() == ".srt" and p.is_file() and p.resolve() != Path(log).resolve()]
     return srts[0] if len(srts) == 1 else None
+
+
+def _camera_summary(cam_d: dict) -> dict:
+    """What the CLI says of the camera: its focal length in the frames written and where it came from."""
+    return {"name": cam_d["name"], "focal_px": round(float(cam_d["K"][0][0]), 2), "calibrated": cam_d["calibrated"],
+            "focal_length_source": cam_d.get("sources", {}).get("focal_length")}
 
 
 def _summary(out, entries, poses, sync: SyncResult, table: TelemetryTable) -> dict:
@@ -549,4 +555,4 @@ def ingest_photos(photos: str | Path, out: str | Path, capture: Capture | None =
                                        "log_format": table.format},
                            "simulated": simulated,
                            "ingest": {"undistort": undistort, "equalize": equalize, "max_width_px": max_width_px}})
-    return {**_summary(out, entries, poses, sync, table), "simulated": simulated}
+    return {**_summary(out, entries, poses, sync, table), "simulated": simulated, "camera": _camera_summary(cam_d)}

@@ -29,7 +29,9 @@ def register(app: typer.Typer) -> None:
         mode: str = typer.Option(None, "--mode", help="capture mode: roof, frontal, in-between"),
         site: Path = typer.Option(None, "--site", help="site GeoJSON or KML, or 'demo' for the built-in demo site"),
         building: list[str] = typer.Option(None, "--building", help="building name in the site (repeat)"),
-        camera: str = typer.Option(None, "--camera", help="camera profile name or camera.json"),
+        camera: str = typer.Option(None, "--camera", help="camera profile name or camera file (e.g. from uvrsab "
+                                                          "calibrate); default: the photos' EXIF over the profile "
+                                                          "of their model, the video's DJI subtitle focal length"),
         undistort: bool = typer.Option(False, "--undistort", help="undistort frames with the camera model"),
         equalize: bool = typer.Option(False, "--equalize", help="equalise histograms (CLAHE)"),
         blur_ratio: float = typer.Option(0.5, "--blur-ratio", help="reject a frame below this fraction of its "
@@ -73,6 +75,11 @@ def register(app: typer.Typer) -> None:
         typer.echo(f"{out}: {summary['frames_kept']} frames kept, {summary['frames_rejected']} rejected, "
                    f"{summary['poses_with_position']} poses; sync {s['offset_s']:+.3f} s ({s['method']}, "
                    f"confidence {s['confidence']:.2f})")
+        cam = summary.get("camera")
+        if cam:
+            typer.echo(f"  camera: {cam['name']}, focal {cam['focal_px']:.1f} px"
+                       + (" (calibrated)" if cam["calibrated"] else "")
+                       + (f" from {cam['focal_length_source']}" if cam.get("focal_length_source") else ""))
         for w in summary["warnings"]:
             typer.echo(f"  warning: {w}")
         if s.get("warning"):
