@@ -8,6 +8,14 @@ and ``fly_waypoints`` builds them from a ``Mission``'s waypoints, so both fly th
 
 Frames: ENU metres around the site origin; yaw is the heading in degrees clockwise from north;
 gimbal pitch is 0 forward, -90 straight down; gimbal yaw is relative to the vehicle heading.
+
+Wind (``Wind``, off unless given): the air drags the vehicle towards the wind's velocity
+(``drag_per_s`` times the airspeed); the controller learns the drag with a lag (``rejection_s``,
+an integrator) and tilts against it, so a steady wind costs a steady tilt; what it has not learnt
+yet (the gusts) pushes the vehicle off the path it would fly in calm air, and its position loop
+(``hold_hz``, damping 0.7) pulls it back. The trajectory records the pushed path and the tilt
+that was flown; the mission logic (waypoints reached, photo distances) follows the calm-air path
+the controller aims along.
 """
 
 from __future__ import annotations
@@ -42,6 +50,24 @@ class VehicleDynamics:
     land_speed_m_s: float = 1.0
 
 
+@dataclass
+class Wind:
+    """The wind at any time: a mean (east, north, up m/s) plus gusts (callables of time, one per
+    axis, e.g. ``simlogs.noise.SumOfSines``), and how the air and the controller act on the vehicle."""
+
+    mean_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gusts: tuple | None = None
+    drag_per_s: float = 0.3
+    rejection_s: float = 1.0
+    hold_hz: float = 0.15
+
+    def velocity_m_s(self, t_s: float) -> np.ndarray:
+        v = np.array(self.mean_m_s, float)
+        if self.gusts is not None:
+            v = v + np.array([float(g(t_s)) for g in self.gusts])
+        return v
+
+
 def wrap_deg(angle_deg: float) -> float:
     """Angle wrapped to [-180, 180)."""
     return (angle_deg + 180.0) % 360.0 - 180.0
@@ -54,8 +80,15 @@ def _rate_limit(current: float, target: float, max_step: float) -> float:
 class Multicopter:
     """Point-mass multicopter flying to a target position under ``VehicleDynamics`` limits."""
 
-    def __init__(self, dynamics: VehicleDynamics | None = None, position_m=(0.0, 0.0, 0.0), yaw_deg: float = 0.0):
+    def __init__(self, dynamics: VehicleDynamics | None = None, position_m=(0.0, 0.0, 0.0), yaw_deg: float = 0.0,
+                 wind: Wind | None = None):
         self.dyn = dynamics or VehicleDynamics()
+        self.wind = wind
+        self.t_s = 0.0  # the model's own clock (the wind's time)
+        self.drag_estimate_m_s2 = np.zeros(3)  # what the controller has learnt of the air's drag
+        self.push_m, self.push_vel_m_s = np.zeros(3), np.zeros(3)  # the offset from the calm-air path
+        self.hold_accel_m_s2 = np.zeros(3)  # the position loop's pull back
+        self.ground_up_m = float(position_m[2])  # where it started: no wind acts below 0.3 m above it
         self.pos_m = np.array(position_m, float)
         self.vel_m_s = np.zeros(3)
         self.accel_m_s2 = np.zeros(3)
@@ -111,6 +144,8 @@ class Multicopter:
         self.accel_m_s2 = dv / dt_s if dt_s > 0 else np.zeros(3)
         self.vel_m_s = self.vel_m_s + dv
         self.pos_m = self.pos_m + self.vel_m_s * dt_s
+        if self.wind is not None:
+            self._push(dt_s)
         target_yaw = self.target_yaw_deg
         if target_yaw is None:
             vh = self.vel_m_s[:2]
@@ -124,10 +159,35 @@ class Multicopter:
         self.gimbal_pitch_deg = _rate_limit(self.gimbal_pitch_deg, self.target_gimbal_pitch_deg, g_step)
         self.gimbal_yaw_deg = _rate_limit(self.gimbal_yaw_deg, self.target_gimbal_yaw_deg, g_step)
 
+    def _push(self, dt_s: float) -> None:
+        """The wind's drag minus what the controller has learnt of it accelerates the push (the
+        offset from the calm-air path); the position loop pulls the push back."""
+        self.t_s += dt_s
+        if self.pos_m[2] < self.ground_up_m + 0.3:  # on the ground: no push
+            self.drag_estimate_m_s2 = np.zeros(3)
+            self.push_m, self.push_vel_m_s = np.zeros(3), np.zeros(3)
+            return
+        w = self.wind
+        drag = w.drag_per_s * (w.velocity_m_s(self.t_s) - self.vel_m_s - self.push_vel_m_s)
+        self.drag_estimate_m_s2 = self.drag_estimate_m_s2 + min(1.0, dt_s / max(w.rejection_s, 1e-6)) * (
+            drag - self.drag_estimate_m_s2)
+        omega = 2 * math.pi * w.hold_hz
+        self.hold_accel_m_s2 = -omega * omega * self.push_m - 1.4 * omega * self.push_vel_m_s
+        self.push_vel_m_s = self.push_vel_m_s + (drag - self.drag_estimate_m_s2 + self.hold_accel_m_s2) * dt_s
+        self.push_m = self.push_m + self.push_vel_m_s * dt_s
+
+    def true_position_m(self) -> np.ndarray:
+        """Where the vehicle is: the calm-air path plus the wind's push."""
+        return self.pos_m if self.wind is None else self.pos_m + self.push_m
+
     def attitude_deg(self) -> tuple[float, float, float]:
-        """(roll, pitch, yaw) in degrees, the tilt that produces the current horizontal acceleration."""
+        """(roll, pitch, yaw) in degrees, the tilt that produces the current horizontal acceleration
+        (with wind: the thrust's, which also cancels the drag the controller has learnt)."""
         yaw = math.radians(self.yaw_deg)
         ae, an = float(self.accel_m_s2[0]), float(self.accel_m_s2[1])
+        if self.wind is not None:  # the thrust also cancels the learnt drag and pulls the push back
+            ae += float(self.hold_accel_m_s2[0] - self.drag_estimate_m_s2[0])
+            an += float(self.hold_accel_m_s2[1] - self.drag_estimate_m_s2[1])
         forward = ae * math.sin(yaw) + an * math.cos(yaw)
         right = ae * math.cos(yaw) - an * math.sin(yaw)
         pitch = -math.degrees(math.atan2(forward, GRAVITY_M_S2))  # nose down to accelerate forward
@@ -442,7 +502,8 @@ class TrajectoryRecorder:
 
     def sample(self, t_s: float, c: Multicopter) -> None:
         roll, pitch, yaw = c.attitude_deg()
-        self.rows.append((t_s, *c.pos_m, yaw, pitch, roll, c.gimbal_pitch_deg, c.gimbal_yaw_deg, c.speed()))
+        self.rows.append((t_s, *c.true_position_m(), yaw, pitch, roll, c.gimbal_pitch_deg, c.gimbal_yaw_deg,
+                          c.speed()))
 
     def trajectory(self, events=(), frame: dict | None = None) -> Trajectory:
         a = np.array(self.rows, float).reshape(-1, 10)
@@ -487,9 +548,10 @@ def _home_enu(mission: Mission) -> tuple[float, float, float]:
 
 
 def run_steps(steps: list[Step], home_m, dynamics: VehicleDynamics, dt_s: float = 0.05,
-              max_duration_s: float = 36_000.0, frame: dict | None = None) -> Trajectory:
-    """Fly ``steps`` from the ground at ``home_m`` until landed; the sampled ``Trajectory``."""
-    copter = Multicopter(dynamics, position_m=home_m)
+              max_duration_s: float = 36_000.0, frame: dict | None = None, wind: Wind | None = None) -> Trajectory:
+    """Fly ``steps`` from the ground at ``home_m`` until landed (in ``wind`` if given); the sampled
+    ``Trajectory``."""
+    copter = Multicopter(dynamics, position_m=home_m, wind=wind)
     runner = MissionRunner(steps, copter, home_m=home_m)
     rec = TrajectoryRecorder()
     t = 0.0
@@ -503,16 +565,18 @@ def run_steps(steps: list[Step], home_m, dynamics: VehicleDynamics, dt_s: float 
     return rec.trajectory(runner.events, frame=frame)
 
 
-def fly_waypoints(mission: Mission, dynamics: VehicleDynamics | None = None, dt_s: float = 0.05) -> Trajectory:
+def fly_waypoints(mission: Mission, dynamics: VehicleDynamics | None = None, dt_s: float = 0.05,
+                  wind: Wind | None = None) -> Trajectory:
     """Fly ``mission`` with the kinematic model: take off from home, visit every waypoint in order
-    (speed, yaw or direction of travel, gimbal pitch, photo and video events), return home and land."""
+    (speed, yaw or direction of travel, gimbal pitch, photo and video events), return home and land;
+    in ``wind`` when given (the trajectory is then the pushed path)."""
     dynamics = dynamics or VehicleDynamics()
     frame = None
     if mission.home and "lat" in mission.home:
         # the ENU origin is the site origin, not home: keep what the mission knows
         frame = {"home": dict(mission.home)}
-    return run_steps(waypoint_steps(mission, dynamics), _home_enu(mission), dynamics, dt_s, frame=frame)
+    return run_steps(waypoint_steps(mission, dynamics), _home_enu(mission), dynamics, dt_s, frame=frame, wind=wind)
 
 
-__all__ = ["VehicleDynamics", "Multicopter", "Step", "MissionRunner", "Trajectory", "TrajectoryRecorder",
+__all__ = ["VehicleDynamics", "Wind", "Multicopter", "Step", "MissionRunner", "Trajectory", "TrajectoryRecorder",
            "waypoint_steps", "run_steps", "fly_waypoints", "wrap_deg", "EVENT_KINDS", "asdict"]

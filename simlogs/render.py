@@ -8,8 +8,13 @@ returns the depth (metres along the optical axis, ``inf`` for sky) and the seman
 (``simlogs.world.LABELS``).
 
 Conventions: the intrinsics are ``camera.intrinsics('video', width_px, height_px)`` in OpenCV's
-convention (pixel centres at integer coordinates); with ``distortion=True`` the image is
-distorted with the camera's Brown coefficients (the rays are the undistorted pixel positions).
+convention (pixel centres at integer coordinates), or the 3x3 ``intrinsics`` given (a true camera
+that differs from its nominal profile: ``--noise field``); with ``distortion=True`` the image is
+distorted with the camera's Brown coefficients, or the ``distortion_coeffs`` given (the rays are
+the undistorted pixel positions).
+
+Rolling shutter: ``render`` takes a list of poses instead of one, one per band of rows (equal
+bands from the top), each band's rays cast from its own pose.
 Poses: ``yaw_deg`` is the camera heading clockwise from north (vehicle yaw plus gimbal yaw),
 ``pitch_deg`` 0 looking forward (horizontal), -90 straight down; ``roll_deg`` about the optical axis.
 """
@@ -145,13 +150,15 @@ def undistort_normalised(xy_d: np.ndarray, dist, iterations: int = 100) -> np.nd
     return np.column_stack([x, y])
 
 
-def camera_rays(camera: Camera, width_px: int, height_px: int, distortion: bool = True):
+def camera_rays(camera: Camera, width_px: int, height_px: int, distortion: bool = True,
+                intrinsics: np.ndarray | None = None, distortion_coeffs=None):
     """Per-pixel ray directions in the camera frame with unit z (so a hit's t is its depth),
-    shape (H*W, 3) float32, and the intrinsics K."""
-    K = camera.intrinsics("video", width_px, height_px)
+    shape (H*W, 3) float32, and the intrinsics K (``intrinsics`` and ``distortion_coeffs``, when
+    given, replace the camera's)."""
+    K = camera.intrinsics("video", width_px, height_px) if intrinsics is None else np.asarray(intrinsics, float)
     u, v = np.meshgrid(np.arange(width_px, dtype=np.float64), np.arange(height_px, dtype=np.float64))
     pix = np.column_stack([u.ravel(), v.ravel()])
-    dist = np.asarray(camera.distortion, float)
+    dist = np.asarray(camera.distortion if distortion_coeffs is None else distortion_coeffs, float)
     if distortion and np.any(dist != 0):
         und = undistort_normalised(np.column_stack([(pix[:, 0] - K[0, 2]) / K[0, 0],
                                                     (pix[:, 1] - K[1, 2]) / K[1, 1]]), dist)
@@ -173,7 +180,8 @@ class Renderer:
     def __init__(self, world: World, camera: Camera, width_px: int | None = None, height_px: int | None = None,
                  distortion: bool = True, shadows: bool = False, sun_azimuth_deg: float = 135.0,
                  sun_elevation_deg: float = 55.0, texture_seed: int | None = None, nthreads: int = 0,
-                 threads: int | None = None, backend: str = "auto"):
+                 threads: int | None = None, backend: str = "auto", intrinsics: np.ndarray | None = None,
+                 distortion_coeffs=None):
         self.world = world
         self.camera = camera
         threads = threads or min(os.cpu_count() or 1, 4)
@@ -182,7 +190,10 @@ class Renderer:
         self.height_px = int(height_px or (round(h0 * self.width_px / w0)))
         self.scene = o3d.t.geometry.RaycastingScene(nthreads=nthreads)
         self.scene.add_triangles(world.open3d_mesh())
-        self.dirs_cam, self.K = camera_rays(camera, self.width_px, self.height_px, distortion)
+        self.dirs_cam, self.K = camera_rays(camera, self.width_px, self.height_px, distortion, intrinsics,
+                                            distortion_coeffs)
+        self.distortion = tuple(float(x) for x in (camera.distortion if distortion_coeffs is None
+                                                   else distortion_coeffs)) if distortion else (0.0,) * 5
         self.ray_len = np.linalg.norm(self.dirs_cam, axis=1).astype(np.float32)
         self.focal_px = float(self.K[0, 0])
         self.shadows = shadows
@@ -206,10 +217,15 @@ class Renderer:
 
     # -- geometry --------------------------------------------------------------------------
 
-    def cast(self, pose: CameraPose):
-        """Ray-cast a pose: world ray directions (N, 3), t (N,) (= depth), primitive ids, normals."""
-        R = world_from_camera(pose.yaw_deg, pose.pitch_deg, pose.roll_deg).astype(np.float32)
+    def cast(self, pose: CameraPose | list[CameraPose]):
+        """Ray-cast a pose (or one pose per band of rows: a rolling shutter): world ray directions
+        (N, 3), t (N,) (= depth), primitive ids, normals. The rays' origins stay in ``self._rays[:, :3]``."""
         rays = self._rays
+        if isinstance(pose, (list, tuple)):
+            self._fill_band_rays(pose)
+            hit = self.scene.cast_rays(o3d.core.Tensor.from_numpy(rays))
+            return rays[:, 3:], hit["t_hit"].numpy(), hit["primitive_ids"].numpy(), hit["primitive_normals"].numpy()
+        R = world_from_camera(pose.yaw_deg, pose.pitch_deg, pose.roll_deg).astype(np.float32)
         if numba is not None:
             _fill_rays(self.dirs_cam, R, pose.position_m.astype(np.float32), rays)
         else:
@@ -217,6 +233,19 @@ class Renderer:
             np.matmul(self.dirs_cam, R.T, out=rays[:, 3:])
         hit = self.scene.cast_rays(o3d.core.Tensor.from_numpy(rays))
         return rays[:, 3:], hit["t_hit"].numpy(), hit["primitive_ids"].numpy(), hit["primitive_normals"].numpy()
+
+    def band_rows(self, bands: int) -> np.ndarray:
+        """The first row of each of ``bands`` equal bands of rows, and the end (bands + 1 values)."""
+        return np.linspace(0, self.height_px, bands + 1).round().astype(np.int64)
+
+    def _fill_band_rays(self, poses: list[CameraPose]) -> None:
+        rows = self.band_rows(len(poses))
+        w = self.width_px
+        for p, r0, r1 in zip(poses, rows[:-1], rows[1:]):
+            R = world_from_camera(p.yaw_deg, p.pitch_deg, p.roll_deg).astype(np.float32)
+            sl = slice(int(r0) * w, int(r1) * w)
+            self._rays[sl, :3] = p.position_m.astype(np.float32)
+            np.matmul(self.dirs_cam[sl], R.T, out=self._rays[sl, 3:])
 
     def depth_and_labels(self, pose: CameraPose) -> tuple[np.ndarray, np.ndarray]:
         """Depth (metres along the optical axis, inf for sky) and labels, without shading."""
@@ -229,10 +258,13 @@ class Renderer:
 
     # -- shading ---------------------------------------------------------------------------
 
-    def render(self, pose: CameraPose, noise: NoiseModel = NO_NOISE, rng: np.random.Generator | None = None,
-               gain: float = 1.0, blur_poses: list[CameraPose] | None = None) -> Frame:
+    def render(self, pose: CameraPose | list[CameraPose], noise: NoiseModel = NO_NOISE,
+               rng: np.random.Generator | None = None, gain: float = 1.0, blur_poses: list | None = None,
+               channel_gains=None, vignetting: np.ndarray | None = None) -> Frame:
         """Render one frame. ``gain`` is the exposure factor; ``blur_poses`` (sub-frame poses)
-        average into a motion-blurred image (depth and labels are those of ``pose``)."""
+        average into a motion-blurred image (depth and labels are those of ``pose``). A list of
+        poses in place of one is a rolling shutter (one pose per band of rows). ``channel_gains``
+        (R, G, B) multiply the exposure (white balance); ``vignetting`` (H, W, 1) the light."""
         rgb, depth, labels = self._shade(pose)
         if blur_poses:
             acc = rgb.copy()
@@ -240,7 +272,12 @@ class Renderer:
                 acc += self._shade(p)[0]
             rgb = acc / (1 + len(blur_poses))
         rng = rng if rng is not None else np.random.default_rng(0)
-        img = add_sensor_noise(rgb.reshape(self.height_px, self.width_px, 3), noise.image_sigma_dn, gain, rng)
+        rgb = rgb.reshape(self.height_px, self.width_px, 3)
+        if vignetting is not None:
+            rgb = rgb * vignetting
+        if channel_gains is not None:
+            rgb = rgb * np.asarray(channel_gains, np.float32)
+        img = add_sensor_noise(rgb, noise.image_sigma_dn, gain, rng)
         shape = (self.height_px, self.width_px)
         return Frame(img, depth.reshape(shape), labels.reshape(shape))
 
@@ -252,9 +289,9 @@ class Renderer:
         n_px = len(t)
         rgb = np.empty((n_px, 3), np.float32)
         labels = np.zeros(n_px, np.uint8)
-        origin = pose.position_m.astype(np.float32)
+        origins = self._rays[:, :3]
         bounds = np.linspace(0, n_px, self._chunks + 1).astype(int)
-        jobs = [(slice(a, b), dirs, t, prim, normals, origin, rgb, labels) for a, b in zip(bounds[:-1], bounds[1:])]
+        jobs = [(slice(a, b), dirs, t, prim, normals, origins, rgb, labels) for a, b in zip(bounds[:-1], bounds[1:])]
         if self._pool is None:
             for j in jobs:
                 self._shade_chunk(*j)
@@ -278,7 +315,7 @@ class Renderer:
             sm_top = sm.top
         else:
             sm_axes, sm_params, sm_top = np.zeros((3, 3), np.float32), np.zeros(3), np.zeros((1, 1), np.float32)
-        self._kernel(t, prim, normals, dirs, self.ray_len, pose.position_m.astype(np.float32), self._tri_table,
+        self._kernel(t, prim, normals, dirs, self.ray_len, self._rays[:, :3], self._tri_table,
                      w.facade_table, w.ground_map, float(w.ground_map_origin_m[0]), float(w.ground_map_origin_m[1]),
                      float(w.ground_map_cell_m), bank._packed, bank._bases, bank._inv_texel, bank.level_size,
                      float(bank.texel_m), np.float32(bank.tile_px * bank.texel_m * 512), bank.variation,
@@ -290,7 +327,7 @@ class Renderer:
         base *= light[:, None]
         return base, t, labels
 
-    def _shade_chunk(self, sl, dirs_all, t_all, prim_all, normals_all, origin, rgb_out, labels_out):
+    def _shade_chunk(self, sl, dirs_all, t_all, prim_all, normals_all, origins_all, rgb_out, labels_out):
         w = self.world
         t = t_all[sl]
         dirs = dirs_all[sl]
@@ -310,7 +347,7 @@ class Renderer:
         d = dirs if all_hit else dirs[hit]
         rl = ray_len if all_hit else ray_len[hit]
         attrs = np.take(self._tri_table, tri, axis=0)
-        p = origin[None, :] + th[:, None] * d
+        p = (origins_all[sl] if all_hit else origins_all[sl][hit]) + th[:, None] * d
         label = attrs[:, 13].astype(np.uint8)
         if all_hit:
             labels_out[sl] = label
@@ -412,7 +449,7 @@ if numba is not None:
         return mat, shade
 
     @numba.njit(parallel=True, cache=True)
-    def _shade_kernel(t, prim, normals, dirs, ray_len, origin, tri, fac_tab, gmap, g_x0, g_y0, g_cell,
+    def _shade_kernel(t, prim, normals, dirs, ray_len, origins, tri, fac_tab, gmap, g_x0, g_y0, g_cell,
                      packed, bases, inv_texel, level_size, texel_m, tile_period, var, var_inv, var_period,
                      detail, det_inv, det_period, sun, inv_focal, sky_h, sky_z, use_shadows, sm_axes, sm_params, sm_top,
                      out_base, out_light, out_sun, out_labels):
@@ -433,7 +470,7 @@ if numba is not None:
                 out_labels[i] = 0
                 continue
             k = prim[i]
-            px, py, pz = origin[0] + ti * dx, origin[1] + ti * dy, origin[2] + ti * dz
+            px, py, pz = origins[i, 0] + ti * dx, origins[i, 1] + ti * dy, origins[i, 2] + ti * dz
             label = int(tri[k, 13])
             mat = int(tri[k, 14])
             u = px * tri[k, 0] + py * tri[k, 1] + pz * tri[k, 2] + tri[k, 6]

@@ -6,23 +6,39 @@ direct playback, no MAVLink), renders the camera along the flown path (``simlogs
 writes, atomically (a temporary folder renamed into place at the end):
 
 ``video.mp4``         the rendered video (mp4v), ``fps`` frames per second, the given resolution
+``camera.json``       the camera as a user has it: the nominal profile (``--camera``) at the video's size,
+                      also the camera in ``mission.json``; under ``--noise field`` the video was
+                      filmed by a true camera that differs from it (``truth.json``'s ``camera``)
 ``flight.tlog``       MAVLink telemetry log (pymavlink): HEARTBEAT, SYSTEM_TIME, GLOBAL_POSITION_INT,
                       GPS_RAW_INT, ATTITUDE, SCALED_PRESSURE, GIMBAL_DEVICE_ATTITUDE_STATUS,
                       MOUNT_ORIENTATION, CAMERA_CAPTURE_STATUS and CAMERA_IMAGE_CAPTURED
 ``flight.SRT``        DJI-style subtitles, one per video frame (Mini 3 / Mavic 3 layout)
 ``mission.json``      the planned mission
-``truth.json``        ground truth from the world's geometry (``simlogs.world.world_truth``)
+``truth.json``        ground truth from the world's geometry (``simlogs.world.world_truth``), and
+                      ``camera`` (nominal and true intrinsics, distortion, rolling-shutter readout),
+                      ``field_draws`` (every value the noise profile drew for this flight),
+                      ``gps_multipath`` (the steps) and ``video_encoding`` (codec, bitrates)
 ``simulated.json``    the marker that says the flight was rendered here (``{"simulator", "noise",
                       "seed", "description"}``, no truth): ingest finds it beside the video or log
                       and records ``capture["simulated"]``, so the stages publish their figures
                       as ``simulated``
-``frames_truth/``     ``poses.json`` (per frame: true time, position, camera rotation, K) and the
-                      true telemetry offset; ``depth/NNNNN.npy`` and ``labels/NNNNN.png`` if asked
+``frames_truth/``     ``poses.json`` (per frame: true time, position, camera rotation; the true K and
+                      distortion, the rolling shutter's row times, exposure and white-balance gains)
+                      and the true telemetry offset; ``depth/NNNNN.npy`` and ``labels/NNNNN.png`` if
+                      asked (as rendered: with the rolling shutter, of the frame's central instant)
 
 The video records from the mission's ``video_start`` to ``video_stop`` events, or (photo
 missions) from the first to the last photo. Noise follows ``simlogs.noise.NoiseModel``; the log's
 video-start time is ``time_offset_s`` later than the true one, and nothing in the outputs but
 ``frames_truth/poses.json`` says so. The same seed gives the same files.
+
+``--noise field`` (``simlogs.noise.FIELD_NOISE``) renders through the true camera (focal length
+and principal point off the nominal, lens distortion), a rolling shutter (each band of rows from
+the pose at its own time), motion blur, exposure and white-balance drift, vignetting and a tilted,
+jittering gimbal; the kinematic flight is pushed by wind gusts (the logs follow the pushed path,
+with their noise), the GPS has multipath steps and the barometer a slow drift. No H.264 encoder is
+in this OpenCV build, so the codec loss is that of its MPEG-4 Part 2 encoder (mp4v, inter-frame
+DCT coding like H.264) held to ``MPEG4_BITS_PER_H264_BIT`` times the H.264 bitrate of the profile.
 """
 
 from __future__ import annotations
@@ -47,7 +63,9 @@ from uvrsab_gcs.errors import UserError
 from uvrsab_gcs.geo import LocalFrame
 from uvrsab_gcs.rotations import euler_deg_to_quat
 
-from .noise import NoiseModel, exposure_gains, load_noise, random_walk
+from .noise import (FieldDraws, NoiseModel, check_distortion_does_not_fold, draw_field_terms, exposure_gains,
+                    load_noise, multipath_events, multipath_offsets_m, noise_name, random_walk, vignetting_map,
+                    white_balance_gains, wind_of)
 from .render import CameraPose, Renderer, world_from_camera
 from .world import World, load_world, world_truth
 
@@ -58,6 +76,11 @@ LOG_START_UTC = dt.datetime(2022, 3, 15, 4, 30, 0, tzinfo=dt.timezone.utc)  # 10
 BOOT_BEFORE_START_S = 30.0  # the autopilot booted this long before the trajectory starts
 SYSID, AUTOPILOT_COMP, CAMERA_COMP, GIMBAL_COMP = 1, 1, 100, 154
 SIMULATED_MARKER = "simulated.json"  # uvrsab_gcs.ingest.SIMULATED_MARKER reads it
+# No H.264 encoder here (OpenCV's wheel has none; its FFmpeg offers MPEG-4 Part 2, VP9, MJPEG): the
+# field profile's codec loss is MPEG-4 Part 2's at this many times the H.264 bitrate. Codec
+# comparisons put H.264 at the quality of MPEG-4 Part 2 with 1.5 to 2 times its bitrate, so 1.5 is
+# the harsh end: the stand-in is no cleaner than the H.264 video it stands for.
+MPEG4_BITS_PER_H264_BIT = 1.5
 
 
 @dataclass
@@ -137,13 +160,19 @@ def frame_times_s(traj, fps: float, max_frames: int | None = None) -> np.ndarray
     return t0 + np.arange(n) / fps
 
 
-def camera_poses(traj, t_s: np.ndarray) -> list[CameraPose]:
+def camera_poses(traj, t_s: np.ndarray, draws: FieldDraws | None = None) -> list[CameraPose]:
     """Camera poses at ``t_s``: vehicle position, heading plus gimbal yaw, gimbal pitch (no roll:
-    the gimbal is stabilised)."""
+    the gimbal is stabilised), plus the gimbal's tilt and jitter when ``draws`` hold them."""
     s = _interp_traj(traj, t_s)
-    return [CameraPose(float(e), float(n), float(u), float((y + gy) % 360.0), float(gp))
-            for e, n, u, y, gy, gp in zip(s["east_m"], s["north_m"], s["up_m"], s["yaw_deg"],
-                                           s["gimbal_yaw_deg"], s["gimbal_pitch_deg"])]
+    if draws is None or (draws.jitter is None and draws.gimbal_roll_deg == 0.0):
+        return [CameraPose(float(e), float(n), float(u), float((y + gy) % 360.0), float(gp))
+                for e, n, u, y, gy, gp in zip(s["east_m"], s["north_m"], s["up_m"], s["yaw_deg"],
+                                               s["gimbal_yaw_deg"], s["gimbal_pitch_deg"])]
+    d_roll, d_pitch, d_yaw = draws.gimbal_error_deg(s["t_s"])
+    return [CameraPose(float(e), float(n), float(u), float((y + gy + dy) % 360.0), float(gp + dp), float(dr))
+            for e, n, u, y, gy, gp, dr, dp, dy in zip(s["east_m"], s["north_m"], s["up_m"], s["yaw_deg"],
+                                                       s["gimbal_yaw_deg"], s["gimbal_pitch_deg"], d_roll, d_pitch,
+                                                       d_yaw)]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -165,10 +194,30 @@ class NoisyTelemetry:
     yaw_deg: np.ndarray
     gimbal_pitch_deg: np.ndarray
     gimbal_yaw_abs_deg: np.ndarray  # earth frame, clockwise from north
+    multipath: list = field(default_factory=list)  # the GPS multipath steps (simlogs.noise.multipath_events)
 
 
-def noisy_telemetry(traj, noise: NoiseModel, rng: np.random.Generator) -> NoisyTelemetry:
-    """Sample the trajectory at each sensor's rate and add the noise model's errors."""
+def noisy_telemetry(traj, noise: NoiseModel, rng: np.random.Generator, draws: FieldDraws | None = None,
+                    seed: int = 0) -> NoisyTelemetry:
+    """Sample the trajectory at each sensor's rate and add the noise model's errors (and, with
+    ``draws``, the field terms: GPS multipath steps, the barometer's drift, the gimbal's jitter,
+    which its attitude report sees in pitch and yaw; its roll it reports as 0)."""
+    tel = _noisy_telemetry(traj, noise, rng)
+    if draws is None:
+        return tel
+    tel.multipath = multipath_events(noise, seed, float(traj.t_s[0]), float(traj.t_s[-1]))
+    if tel.multipath:
+        tel.gps_enu_m[:, :2] += multipath_offsets_m(tel.multipath, tel.gps_t_s)
+    if draws.altitude_drift_m_per_min:
+        tel.baro_up_m = tel.baro_up_m + draws.altitude_drift_m_per_min * (tel.baro_t_s - tel.baro_t_s[0]) / 60.0
+    if draws.jitter is not None:
+        _, d_pitch, d_yaw = draws.gimbal_error_deg(tel.att_t_s)
+        tel.gimbal_pitch_deg = tel.gimbal_pitch_deg + d_pitch
+        tel.gimbal_yaw_abs_deg = tel.gimbal_yaw_abs_deg + d_yaw
+    return tel
+
+
+def _noisy_telemetry(traj, noise: NoiseModel, rng: np.random.Generator) -> NoisyTelemetry:
     t0, t1 = float(traj.t_s[0]), float(traj.t_s[-1])
     gps_t = np.arange(t0, t1 + 1e-9, 1.0 / noise.gps_rate_hz)
     g = _interp_traj(traj, gps_t)
@@ -377,21 +426,39 @@ def _check_out_dir(out_dir: Path) -> None:
 def render_video(renderer: Renderer, poses: list[CameraPose], times_s: np.ndarray, fps: float, path: Path,
                  noise: NoiseModel, seed: int, traj=None, frames_dir: Path | None = None,
                  write_depth: bool = False, write_labels: bool = False,
-                 progress: Callable[[int, int], None] | None = None) -> int:
+                 progress: Callable[[int, int], None] | None = None, draws: FieldDraws | None = None) -> int:
     """Render ``poses`` into an mp4 at ``path`` (and depth/labels under ``frames_dir``); returns
-    the number of frames. Each frame's noise comes from its own seeded generator."""
+    the number of frames. Each frame's noise comes from its own seeded generator. With ``draws``
+    (and ``traj``) the field terms apply: rolling shutter, gimbal jitter in the motion-blur and
+    row-band poses, white balance, vignetting, the codec's bitrate."""
     gains = exposure_gains(np.random.default_rng([seed, 7]), times_s, noise)
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), float(fps),
-                             (renderer.width_px, renderer.height_px))
+    wb = white_balance_gains(np.random.default_rng([seed, 13]), times_s, noise) if draws is not None else None
+    vignette = vignetting_map(renderer.width_px, renderer.height_px, noise.vignetting_corner, renderer.K) \
+        if draws is not None else None
+    size = (renderer.width_px, renderer.height_px)
+    if noise.video_bits_per_pixel > 0:
+        bitrate = video_bitrate_bps(noise, renderer.width_px, renderer.height_px, fps)["mpeg4_bitrate_bps"]
+        writer = cv2.VideoWriter(str(path), cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*"mp4v"), float(fps), size,
+                                 [cv2.VIDEOWRITER_PROP_BITRATE, int(round(bitrate))])
+    else:
+        writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), size)
     if not writer.isOpened():
         raise RuntimeError("OpenCV cannot write mp4 video here (no mp4v encoder)")
+    row_offsets = rolling_shutter_row_offsets_s(renderer, noise) if draws is not None else None
     try:
         for k, (pose, t) in enumerate(zip(poses, times_s)):
             blur = None
-            if noise.motion_blur_samples > 0 and traj is not None:
-                sub = t + np.linspace(-0.5, 0.5, noise.motion_blur_samples + 2)[1:-1] * noise.shutter_s
-                blur = camera_poses(traj, sub)
-            f = renderer.render(pose, noise, np.random.default_rng([seed, 11, k]), float(gains[k]), blur)
+            sub = t + np.linspace(-0.5, 0.5, noise.motion_blur_samples + 2)[1:-1] * noise.shutter_s \
+                if noise.motion_blur_samples > 0 and traj is not None else None
+            if row_offsets is not None and traj is not None:
+                pose = camera_poses(traj, t + row_offsets, draws)
+                if sub is not None:
+                    blur = [camera_poses(traj, ts + row_offsets, draws) for ts in sub]
+            elif sub is not None:
+                blur = camera_poses(traj, sub, draws)
+            f = renderer.render(pose, noise, np.random.default_rng([seed, 11, k]), float(gains[k]), blur,
+                                channel_gains=None if wb is None or noise.white_balance_sigma <= 0 else wb[k],
+                                vignetting=vignette)
             writer.write(cv2.cvtColor(f.rgb, cv2.COLOR_RGB2BGR))
             if frames_dir is not None and write_depth:
                 np.save(frames_dir / "depth" / f"{k:05d}.npy", f.depth_m.astype(np.float32))
@@ -402,6 +469,51 @@ def render_video(renderer: Renderer, poses: list[CameraPose], times_s: np.ndarra
     finally:
         writer.release()
     return len(poses)
+
+
+def rolling_shutter_row_offsets_s(renderer: Renderer, noise: NoiseModel) -> np.ndarray | None:
+    """The time of each band of rows relative to the frame's time (its middle row's), or None
+    without a rolling shutter: row r is read at (r / (H - 1) - 0.5) * readout_s."""
+    if noise.readout_s <= 0:
+        return None
+    h = renderer.height_px
+    rows = renderer.band_rows(max(1, min(int(noise.rolling_shutter_bands), h)))
+    centre = (rows[:-1] + rows[1:] - 1) / 2.0
+    return (centre / max(h - 1, 1) - 0.5) * noise.readout_s
+
+
+def video_bitrate_bps(noise: NoiseModel, width_px: int, height_px: int, fps: float) -> dict:
+    """The H.264 bitrate the profile stands for and the MPEG-4 Part 2 bitrate that stands in for it."""
+    h264 = noise.video_bits_per_pixel * width_px * height_px * fps
+    return {"h264_bitrate_bps": h264, "mpeg4_bitrate_bps": h264 * MPEG4_BITS_PER_H264_BIT}
+
+
+def true_intrinsics(camera: Camera, width_px: int, height_px: int, draws: FieldDraws) -> np.ndarray:
+    """The true K: the nominal one with the drawn focal scale and principal point offset."""
+    K = camera.intrinsics("video", width_px, height_px)
+    K[0, 0] *= draws.focal_scale
+    K[1, 1] *= draws.focal_scale
+    K[0, 2] += draws.principal_offset_px[0]
+    K[1, 2] += draws.principal_offset_px[1]
+    return K
+
+
+def camera_truth(camera: Camera, renderer: Renderer, noise: NoiseModel) -> dict:
+    """``truth.json``'s ``camera``: the nominal camera (what the flight ships) and the true one."""
+    K_nom = camera.intrinsics("video", renderer.width_px, renderer.height_px)
+    K = renderer.K
+    return {
+        "width_px": renderer.width_px, "height_px": renderer.height_px,
+        "nominal": {"focal_px": float(K_nom[0, 0]), "principal_point_px": [float(K_nom[0, 2]), float(K_nom[1, 2])],
+                    "distortion": list(map(float, camera.distortion)), "K": K_nom.tolist(), "name": camera.name},
+        "true": {"focal_px": float(K[0, 0]), "principal_point_px": [float(K[0, 2]), float(K[1, 2])],
+                 "distortion": list(renderer.distortion), "K": K.tolist(), "readout_s": float(noise.readout_s),
+                 "rolling_shutter_bands": int(min(noise.rolling_shutter_bands, renderer.height_px))
+                 if noise.readout_s > 0 else 0},
+        "focal_change_pct": float((K[0, 0] / K_nom[0, 0] - 1.0) * 100.0),
+        "distortion_model": "OpenCV Brown (k1, k2, p1, p2, k3) on normalised coordinates",
+        "row_time": "t_flight_s + (row / (height_px - 1) - 0.5) * readout_s",
+    }
 
 
 def synthetic_flight(site_path: str | Path | None, mode: str, buildings: list[str], out_dir: str | Path,
@@ -435,7 +547,17 @@ def synthetic_flight(site_path: str | Path | None, mode: str, buildings: list[st
         else:
             world = load_world(site_path, seed=s.seed, vegetation=s.vegetation, nse=_nse_choice(s.nse))
     site = world.site
-    camera = load_camera(s.camera).with_video(s.width_px, s.height_px, s.fps)
+    camera = load_camera(s.camera).with_video(s.width_px, s.height_px, s.fps)  # nominal: what the user has
+    draws = draw_field_terms(model, s.seed, s.width_px) if model.has_field_terms else None
+    true_K, true_dist = None, None
+    if draws is not None:
+        true_K = true_intrinsics(camera, s.width_px, s.height_px, draws)
+        true_dist = tuple(a + b for a, b in zip(camera.distortion, draws.distortion))
+        if s.distortion:
+            corners = np.array([[0, 0], [s.width_px - 1, 0], [0, s.height_px - 1], [s.width_px - 1, s.height_px - 1]])
+            r_max = float(np.hypot((corners[:, 0] - true_K[0, 2]) / true_K[0, 0],
+                                   (corners[:, 1] - true_K[1, 2]) / true_K[1, 1]).max())
+            check_distortion_does_not_fold(true_dist, 1.25 * r_max, _noise_name(noise))
     if mission is None:
         mission = plan_mission(site, mode, list(buildings), camera, s.planner_settings or None)
     elif not hasattr(mission, "waypoints"):
@@ -444,17 +566,18 @@ def synthetic_flight(site_path: str | Path | None, mode: str, buildings: list[st
         mission = load_mission(mission)
     if mission.mode != mode:
         raise UserError(f"the mission is a {mission.mode} mission, not {mode}")
+    wind = wind_of(model, draws) if draws is not None else None
     if trajectory is None:
-        traj = fly_waypoints(mission)
+        traj = fly_waypoints(mission, wind=wind) if wind is not None else fly_waypoints(mission)
     elif hasattr(trajectory, "t_s"):
         traj = trajectory
     else:
         traj = load_trajectory(trajectory)
     traj = in_site_frame(traj, site.frame)
     times = frame_times_s(traj, s.fps, s.max_frames)
-    poses = camera_poses(traj, times)
+    poses = camera_poses(traj, times, draws)
     rng = np.random.default_rng([s.seed, 3])
-    tel = noisy_telemetry(traj, model, rng)
+    tel = noisy_telemetry(traj, model, rng, draws, s.seed)
     v0_true, v1_true = float(times[0]), float(times[0]) + len(times) / s.fps
     video_logged = (v0_true + model.time_offset_s, v1_true + model.time_offset_s)
     photos = [e[0] for e in traj.events_of("photo")]
@@ -472,16 +595,24 @@ def synthetic_flight(site_path: str | Path | None, mode: str, buildings: list[st
         if s.write_labels:
             (ftruth / "labels").mkdir()
         save_mission(mission, tmp / "mission.json")
-        atomic_write_json(tmp / "truth.json", truth)
+        atomic_write_json(tmp / "camera.json", camera.as_dict())
         atomic_write_json(tmp / SIMULATED_MARKER, simulated_marker(noise, s))
         renderer = Renderer(world, camera, s.width_px, s.height_px, distortion=s.distortion, shadows=s.shadows,
-                            sun_azimuth_deg=s.sun_azimuth_deg, sun_elevation_deg=s.sun_elevation_deg)
+                            sun_azimuth_deg=s.sun_azimuth_deg, sun_elevation_deg=s.sun_elevation_deg,
+                            intrinsics=true_K, distortion_coeffs=true_dist)
         n_msgs = write_tlog(tmp / "flight.tlog", traj, tel, site.frame, mission.home or {}, video_logged, photos)
         (tmp / "flight.SRT").write_text(srt_text(times, s.fps, tel, site.frame, mission.home or {}, camera=camera))
-        atomic_write_json(ftruth / "poses.json", _poses_truth(renderer, poses, times, s, model, v0_true, video_logged))
+        atomic_write_json(ftruth / "poses.json", _poses_truth(renderer, poses, times, s, model, v0_true, video_logged,
+                                                              draws))
         n = render_video(renderer, poses, times, s.fps, tmp / "video.mp4", model, s.seed, traj, ftruth,
                          s.write_depth, s.write_labels,
-                         (lambda k, total: progress("render", k, total)) if progress else None)
+                         (lambda k, total: progress("render", k, total)) if progress else None, draws)
+        truth = {**truth, "camera": camera_truth(camera, renderer, model),
+                 "field_draws": draws.as_dict() if draws is not None else None,
+                 "wind_applied": wind is not None and trajectory is None,
+                 "gps_multipath": tel.multipath,
+                 "video_encoding": _video_encoding(model, s, tmp / "video.mp4", n)}
+        atomic_write_json(tmp / "truth.json", truth)
         if out_dir.exists():
             out_dir.rmdir()  # empty (checked above)
         os.replace(tmp, out_dir)
@@ -500,14 +631,25 @@ def synthetic_flight(site_path: str | Path | None, mode: str, buildings: list[st
 
 
 def _noise_name(noise) -> str:
-    """``default``, ``none``, the noise file's path, or ``custom``."""
-    from .noise import DEFAULT_NOISE, NO_NOISE
-
+    """``default``, ``none``, ``field``, the noise file's path, or ``custom``."""
     if isinstance(noise, (str, Path)):
         return str(noise)
-    if noise is None or noise == DEFAULT_NOISE:
+    if noise is None:
         return "default"
-    return "none" if noise == NO_NOISE else "custom"
+    return noise_name(noise) or "custom"
+
+
+def _video_encoding(model: NoiseModel, s: FlightSettings, path: Path, frames: int) -> dict:
+    """What the video went through: the codec, the bitrate asked and the one the file has."""
+    out = {"codec": "mp4v (MPEG-4 Part 2)", "frames": frames,
+           "file_bitrate_bps": path.stat().st_size * 8.0 * s.fps / max(frames, 1)}
+    if model.video_bits_per_pixel > 0:
+        out.update(video_bitrate_bps(model, s.width_px, s.height_px, s.fps),
+                   stands_in_for="H.264 at h264_bitrate_bps (no H.264 encoder in this OpenCV build)",
+                   mpeg4_bits_per_h264_bit=MPEG4_BITS_PER_H264_BIT)
+    else:
+        out["bitrate"] = "OpenCV's mp4v default"
+    return out
 
 
 def simulated_marker(noise, s: FlightSettings) -> dict:
@@ -519,7 +661,7 @@ def simulated_marker(noise, s: FlightSettings) -> dict:
 
 
 def _poses_truth(renderer: Renderer, poses, times, s: FlightSettings, model: NoiseModel, v0_true: float,
-                 video_logged) -> dict:
+                 video_logged, draws: FieldDraws | None = None) -> dict:
     frames = []
     for k, (p, t) in enumerate(zip(poses, times)):
         R = world_from_camera(p.yaw_deg, p.pitch_deg, p.roll_deg)
@@ -530,8 +672,15 @@ def _poses_truth(renderer: Renderer, poses, times, s: FlightSettings, model: Noi
     return {
         "frame": "ENU metres around the site origin; camera axes x right, y down, z forward (OpenCV)",
         "K": renderer.K.tolist(), "width_px": renderer.width_px, "height_px": renderer.height_px,
-        "fps": s.fps, "distortion": list(renderer.camera.distortion) if s.distortion else [0.0] * 5,
+        "fps": s.fps, "distortion": list(renderer.distortion),
         "log_start_utc": LOG_START_UTC.isoformat(), "video_start_true_s": v0_true,
         "video_start_logged_s": video_logged[0], "video_to_log_offset_s": model.time_offset_s,
         "noise": model.as_dict(), "frames": frames,
+        "rolling_shutter": {"readout_s": float(model.readout_s) if draws is not None else 0.0,
+                            "row_time": "t_flight_s + (row / (height_px - 1) - 0.5) * readout_s",
+                            "bands": int(min(model.rolling_shutter_bands, renderer.height_px))
+                            if draws is not None and model.readout_s > 0 else 0},
+        "exposure_gains": np.round(exposure_gains(np.random.default_rng([s.seed, 7]), times, model), 9).tolist(),
+        "white_balance_gains": np.round(white_balance_gains(np.random.default_rng([s.seed, 13]), times, model),
+                                        9).tolist() if draws is not None else None,
     }

@@ -86,7 +86,11 @@ def flight(
     out: str = typer.Option(..., "--out", help="output folder (must not exist or be empty)"),
     fps: float = typer.Option(10.0, "--fps", help="video frame rate"),
     resolution: str = typer.Option("1280x720", "--resolution", help="video size WIDTHxHEIGHT"),
-    noise: str = typer.Option("default", "--noise", help="noise model: default, none or a JSON file"),
+    noise: str = typer.Option("default", "--noise",
+                              help="noise model: default (a consumer drone's telemetry and sensor noise), none, "
+                                   "field (what real drone video has: a true camera off its nominal profile, lens "
+                                   "distortion, rolling shutter, motion blur, codec loss, gimbal tilt and jitter, "
+                                   "wind, GPS multipath; the truth in truth.json) or a JSON file of noise terms"),
     seed: int = typer.Option(0, "--seed", help="random seed (same seed, same files)"),
     camera: str = typer.Option("sim_720p", "--camera", help="camera profile or camera.json"),
     depth: bool = typer.Option(False, "--depth", help="also write per-frame depth (frames_truth/depth/*.npy)"),
@@ -126,7 +130,7 @@ def flight(
         sun_az, sun_el = (float(x) for x in sun.split(","))
     except ValueError:
         raise UserError(f"--sun takes AZIMUTH,ELEVATION in degrees, got {sun!r}") from None
-    model = load_noise(noise)
+    load_noise(noise)  # a bad --noise fails before any planning
     settings = FlightSettings(fps=fps, width_px=width, height_px=height, camera=camera, seed=seed,
                               shadows=not no_shadows, sun_azimuth_deg=sun_az, sun_elevation_deg=sun_el,
                               write_depth=depth, write_labels=labels,
@@ -136,7 +140,7 @@ def flight(
         if not json_ and (k == total or k % 25 == 0):
             print(f"{stage}: frame {k}/{total}", file=sys.stderr, flush=True)
 
-    summary = synthetic_flight(None if site == "demo" else site, mode, building, out, settings, model, progress,
+    summary = synthetic_flight(None if site == "demo" else site, mode, building, out, settings, noise, progress,
                                mission=mission, trajectory=trajectory)
     summary["noise"] = noise
     if json_:
