@@ -178,6 +178,8 @@ BASE = {"name": "x", "sensor_width_mm": 6.17, "sensor_height_mm": 4.55, "focal_l
     ({"distortion": [-0.3]}, "folds the image"),  # r_d peaks at 0.70 before the corner at 0.86
     ({"calibrated": "yes"}, "calibrated must be true or false"),
     ({"focal_length_px": 3000}, "disagrees with focal_length_mm 4.49"),
+    ({"principal_point_px": [4100, 1500]}, r"principal_point_px \(4100, 1500\) is outside"),
+    ({"principal_point_px": [float("nan"), 1500]}, "is outside"),
 ])
 def test_refused_camera_files(tmp_path, change, needle):
     p = tmp_path / "bad_camera.json"
@@ -185,6 +187,14 @@ def test_refused_camera_files(tmp_path, change, needle):
     with pytest.raises(UserError, match=needle) as e:
         load_camera(p)
     assert str(p) in str(e.value)
+
+
+def test_one_sensor_side_without_the_other_is_refused(tmp_path):
+    p = tmp_path / "half.json"
+    p.write_text(json.dumps({"name": "h", "focal_length_px": 1000, "sensor_width_mm": 6.17, "image_width_px": 4000,
+                             "image_height_px": 3000}))
+    with pytest.raises(UserError, match="give both"):
+        load_camera(p)
 
 
 def test_distortion_that_turns_beyond_the_frame_is_a_camera():

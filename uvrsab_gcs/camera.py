@@ -166,6 +166,14 @@ class Camera:
             if k in vals and not isinstance(vals[k], dict):
                 raise UserError(f"camera {k} must be a JSON object, not {vals[k]!r}", source)
         _check_positive(vals, source)
+        if ("sensor_width_mm" in vals) != ("sensor_height_mm" in vals):
+            raise UserError("camera file gives one of sensor_width_mm and sensor_height_mm: give both, or neither "
+                            "with focal_length_px", source)
+        if "principal_point_px" in vals:
+            cx, cy = vals["principal_point_px"]
+            if not (0 < cx < vals["image_width_px"] and 0 < cy < vals["image_height_px"]):
+                raise UserError(f"camera principal_point_px ({cx:g}, {cy:g}) is outside the {vals['image_width_px']} x "
+                                f"{vals['image_height_px']} px image", source)
         if has_px and vals.get("sensor_width_mm") is not None:
             implied_mm = vals["focal_length_px"] * vals["sensor_width_mm"] / vals["image_width_px"]
             given_mm = vals.setdefault("focal_length_mm", implied_mm)
