@@ -321,3 +321,22 @@ def test_a_folding_calibration_writes_nothing(board_photos, tmp_path, monkeypatc
     with pytest.raises(UserError, match="k1=-0.9, k2=0, k3=0 folds the image") as e:
         calib.calibrate(board_photos, BOARD, out)
     assert "calibration result" in str(e.value) and not out.exists() and not list(tmp_path.iterdir())
+
+
+def test_a_large_frame_is_searched_shrunk_and_refined_at_full_size(monkeypatch):
+    """A 2400 px frame (a view enlarged 3 times) is searched at 1600 px and refined on the full
+    frame: the same corners as a search on the full frame, and near the true corners."""
+    import uvrsab_gcs.calibrate as calib
+
+    rvec, tvec = board_poses(BOARD, 1)[0]
+    img = render_view(BOARD, rvec, tvec)
+    big = cv2.resize(img, (SIZE[0] * 3, SIZE[1] * 3), interpolation=cv2.INTER_CUBIC)
+    assert big.shape[1] > calib.DETECT_WIDTH_PX
+    obj, shrunk = calib.find_board(big, BOARD)
+    monkeypatch.setattr(calib, "DETECT_WIDTH_PX", 10 ** 6)
+    _, full = calib.find_board(big, BOARD)
+    assert np.abs(shrunk - full).max() < 0.01 or np.abs(shrunk - full[::-1]).max() < 0.01
+    proj, _ = cv2.projectPoints(obj.astype(float), rvec, tvec, true_K(), np.asarray(DIST))
+    expected = (proj.reshape(-1, 2) + 0.5) * 3 - 0.5
+    err = min((np.linalg.norm(b - expected, axis=1) for b in (shrunk, shrunk[::-1])), key=lambda e: e.max())
+    assert err.mean() < 0.4 and err.max() < 1.0, err  # the enlargement blurs: 0.28 px mean, 0.72 px at most

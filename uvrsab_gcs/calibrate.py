@@ -39,6 +39,7 @@ IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp")
 DEFAULT_DICTIONARY = "DICT_6X6_250"
 CHARUCO_MIN_CORNERS = 8  # fewer corners of a ChArUco board in a view constrain little
 MIN_VIEWS = 5
+DETECT_WIDTH_PX = 1600  # the chessboard is searched for on frames shrunk to this width
 MAX_ERROR_PX = 2.0  # a board calibration that fits worse than this is wrong (a moved board, a wrong spec)
 DEFAULT_MAX_FRAMES = 60
 Progress = Callable[[float, str], None]
@@ -130,9 +131,14 @@ def find_board(gray: np.ndarray, board: Board) -> tuple[np.ndarray, np.ndarray] 
     if board.kind == "chessboard":
         size = (board.cols, board.rows)
         flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK
-        found, corners = cv2.findChessboardCorners(gray, size, flags=flags)
+        # the search on a 4K frame takes seconds; on a copy DETECT_WIDTH_PX wide it takes a fraction,
+        # and cornerSubPix then refines the corners on the full frame
+        scale = min(1.0, DETECT_WIDTH_PX / gray.shape[1])
+        small = gray if scale == 1.0 else cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+        found, corners = cv2.findChessboardCorners(small, size, flags=flags)
         if not found:
             return None
+        corners = ((corners + 0.5) / scale - 0.5).astype(np.float32)
         # the search window scales with the squares' size in the image (at least 3 px either side)
         spacing = float(np.median(np.linalg.norm(np.diff(corners.reshape(-1, 2), axis=0), axis=1)))
         half = int(max(3, min(11, spacing / 4)))
