@@ -256,3 +256,30 @@ def test_video_ingest_writes_the_subtitle_focal_and_its_sources(tmp_path):
     assert cam["sources"]["focal_length"].startswith("srt focal_len 28 mm (35 mm equivalent, DJI_0002.SRT")
     assert cam["sources"]["profile"] == "mavic_mini (the default profile: no --camera given)"
     assert cam["sources"]["video_crop"] == "the whole sensor (6.17 x 4.55 mm; a 4:3 video)"  # 320 x 240
+
+
+def test_photos_of_two_zoom_settings_say_so_and_a_zero_exif_focal_is_unknown(tmp_path):
+    from uvrsab_gcs.telemetry.photos import PhotoInfo
+
+    infos = [PhotoInfo(tmp_path / "a.jpg", 1600, 1200, "FC7103", 4.49), PhotoInfo(tmp_path / "b.jpg", 1600, 1200,
+                                                                                  "FC7103", 6.0)]
+    cam = photo_camera(chosen_camera(None, Capture()), infos, 1600, 1200)
+    assert cam.name == "mavic_mini" and "focal lengths are 4.49, 6.0 mm" in cam.sources["focal_length"]
+    # EXIF writes 0 for an unknown focal length: the photo reader gives None, the profile's is used
+    none = [PhotoInfo(tmp_path / "a.jpg", 1600, 1200, "FC7103", None)]
+    cam = photo_camera(chosen_camera(None, Capture()), none, 1600, 1200)
+    assert cam.focal_length_mm == 4.49 and cam.sources["focal_length"].startswith("profile mavic_mini")
+
+
+def test_photos_with_a_calibrated_camera_file_keep_its_values(tmp_path):
+    from uvrsab_gcs.telemetry.photos import PhotoInfo
+
+    p = tmp_path / "cal.json"
+    p.write_text(json.dumps({"name": "cal", "focal_length_px": 2400.0, "principal_point_px": [2010.0, 1490.0],
+                             "image_width_px": 4000, "image_height_px": 3000, "distortion": [-0.1, 0.02],
+                             "calibrated": True, "sources": {"focal_length": "calibration: chessboard:9x6:0.025"}}))
+    infos = [PhotoInfo(tmp_path / "a.jpg", 2000, 1500, "FC7103", 4.49)]
+    cam = photo_camera(chosen_camera(p, Capture()), infos, 2000, 1500)
+    K = cam.intrinsics("photo", 2000, 1500)
+    assert cam.calibrated and K[0, 0] == 1200.0 and (K[0, 2], K[1, 2]) == (1005.0, 745.0)
+    assert cam.sources["focal_length"] == "calibration: chessboard:9x6:0.025"
