@@ -39,8 +39,9 @@ def register(app: typer.Typer) -> None:
             return
         c = d["calibration"]
         k = d["distortion"]
-        mm = f", {d['focal_length_mm']:.3f} mm" if d.get("focal_length_mm") else ""
-        typer.echo(f"{out}: focal {d['focal_length_px']:.1f} px{mm} (+- {c['sigma'].get('fx', float('nan')):.1f}), "
+        mm = f" ({d['focal_length_mm']:.3f} mm)" if d.get("focal_length_mm") else ""
+        sigma = c["sigma"].get("fx")
+        typer.echo(f"{out}: focal {d['focal_length_px']:.1f}" + (f" +- {sigma:.1f}" if sigma else "") + f" px{mm}, "
                    f"principal point ({d['principal_point_px'][0]:.1f}, {d['principal_point_px'][1]:.1f}) px, "
                    f"k1 {k[0]:+.4f} k2 {k[1]:+.4f} p1 {k[2]:+.5f} p2 {k[3]:+.5f} k3 {k[4]:+.4f}; "
                    f"reprojection error {d['reprojection_error_px']:.3f} px over {c['frames_used']} of "
