@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from simlogs.kinematics import MissionRunner, Multicopter, Step, TrajectoryRecorder, VehicleDynamics
+from simlogs.kinematics import MissionRunner, Multicopter, Step, TrajectoryRecorder, VehicleDynamics, Wind
 from uvrsab_gcs.geo import LocalFrame
 from uvrsab_gcs.mavlink_adapter import (destroy_plugin, px4_custom_mode, px4_mode_name, quiet_mavsdk, send_now,
                                       set_mav_type, set_mavsdk_timeout)
@@ -147,7 +147,8 @@ class SimVehicle:
     def __init__(self, url: str, home=(26.51230, 80.23290, 126.0), speedup: float = 1.0,
                  noise: NoiseModel | None = None, truth_path: str | Path | None = None,
                  dynamics: VehicleDynamics | None = None, rate_hz: float = 20.0,
-                 endurance_s: float = 1500.0, battery_cells: int = 4, transfer_timeout_s: float | None = None):
+                 endurance_s: float = 1500.0, battery_cells: int = 4, transfer_timeout_s: float | None = None,
+                 wind: Wind | None = None):
         self.url = url
         self.home = tuple(float(v) for v in home)
         self.frame = LocalFrame(*self.home)
@@ -160,7 +161,7 @@ class SimVehicle:
         self.cells = battery_cells
         self.transfer_timeout_s = transfer_timeout_s
         self.battery_frac = 1.0
-        self.copter = Multicopter(self.dyn)
+        self.copter = Multicopter(self.dyn, wind=wind)  # in wind it publishes (and records) the pushed path
         self.runner = MissionRunner([], self.copter)
         self.runner.paused = True
         self.items: list = []
@@ -494,8 +495,7 @@ class SimVehicle:
 
     def _noisy_position(self):
         c = self.copter
-        e, n = c.pos_m[0], c.pos_m[1]
-        up = c.pos_m[2]
+        e, n, up = (float(x) for x in c.true_position_m())
         if self.noise.gps_noise_m > 0:
             e += self._rng.normal(0, self.noise.gps_noise_m)
             n += self._rng.normal(0, self.noise.gps_noise_m)
@@ -513,7 +513,7 @@ class SimVehicle:
         # GLOBAL_POSITION_INT sent directly: telemetry_server's publish_position goes out at its
         # own rate, so a position published between two of its sends can be lost
         lat, lon, up = self._noisy_position()
-        v = self.copter.vel_m_s
+        v = self.copter.vel_m_s + (self.copter.push_vel_m_s if self.copter.wind is not None else 0.0)
         self._send("GLOBAL_POSITION_INT", {
             "time_boot_ms": self._boot_ms(), "lat": int(round(lat * 1e7)), "lon": int(round(lon * 1e7)),
             "alt": int(round((self.home[2] + up) * 1000)), "relative_alt": int(round(up * 1000)),

@@ -353,3 +353,27 @@ def test_multipath_steps_and_altitude_drift_in_the_logged_telemetry():
     assert np.array_equal(a.gps_enu_m, b.gps_enu_m) and np.array_equal(a.baro_up_m, b.baro_up_m)
 
 
+
+
+def test_the_simulated_vehicle_publishes_its_pushed_position():
+    from simlogs.kinematics import Wind
+    from simlogs.noise import SumOfSines
+    from simlogs.vehicle import NoiseModel as VehicleNoise
+    from simlogs.vehicle import SimVehicle
+
+    rng = np.random.default_rng(2)
+    gusts = tuple(SumOfSines.draw(rng, 1.5, 2.0, corr_s=3.0) for _ in range(3))
+    v = SimVehicle("udpout://127.0.0.1:14999", noise=VehicleNoise(gps_noise_m=0.0, baro_noise_m=0.0),
+                   wind=Wind(mean_m_s=(4.0, 0.0, 0.0), gusts=gusts))
+    c = v.copter
+    c.pos_m = np.array([0.0, 0.0, 20.0])
+    c.set_target((0.0, 0.0, 20.0))
+    pushes = []
+    for _ in range(400):  # 20 s hovering in gusts
+        c.step(0.05)
+        pushes.append(np.hypot(*c.push_m[:2]))
+    assert max(pushes) > 0.05
+    lat, lon, up = v._noisy_position()
+    e, n, _ = v.frame.to_enu(lat, lon, 0.0)
+    assert [float(e), float(n), up] == pytest.approx(list(c.true_position_m()), abs=1e-4)  # the WGS84 round trip
+    assert np.hypot(e - c.pos_m[0], n - c.pos_m[1]) == pytest.approx(pushes[-1], abs=1e-4)

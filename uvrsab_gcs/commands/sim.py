@@ -18,6 +18,9 @@ def vehicle(
     gps_noise_m: float = typer.Option(0.3, "--gps-noise-m", help="GPS horizontal noise (1 sigma, m)"),
     baro_noise_m: float = typer.Option(0.15, "--baro-noise-m", help="barometer altitude noise (1 sigma, m)"),
     seed: int = typer.Option(0, "--seed", help="noise seed"),
+    wind_m_s: float = typer.Option(0.0, "--wind-m-s", help="mean wind speed (m/s; its direction drawn from --seed); "
+                                   "the vehicle is pushed off its path and tilts into it"),
+    gust_m_s: float = typer.Option(0.0, "--gust-m-s", help="wind gusts, RMS per horizontal axis (m/s)"),
     transfer_timeout_s: float = typer.Option(None, "--transfer-timeout-s",
                                              help="MAVSDK's per-step timeout (default 0.5 s)"),
 ) -> None:
@@ -32,13 +35,21 @@ def vehicle(
     check_url(connect)
     if speedup <= 0:
         raise UserError(f"--speedup must be positive, got {speedup}")
-    if gps_noise_m < 0 or baro_noise_m < 0:
-        raise UserError("noise levels must not be negative")
+    if gps_noise_m < 0 or baro_noise_m < 0 or wind_m_s < 0 or gust_m_s < 0:
+        raise UserError("noise levels and wind speeds must not be negative")
+    wind = None
+    if wind_m_s > 0 or gust_m_s > 0:
+        from dataclasses import replace
+
+        from simlogs.noise import NO_NOISE, draw_field_terms, wind_of
+
+        calm = replace(NO_NOISE, wind_min_m_s=wind_m_s, wind_max_m_s=wind_m_s, wind_gust_sigma_m_s=gust_m_s)
+        wind = wind_of(calm, draw_field_terms(calm, seed, 1280))
     home_lla = parse_lat_lon_alt(home, "--home") if home else (DEMO_ORIGIN.lat0_deg, DEMO_ORIGIN.lon0_deg,
                                                                 DEMO_ORIGIN.alt0_m)
     v = SimVehicle(connect, home=home_lla, speedup=speedup, truth_path=truth,
                    noise=NoiseModel(gps_noise_m=gps_noise_m, baro_noise_m=baro_noise_m, seed=seed),
-                   transfer_timeout_s=transfer_timeout_s)
+                   transfer_timeout_s=transfer_timeout_s, wind=wind)
     print(f"simulated vehicle: {listening_words(connect)}; home {home_lla[0]:.6f}, {home_lla[1]:.6f}, "
           f"{home_lla[2]:.1f} m AMSL; {speedup:g}x real time; Ctrl-C stops it", flush=True)
     run_vehicle_forever(v)
