@@ -377,3 +377,19 @@ def test_the_simulated_vehicle_publishes_its_pushed_position():
     e, n, _ = v.frame.to_enu(lat, lon, 0.0)
     assert [float(e), float(n), up] == pytest.approx(list(c.true_position_m()), abs=1e-4)  # the WGS84 round trip
     assert np.hypot(e - c.pos_m[0], n - c.pos_m[1]) == pytest.approx(pushes[-1], abs=1e-4)
+
+
+def test_the_logged_gimbal_sees_the_pitch_and_yaw_jitter_not_the_roll():
+    traj = _moving_trajectory(2.0)
+    noise = replace(NO_NOISE, gimbal_roll_min_deg=0.5, gimbal_roll_max_deg=1.0, gimbal_jitter_min_deg=0.5,
+                    gimbal_jitter_max_deg=1.0)
+    draws = draw_field_terms(noise, 4, 1280)
+    tel = noisy_telemetry(traj, noise, np.random.default_rng(0), draws, seed=4)
+    d_roll, d_pitch, d_yaw = draws.gimbal_error_deg(tel.att_t_s)
+    assert tel.gimbal_pitch_deg - tel.truth_att["gimbal_pitch_deg"] == pytest.approx(d_pitch, abs=1e-9)
+    assert tel.gimbal_yaw_abs_deg - tel.truth_att["yaw_deg"] - tel.truth_att["gimbal_yaw_deg"] == pytest.approx(
+        d_yaw, abs=1e-9)
+    assert np.std(d_pitch) > 0.2 and np.all(np.abs(d_roll) > 0)  # the camera rolls; the report has no roll field
+    # the camera poses carry all three
+    poses = camera_poses(traj, tel.att_t_s[:5], draws)
+    assert [p.roll_deg for p in poses] == pytest.approx(list(d_roll[:5]))
