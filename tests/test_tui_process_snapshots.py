@@ -24,7 +24,16 @@ def _config_dir(tmp_path, monkeypatch):
 def test_process_screen(snap_compare, tmp_path):
     app = build_app(demo=True, start_screen="process", tlog_dir=tmp_path / "flights")
     app.installed_stages = {n: FAKE_STAGES[n] for n in ("distance", "roof_area", "roof_layout")}
-    assert snap_compare(app, terminal_size=(80, 24))
+
+    async def stages_found(pilot):  # they are found in a thread
+        for _ in range(100):
+            await pilot.pause(0.05)
+            if getattr(pilot.app.screen, "stages_loaded", False):
+                break
+        pilot.app.screen.query_one("#proc-video").cursor_blink = False  # it has the focus: a steady cursor
+        await pilot.pause(0.1)
+
+    assert snap_compare(app, terminal_size=(80, 24), run_before=stages_found)
 
 
 def test_results_screen(snap_compare, tmp_path):

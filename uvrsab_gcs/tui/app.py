@@ -62,6 +62,15 @@ class GroundStationApp(App):
         self.switch_mode(self.start_screen)
         if self.notice:
             self.notify(self.notice, severity="warning", timeout=10)
+        self.set_timer(1.0, self._prefetch_stages)
+
+    def _prefetch_stages(self) -> None:
+        """Import the analysis plugins in the background once the first screen is up: the Process
+        screen then lists them at once (F5 looked ignored while it imported them)."""
+        if self.installed_stages is None:
+            from .processing import prefetch_stages
+
+            prefetch_stages()
 
     def on_unmount(self) -> None:
         if self.sim_process is not None:

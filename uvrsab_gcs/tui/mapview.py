@@ -110,7 +110,10 @@ def draw_map(layers: MapLayers, width_cells: int, height_cells: int, view: MapVi
         if poly is not None and poly.is_valid:
             c = poly.representative_point()
             x, y = view.to_dot(c.x, c.y)
-            canvas.char(round(x), round(y), name[:6], STYLE_LABEL if name in layers.selected else STYLE_FOOTPRINT)
+            label = map_label(name, canvas.width_cells)
+            # centred on the footprint, moved in so that the whole name stays on the map
+            cx = min(max(0, round(x) // 2 - len(label) // 2), max(0, canvas.width_cells - len(label)))
+            canvas.char(2 * cx, round(y), label, STYLE_LABEL if name in layers.selected else STYLE_FOOTPRINT)
     if layers.home is not None:
         x, y = view.to_dot(*layers.home)
         canvas.char(round(x), round(y), "H", "bold blue")
@@ -119,6 +122,16 @@ def draw_map(layers: MapLayers, width_cells: int, height_cells: int, view: MapVi
         canvas.char(round(x), round(y), "✈", STYLE_VEHICLE)
     _scale_bar(canvas, view)
     return canvas
+
+
+def map_label(name: str, width_cells: int) -> str:
+    """A building's name as the map shows it: whole when the map is wide enough (it was cut to
+    six characters), else its head and tail around an ellipsis (``North w…ing``)."""
+    limit = max(3, width_cells)
+    if len(name) <= limit:
+        return name
+    head = (limit - 1 + 1) // 2
+    return name[:head] + "…" + name[len(name) - (limit - 1 - head):]
 
 
 def _polyline(canvas: BrailleCanvas, view: MapView, pts, style: str, closed: bool = False) -> None:

@@ -37,11 +37,29 @@ class StageChoice:
     fields: list[FieldSpec]
 
 
+_FOUND: tuple[dict, dict] | None = None  # discover_stages() once per process: the plugins' imports take seconds
+_FOUND_LOCK = threading.Lock()
+
+
+def installed_stages() -> tuple[dict[str, Stage], dict[str, str]]:
+    """``discover_stages()``, the first call's answer kept (a plugin installed later needs a restart)."""
+    global _FOUND
+    with _FOUND_LOCK:
+        if _FOUND is None:
+            _FOUND = discover_stages()
+        return _FOUND
+
+
+def prefetch_stages() -> None:
+    """Find the installed stages in a background thread, so that the Process screen has them at once."""
+    threading.Thread(target=installed_stages, daemon=True, name="uvrsab-find-stages").start()
+
+
 def stage_choices(mode: str | None, installed: dict[str, Stage] | None = None) -> tuple[list[StageChoice], dict]:
     """Installed stages (entry points, third-party ones included) with their settings as form
     fields, and the entry points that failed to load (name -> reason)."""
     if installed is None:
-        installed, broken = discover_stages()
+        installed, broken = installed_stages()
     else:
         broken = {}
     out = []

@@ -35,15 +35,21 @@ i of N; the map draws the vehicle's track over the planned path. Everything the 
 is recorded to a `.tlog` under `flights/` from connection until the mission has landed.
 A replayed flight (`uvrsab sim replay LOG --connect URL`) shows on the same screen.
 
-**F5 Process** — **f** takes the flight just flown (with `--sim` its video is rendered by the
-synthetic camera along the vehicle's true path), or type a video, its log (`.tlog`, `.ulg`,
-`.bin`, DJI `.SRT`, CSV) and optionally its `mission.json`. **i** ingests (progress, then the
-sync report: offset, confidence, method); choose stages with **space** (installed plugins,
-third-party ones too), edit the highlighted stage's settings below the list; **r** runs them,
-each with its bar; **x** cancels; a failed stage shows its reason and the others still run.
+**F5 Process** — the cursor is in the video field: type a video, **enter**, its log (`.tlog`,
+`.ulg`, `.bin`, DJI `.SRT`, CSV), **enter**, optionally its `mission.json`; letters typed in a
+field stay in the field. **ctrl+l** takes the flight just flown (with `--sim` its video is
+rendered by the synthetic camera along the vehicle's true path); **ctrl+r** runs. **escape**
+leaves the fields for the stage list, where **f** (flight just flown), **i** (ingest: progress,
+then the sync report: offset, confidence, method), **r** (run) and **v** (results) work too.
+Choose stages with **space** (installed plugins, third-party ones too), edit the highlighted
+stage's settings below the list. Before a run the screen estimates each stage's time from the
+frames and their size (seconds per frame-megapixel, from the README's measurements and then
+from this machine's past runs); while running, each bar shows the time spent and the time left;
+**x** cancels; a failed stage shows its reason and the others still run.
 
-**F6 Results** — every parameter with unit, uncertainty and method, grouped by stage, and the
-indicative screening indicators; **t** switches to the pictures (**n** next, **b** back);
+**F6 Results** — every parameter with unit, 1-sigma uncertainty, where it comes from (*measured*,
+*map*, *assumed*, or *simulated*: measured on a simulated flight, which a banner also says) and
+method, grouped by stage, and the indicative screening indicators; **t** switches to the pictures (**n** next, **b** back);
 **w** writes the report (HTML, JSON, CSV) and shows its path; **o** opens another dataset.
 
 **F1** or **?** this help · **ctrl+p** command palette · **ctrl+q** quit · the mouse works too.

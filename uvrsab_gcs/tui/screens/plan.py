@@ -9,7 +9,7 @@ from textual import on, work
 from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical, VerticalScroll
-from textual.widgets import Footer, Input, Select, Static, Tab, Tabs
+from textual.widgets import Footer, Input, Label, Select, Static, Tab, Tabs
 
 from ...errors import UserError
 from ...site import site_from_geojson
@@ -64,8 +64,9 @@ class PlanScreen(SessionScreen):
                                                     allow_blank=False, id="plan-camera", compact=True),
                                    classes="form-row")
                     yield Vertical(id="plan-fields")
-                yield labelled("mission file", Input(self._default_out(), id="plan-out", compact=True),
-                               classes="form-row", id="plan-out-row")
+                with Vertical(id="plan-out-row"):  # the label above: the whole side's width for the path
+                    yield Label("mission file (ctrl+s saves it)", id="plan-out-label")
+                    yield Input(self._default_out(), id="plan-out", compact=True)
             with Vertical(id="plan-right"):
                 yield MapCanvas(id="plan-map")
                 yield Static("", id="plan-summary")
@@ -75,6 +76,15 @@ class PlanScreen(SessionScreen):
 
     def on_mount(self) -> None:
         self._build_form()
+        self.call_after_refresh(self._show_file_name)
+
+    def _show_file_name(self) -> None:
+        """Scroll the mission file field to its end: a long path showed its folders and cut the
+        file name ("/home/me/sites/missions/demo-roo")."""
+        out = self.query_one("#plan-out", Input)
+        if not out.has_focus:
+            out.cursor_position = 0
+            out.cursor_position = len(out.value)
 
     def on_screen_resume(self) -> None:
         self._schedule(0)
@@ -161,6 +171,7 @@ class PlanScreen(SessionScreen):
             self.session.mission = None
             self.query_one("#plan-out", Input).value = self._default_out() if not self.session.mission_path \
                 else self.query_one("#plan-out", Input).value
+            self.call_after_refresh(self._show_file_name)
             self._build_form()
 
     def action_next_mode(self) -> None:
@@ -324,6 +335,7 @@ class PlanScreen(SessionScreen):
                                                     for k, v in mission.settings.items()}
         self.session.mission_path = Path(path)
         self.query_one("#plan-out", Input).value = str(path)
+        self.call_after_refresh(self._show_file_name)
         self.query_one("#plan-camera", Select).value = self.session.camera_name
         self.query_one("#plan-modes", Tabs).active = f"mode-{mission.mode}"
         self._build_form()

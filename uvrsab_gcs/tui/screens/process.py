@@ -4,6 +4,7 @@ reason and the others still run. Everything goes through ``uvrsab_gcs.pipeline.p
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 from textual import on, work
@@ -15,7 +16,7 @@ from textual.widgets import Footer, Input, Label, ProgressBar, SelectionList, St
 from textual.widgets.selection_list import Selection
 
 from ...errors import UserError
-from .. import processing
+from .. import estimate, processing
 from ..forms import field_rows, help_text, parse_value
 from ..widgets import MessageLine, MessageScreen, ScreenBar, labelled
 
@@ -24,7 +25,7 @@ STATUS_TEXT = {"start": "running", "done": "ok", "skipped": "up to date", "faile
 
 
 SOURCE_ROWS = (  # (label, input id, placeholder): what a flight is ingested from, and where to
-    ("video", "proc-video", "video.mp4 (f: the flight just flown)"),
+    ("video", "proc-video", "video.mp4 (ctrl+l: the flight just flown)"),
     ("log", "proc-log", ".tlog / .ulg / .bin / DJI .SRT / CSV"),
     ("mission", "proc-mission", "mission.json (empty: the plan on the Plan screen)"),
     ("dataset", "proc-dataset", "output folder (default datasets/NAME)"),
@@ -54,16 +55,61 @@ class StageRow(Horizontal):
         yield Static("waiting", classes="row-status")
 
     state = "waiting"  # waiting | running | a finished kind (done, failed, ...)
+    started: float | None = None  # time.monotonic() when the stage started
+    fraction: float | None = None
+    status_text = "waiting"
+    estimate_s: float | None = None  # the estimate before the run (estimate.estimate_s)
+    took_s: float | None = None  # from start to its end
 
     def set(self, fraction: float | None = None, status: str | None = None, kind: str | None = None) -> None:
         self.state = kind or ("running" if status not in (None, "waiting") else self.state)
+        if self.state == "running" and self.started is None:
+            self.started = time.monotonic()
         if fraction is not None:
-            self.query_one(ProgressBar).update(progress=round(100 * max(0.0, min(1.0, fraction))))
+            self.fraction = fraction
         if status is not None:
-            self.query_one(".row-status", Static).update(status)
+            self.status_text = status
+        if kind is not None and kind != "running" and self.started is not None and self.took_s is None:
+            self.took_s = time.monotonic() - self.started
         if kind is not None:
             for k in ("failed", "blocked", "done"):
                 self.set_class(kind == k, k)
+        self._draw()
+
+    def on_mount(self) -> None:
+        self._draw()  # what was set before the row was composed (a run's first events)
+
+    def _draw(self) -> None:
+        try:
+            bar, status = self.query_one(ProgressBar), self.query_one(".row-status", Static)
+        except NoMatches:  # not composed yet: on_mount draws it
+            return
+        if self.fraction is not None:
+            bar.update(progress=round(100 * max(0.0, min(1.0, self.fraction))))
+        status.update(self.status_line())
+
+    def elapsed_s(self) -> float | None:
+        return None if self.started is None else time.monotonic() - self.started
+
+    def remaining_s(self) -> float | None:
+        elapsed = self.elapsed_s()
+        if self.state == "waiting":
+            return self.estimate_s
+        if self.state != "running" or elapsed is None:
+            return 0.0
+        return estimate.remaining_s(self.estimate_s, elapsed, self.fraction)
+
+    def status_line(self) -> str:
+        """The status, and while running the time spent and the time left."""
+        if self.state != "running" or self.started is None:
+            return self.status_text
+        left = self.remaining_s()
+        return (f"{estimate.clock(self.elapsed_s())}" + (f", ~{estimate.clock(left)} left" if left is not None else "")
+                + f" · {self.status_text}")
+
+    def tick(self) -> None:
+        if self.state == "running":
+            self._draw()
 
 
 class ProcessScreen(MessageScreen):
@@ -71,7 +117,11 @@ class ProcessScreen(MessageScreen):
 
     MESSAGE_ID = "#proc-message"
 
-    AUTO_FOCUS = "#proc-stages"  # not a path field: letters must reach the key bindings
+    # the first path field: what a new user types first. Letters typed in a field are the field's
+    # (an Input consumes printable keys); the screen's keys there are ctrl+r / ctrl+l, and escape
+    # leaves the field for the stage list, where the letters f, i, r, x and v work too
+    AUTO_FOCUS = "#proc-video"
+    PATH_FIELDS = tuple(row[1] for row in SOURCE_ROWS)
 
     DEFAULT_CSS = """
     .proc-row { height: 1; }
@@ -89,20 +139,24 @@ class ProcessScreen(MessageScreen):
     #proc-right { width: 1fr; height: 1fr; padding: 0 0 0 1; }
     #proc-rows { height: auto; }
     #proc-sync { height: auto; }
+    #proc-estimate { height: auto; color: $text-muted; }
     """
 
     BINDINGS = [
-        Binding("f", "flown", "Flown"),
-        Binding("i", "ingest", "Ingest", show=False),  # r ingests too; the help and palette say so
-        Binding("r", "run", "Run"),
+        Binding("ctrl+r", "run", "Run", priority=True),  # in a path field too
+        Binding("ctrl+l", "flown", "Last flight", priority=True),
         Binding("x", "cancel", "Cancel"),
+        Binding("escape", "leave_field", "Keys"),
+        Binding("f", "flown", "Flown", show=False),  # the letters: outside the fields only
+        Binding("i", "ingest", "Ingest", show=False),  # r ingests too; the help and palette say so
+        Binding("r", "run", "Run", show=False),
         Binding("v", "results", "Results", show=False),  # = F6
         Binding("question_mark", "app.help", "Help", show=False),
     ]
     PALETTE_COMMANDS = (
-        ("flown", "Use the flight just flown: its log (and with --sim its rendered video) (f)"),
+        ("flown", "Use the flight just flown: its log (and with --sim its rendered video) (ctrl+l, f)"),
         ("ingest", "Ingest: video + log into a flight dataset, with the sync report (i)"),
-        ("run", "Run the chosen stages (ingesting first when needed) (r)"),
+        ("run", "Run the chosen stages (ingesting first when needed) (ctrl+r, r)"),
         ("cancel", "Cancel the run (x)"),
     )
 
@@ -116,6 +170,12 @@ class ProcessScreen(MessageScreen):
         self.rendered: processing.RenderedFlight | None = None  # --sim: the flown flight, rendered
         self.result = None  # the last pipeline result
         self.running = False
+        self.stages_loaded = False  # the installed stages are discovered in a thread (1 to 3 s of imports)
+        self.workload: estimate.Workload | None = None  # what the estimate is for
+        self.history = estimate.load_history()
+        self.run_started: float | None = None
+        self.rows: dict[str, StageRow] = {}  # the progress rows of the run on the screen
+        self._estimate_timer = None
 
     def compose(self) -> ComposeResult:
         yield ScreenBar("process")
@@ -127,15 +187,19 @@ class ProcessScreen(MessageScreen):
                 yield SelectionList[str](id="proc-stages")
                 yield VerticalScroll(id="proc-form")
             with VerticalScroll(id="proc-right"):
-                yield Static("sync: not ingested yet\n\nr ingests (when needed) and runs the chosen stages, "
+                yield Static("sync: not ingested yet\n\nctrl+r ingests (when needed) and runs the chosen stages, "
                              "each with its bar here; x cancels; F6 shows the results", id="proc-sync")
+                yield Static("", id="proc-estimate")
                 yield Vertical(id="proc-rows")
         yield MessageLine(id="proc-message")
         yield Footer(compact=True, show_command_palette=False)
 
     def on_mount(self) -> None:
+        self.query_one("#proc-stages", SelectionList).add_option(
+            Selection("finding the installed stages …", "", False, disabled=True))
         self._load_stages()
         self._show_source()
+        self.set_interval(1.0, self._tick)
 
     def on_screen_resume(self) -> None:
         self._show_source()
@@ -146,8 +210,19 @@ class ProcessScreen(MessageScreen):
         m = self.session.mission
         return m.mode if m is not None else self.session.mode
 
+    @work(thread=True, exclusive=True, group="discover")
     def _load_stages(self) -> None:
-        self.choices, self.broken = processing.stage_choices(self._mode(), getattr(self.app, "installed_stages", None))
+        """Discover the installed stages off the UI thread: importing the plugins takes seconds, and
+        in on_mount it froze the screen switch (F5 right after F4 looked ignored, a second F5 worked)."""
+        try:
+            found = processing.stage_choices(self._mode(), getattr(self.app, "installed_stages", None))
+        except Exception as exc:  # a broken plugin environment is said, the screen stays
+            found = ([], {"stages": f"{type(exc).__name__}: {exc}"})
+        self.app.call_from_thread(self._stages_found, *found)
+
+    def _stages_found(self, choices, broken) -> None:
+        self.choices, self.broken = choices, broken
+        self.stages_loaded = True
         sel = self.query_one("#proc-stages", SelectionList)
         sel.clear_options()
         for c in self.choices:
@@ -158,10 +233,17 @@ class ProcessScreen(MessageScreen):
                          error=True)
         if self.choices:
             self._show_form(self.choices[0].name)
+        self._update_estimate()
 
     @on(SelectionList.SelectionHighlighted, "#proc-stages")
     def _highlighted(self, event: SelectionList.SelectionHighlighted) -> None:
-        self._show_form(event.selection.value)
+        if event.selection.value:
+            self._show_form(event.selection.value)
+
+    @on(SelectionList.SelectedChanged, "#proc-stages")
+    def _chosen_changed(self) -> None:
+        if not self.running:
+            self._update_estimate()
 
     def _show_form(self, stage: str) -> None:
         if stage == self.form_stage:
@@ -185,6 +267,10 @@ class ProcessScreen(MessageScreen):
 
     @on(Input.Changed)
     def _setting_changed(self, event: Input.Changed) -> None:
+        if event.input.id in ("proc-video", "proc-dataset") and not self.running:
+            if self._estimate_timer is not None:
+                self._estimate_timer.stop()
+            self._estimate_timer = self.set_timer(0.3, self._update_estimate)
         spec = getattr(event.input, "spec", None)
         if spec is None:
             return
@@ -199,7 +285,60 @@ class ProcessScreen(MessageScreen):
             self.message(f"{event.input.stage}.{spec.name}: {exc}", error=True)
 
     def _chosen(self) -> list[str]:
-        return list(self.query_one("#proc-stages", SelectionList).selected)
+        return [s for s in self.query_one("#proc-stages", SelectionList).selected if s]
+
+    # --- the keys in and out of the path fields ----------------------------------------------------
+
+    @on(Input.Submitted)
+    def _path_submitted(self, event: Input.Submitted) -> None:
+        """enter in a path field goes on to the next one; after the last, to the stage list."""
+        if event.input.id in self.PATH_FIELDS:
+            i = self.PATH_FIELDS.index(event.input.id)
+            nxt = self.PATH_FIELDS[i + 1] if i + 1 < len(self.PATH_FIELDS) else "proc-stages"
+            self.query_one(f"#{nxt}").focus()
+
+    def action_leave_field(self) -> None:
+        """escape: out of the field, onto the stage list (where the letter keys work)."""
+        self.query_one("#proc-stages", SelectionList).focus()
+
+    # --- the time estimate -------------------------------------------------------------------------
+
+    def _planned_stages(self) -> tuple[list[str], estimate.Workload | None]:
+        """(the stages a run would do, ingest first when needed; the frames they would read)."""
+        out = self.query_one("#proc-dataset", Input).value.strip()
+        chosen = self._chosen()
+        if out and (Path(out) / "manifest.json").is_file():
+            return chosen, estimate.dataset_workload(out)
+        video = self.query_one("#proc-video", Input).value.strip()
+        work = None
+        if video and Path(video).expanduser().is_file():
+            work = estimate.video_workload(Path(video).expanduser(), self._mode())
+        return ["ingest"] + chosen, work
+
+    def _update_estimate(self) -> None:
+        self._estimate_timer = None
+        box = self.query_one("#proc-estimate", Static)
+        stages, work = self._planned_stages()
+        self.workload = work
+        if work is None:
+            box.update("estimate: pick a video (or a dataset) to see how long the run takes")
+            return
+        box.update("\n".join(estimate.plan_lines(stages, work, self.history)))
+
+    def _tick(self) -> None:
+        """While running: each running row's elapsed and remaining time, and the run's."""
+        if not self.running or self.run_started is None:
+            return
+        rows = list(self.rows.values())
+        for row in rows:
+            row.tick()
+        left = [r.remaining_s() for r in rows if r.state in ("waiting", "running")]
+        known = [t for t in left if t is not None]
+        text = f"elapsed {estimate.clock(time.monotonic() - self.run_started)}"
+        if known:
+            text += f", about {estimate.clock(sum(known))} left" + (" (some stages not estimated)"
+                                                                  if len(known) < len(left) else "")
+        self.query_one("#proc-estimate", Static).update(text)
 
     # --- the source ------------------------------------------------------------------------------
 
@@ -271,6 +410,10 @@ class ProcessScreen(MessageScreen):
         log = self.query_one("#proc-log", Input).value
         mission = self.query_one("#proc-mission", Input).value.strip() or None
         out = self.query_one("#proc-dataset", Input).value.strip()
+        for inp in self.query("#proc-form Input"):  # what is typed now (ctrl+r may beat the Changed message)
+            spec = getattr(inp, "spec", None)
+            if spec is not None and (inp.value != spec.default_text() or spec.name in self.setting_texts.get(inp.stage, {})):
+                self.setting_texts.setdefault(inp.stage, {})[spec.name] = inp.value
         settings, errors = processing.stage_settings(self.choices, self.setting_texts)
         if errors:
             raise UserError("fix the setting " + "; ".join(f"{k}: {v}" for k, v in errors.items()))
@@ -284,17 +427,20 @@ class ProcessScreen(MessageScreen):
         return processing.Job(dataset, v, lg, subtitle, Path(mission) if mission else None, capture,
                               stages, settings)
 
-    def action_ingest(self) -> None:
-        self._start([])
+    async def action_ingest(self) -> None:
+        await self._start([])
 
-    def action_run(self) -> None:
+    async def action_run(self) -> None:
+        if not self.stages_loaded:
+            self.message("the installed stages are still being found: a moment", error=True)
+            return
         chosen = self._chosen()
         if not chosen:
             self.message("no stage chosen: space on a stage chooses it", error=True)
             return
-        self._start(chosen)
+        await self._start(chosen)
 
-    def _start(self, stages: list[str]) -> None:
+    async def _start(self, stages: list[str]) -> None:
         if self.running:
             self.message("a run is in progress (x cancels it)", error=True)
             return
@@ -305,8 +451,13 @@ class ProcessScreen(MessageScreen):
             return
         self.job = job
         self.running = True
+        self.run_started = time.monotonic()
         exists = (job.dataset_dir / "manifest.json").is_file()
-        self._reset_rows([] if exists else ["ingest"])
+        self._update_estimate()
+        self._estimates = estimate.estimate_s((stages if exists else ["ingest"] + stages), self.workload,
+                                              self.history) if self.workload is not None else {}
+        await self._reset_rows([] if exists else ["ingest"])  # the old rows gone before the new events come
+        self.query_one("#proc-stages", SelectionList).focus()  # x cancels from there
         if exists:
             self._show_sync()
         self.message(f"processing into {job.dataset_dir} … (x cancels)")
@@ -336,19 +487,23 @@ class ProcessScreen(MessageScreen):
             return
         call(self._finished, result, None)
 
-    def _reset_rows(self, names: list[str]) -> None:
+    async def _reset_rows(self, names: list[str]) -> None:
         box = self.query_one("#proc-rows", Vertical)
-        box.remove_children()
-        box.mount_all([StageRow(n) for n in names])
+        self.rows = {}
+        await box.remove_children()  # awaited: a new row of the same stage (same id) must not meet the old one
+        self.rows = {n: self._new_row(n) for n in names}
+        await box.mount_all(list(self.rows.values()))
+
+    def _new_row(self, stage: str) -> StageRow:
+        row = StageRow(stage)
+        row.estimate_s = getattr(self, "_estimates", {}).get(stage)
+        return row
 
     def _row(self, stage: str, fraction=None, status=None, kind=None) -> None:
-        try:
-            row = self.query_one(f"#row-{stage}", StageRow)
-        except NoMatches:
-            row = StageRow(stage)
+        row = self.rows.get(stage)
+        if row is None:
+            row = self.rows[stage] = self._new_row(stage)
             self.query_one("#proc-rows", Vertical).mount(row)
-            self.call_after_refresh(row.set, fraction, status, kind)
-            return
         row.set(fraction, status, kind)
 
     def _on_event(self, ev) -> None:
@@ -365,6 +520,19 @@ class ProcessScreen(MessageScreen):
             self._row(ev.stage, 1.0, status, ev.kind)
         if ev.stage == "ingest" and ev.kind == "done":
             self._show_sync()
+            self._rescale_estimates()
+
+    def _rescale_estimates(self) -> None:
+        """Once ingested, the frames kept are known: the stages still to run re-estimated on them."""
+        if self.job is None:
+            return
+        work = estimate.dataset_workload(self.job.dataset_dir)
+        if work is None:
+            return
+        self.workload = work
+        for row in list(self.rows.values()):
+            if row.state in ("waiting", "running") and row.stage != "ingest":
+                row.estimate_s = estimate.estimate_s([row.stage], work, self.history)[row.stage]
 
     def _show_sync(self) -> None:
         from ...dataset import FlightDataset
@@ -381,12 +549,13 @@ class ProcessScreen(MessageScreen):
         self.running = False
         self.result = result
         self._show_sync()
+        self._record_times(result)
         if error is not None:
-            for row in self.query(StageRow):  # what the cancel or the failure left undone
+            for row in list(self.rows.values()):  # what the cancel or the failure left undone
                 if row.state == "running":
                     row.set(None, "stopped" if result is None else None, "failed")
                 elif row.state == "waiting":
-                    row.set(None, "not run")
+                    row.set(None, "not run", "not-run")
             self.message(error, error=True)
             return
         self.session.dataset_dir = Path(result.dataset)
@@ -395,6 +564,29 @@ class ProcessScreen(MessageScreen):
         text = f"{result.dataset}: {len(ok)} stage(s) ok" + (f", {len(failed)} failed ({', '.join(failed)})"
                                                              if failed else "")
         self.message(text + f" in {result.wall_s:.1f} s; v shows the results", error=bool(failed))
+
+    def _record_times(self, result) -> None:
+        """The wall time of each stage that finished, for the next estimates (``estimate.record_run``)."""
+        if self.job is None:
+            return
+        work = estimate.dataset_workload(self.job.dataset_dir)
+        if work is None:
+            return
+        walls = {}
+        for row in list(self.rows.values()):
+            if row.stage == "ingest" and row.state == "done" and row.took_s is not None:
+                walls["ingest"] = row.took_s
+        if result is not None:
+            for name in result.ran:
+                e = result.stages.get(name, {})
+                if e.get("status") == "ok" and e.get("wall_s") is not None:
+                    walls[name] = float(e["wall_s"])
+        if walls:
+            estimate.record_run(walls, work)
+            self.history = estimate.load_history()
+        total = time.monotonic() - self.run_started if self.run_started is not None else None
+        if total is not None:
+            self.query_one("#proc-estimate", Static).update(f"took {estimate.clock(total)}")
 
     def action_results(self) -> None:
         self.app.switch_mode("results")
