@@ -77,7 +77,8 @@ def plan_on_rough(rough: dict, mode: str, buildings: list[str]):
 
 def run_cloud_case(name: str, work: Path) -> dict:
     from plugins.distance import DistanceStage
-    from plugins.distance.cloud import write_ply_artefact
+    from uvrsab_gcs.artefacts.point_cloud import SfmCloud
+    from uvrsab_gcs.artefacts.reconstruction import SfmCameras, SfmScale
     from simlogs.cloud import world_cloud
     from simlogs.world import world_from_geojson
     from uvrsab_gcs.dataset import FlightDataset
@@ -91,9 +92,9 @@ def run_cloud_case(name: str, work: Path) -> dict:
     mission = plan_on_rough(rough, mode, buildings)
     pts, cols, _, poses = world_cloud(world, mode, buildings, density_per_m2=60.0, views=30, mission=mission)
     ds = FlightDataset.create(work / name, capture={"mode": mode, "site": rough, "buildings": buildings})
-    write_ply_artefact(ds, "sfm/points.ply", pts, cols, by="sfm")
-    ds.write_json("sfm/cameras_enu.json", poses, by="sfm")
-    ds.write_json("sfm/scale.json", SCALE, by="sfm")
+    SfmCloud.from_colours(pts, cols).save(ds)
+    SfmCameras.from_records(poses).save(ds)
+    SfmScale(**SCALE).save(ds)
     t0 = time.perf_counter()
     e = run_stages(ds, ["distance"], stages={"distance": DistanceStage()})["stages"]["distance"]
     return _row(name, mode, truth, e, time.perf_counter() - t0, f"{len(pts)} pts")

@@ -459,8 +459,10 @@ def speed_part(frames_n: int) -> None:
         if res["status"] != "ok":
             print(f"ours failed: {res.get('error')}")
             return
-        cams = [c for c in ds.read_json("sfm/cameras_enu.json") if c["inlier"]]
-        timings = ds.read_json("sfm/scale.json").get("timings_s")
+        from uvrsab_gcs.artefacts.reconstruction import SfmCameras, SfmScale
+
+        cams = [c for c in SfmCameras.load(ds).records() if c["inlier"]]
+        timings = SfmScale.load(ds).timings_s
         est = np.array([[c["east_m"], c["north_m"], c["up_m"]] for c in cams])
         tru = np.array([truth[c["frame"]] for c in cams])
         ours = _accuracy(est, tru, umeyama, apply) + (res["figures"]["registered_frames"]["value"],)

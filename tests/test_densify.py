@@ -65,7 +65,8 @@ def test_a_voxel_only_one_pair_puts_a_point_in_is_dropped():
 def test_the_stage_densifies_its_placed_frames_and_leaves_vegetation_pixels_out(tmp_path):
     """``densify_cloud`` on a dataset: the placed frames' images from the dataset, the cameras as
     cameras_enu.json has them, and the vegetation masks: the wall's masked half gives no points."""
-    from plugins.sfm import SfmSettings, densify_cloud
+    from plugins.sfm import SfmSettings, densify_cloud, SfmInputs
+    from uvrsab_gcs.artefacts.point_cloud import SfmCloud
     from uvrsab_gcs.camera import load_camera
     from uvrsab_gcs.dataset import FlightDataset
 
@@ -83,7 +84,15 @@ def test_the_stage_densifies_its_placed_frames_and_leaves_vegetation_pixels_out(
     cameras = [{"frame": f.index, "file": f.file, "east_m": 0.0, "north_m": float(c[1]), "up_m": 0.0,
                 "R_world_from_camera": R_EAST.tolist(), "inlier": True, "model": 3} for f, c in zip(frames, centres)]
     sparse = np.column_stack([np.full(200, WALL_E_M), np.random.default_rng(1).uniform(-3, 3, (200, 2))])
-    xyz, rgb, ids, pairs = densify_cloud(ds, frames, cameras, K, (W, H), sparse, SfmSettings())
+    s = SfmSettings()
+    def loader(f):
+        return lambda: (ds.frame_image(f), ds.read_mask("vegetation", f))
+
+    inputs = SfmInputs(K, (W, H), [0.0] * 5, False, loader, None, None)
+    cloud, note = densify_cloud(inputs, frames, cameras,
+                                SfmCloud(sparse, np.zeros((len(sparse), 3), np.uint8), np.full(len(sparse), 3)), s)
+    xyz, ids = cloud.points[len(sparse):], cloud.model[len(sparse):]
+    pairs = int(note.split(" stereo pairs")[0].rsplit(" ", 1)[1])
     assert pairs >= 3 and len(xyz) > 3000 and set(ids.tolist()) == {3}
     assert np.median(np.abs(xyz[:, 0] - WALL_E_M)) < 0.01
     # each frame sees the wall north to north + 5.5 m (half its width at 8 m); its left, masked half

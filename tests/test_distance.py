@@ -8,13 +8,14 @@ import numpy as np
 import pytest
 
 from plugins.distance import DistanceStage
-from plugins.distance.cloud import write_ply_artefact
 from simlogs.cloud import world_cloud
 from simlogs.demo_site import demo_site_geojson
 from simlogs.gen_sites import pair_site_geojson, rough_site_geojson
 from simlogs.world import world_from_geojson, world_truth
 from uvrsab_gcs.dataset import FlightDataset
-from uvrsab_gcs.point_cloud import write_ply_bytes
+from uvrsab_gcs.artefacts.gap import Gap
+from uvrsab_gcs.artefacts.point_cloud import SfmCloud
+from uvrsab_gcs.artefacts.reconstruction import SfmCameras, SfmScale
 from uvrsab_gcs.site import site_from_geojson
 from uvrsab_gcs.stages import run_stages
 
@@ -48,11 +49,11 @@ def make_dataset(root, mode, site, buildings, points, colours, poses, scale=SCAL
     ds = FlightDataset.create(root, capture={k: v for k, v in capture.items() if v is not None})
     if models is not None:
         rgb = np.clip(np.asarray(colours) * 255, 0, 255).astype(np.uint8)
-        ds.write_bytes("sfm/points.ply", write_ply_bytes(points, rgb, models), by="sfm")
+        SfmCloud(np.asarray(points, float), rgb, np.asarray(models)).save(ds)
     else:
-        write_ply_artefact(ds, "sfm/points.ply", points, colours, by="sfm")
-    ds.write_json("sfm/cameras_enu.json", poses, by="sfm")
-    ds.write_json("sfm/scale.json", scale, by="sfm")
+        SfmCloud.from_colours(points, colours).save(ds)
+    SfmCameras.from_records(poses).save(ds)
+    SfmScale(**scale).save(ds)
     return ds
 
 
@@ -100,7 +101,7 @@ def test_gap_against_truth(mode, clouds, demo_truth, tmp_path):
     assert f["uncertainty_m"] >= f["gap_m"] * 0.003 - 1e-4 and f["uncertainty_m"] < 0.05
     assert f["registered_frames"] == len(poses) and f["points"] == len(pts)
     assert f["scale_sources"] == "gps, baro" and f["scale_uncertainty_pct"] == 0.3
-    d = ds.read_json("distance.json")
+    d = Gap.load(ds).to_json()
     assert d["mode"] == mode and d["between"] == ["A", "B"]
     assert [x["label"] for x in d["distances"]] == ["L1", "L2", "L3", "L4", "L5"]
     assert np.mean([x["metres"] for x in d["distances"]]) == pytest.approx(f["gap_m"], abs=1e-3)
@@ -153,7 +154,7 @@ def test_u_building_wings(demo_world, tmp_path):
     e = run_distance(ds)
     assert e["status"] == "ok", e.get("error")
     assert abs(e["figures"]["gap_m"]["value"] - truth[0]["gap_m"]) < 0.01 * truth[0]["gap_m"]
-    assert ds.read_json("distance.json")["kind"] == "wings"
+    assert Gap.load(ds).kind == "wings"
 
 
 @pytest.mark.slow
@@ -186,7 +187,7 @@ def test_too_few_points(tmp_path):
     ds = make_dataset(tmp_path / "ds", "in-between", None, [], rng.uniform(0, 5, (100, 3)),
                       np.full((100, 3), 0.5), [])
     _failed(run_distance(ds), "too few points")
-    assert not ds.has("distance.json")
+    assert not Gap.exists(ds)
 
 
 def _box_walls(x0, x1, y0, y1, h, rng, step=0.08):
@@ -209,7 +210,7 @@ def test_boxes_without_a_site(tmp_path):
     e = run_distance(ds)
     assert e["status"] == "ok", e.get("error")
     assert e["figures"]["gap_m"]["value"] == pytest.approx(4.0, abs=0.01)
-    assert ds.read_json("distance.json")["between"] == ["cluster 1", "cluster 2"]
+    assert Gap.load(ds).between == ["cluster 1", "cluster 2"]
 
 
 def test_doubled_wall_is_flagged(tmp_path):
@@ -246,7 +247,7 @@ def test_models_placed_apart_are_measured_each_on_its_own(tmp_path):
     e = run_distance(ds)
     assert e["status"] == "ok", e.get("error")
     assert e["figures"]["gap_m"]["value"] == pytest.approx(4.0, abs=0.01)
-    parts = ds.read_json("distance.json")["parts"]
+    parts = Gap.load(ds).parts
     assert [p["cloud"] for p in parts] == ["model 0", "model 1"]
     assert [p["scale_uncertainty_pct"] for p in parts] == [0.3, 0.6]  # each model's own scale
     assert all(p["gap_m"] == pytest.approx(4.0, abs=0.01) for p in parts)
@@ -262,7 +263,7 @@ def test_sides_seen_by_different_models_are_measured_together(tmp_path):
     e = run_distance(ds)
     assert e["status"] == "ok", e.get("error")
     assert e["figures"]["gap_m"]["value"] == pytest.approx(4.0, abs=0.01)
-    assert [p["cloud"] for p in ds.read_json("distance.json")["parts"]] == ["all models"]
+    assert [p["cloud"] for p in Gap.load(ds).parts] == ["all models"]
     assert sum("not measured on model" in n for n in e["notes"]) == 2, e["notes"]
 
 

@@ -11,9 +11,11 @@ import numpy as np
 import pytest
 
 from plugins.sfm import SfmStage
-from uvrsab_gcs.point_cloud import ply_colours, ply_points, read_ply_vertices, write_ply_bytes
+from uvrsab_gcs.point_cloud import ply_colours, ply_points, read_ply_vertices
 from uvrsab_gcs.dataset import FlightDataset
 from plugins.sfm import align
+from uvrsab_gcs.artefacts.point_cloud import SfmCloud
+from uvrsab_gcs.artefacts.reconstruction import SfmCameras, SfmScale
 
 
 def _rot(axis, deg):
@@ -155,7 +157,7 @@ def test_ply_reads_back_with_open3d(tmp_path):
     o3d = pytest.importorskip("open3d")
     xyz = np.array([[1.0, 2.0, 3.0], [-4.5, 0.25, 9.0]])
     rgb = np.array([[255, 0, 10], [1, 2, 3]], np.uint8)
-    data = write_ply_bytes(xyz, rgb, np.array([0, 3], np.uint16))
+    data = SfmCloud(xyz, rgb, np.array([0, 3], np.uint16)).to_bytes()  # the schema comment line too
     (tmp_path / "p.ply").write_bytes(data)
     pc = o3d.io.read_point_cloud(str(tmp_path / "p.ply"))  # the model property does not bother other readers
     assert np.allclose(np.asarray(pc.points), xyz, atol=1e-6)
@@ -230,7 +232,7 @@ def test_rendered_flight_registers_and_matches_the_true_cameras(rendered_sfm):
     figures = entry["figures"]
     assert figures["registered_frames"]["value"] >= 0.8 * n_frames
     assert figures["registered_frames"]["unit"] == "frames" and figures["scale_uncertainty_pct"]["unit"] == "%"
-    cams = ds.read_json("sfm/cameras_enu.json")
+    cams = SfmCameras.load(ds).records()
     inliers = [c for c in cams if c["inlier"]]
     assert len(inliers) >= 0.75 * n_frames
     by_frame = {f["index"]: np.array([f["east_m"], f["north_m"], f["up_m"]]) for f in truth["frames"]}
@@ -244,7 +246,7 @@ def test_rendered_flight_registers_and_matches_the_true_cameras(rendered_sfm):
     angles = [_angle_deg(c["R_world_from_camera"], R_true[c["frame"]]) for c in inliers]
     print(f"rotation error: median {np.median(angles):.3f}, max {max(angles):.3f} deg")
     assert max(angles) < 2.0
-    scale = ds.read_json("sfm/scale.json")
+    scale = SfmScale.load(ds).to_json()
     assert {"gps", "barometer", "gnss_velocity", "attitude_gravity"} <= set(scale["scale_sources"])
     assert len(scale["inlier_frames"]) == len(inliers)
     assert ds.has("sfm/model") and ds.has("figures/sfm_cloud.png")
@@ -266,7 +268,7 @@ def test_model_built_on_the_logged_poses_matches_the_true_cameras(rendered_sfm, 
                        force=True)["stages"]["sfm"]
     assert entry["status"] == "ok", entry.get("error")
     assert any("built on the log's poses" in n for n in entry["notes"]), entry["notes"]
-    inliers = [c for c in ds.read_json("sfm/cameras_enu.json") if c["inlier"]]
+    inliers = [c for c in SfmCameras.load(ds).records() if c["inlier"]]
     assert len(inliers) >= 0.75 * len(ds.frames())
     by_frame = {f["index"]: np.array([f["east_m"], f["north_m"], f["up_m"]]) for f in truth["frames"]}
     s, shape_rms, abs_rms = _similarity_to(inliers, by_frame)
@@ -293,7 +295,7 @@ def test_rendered_flight_point_cloud(rendered_sfm):
     """The sparse cloud sits on the true facades of the gap, and their separation is the true gap."""
     o3d = pytest.importorskip("open3d")
     ds, results, truth, world = rendered_sfm
-    pc = o3d.io.read_point_cloud(str(ds.path("sfm/points.ply")))
+    pc = o3d.io.read_point_cloud(str(ds.path(SfmCloud.FILE)))
     pts = np.asarray(pc.points)
     assert len(pts) == results["stages"]["sfm"]["figures"]["points"]["value"] > 500
     pair = world["pairs"][0]
@@ -321,7 +323,7 @@ def test_strecha_fountain_scale(shared_data, tmp_path):
     entry = results["stages"]["sfm"]
     assert entry["status"] == "ok", entry.get("error")
     assert entry["figures"]["registered_frames"]["value"] == 11
-    est = ds.read_json("sfm/cameras_enu.json")
+    est = SfmCameras.load(ds).records()
     names = sorted(cams)
     by_frame = {i: cams[n]["C"] for i, n in enumerate(names)}
     s, shape_rms, _ = _similarity_to(est, by_frame)
@@ -329,7 +331,7 @@ def test_strecha_fountain_scale(shared_data, tmp_path):
     sigma = entry["figures"]["scale_uncertainty_pct"]["value"] / 100
     # GPS alone at 0.3 m over an 11-photo arc: a few percent, and the reported uncertainty covers it
     assert abs(s - 1.0) < 3 * sigma and sigma < 0.06
-    assert ds.read_json("sfm/scale.json")["scale_sources"] == ["gps", "gps_altitude"]
+    assert SfmScale.load(ds).scale_sources == ["gps", "gps_altitude"]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -354,7 +356,7 @@ def test_too_few_frames_is_a_recorded_failure(tmp_path):
     ds = _tiny_dataset(tmp_path, n=3)
     entry = run_stages(ds, ["sfm"], stages=_stages())["stages"]["sfm"]
     assert entry["status"] == "failed" and "only 3 frames" in entry["error"] and "--fps" in entry["error"]
-    assert entry["figures"] == {} and not ds.has("sfm/scale.json")
+    assert entry["figures"] == {} and not SfmScale.exists(ds)
 
 
 def test_no_positions_is_a_recorded_failure(tmp_path):
@@ -363,7 +365,7 @@ def test_no_positions_is_a_recorded_failure(tmp_path):
     ds = _tiny_dataset(tmp_path, n=6, positions=False)
     entry = run_stages(ds, ["sfm"], stages=_stages())["stages"]["sfm"]
     assert entry["status"] == "failed" and "logged position" in entry["error"]
-    assert not ds.has("sfm/cameras_enu.json")
+    assert not SfmCameras.exists(ds)
 
 
 def test_unregistrable_frames_are_a_recorded_failure(tmp_path):

@@ -11,6 +11,7 @@ import pytest
 
 from flight_log_sim import LogNoise, flight_path, gps_only, log_frames, simulated_log
 from plugins.sfm import SfmSettings, align, log_measurements, place_in_enu
+from uvrsab_gcs.artefacts.reconstruction import SfmCameras, SfmScale
 
 S_TRUE = 0.37  # metres per model unit
 
@@ -136,9 +137,9 @@ def test_strecha_fountain_with_a_full_log_through_the_dataset(shared_data, tmp_p
     entry = run_stages(ds, ["sfm"], stages=stages, settings={"sfm": {
         "gps_sigma_m": 0.3, "gps_vertical_sigma_m": 0.3, "max_image_px": 1024, "densify": "never"}})["stages"]["sfm"]
     assert entry["status"] == "ok", entry.get("error")
-    scale = ds.read_json("sfm/scale.json")
+    scale = SfmScale.load(ds).to_json()
     assert scale["scale_sources"] == ["gps", "barometer", "gnss_velocity"]
-    est = ds.read_json("sfm/cameras_enu.json")
+    est = SfmCameras.load(ds).records()
     assert len(est) == 11
     placed = np.array([[c["east_m"], c["north_m"], c["up_m"]] for c in est])
     s = align.umeyama(placed, enu[[c["frame"] for c in est]])[0]

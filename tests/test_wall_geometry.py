@@ -11,6 +11,7 @@ import pytest
 
 from wall_geometry import (assign_to_planes, dominant_planes, pad_tracks, plane_distances, projection,
                            triangulate)
+from uvrsab_gcs.artefacts.reconstruction import SfmCameras
 
 K = np.array([[1000.0, 0, 640], [0, 1000.0, 480], [0, 0, 1]])
 
@@ -138,7 +139,7 @@ def test_strecha_fountain_walls_of_the_sfm_stage(shared_data, tmp_path):
     ref_d = plane_distances(ref, groups)
     far = [k for k, d in enumerate(ref_d) if d["metres"] >= 0.3]
     assert len(far) >= 2  # which walls (relief layers of the one facade) depends on the run: 0.3 to 2.5 m
-    cams_enu = {c["frame"]: c for c in ds.read_json("sfm/cameras_enu.json")}
+    cams_enu = {c["frame"]: c for c in SfmCameras.load(ds).records()}
     frames = ds.frames()
     est = np.array([[cams_enu[f.index][k] for k in ("east_m", "north_m", "up_m")] for f in frames])
     s_fix, R, t = umeyama(est, C_true)  # the stage's model onto the true centres

@@ -15,15 +15,18 @@ _TYPES = {"float": "<f4", "float32": "<f4", "double": "<f8", "float64": "<f8", "
           "short": "<i2", "int16": "<i2", "ushort": "<u2", "uint16": "<u2"}
 
 
-def write_ply_bytes(xyz: np.ndarray, rgb: np.ndarray, model: np.ndarray | None = None) -> bytes:
-    """Binary little-endian PLY: float x, y, z, uchar red, green, blue and optionally ushort model."""
+def write_ply_bytes(xyz: np.ndarray, rgb: np.ndarray, model: np.ndarray | None = None,
+                    comments: tuple[str, ...] = ()) -> bytes:
+    """Binary little-endian PLY: float x, y, z, uchar red, green, blue and optionally ushort model;
+    ``comments``: header comment lines (one line each)."""
     n = len(xyz)
     fields = [("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("red", "u1"), ("green", "u1"), ("blue", "u1")]
     if model is not None:
         fields.append(("model", "<u2"))
     props = "".join(f"property {'float' if t == '<f4' else 'uchar' if t == 'u1' else 'ushort'} {name}\n"
                     for name, t in fields)
-    header = f"ply\nformat binary_little_endian 1.0\nelement vertex {n}\n{props}end_header\n".encode()
+    notes = "".join(f"comment {c}\n" for c in comments)
+    header = f"ply\nformat binary_little_endian 1.0\n{notes}element vertex {n}\n{props}end_header\n".encode()
     rec = np.zeros(n, dtype=fields)
     if n:
         rec["x"], rec["y"], rec["z"] = xyz[:, 0], xyz[:, 1], xyz[:, 2]
@@ -67,6 +70,15 @@ def read_ply_vertices(data: bytes) -> dict[str, np.ndarray]:
         raise ValueError(f"the PLY file is truncated ({len(body)} bytes of vertices, {n * dtype.itemsize} expected)")
     rec = np.frombuffer(body[: n * dtype.itemsize], dtype=dtype, count=n)
     return {name: rec[name] for name in names}
+
+
+def ply_comments(data: bytes) -> list[str]:
+    """The header's comment lines (without ``comment``); [] for what is not a PLY header."""
+    end = data.find(b"end_header")
+    if not data.startswith(b"ply") or end < 0:
+        return []
+    return [ln[len("comment "):].strip() for ln in data[:end].decode("ascii", "replace").splitlines()
+            if ln.startswith("comment ")]
 
 
 def ply_points(vertices: dict[str, np.ndarray]) -> np.ndarray:

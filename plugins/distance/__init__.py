@@ -24,6 +24,7 @@ them by a few percent or changing their heights leaves the gap as it is (tested)
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 
@@ -31,8 +32,10 @@ import numpy as np
 from shapely.geometry import Point
 from shapely.ops import unary_union
 
+from uvrsab_gcs.artefacts.gap import Gap
+from uvrsab_gcs.artefacts.point_cloud import GapCloud, SfmCloud
+from uvrsab_gcs.artefacts.reconstruction import SfmCameras, SfmScale
 from uvrsab_gcs.errors import UserError
-from uvrsab_gcs.point_cloud import ply_colours, ply_points, read_ply_vertices
 from uvrsab_gcs.settings_fields import setting
 from uvrsab_gcs.site import facing_facades, facing_wings
 from uvrsab_gcs.stages import Figure, Stage, StageOutput
@@ -73,75 +76,93 @@ class DistanceSettings(GapSettings):  # the plane-fitting settings (slice_m ... 
 class DistanceStage(Stage):
     name = "distance"
     description = "gap between adjacent buildings (or a building's facing wings) from the metric point cloud"
-    version = "4"
-    reads = ("sfm/points.ply", "sfm/cameras_enu.json", "sfm/scale.json")
+    version = "5"  # 5: the artefacts carry their schema tags
+    reads = (SfmCloud.FILE, SfmCameras.FILE, SfmScale.FILE)
     optional_reads = ("frames", "frames.json", "camera.json")  # edges found in the frames' pixels
-    writes = ("distance.json", "distance/points.ply", "figures/distance_top.png", "figures/distance_along_gap.png")
+    writes = (Gap.FILE, GapCloud.FILE, "figures/distance_top.png", "figures/distance_along_gap.png")
     libraries = ("open3d", "scipy", "opencv-python-headless")
     Settings = DistanceSettings
 
     def run(self, ctx) -> StageOutput:
         s: DistanceSettings = ctx.settings
         ds = ctx.dataset
-        points, colours, model_ids = read_cloud(ds.read_bytes("sfm/points.ply"))
-        cameras = ds.read_json("sfm/cameras_enu.json")
-        scale = ds.read_json("sfm/scale.json")
-        if len(points) < s.min_points:
-            raise UserError(f"too few points in sfm/points.ply ({len(points)}, at least {s.min_points}); "
+        cloud, cameras, scale = SfmCloud.load(ds), SfmCameras.load(ds).records(), SfmScale.load(ds)
+        if len(cloud) < s.min_points:
+            raise UserError(f"too few points in {SfmCloud.FILE} ({len(cloud)}, at least {s.min_points}); "
                             "sample more frames (ingest --fps) or densify in the sfm stage")
-        measured, failures = [], []
-        parts = cloud_parts(model_ids, s)
-        for k, (label, sel) in enumerate(parts):
-            if label == "all models" and measured:
-                break  # one model saw both sides: never mix models placed apart by the log's noise
-            ctx.progress(0.1 + 0.8 * k / len(parts), f"measuring {label or 'the cloud'}")
-            try:
-                part = measure_part(ds, label, points[sel], colours[sel], _model_scale_pct(scale, label), s,
-                                    _cameras_of(cameras, label))
-                if label == "all models":  # each side may come from another model: their placement counts
-                    residual = float(scale.get("residual_m") or 0.0)
-                    part.placement_sigma_m = residual if math.isfinite(residual) else 0.0
-                    part.m.notes.append(f"the sides come from separately placed SfM models: their relative "
-                                        f"placement ({part.placement_sigma_m:.2f} m, the camera centres' RMS against "
-                                        "the log) is in the uncertainty")
-                measured.append(part)
-            except UserError as exc:
-                failures.append(f"{label}: {exc}" if label else str(exc))
+        scene = scene_of(ds)
+        measured, failures = measure_parts(scene, cloud, cameras, scale, s, ctx.progress)
         if not measured:
             raise UserError(failures[0] if len(failures) == 1 else "; ".join(failures))
         best = min(measured, key=lambda p: p.sigma_m)
-        result = _result(ds, measured, best, scale, cameras, points)
-        _write(ds, self.name, best, result)
-        f = result["figures"]
+        gap = gap_result(scene.mode, measured, best, scale, cameras, cloud.points)
+        _write(ds, self.name, best, gap)
         notes = best.m.notes + best.target.notes + [f"not measured on {why}" for why in failures]
         if len(measured) > 1:
             notes.append("the gap combines " + ", ".join(f"{p.label} {p.gap_m:.3f} +- {p.sigma_m:.3f} m"
                                                          for p in measured))
-        if not result["scale"].get("scale_uncertainty_pct"):
+        if not scale.scale_uncertainty_pct:
             notes.append("the sfm scale carries no uncertainty: uncertainty_m is the plane fits' alone")
-        between = best.target.between
-        return StageOutput(figures={
-            "gap_m": Figure(f["gap_m"], "m", f"mean gap between {' and '.join(between)} over "
-                                              f"{len(result['distances'])} places"),
-            "min_gap_m": Figure(f["min_gap_m"], "m", "smallest sampled gap"),
-            "max_gap_m": Figure(f["max_gap_m"], "m", "largest sampled gap"),
-            "uncertainty_m": Figure(f["uncertainty_m"], "m", "1 sigma: plane fits and scale"),
-            "scale_uncertainty_pct": Figure(f["scale_uncertainty_pct"], "%", "the sfm scale's 1-sigma uncertainty"),
-            "scale_sources": Figure(f["scale_sources"], "", "what fixed the metric scale"),
-            "registered_frames": Figure(len(cameras), "frames", "frames registered by the sfm stage"),
-            "points": Figure(len(points), "points", "points in the sfm cloud"),
-        }, pictures=["figures/distance_top.png", "figures/distance_along_gap.png"], notes=notes)
+        return StageOutput(figures=distance_figures(gap, best.target.between, len(cameras), len(cloud)),
+                           pictures=["figures/distance_top.png", "figures/distance_along_gap.png"], notes=notes)
 
 
-def read_cloud(data: bytes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Points, colours (0..1) and the SfM model of each point (0 when the cloud does not say)."""
-    try:
-        v = read_ply_vertices(data)
-    except ValueError as exc:
-        raise UserError(f"sfm/points.ply: {exc}; run the sfm stage again") from None
-    pts = ply_points(v)
-    models = v["model"].astype(int) if "model" in v else np.zeros(len(pts), int)
-    return pts, ply_colours(v), models
+def distance_figures(gap: Gap, between: list[str], n_cameras: int, n_points: int) -> dict:
+    f = gap.figures()
+    return {
+        "gap_m": Figure(f["gap_m"], "m", f"mean gap between {' and '.join(between)} over "
+                                          f"{len(gap.distances)} places"),
+        "min_gap_m": Figure(f["min_gap_m"], "m", "smallest sampled gap"),
+        "max_gap_m": Figure(f["max_gap_m"], "m", "largest sampled gap"),
+        "uncertainty_m": Figure(f["uncertainty_m"], "m", "1 sigma: plane fits and scale"),
+        "scale_uncertainty_pct": Figure(f["scale_uncertainty_pct"], "%", "the sfm scale's 1-sigma uncertainty"),
+        "scale_sources": Figure(f["scale_sources"], "", "what fixed the metric scale"),
+        "registered_frames": Figure(n_cameras, "frames", "frames registered by the sfm stage"),
+        "points": Figure(n_points, "points", "points in the sfm cloud"),
+    }
+
+
+@dataclass
+class Scene:
+    """What the measurement takes from the dataset besides the cloud: the mode, the site and the
+    capture's buildings (hints: where to look, which facades face each other), and the frames for
+    the edge search (``frames()``: a ``FrameSource`` read on first use; None without frames)."""
+    mode: str | None
+    site: object
+    buildings: list[str]
+    frames: object = None
+
+
+def scene_of(ds) -> Scene:
+    source = None
+    if ds.has("frames.json") and ds.has("camera.json"):
+        source = functools.cache(lambda: FrameSource(ds))
+    return Scene(ds.mode, ds.site(), list(dict.fromkeys(ds.capture.get("buildings") or [])), source)
+
+
+def measure_parts(scene: Scene, cloud: SfmCloud, cameras: list[dict], scale: SfmScale, s: DistanceSettings,
+                  progress=lambda f, m="": None) -> tuple[list["Part"], list[str]]:
+    """Each part of the cloud (``cloud_parts``) measured, and why the others could not be."""
+    points, colours, model_ids = cloud.points, cloud.colours, cloud.model_ids()
+    measured, failures = [], []
+    parts = cloud_parts(model_ids, s)
+    for k, (label, sel) in enumerate(parts):
+        if label == "all models" and measured:
+            break  # one model saw both sides: never mix models placed apart by the log's noise
+        progress(0.1 + 0.8 * k / len(parts), f"measuring {label or 'the cloud'}")
+        try:
+            part = measure_part(scene, label, points[sel], colours[sel], _model_scale_pct(scale, label), s,
+                                _cameras_of(cameras, label))
+            if label == "all models":  # each side may come from another model: their placement counts
+                residual = float(scale.residual_m or 0.0)
+                part.placement_sigma_m = residual if math.isfinite(residual) else 0.0
+                part.m.notes.append(f"the sides come from separately placed SfM models: their relative "
+                                    f"placement ({part.placement_sigma_m:.2f} m, the camera centres' RMS against "
+                                    "the log) is in the uncertainty")
+            measured.append(part)
+        except UserError as exc:
+            failures.append(f"{label}: {exc}" if label else str(exc))
+    return measured, failures
 
 
 def cloud_parts(model_ids: np.ndarray, s: DistanceSettings) -> list[tuple[str, np.ndarray]]:
@@ -155,13 +176,8 @@ def cloud_parts(model_ids: np.ndarray, s: DistanceSettings) -> list[tuple[str, n
     return [(f"model {k}", model_ids == k) for k in big] + [everything]
 
 
-def _model_scale_pct(scale: dict, label: str) -> float | None:
-    if label.startswith("model "):
-        k = int(label.split()[1])
-        for rec in scale.get("models") or []:
-            if rec.get("model") == k:
-                return rec.get("scale_uncertainty_pct")
-    return scale.get("scale_uncertainty_pct")
+def _model_scale_pct(scale: SfmScale, label: str) -> float | None:
+    return scale.model_uncertainty_pct(int(label.split()[1]) if label.startswith("model ") else None)
 
 
 @dataclass
@@ -195,31 +211,31 @@ def _cameras_of(cameras: list[dict], label: str) -> list[dict]:
     return [c for c in cameras if c.get("inlier", True) and (k is None or c.get("model", 0) == k)]
 
 
-def measure_part(ds, label: str, points, colours, scale_pct, s: DistanceSettings, cameras=()) -> Part:
+def measure_part(scene: Scene, label: str, points, colours, scale_pct, s: DistanceSettings, cameras=()) -> Part:
     clean = cl.clean_cloud(points, colours, s.ground_tolerance_m, s.exgr_threshold, s.voxel_m)
     if len(clean.points) < s.min_points:
         raise UserError(f"only {len(clean.points)} points are left without ground and vegetation "
                         f"(of {len(points)}); the flight may not see the facades")
     labels = cl.cluster_labels(clean.points, s.cluster_voxel_m, s.cluster_eps_m, s.cluster_min_points)
-    target = choose_sides(ds, clean, labels, s)
+    target = choose_sides(scene, clean, labels, s)
     try:
         m = measure_gap(target.pa, target.pb, target.n0, s)
-        if (s.edges_in_images and cameras and ds.has("frames.json") and ds.has("camera.json")
+        if (s.edges_in_images and cameras and scene.frames is not None
                 and any(p.kind == "edge" for p in m.planes.values())):
-            m = refine_edges_in_images(ds, m, target, list(cameras), s)
+            m = refine_edges_in_images(scene.frames(), m, target, list(cameras), s)
     except GapError as exc:
         raise UserError(f"{' / '.join(target.between)}: {exc}") from None
     return Part(label, m, target, clean, labels, scale_pct, len(points))
 
 
-def refine_edges_in_images(ds, m, target: "Target", cameras: list[dict], s: DistanceSettings, passes: int = 3):
+def refine_edges_in_images(source: FrameSource, m, target: "Target", cameras: list[dict], s: DistanceSettings,
+                           passes: int = 3):
     """Each side measured on an edge (not a wall) gets its edge from the frames' pixels
     (``edges.image_edge``); the places L1..Ln are sampled again on the refined boundaries. Two
     level edges (roof edges) also give the direction across the gap; the search is repeated on
     the refined lines, since a cloud's direction a degree or two off moves a 16 m edge's ends by
     more than the search window."""
     planes, notes, found, n = dict(m.planes), list(m.notes), {}, m.n
-    source = FrameSource(ds)
     for _ in range(passes):
         found, turned = {}, False
         for key, pts in (("a", target.pa), ("b", target.pb)):
@@ -292,11 +308,10 @@ class Target:
     notes: list[str]
 
 
-def choose_sides(ds, clean: cl.CleanCloud, labels: np.ndarray, s: DistanceSettings) -> Target:
+def choose_sides(scene: Scene, clean: cl.CleanCloud, labels: np.ndarray, s: DistanceSettings) -> Target:
     """The two sides to measure: the capture's pair, the wings of its one concave building, or
     (no site) the two largest clusters."""
-    site = ds.site()
-    names = list(dict.fromkeys(ds.capture.get("buildings") or []))
+    site, names = scene.site, scene.buildings
     pts = clean.points
     ground = clean.ground_m if clean.ground_m is not None else 0.0
     if site is None or not names or any(n not in site.buildings for n in names):
@@ -398,12 +413,12 @@ def _largest_two(pts, labels, ground, s: DistanceSettings) -> Target:
 # results
 
 
-def _result(ds, parts: list[Part], best: Part, scale: dict, cameras: list, points) -> dict:
+def gap_result(mode: str | None, parts: list[Part], best: Part, scale: SfmScale, cameras: list, points) -> Gap:
     gap, sigma, birge = combine(parts)
     m, target = best.m, best.target
     sampled = np.concatenate([p.m.metres for p in parts])
     pct = max((p.scale_pct for p in parts if p.scale_pct is not None), default=None)
-    sources = scale.get("scale_sources") or []
+    sources = scale.scale_sources or []
     planes = []
     for key, name, pts in (("a", target.between[0], target.pa), ("b", target.between[1], target.pb)):
         p = m.planes[key]
@@ -418,32 +433,31 @@ def _result(ds, parts: list[Part], best: Part, scale: dict, cameras: list, point
                "max_gap_m": round(float(sampled.max()), 4), "uncertainty_m": round(sigma, 4),
                "scale_uncertainty_pct": pct, "scale_sources": ", ".join(map(str, sources)) if isinstance(
                    sources, (list, tuple)) else str(sources)}
-    return {"mode": ds.mode, "kind": target.kind, "between": target.between, **figures,
-            "fit_sigma_m": round(m.fit_sigma_m, 5), "scale_sigma_m": round(best.scale_sigma_m, 5),
-            "direction_enu": [round(float(m.n[0]), 6), round(float(m.n[1]), 6), 0.0], "places_along": m.axis,
-            "distances": m.distances, "planes": planes, "scale": scale,
-            "parts": [{"cloud": p.label or "all", "gap_m": round(p.gap_m, 4), "uncertainty_m": round(p.sigma_m, 4),
-                       "fit_sigma_m": round(p.m.fit_sigma_m, 5), "scale_uncertainty_pct": p.scale_pct,
-                       "points": p.points, "places": len(p.m.distances)} for p in parts],
-            "birge_ratio": round(birge, 3), "pictured": best.label or "all",
-            "cloud": {"points": int(len(points)), "clean_points": int(len(best.clean.points)),
+    parts_out = [{"cloud": p.label or "all", "gap_m": round(p.gap_m, 4), "uncertainty_m": round(p.sigma_m, 4),
+                  "fit_sigma_m": round(p.m.fit_sigma_m, 5), "scale_uncertainty_pct": p.scale_pct,
+                  "points": p.points, "places": len(p.m.distances)} for p in parts]
+    return Gap(mode=mode, kind=target.kind, between=target.between, **figures,
+               fit_sigma_m=round(m.fit_sigma_m, 5), scale_sigma_m=round(best.scale_sigma_m, 5),
+               direction_enu=[round(float(m.n[0]), 6), round(float(m.n[1]), 6), 0.0], places_along=m.axis,
+               distances=m.distances, planes=planes, scale=scale.to_json(), parts=parts_out,
+               birge_ratio=round(birge, 3), pictured=best.label or "all",
+               cloud={"points": int(len(points)), "clean_points": int(len(best.clean.points)),
                       "ground_m": best.clean.ground_m, "removed": best.clean.removed},
-            "registered_frames": len(cameras), "figures": figures}
+               registered_frames=len(cameras))
 
 
-def _write(ds, stage: str, best: Part, result: dict) -> None:
+def _write(ds, stage: str, best: Part, gap: Gap) -> None:
     m, target, clean, labels = best.m, best.target, best.clean, best.labels
-    out = {k: v for k, v in result.items() if k != "figures"}
     colours = np.where(labels[:, None] >= 0, 0.55, 0.3) * np.ones((1, 3))
     colours[target.members == 1] = (0.85, 0.2, 0.2)
     colours[target.members == 2] = (0.2, 0.4, 0.85)
-    cl.write_ply_artefact(ds, "distance/points.ply", clean.points, colours, by=stage)
-    title = (f"{' / '.join(target.between)} ({target.kind}, {result['mode']}): gap {result['gap_m']:.3f} m "
-             f"+/- {result['uncertainty_m']:.3f} m (1 sigma; min {result['min_gap_m']:.3f} m, "
-             f"max {result['max_gap_m']:.3f} m)")
+    GapCloud.from_colours(clean.points, colours).save(ds, by=stage)
+    title = (f"{' / '.join(target.between)} ({target.kind}, {gap.mode}): gap {gap.gap_m:.3f} m "
+             f"+/- {gap.uncertainty_m:.3f} m (1 sigma; min {gap.min_gap_m:.3f} m, "
+             f"max {gap.max_gap_m:.3f} m)")
     others = clean.points[target.members == 0]
     ds.write_picture(stage, "distance_top.png", pictures.top_view(others, target.pa, target.pb, m, title,
                                                                      target.between))
     ds.write_picture(stage, "distance_along_gap.png", pictures.along_gap_view(target.pa, target.pb, m, title,
                                                                                target.between))
-    ds.write_json("distance.json", out, by=stage)
+    gap.save(ds, by=stage)

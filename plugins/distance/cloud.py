@@ -13,34 +13,6 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 
-def read_ply(path) -> tuple[np.ndarray, np.ndarray]:
-    """Points and RGB colours (0..1; grey when the file has none) of a PLY point cloud."""
-    import open3d as o3d
-
-    pc = o3d.io.read_point_cloud(str(path))
-    pts = np.asarray(pc.points, dtype=float)
-    cols = np.asarray(pc.colors, dtype=float) if pc.has_colors() else np.full_like(pts, 0.5)
-    return pts, cols
-
-
-def write_ply(path, points: np.ndarray, colours: np.ndarray) -> None:
-    import open3d as o3d
-
-    pc = o3d.geometry.PointCloud()
-    pc.points = o3d.utility.Vector3dVector(np.asarray(points, float))
-    pc.colors = o3d.utility.Vector3dVector(np.clip(np.asarray(colours, float), 0.0, 1.0))
-    if not o3d.io.write_point_cloud(str(path), pc, write_ascii=False):
-        raise RuntimeError(f"could not write the point cloud {path}")
-
-
-def write_ply_artefact(ds, name: str, points: np.ndarray, colours: np.ndarray, by: str) -> None:
-    """The cloud as the dataset artefact ``name`` (a ``.ply``), written atomically."""
-    with ds.writing(name, by=by) as tmp:
-        path = tmp.with_name(tmp.name + ".ply")  # open3d picks the format from the extension
-        write_ply(path, points, colours)
-        path.replace(tmp)
-
-
 def voxel_indices(points: np.ndarray, voxel_m: float) -> np.ndarray:
     """One representative point index per occupied voxel (the first in the array's order)."""
     if voxel_m <= 0 or len(points) == 0:

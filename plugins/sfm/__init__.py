@@ -28,14 +28,17 @@ import math
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import cv2
 import numpy as np
 
+from uvrsab_gcs.artefacts.point_cloud import SfmCloud
+from uvrsab_gcs.artefacts.reconstruction import SfmCameras, SfmScale
 from uvrsab_gcs.camera_pose import pose_rotation
-from uvrsab_gcs.point_cloud import write_ply_bytes
 from uvrsab_gcs.settings_fields import setting
 from uvrsab_gcs.stages import Figure, Stage, StageOutput
+from uvrsab_gcs.velocity_track import integrated_track, log_velocity_enu
 
 from . import align
 from .reconstruct import (ColmapOptions, ImageInput, camera_poses, from_logged_poses, points_xyz_rgb, reconstruct,
@@ -118,10 +121,10 @@ class SfmSettings:
 class SfmStage(Stage):
     name = "sfm"
     description = "pycolmap reconstruction, robustly placed and scaled in ENU by the flight log"
-    version = "5"
+    version = "6"  # 6: the artefacts carry their schema tags
     reads = ("frames", "frames.json", "poses.json", "camera.json")
     optional_reads = ("masks/vegetation", "telemetry.npz")
-    writes = ("sfm/model", "sfm/points.ply", "sfm/cameras_enu.json", "sfm/scale.json", "figures/sfm_cloud.png")
+    writes = ("sfm/model", SfmCloud.FILE, SfmCameras.FILE, SfmScale.FILE, "figures/sfm_cloud.png")
     modes = ("roof", "frontal", "in-between")
     libraries = ("pycolmap", "scipy", "opencv-python-headless")
     Settings = SfmSettings
@@ -131,72 +134,98 @@ class SfmStage(Stage):
         ds = ctx.dataset
         frames = ds.frames()
         check_inputs(frames, s)
-        cam, K, size = ds.camera()
-        distortion = [] if ds.read_json("camera.json").get("undistorted") else list(cam.distortion)
-        use_masks = s.mask_vegetation and ds.has("masks/vegetation")
-        def loader(f):
-            return lambda: (ds.frame_image(f), ds.read_mask("vegetation", f)
-                            if use_masks and ds.has_mask("vegetation", f) else None)
-
-        images = [ImageInput(f"{i:05d}.jpg", load=loader(f)) for i, f in enumerate(frames)]
+        inp = read_inputs(ds, frames, s)
+        images = [ImageInput(f"{i:05d}.jpg", load=inp.loader(f)) for i, f in enumerate(frames)]
         opt = ColmapOptions(max_image_px=s.max_image_px, max_features=s.max_features, matching=s.matching,
                             sequential_overlap=s.sequential_overlap, quadratic_overlap=s.quadratic_overlap,
                             sift_first_octave=s.sift_first_octave, fix_intrinsics=s.fix_intrinsics,
                             mask_dilate_px=s.mask_dilate_px, num_threads=s.num_threads, seed=s.seed)
         with tempfile.TemporaryDirectory(prefix="uvrsab-sfm-") as work:
             timings: dict = {}
-            models, _ = reconstruct(work, images, K, distortion, size, opt, lambda f, m="": ctx.progress(0.85 * f, m),
-                                    timings)
+            models, _ = reconstruct(work, images, inp.K, inp.distortion, inp.size, opt,
+                                    lambda f, m="": ctx.progress(0.85 * f, m), timings)
             ctx.progress(0.87, "aligning to the log")
-            vertical_ref = ds.read_json("poses.json").get("vertical_reference")
-            table = ds.telemetry() if ds.has("telemetry.npz") else None
-            placed, notes = place_or_rebuild(Path(work), models, frames, s, vertical_ref, table,
+            placed, notes = place_or_rebuild(Path(work), models, frames, s, inp.vertical_ref, inp.table,
                                              lambda: ctx.progress(0.88, "rebuilding on the log's poses"))
-            xyz, rgb, model_ids, cameras = [], [], [], []
-            for p in placed:  # every part's points in ENU, before the written model is transformed
-                x, c = points_xyz_rgb(p.rec, s.point_max_error_px, s.point_min_track, p.inlier_images)
-                xyz.append(align.apply(p.fused.scale, p.fused.R, p.fused.t, x) if len(x) else x)
-                rgb.append(c)
-                model_ids.append(np.full(len(x), p.model, np.uint16))
-                cameras += cameras_enu(p.frames, p.centres, p.R_cams, p.fused, p.model)
-            xyz, rgb, model_ids = np.vstack(xyz), np.vstack(rgb), np.concatenate(model_ids)
-            cameras = merge_placements(cameras)  # one placement per frame (models may share frames)
+            cloud, cameras = placed_cloud(placed, s)
             transform_model(placed[0].rec, placed[0].fused.scale, placed[0].fused.R, placed[0].fused.t)
-            cameras.sort(key=lambda c: (c["t_s"] if c["t_s"] is not None else 0.0, c["frame"]))
-            n_sparse = len(xyz)
+            n_sparse = len(cloud)
             if wants_dense(s, n_sparse, len(cameras)):
                 ctx.progress(0.9, "densifying")
-                dxyz, drgb, dids, pairs = densify_cloud(ds, frames, cameras, K, size, xyz, s)
-                xyz, rgb, model_ids = np.vstack([xyz, dxyz]), np.vstack([rgb, drgb]), np.concatenate([model_ids, dids])
-                notes.append(f"densified: {len(dxyz)} points from {pairs} stereo pairs of neighbouring frames "
-                             f"(the sparse cloud had {n_sparse / max(len(cameras), 1):.0f} points per frame)")
-            scale = scale_record(placed, frames, len(models))
-            scale["timings_s"] = timings
+                cloud, note = densify_cloud(inp, frames, cameras, cloud, s)
+                notes.append(note)
+            scale = SfmScale(**scale_record(placed, frames, len(models)), timings_s=timings)
             ctx.progress(0.95, "writing")
             with ds.writing("sfm/model", folder=True, by=self.name) as folder:
                 placed[0].rec.write(str(folder))
-        ds.write_bytes("sfm/points.ply", write_ply_bytes(xyz, rgb, model_ids), by=self.name)
-        ds.write_json("sfm/cameras_enu.json", cameras, by=self.name)
-        ds.write_json("sfm/scale.json", scale, by=self.name)
-        picture = ds.write_picture(self.name, "sfm_cloud.png", top_view(xyz, rgb, cameras))
-        n_reg = len(cameras)
-        if n_reg < len(frames):
-            notes.append(f"{len(frames) - n_reg} of {len(frames)} frames are not in the placed models")
-        if scale["rejected_frames"]:
-            notes.append(f"{len(scale['rejected_frames'])} registered frames rejected as outliers against the log")
-        return StageOutput(figures={
-            "registered_frames": Figure(n_reg, "frames", f"frames registered by SfM and placed in ENU, of {len(frames)}"),
-            "inlier_frames": Figure(len(scale["inlier_frames"]), "frames", "registered frames that agree with the log"),
-            "models": Figure(len(placed), "models", "separate SfM models placed by the log (largest: sfm/model)"),
-            "points": Figure(int(len(xyz)), "points", "points in sfm/points.ply (sparse and dense)"),
-            "dense_points": Figure(int(len(xyz) - n_sparse), "points",
-                                   "of those, from two-view stereo (sfm.densify; 0: the sparse cloud only)"),
-            "scale_residual_m": Figure(round(scale["residual_m"], 4), "m",
-                                       "RMS of the inlier camera centres against the logged positions"),
-            "scale_uncertainty_pct": Figure(round(scale["scale_uncertainty_pct"], 4), "%",
-                                            "1-sigma uncertainty of the metric scale (the worst placed model)"),
-            "scale_sources": Figure(", ".join(scale["scale_sources"]), "", "measurements that fixed the scale and pose"),
-        }, pictures=[picture], notes=notes)
+        cloud.save(ds, by=self.name)
+        SfmCameras.from_records(cameras).save(ds, by=self.name)
+        scale.save(ds, by=self.name)
+        picture = ds.write_picture(self.name, "sfm_cloud.png", top_view(cloud.points, cloud.rgb, cameras))
+        if len(cameras) < len(frames):
+            notes.append(f"{len(frames) - len(cameras)} of {len(frames)} frames are not in the placed models")
+        if scale.rejected_frames:
+            notes.append(f"{len(scale.rejected_frames)} registered frames rejected as outliers against the log")
+        return StageOutput(figures=sfm_figures(len(frames), len(cameras), len(placed), len(cloud), n_sparse, scale),
+                           pictures=[picture], notes=notes)
+
+
+def sfm_figures(n_frames: int, n_reg: int, n_models: int, n_points: int, n_sparse: int, scale: SfmScale) -> dict:
+    return {
+        "registered_frames": Figure(n_reg, "frames", f"frames registered by SfM and placed in ENU, of {n_frames}"),
+        "inlier_frames": Figure(len(scale.inlier_frames), "frames", "registered frames that agree with the log"),
+        "models": Figure(n_models, "models", "separate SfM models placed by the log (largest: sfm/model)"),
+        "points": Figure(int(n_points), "points", f"points in {SfmCloud.FILE} (sparse and dense)"),
+        "dense_points": Figure(int(n_points - n_sparse), "points",
+                               "of those, from two-view stereo (sfm.densify; 0: the sparse cloud only)"),
+        "scale_residual_m": Figure(round(scale.residual_m, 4), "m",
+                                   "RMS of the inlier camera centres against the logged positions"),
+        "scale_uncertainty_pct": Figure(round(scale.scale_uncertainty_pct, 4), "%",
+                                        "1-sigma uncertainty of the metric scale (the worst placed model)"),
+        "scale_sources": Figure(", ".join(scale.scale_sources), "", "measurements that fixed the scale and pose"),
+    }
+
+
+@dataclass
+class SfmInputs:
+    """What the stage reads from the dataset besides the frames: the camera, the frames' pixels
+    and vegetation masks (``loader``), the log's vertical reference and telemetry table."""
+    K: np.ndarray
+    size: tuple
+    distortion: list  # [] when the frames are undistorted
+    undistorted: bool
+    loader: Callable  # frame -> () -> (image, vegetation mask or None)
+    vertical_ref: str | None
+    table: object
+
+
+def read_inputs(ds, frames, s: SfmSettings) -> SfmInputs:
+    cam, K, size = ds.camera()
+    undistorted = bool(ds.read_json("camera.json").get("undistorted"))
+    use_masks = s.mask_vegetation and ds.has("masks/vegetation")
+
+    def loader(f):
+        return lambda: (ds.frame_image(f), ds.read_mask("vegetation", f)
+                        if use_masks and ds.has_mask("vegetation", f) else None)
+
+    return SfmInputs(K, size, [] if undistorted else list(cam.distortion), undistorted, loader,
+                     ds.read_json("poses.json").get("vertical_reference"),
+                     ds.telemetry() if ds.has("telemetry.npz") else None)
+
+
+def placed_cloud(placed: list["PlacedModel"], s: SfmSettings) -> tuple[SfmCloud, list[dict]]:
+    """Every placed part's points in ENU (before the written model is transformed) with their model
+    ids, and one camera placement per frame in flight order."""
+    xyz, rgb, model_ids, cameras = [], [], [], []
+    for p in placed:
+        x, c = points_xyz_rgb(p.rec, s.point_max_error_px, s.point_min_track, p.inlier_images)
+        xyz.append(align.apply(p.fused.scale, p.fused.R, p.fused.t, x) if len(x) else x)
+        rgb.append(c)
+        model_ids.append(np.full(len(x), p.model, np.uint16))
+        cameras += cameras_enu(p.frames, p.centres, p.R_cams, p.fused, p.model)
+    cameras = merge_placements(cameras)  # one placement per frame (models may share frames)
+    cameras.sort(key=lambda c: (c["t_s"] if c["t_s"] is not None else 0.0, c["frame"]))
+    return SfmCloud(np.vstack(xyz), np.vstack(rgb), np.concatenate(model_ids)), cameras
 
 
 @dataclass
@@ -378,11 +407,11 @@ def log_measurements(frames, s: SfmSettings, vertical_reference: str | None, tab
 
 def _add_velocity(m: align.Measurements, frames, s: SfmSettings, table) -> None:
     """The GNSS velocity integrated to each frame's log time (all three axes needed)."""
-    if table is None or not all(table.has(c) for c in ("vel_n_m_s", "vel_e_m_s", "vel_d_m_s")):
+    vel = log_velocity_enu(table)
+    if vel is None:
         return
     t = np.array([f.t_s if f.t_s is not None else np.nan for f in frames], float)
-    vel = np.column_stack([table["vel_e_m_s"], table["vel_n_m_s"], -table["vel_d_m_s"]])
-    track, seg = align.integrated_track(table.t_s, vel, t, s.max_log_gap_s)
+    track, seg = integrated_track(table.t_s, vel, t, s.max_log_gap_s)
     if (seg >= 0).sum() < 3:
         return
     tel_dt = float(np.median(np.diff(table.t_s))) if len(table) > 1 else 0.1
@@ -452,24 +481,23 @@ def wants_dense(s: SfmSettings, n_points: int, n_cameras: int) -> bool:
     return s.densify == "always" or (s.densify == "auto" and thin)
 
 
-def densify_cloud(ds, frames, cameras: list[dict], K: np.ndarray, size, sparse_xyz: np.ndarray, s: SfmSettings):
-    """Two-view stereo (``densify``) over the placed frames that agree with the log, in flight order."""
+def densify_cloud(inp: SfmInputs, frames, cameras: list[dict], sparse: SfmCloud,
+                  s: SfmSettings) -> tuple[SfmCloud, str]:
+    """Two-view stereo (``densify``) over the placed frames that agree with the log, in flight
+    order: the sparse cloud with the dense points added, and a note saying how many."""
     from .densify import DenseOptions, View, dense_cloud
 
     by_file = {f.file: f for f in frames}
-    use_masks = s.mask_vegetation and ds.has("masks/vegetation")
-
-    def loader(f):
-        return lambda: (ds.frame_image(f), ds.read_mask("vegetation", f)
-                        if use_masks and ds.has_mask("vegetation", f) else None)
-
-    stored = ds.read_json("camera.json")
-    dist = (0.0,) * 5 if stored.get("undistorted") else tuple(ds.camera()[0].distortion)
+    dist = (0.0,) * 5 if inp.undistorted else tuple(inp.distortion)
     views = [View(c["frame"], c["model"], np.array([c["east_m"], c["north_m"], c["up_m"]]),
-                  np.array(c["R_world_from_camera"]), K, loader(by_file[c["file"]]), dist)
+                  np.array(c["R_world_from_camera"]), inp.K, inp.loader(by_file[c["file"]]), dist)
              for c in cameras if c["inlier"] and c["file"] in by_file]
     opts = DenseOptions(baseline_ratio=s.dense_baseline_ratio, voxel_m=s.dense_voxel_m)
-    return dense_cloud(views, sparse_xyz, tuple(size), opts)
+    dxyz, drgb, dids, pairs = dense_cloud(views, sparse.points, tuple(inp.size), opts)
+    cloud = SfmCloud(np.vstack([sparse.points, dxyz]), np.vstack([sparse.rgb, drgb]),
+                     np.concatenate([sparse.model, dids]))
+    return cloud, (f"densified: {len(dxyz)} points from {pairs} stereo pairs of neighbouring frames "
+                   f"(the sparse cloud had {len(sparse) / max(len(cameras), 1):.0f} points per frame)")
 
 
 def cameras_enu(frames, centres, R_cams, fused: align.FusedFit, model: int = 0) -> list[dict]:

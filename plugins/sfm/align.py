@@ -37,29 +37,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from uvrsab_gcs.camera_pose import world_from_camera
+from uvrsab_gcs.similarity import apply_similarity as apply
+from uvrsab_gcs.similarity import umeyama
+from uvrsab_gcs.velocity_track import integrated_track  # noqa: F401 (the track the log's measurements use)
 
 
 # ---------------------------------------------------------------------------------------------
-# closed-form similarity
-
-
-def umeyama(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None) -> tuple[float, np.ndarray, np.ndarray]:
-    """(s, R, t) minimising sum w_i |s R src_i + t - dst_i|^2 (Umeyama 1991)."""
-    src, dst = np.asarray(src, float), np.asarray(dst, float)
-    w = np.ones(len(src)) if weights is None else np.asarray(weights, float)
-    w = w / w.sum()
-    mu_s, mu_d = w @ src, w @ dst
-    xs, xd = src - mu_s, dst - mu_d
-    cov = (xd * w[:, None]).T @ xs
-    U, D, Vt = np.linalg.svd(cov)
-    S = np.eye(3)
-    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
-        S[2, 2] = -1.0
-    R = U @ S @ Vt
-    var_s = float(w @ (xs ** 2).sum(axis=1))
-    s = float(np.trace(np.diag(D) @ S) / var_s) if var_s > 0 else 1.0
-    t = mu_d - s * R @ mu_s
-    return s, R, t
+# closed-form similarity (Umeyama: uvrsab_gcs.similarity)
 
 
 def kabsch(a: np.ndarray, b: np.ndarray, weights: np.ndarray) -> np.ndarray:
@@ -70,10 +54,6 @@ def kabsch(a: np.ndarray, b: np.ndarray, weights: np.ndarray) -> np.ndarray:
     if np.linalg.det(U) * np.linalg.det(Vt) < 0:
         S[2, 2] = -1.0
     return U @ S @ Vt
-
-
-def apply(s: float, R: np.ndarray, t: np.ndarray, x: np.ndarray) -> np.ndarray:
-    return s * np.asarray(x, float) @ R.T + t
 
 
 def track_linearity(points: np.ndarray) -> float:
@@ -414,31 +394,3 @@ def per_source_scale(centres, m: Measurements, use) -> dict[str, float]:
 def up_in_camera(pitch_deg: float, roll_deg: float = 0.0) -> np.ndarray:
     """The world's up direction in camera axes (independent of the heading)."""
     return world_from_camera(0.0, pitch_deg, roll_deg).T @ np.array([0.0, 0.0, 1.0])
-
-
-def integrated_track(t_tel_s: np.ndarray, vel_enu_m_s: np.ndarray, t_frames_s: np.ndarray,
-                     max_gap_s: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-    """The velocity integrated (trapezoid on the log's own samples) at each frame time, and a
-    stretch id per frame: a new stretch starts where the velocity has a gap over ``max_gap_s``
-    (the offset between stretches is unknown); NaN and -1 outside the velocity's samples."""
-    ok = np.isfinite(t_tel_s) & np.isfinite(vel_enu_m_s).all(axis=1)
-    t, v = np.asarray(t_tel_s, float)[ok], np.asarray(vel_enu_m_s, float)[ok]
-    order = np.argsort(t)
-    t, v = t[order], v[order]
-    keep = np.concatenate([[True], np.diff(t) > 0]) if len(t) else np.zeros(0, bool)
-    t, v = t[keep], v[keep]
-    tf = np.asarray(t_frames_s, float)
-    if len(t) < 2:
-        return np.full((len(tf), 3), np.nan), np.full(len(tf), -1)
-    cum = np.vstack([np.zeros(3), np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t)[:, None], axis=0)])
-    seg_of_sample = np.concatenate([[0], np.cumsum(np.diff(t) > max_gap_s)])
-    k = np.clip(np.searchsorted(t, np.nan_to_num(tf)) - 1, 0, len(t) - 2)
-    dt = tf - t[k]
-    frac = dt / (t[k + 1] - t[k])
-    v_q = v[k] + (v[k + 1] - v[k]) * frac[:, None]
-    track = cum[k] + 0.5 * (v[k] + v_q) * dt[:, None]
-    seg = seg_of_sample[k].copy()
-    out = ~np.isfinite(tf) | (tf < t[0]) | (tf > t[-1]) | (t[k + 1] - t[k] > max_gap_s)
-    track[out] = np.nan
-    seg[out] = -1
-    return track, seg

@@ -8,7 +8,6 @@ largest model and the scale factor between the frames and the images it used.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -209,11 +208,6 @@ def transform_model(rec, s: float, R: np.ndarray, t: np.ndarray) -> None:
     import pycolmap
 
     rec.transform(pycolmap.Sim3d(float(s), pycolmap.Rotation3d(np.asarray(R, float)), np.asarray(t, float)))
-
-
-def reprojection_px(rec) -> float:
-    v = rec.compute_mean_reprojection_error()
-    return float(v) if math.isfinite(v) else math.nan
 
 
 def from_logged_poses(work: Path, poses: dict[str, tuple[np.ndarray, np.ndarray]], sigma_m: tuple[float, float, float],
