@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
+from uvrsab_gcs.artefacts import Mosaic
 from uvrsab_gcs.dataset import FlightDataset
 from uvrsab_gcs.geo import LocalFrame
 from uvrsab_gcs.stages import MeasurementUnavailable, NoSettings, StageContext, discover_stages, run_stages
@@ -73,11 +74,12 @@ def _mosaic_dataset(tmp_path, roof_source, roof_measured=None, roof_area=None):
     ds.write_image("stitch/mosaic.png", mosaic)
     ds.write_image("stitch/roof_mask.png", roof)
     ds.write_image("stitch/nse_mask.png", nse)
-    info = {"anchored": True, "m_per_px": 0.05, "enu_from_canvas": [[0.05, 0.0, -5.0], [0.0, -0.05, 5.0]],
-            "frames_used": 12, "frames_total": 12, "rmse_px": 0.4, "mosaics": [{}], "roof_source": roof_source}
-    if roof_measured is not None:
-        info["roof_measured"] = roof_measured
-    ds.write_json("stitch/mosaic.json", info)
+    info = Mosaic(anchored=True, units="m", gsd_m=0.05, gsd_measured=True, m_per_px=0.05, canvas_px=[300, 200],
+                  origin_enu_m=[0.0, 0.0, 0.0], enu_from_canvas=[[0.05, 0.0, -5.0], [0.0, -0.05, 5.0]],
+                  frames_total=12, frames_used=12, frames_left_out=[], mosaics=[{}], breaks=[], rmse_px=0.4,
+                  gps_residual_m=None, pairs={}, timing={}, notes=[], roof_source=roof_source,
+                  roof_measured=bool(roof_measured))
+    info.save(ds)
     if roof_area is not None:
         ds.write_json("roof_area.json", roof_area)
     return ds
@@ -141,13 +143,17 @@ def test_roof_plane_without_sfm_or_parallax_is_unavailable_not_the_sites_height(
     height_m (a map value) does not stand in for it."""
     from types import SimpleNamespace
 
-    from plugins.roof_area import RoofAreaSettings, RoofAreaStage
+    from plugins.roof_area import RoofAreaSettings
+    from plugins.roof_area.context import RoofContext
+    from plugins.roof_area.plane import roof_plane
 
     ds = FlightDataset.create(tmp_path / "ds", capture={"mode": "roof"})
     K = np.array([[230.0, 0, 160], [0, 230.0, 90], [0, 0, 1]])
     b = SimpleNamespace(name="A", height_m=9.0, footprint_enu=None)
+    ctx = RoofContext(K=K, dist=None, size=(320, 180), settings=RoofAreaSettings(use_sfm=False), frames=[], masks={},
+                      building=b, dataset_root=str(ds.root))
     with pytest.raises(MeasurementUnavailable) as err:
-        RoofAreaStage()._roof_plane(ds, b, None, [], {}, {}, K, None, (320, 180), RoofAreaSettings(use_sfm=False))
+        roof_plane(ctx, {})
     assert "A: roof height not measured" in err.value.reason and "height_m" in err.value.reason
     assert f"uvrsab analyze {ds.root} --stage sfm --stage roof_area" in err.value.fix
 
@@ -176,18 +182,21 @@ def test_a_building_without_a_measured_roof_height_gets_no_area(tmp_path, monkey
     """roof_area on two buildings: B's roof height cannot be measured, so B gets no area (its
     reason in the notes and in roof_area.json), A's stands; when the flight's own building cannot
     be measured the stage records the failure and what to run, never the site's height."""
+    import dataclasses
+
     from plugins.roof_area import RoofAreaSettings, RoofAreaStage
+    from plugins.roof_area import plane as roof_planes
 
     ds = _roof_area_dataset(tmp_path)
     stage = RoofAreaStage()
-    real = RoofAreaStage._roof_plane
+    real = roof_planes.roof_plane
 
-    def plane(self, ds_, b, site, frames, picked, masks, K, dist, size, s):
-        if b.name == "A":  # as if measured by parallax
+    def plane(ctx, picked):
+        if ctx.building.name == "A":  # as if measured by parallax
             return {"source": "parallax", "z_roof_m": 9.0, "sigma_m": 0.05, "pairs": []}
-        return real(self, ds_, b, site, [], {}, masks, K, dist, size, s)  # no pair, no sfm
+        return real(dataclasses.replace(ctx, frames=[]), {})  # no pair, no sfm
 
-    monkeypatch.setattr(RoofAreaStage, "_roof_plane", plane)
+    monkeypatch.setattr(roof_planes, "roof_plane", plane)
     settings = RoofAreaSettings(use_sfm=False, height_check=False)
     out = stage.run(StageContext(ds, settings))
     art = ds.read_json("roof_area.json")
@@ -196,10 +205,10 @@ def test_a_building_without_a_measured_roof_height_gets_no_area(tmp_path, monkey
     assert any(n.startswith("B: no area") and "--stage sfm --stage roof_area" in n for n in out.notes)
     assert "area_m2" in out.figures and not any(k.startswith("B.") for k in out.figures)
 
-    def plane_a_unmeasured(self, ds_, b, site, frames, picked, masks, K, dist, size, s):
-        return real(self, ds_, b, site, [], {}, masks, K, dist, size, s)
+    def plane_a_unmeasured(ctx, picked):
+        return real(dataclasses.replace(ctx, frames=[]), {})
 
-    monkeypatch.setattr(RoofAreaStage, "_roof_plane", plane_a_unmeasured)
+    monkeypatch.setattr(roof_planes, "roof_plane", plane_a_unmeasured)
     res = run_stages(ds, ["roof_area"], {"roof_area": {"use_sfm": "false", "height_check": "false"}},
                      stages={"roof_area": stage})["stages"]["roof_area"]
     assert res["status"] == "failed" and res["figures"] == {} and "traceback" not in res
@@ -214,7 +223,9 @@ def test_a_fused_area_has_the_error_bar_of_its_frames_disagreement():
     from shapely.geometry import box
     from types import SimpleNamespace
 
-    from plugins.roof_area import RoofAreaSettings, RoofAreaStage
+    from plugins.roof_area import RoofAreaSettings
+    from plugins.roof_area.context import RoofContext
+    from plugins.roof_area.fusion import fused_roof
     from tests.test_roof_area import _nadir_pose, _views_of_roofs
 
     K = np.array([[230.0, 0, 160], [0, 230.0, 90], [0, 0, 1]])
@@ -236,8 +247,9 @@ def test_a_fused_area_has_the_error_bar_of_its_frames_disagreement():
             picked[f.file] = m > 0
     b = SimpleNamespace(name="A", footprint_enu=roof)
     plane = {"z_roof_m": 12.0, "sigma_m": 0.02}
-    r, why = RoofAreaStage()._fused(b, frames, masks, picked, plane, K, None, size,
-                                    RoofAreaSettings(simplify_m=0.1), "A")
+    ctx = RoofContext(K=K, dist=None, size=size, settings=RoofAreaSettings(simplify_m=0.1), frames=frames,
+                      masks=masks, building=b)
+    r, why = fused_roof(ctx, picked, plane)
     assert why is None and r["method"] == "fused"
     gsd = 15.0 / 230.0
     error = r["area_m2"] - roof.area
@@ -255,7 +267,9 @@ def test_areas_through_an_unmeasured_mosaic_scale_are_marked_assumed(tmp_path):
 
     from shapely.geometry import Polygon
 
-    from plugins.roof_area import RoofAreaStage, _mosaic_roof
+    from plugins.roof_area import _read_mosaic
+    from plugins.roof_area.fusion import mosaic_roof
+    from plugins.roof_area.outputs import figures as roof_figures
     from plugins.stitch import gsd_figure
 
     ds = _mosaic_dataset(tmp_path, "roof_mask stage (per-frame masks warped and fused, 12 of 12 frames)",
@@ -272,7 +286,7 @@ def test_areas_through_an_unmeasured_mosaic_scale_are_marked_assumed(tmp_path):
     assert gsd_figure({**info, "gsd_measured": True}).provenance == "measured"
     # roof_area on the mosaic (no site): the scale's 1 % is an assumption, and the area too here
     b = SimpleNamespace(footprint_enu=Polygon([(-2, 1), (2, 1), (2, 3), (-2, 3)]))
-    r = _mosaic_roof(ds, b, SimpleNamespace(border_px=2, simplify_m=0.1), "A")
-    figs = RoofAreaStage._figures({**r, "d_m": None, "roof_plane": {"source": "sfm"}}, 230.0)
+    r = mosaic_roof(_read_mosaic(ds), b, SimpleNamespace(border_px=2, simplify_m=0.1), "A")
+    figs = roof_figures({**r, "d_m": None, "roof_plane": {"source": "sfm"}}, 230.0)
     assert figs["area_m2"].provenance == "assumed" and figs["area_uncertainty_m2"].provenance == "assumed"
     assert "1 %" in figs["area_uncertainty_m2"].source

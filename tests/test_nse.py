@@ -340,7 +340,8 @@ def test_occupancy_of_a_rendered_user_site_roof_flight(tmp_path):
 
 def test_height_above_the_roof_plane_from_sfm_points():
     """A grey box on a grey roof fails the colour test; SfM points standing on it mark it."""
-    from plugins.nse import height_map_from_points, read_ply_xyz
+    from plugins.nse import height_map_from_points
+    from uvrsab_gcs.point_cloud import ply_points, read_ply_vertices
 
     img = concrete((300, 400), seed=8)
     roof = np.ones((300, 400), bool)
@@ -357,7 +358,7 @@ def test_height_above_the_roof_plane_from_sfm_points():
               "end_header\n").encode()
     rec = np.zeros(len(xyz), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("r", "u1"), ("g", "u1"), ("b", "u1")])
     rec["x"], rec["y"], rec["z"] = xyz.T
-    back = read_ply_xyz(header + rec.tobytes())
+    back = ply_points(read_ply_vertices(header + rec.tobytes()))
     assert np.allclose(back, xyz, atol=1e-5)
     height = height_map_from_points(back, roof, A, splat_m=0.1)
     stage = nse_stage()
@@ -638,7 +639,6 @@ def test_height_cue_per_sfm_model():
     roof's points stand 0.8 m above its plane and read as objects everywhere; model by model the roof
     is flat and only the box stands on it."""
     from plugins.nse import height_map_by_model, height_map_from_points
-    from uvrsab_gcs.point_cloud import write_ply_bytes
 
     h, w = 300, 350
     roof = np.zeros((h, w), bool)
@@ -650,9 +650,8 @@ def test_height_cue_per_sfm_model():
     box = (e > 2) & (e < 3) & (n < -2) & (n > -3)
     z = 12.0 + 0.8 * model + rng.normal(0, 0.03, 6000) + 1.2 * box
     xyz = np.column_stack([e, n, z])
-    ply = write_ply_bytes(xyz, np.full((6000, 3), 128, np.uint8), model)
     together = height_map_from_points(xyz, roof, A, splat_m=0.1)
-    apart = height_map_by_model(ply, roof, A)
+    apart = height_map_by_model(xyz, model, roof, A)
     off_box = roof.copy()
     off_box[80:170, 80:170] = False  # the box and the 0.25 m splat around its points
     assert np.nanmax(apart[off_box]) < 0.1 <= np.nanmax(apart[100:150, 100:150]) - 1.0

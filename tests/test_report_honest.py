@@ -168,6 +168,7 @@ def test_occupancy_uncertainty_from_the_outlines():
 
 def test_the_roof_layout_stage_publishes_occupancy_with_its_one_sigma(tmp_path):
     from plugins.roof_layout import RoofLayoutStage
+    from uvrsab_gcs.artefacts import Mosaic, NseObjects
     from uvrsab_gcs.dataset import FlightDataset
     from uvrsab_gcs.stages import run_stages
 
@@ -180,11 +181,12 @@ def test_the_roof_layout_stage_publishes_occupancy_with_its_one_sigma(tmp_path):
     ds.write_image("stitch/mosaic.png", mosaic, by="stitch")
     ds.write_image("stitch/roof_mask.png", roof, by="stitch")
     ds.write_image("stitch/nse_mask.png", nse, by="nse")
-    ds.write_json("stitch/mosaic.json", {"m_per_px": 0.05, "anchored": True, "roof_measured": True,
-                                         "roof_source": "roof_mask stage", "roof_mask": "stitch/roof_mask.png",
-                                         "enu_from_canvas": [[0.05, 0, 0], [0, -0.05, 0]], "frames_used": 9,
-                                         "frames_total": 9, "mosaics": [{}], "rmse_px": 0.4}, by="stitch")
-    ds.write_json("nse.json", {"backend": "classical", "edge_sigma_px": 2.0}, by="nse")
+    Mosaic(anchored=True, units="m", gsd_m=0.05, gsd_measured=True, m_per_px=0.05, canvas_px=[160, 120],
+           origin_enu_m=[0.0, 0.0, 0.0], enu_from_canvas=[[0.05, 0, 0], [0, -0.05, 0]], frames_total=9, frames_used=9,
+           frames_left_out=[], mosaics=[{}], breaks=[], rmse_px=0.4, gps_residual_m=None, pairs={}, timing={},
+           notes=[], roof_source="roof_mask stage", roof_measured=True, roof_mask="stitch/roof_mask.png").save(ds)
+    NseObjects(backend="classical", height_test=False, objects=1, nse_px=600, nse_boundary_px=96, edge_sigma_px=2.0,
+               roof_px=9600, roof_boundary_px=396, nse_area_m2=1.5).save(ds)
     res = run_stages(ds, ["roof_layout"], stages={"roof_layout": RoofLayoutStage()})["stages"]["roof_layout"]
     assert res["status"] == "ok", res.get("error")
     figs = res["figures"]

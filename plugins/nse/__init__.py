@@ -26,14 +26,15 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
+from uvrsab_gcs.artefacts import ArtefactError
+from uvrsab_gcs.artefacts.mosaic import Mosaic
+from uvrsab_gcs.artefacts.nse_objects import NseObjects
+from uvrsab_gcs.artefacts.point_cloud import SfmCloud
 from uvrsab_gcs.errors import UserError
+from uvrsab_gcs.image_masks import boundary_px, edge_sigma_px  # the outline's error: the area's 1 sigma
 from uvrsab_gcs.overlay_legend import tinted, with_legend
-from uvrsab_gcs.point_cloud import ply_points, read_ply_vertices
 from uvrsab_gcs.settings_fields import setting
 from uvrsab_gcs.stages import Figure, Stage, StageOutput, make_settings
-
-from ..roof_layout import boundary_px, edge_sigma_px  # the outline's error: the area's 1 sigma
-from ..stitch import measured_roof_mask, mosaic_area_provenance
 
 from .classical import ClassicalNseSettings, detect_classical
 from .onnx_backend import OnnxNseDetector
@@ -109,13 +110,11 @@ def roof_plane_fit(e: np.ndarray, n: np.ndarray, z: np.ndarray, iterations: int 
     return coef, sigma
 
 
-def height_map_by_model(ply: bytes, roof: np.ndarray, enu_from_canvas: np.ndarray) -> np.ndarray | None:
-    """``height_map_from_points`` for each SfM model of the cloud on its own (models placed apart
-    by the log's noise put one roof at slightly different heights: together, the higher copy
-    would read as objects), then the highest reading per pixel."""
-    v = read_ply_vertices(ply)
-    xyz = ply_points(v)
-    models = v["model"] if "model" in v else np.zeros(len(xyz), int)
+def height_map_by_model(xyz: np.ndarray, models: np.ndarray, roof: np.ndarray,
+                        enu_from_canvas: np.ndarray) -> np.ndarray | None:
+    """``height_map_from_points`` for each SfM model of the cloud (``models``: each point's) on its
+    own (models placed apart by the log's noise put one roof at slightly different heights:
+    together, the higher copy would read as objects), then the highest reading per pixel."""
     maps = [height_map_from_points(xyz[models == k], roof, enu_from_canvas) for k in np.unique(models)]
     maps = [m for m in maps if m is not None]
     if not maps:
@@ -177,18 +176,15 @@ def height_map_from_points(xyz: np.ndarray, roof: np.ndarray, enu_from_canvas: n
     return out if fitted else None
 
 
-def read_ply_xyz(data: bytes) -> np.ndarray:
-    """x, y, z of a PLY point cloud (binary little-endian or ASCII; ``uvrsab_gcs.point_cloud``'s reader)."""
-    return ply_points(read_ply_vertices(data))
 
 
 class NseStage(Stage):
     name = "nse"
     description = "rooftop objects (NSE) on the roof mosaic: classical colour/shadow/height test, or an ONNX model"
-    version = "7"
-    reads = ("stitch/mosaic.png", "stitch/mosaic.json")
-    optional_reads = ("stitch/roof_mask.png", "sfm/points.ply")  # no measured roof mask: a recorded failure
-    writes = ("stitch/nse_mask.png", "nse.json", "figures/nse_overlay.jpg")
+    version = "8"  # 8: nse.json carries its schema tag (uvrsab.nse_objects/1)
+    reads = (Mosaic.IMAGE, Mosaic.FILE)
+    optional_reads = (Mosaic.ROOF_MASK, SfmCloud.FILE)  # no measured roof mask: a recorded failure
+    writes = (NseObjects.MASK, NseObjects.FILE, "figures/nse_overlay.jpg")
     modes = ("roof",)
     libraries = ("opencv-python-headless", "onnxruntime")
     Settings = NseSettings
@@ -235,52 +231,67 @@ class NseStage(Stage):
     def run(self, ctx) -> StageOutput:
         s: NseSettings = ctx.settings
         ds = ctx.dataset
-        info = ds.read_json("stitch/mosaic.json")
-        roof = measured_roof_mask(ds, info, self.name)
-        mosaic = ds.read_image("stitch/mosaic.png", cv2.IMREAD_COLOR)
+        mosaic = Mosaic.load(ds)
+        roof = mosaic.measured_roof(ds, self.name)
+        image = Mosaic.read_image(ds)
         notes = []
-        valid = mosaic.any(axis=2)
-        mpp = info.get("m_per_px")
         height = None
-        if s.use_height and ds.has("sfm/points.ply") and info.get("enu_from_canvas"):
+        if s.use_height and SfmCloud.exists(ds) and mosaic.enu_from_canvas:
             try:
-                height = height_map_by_model(ds.read_bytes("sfm/points.ply"), roof, np.asarray(info["enu_from_canvas"]))
-            except (ValueError, KeyError) as exc:
-                notes.append(f"sfm/points.ply unreadable ({exc}): colour test only")
+                cloud = SfmCloud.load(ds)
+                height = height_map_by_model(cloud.points, cloud.model_ids(), roof, np.asarray(mosaic.enu_from_canvas))
+            except ArtefactError as exc:
+                notes.append(f"{exc}: colour test only")
             if height is None:
                 notes.append("too few SfM points on the roof for the height test: colour test only")
         ctx.progress(0.2, "detecting")
-        nse = self.detect(mosaic, roof, s, mpp, height, valid)
-        ds.write_image("stitch/nse_mask.png", nse.astype(np.uint8) * 255, by=self.name)
-        n_obj = cv2.connectedComponents(nse.astype(np.uint8), connectivity=8)[0] - 1
-        area_px = int(nse.sum())
-        edge_px = boundary_px(nse)
+        nse = self.detect(image, roof, s, mosaic.m_per_px, height, image.any(axis=2))
         # an object's edge: quantisation, the mosaic's misfit and (classical) the closing radius
-        edge_sigma = edge_sigma_px(info.get("rmse_px"), s.close_m / mpp if mpp and s.backend == "classical" else 0.0)
-        backend = "classical" if s.backend == "classical" else self.model_of(s).name
-        ds.write_json("nse.json", {"backend": backend, "height_test": height is not None, "objects": n_obj,
-                                   "nse_px": area_px, "nse_boundary_px": edge_px, "edge_sigma_px": round(edge_sigma, 3),
-                                   "roof_px": int(roof.sum()), "roof_boundary_px": boundary_px(roof),
-                                   "nse_area_m2": None if mpp is None else area_px * mpp * mpp}, by=self.name)
-        overlay = mosaic.copy()
-        overlay[nse] = (0.4 * overlay[nse] + 0.6 * np.array([0, 0, 255])).astype(np.uint8)
-        contours, _ = cv2.findContours(roof.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-        cv2.drawContours(overlay, contours, -1, (0, 255, 0), max(2, overlay.shape[1] // 800))
-        side = max(overlay.shape[:2])
-        if side > 2000:
-            overlay = cv2.resize(overlay, None, fx=2000 / side, fy=2000 / side, interpolation=cv2.INTER_AREA)
-        overlay = with_legend(overlay, [(tinted((128, 128, 128), (0, 0, 255), 0.6), "rooftop objects (NSE) found"),
-                                        ((0, 255, 0), "roof outline (measured roof mask)")],
-                              outline=("roof outline (measured roof mask)",))
-        picture = ds.write_picture(self.name, "nse_overlay.jpg", overlay)
-        return StageOutput(figures={
-            "objects": Figure(n_obj, "objects", "connected NSE regions on the roof"),
-            "nse_area_m2": Figure(None if mpp is None else round(area_px * mpp * mpp, 3), "m2", "NSE area on the roof",
-                                  **mosaic_area_provenance(info)),
-            "nse_area_uncertainty_m2": Figure(None if mpp is None else round(edge_sigma * edge_px * mpp * mpp, 3),
-                                              "m2", "1 sigma: the objects' outlines (their boundary pixels) each "
-                                              f"{edge_sigma:.1f} px off (half a pixel, the mosaic's misfit, the "
-                                              "detector's closing)"),
-            "backend": Figure(backend, "", "NSE backend"),
-            "height_test": Figure("yes" if height is not None else "no", "", "SfM height above the roof used"),
-        }, pictures=[picture], notes=notes)
+        mpp = mosaic.m_per_px
+        edge_sigma = edge_sigma_px(mosaic.rmse_px, s.close_m / mpp if mpp and s.backend == "classical" else 0.0)
+        found = self.objects_found(nse, roof, mosaic, s, height is not None, edge_sigma)
+        found.save(ds, by=self.name, mask=nse)
+        picture = ds.write_picture(self.name, "nse_overlay.jpg", overlay_picture(image, roof, nse))
+        return StageOutput(figures=nse_figures(found, mosaic, edge_sigma), pictures=[picture], notes=notes)
+
+    def objects_found(self, nse: np.ndarray, roof: np.ndarray, mosaic: Mosaic, s: NseSettings,
+                      height_test: bool, edge_sigma: float) -> NseObjects:
+        """What the NSE mask holds: objects, pixels, outlines and their 1-sigma edge error."""
+        mpp = mosaic.m_per_px
+        area_px = int(nse.sum())
+        return NseObjects(backend="classical" if s.backend == "classical" else self.model_of(s).name,
+                          height_test=height_test,
+                          objects=cv2.connectedComponents(nse.astype(np.uint8), connectivity=8)[0] - 1,
+                          nse_px=area_px, nse_boundary_px=boundary_px(nse), edge_sigma_px=round(edge_sigma, 3),
+                          roof_px=int(roof.sum()), roof_boundary_px=boundary_px(roof),
+                          nse_area_m2=None if mpp is None else area_px * mpp * mpp)
+
+
+def nse_figures(found: NseObjects, mosaic: Mosaic, edge_sigma: float) -> dict[str, Figure]:
+    mpp = mosaic.m_per_px
+    return {
+        "objects": Figure(found.objects, "objects", "connected NSE regions on the roof"),
+        "nse_area_m2": Figure(None if mpp is None else round(found.nse_px * mpp * mpp, 3), "m2", "NSE area on the roof",
+                              **mosaic.area_provenance()),
+        "nse_area_uncertainty_m2": Figure(None if mpp is None else round(edge_sigma * found.nse_boundary_px * mpp * mpp,
+                                                                          3),
+                                          "m2", "1 sigma: the objects' outlines (their boundary pixels) each "
+                                          f"{edge_sigma:.1f} px off (half a pixel, the mosaic's misfit, the "
+                                          "detector's closing)"),
+        "backend": Figure(found.backend, "", "NSE backend"),
+        "height_test": Figure("yes" if found.height_test else "no", "", "SfM height above the roof used"),
+    }
+
+
+def overlay_picture(mosaic: np.ndarray, roof: np.ndarray, nse: np.ndarray) -> np.ndarray:
+    """The mosaic with the objects tinted red and the roof's outline in green, and a legend."""
+    overlay = mosaic.copy()
+    overlay[nse] = (0.4 * overlay[nse] + 0.6 * np.array([0, 0, 255])).astype(np.uint8)
+    contours, _ = cv2.findContours(roof.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    cv2.drawContours(overlay, contours, -1, (0, 255, 0), max(2, overlay.shape[1] // 800))
+    side = max(overlay.shape[:2])
+    if side > 2000:
+        overlay = cv2.resize(overlay, None, fx=2000 / side, fy=2000 / side, interpolation=cv2.INTER_AREA)
+    return with_legend(overlay, [(tinted((128, 128, 128), (0, 0, 255), 0.6), "rooftop objects (NSE) found"),
+                                 ((0, 255, 0), "roof outline (measured roof mask)")],
+                       outline=("roof outline (measured roof mask)",))

@@ -27,6 +27,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from uvrsab_gcs.image_masks import fill_holes
+
 
 @dataclass
 class ClassicalNseSettings:
@@ -232,7 +234,7 @@ def detect_classical(image_bgr: np.ndarray, roof: np.ndarray, m_per_px: float | 
     if k_close > 1:
         m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k_close, k_close)))
     m = join_arrays(m, mpp, s)
-    m = fill_holes(m)
+    m = fill_holes(m).astype(np.uint8)
     min_px = s.min_area_m2 / (mpp * mpp)
     n, lab_img, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
     keep = np.zeros(n, bool)
@@ -331,7 +333,8 @@ def join_arrays(m: np.ndarray, mpp: float, s: ClassicalNseSettings) -> np.ndarra
     k = _odd(s.array_gap_m / mpp)
     if k <= 1:
         return m
-    closed = fill_holes(cv2.morphologyEx(m, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))))
+    closed = fill_holes(cv2.morphologyEx(m, cv2.MORPH_CLOSE,
+                                         cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))).astype(np.uint8)
     n, regions, stats, _ = cv2.connectedComponentsWithStats(closed, connectivity=8)
     found = np.bincount(regions[m > 0], minlength=n)
     ok = np.zeros(n, bool)
@@ -357,12 +360,3 @@ def panel_like(lab: np.ndarray, med: np.ndarray, s: ClassicalNseSettings) -> np.
         lit = light >= s.shadow_ratio_range[1] * med[..., 0]
         out |= coloured & lit & (kept < s.neutral_frac * chroma / np.maximum(med[..., 0], 20.0))
     return out
-
-
-def fill_holes(mask: np.ndarray) -> np.ndarray:
-    m = (np.asarray(mask) > 0).astype(np.uint8)
-    contours, hierarchy = cv2.findContours(m, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
-    if hierarchy is not None:
-        holes = [c for c, h in zip(contours, hierarchy[0]) if h[3] >= 0]
-        cv2.drawContours(m, holes, -1, 1, -1)
-    return m

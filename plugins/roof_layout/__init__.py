@@ -17,9 +17,11 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from uvrsab_gcs.artefacts.mosaic import Mosaic
+from uvrsab_gcs.artefacts.nse_objects import NseObjects
+from uvrsab_gcs.artefacts.occupancy import LayoutObject, Occupancy
+from uvrsab_gcs.image_masks import boundary_px, edge_sigma_px
 from uvrsab_gcs.stages import Figure, NoSettings, Stage, StageOutput
-
-from ..stitch import measured_roof_mask, mosaic_area_provenance
 
 
 def layout_objects(nse_in_roof: np.ndarray, m_per_px: float | None, enu_from_canvas) -> list[dict]:
@@ -38,22 +40,6 @@ def layout_objects(nse_in_roof: np.ndarray, m_per_px: float | None, enu_from_can
             obj["size_m"] = [round(w * m_per_px, 3), round(h * m_per_px, 3)]
         out.append(obj)
     return sorted(out, key=lambda o: -o["area_px"])
-
-
-def boundary_px(mask: np.ndarray) -> int:
-    """Pixels of ``mask`` with a 4-neighbour outside it (the image's edge counts as outside)."""
-    m = np.pad(np.asarray(mask, bool), 1)
-    inner = m[1:-1, 1:-1] & m[:-2, 1:-1] & m[2:, 1:-1] & m[1:-1, :-2] & m[1:-1, 2:]
-    return int((np.asarray(mask, bool) & ~inner).sum())
-
-
-def edge_sigma_px(mosaic_rmse_px: float | None = None, detector_px: float = 0.0) -> float:
-    """How far (1 sigma, mosaic pixels) a mask's edge on the mosaic may lie from the true edge:
-    half a pixel of quantisation, the mosaic's registration misfit (``rmse_px``: a frame's edge
-    lands that far from another frame's) and the detector's own edge scale (``detector_px``: for
-    the classical NSE detector its closing radius, within which the morphology moves an edge),
-    taken as independent."""
-    return float(np.sqrt(0.25 + float(mosaic_rmse_px or 0.0) ** 2 + float(detector_px) ** 2))
 
 
 def occupancy(roof: np.ndarray, nse: np.ndarray, m_per_px: float | None, nse_edge_sigma_px: float = 0.5,
@@ -91,70 +77,80 @@ def occupancy(roof: np.ndarray, nse: np.ndarray, m_per_px: float | None, nse_edg
 class RoofLayoutStage(Stage):
     name = "roof_layout"
     description = "roof layout: NSE objects with areas and positions, occupancy = NSE inside the roof / roof"
-    version = "1"
-    reads = ("stitch/mosaic.png", "stitch/mosaic.json", "stitch/nse_mask.png")
+    version = "2"  # 2: roof_layout.json carries its schema tag (uvrsab.occupancy/1)
+    reads = (Mosaic.IMAGE, Mosaic.FILE, NseObjects.MASK)
     # no measured roof mask: a recorded failure; nse.json: the objects' edge error
-    optional_reads = ("stitch/roof_mask.png", "roof_area.json", "nse.json")
-    writes = ("roof_layout.json", "figures/roof_layout_overlay.jpg")
+    optional_reads = (Mosaic.ROOF_MASK, "roof_area.json", NseObjects.FILE)
+    writes = (Occupancy.FILE, "figures/roof_layout_overlay.jpg")
     modes = ("roof",)
     libraries = ("opencv-python-headless",)
     Settings = NoSettings
 
     def run(self, ctx) -> StageOutput:
         ds = ctx.dataset
-        info = ds.read_json("stitch/mosaic.json")
-        roof = measured_roof_mask(ds, info, self.name)
-        nse = ds.read_image("stitch/nse_mask.png", cv2.IMREAD_GRAYSCALE) > 127
+        mosaic = Mosaic.load(ds)
+        roof = mosaic.measured_roof(ds, self.name)
+        nse = NseObjects.read_mask(ds)
         if roof.shape != nse.shape:
             raise ValueError(f"the NSE mask ({nse.shape[1]}x{nse.shape[0]}) and the roof mask "
                              f"({roof.shape[1]}x{roof.shape[0]}) differ in size: re-run nse after stitch")
-        mpp = info.get("m_per_px")
-        rmse = info.get("rmse_px")
-        nse_info = ds.read_json("nse.json") if ds.has("nse.json") else {}
-        nse_sigma = nse_info.get("edge_sigma_px") if isinstance(nse_info, dict) else None
-        occ = occupancy(roof, nse, mpp, nse_sigma if isinstance(nse_sigma, (int, float)) else edge_sigma_px(rmse),
-                        edge_sigma_px(rmse))
-        objects = layout_objects(nse & roof, mpp, info.get("enu_from_canvas"))
-        notes = []
-        if not info.get("anchored"):
-            notes.append("the mosaic is not anchored on the telemetry: areas in pixels only, no ENU positions")
-        if len(info.get("mosaics", [])) > 1:
-            notes.append(f"the chain broke into {len(info['mosaics'])} mosaics: occupancy of the largest "
-                         f"({info.get('frames_used')} of {info.get('frames_total')} frames)")
-        other, per_building = None, None
-        if ds.has("roof_area.json"):
-            other, per_building, missing = roof_area_stage_areas(ds.read_json("roof_area.json"))
-            if other is not None and occ["roof_area_m2"]:
-                notes.append(f"roof area on the mosaic {occ['roof_area_m2']:.1f} m2, roof_area stage {other:.1f} m2"
-                             + (f" (no area there for {', '.join(missing)})" if missing else ""))
-        record = {
-            "occupancy_pct": occ["occupancy_pct"], "occupancy_uncertainty_pct": occ["occupancy_uncertainty_pct"],
-            "nse_edge_sigma_px": occ["nse_edge_sigma_px"], "roof_edge_sigma_px": occ["roof_edge_sigma_px"],
-            "roof_area_m2": occ["roof_area_m2"],
-            "nse_area_m2": occ["nse_area_m2"], "roof_px": occ["roof_px"], "nse_px": occ["nse_px"],
-            "nse_outside_roof_px": occ["nse_outside_roof_px"], "m_per_px": mpp, "anchored": bool(info.get("anchored")),
-            "roof_source": info.get("roof_source"), "frames_used": info.get("frames_used"),
-            "mosaic_rmse_px": info.get("rmse_px"), "objects": objects, "roof_area_stage_m2": other,
-            "roof_area_stage_buildings_m2": per_building,
-        }
-        ds.write_json("roof_layout.json", record, by=self.name)
-        mosaic = ds.read_image("stitch/mosaic.png", cv2.IMREAD_COLOR)
-        picture = ds.write_picture(self.name, "roof_layout_overlay.jpg", overlay_picture(mosaic, roof, nse, objects))
-        r = lambda v, d: None if v is None else round(v, d)  # noqa: E731
-        return StageOutput(figures={
-            "occupancy_pct": Figure(r(occ["occupancy_pct"], 3), "%", "NSE area inside the roof over the roof area"),
-            "occupancy_uncertainty_pct": Figure(r(occ["occupancy_uncertainty_pct"], 3), "%",
-                                                "1 sigma: the NSE and roof outlines' edge error (half a pixel, "
-                                                "the mosaic's misfit, the detector's closing) along their length"),
-            "roof_area_m2": Figure(r(occ["roof_area_m2"], 2), "m2", "roof area on the mosaic (the roof_mask stage's "
-                                   "masks fused, through the mosaic's GSD)", **mosaic_area_provenance(info)),
-            "nse_area_m2": Figure(r(occ["nse_area_m2"], 3), "m2", "NSE area inside the roof",
-                                  **mosaic_area_provenance(info)),
-            "objects": Figure(len(objects), "objects", "connected NSE regions on the roof"),
-            "frames_used": Figure(info.get("frames_used"), "frames", "frames in the mosaic"),
-            "mosaic_rmse_px": Figure(info.get("rmse_px"), "px", "RMS disagreement of matched points in the mosaic"),
-            "anchored": Figure("yes" if info.get("anchored") else "no", "", "mosaic placed on the GPS track and yaw"),
-        }, pictures=[picture], notes=notes)
+        nse_sigma = NseObjects.load(ds).edge_sigma_px if NseObjects.exists(ds) else None
+        roof_area = ds.read_json("roof_area.json") if ds.has("roof_area.json") else None
+        record, notes = layout_record(mosaic, roof, nse, nse_sigma, roof_area)
+        record.save(ds, by=self.name)
+        picture = ds.write_picture(self.name, "roof_layout_overlay.jpg",
+                                   overlay_picture(Mosaic.read_image(ds), roof, nse, record.objects))
+        return StageOutput(figures=layout_figures(record, mosaic), pictures=[picture], notes=notes)
+
+
+def layout_record(mosaic: Mosaic, roof: np.ndarray, nse: np.ndarray, nse_edge_sigma_px: float | None,
+                  roof_area: dict | None) -> tuple[Occupancy, list[str]]:
+    """The occupancy and the objects of the NSE mask inside the roof on ``mosaic``, and the notes;
+    ``nse_edge_sigma_px``: the nse stage's edge error (None: the mosaic's own), ``roof_area``: the
+    roof_area stage's ``roof_area.json`` (None: not run)."""
+    mpp, rmse = mosaic.m_per_px, mosaic.rmse_px
+    occ = occupancy(roof, nse, mpp,
+                    nse_edge_sigma_px if isinstance(nse_edge_sigma_px, (int, float)) else edge_sigma_px(rmse),
+                    edge_sigma_px(rmse))
+    objects = [LayoutObject(**o) for o in layout_objects(nse & roof, mpp, mosaic.enu_from_canvas)]
+    notes = []
+    if not mosaic.anchored:
+        notes.append("the mosaic is not anchored on the telemetry: areas in pixels only, no ENU positions")
+    if len(mosaic.mosaics) > 1:
+        notes.append(f"the chain broke into {len(mosaic.mosaics)} mosaics: occupancy of the largest "
+                     f"({mosaic.frames_used} of {mosaic.frames_total} frames)")
+    other, per_building = None, None
+    if roof_area is not None:
+        other, per_building, missing = roof_area_stage_areas(roof_area)
+        if other is not None and occ["roof_area_m2"]:
+            notes.append(f"roof area on the mosaic {occ['roof_area_m2']:.1f} m2, roof_area stage {other:.1f} m2"
+                         + (f" (no area there for {', '.join(missing)})" if missing else ""))
+    record = Occupancy(
+        occupancy_pct=occ["occupancy_pct"], occupancy_uncertainty_pct=occ["occupancy_uncertainty_pct"],
+        nse_edge_sigma_px=occ["nse_edge_sigma_px"], roof_edge_sigma_px=occ["roof_edge_sigma_px"],
+        roof_area_m2=occ["roof_area_m2"], nse_area_m2=occ["nse_area_m2"], roof_px=occ["roof_px"],
+        nse_px=occ["nse_px"], nse_outside_roof_px=occ["nse_outside_roof_px"], m_per_px=mpp,
+        anchored=bool(mosaic.anchored), roof_source=mosaic.roof_source, frames_used=mosaic.frames_used,
+        mosaic_rmse_px=mosaic.rmse_px, objects=objects, roof_area_stage_m2=other,
+        roof_area_stage_buildings_m2=per_building)
+    return record, notes
+
+
+def layout_figures(record: Occupancy, mosaic: Mosaic) -> dict[str, Figure]:
+    r = lambda v, d: None if v is None else round(v, d)  # noqa: E731
+    return {
+        "occupancy_pct": Figure(r(record.occupancy_pct, 3), "%", "NSE area inside the roof over the roof area"),
+        "occupancy_uncertainty_pct": Figure(r(record.occupancy_uncertainty_pct, 3), "%",
+                                            "1 sigma: the NSE and roof outlines' edge error (half a pixel, "
+                                            "the mosaic's misfit, the detector's closing) along their length"),
+        "roof_area_m2": Figure(r(record.roof_area_m2, 2), "m2", "roof area on the mosaic (the roof_mask stage's "
+                               "masks fused, through the mosaic's GSD)", **mosaic.area_provenance()),
+        "nse_area_m2": Figure(r(record.nse_area_m2, 3), "m2", "NSE area inside the roof", **mosaic.area_provenance()),
+        "objects": Figure(len(record.objects), "objects", "connected NSE regions on the roof"),
+        "frames_used": Figure(mosaic.frames_used, "frames", "frames in the mosaic"),
+        "mosaic_rmse_px": Figure(mosaic.rmse_px, "px", "RMS disagreement of matched points in the mosaic"),
+        "anchored": Figure("yes" if mosaic.anchored else "no", "", "mosaic placed on the GPS track and yaw"),
+    }
 
 
 def roof_area_stage_areas(ra) -> tuple[float | None, dict | None, list[str]]:
@@ -173,7 +169,7 @@ def roof_area_stage_areas(ra) -> tuple[float | None, dict | None, list[str]]:
     return (sum(per.values()) if per else None), (per or None), missing
 
 
-def overlay_picture(mosaic: np.ndarray, roof: np.ndarray, nse: np.ndarray, objects: list[dict]) -> np.ndarray:
+def overlay_picture(mosaic: np.ndarray, roof: np.ndarray, nse: np.ndarray, objects: list) -> np.ndarray:
     from uvrsab_gcs.overlay_legend import tinted, with_legend
 
     out = mosaic.copy()
@@ -183,7 +179,7 @@ def overlay_picture(mosaic: np.ndarray, roof: np.ndarray, nse: np.ndarray, objec
     out[inside] = (0.4 * out[inside] + 0.6 * np.array([0, 0, 255])).astype(np.uint8)
     t = max(2, out.shape[1] // 700)
     for o in objects:
-        x, y, w, h = o["bbox_px"]
+        x, y, w, h = o.bbox_px if isinstance(o, LayoutObject) else o["bbox_px"]
         cv2.rectangle(out, (x, y), (x + w, y + h), (0, 255, 255), t)
     side = max(out.shape[:2])
     if side > 2000:

@@ -21,14 +21,16 @@ from typing import Any
 import cv2
 import numpy as np
 
+from uvrsab_gcs.artefacts.roof_masks import RoofMaskFrame, RoofMasks
 from uvrsab_gcs.camera_pose import pose_rotation, project_enu
 from uvrsab_gcs.errors import UserError
+from uvrsab_gcs.image_masks import boundary_mask, component_at, touches_border
 from uvrsab_gcs.overlay_legend import tinted, with_legend
 from uvrsab_gcs.settings_fields import setting
 from uvrsab_gcs.stages import Figure, Stage, StageOutput, make_settings
 
 from .backends import OnnxRoofModel, clahe, tta_average, undistort_maps
-from .classical import classical_probability, component_at, fill_holes
+from .classical import classical_probability, fill_small_holes
 
 
 @dataclass
@@ -74,30 +76,23 @@ class RoofMaskSettings:
     onnx_layout: str = setting("nchw", "the ONNX model's tensor layout", choices=("nchw", "nhwc"))
 
 
-def touches_border(mask: np.ndarray, border_px: int = 2) -> bool:
-    b = max(1, int(border_px))
-    return bool(mask[:b].any() or mask[-b:].any() or mask[:, :b].any() or mask[:, -b:].any())
-
-
-def example_rank(entry: dict, mask: np.ndarray | None = None) -> tuple | None:
+def example_rank(entry: RoofMaskFrame, mask: np.ndarray | None = None) -> tuple | None:
     """How well a frame shows its roof, for the stage's example picture (None: no roof), best
     highest: the mask of a building the flight is for (seeded from the site's footprint) before a
     mask seeded at the frame's centre (with no footprint in view: a roof that may not be the one
     flown, or a patch of paving); then a mask clear of the border (the whole roof in view); then
     the largest share of the frame that is roof, less the part of its outline on the frame's
     border (the roof seen big, and as much of its edge as the frame holds)."""
-    if not entry.get("roof_fraction"):
+    if not entry.roof_fraction:
         return None
-    share = float(entry["roof_fraction"])
-    if mask is not None and entry.get("touches_border"):
-        m = np.pad(np.asarray(mask, bool), 1)
-        inner = m[1:-1, 1:-1] & m[:-2, 1:-1] & m[2:, 1:-1] & m[1:-1, :-2] & m[1:-1, 2:]
-        edge = np.asarray(mask, bool) & ~inner
+    share = float(entry.roof_fraction)
+    if mask is not None and entry.touches_border:
+        edge = boundary_mask(mask)
         ring = np.zeros_like(edge)
         ring[[0, -1], :] = ring[:, [0, -1]] = True
         total = int(edge.sum())
         share *= 1.0 - (int((edge & ring).sum()) / total if total else 1.0)
-    return (bool(entry.get("buildings")), not entry.get("touches_border"), share)
+    return (bool(entry.buildings), not entry.touches_border, share)
 
 
 def footprint_prior(building, pose, K: np.ndarray, size_px: tuple[int, int], dist=None) -> np.ndarray | None:
@@ -136,10 +131,10 @@ def footprint_prior(building, pose, K: np.ndarray, size_px: tuple[int, int], dis
 class RoofMaskStage(Stage):
     name = "roof_mask"
     description = "roof mask per frame (classical GrabCut seeded by the site, or an ONNX segmenter; optional TTA)"
-    version = "3"
+    version = "4"  # 4: roof_mask.json carries its schema tag (uvrsab.roof_masks/1)
     reads = ("frames", "frames.json", "camera.json")
     optional_reads = ("poses.json",)
-    writes = ("masks/roof_mask", "roof_mask.json")
+    writes = (RoofMasks.MASKS, RoofMasks.FILE)
     modes = ("roof",)
     libraries = ("opencv-python-headless", "onnxruntime")
     Settings = RoofMaskSettings
@@ -231,7 +226,7 @@ class RoofMaskStage(Stage):
         mask = component_at(mask, None if prior is None else np.asarray(prior) > 0)
         if mask.sum() < max(25, s.min_roof_frac * mask.size):
             return np.zeros(mask.shape, bool)  # a speck is no roof
-        return fill_holes(mask, s.fill_holes_frac)
+        return fill_small_holes(mask, s.fill_holes_frac)
 
     # -- the stage ---------------------------------------------------------------------------
 
@@ -250,7 +245,7 @@ class RoofMaskStage(Stage):
         self.backend_of(s)  # a bad model fails here, before any frame
         backend = "classical" if s.backend == "classical" else s.backend
         per_frame, pictures_src = [], None
-        with ds.writing_masks(self.name) as masks:
+        with RoofMasks.writing_masks(ds) as masks:
             for i, frame in enumerate(frames):
                 img = ds.frame_image(frame)
                 if img.shape[1] != size[0] or img.shape[0] != size[1]:
@@ -259,17 +254,17 @@ class RoofMaskStage(Stage):
                 mask, used = self._frame_mask(img, frame, buildings, K, dist, s,
                                               list(site.buildings.values()) if site else None)
                 masks.write(frame, mask)
-                entry = {"frame": frame.file, "backend": backend, "tta": bool(s.tta),
-                         "touches_border": touches_border(mask, s.border_px) if mask.any() else None,
-                         "roof_fraction": round(float(mask.mean()), 6), "buildings": used,
-                         "seed": "site" if used else "centre"}
+                entry = RoofMaskFrame(frame=frame.file, backend=backend, tta=bool(s.tta),
+                                      touches_border=touches_border(mask, s.border_px) if mask.any() else None,
+                                      roof_fraction=round(float(mask.mean()), 6), buildings=used,
+                                      seed="site" if used else "centre")
                 per_frame.append(entry)
                 rank = example_rank(entry, mask)
                 if rank is not None and (pictures_src is None or rank > pictures_src[2]):
                     pictures_src = (img, mask, rank)
                 ctx.progress((i + 1) / len(frames), frame.file)
-        found = [e for e in per_frame if e["roof_fraction"] > 0]
-        ds.write_json("roof_mask.json", {"settings": dataclasses.asdict(s), "frames": per_frame}, by=self.name)
+        found = [e for e in per_frame if e.roof_fraction > 0]
+        RoofMasks(dataclasses.asdict(s), per_frame).save(ds, by=self.name)
         notes, pictures = [], []
         if not found:
             raise ValueError("no roof found in any frame (try backend onnx:PATH, or check the site footprints)")
@@ -282,13 +277,13 @@ class RoofMaskStage(Stage):
             overlay = with_legend(overlay, [(tinted((128, 128, 128), (0, 0, 255), 0.5), "roof mask"),
                                             ((0, 255, 255), "mask outline")], outline=("mask outline",))
             pictures.append(ds.write_picture(self.name, "roof_mask_overlay.jpg", overlay))
-        clear = [e for e in found if not e["touches_border"]]
+        clear = [e for e in found if not e.touches_border]
         if not clear:
             notes.append("every roof mask touches the frame border: the roof is not fully visible in any frame")
         return StageOutput(figures={
             "frames_masked": Figure(len(found), "frames", "frames with a roof mask"),
             "frames_clear": Figure(len(clear), "frames", "frames whose roof mask does not touch the border"),
-            "roof_fraction_mean": Figure(round(100 * float(np.mean([e["roof_fraction"] for e in found])), 2), "%",
+            "roof_fraction_mean": Figure(round(100 * float(np.mean([e.roof_fraction for e in found])), 2), "%",
                                          "mean share of roof pixels in the frames with a roof"),
             "backend": Figure(backend, "", "segmentation backend"),
             "tta": Figure("on" if s.tta else "off", "", "test-time augmentation (4 rotations x 2 flips)"),

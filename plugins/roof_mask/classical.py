@@ -19,15 +19,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-
-def vegetation(image_bgr: np.ndarray, threshold: float = 0.1) -> np.ndarray:
-    """Boolean vegetation mask from the ExGR index (green clearly above red and blue)."""
-    img = image_bgr.astype(np.float32)
-    b, g, r = img[..., 0], img[..., 1], img[..., 2]
-    total = b + g + r + 1e-6
-    rn, gn, bn = r / total, g / total, b / total
-    exgr = (2 * gn - rn - bn) - (1.4 * rn - gn)
-    return (exgr > threshold) & (g >= b) & (total > 30.0)
+from uvrsab_gcs.image_masks import component_at, fill_holes, vegetation_mask
 
 
 def _disc(radius_px: int) -> np.ndarray:
@@ -35,40 +27,9 @@ def _disc(radius_px: int) -> np.ndarray:
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
 
 
-def fill_holes(mask: np.ndarray, max_frac: float = 1.0) -> np.ndarray:
-    """Fill holes of a boolean mask smaller than ``max_frac`` of the mask's area."""
-    m = mask.astype(np.uint8)
-    contours, hierarchy = cv2.findContours(m, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
-    if hierarchy is None:
-        return mask.astype(bool)
-    area = float(m.sum())
-    holes = [c for c, h in zip(contours, hierarchy[0]) if h[3] >= 0 and cv2.contourArea(c) < max_frac * area]
-    cv2.drawContours(m, holes, -1, 1, -1)
-    return m > 0
-
-
-def component_at(mask: np.ndarray, prior: np.ndarray | None = None, point_xy: tuple[float, float] | None = None) -> np.ndarray:
-    """The connected component of ``mask`` that overlaps ``prior`` most, else the one nearest
-    ``point_xy`` (default: the image centre). Empty when the mask is empty."""
-    n, lab, stats, cents = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
-    if n <= 1:
-        return np.zeros(mask.shape, bool)
-    if prior is not None and prior.any():
-        overlap = np.bincount(lab[prior > 0].ravel(), minlength=n)
-        overlap[0] = 0
-        if overlap.max() > 0:
-            return lab == int(np.argmax(overlap))
-    h, w = mask.shape
-    cx, cy = point_xy if point_xy is not None else ((w - 1) / 2.0, (h - 1) / 2.0)
-    if 0 <= int(cy) < h and 0 <= int(cx) < w and lab[int(cy), int(cx)] > 0:
-        return lab == lab[int(cy), int(cx)]
-    best, best_d = 1, np.inf
-    for k in range(1, n):
-        ys, xs = np.nonzero(lab == k)
-        d = float(np.min((xs - cx) ** 2 + (ys - cy) ** 2))
-        if d < best_d:
-            best, best_d = k, d
-    return lab == best
+def fill_small_holes(mask: np.ndarray, max_frac: float = 1.0) -> np.ndarray:
+    """Holes of a boolean mask smaller than ``max_frac`` of the mask's own area filled."""
+    return fill_holes(mask, max_frac * float(np.count_nonzero(mask)))
 
 
 def centre_seed(image_bgr: np.ndarray, veg: np.ndarray, min_frac: float = 0.01, max_frac: float = 0.45,
@@ -109,7 +70,7 @@ def centre_seed(image_bgr: np.ndarray, veg: np.ndarray, min_frac: float = 0.01, 
         best[cy - r:cy + r, cx - r:cx + r] = True
     best = cv2.morphologyEx(best.astype(np.uint8), cv2.MORPH_CLOSE, _disc(max(2, min(h, w) // 60))) > 0
     best = component_at(best & ~veg, point_xy=(cx, cy)) if (best & ~veg).any() else best
-    return fill_holes(best)
+    return fill_small_holes(best)
 
 
 def grabcut_probability(image_bgr: np.ndarray, prior: np.ndarray, margin_px: float, iterations: int = 4,
@@ -155,11 +116,11 @@ def centre_probability(small: np.ndarray, veg: np.ndarray, margin_frac: float, i
     sh, sw = small.shape[:2]
     k = min(1.0, seed_px / max(sh, sw))
     tiny = cv2.resize(small, (max(1, round(sw * k)), max(1, round(sh * k))), interpolation=cv2.INTER_AREA) if k < 1 else small
-    seed = centre_seed(tiny, vegetation(tiny))
+    seed = centre_seed(tiny, vegetation_mask(tiny))
     # the first, coarse pass on an image of at most first_px
     k = min(1.0, first_px / max(sh, sw))
     tiny = cv2.resize(small, (max(1, round(sw * k)), max(1, round(sh * k))), interpolation=cv2.INTER_AREA) if k < 1 else small
-    veg_tiny = vegetation(tiny)
+    veg_tiny = vegetation_mask(tiny)
     th, tw = tiny.shape[:2]
     seed = cv2.resize(seed.astype(np.uint8), (tw, th), interpolation=cv2.INTER_NEAREST) > 0
     gc = np.full((th, tw), cv2.GC_BGD, np.uint8)
@@ -176,7 +137,7 @@ def centre_probability(small: np.ndarray, veg: np.ndarray, margin_frac: float, i
     roof = component_at(first >= 0.5, point_xy=((sw - 1) / 2, (sh - 1) / 2))
     if not roof.any():
         return first
-    roof = fill_holes(roof)
+    roof = fill_small_holes(roof)
     # a border of certain background as wide as the band (twice that, as with a site prior, took
     # 10 % more time here for no better RID IoU)
     m = max(3.0, margin_frac * float(np.sqrt(roof.sum())))
@@ -260,7 +221,7 @@ def classical_probability(image_bgr: np.ndarray, prior: np.ndarray | None = None
     if float(image_bgr[::2, ::2].std()) < 2.0:  # a flat image: nothing to find (every other pixel tells)
         return np.zeros((h, w), np.float32)
     sh, sw = small.shape[:2]
-    veg = vegetation(small)
+    veg = vegetation_mask(small)
     if exclude is not None and np.asarray(exclude).any():
         veg = veg | (cv2.resize(np.asarray(exclude).astype(np.uint8), (sw, sh), interpolation=cv2.INTER_NEAREST) > 0)
     if prior is not None and np.asarray(prior).any():

@@ -32,9 +32,12 @@ from typing import Any, Callable
 import cv2
 import numpy as np
 
+from uvrsab_gcs.artefacts.mosaic import Mosaic, gsd_figure, measured_roof, mosaic_area_provenance  # noqa: F401
+from uvrsab_gcs.artefacts.roof_masks import RoofMasks
 from uvrsab_gcs.errors import UserError
+from uvrsab_gcs.image_masks import fill_holes
 from uvrsab_gcs.settings_fields import setting
-from uvrsab_gcs.stages import Figure, MeasurementUnavailable, Stage, StageOutput, make_settings
+from uvrsab_gcs.stages import Figure, Stage, StageOutput, make_settings
 
 from .canvas import Canvas, blend, feather_weight, fuse_masks, plan_canvas
 from .chain import ChainResult, ChainSettings, stitch_chain, work_grey
@@ -101,11 +104,11 @@ def _undistorter(camera_info, size_px):
 class StitchStage(Stage):
     name = "stitch"
     description = "roof mosaic: chained LK/RANSAC stitching anchored on the telemetry, global least squares"
-    version = "2"
+    version = "3"  # 3: mosaic.json carries its schema tag (uvrsab.mosaic/1)
     reads = ("frames", "frames.json")
-    optional_reads = ("camera.json", "poses.json", "masks/roof_mask")
-    # stitch/roof_mask.png too, but only when the roof_mask stage's masks are there (see the docstring)
-    writes = ("stitch/mosaic.png", "stitch/mosaic.json", "figures/stitch_mosaic.jpg")
+    optional_reads = ("camera.json", "poses.json", RoofMasks.MASKS)
+    # Mosaic.ROOF_MASK too, but only when the roof_mask stage's masks are there (see the docstring)
+    writes = (Mosaic.IMAGE, Mosaic.FILE, "figures/stitch_mosaic.jpg")
     modes = ("roof",)
     libraries = ("opencv-python-headless", "scipy")
     Settings = StitchSettings
@@ -171,7 +174,7 @@ class StitchStage(Stage):
     def _info(chain: ChainResult, comps, canvases, n: int, timing: dict) -> dict:
         mosaics = []
         for q, (comp, cv_) in enumerate(zip(comps, canvases)):
-            entry = {"image": "stitch/mosaic.png" if q == 0 else f"stitch/mosaic_part{q + 1}.png",
+            entry = {"image": Mosaic.image_name(q),
                      "frames": list(comp), "canvas_px": [cv_.width_px, cv_.height_px],
                      "units": chain.units, "m_per_px": cv_.units_per_px if chain.anchored else None}
             if chain.anchored:
@@ -204,134 +207,119 @@ class StitchStage(Stage):
         frames = ds.frames()
         if len(frames) < 2:
             raise ValueError("the dataset holds fewer than two frames: nothing to stitch (ingest at a higher --fps)")
-        camera_info = None
-        K = None
-        if ds.has("camera.json"):
-            cam, K, size = ds.camera()
-            camera_info = (K, cam.distortion, bool(ds.read_json("camera.json").get("undistorted")))
-        first = ds.frame_image(frames[0])
-        undistort = _undistorter(camera_info, (first.shape[1], first.shape[0]))
+        K, undistort = self._camera(ds, frames[0])
         get = (lambda k: undistort(ds.frame_image(frames[k]))) if undistort else (lambda k: ds.frame_image(frames[k]))
         fixes = [(f.pose.east_m, f.pose.north_m) if f.pose is not None and f.pose.enu_m is not None else None
                  for f in frames]
-        yaws = [_yaw_of(f.pose) for f in frames]
-        notes = []
-        if not any(fixes):
-            notes.append("no synced GPS positions: the mosaic is in pixels, not anchored")
-        res = self.stitch_images(get, len(frames), fixes, yaws, s, ctx.progress, altitude_gsd(frames, K))
-        info = res.info
-        info["frames"] = [{"file": frames[k].file, "index": frames[k].index,
-                           "mosaic": next((q for q, c in enumerate(res.components) if k in c), None),
-                           "canvas_from_frame": None if k not in res.matrices else np.round(res.matrices[k], 6).tolist()}
-                          for k in range(len(frames))]
-        roof, source = self._roof_on_mosaic(ds, frames, res, s, undistort)
-        info["roof_source"] = source
-        info["roof_measured"] = roof is not None
-        info["roof_mask"] = ROOF_MASK if roof is not None else None
-        info["roof_threshold"] = s.roof_threshold
-        ds.write_image("stitch/mosaic.png", res.images[0], by=self.name)
-        for q in range(1, len(res.images)):
-            ds.write_image(f"stitch/mosaic_part{q + 1}.png", res.images[q], by=self.name)
-        if roof is not None:
-            ds.write_image(ROOF_MASK, (roof > 0).astype(np.uint8) * 255, by=self.name)
-        else:  # a roof mask of an earlier run (from masks since removed) is not this mosaic's
-            ds.path(ROOF_MASK).unlink(missing_ok=True)
+        notes = [] if any(fixes) else ["no synced GPS positions: the mosaic is in pixels, not anchored"]
+        res = self.stitch_images(get, len(frames), fixes, [_yaw_of(f.pose) for f in frames], s, ctx.progress,
+                                 altitude_gsd(frames, K))
+        have = [RoofMasks.has_mask(ds, frames[k]) for k in res.components[0]]
+
+        def roof_mask_of(q: int) -> np.ndarray:  # the q-th frame of the largest mosaic, as the frames are
+            m = RoofMasks.read_mask(ds, frames[res.components[0][q]]).astype(np.uint8)
+            return undistort(m) if undistort else m
+
+        first = ds.frame_image(frames[res.components[0][0]])
+        roof, source = roof_on_mosaic(res, have, roof_mask_of, (first.shape[1], first.shape[0]), s.roof_threshold,
+                                      max(1, len(ds.capture.get("buildings") or [])))
+        mosaic = Mosaic(**res.info, frames=frame_table(frames, res), roof_source=source,
+                        roof_measured=roof is not None, roof_mask=Mosaic.ROOF_MASK if roof is not None else None,
+                        roof_threshold=s.roof_threshold)
+        if roof is None:
             notes.append(f"no roof mask on the mosaic: {source}")
-        ds.write_json("stitch/mosaic.json", info, by=self.name)
-        preview = res.images[0]
-        side = max(preview.shape[:2])
-        if side > 2000:
-            preview = cv2.resize(preview, None, fx=2000 / side, fy=2000 / side, interpolation=cv2.INTER_AREA)
-        picture = ds.write_picture(self.name, "stitch_mosaic.jpg", preview)
-        notes += list(info["notes"])
-        if info["breaks"]:
-            notes.append(f"the chain broke at {len(info['breaks'])} consecutive pairs (first: frames "
-                         f"{info['breaks'][0]['i']}-{info['breaks'][0]['j']}: {info['breaks'][0]['reason']})")
-        if len(res.images) > 1:
-            notes.append(f"{len(res.images)} separate mosaics: the report's figures are for the largest "
-                         f"({info['frames_used']} of {len(frames)} frames)")
-        figures = {
-            "frames_used": Figure(info["frames_used"], "frames", "frames in the largest mosaic"),
-            "mosaics": Figure(len(res.images), "", "separate mosaics (more than one when the chain breaks)"),
-            "mosaic_rmse_px": Figure(info["rmse_px"], "px", "RMS disagreement of matched points after the solve"),
-            "anchored": Figure("yes" if info["anchored"] else "no", "", "placed on the GPS track and yaw"),
-            "gsd_m": gsd_figure(info),
-            "gps_residual_m": Figure(info["gps_residual_m"], "m", "RMS of frame centres against their GPS fixes"),
-            "placement_ms": Figure(None if info["timing"]["placement_ms_median"] is None
-                                   else round(info["timing"]["placement_ms_median"], 1), "ms",
-                                   "median time to place a new frame on the chain"),
-        }
-        return StageOutput(figures=figures, pictures=[picture], notes=notes)
+        mosaic.save(ds, by=self.name, images=res.images, roof=roof)
+        picture = ds.write_picture(self.name, "stitch_mosaic.jpg", preview(res.images[0]))
+        return StageOutput(figures=stitch_figures(mosaic, len(res.images)), pictures=[picture],
+                           notes=notes + stitch_notes(mosaic, len(res.images), len(frames)))
 
-    def _roof_on_mosaic(self, ds, frames, res: MosaicResult, s: StitchSettings,
-                        undistort) -> tuple[np.ndarray | None, str]:
-        """The roof on the largest mosaic from the roof_mask stage's per-frame masks, and where it
-        came from; (None, why) without enough of them (the site's footprints are a rough map: they
-        never stand in for a measured roof)."""
-        comp = res.components[0]
-        cv_ = res.canvases[0]
-        first = ds.frame_image(frames[comp[0]])
-        fsize = (first.shape[1], first.shape[0])
-        mats = [res.matrices[k] for k in comp]
-        have = [ds.has_mask("roof_mask", frames[k]) for k in comp]
-        if comp and sum(have) >= max(1, len(comp) // 3):
-            # frames where the segmentation found no roof have no mask: they do not vote
-            def mask(q):
-                if not have[q]:
-                    return None
-                m = ds.read_mask("roof_mask", frames[comp[q]]).astype(np.uint8)
-                return (undistort(m) if undistort else m).astype(np.float32)
-            vote = fuse_masks(mask, mats, cv_, fsize)
-            roof = (vote >= s.roof_threshold) & res.coverage[0]
-            # a neighbour's roof segmented in a few frames is not this roof: keep the largest
-            # region per building of the capture
-            roof = _largest_regions(roof, max(1, len(ds.capture.get("buildings") or [])))
-            return _fill_holes(roof), (f"roof_mask stage (per-frame masks warped and fused, {sum(have)} of "
-                                       f"{len(comp)} frames)")
-        return None, (f"none: the roof_mask stage's masks cover {sum(have)} of the mosaic's {len(comp)} frames "
-                      f"(at least {max(1, len(comp) // 3)} needed; the site outline is a map and is not used)")
+    @staticmethod
+    def _camera(ds, first_frame):
+        """The camera matrix (None without camera.json) and an undistortion of the frames (None
+        when they need none)."""
+        if not ds.has("camera.json"):
+            return None, None
+        cam, K, _ = ds.camera()
+        first = ds.frame_image(first_frame)
+        camera_info = (K, cam.distortion, bool(ds.read_json("camera.json").get("undistorted")))
+        return K, _undistorter(camera_info, (first.shape[1], first.shape[0]))
 
 
-ROOF_MASK = "stitch/roof_mask.png"
+def frame_table(frames, res: MosaicResult) -> list[dict]:
+    """Per frame its file, index, mosaic (None: left out) and 2x3 canvas-from-frame transform."""
+    return [{"file": frames[k].file, "index": frames[k].index,
+             "mosaic": next((q for q, c in enumerate(res.components) if k in c), None),
+             "canvas_from_frame": None if k not in res.matrices else np.round(res.matrices[k], 6).tolist()}
+            for k in range(len(frames))]
 
 
-def measured_roof_mask(ds, info: dict, stage: str) -> np.ndarray:
-    """The measured roof on the mosaic (bool, the mosaic's size) for a stage that measures on it;
-    ``MeasurementUnavailable`` with what to run when stitch wrote none (no roof masks) or it is
-    empty. A mosaic.json of an older stitch (no ``roof_measured``) counts only a roof that its
+def roof_on_mosaic(res: MosaicResult, have: list[bool], mask_of: Callable[[int], np.ndarray],
+                   frame_size_px: tuple[int, int], threshold: float, buildings: int) -> tuple[np.ndarray | None, str]:
+    """The roof on the largest mosaic from the roof_mask stage's per-frame masks (``mask_of(q)``
+    for the q-th frame of the mosaic where ``have[q]``), and where it came from; (None, why)
+    without enough of them (the site's footprints are a rough map: they never stand in for a
+    measured roof)."""
+    comp = res.components[0]
+    if comp and sum(have) >= max(1, len(comp) // 3):
+        # frames where the segmentation found no roof have no mask: they do not vote
+        vote = fuse_masks(lambda q: mask_of(q).astype(np.float32) if have[q] else None,
+                          [res.matrices[k] for k in comp], res.canvases[0], frame_size_px)
+        roof = (vote >= threshold) & res.coverage[0]
+        # a neighbour's roof segmented in a few frames is not this roof: keep the largest region
+        # per building of the capture
+        roof = _largest_regions(roof, buildings)
+        return fill_holes(roof), (f"roof_mask stage (per-frame masks warped and fused, {sum(have)} of "
+                                  f"{len(comp)} frames)")
+    return None, (f"none: the roof_mask stage's masks cover {sum(have)} of the mosaic's {len(comp)} frames "
+                  f"(at least {max(1, len(comp) // 3)} needed; the site outline is a map and is not used)")
+
+
+def preview(image: np.ndarray, max_side_px: int = 2000) -> np.ndarray:
+    side = max(image.shape[:2])
+    if side > max_side_px:
+        return cv2.resize(image, None, fx=max_side_px / side, fy=max_side_px / side, interpolation=cv2.INTER_AREA)
+    return image
+
+
+def stitch_notes(mosaic: Mosaic, n_mosaics: int, n_frames: int) -> list[str]:
+    notes = list(mosaic.notes)
+    if mosaic.breaks:
+        b = mosaic.breaks[0]
+        notes.append(f"the chain broke at {len(mosaic.breaks)} consecutive pairs (first: frames "
+                     f"{b['i']}-{b['j']}: {b['reason']})")
+    if n_mosaics > 1:
+        notes.append(f"{n_mosaics} separate mosaics: the report's figures are for the largest "
+                     f"({mosaic.frames_used} of {n_frames} frames)")
+    return notes
+
+
+def stitch_figures(mosaic: Mosaic, n_mosaics: int) -> dict[str, Figure]:
+    placement = mosaic.timing["placement_ms_median"]
+    return {
+        "frames_used": Figure(mosaic.frames_used, "frames", "frames in the largest mosaic"),
+        "mosaics": Figure(n_mosaics, "", "separate mosaics (more than one when the chain breaks)"),
+        "mosaic_rmse_px": Figure(mosaic.rmse_px, "px", "RMS disagreement of matched points after the solve"),
+        "anchored": Figure("yes" if mosaic.anchored else "no", "", "placed on the GPS track and yaw"),
+        "gsd_m": mosaic.gsd_figure(),
+        "gps_residual_m": Figure(mosaic.gps_residual_m, "m", "RMS of frame centres against their GPS fixes"),
+        "placement_ms": Figure(None if placement is None else round(placement, 1), "ms",
+                               "median time to place a new frame on the chain"),
+    }
+
+
+ROOF_MASK = Mosaic.ROOF_MASK
+
+
+def measured_roof_mask(ds, info: dict | Mosaic, stage: str) -> np.ndarray:
+    """The measured roof on the mosaic (see ``Mosaic.measured_roof``) from the mosaic or its
+    JSON as a dict; a dict of an older stitch (no ``roof_measured``) counts only a roof that its
     ``roof_source`` says came from the roof_mask stage."""
-    fix = (f"run the roof_mask stage before stitch: uvrsab analyze {ds.root} --stage roof_mask --stage stitch "
-           f"--stage {stage}")
+    if isinstance(info, Mosaic):
+        return info.measured_roof(ds, stage)
     measured = info.get("roof_measured")
     if measured is None:
         measured = str(info.get("roof_source", "")).startswith("roof_mask stage")
-    if not measured or not ds.has(ROOF_MASK):
-        why = info.get("roof_source") or "no roof masks"
-        raise MeasurementUnavailable(f"no measured roof on the mosaic ({why})", fix)
-    roof = ds.read_image(ROOF_MASK, cv2.IMREAD_GRAYSCALE) > 127
-    if not roof.any():
-        raise MeasurementUnavailable(f"no roof on the mosaic: {ROOF_MASK} is empty (the roof masks fused to no roof)",
-                                     fix + " (look at the masks in masks/roof_mask)")
-    return roof
-
-
-def gsd_figure(info: dict) -> Figure:
-    """The mosaic's metres per pixel at the roof: measured (GPS metres over image pixels), or, when
-    the flight did not measure it, assumed from the altitude above take-off and the focal length."""
-    value = None if info.get("gsd_m") is None else round(info["gsd_m"], 5)
-    if info.get("gsd_measured", True) or value is None:
-        return Figure(value, "m/px", "measured ground-sampling distance at the roof (GPS metres over image pixels)")
-    return Figure(value, "m/px", "ground-sampling distance assumed from the altitude (not measured: too few "
-                  "tracked pairs)", provenance="assumed",
-                  source="median height above take-off / focal length (the roof is nearer: too coarse)")
-
-
-def mosaic_area_provenance(info: dict) -> dict:
-    """``Figure`` keywords for an area counted on the mosaic: measured when its scale was measured,
-    else assumed (the altitude's GSD, see ``gsd_figure``)."""
-    if info.get("gsd_measured", True):
-        return {}
-    return {"provenance": "assumed", "source": "the mosaic's scale is the altitude's GSD, not measured"}
+    return measured_roof(ds, bool(measured), info.get("roof_source"), stage)
 
 
 def altitude_gsd(frames, K) -> float | None:
@@ -351,13 +339,3 @@ def _largest_regions(mask: np.ndarray, count: int) -> np.ndarray:
         return mask
     keep = 1 + np.argsort(-stats[1:, cv2.CC_STAT_AREA])[:count]
     return np.isin(labels, keep)
-
-
-def _fill_holes(mask: np.ndarray) -> np.ndarray:
-    """Holes inside the roof (rooftop objects the segmentation left out) are roof."""
-    m = mask.astype(np.uint8)
-    contours, hierarchy = cv2.findContours(m, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
-    if hierarchy is not None:
-        holes = [c for c, h in zip(contours, hierarchy[0]) if h[3] >= 0]
-        cv2.drawContours(m, holes, -1, 1, -1)
-    return m > 0

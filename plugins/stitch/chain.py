@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Callable
 
 import cv2
 import numpy as np
@@ -343,12 +344,21 @@ def solve_least_squares(n: int, pairs: list[PairMatch], fixes: list, yaws: list,
     anchored, the chain's otherwise) the translations from the matched points and the GPS fixes,
     reweighted (Huber) twice. ``unit_m``: plane units per pixel, to express pixel sigmas."""
     idx = {k: c for c, k in enumerate(members)}
+    anchored = gsd is not None
+    mine = [p for p in pairs if p.i in idx and p.j in idx]
+    R = _solve_rotations(mine, yaws, gsd, s, init, members, idx)
+    return _solve_translations(mine, fixes, anchored, centre_px, s, init, members, idx, R, unit_m)
+
+
+def _solve_rotations(mine: list[PairMatch], yaws: list, gsd: float | None, s: ChainSettings,
+                     init: list[np.ndarray | None], members: list[int], idx: dict[int, int]) -> dict[int, np.ndarray]:
+    """Each member's scaled rotation (2x2): corrections to the initial angles from the pairs'
+    relative rotations and (anchored) the telemetry yaw, at the measured GSD (anchored) or the
+    chain's own scale."""
     m = len(members)
     anchored = gsd is not None
     theta0 = np.array([math.atan2(init[k][1, 0], init[k][0, 0]) for k in members])
     scale = np.array([gsd if anchored else math.hypot(init[k][0, 0], init[k][1, 0]) for k in members])
-    mine = [p for p in pairs if p.i in idx and p.j in idx]
-    # 1. rotations (corrections to the initial angles)
     rows, cols, vals, rhs = [], [], [], []
     for p in mine:
         phi = math.atan2(p.M_ji[1, 0], p.M_ji[0, 0])
@@ -372,9 +382,17 @@ def solve_least_squares(n: int, pairs: list[PairMatch], fixes: list, yaws: list,
     vals.append(1e-3 if anchored else 1e3)  # gauge (unanchored) or a whisper (anchored)
     rhs.append(0.0)
     theta = theta0 + _sparse_solve(rows, cols, vals, rhs, m)
-    R = {k: scale[idx[k]] * np.array([[math.cos(theta[idx[k]]), -math.sin(theta[idx[k]])],
-                                       [math.sin(theta[idx[k]]), math.cos(theta[idx[k]])]]) for k in members}
-    # 2. translations
+    return {k: scale[idx[k]] * np.array([[math.cos(theta[idx[k]]), -math.sin(theta[idx[k]])],
+                                          [math.sin(theta[idx[k]]), math.cos(theta[idx[k]])]]) for k in members}
+
+
+def _solve_translations(mine: list[PairMatch], fixes: list, anchored: bool, centre_px: np.ndarray, s: ChainSettings,
+                        init: list[np.ndarray | None], members: list[int], idx: dict[int, int],
+                        R: dict[int, np.ndarray], unit_m: float) -> tuple[list[np.ndarray], dict]:
+    """The members' translations (rotations ``R`` fixed) from the matched points and the GPS
+    fixes, reweighted (Huber) so that a bad pair or fix cannot pull the mosaic; the similarities
+    and the residuals."""
+    m = len(members)
     rng = np.random.default_rng(0)
     sub = []
     for p in mine:
@@ -488,148 +506,216 @@ def measure_gsd(pairs: list[PairMatch], fixes: list, yaws: list, centre_px: np.n
     return float(np.sum(G[inl] * U[inl]) / np.sum(U[inl] ** 2))
 
 
+@dataclass
+class _ChainState:
+    """What the phases of ``stitch_chain`` share: the inputs, the frames' features, the matches
+    so far (insertion order matters: it is the solve's row order) and the notes."""
+
+    s: ChainSettings
+    scale: float
+    size_px: tuple[int, int]
+    fixes: list
+    yaws: list
+    centre: np.ndarray
+    progress: Callable
+    feats: list[FrameFeatures] = field(default_factory=list)
+    pairs: dict[tuple[int, int], PairMatch] = field(default_factory=dict)
+    failed: dict[int, str] = field(default_factory=dict)
+    placement_ms: list[float] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def n(self) -> int:
+        return len(self.fixes)
+
+
 def stitch_chain(greys: list[np.ndarray], scale: float, size_px: tuple[int, int], fixes_en: list | None = None,
                  yaws_deg: list | None = None, settings: ChainSettings | None = None,
                  progress=lambda f, m="": None, gsd_prior_m: float | None = None) -> ChainResult:
     """Place every frame (work-scale greys of full-res frames of ``size_px``) on one plane.
 
     ``fixes_en[k]``: (east_m, north_m) of frame k's camera or None; ``yaws_deg[k]``: the camera's
-    yaw (image up = heading) or None."""
-    s = settings or ChainSettings()
+    yaw (image up = heading) or None. The phases are those of the module docstring."""
     n = len(greys)
-    fixes = list(fixes_en) if fixes_en is not None else [None] * n
-    yaws = list(yaws_deg) if yaws_deg is not None else [None] * n
-    centre = np.array([size_px[0] / 2.0, size_px[1] / 2.0])
-    feats: list[FrameFeatures] = []
-    pairs: dict[tuple[int, int], PairMatch] = {}
-    failed: dict[int, str] = {}
-    placement_ms: list[float] = []
-    notes: list[str] = []
-    # 1. consecutive pairs (the paper's chain)
+    st = _ChainState(settings or ChainSettings(), scale, size_px,
+                     list(fixes_en) if fixes_en is not None else [None] * n,
+                     list(yaws_deg) if yaws_deg is not None else [None] * n,
+                     np.array([size_px[0] / 2.0, size_px[1] / 2.0]), progress)
+    _match_consecutive(st, greys)  # 1. the paper's chain
+    gsd, gsd_measured = _anchor_scale(st, gsd_prior_m)  # 2. the scale at the roof, pairs checked on the telemetry
+    breaks = [{"i": k - 1, "j": k, "reason": why} for k, why in sorted(st.failed.items())]
+    init = _initial_placement(n, st.pairs, st.fixes, st.yaws, gsd, st.centre, st.notes)  # 3. chain segments placed
+    _match_lanes(st, init, gsd)  # 4. lane-to-lane overlaps
+    # 5. components of the match graph, each solved by least squares
+    comps = _components(n, list(st.pairs), [init[k] is not None for k in range(n)])
+    transforms, all_rms, all_gps, gsd_final, refined = _solve_components(st, comps, init, gsd)
+    progress(0.95, "solved")
+    st.notes += component_notes(comps)
+    anchored = gsd is not None
+    return ChainResult(
+        transforms=transforms, units="m" if anchored else "px", gsd_m=gsd_final, components=comps,
+        pairs=list(st.pairs.values()), breaks=breaks,
+        rmse_px=float(np.sqrt(np.mean(np.square(all_rms)))) if all_rms else 0.0, anchored=anchored,
+        gps_residual_m=float(np.sqrt(np.mean(np.square(all_gps)))) if all_gps else None,
+        placement_ms=st.placement_ms, notes=st.notes, gsd_measured=bool(anchored and (gsd_measured or refined)))
+
+
+def _match_consecutive(st: _ChainState, greys: list[np.ndarray]) -> None:
+    """Each frame's features, and its match onto the frame before (started from the motion of
+    the pair before); a pair that cannot be matched is a failure with its reason."""
+    n = st.n
     for k in range(n):
         t0 = time.perf_counter()
-        feats.append(FrameFeatures(greys[k], s))
+        st.feats.append(FrameFeatures(greys[k], st.s))
         if k > 0:
-            prev = pairs.get((k - 2, k - 1))
-            match, reason = match_pair(feats[k - 1], feats[k], scale, s, k - 1, k, prev.M_ji if prev else None)
+            prev = st.pairs.get((k - 2, k - 1))
+            match, reason = match_pair(st.feats[k - 1], st.feats[k], st.scale, st.s, k - 1, k,
+                                       prev.M_ji if prev else None)
             if match is None:
-                failed[k] = reason
+                st.failed[k] = reason
             else:
-                pairs[(k - 1, k)] = match
-        placement_ms.append(1000 * (time.perf_counter() - t0))
-        progress(0.5 * (k + 1) / n, f"tracking frame {k + 1}/{n}")
-    # 2. the scale at the roof from GPS against the image; failed pairs retried on the telemetry's guess
-    yaws = correct_yaws(n, pairs, fixes, yaws, centre, s, notes)
-    gsd = measure_gsd(list(pairs.values()), fixes, yaws, centre, s.gps_relative_sigma_m)
+                st.pairs[(k - 1, k)] = match
+        st.placement_ms.append(1000 * (time.perf_counter() - t0))
+        st.progress(0.5 * (k + 1) / n, f"tracking frame {k + 1}/{n}")
+
+
+def _anchor_scale(st: _ChainState, gsd_prior_m: float | None) -> tuple[float | None, bool]:
+    """The scale at the roof from GPS against the image (the altitude's prior when too few pairs
+    measure it) and whether it was measured; yaws the images contradict corrected; pairs whose
+    motion disagrees with the telemetry dropped, and failed pairs retried on its guess."""
+    n, s, fixes = st.n, st.s, st.fixes
+    st.yaws = correct_yaws(n, st.pairs, fixes, st.yaws, st.centre, s, st.notes)
+    gsd = measure_gsd(list(st.pairs.values()), fixes, st.yaws, st.centre, s.gps_relative_sigma_m)
     gsd_measured = gsd is not None
     if gsd is None and gsd_prior_m and sum(f is not None for f in fixes) >= 3:
         # too few pairs to measure it: the altitude's GSD seeds the guided matching; each
         # component's scale is then measured against its GPS track
         gsd = float(gsd_prior_m)
-        notes.append(f"too few tracked pairs to measure the GSD: started from the altitude's {gsd:.4f} m/px")
-    anchored = gsd is not None
-    if not anchored and any(f is not None for f in fixes):
-        notes.append("the GPS track does not move enough against the image to measure the scale: "
-                     "mosaic in frame pixels, not anchored")
-    predicted = [telemetry_transform(fixes[k], yaws[k], gsd, centre)
-                 if anchored and fixes[k] is not None and yaws[k] is not None else None for k in range(n)]
+        st.notes.append(f"too few tracked pairs to measure the GSD: started from the altitude's {gsd:.4f} m/px")
+    if gsd is None and any(f is not None for f in fixes):
+        st.notes.append("the GPS track does not move enough against the image to measure the scale: "
+                        "mosaic in frame pixels, not anchored")
+    if gsd is None:
+        return None, gsd_measured
+    predicted = [telemetry_transform(fixes[k], st.yaws[k], gsd, st.centre)
+                 if fixes[k] is not None and st.yaws[k] is not None else None for k in range(n)]
     # a pair whose motion disagrees with the telemetry tracked another plane (the ground beside
     # the roof, a facade): it is dropped and retried from the telemetry's guess
     for k in range(1, n):
-        if (k - 1, k) in pairs and predicted[k - 1] is not None and predicted[k] is not None:
+        if (k - 1, k) in st.pairs and predicted[k - 1] is not None and predicted[k] is not None:
             guess = compose(cv2.invertAffineTransform(predicted[k - 1]), predicted[k])
-            if not _matches_telemetry(pairs[(k - 1, k)].M_ji, guess, s, gsd, size_px):
-                failed[k] = "motion disagrees with the telemetry"
-                del pairs[(k - 1, k)]
-    for k in sorted(failed):
+            if not _matches_telemetry(st.pairs[(k - 1, k)].M_ji, guess, s, gsd, st.size_px):
+                st.failed[k] = "motion disagrees with the telemetry"
+                del st.pairs[(k - 1, k)]
+    for k in sorted(st.failed):
         if predicted[k - 1] is not None and predicted[k] is not None:
             guess = compose(cv2.invertAffineTransform(predicted[k - 1]), predicted[k])
-            match, reason = match_pair(feats[k - 1], feats[k], scale, s, k - 1, k, guess, allow_orb=False,
+            match, reason = match_pair(st.feats[k - 1], st.feats[k], st.scale, s, k - 1, k, guess, allow_orb=False,
                                        allow_unguided=False)
-            if match is not None and _matches_telemetry(match.M_ji, guess, s, gsd, size_px):
-                pairs[(k - 1, k)] = match
-                del failed[k]
+            if match is not None and _matches_telemetry(match.M_ji, guess, s, gsd, st.size_px):
+                st.pairs[(k - 1, k)] = match
+                del st.failed[k]
             else:
-                failed[k] += f"; with the telemetry's guess: {reason or 'far from the guess'}"
-    breaks = [{"i": k - 1, "j": k, "reason": why} for k, why in sorted(failed.items())]
-    # 3. initial placement: chain segments, each fitted to its GPS fixes (or left in pixels)
-    init = _initial_placement(n, pairs, fixes, yaws, gsd, centre, notes)
-    # 4. lane-to-lane overlaps
+                st.failed[k] += f"; with the telemetry's guess: {reason or 'far from the guess'}"
+    return gsd, gsd_measured
+
+
+def _lane_candidates(st: _ChainState, init: list) -> list[tuple[int, int]]:
+    """Pairs of frames at least four apart whose placed footprints overlap by ``lane_overlap_min``,
+    the best ``lane_pairs_per_frame`` per frame."""
     cand = []
-    for i in range(n):
+    for i in range(st.n):
         if init[i] is None:
             continue
         scored = []
-        for j in range(i + 4, n):
-            if init[j] is None or (i, j) in pairs:
+        for j in range(i + 4, st.n):
+            if init[j] is None or (i, j) in st.pairs:
                 continue
-            share = _overlap_share(init[i], init[j], size_px)
-            if share >= s.lane_overlap_min:
+            share = _overlap_share(init[i], init[j], st.size_px)
+            if share >= st.s.lane_overlap_min:
                 scored.append((share, j))
         scored.sort(reverse=True)
-        cand += [(i, j) for _, j in scored[: s.lane_pairs_per_frame]]
+        cand += [(i, j) for _, j in scored[: st.s.lane_pairs_per_frame]]
+    return cand
+
+
+def _match_lanes(st: _ChainState, init: list, gsd: float | None) -> None:
+    """Lane-to-lane matches from the placed footprints' guesses: kept when they land within the
+    tolerance of one chain; between two chains each placed on its own fixes, kept when at least
+    two of them agree on the chains' offset (``_join_chains``)."""
+    s, size_px, n = st.s, st.size_px, st.n
+    cand = _lane_candidates(st, init)
     lane_pairs = 0
-    segment = np.cumsum([k == 0 or (k - 1, k) not in pairs for k in range(n)])  # chains placed on their own
+    segment = np.cumsum([k == 0 or (k - 1, k) not in st.pairs for k in range(n)])  # chains placed on their own
     held: dict[tuple[int, int], list[tuple[PairMatch, np.ndarray]]] = {}
     for q, (i, j) in enumerate(cand):
         guess = compose(cv2.invertAffineTransform(init[i]), init[j])  # j px -> i px
-        match, _ = match_pair(feats[i], feats[j], scale, s, i, j, guess, allow_orb=False, allow_unguided=False)
+        match, _ = match_pair(st.feats[i], st.feats[j], st.scale, s, i, j, guess, allow_orb=False,
+                              allow_unguided=False)
         if match is not None and _agrees(match.M_ji, guess, size_px, max_px=_lane_tolerance_px(s, gsd, size_px)):
-            pairs[(i, j)] = match
+            st.pairs[(i, j)] = match
             lane_pairs += 1
         elif match is not None and gsd is not None and segment[i] != segment[j] and _agrees(
                 match.M_ji, guess, size_px, max_px=_lane_tolerance_px(s, gsd, size_px, same_chain=False)):
             # two chains each placed on their own fixes are off by the GPS's absolute error: such
             # matches count when at least two of them agree on that offset
-            moved = _apply(init[i], _apply(match.M_ji, centre[None]))[0] - _apply(init[j], centre[None])[0]
+            moved = _apply(init[i], _apply(match.M_ji, st.centre[None]))[0] - _apply(init[j], st.centre[None])[0]
             held.setdefault((segment[i], segment[j]), []).append((match, moved))
-        progress(0.5 + 0.4 * (q + 1) / max(1, len(cand)), "lane-to-lane overlaps")
-    joined = _components(n, list(pairs), [True] * n)
+        st.progress(0.5 + 0.4 * (q + 1) / max(1, len(cand)), "lane-to-lane overlaps")
+    lane_pairs += _join_chains(st, held)
+    st.notes.append(f"{lane_pairs} lane-to-lane matches of {len(cand)} tried")
+
+
+def _join_chains(st: _ChainState, held: dict) -> int:
+    """The held matches between two chains that no match within the tolerance joined, kept where
+    at least two agree on the offset (within two relative GPS sigmas); how many were kept."""
+    kept = 0
+    joined = _components(st.n, list(st.pairs), [True] * st.n)
     part_of = {k: q for q, comp in enumerate(joined) for k in comp}
-    for group in held.values():  # only chains that no match within the tolerance joined
+    for group in held.values():
         offsets = np.array([o for _, o in group])
-        agree = np.linalg.norm(offsets[:, None] - offsets[None], axis=2) < 2 * s.gps_relative_sigma_m
+        agree = np.linalg.norm(offsets[:, None] - offsets[None], axis=2) < 2 * st.s.gps_relative_sigma_m
         best = int(np.argmax(agree.sum(1)))
         a, b = part_of[group[0][0].i], part_of[group[0][0].j]
         if agree[best].sum() >= 2 and a != b:
             for (match, _), ok in zip(group, agree[best]):
                 if ok:
-                    pairs[(match.i, match.j)] = match
-                    lane_pairs += 1
+                    st.pairs[(match.i, match.j)] = match
+                    kept += 1
             part_of = {k: (a if q == b else q) for k, q in part_of.items()}
-    notes.append(f"{lane_pairs} lane-to-lane matches of {len(cand)} tried")
-    # 5. components of the match graph, each solved by least squares
-    plist = list(pairs.values())
-    comps = _components(n, list(pairs), [init[k] is not None for k in range(n)])
+    return kept
+
+
+def _solve_components(st: _ChainState, comps: list[list[int]], init: list, gsd: float | None):
+    """Each component's similarities by least squares (anchored: again at the scale of the whole
+    component against its GPS track). Returns the transforms, the pairs' and the fixes' residuals,
+    the largest component's GSD and whether its extent measured it."""
+    plist = list(st.pairs.values())
+    n, anchored = st.n, gsd is not None
     transforms: list[np.ndarray | None] = [None] * n
     all_rms, all_gps = [], []
-    gsd_final = gsd
+    gsd_final, refined_first = gsd, False
     for comp in comps:
         if len(comp) == 1:
             transforms[comp[0]] = init[comp[0]]
             continue
-        T, info = solve_least_squares(n, plist, fixes, yaws, gsd, centre, s, init, comp, gsd if anchored else 1.0)
+        T, info = solve_least_squares(n, plist, st.fixes, st.yaws, gsd, st.centre, st.s, init, comp,
+                                      gsd if anchored else 1.0)
         if anchored:
             # the pairs' GSD is noisy (short baselines): the whole component against its GPS track
             # measures the scale over the full extent; one more solve at that scale
-            refined = _component_scale(T, comp, fixes, centre, s)
+            refined = _component_scale(T, comp, st.fixes, st.centre, st.s)
             if refined is not None:
-                T, info = solve_least_squares(n, plist, fixes, yaws, gsd * refined, centre, s, init, comp,
-                                              gsd * refined)
+                T, info = solve_least_squares(n, plist, st.fixes, st.yaws, gsd * refined, st.centre, st.s, init,
+                                              comp, gsd * refined)
                 if comp is comps[0]:
                     gsd_final = gsd * refined
-                    gsd_measured = True  # the component's extent against its GPS track
+                    refined_first = True  # the component's extent against its GPS track
         for k, M in zip(comp, T):
             transforms[k] = M
         all_rms += info["pair_rms_px"]
         all_gps += info["gps_residual_m"]
-    progress(0.95, "solved")
-    notes += component_notes(comps)
-    return ChainResult(
-        transforms=transforms, units="m" if anchored else "px", gsd_m=gsd_final, components=comps, pairs=plist,
-        breaks=breaks, rmse_px=float(np.sqrt(np.mean(np.square(all_rms)))) if all_rms else 0.0, anchored=anchored,
-        gps_residual_m=float(np.sqrt(np.mean(np.square(all_gps)))) if all_gps else None,
-        placement_ms=placement_ms, notes=notes, gsd_measured=bool(anchored and gsd_measured))
+    return transforms, all_rms, all_gps, gsd_final, refined_first
 
 
 def component_notes(comps: list[list[int]]) -> list[str]:

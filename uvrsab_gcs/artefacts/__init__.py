@@ -4,3 +4,11 @@ dataset, one small module per kind (see ``base``)."""
 from .base import ArtefactError, JsonArtefact
 
 __all__ = ["ArtefactError", "JsonArtefact"]
+from .mosaic import Mosaic  # noqa: E402
+__all__ += ["Mosaic"]
+from .nse_objects import NseObjects  # noqa: E402
+__all__ += ["NseObjects"]
+from .occupancy import LayoutObject, Occupancy  # noqa: E402
+__all__ += ["LayoutObject", "Occupancy"]
+from .roof_masks import RoofMaskFrame, RoofMasks  # noqa: E402
+__all__ += ["RoofMaskFrame", "RoofMasks"]
