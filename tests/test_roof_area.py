@@ -210,10 +210,12 @@ def test_area_from_the_stitched_roof_when_no_frame_holds_the_whole_roof(tmp_path
     the area; a roof drawn from the site outline is never taken for a measured one."""
     from types import SimpleNamespace
 
-    from plugins.roof_area import _mosaic_roof
+    from plugins.roof_area import _read_mosaic
+    from plugins.roof_area.fusion import mosaic_roof
     from uvrsab_gcs.dataset import FlightDataset
 
     ds = FlightDataset.create(tmp_path / "ds", capture={"mode": "roof"})
+    assert _read_mosaic(ds) is None  # no stitch stage, no mosaic
     mask = np.zeros((300, 400), np.uint8)
     mask[50:250, 100:260] = 255  # 200 x 160 px
     mask[120:180, 300:340] = 255  # another building's roof
@@ -222,6 +224,10 @@ def test_area_from_the_stitched_roof_when_no_frame_holds_the_whole_roof(tmp_path
     info = {"m_per_px": mpp, "enu_from_canvas": [[mpp, 0.0, -10.0], [0.0, -mpp, 10.0]], "frames_used": 42,
             "roof_source": "roof_mask stage (per-frame masks warped and fused, 42 of 42 frames)"}
     ds.write_json("stitch/mosaic.json", info)
+
+    def _mosaic_roof(ds, b, s, label):
+        return mosaic_roof(_read_mosaic(ds), b, s, label)
+
     settings = SimpleNamespace(border_px=2, simplify_m=0.1)
     # the roof spans east -5..3, north -2.5..7.5; the footprint (a rough map, metres off) only picks it
     footprint = Polygon([(-4.0, -2.0), (-1.0, -2.0), (-1.0, 8.0), (-4.0, 8.0)])
@@ -299,7 +305,9 @@ def test_plan_from_the_vote_of_the_frames_not_one_frames_ragged_edge():
     of paving or shadow does); the plan voted on the roof plane stays rectangular."""
     from types import SimpleNamespace
 
-    from plugins.roof_area import _voted_outline
+    from plugins.roof_area.context import RoofContext
+    from plugins.roof_area.outline import voted_outline
+    from plugins.roof_area.settings import RoofAreaSettings
     from plugins.roof_area.shape import plan_shape, simplify_polygon
 
     K = np.array([[230.0, 0, 160], [0, 230.0, 90], [0, 0, 1]])
@@ -317,7 +325,8 @@ def test_plan_from_the_vote_of_the_frames_not_one_frames_ragged_edge():
         frames.append(f)
         picked[f.file] = mask
         used.append({"frame": f.file, "gsd_m": 48.0 / 230.0, "_polygon": roof})
-    poly = _voted_outline(used, picked, frames, K, None, 12.0, 2)
+    ctx = RoofContext(K=K, dist=None, size=(320, 180), settings=RoofAreaSettings(border_px=2), frames=frames, masks=picked)
+    poly = voted_outline(ctx, used, picked, 12.0)
     assert poly is not None and poly.area == pytest.approx(roof.area, rel=0.03)
     assert plan_shape(simplify_polygon(poly))["shape_class"] == "rectangular"
 
@@ -537,10 +546,10 @@ def test_oblique_gable_outline_on_its_own_heights_not_the_eaves_plane():
     against three partner frames (the roof_area stage's outline heights) gives it within 1 %."""
     import cv2
 
-    from plugins.roof_area import RoofAreaStage
     from plugins.roof_area.area import backproject, outline_px, pair_ground_homography
     from plugins.roof_area.height_mask import prepare_gray
     from plugins.roof_area.outline_height import backproject_heights
+    from plugins.roof_area.per_frame import outline_heights
     from uvrsab_gcs.camera_pose import pose_rotation
 
     cell = 0.05
@@ -564,7 +573,7 @@ def test_oblique_gable_outline_on_its_own_heights_not_the_eaves_plane():
     R = pose_rotation(pose_i)
     on_plane = backproject(outline_px(roof_i), K, R, pose_i.enu_m, eave)
     assert on_plane.area / truth - 1 > 0.02  # the eaves' plane alone: the gable ends bulge out
-    oz = RoofAreaStage._outline_heights(roof_i, prepare_gray(img_i, K, None), partners, K, None, pose_i, eave)
+    oz = outline_heights(roof_i, prepare_gray(img_i, K, None), partners, K, None, pose_i, eave)
     assert oz is not None and oz["summary"]["max_above_plane_m"] > 1.5  # the apexes found above the eaves
     own = backproject_heights(oz["ring_px"], oz["z_m"], K, R, pose_i.enu_m)
     print(f"eaves plane {100 * (on_plane.area / truth - 1):+.2f} %, own heights {100 * (own.area / truth - 1):+.2f} %")

@@ -34,6 +34,11 @@ def simplify_polygon(poly: Polygon, tolerance_m: float | None = None) -> Polygon
     return out
 
 
+def plan_ring(poly: Polygon) -> list[list[float]]:
+    """The plan polygon's outer ring as ``roof_area.json`` holds it (ENU metres, to the millimetre)."""
+    return [[round(x, 3), round(y, 3)] for x, y in poly.exterior.coords]
+
+
 def principal_angle_deg(poly: Polygon) -> float:
     """Direction (degrees from east, counter-clockwise) of the long side of the minimum rectangle."""
     rect = np.asarray(poly.minimum_rotated_rectangle.exterior.coords)[:4]

@@ -1,0 +1,57 @@
+"""One building's roof: its component in each frame, the roof plane, the height check, the frames'
+areas, then their median (``outline``) or, when no frame holds the roof whole, the fusion
+(``fusion``)."""
+
+from __future__ import annotations
+
+from uvrsab_gcs.errors import UserError
+from uvrsab_gcs.stages import MeasurementUnavailable
+
+from . import plane as roof_planes
+from .area import touches_border
+from .context import RoofContext
+from .fusion import roof_in_pieces
+from .outline import combine_frames
+from .per_frame import frame_entries, height_check, pick_roofs
+
+
+def measure_building(ctx: RoofContext) -> dict:
+    """The building's entry of ``roof_area.json`` (with its ``notes``); ``ValueError`` or
+    ``MeasurementUnavailable`` saying why there is no area."""
+    s = ctx.settings
+    picked = pick_roofs(ctx)
+    if not picked:
+        raise ValueError(f"no roof found for {ctx.label} in any frame (roof_mask found none there)")
+    try:
+        plane = roof_planes.roof_plane(ctx, picked)
+    except MeasurementUnavailable as exc:
+        if all(touches_border(m, s.border_px) for m in picked.values()):
+            raise MeasurementUnavailable(exc.reason + "; and every frame's roof touches the frame border (no "
+                                         "frame holds the whole roof)", exc.fix) from None
+        raise
+    notes = list(plane.get("notes", []))
+    checked, outline_z = {}, {}
+    if s.height_check and plane["source"] in ("parallax", "sfm") and ctx.image is not None:
+        picked, checked, outline_z = height_check(ctx, picked, plane)
+    per_frame = frame_entries(ctx, picked, plane, checked, outline_z)
+    used = [e for e in per_frame if e.get("area_m2") is not None and "excluded" not in e]
+    if not used:
+        return roof_in_pieces(ctx, per_frame, picked, plane, notes)
+    return combine_frames(ctx, used, per_frame, picked, plane, notes)
+
+
+def measure_buildings(base: RoofContext, targets: list) -> tuple[dict[str, dict], dict[str, str], list[str]]:
+    """Each target building's result (``"roof"`` without a site), those without an area with
+    why, and the notes saying so. The first building's failure is the stage's (its figures
+    describe the flight's own building): it is raised."""
+    results, without, skipped = {}, {}, []
+    for i, b in enumerate(targets):
+        try:
+            results[b.name if b else "roof"] = measure_building(base.for_building(b))
+        except (ValueError, UserError, MeasurementUnavailable) as exc:
+            if i == 0:
+                raise
+            why = exc.reason if isinstance(exc, MeasurementUnavailable) else str(exc)
+            without[b.name] = why + (f" ({exc.fix})" if isinstance(exc, MeasurementUnavailable) and exc.fix else "")
+            skipped.append(f"{b.name}: no area ({without[b.name]})")
+    return results, without, skipped

@@ -1,0 +1,90 @@
+"""The roof's area and plan from the frames that each hold the whole roof: the median of their
+areas with its 1 sigma, and the plan outline voted on the roof plane by those frames (one frame's
+ragged edge does not make a notch), simplified and classified (see ``shape``)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from shapely.geometry import Polygon
+
+from uvrsab_gcs.camera_pose import pose_rotation
+
+from .area import outline_px
+from .context import RoofContext
+from .fuse import fuse_roof_plane, roof_component, undistort_mask
+from .shape import plan_ring, plan_shape, simplify_polygon
+
+
+def voted_outline(ctx: RoofContext, used: list[dict], picked: dict, z_roof_m: float) -> Polygon | None:
+    """The roof outline (ENU) voted on the roof plane by the frames used (each holds the whole roof);
+    None when the vote gives no single roof."""
+    K, dist = ctx.K, ctx.dist
+    by_file = {f.file: f for f in ctx.frames}
+    polys = [e["_polygon"] for e in used if e.get("_polygon") is not None and not e["_polygon"].is_empty]
+    if not polys:
+        return None
+    x0, y0, x1, y1 = np.array([p.bounds for p in polys]).T
+    pad = 0.1 * max(np.median(x1 - x0), np.median(y1 - y0))
+    bounds = (float(x0.min() - pad), float(y0.min() - pad), float(x1.max() + pad), float(y1.max() + pad))
+    gsd = min(e["gsd_m"] for e in used)
+    cell = max(0.5 * gsd, max(bounds[2] - bounds[0], bounds[3] - bounds[1]) / 1500.0)
+    views = [(undistort_mask(picked[e["frame"]], K, dist), pose_rotation(by_file[e["frame"]].pose),
+              np.asarray(by_file[e["frame"]].pose.enu_m, float)) for e in used]
+    frac, seen, G = fuse_roof_plane(views, K, z_roof_m, bounds, cell, ctx.settings.border_px)
+    centre = np.linalg.inv(G) @ np.array([*np.median([[p.centroid.x, p.centroid.y] for p in polys], axis=0), 1.0])
+    prior = np.zeros(frac.shape, bool)
+    r, c = int(round(centre[1])), int(round(centre[0]))
+    if not (0 <= r < frac.shape[0] and 0 <= c < frac.shape[1]):
+        return None
+    prior[r, c] = True
+    comp, why = roof_component(frac, seen, prior)
+    if why is not None or not comp[r, c]:
+        return None
+    xy = np.asarray(outline_px(comp).exterior.coords)
+    return Polygon((G[:2, :2] @ xy.T + G[:2, 2:]).T)
+
+
+def plane_summary(plane: dict) -> dict:
+    """The roof plane as ``roof_area.json`` holds it (its notes go to the stage's notes)."""
+    return {k: v for k, v in plane.items() if k != "notes"}
+
+
+def combine_frames(ctx: RoofContext, used: list[dict], per_frame: list[dict], picked: dict, plane: dict,
+                   notes: list[str]) -> dict:
+    """One building's result from the frames ``used`` (each holds the whole roof, with an area):
+    their median area; its 1 sigma adds the spread over frames (1.4826 MAD, not divided by
+    sqrt(n): the frames see the same roof with the same segmenter, so their errors are correlated),
+    the roof plane's height uncertainty and half a pixel along the outline."""
+    areas = np.array([e["area_m2"] for e in used])
+    area = float(np.median(areas))
+    n = len(areas)
+    spread = 1.4826 * float(np.median(np.abs(areas - area))) if n > 1 else 0.0
+    d_med = float(np.median([e["d_m"] for e in used]))
+    plane_rel = 2.0 * plane["sigma_m"] / d_med
+    edge = float(np.median([0.5 * e["perimeter_px"] * e["gsd_m"] ** 2 for e in used]))
+    unc = math.sqrt(spread ** 2 + (plane_rel * area) ** 2 + edge ** 2)
+    best = min(used, key=lambda e: (abs(e["area_m2"] - area), e["frame"]))
+    poly = best.get("_polygon")
+    if len(used) >= 3:
+        # the plan from all the frames used, voted on the roof plane: one frame's ragged edge
+        # (paving taken for roof along part of a side) does not make a notch in the plan
+        voted = voted_outline(ctx, used, picked, plane["z_roof_m"])
+        poly = voted if voted is not None else poly
+    shape, poly_s = {}, None
+    if poly is not None and not poly.is_empty:
+        poly_s = simplify_polygon(poly, ctx.settings.simplify_m)
+        shape = plan_shape(poly_s)
+    methods = sorted({e["method"] for e in used})
+    for e in per_frame:
+        e.pop("_polygon", None)
+    return {
+        "area_m2": round(area, 3), "area_uncertainty_m2": round(unc, 3),
+        "method": methods[0] if len(methods) == 1 else "+".join(methods),
+        "d_m": round(d_med, 3), "roof_plane": plane_summary(plane),
+        "frames_used": n, "frames_seen": len(per_frame),
+        "frames_touching_border": sum(1 for e in per_frame if e["touches_border"]),
+        "plan_frame": best["frame"], "polygon_enu": None if poly_s is None else plan_ring(poly_s),
+        "shape": shape, "per_frame": per_frame, "notes": notes,
+    }
