@@ -96,7 +96,9 @@ def test_noise_file_keys_are_the_fields(tmp_path):
 # Computed from the code before the field profile was added (commit 4a0f984): the same small
 # flight (demo site, in-between A/B, 160x90, 5 fps, 4 frames, seed 7) with default noise and with
 # a noise file that turns motion blur on. truth.json and poses.json gained keys since; the hash
-# is over the keys they had (the noise dict over the fields it had).
+# is over the keys they had (the noise dict over the fields it had). The hashes also hold the
+# planner, the world and this venv's OpenCV/FFmpeg: a change there (not in the noise) changes them
+# too; recompute them then from that change's parent, never from the code under test.
 BEFORE = {
     "default": {"video.mp4": "aff0ef969f2aeaec0723af528e5d784f", "flight.tlog": "c77f1ea56f8ff27dcedbac1852fd9f17",
                 "flight.SRT": "151ec36d52b50f3c23b7a47551104e78", "truth": "bd27e8fa9c99fdf37f027784b141acb5",
