@@ -17,6 +17,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from uvrsab_gcs.artefacts.gap import Gap
+from uvrsab_gcs.artefacts.occupancy import Occupancy
+from uvrsab_gcs.artefacts.roof_areas import RoofAreas
+
 # the stage issues' accuracy goals (per row; the gap's is "1 % mean over the modes, none over 2.5 %").
 # The camera positions are the logged GPS: their error is the noise model's (0.3 m white per axis
 # plus a random-walk bias of 1 m RMS after 300 s), so their bound is that model's, about 2.5 sigma
@@ -59,8 +63,8 @@ def _find(stages: dict, name: str) -> list[tuple[str, str | None, object]]:
 
 
 # the artefact that comes with each figure in the stages' contracts: its writer is the stage to ask
-CONTRACT_ARTEFACT = {"gap_m": "distance.json", "area_m2": "roof_area.json", "shape_class": "roof_area.json",
-                     "occupancy_pct": "roof_layout.json"}
+CONTRACT_ARTEFACT = {"gap_m": Gap.FILE, "area_m2": RoofAreas.FILE, "shape_class": RoofAreas.FILE,
+                     "occupancy_pct": Occupancy.FILE}
 
 
 def _writers(artefact: str) -> list[str]:
@@ -127,11 +131,18 @@ def table_heading(summary: dict) -> str:
 
 
 def _main_building(out: Path, mode: str, fallback: str | None) -> str | None:
-    p = out / mode / "dataset" / "roof_area.json"
+    """The building the roof_area stage published unprefixed (``RoofAreas.main``), else ``fallback``
+    (no dataset, or no roof areas in it)."""
+    from uvrsab_gcs.dataset import FlightDataset
+    from uvrsab_gcs.errors import UserError
+
     try:
-        return json.loads(p.read_text()).get("main") or fallback
-    except (OSError, ValueError):
+        ds = FlightDataset(out / mode / "dataset")
+    except UserError:
         return fallback
+    keys, _ = RoofAreas.read_keys(ds) if RoofAreas.exists(ds) else (None, None)
+    main = keys.get("main") if isinstance(keys, dict) else None
+    return main if isinstance(main, str) else fallback
 
 
 def demo_table(summary: dict) -> list[dict]:

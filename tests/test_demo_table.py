@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 
 from simlogs.demo_table import demo_table, format_table, truth_shape_class
+from uvrsab_gcs.artefacts.roof_areas import RoofAreas
+from uvrsab_gcs.dataset import FlightDataset
 
 TRUTH = {"buildings": {"A": {"roof_area_m2": 320.0, "nse_occupancy_pct": 1.27,
                              "footprint_enu": [[-21, -28], [-1, -28], [-1, -12], [-21, -12], [-21, -28]]},
@@ -27,8 +29,8 @@ def test_table_rows_measured_truth_error_and_goal(tmp_path):
     for mode in ("roof", "frontal"):
         (tmp_path / mode / "flight").mkdir(parents=True)
         (tmp_path / mode / "flight" / "truth.json").write_text(json.dumps(TRUTH))
-    (tmp_path / "roof" / "dataset").mkdir()
-    (tmp_path / "roof" / "dataset" / "roof_area.json").write_text(json.dumps({"main": "A"}))
+    RoofAreas(buildings={"A": {"area_m2": 326.0}, "B": {"area_m2": 250.0}}, main="A").save(
+        FlightDataset.create(tmp_path / "roof" / "dataset"))
     check = {"sync_offset_found_s": 12.40, "sync_offset_true_s": 12.5, "sync_method": "optical-flow",
              "position_rms_horizontal_m": 0.8, "position_rms_vertical_m": 0.2}
     summary = {"out": str(tmp_path), "buildings": ["A", "B"], "modes": {

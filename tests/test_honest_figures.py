@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from uvrsab_gcs.artefacts import Mosaic
+from uvrsab_gcs.artefacts import Mosaic, RoofAreas
 from uvrsab_gcs.dataset import FlightDataset
 from uvrsab_gcs.geo import LocalFrame
 from uvrsab_gcs.stages import MeasurementUnavailable, NoSettings, StageContext, discover_stages, run_stages
@@ -81,7 +81,7 @@ def _mosaic_dataset(tmp_path, roof_source, roof_measured=None, roof_area=None):
                   roof_measured=bool(roof_measured))
     info.save(ds)
     if roof_area is not None:
-        ds.write_json("roof_area.json", roof_area)
+        RoofAreas.from_file_data({"schema": RoofAreas.schema_tag(), **roof_area}).save(ds)
     return ds
 
 
@@ -130,7 +130,7 @@ def test_roof_layout_cross_check_reads_the_roof_area_stages_areas(tmp_path):
     # two buildings with areas: their sum (the mosaic's roof holds both)
     roof_area["buildings"]["B"] = {"area_m2": 10.0}
     del roof_area["buildings_without_area"]
-    ds.write_json("roof_area.json", roof_area)
+    RoofAreas(buildings=roof_area["buildings"], main="A").save(ds)
     _roof_layout(ds)
     assert ds.read_json("roof_layout.json")["roof_area_stage_m2"] == pytest.approx(33.1)
 

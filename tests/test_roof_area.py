@@ -212,6 +212,7 @@ def test_area_from_the_stitched_roof_when_no_frame_holds_the_whole_roof(tmp_path
 
     from plugins.roof_area import _read_mosaic
     from plugins.roof_area.fusion import mosaic_roof
+    from uvrsab_gcs.artefacts import Mosaic
     from uvrsab_gcs.dataset import FlightDataset
 
     ds = FlightDataset.create(tmp_path / "ds", capture={"mode": "roof"})
@@ -221,9 +222,12 @@ def test_area_from_the_stitched_roof_when_no_frame_holds_the_whole_roof(tmp_path
     mask[120:180, 300:340] = 255  # another building's roof
     ds.write_image("stitch/roof_mask.png", mask)
     mpp = 0.05
-    info = {"m_per_px": mpp, "enu_from_canvas": [[mpp, 0.0, -10.0], [0.0, -mpp, 10.0]], "frames_used": 42,
-            "roof_source": "roof_mask stage (per-frame masks warped and fused, 42 of 42 frames)"}
-    ds.write_json("stitch/mosaic.json", info)
+    info = Mosaic(anchored=True, units="m", gsd_m=mpp, gsd_measured=True, m_per_px=mpp, canvas_px=[400, 300],
+                  origin_enu_m=None, enu_from_canvas=[[mpp, 0.0, -10.0], [0.0, -mpp, 10.0]], frames_total=42,
+                  frames_used=42, frames_left_out=[], mosaics=[{}], breaks=[], rmse_px=0.4, gps_residual_m=None,
+                  pairs={}, timing={}, notes=[],
+                  roof_source="roof_mask stage (per-frame masks warped and fused, 42 of 42 frames)")
+    info.save(ds)
 
     def _mosaic_roof(ds, b, s, label):
         return mosaic_roof(_read_mosaic(ds), b, s, label)
@@ -237,11 +241,11 @@ def test_area_from_the_stitched_roof_when_no_frame_holds_the_whole_roof(tmp_path
     assert r["shape"]["shape_class"] == "rectangular"
     xs = [p[0] for p in r["polygon_enu"]]
     assert min(xs) == pytest.approx(-5.0, abs=0.06) and max(xs) == pytest.approx(3.0, abs=0.06)
-    info["roof_source"] = "site outline (a rough map: run the roof_mask stage for a measured roof)"
-    ds.write_json("stitch/mosaic.json", info)
+    info.roof_source = "site outline (a rough map: run the roof_mask stage for a measured roof)"
+    info.save(ds)
     assert _mosaic_roof(ds, SimpleNamespace(footprint_enu=footprint), settings, "A") is None
-    info["roof_source"] = "roof_mask stage (fused)"
-    ds.write_json("stitch/mosaic.json", info)
+    info.roof_source = "roof_mask stage (fused)"
+    info.save(ds)
     edge = mask.copy()
     edge[0:60, 100:260] = 255  # the roof runs off the mosaic: not all of it was flown over
     ds.write_image("stitch/roof_mask.png", edge)

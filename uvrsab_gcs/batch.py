@@ -47,7 +47,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
-from .dataset import atomic_write_bytes, atomic_write_json
+from .dataset import MANIFEST, atomic_write_bytes, atomic_write_json
 from .errors import UserError
 
 SURVEY_COLUMNS = ("name", "video", "log", "photos", "telemetry", "srt", "mission", "mode", "site",
@@ -124,10 +124,10 @@ def load_survey(path: str | Path, out_dir: str | Path) -> list[Flight]:
 
 
 def _datasets_in(folder: Path) -> list[Flight]:
-    if (folder / "manifest.json").is_file():
+    if (folder / MANIFEST).is_file():
         roots = [folder]
     else:
-        roots = sorted(p.parent for p in folder.rglob("manifest.json")
+        roots = sorted(p.parent for p in folder.rglob(MANIFEST)
                        if not any(part.startswith(".") for part in p.relative_to(folder).parts))
     if not roots:
         raise UserError("folder holds no flight dataset (no manifest.json inside)", folder)
@@ -231,7 +231,7 @@ def run_flight_task(flight: dict, stages: list[str] | None, settings: dict | Non
         record["error"] = str(exc)
     except Exception as exc:  # one flight's crash must not stop the survey
         record["error"] = f"{type(exc).__name__}: {exc}"
-    if (Path(flight["dataset"]) / "manifest.json").is_file():
+    if (Path(flight["dataset"]) / MANIFEST).is_file():
         from .dataset import FlightDataset
 
         with contextlib.suppress(UserError):

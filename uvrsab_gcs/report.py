@@ -2,8 +2,8 @@
 
 ``build_report(datasets)`` gathers, for each dataset, its capture, sync, flagged frames, every
 stage's figures (with unit, uncertainty and method), settings, versions and wall time from
-``results.json``, the artefacts the stages wrote (``distance.json``, ``roof_area.json``,
-``roof_plan.geojson``, ``roof_layout.json`` when present), the findings of the site brought
+``results.json``, the artefacts the stages wrote (read through their types: the gap, the roof
+areas and plan, the occupancy, when present; see ``report_text.SECTION_ARTEFACT_TYPES``), the findings of the site brought
 together across datasets, and the screening indicators (``uvrsab_gcs.screening``, indicative).
 ``write_report`` writes it as one self-contained HTML file (``report_html``), its JSON twin and a
 CSV of the parameters. The report knows no stage by name: it groups what ``results.json`` holds,
@@ -23,28 +23,23 @@ import csv
 import datetime as dt
 import hashlib
 import io
-import math
 import os
 import re
 from pathlib import Path
 from typing import Iterable
 
-from .dataset import FlightDataset, atomic_write_bytes, dumps
+from .artefacts.gap import Gap
+from .artefacts.roof_areas import RoofAreas
+from .dataset import FRAMES_JSON, POSES_JSON, SYNC_JSON, FlightDataset, atomic_write_bytes, dumps
 from .errors import UserError
+from .report_text import (  # noqa: F401 (the report's text helpers, imported from here by its readers)
+    HUMAN_UNITS, SECTION_ARTEFACT_TYPES, SECTION_ARTEFACTS, UNIT_SUFFIXES, fmt_pm, fmt_value, human_text, human_unit,
+    uncertainty_of)
 from .screening import screening_indicators
 
-# the artefacts a section is built on (the contracts of the stages that write them)
-SECTION_ARTEFACTS = {
-    "distance": ("distance.json",),
-    "roof": ("roof_area.json", "roof_plan.geojson"),
-    "mosaic": ("roof_layout.json",),
-}
-UNIT_SUFFIXES = ("_m2", "_px", "_pct", "_deg", "_s", "_m")
 LOW_SYNC_CONFIDENCE = 0.3
 
 
-# one unit style in the text a person reads (the JSON keeps the stages' unit strings)
-HUMAN_UNITS = {"m2": "m²", "m^2": "m²", "sq m": "m²", "m3": "m³", "m^3": "m³", "deg": "°"}
 # a stage's note or figure saying its area is not to be trusted as a measurement
 NOT_CONFIDENT = re.compile(r"no confident|not confident", re.I)
 PROVENANCE_MARKS = {"measured": "", "simulated": "simulated", "map": "from the map", "assumed": "assumed"}
@@ -74,78 +69,6 @@ PICTURE_CAPTIONS = {
 }
 
 
-def human_unit(unit: str) -> str:
-    """The unit as the report's text writes it (m² for m2)."""
-    return HUMAN_UNITS.get(unit, unit) if isinstance(unit, str) else unit
-
-
-def human_text(text: str) -> str:
-    """A stage's note or description in the report's one unit style: m² for m2, ± for +-."""
-    text = re.sub(r"(?<![\w/.])m2\b", "m²", str(text))
-    text = re.sub(r"(?<![\w/.])m\^2\b", "m²", text)
-    return _PM.sub(_pm_text, text)
-
-
-_UNITS_RE = r"m²|mm|cm|km|ms|m|%|px|s|°"
-_PM = re.compile(rf"(?P<v>-?\d+(?:\.\d+)?)(?: ?(?P<u1>{_UNITS_RE}))? ?(?:\+-|\+/-|±) ?(?P<s>\d+(?:\.\d+)?)"
-                 rf"(?: ?(?P<u2>{_UNITS_RE})(?![\w²]))?(?P<one> ?\(1 sigma)?")
-
-
-def _pm_text(m: re.Match) -> str:
-    """``2.991 +- 0.015 m`` in a stage's note as ``2.991 m ± 0.015 m (1 sigma)``."""
-    unit = m.group("u1") or m.group("u2") or ""
-    sep = " " if unit else ""
-    one = m.group("one") or " (1 sigma)"
-    return f"{m.group('v')}{sep}{unit} ± {m.group('s')}{sep}{unit}{one}"
-
-
-def fmt_pm(value, sigma, unit: str = "") -> str:
-    """A value with its 1-sigma uncertainty as a person writes it: ``2.991 m ± 0.015 m (1 sigma)``.
-    The sigma is given to two significant digits and the value to the same decimal place."""
-    unit = human_unit(unit or "")
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or value != value:
-        return fmt_value(value, unit)
-    if not isinstance(sigma, (int, float)) or isinstance(sigma, bool) or sigma != sigma or sigma < 0:
-        return fmt_value(value, unit)
-    if sigma == 0:
-        decimals = 3
-    else:
-        decimals = 1 - math.floor(math.log10(sigma))
-    sep = " " if unit else ""
-    if decimals <= 0:
-        v, sg = f"{round(value, decimals):.0f}", f"{round(sigma, decimals):.0f}"
-    else:
-        v, sg = f"{value:.{decimals}f}", f"{sigma:.{decimals}f}"
-    return f"{v}{sep}{unit} ± {sg}{sep}{unit} (1 sigma)"
-
-
-def fmt_value(value, unit: str = "") -> str:
-    """A value as a person writes it: numbers rounded to what they mean, lists joined, no reprs."""
-    unit = human_unit(unit) if unit else unit
-    if value is None:
-        return "—"
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, float):
-        if value != value:  # NaN
-            return "—"
-        a = abs(value)
-        if a >= 1000:
-            text = f"{value:.0f}"
-        elif a >= 100:
-            text = f"{value:.1f}"
-        elif a >= 1:
-            text = f"{value:.3f}".rstrip("0").rstrip(".")
-        else:
-            text = f"{value:.3g}"
-        return f"{text} {unit}".strip() if unit else text
-    if isinstance(value, (list, tuple)):
-        return ", ".join(fmt_value(v) for v in value)
-    if isinstance(value, dict):
-        return "; ".join(f"{k}: {fmt_value(v)}" for k, v in value.items())
-    return f"{value} {unit}".strip() if unit else str(value)
-
-
 def _sha256(path: Path) -> str | None:
     try:
         h = hashlib.sha256()
@@ -164,30 +87,6 @@ def _stage_descriptions() -> dict[str, str]:
         return {n: s.description for n, s in discover_stages()[0].items()}
     except Exception:  # the report is written even when a plugin is broken
         return {}
-
-
-def _split_unit(name: str) -> tuple[str, str]:
-    for suffix in UNIT_SUFFIXES:
-        if name.endswith(suffix):
-            return name[: -len(suffix)], suffix
-    return name, ""
-
-
-def uncertainty_of(name: str, figures: dict) -> dict | None:
-    """The figure that is ``name``'s uncertainty: ``BASE_uncertainty_UNIT``, else the stage's one
-    ``uncertainty_UNIT`` for the first figure with that unit."""
-    base, suffix = _split_unit(name)
-    if "uncertainty" in base:
-        return None
-    own = figures.get(f"{base}_uncertainty{suffix}")
-    if own is not None:
-        return own
-    shared = figures.get(f"uncertainty{suffix}")
-    if shared is not None and suffix:
-        first = next((n for n in figures if _split_unit(n)[1] == suffix and "uncertainty" not in n), None)
-        if first == name:
-            return shared
-    return None
 
 
 def parameter_rows(ds_entry: dict, descriptions: dict[str, str]) -> list[dict]:
@@ -213,9 +112,9 @@ def parameter_rows(ds_entry: dict, descriptions: dict[str, str]) -> list[dict]:
 
 
 def _frames_flagged(ds: FlightDataset) -> list[dict]:
-    if not ds.has("frames.json"):
+    if not ds.has(FRAMES_JSON):
         return []
-    entries = ds.read_json("frames.json").get("frames", [])
+    entries = ds.read_json(FRAMES_JSON).get("frames", [])
     reasons: dict[str, list[int]] = {}
     for e in entries:
         if not e.get("kept", True):
@@ -235,9 +134,9 @@ def _sources(capture: dict) -> list[dict]:
 
 
 def _track(ds: FlightDataset) -> list[list[float]]:
-    if not ds.has("poses.json"):
+    if not ds.has(POSES_JSON):
         return []
-    return [[p["east_m"], p["north_m"]] for p in ds.read_json("poses.json").get("poses", [])
+    return [[p["east_m"], p["north_m"]] for p in ds.read_json(POSES_JSON).get("poses", [])
             if p.get("east_m") is not None and p.get("north_m") is not None]
 
 
@@ -254,15 +153,14 @@ def dataset_entry(ds: FlightDataset) -> dict:
             "wall_s": e.get("wall_s"), "versions": e.get("versions", {}), "notes": e.get("notes", []),
             "fix": e.get("fix"),
         })
-    artefacts = {}
-    for names in SECTION_ARTEFACTS.values():
-        for n in names:
-            if ds.has(n):
-                try:
-                    artefacts[n] = ds.read_json(n)
-                except (ValueError, UserError):
-                    artefacts[n] = None
-    sync = ds.read_json("sync.json") if ds.has("sync.json") else None
+    artefacts, artefact_notes = {}, []
+    for kinds in SECTION_ARTEFACT_TYPES.values():
+        for kind in kinds:
+            if kind.exists(ds):
+                artefacts[kind.FILE], note = kind.read_keys(ds)
+                if note:
+                    artefact_notes.append(note)
+    sync = ds.read_json(SYNC_JSON) if ds.has(SYNC_JSON) else None
     producers = {n: a.get("by") for n, a in ds.artefacts().items()}
     return {
         "name": ds.root.name if ds.root.name != "dataset" else f"{ds.root.parent.name}/{ds.root.name}",
@@ -272,9 +170,9 @@ def dataset_entry(ds: FlightDataset) -> dict:
         "capture": {k: v for k, v in capture.items() if k not in ("site", "mission")},
         "sources": _sources(capture), "ingest": capture.get("ingest"),
         "sync": {k: sync.get(k) for k in ("offset_s", "method", "confidence")} if sync else None,
-        "frames": len(ds.frames()) if ds.has("frames.json") else 0,
+        "frames": len(ds.frames()) if ds.has(FRAMES_JSON) else 0,
         "frames_flagged": _frames_flagged(ds), "track_enu": _track(ds),
-        "stages": stages, "artefacts": artefacts, "producers": producers,
+        "stages": stages, "artefacts": artefacts, "producers": producers, "artefact_notes": artefact_notes,
     }
 
 
@@ -364,12 +262,12 @@ def findings(entries: list[dict], heights: dict[str, dict] | None = None) -> lis
     uses (from the site file: a map, marked *estimated* when from OSM storeys)."""
     out = []
     for e in entries:
-        dist = e["artefacts"].get("distance.json") or {}
+        dist = e["artefacts"].get(Gap.FILE) or {}
         for stage, _, figs in _per_building(e, "gap_m")[:1]:
             pair = list(dist.get("between") or e["buildings"][:2])
             out.append(_finding("gap", pair, _figure(figs, None, "gap_m"), "m", _value(figs, None, "uncertainty_m"),
                                 e, stage))
-        roof = e["artefacts"].get("roof_area.json") or {}
+        roof = e["artefacts"].get(RoofAreas.FILE) or {}
         main = roof.get("main") if isinstance(roof, dict) else None
         for stage, building, figs in _per_building(e, "area_m2"):
             who = [building] if building else ([main] if main else e["buildings"])
@@ -441,6 +339,7 @@ def simulated_inputs(entries: list[dict]) -> list[dict]:
 
 def warnings(entry: dict) -> list[str]:
     out = []
+    out.extend(entry.get("artefact_notes") or [])
     if entry["capture"].get("simulated"):
         out.append(f"simulated flight ({entry['capture']['simulated']}): its figures measure the method on "
                    "simulated imagery and log, not a real building")

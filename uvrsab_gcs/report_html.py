@@ -11,8 +11,11 @@ import base64
 import html
 import io
 
+from .artefacts.gap import Gap
+from .artefacts.occupancy import Occupancy
+from .artefacts.roof_areas import RoofAreas, RoofPlan
 from .dataset import FlightDataset
-from .report import SECTION_ARTEFACTS, fmt_pm, fmt_value, human_text, human_unit, uncertainty_of
+from .report_text import SECTION_ARTEFACTS, fmt_pm, fmt_value, human_text, human_unit, uncertainty_of
 
 esc = html.escape
 
@@ -105,7 +108,7 @@ def site_map_png(datasets: list[FlightDataset], entries: list[dict]) -> bytes | 
             xs, ys = zip(*e["track_enu"])
             ax.plot(xs, ys, "-", lw=1.2, color=MODE_COLOURS.get(e["mode"], "tab:gray"),
                     label=f"{e['mode']} track ({e['name']})")
-        for d in (e["artefacts"].get("distance.json") or {}).get("distances", []):
+        for d in (e["artefacts"].get(Gap.FILE) or {}).get("distances", []):
             at = d.get("at_enu")
             if at and len(at) >= 2:
                 ax.plot(at[0], at[1], "x", color="tab:red", ms=5,
@@ -234,7 +237,7 @@ def _stage_figures_table(report: dict, entry: dict, stage: str) -> str:
 
 
 def _distance_body(report: dict, entry: dict, ds: FlightDataset, stages: list[str]) -> str:
-    d = entry["artefacts"].get("distance.json") or {}
+    d = entry["artefacts"].get(Gap.FILE) or {}
     parts = [f"<h3>{esc(entry['name'])}: {esc(str(entry['mode']))} flight, "
              f"between {esc(' and '.join(map(str, d.get('between') or entry['buildings'])))}"
              f" <small>({esc(str(d.get('mode', '')))})</small></h3>"]
@@ -251,7 +254,7 @@ def _distance_body(report: dict, entry: dict, ds: FlightDataset, stages: list[st
     scale = {k: v for k, v in (d.get("scale") or {}).items() if not isinstance(v, (list, dict))}
     if scale:  # the scalars (the per-frame lists stay in distance.json)
         parts.append(f"<p>metric scale: {esc(fmt_value(scale))}</p>")
-    producer = entry["producers"].get("distance.json")
+    producer = entry["producers"].get(Gap.FILE)
     parts.append(_stage_figures_table(report, entry, producer) if producer else "")
     parts.append(_pictures(entry, ds, stages))
     return "\n".join(parts)
@@ -260,14 +263,14 @@ def _distance_body(report: dict, entry: dict, ds: FlightDataset, stages: list[st
 def _roof_body(report: dict, entry: dict, ds: FlightDataset, stages: list[str]) -> str:
     parts = [f"<h3>{esc(entry['name'])}: {esc(str(entry['mode']))} flight over "
              f"{esc(' + '.join(entry['buildings']))}</h3>"]
-    producer = entry["producers"].get("roof_area.json") or entry["producers"].get("roof_plan.geojson")
+    producer = entry["producers"].get(RoofAreas.FILE) or entry["producers"].get(RoofPlan.FILE)
     areas = [f for f in report["findings"] if f["kind"] == "roof area" and f.get("dataset") == entry["name"]
              and f.get("stage") == producer]
     for f in areas:
         if not f.get("confident", True):
             parts.append(f"<p class='warn'><b>{esc(' / '.join(map(str, f['subject'])))}: {esc(f['text'])}.</b> "
                          f"{esc('; '.join(f['warnings']))}</p>")
-    plan = entry["artefacts"].get("roof_plan.geojson")
+    plan = entry["artefacts"].get(RoofPlan.FILE)
     if plan:
         plans = {tuple(f["subject"]): f for f in report["findings"] if f["kind"] == "plan"
                  and f.get("dataset") == entry["name"] and f.get("stage") == producer}
@@ -282,9 +285,9 @@ def _roof_body(report: dict, entry: dict, ds: FlightDataset, stages: list[str]) 
 
 
 def _mosaic_body(report: dict, entry: dict, ds: FlightDataset, stages: list[str]) -> str:
-    layout = entry["artefacts"].get("roof_layout.json") or {}
+    layout = entry["artefacts"].get(Occupancy.FILE) or {}
     parts = [f"<h3>{esc(entry['name'])}: roof mosaic</h3>"]
-    producer = entry["producers"].get("roof_layout.json")
+    producer = entry["producers"].get(Occupancy.FILE)
     parts.append(_stage_figures_table(report, entry, producer) if producer else "")
     objs = layout.get("objects") or []
     if objs:

@@ -20,6 +20,7 @@ from typing import Callable
 import cv2
 import numpy as np
 
+from .artefacts.mosaic import Mosaic
 from .dataset import FlightDataset, atomic_write_bytes, atomic_write_json
 from .errors import UserError
 
@@ -120,12 +121,13 @@ def stitch_to_file(source: str | Path, out: str | Path, log: str | Path | None =
         entry = results["stages"]["stitch"]
         if entry["status"] != "ok":
             raise UserError(f"stitching failed: {entry.get('error')}", source)
-        info = ds.read_json("stitch/mosaic.json")
-        atomic_write_bytes(out, _encode(out, ds.read_image("stitch/mosaic.png", cv2.IMREAD_COLOR)))
+        mosaic = Mosaic.load(ds)
+        info = {"schema": Mosaic.schema_tag(), **mosaic.to_json()}  # the stage's file as it is
+        atomic_write_bytes(out, _encode(out, Mosaic.read_image(ds)))
         parts = []
-        for q, m in enumerate(info["mosaics"][1:], start=2):
-            part = out.with_name(f"{out.stem}_part{q}{out.suffix}")
-            atomic_write_bytes(part, _encode(part, ds.read_image(m["image"], cv2.IMREAD_COLOR)))
+        for q in range(1, len(mosaic.mosaics)):
+            part = out.with_name(f"{out.stem}_part{q + 1}{out.suffix}")
+            atomic_write_bytes(part, _encode(part, Mosaic.read_image(ds, q)))
             parts.append(str(part))
         atomic_write_json(out.with_suffix(".json"), info)
         for note in entry.get("notes", []):

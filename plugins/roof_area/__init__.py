@@ -29,15 +29,17 @@ frames' roofs apart.
 
 from __future__ import annotations
 
+from uvrsab_gcs.artefacts.mosaic import Mosaic
 from uvrsab_gcs.artefacts.point_cloud import SfmCloud as SfmPoints
 from uvrsab_gcs.artefacts.reconstruction import SfmCameras
+from uvrsab_gcs.artefacts.roof_areas import RoofAreas, RoofPlan
 from uvrsab_gcs.errors import UserError
 from uvrsab_gcs.stages import Stage, StageOutput
 
 from .baselines import baseline_poses
 from .building import measure_buildings
 from .context import MosaicRoof, RoofContext, SfmCloud
-from .outputs import all_figures, flat, mask_overlay, plan_features, plan_picture
+from .outputs import all_figures, mask_overlay, plan_features, plan_picture
 from .settings import RoofAreaSettings
 
 __all__ = ["RoofAreaSettings", "RoofAreaStage", "read_context"]
@@ -50,8 +52,8 @@ class RoofAreaStage(Stage):
     description = "roof area (C (D/f)^2 and perspective back-projection), plan polygon and shape class"
     version = "7"
     reads = ("masks/roof_mask", "frames.json", "poses.json", "camera.json")
-    optional_reads = (SfmPoints.FILE, SfmCameras.FILE, "frames", "stitch/roof_mask.png", "stitch/mosaic.json")
-    writes = ("roof_area.json", "roof_plan.geojson")
+    optional_reads = (SfmPoints.FILE, SfmCameras.FILE, "frames", Mosaic.ROOF_MASK, Mosaic.FILE)
+    writes = (RoofAreas.FILE, RoofPlan.FILE)
     modes = ("roof",)
     libraries = ("opencv-python-headless", "shapely")
     Settings = RoofAreaSettings
@@ -64,10 +66,8 @@ class RoofAreaStage(Stage):
         base, targets = read_context(ds, s)
         results, without, skipped = measure_buildings(base, targets)
         features = plan_features(results, _wgs84_frame(ds, base.site))
-        main_name = next(iter(results))
-        ds.write_json("roof_area.json", {"buildings": results, "main": main_name, **flat(results[main_name]),
-                                         "buildings_without_area": without}, by=self.name)
-        ds.write_json("roof_plan.geojson", {"type": "FeatureCollection", "features": features}, by=self.name)
+        RoofAreas.of(results, without).save(ds, by=self.name)
+        RoofPlan(features=features).save(ds, by=self.name)
         notes = [n for r in results.values() for n in r.get("notes", [])] + skipped
         return StageOutput(figures=all_figures(results, base.f_px), pictures=self._pictures(ds, base, results),
                            notes=notes)
@@ -121,11 +121,13 @@ def _read_sfm(ds) -> SfmCloud | None:
 
 
 def _read_mosaic(ds) -> MosaicRoof | None:
-    if not (ds.has("stitch/roof_mask.png") and ds.has("stitch/mosaic.json")):
+    """The stitch stage's mosaic and its roof mask, when it wrote both (an old mosaic file is an
+    ``ArtefactError`` saying to run stitch again)."""
+    if not (ds.has(Mosaic.ROOF_MASK) and Mosaic.exists(ds)):
         return None
     import cv2
 
-    return MosaicRoof(ds.read_json("stitch/mosaic.json"), ds.read_image("stitch/roof_mask.png", cv2.IMREAD_GRAYSCALE) > 127)
+    return MosaicRoof(Mosaic.load(ds).to_json(), ds.read_image(Mosaic.ROOF_MASK, cv2.IMREAD_GRAYSCALE) > 127)
 
 
 def _wgs84_frame(ds, site):

@@ -1,5 +1,6 @@
 """What the stage publishes from the buildings' results: figures, the plan's GeoJSON features in
-WGS84, and the plan picture (plain functions; the stage writes them)."""
+WGS84, and the plan picture (plain functions; the stage writes them as ``RoofAreas`` and
+``RoofPlan``, uvrsab_gcs.artefacts.roof_areas)."""
 
 from __future__ import annotations
 
@@ -10,14 +11,6 @@ import numpy as np
 from shapely.geometry import Polygon
 
 from uvrsab_gcs.stages import Figure
-
-FLAT_KEYS = ("area_m2", "area_uncertainty_m2", "method", "d_m", "frames_used", "polygon_enu", "polygon_wgs84",
-             "shape", "per_frame", "roof_plane")  # the main building's, at the top of roof_area.json
-
-
-def flat(r: dict) -> dict:
-    return {k: r.get(k) for k in FLAT_KEYS}
-
 
 def to_wgs84(poly: Polygon, frame) -> list[list[float]] | None:
     if frame is None:

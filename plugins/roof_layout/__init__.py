@@ -8,7 +8,7 @@ the mosaic is anchored on the telemetry) and its area. Writes ``roof_layout.json
 ``figures/roof_layout_overlay.jpg``; the roof mask on the mosaic is ``stitch/roof_mask.png``
 (the stitch stage fuses the roof_mask stage's masks, since it holds the frame warps). Without a
 measured roof mask the stage records a failure saying what to run: the site outline (a rough map)
-never stands in for the roof. When ``roof_area`` has run, its areas (``roof_area.json``:
+never stands in for the roof. When ``roof_area`` has run, its areas (``RoofAreas``, ``roof_area.json``:
 ``buildings[name].area_m2``) are set beside the mosaic's (``roof_area_stage_m2``, their sum).
 """
 
@@ -20,6 +20,7 @@ import numpy as np
 from uvrsab_gcs.artefacts.mosaic import Mosaic
 from uvrsab_gcs.artefacts.nse_objects import NseObjects
 from uvrsab_gcs.artefacts.occupancy import LayoutObject, Occupancy
+from uvrsab_gcs.artefacts.roof_areas import RoofAreas
 from uvrsab_gcs.image_masks import boundary_px, edge_sigma_px
 from uvrsab_gcs.stages import Figure, NoSettings, Stage, StageOutput
 
@@ -80,7 +81,7 @@ class RoofLayoutStage(Stage):
     version = "2"  # 2: roof_layout.json carries its schema tag (uvrsab.occupancy/1)
     reads = (Mosaic.IMAGE, Mosaic.FILE, NseObjects.MASK)
     # no measured roof mask: a recorded failure; nse.json: the objects' edge error
-    optional_reads = (Mosaic.ROOF_MASK, "roof_area.json", NseObjects.FILE)
+    optional_reads = (Mosaic.ROOF_MASK, RoofAreas.FILE, NseObjects.FILE)
     writes = (Occupancy.FILE, "figures/roof_layout_overlay.jpg")
     modes = ("roof",)
     libraries = ("opencv-python-headless",)
@@ -95,7 +96,7 @@ class RoofLayoutStage(Stage):
             raise ValueError(f"the NSE mask ({nse.shape[1]}x{nse.shape[0]}) and the roof mask "
                              f"({roof.shape[1]}x{roof.shape[0]}) differ in size: re-run nse after stitch")
         nse_sigma = NseObjects.load(ds).edge_sigma_px if NseObjects.exists(ds) else None
-        roof_area = ds.read_json("roof_area.json") if ds.has("roof_area.json") else None
+        roof_area = RoofAreas.load(ds) if RoofAreas.exists(ds) else None
         record, notes = layout_record(mosaic, roof, nse, nse_sigma, roof_area)
         record.save(ds, by=self.name)
         picture = ds.write_picture(self.name, "roof_layout_overlay.jpg",
@@ -104,10 +105,10 @@ class RoofLayoutStage(Stage):
 
 
 def layout_record(mosaic: Mosaic, roof: np.ndarray, nse: np.ndarray, nse_edge_sigma_px: float | None,
-                  roof_area: dict | None) -> tuple[Occupancy, list[str]]:
+                  roof_area: RoofAreas | None) -> tuple[Occupancy, list[str]]:
     """The occupancy and the objects of the NSE mask inside the roof on ``mosaic``, and the notes;
     ``nse_edge_sigma_px``: the nse stage's edge error (None: the mosaic's own), ``roof_area``: the
-    roof_area stage's ``roof_area.json`` (None: not run)."""
+    roof_area stage's areas (None: not run)."""
     mpp, rmse = mosaic.m_per_px, mosaic.rmse_px
     occ = occupancy(roof, nse, mpp,
                     nse_edge_sigma_px if isinstance(nse_edge_sigma_px, (int, float)) else edge_sigma_px(rmse),
@@ -153,20 +154,11 @@ def layout_figures(record: Occupancy, mosaic: Mosaic) -> dict[str, Figure]:
     }
 
 
-def roof_area_stage_areas(ra) -> tuple[float | None, dict | None, list[str]]:
-    """The roof_area stage's areas as ``roof_area.json`` holds them: their sum over the buildings
-    with an area (m2), the area per building, and the buildings without one. (None, None, [])
-    for a file that holds no area."""
-    if not isinstance(ra, dict):
-        return None, None, []
-    buildings = ra.get("buildings")
-    if not isinstance(buildings, dict) or not buildings:
-        a = ra.get("area_m2")  # a single roof, flat
-        return (float(a), None, []) if isinstance(a, (int, float)) else (None, None, [])
-    per = {name: float(b["area_m2"]) for name, b in buildings.items()
-           if isinstance(b, dict) and isinstance(b.get("area_m2"), (int, float))}
-    missing = sorted(set(buildings) - set(per)) + sorted((ra.get("buildings_without_area") or {}).keys())
-    return (sum(per.values()) if per else None), (per or None), missing
+def roof_area_stage_areas(ra: RoofAreas) -> tuple[float | None, dict | None, list[str]]:
+    """The roof_area stage's areas: their sum over the buildings with an area (m2), the area per
+    building, and the buildings without one. (None, None, [...]) when it holds no area."""
+    per = ra.areas_m2()
+    return (sum(per.values()) if per else None), (per or None), ra.without_area()
 
 
 def overlay_picture(mosaic: np.ndarray, roof: np.ndarray, nse: np.ndarray, objects: list) -> np.ndarray:

@@ -12,3 +12,5 @@ from .occupancy import LayoutObject, Occupancy  # noqa: E402
 __all__ += ["LayoutObject", "Occupancy"]
 from .roof_masks import RoofMaskFrame, RoofMasks  # noqa: E402
 __all__ += ["RoofMaskFrame", "RoofMasks"]
+from .roof_areas import RoofAreas, RoofPlan  # noqa: E402
+__all__ += ["RoofAreas", "RoofPlan"]

@@ -64,6 +64,25 @@ class JsonArtefact:
         return cls.from_file_data(data, path)
 
     @classmethod
+    def read_keys(cls, ds) -> tuple[dict[str, Any] | None, str | None]:
+        """For a reader that only shows the file (the report): its keys read through the type, and
+        what to tell the reader about it (None: nothing). A stage reads with ``load``; this one
+        forgives a file from before the schema tags (no ``schema``: the keys were the same), shown
+        as it is with a note saying which stage to run again; a foreign, newer, broken or
+        incomplete file is None with the ``ArtefactError``'s text."""
+        try:
+            return {"schema": cls.schema_tag(), **cls.load(ds).to_json()}, None
+        except ArtefactError as exc:
+            try:
+                data = ds.read_json(cls.FILE)
+            except (ValueError, UserError):
+                data = None
+            if isinstance(data, dict) and "schema" not in data:
+                return data, (f"{cls.FILE} was written before artefacts carried a schema tag: shown as it is; "
+                              f"run the {cls.STAGE or 'stage that writes it'} stage again to refresh it")
+            return None, f"left out of the report: {exc}"
+
+    @classmethod
     def from_file_data(cls: type[T], data: Any, path: str | Path = "") -> T:
         """Check the schema tag and the required keys of ``data`` read from ``path``."""
         rerun = f"run the {cls.STAGE} stage again" if cls.STAGE else "write it again"

@@ -12,6 +12,7 @@ from textual.binding import Binding
 from textual.containers import Vertical
 from textual.widgets import DataTable, Footer, Input, Static, TabbedContent, TabPane
 
+from ...dataset import RESULTS
 from ...errors import UserError
 from ..pictures import HalfBlockPicture, graphics_widget
 from ..widgets import MessageLine, MessageScreen, ScreenBar, labelled
@@ -28,7 +29,7 @@ def _value_text(value, unc, unit: str) -> str:
 
 def _main_building(entry: dict, stage: str, prefixes: set[str]) -> str | None:
     """The building a stage's unprefixed figures describe, when the stage measures several: the
-    ``main`` of an artefact the stage wrote (``roof_area.json``), else the flight's first building
+    ``main`` of an artefact the stage wrote (the roof areas, ``RoofAreas.main``), else the flight's first building
     that no figure is prefixed with."""
     for name, art in (entry.get("artefacts") or {}).items():
         if (entry.get("producers") or {}).get(name) == stage and isinstance(art, dict) \
@@ -224,7 +225,7 @@ class ResultsScreen(MessageScreen):
             self.load(d)
 
     def _stale(self) -> bool:
-        results = Path(self.dataset.root) / "results.json"
+        results = Path(self.dataset.root) / RESULTS
         return results.exists() and results.stat().st_mtime > getattr(self, "_loaded_mtime", 0.0)
 
     def load(self, path: str | Path) -> None:
@@ -238,7 +239,7 @@ class ResultsScreen(MessageScreen):
             self.message(str(exc), error=True)
             return
         self.dataset, self.report = ds, report
-        results = Path(ds.root) / "results.json"
+        results = Path(ds.root) / RESULTS
         self._loaded_mtime = results.stat().st_mtime if results.exists() else 0.0
         self.session.dataset_dir = Path(ds.root)
         self.rows = table_rows(report)
