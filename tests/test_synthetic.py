@@ -336,7 +336,7 @@ def cv2_lap(rgb):
 
 
 def test_gimbal_quaternion_in_the_tlog_decodes_to_the_angles(tmp_path):
-    from uvrsab_gcs.telemetry.table import quat_to_euler_deg
+    from uvrsab_gcs.telemetry.table import quat_to_attitude_deg
 
     traj = _line_trajectory(duration_s=10.0)
     traj.gimbal_yaw_deg = np.full(len(traj), 20.0)  # relative to the vehicle heading of 90
@@ -344,7 +344,7 @@ def test_gimbal_quaternion_in_the_tlog_decodes_to_the_angles(tmp_path):
     write_tlog(tmp_path / "g.tlog", traj, tel, FRAME, {"up_m": 0.0}, None, [])
     gd = _read_tlog(tmp_path / "g.tlog")["GIMBAL_DEVICE_ATTITUDE_STATUS"]
     q = np.array([list(m.q) for _, m in gd])
-    roll, pitch, yaw = quat_to_euler_deg(q[:, 0], q[:, 1], q[:, 2], q[:, 3])
+    roll, pitch, yaw = quat_to_attitude_deg(q[:, 0], q[:, 1], q[:, 2], q[:, 3])
     assert pitch == pytest.approx(-30.0, abs=1e-3) and roll == pytest.approx(0.0, abs=1e-3)
     assert yaw == pytest.approx(110.0, abs=1e-3)  # earth frame: heading plus gimbal yaw
     assert all(m.flags & 64 for _, m in gd)  # GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME

@@ -22,6 +22,7 @@ import numpy as np
 
 from .camera import Camera
 from .errors import UserError
+from .undistort import undistort_maps as undistort_frame_maps
 
 SHARPNESS_WIDTH_PX = 480
 
@@ -199,10 +200,10 @@ def reject_blurred(sharpness_values, ratio: float = 0.5, neighbours: int = 2) ->
 
 
 def undistort_maps(camera: Camera, width_px: int, height_px: int):
-    """OpenCV remap tables that undistort frames of this size (same K in and out)."""
+    """OpenCV remap tables that undistort frames of this size (same K in and out); None when the
+    camera has no distortion."""
     K = camera.intrinsics("video", width_px, height_px)
-    dist = np.asarray(camera.distortion, float)
-    return cv2.initUndistortRectifyMap(K, dist, None, K, (width_px, height_px), cv2.CV_16SC2)
+    return undistort_frame_maps(K, camera.distortion, (width_px, height_px), cv2.CV_16SC2)
 
 
 def prepare_frame(image: np.ndarray, maps=None, equalize: bool = False, max_width_px: int | None = None) -> np.ndarray:

@@ -24,6 +24,7 @@ import numpy as np
 from shapely.geometry import MultiPolygon, Polygon
 
 from uvrsab_gcs.camera_pose import intersect_plane, pose_rotation, project_enu, rays_enu
+from uvrsab_gcs.undistort import coefficients, undistort_points
 
 
 def component_at(mask: np.ndarray, prior: np.ndarray | None = None) -> np.ndarray:
@@ -76,12 +77,11 @@ def outline_px(mask: np.ndarray) -> Polygon:
 
 def undistort_polygon(poly: Polygon, K: np.ndarray, dist) -> Polygon:
     """The polygon with its vertices moved from the distorted frame to the pinhole image."""
-    if dist is None or not np.any(np.asarray(dist, float) != 0):
+    if coefficients(dist) is None:
         return poly
 
     def ring(coords):
-        pts = np.asarray(coords, float)[:, None, :]
-        return cv2.undistortPoints(pts, K, np.asarray(dist, float), P=K)[:, 0, :]
+        return undistort_points(np.asarray(coords, float), K, dist)
 
     return Polygon(ring(poly.exterior.coords), [ring(r.coords) for r in poly.interiors]).buffer(0)
 
@@ -281,10 +281,7 @@ def pair_ground_homography(gray_i: np.ndarray, gray_j: np.ndarray, region_i: np.
     g_i, g_j = _track(gray_i, gray_j, region_i, 1500)
     if len(g_i) < 12:
         return None
-    if dist is not None and np.any(np.asarray(dist, float) != 0):
-        d = np.asarray(dist, float)
-        g_i = cv2.undistortPoints(g_i[:, None, :], K, d, P=K)[:, 0, :]
-        g_j = cv2.undistortPoints(g_j[:, None, :], K, d, P=K)[:, 0, :]
+    g_i, g_j = undistort_points(g_i, K, dist), undistort_points(g_j, K, dist)
     return ground_homography(g_i, g_j, K)
 
 
@@ -312,10 +309,7 @@ def pair_roof_distance(image_i: np.ndarray, gray_j: np.ndarray, roof_i: np.ndarr
     if len(r_i) < min_points or len(g_i) < min_points:
         return None
     p_i, p_j = np.vstack([r_i, g_i]), np.vstack([r_j, g_j])
-    if dist is not None and np.any(np.asarray(dist, float) != 0):
-        d = np.asarray(dist, float)
-        p_i = cv2.undistortPoints(p_i[:, None, :], K, d, P=K)[:, 0, :]
-        p_j = cv2.undistortPoints(p_j[:, None, :], K, d, P=K)[:, 0, :]
+    p_i, p_j = undistort_points(p_i, K, dist), undistort_points(p_j, K, dist)
     is_roof = np.arange(len(p_i)) < len(r_i)
     edge_px = np.concatenate([depth_in[np.clip(np.round(r_i[:, 1]).astype(int), 0, h - 1),
                                        np.clip(np.round(r_i[:, 0]).astype(int), 0, w - 1)], np.zeros(len(g_i))])

@@ -91,16 +91,6 @@ def roof_component(frac: np.ndarray, seen: np.ndarray, prior: np.ndarray | None)
     return comp, None
 
 
-def undistort_mask(mask: np.ndarray, K: np.ndarray, dist) -> np.ndarray:
-    """The mask moved from the distorted frame to the pinhole image (unchanged without distortion)."""
-    if dist is None or not np.any(np.asarray(dist, float) != 0):
-        return mask
-    h, w = mask.shape
-    maps = cv2.initUndistortRectifyMap(K, np.asarray(dist, float), None, K, (w, h), cv2.CV_32FC1)
-    out = cv2.remap(mask.astype(np.uint8) * 255, maps[0], maps[1], cv2.INTER_LINEAR)
-    return out >= 128
-
-
 def edge_offsets_m(views: list[tuple[np.ndarray, np.ndarray, np.ndarray]], K: np.ndarray, z_roof_m: float,
                    comp: np.ndarray, G: np.ndarray, border_px: int = 2, core_px: float = 8.0,
                    min_edge_cells: int = 12) -> np.ndarray:

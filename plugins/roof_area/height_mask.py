@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 
 from uvrsab_gcs.camera_pose import pose_rotation
+from uvrsab_gcs.undistort import undistort_maps
 
 LOW_HEIGHTS = (0.0, 0.25, 0.5, 0.7)  # shares of the roof's height: ground, facades, walls, kerbs
 ROOF_HEIGHTS = (1.0, 1.1, 1.2, 1.3, 1.45, 1.6)  # the eaves and above (a pitched roof rises to its ridge)
@@ -80,23 +81,10 @@ def prepare_gray(image_bgr: np.ndarray, K: np.ndarray, dist) -> np.ndarray:
     """The frame as the check sees it: grey, float32, undistorted (the homographies are of the
     pinhole image), lightly blurred against aliasing."""
     g = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2GRAY).astype(np.float32)
-    if dist is not None and np.any(np.asarray(dist, float) != 0):
-        h, w = g.shape
-        maps = cv2.initUndistortRectifyMap(K, np.asarray(dist, float), None, K, (w, h), cv2.CV_32FC1)
+    maps = undistort_maps(K, dist, (g.shape[1], g.shape[0]))
+    if maps is not None:
         g = cv2.remap(g, maps[0], maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     return cv2.GaussianBlur(g, (0, 0), 0.8)
-
-
-def redistort_mask(mask_und: np.ndarray, K: np.ndarray, dist) -> np.ndarray:
-    """A mask of the pinhole (undistorted) image moved back to the distorted frame."""
-    if dist is None or not np.any(np.asarray(dist, float) != 0):
-        return mask_und
-    h, w = mask_und.shape
-    ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
-    pts = np.column_stack([xs.ravel(), ys.ravel()])[:, None, :]
-    und = cv2.undistortPoints(pts, K, np.asarray(dist, float), P=K)[:, 0, :].reshape(h, w, 2)
-    out = cv2.remap(mask_und.astype(np.uint8) * 255, und[..., 0], und[..., 1], cv2.INTER_LINEAR)
-    return out >= 128
 
 
 def not_roof_pixels(mask_und: np.ndarray, votes: list[tuple[np.ndarray, np.ndarray]], origin_xy: tuple[int, int],

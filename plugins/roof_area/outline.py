@@ -10,10 +10,11 @@ import numpy as np
 from shapely.geometry import Polygon
 
 from uvrsab_gcs.camera_pose import pose_rotation
+from uvrsab_gcs.undistort import undistort_mask
 
 from .area import outline_px
 from .context import RoofContext
-from .fuse import fuse_roof_plane, roof_component, undistort_mask
+from .fuse import fuse_roof_plane, roof_component
 from .shape import plan_ring, plan_shape, simplify_polygon
 
 

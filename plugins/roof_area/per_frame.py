@@ -12,12 +12,12 @@ import numpy as np
 from shapely.geometry import Polygon
 
 from uvrsab_gcs.camera_pose import camera_angles_deg, pose_rotation
+from uvrsab_gcs.undistort import redistort_mask, undistort_mask
 
 from .area import (backproject, component_at, formula_area_m2, ground_region_px, outline_px, pair_ground_homography,
                    touches_border, undistort_polygon)
 from .context import RoofContext, footprint_px, site_footprints_px
-from .fuse import undistort_mask
-from .height_mask import apply_removal, height_votes, not_roof_pixels, prepare_gray, redistort_mask
+from .height_mask import apply_removal, height_votes, not_roof_pixels, prepare_gray
 from .outline_height import backproject_heights, densify_ring, edge_heights, smooth_heights
 
 

@@ -19,6 +19,8 @@ import numpy as np
 
 from uvrsab_gcs.errors import UserError
 from uvrsab_gcs.models import image_tensor, open_onnx_session
+from uvrsab_gcs.undistort import redistort_maps
+from uvrsab_gcs.undistort import undistort_maps as frame_to_pinhole_maps
 
 OUTPUT_KINDS = ("auto", "sigmoid", "probability", "softmax")
 
@@ -33,16 +35,8 @@ def clahe(image_bgr: np.ndarray, clip_limit: float = 2.0, tiles: int = 8) -> np.
 def undistort_maps(K: np.ndarray, dist, size_px: tuple[int, int]):
     """Maps from the undistorted image to the frame and back (same K, same size), or None when
     the camera has no distortion."""
-    d = np.asarray(list(dist) + [0.0] * 5, float)[:5]
-    if not np.any(d):
-        return None
-    w, h = size_px
-    fwd = cv2.initUndistortRectifyMap(K, d, None, K, (w, h), cv2.CV_32FC1)
-    # the inverse: for each frame pixel, where it lies in the undistorted image
-    u, v = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
-    und = cv2.undistortPoints(np.stack([u.ravel(), v.ravel()], 1)[:, None, :], K, d, P=K)[:, 0, :]
-    inv = (und[:, 0].reshape(h, w).astype(np.float32), und[:, 1].reshape(h, w).astype(np.float32))
-    return fwd, inv
+    fwd = frame_to_pinhole_maps(K, dist, size_px)
+    return None if fwd is None else (fwd, redistort_maps(K, dist, size_px))
 
 
 def tta_average(fn: Callable[[np.ndarray], np.ndarray], image: np.ndarray,

@@ -38,6 +38,7 @@ from uvrsab_gcs.errors import UserError
 from uvrsab_gcs.image_masks import fill_holes
 from uvrsab_gcs.settings_fields import setting
 from uvrsab_gcs.stages import Figure, Stage, StageOutput, make_settings
+from uvrsab_gcs.undistort import undistort_maps
 
 from .canvas import Canvas, blend, feather_weight, fuse_masks, plan_canvas
 from .chain import ChainResult, ChainSettings, stitch_chain, work_grey
@@ -95,9 +96,9 @@ def _undistorter(camera_info, size_px):
     if camera_info is None:
         return None
     K, dist, undistorted = camera_info
-    if undistorted or dist is None or not np.any(np.asarray(dist, float)):
+    maps = None if undistorted else undistort_maps(K, dist, size_px, cv2.CV_16SC2)
+    if maps is None:
         return None
-    maps = cv2.initUndistortRectifyMap(K, np.asarray(dist, float), None, K, size_px, cv2.CV_16SC2)
     return lambda img: cv2.remap(img, maps[0], maps[1], cv2.INTER_LINEAR)
 
 

@@ -258,15 +258,6 @@ def compose(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     return (A3 @ B3)[:2]
 
 
-def sim_params(M: np.ndarray) -> np.ndarray:
-    return np.array([M[0, 0], M[1, 0], M[0, 2], M[1, 2]])
-
-
-def sim_matrix(p: np.ndarray) -> np.ndarray:
-    a, b, tx, ty = p
-    return np.array([[a, -b, tx], [b, a, ty]], float)
-
-
 def umeyama_2d(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     """Similarity (2x3, no reflection) best mapping src points onto dst in least squares."""
     mu_s, mu_d = src.mean(0), dst.mean(0)

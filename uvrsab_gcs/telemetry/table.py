@@ -367,8 +367,9 @@ def finish_table(t_s, columns, fmt: str, path: str | Path, warnings: list[str], 
 NEAR_VERTICAL_DEG = 75.0
 
 
-def quat_to_euler_deg(q0, q1, q2, q3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Hamilton quaternion (w, x, y, z), body to NED, to roll, pitch, yaw in degrees (ZYX).
+def quat_to_attitude_deg(q0, q1, q2, q3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Hamilton quaternion (w, x, y, z), body to NED, to the logged attitude: roll, pitch, yaw in
+    degrees (ZYX, ``rotations.quat_to_euler_deg``) with the yaw in 0..360 and continuous at the nadir.
 
     Near pitch +-90 deg (a gimbal looking straight down) ZYX yaw and roll are ambiguous and
     flip by 180 deg as the pitch crosses -90; there (beyond ``NEAR_VERTICAL_DEG``) the yaw is

@@ -20,7 +20,7 @@ import numpy as np
 
 from ..errors import UserError
 from .table import (GIMBAL_YAW_EARTH_FLAGS, GIMBAL_YAW_RELATIVE, TelemetryTable, baro_alt_from_pressure_m, finish_table,
-                    gimbal_flags_to_earth, merge_streams, quat_to_euler_deg)
+                    gimbal_flags_to_earth, merge_streams, quat_to_attitude_deg)
 
 FORMAT = "tlog"
 WANTED = ("GLOBAL_POSITION_INT", "GPS_RAW_INT", "ATTITUDE", "SCALED_PRESSURE", "GIMBAL_DEVICE_ATTITUDE_STATUS",
@@ -106,7 +106,7 @@ def read_tlog(path: str | Path) -> TelemetryTable:
     gd = sel["GIMBAL_DEVICE_ATTITUDE_STATUS"]
     if gd:
         q = np.asarray([list(m.q) for _, m in gd], float)
-        rr, pp, yy = quat_to_euler_deg(q[:, 0], q[:, 1], q[:, 2], q[:, 3])
+        rr, pp, yy = quat_to_attitude_deg(q[:, 0], q[:, 1], q[:, 2], q[:, 3])
         flags = col(gd, "flags")
         relative = (flags.astype(np.int64) & GIMBAL_YAW_EARTH_FLAGS) == 0
         streams.append(("GIMBAL_DEVICE_ATTITUDE_STATUS", times(gd),

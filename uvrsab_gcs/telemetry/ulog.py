@@ -17,7 +17,7 @@ import numpy as np
 
 from ..errors import UserError
 from .table import (GIMBAL_YAW_EARTH_FLAGS, GIMBAL_YAW_RELATIVE, TelemetryTable, finish_table, gimbal_flags_to_earth,
-                    merge_streams, quat_to_euler_deg)
+                    merge_streams, quat_to_attitude_deg)
 
 FORMAT = "ulog"
 TOPICS = ("vehicle_global_position", "vehicle_gps_position", "sensor_gps", "home_position", "vehicle_local_position",
@@ -89,14 +89,14 @@ def read_ulog(path: str | Path) -> TelemetryTable:
         streams.append(("vehicle_local_position", ts(lpos), {k: v for k, v in cols.items() if v is not None}))
     att = _topic(ulog, "vehicle_attitude")
     if att is not None and "q[0]" in att.data:
-        r, p, y = quat_to_euler_deg(*(att.data[f"q[{i}]"] for i in range(4)))
+        r, p, y = quat_to_attitude_deg(*(att.data[f"q[{i}]"] for i in range(4)))
         streams.append(("vehicle_attitude", ts(att), {"roll_deg": r, "pitch_deg": p, "yaw_deg": y}))
     air = _topic(ulog, "vehicle_air_data")
     if air is not None and "baro_alt_meter" in air.data:
         streams.append(("vehicle_air_data", ts(air), {"alt_baro_m": _col(air, "baro_alt_meter")}))
     gim = _topic(ulog, "gimbal_device_attitude_status")
     if gim is not None and "q[0]" in gim.data:
-        r, p, y = quat_to_euler_deg(*(gim.data[f"q[{i}]"] for i in range(4)))
+        r, p, y = quat_to_attitude_deg(*(gim.data[f"q[{i}]"] for i in range(4)))
         cols = {"gimbal_roll_deg": r, "gimbal_pitch_deg": p, "gimbal_yaw_deg": y}
         if "device_flags" in gim.data:
             rel = (np.asarray(gim.data["device_flags"]).astype(np.int64) & GIMBAL_YAW_EARTH_FLAGS) == 0
