@@ -20,6 +20,9 @@ from pathlib import Path
 
 from uvrsab_gcs.dataset import atomic_write_json
 from uvrsab_gcs.geo import LocalFrame
+from uvrsab_gcs.site import Site, load_site, site_from_geojson
+
+DEMO_SITE_NAME = "demo"  # the built-in demo site's name, wherever a command asks for a site file
 
 DEMO_ORIGIN = LocalFrame(26.51230, 80.23290, 126.0)
 DEMO_GAP_M = 3.0
@@ -83,3 +86,16 @@ def write_demo_site(path: str | Path) -> Path:
     path = Path(path)
     atomic_write_json(path, demo_site_geojson())
     return path
+
+
+def demo_site() -> Site:
+    """The built-in demo site (pair A/B with a 3 m gap, U-shaped C) as a ``Site``."""
+    return site_from_geojson(demo_site_geojson(), name=DEMO_SITE_NAME, source="built-in demo site")
+
+
+def load_site_or_demo(path: str | Path) -> Site:
+    """The site a command was given: a site file, or ``demo`` (when no such file exists) for the
+    built-in demo site. (The ground floor's ``load_site`` reads files only.)"""
+    if str(path) == DEMO_SITE_NAME and not Path(path).exists():
+        return demo_site()
+    return load_site(path)

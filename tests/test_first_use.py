@@ -14,6 +14,7 @@ import cv2
 import numpy as np
 import pytest
 
+from simlogs.demo_site import demo_site
 from test_ingest_helpers import make_pan_video, write_tlog
 from uvrsab_gcs.errors import UserError
 from uvrsab_gcs.geo import LocalFrame
@@ -34,10 +35,9 @@ def demo_mission(tmp_path_factory):
     """A roof mission planned on the demo site (India), saved as mission.json."""
     from missions.model import save_mission
     from missions.plan import plan_mission
-    from uvrsab_gcs.site import load_site
 
     d = tmp_path_factory.mktemp("first_use")
-    mission = plan_mission(load_site("demo"), "roof", ["A"], "mavic_mini", {"height_above_roof_m": 20})
+    mission = plan_mission(demo_site(), "roof", ["A"], "mavic_mini", {"height_above_roof_m": 20})
     save_mission(mission, d / "mission.json")
     video = make_pan_video(d / "clip.mp4", 0.0, duration_s=3.0, fps=10.0)
     return {"mission": d / "mission.json", "video": video, "dir": d}
@@ -83,7 +83,7 @@ def test_log_distance_from_site(demo_mission):
     from uvrsab_gcs.ingest import Capture, check_log_near_site, log_distance_from_site_m
     from uvrsab_gcs.telemetry import TelemetryTable
 
-    site = load_site("demo")
+    site = demo_site()
     # fixes 2 km north of the site's origin, then 300 m north of it
     lat_far, lon0, _ = site.frame.to_wgs84(0.0, 2000.0, 0.0)
     lat_near, _, _ = site.frame.to_wgs84(0.0, 300.0, 0.0)

@@ -12,14 +12,14 @@ from missions.feasibility import photo_intervals_s
 from missions.plan import plan_mission
 from uvrsab_gcs.camera import CAMERAS
 from uvrsab_gcs.cli import main
-from uvrsab_gcs.site import load_site
+from simlogs.demo_site import demo_site
 
 CAM = CAMERAS["mavic_mini"]
 
 
 @pytest.fixture(scope="module")
 def demo():
-    return load_site("demo")
+    return demo_site()
 
 
 def test_an_overlap_too_high_for_the_camera_is_a_violation(demo):

@@ -9,12 +9,12 @@ import pytest
 
 from missions.model import Home, Mission, MissionSummary, Violation, Waypoint, load_mission, save_mission
 from missions.plan import mission_figures, plan_mission
-from uvrsab_gcs.site import load_site
+from simlogs.demo_site import demo_site
 
 
 @pytest.fixture(scope="module")
 def plans():
-    site = load_site("demo")
+    site = demo_site()
     return {mode: plan_mission(site, mode, ["A", "B"], "mavic_mini") for mode in ("roof", "frontal", "in-between")}
 
 
@@ -42,7 +42,7 @@ def test_mission_file_round_trip_is_byte_identical(plans, tmp_path):
 
 
 def test_violations_serialise_as_before(plans):
-    site = load_site("demo")
+    site = demo_site()
     m = plan_mission(site, "roof", ["A"], "mavic_mini", {"max_alt_m": 20, "min_clearance_m": 40})
     codes = {v.code for v in m.violations}
     assert {"max_altitude", "clearance"} <= codes
@@ -71,7 +71,7 @@ def test_planners_return_waypoints_at_their_enu_positions():
     from missions.feasibility import load_vehicle
     from uvrsab_gcs.camera import load_camera
 
-    verts, summary = plan_roof(load_site("demo"), ["A"], load_camera(None), coerce_settings("roof", {}),
+    verts, summary = plan_roof(demo_site(), ["A"], load_camera(None), coerce_settings("roof", {}),
                                load_vehicle(None))
     assert verts and all(isinstance(v, Waypoint) for v in verts)
     assert all(v.enu_m[2] == pytest.approx(12.0 + 15.0) for v in verts)  # roof 12 m + 15 m above it

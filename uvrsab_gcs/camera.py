@@ -27,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .dataset import read_json_file
 from .errors import UserError
+from .files import read_json_file
 
 
 @dataclass(frozen=True)

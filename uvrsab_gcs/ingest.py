@@ -58,11 +58,13 @@ from typing import Callable
 import cv2
 import numpy as np
 
+from simlogs.demo_site import load_site_or_demo
+
 from .camera import CAMERAS, DEFAULT_CAMERA, Camera, load_camera, nominal_photo_camera, nominal_video_camera
 from .dataset import FlightDataset
 from .errors import UserError
 from .geo import LocalFrame
-from .site import Site, load_site, site_from_geojson, site_to_geojson
+from .site import Site, site_from_geojson, site_to_geojson
 from .sync import SyncResult, choose_offset, sidecar_subtitle
 from .telemetry import TelemetryTable, no_position_message, read_telemetry
 from .telemetry.photos import PhotoInfo, photo_infos
@@ -118,7 +120,7 @@ def capture_from_options(mission: str | Path | None = None, mode: str | None = N
         return Capture(m.mode, s, list(m.buildings), m.as_dict(), cam, home_up, site_geojson=m.site)
     if mode is not None and mode not in MODES:
         raise UserError(f"--mode must be one of {', '.join(MODES)}, not {mode!r}")
-    s = load_site(site) if site is not None else None
+    s = load_site_or_demo(site) if site is not None else None
     if buildings and s is None:
         raise UserError("--building needs --site (the site file that has the building)")
     for b in buildings:

@@ -114,17 +114,10 @@ class FacadePair:
 # loading
 
 
-DEMO_SITE_NAME = "demo"  # the built-in demo site (``simlogs.demo_site``), a site name wherever a site file is asked
-
-
 def load_site(path: str | Path) -> Site:
     """Read a site from GeoJSON (``.geojson``/``.json``) or KML; raises ``UserError`` on bad input.
-    ``demo`` (when no such file exists) is the built-in demo site."""
+    (The built-in demo site is a name the commands take: ``simlogs.demo_site.load_site_or_demo``.)"""
     path = Path(path)
-    if str(path) == DEMO_SITE_NAME and not path.exists():
-        from simlogs.demo_site import demo_site_geojson
-
-        return site_from_geojson(demo_site_geojson(), name=DEMO_SITE_NAME, source="built-in demo site")
     if not path.exists():
         raise UserError("site file not found (or 'demo' for the built-in demo site)", path)
     if path.is_dir():

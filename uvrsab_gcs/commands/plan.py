@@ -73,9 +73,9 @@ def run_plan(mode: str, values: dict) -> int:
     from missions.model import save_mission
     from missions.plan import mission_figures, plan_mission
     from missions.settings import settings_class
-    from uvrsab_gcs.site import load_site
+    from simlogs.demo_site import load_site_or_demo
 
-    site = load_site(values["site"])
+    site = load_site_or_demo(values["site"])
     for w in site.warnings:
         print(f"uvrsab plan: warning: {site.source}: {w}", file=sys.stderr)
     known = {f.name for f in fields(settings_class(mode))}

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from ..camera import DEFAULT_CAMERA
 from ..errors import UserError
-from ..site import Site, facing_facades, load_site, site_from_geojson
+from ..site import Site, facing_facades
 
 SITE_SUFFIXES = (".geojson", ".json", ".kml")
 
@@ -34,15 +34,18 @@ class Session:
 
 
 def open_site(path: str | Path) -> Site:
-    """Read a site file (GeoJSON or KML); ``UserError`` with the reason when it cannot be used."""
-    return load_site(Path(path).expanduser())
+    """Read a site file (GeoJSON or KML), or ``demo``: the built-in demo site; ``UserError`` with
+    the reason when it cannot be used."""
+    from simlogs.demo_site import load_site_or_demo
+
+    return load_site_or_demo(Path(path).expanduser())
 
 
 def demo_site() -> Site:
     """The built-in demo site (pair A/B with a 3 m gap, U-shaped C)."""
-    from simlogs.demo_site import demo_site_geojson
+    from simlogs.demo_site import demo_site as built_in
 
-    return site_from_geojson(demo_site_geojson(), name="demo", source="built-in demo site")
+    return built_in()
 
 
 def building_rows(site: Site) -> list[tuple[str, float, str, float]]:
