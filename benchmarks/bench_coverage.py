@@ -34,6 +34,7 @@ Run: ``python benchmarks/bench_coverage.py [--flights 20] [--modes frontal in-be
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import os
@@ -166,7 +167,7 @@ def _run(cmd: list[str], timeout_s: float, stop_unix: float = math.inf) -> str |
     except subprocess.TimeoutExpired:
         if left < timeout_s:
             raise HardStop() from None
-        return f"timed out after {timeout_s:.0f} s"
+        return f"timed out after {timeout_s:g} s"
     if r.returncode == 0:
         return None
     tail = (r.stderr.strip() or r.stdout.strip()).splitlines()[-3:]
@@ -527,8 +528,11 @@ def sfm_provenance() -> str:
     dirty = git("status", "--short", "--", "plugins/sfm").splitlines()
     state = "clean" if not dirty else f"working tree differs: {', '.join(x.strip() for x in dirty)}"
     selfcal = (ROOT / "plugins" / "sfm" / "selfcal.py").exists()
+    digest = hashlib.sha256()
+    for p in sorted((ROOT / "plugins" / "sfm").glob("*.py")):
+        digest.update(p.name.encode() + b"\0" + p.read_bytes())
     return f"HEAD {git('rev-parse', '--short', 'HEAD')}; plugins/sfm last commit {last}; {state}; " \
-           f"selfcal.py {'present' if selfcal else 'absent'}"
+           f"selfcal.py {'present' if selfcal else 'absent'}; sha256 of plugins/sfm/*.py {digest.hexdigest()[:12]}"
 
 
 def write_json_atomic(path: Path, obj: dict) -> None:

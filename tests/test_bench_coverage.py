@@ -1,4 +1,5 @@
-"""benchmarks/bench_coverage.py: its statistics on made-up flight records (no flight is flown)."""
+"""benchmarks/bench_coverage.py: its statistics on made-up flight records (no flight is flown: one field
+flight takes 2 to 6 minutes here, so there is no end-to-end test; the benchmark itself is that)."""
 
 from __future__ import annotations
 
@@ -149,3 +150,17 @@ def test_cases_are_seeded_distinct_and_in_between_gaps_leave_room(bench):
     assert len({c["seed"] for c in a}) == len(a)
     assert all(4.0 <= c["gap_m"] <= 8.0 for c in a if c["mode"] == "in-between")
     assert bench.draw_case("roof", 0, seed=1) != bench.draw_case("roof", 0, seed=0)
+
+
+def test_a_step_past_its_timeout_fails_and_one_past_the_stop_is_cut(bench):
+    import sys
+    import time
+
+    sleep = [sys.executable, "-c", "import time; time.sleep(5)"]
+    assert bench._run([sys.executable, "-c", "pass"], 30.0) is None
+    assert "exit 3" in bench._run([sys.executable, "-c", "import sys; sys.exit(3)"], 30.0)
+    assert bench._run(sleep, 0.5) == "timed out after 0.5 s"
+    with pytest.raises(bench.HardStop):
+        bench._run(sleep, 30.0, stop_unix=time.time() + 0.5)
+    with pytest.raises(bench.HardStop):
+        bench._run(sleep, 30.0, stop_unix=time.time() - 1.0)
