@@ -40,8 +40,15 @@ Speed (a rendered 60-frame 1280x720 in-between flight of the demo pair at 2 fram
 stage against pycolmap defaults (exhaustive matching, full resolution, 8192 features) plus a
 plain Sim3 to the logged positions, wall time and accuracy against the renderer's true cameras.
 
-    .venv/bin/python benchmarks/bench_sfm.py [--part strecha|log|walls|speed|all] [--draws 50] [--cache DIR]
-        [--scene castle-P19|fountain-P11]
+Self-calibration (``--part selfcal``, not in ``all``): the same rendered flight (60 frames,
+1280x720, 2 frames/s), its camera file's focal length scaled by ``--focal-factor`` (1.03: 3 %
+high), the sfm stage run twice in one process on the same frames and vegetation masks:
+``sfm.intrinsics=fixed`` (the camera file held, the baseline) and the default (refined in bundle
+adjustment and checked); the wall time of each, their ratio (the goal: self-calibration adds at
+most 25 %), the focal length each used against the renderer's, and the distance stage's gap.
+
+    .venv/bin/python benchmarks/bench_sfm.py [--part strecha|log|walls|speed|selfcal|all] [--draws 50] [--cache DIR]
+        [--scene castle-P19|fountain-P11] [--focal-factor 1.03]
 """
 
 from __future__ import annotations
@@ -491,6 +498,62 @@ def speed_part(frames_n: int) -> None:
           "(cpu: all threads of this process, less sensitive to other load)")
 
 
+def selfcal_part(frames_n: int, focal_factor: float, threads: int) -> None:
+    """sfm with the camera fixed against sfm self-calibrating, same frames, same run."""
+    import json
+
+    from simlogs.synthetic import FlightSettings, synthetic_flight
+    from uvrsab_gcs.artefacts.camera_refined import CameraRefined
+    from uvrsab_gcs.artefacts.reconstruction import SfmScale
+    from uvrsab_gcs.dataset import FlightDataset
+    from uvrsab_gcs.ingest import capture_from_options, ingest_video
+    from uvrsab_gcs.stages import discover_stages, run_stages
+
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        sim = tmp / "flight"
+        synthetic_flight(None, "in-between", ["A", "B"], sim, FlightSettings(fps=2.0, max_frames=frames_n))
+        ingest_video(sim / "video.mp4", sim / "flight.tlog", tmp / "ds",
+                     capture_from_options(mission=sim / "mission.json"), fps_hz=2.0)
+        ds = FlightDataset(tmp / "ds")
+        cam = ds.read_json("camera.json")
+        cam["K"][0][0] *= focal_factor
+        cam["K"][1][1] *= focal_factor
+        cam["focal_length_mm"] *= focal_factor
+        ds.write_json("camera.json", cam, by="ingest")
+        world = json.loads((sim / "truth.json").read_text())
+        f_true, gap_true = world["camera"]["true"]["focal_px"], world["pairs"][0]["gap_m"]
+        stages, _ = discover_stages()
+        run_stages(ds, ["vegetation"], stages=stages)
+        for label, intrinsics in (("fixed (baseline)", "fixed"), ("self-calibrated", "auto")):
+            settings = {"sfm": {"intrinsics": intrinsics, "num_threads": threads}}
+            t0, c0 = time.perf_counter(), time.process_time()
+            res = run_stages(ds, ["sfm"], settings, stages=stages, force=True)["stages"]["sfm"]
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+            if res["status"] != "ok":
+                print(f"{label}: sfm failed: {res.get('error')}")
+                return
+            gap = run_stages(ds, ["distance"], settings, stages=stages, force=True)["stages"]["distance"]
+            g = gap["figures"]["gap_m"]["value"] if gap["status"] == "ok" else math.nan
+            u = gap["figures"]["uncertainty_m"]["value"] if gap["status"] == "ok" else math.nan
+            refined = CameraRefined.load(ds)
+            rows.append((label, wall, cpu, refined, g, u, SfmScale.load(ds).timings_s))
+    load = os.getloadavg()
+    print(f"\nSelf-calibration: rendered in-between flight, {frames_n} frames 1280x720 at 2 frames/s, camera file's "
+          f"focal length x{focal_factor:g} ({threads} pycolmap threads; load average {load[0]:.1f} {load[1]:.1f} "
+          f"{load[2]:.1f}, {os.cpu_count()} CPUs)")
+    print(f"{'sfm':18s} {'wall s':>7s} {'cpu s':>7s} {'source':>9s} {'focal px':>9s} {'vs true %':>9s} "
+          f"{'gap m':>7s} {'gap err %':>9s} {'1 sigma m':>9s}")
+    for label, wall, cpu, r, g, u, _ in rows:
+        print(f"{label:18s} {wall:7.1f} {cpu:7.1f} {r.intrinsics_source:>9s} {r.focal_px:9.2f} "
+              f"{100 * (r.focal_px / f_true - 1):+9.2f} {g:7.4f} {100 * (g / gap_true - 1):+9.2f} {u:9.4f}")
+    print(f"true focal {f_true:.2f} px, true gap {gap_true:.4f} m; steps (wall s): "
+          + "; ".join(f"{label}: {t}" for label, *_, t in rows))
+    print(f"self-calibrated / fixed: wall {rows[1][1] / rows[0][1]:.3f}x, cpu {rows[1][2] / rows[0][2]:.3f}x "
+          "(goal: at most 1.25x)")
+
+
 def _accuracy(est, tru, umeyama, apply):
     s, R, t = umeyama(est, tru)
     shape = float(np.sqrt(np.mean(np.sum((apply(s, R, t, est) - tru) ** 2, axis=1))))
@@ -500,7 +563,10 @@ def _accuracy(est, tru, umeyama, apply):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--part", choices=("strecha", "log", "walls", "speed", "all"), default="all")
+    ap.add_argument("--part", choices=("strecha", "log", "walls", "speed", "selfcal", "all"), default="all")
+    ap.add_argument("--focal-factor", type=float, default=1.03,
+                    help="selfcal: the camera file's focal length is the renderer's times this")
+    ap.add_argument("--threads", type=int, default=-1, help="selfcal: pycolmap threads (-1: every core)")
     ap.add_argument("--draws", type=int, default=50, help="GPS noise draws per Strecha case")
     ap.add_argument("--max-image-px", type=int, default=1280, help="ours: long side of the SfM images")
     ap.add_argument("--frames", type=int, default=60, help="frames of the rendered flight")
@@ -523,6 +589,8 @@ def main() -> None:
         walls_part(args.draws, args.max_image_px, args.cache, min_distance_m=args.min_wall_distance_m)
     if args.part in ("speed", "all"):
         speed_part(args.frames)
+    if args.part == "selfcal":
+        selfcal_part(args.frames, args.focal_factor, args.threads)
 
 
 if __name__ == "__main__":

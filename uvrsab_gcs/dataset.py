@@ -33,6 +33,7 @@ from typing import Any, Iterator
 import numpy as np
 
 from .errors import UserError
+from .files import read_json_file  # noqa: F401 (read here by missions and simlogs)
 
 MANIFEST = "manifest.json"
 RESULTS = "results.json"
@@ -73,18 +74,6 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
-
-
-def read_json_file(path: str | Path, what: str) -> Any:
-    """The JSON in ``path``; a ``UserError`` naming ``what`` (e.g. "mission file") and the file
-    when it is missing or not valid JSON."""
-    path = Path(path)
-    if not path.is_file():
-        raise UserError(f"{what} not found", path)
-    try:
-        return json.loads(path.read_text())
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise UserError(f"{what} is not valid JSON ({exc})", path) from None
 
 
 def atomic_write_json(path: Path, obj: Any) -> None:
@@ -399,14 +388,33 @@ class FlightDataset:
         return self.read_image(name, cv2.IMREAD_COLOR if flags is None else flags)
 
 
-    def camera(self):
-        """The camera model of the frames (``uvrsab_gcs.camera.Camera``) and its 3x3 K for the frame
-        size written: ``(camera, K, (width_px, height_px))``."""
+    def camera(self, nominal: bool = False):
+        """The camera of the frames as written: ``(camera, K, (width_px, height_px))`` with ``K`` at
+        the frames' size and ``camera.distortion`` the lens distortion of their pixels (zeros when
+        ingest undistorted them). The camera the sfm stage settled on (``sfm/camera_refined.json``:
+        refined from the flight, or the nominal or calibrated one it kept) when that file exists,
+        else ``camera.json``'s; ``nominal=True``: always ``camera.json``'s (what sfm starts from).
+        Every stage reads the camera here, none reads camera.json itself."""
+        from dataclasses import replace
+
         from .camera import Camera
 
         d = self.read_json(CAMERA_JSON)
         cam = Camera.from_dict({k: v for k, v in d.items() if k in Camera.__dataclass_fields__}, source=str(self.root))
-        return cam, np.asarray(d["K"], dtype=float), (int(d["frame_width_px"]), int(d["frame_height_px"]))
+        K, size = np.asarray(d["K"], dtype=float), (int(d["frame_width_px"]), int(d["frame_height_px"]))
+        if d.get("undistorted"):
+            cam = replace(cam, distortion=(0.0,) * 5)
+        if nominal:
+            return cam, K, size
+        from .artefacts.camera_refined import CameraRefined
+
+        if not CameraRefined.exists(self):
+            return cam, K, size
+        refined = CameraRefined.load(self)
+        if (refined.frame_width_px, refined.frame_height_px) != size:
+            raise UserError(f"{CameraRefined.FILE} is for {refined.frame_width_px} x {refined.frame_height_px} px "
+                            f"frames, the frames are {size[0]} x {size[1]} px: run the sfm stage again", self.root)
+        return refined.camera_of(cam, size), refined.K, size
 
 
     def sync(self) -> dict:

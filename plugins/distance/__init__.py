@@ -34,6 +34,7 @@ from shapely.ops import unary_union
 
 from uvrsab_gcs.artefacts.gap import Gap
 from uvrsab_gcs.artefacts.point_cloud import GapCloud, SfmCloud
+from uvrsab_gcs.artefacts.camera_refined import CameraRefined
 from uvrsab_gcs.artefacts.reconstruction import SfmCameras, SfmScale
 from uvrsab_gcs.errors import UserError
 from uvrsab_gcs.settings_fields import setting
@@ -78,7 +79,7 @@ class DistanceStage(Stage):
     description = "gap between adjacent buildings (or a building's facing wings) from the metric point cloud"
     version = "5"  # 5: the artefacts carry their schema tags
     reads = (SfmCloud.FILE, SfmCameras.FILE, SfmScale.FILE)
-    optional_reads = ("frames", "frames.json", "camera.json")  # edges found in the frames' pixels
+    optional_reads = ("frames", "frames.json", "camera.json", CameraRefined.FILE)  # edges found in the frames' pixels
     writes = (Gap.FILE, GapCloud.FILE, "figures/distance_top.png", "figures/distance_along_gap.png")
     libraries = ("open3d", "scipy", "opencv-python-headless")
     Settings = DistanceSettings

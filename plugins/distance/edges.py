@@ -49,9 +49,8 @@ class FrameSource:
     def __init__(self, ds, cache_frames: int = 128):
         from functools import lru_cache
 
-        cam, self.K, self.size_px = ds.camera()
-        self.distortion = (np.zeros(5) if ds.read_json("camera.json").get("undistorted")
-                           else np.asarray(cam.distortion, float))
+        cam, self.K, self.size_px = ds.camera()  # the sfm stage's refined camera where it made one
+        self.distortion = np.asarray(cam.distortion, float)  # the frames' own (zeros when undistorted)
         self.frames = {f.index: f for f in ds.frames()}
         self.grey = lru_cache(maxsize=cache_frames)(
             lambda index: cv2.cvtColor(ds.frame_image(self.frames[index]), cv2.COLOR_BGR2GRAY))

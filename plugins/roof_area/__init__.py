@@ -29,6 +29,7 @@ frames' roofs apart.
 
 from __future__ import annotations
 
+from uvrsab_gcs.artefacts.camera_refined import CameraRefined
 from uvrsab_gcs.artefacts.mosaic import Mosaic
 from uvrsab_gcs.artefacts.point_cloud import SfmCloud as SfmPoints
 from uvrsab_gcs.artefacts.reconstruction import SfmCameras
@@ -52,7 +53,7 @@ class RoofAreaStage(Stage):
     description = "roof area (C (D/f)^2 and perspective back-projection), plan polygon and shape class"
     version = "7"
     reads = ("masks/roof_mask", "frames.json", "poses.json", "camera.json")
-    optional_reads = (SfmPoints.FILE, SfmCameras.FILE, "frames", Mosaic.ROOF_MASK, Mosaic.FILE)
+    optional_reads = (SfmPoints.FILE, SfmCameras.FILE, CameraRefined.FILE, "frames", Mosaic.ROOF_MASK, Mosaic.FILE)
     writes = (RoofAreas.FILE, RoofPlan.FILE)
     modes = ("roof",)
     libraries = ("opencv-python-headless", "shapely")
@@ -93,8 +94,8 @@ def read_context(ds, s: RoofAreaSettings) -> tuple[RoofContext, list]:
     frames = [f for f in ds.frames() if ds.has_mask(MASK_STAGE, f)]
     if not frames:
         raise ValueError("no roof masks in the dataset (run the roof_mask stage)")
-    cam, K, size = ds.camera()
-    dist = None if ds.read_json("camera.json").get("undistorted") else cam.distortion
+    cam, K, size = ds.camera()  # the sfm stage's refined camera where it made one
+    dist = cam.distortion  # the frames' own (zeros when ingest undistorted them)
     site = ds.site()
     names = list(ds.capture.get("buildings") or [])
     targets = [site.buildings[n] for n in names if site and n in site.buildings] or [None]

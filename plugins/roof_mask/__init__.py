@@ -21,6 +21,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from uvrsab_gcs.artefacts.camera_refined import CameraRefined
 from uvrsab_gcs.artefacts.roof_masks import RoofMaskFrame, RoofMasks
 from uvrsab_gcs.camera_pose import pose_rotation, project_enu
 from uvrsab_gcs.errors import UserError
@@ -133,7 +134,7 @@ class RoofMaskStage(Stage):
     description = "roof mask per frame (classical GrabCut seeded by the site, or an ONNX segmenter; optional TTA)"
     version = "4"  # 4: roof_mask.json carries its schema tag (uvrsab.roof_masks/1)
     reads = ("frames", "frames.json", "camera.json")
-    optional_reads = ("poses.json",)
+    optional_reads = ("poses.json", CameraRefined.FILE)
     writes = (RoofMasks.MASKS, RoofMasks.FILE)
     modes = ("roof",)
     libraries = ("opencv-python-headless", "onnxruntime")
@@ -236,9 +237,8 @@ class RoofMaskStage(Stage):
         frames = ds.frames()
         if not frames:
             raise ValueError("the dataset holds no kept frames")
-        cam, K, size = ds.camera()
-        cam_d = ds.read_json("camera.json")
-        dist = None if cam_d.get("undistorted") else cam.distortion
+        cam, K, size = ds.camera()  # the sfm stage's refined camera where it made one
+        dist = cam.distortion  # the frames' own (zeros when ingest undistorted them)
         site = ds.site() if s.use_site else None
         names = list(ds.capture.get("buildings") or (site.buildings if site else []))
         buildings = [site.buildings[n] for n in names if site and n in site.buildings]

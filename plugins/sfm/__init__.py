@@ -2,8 +2,14 @@
 
 The ``sfm`` stage: pycolmap on CPU (see ``reconstruct``) on frames downscaled to
 ``max_image_px``, SIFT capped at ``max_features``, vegetation pixels masked (``masks/vegetation``
-when the vegetation stage ran), the camera's intrinsics from ``camera.json`` held fixed, and
-sequential matching for video (exhaustive for small photo sets). Then the model goes into the
+when the vegetation stage ran), and sequential matching for video (exhaustive for small photo
+sets). The camera starts from ``camera.json``'s nominal intrinsics; its focal length, principal
+point and radial distortion (tangential where it pays) are refined in bundle adjustment and
+checked (``selfcal``), unless ``camera.json`` is calibrated (then they are held fixed). A
+refinement the flight's geometry cannot support (too few frames, a flat wall seen square on,
+pure forward motion) is not kept: the nominal camera is, with the scale's uncertainty widened
+by the nominal focal length's. The camera used is written to ``sfm/camera_refined.json``, which
+every later stage reads through ``FlightDataset.camera()``. Then the model goes into the
 site's ENU frame (see ``align``): a RANSAC similarity from the camera centres to the logged
 positions rejects the frames that are metres off, and a weighted least-squares fusion of the GPS
 positions, the barometric heights, the GNSS velocity integrated between frames and the gravity
@@ -14,7 +20,8 @@ float x/y/z, uchar RGB and ushort ``model``: the placed model a point belongs to
 of ``cameras_enu.json``), ``sfm/cameras_enu.json`` (one entry per registered frame:
 ``frame`` (the frame's index, as ``frames_truth/poses.json`` numbers video frames), ``file``,
 ``t_s``, ``east_m``, ``north_m``, ``up_m``, ``R_world_from_camera`` (camera axes x right, y
-down, z forward to ENU), ``inlier``), ``sfm/scale.json`` and the picture ``figures/sfm_cloud.png``.
+down, z forward to ENU), ``inlier``), ``sfm/scale.json``, ``sfm/camera_refined.json`` (``CameraRefined``) and the picture
+``figures/sfm_cloud.png``.
 
 Where the sparse cloud is thin (``densify``: fewer than ``densify_below_points_per_frame`` points
 per placed frame, or always), two-view stereo between neighbouring placed frames adds dense points
@@ -24,6 +31,7 @@ on a grid where two pairs agree); dense multi-view stereo would need CUDA and is
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tempfile
 from dataclasses import dataclass
@@ -33,6 +41,7 @@ from typing import Callable
 import cv2
 import numpy as np
 
+from uvrsab_gcs.artefacts.camera_refined import CameraRefined
 from uvrsab_gcs.artefacts.point_cloud import SfmCloud
 from uvrsab_gcs.artefacts.reconstruction import SfmCameras, SfmScale
 from uvrsab_gcs.camera_pose import pose_rotation
@@ -40,7 +49,7 @@ from uvrsab_gcs.settings_fields import setting
 from uvrsab_gcs.stages import Figure, Stage, StageOutput
 from uvrsab_gcs.velocity_track import integrated_track, log_velocity_enu
 
-from . import align
+from . import align, selfcal
 from .reconstruct import (ColmapOptions, ImageInput, camera_poses, from_logged_poses, points_xyz_rgb, reconstruct,
                           transform_model)
 
@@ -57,7 +66,22 @@ class SfmSettings:
     # None: -1 for images up to 800 px on their long side, else 0 (at 960x540: 3x faster, scale 0.14 % vs 0.02 %)
     sift_first_octave: int | None = setting(None, "-1: SIFT also on the image upsampled 2x (3x slower), 0: not; "
                                             "auto: -1 up to 800 px long side, else 0", minimum=-1, maximum=0)
-    fix_intrinsics: bool = setting(True, "hold camera.json's intrinsics fixed (no: pycolmap guesses them)")
+    intrinsics: str = setting("auto", "auto: refined in bundle adjustment from camera.json's nominal values, held "
+                              "fixed when camera.json is calibrated; refine: always; fixed: never refined",
+                              choices=("auto", "refine", "fixed"))
+    selfcal_min_frames: int = setting(8, "self-calibration: fewest registered frames to keep a refined camera",
+                                      minimum=3, maximum=10000)
+    # 2 %: under half the nominal value's 5 %, so a refined focal length kept is the better one in expectation
+    selfcal_max_focal_sigma_pct: float = setting(2.0, "self-calibration: a refined focal length less certain than "
+                                                 "this (1 sigma) is not kept", "%", minimum=0.001, maximum=100.0)
+    selfcal_max_instability_pct: float = setting(0.3, "self-calibration: a focal length that moves more than this "
+                                                 "(or 3 sigma) when adjusted again from the nominal start is not kept",
+                                                 "%", minimum=0.001, maximum=100.0)
+    nominal_focal_sigma_pct: float = setting(5.0, "1-sigma of camera.json's nominal focal length (a profile's lens, "
+                                             "a video crop): widens the scale's uncertainty when it is kept", "%",
+                                             minimum=0.0, maximum=100.0)
+    tangential: str = setting("auto", "tangential distortion (p1, p2): auto (kept where it lowers the reprojection "
+                              "error) or never", choices=("auto", "never"))
     mask_vegetation: bool = setting(True, "no features on masks/vegetation pixels")
     mask_dilate_px: int = setting(5, "the vegetation mask grown by this before features are masked", "px",
                                   minimum=0, maximum=200)
@@ -121,10 +145,10 @@ class SfmSettings:
 class SfmStage(Stage):
     name = "sfm"
     description = "pycolmap reconstruction, robustly placed and scaled in ENU by the flight log"
-    version = "6"  # 6: the artefacts carry their schema tags
+    version = "7"  # 7: self-calibration (sfm/camera_refined.json); 6: the artefacts carry their schema tags
     reads = ("frames", "frames.json", "poses.json", "camera.json")
     optional_reads = ("masks/vegetation", "telemetry.npz")
-    writes = ("sfm/model", SfmCloud.FILE, SfmCameras.FILE, SfmScale.FILE, "figures/sfm_cloud.png")
+    writes = ("sfm/model", SfmCloud.FILE, SfmCameras.FILE, SfmScale.FILE, CameraRefined.FILE, "figures/sfm_cloud.png")
     modes = ("roof", "frontal", "in-between")
     libraries = ("pycolmap", "scipy", "opencv-python-headless")
     Settings = SfmSettings
@@ -136,17 +160,25 @@ class SfmStage(Stage):
         check_inputs(frames, s)
         inp = read_inputs(ds, frames, s)
         images = [ImageInput(f"{i:05d}.jpg", load=inp.loader(f)) for i, f in enumerate(frames)]
+        refine = refines_intrinsics(s, inp.calibrated)
         opt = ColmapOptions(max_image_px=s.max_image_px, max_features=s.max_features, matching=s.matching,
                             sequential_overlap=s.sequential_overlap, quadratic_overlap=s.quadratic_overlap,
-                            sift_first_octave=s.sift_first_octave, fix_intrinsics=s.fix_intrinsics,
+                            sift_first_octave=s.sift_first_octave,
                             mask_dilate_px=s.mask_dilate_px, num_threads=s.num_threads, seed=s.seed)
         with tempfile.TemporaryDirectory(prefix="uvrsab-sfm-") as work:
             timings: dict = {}
-            models, _ = reconstruct(work, images, inp.K, inp.distortion, inp.size, opt,
-                                    lambda f, m="": ctx.progress(0.85 * f, m), timings)
-            ctx.progress(0.87, "aligning to the log")
+            models, factor = reconstruct(work, images, inp.K, inp.distortion, inp.size, opt,
+                                         lambda f, m="": ctx.progress(0.8 * f, m), timings)
+            if not models:
+                raise ValueError(f"SfM registered no images out of {len(frames)} frames; try a higher ingest "
+                                 "--fps, sfm.max_features=8192 or sfm.max_image_px=0")
+            ctx.progress(0.82, "aligning to the log")
             placed, notes = place_or_rebuild(Path(work), models, frames, s, inp.vertical_ref, inp.table,
-                                             lambda: ctx.progress(0.88, "rebuilding on the log's poses"))
+                                             lambda: ctx.progress(0.84, "rebuilding on the log's poses"))
+            if refine:
+                ctx.progress(0.86, "self-calibration")
+            cal, placed, notes = calibrate_placed(placed, notes, frames, inp, factor, s, refine, timings)
+            inp = dataclasses.replace(inp, K=cal.K, distortion=list(cal.distortion))
             cloud, cameras = placed_cloud(placed, s)
             transform_model(placed[0].rec, placed[0].fused.scale, placed[0].fused.R, placed[0].fused.t)
             n_sparse = len(cloud)
@@ -154,20 +186,24 @@ class SfmStage(Stage):
                 ctx.progress(0.9, "densifying")
                 cloud, note = densify_cloud(inp, frames, cameras, cloud, s)
                 notes.append(note)
-            scale = SfmScale(**scale_record(placed, frames, len(models)), timings_s=timings)
+            scale = SfmScale(**with_focal_uncertainty(scale_record(placed, frames, len(models)), cal),
+                             timings_s=timings)
             ctx.progress(0.95, "writing")
             with ds.writing("sfm/model", folder=True, by=self.name) as folder:
                 placed[0].rec.write(str(folder))
         cloud.save(ds, by=self.name)
         SfmCameras.from_records(cameras).save(ds, by=self.name)
         scale.save(ds, by=self.name)
+        refined = camera_record(cal, inp.nominal, inp.size)
+        refined.save(ds, by=self.name)
         picture = ds.write_picture(self.name, "sfm_cloud.png", top_view(cloud.points, cloud.rgb, cameras))
         if len(cameras) < len(frames):
             notes.append(f"{len(frames) - len(cameras)} of {len(frames)} frames are not in the placed models")
         if scale.rejected_frames:
             notes.append(f"{len(scale.rejected_frames)} registered frames rejected as outliers against the log")
-        return StageOutput(figures=sfm_figures(len(frames), len(cameras), len(placed), len(cloud), n_sparse, scale),
-                           pictures=[picture], notes=notes)
+        figures = sfm_figures(len(frames), len(cameras), len(placed), len(cloud), n_sparse, scale)
+        figures.update(camera_figures(refined))
+        return StageOutput(figures=figures, pictures=[picture], notes=notes)
 
 
 def sfm_figures(n_frames: int, n_reg: int, n_models: int, n_points: int, n_sparse: int, scale: SfmScale) -> dict:
@@ -188,29 +224,154 @@ def sfm_figures(n_frames: int, n_reg: int, n_models: int, n_points: int, n_spars
 
 @dataclass
 class SfmInputs:
-    """What the stage reads from the dataset besides the frames: the camera, the frames' pixels
-    and vegetation masks (``loader``), the log's vertical reference and telemetry table."""
+    """What the stage reads from the dataset besides the frames: the camera (``K`` and
+    ``distortion`` of the frames as written: the nominal ones, then the ones self-calibration
+    settled on), the frames' pixels and vegetation masks (``loader``), the log's vertical
+    reference and telemetry table."""
     K: np.ndarray
     size: tuple
-    distortion: list  # [] when the frames are undistorted
-    undistorted: bool
+    distortion: list  # (k1, k2, p1, p2, k3); zeros when ingest undistorted the frames
+    undistorted: bool  # ingest undistorted the frames (camera.json's lens distortion is then not theirs)
     loader: Callable  # frame -> () -> (image, vegetation mask or None)
     vertical_ref: str | None
     table: object
+    calibrated: bool = False  # camera.json is a calibration: held fixed
+    nominal: selfcal.Nominal | None = None  # camera.json's camera (K, distortion) at the frames' size
+    focal_sigma_pct: float | None = None  # a calibration's own 1-sigma of the focal length
 
 
 def read_inputs(ds, frames, s: SfmSettings) -> SfmInputs:
-    cam, K, size = ds.camera()
-    undistorted = bool(ds.read_json("camera.json").get("undistorted"))
+    cam, K, size = ds.camera(nominal=True)  # the sfm stage starts from camera.json, never its own output
     use_masks = s.mask_vegetation and ds.has("masks/vegetation")
 
     def loader(f):
         return lambda: (ds.frame_image(f), ds.read_mask("vegetation", f)
                         if use_masks and ds.has_mask("vegetation", f) else None)
 
-    return SfmInputs(K, size, [] if undistorted else list(cam.distortion), undistorted, loader,
+    return SfmInputs(K, size, list(cam.distortion), bool(ds.read_json("camera.json").get("undistorted")), loader,
                      ds.read_json("poses.json").get("vertical_reference"),
-                     ds.telemetry() if ds.has("telemetry.npz") else None)
+                     ds.telemetry() if ds.has("telemetry.npz") else None, calibrated=bool(cam.calibrated),
+                     nominal=selfcal.Nominal(np.asarray(K, float), tuple(cam.distortion)),
+                     focal_sigma_pct=calibration_focal_sigma_pct(cam))
+
+
+def calibration_focal_sigma_pct(cam) -> float | None:
+    """A calibrated camera file's 1-sigma of the focal length (``calibration.sigma.fx``), in %."""
+    sigma = ((cam.calibration or {}).get("sigma") or {}).get("fx")
+    if not cam.calibrated or not sigma:
+        return None
+    return 100.0 * float(sigma) / cam.focal_px("photo")
+
+
+def refines_intrinsics(s: SfmSettings, calibrated: bool) -> bool:
+    if s.intrinsics not in ("auto", "refine", "fixed"):
+        raise ValueError(f"sfm.intrinsics must be auto, refine or fixed, not {s.intrinsics!r}")
+    return s.intrinsics == "refine" or (s.intrinsics == "auto" and not calibrated)
+
+
+def fixed_camera(inp: SfmInputs, s: SfmSettings) -> selfcal.SelfCalResult:
+    """camera.json's camera held fixed: a calibration, or sfm.intrinsics=fixed."""
+    source = "calibrated" if inp.calibrated else "nominal"
+    sigma_pct = inp.focal_sigma_pct if inp.calibrated else s.nominal_focal_sigma_pct
+    f = 0.5 * float(inp.K[0, 0] + inp.K[1, 1])
+    why = ("camera.json is calibrated: its intrinsics held fixed" if inp.calibrated
+           else "sfm.intrinsics=fixed: camera.json's nominal intrinsics held fixed")
+    notes = [] if inp.calibrated else [f"{why}; the scale's uncertainty counts the nominal focal length's assumed "
+                                       f"{s.nominal_focal_sigma_pct:g} % 1-sigma"]
+    return selfcal.SelfCalResult(source, np.asarray(inp.K, float), tuple((list(inp.distortion) + [0.0] * 5)[:5]),
+                                 None if sigma_pct is None else f * sigma_pct / 100.0, "fixed", None, {"why": why},
+                                 notes)
+
+
+def calibrate_placed(placed: list["PlacedModel"], notes: list[str], frames, inp: SfmInputs, factor: float,
+                     s: SfmSettings, refine: bool, timings: dict):
+    """The camera the placed models end with, the placements and the notes: camera.json's held
+    fixed (``refine`` false), or self-calibrated on the largest model's frames that agree with the
+    log (``selfcal.self_calibrate``) and, when kept, every model placed again with it. A refinement
+    whose models no longer place is not kept."""
+    import time
+
+    if not refine:
+        cal = fixed_camera(inp, s)
+        return cal, placed, cal.notes + notes
+    t0 = time.perf_counter()
+    opts = selfcal.SelfCalOptions(min_frames=s.selfcal_min_frames, max_focal_sigma_pct=s.selfcal_max_focal_sigma_pct,
+                                  max_focal_instability_pct=s.selfcal_max_instability_pct,
+                                  nominal_focal_sigma_pct=s.nominal_focal_sigma_pct, tangential=s.tangential)
+    recs = list({id(p.rec): p.rec for p in placed}.values())  # largest (placed[0]'s) first
+    main, inliers = placed[0].rec, placed[0].inlier_images
+    # refined on a copy of the largest model that holds only its frames in agreement with the log
+    work = selfcal.copy_reconstruction(main)
+    ids = [i for i, im in work.images.items() if im.has_pose and im.name in inliers]
+    selfcal.keep_only_images(work, ids)
+    cal = selfcal.self_calibrate([work], inp.nominal, factor, opts, image_ids=ids)
+    if cal.source == "refined":
+        camera = work.cameras[next(iter(work.cameras))]
+        adjusted = [selfcal.copy_reconstruction(r) for r in recs]
+        for rec in adjusted:  # every model, all its frames, with the refined camera
+            selfcal.adopt_camera(rec, camera.model_name, camera.params)
+        try:
+            again, again_notes = place_models(adjusted, frames, s, inp.vertical_ref, inp.table)
+        except ValueError as exc:
+            reason = f"the models with the refined camera could not be placed by the log ({exc})"
+            cal = selfcal.fall_back([None], None, inp.nominal, reason, cal.checks, opts)
+        else:
+            timings["self_calibration"] = round(time.perf_counter() - t0, 3)
+            kept = [n for n in notes if "log's poses" in n and n not in again_notes]  # how the model was built
+            return cal, again, cal.notes + kept + again_notes
+    timings["self_calibration"] = round(time.perf_counter() - t0, 3)
+    return cal, placed, cal.notes + notes
+
+
+def camera_record(cal: selfcal.SelfCalResult, nominal: selfcal.Nominal, size) -> CameraRefined:
+    f_nom = 0.5 * float(nominal.K[0, 0] + nominal.K[1, 1])
+    k1, k2, p1, p2, _ = cal.distortion
+    return CameraRefined(
+        focal_px=round(cal.focal_px, 4), fx_px=round(float(cal.K[0, 0]), 4), fy_px=round(float(cal.K[1, 1]), 4),
+        cx_px=round(float(cal.K[0, 2]), 4), cy_px=round(float(cal.K[1, 2]), 4), k1=float(k1), k2=float(k2),
+        p1=float(p1), p2=float(p2), frame_width_px=int(size[0]), frame_height_px=int(size[1]),
+        nominal_focal_px=round(f_nom, 4), nominal_cx_px=float(nominal.K[0, 2]), nominal_cy_px=float(nominal.K[1, 2]),
+        nominal_distortion=[float(x) for x in nominal.distortion],
+        focal_change_pct=round(100.0 * (cal.focal_px / f_nom - 1.0), 4),
+        focal_sigma_px=None if cal.focal_sigma_px is None or not math.isfinite(cal.focal_sigma_px)
+        else round(float(cal.focal_sigma_px), 4),
+        intrinsics_source=cal.source, degenerate_reason=cal.degenerate_reason, camera_model=cal.camera_model,
+        checks=cal.checks)
+
+
+def with_focal_uncertainty(record: dict, cal: selfcal.SelfCalResult) -> dict:
+    """The scale record with each model's 1-sigma widened (in quadrature) by the focal length's
+    relative 1-sigma: a focal length off by 1 % scales the lengths measured across the view (or
+    the depths) by up to 1 %, whatever fixed the scale of the camera track."""
+    sig = cal.focal_sigma_px
+    pct = 100.0 * sig / cal.focal_px if sig is not None and math.isfinite(sig) else 0.0
+    for m in record["models"]:
+        m["scale_uncertainty_without_focal_pct"] = m["scale_uncertainty_pct"]
+        m["focal_uncertainty_pct"] = pct
+        m["scale_uncertainty_pct"] = math.hypot(m["scale_uncertainty_pct"], pct)
+    record["scale_uncertainty_pct"] = max(m["scale_uncertainty_pct"] for m in record["models"])
+    return record
+
+
+def camera_figures(cam: CameraRefined) -> dict:
+    measured = cam.intrinsics_source == "refined"
+    prov = "measured" if measured else "assumed"
+    src = {"refined": "bundle adjustment of this flight's images, from camera.json's nominal values",
+           "calibrated": "camera.json (a calibration), held fixed",
+           "nominal": "camera.json's nominal values" + (f" (not refined: {cam.degenerate_reason})"
+                                                         if cam.degenerate_reason else "")}[cam.intrinsics_source]
+    sigma = f" +- {cam.focal_sigma_px:.2f} px (1 sigma)" if cam.focal_sigma_px is not None else ""
+    return {
+        "focal_px": Figure(cam.focal_px, "px", f"focal length at the frames' {cam.frame_width_px} px width{sigma}",
+                           prov, src),
+        "focal_change_pct": Figure(cam.focal_change_pct, "%", "focal length used against camera.json's nominal "
+                                   f"{cam.nominal_focal_px:.1f} px", prov, src),
+        "k1": Figure(round(cam.k1, 6), "", "radial distortion k1 (OpenCV, normalised coordinates)", prov, src),
+        "k2": Figure(round(cam.k2, 6), "", "radial distortion k2 (OpenCV, normalised coordinates)", prov, src),
+        "intrinsics_source": Figure(cam.intrinsics_source, "", "where the camera's intrinsics came from: refined "
+                                    "(from this flight), calibrated (camera.json's calibration) or nominal "
+                                    "(camera.json's, not refined)", prov, src),
+    }
 
 
 def placed_cloud(placed: list["PlacedModel"], s: SfmSettings) -> tuple[SfmCloud, list[dict]]:
@@ -488,7 +649,7 @@ def densify_cloud(inp: SfmInputs, frames, cameras: list[dict], sparse: SfmCloud,
     from .densify import DenseOptions, View, dense_cloud
 
     by_file = {f.file: f for f in frames}
-    dist = (0.0,) * 5 if inp.undistorted else tuple(inp.distortion)
+    dist = tuple(inp.distortion)
     views = [View(c["frame"], c["model"], np.array([c["east_m"], c["north_m"], c["up_m"]]),
                   np.array(c["R_world_from_camera"]), inp.K, inp.loader(by_file[c["file"]]), dist)
              for c in cameras if c["inlier"] and c["file"] in by_file]

@@ -1,9 +1,11 @@
-"""pycolmap on CPU: downscaled frames, capped SIFT, masked vegetation, the known camera fixed.
+"""pycolmap on CPU: downscaled frames, capped SIFT, masked vegetation, the nominal camera as the start.
 
 ``reconstruct(work_dir, frames, K, settings)`` writes the frames (downscaled) and their masks
 into ``work_dir``, extracts SIFT features, matches (sequentially for video, exhaustively for
-small photo sets) and runs the incremental mapper with the intrinsics held fixed; it returns the
-largest model and the scale factor between the frames and the images it used.
+small photo sets) and runs the incremental mapper with the nominal camera held fixed (refined
+afterwards by ``selfcal`` on the placed model: refining it while the model is two or three
+frames of forward motion lets the focal length run off and the mapping fail); it returns the
+models, largest first, and the scale factor between the frames and the images it used.
 """
 
 from __future__ import annotations
@@ -26,7 +28,6 @@ class ColmapOptions:
     sift_first_octave: int | None = None  # -1: SIFT also on the image upsampled 2x (3-4x the time), 0: not;
     # None: -1 for images up to UPSAMPLE_MAX_PX on their long side, else 0
     exhaustive_max_frames: int = 40  # auto: exhaustive matching up to this many frames
-    fix_intrinsics: bool = True  # a single shared PINHOLE/OPENCV camera from camera.json, not refined
     mask_dilate_px: int = 5  # grow the vegetation mask (features on crown edges are unstable)
     num_threads: int = -1
     seed: int = 0
@@ -66,6 +67,13 @@ def colmap_camera(K: np.ndarray, distortion, factor: float) -> tuple[str, str]:
     if any(d):
         return "FULL_OPENCV", ",".join(f"{v:.10g}" for v in (fx, fy, cx, cy, *d[:4], d[4], 0, 0, 0))
     return "PINHOLE", ",".join(f"{v:.10g}" for v in (fx, fy, cx, cy))
+
+
+def refined_model(distortion) -> str:
+    """The COLMAP model self-calibration refines: RADIAL (f, cx, cy, k1, k2), or OPENCV when the
+    nominal camera has tangential terms."""
+    d = [float(x) for x in (list(distortion or []) + [0.0] * 5)[:5]]
+    return "OPENCV" if d[2] or d[3] else "RADIAL"
 
 
 def write_inputs(work: Path, images: list[ImageInput], factor: float, dilate_px: int) -> tuple[Path, Path | None]:
@@ -111,8 +119,7 @@ def reconstruct(work: Path, images: list[ImageInput], K: np.ndarray, distortion,
     img_dir, mask_dir = write_inputs(work, images, factor, opt.mask_dilate_px)
     db = work / "database.db"
     reader = pycolmap.ImageReaderOptions()
-    if opt.fix_intrinsics:
-        reader.camera_model, reader.camera_params = colmap_camera(K, distortion, factor)
+    reader.camera_model, reader.camera_params = colmap_camera(K, distortion, factor)
     if mask_dir is not None:
         reader.mask_path = str(mask_dir)
     ext = pycolmap.FeatureExtractionOptions()
@@ -153,12 +160,11 @@ def reconstruct(work: Path, images: list[ImageInput], K: np.ndarray, distortion,
     pipe.num_threads = opt.num_threads
     pipe.random_seed = opt.seed
     pipe.mapper.random_seed = opt.seed
-    if opt.fix_intrinsics:
-        pipe.ba_refine_focal_length = False
-        pipe.ba_refine_principal_point = False
-        pipe.ba_refine_extra_params = False
-        pipe.mapper.abs_pose_refine_focal_length = False
-        pipe.mapper.abs_pose_refine_extra_params = False
+    pipe.ba_refine_focal_length = False
+    pipe.ba_refine_principal_point = False
+    pipe.ba_refine_extra_params = False
+    pipe.mapper.abs_pose_refine_focal_length = False
+    pipe.mapper.abs_pose_refine_extra_params = False
     out = work / "sparse"
     out.mkdir(exist_ok=True)
     models = pycolmap.incremental_mapping(db, img_dir, out, options=pipe)

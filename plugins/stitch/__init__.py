@@ -32,6 +32,7 @@ from typing import Any, Callable
 import cv2
 import numpy as np
 
+from uvrsab_gcs.artefacts.camera_refined import CameraRefined
 from uvrsab_gcs.artefacts.mosaic import Mosaic, gsd_figure, measured_roof, mosaic_area_provenance  # noqa: F401
 from uvrsab_gcs.artefacts.roof_masks import RoofMasks
 from uvrsab_gcs.errors import UserError
@@ -107,7 +108,7 @@ class StitchStage(Stage):
     description = "roof mosaic: chained LK/RANSAC stitching anchored on the telemetry, global least squares"
     version = "3"  # 3: mosaic.json carries its schema tag (uvrsab.mosaic/1)
     reads = ("frames", "frames.json")
-    optional_reads = ("camera.json", "poses.json", RoofMasks.MASKS)
+    optional_reads = ("camera.json", CameraRefined.FILE, "poses.json", RoofMasks.MASKS)
     # Mosaic.ROOF_MASK too, but only when the roof_mask stage's masks are there (see the docstring)
     writes = (Mosaic.IMAGE, Mosaic.FILE, "figures/stitch_mosaic.jpg")
     modes = ("roof",)
@@ -242,7 +243,8 @@ class StitchStage(Stage):
             return None, None
         cam, K, _ = ds.camera()
         first = ds.frame_image(first_frame)
-        camera_info = (K, cam.distortion, bool(ds.read_json("camera.json").get("undistorted")))
+        # ds.camera(): the sfm stage's refined camera where it made one, the distortion the frames' own
+        camera_info = (K, cam.distortion, False)
         return K, _undistorter(camera_info, (first.shape[1], first.shape[0]))
 
 

@@ -1,0 +1,365 @@
+"""Self-calibration: the focal length, principal point and lens distortion from the flight.
+
+Incremental mapping (``reconstruct``) holds the nominal camera of ``camera.json`` fixed and the
+models are placed by the log; then ``self_calibrate`` runs a global bundle adjustment of the
+largest model over its frames that agree with the log (a part the log rejects is often a fold,
+which free intrinsics would absorb: a focal length 8 % off on a rendered flight whose first
+eight frames were folded) that frees the focal length, principal point and radial distortion
+(k1, k2), reads the intrinsics' covariance from it (``pycolmap.estimate_ba_covariance``,
+scaled by the reprojection residuals' variance), and checks the refinement:
+
+* enough registered frames (``min_frames``);
+* the focal length's own 1-sigma (``max_focal_sigma_pct``);
+* stability: a second adjustment started again from the nominal intrinsics (the poses and points
+  kept) must come back to the same focal length (within ``max_focal_instability_pct`` and 3 sigma);
+  a direction the images do not constrain (a planar wall seen square on: focal length against
+  depth; pure forward motion: focal length against the lateral scale) lets it wander;
+* plausibility against the nominal value as a prior: a change of more than
+  ``max_focal_change_sigmas`` times the nominal value's assumed 1-sigma is a wrong solution, not a
+  wrong camera file;
+* the scene's geometry (``geometry_stats``): the spread of the viewing directions and the depth
+  variation of the points seen in each frame, reported with the decision (a flat scene seen
+  straight on is named as the likely cause).
+
+Tangential distortion (p1, p2) is tried in one more adjustment (the OPENCV model) and kept only
+when it pays: the reprojection RMS falls by ``tangential_min_gain`` and p1 or p2 is over 3 sigma.
+
+When the check passes, the other models take the refined camera (their poses and points adjusted
+to it); when it fails, the largest model goes back to its state before (the nominal camera), and
+the stage widens the scale's uncertainty by the
+nominal focal length's uncertainty (a focal length 1 % off shrinks or stretches the measured
+lengths across the view by up to 1 %).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class SelfCalOptions:
+    min_frames: int = 8
+    max_focal_sigma_pct: float = 2.0
+    max_focal_instability_pct: float = 0.3
+    nominal_focal_sigma_pct: float = 5.0
+    max_focal_change_sigmas: float = 4.0
+    tangential: str = "auto"  # auto (kept where it pays), never
+    tangential_min_gain: float = 0.03  # relative drop of the reprojection RMS
+    refine_principal_point: bool = True
+    max_principal_sigma_px: float = 5.0  # at the frames' size: a principal point less certain is held
+
+
+@dataclass
+class Nominal:
+    """The nominal camera at the frames' size (OpenCV conventions)."""
+    K: np.ndarray
+    distortion: tuple  # (k1, k2, p1, p2, k3)
+
+
+@dataclass
+class SelfCalResult:
+    source: str  # refined | nominal | calibrated
+    K: np.ndarray  # at the frames' size
+    distortion: tuple  # (k1, k2, p1, p2, 0)
+    focal_sigma_px: float | None
+    camera_model: str
+    degenerate_reason: str | None = None
+    checks: dict = field(default_factory=dict)
+    notes: list = field(default_factory=list)
+
+    @property
+    def focal_px(self) -> float:
+        return 0.5 * float(self.K[0, 0] + self.K[1, 1])
+
+
+# ---------------------------------------------------------------------------------------------
+# COLMAP cameras <-> OpenCV intrinsics
+
+
+def colmap_params(K: np.ndarray, distortion, factor: float, model: str) -> list[float]:
+    """COLMAP parameters of ``model`` (RADIAL or OPENCV) for images scaled by ``factor`` from an
+    OpenCV K (pixel centres at integers; COLMAP puts them at half-integers)."""
+    fx, fy = K[0, 0] * factor, K[1, 1] * factor
+    cx, cy = (K[0, 2] + 0.5) * factor, (K[1, 2] + 0.5) * factor
+    k1, k2, p1, p2 = (list(distortion or []) + [0.0] * 4)[:4]
+    if model == "RADIAL":
+        return [0.5 * (fx + fy), cx, cy, k1, k2]
+    if model == "OPENCV":
+        return [fx, fy, cx, cy, k1, k2, p1, p2]
+    raise ValueError(f"self-calibration refines RADIAL or OPENCV cameras, not {model}")
+
+
+def opencv_intrinsics(camera, factor: float) -> tuple[np.ndarray, tuple]:
+    """(K at the frames' size, (k1, k2, p1, p2, 0)) of a RADIAL, OPENCV or PINHOLE COLMAP camera."""
+    p = [float(v) for v in camera.params]
+    name = camera.model_name
+    if name in ("RADIAL", "SIMPLE_RADIAL", "SIMPLE_PINHOLE"):
+        fx = fy = p[0]
+        cx, cy = p[1], p[2]
+        extra = p[3:]
+        dist = ((extra + [0.0, 0.0])[:2] if name != "SIMPLE_PINHOLE" else [0.0, 0.0]) + [0.0, 0.0]
+    elif name in ("OPENCV", "PINHOLE", "FULL_OPENCV"):
+        fx, fy, cx, cy = p[:4]
+        dist = (p[4:8] + [0.0] * 4)[:4]
+    else:
+        raise ValueError(f"no OpenCV form for a COLMAP {name} camera")
+    K = np.array([[fx / factor, 0.0, cx / factor - 0.5], [0.0, fy / factor, cy / factor - 0.5], [0.0, 0.0, 1.0]])
+    return K, (float(dist[0]), float(dist[1]), float(dist[2]), float(dist[3]), 0.0)
+
+
+def set_camera(camera, model: str, params: list[float]) -> None:
+    import pycolmap
+
+    camera.model = getattr(pycolmap.CameraModelId, model)
+    camera.params = np.asarray(params, float)
+
+
+# ---------------------------------------------------------------------------------------------
+# bundle adjustment
+
+
+def global_ba(rec, refine_focal: bool, refine_principal: bool, refine_extra: bool, covariance: bool = False,
+              max_iterations: int = 50, image_ids=None):
+    """One global bundle adjustment of every registered image and point (the gauge fixed on two
+    cameras; ``image_ids``: only these images' observations, the others held); with ``covariance``, the covariance of the (first) camera's parameters in pixels of
+    the model's images (unit weights: scale it by the residual variance), or None."""
+    import pycolmap
+
+    ba = pycolmap.BundleAdjustmentOptions()
+    ba.refine_focal_length, ba.refine_principal_point, ba.refine_extra_params = (
+        refine_focal, refine_principal, refine_extra)
+    ba.print_summary = False
+    ba.ceres.solver_options.max_num_iterations = int(max_iterations)
+    config = pycolmap.BundleAdjustmentConfig()
+    for image_id in rec.reg_image_ids() if image_ids is None else image_ids:
+        config.add_image(image_id)
+    config.fix_gauge(pycolmap.BundleAdjustmentGauge.TWO_CAMS_FROM_WORLD)
+    adjuster = pycolmap.create_default_ceres_bundle_adjuster(ba, config, rec)
+    adjuster.solve()
+    cov = None
+    if covariance and (refine_focal or refine_principal or refine_extra):
+        camera = rec.cameras[next(iter(rec.cameras))]
+        try:
+            est = pycolmap.estimate_ba_covariance(pycolmap.BACovarianceOptions(), rec, adjuster)
+            cov = None if est is None else est.get_other_params_cov(camera.params)
+        except (RuntimeError, ValueError):
+            cov = None
+    rec.update_point_3d_errors()
+    return cov
+
+
+def keep_only_images(rec, image_ids) -> None:
+    """Delete every observation of the registered images not in ``image_ids`` (in place; a point
+    left with one observation goes): the images stay, registered, but say nothing."""
+    keep = set(image_ids)
+    for image_id in [i for i in rec.reg_image_ids() if i not in keep]:
+        image = rec.images[image_id]
+        for idx in [k for k, p in enumerate(image.points2D) if p.has_point3D()]:
+            if image.points2D[idx].has_point3D():  # a deletion above may have taken the point already
+                rec.delete_observation(image_id, idx)
+
+
+def adopt_camera(rec, model: str, params, filter_error_px: float = 4.0) -> None:
+    """Give every camera of ``rec`` these intrinsics, then adjust its poses and points to them."""
+    for camera in rec.cameras.values():
+        set_camera(camera, model, list(params))
+    global_ba(rec, False, False, False)
+    filter_points(rec, filter_error_px)
+
+
+def residual_sigma_px(rec) -> float:
+    """Per-axis reprojection sigma from the mean reprojection error (Rayleigh: mean = sigma sqrt(pi/2))."""
+    return float(rec.compute_mean_reprojection_error()) / math.sqrt(math.pi / 2.0)
+
+
+def filter_points(rec, max_error_px: float) -> int:
+    bad = [k for k, p in rec.points3D.items() if p.error > max_error_px or p.track.length() < 2]
+    for k in bad:
+        rec.delete_point3D(k)
+    return len(bad)
+
+
+def free_param_sigmas(camera, cov, refine_principal: bool) -> dict[str, float]:
+    """1-sigma of the refined parameters (model pixels) by name, from ``cov`` over the variable ones."""
+    names = [s.strip() for s in camera.params_info.split(",")]
+    fixed = set() if refine_principal else {"cx", "cy"}
+    free = [n for n in names if n not in fixed]
+    if cov is None or cov.shape[0] != len(free):
+        return {}
+    return {n: float(math.sqrt(max(cov[i, i], 0.0))) for i, n in enumerate(free)}
+
+
+# ---------------------------------------------------------------------------------------------
+# the scene's geometry
+
+
+def geometry_stats(rec) -> dict:
+    """``view_spread_deg`` (RMS angle of the optical axes about their mean), ``depth_spread``
+    (median over frames of the points' depth spread, 10th to 90th percentile, over their median
+    depth), ``forward_motion`` (mean |cos| between the optical axis and the direction of travel
+    between consecutive frames, in name order: 1 for a flight straight down the view)."""
+    images = sorted((im for im in rec.images.values() if im.has_pose), key=lambda im: im.name)
+    if len(images) < 2:
+        return {"view_spread_deg": 0.0, "depth_spread": 0.0, "forward_motion": 1.0}
+    axes, centres, spreads = [], [], []
+    for im in images:
+        cfw = im.cam_from_world()
+        R = np.asarray(cfw.rotation.matrix())
+        t = np.asarray(cfw.translation)
+        axes.append(R[2])
+        centres.append(-R.T @ t)
+        ids = [p.point3D_id for p in im.points2D if p.has_point3D()]
+        if len(ids) >= 10:
+            X = np.array([rec.points3D[i].xyz for i in ids])
+            z = X @ R[2] + t[2]
+            z = z[z > 0]
+            if len(z) >= 10:
+                lo, hi = np.percentile(z, [10, 90])
+                spreads.append((hi - lo) / max(float(np.median(z)), 1e-9))
+    axes, centres = np.array(axes), np.array(centres)
+    mean = axes.mean(axis=0)
+    mean /= max(np.linalg.norm(mean), 1e-12)
+    spread = math.degrees(math.sqrt(np.mean(np.arccos(np.clip(axes @ mean, -1, 1)) ** 2)))
+    steps = np.diff(centres, axis=0)
+    lens = np.linalg.norm(steps, axis=1)
+    ok = lens > 1e-9 * max(float(lens.max()), 1e-12)
+    fwd = float(np.mean(np.abs(np.sum(steps[ok] / lens[ok, None] * axes[1:][ok], axis=1)))) if ok.any() else 1.0
+    return {"view_spread_deg": round(spread, 2), "depth_spread": round(float(np.median(spreads)) if spreads else 0.0, 4),
+            "forward_motion": round(fwd, 3)}
+
+
+def likely_cause(geo: dict) -> str:
+    if geo["depth_spread"] < 0.1 and geo["view_spread_deg"] < 10.0:
+        return (f"a flat scene seen straight on (depth spread {100 * geo['depth_spread']:.0f} %, viewing directions "
+                f"within {geo['view_spread_deg']:.1f} deg): the focal length trades against the distance")
+    if geo["forward_motion"] > 0.9 and geo["view_spread_deg"] < 10.0:
+        return (f"nearly pure forward motion (|cos| {geo['forward_motion']:.2f} between view and travel, viewing "
+                f"directions within {geo['view_spread_deg']:.1f} deg): the focal length trades against the lateral scale")
+    return ""
+
+
+# ---------------------------------------------------------------------------------------------
+# the decision
+
+
+def self_calibrate(models: list, nominal: Nominal, factor: float, opt: SelfCalOptions,
+                   filter_error_px: float = 4.0, image_ids=None) -> SelfCalResult:
+    """Refine the largest model's camera (``models[0]``, in place) from the nominal one and check
+    the refinement: kept, every model takes the refined camera; not kept, ``models[0]`` is
+    replaced by its copy from before (the nominal camera, as mapped). ``image_ids``: the images
+    of ``models[0]`` to refine on (the frames that agree with the log: a part of the model that
+    the log rejects is a fold the intrinsics must not absorb); None: all."""
+    from .reconstruct import refined_model
+
+    main = models[0]
+    ids = list(main.reg_image_ids()) if image_ids is None else list(image_ids)
+    n_reg = len(ids)
+    f_nom = 0.5 * float(nominal.K[0, 0] + nominal.K[1, 1])
+    geo = geometry_stats(main)
+    checks: dict = {"registered_frames": n_reg, **geo}
+    if n_reg < opt.min_frames:
+        return fall_back(models, None, nominal, f"only {n_reg} registered frames (self-calibration needs "
+                         f"{opt.min_frames})", checks, opt)
+    original = copy_reconstruction(main)
+    camera = main.cameras[next(iter(main.cameras))]
+    model = refined_model(nominal.distortion)
+    set_camera(camera, model, colmap_params(nominal.K, nominal.distortion, factor, model))
+    refine_pp = opt.refine_principal_point
+    cov = global_ba(main, True, refine_pp, True, covariance=True, image_ids=ids)
+    filter_points(main, filter_error_px)
+    s0 = residual_sigma_px(main)
+    sig = free_param_sigmas(camera, cov, refine_pp)
+    if refine_pp and sig and max(sig.get("cx", 0.0), sig.get("cy", 0.0)) * s0 / factor > opt.max_principal_sigma_px:
+        # the principal point is not constrained by this flight: held at the nominal one
+        K_now, d_now = opencv_intrinsics(camera, factor)
+        K_now[0, 2], K_now[1, 2] = nominal.K[0, 2], nominal.K[1, 2]
+        set_camera(camera, camera.model_name, colmap_params(K_now, d_now, factor, camera.model_name))
+        refine_pp = False
+        checks["principal_point"] = "held at the nominal one (its 1-sigma was over " \
+                                    f"{opt.max_principal_sigma_px:g} px)"
+        cov = global_ba(main, True, False, True, covariance=True, image_ids=ids)
+        sig = free_param_sigmas(camera, cov, False)
+    K_a, d_a = opencv_intrinsics(camera, factor)
+    f_a = 0.5 * float(K_a[0, 0] + K_a[1, 1])
+    f_sig_px = sig["f"] * s0 / factor if "f" in sig else (
+        0.5 * (sig["fx"] + sig["fy"]) * s0 / factor if "fx" in sig else math.nan)
+    checks.update({"focal_px": round(f_a, 3), "focal_sigma_px": round(f_sig_px, 4) if math.isfinite(f_sig_px) else None,
+                   "residual_sigma_px": round(s0, 4)})
+    # stability: back to the nominal intrinsics, the same adjustment again
+    trial = copy_reconstruction(main)
+    tcam = trial.cameras[next(iter(trial.cameras))]
+    set_camera(tcam, camera.model_name, colmap_params(nominal.K, nominal.distortion, factor, camera.model_name))
+    global_ba(trial, True, refine_pp, True, image_ids=ids)
+    K_b, _ = opencv_intrinsics(tcam, factor)
+    f_b = 0.5 * float(K_b[0, 0] + K_b[1, 1])
+    apart_pct = 100.0 * abs(f_b - f_a) / f_a
+    checks["focal_restart_px"] = round(f_b, 3)
+    change_pct = 100.0 * (f_a / f_nom - 1.0)
+    sigma_pct = 100.0 * f_sig_px / f_a if math.isfinite(f_sig_px) else math.inf
+    reason = None
+    if not math.isfinite(sigma_pct):
+        reason = "the bundle adjustment gave no covariance for the focal length"
+    elif sigma_pct > opt.max_focal_sigma_pct:
+        reason = f"the focal length's 1-sigma is {sigma_pct:.2f} % (at most {opt.max_focal_sigma_pct:g} %)"
+    elif apart_pct > max(opt.max_focal_instability_pct, 3.0 * sigma_pct):
+        reason = (f"the focal length is unstable: {f_a:.1f} px, and {f_b:.1f} px from the nominal start again "
+                  f"({apart_pct:.2f} % apart)")
+    elif abs(change_pct) > opt.max_focal_change_sigmas * opt.nominal_focal_sigma_pct:
+        reason = (f"the refined focal length is {change_pct:+.1f} % from the nominal one, over "
+                  f"{opt.max_focal_change_sigmas:g} times its assumed {opt.nominal_focal_sigma_pct:g} % uncertainty")
+    if reason is not None:
+        cause = likely_cause(geo)
+        return fall_back(models, original, nominal, reason + (f"; likely {cause}" if cause else ""), checks, opt)
+    if opt.tangential == "auto" and model == "RADIAL":
+        model, K_a, d_a, f_sig_px = _try_tangential(main, camera, factor, refine_pp, s0, checks, opt, filter_error_px,
+                                                    ids) or (model, K_a, d_a, f_sig_px)
+    for rec in models[1:]:  # the other models with the same camera
+        for other in rec.cameras.values():
+            set_camera(other, camera.model_name, list(camera.params))
+        global_ba(rec, False, False, False)
+        filter_points(rec, filter_error_px)
+    return SelfCalResult("refined", K_a, d_a, f_sig_px, model, None, checks)
+
+
+def copy_reconstruction(rec):
+    import pycolmap
+
+    return pycolmap.Reconstruction(rec)
+
+
+def _try_tangential(main, camera, factor, refine_pp, s0, checks, opt, filter_error_px, ids):
+    """The OPENCV model (fx, fy, k1, k2, p1, p2) from the RADIAL result, kept in ``main`` when it pays."""
+    trial = copy_reconstruction(main)
+    tcam = trial.cameras[next(iter(trial.cameras))]
+    K, d = opencv_intrinsics(camera, factor)
+    set_camera(tcam, "OPENCV", colmap_params(K, d, factor, "OPENCV"))
+    cov = global_ba(trial, True, refine_pp, True, covariance=True, image_ids=ids)
+    s1 = residual_sigma_px(trial)
+    sig = free_param_sigmas(tcam, cov, refine_pp)
+    K_t, d_t = opencv_intrinsics(tcam, factor)
+    z = [abs(d_t[i]) / (sig[n] * s1) if sig.get(n) else 0.0 for i, n in ((2, "p1"), (3, "p2"))]
+    gain = 1.0 - s1 / max(s0, 1e-12)
+    checks["tangential"] = {"residual_sigma_px": round(s1, 4), "gain": round(gain, 4), "p1": d_t[2], "p2": d_t[3],
+                            "p_sigmas": [round(v, 2) for v in z]}
+    if gain < opt.tangential_min_gain or max(z) < 3.0:
+        return None
+    set_camera(camera, "OPENCV", list(tcam.params))
+    global_ba(main, False, False, False, image_ids=ids)  # the poses and points of the kept camera
+    filter_points(main, filter_error_px)
+    f_sig = 0.5 * (sig["fx"] + sig["fy"]) * s1 / factor if "fx" in sig else math.nan
+    return "OPENCV", K_t, d_t, f_sig
+
+
+def fall_back(models, original, nominal: Nominal, reason: str, checks: dict, opt: SelfCalOptions) -> SelfCalResult:
+    """The nominal camera kept: ``models[0]`` back to ``original`` (its state before refinement)."""
+    if original is not None:
+        models[0] = original
+    f_nom = 0.5 * float(nominal.K[0, 0] + nominal.K[1, 1])
+    d = tuple(float(x) for x in (list(nominal.distortion) + [0.0] * 4)[:4]) + (0.0,)
+    note = (f"self-calibration not kept: {reason}; the nominal camera is used (focal length {f_nom:.1f} px) and "
+            f"the scale's uncertainty counts its assumed {opt.nominal_focal_sigma_pct:g} % 1-sigma")
+    return SelfCalResult("nominal", np.asarray(nominal.K, float).copy(), d, f_nom * opt.nominal_focal_sigma_pct / 100.0,
+                         "fixed", reason, checks, [note])
