@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 
 from uvrsab_gcs.telemetry import read_telemetry
-from uvrsab_gcs.video import probe_video, sample_frames
+from uvrsab_gcs.ingest.video import probe_video, sample_frames
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 

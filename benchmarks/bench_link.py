@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from simlogs.vehicle import NoiseModel, SimVehicle  # noqa: E402
 from uvrsab_gcs.geo import LocalFrame  # noqa: E402
 from uvrsab_gcs.link import Link, LinkError  # noqa: E402
-from uvrsab_gcs.link_relay import LossyUdpRelay, free_udp_port  # noqa: E402
+from uvrsab_gcs.link.relay import LossyUdpRelay, free_udp_port  # noqa: E402
 
 HOME = (26.5123, 80.2329, 126.0)
 

@@ -149,7 +149,7 @@ def fly_with_simulated_vehicle(mission, out_dir: Path, speedup: float) -> tuple[
 
     Returns the fly result and the path of the vehicle's true trajectory (.npz)."""
     from uvrsab_gcs.link import fly_mission
-    from uvrsab_gcs.link_relay import free_udp_port
+    from uvrsab_gcs.link.relay import free_udp_port
 
     from .vehicle import start_sim_vehicle_process
 

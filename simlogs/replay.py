@@ -26,7 +26,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from uvrsab_gcs.errors import UserError
-from uvrsab_gcs.mavlink_adapter import pymavlink_url, px4_nav_state_custom_mode  # noqa: F401 (replay's pymavlink_url)
+from uvrsab_gcs.link.mavlink_adapter import pymavlink_url, px4_nav_state_custom_mode  # noqa: F401 (replay's name)
 from uvrsab_gcs.rotations import quat_to_euler_deg
 
 MAV_TYPE_GCS = mav.MAV_TYPE_GCS

@@ -85,7 +85,7 @@ def test_read_keys_forgives_a_file_from_before_the_tags_and_names_the_stage(tmp_
 
 def test_the_report_over_a_dataset_from_before_the_tags_says_what_to_run(tmp_path):
     from uvrsab_gcs.report import build_report
-    from uvrsab_gcs.report_html import render_html
+    from uvrsab_gcs.report.page import render_html
 
     ds = _ds(tmp_path)
     ds.write_json("roof_area.json", {"main": "B", "area_m2": 309.0}, by="roof_area")

@@ -22,13 +22,13 @@ from missions.plan import plan_mission
 from simlogs.demo_site import demo_site_geojson
 from simlogs.kinematics import Trajectory
 from simlogs.vehicle import SET_MODES, start_sim_vehicle_process
-from uvrsab_gcs import mavlink_adapter as ad
+from uvrsab_gcs.link import mavlink_adapter as ad
 from uvrsab_gcs.cli import main
 from uvrsab_gcs.errors import UserError
 from uvrsab_gcs.link import (LinkError, fly_mission, mission_progress, refuse_far_vehicle,
                              tell_vehicle_on_interrupt)
-from uvrsab_gcs.link_relay import free_udp_port
-from uvrsab_gcs.link_state import TelemetrySnapshot
+from uvrsab_gcs.link.relay import free_udp_port
+from uvrsab_gcs.link.state import TelemetrySnapshot
 from uvrsab_gcs.rotations import euler_deg_to_quat, quat_to_euler_deg
 from uvrsab_gcs.site import site_from_geojson
 from uvrsab_gcs.tui.flying import hud_lines

@@ -21,9 +21,15 @@ PACKAGE = "uvrsab_gcs"
 GROUND = (
     "uvrsab_gcs.artefacts", "uvrsab_gcs.camera", "uvrsab_gcs.camera_pose", "uvrsab_gcs.dataset",
     "uvrsab_gcs.errors", "uvrsab_gcs.files", "uvrsab_gcs.geo", "uvrsab_gcs.image_masks", "uvrsab_gcs.models",
-    "uvrsab_gcs.osm", "uvrsab_gcs.point_cloud", "uvrsab_gcs.rotations", "uvrsab_gcs.segmentation",
-    "uvrsab_gcs.settings_fields", "uvrsab_gcs.similarity", "uvrsab_gcs.site", "uvrsab_gcs.stages",
-    "uvrsab_gcs.telemetry.table", "uvrsab_gcs.undistort", "uvrsab_gcs.velocity_track",
+    "uvrsab_gcs.osm", "uvrsab_gcs.overlay_legend", "uvrsab_gcs.point_cloud", "uvrsab_gcs.rotations",
+    "uvrsab_gcs.segmentation", "uvrsab_gcs.settings_fields", "uvrsab_gcs.similarity", "uvrsab_gcs.site",
+    "uvrsab_gcs.stages", "uvrsab_gcs.telemetry", "uvrsab_gcs.undistort", "uvrsab_gcs.velocity_track",
+)
+# the floors above, each a package or a module of its own: the link, ingest, the report, batch, the
+# pipeline, the commands and CLI, the TUI (and the tools the commands call: calibrate, roof_tools)
+UPPER = (
+    "uvrsab_gcs.batch", "uvrsab_gcs.calibrate", "uvrsab_gcs.cli", "uvrsab_gcs.commands", "uvrsab_gcs.ingest",
+    "uvrsab_gcs.link", "uvrsab_gcs.pipeline", "uvrsab_gcs.report", "uvrsab_gcs.roof_tools", "uvrsab_gcs.tui",
 )
 # the rooms above the ground floor (DESIGN.md: missions, simlogs and plugins stand on it)
 UPPER_ROOMS = ("missions", "simlogs", "plugins")
@@ -147,7 +153,14 @@ def test_the_ground_floor_imports_nothing_above_it():
 
 def test_every_ground_floor_name_is_a_module():
     mods = package_modules()
-    assert [g for g in GROUND if g not in mods] == []
+    assert [g for g in GROUND + UPPER if g not in mods] == []
+
+
+def test_every_module_has_its_floor():
+    """A new module says where it stands (GROUND or UPPER), so that the check above covers it."""
+    loose = [m for m in package_modules() if m != PACKAGE and not on_ground(m)
+             and not any(m == u or m.startswith(u + ".") for u in UPPER)]
+    assert loose == [], f"modules on no floor: {loose}"
 
 
 def test_the_demo_site_is_resolved_where_a_command_asks_for_it(tmp_path, monkeypatch):

@@ -11,8 +11,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from uvrsab_gcs.errors import UserError
 from uvrsab_gcs.geo import LocalFrame
 from uvrsab_gcs.link import check_url, health_from_state, items_match
-from uvrsab_gcs.link_relay import mavlink_message_id
-from uvrsab_gcs.link_state import TlogWriter, VehicleState, flight_mode_name
+from uvrsab_gcs.link.relay import mavlink_message_id
+from uvrsab_gcs.link.state import TlogWriter, VehicleState, flight_mode_name
 
 
 def test_check_url_accepts_mavsdk_schemes_and_rejects_others():

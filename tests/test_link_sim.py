@@ -21,8 +21,8 @@ from simlogs.kinematics import Trajectory
 from simlogs.vehicle import NoiseModel, SimVehicle, start_sim_vehicle_process
 from uvrsab_gcs.geo import LocalFrame, haversine_m
 from uvrsab_gcs.link import Link, LinkError, events_path, fly_mission
-from uvrsab_gcs.link_relay import LossyUdpRelay, free_udp_port
-from uvrsab_gcs.link_state import read_tlog_positions
+from uvrsab_gcs.link.relay import LossyUdpRelay, free_udp_port
+from uvrsab_gcs.link.state import read_tlog_positions
 
 HOME = (26.5123, 80.2329, 126.0)
 FRAME = LocalFrame(*HOME)

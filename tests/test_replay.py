@@ -14,7 +14,7 @@ from pymavlink import mavutil
 from simlogs.replay import log_packets, pymavlink_url, replay_log
 from uvrsab_gcs.errors import UserError
 from uvrsab_gcs.link import Link
-from uvrsab_gcs.link_relay import free_udp_port, mavlink_message_id
+from uvrsab_gcs.link.relay import free_udp_port, mavlink_message_id
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "telemetry"
 VTOL = DATA / "ardupilot" / "vtol.tlog"

@@ -46,7 +46,7 @@ import pytest  # noqa: E402
 
 from results_fixtures import make_dataset  # noqa: E402
 from uvrsab_gcs.report import build_report, fmt_value  # noqa: E402
-from uvrsab_gcs.screening import pounding_fema, pounding_is1893  # noqa: E402
+from uvrsab_gcs.report.screening import pounding_fema, pounding_is1893  # noqa: E402
 
 SECTIONS = ("summary", "site", "distance", "roof", "mosaic", "screening", "parameters", "provenance", "warnings")
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from test_ingest_helpers import make_nadir_video, make_pan_video, write_tlog, yaw_profile_deg
-from uvrsab_gcs.sync import choose_offset, estimate_offset, video_motion
+from uvrsab_gcs.ingest.sync import choose_offset, estimate_offset, video_motion
 from uvrsab_gcs.telemetry import TelemetryTable, read_telemetry
 
 FPS = 30.0
@@ -116,7 +116,7 @@ def test_periodic_flight_is_ambiguous_alone_and_resolved_near_the_container_time
 def test_subtitle_clock_hint(flight, tmp_path):
     import datetime as dt
 
-    from uvrsab_gcs.sync import sidecar_subtitle, subtitle_clock_offset
+    from uvrsab_gcs.ingest.sync import sidecar_subtitle, subtitle_clock_offset
 
     # the log starts at 2023-11-14 22:13:20 UTC; the camera's local clock (UTC+5:30) reads
     # 2023-11-15 03:43:27.500 at video time 0

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from test_ingest_helpers import make_pan_video, yaw_profile_deg
-from uvrsab_gcs.sync import (MIN_CONFIDENCE, SUBTITLE_CLOCK_MS_UNCERTAINTY_S, choose_offset, estimate_offset,
-                             video_motion)
+from uvrsab_gcs.ingest.sync import (MIN_CONFIDENCE, SUBTITLE_CLOCK_MS_UNCERTAINTY_S, choose_offset, estimate_offset,
+                                    video_motion)
 from uvrsab_gcs.telemetry import TelemetryTable, read_telemetry
 
 FPS = 4.0

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from test_ingest_helpers import FLIGHT_LAT0, FLIGHT_LON0, make_pan_video, yaw_profile_deg
-from uvrsab_gcs.sync import choose_offset
+from uvrsab_gcs.ingest.sync import choose_offset
 from uvrsab_gcs.telemetry import read_telemetry
 
 FPS = 10.0

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from missions.export import mavlink_items
-from uvrsab_gcs.link_state import read_tlog_positions
+from uvrsab_gcs.link.state import read_tlog_positions
 from uvrsab_gcs.tui import build_app
 from uvrsab_gcs.tui.config import load_config
 from uvrsab_gcs.tui.sim import free_udp_port, start_sim, stop_sim

@@ -15,8 +15,8 @@ import pytest
 from simlogs.vehicle import start_sim_vehicle_process
 from test_link_sim import FRAME, HOME, _wait, item, vehicle_in_process
 from uvrsab_gcs.link import Link, fly_mission, mission_complete
-from uvrsab_gcs.link_relay import free_udp_port
-from uvrsab_gcs.link_state import read_tlog_positions
+from uvrsab_gcs.link.relay import free_udp_port
+from uvrsab_gcs.link.state import read_tlog_positions
 
 pytestmark = pytest.mark.timeout(90)
 RADIUS_M = 1.0

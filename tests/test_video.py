@@ -11,8 +11,8 @@ import pytest
 from test_ingest_helpers import make_pan_video
 from uvrsab_gcs.camera import CAMERAS
 from uvrsab_gcs.errors import UserError
-from uvrsab_gcs.video import (mp4_creation_time_unix_s, prepare_frame, probe_video, reject_blurred, sample_frames,
-                              sharpness, undistort_maps)
+from uvrsab_gcs.ingest.video import (mp4_creation_time_unix_s, prepare_frame, probe_video, reject_blurred,
+                                     sample_frames, sharpness, undistort_maps)
 
 
 @pytest.fixture(scope="module")

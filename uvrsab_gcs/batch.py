@@ -515,12 +515,12 @@ def survey_rows(records: list[dict]) -> list[dict]:
 
 
 def _add_screening(rows: list[dict]) -> None:
-    """Indicative screening columns (``uvrsab_gcs.screening``, the report's rules) from each row's
+    """Indicative screening columns (``uvrsab_gcs.report.screening``, the report's rules) from each row's
     measured gap, re-entrant ratio and occupancy; heights from the site file, as in the report:
     ``screen_<indicator>_<rule>`` is True (raised), False (clear) or None (cannot be judged; in
     survey.csv: yes, no, cannot be judged), ``..._finding`` the finding in words and
     ``..._required_<unit>`` the limit it was held against."""
-    from .screening import screening_indicators
+    from .report.screening import screening_indicators
 
     for row in rows:
         names = list(row.get("_names") or ())

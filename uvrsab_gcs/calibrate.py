@@ -171,7 +171,7 @@ def _images(source: Path, max_frames: int) -> tuple[Iterator[tuple[str, np.ndarr
                     raise UserError("not a readable image", p)
                 yield p.name, img
         return photos(), len(files), {"kind": "photos", "fps": None}
-    from .video import iter_frames, probe_video
+    from .ingest.video import iter_frames, probe_video
 
     info = probe_video(source)
     n = min(max_frames, info.frame_count)

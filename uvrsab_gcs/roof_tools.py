@@ -93,7 +93,7 @@ def _dataset_for(source: Path, log: Path | None, root: Path, warn) -> FlightData
     if source.is_dir():
         ds.write_frames(_frames_from_folder(source, warn))
     else:
-        from .video import sample_frames
+        from .ingest.video import sample_frames
 
         frames = sample_frames(source, STITCH_FPS_HZ)
         if len(frames) < 2:

@@ -160,7 +160,7 @@ def video_workload(video: str | Path, mode: str | None) -> Workload | None:
     ``None`` when the file is not a readable video."""
     from ..errors import UserError
     from ..ingest import default_fps_hz
-    from ..video import probe_video
+    from ..ingest.video import probe_video
 
     try:
         info = probe_video(video)

@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 from ..link import MissionProgress
-from ..link_state import TelemetrySnapshot
+from ..link.state import TelemetrySnapshot
 
 COMMANDS = {
     "start": ("start", "Start the mission (arm and take off)?"),

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import subprocess
 
-from ..link_relay import free_udp_port
+from ..link.relay import free_udp_port
 
 
 def demo_home() -> tuple[float, float, float]:

@@ -21,7 +21,7 @@ import logging
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from .errors import UserError
+from ..errors import UserError
 
 MAVSDK_REQUIREMENT = ">=4.1,<5"  # the range the private calls below are known to work with
 

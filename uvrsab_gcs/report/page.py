@@ -11,11 +11,11 @@ import base64
 import html
 import io
 
-from .artefacts.gap import Gap
-from .artefacts.occupancy import Occupancy
-from .artefacts.roof_areas import RoofAreas, RoofPlan
-from .dataset import FlightDataset
-from .report_text import SECTION_ARTEFACTS, fmt_pm, fmt_value, human_text, human_unit, uncertainty_of
+from ..artefacts.gap import Gap
+from ..artefacts.occupancy import Occupancy
+from ..artefacts.roof_areas import RoofAreas, RoofPlan
+from ..dataset import FlightDataset
+from .text import SECTION_ARTEFACTS, fmt_pm, fmt_value, human_text, human_unit, uncertainty_of
 
 esc = html.escape
 

@@ -7,7 +7,7 @@ the simulated vehicle (``simlogs.vehicle``): nothing here knows which one answer
 * Commands go through MAVSDK's ``MissionRaw`` (upload with progress, download to verify, start,
   pause) and ``Action`` (arm, return to launch, land) plugins, each with a timeout.
 * Telemetry and recording come from one ``MavlinkDirect`` subscription to every message of the
-  vehicle: each message (as MAVSDK's JSON) updates a ``VehicleState`` (``link_state``) and, while
+  vehicle: each message (as MAVSDK's JSON) updates a ``VehicleState`` (``link.state``) and, while
   recording, is packed again with pymavlink and written to the ``.tlog``. One subscription serves
   every transport MAVSDK supports (UDP, TCP, serial); a UDP forwarder in front of MAVSDK would
   only work for UDP.
@@ -28,12 +28,12 @@ from typing import AsyncIterator, Callable
 
 from missions.model import Mission
 
-from .dataset import atomic_write_json
-from .errors import UserError
-from .link_state import (MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_SYS_STATUS_PREARM_CHECK, TelemetrySnapshot, TlogWriter,
-                         VehicleState)
+from ..dataset import atomic_write_json
+from ..errors import UserError
 from .mavlink_adapter import (RETURNING_MODES, SCHEMES, check_url, destroy_plugin, is_retryable, mav,  # noqa: F401
                               quiet_mavsdk, result_name, set_mavsdk_timeout)
+from .state import (MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_SYS_STATUS_PREARM_CHECK, TelemetrySnapshot, TlogWriter,
+                    VehicleState)
 
 MAV_MISSION_TYPE_MISSION = mav.MAV_MISSION_TYPE_MISSION
 MAV_MISSION_TYPE_FENCE = mav.MAV_MISSION_TYPE_FENCE
@@ -544,7 +544,7 @@ def first_waypoint(mission: Mission | list) -> tuple[float, float] | None:
 
 def _site_reach(mission: Mission | list) -> tuple[float, float, float] | None:
     """(lat, lon, radius m) of a circle around the mission's site holding all its footprint vertices."""
-    from .geo import haversine_m
+    from ..geo import haversine_m
 
     if not isinstance(mission, Mission) or not mission.site:
         return None
@@ -575,7 +575,7 @@ def refuse_far_vehicle(snap: TelemetrySnapshot, mission: Mission | list, max_dis
     ``max_distance_m`` from the mission's first waypoint, or the mission's site is farther than that
     from the vehicle: a vehicle whose home is elsewhere (or latitude and longitude swapped) must not
     take off towards it."""
-    from .geo import haversine_m
+    from ..geo import haversine_m
 
     first = first_waypoint(mission)
     where = [(name, lat, lon) for name, lat, lon in (("the vehicle", snap.lat, snap.lon),

@@ -18,8 +18,8 @@ from pathlib import Path
 
 from pymavlink import mavutil
 
-from .mavlink_adapter import flight_mode_name, mav  # noqa: F401  (flight_mode_name: link_state's name for it)
-from .rotations import quat_to_euler_deg
+from ..rotations import quat_to_euler_deg
+from .mavlink_adapter import flight_mode_name, mav  # noqa: F401  (flight_mode_name: this module's name for it)
 
 MAV_AUTOPILOT_GENERIC = mav.MAV_AUTOPILOT_GENERIC
 MAV_AUTOPILOT_ARDUPILOTMEGA = mav.MAV_AUTOPILOT_ARDUPILOTMEGA

@@ -34,7 +34,7 @@ Artefacts written (names relative to the dataset root; all JSON numbers in SI un
     ``sensor_size``, ``image_size``, ``principal_point``, ``distortion``, ``video_crop``,
     ``profile``); ``calibrated`` is true only when the user's camera file says so.
 ``sync.json``
-    ``{"offset_s", "method", "confidence", ...}`` (see ``uvrsab_gcs.sync``).
+    ``{"offset_s", "method", "confidence", ...}`` (see ``uvrsab_gcs.ingest.sync``).
 ``telemetry.npz``
     the whole telemetry table (``TelemetryTable.to_arrays``; read back with
     ``TelemetryTable.from_arrays(dataset.read_arrays("telemetry.npz"))``).
@@ -60,15 +60,15 @@ import numpy as np
 
 from simlogs.demo_site import load_site_or_demo
 
-from .camera import CAMERAS, DEFAULT_CAMERA, Camera, load_camera, nominal_photo_camera, nominal_video_camera
-from .dataset import FlightDataset
-from .errors import UserError
-from .geo import LocalFrame
-from .site import Site, site_from_geojson, site_to_geojson
+from ..camera import CAMERAS, DEFAULT_CAMERA, Camera, load_camera, nominal_photo_camera, nominal_video_camera
+from ..dataset import FlightDataset
+from ..errors import UserError
+from ..geo import LocalFrame
+from ..site import Site, site_from_geojson, site_to_geojson
+from ..telemetry import TelemetryTable, no_position_message, read_telemetry
+from ..telemetry.photos import PhotoInfo, photo_infos
+from ..telemetry.srt import srt_focal_length_35mm
 from .sync import SyncResult, choose_offset, sidecar_subtitle
-from .telemetry import TelemetryTable, no_position_message, read_telemetry
-from .telemetry.photos import PhotoInfo, photo_infos
-from .telemetry.srt import srt_focal_length_35mm
 from .video import prepare_frame, probe_video, reject_blurred, sample_frames, undistort_maps
 
 Progress = Callable[[float, str], None]

@@ -20,9 +20,9 @@ from typing import Callable, Iterator
 import cv2
 import numpy as np
 
-from .camera import Camera
-from .errors import UserError
-from .undistort import undistort_maps as undistort_frame_maps
+from ..camera import Camera
+from ..errors import UserError
+from ..undistort import undistort_maps as undistort_frame_maps
 
 SHARPNESS_WIDTH_PX = 480
 

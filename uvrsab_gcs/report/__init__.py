@@ -3,10 +3,10 @@
 ``build_report(datasets)`` gathers, for each dataset, its capture, sync, flagged frames, every
 stage's figures (with unit, uncertainty and method), settings, versions and wall time from
 ``results.json``, the artefacts the stages wrote (read through their types: the gap, the roof
-areas and plan, the occupancy, when present; see ``report_text.SECTION_ARTEFACT_TYPES``), the findings of the site brought
-together across datasets, and the screening indicators (``uvrsab_gcs.screening``, indicative).
-``write_report`` writes it as one self-contained HTML file (``report_html``), its JSON twin and a
-CSV of the parameters. The report knows no stage by name: it groups what ``results.json`` holds,
+areas and plan, the occupancy, when present; see ``text.SECTION_ARTEFACT_TYPES``), the findings
+of the site brought together across datasets, and the screening indicators (``screening``,
+indicative). ``write_report`` writes it as one self-contained HTML file (``page``), its JSON twin
+and a CSV of the parameters. The report knows no stage by name: it groups what ``results.json`` holds,
 and its distance, roof and mosaic sections appear when their artefacts exist.
 
 What a reader must know is said where the figure is: each figure's provenance (``measured``,
@@ -28,11 +28,11 @@ import re
 from pathlib import Path
 from typing import Iterable
 
-from .artefacts.gap import Gap
-from .artefacts.roof_areas import RoofAreas
-from .dataset import FRAMES_JSON, POSES_JSON, SYNC_JSON, FlightDataset, atomic_write_bytes, dumps
-from .errors import UserError
-from .report_text import (  # noqa: F401 (the report's text helpers, imported from here by its readers)
+from ..artefacts.gap import Gap
+from ..artefacts.roof_areas import RoofAreas
+from ..dataset import FRAMES_JSON, POSES_JSON, SYNC_JSON, FlightDataset, atomic_write_bytes, dumps
+from ..errors import UserError
+from .text import (  # noqa: F401 (the report's text helpers, imported from here by its readers)
     HUMAN_UNITS, SECTION_ARTEFACT_TYPES, SECTION_ARTEFACTS, UNIT_SUFFIXES, fmt_pm, fmt_value, human_text, human_unit,
     uncertainty_of)
 from .screening import screening_indicators
@@ -82,7 +82,7 @@ def _sha256(path: Path) -> str | None:
 
 def _stage_descriptions() -> dict[str, str]:
     try:
-        from .stages import discover_stages
+        from ..stages import discover_stages
 
         return {n: s.description for n, s in discover_stages()[0].items()}
     except Exception:  # the report is written even when a plugin is broken
@@ -433,7 +433,7 @@ def write_report(datasets: FlightDataset | Iterable[FlightDataset], out_html: Pa
                  ) -> tuple[Path, Path, dict]:
     """Write ``report.html``, ``report.json`` and ``report.csv`` (the parameters); returns the HTML
     and JSON paths and the data."""
-    from .report_html import render_html
+    from .page import render_html
 
     dss = [datasets] if isinstance(datasets, FlightDataset) else list(datasets)
     if not dss:

@@ -44,7 +44,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .telemetry.table import TelemetryTable
+from ..telemetry.table import TelemetryTable
 from .video import iter_frames, mp4_creation_time_unix_s, probe_video
 
 MIN_CONFIDENCE = 0.3
@@ -421,8 +421,8 @@ def subtitle_clock_offset(srt: str | Path, table: TelemetryTable) -> SyncResult 
     and the log's UTC start; None when either is missing or unreadable."""
     import datetime as dt
 
-    from .errors import UserError
-    from .telemetry.srt import read_srt
+    from ..errors import UserError
+    from ..telemetry.srt import read_srt
 
     if table.utc_start_s is None:
         return None
@@ -445,7 +445,7 @@ def subtitle_clock_offset(srt: str | Path, table: TelemetryTable) -> SyncResult 
 
 def _has_subsecond_clock(srt: str | Path) -> bool:
     """True when the subtitle's clock has a fraction of a second (Mini 3 / Mavic 3: ms)."""
-    from .telemetry.srt import _DATETIME
+    from ..telemetry.srt import _DATETIME
 
     try:
         with open(srt, "rb") as fh:

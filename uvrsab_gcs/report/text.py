@@ -1,6 +1,6 @@
 """How the report writes a figure for a person to read (one unit style, values rounded to their 1
 sigma, a stage's notes in the same style), and the artefacts each of its sections is built on.
-Plain functions over plain values: the report's data (``report``), its HTML (``report_html``)
+Plain functions over plain values: the report's data (``report``), its HTML page (``report.page``)
 and the TUI's Results screen all write figures through them.
 """
 
@@ -9,9 +9,9 @@ from __future__ import annotations
 import math
 import re
 
-from .artefacts.gap import Gap
-from .artefacts.occupancy import Occupancy
-from .artefacts.roof_areas import RoofAreas, RoofPlan
+from ..artefacts.gap import Gap
+from ..artefacts.occupancy import Occupancy
+from ..artefacts.roof_areas import RoofAreas, RoofPlan
 
 # the artefacts a section is built on (the contracts of the stages that write them), by type
 SECTION_ARTEFACT_TYPES = {
