@@ -219,9 +219,9 @@ def run_flight(case: dict, work: str, opts: dict) -> dict:
             return {"case": case, "status": "failed", "step": step, "error": why, "wall_s": walls}
     try:
         record = flight_record(case, d)
-    except Exception as exc:
-        return {"case": case, "status": "failed", "step": "read results", "error": f"{type(exc).__name__}: {exc}",
-                "wall_s": walls}
+    except Exception as exc:  # no results to read: say why analyze failed too
+        return {"case": case, "status": "failed", "step": "analyze" if why else "read results",
+                "error": f"{why + '; ' if why else ''}{type(exc).__name__}: {exc}"[:600], "wall_s": walls}
     walls["total"] = round(time.perf_counter() - t0, 1)
     record["wall_s"] = walls
     if not opts["keep"]:
@@ -625,6 +625,9 @@ def main(argv=None) -> int:
             for line in flight_lines(r):
                 print(line)
     print(f"\nwall {wall:.0f} s, load average now {os.getloadavg()[0]:.1f}")
+    sfm_now = sfm_provenance()
+    header["sfm_at_end"] = sfm_now
+    print("sfm unchanged during the run" if sfm_now == header["sfm"] else f"sfm CHANGED during the run, now: {sfm_now}")
     if args.json:
         write_json_atomic(args.json, {**header, "wall_s": wall, "counts": counts, "records": records,
                                       "summary": stats})
