@@ -2,11 +2,12 @@
 #   make run    - the main job: the ground station (TUI) with the simulated vehicle and demo site;
 #                 without a terminal (CI, a pipe) the same flow runs headless as the end-to-end demo
 #   make test   - the whole test suite (what CI runs)
+#   make test-fast - the edit-test loop: no flights, no SfM, nothing slow (the markers in pyproject.toml)
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: run demo tui test setup clean
+.PHONY: run demo tui test test-fast setup clean
 
 run: $(STAMP)
 	@if [ -t 0 ] && [ -t 1 ]; then $(VENV)/bin/uvrsab tui --sim; \
@@ -20,6 +21,11 @@ tui: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest -q
+
+FAST := not slow and not flight and not sfm
+
+test-fast: $(STAMP)
+	$(PY) -m pytest -q -m "$(FAST)"
 
 setup: $(STAMP)
 

@@ -74,6 +74,7 @@ def cluster():
 
 
 @pytest.mark.slow
+@pytest.mark.flight
 def test_survey_on_a_local_cluster_matches_analyze_and_resumes(flights, tmp_path, capsys):
     survey = write_survey(flights, [flight_row("roof-1", "roof"), flight_row("frontal-1", "frontal"),
                                     flight_row("roof-2", "roof")], "survey_ok.csv")
@@ -117,6 +118,7 @@ def test_survey_on_a_local_cluster_matches_analyze_and_resumes(flights, tmp_path
 
 
 @pytest.mark.slow
+@pytest.mark.flight
 def test_a_worker_killed_mid_task_is_retried_and_leaves_no_partial_dataset(flights, tmp_path, cluster):
     from distributed import Client
 
@@ -157,6 +159,7 @@ def test_a_worker_killed_mid_task_is_retried_and_leaves_no_partial_dataset(fligh
 
 
 @pytest.mark.slow
+@pytest.mark.flight
 def test_a_broken_flight_fails_alone_with_its_reason(flights, tmp_path, cluster, capsys):
     (flights / "garbage.mp4").write_bytes(b"not a video at all" * 100)
     survey = write_survey(flights, [flight_row("good", "roof"),

@@ -31,21 +31,13 @@ def _pct(row) -> float:
     return 100.0 * abs(row["measured"] - row["truth"]) / row["truth"]
 
 
-@pytest.fixture(scope="module")
-def quick_demo(tmp_path_factory):
-    """One quick demo run shared by the tests below (three flights end to end)."""
-    import contextlib
-    import io
-
-    out = tmp_path_factory.mktemp("quick") / "demo"
-    printed = io.StringIO()
-    with contextlib.redirect_stdout(printed):
-        code = main(["demo", "--quick", "--out", str(out)])
-    summary = json.loads((out / "summary.json").read_text()) if (out / "summary.json").exists() else None
-    return code, out, printed.getvalue(), summary
+# ``quick_demo`` (tests/conftest.py): one ``uvrsab demo --quick`` run per test session, started in a child
+# process when the tests are collected, shared by the tests below.
 
 
 @pytest.mark.slow
+@pytest.mark.flight
+@pytest.mark.sfm
 @pytest.mark.timeout(1800)  # three flights end to end: minutes on 2 idle cores, far more on a loaded machine
 def test_quick_demo_flies_processes_and_prints_the_table(quick_demo):
     code, out, printed, summary = quick_demo
@@ -69,6 +61,8 @@ def test_quick_demo_flies_processes_and_prints_the_table(quick_demo):
 
 
 @pytest.mark.slow
+@pytest.mark.flight
+@pytest.mark.sfm
 @pytest.mark.timeout(1800)
 def test_quick_demo_table_within_the_goals(quick_demo):
     code, out, printed, summary = quick_demo
@@ -140,6 +134,7 @@ def test_demo_plans_on_a_rough_map_of_the_world_it_renders(tmp_path):
     assert all(np.allclose(r, rings_w[k]) for k, r in _rings(load_site(exact["site"])).items())
 
 
+@pytest.mark.flight
 def test_demo_renders_the_exact_world_and_its_table_takes_that_truth(tmp_path):
     """A tiny demo (no MAVSDK, a few frames, no stages): the video is rendered from the exact world,
     the mission and the dataset hold the rough map, and the table's truth is the exact world's

@@ -319,19 +319,18 @@ def test_gap_vegetation_on_a_user_site():
 
 
 @pytest.mark.slow
-def test_end_to_end_rendered_in_between_flight(tmp_path):
+@pytest.mark.flight
+@pytest.mark.sfm
+def test_end_to_end_rendered_in_between_flight(rendered_inbetween_sfm, tmp_path):
     """The real chain on a short rendered flight: video and log -> ingest -> vegetation, sfm,
-    distance (45 frames of 640x360 along the demo gap, 3 frames/s: about 2 minutes on 2 cores)."""
-    from simlogs.synthetic import FlightSettings, synthetic_flight
-    from uvrsab_gcs.ingest import capture_from_options, ingest_video
+    distance (36 frames of 640x360 along the demo gap, 2 frames/s: the session's rendered in-between
+    flight, tests/conftest.py, whose sfm run tests/test_sfm.py checks against the true cameras)."""
+    import shutil
 
-    flight = tmp_path / "flight"
-    synthetic_flight(None, "in-between", ["A", "B"], flight,
-                     FlightSettings(fps=3.0, width_px=640, height_px=360, max_frames=45))
-    ingest_video(flight / "video.mp4", flight / "flight.tlog", tmp_path / "ds",
-                 capture_from_options(mission=flight / "mission.json"), subtitle=flight / "flight.SRT")
+    ds0, _, _, world = rendered_inbetween_sfm
+    shutil.copytree(ds0.root, tmp_path / "ds")
     ds = FlightDataset(tmp_path / "ds")
-    # one sfm thread: COLMAP's multi-threaded matching and mapping are not deterministic
+    # one sfm thread, as the fixture ran it: the sfm stage is up to date and not run again
     stages = run_stages(ds, ["distance"], settings={"sfm": {"num_threads": 1}})["stages"]
     assert stages["sfm"]["status"] == "ok", stages["sfm"].get("error")
     e = stages["distance"]
@@ -339,7 +338,7 @@ def test_end_to_end_rendered_in_between_flight(tmp_path):
     f = {k: v["value"] for k, v in e["figures"].items()}
     assert set(f) == {"gap_m", "min_gap_m", "max_gap_m", "uncertainty_m", "scale_uncertainty_pct", "scale_sources",
                       "registered_frames", "points"}
-    truth = __import__("json").loads((flight / "truth.json").read_text())["pairs"][0]["gap_m"]
+    truth = world["pairs"][0]["gap_m"]
     assert abs(f["gap_m"] - truth) < 0.02 * truth, (f, truth)
     assert f["registered_frames"] >= 30 and f["points"] > 500
 

@@ -96,6 +96,7 @@ def _shift(coords, dlat):
 
 
 @pytest.mark.slow
+@pytest.mark.flight
 def test_fly_refuses_a_vehicle_6000_km_away_end_to_end(roof, tmp_path):
     path = tmp_path / "roof.json"
     save_mission(roof, path)
@@ -127,6 +128,7 @@ def test_fly_refuses_a_vehicle_6000_km_away_end_to_end(roof, tmp_path):
 # --- Ctrl-C ---------------------------------------------------------------------------------------
 
 @pytest.mark.slow
+@pytest.mark.flight
 def test_ctrl_c_during_fly_holds_the_vehicle_and_closes_the_recording(roof, tmp_path):
     path = tmp_path / "roof.json"
     save_mission(roof, path)
@@ -322,6 +324,7 @@ async def test_an_interrupt_says_what_the_vehicle_was_told():
 
 
 @pytest.mark.slow
+@pytest.mark.flight
 async def test_a_landing_before_the_last_item_ends_the_flight_with_the_reason(tmp_path):
     import asyncio
 

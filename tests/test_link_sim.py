@@ -143,6 +143,7 @@ async def test_upload_200_items_and_download_identical():
 
 
 @pytest.mark.slow
+@pytest.mark.flight
 async def test_fly_roof_mission_recording_passes_every_waypoint(tmp_path):
     from missions.plan import plan_mission
     from simlogs.demo_site import demo_site_geojson
@@ -191,6 +192,7 @@ async def test_fly_roof_mission_recording_passes_every_waypoint(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.flight
 async def test_pause_holds_position_and_resume_completes():
     async with flying_square(side_m=60.0, speedup=10.0) as (v, link, items):
         await _wait(lambda: v.copter.speed() > 3.0 and v.runner.index >= 1, 20, "cruise on the first leg")
@@ -208,6 +210,7 @@ async def test_pause_holds_position_and_resume_completes():
 
 
 @pytest.mark.slow
+@pytest.mark.flight
 async def test_return_to_launch_lands_at_home():
     async with flying_square(side_m=100.0, speedup=10.0) as (v, link, items):
         await _on_first_leg_then_landed(v, 20.0, link.return_to_launch)
@@ -220,6 +223,7 @@ async def test_return_to_launch_lands_at_home():
 
 
 @pytest.mark.slow
+@pytest.mark.flight
 async def test_land_comes_down_where_it_is_and_battery_drains():
     async with flying_square(side_m=60.0, speedup=20.0) as (v, link, items):
         await _on_first_leg_then_landed(v, 30.0, link.land)
@@ -274,6 +278,7 @@ async def test_upload_survives_ten_percent_packet_loss():
 
 
 @pytest.mark.slow
+@pytest.mark.flight
 async def test_link_lost_in_flight_closes_recording(tmp_path):
     gcs_port = free_udp_port()
     items, _ = square_mission(side_m=80.0)
@@ -297,6 +302,7 @@ async def test_link_lost_in_flight_closes_recording(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.flight
 def test_cli_fly_in_between_mission_json(tmp_path):
     from missions.model import save_mission
     from missions.plan import plan_mission

@@ -94,6 +94,7 @@ def _run(ds_dir, stage="roof_area", settings=None):
 
 
 @pytest.mark.slow
+@pytest.mark.flight
 def test_roof_area_of_a_rendered_flight_and_rough_footprints(roof_flight_ds, tmp_path):
     ds_dir, truth = roof_flight_ds
     ds, res = _run(ds_dir)
@@ -163,6 +164,7 @@ def _derived_dataset(src_dir, out_dir, crop=None, drop_position=False):
 
 
 @pytest.mark.slow
+@pytest.mark.flight
 def test_bad_input_is_a_recorded_failure(roof_flight_ds, tmp_path):
     ds_dir, _ = roof_flight_ds
     cropped = _derived_dataset(ds_dir, tmp_path / "cropped", crop=(240, 140))
@@ -336,6 +338,8 @@ def test_plan_from_the_vote_of_the_frames_not_one_frames_ragged_edge():
 
 
 @pytest.mark.slow
+@pytest.mark.flight
+@pytest.mark.sfm
 def test_low_survey_fused_on_the_roof_plane_and_rough_footprints(tmp_path):
     """The demo's kind of roof flight: a lawnmower survey so low that no frame holds the whole roof
     (320x180). No frame pair shows enough ground for the parallax height: without sfm there is no

@@ -196,34 +196,16 @@ def _angle_deg(Ra, Rb) -> float:
     return math.degrees(math.acos(np.clip((np.trace(np.asarray(Ra).T @ np.asarray(Rb)) - 1) / 2, -1, 1)))
 
 
-RENDERED_FRAMES = 36  # 18 s at 2 frames/s: the first pass down the gap and the turn at its end
-
-
 @pytest.fixture(scope="module")
-def rendered_sfm(tmp_path_factory):
-    """A rendered in-between flight (demo pair, trees in the gap), ingested at 2 frames/s, with
-    the vegetation and sfm stages run."""
-    from simlogs.synthetic import FlightSettings, synthetic_flight
-    from uvrsab_gcs.ingest import capture_from_options, ingest_video
-    from uvrsab_gcs.stages import run_stages
-
-    base = tmp_path_factory.mktemp("sfm_rendered")
-    sim = base / "flight"
-    synthetic_flight(None, "in-between", ["A", "B"], sim,
-                     FlightSettings(fps=2.0, width_px=640, height_px=360, max_frames=RENDERED_FRAMES))
-    ds_root = base / "dataset"
-    ingest_video(sim / "video.mp4", sim / "flight.tlog", ds_root,
-                 capture_from_options(mission=sim / "mission.json"), fps_hz=2.0)
-    ds = FlightDataset(ds_root)
-    # one thread: COLMAP's multi-threaded matching and mapping are not deterministic, and a test must
-    # give the same answer on every run (seeded, single-threaded it does)
-    results = run_stages(ds, ["vegetation", "sfm"], {"sfm": {"num_threads": 1}}, stages=_stages())
-    truth = json.loads((sim / "frames_truth" / "poses.json").read_text())
-    world = json.loads((sim / "truth.json").read_text())
-    return ds, results, truth, world
+def rendered_sfm(rendered_inbetween_sfm):
+    """The session's rendered in-between flight with the vegetation and sfm stages run
+    (``rendered_inbetween_sfm`` in tests/conftest.py, shared with tests/test_distance.py)."""
+    return rendered_inbetween_sfm
 
 
 @pytest.mark.slow
+@pytest.mark.flight
+@pytest.mark.sfm
 def test_rendered_flight_registers_and_matches_the_true_cameras(rendered_sfm):
     ds, results, truth, _ = rendered_sfm
     entry = results["stages"]["sfm"]
@@ -253,6 +235,8 @@ def test_rendered_flight_registers_and_matches_the_true_cameras(rendered_sfm):
 
 
 @pytest.mark.slow
+@pytest.mark.flight
+@pytest.mark.sfm
 def test_model_built_on_the_logged_poses_matches_the_true_cameras(rendered_sfm, tmp_path):
     """The fallback for flights that incremental mapping folds (sfm.rebuild_on_log, forced here
     with "always"): every frame placed at its logged pose, the tracks triangulated and adjusted
@@ -291,6 +275,8 @@ def test_rebuild_setting_is_checked(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.flight
+@pytest.mark.sfm
 def test_rendered_flight_point_cloud(rendered_sfm):
     """The sparse cloud sits on the true facades of the gap, and their separation is the true gap."""
     o3d = pytest.importorskip("open3d")
@@ -310,6 +296,7 @@ def test_rendered_flight_point_cloud(rendered_sfm):
 
 
 @pytest.mark.slow
+@pytest.mark.sfm
 def test_strecha_fountain_scale(shared_data, tmp_path):
     from strecha_data import strecha_dataset
     from uvrsab_gcs.stages import run_stages
@@ -350,6 +337,7 @@ def _tiny_dataset(tmp_path, n=3, positions=True):
     return ds
 
 
+@pytest.mark.sfm
 def test_too_few_frames_is_a_recorded_failure(tmp_path):
     from uvrsab_gcs.stages import run_stages
 
@@ -359,6 +347,7 @@ def test_too_few_frames_is_a_recorded_failure(tmp_path):
     assert entry["figures"] == {} and not SfmScale.exists(ds)
 
 
+@pytest.mark.sfm
 def test_no_positions_is_a_recorded_failure(tmp_path):
     from uvrsab_gcs.stages import run_stages
 
@@ -368,6 +357,7 @@ def test_no_positions_is_a_recorded_failure(tmp_path):
     assert not SfmCameras.exists(ds)
 
 
+@pytest.mark.sfm
 def test_unregistrable_frames_are_a_recorded_failure(tmp_path):
     """Noise images: nothing matches, so nothing is measured."""
     from uvrsab_gcs.stages import run_stages

@@ -109,6 +109,7 @@ def test_a_bent_model_is_found_by_the_track_and_its_scale_uncertainty_still_cove
 
 
 @pytest.mark.slow
+@pytest.mark.sfm
 def test_strecha_fountain_with_a_full_log_through_the_dataset(shared_data, tmp_path):
     """The stage itself on fountain-P11's photos, the simulated log stored as ingest stores a
     real one (telemetry.npz, the photos' poses from it with their log times): it uses the

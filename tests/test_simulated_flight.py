@@ -13,6 +13,8 @@ from uvrsab_gcs.cli import main
 from uvrsab_gcs.dataset import FlightDataset
 from uvrsab_gcs.stages import Figure, Stage, StageOutput, run_stages
 
+pytestmark = pytest.mark.flight  # every test reads one tiny rendered flight (96x54, 4 frames)
+
 
 class CountFrames(Stage):
     """A stage that measures something from the dataset (the kept frames)."""

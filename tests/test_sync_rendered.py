@@ -39,6 +39,7 @@ def rendered(tmp_path_factory):
 
 
 @pytest.mark.slow
+@pytest.mark.flight
 def test_with_the_subtitle_clock_within_one_frame(rendered):
     d = rendered["dir"]
     res = choose_offset(d / "video.mp4", rendered["table"], subtitle=d / "flight.SRT", flow_rate_hz=10.0)
@@ -47,6 +48,7 @@ def test_with_the_subtitle_clock_within_one_frame(rendered):
 
 
 @pytest.mark.slow
+@pytest.mark.flight
 def test_without_a_hint_within_one_frame(rendered):
     res = estimate_offset(rendered["motion"], rendered["table"])
     assert abs(res.offset_s - rendered["true_offset_s"]) < TOLERANCE_S
@@ -56,6 +58,7 @@ def test_without_a_hint_within_one_frame(rendered):
 
 
 @pytest.mark.slow
+@pytest.mark.flight
 def test_one_turn_alone_is_ambiguous_and_says_so(rendered):
     """With one turn in the clip, the two identical turns of the log fit alike: no hint, no
     confidence; the subtitle clock then picks the right one, to within a frame."""

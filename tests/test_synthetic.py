@@ -156,6 +156,7 @@ def _md5(path):
 
 
 @pytest.mark.slow
+@pytest.mark.flight
 def test_sim_flight_in_between_end_to_end(tmp_path, capsys):
     site = write_demo_site(tmp_path / "demo.geojson")
     args = ["sim", "flight", "--site", str(site), "--mode", "in-between", "-b", "A", "-b", "B",
@@ -215,6 +216,7 @@ def test_sim_flight_in_between_end_to_end(tmp_path, capsys):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("mode,buildings", [("roof", ["G"]), ("frontal", ["G", "H"])])
+@pytest.mark.flight
 def test_sim_flight_on_a_user_site(tmp_path, mode, buildings):
     from simlogs.demo_site import DEMO_ORIGIN
 
@@ -281,6 +283,7 @@ def test_demo_vegetation_occludes_but_stays_off_the_flight_paths():
 
 
 @pytest.mark.slow
+@pytest.mark.flight
 def test_sim_flight_renders_a_given_trajectory(tmp_path):
     """A flown trajectory (here the kinematic one, moved 1.5 m east) replaces the playback."""
     from missions.model import save_mission
@@ -352,6 +355,7 @@ def test_gimbal_quaternion_in_the_tlog_decodes_to_the_angles(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("mode,buildings", [("roof", ["C"]), ("frontal", ["A", "B"])])
+@pytest.mark.flight
 def test_sim_flight_demo_modes(tmp_path, mode, buildings, capsys):
     out = tmp_path / "out"
     args = ["sim", "flight", "--site", "demo", "--mode", mode, "--out", str(out), "--resolution", "64x36",

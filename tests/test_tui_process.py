@@ -126,6 +126,7 @@ async def test_results_screen_shows_every_parameter_pictures_and_writes_the_repo
 
 
 @pytest.mark.slow
+@pytest.mark.flight
 async def test_process_ingests_runs_stages_and_a_failure_does_not_stop_the_rest(tmp_path, rendered_flight):
     app = build_app(demo=True, start_screen="process", tlog_dir=tmp_path / "flights")
     app.installed_stages = {n: FAKE_STAGES[n] for n in ("distance", "roof_area", "broken")}
@@ -186,6 +187,7 @@ async def test_process_run_is_cancellable(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.flight
 async def test_plan_fly_process_results_with_the_simulated_vehicle(tmp_path):
     from uvrsab_gcs.tui.sim import start_sim, stop_sim
 

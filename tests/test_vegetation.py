@@ -95,6 +95,7 @@ def test_vegetation_stage_through_the_runner(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.flight
 def test_exgr_against_rendered_tree_labels(tmp_path):
     """On a rendered in-between flight (trees in the gap), the mask against the renderer's labels."""
     from simlogs.synthetic import FlightSettings, synthetic_flight

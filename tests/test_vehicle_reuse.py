@@ -110,6 +110,7 @@ async def test_two_missions_one_after_the_other_on_one_vehicle(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.flight
 async def test_second_mission_answers_pause_rtl_land_and_flies_again_without_upload(tmp_path):
     port = free_udp_port()
     items_a, _, _ = mission_a()
@@ -157,6 +158,7 @@ async def test_second_mission_answers_pause_rtl_land_and_flies_again_without_upl
 
 
 @pytest.mark.slow
+@pytest.mark.flight
 async def test_vehicle_process_flies_two_fly_mission_calls(tmp_path):
     """``uvrsab sim vehicle`` once, ``uvrsab fly`` twice (each its own connection)."""
     port = free_udp_port()
@@ -179,6 +181,7 @@ async def test_vehicle_process_flies_two_fly_mission_calls(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.flight
 async def test_upload_in_flight_replaces_the_mission_and_an_upload_during_rtl_keeps_returning():
     port = free_udp_port()
     (items_a, _, _), (items_b, _, end_b) = mission_a(), mission_b()

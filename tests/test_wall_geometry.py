@@ -102,6 +102,7 @@ def test_walls_found_and_their_distances_known_and_scaled_by_a_similarity():
 
 
 @pytest.mark.slow
+@pytest.mark.sfm
 def test_strecha_fountain_walls_of_the_sfm_stage(shared_data, tmp_path):
     """The sfm stage on fountain-P11 (its defaults, GPS 0.3 m as the log): its model's wall planes
     against the same tracks triangulated with the true cameras. Placed on the true centres,
