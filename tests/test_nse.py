@@ -316,6 +316,7 @@ def test_world_nse_file_and_the_demo_keeps_its_own(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.flight
 def test_occupancy_of_a_rendered_user_site_roof_flight(tmp_path):
     """sim flight (a user site turned 25 degrees, generated rooftop objects) -> ingest -> roof_layout:
     occupancy within 2 points of truth.json."""
@@ -331,7 +332,10 @@ def test_occupancy_of_a_rendered_user_site_roof_flight(tmp_path):
     ds_path = tmp_path / "ds"
     ingest_video(out / "video.mp4", out / "flight.tlog", ds_path, capture_from_options(mission=out / "mission.json"),
                  fps_hz=1.0, camera="sim_720p")
-    results = run_stages(FlightDataset(ds_path), ["roof_mask", "roof_layout"])  # the roof measured, not the map
+    # the roof measured, not the map; the classical roof segmenter on 320 px frames (its edges refined at the
+    # full 640 px): 187 frames in a third of the time at 640, and the same occupancy (4.49 % against 4.50 %
+    # at 640, truth 3.96 %)
+    results = run_stages(FlightDataset(ds_path), ["roof_mask", "roof_layout"], {"roof_mask": {"work_px": 320}})
     entry = results["stages"]["roof_layout"]
     assert entry["status"] == "ok", entry.get("error")
     occ = entry["figures"]["occupancy_pct"]["value"]
