@@ -39,11 +39,11 @@ import numpy as np
 
 from simlogs.kinematics import MissionRunner, Multicopter, Step, TrajectoryRecorder, VehicleDynamics, Wind
 from uvrsab_gcs.geo import LocalFrame
-from uvrsab_gcs.mavlink_adapter import (destroy_plugin, px4_custom_mode, px4_mode_name, quiet_mavsdk, send_now,
-                                      set_mav_type, set_mavsdk_timeout)
+from uvrsab_gcs.link.mavlink_adapter import (destroy_plugin, px4_custom_mode, px4_mode_name, quiet_mavsdk, send_now,
+                                             set_mav_type, set_mavsdk_timeout)
 from uvrsab_gcs.rotations import euler_deg_to_quat
 
-from uvrsab_gcs.mavlink_adapter import mav
+from uvrsab_gcs.link.mavlink_adapter import mav
 
 # MAV_CMD numbers (pymavlink's)
 NAV_WAYPOINT, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH = (mav.MAV_CMD_NAV_WAYPOINT, mav.MAV_CMD_NAV_LOITER_TIME,

@@ -57,7 +57,7 @@ def vehicle(
 
 def listening_words(url: str) -> str:
     """Where a vehicle on MAVSDK connection URL ``url`` can be reached, in words."""
-    from ..mavlink_adapter import split_url
+    from ..link.mavlink_adapter import split_url
 
     scheme, rest = split_url(url)
     if scheme == "udpout":
