@@ -216,6 +216,7 @@ def test_nse_mask_cli(tmp_path, capsys):
     assert not any((tmp_path / n).exists() for n in ("a.png", "b.png", "c.jpg", "d.png"))
 
 
+@pytest.mark.slow  # 4 to 8 s in a test-fast run on the shared 2 cores (load 6)
 def test_stitch_nse_roof_layout_against_the_painted_truth(tmp_path):
     """Frames cut from a painted roof plane -> stitch -> nse -> roof_layout: occupancy and objects."""
     from tests.test_stitch import FRAME_PX, lawnmower, plane_from_frame, render_frame

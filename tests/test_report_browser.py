@@ -87,6 +87,7 @@ def reports(tmp_path_factory):
 
 
 @pytest.mark.parametrize("which", ["demo", "user"])
+@pytest.mark.slow  # 4 to 8 s in a test-fast run on the shared 2 cores (load 6)
 def test_report_in_chromium_at_1280_px_and_as_an_a4_pdf(reports, which, tmp_path):
     html_path, rep = reports[which]
     html = html_path.read_text()

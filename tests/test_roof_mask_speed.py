@@ -68,6 +68,7 @@ def test_second_centre_pass_box_is_its_band_plus_one_band(stage, grabcut_calls):
     assert max(shape) < 138 + 2 * m + 2 * (m + 4) + 6
 
 
+@pytest.mark.slow  # 4 to 8 s in a test-fast run on the shared 2 cores (load 6)
 def test_tta_on_two_threads_gives_the_same_probability(stage):
     img, truth = synthetic_roof()
     one = stage.segment_image(img, {"tta": True, "tta_threads": 1})

@@ -69,6 +69,7 @@ def test_track_whiteners_are_the_random_walks_inverse_covariance():
     assert np.allclose(W.T @ W, np.linalg.inv(cov))
 
 
+@pytest.mark.slow  # 4 to 8 s in a test-fast run on the shared 2 cores (load 6)
 def test_the_full_log_scales_a_short_track_far_better_than_gps_alone_and_says_how_well():
     enu = _arc()
     centres, R_cams = _model(enu)

@@ -80,6 +80,7 @@ def stitch_stage():
     return discover_stages()[0]["stitch"]
 
 
+@pytest.mark.slow  # 4 to 8 s in a test-fast run on the shared 2 cores (load 6)
 def test_anchored_mosaic_corners_within_half_a_percent_of_the_extent():
     frames, truth, fixes, yaws = flight()
     res = stitch_stage().stitch_images(frames, fixes_en=fixes, yaws_deg=yaws)
@@ -100,6 +101,7 @@ def test_anchored_mosaic_corners_within_half_a_percent_of_the_extent():
     assert res.canvases[0].height_px == pytest.approx(h_m / GSD_M, abs=8)
 
 
+@pytest.mark.slow  # 4 to 8 s in a test-fast run on the shared 2 cores (load 6)
 def test_a_lane_logged_as_turned_takes_the_images_direction():
     """The middle lane flown backwards (the camera kept facing east) but logged with the yaw of a
     turned aircraft (270 deg): its images move against the logged heading, so the log's yaw is
@@ -118,6 +120,7 @@ def test_a_lane_logged_as_turned_takes_the_images_direction():
     assert np.linalg.norm(ours - true_c, axis=1).max() < 0.005 * extent
 
 
+@pytest.mark.slow  # 4 to 8 s in a test-fast run on the shared 2 cores (load 6)
 def test_mosaic_pixels_match_the_plane():
     """The blended mosaic shows the texture where the truth says (feathering leaves no seams to speak of)."""
     frames, truth, fixes, yaws = flight(seed=2)
@@ -279,6 +282,7 @@ def test_blending_lets_the_most_central_frame_dominate():
         assert out[50, 75, 0] == pytest.approx(100, abs=2)
 
 
+@pytest.mark.slow  # 4 to 8 s in a test-fast run on the shared 2 cores (load 6)
 def test_lanes_placed_on_their_own_fixes_are_joined_by_agreeing_lane_matches():
     """Each lane's GPS off by its own 2-3 m (lanes flown minutes apart): the turns disagree with the
     log, the chain breaks into lanes, and a lane match lands farther from the prediction than

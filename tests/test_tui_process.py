@@ -84,6 +84,7 @@ def test_capture_of_a_picked_video_comes_from_the_plan():
         capture_for(Session(), None)
 
 
+@pytest.mark.slow  # 4 to 8 s in a test-fast run on the shared 2 cores (load 6)
 async def test_results_screen_shows_every_parameter_pictures_and_writes_the_report(tmp_path):
     ds = make_dataset(tmp_path / "ds", "roof", ("distance", "roof_area", "roof_layout", "broken"))
     app = build_app(demo=True, start_screen="results")
@@ -257,6 +258,7 @@ def _record_actions(screen, fired: list) -> list[str]:
     return sorted(set(letters))
 
 
+@pytest.mark.slow  # 4 to 8 s in a test-fast run on the shared 2 cores (load 6)
 async def test_process_focuses_the_video_field_and_no_letter_key_fires_in_a_field(tmp_path):
     """Issue 26: on Process the path fields were not focused, so typing a path fired the screen's
     keys ("f" took the last flight, "v" jumped to Results). Now the video field has the focus on
@@ -295,6 +297,7 @@ async def test_process_focuses_the_video_field_and_no_letter_key_fires_in_a_fiel
             assert type(app.screen).__name__.lower().startswith(mode), mode
 
 
+@pytest.mark.slow  # 4 to 8 s in a test-fast run on the shared 2 cores (load 6)
 async def test_f5_right_after_f4_shows_process_while_the_stages_are_found(tmp_path, monkeypatch):
     """Issue 26: F5 right after F4 looked ignored: the Process screen imported every plugin in its
     on_mount (1.5 s on this box) with the screen frozen, so a second F5 was pressed. The stages

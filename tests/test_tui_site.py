@@ -29,6 +29,7 @@ async def _type(pilot, text: str) -> None:
         await pilot.press(ch)
 
 
+@pytest.mark.slow  # 4 to 8 s in a test-fast run on the shared 2 cores (load 6)
 async def test_open_site_by_path_lists_buildings_and_selects_the_pair(demo_file):
     app = build_app(start_screen="site")
     async with app.run_test(size=SIZE) as pilot:
@@ -119,6 +120,7 @@ async def test_help_screen_and_command_palette(demo_file):
         assert type(app.screen).__name__ == "SiteScreen"
 
 
+@pytest.mark.slow  # 4 to 8 s in a test-fast run on the shared 2 cores (load 6)
 async def test_the_mouse_works_too(demo_file):
     app = build_app(site_path=demo_file)  # opens on the Plan screen
     async with app.run_test(size=SIZE) as pilot:
