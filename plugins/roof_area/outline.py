@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import shapely
 from shapely.geometry import Polygon
 
 from uvrsab_gcs.camera_pose import pose_rotation
@@ -15,7 +16,10 @@ from uvrsab_gcs.undistort import undistort_mask
 from .area import outline_px
 from .context import RoofContext
 from .fuse import fuse_roof_plane, roof_component
+from .regular import regular_outline
 from .shape import plan_ring, plan_shape, simplify_polygon
+
+DEFAULT_NOTCH_M = 2.0
 
 
 def voted_outline(ctx: RoofContext, used: list[dict], picked: dict, z_roof_m: float) -> Polygon | None:
@@ -47,6 +51,46 @@ def voted_outline(ctx: RoofContext, used: list[dict], picked: dict, z_roof_m: fl
     return Polygon((G[:2, :2] @ xy.T + G[:2, 2:]).T)
 
 
+def edge_sigma_m(raw: Polygon, regular: Polygon, floor_m: float) -> float:
+    """Where the edges lie, 1 sigma: 1.4826 times the median distance of the raw outline from the
+    regular one (at least ``floor_m``)."""
+    pts = shapely.points(np.asarray(raw.exterior.segmentize(max(floor_m, 0.02)).coords))
+    d = shapely.distance(pts, regular.exterior)
+    return max(floor_m, 1.4826 * float(np.median(d)))
+
+
+def plan_outline(raw: Polygon, settings, floor_m: float = 0.05) -> dict:
+    """The plan from a roof outline (metres): the raw one simplified, the regular one (see
+    ``regular``), which of the two fits the pixels better (the larger IoU with the roof mask
+    at the notch scale, i.e. closed and opened by ``regular_notch_m``: what is narrower is below
+    its uncertainty), and the plan shape from the regular one with its edges' sigma."""
+    poly_s = simplify_polygon(raw, getattr(settings, "simplify_m", None))
+    notch_m = getattr(settings, "regular_notch_m", DEFAULT_NOTCH_M)
+    out = {"raw": poly_s, "regular": None, "area_source": "raw", "area_scale": 1.0, "shape": plan_shape(poly_s),
+           "outline": {"regularised": False, "why": "regular_notch_m is 0"}}
+    if not notch_m:
+        return out
+    reg, info = regular_outline(raw, float(notch_m))
+    out["outline"] = info
+    if not info["regularised"]:
+        return out
+    sigma = edge_sigma_m(raw, reg, floor_m)
+    better = info["iou_clean_mask"] >= info["raw_iou_clean_mask"]
+    out.update(regular=reg, area_source="regular" if better else "raw",
+               area_scale=reg.area / raw.area if better else 1.0,
+               shape=plan_shape(reg, edge_sigma_m=sigma), shape_raw=plan_shape(poly_s, edge_sigma_m=sigma))
+    info.update(area_raw_m2=round(raw.area, 3), area_regular_m2=round(reg.area, 3), area_source=out["area_source"],
+                edge_sigma_m=round(sigma, 4))
+    return out
+
+
+def plan_entries(plan: dict) -> dict:
+    """A building result's keys from ``plan_outline``'s plan."""
+    reg = plan["regular"]
+    return {"polygon_enu": plan_ring(plan["raw"]), "polygon_regular_enu": None if reg is None else plan_ring(reg),
+            "shape": plan["shape"], "shape_raw": plan.get("shape_raw"), "outline": plan["outline"]}
+
+
 def plane_summary(plane: dict) -> dict:
     """The roof plane as ``roof_area.json`` holds it (its notes go to the stage's notes)."""
     return {k: v for k, v in plane.items() if k != "notes"}
@@ -73,10 +117,14 @@ def combine_frames(ctx: RoofContext, used: list[dict], per_frame: list[dict], pi
         # (paving taken for roof along part of a side) does not make a notch in the plan
         voted = voted_outline(ctx, used, picked, plane["z_roof_m"])
         poly = voted if voted is not None else poly
-    shape, poly_s = {}, None
+    entries = {"polygon_enu": None, "shape": {}}
     if poly is not None and not poly.is_empty:
-        poly_s = simplify_polygon(poly, ctx.settings.simplify_m)
-        shape = plan_shape(poly_s)
+        plan = plan_outline(poly, ctx.settings, 0.5 * min(e["gsd_m"] for e in used))
+        entries = plan_entries(plan)
+        if plan["area_source"] == "regular":  # the frames' median, as the regular outline fills or trims it
+            frames_area, area = area, area * plan["area_scale"]
+            unc = math.hypot(unc, 0.5 * (area - frames_area))
+            entries["area_frames_m2"] = round(frames_area, 3)
     methods = sorted({e["method"] for e in used})
     for e in per_frame:
         e.pop("_polygon", None)
@@ -86,6 +134,5 @@ def combine_frames(ctx: RoofContext, used: list[dict], per_frame: list[dict], pi
         "d_m": round(d_med, 3), "roof_plane": plane_summary(plane),
         "frames_used": n, "frames_seen": len(per_frame),
         "frames_touching_border": sum(1 for e in per_frame if e["touches_border"]),
-        "plan_frame": best["frame"], "polygon_enu": None if poly_s is None else plan_ring(poly_s),
-        "shape": shape, "per_frame": per_frame, "notes": notes,
+        "plan_frame": best["frame"], **entries, "per_frame": per_frame, "notes": notes,
     }

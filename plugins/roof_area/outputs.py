@@ -26,10 +26,39 @@ def plan_features(results: dict[str, dict], frame) -> list[dict]:
     for name, r in results.items():
         if r.get("polygon_enu"):
             r["polygon_wgs84"] = to_wgs84(Polygon(r["polygon_enu"]), frame)
-            features.append({"type": "Feature", "properties": {
-                "name": name, "area_m2": r["area_m2"], "shape_class": r["shape"]["shape_class"],
-                "method": r["method"]}, "geometry": {"type": "Polygon", "coordinates": [r["polygon_wgs84"]]}})
+            props = {"name": name, "area_m2": r["area_m2"], "shape_class": r["shape"]["shape_class"],
+                     "method": r["method"], "outline": "raw"}
+            if r.get("polygon_regular_enu"):
+                props["regular"] = regular_property(r, frame)
+            features.append({"type": "Feature", "properties": props,
+                             "geometry": {"type": "Polygon", "coordinates": [r["polygon_wgs84"]]}})
     return features
+
+
+def regular_property(r: dict, frame) -> dict:
+    """The regular outline as the raw feature's ``regular`` property (a GeoJSON Polygon and its plan
+    figures); the result gets its ``polygon_regular_wgs84`` on the way."""
+    r["polygon_regular_wgs84"] = to_wgs84(Polygon(r["polygon_regular_enu"]), frame)
+    sh, o = r["shape"], r.get("outline") or {}
+    return {"geometry": {"type": "Polygon", "coordinates": [r["polygon_regular_wgs84"]]},
+            "area_m2": o.get("area_regular_m2"), "area_source": o.get("area_source"),
+            "shape_class": sh.get("shape_class"), "shape_confidence": sh.get("shape_confidence"),
+            "reentrant_ratio": sh.get("reentrant_ratio"), "reentrant_ratio_sigma": sh.get("reentrant_ratio_sigma"),
+            "plan_irregular": sh.get("plan_irregular"), "iou_clean_mask": o.get("iou_clean_mask"),
+            "raw_iou_clean_mask": o.get("raw_iou_clean_mask"), "notch_m": o.get("notch_m")}
+
+
+def outline_source(r: dict) -> str:
+    """Which outline the area and the plan shape came from, and why (for the figures)."""
+    o = r.get("outline") or {}
+    if not o.get("regularised"):
+        return "the raw outline (no regular outline: " + str(o.get("why", "not made")) + ")"
+    fit = (f"IoU with the roof mask at the {o['notch_m']:g} m notch scale: regular {o['iou_clean_mask']:.3f}, "
+           f"raw {o['raw_iou_clean_mask']:.3f}")
+    area = ("area: the frames' median scaled by the regular outline's area over the raw one's"
+            if o.get("area_source") == "regular" and r["method"] not in ("fused", "mosaic") else
+            f"area from the {o.get('area_source')} outline")
+    return f"{area} ({fit}); plan shape from the regular outline"
 
 
 def figures(r: dict, f_px: float) -> dict[str, Figure]:
@@ -48,6 +77,8 @@ def figures(r: dict, f_px: float) -> dict[str, Figure]:
     scale_assumed = [a for a in assumed if "altitude" in a]
     area_kw = {"provenance": "assumed", "source": "; ".join(scale_assumed)} if scale_assumed else {}
     sigma_kw = {"provenance": "assumed", "source": "; ".join(assumed)} if assumed else {}
+    if r.get("outline"):
+        area_kw.setdefault("source", outline_source(r))
     return {
         "area_m2": Figure(r["area_m2"], "m2", what, **area_kw),
         "area_uncertainty_m2": Figure(r["area_uncertainty_m2"], "m2", sigma, **sigma_kw),
@@ -63,7 +94,12 @@ def figures(r: dict, f_px: float) -> dict[str, Figure]:
         "rectangularity": Figure(sh.get("rectangularity"), "ratio", "plan area / minimum-area rectangle"),
         "reentrant_ratio": Figure(sh.get("reentrant_ratio"), "ratio", "largest re-entrant corner projection, "
                                   "the smaller of its two directions, as a fraction of the plan dimension"),
-        "plan_irregular": Figure(sh.get("plan_irregular"), "", "IS 1893 Part 1: both projections > 15 %"),
+        "reentrant_ratio_sigma": Figure(sh.get("reentrant_ratio_sigma"), "ratio", "1 sigma of the re-entrant ratio "
+                                        "(sqrt 2 times the edges' sigma over the plan dimension)"),
+        "shape_confidence": Figure(sh.get("shape_confidence"), "probability", "chance that the plan class holds "
+                                   "(the nearest notch against the class threshold, with the edges' sigma)"),
+        "plan_irregular": Figure(sh.get("plan_irregular"), "", "IS 1893 Part 1: both projections > 15 % beyond "
+                                 "their uncertainty (re-entrant ratio - 2 sigma > 0.15)"),
     }
 
 

@@ -30,6 +30,10 @@ class RoofAreaSettings:
                                           "s", minimum=0.0, maximum=600.0)
     simplify_m: float | None = setting(None, "plan polygon simplification tolerance (none: 1.5 % of its size)", "m",
                                        minimum=0.0, maximum=50.0)
+    # the regular outline (see regular): notches and bumps narrower than this are below the roof
+    # mask's uncertainty and go; the plan shape is read from it
+    regular_notch_m: float = setting(2.0, "regular outline: notches and bumps narrower than this go (below the roof "
+                                     "mask's uncertainty; 0: no regular outline)", "m", minimum=0.0, maximum=10.0)
     use_sfm: bool = setting(True, "the roof plane from sfm/points.ply when the sfm stage ran")
     # the masks' height check (see height_mask): pixels near the outline that partner frames see
     # below the roof's measured height (paving, a facade) leave the mask

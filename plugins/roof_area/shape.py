@@ -10,6 +10,12 @@ its two fractions (so ``reentrant_ratio > 0.15`` is exactly the screening rule).
 follows the significant notches (both fractions above ``notch_frac``): none ``rectangular``;
 one at a corner ``L``; one inside a side ``U/C``; two at the ends of one side ``T``; else
 ``other``.
+
+With ``edge_sigma_m`` (1 sigma of where the outline's edges lie), each notch fraction has a
+sigma of ``sqrt(2) edge_sigma_m / L`` (two edges bound it): the plan is called irregular only
+when ``reentrant_ratio - 2 sigma > 0.15`` (the projection exceeds the code's 15 % beyond its
+uncertainty), and ``shape_confidence`` is the chance that no notch lies on the other side of the
+class's threshold (``notch_frac``; normal errors, the nearest notch decides).
 """
 
 from __future__ import annotations
@@ -17,6 +23,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.special import ndtr
 from shapely import affinity
 from shapely.geometry import MultiPolygon, Polygon
 
@@ -47,7 +54,7 @@ def principal_angle_deg(poly: Polygon) -> float:
     return math.degrees(math.atan2(long[1], long[0]))
 
 
-def plan_shape(poly: Polygon, notch_frac: float = 0.12) -> dict:
+def plan_shape(poly: Polygon, notch_frac: float = 0.12, edge_sigma_m: float = 0.0) -> dict:
     """Shape figures of a plan polygon in metres (see the module docstring)."""
     angle = principal_angle_deg(poly)
     c = poly.centroid
@@ -69,15 +76,44 @@ def plan_shape(poly: Polygon, notch_frac: float = 0.12) -> dict:
     significant = [n for n in notches if min(n["x_frac"], n["y_frac"]) > notch_frac]
     shape_class = _classify(significant, rectangularity)
     ratio = max((min(n["x_frac"], n["y_frac"]) for n in notches), default=0.0)
+    sigma = _ratio_sigma(notches, lx, ly, edge_sigma_m)
+    confidence = _class_confidence(notches, lx, ly, edge_sigma_m, notch_frac)
     for n in notches:
         n.pop("_sides"), n.pop("_bounds")
     return {
         "shape_class": shape_class, "rectangularity": round(rectangularity, 4),
-        "reentrant_ratio": round(float(ratio), 4), "plan_irregular": bool(ratio > IS1893_REENTRANT_LIMIT),
+        "reentrant_ratio": round(float(ratio), 4), "reentrant_ratio_sigma": round(sigma, 4),
+        "plan_irregular": bool(ratio - 2.0 * sigma > IS1893_REENTRANT_LIMIT),
+        "shape_confidence": round(confidence, 3), "edge_sigma_m": round(float(edge_sigma_m), 4),
         "length_m": round(lx, 3), "width_m": round(ly, 3), "axis_deg": round(angle % 180.0, 2),
         "notches": notches, "rule": "IS 1893 Part 1 (2016) Table 5 (i): both projections beyond a re-entrant "
                                     f"corner > {100 * IS1893_REENTRANT_LIMIT:g} % of the plan dimension",
     }
+
+
+def _frac_sigmas(n: dict, lx: float, ly: float, edge_sigma_m: float) -> tuple[float, float]:
+    return math.sqrt(2.0) * edge_sigma_m / lx, math.sqrt(2.0) * edge_sigma_m / ly
+
+
+def _ratio_sigma(notches: list[dict], lx: float, ly: float, edge_sigma_m: float) -> float:
+    """1 sigma of ``reentrant_ratio``: that of the fraction that makes it."""
+    if not notches:
+        return math.sqrt(2.0) * edge_sigma_m / ly  # a notch would have to reach past the edges' noise
+    top = max(notches, key=lambda n: min(n["x_frac"], n["y_frac"]))
+    sx, sy = _frac_sigmas(top, lx, ly, edge_sigma_m)
+    return sx if top["x_frac"] <= top["y_frac"] else sy
+
+
+def _class_confidence(notches: list[dict], lx: float, ly: float, edge_sigma_m: float, notch_frac: float) -> float:
+    """The chance that the nearest notch stays on its side of the class threshold."""
+    if edge_sigma_m <= 0:
+        return 1.0
+    p = 1.0
+    for n in notches:
+        sx, sy = _frac_sigmas(n, lx, ly, edge_sigma_m)
+        f, sig = (n["x_frac"], sx) if n["x_frac"] <= n["y_frac"] else (n["y_frac"], sy)
+        p = min(p, float(ndtr(abs(f - notch_frac) / sig)))
+    return p
 
 
 def _classify(notches: list[dict], rectangularity: float) -> str:
