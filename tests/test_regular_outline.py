@@ -127,7 +127,8 @@ def roof_mask(poly: Polygon, gsd_m: float, rng) -> tuple[np.ndarray, np.ndarray]
     inner = poly.buffer(-0.5 * gsd_m, join_style=2)  # fillPoly takes the pixels the edge touches too
     xy = np.round((np.asarray(inner.exterior.coords) - origin) / gsd_m * 8).astype(np.int32)
     cv2.fillPoly(m, [xy], 1, shift=3)
-    noise = cv2.GaussianBlur(rng.normal(0, 1, (h, w)).astype(np.float32), (0, 0), 8)
+    coarse = cv2.GaussianBlur(rng.normal(0, 1, (h // 4 + 1, w // 4 + 1)).astype(np.float32), (0, 0), 2)
+    noise = cv2.resize(coarse, (w, h), interpolation=cv2.INTER_LINEAR)  # smooth over about 8 px
     soft = cv2.GaussianBlur(m.astype(np.float32), (0, 0), 3)
     wavy = soft + 0.2 * noise / max(float(noise.std()), 1e-9) > 0.5
     n, lab, stats, _ = cv2.connectedComponentsWithStats(wavy.astype(np.uint8), connectivity=8)
@@ -186,10 +187,10 @@ def test_the_regular_outline_gives_the_class_ratio_and_area(table, i):
         assert r["irregular"] is False, r
 
 
-def test_the_raggedness_alone_would_mislead():
+def test_the_raggedness_alone_would_mislead(table):
     """Without the regular outline the same masks read wrong: the ragged rectangles' areas short
     by more than 2 % on some, or the raw outline's class wrong on some (what the issue saw)."""
-    rows = [measure(k, s) for k, s in CASES if k == "rectangular"]
+    rows = [r for r in table if r["true_class"] == "rectangular"]
     assert any(r["raw_class"] != "rectangular" or r["raw_area_err_pct"] < -2.0 for r in rows)
 
 
@@ -232,3 +233,28 @@ def test_no_regular_outline_when_the_setting_is_zero():
     poly = box(0, 0, 20, 10)
     plan = plan_outline(poly, SimpleNamespace(simplify_m=None, regular_notch_m=0.0))
     assert plan["regular"] is None and plan["area_source"] == "raw" and plan["area_scale"] == 1.0
+
+
+def test_both_outlines_go_into_the_plan_geojson_and_the_figures_say_which_gave_the_area():
+    from plugins.roof_area.outline import plan_entries
+    from plugins.roof_area.outputs import figures, plan_features
+    from uvrsab_gcs.geo import LocalFrame
+
+    rng = np.random.default_rng(3)
+    true, gsd = box(0, 0, 20, 20), 0.03
+    mask, origin = roof_mask(ragged(true, rng), gsd, rng)
+    raw = affinity.affine_transform(outline_px(mask), [gsd, 0, 0, gsd, origin[0] - 0.5 * gsd, origin[1] - 0.5 * gsd])
+    plan = plan_outline(raw, SETTINGS, 0.5 * gsd)
+    r = {"area_m2": 400.0, "area_uncertainty_m2": 4.0, "method": "formula", "d_m": 15.0, "frames_used": 5,
+         "roof_plane": {"source": "parallax"}, **plan_entries(plan)}
+    (feature,) = plan_features({"A": r}, LocalFrame(45.0, 7.0, 0.0))
+    props = feature["properties"]
+    assert {"name", "area_m2", "shape_class", "method"} <= set(props) and props["outline"] == "raw"
+    reg = props["regular"]
+    assert reg["geometry"]["type"] == "Polygon" and len(reg["geometry"]["coordinates"][0]) == 5
+    assert reg["shape_class"] == "rectangular" and reg["plan_irregular"] is False
+    assert reg["area_source"] == plan["area_source"] == "regular"
+    assert r["polygon_regular_wgs84"] == reg["geometry"]["coordinates"][0]
+    fig = figures(r, 1000.0)
+    assert "regular outline" in fig["area_m2"].source and "IoU" in fig["area_m2"].source
+    assert fig["shape_confidence"].value == 1.0 and fig["plan_irregular"].value is False

@@ -51,7 +51,7 @@ MASK_STAGE = "roof_mask"
 class RoofAreaStage(Stage):
     name = "roof_area"
     description = "roof area (C (D/f)^2 and perspective back-projection), plan polygon and shape class"
-    version = "7"
+    version = "8"
     reads = ("masks/roof_mask", "frames.json", "poses.json", "camera.json")
     optional_reads = (SfmPoints.FILE, SfmCameras.FILE, CameraRefined.FILE, "frames", Mosaic.ROOF_MASK, Mosaic.FILE)
     writes = (RoofAreas.FILE, RoofPlan.FILE)

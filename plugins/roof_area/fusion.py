@@ -16,8 +16,7 @@ from uvrsab_gcs.undistort import undistort_mask
 from .area import outline_px, touches_border
 from .context import MosaicRoof, RoofContext
 from .fuse import edge_offsets_m, fuse_roof_plane, roof_component
-from .outline import plane_summary
-from .shape import plan_ring, plan_shape, simplify_polygon
+from .outline import plan_entries, plan_outline, plane_summary
 
 
 def _views(ctx: RoofContext, picked: dict) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
@@ -80,7 +79,8 @@ def fused_roof(ctx: RoofContext, picked: dict, plane: dict) -> tuple[dict | None
     outline = outline_px(comp)
     xy = np.asarray(outline.exterior.coords)
     enu = (G[:2, :2] @ xy.T + G[:2, 2:]).T
-    poly_s = simplify_polygon(Polygon(enu), s.simplify_m)
+    plan = plan_outline(Polygon(enu), s, 0.5 * cell)
+    pixels_area, area = area, area * plan["area_scale"]  # the regular outline's where it fits the pixels better
     d_med = float(np.median(d))
     # no frame holds the whole roof, so no frame's area checks the fused one; what does is where
     # each frame puts the part of the edge it sees well against the fused edge: their spread
@@ -89,12 +89,13 @@ def fused_roof(ctx: RoofContext, picked: dict, plane: dict) -> tuple[dict | None
     edge_sigma = _edge_sigma_m(offsets, cell)
     perimeter_m = outline.length * cell
     unc = math.sqrt((0.5 * outline.length * cell * cell) ** 2 + (2.0 * plane["sigma_m"] / d_med * area) ** 2
-                    + (0.5 * (halves[0] - halves[1])) ** 2 + (edge_sigma * perimeter_m) ** 2)
+                    + (0.5 * (halves[0] - halves[1])) ** 2 + (edge_sigma * perimeter_m) ** 2
+                    + (0.5 * (area - pixels_area)) ** 2)
     return {"area_m2": round(area, 3), "area_uncertainty_m2": round(unc, 3), "method": "fused",
             "frames_used": len(views), "plan_frame": None, "cell_m": round(cell, 4),
             "split_half_m2": [round(float(a), 3) for a in halves],
             "edge_sigma_m": round(edge_sigma, 4), "edge_offset_frames": int(len(offsets)),
-            "polygon_enu": plan_ring(poly_s), "shape": plan_shape(poly_s)}, None
+            "area_pixels_m2": round(pixels_area, 3), **plan_entries(plan)}, None
 
 
 def _mosaic_component(roof: np.ndarray, A: np.ndarray, b) -> np.ndarray | None:
@@ -133,22 +134,23 @@ def mosaic_roof(mosaic: MosaicRoof | None, b, s, label: str) -> dict | None:
         return None
     if touches_border(comp, s.border_px):
         raise ValueError(f"{label}: the roof reaches the edge of the stitched mosaic (not all of it was flown over)")
-    area = float(comp.sum()) * mpp * mpp
+    pixels_area = float(comp.sum()) * mpp * mpp
     outline = outline_px(comp)
     xy = np.asarray(outline.exterior.coords)
     enu = (A[:, :2] @ xy.T + A[:, 2:]).T
-    poly_s = simplify_polygon(Polygon(enu), s.simplify_m)
+    plan = plan_outline(Polygon(enu), s, 0.5 * mpp)
+    area = pixels_area * plan["area_scale"]  # the regular outline's where it fits the pixels better
     edge_m2 = 0.5 * outline.length * mpp * mpp  # half a pixel along the outline
     scale_rel = float(info.get("m_per_px_rel_uncertainty") or 0.01)  # assumed 1 % where stitch gives none
     assumed = [why for why, yes in (("the mosaic's scale is the altitude's GSD, not measured",
                                      not info.get("gsd_measured", True)),
                                     ("the mosaic's scale uncertainty is assumed 1 % (stitch does not give one)",
                                      not info.get("m_per_px_rel_uncertainty"))) if yes]
-    unc = math.hypot(edge_m2, 2.0 * scale_rel * area)
+    unc = math.sqrt(edge_m2 ** 2 + (2.0 * scale_rel * area) ** 2 + (0.5 * (area - pixels_area)) ** 2)
     return {"area_m2": round(area, 3), "area_uncertainty_m2": round(unc, 3), "method": "mosaic",
             "frames_used": info.get("frames_used"),
-            "plan_frame": None, "polygon_enu": plan_ring(poly_s),
-            "shape": plan_shape(poly_s), "m_per_px": mpp, "assumed": assumed}
+            "plan_frame": None, "area_pixels_m2": round(pixels_area, 3), **plan_entries(plan),
+            "m_per_px": mpp, "assumed": assumed}
 
 
 def roof_in_pieces(ctx: RoofContext, per_frame: list[dict], picked: dict, plane: dict, notes: list[str]) -> dict:

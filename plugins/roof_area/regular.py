@@ -3,13 +3,13 @@ extraction does it), in metres:
 
 1. the dominant direction: the peak of the edges' orientation histogram (modulo 90 degrees,
    weighted by edge length), refined by the length-weighted mean of the edges near it;
-2. in the dominant axes, the outline rasterised and closed then opened with a square of
-   ``notch_m``: notches and bumps narrower than that (below the roof mask's uncertainty) go, the
-   square keeps right angles;
+2. in the dominant axes, the outline rasterised, closed with a square of ``notch_m`` (notches
+   narrower than that, below the roof mask's uncertainty, go; the square keeps right angles)
+   and opened with one of half that (spurs go);
 3. the cleaned raster's contour simplified into edges; an edge within ``snap_deg`` of an axis is
    snapped to it, any other keeps its own direction; each edge's line is placed at the median
    of the raw outline's points along it (the pixels, not the cleaned raster);
-4. consecutive parallel edges less than ``notch_m`` apart merge, farther apart get a
+4. consecutive parallel edges less than ``notch_m`` apart merge onto the longer one's line, farther apart get a
    perpendicular step; an edge whose extents along both axes are under ``notch_m`` (a clipped
    corner, a leftover step) is dropped and its neighbours meet;
 5. the vertices are the consecutive lines' intersections.
@@ -74,10 +74,12 @@ def _parts(g) -> list[Polygon]:
 
 
 def clean_mask(mask: np.ndarray, notch_px: int) -> np.ndarray:
-    """Closed then opened with a square of ``notch_px``; the largest part."""
-    k = np.ones((notch_px, notch_px), np.uint8)
-    m = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, k)
-    m = cv2.morphologyEx(m, cv2.MORPH_OPEN, k)
+    """Closed with a square of ``notch_px``, opened with one of half that; the largest part."""
+    m = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((notch_px, notch_px), np.uint8))
+    # a half-size opening takes off spurs only: a wider bump is a step the edges drop, and a
+    # full-size one would also take the top off a part not much wider than the notch size
+    half = max(3, notch_px // 2) | 1
+    m = cv2.morphologyEx(m, cv2.MORPH_OPEN, np.ones((half, half), np.uint8))
     n, lab, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=4)
     if n <= 1:
         return np.zeros(mask.shape, bool)
@@ -167,12 +169,12 @@ def _merge_parallel(edges: list[dict], notch_m: float, snap_deg: float) -> list[
 
 
 def _join(a: dict, b: dict, notch_m: float, into_first: bool = False) -> bool:
-    """Edge ``b`` after ``a``, parallel: one line (length-weighted) when under ``notch_m`` apart."""
+    """Edge ``b`` after ``a``, parallel: one line (the longer one's) when under ``notch_m`` apart."""
     d_b = float(a["n"] @ (b["n"] * b["d"]))
     if abs(a["d"] - d_b) >= notch_m:
         return False
     w = a["len"] + b["len"]
-    d = (a["d"] * a["len"] + d_b * b["len"]) / max(w, 1e-9)
+    d = a["d"] if a["len"] >= b["len"] else d_b  # the longer one's line: a bite or a bump does not pull it
     if into_first:  # a is the ring's last edge, b its first: b keeps its place
         b.update(n=a["n"], kind=a["kind"], d=d, p0=a["p0"], len=w)
     else:
@@ -224,8 +226,10 @@ def regular_outline(poly: Polygon, notch_m: float, snap_deg: float = SNAP_DEG) -
     c = poly.centroid
     angle = dominant_angle_deg(poly)
     edges, grids = _edges(affinity.rotate(poly, -angle, origin=c), notch_m, snap_deg)
-    axis = [e for e in edges or [] if e["kind"] != "o" and "tilt_deg" in e]
-    if axis:  # a second pass in the axes that the first one's edges measured along the pixels
+    for _ in range(2):  # passes in the axes that the previous one's edges measured along the pixels
+        axis = [e for e in edges or [] if e["kind"] != "o" and "tilt_deg" in e]
+        if not axis:
+            break
         angle += weighted_median([e["tilt_deg"] for e in axis], [e["len"] for e in axis])
         edges, grids = _edges(affinity.rotate(poly, -angle, origin=c), notch_m, snap_deg)
     if edges is None:
@@ -263,7 +267,7 @@ def _edges(local: Polygon, notch_m: float, snap_deg: float):
         return None, None
     pts = _contour_m(clean, origin, cell)
     samples = boundary_samples(local, cell)
-    band = 0.5 * notch_m
+    band = max(0.3, 3 * cell)  # about the cleaned raster's edge: a bite's bottom is no edge
     edges = [_place(_edge(p0, p1, snap_deg), samples, band, snap_deg) for p0, p1 in zip(pts, np.roll(pts, -1, axis=0))]
     edges = _drop_small(_merge_parallel(edges, notch_m, snap_deg), notch_m, snap_deg)
     return _replace(edges, samples, band, snap_deg), (raw, clean, origin, cell)

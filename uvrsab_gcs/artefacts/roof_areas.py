@@ -10,7 +10,14 @@ cross-check beside the mosaic's area), the report, the TUI and the demo table.
 
 ``roof_plan.geojson`` is a GeoJSON FeatureCollection of the plan polygons in WGS84 (properties
 ``name``, ``area_m2``, ``shape_class``, ``method``); its ``schema`` is a foreign member, which
-GeoJSON readers ignore.
+GeoJSON readers ignore. The feature's geometry is the raw outline (property ``outline``:
+``"raw"``); where the stage made a regular outline (plugins/roof_area/regular.py) the property
+``regular`` holds it: ``geometry`` (a GeoJSON Polygon), ``area_m2``, ``area_source`` (which
+outline the building's area came from), ``shape_class``, ``shape_confidence``,
+``reentrant_ratio``, ``reentrant_ratio_sigma``, ``plan_irregular``, ``iou_clean_mask`` and
+``raw_iou_clean_mask`` (each outline's IoU with the roof mask at the notch scale), ``notch_m``.
+``roof_area.json``'s entries add ``polygon_regular_enu``/``polygon_regular_wgs84``,
+``shape_raw`` (the raw outline's shape) and ``outline`` (how the regular one was made).
 """
 
 from __future__ import annotations
