@@ -258,3 +258,17 @@ def test_both_outlines_go_into_the_plan_geojson_and_the_figures_say_which_gave_t
     fig = figures(r, 1000.0)
     assert "regular outline" in fig["area_m2"].source and "IoU" in fig["area_m2"].source
     assert fig["shape_confidence"].value == 1.0 and fig["plan_irregular"].value is False
+
+
+def test_the_plan_picture_draws_the_regular_outline_over_the_raw_one():
+    from plugins.roof_area.outline import plan_entries
+    from plugins.roof_area.outputs import plan_picture
+
+    rng = np.random.default_rng(4)
+    gsd = 0.03
+    mask, origin = roof_mask(ragged(box(0, 0, 18, 12), rng), gsd, rng)
+    raw = affinity.affine_transform(outline_px(mask), [gsd, 0, 0, gsd, origin[0] - 0.5 * gsd, origin[1] - 0.5 * gsd])
+    r = {"area_m2": 216.0, **plan_entries(plan_outline(raw, SETTINGS, 0.5 * gsd))}
+    img = plan_picture([("A", r)])
+    red = (img[:, :, 2] == 200) & (img[:, :, 0] == 40)
+    assert img.shape == (700, 700, 3) and red.sum() > 1000  # the regular outline's four edges

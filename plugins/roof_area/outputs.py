@@ -126,7 +126,8 @@ def mask_overlay(img: np.ndarray, mask: np.ndarray) -> np.ndarray:
 
 
 def plan_picture(plans: list[tuple[str, dict]], size_px: int = 700) -> np.ndarray:
-    """The plan polygons (north up) with their edge lengths and areas."""
+    """The plan polygons (north up; the raw outline filled, the regular one drawn over it) with
+    their edge lengths (the regular outline's where there is one) and areas."""
     polys = [(n, Polygon(r["polygon_enu"]), r) for n, r in plans]
     xs = [x for _, p, _ in polys for x in p.exterior.xy[0]]
     ys = [y for _, p, _ in polys for y in p.exterior.xy[1]]
@@ -137,10 +138,15 @@ def plan_picture(plans: list[tuple[str, dict]], size_px: int = 700) -> np.ndarra
     def px(x, y):
         return int(60 + (x - min(xs)) * k), int(size_px - 60 - (y - min(ys)) * k)
 
+    any_regular = False
     for name, p, r in polys:
         pts = np.array([px(x, y) for x, y in p.exterior.coords], np.int32)
         cv2.fillPoly(img, [pts], (225, 202, 158))
         cv2.polylines(img, [pts], True, (156, 81, 8), 2)
+        if r.get("polygon_regular_enu"):  # the building polygon: its edges are the ones measured
+            any_regular = True
+            p = Polygon(r["polygon_regular_enu"])
+            cv2.polylines(img, [np.array([px(x, y) for x, y in p.exterior.coords], np.int32)], True, (40, 40, 200), 2)
         coords = list(p.exterior.coords)
         for (x0, y0), (x1, y1) in zip(coords[:-1], coords[1:]):
             length = math.hypot(x1 - x0, y1 - y0)
@@ -153,6 +159,9 @@ def plan_picture(plans: list[tuple[str, dict]], size_px: int = 700) -> np.ndarra
         sh = r.get("shape") or {}
         cv2.putText(img, f"{name}: {r['area_m2']:.1f} m2", (cx - 60, cy), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 1, cv2.LINE_AA)
         cv2.putText(img, f"{sh.get('shape_class', '')}", (cx - 20, cy + 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    if any_regular:
+        cv2.putText(img, "blue: raw outline; red: regular outline (edge lengths, plan shape)", (10, size_px - 15),
+                    cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
     cv2.arrowedLine(img, (size_px - 30, 60), (size_px - 30, 20), (0, 0, 0), 2, tipLength=0.3)
     cv2.putText(img, "N", (size_px - 36, 78), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
     return img
