@@ -548,6 +548,9 @@ def selfcal_part(frames_n: int, focal_factor: float, threads: int) -> None:
     for label, wall, cpu, r, g, u, _ in rows:
         print(f"{label:18s} {wall:7.1f} {cpu:7.1f} {r.intrinsics_source:>9s} {r.focal_px:9.2f} "
               f"{100 * (r.focal_px / f_true - 1):+9.2f} {g:7.4f} {100 * (g / gap_true - 1):+9.2f} {u:9.4f}")
+    for label, _wall, _cpu, r, *_ in rows:
+        if r.degenerate_reason:
+            print(f"{label}: the nominal camera kept: {r.degenerate_reason}")
     print(f"true focal {f_true:.2f} px, true gap {gap_true:.4f} m; steps (wall s): "
           + "; ".join(f"{label}: {t}" for label, *_, t in rows))
     print(f"self-calibrated / fixed: wall {rows[1][1] / rows[0][1]:.3f}x, cpu {rows[1][2] / rows[0][2]:.3f}x "

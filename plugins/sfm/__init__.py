@@ -304,9 +304,10 @@ def calibrate_placed(placed: list["PlacedModel"], notes: list[str], frames, inp:
     work = selfcal.copy_reconstruction(main)
     ids = [i for i, im in work.images.items() if im.has_pose and im.name in inliers]
     selfcal.keep_only_images(work, ids)
-    cal = selfcal.self_calibrate([work], inp.nominal, factor, opts, image_ids=ids)
+    refined = [work]
+    cal = selfcal.self_calibrate(refined, inp.nominal, factor, opts, image_ids=ids)
     if cal.source == "refined":
-        camera = work.cameras[next(iter(work.cameras))]
+        camera = refined[0].cameras[next(iter(refined[0].cameras))]
         adjusted = [selfcal.copy_reconstruction(r) for r in recs]
         for rec in adjusted:  # every model, all its frames, with the refined camera
             selfcal.adopt_camera(rec, camera.model_name, camera.params)

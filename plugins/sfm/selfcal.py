@@ -21,6 +21,12 @@ scaled by the reprojection residuals' variance), and checks the refinement:
   variation of the points seen in each frame, reported with the decision (a flat scene seen
   straight on is named as the likely cause).
 
+The focal length is refined first, alone; the principal point is then freed and kept only when
+it pays (``principal_min_gain``, and its 1-sigma under ``max_principal_sigma_px``); the radial
+terms (k1, k2) are freed in a third adjustment and kept only when they pay (the reprojection RMS
+falls by ``radial_min_gain``): near forward motion k1 trades against the focal length at almost
+no cost (on a rendered flight without distortion, freeing k1 moved the focal length from +0.6 %
+to +2.4 % for a 0.03 % lower residual). The focal length's 1-sigma is the one with k1, k2 free.
 Tangential distortion (p1, p2) is tried in one more adjustment (the OPENCV model) and kept only
 when it pays: the reprojection RMS falls by ``tangential_min_gain`` and p1 or p2 is over 3 sigma.
 
@@ -48,6 +54,8 @@ class SelfCalOptions:
     max_focal_change_sigmas: float = 4.0
     tangential: str = "auto"  # auto (kept where it pays), never
     tangential_min_gain: float = 0.03  # relative drop of the reprojection RMS
+    radial_min_gain: float = 0.01  # k1, k2 refined only when they lower the reprojection RMS this much
+    principal_min_gain: float = 0.01  # the principal point likewise
     refine_principal_point: bool = True
     max_principal_sigma_px: float = 5.0  # at the frames' size: a principal point less certain is held
 
@@ -182,11 +190,11 @@ def filter_points(rec, max_error_px: float) -> int:
     return len(bad)
 
 
-def free_param_sigmas(camera, cov, refine_principal: bool) -> dict[str, float]:
+def free_param_sigmas(camera, cov, refine_principal: bool, refine_extra: bool = True) -> dict[str, float]:
     """1-sigma of the refined parameters (model pixels) by name, from ``cov`` over the variable ones."""
     names = [s.strip() for s in camera.params_info.split(",")]
-    fixed = set() if refine_principal else {"cx", "cy"}
-    free = [n for n in names if n not in fixed]
+    free = [n for n in names if (refine_principal or n not in ("cx", "cy"))
+            and (refine_extra or n in ("f", "fx", "fy", "cx", "cy"))]
     if cov is None or cov.shape[0] != len(free):
         return {}
     return {n: float(math.sqrt(max(cov[i, i], 0.0))) for i, n in enumerate(free)}
@@ -267,32 +275,58 @@ def self_calibrate(models: list, nominal: Nominal, factor: float, opt: SelfCalOp
     camera = main.cameras[next(iter(main.cameras))]
     model = refined_model(nominal.distortion)
     set_camera(camera, model, colmap_params(nominal.K, nominal.distortion, factor, model))
-    refine_pp = opt.refine_principal_point
-    cov = global_ba(main, True, refine_pp, True, covariance=True, image_ids=ids)
+    # first the focal length alone, the principal point and distortion nominal
+    cov = global_ba(main, True, False, False, covariance=True, image_ids=ids)
     filter_points(main, filter_error_px)
     s0 = residual_sigma_px(main)
-    sig = free_param_sigmas(camera, cov, refine_pp)
-    if refine_pp and sig and max(sig.get("cx", 0.0), sig.get("cy", 0.0)) * s0 / factor > opt.max_principal_sigma_px:
-        # the principal point is not constrained by this flight: held at the nominal one
-        K_now, d_now = opencv_intrinsics(camera, factor)
-        K_now[0, 2], K_now[1, 2] = nominal.K[0, 2], nominal.K[1, 2]
-        set_camera(camera, camera.model_name, colmap_params(K_now, d_now, factor, camera.model_name))
-        refine_pp = False
-        checks["principal_point"] = "held at the nominal one (its 1-sigma was over " \
-                                    f"{opt.max_principal_sigma_px:g} px)"
-        cov = global_ba(main, True, False, True, covariance=True, image_ids=ids)
-        sig = free_param_sigmas(camera, cov, False)
+    sig = free_param_sigmas(camera, cov, False, False)
+    refine_pp = False
+    if opt.refine_principal_point:
+        # then the principal point, kept where it pays and the flight pins it down (it trades against
+        # the rotations: 4 px off at 466 px moved the rendered cameras by 0.5 degrees)
+        trial = copy_reconstruction(main)
+        pcam = trial.cameras[next(iter(trial.cameras))]
+        cov_p = global_ba(trial, True, True, False, covariance=True, image_ids=ids)
+        s_p = residual_sigma_px(trial)
+        sig_p = free_param_sigmas(pcam, cov_p, True, False)
+        pp_sigma = max(sig_p.get("cx", math.inf), sig_p.get("cy", math.inf)) * s_p / factor if sig_p else math.inf
+        gain_p = 1.0 - s_p / max(s0, 1e-12)
+        refine_pp = gain_p >= opt.principal_min_gain and pp_sigma <= opt.max_principal_sigma_px
+        checks["principal_point"] = {"gain": round(gain_p, 4), "sigma_px": round(pp_sigma, 3) if math.isfinite(pp_sigma)
+                                     else None, "kept": bool(refine_pp)}
+        if refine_pp:
+            filter_points(trial, filter_error_px)
+            models[0] = main = trial
+            camera, s0, sig = pcam, s_p, sig_p
+    # then the radial distortion too; kept where it pays: near forward motion k1 trades against
+    # the focal length at almost no cost (a rendered flight without distortion: k1 0.02, focal +2.4 %)
+    radial = copy_reconstruction(main)
+    rcam = radial.cameras[next(iter(radial.cameras))]
+    cov_r = global_ba(radial, True, refine_pp, True, covariance=True, image_ids=ids)
+    s_r = residual_sigma_px(radial)
+    sig_r = free_param_sigmas(rcam, cov_r, refine_pp, True)
+    gain = 1.0 - s_r / max(s0, 1e-12)
+    refine_extra = gain >= opt.radial_min_gain
+    checks["radial"] = {"residual_sigma_px": round(s_r, 4), "gain": round(gain, 4), "kept": bool(refine_extra),
+                        "k1": float(rcam.params[-2]) if rcam.model_name == "RADIAL" else None}
+    if refine_extra:
+        filter_points(radial, filter_error_px)
+        models[0] = main = radial
+        camera, s0 = rcam, s_r
+    # the focal length's 1-sigma with the distortion free (held, it would understate it)
+    sig_f = sig_r if sig_r else sig
+    s_f = s_r if sig_r else s0
     K_a, d_a = opencv_intrinsics(camera, factor)
     f_a = 0.5 * float(K_a[0, 0] + K_a[1, 1])
-    f_sig_px = sig["f"] * s0 / factor if "f" in sig else (
-        0.5 * (sig["fx"] + sig["fy"]) * s0 / factor if "fx" in sig else math.nan)
+    f_sig_px = sig_f["f"] * s_f / factor if "f" in sig_f else (
+        0.5 * (sig_f["fx"] + sig_f["fy"]) * s_f / factor if "fx" in sig_f else math.nan)
     checks.update({"focal_px": round(f_a, 3), "focal_sigma_px": round(f_sig_px, 4) if math.isfinite(f_sig_px) else None,
                    "residual_sigma_px": round(s0, 4)})
     # stability: back to the nominal intrinsics, the same adjustment again
     trial = copy_reconstruction(main)
     tcam = trial.cameras[next(iter(trial.cameras))]
     set_camera(tcam, camera.model_name, colmap_params(nominal.K, nominal.distortion, factor, camera.model_name))
-    global_ba(trial, True, refine_pp, True, image_ids=ids)
+    global_ba(trial, True, refine_pp, refine_extra, image_ids=ids)
     K_b, _ = opencv_intrinsics(tcam, factor)
     f_b = 0.5 * float(K_b[0, 0] + K_b[1, 1])
     apart_pct = 100.0 * abs(f_b - f_a) / f_a
