@@ -272,3 +272,12 @@ def test_the_plan_picture_draws_the_regular_outline_over_the_raw_one():
     img = plan_picture([("A", r)])
     red = (img[:, :, 2] == 200) & (img[:, :, 0] == 40)
     assert img.shape == (700, 700, 3) and red.sum() > 1000  # the regular outline's four edges
+
+
+def test_the_raw_outlines_holes_stay_out_of_the_area():
+    """A rooftop tank the mask left out (a 3 m square hole): the regular outline's area keeps it out."""
+    poly = box(0, 0, 20, 10).difference(box(8, 4, 11, 7))
+    plan = plan_outline(poly, SETTINGS)
+    assert plan["outline"]["holes_m2"] == pytest.approx(9.0, abs=0.1)
+    assert plan["area_scale"] * poly.area == pytest.approx(191.0, abs=0.5)
+    assert plan["shape"]["shape_class"] == "rectangular"

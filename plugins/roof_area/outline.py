@@ -77,9 +77,10 @@ def plan_outline(raw: Polygon, settings, floor_m: float = 0.05) -> dict:
     sigma = edge_sigma_m(raw, reg, floor_m)
     better = info["iou_clean_mask"] >= info["raw_iou_clean_mask"]
     out.update(regular=reg, area_source="regular" if better else "raw",
-               area_scale=reg.area / raw.area if better else 1.0,
+               area_scale=(reg.area - info["holes_m2"]) / raw.area if better else 1.0,
                shape=plan_shape(reg, edge_sigma_m=sigma), shape_raw=plan_shape(poly_s, edge_sigma_m=sigma))
-    info.update(area_raw_m2=round(raw.area, 3), area_regular_m2=round(reg.area, 3), area_source=out["area_source"],
+    info.update(area_raw_m2=round(raw.area, 3), area_regular_m2=round(reg.area - info["holes_m2"], 3),
+                area_source=out["area_source"],
                 edge_sigma_m=round(sigma, 4))
     return out
 

@@ -23,6 +23,7 @@ import cv2
 import numpy as np
 from shapely import affinity
 from shapely.geometry import MultiPolygon, Polygon
+from shapely.ops import unary_union
 
 SNAP_DEG = 15.0
 
@@ -219,7 +220,8 @@ def _drop_small(edges: list[dict], notch_m: float, snap_deg: float, rounds: int 
 
 
 def regular_outline(poly: Polygon, notch_m: float, snap_deg: float = SNAP_DEG) -> tuple[Polygon, dict]:
-    """The regular outline of a roof outline (metres) and how it was made (see the module docstring);
+    """The regular outline of a roof outline (metres; its outer ring: the raw outline's holes wider than
+    ``notch_m`` are ``holes_m2`` in the info, left out of its fit) and how it was made (see the module docstring);
     the outline itself when it cannot be regularised."""
     if poly.is_empty or poly.area <= 4 * notch_m ** 2:
         return poly, {"regularised": False, "why": "smaller than the notch size"}
@@ -241,10 +243,15 @@ def regular_outline(poly: Polygon, notch_m: float, snap_deg: float = SNAP_DEG) -
         reg = max(reg.geoms, key=lambda g: g.area)
     if reg.is_empty or len(edges) < 3:
         return poly, {"regularised": False, "why": "the edges do not close"}
-    fit = {"iou_raw_mask": iou_on(reg, raw, origin, cell), "iou_clean_mask": iou_on(reg, clean, origin, cell),
+    # the raw outline's holes wider than the notch size (a rooftop object the mask left out) stay
+    # holes in the area and the fit; narrower ones are below the mask's uncertainty, like a notch
+    holes = [h for h in (Polygon(r) for r in local.interiors) if not h.buffer(-0.5 * notch_m).is_empty]
+    holed = reg.difference(unary_union(holes)) if holes else reg
+    fit = {"iou_raw_mask": iou_on(holed, raw, origin, cell), "iou_clean_mask": iou_on(holed, clean, origin, cell),
            "raw_iou_clean_mask": iou_on(local, clean, origin, cell)}
     info = {"regularised": True, "axis_deg": round(angle, 2), "notch_m": notch_m, "cell_m": round(cell, 4),
             "edges": len(edges), "oblique_edges": sum(e["kind"] == "o" for e in edges),
+            "holes_m2": round(reg.area - holed.area, 3),
             **{k: round(v, 4) for k, v in fit.items()}}
     return affinity.rotate(reg, angle, origin=c), info
 
