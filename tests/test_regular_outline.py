@@ -281,3 +281,12 @@ def test_the_raw_outlines_holes_stay_out_of_the_area():
     assert plan["outline"]["holes_m2"] == pytest.approx(9.0, abs=0.1)
     assert plan["area_scale"] * poly.area == pytest.approx(191.0, abs=0.5)
     assert plan["shape"]["shape_class"] == "rectangular"
+
+
+def test_a_curved_plan_keeps_its_raw_outline_for_the_area_and_the_shape():
+    """A round roof is no set of straight edges: the regular outline fits it worse, so neither the
+    area nor the plan shape comes from it."""
+    disc = Point(0, 0).buffer(8.0)
+    plan = plan_outline(disc, SETTINGS)
+    assert plan["area_source"] == "raw" and plan["outline"]["shape_source"] == "raw"
+    assert plan["shape"] == plan["shape_raw"]

@@ -20,6 +20,10 @@ from .regular import regular_outline
 from .shape import plan_ring, plan_shape, simplify_polygon
 
 DEFAULT_NOTCH_M = 2.0
+# the plan shape comes from the regular outline unless it fits the mask (at the notch scale) worse
+# than the raw one by more than this IoU: a curved plan is no set of straight edges (a disc loses
+# 0.05, a half disc 0.026; ragged rectangles, L, U, T and other plans at most 0.007 in the tests)
+REGULAR_SHAPE_MAX_IOU_LOSS = 0.02
 
 
 def voted_outline(ctx: RoofContext, used: list[dict], picked: dict, z_roof_m: float) -> Polygon | None:
@@ -63,7 +67,8 @@ def plan_outline(raw: Polygon, settings, floor_m: float = 0.05) -> dict:
     """The plan from a roof outline (metres): the raw one simplified, the regular one (see
     ``regular``), which of the two fits the pixels better (the larger IoU with the roof mask
     at the notch scale, i.e. closed and opened by ``regular_notch_m``: what is narrower is below
-    its uncertainty), and the plan shape from the regular one with its edges' sigma."""
+    its uncertainty), and the plan shape from the regular one with its edges' sigma (from the raw
+    one where the regular one fits worse by more than ``REGULAR_SHAPE_MAX_IOU_LOSS``)."""
     poly_s = simplify_polygon(raw, getattr(settings, "simplify_m", None))
     notch_m = getattr(settings, "regular_notch_m", DEFAULT_NOTCH_M)
     out = {"raw": poly_s, "regular": None, "area_source": "raw", "area_scale": 1.0, "shape": plan_shape(poly_s),
@@ -75,12 +80,14 @@ def plan_outline(raw: Polygon, settings, floor_m: float = 0.05) -> dict:
     if not info["regularised"]:
         return out
     sigma = edge_sigma_m(raw, reg, floor_m)
-    better = info["iou_clean_mask"] >= info["raw_iou_clean_mask"]
-    out.update(regular=reg, area_source="regular" if better else "raw",
-               area_scale=(reg.area - info["holes_m2"]) / raw.area if better else 1.0,
-               shape=plan_shape(reg, edge_sigma_m=sigma), shape_raw=plan_shape(poly_s, edge_sigma_m=sigma))
+    loss = info["raw_iou_clean_mask"] - info["iou_clean_mask"]
+    shape_reg, shape_raw = plan_shape(reg, edge_sigma_m=sigma), plan_shape(poly_s, edge_sigma_m=sigma)
+    shape_source = "raw" if loss > REGULAR_SHAPE_MAX_IOU_LOSS else "regular"
+    out.update(regular=reg, area_source="regular" if loss <= 0 else "raw",
+               area_scale=(reg.area - info["holes_m2"]) / raw.area if loss <= 0 else 1.0,
+               shape=shape_reg if shape_source == "regular" else shape_raw, shape_raw=shape_raw)
     info.update(area_raw_m2=round(raw.area, 3), area_regular_m2=round(reg.area - info["holes_m2"], 3),
-                area_source=out["area_source"],
+                area_source=out["area_source"], shape_source=shape_source,
                 edge_sigma_m=round(sigma, 4))
     return out
 

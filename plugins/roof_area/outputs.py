@@ -58,7 +58,7 @@ def outline_source(r: dict) -> str:
     area = ("area: the frames' median scaled by the regular outline's area over the raw one's"
             if o.get("area_source") == "regular" and r["method"] not in ("fused", "mosaic") else
             f"area from the {o.get('area_source')} outline")
-    return f"{area} ({fit}); plan shape from the regular outline"
+    return f"{area} ({fit}); plan shape from the {o.get('shape_source', 'regular')} outline"
 
 
 def figures(r: dict, f_px: float) -> dict[str, Figure]:

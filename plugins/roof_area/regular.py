@@ -238,10 +238,10 @@ def regular_outline(poly: Polygon, notch_m: float, snap_deg: float = SNAP_DEG) -
         return poly, {"regularised": False, "why": "nothing left at the notch size"}
     local = affinity.rotate(poly, -angle, origin=c)
     raw, clean, origin, cell = grids
-    reg = Polygon(_vertices(edges)).buffer(0)
+    reg = Polygon(_vertices(edges)).buffer(0) if len(edges) >= 3 else Polygon()
     if isinstance(reg, MultiPolygon):
         reg = max(reg.geoms, key=lambda g: g.area)
-    if reg.is_empty or len(edges) < 3:
+    if reg.is_empty:
         return poly, {"regularised": False, "why": "the edges do not close"}
     # the raw outline's holes wider than the notch size (a rooftop object the mask left out) stay
     # holes in the area and the fit; narrower ones are below the mask's uncertainty, like a notch
