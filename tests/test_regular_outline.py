@@ -283,10 +283,24 @@ def test_the_raw_outlines_holes_stay_out_of_the_area():
     assert plan["shape"]["shape_class"] == "rectangular"
 
 
-def test_a_curved_plan_keeps_its_raw_outline_for_the_area_and_the_shape():
+def test_a_curved_plan_keeps_its_raw_outline_for_the_shape_and_the_area():
     """A round roof is no set of straight edges: the regular outline fits it worse, so neither the
-    area nor the plan shape comes from it."""
+    plan shape nor the area comes from it."""
     disc = Point(0, 0).buffer(8.0)
     plan = plan_outline(disc, SETTINGS)
-    assert plan["area_source"] == "raw" and plan["outline"]["shape_source"] == "raw"
-    assert plan["shape"] == plan["shape_raw"]
+    assert plan["outline"]["shape_source"] == "raw" and plan["shape"] == plan["shape_raw"]
+    assert plan["outline"]["iou_clean_mask"] < plan["outline"]["raw_iou_clean_mask"] - 0.02
+    assert plan["area_source"] == "raw" and plan["area_scale"] == 1.0
+
+
+def test_a_regular_outline_that_misses_a_wing_gives_no_area():
+    """An outline whose regular version lost a real part (here: the L's wing cut off by hand) is
+    measured against the pixels: the misfit is wider than the notch, so the area stays the raw one."""
+    from plugins.roof_area.regular import rasterise, wide_misfit_share
+
+    l_plan = Polygon([(0, 0), (20, 0), (20, 8), (8, 8), (8, 16), (0, 16)])
+    cell = 0.1
+    origin = (-3.0, -3.0)
+    mask = rasterise(l_plan, (220, 260), origin, cell)
+    assert wide_misfit_share(l_plan, mask, origin, cell, 21) == 0.0
+    assert wide_misfit_share(box(0, 0, 20, 8), mask, origin, cell, 21) > 0.2

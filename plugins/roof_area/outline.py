@@ -24,6 +24,11 @@ DEFAULT_NOTCH_M = 2.0
 # than the raw one by more than this IoU: a curved plan is no set of straight edges (a disc loses
 # 0.05, a half disc 0.026; ragged rectangles, L, U, T and other plans at most 0.007 in the tests)
 REGULAR_SHAPE_MAX_IOU_LOSS = 0.02
+# ... and its area where it fits as well, or where it loses no more than this IoU and no more than
+# this share of the mask differs from it over more than the notch square (a disc's 12-gon, 4.6 %
+# too large, loses 0.047 with slivers all narrower than the notch)
+REGULAR_AREA_MAX_IOU_LOSS = 0.01
+REGULAR_MAX_WIDE_MISFIT = 0.002
 
 
 def voted_outline(ctx: RoofContext, used: list[dict], picked: dict, z_roof_m: float) -> Polygon | None:
@@ -67,7 +72,8 @@ def plan_outline(raw: Polygon, settings, floor_m: float = 0.05) -> dict:
     """The plan from a roof outline (metres): the raw one simplified, the regular one (see
     ``regular``), which of the two fits the pixels better (the larger IoU with the roof mask
     at the notch scale, i.e. closed and opened by ``regular_notch_m``: what is narrower is below
-    its uncertainty), and the plan shape from the regular one with its edges' sigma (from the raw
+    its uncertainty; or the regular one where it loses little IoU and all its misfit is narrower
+    than that), and the plan shape from the regular one with its edges' sigma (from the raw
     one where the regular one fits worse by more than ``REGULAR_SHAPE_MAX_IOU_LOSS``)."""
     poly_s = simplify_polygon(raw, getattr(settings, "simplify_m", None))
     notch_m = getattr(settings, "regular_notch_m", DEFAULT_NOTCH_M)
@@ -83,8 +89,11 @@ def plan_outline(raw: Polygon, settings, floor_m: float = 0.05) -> dict:
     loss = info["raw_iou_clean_mask"] - info["iou_clean_mask"]
     shape_reg, shape_raw = plan_shape(reg, edge_sigma_m=sigma), plan_shape(poly_s, edge_sigma_m=sigma)
     shape_source = "raw" if loss > REGULAR_SHAPE_MAX_IOU_LOSS else "regular"
-    out.update(regular=reg, area_source="regular" if loss <= 0 else "raw",
-               area_scale=(reg.area - info["holes_m2"]) / raw.area if loss <= 0 else 1.0,
+    # the regular outline's area where it fits the mask at the notch scale at least as well, or
+    # where all it disagrees with the pixels on is narrower than the notch size
+    regular_area = loss <= 0 or (loss <= REGULAR_AREA_MAX_IOU_LOSS and info["wide_misfit_share"] < REGULAR_MAX_WIDE_MISFIT)
+    out.update(regular=reg, area_source="regular" if regular_area else "raw",
+               area_scale=(reg.area - info["holes_m2"]) / raw.area if regular_area else 1.0,
                shape=shape_reg if shape_source == "regular" else shape_raw, shape_raw=shape_raw)
     info.update(area_raw_m2=round(raw.area, 3), area_regular_m2=round(reg.area - info["holes_m2"], 3),
                 area_source=out["area_source"], shape_source=shape_source,

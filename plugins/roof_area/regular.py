@@ -5,7 +5,8 @@ extraction does it), in metres:
    weighted by edge length), refined by the length-weighted mean of the edges near it;
 2. in the dominant axes, the outline rasterised, closed with a square of ``notch_m`` (notches
    narrower than that, below the roof mask's uncertainty, go; the square keeps right angles)
-   and opened with one of half that (spurs go);
+   and opened with one of half that (spurs go); the fit (IoU) is against the mask closed and
+   opened with the full square (the mask at the notch scale);
 3. the cleaned raster's contour simplified into edges; an edge within ``snap_deg`` of an axis is
    snapped to it, any other keeps its own direction; each edge's line is placed at the median
    of the raw outline's points along it (the pixels, not the cleaned raster);
@@ -74,13 +75,10 @@ def _parts(g) -> list[Polygon]:
     return [p for p in getattr(g, "geoms", [g]) if isinstance(p, Polygon) and not p.is_empty]
 
 
-def clean_mask(mask: np.ndarray, notch_px: int) -> np.ndarray:
-    """Closed with a square of ``notch_px``, opened with one of half that; the largest part."""
+def clean_mask(mask: np.ndarray, notch_px: int, open_px: int) -> np.ndarray:
+    """Closed with a square of ``notch_px``, opened with one of ``open_px``; the largest part."""
     m = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((notch_px, notch_px), np.uint8))
-    # a half-size opening takes off spurs only: a wider bump is a step the edges drop, and a
-    # full-size one would also take the top off a part not much wider than the notch size
-    half = max(3, notch_px // 2) | 1
-    m = cv2.morphologyEx(m, cv2.MORPH_OPEN, np.ones((half, half), np.uint8))
+    m = cv2.morphologyEx(m, cv2.MORPH_OPEN, np.ones((open_px, open_px), np.uint8))
     n, lab, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=4)
     if n <= 1:
         return np.zeros(mask.shape, bool)
@@ -248,7 +246,8 @@ def regular_outline(poly: Polygon, notch_m: float, snap_deg: float = SNAP_DEG) -
     holes = [h for h in (Polygon(r) for r in local.interiors) if not h.buffer(-0.5 * notch_m).is_empty]
     holed = reg.difference(unary_union(holes)) if holes else reg
     fit = {"iou_raw_mask": iou_on(holed, raw, origin, cell), "iou_clean_mask": iou_on(holed, clean, origin, cell),
-           "raw_iou_clean_mask": iou_on(local, clean, origin, cell)}
+           "raw_iou_clean_mask": iou_on(local, clean, origin, cell),
+           "wide_misfit_share": wide_misfit_share(holed, raw, origin, cell, notch_px_of(notch_m, cell))}
     info = {"regularised": True, "axis_deg": round(angle, 2), "notch_m": notch_m, "cell_m": round(cell, 4),
             "edges": len(edges), "oblique_edges": sum(e["kind"] == "o" for e in edges),
             "holes_m2": round(reg.area - holed.area, 3),
@@ -266,13 +265,18 @@ def weighted_median(values: list[float], weights: list[float]) -> float:
 def _edges(local: Polygon, notch_m: float, snap_deg: float):
     """The regular edges of an outline in its dominant axes, and the grids they came from."""
     cell = max(notch_m / 20.0, math.sqrt(local.area) / 600.0)
-    notch_px = max(3, int(round(notch_m / cell))) | 1  # odd: an even square shifts the mask
+    notch_px = notch_px_of(notch_m, cell)
     grid, origin = _raster(local, cell, notch_px + 2)
     raw = rasterise(local, grid.shape, origin, cell)
-    clean = clean_mask(raw, notch_px)
-    if clean.sum() < 4 * notch_px ** 2:
+    # the edges from the mask closed by the notch square and opened by half of it (spurs go; a
+    # full-size opening would also take the top off a part not much wider than the notch size,
+    # and a wider bump is a step the edges drop); the fit against the mask at the notch scale,
+    # closed and opened by the full square (what is narrower is below the mask's uncertainty)
+    clean = clean_mask(raw, notch_px, notch_px)
+    shaped = clean_mask(raw, notch_px, max(3, notch_px // 2) | 1)
+    if shaped.sum() < 4 * notch_px ** 2:
         return None, None
-    pts = _contour_m(clean, origin, cell)
+    pts = _contour_m(shaped, origin, cell)
     samples = boundary_samples(local, cell)
     band = max(0.3, 3 * cell)  # about the cleaned raster's edge: a bite's bottom is no edge
     edges = [_place(_edge(p0, p1, snap_deg), samples, band, snap_deg) for p0, p1 in zip(pts, np.roll(pts, -1, axis=0))]
@@ -288,6 +292,18 @@ def _replace(edges: list[dict], samples, band_m: float, snap_deg: float) -> list
         e.update(p0=v[i - 1], p1=v[i], len=float(np.hypot(*(v[i] - v[i - 1]))))
         _place(e, samples, band_m, snap_deg)
     return edges
+
+
+def notch_px_of(notch_m: float, cell_m: float) -> int:
+    return max(3, int(round(notch_m / cell_m))) | 1  # odd: an even square shifts the mask
+
+
+def wide_misfit_share(poly: Polygon, mask: np.ndarray, origin, cell_m: float, notch_px: int) -> float:
+    """The share of the mask where the polygon and the mask disagree over more than the notch
+    square (what is left of their difference opened by it): 0 when every misfit is a notch."""
+    diff = (rasterise(poly, mask.shape, origin, cell_m) ^ mask).astype(np.uint8)
+    wide = cv2.morphologyEx(diff, cv2.MORPH_OPEN, np.ones((notch_px, notch_px), np.uint8))
+    return float(wide.sum() / max(mask.sum(), 1))
 
 
 def iou_on(poly: Polygon, mask: np.ndarray, origin, cell_m: float) -> float:
