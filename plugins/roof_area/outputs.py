@@ -55,6 +55,9 @@ def outline_source(r: dict) -> str:
         return "the raw outline (no regular outline: " + str(o.get("why", "not made")) + ")"
     fit = (f"IoU with the roof mask at the {o['notch_m']:g} m notch scale: regular {o['iou_clean_mask']:.3f}, "
            f"raw {o['raw_iou_clean_mask']:.3f}")
+    if o.get("area_source") == "regular" and o["iou_clean_mask"] < o["raw_iou_clean_mask"]:
+        fit += (f"; {100 * o.get('wide_misfit_share', 0.0):.2f} % of the mask differs from the regular outline "
+                f"over more than {o['notch_m']:g} m")
     area = ("area: the frames' median scaled by the regular outline's area over the raw one's"
             if o.get("area_source") == "regular" and r["method"] not in ("fused", "mosaic") else
             f"area from the {o.get('area_source')} outline")
