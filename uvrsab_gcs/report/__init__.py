@@ -28,6 +28,8 @@ import re
 from pathlib import Path
 from typing import Iterable
 
+from ..artefacts.base import ArtefactError
+from ..artefacts.camera_refined import CameraRefined
 from ..artefacts.gap import Gap
 from ..artefacts.roof_areas import RoofAreas
 from ..dataset import FRAMES_JSON, POSES_JSON, SYNC_JSON, FlightDataset, atomic_write_bytes, dumps
@@ -140,6 +142,33 @@ def _track(ds: FlightDataset) -> list[list[float]]:
             if p.get("east_m") is not None and p.get("north_m") is not None]
 
 
+def camera_record(ds: FlightDataset) -> dict | None:
+    """The camera the figures were measured with: the nominal one that ingest wrote (its values and
+    where each came from) and what the sfm stage made of it (``sfm/camera_refined.json``: refined,
+    calibrated or the nominal kept, and why), or None for a dataset without a camera file."""
+    if not ds.has("camera.json"):
+        return None
+    nominal = ds.read_json("camera.json")
+    K = nominal.get("K") or [[None, 0, None], [0, None, None]]
+    record = {"name": nominal.get("name"), "calibrated": bool(nominal.get("calibrated")),
+              "sources": nominal.get("sources") or {},
+              "nominal": {"focal_px": K[0][0], "cx_px": K[0][2], "cy_px": K[1][2],
+                          "distortion": nominal.get("distortion"),
+                          "frame_size_px": [nominal.get("frame_width_px"), nominal.get("frame_height_px")]},
+              "used": None, "note": None}
+    if CameraRefined.exists(ds):
+        try:
+            r = CameraRefined.load(ds)
+        except ArtefactError as exc:
+            record["note"] = str(exc)
+            return record
+        record["used"] = {"intrinsics_source": r.intrinsics_source, "focal_px": r.focal_px,
+                          "focal_sigma_px": r.focal_sigma_px, "focal_change_pct": r.focal_change_pct,
+                          "cx_px": r.cx_px, "cy_px": r.cy_px, "k1": r.k1, "k2": r.k2, "p1": r.p1, "p2": r.p2,
+                          "degenerate_reason": r.degenerate_reason, "camera_model": r.camera_model}
+    return record
+
+
 def dataset_entry(ds: FlightDataset) -> dict:
     """Everything the report says about one dataset, as plain data."""
     results = ds.read_results()
@@ -166,7 +195,7 @@ def dataset_entry(ds: FlightDataset) -> dict:
         "name": ds.root.name if ds.root.name != "dataset" else f"{ds.root.parent.name}/{ds.root.name}",
         "path": str(ds.root), "mode": capture.get("mode"), "buildings": capture.get("buildings") or [],
         "site": (capture.get("site") or {}).get("name"),
-        "camera": (capture.get("camera") or {}).get("name"),
+        "camera": (capture.get("camera") or {}).get("name"), "camera_model": camera_record(ds),
         "capture": {k: v for k, v in capture.items() if k not in ("site", "mission")},
         "sources": _sources(capture), "ingest": capture.get("ingest"),
         "sync": {k: sync.get(k) for k in ("offset_s", "method", "confidence")} if sync else None,

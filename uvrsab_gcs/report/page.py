@@ -415,6 +415,47 @@ def _provenance_body(report: dict) -> str:
     return "\n".join(parts)
 
 
+_SOURCE_WORDS = {"refined": "refined from this flight (bundle adjustment)",
+                 "calibrated": "calibrated (the camera file says so): held fixed",
+                 "nominal": "nominal: the flight could not tell the focal length; the scale's 1 sigma is widened"}
+
+
+def _camera_body(report: dict) -> str:
+    """Per flight: the camera the figures were measured with, the nominal values beside it, and where
+    each value came from (a wrong focal length scales every distance and area)."""
+    parts = []
+    for e in report["datasets"]:
+        cam = e.get("camera_model")
+        if not cam:
+            continue
+        nom, used = cam["nominal"], cam["used"]
+        dist = nom.get("distortion") or [0.0] * 4
+        def px(v) -> str:
+            return "—" if v is None else f"{v:.1f} px"
+
+        rows = [["focal length", esc(px(nom["focal_px"])), "—"],
+                ["principal point", esc(f"{fmt_value(nom['cx_px'])}, {fmt_value(nom['cy_px'])} px"), "—"],
+                ["k1, k2", esc(f"{fmt_value(dist[0])}, {fmt_value(dist[1])}"), "—"]]
+        if used:
+            sigma = used.get("focal_sigma_px")
+            rows[0][2] = esc(px(used["focal_px"]) + (f" ± {sigma:.1f} px (1 sigma)" if sigma
+                             else "") + f", {used['focal_change_pct']:+.2f} % from nominal")
+            rows[1][2] = esc(f"{fmt_value(used['cx_px'])}, {fmt_value(used['cy_px'])} px")
+            rows[2][2] = esc(f"{fmt_value(used['k1'])}, {fmt_value(used['k2'])}")
+        how = _SOURCE_WORDS.get((used or {}).get("intrinsics_source"), "no sfm stage ran: the nominal camera")
+        parts.append(f"<h3>{esc(e['name'])}: {esc(str(cam.get('name')))}</h3>"
+                     + _table(["", "nominal (camera.json)", "used by the stages"], rows)
+                     + f"<p>Intrinsics: {esc(how)}.</p>")
+        if used and used.get("degenerate_reason"):
+            parts.append(f"<p>Why the nominal camera was kept: {esc(used['degenerate_reason'])}.</p>")
+        if cam.get("note"):
+            parts.append(f"<ul class='warn'><li>{esc(cam['note'])}</li></ul>")
+        srcs = [[esc(k.replace("_", " ")), esc(str(v))] for k, v in (cam.get("sources") or {}).items()]
+        if srcs:
+            parts.append(_table(["nominal value", "where it came from"], srcs))
+    return "\n".join(parts)
+
+
 def _warnings_body(report: dict) -> str:
     parts = []
     for name, items in report["warnings"].items():
@@ -479,6 +520,9 @@ def render_html(report: dict, datasets: list[FlightDataset]) -> str:
     body.append(_section("parameters", "Every parameter", _parameters_body(report)))
     if others:
         body.append(_section("other", "Other stages' pictures", "\n".join(others)))
+    camera = _camera_body(report)
+    if camera:
+        body.append(_section("camera", "Camera: intrinsics and where they came from", camera))
     body.append(_section("provenance", "Provenance", _provenance_body(report)))
     body.append(_section("warnings", "Warnings", _warnings_body(report)))
     return "\n".join(head + body) + "\n</body></html>\n"
