@@ -120,6 +120,7 @@ def _canon(obj: dict, keys) -> str:
     return _md5(json.dumps({k: obj[k] for k in keys}, sort_keys=True).encode())
 
 
+@pytest.mark.flight
 @pytest.mark.parametrize("case", ["default", "blur"])
 def test_default_profile_is_unchanged_bit_for_bit(tmp_path, case):
     noise = "default" if case == "default" else noise_from_dict({"motion_blur_samples": 2, "exposure_sigma": 0.1})
@@ -152,6 +153,7 @@ def field_flight(tmp_path_factory):
     return out
 
 
+@pytest.mark.flight
 def test_field_flight_ships_the_nominal_camera_and_the_truth_holds_the_true_one(field_flight):
     out = field_flight
     nominal = load_camera("sim_720p").with_video(160, 90, 5.0)
@@ -188,6 +190,7 @@ def test_field_flight_ships_the_nominal_camera_and_the_truth_holds_the_true_one(
         assert f"{true['focal_px']:.6f}"[:9] not in (out / name).read_text(), name
 
 
+@pytest.mark.flight
 def test_field_flight_was_pushed_by_the_wind(field_flight):
     """The rendered path is the pushed one: it differs from the calm-air playback of the same mission."""
     from missions.model import load_mission
