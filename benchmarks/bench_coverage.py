@@ -108,28 +108,12 @@ def ingest_rate_hz(mode: str, video_fps: float) -> float:
     return min(video_fps, default_fps_hz(mode))
 
 
-def inbetween_clearance_m(site, margin_m: float = 0.1) -> float | None:
-    """The clearance to plan the gap with when the map's gap is too narrow for the planner's default
-    (as ``simlogs.demo.inbetween_clearance_m``, for P/Q): half the map's gap less the vehicle and
-    ``margin_m``, in 5 cm steps; None when the default fits or nothing of at least 0.3 m does."""
-    from missions.feasibility import load_vehicle
-    from missions.settings import InBetweenSettings
-    from uvrsab_gcs.site import facing_facades
-
-    default = InBetweenSettings().min_clearance_m
-    size = load_vehicle(None).size_m
-    gap = facing_facades(site.building(PAIR[0]), site.building(PAIR[1])).min_gap_m
-    if gap >= 2 * default + size:
-        return None
-    fit = math.floor(((gap - size) / 2 - margin_m) * 20 + 1e-9) / 20
-    return fit if fit >= 0.3 else None
-
-
 def plan_on_map(rough: dict, mode: str, width_px: int, height_px: int, video_fps: float):
     """The mission planned on the rough map with the nominal camera at the video's size: video
     capture at the ingest rate; below 1280 px the GSD target follows the resolution (as ``uvrsab
     demo`` does)."""
     from missions.plan import plan_mission
+    from simlogs.demo import inbetween_clearance_m
     from uvrsab_gcs.camera import load_camera
     from uvrsab_gcs.site import site_from_geojson
 
@@ -140,7 +124,7 @@ def plan_on_map(rough: dict, mode: str, width_px: int, height_px: int, video_fps
     if mode != "roof" and width_px < 1280:
         settings["gsd_target_cm_px"] = round(1280 / width_px, 2)
     if mode == "in-between":
-        clearance = inbetween_clearance_m(site)
+        clearance = inbetween_clearance_m(site, pair=PAIR)
         if clearance is not None:
             settings["min_clearance_m"] = clearance
     camera = load_camera("sim_720p").with_video(width_px, height_px, video_fps)

@@ -94,13 +94,13 @@ def planner_settings(mode: str, s: DemoSettings, site=None) -> dict:
     return settings
 
 
-def inbetween_clearance_m(site, margin_m: float = 0.1) -> float | None:
+def inbetween_clearance_m(site, margin_m: float = 0.1, pair=tuple(PAIR)) -> float | None:
     """The clearance to plan the gap with when the map's gap is too narrow for the planner's
     default (None when it is not): a rough map narrows the demo's 3.0 m gap (seed 0: 1.84 m at
     its narrowest, footprints grown and moved towards each other), and the planner refuses it at
     its default 1 m, as it would a user's; a user lowers ``min_clearance_m`` to what the map's gap
     allows, and so does the demo (half of the gap less the vehicle and ``margin_m``, in 5 cm steps).
-    Below 0.3 m it is left to the planner to refuse."""
+    Below 0.3 m it is left to the planner to refuse. ``pair``: the two buildings of the gap."""
     import math
 
     from missions.feasibility import load_vehicle
@@ -109,7 +109,7 @@ def inbetween_clearance_m(site, margin_m: float = 0.1) -> float | None:
 
     default = InBetweenSettings().min_clearance_m
     size = load_vehicle(None).size_m
-    gap = facing_facades(site.building(PAIR[0]), site.building(PAIR[1])).min_gap_m
+    gap = facing_facades(site.building(pair[0]), site.building(pair[1])).min_gap_m
     if gap >= 2 * default + size:
         return None
     fit = math.floor(((gap - size) / 2 - margin_m) * 20 + 1e-9) / 20
