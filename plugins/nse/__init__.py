@@ -11,7 +11,8 @@ height_above_roof_m=None, valid=None) -> bool mask``, two backends:
   its classes (``onnx_classes``) mapped onto NSE (see ``onnx_backend``).
 
 The stage reads the mosaic and its roof mask from ``stitch`` and writes ``stitch/nse_mask.png``
-(255 = NSE, the mosaic's size), ``nse.json`` and ``figures/nse_overlay.jpg``. The roof mask must be
+(255 = NSE, the mosaic's size), ``nse.json`` (with each object's kind, outline, area and height
+above the roof where the SfM points give one: ``objects``) and ``figures/nse_overlay.jpg``. The roof mask must be
 measured (the ``roof_mask`` stage's masks fused by ``stitch``): without one the stage records a
 failure saying what to run, never a figure on the site outline (a rough map).
 """
@@ -37,6 +38,7 @@ from uvrsab_gcs.settings_fields import setting
 from uvrsab_gcs.stages import Figure, Stage, StageOutput, make_settings
 
 from .classical import ClassicalNseSettings, detect_classical
+from .objects import nse_object_list
 from .onnx_backend import OnnxNseDetector
 
 
@@ -181,7 +183,7 @@ def height_map_from_points(xyz: np.ndarray, roof: np.ndarray, enu_from_canvas: n
 class NseStage(Stage):
     name = "nse"
     description = "rooftop objects (NSE) on the roof mosaic: classical colour/shadow/height test, or an ONNX model"
-    version = "8"  # 8: nse.json carries its schema tag (uvrsab.nse_objects/1)
+    version = "9"  # 9: nse.json schema 2, the objects (kind, outline, area, height above the roof)
     reads = (Mosaic.IMAGE, Mosaic.FILE)
     optional_reads = (Mosaic.ROOF_MASK, SfmCloud.FILE)  # no measured roof mask: a recorded failure
     writes = (NseObjects.MASK, NseObjects.FILE, "figures/nse_overlay.jpg")
@@ -250,6 +252,7 @@ class NseStage(Stage):
         mpp = mosaic.m_per_px
         edge_sigma = edge_sigma_px(mosaic.rmse_px, s.close_m / mpp if mpp and s.backend == "classical" else 0.0)
         found = self.objects_found(nse, roof, mosaic, s, height is not None, edge_sigma)
+        found.items = nse_object_list(nse, image, roof, mpp, mosaic.enu_from_canvas, height)
         found.save(ds, by=self.name, mask=nse)
         picture = ds.write_picture(self.name, "nse_overlay.jpg", overlay_picture(image, roof, nse))
         return StageOutput(figures=nse_figures(found, mosaic, edge_sigma), pictures=[picture], notes=notes)

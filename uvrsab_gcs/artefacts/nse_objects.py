@@ -3,11 +3,19 @@
 Written by the ``nse`` stage, read by ``roof_layout``. The mask (255 = NSE) has the mosaic's size;
 the JSON says which backend found them, whether the SfM height test was used, the counts of
 pixels and boundary pixels, and each outline's 1-sigma edge error (``edge_sigma_px``).
+
+Schema 2 (issue 28) adds ``items``: the objects themselves, largest first, each a dict with ``id``
+(1..objects), ``kind`` (``solar_panel``, ``cylinder`` or ``box``, by the rule in
+``plugins.nse.objects``), ``area_px``, ``area_m2`` (None without a scale), ``height_above_roof_m``
+(None where the flight gave no parallax on it) and ``height_source`` (where the height came from, or
+why there is none), ``outline_px`` ([[x, y], ...] mosaic pixels) and ``outline_enu`` ([[e, n], ...]
+site metres; None when the mosaic is not anchored). A schema-1 file (no ``items``) is refused with
+the base's error: run the nse stage again.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import ClassVar
 
 import numpy as np
@@ -19,7 +27,7 @@ from .base import JsonArtefact
 class NseObjects(JsonArtefact):
     FILE = "nse.json"
     KIND = "uvrsab.nse_objects"
-    SCHEMA = 1
+    SCHEMA = 2  # 2: items (each object's kind, outline, area, height above the roof)
     STAGE = "nse"
     MASK: ClassVar[str] = "stitch/nse_mask.png"
 
@@ -32,6 +40,7 @@ class NseObjects(JsonArtefact):
     roof_px: int
     roof_boundary_px: int
     nse_area_m2: float | None
+    items: list[dict] = field(default_factory=list)
 
     def save(self, ds, by: str | None = None, mask: np.ndarray | None = None):
         """The mask (bool, the mosaic's size) when given, then the JSON."""

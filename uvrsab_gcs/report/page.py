@@ -12,6 +12,7 @@ import html
 import io
 
 from ..artefacts.gap import Gap
+from ..artefacts.nse_objects import NseObjects
 from ..artefacts.occupancy import Occupancy
 from ..artefacts.roof_areas import RoofAreas, RoofPlan
 from ..dataset import FlightDataset
@@ -298,8 +299,28 @@ def _mosaic_body(report: dict, entry: dict, ds: FlightDataset, stages: list[str]
         parts.append(_table(["object", "kind", "area (m²)", "size (m)", "centre (E, N m)"], rows, (2,)))
         if len(objs) > len(shown):
             parts.append(f"<p><small>the {len(shown)} largest of {len(objs)} objects</small></p>")
+    parts.append(_nse_objects_table(entry))
     parts.append(_pictures(entry, ds, stages))
     return "\n".join(parts)
+
+
+def _nse_objects_table(entry: dict) -> str:
+    """The nse stage's objects (nse.json items): kind, area, height above the roof, outline."""
+    items = (entry["artefacts"].get(NseObjects.FILE) or {}).get("items") or []
+    if not items:
+        return ""
+    shown = items[:30]
+    rows = [[esc(str(o.get("id", i + 1))), esc(str(o.get("kind") or "")), esc(fmt_value(o.get("area_m2"))),
+             esc(fmt_value(o.get("height_above_roof_m"))) + (f"<br><small>{esc(str(o.get('height_source')))}</small>"
+                                                             if o.get("height_above_roof_m") is None else ""),
+             esc(f"{len(o.get('outline_enu') or o.get('outline_px') or [])} vertices"
+                 + (" (E, N m)" if o.get("outline_enu") else " (mosaic px)"))] for i, o in enumerate(shown)]
+    out = ("<p>Rooftop objects (nse stage, backend " + esc(str(entry["artefacts"][NseObjects.FILE].get("backend")))
+           + "): kind by colour and shape, height from the SfM points where the flight gave parallax.</p>"
+           + _table(["object", "kind", "area (m²)", "height above roof (m)", "outline"], rows, (2,)))
+    if len(items) > len(shown):
+        out += f"<p><small>the {len(shown)} largest of {len(items)} objects</small></p>"
+    return out
 
 
 def _marks(f: dict) -> str:

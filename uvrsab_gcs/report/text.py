@@ -10,6 +10,7 @@ import math
 import re
 
 from ..artefacts.gap import Gap
+from ..artefacts.nse_objects import NseObjects
 from ..artefacts.occupancy import Occupancy
 from ..artefacts.roof_areas import RoofAreas, RoofPlan
 
@@ -17,7 +18,7 @@ from ..artefacts.roof_areas import RoofAreas, RoofPlan
 SECTION_ARTEFACT_TYPES = {
     "distance": (Gap,),
     "roof": (RoofAreas, RoofPlan),
-    "mosaic": (Occupancy,),
+    "mosaic": (Occupancy, NseObjects),
 }
 # ... and by file name, as the report's data keys them (``entry["artefacts"][FILE]``)
 SECTION_ARTEFACTS = {section: tuple(kind.FILE for kind in kinds) for section, kinds in SECTION_ARTEFACT_TYPES.items()}
