@@ -11,7 +11,7 @@ from shapely.geometry import Point, Polygon
 from shapely.ops import unary_union
 
 from missions.coverage import coverage_report, required_views
-from missions.feasibility import VEHICLES
+from missions.feasibility import VEHICLES, load_vehicle
 from missions.plan import plan_mission
 from missions.settings import coerce_settings, settings_class
 from site_helpers import enu_site_geojson
@@ -463,3 +463,12 @@ def test_l_shaped_pair_frontal_and_in_between():
     # three frontal facades: the upright's end, the foot's top behind it, B's top
     assert len(rep["surfaces"]) == 3
     assert rep["min_views"] >= required_views(0.7, 0.6) and rep["fraction_at_required"] == 1.0
+
+
+def test_in_between_required_gap_is_the_vehicles_not_the_photo_triggers():
+    """The summary's required_gap_m is 2 x min_clearance_m + the vehicle's size in every capture
+    (a photo plan by distance once reported the last pass's trigger stop distance instead)."""
+    size_m = load_vehicle(None).size_m
+    for settings in ({"capture": "video"}, {"capture": "photo"}, {"capture": "photo", "trigger": "distance"}):
+        m = plan_mission(make_site(PAIR), "in-between", ["A", "B"], CAM, {**settings, "min_clearance_m": 0.9})
+        assert m.summary["required_gap_m"] == pytest.approx(2 * 0.9 + size_m), settings
