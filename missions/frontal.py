@@ -151,14 +151,11 @@ def plan_frontal(site: Site, names: list[str], camera: Camera, s: FrontalSetting
     verts: list[Waypoint] = []
     photo_count = 0
     video_len = 0.0
+    passes = _serpentine(s.passes, (s_lo, s_hi), (z_lo, z_hi), spacing_m)
     if s.passes == "rows":
-        levels = stations(z_lo, z_hi, spacing_m)
-        passes = [(lv, s_lo, s_hi) if k % 2 == 0 else (lv, s_hi, s_lo) for k, lv in enumerate(levels)]
         point = lambda fixed, moving: at(moving, fixed)  # noqa: E731
         turn = s.turnaround_m
     else:
-        cols = stations(s_lo, s_hi, spacing_m)
-        passes = [(cs, z_lo, z_hi) if k % 2 == 0 else (cs, z_hi, z_lo) for k, cs in enumerate(cols)]
         point = lambda fixed, moving: at(fixed, moving)  # noqa: E731
         turn = 0.0  # a multicopter needs no run-in for a vertical pass; never go below min_alt_m
     for k, (fixed, m0, m1) in enumerate(passes):
@@ -172,16 +169,7 @@ def plan_frontal(site: Site, names: list[str], camera: Camera, s: FrontalSetting
             video_len += abs(m1 - m0)
             end = m1
         elif s.trigger == "distance":
-            # stop past the last photo by half a trigger distance and more than the acceptance
-            # radius (an autopilot runs a waypoint's commands that early), so the last trigger
-            # never races the stop; a downward column cannot go below min_alt_m: its photos move up
-            past = max(trigger_m / 2, s.acceptance_radius_m + 0.25)
-            if s.passes == "columns" and sign < 0:
-                st = stations(m1 + past, m0, trigger_m)[::-1]
-                end = m1
-            else:
-                st = _pass_stations(m0, m1, trigger_m, s.passes)
-                end = st[-1] + sign * past
+            st, end = _distance_trigger_span(m0, m1, trigger_m, s)
             verts.append(Waypoint.at(point(fixed, st[0]), **base, segment="row", camera_action="photo_distance",
                                      photo_distance_m=trigger_m))
             verts.append(Waypoint.at(point(fixed, end), **base, segment="row", camera_action="stop_photo_distance"))
@@ -212,3 +200,28 @@ def plan_frontal(site: Site, names: list[str], camera: Camera, s: FrontalSetting
     }
     frame_count = int(math.floor(video_len / frame_step)) + len(passes)
     return verts, add_capture_counts(summary, mode, frame_count, photo_count)
+
+
+def _serpentine(passes: str, along_m: tuple[float, float], up_m: tuple[float, float],
+                spacing_m: float) -> list[tuple[float, float, float]]:
+    """(fixed coordinate, start, end) of each pass, alternating direction: rows at levels from
+    ``up_m[0]`` to ``up_m[1]`` flown along, or columns along the line flown up and down."""
+    (s_lo, s_hi), (z_lo, z_hi) = along_m, up_m
+    if passes == "rows":
+        return [(lv, s_lo, s_hi) if k % 2 == 0 else (lv, s_hi, s_lo)
+                for k, lv in enumerate(stations(z_lo, z_hi, spacing_m))]
+    return [(cs, z_lo, z_hi) if k % 2 == 0 else (cs, z_hi, z_lo)
+            for k, cs in enumerate(stations(s_lo, s_hi, spacing_m))]
+
+
+def _distance_trigger_span(m0: float, m1: float, trigger_m: float, s: FrontalSettings) -> tuple[np.ndarray, float]:
+    """The photo stations of a pass by distance and where the trigger stops: past the last photo
+    by half a trigger distance and more than the acceptance radius (an autopilot runs a waypoint's
+    commands that early), so the last trigger never races the stop; a downward column cannot go
+    below min_alt_m: its photos move up."""
+    sign = 1.0 if m1 >= m0 else -1.0
+    past = max(trigger_m / 2, s.acceptance_radius_m + 0.25)
+    if s.passes == "columns" and sign < 0:
+        return stations(m1 + past, m0, trigger_m)[::-1], m1
+    st = _pass_stations(m0, m1, trigger_m, s.passes)
+    return st, st[-1] + sign * past
