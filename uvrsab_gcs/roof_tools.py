@@ -139,6 +139,37 @@ def stitch_to_file(source: str | Path, out: str | Path, log: str | Path | None =
             "breaks": len(info["breaks"])}
 
 
+def roof_mask_to_file(image: str | Path, out: str | Path, settings: dict, distance_m: float | None = None,
+                      camera: str | None = None) -> dict:
+    """An 8-bit roof mask PNG (255 = roof) of the roof nearest ``image``'s centre, and its summary;
+    with ``distance_m`` (the camera's height above the roof) and ``camera`` also its area C (D/f)^2."""
+    from .segmentation import roof_segmenter
+
+    image, out = Path(image), Path(out)
+    if not image.is_file():
+        raise UserError("image not found", image)
+    if out.suffix.lower() != ".png":
+        raise UserError("the mask is written as PNG: give --out a .png name", out)
+    img = cv2.imread(str(image), cv2.IMREAD_COLOR)
+    if img is None:
+        raise UserError("not a readable image", image)
+    if distance_m is not None and distance_m <= 0:
+        raise UserError(f"--distance-m must be positive, got {distance_m}")
+    mask = roof_segmenter().roof_mask_image(img, settings)
+    atomic_write_bytes(out, _encode(out, mask.astype(np.uint8) * 255))
+    pixels = int(mask.sum())
+    summary = {"image": str(image), "out": str(out), "width_px": img.shape[1], "height_px": img.shape[0],
+               "roof_pixels": pixels, "roof_fraction": round(pixels / mask.size, 6), "backend": settings["backend"],
+               "tta": settings["tta"], "area_m2": None}
+    if distance_m is not None:
+        from .camera import load_camera
+
+        f_px = load_camera(camera).focal_px("photo", img.shape[1])
+        summary.update({"distance_m": distance_m, "f_px": round(f_px, 3),
+                        "area_m2": round(pixels * (distance_m / f_px) ** 2, 3)})
+    return summary
+
+
 def nse_mask_to_file(image: str | Path, out: str | Path, roof: str | Path | None = None,
                      settings: dict | None = None, m_per_px: float | None = None,
                      warn: Callable[[str], None] = lambda m: None) -> dict:

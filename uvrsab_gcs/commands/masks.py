@@ -18,43 +18,11 @@ def register(app: typer.Typer) -> None:
         json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
     ) -> None:
         """Segment the roof nearest the image centre (threshold, optional TTA) and report its area."""
-        from pathlib import Path
-
-        import cv2
-        import numpy as np
-
-        from ..dataset import atomic_write_bytes
-        from ..errors import UserError
-        from ..segmentation import roof_segmenter
+        from ..roof_tools import roof_mask_to_file
         from .common import print_json
 
-        image, out = Path(image), Path(out)
-        if not image.is_file():
-            raise UserError("image not found", image)
-        if out.suffix.lower() != ".png":
-            raise UserError("the mask is written as PNG: give --out a .png name", out)
-        img = cv2.imread(str(image), cv2.IMREAD_COLOR)
-        if img is None:
-            raise UserError("not a readable image", image)
-        if distance_m is not None and distance_m <= 0:
-            raise UserError(f"--distance-m must be positive, got {distance_m}")
-        seg = roof_segmenter()
-        settings = {"backend": backend, "tta": tta, "clahe": not no_clahe}
-        mask = seg.roof_mask_image(img, settings)
-        ok, buf = cv2.imencode(".png", mask.astype(np.uint8) * 255)
-        if not ok:
-            raise UserError("could not encode the mask", out)
-        atomic_write_bytes(out, buf.tobytes())
-        pixels = int(mask.sum())
-        summary = {"image": str(image), "out": str(out), "width_px": img.shape[1], "height_px": img.shape[0],
-                   "roof_pixels": pixels, "roof_fraction": round(pixels / mask.size, 6), "backend": backend,
-                   "tta": tta, "area_m2": None}
-        if distance_m is not None:
-            from ..camera import load_camera
-
-            f_px = load_camera(camera).focal_px("photo", img.shape[1])
-            summary.update({"distance_m": distance_m, "f_px": round(f_px, 3),
-                            "area_m2": round(pixels * (distance_m / f_px) ** 2, 3)})
+        summary = roof_mask_to_file(image, out, {"backend": backend, "tta": tta, "clahe": not no_clahe},
+                                    distance_m, camera)
         if json_out:
             print_json(summary)
             return
