@@ -525,55 +525,21 @@ def synthetic_flight(site_path: str | Path | None, mode: str, buildings: list[st
     a mission.json path) replaces planning; ``trajectory`` (a ``Trajectory`` or its ``.npz``,
     e.g. the simulated vehicle's true path) replaces the kinematic playback. Inputs are all
     checked before anything is written; the output folder appears only when complete."""
-    from missions.plan import plan_mission
     from missions.model import save_mission
-    from simlogs.kinematics import fly_waypoints
 
     s = settings or FlightSettings()
-    if s.fps <= 0 or s.fps > 120:
-        raise UserError(f"--fps must be in (0, 120], got {s.fps}")
-    if not 0.0 < s.sun_elevation_deg <= 90.0:
-        raise UserError(f"the sun's elevation must be in (0, 90] degrees, got {s.sun_elevation_deg}")
+    _check_flight_settings(s)
     model = noise if isinstance(noise, NoiseModel) else load_noise(noise)
     out_dir = Path(out_dir)
     _check_out_dir(out_dir)
-    if world is None:
-        if site_path is None:
-            from .demo_site import demo_site_geojson
-            from .world import world_from_geojson
-
-            world = world_from_geojson(demo_site_geojson(), seed=s.seed, name="demo", vegetation=s.vegetation,
-                                       nse=_nse_choice(s.nse))
-        else:
-            world = load_world(site_path, seed=s.seed, vegetation=s.vegetation, nse=_nse_choice(s.nse))
+    world = world if world is not None else _world_of(site_path, s)
     site = world.site
     camera = load_camera(s.camera).with_video(s.width_px, s.height_px, s.fps)  # nominal: what the user has
     draws = draw_field_terms(model, s.seed, s.width_px) if model.has_field_terms else None
-    true_K, true_dist = None, None
-    if draws is not None:
-        true_K = true_intrinsics(camera, s.width_px, s.height_px, draws)
-        true_dist = tuple(a + b for a, b in zip(camera.distortion, draws.distortion))
-        if s.distortion:
-            corners = np.array([[0, 0], [s.width_px - 1, 0], [0, s.height_px - 1], [s.width_px - 1, s.height_px - 1]])
-            r_max = float(np.hypot((corners[:, 0] - true_K[0, 2]) / true_K[0, 0],
-                                   (corners[:, 1] - true_K[1, 2]) / true_K[1, 1]).max())
-            check_distortion_does_not_fold(true_dist, 1.25 * r_max, _noise_name(noise))
-    if mission is None:
-        mission = plan_mission(site, mode, list(buildings), camera, s.planner_settings or None)
-    elif not hasattr(mission, "waypoints"):
-        from missions.model import load_mission
-
-        mission = load_mission(mission)
-    if mission.mode != mode:
-        raise UserError(f"the mission is a {mission.mode} mission, not {mode}")
+    true_K, true_dist = _true_camera(camera, s, draws, noise)
+    mission = _mission_of(mission, site, mode, buildings, camera, s)
     wind = wind_of(model, draws) if draws is not None else None
-    if trajectory is None:
-        traj = fly_waypoints(mission, wind=wind) if wind is not None else fly_waypoints(mission)
-    elif hasattr(trajectory, "t_s"):
-        traj = trajectory
-    else:
-        traj = load_trajectory(trajectory)
-    traj = in_site_frame(traj, site.frame)
+    traj = in_site_frame(_trajectory_of(trajectory, mission, wind), site.frame)
     times = frame_times_s(traj, s.fps, s.max_frames)
     poses = camera_poses(traj, times, draws)
     rng = np.random.default_rng([s.seed, 3])
@@ -628,6 +594,66 @@ def synthetic_flight(site_path: str | Path | None, mode: str, buildings: list[st
         "truth": {"pairs": [{"buildings": p["buildings"], "gap_m": p["gap_m"]} for p in truth["pairs"]],
                   "roof_area_m2": {k: b["roof_area_m2"] for k, b in truth["buildings"].items()}},
     }
+
+
+def _check_flight_settings(s: FlightSettings) -> None:
+    if s.fps <= 0 or s.fps > 120:
+        raise UserError(f"--fps must be in (0, 120], got {s.fps}")
+    if not 0.0 < s.sun_elevation_deg <= 90.0:
+        raise UserError(f"the sun's elevation must be in (0, 90] degrees, got {s.sun_elevation_deg}")
+
+
+def _world_of(site_path: str | Path | None, s: FlightSettings) -> World:
+    """The world rendered: the site file's, or the built-in demo site's (``site_path`` None)."""
+    if site_path is None:
+        from .demo_site import demo_site_geojson
+        from .world import world_from_geojson
+
+        return world_from_geojson(demo_site_geojson(), seed=s.seed, name="demo", vegetation=s.vegetation,
+                                  nse=_nse_choice(s.nse))
+    return load_world(site_path, seed=s.seed, vegetation=s.vegetation, nse=_nse_choice(s.nse))
+
+
+def _true_camera(camera: Camera, s: FlightSettings, draws, noise) -> tuple[np.ndarray | None, tuple | None]:
+    """The true intrinsics and distortion the field draws give (None, None without them); a drawn
+    distortion that folds the image inside its corners is refused."""
+    if draws is None:
+        return None, None
+    true_K = true_intrinsics(camera, s.width_px, s.height_px, draws)
+    true_dist = tuple(a + b for a, b in zip(camera.distortion, draws.distortion))
+    if s.distortion:
+        corners = np.array([[0, 0], [s.width_px - 1, 0], [0, s.height_px - 1], [s.width_px - 1, s.height_px - 1]])
+        r_max = float(np.hypot((corners[:, 0] - true_K[0, 2]) / true_K[0, 0],
+                               (corners[:, 1] - true_K[1, 2]) / true_K[1, 1]).max())
+        check_distortion_does_not_fold(true_dist, 1.25 * r_max, _noise_name(noise))
+    return true_K, true_dist
+
+
+def _mission_of(mission, site, mode: str, buildings, camera: Camera, s: FlightSettings):
+    """The mission flown: planned here (None), a ``Mission``, or a mission.json path; of ``mode``."""
+    from missions.plan import plan_mission
+
+    if mission is None:
+        mission = plan_mission(site, mode, list(buildings), camera, s.planner_settings or None)
+    elif not hasattr(mission, "waypoints"):
+        from missions.model import load_mission
+
+        mission = load_mission(mission)
+    if mission.mode != mode:
+        raise UserError(f"the mission is a {mission.mode} mission, not {mode}")
+    return mission
+
+
+def _trajectory_of(trajectory, mission, wind):
+    """The true path: the kinematic playback of ``mission`` (pushed by ``wind``), a ``Trajectory``,
+    or its ``.npz``."""
+    from simlogs.kinematics import fly_waypoints
+
+    if trajectory is None:
+        return fly_waypoints(mission, wind=wind) if wind is not None else fly_waypoints(mission)
+    if hasattr(trajectory, "t_s"):
+        return trajectory
+    return load_trajectory(trajectory)
 
 
 def _noise_name(noise) -> str:
