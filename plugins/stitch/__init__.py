@@ -1,8 +1,14 @@
-"""Roof mosaic: the paper's chained stitching, anchored on the synced telemetry and refined globally.
+"""Roof mosaic: the paper's chained stitching, anchored on the synced telemetry and refined globally;
+a survey flown high (``survey``): every frame's own ground homography from its pose, one global
+adjustment of all frames.
 
 ``chain`` places every frame on the roof plane (good features + pyramidal Lucas-Kanade with a
 forward-backward check, partial-affine RANSAC, the GSD measured from GPS against the image,
-lane-to-lane matches, one sparse least-squares solve); ``canvas`` sizes the canvas from the
+lane-to-lane matches, one sparse least-squares solve); ``survey`` places the frames of a survey
+(``method`` auto: a camera matrix, GPS on every frame and at least ``survey_min_height_m`` above
+take-off) by one adjustment of their poses (see ``plugins.stitch.survey``: tolerances from the
+attitude's and GPS's uncertainty at the flight height, neighbours along and across lanes, GPS,
+height and attitude as priors, frames that match nothing left out and listed); ``canvas`` sizes the canvas from the
 transforms and feather-blends the frames. Writes:
 
 ``stitch/mosaic.png``     the largest mosaic (BGR)
@@ -43,6 +49,8 @@ from uvrsab_gcs.undistort import undistort_maps
 
 from .canvas import Canvas, blend, feather_weight, fuse_masks, plan_canvas
 from .chain import ChainResult, ChainSettings, stitch_chain, work_grey
+from .survey import (SurveyPriors, SurveySettings, measure_placement_ms, priors_from_chain, priors_from_poses,
+                     survey_mosaic)
 
 
 @dataclass
@@ -64,6 +72,18 @@ class StitchSettings:
     min_inliers: int = setting(25, "fewest RANSAC inliers for a frame-to-frame match", minimum=4, maximum=10000)
     roof_threshold: float = setting(0.5, "share of the frames' roof masks that must vote roof on the mosaic",
                                     "fraction", minimum=0.0, maximum=1.0)
+    method: str = setting("auto", "how frames are placed: the chain of pairwise similarities, the survey's global "
+                          "adjustment of every frame's pose, or auto (survey when a camera matrix, GPS on every frame "
+                          "and the height allow it)", choices=("auto", "chain", "survey"))
+    survey_min_height_m: float = setting(60.0, "auto picks the survey adjustment from this median height above "
+                                         "take-off (lower: a roof flight, the chain)", "m", minimum=0.0, maximum=10000.0)
+    attitude_sigma_deg: float = setting(1.0, "survey: per-frame gimbal attitude error (jitter and the log's noise), "
+                                        "1 sigma", "°", minimum=0.01, maximum=30.0)
+    height_sigma_m: float = setting(1.0, "survey: barometric height error per frame, 1 sigma", "m", minimum=0.01,
+                                    maximum=100.0)
+    mount_max_deg: float = setting(6.0, "survey: how far the camera may point off what the log says (a gimbal "
+                                   "mounted off nadir), solved as one rotation for the flight", "°", minimum=0.0,
+                                   maximum=30.0)
     blend_power: float = setting(4.0, "feather weight to this power; higher: the most central frame dominates",
                                  minimum=0.0, maximum=64.0)
 
@@ -71,6 +91,11 @@ class StitchSettings:
 def chain_settings(s: StitchSettings) -> ChainSettings:
     names = {f.name for f in dataclasses.fields(ChainSettings)}
     return ChainSettings(**{k: v for k, v in dataclasses.asdict(s).items() if k in names})
+
+
+def survey_settings(s: StitchSettings) -> SurveySettings:
+    names = {f.name for f in dataclasses.fields(SurveySettings)}
+    return SurveySettings(**{k: v for k, v in dataclasses.asdict(s).items() if k in names})
 
 
 @dataclass
@@ -120,13 +145,15 @@ class StitchStage(Stage):
     def stitch_images(self, images: list[np.ndarray] | Callable[[int], np.ndarray], count: int | None = None,
                       fixes_en: list | None = None, yaws_deg: list | None = None, settings: Any = None,
                       progress: Callable[[float, str], None] = lambda f, m="": None,
-                      gsd_prior_m: float | None = None) -> MosaicResult:
+                      gsd_prior_m: float | None = None, priors: SurveyPriors | None = None) -> MosaicResult:
         """Mosaics of nadir frames (BGR arrays, or a callable ``k -> image`` and ``count``).
 
         ``fixes_en[k]``: (east_m, north_m) of frame k's camera, ``yaws_deg[k]``: its yaw (image up
         = heading); both optional (without them the mosaic is in pixels, not anchored).
         ``gsd_prior_m``: metres per pixel from the altitude, used only when too few pairs track to
-        measure it from the GPS against the image."""
+        measure it from the GPS against the image. ``priors``: the survey's per-frame poses
+        (``SurveyPriors``): the frames are placed by the survey adjustment (unless ``method`` is
+        chain), each by its own ground homography."""
         s = settings if isinstance(settings, StitchSettings) else make_settings(StitchSettings, settings or {}, self.name)
         get = images if callable(images) else (lambda k: images[k])
         n = count if count is not None else len(images)
@@ -148,8 +175,13 @@ class StitchStage(Stage):
         t1 = time.perf_counter()
         if not s.use_telemetry:
             fixes_en, yaws_deg = None, None
-        chain = stitch_chain(greys, scale, size_px, fixes_en, yaws_deg, chain_settings(s),
-                             progress=lambda f, m="": progress(0.8 * f, m), gsd_prior_m=gsd_prior_m)
+        if priors is not None and s.method != "chain":
+            chain = survey_mosaic(greys, scale, size_px, priors, survey_settings(s),
+                                  progress=lambda f, m="": progress(0.8 * f, m))
+            chain.placement_ms = measure_placement_ms(chain, priors, greys, scale, size_px, survey_settings(s))
+        else:
+            chain = stitch_chain(greys, scale, size_px, fixes_en, yaws_deg, chain_settings(s),
+                                 progress=lambda f, m="": progress(0.8 * f, m), gsd_prior_m=gsd_prior_m)
         t2 = time.perf_counter()
         images_out, coverage, canvases, matrices = [], [], [], {}
         weight = feather_weight(size_px, s.blend_power)
@@ -214,8 +246,9 @@ class StitchStage(Stage):
         fixes = [(f.pose.east_m, f.pose.north_m) if f.pose is not None and f.pose.enu_m is not None else None
                  for f in frames]
         notes = [] if any(fixes) else ["no synced GPS positions: the mosaic is in pixels, not anchored"]
+        priors = self._survey_priors(get, frames, fixes, K, s, notes)
         res = self.stitch_images(get, len(frames), fixes, [_yaw_of(f.pose) for f in frames], s, ctx.progress,
-                                 altitude_gsd(frames, K))
+                                 altitude_gsd(frames, K), priors=priors)
         have = [RoofMasks.has_mask(ds, frames[k]) for k in res.components[0]]
 
         def roof_mask_of(q: int) -> np.ndarray:  # the q-th frame of the largest mosaic, as the frames are
@@ -225,7 +258,7 @@ class StitchStage(Stage):
         first = ds.frame_image(frames[res.components[0][0]])
         roof, source = roof_on_mosaic(res, have, roof_mask_of, (first.shape[1], first.shape[0]), s.roof_threshold,
                                       max(1, len(ds.capture.get("buildings") or [])))
-        mosaic = Mosaic(**res.info, frames=frame_table(frames, res), roof_source=source,
+        mosaic = Mosaic(**res.info, frames=frame_table(frames, res, (first.shape[1], first.shape[0])), roof_source=source,
                         roof_measured=roof is not None, roof_mask=Mosaic.ROOF_MASK if roof is not None else None,
                         roof_threshold=s.roof_threshold)
         if roof is None:
@@ -234,6 +267,34 @@ class StitchStage(Stage):
         picture = ds.write_picture(self.name, "stitch_mosaic.jpg", preview(res.images[0]))
         return StageOutput(figures=stitch_figures(mosaic, len(res.images)), pictures=[picture],
                            notes=notes + stitch_notes(mosaic, len(res.images), len(frames)))
+
+    def _survey_priors(self, get, frames, fixes, K, s: StitchSettings, notes: list[str]) -> SurveyPriors | None:
+        """The survey adjustment's priors from the poses (None: the chain places the frames); a
+        log without yaw or height takes the chain's image directions and scale fitted to GPS."""
+        if s.method == "chain":
+            return None
+        priors, why = priors_from_poses([f.pose for f in frames], K, s.survey_min_height_m if s.method == "auto"
+                                        else 0.0)
+        if why == "no yaw" and K is not None and sum(f is not None for f in fixes) >= 4:
+            priors, why = self._priors_from_chain(get, len(frames), fixes, K, s)
+        if priors is None and s.method == "survey":
+            notes.append(f"the survey adjustment needs the poses: {why}; the chain placed the frames")
+        return priors
+
+    def _priors_from_chain(self, get, n: int, fixes, K, s: StitchSettings) -> tuple[SurveyPriors | None, str]:
+        """A log without yaw (photos' EXIF): the chain's image directions and scale fitted to the
+        GPS give each frame's yaw and height (``priors_from_chain``); None below the survey height."""
+        if not all(f is not None for f in fixes):
+            return None, "not every frame has a GPS position"
+        chain = self.stitch_images(get, n, settings=dataclasses.replace(s, method="chain", use_telemetry=False))
+        first = get(0)
+        priors = priors_from_chain(chain.chain.transforms, chain.chain.components, fixes, K,
+                                   (first.shape[1], first.shape[0]))
+        if priors is None:
+            return None, "no yaw logged and the chain's pieces do not span the GPS track"
+        if s.method == "auto" and np.median(priors.enu_m[:, 2]) < s.survey_min_height_m:
+            return None, f"the chain's scale puts the camera under {s.survey_min_height_m:g} m (a roof flight)"
+        return priors, ""
 
     @staticmethod
     def _camera(ds, first_frame):
@@ -248,12 +309,32 @@ class StitchStage(Stage):
         return K, _undistorter(camera_info, (first.shape[1], first.shape[0]))
 
 
-def frame_table(frames, res: MosaicResult) -> list[dict]:
-    """Per frame its file, index, mosaic (None: left out) and 2x3 canvas-from-frame transform."""
-    return [{"file": frames[k].file, "index": frames[k].index,
-             "mosaic": next((q for q, c in enumerate(res.components) if k in c), None),
-             "canvas_from_frame": None if k not in res.matrices else np.round(res.matrices[k], 6).tolist()}
-            for k in range(len(frames))]
+def frame_table(frames, res: MosaicResult, size_px=None) -> list[dict]:
+    """Per frame its file, index, mosaic (None: left out) and 2x3 canvas-from-frame transform
+    (the survey's homography: its best affine fit over the frame, and the homography itself in
+    ``canvas_from_frame_h``)."""
+    rows = []
+    for k in range(len(frames)):
+        M = res.matrices.get(k)
+        row = {"file": frames[k].file, "index": frames[k].index,
+               "mosaic": next((q for q, c in enumerate(res.components) if k in c), None),
+               "canvas_from_frame": None if M is None else np.round(affine_fit(M, size_px), 6).tolist()}
+        if M is not None and M.shape == (3, 3):
+            row["canvas_from_frame_h"] = np.round(M / M[2, 2], 9).tolist()
+        rows.append(row)
+    return rows
+
+
+def affine_fit(M: np.ndarray, size_px) -> np.ndarray:
+    """A 2x3 transform as is; a homography's least-squares affine over a grid of the frame."""
+    if M.shape == (2, 3):
+        return M
+    w, h = size_px
+    g = np.array([[x, y] for x in np.linspace(0, w, 5) for y in np.linspace(0, h, 5)])
+    q = np.c_[g, np.ones(len(g))] @ M.T
+    dst = q[:, :2] / q[:, 2:3]
+    A, *_ = np.linalg.lstsq(np.c_[g, np.ones(len(g))], dst, rcond=None)
+    return A.T
 
 
 def roof_on_mosaic(res: MosaicResult, have: list[bool], mask_of: Callable[[int], np.ndarray],

@@ -4,6 +4,8 @@ A component's plane transforms (pixel -> X east, Y south, in metres or pixels) b
 transforms ``canvas_px = (plane - origin) / units_per_px``; the canvas covers the warped frame
 corners, at the frames' native resolution unless told otherwise, capped at ``max_side_px``.
 Blending weighs each frame by its distance to its own border (feathering), so seams fade out.
+A transform is a 2x3 similarity (the chain) or a 3x3 homography (the survey adjustment: a frame's
+own tilt and height); both are warped the same way.
 """
 
 from __future__ import annotations
@@ -23,18 +25,35 @@ class Canvas:
     units_per_px: float  # metres per canvas pixel when anchored
 
     def matrix(self, M_plane: np.ndarray) -> np.ndarray:
-        """2x3 frame pixel -> canvas pixel."""
+        """Frame pixel -> canvas pixel (2x3 for a 2x3 plane transform, 3x3 for a homography)."""
+        if M_plane.shape == (3, 3):
+            T = np.array([[1.0, 0, -self.origin_xy[0]], [0, 1.0, -self.origin_xy[1]], [0, 0, self.units_per_px]])
+            return T @ M_plane / self.units_per_px
         out = M_plane.astype(float).copy() / self.units_per_px
         out[0, 2] = (M_plane[0, 2] - self.origin_xy[0]) / self.units_per_px
         out[1, 2] = (M_plane[1, 2] - self.origin_xy[1]) / self.units_per_px
         return out
 
 
+def corners_of(M: np.ndarray, size_px) -> np.ndarray:
+    """A frame's four corners through a 2x3 or 3x3 transform."""
+    w, h = size_px
+    c = np.array([[0, 0], [w, 0], [w, h], [0, h]], float)
+    if M.shape == (3, 3):
+        q = c @ M[:, :2].T + M[:, 2]
+        return q[:, :2] / q[:, 2:3]
+    return c @ M[:, :2].T + M[:, 2]
+
+
+def _warp(img: np.ndarray, M: np.ndarray, dsize, flags: int = cv2.INTER_LINEAR) -> np.ndarray:
+    if M.shape == (3, 3):
+        return cv2.warpPerspective(img, M, dsize, flags=flags, borderMode=cv2.BORDER_CONSTANT)
+    return cv2.warpAffine(img, M, dsize, flags=flags, borderMode=cv2.BORDER_CONSTANT)
+
+
 def plan_canvas(transforms: list[np.ndarray], size_px: tuple[int, int], units_per_px: float,
                 max_side_px: int = 12000, margin_px: int = 2) -> Canvas:
-    w, h = size_px
-    corners = np.array([[0, 0], [w, 0], [w, h], [0, h]], float)
-    pts = np.vstack([corners @ M[:, :2].T + M[:, 2] for M in transforms])
+    pts = np.vstack([corners_of(M, size_px) for M in transforms])
     lo, hi = pts.min(0), pts.max(0)
     upp = units_per_px
     side = float(max(hi - lo)) / upp
@@ -59,17 +78,19 @@ def feather_weight(size_px: tuple[int, int], power: float = 1.0) -> np.ndarray:
 
 
 def _roi(C: np.ndarray, size_px, canvas: Canvas):
-    w, h = size_px
-    corners = np.array([[0, 0], [w, 0], [w, h], [0, h]], float) @ C[:, :2].T + C[:, 2]
+    corners = corners_of(C, size_px)
     x0, y0 = np.floor(corners.min(0)).astype(int)
     x1, y1 = np.ceil(corners.max(0)).astype(int) + 1
     x0, y0 = max(x0, 0), max(y0, 0)
     x1, y1 = min(x1, canvas.width_px), min(y1, canvas.height_px)
     if x1 <= x0 or y1 <= y0:
         return None
-    shifted = C.copy()
-    shifted[0, 2] -= x0
-    shifted[1, 2] -= y0
+    if C.shape == (3, 3):
+        shifted = np.array([[1.0, 0, -x0], [0, 1.0, -y0], [0, 0, 1.0]]) @ C
+    else:
+        shifted = C.copy()
+        shifted[0, 2] -= x0
+        shifted[1, 2] -= y0
     return x0, y0, x1, y1, shifted
 
 
@@ -87,8 +108,8 @@ def blend(images, matrices: list[np.ndarray], canvas: Canvas, size_px, weight: n
         x0, y0, x1, y1, S = roi
         img = images(k) if callable(images) else images[k]
         dsize = (x1 - x0, y1 - y0)
-        warped = cv2.warpAffine(img, S, dsize, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-        ww = cv2.warpAffine(weight, S, dsize, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+        warped = _warp(img, S, dsize)
+        ww = _warp(weight, S, dsize)
         acc[y0:y1, x0:x1] += warped.astype(np.float32) * ww[..., None]
         wsum[y0:y1, x0:x1] += ww
     covered = wsum > 1e-6
@@ -111,8 +132,8 @@ def fuse_masks(masks, matrices: list[np.ndarray], canvas: Canvas, size_px, weigh
             continue
         x0, y0, x1, y1, S = roi
         dsize = (x1 - x0, y1 - y0)
-        wm = cv2.warpAffine(np.asarray(m, np.float32), S, dsize, flags=cv2.INTER_LINEAR)
-        ww = cv2.warpAffine(weight, S, dsize, flags=cv2.INTER_LINEAR)
+        wm = _warp(np.asarray(m, np.float32), S, dsize)
+        ww = _warp(weight, S, dsize)
         acc[y0:y1, x0:x1] += wm * ww
         wsum[y0:y1, x0:x1] += ww
     out = np.zeros_like(acc)
