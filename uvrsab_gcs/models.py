@@ -96,3 +96,54 @@ class OnnxMaskModel:
         if mask.shape != (h, w):
             mask = cv2.resize(mask.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
         return mask
+
+
+# -- the shipped learned segmenter (issue 28): roof and rooftop objects in one small U-Net ----------
+
+LEARNED_DIR = Path(__file__).with_name("learned")
+LEARNED_MODEL = LEARNED_DIR / "roof_nse_unet.onnx"  # rebuilt by python -m plugins.roof_mask.train_learned
+LEARNED_CLASSES = ("other", "roof", "nse")
+LEARNED_STRIDE_PX = 8  # the net halves its input three times: sides padded to a multiple of this
+
+
+class LearnedSegmenter:
+    """The shipped U-Net (or one of its kind at ``path``): one NCHW float32 input (RGB on 0..1, any
+    height and width that are multiples of ``LEARNED_STRIDE_PX``), one (1, 3, H, W) output of logits
+    over ``LEARNED_CLASSES``. ``probabilities(image_bgr, max_side_px)`` runs it on the image scaled
+    down so its longest side is at most ``max_side_px`` (never up), padded by reflection, and returns
+    the softmax (3, H, W) at the image's size. A file that is not such a model is a ``UserError``
+    naming it (the CLI's exit 2)."""
+
+    def __init__(self, path: str | Path = LEARNED_MODEL):
+        self.path = Path(path)
+        self.session, self.input_name, _ = open_onnx_image_model(self.path, "learned segmenter")
+        inp = self.session.get_inputs()[0]
+        if "float" not in inp.type or (isinstance(inp.shape[1], int) and inp.shape[1] != 3):
+            raise UserError(f"expected a float RGB input (1, 3, H, W), the model takes {inp.type} {list(inp.shape)}",
+                            self.path)
+        outs = self.session.get_outputs()
+        chans = outs[0].shape[1] if outs and len(outs[0].shape) == 4 else None
+        if chans != len(LEARNED_CLASSES):
+            raise UserError(f"expected one output (1, {len(LEARNED_CLASSES)}, H, W) over "
+                            f"{', '.join(LEARNED_CLASSES)}, the model gives {[list(o.shape) for o in outs]}", self.path)
+        self.name = "learned" if self.path == LEARNED_MODEL else f"learned:{self.path.name}"
+
+    def probabilities(self, image_bgr: np.ndarray, max_side_px: int | None = None) -> np.ndarray:
+        h, w = image_bgr.shape[:2]
+        scale = min(1.0, max_side_px / max(h, w)) if max_side_px else 1.0
+        img = image_bgr if scale == 1.0 else cv2.resize(image_bgr, (max(8, round(w * scale)), max(8, round(h * scale))),
+                                                        interpolation=cv2.INTER_AREA)
+        sh, sw = img.shape[:2]
+        s = LEARNED_STRIDE_PX
+        padded = cv2.copyMakeBorder(img, 0, -sh % s, 0, -sw % s, cv2.BORDER_REFLECT_101)
+        x = image_tensor(padded, None, (0.0, 0.0, 0.0), (1.0, 1.0, 1.0))
+        try:
+            logits = np.asarray(self.session.run(None, {self.input_name: x})[0], np.float32)[0, :, :sh, :sw]
+        except Exception as exc:  # onnxruntime's own exception types
+            raise UserError(f"the model failed on a {x.shape} input ({str(exc).splitlines()[0][:160]})",
+                            self.path) from None
+        e = np.exp(logits - logits.max(axis=0, keepdims=True))
+        p = e / e.sum(axis=0, keepdims=True)
+        if (sh, sw) != (h, w):
+            p = np.stack([cv2.resize(c, (w, h), interpolation=cv2.INTER_LINEAR) for c in p])
+        return p.astype(np.float32)

@@ -7,6 +7,8 @@ height_above_roof_m=None, valid=None) -> bool mask``, two backends:
   segment, shadows excluded, solar-panel colours, plus (when the ``sfm`` stage has run) points
   standing more than ``min_height_m`` and their roof's own noise above that roof's plane (each
   roof region of the mosaic its own plane, see ``height_map_from_points``);
+* ``learned``: the shipped U-Net's object class (see ``learned``), trained on the project's own
+  labelled renders (``python -m plugins.roof_mask.train_learned``);
 * ``onnx:PATH``: a detector (YOLO-style boxes) or a segmenter (class masks) run with onnxruntime,
   its classes (``onnx_classes``) mapped onto NSE (see ``onnx_backend``).
 
@@ -38,14 +40,16 @@ from uvrsab_gcs.settings_fields import setting
 from uvrsab_gcs.stages import Figure, Stage, StageOutput, make_settings
 
 from .classical import ClassicalNseSettings, detect_classical
+from .learned import LearnedNseDetector
 from .objects import nse_object_list
 from .onnx_backend import OnnxNseDetector
 
 
 @dataclass
 class NseSettings:
-    backend: str = setting("classical", "classical (colour, shadow and height tests), or onnx:PATH (a detector or "
-                           "segmenter)", choices=("classical", "onnx:PATH"))
+    backend: str = setting("classical", "classical (colour, shadow and height tests), learned (the shipped U-Net; "
+                           "learned:PATH another of its kind), or onnx:PATH (a detector or segmenter)",
+                           choices=("classical", "learned", "learned:PATH", "onnx:PATH"))
     onnx_classes: tuple[str, ...] = setting((), "the ONNX model's class names in output order, comma-separated")
     onnx_score_threshold: float = setting(0.4, "the ONNX model's score above which an object counts", "fraction",
                                           minimum=0.0, maximum=1.0)
@@ -202,10 +206,15 @@ class NseStage(Stage):
         if s.backend == "classical":
             return None
         kind, sep, path = s.backend.partition(":")
-        if kind != "onnx" or not sep or not path:
-            raise UserError(f"nse backend must be 'classical' or 'onnx:PATH', not {s.backend!r}")
-        key = (path, tuple(s.onnx_classes), s.onnx_score_threshold, s.onnx_objectness)
         cache = self.__dict__.setdefault("_models", {})
+        if kind == "learned" and (not sep or path):
+            if ("learned", path) not in cache:
+                cache[("learned", path)] = LearnedNseDetector(path or None)
+            return cache[("learned", path)]
+        if kind != "onnx" or not sep or not path:
+            raise UserError(f"nse backend must be 'classical', 'learned', 'learned:PATH' or 'onnx:PATH', "
+                            f"not {s.backend!r}")
+        key = (path, tuple(s.onnx_classes), s.onnx_score_threshold, s.onnx_objectness)
         if key not in cache:
             cache[key] = OnnxNseDetector(path, tuple(s.onnx_classes), s.onnx_score_threshold,
                                          objectness=s.onnx_objectness)
@@ -224,6 +233,9 @@ class NseStage(Stage):
             raise UserError(f"the roof mask is {roof.shape[1]}x{roof.shape[0]}, the image "
                             f"{img.shape[1]}x{img.shape[0]}")
         model = self.model_of(s)
+        if isinstance(model, LearnedNseDetector):
+            found = model.predict_mask(img, m_per_px, s.min_area_m2) & roof
+            return found if valid is None else found & np.asarray(valid, bool)
         if model is not None:
             found = model.predict_mask(img) & roof
             return found if valid is None else found & np.asarray(valid, bool)

@@ -30,14 +30,17 @@ from uvrsab_gcs.overlay_legend import tinted, with_legend
 from uvrsab_gcs.settings_fields import setting
 from uvrsab_gcs.stages import Figure, Stage, StageOutput, make_settings
 
-from .backends import OnnxRoofModel, clahe, tta_average, undistort_maps
+from uvrsab_gcs.models import LEARNED_MODEL
+
+from .backends import LearnedRoofModel, OnnxRoofModel, clahe, tta_average, undistort_maps
 from .classical import classical_probability, fill_small_holes
 
 
 @dataclass
 class RoofMaskSettings:
-    backend: str = setting("classical", "classical (GrabCut seeded by the site), or onnx:PATH (a LEDNet-style roof "
-                           "segmenter)", choices=("classical", "onnx:PATH"))
+    backend: str = setting("classical", "classical (GrabCut seeded by the site), learned (the shipped U-Net; "
+                           "learned:PATH another of its kind), or onnx:PATH (a LEDNet-style roof segmenter)",
+                           choices=("classical", "learned", "learned:PATH", "onnx:PATH"))
     tta: bool = setting(False, "test-time augmentation: 4 rotations x 2 flips averaged (8x the CPU time)")
     tta_threads: int = setting(2, "threads for the 8 augmented views (the same answer; about half the wall time "
                                "on 2 cores)", minimum=1, maximum=64)
@@ -152,12 +155,18 @@ class RoofMaskStage(Stage):
         raise TypeError(f"settings must be RoofMaskSettings, a dict or None, not {type(settings).__name__}")
 
     def backend_of(self, s: RoofMaskSettings):
-        """None for the classical backend, else the (cached) ONNX model."""
+        """None for the classical backend, else the (cached) learned or ONNX model."""
         if s.backend == "classical":
             return None
         kind, sep, path = s.backend.partition(":")
+        if kind == "learned" and (not sep or path):
+            cache = self.__dict__.setdefault("_models", {})
+            key = ("learned", path, s.work_px)
+            if key not in cache:
+                cache[key] = LearnedRoofModel(path or LEARNED_MODEL, s.work_px)
+            return cache[key]
         if kind != "onnx" or not sep or not path:
-            raise UserError(f"backend must be 'classical' or 'onnx:PATH', not {s.backend!r}")
+            raise UserError(f"backend must be 'classical', 'learned', 'learned:PATH' or 'onnx:PATH', not {s.backend!r}")
         key = (path, s.onnx_input_size_px, tuple(s.onnx_mean), tuple(s.onnx_std), s.onnx_output,
                s.onnx_roof_channel, s.onnx_layout)
         cache = self.__dict__.setdefault("_models", {})
@@ -185,7 +194,7 @@ class RoofMaskStage(Stage):
                 prior = cv2.remap(np.asarray(prior).astype(np.uint8), *maps[0], cv2.INTER_NEAREST) > 0
             if exclude is not None:
                 exclude = cv2.remap(np.asarray(exclude).astype(np.uint8), *maps[0], cv2.INTER_NEAREST) > 0
-        if s.clahe:
+        if s.clahe and not isinstance(model, LearnedRoofModel):  # the U-Net learned on images as they come
             img = clahe(img)
         if prior is not None:
             prior = np.asarray(prior) > 0

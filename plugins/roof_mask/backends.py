@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 
 from uvrsab_gcs.errors import UserError
-from uvrsab_gcs.models import image_tensor, open_onnx_session
+from uvrsab_gcs.models import LearnedSegmenter, image_tensor, open_onnx_session
 from uvrsab_gcs.undistort import redistort_maps
 from uvrsab_gcs.undistort import undistort_maps as frame_to_pinhole_maps
 
@@ -144,3 +144,18 @@ class OnnxRoofModel:
             return v if self.output == "probability" else 1.0 / (1.0 + np.exp(-v))
         e = np.exp(chans - chans.max(axis=0, keepdims=True))
         return e[self.roof_channel] / e.sum(axis=0)
+
+
+class LearnedRoofModel:
+    """The shipped U-Net (``uvrsab_gcs.models.LearnedSegmenter``) as a roof segmenter: the roof's
+    probability is that of roof plus that of a rooftop object (an object stands on the roof, and
+    the roof's area and outline include it), on the image scaled to ``work_px`` at the most."""
+
+    def __init__(self, path, work_px: int = 640):
+        self.model = LearnedSegmenter(path)
+        self.work_px = int(work_px)
+        self.name = self.model.name
+
+    def probability(self, image_bgr: np.ndarray) -> np.ndarray:
+        p = self.model.probabilities(image_bgr, self.work_px)
+        return np.clip(p[1] + p[2], 0.0, 1.0)
