@@ -132,3 +132,37 @@ def test_tolerance_is_what_the_attitude_and_gps_allow_at_the_height():
     # across lanes flown the other way, the mount's unknown rotation counts twice
     turned = tolerance_m(s, 190.0, 0.0, 180.0)
     assert turned - high == pytest.approx(2 * 190 * math.tan(math.radians(s.mount_max_deg)))
+
+
+def test_the_stage_picks_the_survey_adjustment_and_keeps_its_json_names(tmp_path):
+    """A survey dataset (camera.json, GPS, 150 m above take-off, gimbal yaw): ``method`` auto
+    places it by the adjustment; mosaic.json keeps its names and each frame's 2x3
+    canvas_from_frame, and adds the homography (canvas_from_frame_h)."""
+    import dataclasses
+
+    from uvrsab_gcs.camera import load_camera
+    from uvrsab_gcs.dataset import FlightDataset
+    from uvrsab_gcs.stages import run_stages
+
+    frames, priors, truth = survey(seed=2, lanes=2, per_lane=6)
+    ds = FlightDataset.create(tmp_path / "ds", capture={"mode": "roof"})
+    cam = dataclasses.asdict(load_camera(None))
+    cam.update(K=priors.K.tolist(), frame_width_px=SIZE_PX[0], frame_height_px=SIZE_PX[1])
+    ds.write_json("camera.json", cam)
+    poses = [{"east_m": float(e), "north_m": float(n), "up_m": float(h), "alt_rel_m": float(h), "yaw_deg": float(y),
+              "gimbal_yaw_deg": float(y), "gimbal_pitch_deg": -90.0, "has_position": True}
+             for (e, n, h), y in zip(priors.enu_m, priors.yaw_deg)]
+    ds.write_frames([(f"f_{k:03d}.png", img) for k, img in enumerate(frames)], poses=poses)
+    entry = run_stages(ds, ["stitch"])["stages"]["stitch"]
+    assert entry["status"] == "ok", entry.get("error")
+    info = ds.read_json("stitch/mosaic.json")
+    assert info["anchored"] and info["frames_used"] == len(frames) and info["frames_left_out"] == []
+    assert any("gimbal mount" in note for note in info["notes"]), info["notes"]
+    row = info["frames"][4]
+    assert len(row["canvas_from_frame"]) == 2 and len(row["canvas_from_frame_h"]) == 3
+    # the frame centre through its homography and enu_from_canvas lands on the true ground point
+    H, A = np.asarray(row["canvas_from_frame_h"]), np.asarray(info["enu_from_canvas"])
+    q = H @ [SIZE_PX[0] / 2, SIZE_PX[1] / 2, 1.0]
+    east, north = A @ [q[0] / q[2], q[1] / q[2], 1.0]
+    assert math.hypot(east - truth[4][0], north - truth[4][1]) < 3.0  # the GPS bias (about 1.4 m) stays
+    assert entry["figures"]["placement_ms"]["value"] is not None

@@ -70,7 +70,10 @@ class SurveyPriors:
     pitch_deg: np.ndarray
     roll_deg: np.ndarray
     K: np.ndarray
-    yaw_sigma_deg: float | None = None  # None: the settings' (a yaw from the images is looser)
+    # None: the settings' sigmas; priors from the chain (no attitude logged) are looser
+    yaw_sigma_deg: float | None = None
+    attitude_sigma_deg: float | None = None
+    height_sigma_m: float | None = None
 
     def headings_deg(self) -> np.ndarray:
         """Where each frame's image up points on the ground (clockwise from north): the yaw of a
@@ -216,11 +219,12 @@ def neighbour_pairs(G: np.ndarray, size_px, s: SurveySettings) -> list[tuple[int
     return sorted(keep)
 
 
-def tolerance_m(s: SurveySettings, height_m: float, yaw_i_deg: float, yaw_j_deg: float) -> float:
+def tolerance_m(s: SurveySettings, height_m: float, yaw_i_deg: float, yaw_j_deg: float,
+                attitude_sigma_deg: float | None = None) -> float:
     """How far a match may move frame j's centre from the telemetry's prediction, in metres on
     the ground: three sigmas of the relative GPS and both frames' attitude at this height, plus
     the mount's unknown rotation seen from the two headings (2 h tan(mount) |sin(dyaw / 2)|)."""
-    att = height_m * math.tan(math.radians(s.attitude_sigma_deg))
+    att = height_m * math.tan(math.radians(attitude_sigma_deg or s.attitude_sigma_deg))
     yaw_turn = abs(math.sin(math.radians(yaw_i_deg - yaw_j_deg) / 2))
     mount = 2 * height_m * math.tan(math.radians(s.mount_max_deg)) * yaw_turn
     return 3.0 * math.sqrt(2 * s.gps_relative_sigma_m ** 2 + 2 * att ** 2) + mount
@@ -309,7 +313,7 @@ def match_pair(feats: list[WorkFrame], scale: float, G: np.ndarray, priors: Surv
     gm = to_ground(G[i][None], measured[None])[0]
     gp = to_ground(G[i][None], predicted[None])[0]
     headings = priors.headings_deg() if headings is None else headings
-    tol = tolerance_m(s, float(priors.enu_m[i, 2]), headings[i], headings[j])
+    tol = tolerance_m(s, float(priors.enu_m[i, 2]), headings[i], headings[j], priors.attitude_sigma_deg)
     if np.linalg.norm(gm - gp) > tol:
         return None, f"lands {np.linalg.norm(gm - gp):.1f} m from the telemetry's prediction (allowed {tol:.1f} m)"
     pi, pj = _subsample(pi / scale, pj / scale, s.points_per_pair, rng)
@@ -333,9 +337,10 @@ class Problem:
         K = cams.p.K
         self.gsd0 = cams.p.enu_m[:, 2] / K[0, 0]
         yaw_sig = cams.p.yaw_sigma_deg or s.yaw_sigma_deg
-        att = np.radians([s.attitude_sigma_deg, s.attitude_sigma_deg, yaw_sig])
+        att_sig = cams.p.attitude_sigma_deg or s.attitude_sigma_deg
+        att = np.radians([att_sig, att_sig, yaw_sig])
         # the per-frame rotation is about the camera axes: x (right), y (down), z (optical: the yaw)
-        self.prior_sigma = np.r_[s.gps_sigma_m, s.gps_sigma_m, s.height_sigma_m, att]
+        self.prior_sigma = np.r_[s.gps_sigma_m, s.gps_sigma_m, cams.p.height_sigma_m or s.height_sigma_m, att]
         self.global_sigma = np.r_[s.focal_sigma, np.radians([s.mount_max_deg / 2] * 2 + [yaw_sig])]
         self.frames = np.unique(np.r_[self.fi, self.fj]) if free is None else free
         self.free = np.zeros(cams.n, bool)
@@ -508,37 +513,71 @@ def _result(cams: Cameras, x, pairs, comps, breaks, rms, notes, size_px, timing)
         timing_s=timing, params=x)
 
 
+def _subset(priors: SurveyPriors, frames: list[int]) -> SurveyPriors:
+    return SurveyPriors(priors.enu_m[frames], priors.yaw_deg[frames], priors.pitch_deg[frames],
+                        priors.roll_deg[frames], priors.K, priors.yaw_sigma_deg, priors.attitude_sigma_deg,
+                        priors.height_sigma_m)
+
+
 def place_new_frame(cams: Cameras, x: np.ndarray, feats: list[WorkFrame], scale: float, size_px, k: int,
                     placed: list[int], s: SurveySettings, rng=None) -> tuple[np.ndarray, int]:
-    """Live placement of frame ``k``: matched to its placed neighbours (by the predicted
-    footprints), its six corrections solved with the globals and the others fixed. Returns the
-    updated parameters and the number of matches."""
+    """Live placement of frame ``k``: matched to its two best-overlapping placed neighbours (by the
+    predicted footprints), its six corrections solved with the globals and the others fixed (a
+    problem of those frames only). Returns the updated parameters and the number of matches."""
     from scipy.optimize import least_squares
 
     rng = rng or np.random.default_rng(0)
+    P, NG = Cameras.PER_FRAME, Cameras.GLOBALS
     G = cams.ground_homographies(x)
     fp = footprints(G[[k] + placed], size_px).astype(np.float32)
     shares = [cv2.intersectConvexConvex(fp[0], f)[0] / max(abs(cv2.contourArea(fp[0])), 1e-9) for f in fp[1:]]
     order = [placed[q] for q in np.argsort(shares)[::-1][:2] if shares[q] >= s.overlap_min]
+    sub = order + [k]
+    sub_cams = Cameras(_subset(cams.p, sub))
+    xs = np.r_[x[:NG], np.concatenate([x[NG + P * q:NG + P * q + P] for q in sub])]
+    Gs = sub_cams.ground_homographies(xs)
     pairs = []
-    for i in order:
-        m, _ = match_pair(feats, scale, G, cams.p, size_px, s, i, k, rng)
+    for a in range(len(order)):
+        m, _ = match_pair([feats[q] for q in sub], scale, Gs, sub_cams.p, size_px, s, a, len(order), rng)
         if m is not None:
             pairs.append(m)
     if not pairs:
         return x, 0
-    prob = Problem(cams, pairs, s, free=np.array([k]))
-    cols = Cameras.GLOBALS + Cameras.PER_FRAME * k + np.arange(Cameras.PER_FRAME)
+    prob = Problem(sub_cams, pairs, s, free=np.array([len(order)]))
+    cols = NG + P * len(order) + np.arange(P)
 
-    def fun(xs):
-        y = x.copy()
-        y[cols] = xs
+    def fun(v):
+        y = xs.copy()
+        y[cols] = v
         return prob.residuals(y)
 
-    res = least_squares(fun, x[cols], method="trf", loss="soft_l1", f_scale=3.0, max_nfev=20)
+    res = least_squares(fun, xs[cols], method="trf", loss="soft_l1", f_scale=3.0, max_nfev=20)
     out = x.copy()
-    out[cols] = res.x
+    out[NG + P * k:NG + P * k + P] = res.x
     return out, len(pairs)
+
+
+def measure_placement_ms(res: SurveyResult, priors: SurveyPriors, greys: list[np.ndarray], scale: float, size_px,
+                         s: SurveySettings, count: int = 10) -> list[float]:
+    """CPU milliseconds to place a new frame live (``place_new_frame``: its features, the matches
+    to its placed neighbours, its own solve), for up to ``count`` frames of the mosaic, each placed
+    as if it had just arrived after the frames before it."""
+    cams = Cameras(priors)
+    main = sorted(res.components[0])
+    picks = main[len(main) // 4:: max(1, len(main) // (2 * count))][:count]
+    feats: list[WorkFrame | None] = [None] * cams.n
+    out = []
+    for k in picks:
+        placed = [q for q in main if q < k][-40:]
+        for q in placed:
+            feats[q] = feats[q] or WorkFrame(greys[q], s)
+        x = res.params.copy()
+        x[Cameras.GLOBALS + Cameras.PER_FRAME * k:][:Cameras.PER_FRAME] = 0.0  # the new frame: its log only
+        t0 = time.process_time()
+        feats[k] = WorkFrame(greys[k], s)
+        place_new_frame(cams, x, feats, scale, size_px, k, placed, s)
+        out.append(1000 * (time.process_time() - t0))
+    return out
 
 
 # ---------------------------------------------------------------------------------------------
@@ -565,7 +604,8 @@ def priors_from_poses(poses: list, K: np.ndarray | None, min_height_m: float) ->
 
 
 def priors_from_chain(transforms: list, components: list[list[int]], fixes_en: list, K: np.ndarray,
-                      size_px, yaw_sigma_deg: float = 5.0) -> SurveyPriors | None:
+                      size_px, yaw_sigma_deg: float = 5.0, attitude_sigma_deg: float = 3.0,
+                      height_sigma_pct: float = 3.0) -> SurveyPriors | None:
     """Priors for a log without attitude or height: each chain component (similarities in its own
     pixels) fitted to its GPS fixes (Umeyama) gives each frame's image direction (its yaw) and the
     metres per pixel (its height above the ground: GSD times the focal length, nadir assumed).
@@ -597,27 +637,6 @@ def priors_from_chain(transforms: list, components: list[list[int]], fixes_en: l
         q = ok[np.argmin(np.abs(ok - k))]
         yaw[k], height[k] = yaw[q], height[q]
     enu = np.array([[f[0], f[1], hk] for f, hk in zip(fixes_en, height)])
-    return SurveyPriors(enu, yaw, np.full(n, -90.0), np.zeros(n), K, yaw_sigma_deg=yaw_sigma_deg)
-
-
-def measure_placement_ms(res: SurveyResult, priors: SurveyPriors, greys: list[np.ndarray], scale: float, size_px,
-                         s: SurveySettings, count: int = 10) -> list[float]:
-    """Milliseconds to place a new frame live (``place_new_frame``: its features, the matches to
-    its placed neighbours, its own solve), for up to ``count`` frames of the mosaic, each placed as
-    if it had just arrived after the frames before it."""
-    cams = Cameras(priors)
-    main = sorted(res.components[0])
-    picks = main[len(main) // 4:: max(1, len(main) // (2 * count))][:count]
-    feats: list[WorkFrame | None] = [None] * cams.n
-    out = []
-    for k in picks:
-        placed = [q for q in main if q < k][-12:]
-        for q in placed:
-            feats[q] = feats[q] or WorkFrame(greys[q], s)
-        x = res.params.copy()
-        x[Cameras.GLOBALS + Cameras.PER_FRAME * k:][:Cameras.PER_FRAME] = 0.0  # the new frame: its log only
-        t0 = time.perf_counter()
-        feats[k] = WorkFrame(greys[k], s)
-        place_new_frame(cams, x, feats, scale, size_px, k, placed, s)
-        out.append(1000 * (time.perf_counter() - t0))
-    return out
+    return SurveyPriors(enu, yaw, np.full(n, -90.0), np.zeros(n), K, yaw_sigma_deg=yaw_sigma_deg,
+                        attitude_sigma_deg=attitude_sigma_deg,
+                        height_sigma_m=float(np.median(height)) * height_sigma_pct / 100.0)
