@@ -30,12 +30,14 @@ from plugins.roof_mask import RoofMaskStage  # noqa: E402
 from plugins.roof_mask.train_learned import HELD_OUT_SEED0  # noqa: E402
 from simlogs.labels import NSE, OTHER, labelled_sample  # noqa: E402
 from uvrsab_gcs.errors import UserError  # noqa: E402
+from uvrsab_gcs.image_masks import component_at  # noqa: E402
 
-BACKENDS = ("classical", "learned")
+BACKENDS = ["classical", "learned"]
 RID_NSE_CLASSES = (0, 3, 4, 7)  # pv module, ladder, chimney, unknown
 
 
 def roof_iou(stage: RoofMaskStage, img, truth, backend: str) -> float:
+    cv2.setRNGSeed(0)  # GrabCut's k-means start, as bench_roof_area
     try:
         mask = stage.roof_mask_image(img, {"backend": backend, "use_site": False})
     except UserError:
@@ -65,7 +67,8 @@ def rid_cases(root: Path):
         img = cv2.imread(str(p), cv2.IMREAD_COLOR)
         outline = cv2.imread(str(root / "roof_outlines" / p.name), cv2.IMREAD_GRAYSCALE) == 0
         labels = cv2.imread(str(root / "superstructure_masks" / p.name), cv2.IMREAD_GRAYSCALE)
-        yield img, outline, outline, np.isin(labels, RID_NSE_CLASSES) & outline, 0.1
+        # the roof scored is the one at the image centre (as bench_roof_area); NSE inside the whole outline
+        yield img, component_at(outline), outline, np.isin(labels, RID_NSE_CLASSES) & outline, 0.1
 
 
 def score_split(cases, roof_stage, nse_stage) -> dict:
@@ -106,9 +109,10 @@ def speed(roof_stage, nse_stage, repeats: int = 3) -> dict:
             nse_stage.detect(s.image_bgr, roof, {"backend": b}, m_per_px=0.02)
             times_n.append(time.perf_counter() - t)
         out[b] = {"roof_s": round(float(np.median(times_r)), 3), "nse_s": round(float(np.median(times_n)), 3)}
-    t = time.perf_counter()
-    roof_stage.segment_image(s.image_bgr, {"backend": "learned", "use_site": False, "tta": True})
-    out["learned"]["roof_tta_s"] = round(time.perf_counter() - t, 3)
+    if "learned" in out:
+        t = time.perf_counter()
+        roof_stage.segment_image(s.image_bgr, {"backend": "learned", "use_site": False, "tta": True})
+        out["learned"]["roof_tta_s"] = round(time.perf_counter() - t, 3)
     return out
 
 
@@ -118,7 +122,9 @@ def main(argv=None) -> int:
     ap.add_argument("--size-px", type=int, default=320)
     ap.add_argument("--rid", type=Path, default=Path(__file__).resolve().parents[2] / "shared" / "data" / "rid")
     ap.add_argument("--no-speed", action="store_true")
+    ap.add_argument("--backends", default=",".join(BACKENDS), help="comma-separated, of classical, learned")
     a = ap.parse_args(argv)
+    BACKENDS[:] = a.backends.split(",")
     roof_stage, nse_stage = RoofMaskStage(), NseStage()
     report = {"synthetic_held_out": score_split(synthetic_cases(a.synthetic, a.size_px), roof_stage, nse_stage)}
     report["synthetic_held_out"]["seeds"] = [HELD_OUT_SEED0, HELD_OUT_SEED0 + a.synthetic - 1]

@@ -9,7 +9,9 @@ metal; what is randomised is what changes between roofs and flights:
 
 * the scale, 0.02 to 0.3 m per pixel (log-uniform), and the view: nadir, or oblique (the facade
   swept between the footprint and the roof displaced by the tilt, then a keystone warp);
-* footprints (rectangle, L, T, U; turned), one to four buildings, the main one under the centre;
+* footprints (rectangle, L, T, U; turned), one building or a street of them, the main one under
+  the centre; a ground that looks like roof in places (roads with sidewalks and lane marks, yards
+  and drives of concrete, gravel or tile-red paving, garden beds, cars);
   flat roofs (parapet or not) or gable roofs (two faces lit differently), roof colours and
   materials;
 * rooftop objects of each kind in several layouts (solar arrays in rows and columns, framed or not,
@@ -227,7 +229,7 @@ def _scene_buildings(rng, extent_m: float):
     size = float(np.clip(extent_m * rng.uniform(0.35, 1.3), 5.0, 60.0))
     main = affinity.translate(_footprint(rng, size), *rng.uniform(-0.1, 0.1, 2) * extent_m)
     out = [main]
-    for _ in range(int(rng.integers(0, 4))):
+    for _ in range(int(rng.integers(0, 4 + int(extent_m / 8)))):
         fp = _footprint(rng, float(np.clip(extent_m * rng.uniform(0.2, 0.8), 4.0, 50.0)))
         fp = affinity.translate(fp, *rng.uniform(-0.8, 0.8, 2) * extent_m)
         if all(not fp.buffer(1.0).intersects(o) for o in out):
@@ -241,6 +243,50 @@ def _ground(rng, mpp, shape) -> np.ndarray:
         col = rng.uniform([0.3, 0.25, 0.15], [0.6, 0.5, 0.35]).astype(np.float32)
         return col * (1 + _noise_field(rng, shape, 2.0 / mpp, 0.15)[..., None])
     return _texture(rng, kind, mpp, shape, None if rng.random() < 0.7 else rng.uniform(0.2, 0.6, 3))
+
+
+def _ground_clutter(rng, img, mpp, origin, shape, extent):
+    """What a real ground holds that looks like roof (all label ``other``): roads with their
+    sidewalks and lane marks, paved yards, driveways and terraces of concrete, gravel or tile-red
+    paving, garden beds, cars."""
+    def rect(c, length, width, ang):
+        return affinity.translate(affinity.rotate(box(-length / 2, -width / 2, length / 2, width / 2), ang,
+                                                  origin=(0, 0)), *c)
+
+    def paint(poly, tex):
+        m = _fill(shape, poly, origin, mpp)
+        img[m] = tex[m]
+        return m
+
+    for _ in range(int(rng.poisson(0.4 + extent / 40))):  # roads
+        c, ang, width = rng.uniform(-0.5, 0.5, 2) * extent, rng.uniform(0, 180), rng.uniform(4, 10)
+        walk = rng.uniform(1.2, 3.0)
+        paint(rect(c, 4 * extent, width + 2 * walk, ang), _texture(rng, "paving", mpp, shape))
+        paint(rect(c, 4 * extent, width, ang), _texture(rng, "asphalt", mpp, shape, rng.uniform(0.2, 0.45) * np.ones(3)))
+        if rng.random() < 0.6:
+            dash = unary_union([rect(c + np.array([np.cos(np.radians(ang)), np.sin(np.radians(ang))]) * t, 3.0, 0.15, ang)
+                                for t in np.arange(-2 * extent, 2 * extent, 6.0)])
+            img[_fill(shape, dash, origin, mpp)] = rng.choice([[0.9, 0.9, 0.88], [0.85, 0.75, 0.3]])
+    for _ in range(int(rng.poisson(1 + extent / 12))):  # yards, drives, terraces, beds
+        c = rng.uniform(-0.6, 0.6, 2) * extent
+        poly = rect(c, rng.uniform(2, 15), rng.uniform(2, 10), rng.uniform(0, 180))
+        kind = rng.choice(["paving", "roof_concrete", "gravel", "roof_tiles", "soil", "grass"])
+        if kind == "gravel":
+            tex = np.full((*shape, 3), rng.uniform(0.45, 0.8), np.float32) * (1 + _noise_field(
+                rng, shape, max(1.0, 0.03 / mpp), 0.12)[..., None])
+        elif kind == "soil":
+            tex = rng.uniform([0.3, 0.22, 0.12], [0.55, 0.45, 0.3]).astype(np.float32) * (
+                1 + _noise_field(rng, shape, 0.5 / mpp, 0.2)[..., None])
+        else:
+            tex = _texture(rng, kind, mpp, shape, None if rng.random() < 0.6 else rng.uniform(0.25, 0.8, 3))
+        paint(poly, tex)
+    for _ in range(int(rng.poisson(extent / 8))):  # cars
+        c = rng.uniform(-0.6, 0.6, 2) * extent
+        ang = rng.uniform(0, 180)
+        col = rng.uniform(0.05, 0.95, 3) if rng.random() < 0.4 else np.full(3, rng.choice([0.08, 0.5, 0.9]))
+        img[_fill(shape, rect(c, 4.4, 1.8, ang), origin, mpp)] = col
+        glass = rect(c + 0.5 * np.array([np.cos(np.radians(ang)), np.sin(np.radians(ang))]), 1.4, 1.5, ang)
+        img[_fill(shape, glass, origin, mpp)] = 0.12
 
 
 def _camera(rng, img: np.ndarray, mpp: float) -> np.ndarray:
@@ -285,6 +331,7 @@ def labelled_sample(seed: int, size_px: tuple[int, int] = (256, 256), m_per_px: 
         ang = rng.uniform(0, 2 * np.pi)
         tilt_px = np.array([np.cos(ang), np.sin(ang)]) * np.tan(np.radians(rng.uniform(15, 45)))
     extent = max(W, H) * mpp
+    _ground_clutter(rng, img, mpp, origin, shape, extent)
     buildings = _scene_buildings(rng, extent)
     for k, fp in enumerate(buildings):
         height = rng.uniform(3, 20)

@@ -191,7 +191,7 @@ def test_onnx_not_a_model(stage, tmp_path):
     junk.write_bytes(b"not a model")
     with pytest.raises(UserError, match="not a loadable ONNX model"):
         stage.segment_image(synthetic_roof()[0], {"backend": f"onnx:{junk}"})
-    with pytest.raises(UserError, match="backend: must be one of classical, onnx:PATH"):
+    with pytest.raises(UserError, match="backend: must be one of classical, learned, learned:PATH, onnx:PATH"):
         stage.segment_image(synthetic_roof()[0], {"backend": "lednet"})
 
 

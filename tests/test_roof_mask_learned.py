@@ -121,3 +121,16 @@ def test_the_training_command_builds_a_model_the_backend_loads(tmp_path):
     p = LearnedSegmenter(out).probabilities(np.zeros((50, 70, 3), np.uint8))
     assert p.shape == (3, 50, 70) and np.allclose(p.sum(0), 1.0, atol=1e-4)
     assert json.loads(out.with_suffix(".json").read_text())["steps"] == 2
+
+
+@shipped
+def test_the_nse_stage_runs_learned_and_says_so(tmp_path):
+    from tests.test_nse_objects import _dataset_with_mosaic
+    from uvrsab_gcs.artefacts import NseObjects
+    from uvrsab_gcs.stages import run_stages
+
+    ds = _dataset_with_mosaic(tmp_path)
+    res = run_stages(ds, ["nse"], stages={"nse": NseStage()}, settings={"nse": {"backend": "learned"}})["stages"]["nse"]
+    assert res["status"] == "ok", res.get("error")
+    assert res["figures"]["backend"]["value"] == "learned" and NseObjects.load(ds).backend == "learned"
+    assert res["settings"]["backend"] == "learned"

@@ -115,7 +115,7 @@ def train(seed: int, samples: int, steps: int, size_px: int, crop_px: int, batch
         loss.backward()
         opt.step()
         sched.step()
-        if step % 100 == 0 or step == steps - 1:
+        if step % 25 == 0 or step == steps - 1:
             log(f"step {step} loss {loss.item():.3f} ({time.time() - t0:.0f} s)")
     t_train = time.time() - t0 - t_data
     info = export(net, out)
@@ -143,12 +143,12 @@ def export(net, out: Path) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--samples", type=int, default=800)
-    ap.add_argument("--steps", type=int, default=1200)
+    ap.add_argument("--samples", type=int, default=1200)
+    ap.add_argument("--steps", type=int, default=2500)
     ap.add_argument("--size-px", type=int, default=160)
     ap.add_argument("--crop-px", type=int, default=96)
     ap.add_argument("--batch", type=int, default=8)
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", type=Path, default=LEARNED_MODEL)
     a = ap.parse_args(argv)
     info = train(a.seed, a.samples, a.steps, a.size_px, a.crop_px, a.batch, a.threads, a.out)
