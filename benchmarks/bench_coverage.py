@@ -184,7 +184,7 @@ def run_flight(case: dict, work: str, opts: dict) -> dict:
     steps = [
         ("render", uv + ["sim", "flight", "--site", str(d / "exact.geojson"), "--mode", mode, "-b", PAIR[0], "-b",
                          PAIR[1], "--mission", str(d / "mission.json"), "--out", str(d / "flight"), "--fps", str(fps),
-                         "--resolution", f"{opts['width_px']}x{opts['height_px']}", "--noise", "field",
+                         "--resolution", f"{opts['width_px']}x{opts['height_px']}", "--noise", opts.get("noise", "field"),
                          "--seed", str(case["seed"])] + (["--no-shadows"] if opts["no_shadows"] else [])),
         ("ingest", uv + ["ingest", "--video", str(d / "flight/video.mp4"), "--log", str(d / "flight/flight.tlog"),
                          "--mission", str(d / "flight/mission.json"), "--camera", str(d / "flight/camera.json"),
@@ -210,6 +210,28 @@ def run_flight(case: dict, work: str, opts: dict) -> dict:
     record["wall_s"] = walls
     if not opts["keep"]:
         shutil.rmtree(d, ignore_errors=True)
+    return record
+
+
+def reanalyze_flight(case: dict, work: str, opts: dict) -> dict:
+    """Re-run ``opts["restage"]`` (forced) on a flight kept by an earlier ``--keep`` run (its
+    ``ds`` folder under ``work``), then read its record as ``run_flight`` does; a flight that was
+    not kept, or whose earlier run failed before the analysis, is ``not run``."""
+    from uvrsab_gcs.dataset import FlightDataset
+    from uvrsab_gcs.stages import discover_stages, run_stages
+
+    d = Path(work) / case["name"]
+    if not (d / "ds" / "results.json").exists() or not (d / "flight" / "truth.json").exists():
+        return {"case": case, "status": "not run", "error": f"no kept flight at {d}"}
+    t0 = time.perf_counter()
+    installed, _ = discover_stages()
+    names = [n for n in opts["restage"] if n in installed]
+    try:
+        run_stages(FlightDataset(d / "ds"), names, stages={n: installed[n] for n in names}, force=True)
+        record = flight_record(case, d)
+    except Exception as exc:  # a stage that crashes is a failed flight, with why
+        return {"case": case, "status": "failed", "step": "reanalyze", "error": f"{type(exc).__name__}: {exc}"[:600]}
+    record["wall_s"] = {"reanalyze": round(time.perf_counter() - t0, 1)}
     return record
 
 
@@ -545,9 +567,22 @@ def parse_args(argv=None):
     ap.add_argument("--flight-timeout-s", type=float, default=900.0, help="each step of a flight at most this long")
     ap.add_argument("--json", type=Path, help="write the records and statistics here (rewritten after each flight)")
     ap.add_argument("--keep", type=Path, help="keep each flight's folder here (default: a temporary folder, removed)")
+    ap.add_argument("--noise", default="field",
+                    help="the simulator's noise: field (default), default, none, or a JSON file of NoiseModel fields "
+                         "(an ablation: a field term or group turned off)")
+    ap.add_argument("--reanalyze", type=Path,
+                    help="fly nothing: re-run the stages in --restage (forced, with the code as it is now) on the "
+                         "flights kept in this folder by an earlier --keep run of the same --seed and --flights, "
+                         "and compare them again (the stages before them are not re-run)")
+    ap.add_argument("--restage", nargs="+", default=["roof_area", "roof_layout"],
+                    help="--reanalyze: the stages re-run (default: roof_area roof_layout)")
     args = ap.parse_args(argv)
     if args.flights < 1:
         ap.error("--flights must be at least 1")
+    if args.noise not in ("field", "default", "none") and not Path(args.noise).is_file():
+        ap.error(f"--noise takes field, default, none or a JSON file; {args.noise!r} is none of these")
+    if args.reanalyze is not None and not args.reanalyze.is_dir():
+        ap.error(f"--reanalyze: {args.reanalyze} is not a folder")
     try:
         args.width_px, args.height_px = (int(x) for x in args.resolution.lower().split("x"))
     except ValueError:
@@ -564,6 +599,8 @@ def main(argv=None) -> int:
     fps = {m: args.fps or default_fps_hz(m) for m in MODES}
     opts = {"width_px": args.width_px, "height_px": args.height_px, "video_fps": fps, "no_shadows": args.no_shadows,
             "flight_timeout_s": args.flight_timeout_s, "keep": args.keep is not None,
+            "noise": str(Path(args.noise).resolve()) if Path(args.noise).is_file() else args.noise,
+            "reanalyze": str(args.reanalyze) if args.reanalyze else None, "restage": list(args.restage),
             "deadline_unix": t_start + args.budget_s if args.budget_s > 0 else math.inf,
             "stop_unix": t_start + args.stop_s if args.stop_s > 0 else math.inf}
     cases = [draw_case(m, i, args.seed) for i in range(args.flights) for m in args.modes]
@@ -572,14 +609,15 @@ def main(argv=None) -> int:
                            "jobs": args.jobs, "resolution": args.resolution, "video_fps": fps,
                            "ingest_fps": {m: ingest_rate_hz(m, fps[m]) for m in MODES},
                            "shadows": not args.no_shadows, "budget_s": args.budget_s, "stop_s": args.stop_s,
-                           "noise": "field"}}
+                           "noise": args.noise, "reanalyze": str(args.reanalyze) if args.reanalyze else None}}
     print(f"bench_coverage: {args.flights} field flights per mode ({', '.join(args.modes)}), seed {args.seed}, "
           f"{args.resolution}, video {', '.join(f'{m} {fps[m]:g}' for m in args.modes)} frames/s, jobs {args.jobs}, "
           f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs, work {work}")
     print(f"sfm: {header['sfm']}", flush=True)
     records: list[dict] = []
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        futures = [pool.submit(run_flight, c, str(work), opts) for c in cases]
+        job = reanalyze_flight if args.reanalyze else run_flight
+        futures = [pool.submit(job, c, str(args.reanalyze or work), opts) for c in cases]
         for fut, case in zip(futures, cases):
             try:
                 rec = fut.result()
@@ -616,7 +654,7 @@ def main(argv=None) -> int:
         write_json_atomic(args.json, {**header, "wall_s": wall, "counts": counts, "records": records,
                                       "summary": stats})
         print(f"wrote {args.json}")
-    if args.keep is None:
+    if args.keep is None and not args.reanalyze:
         shutil.rmtree(work, ignore_errors=True)
     return 0
 

@@ -29,10 +29,12 @@ frames' roofs apart.
 
 from __future__ import annotations
 
+import numpy as np
+
 from uvrsab_gcs.artefacts.camera_refined import CameraRefined
 from uvrsab_gcs.artefacts.mosaic import Mosaic
 from uvrsab_gcs.artefacts.point_cloud import SfmCloud as SfmPoints
-from uvrsab_gcs.artefacts.reconstruction import SfmCameras
+from uvrsab_gcs.artefacts.reconstruction import SfmCameras, SfmScale
 from uvrsab_gcs.artefacts.roof_areas import RoofAreas, RoofPlan
 from uvrsab_gcs.errors import UserError
 from uvrsab_gcs.stages import Stage, StageOutput
@@ -51,7 +53,7 @@ MASK_STAGE = "roof_mask"
 class RoofAreaStage(Stage):
     name = "roof_area"
     description = "roof area (C (D/f)^2 and perspective back-projection), plan polygon and shape class"
-    version = "8"
+    version = "9"  # 9: sfm camera centres with the log attitude; the area fused on the roof plane; 1 sigma of every source
     reads = ("masks/roof_mask", "frames.json", "poses.json", "camera.json")
     optional_reads = (SfmPoints.FILE, SfmCameras.FILE, CameraRefined.FILE, "frames", Mosaic.ROOF_MASK, Mosaic.FILE)
     writes = (RoofAreas.FILE, RoofPlan.FILE)
@@ -104,12 +106,56 @@ def read_context(ds, s: RoofAreaSettings) -> tuple[RoofContext, list]:
                         "altitude; re-ingest with a log that has them)", ds.root)
     masks = {f.file: ds.read_mask(MASK_STAGE, f) for f in frames}
     table = ds.telemetry() if ds.has("telemetry.npz") else None
+    sfm = _read_sfm(ds) if s.use_sfm else None
     base = RoofContext(K=K, dist=dist, size=size, settings=s, frames=frames, masks=masks, site=site,
                        image=ds.frame_image if ds.has("frames") else None,
                        baseline_poses=baseline_poses(frames, table, s.baseline_smoothing_s),
-                       sfm=_read_sfm(ds) if s.use_sfm else None, sfm_ran=SfmPoints.exists(ds),
-                       mosaic=_read_mosaic(ds) if targets == [None] else None, dataset_root=str(ds.root))
+                       sfm=sfm, sfm_ran=SfmPoints.exists(ds),
+                       mosaic=_read_mosaic(ds) if targets == [None] else None, dataset_root=str(ds.root),
+                       sfm_centres=_sfm_centres(sfm) if s.sfm_centres else {},
+                       scale_sigma_pct=_scale_sigma_pct(ds, sfm),
+                       focal_sigma_pct=_focal_sigma_pct(ds, K))
     return base, targets
+
+
+def _sfm_centres(sfm: SfmCloud | None) -> dict:
+    """Frame file -> the sfm stage's camera centre (ENU) of its inlier registered cameras."""
+    if sfm is None:
+        return {}
+    return {c["file"]: np.array([c["east_m"], c["north_m"], c["up_m"]], float) for c in sfm.cameras
+            if c.get("file") and c.get("inlier", True) is not False}
+
+
+def _scale_sigma_pct(ds, sfm: SfmCloud | None) -> dict:
+    """Frame file -> the 1 sigma (%) of the metric scale of the sfm model that placed it: the
+    model's own, without the focal length's part where sfm/scale.json splits it out (the centres'
+    spacing does not hang on the focal length; the stage counts that apart), else the worst model's."""
+    if sfm is None or not SfmScale.exists(ds):
+        return {}
+    sc = SfmScale.load(ds)
+    per_model = {}
+    for rec in sc.models or []:
+        v = rec.get("scale_uncertainty_without_focal_pct", rec.get("scale_uncertainty_pct"))
+        if v is not None and np.isfinite(v):
+            per_model[rec.get("model")] = float(v)
+    worst = sc.scale_uncertainty_pct
+    out = {}
+    for c in sfm.cameras:
+        v = per_model.get(c.get("model", 0), worst)
+        if c.get("file") and v is not None and np.isfinite(v):
+            out[c["file"]] = float(v)
+    return out
+
+
+def _focal_sigma_pct(ds, K) -> float | None:
+    """The focal length's 1 sigma (%) from the sfm stage's camera_refined.json (a calibrated camera:
+    0), None without one."""
+    if not CameraRefined.exists(ds):
+        return None
+    cam = CameraRefined.load(ds)
+    if cam.intrinsics_source == "calibrated":
+        return 0.0
+    return cam.focal_sigma_pct
 
 
 def _read_sfm(ds) -> SfmCloud | None:

@@ -30,6 +30,7 @@ def measure_building(ctx: RoofContext) -> dict:
                                          "frame holds the whole roof)", exc.fix) from None
         raise
     notes = list(plane.get("notes", []))
+    ctx = ctx.with_plane(plane)  # the frames' cameras in the plane's datum (see RoofContext.view_pose)
     checked, outline_z = {}, {}
     if s.height_check and plane["source"] in ("parallax", "sfm") and ctx.image is not None:
         picked, checked, outline_z = height_check(ctx, picked, plane)
@@ -37,6 +38,14 @@ def measure_building(ctx: RoofContext) -> dict:
     used = [e for e in per_frame if e.get("area_m2") is not None and "excluded" not in e]
     if not used:
         return roof_in_pieces(ctx, per_frame, picked, plane, notes)
+    if ctx.use_sfm_centres and s.fuse_with_sfm:
+        # every frame's mask voted on the roof plane with the sfm centres: an edge lies where the
+        # frames that see it near their centre put it, so the area hardly moves with the ground
+        # sample distance D / f, which a frame's C (D / f)^2 takes whole (the sfm cloud's depth
+        # and its focal length need not agree to a few per cent on a nadir flight)
+        fused = roof_in_pieces(ctx, per_frame, picked, plane, notes, why=f"{len(used)} frames hold the whole roof")
+        if fused is not None:
+            return fused
     return combine_frames(ctx, used, per_frame, picked, plane, notes)
 
 

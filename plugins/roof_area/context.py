@@ -6,6 +6,7 @@ algorithms take this and plain data; none of them reads the dataset."""
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -49,6 +50,13 @@ class RoofContext:
     sfm_ran: bool = False  # whether sfm/points.ply exists (named when the roof plane is not measured)
     mosaic: MosaicRoof | None = None
     dataset_root: str = ""  # named in the commands a failure suggests
+    # the frames' camera centres from the sfm stage (frame file -> ENU, its inlier registered
+    # cameras) and the 1-sigma of their metric scale (%); used once the roof plane is the sfm
+    # cloud's (the same datum): see ``view_pose``
+    sfm_centres: dict = field(default_factory=dict)
+    scale_sigma_pct: dict = field(default_factory=dict)  # frame file -> its sfm model's scale 1 sigma (%)
+    focal_sigma_pct: float | None = None  # the refined camera's focal length, 1 sigma (%; None: not known)
+    use_sfm_centres: bool = False  # set by ``with_plane`` when the roof plane came from the sfm cloud
 
     @property
     def label(self) -> str:
@@ -60,6 +68,34 @@ class RoofContext:
 
     def for_building(self, building) -> "RoofContext":
         return dataclasses.replace(self, building=building)
+
+    def with_plane(self, plane: dict) -> "RoofContext":
+        """The context for the measurement on ``plane``: the sfm centres in use when the plane is the
+        sfm cloud's (cameras and plane in one datum)."""
+        return dataclasses.replace(self, use_sfm_centres=plane.get("source") == "sfm" and bool(self.sfm_centres))
+
+    def scale_sigma_rel(self, files) -> float:
+        """The sfm centres' metric scale, 1 sigma (relative), over the frames ``files`` (RMS over
+        their models); 0 with the log's positions (GPS has no scale error, its noise shows in the
+        frames' spread)."""
+        if not self.use_sfm_centres:
+            return 0.0
+        v = [self.scale_sigma_pct[f] for f in files if f in self.scale_sigma_pct]
+        return math.sqrt(float(np.mean(np.square(v)))) / 100.0 if v else 0.0
+
+    def view_pose(self, f) -> tuple[np.ndarray, np.ndarray, str]:
+        """A frame's camera for the ground projection: (R world-from-camera, centre ENU, where the
+        centre came from). The attitude is the log's gimbal (its noise is a few tenths of a degree);
+        the centre is the sfm stage's registered camera where it placed this frame and the roof plane
+        is the sfm cloud's, else the log's position. Why not the sfm rotations: on a nadir flight the
+        tilt of the cameras trades against the focal length and the lens distortion (a domed
+        reconstruction), and a tilt error moves every edge seen below the camera; the centres are
+        pinned by the many views and the log's track together. Why not the log's position: GPS noise
+        and multipath steps misplace each frame's copy of the roof by tens of centimetres."""
+        R = pose_rotation(f.pose)
+        if self.use_sfm_centres and f.file in self.sfm_centres:
+            return R, self.sfm_centres[f.file], "sfm"
+        return R, np.asarray(f.pose.enu_m, float), "log"
 
 
 def footprint_px(b, pose, K, size_px) -> np.ndarray | None:

@@ -10,13 +10,17 @@ import cv2
 import numpy as np
 from shapely.geometry import Polygon
 
-from uvrsab_gcs.camera_pose import pose_rotation
 from uvrsab_gcs.undistort import undistort_mask
 
 from .area import outline_px, touches_border
 from .context import MosaicRoof, RoofContext
 from .fuse import edge_offsets_m, fuse_roof_plane, roof_component
 from .outline import plan_entries, plan_outline, plane_summary
+
+
+# frames whose pose errors are alike (the GPS multipath and the gimbal jitter last seconds; frames
+# come at 2 to 3 a second): the frames' edge offsets count as one independent view per this many
+EDGE_CORRELATED_FRAMES = 8
 
 
 def _views(ctx: RoofContext, picked: dict) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
@@ -28,7 +32,10 @@ def _views(ctx: RoofContext, picked: dict) -> list[tuple[np.ndarray, np.ndarray,
             continue
         mask = picked.get(f.file)
         mask = np.zeros(ctx.masks[f.file].shape, bool) if mask is None else mask
-        views.append((undistort_mask(mask, ctx.K, ctx.dist), pose_rotation(pose), np.asarray(pose.enu_m, float)))
+        R, C, source = ctx.view_pose(f)
+        if ctx.use_sfm_centres and source != "sfm":
+            continue  # a frame the sfm stage did not place: its logged position is in another datum
+        views.append((undistort_mask(mask, ctx.K, ctx.dist), R, C))
     return views
 
 
@@ -42,6 +49,41 @@ def _edge_sigma_m(offsets: np.ndarray, cell_m: float) -> float:
     else:
         edge_sigma = 0.0
     return max(edge_sigma, cell_m)  # at least a cell of the grid (a frame pixel at the nearest)
+
+
+def fused_sigma_terms(ctx: RoofContext, plane: dict, d_m: float, area: float, pixels_area: float, halves: list,
+                      offsets: np.ndarray, perimeter_m: float, cell_m: float, area_at, files: list) -> dict[str, float]:
+    """The fused area's 1-sigma terms (m2), each a source the stage knows:
+
+    * ``pixel``: half a grid cell along the outline;
+    * ``plane_focal``: the roof plane's height (its 1 sigma) and the focal length's (its 1 sigma
+      as a height: the ground sample distance is D / f), measured by fusing again with the plane
+      that far up and down (the vote keeps an edge where the frames that see it near their centre
+      put it, so the area moves far less than (D / f)^2 says);
+    * ``scale``: the sfm stage's metric scale (twice its relative 1 sigma) when the cameras are
+      its registered centres;
+    * ``split``: half the difference between the fusions of the even and the odd frames;
+    * ``edge``: how far the frames' own edges lie from the fused one along the outline: half
+      their median (the frames' mean edge and the vote's, two estimates of one edge) and their
+      spread over the square root of the number of independent views (a frame's pose error moves
+      its edge, the next frame's by another amount);
+    * ``regular``: half the change that the regular outline made to the pixels' area."""
+    sig_z = float(plane.get("sigma_m") or 0.0)
+    sig_f = (ctx.focal_sigma_pct or 0.0) / 100.0
+    dz = math.hypot(sig_z, sig_f * d_m)
+    a_up, a_down = (area_at(float(plane["z_roof_m"]) + k * dz) for k in (1.0, -1.0)) if dz > 0 else (None, None)
+    plane_focal = 0.5 * abs(a_up - a_down) * area / max(pixels_area, 1e-9) if a_up and a_down \
+        else 2.0 * dz / d_m * area
+    scale = 2.0 * ctx.scale_sigma_rel(files) * area
+    if len(offsets) >= 3:
+        med = float(np.median(offsets))
+        spread = 1.4826 * float(np.median(np.abs(offsets - med))) / math.sqrt(len(offsets) / EDGE_CORRELATED_FRAMES)
+        edge_m = math.hypot(0.5 * med, spread)
+    else:
+        edge_m = float(np.sqrt(np.mean(offsets ** 2))) if len(offsets) else cell_m
+    return {"pixel": 0.5 * perimeter_m * cell_m, "plane_focal": plane_focal, "scale": scale,
+            "split": 0.5 * abs(halves[0] - halves[1]), "edge": edge_m * perimeter_m,
+            "regular": 0.5 * abs(area - pixels_area)}
 
 
 def fused_roof(ctx: RoofContext, picked: dict, plane: dict) -> tuple[dict | None, str | None]:
@@ -61,8 +103,8 @@ def fused_roof(ctx: RoofContext, picked: dict, plane: dict) -> tuple[dict | None
     bounds = (x0 - pad, y0 - pad, x1 + pad, y1 + pad)
     cell = max(min(d) / float(K[0, 0]), max(bounds[2] - bounds[0], bounds[3] - bounds[1]) / 1500.0)
 
-    def fuse(vs):
-        frac, seen, G = fuse_roof_plane(vs, K, z, bounds, cell, s.border_px)
+    def fuse(vs, z_m=z):
+        frac, seen, G = fuse_roof_plane(vs, K, z_m, bounds, cell, s.border_px)
         prior = np.zeros(frac.shape, np.uint8)
         inv = np.linalg.inv(G)
         ring = np.asarray(fp.exterior.coords)[:, :2]
@@ -70,6 +112,10 @@ def fused_roof(ctx: RoofContext, picked: dict, plane: dict) -> tuple[dict | None
         cv2.fillPoly(prior, [np.round(px * 4).astype(np.int32)], 1, shift=2)
         comp, why = roof_component(frac, seen, prior > 0)
         return comp, why, G
+
+    def fuse_at(vs, z_m):
+        comp_z, why_z, _ = fuse(vs, z_m)
+        return None if why_z is not None else float(comp_z.sum()) * cell * cell
 
     comp, why, G = fuse(views)
     if why is not None:
@@ -82,19 +128,17 @@ def fused_roof(ctx: RoofContext, picked: dict, plane: dict) -> tuple[dict | None
     plan = plan_outline(Polygon(enu), s, 0.5 * cell)
     pixels_area, area = area, area * plan["area_scale"]  # the regular outline's where it fits the pixels better
     d_med = float(np.median(d))
-    # no frame holds the whole roof, so no frame's area checks the fused one; what does is where
-    # each frame puts the part of the edge it sees well against the fused edge: their spread
-    # (not divided by sqrt(n): the frames share the segmenter and the log) along the outline
     offsets = edge_offsets_m(views, K, z, comp, G, s.border_px)
+    terms = fused_sigma_terms(ctx, plane, d_med, area, pixels_area, halves, offsets, outline.length * cell, cell,
+                              lambda z_m: fuse_at(views, z_m), [f for f in picked])
+    unc = math.sqrt(sum(v * v for v in terms.values()))
     edge_sigma = _edge_sigma_m(offsets, cell)
-    perimeter_m = outline.length * cell
-    unc = math.sqrt((0.5 * outline.length * cell * cell) ** 2 + (2.0 * plane["sigma_m"] / d_med * area) ** 2
-                    + (0.5 * (halves[0] - halves[1])) ** 2 + (edge_sigma * perimeter_m) ** 2
-                    + (0.5 * (area - pixels_area)) ** 2)
     return {"area_m2": round(area, 3), "area_uncertainty_m2": round(unc, 3), "method": "fused",
             "frames_used": len(views), "plan_frame": None, "cell_m": round(cell, 4),
             "split_half_m2": [round(float(a), 3) for a in halves],
             "edge_sigma_m": round(edge_sigma, 4), "edge_offset_frames": int(len(offsets)),
+            "uncertainty_terms_m2": {k: round(v, 3) for k, v in terms.items()},
+            "centres": "sfm" if ctx.use_sfm_centres else "log",
             "area_pixels_m2": round(pixels_area, 3), **plan_entries(plan)}, None
 
 
@@ -153,22 +197,30 @@ def mosaic_roof(mosaic: MosaicRoof | None, b, s, label: str) -> dict | None:
             "m_per_px": mpp, "assumed": assumed}
 
 
-def roof_in_pieces(ctx: RoofContext, per_frame: list[dict], picked: dict, plane: dict, notes: list[str]) -> dict:
-    """One building's result when no frame gives an area: fused on its roof plane, else (no site)
-    the mosaic's roof; ``ValueError`` saying why when neither does."""
+def roof_in_pieces(ctx: RoofContext, per_frame: list[dict], picked: dict, plane: dict, notes: list[str],
+                   why: str | None = None) -> dict | None:
+    """One building's result fused on its roof plane, else (no site) the mosaic's roof;
+    ``ValueError`` saying why when neither does. Called when no frame gives an area, or (``why``
+    says so) with the sfm centres even where some do: then None when the fusion fails (the
+    frames' median stands)."""
     label = ctx.label
-    why = "every frame's roof touches the frame border (no frame holds the whole roof)" \
-        if any(e["touches_border"] for e in per_frame) else "no frame gives an area"
+    chosen = why is not None
+    why = why or ("every frame's roof touches the frame border (no frame holds the whole roof)"
+                  if any(e["touches_border"] for e in per_frame) else "no frame gives an area")
+    result, fuse_why = fused_roof(ctx, picked, plane)
+    if result is None and chosen:
+        notes.append(f"{label}: the fusion on the roof plane failed ({fuse_why}); the frames' median area stands")
+        return None
     for e in per_frame:
         e.pop("_polygon", None)
-    result, fuse_why = fused_roof(ctx, picked, plane)
     if result is None and ctx.building is None:
         result = mosaic_roof(ctx.mosaic, None, ctx.settings, label)  # no site: the stitched mosaic's largest roof
     if result is None:
         raise ValueError(f"{label}: {why}: no confident area; {fuse_why or 'the frames do not fuse'}; "
                          "fly higher or centre the roof")
     d_seen = [e["d_m"] for e in per_frame if e.get("d_m") is not None]
-    how = (f"fused from the frames on its roof plane, its 1 sigma with how far the frames' own edges lie from "
+    how = (f"fused from the frames on its roof plane ({'the sfm camera centres' if ctx.use_sfm_centres else 'the log'}"
+           f"'s positions), its 1 sigma with how far the frames' own edges lie from "
            f"the fused one ({result['edge_sigma_m']:.2f} m 1 sigma along the outline)"
            if result["method"] == "fused" else "on the stitched mosaic")
     result.update({"d_m": round(float(np.median(d_seen)), 3) if d_seen else None,

@@ -10,7 +10,6 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon
 
-from uvrsab_gcs.camera_pose import pose_rotation
 from uvrsab_gcs.undistort import undistort_mask
 
 from .area import outline_px
@@ -44,8 +43,7 @@ def voted_outline(ctx: RoofContext, used: list[dict], picked: dict, z_roof_m: fl
     bounds = (float(x0.min() - pad), float(y0.min() - pad), float(x1.max() + pad), float(y1.max() + pad))
     gsd = min(e["gsd_m"] for e in used)
     cell = max(0.5 * gsd, max(bounds[2] - bounds[0], bounds[3] - bounds[1]) / 1500.0)
-    views = [(undistort_mask(picked[e["frame"]], K, dist), pose_rotation(by_file[e["frame"]].pose),
-              np.asarray(by_file[e["frame"]].pose.enu_m, float)) for e in used]
+    views = [(undistort_mask(picked[e["frame"]], K, dist), *ctx.view_pose(by_file[e["frame"]])[:2]) for e in used]
     frac, seen, G = fuse_roof_plane(views, K, z_roof_m, bounds, cell, ctx.settings.border_px)
     centre = np.linalg.inv(G) @ np.array([*np.median([[p.centroid.x, p.centroid.y] for p in polys], axis=0), 1.0])
     prior = np.zeros(frac.shape, bool)
@@ -126,7 +124,12 @@ def combine_frames(ctx: RoofContext, used: list[dict], per_frame: list[dict], pi
     d_med = float(np.median([e["d_m"] for e in used]))
     plane_rel = 2.0 * plane["sigma_m"] / d_med
     edge = float(np.median([0.5 * e["perimeter_px"] * e["gsd_m"] ** 2 for e in used]))
-    unc = math.sqrt(spread ** 2 + (plane_rel * area) ** 2 + edge ** 2)
+    # the ground sample distance D / f: the focal length's 1 sigma; the sfm centres' metric scale
+    focal_rel = 2.0 * (ctx.focal_sigma_pct or 0.0) / 100.0
+    scale_rel = 2.0 * ctx.scale_sigma_rel([e["frame"] for e in used])
+    terms = {"spread": spread, "plane": plane_rel * area, "pixel": edge, "focal": focal_rel * area,
+             "scale": scale_rel * area}
+    unc = math.sqrt(sum(v * v for v in terms.values()))
     best = min(used, key=lambda e: (abs(e["area_m2"] - area), e["frame"]))
     poly = best.get("_polygon")
     if len(used) >= 3:
@@ -147,6 +150,8 @@ def combine_frames(ctx: RoofContext, used: list[dict], per_frame: list[dict], pi
         e.pop("_polygon", None)
     return {
         "area_m2": round(area, 3), "area_uncertainty_m2": round(unc, 3),
+        "uncertainty_terms_m2": {k: round(v, 3) for k, v in terms.items()},
+        "centres": "sfm" if ctx.use_sfm_centres else "log",
         "method": methods[0] if len(methods) == 1 else "+".join(methods),
         "d_m": round(d_med, 3), "roof_plane": plane_summary(plane),
         "frames_used": n, "frames_seen": len(per_frame),

@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 from shapely.geometry import Polygon
 
-from uvrsab_gcs.camera_pose import camera_angles_deg, pose_rotation
+from uvrsab_gcs.camera_pose import camera_angles_deg
 from uvrsab_gcs.undistort import redistort_mask, undistort_mask
 
 from .area import (backproject, component_at, formula_area_m2, ground_region_px, outline_px, pair_ground_homography,
@@ -148,20 +148,21 @@ def _frame_area(ctx: RoofContext, f, poly_px: Polygon, entry: dict, plane: dict,
     s, K, pose = ctx.settings, ctx.K, f.pose
     und = undistort_polygon(poly_px, K, ctx.dist)
     yaw, pitch = camera_angles_deg(pose)
-    R = pose_rotation(pose)
-    d_m = float(pose.enu_m[2] - plane["z_roof_m"])
-    entry.update({"d_m": round(d_m, 3), "pitch_deg": round(pitch, 2), "pixels_undistorted": round(und.area, 1)})
+    R, C, centre_source = ctx.view_pose(f)
+    d_m = float(C[2] - plane["z_roof_m"])
+    entry.update({"d_m": round(d_m, 3), "pitch_deg": round(pitch, 2), "pixels_undistorted": round(und.area, 1),
+                  "centre": centre_source})
     if d_m <= 0.5:
         entry["excluded"] = "camera below the roof plane"
         return
     a_formula = formula_area_m2(und.area, d_m, ctx.f_px)
-    ground = backproject(und, K, R, pose.enu_m, plane["z_roof_m"])
+    ground = backproject(und, K, R, C, plane["z_roof_m"])
     if f.file in outline_z:  # each outline vertex on its own measured height (a gable's ends)
         oz = outline_z[f.file]
-        own = backproject_heights(oz["ring_px"], oz["z_m"], K, R, pose.enu_m)
+        own = backproject_heights(oz["ring_px"], oz["z_m"], K, R, C)
         if own is not None and ground is not None and oz["holes_px"]:
             # the holes (rooftop objects left out of the mask) stay as on the plane
-            outer = backproject(Polygon(und.exterior).buffer(0), K, R, pose.enu_m, plane["z_roof_m"])
+            outer = backproject(Polygon(und.exterior).buffer(0), K, R, C, plane["z_roof_m"])
             own = own.difference(outer.difference(ground)) if outer is not None else None
         ground = own if own is not None else ground
     a_persp = float(ground.area) if ground is not None else None

@@ -23,7 +23,9 @@ def roof_plane(ctx: RoofContext, picked: dict) -> dict:
         got = sfm_roof_height(pts, ctx.sfm.cameras, picked, ctx.K, ctx.size, point_models=ctx.sfm.models) \
             if len(pts) else None
         if got is not None:
-            return {"source": "sfm", "z_roof_m": got["z_roof_m"], "sigma_m": got["sigma_m"], "points": got["points"]}
+            datum = sfm_datum_sigma_m(ctx)
+            return {"source": "sfm", "z_roof_m": got["z_roof_m"], "sigma_m": round(math.hypot(got["sigma_m"], datum), 4),
+                    "points": got["points"], "sigma_points_m": got["sigma_m"], "sigma_datum_m": round(datum, 4)}
     pairs = parallax_pairs(ctx, picked)
     if len(pairs) >= 1:
         z = np.array([p["z_roof_m"] for p in pairs])
@@ -31,6 +33,19 @@ def roof_plane(ctx: RoofContext, picked: dict) -> dict:
         sigma = 1.4826 * float(np.median(np.abs(z - zm))) / math.sqrt(len(z)) if len(z) > 1 else 0.3
         return {"source": "parallax", "z_roof_m": zm, "sigma_m": max(sigma, 0.02), "pairs": pairs}
     raise _not_measured(ctx)
+
+
+def sfm_datum_sigma_m(ctx: RoofContext) -> float:
+    """How well the sfm cloud's heights hold (1 sigma, metres): the spread (1.4826 MAD) of the sfm
+    stage's camera heights against the log's barometric ones over the registered frames. A domed or
+    tilted reconstruction (the lens and the focal length trading against the cameras' tilt on a
+    nadir flight) shows there; the points' own scatter about the roof (thousands of them) does not."""
+    dz = [float(ctx.sfm_centres[f.file][2]) - float(f.pose.enu_m[2]) for f in ctx.frames
+          if f.file in ctx.sfm_centres and f.pose is not None and f.pose.enu_m is not None]
+    if len(dz) < 5:
+        return 0.0
+    dz = np.asarray(dz)
+    return 1.4826 * float(np.median(np.abs(dz - np.median(dz))))
 
 
 def _not_measured(ctx: RoofContext) -> MeasurementUnavailable:

@@ -35,6 +35,10 @@ class RoofAreaSettings:
     regular_notch_m: float = setting(2.0, "regular outline: notches and bumps narrower than this go (below the roof "
                                      "mask's uncertainty; 0: no regular outline)", "m", minimum=0.0, maximum=10.0)
     use_sfm: bool = setting(True, "the roof plane from sfm/points.ply when the sfm stage ran")
+    fuse_with_sfm: bool = setting(True, "with the sfm centres, the area from all the frames' masks voted on the roof "
+                                  "plane, also where frames hold the whole roof (else their median C (D/f)^2)")
+    sfm_centres: bool = setting(True, "the frames' camera centres from the sfm stage's registered cameras (with "
+                                "the log's attitude) when the roof plane is the sfm cloud's; else the log's positions")
     # the masks' height check (see height_mask): pixels near the outline that partner frames see
     # below the roof's measured height (paving, a facade) leave the mask
     height_check: bool = setting(True, "mask pixels near the outline that partner frames see below the roof's "

@@ -43,8 +43,22 @@ def layout_objects(nse_in_roof: np.ndarray, m_per_px: float | None, enu_from_can
     return sorted(out, key=lambda o: -o["area_px"])
 
 
+def outline_objects(inside: np.ndarray, roof: np.ndarray, band_px: int) -> np.ndarray:
+    """The NSE pixels of the objects (connected regions of ``inside``) that come within ``band_px``
+    of the roof's outline: an object cut by the outline may be one (an AC unit at the parapet), or
+    the outline's own misfit (the stitched roof a little off the roof in the mosaic: a strip of
+    facade, parapet shadow or ground that the detector takes for an object)."""
+    if band_px <= 0 or not inside.any():
+        return np.zeros(inside.shape, bool)
+    k = 2 * int(band_px) + 1
+    near_outside = cv2.dilate((~roof).astype(np.uint8), np.ones((k, k), np.uint8)).astype(bool)
+    n, labels = cv2.connectedComponents(inside.astype(np.uint8), connectivity=8)
+    hit = np.unique(labels[inside & near_outside])
+    return np.isin(labels, hit[hit > 0]) & inside
+
+
 def occupancy(roof: np.ndarray, nse: np.ndarray, m_per_px: float | None, nse_edge_sigma_px: float = 0.5,
-              roof_edge_sigma_px: float = 0.5) -> dict:
+              roof_edge_sigma_px: float = 0.5, outline_band_px: int = 0) -> dict:
     """Occupancy and the two areas, each with its 1-sigma uncertainty.
 
     The uncertainty is the masks' outline error: a region's area is uncertain by its edge's 1
@@ -54,18 +68,26 @@ def occupancy(roof: np.ndarray, nse: np.ndarray, m_per_px: float | None, nse_edg
     It does not cover an object the detector missed or took wrongly (no truth to measure that on a
     user's roof); a small occupancy made of many small objects has a large share of boundary
     pixels, so its 1 sigma is large, as it should be. On the quick demo's A+B roof (classical
-    detector, mosaic 3.7 cm/px, misfit 1.4 px): 2.75 % +- 0.6 % against a truth of 2.10 %."""
+    detector, mosaic 3.7 cm/px, misfit 1.4 px): 2.75 % +- 0.6 % against a truth of 2.10 %.
+
+    With ``outline_band_px`` the objects within that many pixels of the roof's outline (see
+    ``outline_objects``: an object, or the outline's misfit?) count half, and half of their area
+    joins the NSE area's 1 sigma (the truth anywhere from none to all of it lies within it)."""
     roof = np.asarray(roof, bool)
     inside = np.asarray(nse, bool) & roof
-    roof_px, nse_px = int(roof.sum()), int(inside.sum())
+    at_outline = outline_objects(inside, roof, outline_band_px)
+    roof_px, outline_px = int(roof.sum()), int(at_outline.sum())
+    nse_px = int(inside.sum()) - outline_px // 2  # the objects at the outline count half
     nse_edge, roof_edge = boundary_px(inside), boundary_px(roof)
     sn, sr = nse_edge_sigma_px * nse_edge, roof_edge_sigma_px * roof_edge  # the areas' 1 sigma, px
+    sn = float(np.hypot(sn, 0.5 * outline_px))
     a = None if m_per_px is None else m_per_px * m_per_px
     occ = sigma = None
     if roof_px:
         occ = 100.0 * nse_px / roof_px
         sigma = 100.0 * float(np.hypot(sn / roof_px, (nse_px / roof_px) * sr / roof_px))
-    return {"roof_px": roof_px, "nse_px": nse_px, "nse_outside_roof_px": int((np.asarray(nse, bool) & ~roof).sum()),
+    return {"roof_px": roof_px, "nse_px": nse_px, "nse_at_outline_px": outline_px,
+            "nse_outside_roof_px": int((np.asarray(nse, bool) & ~roof).sum()),
             "nse_edge_px": nse_edge, "roof_edge_px": roof_edge,
             "nse_edge_sigma_px": round(float(nse_edge_sigma_px), 3),
             "roof_edge_sigma_px": round(float(roof_edge_sigma_px), 3),
@@ -78,7 +100,7 @@ def occupancy(roof: np.ndarray, nse: np.ndarray, m_per_px: float | None, nse_edg
 class RoofLayoutStage(Stage):
     name = "roof_layout"
     description = "roof layout: NSE objects with areas and positions, occupancy = NSE inside the roof / roof"
-    version = "2"  # 2: roof_layout.json carries its schema tag (uvrsab.occupancy/1)
+    version = "3"  # 3: objects at the roof's outline count half, the other half in the 1 sigma
     reads = (Mosaic.IMAGE, Mosaic.FILE, NseObjects.MASK)
     # no measured roof mask: a recorded failure; nse.json: the objects' edge error
     optional_reads = (Mosaic.ROOF_MASK, RoofAreas.FILE, NseObjects.FILE)
@@ -104,17 +126,26 @@ class RoofLayoutStage(Stage):
         return StageOutput(figures=layout_figures(record, mosaic), pictures=[picture], notes=notes)
 
 
+def outline_band(roof_edge_sigma_px: float) -> int:
+    """How near the roof's outline an object is at it: twice the outline's 1 sigma, 2 px at least."""
+    return max(2, int(np.ceil(2.0 * roof_edge_sigma_px)))
+
+
 def layout_record(mosaic: Mosaic, roof: np.ndarray, nse: np.ndarray, nse_edge_sigma_px: float | None,
                   roof_area: RoofAreas | None) -> tuple[Occupancy, list[str]]:
     """The occupancy and the objects of the NSE mask inside the roof on ``mosaic``, and the notes;
     ``nse_edge_sigma_px``: the nse stage's edge error (None: the mosaic's own), ``roof_area``: the
     roof_area stage's areas (None: not run)."""
     mpp, rmse = mosaic.m_per_px, mosaic.rmse_px
+    roof_sigma = edge_sigma_px(rmse)
     occ = occupancy(roof, nse, mpp,
                     nse_edge_sigma_px if isinstance(nse_edge_sigma_px, (int, float)) else edge_sigma_px(rmse),
-                    edge_sigma_px(rmse))
+                    roof_sigma, outline_band_px=outline_band(roof_sigma))
     objects = [LayoutObject(**o) for o in layout_objects(nse & roof, mpp, mosaic.enu_from_canvas)]
     notes = []
+    if occ["nse_at_outline_px"]:
+        notes.append(f"{occ['nse_at_outline_px']} NSE px lie in objects at the roof's outline (within "
+                     f"{outline_band(roof_sigma)} px): counted half, the other half in the 1 sigma")
     if not mosaic.anchored:
         notes.append("the mosaic is not anchored on the telemetry: areas in pixels only, no ENU positions")
     if len(mosaic.mosaics) > 1:
@@ -143,7 +174,8 @@ def layout_figures(record: Occupancy, mosaic: Mosaic) -> dict[str, Figure]:
         "occupancy_pct": Figure(r(record.occupancy_pct, 3), "%", "NSE area inside the roof over the roof area"),
         "occupancy_uncertainty_pct": Figure(r(record.occupancy_uncertainty_pct, 3), "%",
                                             "1 sigma: the NSE and roof outlines' edge error (half a pixel, "
-                                            "the mosaic's misfit, the detector's closing) along their length"),
+                                            "the mosaic's misfit, the detector's closing) along their length, and "
+                                            "half the objects at the roof's outline (counted half)"),
         "roof_area_m2": Figure(r(record.roof_area_m2, 2), "m2", "roof area on the mosaic (the roof_mask stage's "
                                "masks fused, through the mosaic's GSD)", **mosaic.area_provenance()),
         "nse_area_m2": Figure(r(record.nse_area_m2, 3), "m2", "NSE area inside the roof", **mosaic.area_provenance()),
