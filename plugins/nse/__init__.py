@@ -40,7 +40,7 @@ from uvrsab_gcs.settings_fields import setting
 from uvrsab_gcs.stages import Figure, Stage, StageOutput, make_settings
 
 from .classical import ClassicalNseSettings, detect_classical
-from .learned import LearnedNseDetector
+from .learned import WORK_M_PER_PX, LearnedNseDetector
 from .objects import nse_object_list
 from .onnx_backend import OnnxNseDetector
 
@@ -260,14 +260,22 @@ class NseStage(Stage):
                 notes.append("too few SfM points on the roof for the height test: colour test only")
         ctx.progress(0.2, "detecting")
         nse = self.detect(image, roof, s, mosaic.m_per_px, height, image.any(axis=2))
-        # an object's edge: quantisation, the mosaic's misfit and (classical) the closing radius
+        # an object's edge: quantisation, the mosaic's misfit and the detector's own scale (classical: its
+        # closing radius; learned: half a pixel of the scale it worked at)
         mpp = mosaic.m_per_px
-        edge_sigma = edge_sigma_px(mosaic.rmse_px, s.close_m / mpp if mpp and s.backend == "classical" else 0.0)
+        edge_sigma = edge_sigma_px(mosaic.rmse_px, self.detector_edge_px(s, mpp))
         found = self.objects_found(nse, roof, mosaic, s, height is not None, edge_sigma)
         found.items = nse_object_list(nse, image, roof, mpp, mosaic.enu_from_canvas, height)
         found.save(ds, by=self.name, mask=nse)
         picture = ds.write_picture(self.name, "nse_overlay.jpg", overlay_picture(image, roof, nse))
         return StageOutput(figures=nse_figures(found, mosaic, edge_sigma), pictures=[picture], notes=notes)
+
+    def detector_edge_px(self, s: NseSettings, mpp: float | None) -> float:
+        if s.backend == "classical":
+            return s.close_m / mpp if mpp else 0.0
+        if isinstance(self.model_of(s), LearnedNseDetector) and mpp:
+            return 0.5 * max(1.0, WORK_M_PER_PX / mpp)
+        return 0.0
 
     def objects_found(self, nse: np.ndarray, roof: np.ndarray, mosaic: Mosaic, s: NseSettings,
                       height_test: bool, edge_sigma: float) -> NseObjects:
