@@ -50,8 +50,8 @@ from uvrsab_gcs.stages import Figure, Stage, StageOutput
 from uvrsab_gcs.velocity_track import integrated_track, log_velocity_enu
 
 from . import align, selfcal
-from .reconstruct import (ColmapOptions, ImageInput, camera_poses, from_logged_poses, points_xyz_rgb, reconstruct,
-                          transform_model)
+from .reconstruct import (ColmapOptions, ImageInput, camera_poses, from_logged_poses, map_again, points_xyz_rgb,
+                          reconstruct, transform_model)
 
 
 @dataclass
@@ -77,6 +77,9 @@ class SfmSettings:
     selfcal_max_instability_pct: float = setting(0.3, "self-calibration: a focal length that moves more than this "
                                                  "(or 3 sigma) when adjusted again from the nominal start is not kept",
                                                  "%", minimum=0.001, maximum=100.0)
+    selfcal_remap_px: float = setting(1.0, "self-calibration: map the flight again with the refined camera when it "
+                                      "moves the image edges by more than this from the nominal one (0: never)", "px",
+                                      minimum=0.0, maximum=1000.0)
     nominal_focal_sigma_pct: float = setting(5.0, "1-sigma of camera.json's nominal focal length (a profile's lens, "
                                              "a video crop): widens the scale's uncertainty when it is kept", "%",
                                              minimum=0.0, maximum=100.0)
@@ -178,6 +181,9 @@ class SfmStage(Stage):
             if refine:
                 ctx.progress(0.86, "self-calibration")
             cal, placed, notes = calibrate_placed(placed, notes, frames, inp, factor, s, refine, timings)
+            if refine and cal.source == "refined":
+                cal, placed, notes = remap_refined(Path(work), (cal, placed, notes), frames, inp, factor, s, opt,
+                                                   timings, lambda: ctx.progress(0.87, "mapping again"))
             inp = dataclasses.replace(inp, K=cal.K, distortion=list(cal.distortion))
             cloud, cameras = placed_cloud(placed, s)
             transform_model(placed[0].rec, placed[0].fused.scale, placed[0].fused.R, placed[0].fused.t)
@@ -284,7 +290,7 @@ def fixed_camera(inp: SfmInputs, s: SfmSettings) -> selfcal.SelfCalResult:
 
 
 def calibrate_placed(placed: list["PlacedModel"], notes: list[str], frames, inp: SfmInputs, factor: float,
-                     s: SfmSettings, refine: bool, timings: dict):
+                     s: SfmSettings, refine: bool, timings: dict, from_mapped: bool = False):
     """The camera the placed models end with, the placements and the notes: camera.json's held
     fixed (``refine`` false), or self-calibrated on the largest model's frames that agree with the
     log (``selfcal.self_calibrate``) and, when kept, every model placed again with it. A refinement
@@ -305,7 +311,7 @@ def calibrate_placed(placed: list["PlacedModel"], notes: list[str], frames, inp:
     ids = [i for i, im in work.images.items() if im.has_pose and im.name in inliers]
     selfcal.keep_only_images(work, ids)
     refined = [work]
-    cal = selfcal.self_calibrate(refined, inp.nominal, factor, opts, image_ids=ids)
+    cal = selfcal.self_calibrate(refined, inp.nominal, factor, opts, image_ids=ids, from_mapped=from_mapped)
     if cal.source == "refined":
         camera = refined[0].cameras[next(iter(refined[0].cameras))]
         adjusted = [selfcal.copy_reconstruction(r) for r in recs]
@@ -322,6 +328,54 @@ def calibrate_placed(placed: list["PlacedModel"], notes: list[str], frames, inp:
             return cal, again, cal.notes + kept + again_notes
     timings["self_calibration"] = round(time.perf_counter() - t0, 3)
     return cal, placed, cal.notes + notes
+
+
+def edge_shift_px(cal: selfcal.SelfCalResult, nominal: selfcal.Nominal, size) -> float:
+    """How far the refined camera moves the image's corners and edge midpoints from where the
+    nominal camera puts the same rays, in pixels of the frames (the larger of the two)."""
+    w, h = size
+    pts = np.array([[0, 0], [w - 1, 0], [0, h - 1], [w - 1, h - 1], [w / 2, 0], [0, h / 2], [w - 1, h / 2],
+                    [w / 2, h - 1]], np.float64)
+    rays = cv2.undistortPoints(pts.reshape(-1, 1, 2), np.asarray(nominal.K, float),
+                               np.asarray((list(nominal.distortion) + [0.0] * 5)[:5], float))
+    ray3 = np.concatenate([rays.reshape(-1, 2), np.ones((len(pts), 1))], axis=1)
+    moved, _ = cv2.projectPoints(ray3, np.zeros(3), np.zeros(3), np.asarray(cal.K, float),
+                                 np.asarray((list(cal.distortion) + [0.0] * 5)[:5], float))
+    return float(np.linalg.norm(moved.reshape(-1, 2) - pts, axis=1).max())
+
+
+def remap_refined(work: Path, first, frames, inp: SfmInputs, factor: float, s: SfmSettings, opt: ColmapOptions,
+                  timings: dict, on_remap=lambda: None):
+    """After a kept self-calibration that moves the image edges by more than ``selfcal_remap_px``:
+    the incremental mapping again with the refined camera held fixed (``map_again``; the first
+    mapping, with the nominal camera, dropped the observations towards the edges and split the
+    flight), placed and self-calibrated again from that camera. Kept when it places at least as
+    many frames in agreement with the log and its calibration is kept; else the first result."""
+    import time
+
+    cal, placed, notes = first
+    shift = edge_shift_px(cal, inp.nominal, inp.size)
+    if s.selfcal_remap_px <= 0 or shift <= s.selfcal_remap_px:
+        return first
+    on_remap()
+    t0 = time.perf_counter()
+    camera = placed[0].rec.cameras[next(iter(placed[0].rec.cameras))]
+    try:
+        models = map_again(work, camera.model_name, list(camera.params), opt)
+        again, again_notes = place_or_rebuild(work, models, frames, s, inp.vertical_ref, inp.table)
+        cal2, again, again_notes = calibrate_placed(again, again_notes, frames, inp, factor, s, True, timings,
+                                                    from_mapped=True)
+    except ValueError as exc:
+        cal2, again_notes = None, [str(exc)]
+    timings["mapping_again"] = round(time.perf_counter() - t0, 3)
+    if cal2 is None or cal2.source != "refined" or _agreeing(again) < _agreeing(placed):
+        why = (again_notes[-1] if cal2 is None else cal2.degenerate_reason if cal2.source != "refined"
+               else f"it placed {_agreeing(again)} frames in agreement with the log, the first {_agreeing(placed)}")
+        return cal, placed, notes + [f"mapped again with the refined camera (it moves the image edges by "
+                                     f"{shift:.1f} px): not kept ({why})"]
+    return cal2, again, again_notes + [f"mapped again with the refined camera (it moves the image edges by "
+                                       f"{shift:.1f} px from the nominal one): {_agreeing(again)} frames agree "
+                                       f"with the log (first mapping: {_agreeing(placed)})"]
 
 
 def camera_record(cal: selfcal.SelfCalResult, nominal: selfcal.Nominal, size) -> CameraRefined:

@@ -156,6 +156,17 @@ def reconstruct(work: Path, images: list[ImageInput], K: np.ndarray, distortion,
     timings_s["matching"] = round(time.perf_counter() - t0, 3)
     t0 = time.perf_counter()
     progress(0.55, "incremental mapping")
+    models = incremental_mapping(work, opt, "sparse")
+    timings_s["mapping"] = round(time.perf_counter() - t0, 3)
+    progress(0.9, "mapping done")
+    return models, factor
+
+
+def incremental_mapping(work: Path, opt: ColmapOptions, out_name: str) -> list:
+    """pycolmap's incremental mapper over ``work``'s database (features and matches written by
+    ``reconstruct``) with the database's camera held fixed; the models, largest first."""
+    import pycolmap
+
     pipe = pycolmap.IncrementalPipelineOptions()
     pipe.num_threads = opt.num_threads
     pipe.random_seed = opt.seed
@@ -165,12 +176,29 @@ def reconstruct(work: Path, images: list[ImageInput], K: np.ndarray, distortion,
     pipe.ba_refine_extra_params = False
     pipe.mapper.abs_pose_refine_focal_length = False
     pipe.mapper.abs_pose_refine_extra_params = False
-    out = work / "sparse"
+    out = Path(work) / out_name
     out.mkdir(exist_ok=True)
-    models = pycolmap.incremental_mapping(db, img_dir, out, options=pipe)
-    timings_s["mapping"] = round(time.perf_counter() - t0, 3)
-    progress(0.9, "mapping done")
-    return sorted(models.values(), key=lambda r: -r.num_reg_images()), factor
+    models = pycolmap.incremental_mapping(Path(work) / "database.db", Path(work) / "images", out, options=pipe)
+    return sorted(models.values(), key=lambda r: -r.num_reg_images())
+
+
+def map_again(work: Path, model_name: str, params, opt: ColmapOptions, out_name: str = "sparse_refined") -> list:
+    """The incremental mapping again on the same features and matches, with every camera of the
+    database set to ``model_name`` / ``params`` (COLMAP's, at the images' size: a self-calibrated
+    camera) and held fixed: where the nominal camera was far off (a lens's radial distortion, a
+    focal length a few % wrong), the first mapping dropped the observations towards the image
+    edges as outliers (``mapper.filter_max_reproj_error``) and broke the flight into parts."""
+    import pycolmap
+
+    db = pycolmap.Database.open(str(Path(work) / "database.db"))
+    try:
+        for camera in db.read_all_cameras():
+            camera.model = getattr(pycolmap.CameraModelId, model_name)
+            camera.params = np.asarray(params, float)
+            db.update_camera(camera)
+    finally:
+        db.close()
+    return incremental_mapping(work, opt, out_name)
 
 
 def camera_poses(rec) -> dict[str, tuple[np.ndarray, np.ndarray]]:

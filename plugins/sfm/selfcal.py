@@ -254,12 +254,15 @@ def likely_cause(geo: dict) -> str:
 
 
 def self_calibrate(models: list, nominal: Nominal, factor: float, opt: SelfCalOptions,
-                   filter_error_px: float = 4.0, image_ids=None) -> SelfCalResult:
+                   filter_error_px: float = 4.0, image_ids=None, from_mapped: bool = False) -> SelfCalResult:
     """Refine the largest model's camera (``models[0]``, in place) from the nominal one and check
     the refinement: kept, every model takes the refined camera; not kept, ``models[0]`` is
     replaced by its copy from before (the nominal camera, as mapped). ``image_ids``: the images
     of ``models[0]`` to refine on (the frames that agree with the log: a part of the model that
-    the log rejects is a fold the intrinsics must not absorb); None: all."""
+    the log rejects is a fold the intrinsics must not absorb); None: all. ``from_mapped``: start
+    from the camera the model was mapped with (an earlier refinement, ``reconstruct.map_again``)
+    instead of the nominal one, and free its distortion in the restart check too: started from the
+    nominal camera, the first adjustment would throw the image edges' observations out again."""
     from .reconstruct import refined_model
 
     main = models[0]
@@ -274,7 +277,12 @@ def self_calibrate(models: list, nominal: Nominal, factor: float, opt: SelfCalOp
     original = copy_reconstruction(main)
     camera = main.cameras[next(iter(main.cameras))]
     model = refined_model(nominal.distortion)
-    set_camera(camera, model, colmap_params(nominal.K, nominal.distortion, factor, model))
+    mapped_distortion = from_mapped and camera.model_name in ("RADIAL", "OPENCV") and any(
+        abs(float(v)) > 0 for v in list(camera.params)[-(2 if camera.model_name == "RADIAL" else 4):])
+    if from_mapped and camera.model_name in ("RADIAL", "OPENCV"):
+        model = camera.model_name
+    else:
+        set_camera(camera, model, colmap_params(nominal.K, nominal.distortion, factor, model))
     # first the focal length alone, the principal point and distortion nominal
     cov = global_ba(main, True, False, False, covariance=True, image_ids=ids)
     filter_points(main, filter_error_px)
@@ -306,7 +314,9 @@ def self_calibrate(models: list, nominal: Nominal, factor: float, opt: SelfCalOp
     s_r = residual_sigma_px(radial)
     sig_r = free_param_sigmas(rcam, cov_r, refine_pp, True)
     gain = 1.0 - s_r / max(s0, 1e-12)
-    refine_extra = gain >= opt.radial_min_gain
+    # started from a mapped camera with distortion (an earlier refinement), k1, k2 stay free: the
+    # residual's gain is then small because the start was already close
+    refine_extra = gain >= opt.radial_min_gain or mapped_distortion
     checks["radial"] = {"residual_sigma_px": round(s_r, 4), "gain": round(gain, 4), "kept": bool(refine_extra),
                         "k1": float(rcam.params[-2]) if rcam.model_name == "RADIAL" else None}
     if refine_extra:
@@ -326,7 +336,7 @@ def self_calibrate(models: list, nominal: Nominal, factor: float, opt: SelfCalOp
     trial = copy_reconstruction(main)
     tcam = trial.cameras[next(iter(trial.cameras))]
     set_camera(tcam, camera.model_name, colmap_params(nominal.K, nominal.distortion, factor, camera.model_name))
-    global_ba(trial, True, refine_pp, refine_extra, image_ids=ids)
+    global_ba(trial, True, refine_pp, refine_extra or mapped_distortion, image_ids=ids)
     K_b, _ = opencv_intrinsics(tcam, factor)
     f_b = 0.5 * float(K_b[0, 0] + K_b[1, 1])
     apart_pct = 100.0 * abs(f_b - f_a) / f_a
