@@ -18,9 +18,19 @@ from .fuse import edge_offsets_m, fuse_roof_plane, roof_component
 from .outline import plan_entries, plan_outline, plane_summary
 
 
-# frames whose pose errors are alike (the GPS multipath and the gimbal jitter last seconds; frames
-# come at 2 to 3 a second): the frames' edge offsets count as one independent view per this many
-EDGE_CORRELATED_FRAMES = 8
+def independent_views(offsets: np.ndarray) -> float:
+    """How many independent views the frames' edge offsets (in frame order) are worth: n (1 - r) /
+    (1 + r) with r their lag-one autocorrelation (an AR(1) sequence's effective count; r from 0 to
+    0.95). Consecutive frames share their pose errors (the gimbal's roll and jitter, the sfm
+    placement of a stretch of track), and then they are one view, not two."""
+    n = len(offsets)
+    if n < 4:
+        return float(max(n, 1))
+    x = offsets - np.median(offsets)
+    den = float(np.dot(x, x))
+    r = float(np.dot(x[:-1], x[1:])) / den if den > 0 else 0.0
+    r = min(max(r, 0.0), 0.95)
+    return max(1.0, n * (1.0 - r) / (1.0 + r))
 
 
 def _views(ctx: RoofContext, picked: dict) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
@@ -65,8 +75,8 @@ def fused_sigma_terms(ctx: RoofContext, plane: dict, d_m: float, area: float, pi
     * ``split``: half the difference between the fusions of the even and the odd frames;
     * ``edge``: how far the frames' own edges lie from the fused one along the outline: half
       their median (the frames' mean edge and the vote's, two estimates of one edge) and their
-      spread over the square root of the number of independent views (a frame's pose error moves
-      its edge, the next frame's by another amount);
+      spread over the square root of the number of independent views (``independent_views``: a
+      frame's pose error moves its edge, and the next frame's by much the same amount);
     * ``regular``: half the change that the regular outline made to the pixels' area."""
     sig_z = float(plane.get("sigma_m") or 0.0)
     sig_f = (ctx.focal_sigma_pct or 0.0) / 100.0
@@ -77,7 +87,7 @@ def fused_sigma_terms(ctx: RoofContext, plane: dict, d_m: float, area: float, pi
     scale = 2.0 * ctx.scale_sigma_rel(files) * area
     if len(offsets) >= 3:
         med = float(np.median(offsets))
-        spread = 1.4826 * float(np.median(np.abs(offsets - med))) / math.sqrt(len(offsets) / EDGE_CORRELATED_FRAMES)
+        spread = 1.4826 * float(np.median(np.abs(offsets - med))) / math.sqrt(independent_views(offsets))
         edge_m = math.hypot(0.5 * med, spread)
     else:
         edge_m = float(np.sqrt(np.mean(offsets ** 2))) if len(offsets) else cell_m

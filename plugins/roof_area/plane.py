@@ -11,7 +11,7 @@ import numpy as np
 
 from uvrsab_gcs.stages import MeasurementUnavailable
 
-from .area import pair_roof_distance, sfm_roof_height, touches_border
+from .area import _peak, pair_roof_distance, sfm_roof_height, touches_border
 from .context import RoofContext, site_footprints_px
 
 
@@ -24,8 +24,11 @@ def roof_plane(ctx: RoofContext, picked: dict) -> dict:
             if len(pts) else None
         if got is not None:
             datum = sfm_datum_sigma_m(ctx)
-            return {"source": "sfm", "z_roof_m": got["z_roof_m"], "sigma_m": round(math.hypot(got["sigma_m"], datum), 4),
-                    "points": got["points"], "sigma_points_m": got["sigma_m"], "sigma_datum_m": round(datum, 4)}
+            ground = sfm_ground_sigma_m(ctx, got["z_roof_m"])
+            sigma = math.sqrt(got["sigma_m"] ** 2 + datum ** 2 + ground ** 2)
+            return {"source": "sfm", "z_roof_m": got["z_roof_m"], "sigma_m": round(sigma, 4), "points": got["points"],
+                    "sigma_points_m": got["sigma_m"], "sigma_datum_m": round(datum, 4),
+                    "sigma_ground_m": round(ground, 4)}
     pairs = parallax_pairs(ctx, picked)
     if len(pairs) >= 1:
         z = np.array([p["z_roof_m"] for p in pairs])
@@ -46,6 +49,32 @@ def sfm_datum_sigma_m(ctx: RoofContext) -> float:
         return 0.0
     dz = np.asarray(dz)
     return 1.4826 * float(np.median(np.abs(dz - np.median(dz))))
+
+
+def sfm_ground_sigma_m(ctx: RoofContext, z_roof_m: float) -> float:
+    """The sfm cloud's depth against the log's (1 sigma, metres, at the roof): the log's heights are
+    above the take-off point, on the ground beside the buildings, so the cloud's ground (its densest
+    height away from every footprint) should lie at 0; how far it does not, scaled by the roof's
+    depth over the ground's, is how far the cloud's depth may be off at the roof (a stretched or
+    domed reconstruction). 0 without a site or ground points."""
+    pts = ctx.sfm.points if ctx.sfm is not None else np.zeros((0, 3))
+    if ctx.site is None or len(pts) < 50:
+        return 0.0
+    from shapely import contains_xy
+    from shapely.ops import unary_union
+
+    near = unary_union([b.footprint_enu.buffer(2.0) for b in ctx.site.buildings.values()])
+    ground = pts[~contains_xy(near, pts[:, 0], pts[:, 1])][:, 2]
+    if len(ground) < 30:
+        return 0.0
+    z_ground = _peak(ground[ground < z_roof_m])
+    ups = [float(c[2]) for c in ctx.sfm_centres.values()]
+    if not ups:
+        return 0.0
+    cam = float(np.median(ups))
+    if cam - z_ground <= 0.5:
+        return 0.0
+    return abs(z_ground) * max(cam - z_roof_m, 0.0) / (cam - z_ground)
 
 
 def _not_measured(ctx: RoofContext) -> MeasurementUnavailable:
