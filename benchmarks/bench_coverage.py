@@ -29,6 +29,13 @@ rewritten after every flight (atomically), so a killed run leaves what it measur
 
 Run: ``python benchmarks/bench_coverage.py [--flights 20] [--modes frontal in-between roof] [--seed 0]
 [--jobs 2] [--resolution 480x270] [--budget-s S] [--json /tmp/coverage.json]``.
+
+``--noise FILE`` flies with a JSON file of ``simlogs.noise.NoiseModel`` fields instead of ``field``
+(an ablation: one term or group turned off). ``--keep DIR`` keeps the flights; ``--reanalyze DIR``
+(same ``--seed``, ``--flights`` and ``--modes``) flies nothing and re-runs only ``--restage`` (default
+roof_area roof_layout; add nse when its artefact changed) on them with the code as it is now, so a
+change to those stages is measured on the very same flights in a minute or two a flight instead of
+five. Tune on one ``--seed``, report on another.
 """
 
 from __future__ import annotations

@@ -164,3 +164,18 @@ def test_a_step_past_its_timeout_fails_and_one_past_the_stop_is_cut(bench):
         bench._run(sleep, 30.0, stop_unix=time.time() + 0.5)
     with pytest.raises(bench.HardStop):
         bench._run(sleep, 30.0, stop_unix=time.time() - 1.0)
+
+
+def test_reanalyze_and_noise_options_check_their_input_and_a_flight_not_kept_is_not_run(bench, tmp_path):
+    with pytest.raises(SystemExit):
+        bench.parse_args(["--noise", str(tmp_path / "nope.json")])
+    with pytest.raises(SystemExit):
+        bench.parse_args(["--reanalyze", str(tmp_path / "nothing_here")])
+    noise = tmp_path / "no_lens.json"
+    noise.write_text(json.dumps({"lens_k1_min": 0.0, "lens_k1_max": 0.0}))
+    args = bench.parse_args(["--noise", str(noise), "--reanalyze", str(tmp_path), "--restage", "roof_area"])
+    assert args.noise == str(noise) and args.restage == ["roof_area"]
+    case = bench.draw_case("roof", 0, 5)
+    rec = bench.reanalyze_flight(case, str(tmp_path), {"restage": ["roof_area"]})
+    assert rec["status"] == "not run" and case["name"] in rec["error"]
+    assert bench.summarise([rec]) == {}  # not counted as measured nor as failed
