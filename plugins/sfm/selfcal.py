@@ -285,27 +285,17 @@ def self_calibrate(models: list, nominal: Nominal, factor: float, opt: SelfCalOp
         set_camera(camera, model, colmap_params(nominal.K, nominal.distortion, factor, model))
     # first the focal length alone, the principal point and distortion nominal
     cov = global_ba(main, True, False, False, covariance=True, image_ids=ids)
-    filter_points(main, filter_error_px)
+    # loosely: an unmodelled lens leaves the image edges' observations several pixels off, and they
+    # are what shows the distortion in the trials below (filtered at filter_error_px after them)
+    filter_points(main, 3.0 * filter_error_px)
     s0 = residual_sigma_px(main)
     sig = free_param_sigmas(camera, cov, False, False)
     refine_pp = False
     if opt.refine_principal_point:
-        # then the principal point, kept where it pays and the flight pins it down (it trades against
-        # the rotations: 4 px off at 466 px moved the rendered cameras by 0.5 degrees)
-        trial = copy_reconstruction(main)
-        pcam = trial.cameras[next(iter(trial.cameras))]
-        cov_p = global_ba(trial, True, True, False, covariance=True, image_ids=ids)
-        s_p = residual_sigma_px(trial)
-        sig_p = free_param_sigmas(pcam, cov_p, True, False)
-        pp_sigma = max(sig_p.get("cx", math.inf), sig_p.get("cy", math.inf)) * s_p / factor if sig_p else math.inf
-        gain_p = 1.0 - s_p / max(s0, 1e-12)
-        refine_pp = gain_p >= opt.principal_min_gain and pp_sigma <= opt.max_principal_sigma_px
-        checks["principal_point"] = {"gain": round(gain_p, 4), "sigma_px": round(pp_sigma, 3) if math.isfinite(pp_sigma)
-                                     else None, "kept": bool(refine_pp)}
+        refine_pp, trial, s_p, sig_p = _try_principal_point(main, factor, s0, checks, opt, filter_error_px, ids)
         if refine_pp:
-            filter_points(trial, filter_error_px)
             models[0] = main = trial
-            camera, s0, sig = pcam, s_p, sig_p
+            camera, s0, sig = trial.cameras[next(iter(trial.cameras))], s_p, sig_p
     # then the radial distortion too; kept where it pays: near forward motion k1 trades against
     # the focal length at almost no cost (a rendered flight without distortion: k1 0.02, focal +2.4 %)
     radial = copy_reconstruction(main)
@@ -320,9 +310,10 @@ def self_calibrate(models: list, nominal: Nominal, factor: float, opt: SelfCalOp
     checks["radial"] = {"residual_sigma_px": round(s_r, 4), "gain": round(gain, 4), "kept": bool(refine_extra),
                         "k1": float(rcam.params[-2]) if rcam.model_name == "RADIAL" else None}
     if refine_extra:
-        filter_points(radial, filter_error_px)
         models[0] = main = radial
         camera, s0 = rcam, s_r
+    filter_points(main, filter_error_px)
+    s0 = residual_sigma_px(main)
     # the focal length's 1-sigma with the distortion free (held, it would understate it)
     sig_f = sig_r if sig_r else sig
     s_f = s_r if sig_r else s0
@@ -333,12 +324,8 @@ def self_calibrate(models: list, nominal: Nominal, factor: float, opt: SelfCalOp
     checks.update({"focal_px": round(f_a, 3), "focal_sigma_px": round(f_sig_px, 4) if math.isfinite(f_sig_px) else None,
                    "residual_sigma_px": round(s0, 4)})
     # stability: back to the nominal intrinsics, the same adjustment again
-    trial = copy_reconstruction(main)
-    tcam = trial.cameras[next(iter(trial.cameras))]
-    set_camera(tcam, camera.model_name, colmap_params(nominal.K, nominal.distortion, factor, camera.model_name))
-    global_ba(trial, True, refine_pp, refine_extra or mapped_distortion, image_ids=ids)
-    K_b, _ = opencv_intrinsics(tcam, factor)
-    f_b = 0.5 * float(K_b[0, 0] + K_b[1, 1])
+    f_b = _restart_focal_px(main, camera.model_name, nominal, factor, refine_pp, refine_extra or mapped_distortion,
+                            ids)
     apart_pct = 100.0 * abs(f_b - f_a) / f_a
     checks["focal_restart_px"] = round(f_b, 3)
     change_pct = 100.0 * (f_a / f_nom - 1.0)
@@ -366,6 +353,37 @@ def self_calibrate(models: list, nominal: Nominal, factor: float, opt: SelfCalOp
         global_ba(rec, False, False, False)
         filter_points(rec, filter_error_px)
     return SelfCalResult("refined", K_a, d_a, f_sig_px, model, None, checks)
+
+
+def _restart_focal_px(main, model_name: str, nominal: Nominal, factor: float, refine_pp: bool, refine_extra: bool,
+                      ids) -> float:
+    """The focal length that the same adjustment reaches started again from the nominal intrinsics
+    (on a copy of ``main``, its poses and points kept)."""
+    trial = copy_reconstruction(main)
+    tcam = trial.cameras[next(iter(trial.cameras))]
+    set_camera(tcam, model_name, colmap_params(nominal.K, nominal.distortion, factor, model_name))
+    global_ba(trial, True, refine_pp, refine_extra, image_ids=ids)
+    K_b, _ = opencv_intrinsics(tcam, factor)
+    return 0.5 * float(K_b[0, 0] + K_b[1, 1])
+
+
+def _try_principal_point(main, factor, s0, checks, opt, filter_error_px, ids):
+    """The principal point freed too (on a copy of ``main``): (kept, the copy, its residual sigma,
+    its parameter sigmas); kept where it pays and the flight pins it down (it trades against the
+    rotations: 4 px off at 466 px moved the rendered cameras by 0.5 degrees)."""
+    trial = copy_reconstruction(main)
+    pcam = trial.cameras[next(iter(trial.cameras))]
+    cov_p = global_ba(trial, True, True, False, covariance=True, image_ids=ids)
+    s_p = residual_sigma_px(trial)
+    sig_p = free_param_sigmas(pcam, cov_p, True, False)
+    pp_sigma = max(sig_p.get("cx", math.inf), sig_p.get("cy", math.inf)) * s_p / factor if sig_p else math.inf
+    gain_p = 1.0 - s_p / max(s0, 1e-12)
+    keep = gain_p >= opt.principal_min_gain and pp_sigma <= opt.max_principal_sigma_px
+    checks["principal_point"] = {"gain": round(gain_p, 4), "sigma_px": round(pp_sigma, 3) if math.isfinite(pp_sigma)
+                                 else None, "kept": bool(keep)}
+    if keep:
+        filter_points(trial, 3.0 * filter_error_px)
+    return keep, trial, s_p, sig_p
 
 
 def copy_reconstruction(rec):
