@@ -254,9 +254,14 @@ def fuse_sim3(centres: np.ndarray, R_cams: np.ndarray, m: Measurements, fit: Rob
         s, R = math.exp(x_sim[0]), _rotvec_to_R(x_sim[1:4]) @ R0
         x0 = np.concatenate([x_sim] + [np.mean(m.track_m[idx] - s * centres[idx] @ R.T, axis=0) for idx in segs])
         n_res = _n_res(m, use, segs)
-        sol = least_squares(_residuals, x0, args=(R0, centres, R_cams, m, use, segs),
-                            method="lm" if n_res >= len(x0) else "trf", x_scale="jac")
+        try:
+            sol = least_squares(_residuals, x0, args=(R0, centres, R_cams, m, use, segs),
+                                method="lm" if n_res >= len(x0) else "trf", x_scale="jac")
+        except OverflowError:  # the scale ran off (exp of its log): a part the log cannot place
+            raise ValueError(f"the fit to the log diverged ({int(use.sum())} frames: the scale ran off)") from None
         x_sim = sol.x[:8]
+        if not abs(sol.x[0]) < 50.0:
+            raise ValueError(f"the fit to the log diverged ({int(use.sum())} frames: the scale ran off)")
         s, R, t, shift = math.exp(sol.x[0]), _rotvec_to_R(sol.x[1:4]) @ R0, sol.x[4:7], float(sol.x[7])
         bad = _frames_off(centres, m, use, s, R, t, shift, sol.x[8:].reshape(-1, 3), segs, reject_sigma)
         if not bad:
