@@ -220,6 +220,23 @@ def run_flight(case: dict, work: str, opts: dict) -> dict:
     return record
 
 
+def missing_producers(ds, names: list[str], installed: dict) -> list[str]:
+    """The stages (in run order) that write an input of ``names`` missing from ``ds``, and theirs."""
+    writer = {w: n for n, st in installed.items() for w in st.writes}
+    out: list[str] = []
+
+    def need(name: str) -> None:
+        for r in installed[name].reads:
+            w = writer.get(r)
+            if w and w not in names and w not in out and not ds.has(r):
+                need(w)
+                out.append(w)
+
+    for n in names:
+        need(n)
+    return out
+
+
 def reanalyze_flight(case: dict, work: str, opts: dict) -> dict:
     """Re-run ``opts["restage"]`` (forced) on a flight kept by an earlier ``--keep`` run (its
     ``ds`` folder under ``work``), then read its record as ``run_flight`` does; a flight that was
@@ -234,7 +251,11 @@ def reanalyze_flight(case: dict, work: str, opts: dict) -> dict:
     installed, _ = discover_stages()
     names = [n for n in opts["restage"] if n in installed]
     try:
-        run_stages(FlightDataset(d / "ds"), names, stages={n: installed[n] for n in names}, force=True)
+        ds = FlightDataset(d / "ds")
+        missing = missing_producers(ds, names, installed)
+        if missing:  # the earlier run stopped before them (a step timed out): run them once, as they are
+            run_stages(ds, missing, stages={n: installed[n] for n in missing})
+        run_stages(ds, names, stages={n: installed[n] for n in names}, force=True)
         record = flight_record(case, d)
     except Exception as exc:  # a stage that crashes is a failed flight, with why
         return {"case": case, "status": "failed", "step": "reanalyze", "error": f"{type(exc).__name__}: {exc}"[:600]}
