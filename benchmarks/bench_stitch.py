@@ -13,6 +13,20 @@
 4. **Brighton beach** (``../shared/data/brighton_beach``): mosaic frame centres against the GPS of
    the 18 photos (residual in metres after a best-fit similarity), ours (with and without the
    telemetry) beside SCANS.
+5. **District survey** (``--district SEED:LANESxPER:ALT``): a synthetic district (``simlogs.district``)
+   flown as a lawnmower at ALT metres with the field noise (gimbal 2-5 degrees off nadir, not in the
+   log; focal length 2-5 % off; GPS bias walk and multipath): the survey adjustment against the
+   chain (the stage's method before it) and the log alone, in the same run: frames in the largest
+   mosaic, the ground under each frame centre against the truth (absolute, and after one best-fit
+   similarity: the mosaic's own distortion), CPU seconds per frame, the live placement's ms; then
+   SCANS beside ours on the first ``--scans-frames`` frames. The truth is read here only.
+6. **Caliterra** (``--caliterra``, ``../shared/data/caliterra``): 75 photos with EXIF GPS and no
+   attitude or height: the stage's path (the chain's directions and scale as priors, then the
+   survey adjustment) against the chain alone and SCANS: frames in the mosaic, frame centres
+   against the GPS (absolute and after a best-fit similarity), time.
+
+Run the survey parts with ``OPENBLAS_NUM_THREADS=1`` on shared CPUs (the sparse solver's vector
+products thrash with one BLAS thread per core under load: 10 s against 2.5 s on 100 frames).
 
 Usage::
 
@@ -298,6 +312,175 @@ def brighton():
         print("  (after one best-fit similarity from mosaic centres to the GPS track; GPS itself is good to a few metres)")
 
 
+def _centres_m(transforms, frames: list[int], size_px) -> np.ndarray:
+    """(N, 2) east, north of each frame centre through its plane transform (X east, Y south)."""
+    c = np.array([size_px[0] / 2.0, size_px[1] / 2.0, 1.0])
+    out = []
+    for k in frames:
+        M = transforms[k]
+        q = M @ c
+        xy = q[:2] / q[2] if M.shape == (3, 3) else q
+        out.append([xy[0], -xy[1]])
+    return np.array(out)
+
+
+def _rms(e) -> float:
+    return float(np.sqrt(np.mean(np.square(e)))) if len(e) else float("nan")
+
+
+def _scans_centres(images, size_px):
+    """SCANS on ``images``: (wall s, cpu s, kept frames, their centres in SCANS's canvas) or failure."""
+    t0, c0 = time.perf_counter(), cpu_s()
+    status, _, H, ws = scans(images)
+    wall, cpu = time.perf_counter() - t0, cpu_s() - c0
+    if H is None:
+        return wall, cpu, [], None, status
+    kept = sorted(H)
+    c = np.array([size_px[0] / 2.0 * ws, size_px[1] / 2.0 * ws, 1.0])
+    pts = np.array([(H[k] @ c)[:2] / (H[k] @ c)[2] for k in kept])
+    return wall, cpu, kept, pts, status
+
+
+def _district_flight(spec: str, cache: Path | None):
+    import pickle
+
+    from simlogs.district import district_survey
+
+    seed, size, alt = (spec.split(":") + ["20x20", "185"])[:3]
+    lanes, per = (int(v) for v in size.lower().split("x"))
+    path = cache / f"district_s{seed}_{lanes}x{per}_{alt}.pkl" if cache else None
+    if path and path.is_file():
+        return pickle.loads(path.read_bytes()), 0.0
+    t0 = time.perf_counter()
+    f = district_survey(int(seed), lanes=lanes, per_lane=per, altitude_m=float(alt))
+    if path:
+        path.write_bytes(pickle.dumps(f))
+    return f, time.perf_counter() - t0
+
+
+def district(spec: str, cache: Path | None, scans_frames: int):
+    from plugins.stitch.survey import Cameras, SurveyPriors
+
+    f, render_s = _district_flight(spec, cache)
+    n, size = len(f.images), (f.images[0].shape[1], f.images[0].shape[0])
+    truth = f.true_ground_under_centre_m()
+    print(f"\n== district survey {spec}: {n} frames {size[0]}x{size[1]}, rendered in {render_s:.0f} s "
+          f"(0: from the cache); truth: gimbal {f.mount_deg[0]:.2f} deg off nadir (towards {f.mount_deg[1]:.0f} deg), "
+          f"horizon {f.mount_deg[2]:+.2f} deg, focal {100 * (f.true_K[0, 0] / f.K[0, 0] - 1):+.2f} %, "
+          f"height {np.median([p.up_m for p in f.true_poses]):.0f} m")
+    stage = discover_stages()[0]["stitch"]
+    priors = SurveyPriors(f.gps_enu_m, f.yaw_deg, f.pitch_deg, f.roll_deg, f.K)
+    fixes = [tuple(g[:2]) for g in f.gps_enu_m]
+    print(f"{'method':<34}{'mosaics':>8}{'largest':>8}{'abs RMS m':>11}{'max m':>8}{'aligned RMS m':>15}"
+          f"{'CPU s':>8}{'CPU s/frame':>13}")
+    rows = {}
+    for name, kw in (("survey adjustment (stage)", {"priors": priors}),
+                     ("chain (the stage before)", {"settings": {"method": "chain"}})):
+        c0 = cpu_s()
+        res = stage.stitch_images(f.images, fixes_en=fixes, yaws_deg=list(f.yaw_deg), **kw)
+        cpu = cpu_s() - c0
+        comp = res.components[0]
+        est = _centres_m(res.chain.transforms, comp, size)
+        e = np.linalg.norm(est - truth[comp], axis=1)
+        ea = aligned_error(est, truth[comp]) if len(comp) >= 3 else np.array([np.nan])
+        place = res.timing_s.get("place_s")
+        adj = sum(v for k, v in getattr(res.chain, "timing_s", {}).items() if k.endswith("cpu_s"))
+        rows[name] = res
+        print(f"{name:<34}{len(res.components):>8}{len(comp):>8}{_rms(e):>11.2f}{e.max():>8.2f}{_rms(ea):>15.3f}"
+              f"{cpu:>8.1f}{cpu / n:>13.3f}   (placing {place:.1f} s wall; adjustment CPU {adj:.1f} s)")
+    cams = Cameras(priors)
+    G0 = cams.ground_homographies(np.zeros(cams.size()))
+    est0 = _centres_m([np.diag([1.0, -1.0, 1.0]) @ G for G in G0], range(n), size)
+    e0 = np.linalg.norm(est0 - truth, axis=1)
+    print(f"{'the log alone (GPS + attitude)':<34}{1:>8}{n:>8}{_rms(e0):>11.2f}{e0.max():>8.2f}"
+          f"{_rms(aligned_error(est0, truth)):>15.3f}")
+    sv = rows["survey adjustment (stage)"]
+    ch = sv.chain
+    print(f"  survey: {ch.notes}; timing {ch.timing_s}; rmse {ch.rmse_px:.2f} px; live placement of a new frame "
+          f"median {np.median(ch.placement_ms):.0f} ms, max {np.max(ch.placement_ms):.0f} ms over "
+          f"{len(ch.placement_ms)} frames; GSD {min(g for g in ch.gsd_per_frame_m if g):.4f}-"
+          f"{max(g for g in ch.gsd_per_frame_m if g):.4f} m/px")
+    if scans_frames:
+        sub = list(range(min(scans_frames, n)))
+        _district_scans(stage, f, sub, priors, truth, size)
+
+
+def _district_scans(stage, f, sub, priors, truth, size):
+    from plugins.stitch.survey import SurveyPriors
+
+    pr = SurveyPriors(priors.enu_m[sub], priors.yaw_deg[sub], priors.pitch_deg[sub], priors.roll_deg[sub], priors.K)
+    images = [f.images[k] for k in sub]
+    print(f"  -- the first {len(sub)} frames: ours against cv2.Stitcher SCANS")
+    t0, c0 = time.perf_counter(), cpu_s()
+    res = stage.stitch_images(images, fixes_en=[tuple(g[:2]) for g in pr.enu_m], yaws_deg=list(pr.yaw_deg), priors=pr)
+    wall, cpu = time.perf_counter() - t0, cpu_s() - c0
+    comp = res.components[0]
+    ea = aligned_error(_centres_m(res.chain.transforms, comp, size), truth[sub][comp])
+    print(f"  {'ours (survey, incl. blending)':<32} wall {wall:7.1f} s  CPU {cpu:7.1f} s  frames {len(comp):>4}  "
+          f"aligned RMS {_rms(ea):.3f} m")
+    wall_s, cpu_s_, kept, pts, status = _scans_centres(images, size)
+    if pts is None:
+        print(f"  {'cv2 Stitcher SCANS':<32} wall {wall_s:7.1f} s  CPU {cpu_s_:7.1f} s  failed (status {status})")
+        return
+    es = aligned_error(pts, truth[sub][kept]) if len(kept) >= 3 else np.array([np.nan])
+    print(f"  {'cv2 Stitcher SCANS':<32} wall {wall_s:7.1f} s  CPU {cpu_s_:7.1f} s  frames {len(kept):>4}  "
+          f"aligned RMS {_rms(es):.3f} m   (SCANS/ours: wall {wall_s / wall:.1f}x, CPU {cpu_s_ / cpu:.1f}x)")
+
+
+def caliterra(with_scans: bool):
+    root = SHARED / "caliterra"
+    if not root.is_dir():
+        print(f"\n== Caliterra: skipped ({root} absent)")
+        return
+    from uvrsab_gcs.ingest import Capture, ingest_photos
+
+    print(f"\n== Caliterra: 75 photos, EXIF GPS only; frame centres against the photos' GPS ({root})")
+    with tempfile.TemporaryDirectory() as tmp:
+        ingest_photos(root, Path(tmp) / "ds", Capture(mode="roof"), telemetry=root / "telemetry.csv")
+        ds = FlightDataset(Path(tmp) / "ds")
+        frames = ds.frames()
+        images = [ds.frame_image(fr) for fr in frames]
+        print(f"  ingest: {len(frames)} frames {images[0].shape[1]}x{images[0].shape[0]}")
+        size = (images[0].shape[1], images[0].shape[0])
+        gps = np.array([[fr.pose.east_m, fr.pose.north_m] for fr in frames])
+        fixes = [tuple(g) for g in gps]
+        stage = discover_stages()[0]["stitch"]
+        from uvrsab_gcs.stages import make_settings
+
+        # ~50 m above the ground (the chain's scale): under the survey_min_height_m that ``auto``
+        # asks for (a roof flight's heights), so the survey adjustment is asked for by name
+        s = make_settings(type(stage).Settings, {"method": "survey"}, "stitch")
+        K = ds.camera()[1]
+        print(f"{'method':<34}{'wall s':>8}{'CPU s':>8}{'mosaics':>8}{'frames':>8}{'abs RMS m':>11}{'aligned RMS m':>15}")
+        for name in ("survey adjustment (stage path)", "chain alone, images only"):
+            t0, c0 = time.perf_counter(), cpu_s()
+            if name.startswith("survey"):
+                notes = []
+                priors = stage._survey_priors(lambda k: images[k], frames, fixes, K, s, notes)
+                res = stage.stitch_images(images, fixes_en=fixes, settings=s, priors=priors)
+            else:
+                res = stage.stitch_images(images, settings={"method": "chain", "use_telemetry": False})
+            wall, cpu = time.perf_counter() - t0, cpu_s() - c0
+            comp = res.components[0]
+            est = _centres_m(res.chain.transforms, comp, size)
+            e = np.linalg.norm(est - gps[comp], axis=1) if res.chain.anchored else np.array([np.nan])
+            ea = aligned_error(est, gps[comp]) if len(comp) >= 3 else np.array([np.nan])
+            print(f"{name:<34}{wall:>8.1f}{cpu:>8.1f}{len(res.components):>8}{len(comp):>8}{_rms(e):>11.2f}"
+                  f"{_rms(ea):>15.2f}")
+            if name.startswith("survey"):
+                print(f"  {res.chain.notes if priors is not None else notes}; GSD {res.chain.gsd_m or float('nan'):.4f} "
+                      f"m/px; timing {getattr(res.chain, 'timing_s', None)}")
+        if with_scans:
+            wall, cpu, kept, pts, status = _scans_centres(images, size)
+            if pts is None:
+                print(f"{'cv2 Stitcher SCANS':<34}{wall:>8.1f}{cpu:>8.1f}   failed (status {status})")
+            else:
+                ea = aligned_error(pts, gps[kept]) if len(kept) >= 3 else np.array([np.nan])
+                print(f"{'cv2 Stitcher SCANS':<34}{wall:>8.1f}{cpu:>8.1f}{1:>8}{len(kept):>8}{'-':>11}{_rms(ea):>15.2f}")
+        print("  (GPS is the only reference: a consumer camera's fixes, good to a few metres; aligned: after one "
+              "best-fit similarity from the centres to the GPS track)")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--speed", type=Path, help="roof flight dataset for the speed/geometry comparison")
@@ -310,6 +493,11 @@ def main():
                     help="time SCANS's registration (estimateTransform) only, not its compositing")
     ap.add_argument("--rid", action="store_true")
     ap.add_argument("--brighton", action="store_true")
+    ap.add_argument("--district", nargs="*", default=[], help="SEED:LANESxPER:ALT synthetic district surveys")
+    ap.add_argument("--cache", type=Path, help="folder to keep rendered district surveys in (pickles)")
+    ap.add_argument("--scans-frames", type=int, default=0, help="SCANS beside ours on the district's first N frames")
+    ap.add_argument("--caliterra", action="store_true")
+    ap.add_argument("--no-scans", action="store_true", help="caliterra without SCANS")
     a = ap.parse_args()
     global SCANS_COMPOSE
     SCANS_COMPOSE = not a.scans_register_only
@@ -321,6 +509,10 @@ def main():
         rid()
     if a.brighton:
         brighton()
+    for spec in a.district:
+        district(spec, a.cache, a.scans_frames)
+    if a.caliterra:
+        caliterra(not a.no_scans)
 
 
 if __name__ == "__main__":

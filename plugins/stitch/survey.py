@@ -57,6 +57,7 @@ class SurveySettings:
     overlap_min: float = 0.3  # share of the smaller footprint
     points_per_pair: int = 20
     drop_pair_rms_px: float = 4.0  # after the solve, a pair worse than this is dropped
+    orb_fallback: bool = True  # an unguided ORB match where the guided one fails
 
 
 @dataclass
@@ -74,6 +75,7 @@ class SurveyPriors:
     yaw_sigma_deg: float | None = None
     attitude_sigma_deg: float | None = None
     height_sigma_m: float | None = None
+    gps_sigma_m: float | None = None  # per axis, absolute and between neighbours (a noisy GPS)
 
     def headings_deg(self) -> np.ndarray:
         """Where each frame's image up points on the ground (clockwise from north): the yaw of a
@@ -220,14 +222,15 @@ def neighbour_pairs(G: np.ndarray, size_px, s: SurveySettings) -> list[tuple[int
 
 
 def tolerance_m(s: SurveySettings, height_m: float, yaw_i_deg: float, yaw_j_deg: float,
-                attitude_sigma_deg: float | None = None) -> float:
+                attitude_sigma_deg: float | None = None, gps_relative_sigma_m: float | None = None) -> float:
     """How far a match may move frame j's centre from the telemetry's prediction, in metres on
     the ground: three sigmas of the relative GPS and both frames' attitude at this height, plus
     the mount's unknown rotation seen from the two headings (2 h tan(mount) |sin(dyaw / 2)|)."""
     att = height_m * math.tan(math.radians(attitude_sigma_deg or s.attitude_sigma_deg))
     yaw_turn = abs(math.sin(math.radians(yaw_i_deg - yaw_j_deg) / 2))
     mount = 2 * height_m * math.tan(math.radians(s.mount_max_deg)) * yaw_turn
-    return 3.0 * math.sqrt(2 * s.gps_relative_sigma_m ** 2 + 2 * att ** 2) + mount
+    rel = max(gps_relative_sigma_m or 0.0, s.gps_relative_sigma_m)
+    return 3.0 * math.sqrt(2 * rel ** 2 + 2 * att ** 2) + mount
 
 
 class WorkFrame:
@@ -237,6 +240,33 @@ class WorkFrame:
         self.grey = grey
         pts = cv2.goodFeaturesToTrack(grey, s.max_corners, 0.01, 7, blockSize=7)
         self.pts = np.zeros((0, 2), np.float32) if pts is None else pts.reshape(-1, 2).astype(np.float32)
+        self._orb = None
+
+    def orb(self):
+        """ORB keypoints and descriptors, made on demand (the fallback when the guided match fails)."""
+        if self._orb is None:
+            self._orb = cv2.ORB_create(1500).detectAndCompute(self.grey, None)
+        return self._orb
+
+
+def match_orb(fi: WorkFrame, fj: WorkFrame, s: SurveySettings):
+    """Unguided: ORB matches (Lowe's ratio) and a RANSAC homography, for a pair whose prediction
+    is too far off for the guided tracker (a noisy GPS); (pts_i, pts_j, H j -> i) or None."""
+    ki, di = fi.orb()
+    kj, dj = fj.orb()
+    if di is None or dj is None or len(ki) < s.min_inliers or len(kj) < s.min_inliers:
+        return None, "too few ORB features"
+    knn = cv2.BFMatcher(cv2.NORM_HAMMING).knnMatch(di, dj, k=2)
+    good = [m[0] for m in knn if len(m) == 2 and m[0].distance < 0.8 * m[1].distance]
+    if len(good) < s.min_inliers:
+        return None, f"{len(good)} ORB matches"
+    pi = np.float32([ki[m.queryIdx].pt for m in good])
+    pj = np.float32([kj[m.trainIdx].pt for m in good])
+    H, inl = cv2.findHomography(pj, pi, cv2.RANSAC, s.ransac_px, maxIters=2000, confidence=0.995)
+    if H is None or inl.sum() < s.min_inliers:
+        return None, f"{0 if inl is None else int(inl.sum())} of {len(pi)} ORB matches agree on a homography"
+    inl = inl.ravel().astype(bool)
+    return (pi[inl], pj[inl], H), ""
 
 
 def _phase_shift(a: np.ndarray, b: np.ndarray, valid: np.ndarray) -> tuple[float, float]:
@@ -304,6 +334,9 @@ def match_pair(feats: list[WorkFrame], scale: float, G: np.ndarray, priors: Surv
     S = np.diag([scale, scale, 1.0])
     H_ij = np.linalg.inv(G[i]) @ G[j]  # j px -> i px (full resolution)
     got, why = match_guided(feats[i], feats[j], S @ H_ij @ np.linalg.inv(S), s)
+    if got is None and s.orb_fallback:
+        got, why_orb = match_orb(feats[i], feats[j], s)
+        why = why if got is None else ""
     if got is None:
         return None, why
     pi, pj, H = got
@@ -313,7 +346,8 @@ def match_pair(feats: list[WorkFrame], scale: float, G: np.ndarray, priors: Surv
     gm = to_ground(G[i][None], measured[None])[0]
     gp = to_ground(G[i][None], predicted[None])[0]
     headings = priors.headings_deg() if headings is None else headings
-    tol = tolerance_m(s, float(priors.enu_m[i, 2]), headings[i], headings[j], priors.attitude_sigma_deg)
+    tol = tolerance_m(s, float(priors.enu_m[i, 2]), headings[i], headings[j], priors.attitude_sigma_deg,
+                      priors.gps_sigma_m)
     if np.linalg.norm(gm - gp) > tol:
         return None, f"lands {np.linalg.norm(gm - gp):.1f} m from the telemetry's prediction (allowed {tol:.1f} m)"
     pi, pj = _subsample(pi / scale, pj / scale, s.points_per_pair, rng)
@@ -334,38 +368,49 @@ class Problem:
         self.pi = np.vstack([p.pts_i for p in pairs]) if pairs else np.zeros((0, 2))
         self.pj = np.vstack([p.pts_j for p in pairs]) if pairs else np.zeros((0, 2))
         self.pair_of = np.concatenate([np.full(len(p.pts_i), q) for q, p in enumerate(pairs)]) if pairs else np.zeros(0, int)
-        K = cams.p.K
-        self.gsd0 = cams.p.enu_m[:, 2] / K[0, 0]
         yaw_sig = cams.p.yaw_sigma_deg or s.yaw_sigma_deg
         att_sig = cams.p.attitude_sigma_deg or s.attitude_sigma_deg
         att = np.radians([att_sig, att_sig, yaw_sig])
         # the per-frame rotation is about the camera axes: x (right), y (down), z (optical: the yaw)
-        self.prior_sigma = np.r_[s.gps_sigma_m, s.gps_sigma_m, cams.p.height_sigma_m or s.height_sigma_m, att]
+        gps = max(cams.p.gps_sigma_m or 0.0, s.gps_sigma_m)
+        self.prior_sigma = np.r_[gps, gps, cams.p.height_sigma_m or s.height_sigma_m, att]
         self.global_sigma = np.r_[s.focal_sigma, np.radians([s.mount_max_deg / 2] * 2 + [yaw_sig])]
         self.frames = np.unique(np.r_[self.fi, self.fj]) if free is None else free
         self.free = np.zeros(cams.n, bool)
         self.free[self.frames] = True
 
-    def residuals(self, x: np.ndarray) -> np.ndarray:
+    def _sigma_m(self, x: np.ndarray) -> np.ndarray:
+        """Each match's sigma in ground metres: ``match_sigma_px`` at the two frames' current GSD
+        (so that shrinking the mosaic does not shrink the residuals)."""
+        f = x[Cameras.GLOBALS:].reshape(self.cams.n, Cameras.PER_FRAME)
+        h = self.cams.p.enu_m[:, 2] + f[:, 2]
+        f_px = self.cams.p.K[0, 0] * math.exp(x[0])
+        return self.s.match_sigma_px * 0.5 * (h[self.fi] + h[self.fj]) / f_px
+
+    def match_residuals(self, x: np.ndarray) -> np.ndarray:
         G = self.cams.ground_homographies(x)
         gi = to_ground(G[self.fi], self.pi)
         gj = to_ground(G[self.fj], self.pj)
-        sig = self.s.match_sigma_px * 0.5 * (self.gsd0[self.fi] + self.gsd0[self.fj])
-        r_match = ((gi - gj) / sig[:, None]).ravel()
+        return (gi - gj) / self._sigma_m(x)[:, None]
+
+    def residuals(self, x: np.ndarray) -> np.ndarray:
         f = x[Cameras.GLOBALS:].reshape(self.cams.n, Cameras.PER_FRAME)[self.free]
         r_prior = (f / self.prior_sigma).ravel()
         r_glob = x[:Cameras.GLOBALS] / self.global_sigma
-        return np.r_[r_match, r_prior, r_glob]
+        return np.r_[self.match_residuals(x).ravel(), r_prior, r_glob]
 
     def jacobian(self, x: np.ndarray, cols: np.ndarray, eps: float = 1e-6):
         """The sparse jacobian (columns ``cols``): each match row depends on two frames and the
         globals; a frame's six columns are differenced for all frames at once (each side of a
-        match through its own frame's homography), so ten evaluations give the whole matrix."""
+        match through its own frame's homography; the sigma's dependence on the heights added
+        analytically), so ten evaluations give the whole matrix."""
         from scipy.sparse import coo_matrix
 
         G = self.cams.ground_homographies(x)
         gi, gj = to_ground(G[self.fi], self.pi), to_ground(G[self.fj], self.pj)
-        sig = (self.s.match_sigma_px * 0.5 * (self.gsd0[self.fi] + self.gsd0[self.fj]))[:, None]
+        sig = self._sigma_m(x)[:, None]
+        r0 = (gi - gj) / sig
+        dsig_dh = self.s.match_sigma_px * 0.5 / (self.cams.p.K[0, 0] * math.exp(x[0]))
         n_pts, P, NG = len(self.fi), Cameras.PER_FRAME, Cameras.GLOBALS
         r2 = np.arange(2 * n_pts)
         rows, cc, vals = [], [], []
@@ -375,17 +420,17 @@ class Problem:
             Gp = self.cams.ground_homographies(xp)
             for frames, pts, g0, sign in ((self.fi, self.pi, gi, 1.0), (self.fj, self.pj, gj, -1.0)):
                 d = sign * (to_ground(Gp[frames], pts) - g0) / (eps * sig)
+                if c == 2:  # the height: the sigma grows with it too
+                    d = d - r0 * dsig_dh / sig
                 rows.append(r2)
                 cc.append(NG + P * np.repeat(frames, 2) + c)
                 vals.append(d.ravel())
         for c in range(NG):
             xp = x.copy()
             xp[c] += eps
-            Gp = self.cams.ground_homographies(xp)
-            d = ((to_ground(Gp[self.fi], self.pi) - to_ground(Gp[self.fj], self.pj)) - (gi - gj)) / (eps * sig)
             rows.append(r2)
             cc.append(np.full(2 * n_pts, c))
-            vals.append(d.ravel())
+            vals.append(((self.match_residuals(xp) - r0) / eps).ravel())
         free = np.flatnonzero(self.free)
         r = 2 * n_pts + np.arange(P * len(free))
         rows.append(r)
@@ -400,7 +445,7 @@ class Problem:
         return J[:, cols]
 
     def pair_rms_px(self, x: np.ndarray, n_pairs: int) -> np.ndarray:
-        r = self.residuals(x)[: 2 * len(self.fi)].reshape(-1, 2) * self.s.match_sigma_px
+        r = self.match_residuals(x) * self.s.match_sigma_px
         d2 = (r ** 2).sum(1)
         out = np.zeros(n_pairs)
         cnt = np.bincount(self.pair_of, minlength=n_pairs)
@@ -424,11 +469,14 @@ def solve(cams: Cameras, pairs: list[SurveyMatch], s: SurveySettings, x0: np.nda
         x[cols] = xs
         return x
 
-    res = least_squares(lambda xs: prob.residuals(full(xs)), x0[cols], jac=lambda xs: prob.jacobian(full(xs), cols),
-                        method="trf", loss="soft_l1", f_scale=3.0, x_scale="jac", max_nfev=max_nfev,
-                        tr_solver="lsmr")
-    x = x0.copy()
-    x[cols] = res.x
+    xs = x0[cols]
+    # a wide loss first (the log's errors put every match far off: all would be outliers), then
+    # the robust one near the matches' noise
+    for f_scale in (30.0, 3.0):
+        xs = least_squares(lambda v: prob.residuals(full(v)), xs, jac=lambda v: prob.jacobian(full(v), cols),
+                           method="trf", loss="soft_l1", f_scale=f_scale, x_scale="jac", max_nfev=max_nfev,
+                           tr_solver="lsmr").x
+    x = full(xs)
     return x, prob
 
 
@@ -610,12 +658,14 @@ def priors_from_chain(transforms: list, components: list[list[int]], fixes_en: l
     pixels) fitted to its GPS fixes (Umeyama) gives each frame's image direction (its yaw) and the
     metres per pixel (its height above the ground: GSD times the focal length, nadir assumed).
     Frames of components too short to fit take the nearest fitted frame's height and the track's
-    direction. None when no component spans enough of the track."""
+    direction. The fixes' scatter about those fits is the GPS's sigma (a camera's own GPS is
+    metres off). None when no component spans enough of the track."""
     from .chain import umeyama_2d
 
     n = len(fixes_en)
     centre = np.array([size_px[0] / 2.0, size_px[1] / 2.0])
     yaw, height = np.full(n, np.nan), np.full(n, np.nan)
+    scatter = []
     for comp in components:
         have = [k for k in comp if fixes_en[k] is not None and transforms[k] is not None]
         if len(have) < 4:
@@ -625,6 +675,7 @@ def priors_from_chain(transforms: list, components: list[list[int]], fixes_en: l
         if float(np.sqrt(((dst - dst.mean(0)) ** 2).sum(1).mean())) < 10.0:
             continue
         S = umeyama_2d(src, dst)
+        scatter += list(np.linalg.norm(src @ S[:, :2].T + S[:, 2] - dst, axis=1))
         for k in comp:
             M = S[:, :2] @ transforms[k][:, :2]
             # plane (X east, Y south): image x axis -> (cos y, sin y) at yaw y (see chain._yaw_ab)
@@ -639,4 +690,6 @@ def priors_from_chain(transforms: list, components: list[list[int]], fixes_en: l
     enu = np.array([[f[0], f[1], hk] for f, hk in zip(fixes_en, height)])
     return SurveyPriors(enu, yaw, np.full(n, -90.0), np.zeros(n), K, yaw_sigma_deg=yaw_sigma_deg,
                         attitude_sigma_deg=attitude_sigma_deg,
-                        height_sigma_m=float(np.median(height)) * height_sigma_pct / 100.0)
+                        height_sigma_m=float(np.median(height)) * height_sigma_pct / 100.0,
+                        # the fixes' scatter about the chain's rigid pieces: the GPS's own noise
+                        gps_sigma_m=float(np.sqrt(np.mean(np.square(scatter)) / 2.0)))
