@@ -146,7 +146,20 @@ def score_detections(detected_features: list[dict], site_geojson: dict, min_area
         if k in matched:
             continue
         on = [n for n, t in truth.items() if p.intersection(t["footprint_enu"]).area > 0.3 * p.area]
+        on += ["tree" for c in _tree_crowns(site_geojson, frame) if p.intersection(c).area > 0.3 * p.area]
         false.append({"name": props.get("name"), "area_m2": round(p.area, 1), "on": on[0] if on else "open"})
     tp = len(rows)
     f1 = 2 * tp / (len(big) + len(polys)) if (big or polys) else 1.0
     return {"true": len(big), "detected": len(polys), "f1": f1, "matched": rows, "false": false}
+
+
+def _tree_crowns(site_geojson: dict, frame) -> list:
+    from shapely.geometry import Point
+
+    out = []
+    for f in site_geojson["features"]:
+        if f["geometry"]["type"] == "Point" and f["properties"].get("kind") in ("tree", "shrub"):
+            lon, lat = f["geometry"]["coordinates"][:2]
+            e, n, _ = frame.to_enu(lat, lon, 0.0)
+            out.append(Point(float(e), float(n)).buffer(float(f["properties"].get("crown_radius_m", 2.5))))
+    return out

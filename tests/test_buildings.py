@@ -6,6 +6,8 @@ with SfM is tests/test_buildings_flight.py."""
 
 from __future__ import annotations
 
+import functools
+import json
 
 import numpy as np
 import pytest
@@ -26,7 +28,7 @@ def _ground_m(e, n):
     return SLOPE[0] * np.asarray(e) + SLOPE[1] * np.asarray(n)
 
 
-def village_cloud(geo: dict, seed: int = 0, spacing_m: float = 0.3, noise_m: float = 0.06):
+def village_cloud(geo: dict, seed: int = 0, spacing_m: float = 0.4, noise_m: float = 0.06):
     """Points on the ground (grass green, paving grey), on every roof (at ``roof_height_at``), on the
     trees' crowns (green, rough), a few along the facades, and 0.5 % strays."""
     from simlogs.world import roof_height_at
@@ -55,6 +57,12 @@ def village_cloud(geo: dict, seed: int = 0, spacing_m: float = 0.3, noise_m: flo
     return np.column_stack([xy, z]), rgb.astype(np.uint8), site
 
 
+@functools.lru_cache(maxsize=4)
+def _cloud_of_seed(seed: int):
+    pts, rgb, _ = village_cloud(village_site_geojson(seed), seed)
+    return pts, rgb
+
+
 def _dataset(tmp_path, geo, with_cloud=True, site_geojson=None, seed=0):
     ds = FlightDataset.create(tmp_path / "ds", capture={"mode": "roof", "site": site_geojson, "buildings": []})
     ds.write_json("frames.json", {"frames": []})
@@ -63,8 +71,7 @@ def _dataset(tmp_path, geo, with_cloud=True, site_geojson=None, seed=0):
     frame = site_from_geojson(geo).frame
     ds.write_json("poses.json", {"frame": frame.as_dict(), "poses": []})
     if with_cloud:
-        pts, rgb, _ = village_cloud(geo, seed)
-        SfmCloud(pts, rgb).save(ds)
+        SfmCloud(*_cloud_of_seed(seed)).save(ds)
     return ds
 
 
@@ -171,3 +178,20 @@ def test_a_cloud_of_a_few_points_fails_too(tmp_path):
     assert entry["status"] == "failed" and "50 usable points" in entry["error"], entry
     assert not ds.has(SiteDetected.FILE)
     assert ds.read_results()["stages"]["buildings"]["status"] == "failed"
+
+
+def test_uvrsab_site_shows_the_detected_site(tmp_path, capsys):
+    from uvrsab_gcs.cli import main
+
+    geo = village_site_geojson(0)
+    ds = _dataset(tmp_path, geo)
+    run_stages(ds, ["buildings"], stages=discover_stages()[0])
+    assert main(["site", str(ds.root), "--json"]) == 0
+    shown = json.loads(capsys.readouterr().out)
+    det = SiteDetected.load(ds)
+    assert [b["name"] for b in shown["buildings"]] == det.building_names()
+    for b, f in zip(shown["buildings"], det.features):
+        assert b["height_m"] == pytest.approx(f["properties"]["height_m"], abs=0.01)
+        assert b["provenance"] == "measured" and b["height_sigma_m"] == f["properties"]["height_sigma_m"]
+    assert main(["site", str(tmp_path)]) == 2  # no dataset there: one line, exit 2
+    assert "site_detected.geojson" in capsys.readouterr().err

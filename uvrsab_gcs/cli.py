@@ -27,9 +27,9 @@ app = typer.Typer(
 
 
 def _register_commands() -> None:
-    from .commands import analysis, batch, calibrate, demo, fly, ingest, masks, plan, report, sim, telemetry, tui
+    from .commands import analysis, batch, calibrate, demo, fly, ingest, masks, plan, report, sim, site, telemetry, tui
 
-    for module in (tui, demo, plan, fly, sim, telemetry, ingest, calibrate, analysis, report, masks, batch):
+    for module in (tui, demo, plan, fly, sim, telemetry, ingest, calibrate, analysis, report, masks, batch, site):
         module.register(app)
 
 

@@ -35,7 +35,7 @@ MIN_CLOUD_POINTS = 200
 
 @dataclass
 class BuildingsSettings:
-    cell_m: float = setting(0.25, "height grid cell", "m", minimum=0.02, maximum=5.0)
+    cell_m: float = setting(0.5, "height grid cell", "m", minimum=0.02, maximum=5.0)
     min_height_m: float = setting(2.5, "least height above the ground of a building", "m", minimum=0.5, maximum=50.0)
     min_area_m2: float = setting(20.0, "least plan area of a building", "m²", minimum=1.0, maximum=1e6)
     max_building_m: float = setting(40.0, "widest building: the ground filter's largest window", "m",
@@ -55,6 +55,8 @@ class BuildingsSettings:
                                           "fraction", minimum=0.0, maximum=1.0)
     min_points: int = setting(30, "fewest cloud points on a region to judge it", "points", minimum=3, maximum=100000)
     simplify_m: float = setting(0.2, "outline simplification", "m", minimum=0.0, maximum=10.0)
+    rectangle_min_iou: float = setting(0.8, "a rectangle replaces the raw outline where they overlap by this IoU "
+                                       "or more (1: never)", "fraction", minimum=0.0, maximum=1.0)
 
 
 class BuildingsStage(Stage):

@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 from .grid import HeightGrid
-from .regions import Region, fit_planes, outline_polygon, roof_kind, vegetation_share
+from .regions import Region, fit_planes, outline_polygon, rectangle_outline, roof_kind, vegetation_share
 
 
 def region_points(grid: HeightGrid, labels: np.ndarray, label: int, points_m: np.ndarray,
@@ -91,6 +91,9 @@ def measure_region(grid: HeightGrid, labels: np.ndarray, label: int, points_m: n
     judge(r, s)
     if r.kind == "building":
         r.outline_enu = outline_polygon(cells, grid, s.simplify_m)
+        rect = rectangle_outline(cells, grid, r.outline_enu, s.rectangle_min_iou) if s.rectangle_min_iou < 1 else None
+        r.outline_kind = "raw" if rect is None else "rectangle"
+        r.outline_enu = rect or r.outline_enu
     return r
 
 

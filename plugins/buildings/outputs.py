@@ -62,7 +62,7 @@ def features(named: dict[str, Region], frame: LocalFrame, provenance: str, site_
                  "ground_alt_m": round(frame.alt0_m + r.ground_up_m, 3), "area_m2": round(float(r.outline_enu.area), 2),
                  "provenance": provenance, "site_name": name if site_given else None, "roof_planes": r.planes,
                  "vegetation_share": round(r.vegetation_share, 3), "planar_share": round(r.planar_share, 3),
-                 "points": r.points, "why": r.why}
+                 "points": r.points, "outline": r.outline_kind, "why": r.why}
         out.append({"type": "Feature", "properties": props, "geometry": {"type": "Polygon", "coordinates": [coords]}})
     return out
 

@@ -44,6 +44,7 @@ class Region:
     height_sigma_m: float | None = None
     ground_up_m: float = 0.0
     roof: str = "flat"
+    outline_kind: str = "raw"  # raw (the cells' boundary) or rectangle (see rectangle_outline)
 
 
 def green_cells(grid: HeightGrid, points_m: np.ndarray, rgb: np.ndarray, min_height_m: float) -> np.ndarray:
@@ -61,14 +62,17 @@ def green_cells(grid: HeightGrid, points_m: np.ndarray, rgb: np.ndarray, min_hei
 def standing_regions(grid: HeightGrid, min_height_m: float, close_m: float,
                      green: np.ndarray | None = None) -> tuple[np.ndarray, int]:
     """Labels of the connected regions at least ``min_height_m`` above the ground; gaps without
-    points inside a roof (no texture) up to ``close_m`` closed, holes inside filled. Green cells
-    (``green``, grown by ``close_m``) make regions of their own, so a tree beside a roof is not
-    part of it."""
+    points inside a roof (no texture) up to ``close_m`` closed, holes inside filled. Clusters of
+    green cells (``green``, opened by a 3-cell square, grown by a cell) make regions of their own,
+    so a tree beside a roof is not part of it."""
     hag = grid.above_ground_m()
     high = (np.isfinite(hag) & (hag >= min_height_m)).astype(np.uint8)
     k = max(1, int(round(close_m / grid.cell_m)))
     disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * k + 1, 2 * k + 1))
-    veg = np.zeros_like(high) if green is None else cv2.dilate(green.astype(np.uint8), disk) & high
+    veg = np.zeros_like(high)
+    if green is not None:  # a crown is a cluster of green cells; a green speck on a roof is none
+        crowns = cv2.morphologyEx(green.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+        veg = cv2.dilate(crowns, np.ones((3, 3), np.uint8)) & high
 
     def regions(mask: np.ndarray) -> np.ndarray:
         m = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, disk)
@@ -152,3 +156,38 @@ def vegetation_points(rgb: np.ndarray, threshold: float = 0.1) -> np.ndarray:
 def vegetation_share(rgb: np.ndarray, threshold: float = 0.1) -> float:
     """Share of points whose colour is vegetation."""
     return float(vegetation_points(rgb, threshold).mean()) if len(rgb) else 0.0
+
+
+def rectangle_outline(cells: np.ndarray, grid: HeightGrid, raw: Polygon, min_fill: float) -> Polygon | None:
+    """A rectangle in place of the raw outline where the region is one: along the axes of the raw
+    outline's minimum rotated rectangle, each edge where the region's width across that axis falls
+    under half its median (``_half_occupancy_edges``: a ragged edge, a stray cell or a missing
+    corner moves it little). None when the raw outline fills less than ``min_fill`` of
+    that rectangle (an L, a T, a round plan: the raw outline stays)."""
+    rect = raw.minimum_rotated_rectangle
+    if rect.geom_type != "Polygon" or rect.area <= 0:
+        return None
+    corners = np.asarray(rect.exterior.coords)[:4]
+    u = corners[1] - corners[0]
+    u /= max(np.linalg.norm(u), 1e-9)
+    v = np.array([-u[1], u[0]])
+    rows, cols = np.nonzero(cells)
+    xy = grid.cell_centres_m(rows, cols)
+    a, b = xy @ u, xy @ v
+    a0, a1 = _half_occupancy_edges(a, grid.cell_m)
+    b0, b1 = _half_occupancy_edges(b, grid.cell_m)
+    fitted = Polygon([a0 * u + b0 * v, a1 * u + b0 * v, a1 * u + b1 * v, a0 * u + b1 * v])
+    if raw.intersection(fitted).area / raw.union(fitted).area < min_fill:
+        return None
+    return fitted
+
+
+def _half_occupancy_edges(coord_m: np.ndarray, cell_m: float) -> tuple[float, float]:
+    """First and last positions along an axis where the region's cells across it number at least
+    half their median (a rectangle's profile is flat and drops to none at its edges)."""
+    lo = float(coord_m.min())
+    bins = np.floor((coord_m - lo) / cell_m).astype(int)
+    counts = np.bincount(bins).astype(float)
+    full = counts >= 0.5 * np.median(counts[counts > 0])
+    k = np.flatnonzero(full)
+    return lo + k[0] * cell_m, lo + (k[-1] + 1) * cell_m
