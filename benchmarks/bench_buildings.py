@@ -36,7 +36,10 @@ def _flight(keep: Path, seed: int, resolution: tuple[int, int]) -> tuple[Path, d
     if not (out / "ds" / "manifest.json").exists():
         survey_flight(out, seed=seed, resolution=resolution)
     ds = FlightDataset(out / "ds")
-    run_stages(ds, ["sfm"], settings={"sfm": {"densify": "always"}}, stages=discover_stages()[0])
+    done = ds.read_results().get("stages", {}).get("sfm", {})
+    if done.get("status") != "ok" or done.get("settings", {}).get("densify") != "always":
+        # kept flights are not run again (pycolmap's threads make each run's cloud a little different)
+        run_stages(ds, ["sfm"], settings={"sfm": {"densify": "always"}}, stages=discover_stages()[0])
     return out / "ds", json.loads((out / "village.geojson").read_text())
 
 

@@ -83,7 +83,7 @@ def truth_buildings(site_geojson: dict) -> dict[str, dict]:
 
 def survey_flight(out_dir: Path, seed: int = 0, resolution: tuple[int, int] = (640, 360), fps: float = 0.5,
                   height_above_roof_m: float = 30.0, noise: str = "default", shadows: bool = True,
-                  n_buildings: int = 6) -> tuple[Path, dict]:
+                  n_buildings: int = 6, extent_m: float = 70.0) -> tuple[Path, dict]:
     """Plan a roof-mode video lawnmower over every building of the village of ``seed``, render it
     in the exact world, ingest it with no site; returns the dataset folder and the village GeoJSON."""
     from missions.model import save_mission
@@ -94,7 +94,7 @@ def survey_flight(out_dir: Path, seed: int = 0, resolution: tuple[int, int] = (6
     from uvrsab_gcs.site import site_from_geojson
 
     out_dir = Path(out_dir)
-    geo = village_site_geojson(seed, n_buildings)
+    geo = village_site_geojson(seed, n_buildings, extent_m)
     site = site_from_geojson(geo, name="village")
     names = list(site.buildings)
     mission = plan_mission(site, "roof", names, "sim_720p",

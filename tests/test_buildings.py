@@ -195,3 +195,16 @@ def test_uvrsab_site_shows_the_detected_site(tmp_path, capsys):
         assert b["provenance"] == "measured" and b["height_sigma_m"] == f["properties"]["height_sigma_m"]
     assert main(["site", str(tmp_path)]) == 2  # no dataset there: one line, exit 2
     assert "site_detected.geojson" in capsys.readouterr().err
+
+
+def test_a_thin_cloud_gets_a_note_saying_to_densify(tmp_path):
+    geo = village_site_geojson(0)
+    ds = _dataset(tmp_path, geo, with_cloud=False)
+    pts, rgb, _ = village_cloud(geo, 0, spacing_m=1.3)
+    SfmCloud(pts, rgb).save(ds)
+    entry = run_stages(ds, ["buildings"], stages=discover_stages()[0])["stages"]["buildings"]
+    assert entry["status"] == "ok"
+    assert any("sfm.densify=always" in n for n in entry["notes"]), entry["notes"]
+    dense = _dataset(tmp_path / "dense", geo)
+    assert not [n for n in run_stages(dense, ["buildings"], stages=discover_stages()[0])["stages"]["buildings"]["notes"]
+                if "densify" in n]

@@ -31,6 +31,7 @@ from .outputs import features, name_buildings, region_summary, stage_figures
 from .regions import green_cells, standing_regions
 
 MIN_CLOUD_POINTS = 200
+THIN_POINTS_PER_M2 = 1.0
 
 
 @dataclass
@@ -90,7 +91,7 @@ class BuildingsStage(Stage):
                      not_found=not_found, unpicked=[region_summary(r, grid) for r in unpicked],
                      ground={"sigma_m": round(grid.ground_sigma_m, 3), "cell_m": s.cell_m,
                              "ground_cells": int(grid.ground_cells.sum())}).save(ds, by=self.name)
-        notes = [f"{k}: not found ({why})" for k, why in not_found.items()]
+        notes = [f"{k}: not found ({why})" for k, why in not_found.items()] + _thin_cloud_note(grid, ds)
         return StageOutput(figures=stage_figures(named, regions, grid, len(points)), notes=notes)
 
 
@@ -113,6 +114,17 @@ def _cloud(ds) -> tuple[np.ndarray, np.ndarray]:
                                      f"{MIN_CLOUD_POINTS} (the reconstruction placed too few frames)",
                                      fix + " (with more overlap, or sfm.densify=always)")
     return p[ok], np.asarray(cloud.rgb)[ok]
+
+
+def _thin_cloud_note(grid, ds) -> list[str]:
+    """A note when the cloud holds under ``THIN_POINTS_PER_M2`` over its extent: the outlines
+    follow the points, and a sparse cloud leaves roof edges and textureless roofs out."""
+    density = float(grid.count.sum()) / (grid.count.size * grid.cell_m ** 2)  # over the cloud's extent
+    if density >= THIN_POINTS_PER_M2:
+        return []
+    return [f"the sfm cloud is thin ({density:.1f} points/m2 over its extent): outlines and small buildings "
+            f"suffer; run sfm densified: uvrsab analyze {ds.root} --stage sfm --stage buildings "
+            "--set sfm.densify=always"]
 
 
 def _scale_sigma_pct(ds) -> float:
