@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 from .grid import HeightGrid
-from .regions import Region, fit_planes, outline_polygon, rectangle_outline, roof_kind, vegetation_share
+from .regions import FLAT_DEG, Region, fit_planes, outline_polygon, rectangle_outline, roof_kind, vegetation_share
 
 
 def region_points(grid: HeightGrid, labels: np.ndarray, label: int, points_m: np.ndarray,
@@ -24,8 +24,13 @@ def roof_top_m(pts: np.ndarray, planes: list[dict], max_tilt_deg: float) -> tupl
     """The highest roof plane's top, that plane's residual RMS and its point count. Each point
     goes to its nearest roof plane (sequential RANSAC gives a gable's first plane the points of the
     second along the ridge, where the first plane runs on above the roof); a plane's top is the
-    99th percentile of its height at its points, so a ridge's, or a flat deck's."""
+    99th percentile of its height at its points, so a ridge's; a level plane's (a flat deck) is the
+    median height of its points, and only the level plane with the most points is a deck."""
     roofs = [p for p in planes if p["tilt_deg"] <= max_tilt_deg]
+    level = [p for p in roofs if p["tilt_deg"] <= FLAT_DEG]
+    if len(level) > 1:  # a smaller level plane is the tops of rooftop objects (tanks, AC units), not the deck
+        deck = max(level, key=lambda p: len(p["inliers"]))
+        roofs = [p for p in roofs if p["tilt_deg"] > FLAT_DEG or p is deck]
     if not roofs:
         return float("nan"), float("nan"), 0
     dist = np.array([np.abs(pts @ p["normal"] - p["d"]) for p in roofs])
@@ -38,7 +43,9 @@ def roof_top_m(pts: np.ndarray, planes: list[dict], max_tilt_deg: float) -> tupl
         q = pts[mine]
         nrm, d = p["normal"], p["d"]
         z_model = (d - nrm[0] * q[:, 0] - nrm[1] * q[:, 1]) / nrm[2]
-        top = float(np.percentile(z_model, 99))
+        # a level deck's height is its points' median; the 99th percentile of a fitted plane's height
+        # would add the fit's small tilt times the roof's width (0.3 m on a 15 m deck at 1 degree)
+        top = float(np.median(q[:, 2])) if p["tilt_deg"] <= FLAT_DEG else float(np.percentile(z_model, 99))
         rms = float(np.sqrt(np.mean((q[:, 2] - z_model) ** 2)))
         if best is None or top > best[0]:
             best = (top, rms, int(mine.sum()))

@@ -119,7 +119,10 @@ def fit_planes(pts: np.ndarray, tolerance_m: float, max_planes: int = 4, min_sha
     return planes
 
 
-def roof_kind(planes: list[dict], flat_deg: float = 8.0) -> str:
+FLAT_DEG = 8.0  # a roof plane tilted less than this is level (a flat roof's deck)
+
+
+def roof_kind(planes: list[dict], flat_deg: float = FLAT_DEG) -> str:
     """flat (the main plane level), gable (two pitched planes) or hip (three or more)."""
     if not planes or planes[0]["tilt_deg"] <= flat_deg:
         return "flat"
