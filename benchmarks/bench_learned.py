@@ -10,6 +10,20 @@ image centre without a site (against the main building's roof / RID's outline), 
 error in points inside the true roof (the detector given the true roof), NSE pixel F1 inside the
 true roof (pooled over the split's pixels, and the mean of the images'), and the wall time of a
 1280x720 frame (roof at ``work_px`` 640, NSE at 2 cm/px) against classical in the same run.
+
+Measured 2026-12-23 (the shipped model: 1200 samples, 2500 steps, seed 0; 2 shared cores at load
+20 to 26, so the times are relative only):
+
+| split | backend | roof IoU | NSE occupancy error (pts, mean / max) | NSE F1 pooled / mean |
+| --- | --- | --- | --- | --- |
+| synthetic held-out, seeds 1000000-1000039 | classical | 0.395 | 5.22 / 28.1 (empty mask 4.97) | 0.604 / 0.500 |
+| synthetic held-out, seeds 1000000-1000039 | learned | 0.516 | 1.72 / 13.4 | 0.712 / 0.556 |
+| RID 13 in shared (classical: design fit; learned: never seen) | classical | 0.837 | 2.94 / 7.4 (empty 20.9) | 0.737 / 0.613 |
+| RID 13 in shared | learned | 0.217 | 13.05 / 35.5 | 0.389 / 0.351 |
+
+1280x720: roof 1.98 s classical, 0.66 s learned (TTA 4.19 s); NSE 2.80 s classical, 1.18 s
+learned. The learned model does not carry over to real imagery (it takes RID's gardens, yards and
+roads for roof): classical stays the default of both stages.
 """
 
 from __future__ import annotations

@@ -6,6 +6,10 @@ The net learned 0.02 to 0.3 m per pixel: a finer image (a low roof flight's mosa
 to ``WORK_M_PER_PX`` first, and any image to at most ``MAX_SIDE_PX`` on its longest side. A pixel is
 an object where the object class is the most probable of the three; regions under the minimum
 area are dropped and holes inside an object filled, as the classical backend does.
+
+Not the default: on held-out renders it beats classical (occupancy error 1.72 against 5.22 points,
+pixel F1 0.71 against 0.60) but on the real RID roofs it does far worse (13.1 against 2.9 points,
+F1 0.39 against 0.74; ``benchmarks/bench_learned.py``).
 """
 
 from __future__ import annotations
