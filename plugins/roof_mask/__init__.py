@@ -1,10 +1,14 @@
 """Roof masks: the first step of the paper's plan-shape and roof-area pipeline.
 
-Per frame: undistortion from the camera model and CLAHE (settings), then one of two backends
+Per frame: undistortion from the camera model and CLAHE (settings), then one of three backends
 behind ``segment_image`` (the interface in ``uvrsab_gcs.segmentation``): the classical default
 (GrabCut seeded and bounded by the site footprint projected into the frame with the synced
-pose, or by the roof nearest the image centre without a site; see ``classical``), or an ONNX
-model given by path (``backend="onnx:PATH"``; see ``backends``). Optional test-time
+pose, or by the roof nearest the image centre without a site; see ``classical``), the shipped
+U-Net (``backend="learned"``: roof and rooftop objects, trained on the project's own labelled
+renders by ``train_learned``; its roof is roof plus objects; no CLAHE, it learned on images as
+they come; not the default: roof IoU 0.52 against classical's 0.40 on held-out renders, but 0.22
+against 0.84 on the RID roofs, see ``benchmarks/bench_learned.py``), or an ONNX model given by
+path (``backend="onnx:PATH"``; see ``backends``). Optional test-time
 augmentation averages 4 rotations x 2 flips before the 0.5 threshold. The footprints only seed
 and bound the search; the pixels decide.
 
