@@ -25,6 +25,14 @@
    survey adjustment) against the chain alone and SCANS: frames in the mosaic, frame centres
    against the GPS (absolute and after a best-fit similarity), time.
 
+Measured 2026-12-23 (shared 2 cores at load 20-24, OPENBLAS_NUM_THREADS=1; seed 1 tuned on, seeds 2
+and 3 held out): district 2:20x20:185 (400 frames): survey 1 mosaic of 400, ground under the frame
+centres 0.50 m RMS absolute (0.215 m after a similarity), 0.112 CPU s/frame with blending (adjustment
+0.098), live placement median 57 ms CPU; the chain 11 mosaics of 2 frames; SCANS on the first 100:
+19 frames kept, 200 m RMS, 4.2x our CPU. District 3:20x20:155: 2 mosaics, 396 of 400, 0.73 m RMS
+absolute (0.511 aligned). Caliterra: 73 of 75 in one mosaic, 16.7 m RMS against the photos' GPS after a
+similarity (SCANS: 75, 39.8 m; the chain alone: 29 frames, 10.7 m).
+
 Run the survey parts with ``OPENBLAS_NUM_THREADS=1`` on shared CPUs (the sparse solver's vector
 products thrash with one BLAS thread per core under load: 10 s against 2.5 s on 100 frames).
 
