@@ -39,6 +39,9 @@ class BuildingsSettings:
     cell_m: float = setting(0.5, "height grid cell", "m", minimum=0.02, maximum=5.0)
     min_height_m: float = setting(2.5, "least height above the ground of a building", "m", minimum=0.5, maximum=50.0)
     min_area_m2: float = setting(20.0, "least plan area of a building", "m²", minimum=1.0, maximum=1e6)
+    eaves_height_m: float = setting(1.0, "a building grows from its cells at least min_height_m high into cells "
+                                    "at least this high (a low pitched roof's eaves)", "m", minimum=0.1, maximum=50.0)
+    eaves_m: float = setting(3.0, "how far a building grows into its eaves (0: not)", "m", minimum=0.0, maximum=20.0)
     max_building_m: float = setting(40.0, "widest building: the ground filter's largest window", "m",
                                     minimum=2.0, maximum=500.0)
     terrain_slope: float = setting(0.15, "steepest terrain the ground filter keeps (rise over run)", "ratio",
@@ -78,7 +81,8 @@ class BuildingsStage(Stage):
         grid = ground_model(height_grid(points, s.cell_m), s.max_building_m, s.terrain_slope, s.ground_tolerance_m,
                             s.ground_smooth_m)
         ctx.progress(0.4, "ground model")
-        labels, n = standing_regions(grid, s.min_height_m, s.close_m, green_cells(grid, points, rgb, s.min_height_m))
+        labels, n = standing_regions(grid, s.min_height_m, s.close_m, green_cells(grid, points, rgb, s.min_height_m),
+                                     s.eaves_height_m, s.eaves_m)
         scale_pct = _scale_sigma_pct(ds)
         regions = [measure_region(grid, labels, k, points, rgb, s, scale_pct) for k in range(1, n + 1)]
         ctx.progress(0.9, "regions measured")

@@ -77,7 +77,7 @@ def measure_region(grid: HeightGrid, labels: np.ndarray, label: int, points_m: n
     """One region measured (outline, colour, planes, height with 1 sigma) and judged."""
     cells = labels == label
     r = Region(label=label, cells=cells, area_m2=float(cells.sum()) * grid.cell_m ** 2)
-    idx = region_points(grid, labels, label, points_m, s.min_height_m - s.plane_tolerance_m)
+    idx = region_points(grid, labels, label, points_m, min(s.eaves_height_m, s.min_height_m) - s.plane_tolerance_m)
     r.points = len(idx)
     r.ground_up_m = float(np.median(grid.ground_m[cells]))
     if r.area_m2 >= s.min_area_m2 and r.points >= s.min_points:

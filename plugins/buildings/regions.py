@@ -59,12 +59,14 @@ def green_cells(grid: HeightGrid, points_m: np.ndarray, rgb: np.ndarray, min_hei
     return (total > 0).reshape(grid.shape) & (green >= 0.5 * total).reshape(grid.shape)
 
 
-def standing_regions(grid: HeightGrid, min_height_m: float, close_m: float,
-                     green: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+def standing_regions(grid: HeightGrid, min_height_m: float, close_m: float, green: np.ndarray | None = None,
+                     eaves_height_m: float = 1.0, eaves_m: float = 0.0) -> tuple[np.ndarray, int]:
     """Labels of the connected regions at least ``min_height_m`` above the ground; gaps without
     points inside a roof (no texture) up to ``close_m`` closed, holes inside filled. Clusters of
     green cells (``green``, opened by a 3-cell square, grown by a cell) make regions of their own,
-    so a tree beside a roof is not part of it."""
+    so a tree beside a roof is not part of it. Each region then grows up to ``eaves_m`` into cells
+    at least ``eaves_height_m`` high (hysteresis: a low pitched roof's eaves are under
+    ``min_height_m``, its ridge above)."""
     hag = grid.above_ground_m()
     high = (np.isfinite(hag) & (hag >= min_height_m)).astype(np.uint8)
     k = max(1, int(round(close_m / grid.cell_m)))
@@ -80,6 +82,11 @@ def standing_regions(grid: HeightGrid, min_height_m: float, close_m: float,
         return fill_holes(m, (4.0 * close_m / grid.cell_m) ** 2).astype(np.uint8)
 
     built = regions(high & (1 - veg)) & (1 - veg)
+    if eaves_m > 0:  # a pitched roof's eaves stand lower than its ridge: grow into them
+        low = (np.isfinite(hag) & (hag >= eaves_height_m)).astype(np.uint8) & (1 - veg)
+        for _ in range(int(round(eaves_m / grid.cell_m))):
+            built = cv2.dilate(built, np.ones((3, 3), np.uint8)) & low
+        built = regions(built) & (1 - veg)
     n, labels = cv2.connectedComponents(built, connectivity=8)
     m, trees = cv2.connectedComponents(regions(veg) & (1 - built), connectivity=8)
     labels = np.where(trees > 0, trees + n - 1, labels)
