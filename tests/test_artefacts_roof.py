@@ -97,7 +97,7 @@ def test_an_older_or_foreign_file_is_a_clear_error(tmp_path, kind):
         kind.load(ds)
     assert f"run the {kind.STAGE} stage again" in str(err.value) and kind.FILE in str(err.value)
     ds.write_json(kind.FILE, {"schema": "uvrsab.gap/1", "gap_m": 3.0})
-    with pytest.raises(ArtefactError, match=f"a 'uvrsab.gap/1' file where '{kind.KIND}/1' was expected"):
+    with pytest.raises(ArtefactError, match=f"a 'uvrsab.gap/1' file where '{kind.schema_tag()}' was expected"):
         kind.load(ds)
 
 

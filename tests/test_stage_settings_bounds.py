@@ -64,7 +64,8 @@ def test_string_modes_name_the_choices_the_stage_code_takes():
     assert fields["sfm.matching"].choices == ("auto", "sequential", "exhaustive")
     assert fields["sfm.rebuild_on_log"].choices == fields["sfm.densify"].choices == ("auto", "always", "never")
     assert fields["roof_mask.onnx_layout"].choices == ("nchw", "nhwc")
-    assert fields["roof_mask.backend"].choices == fields["nse.backend"].choices == ("classical", "onnx:PATH")
+    assert fields["roof_mask.backend"].choices == fields["nse.backend"].choices == ("classical", "learned", "learned:PATH",
+                                                                                   "onnx:PATH")
 
 
 def test_a_bad_choice_or_an_out_of_bounds_number_names_the_setting(tmp_path):
@@ -75,7 +76,7 @@ def test_a_bad_choice_or_an_out_of_bounds_number_names_the_setting(tmp_path):
              ("roof_mask", {"threshold": "-0.1"}, "roof_mask.threshold: must be at least 0"),
              ("roof_mask", {"onnx_mean": "0.4,0.4,4"}, "roof_mask.onnx_mean: must be at most 1, got 4"),
              ("roof_mask", {"onnx_mean": "0.4,0.4"}, "roof_mask.onnx_mean: needs 3 comma-separated values"),
-             ("roof_mask", {"backend": "lednet"}, "roof_mask.backend: must be one of classical, onnx:PATH"),
+             ("roof_mask", {"backend": "lednet"}, "roof_mask.backend: must be one of classical, learned, learned:PATH, onnx:PATH"),
              ("nse", {"backend": f"onnx:{tmp_path / 'none.onnx'}"}, "nse.backend: file not found"),
              ("vegetation", {"model_path": str(tmp_path / "none.onnx")}, "vegetation.model_path: file not found")]
     for stage, values, message in cases:

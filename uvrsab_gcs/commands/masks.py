@@ -10,7 +10,7 @@ def register(app: typer.Typer) -> None:
     def roof_mask(
         image: str = typer.Argument(..., help="A nadir image (JPEG, PNG ...)."),
         out: str = typer.Option(..., "--out", help="The mask to write: 8-bit PNG, 255 = roof, 0 = not roof."),
-        backend: str = typer.Option("classical", "--backend", help="classical, or onnx:PATH (a roof segmenter)."),
+        backend: str = typer.Option("classical", "--backend", help="classical, learned (the shipped model), learned:PATH, or onnx:PATH (a roof segmenter)."),
         tta: bool = typer.Option(False, "--tta", help="Test-time augmentation: 4 rotations x 2 flips averaged."),
         no_clahe: bool = typer.Option(False, "--no-clahe", help="Do not equalise the image (CLAHE) first."),
         distance_m: float = typer.Option(None, "--distance-m", help="Camera height above the roof: report the area C (D/f)^2."),
@@ -34,7 +34,7 @@ def register(app: typer.Typer) -> None:
         image: str = typer.Argument(..., help="A nadir image or a roof mosaic (JPEG, PNG ...)."),
         out: str = typer.Option(..., "--out", help="The mask to write: 8-bit PNG of the image's size, 255 = NSE."),
         roof: str = typer.Option(None, "--roof", help="Roof mask PNG (255 = roof); default: the roof segmentation finds it."),
-        backend: str = typer.Option("classical", "--backend", help="classical, or onnx:PATH (a detector or segmenter)."),
+        backend: str = typer.Option("classical", "--backend", help="classical, learned (the shipped model), learned:PATH, or onnx:PATH (a detector or segmenter)."),
         classes: str = typer.Option(None, "--classes", help="With onnx: the model's class names, comma-separated."),
         m_per_px: float = typer.Option(None, "--m-per-px", help="Ground size of a pixel (minimum object area in m2)."),
         json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
