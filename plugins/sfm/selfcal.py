@@ -150,13 +150,30 @@ def global_ba(rec, refine_focal: bool, refine_principal: bool, refine_extra: boo
     cov = None
     if covariance and (refine_focal or refine_principal or refine_extra):
         camera = rec.cameras[next(iter(rec.cameras))]
-        try:
-            est = pycolmap.estimate_ba_covariance(pycolmap.BACovarianceOptions(), rec, adjuster)
-            cov = None if est is None else est.get_other_params_cov(camera.params)
-        except (RuntimeError, ValueError):
-            cov = None
+        cov = _camera_covariance(rec, adjuster, camera)
     rec.update_point_3d_errors()
     return cov
+
+
+def _camera_covariance(rec, adjuster, camera, damping: tuple = (None, 1e-6)):
+    """The camera parameters' covariance from the adjusted problem, or None. pycolmap's damping (1e-8) first; where
+    the Schur complement on the poses is rank deficient (a model built on the log's poses: a few
+    pose directions the two-camera gauge leaves free, seen on rendered frontal flights, 3 of 392
+    columns), again with a small Tikhonov damping of those directions (1e-6: the focal length's
+    1-sigma 14.6 against 12.7 model px at 1e-3 on that flight, so the damping barely shrinks it)."""
+    import pycolmap
+
+    for d in damping:
+        opts = pycolmap.BACovarianceOptions()
+        if d is not None:
+            opts.damping = d
+        try:
+            est = pycolmap.estimate_ba_covariance(opts, rec, adjuster)
+        except (RuntimeError, ValueError):
+            est = None
+        if est is not None:
+            return est.get_other_params_cov(camera.params)
+    return None
 
 
 def keep_only_images(rec, image_ids) -> None:
