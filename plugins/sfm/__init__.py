@@ -77,7 +77,9 @@ class SfmSettings:
     selfcal_max_instability_pct: float = setting(0.3, "self-calibration: a focal length that moves more than this "
                                                  "(or 3 sigma) when adjusted again from the nominal start is not kept",
                                                  "%", minimum=0.001, maximum=100.0)
-    selfcal_remap_px: float = setting(1.0, "self-calibration: map the flight again with the refined camera when it "
+    # 4 px: the mapper's own outlier threshold (mapper.filter_max_reproj_error); a camera that moves
+    # the edges by less did not make the first mapping drop them
+    selfcal_remap_px: float = setting(4.0, "self-calibration: map the flight again with the refined camera when it "
                                       "moves the image edges by more than this from the nominal one (0: never)", "px",
                                       minimum=0.0, maximum=1000.0)
     nominal_focal_sigma_pct: float = setting(5.0, "1-sigma of camera.json's nominal focal length (a profile's lens, "
