@@ -18,6 +18,12 @@ from .fuse import edge_offsets_m, fuse_roof_plane, roof_component
 from .outline import plan_entries, plan_outline, plane_summary
 
 
+# at most one independent view per this many frames, however little the frames' edge offsets
+# correlate in frame order: a segmenter's edge error that the frames share (the same light, the
+# same roof edge detail) does not average away as their pose errors do, and the frames cannot show it
+EDGE_CORRELATED_FRAMES = 8
+
+
 def independent_views(offsets: np.ndarray) -> float:
     """How many independent views the frames' edge offsets (in frame order) are worth: n (1 - r) /
     (1 + r) with r their lag-one autocorrelation (an AR(1) sequence's effective count; r from 0 to
@@ -76,7 +82,8 @@ def fused_sigma_terms(ctx: RoofContext, plane: dict, d_m: float, area: float, pi
     * ``edge``: how far the frames' own edges lie from the fused one along the outline: half
       their median (the frames' mean edge and the vote's, two estimates of one edge) and their
       spread over the square root of the number of independent views (``independent_views``: a
-      frame's pose error moves its edge, and the next frame's by much the same amount);
+      frame's pose error moves its edge, and the next frame's by much the same amount; at most
+      one in ``EDGE_CORRELATED_FRAMES`` frames, for the segmenter's shared edge error);
     * ``regular``: half the change that the regular outline made to the pixels' area."""
     sig_z = float(plane.get("sigma_m") or 0.0)
     sig_f = (ctx.focal_sigma_pct or 0.0) / 100.0
@@ -87,7 +94,8 @@ def fused_sigma_terms(ctx: RoofContext, plane: dict, d_m: float, area: float, pi
     scale = 2.0 * ctx.scale_sigma_rel(files) * area
     if len(offsets) >= 3:
         med = float(np.median(offsets))
-        spread = 1.4826 * float(np.median(np.abs(offsets - med))) / math.sqrt(independent_views(offsets))
+        views = min(independent_views(offsets), max(1.0, len(offsets) / EDGE_CORRELATED_FRAMES))
+        spread = 1.4826 * float(np.median(np.abs(offsets - med))) / math.sqrt(views)
         edge_m = math.hypot(0.5 * med, spread)
     else:
         edge_m = float(np.sqrt(np.mean(offsets ** 2))) if len(offsets) else cell_m
