@@ -50,10 +50,13 @@ def truth_shape_class(footprint_enu: list) -> str:
 
 
 def _find(stages: dict, name: str) -> list[tuple[str, str | None, object]]:
-    """(stage, building or None, value) of each ok stage's figure ``name`` / ``BUILDING.name``."""
+    """(stage, building or None, value) of each ok stage's figure ``name`` / ``BUILDING.name``; for a
+    figure of the contracts (``CONTRACT_ARTEFACT``) only from the stages that write its artefact (the
+    buildings stage's ``B.area_m2`` is a detected outline's area, not the roof_area stage's)."""
+    writers = set(_writers(CONTRACT_ARTEFACT[name])) if name in CONTRACT_ARTEFACT else None
     out = []
     for stage, e in stages.items():
-        if e.get("status") != "ok":
+        if e.get("status") != "ok" or (writers is not None and stage not in writers):
             continue
         for key, f in (e.get("figures") or {}).items():
             prefix, dot, rest = key.rpartition(".")

@@ -38,10 +38,14 @@ def test_table_rows_measured_truth_error_and_goal(tmp_path):
             "roof_area": {"status": "ok", "figures": {"area_m2": _fig(326.0, "m2"), "shape_class": _fig("rectangular"),
                                                       "B.area_m2": _fig(250.0, "m2"), "B.shape_class": _fig("L")}},
             "roof_layout": {"status": "ok", "figures": {"occupancy_pct": _fig(2.9, "%")}},
+            # the buildings stage's detected outlines have areas too: not the roof_area stage's figure
+            "buildings": {"status": "ok", "figures": {"A.area_m2": _fig(338.2, "m2"), "B.area_m2": _fig(272.2, "m2")}},
             "distance": {"status": "failed", "error": "too few facade points", "figures": {}}}},
         "frontal": {"rendered": {"fps": 4.0}, "truth_check": check, "stages": {
             "distance": {"status": "ok", "figures": {"gap_m": _fig(3.03, "m")}}}}}}
-    rows = {(r["parameter"], r["mode"]): r for r in demo_table(summary)}
+    table = demo_table(summary)
+    rows = {(r["parameter"], r["mode"]): r for r in table}
+    assert [r["measured"] for r in table if r["parameter"] == "roof area A"] == [326.0]  # one row, roof_area's
     gap = rows[("gap A/B", "frontal")]
     assert gap["measured"] == 3.03 and gap["truth"] == 3.0 and "+1.00 %" in gap["error"] and gap["within_goal"]
     assert rows[("gap A/B", "roof")]["measured"] is None and "too few facade points" in rows[("gap A/B", "roof")]["note"]
