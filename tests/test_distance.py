@@ -376,3 +376,24 @@ def test_an_upright_corner_and_a_level_edge_that_share_no_stretch_are_measured_b
     pa, pb, n, planes = _boundary_sides(12.0, (-6.6, 4.7), rng)  # 7.3 m past the edge's end
     with pytest.raises(GapError, match="do not overlap"):
         sample_gap(pa, pb, n, planes, GapSettings(), [])
+
+
+def test_ground_height_ignores_a_point_triangulated_far_below_and_allocates_little():
+    """A point 10,000 km below the ground (a diverged triangulation) once stretched the ground
+    histogram to millions of bins (the quick demo's frontal cloud asked for 4.8 GiB and was killed)."""
+    import tracemalloc
+
+    from plugins.distance.cloud import ground_height
+
+    rng = np.random.default_rng(3)
+    ground = np.c_[rng.uniform(0, 30, (3000, 2)), rng.normal(0.0, 0.03, 3000)]
+    wall = np.c_[rng.uniform(0, 30, 2000), np.full(2000, 10.0), rng.uniform(0, 9, 2000)]
+    cloud = np.vstack([ground, wall, [[5.0, 5.0, -1.0e7]]])
+    tracemalloc.start()
+    try:
+        z = ground_height(cloud)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert z is not None and abs(z) < 0.05
+    assert peak < 20e6, peak

@@ -32,13 +32,19 @@ def vegetation_colour(colours: np.ndarray, threshold: float = 0.1) -> np.ndarray
     return (exgr > threshold) & (c[:, 1] >= c[:, 2]) & (c.sum(axis=1) > 0.12)
 
 
+GROUND_BELOW_QUANTILE_M = 3.0  # the ground level is looked for no further below the cloud's 2 % quantile
+
+
 def ground_height(points: np.ndarray, tolerance_m: float = 0.15, rng_seed: int = 0) -> float | None:
     """Height of the ground: a robust horizontal plane among the lowest points (the densest
     level within a metre and a half of the lowest), None when no level stands out."""
     if len(points) < 50:
         return None
     z = points[:, 2]
-    low = z[z < np.quantile(z, 0.02) + 1.5]
+    q02 = np.quantile(z, 0.02)
+    # a few points triangulated wildly below the ground (a 2 % quantile ignores them) must not
+    # stretch the histogram: a point 97,000 km down once asked for 648 million bins (4.8 GiB)
+    low = z[(z < q02 + 1.5) & (z > q02 - GROUND_BELOW_QUANTILE_M)]
     if len(low) < 30:
         return None
     bins = np.arange(low.min(), low.max() + 2 * tolerance_m, tolerance_m)
