@@ -94,14 +94,13 @@ def work_grey(image: np.ndarray, width_px: int) -> tuple[np.ndarray, float]:
     return grey, scale
 
 
-class FrameFeatures:
-    """A frame prepared once for tracking: work-scale grey and its corners (ORB on demand)."""
+class CornerFrame:
+    """A grey frame's corners to track (``pts``) and its ORB keypoints and descriptors, made on
+    demand (the fallback when tracking fails)."""
 
-    def __init__(self, grey: np.ndarray, s: "ChainSettings"):
+    def __init__(self, grey: np.ndarray, max_corners: int, min_distance_px: float):
         self.grey = grey
-        self.win = (21, 21)
-        self.pyr = grey  # OpenCV 5's Python binding takes no prebuilt pyramid
-        pts = cv2.goodFeaturesToTrack(grey, s.max_corners, 0.01, 8, blockSize=7)
+        pts = cv2.goodFeaturesToTrack(grey, max_corners, 0.01, min_distance_px, blockSize=7)
         self.pts = np.zeros((0, 2), np.float32) if pts is None else pts.reshape(-1, 2).astype(np.float32)
         self._orb = None
 
@@ -109,6 +108,15 @@ class FrameFeatures:
         if self._orb is None:
             self._orb = cv2.ORB_create(1500).detectAndCompute(self.grey, None)
         return self._orb
+
+
+class FrameFeatures(CornerFrame):
+    """A frame prepared once for tracking: work-scale grey and its corners (ORB on demand)."""
+
+    def __init__(self, grey: np.ndarray, s: "ChainSettings"):
+        super().__init__(grey, s.max_corners, 8)
+        self.win = (21, 21)
+        self.pyr = grey  # OpenCV 5's Python binding takes no prebuilt pyramid
 
 
 def _similarity(src: np.ndarray, dst: np.ndarray, ransac_px: float):

@@ -38,6 +38,8 @@ import numpy as np
 
 from uvrsab_gcs.camera_pose import world_from_camera
 
+from .chain import CornerFrame
+
 
 @dataclass
 class SurveySettings:
@@ -233,20 +235,11 @@ def tolerance_m(s: SurveySettings, height_m: float, yaw_i_deg: float, yaw_j_deg:
     return 3.0 * math.sqrt(2 * rel ** 2 + 2 * att ** 2) + mount
 
 
-class WorkFrame:
-    """A frame at work scale with its corners."""
+class WorkFrame(CornerFrame):
+    """A frame at work scale with its corners (ORB on demand: the fallback when the guided match fails)."""
 
     def __init__(self, grey: np.ndarray, s: SurveySettings):
-        self.grey = grey
-        pts = cv2.goodFeaturesToTrack(grey, s.max_corners, 0.01, 7, blockSize=7)
-        self.pts = np.zeros((0, 2), np.float32) if pts is None else pts.reshape(-1, 2).astype(np.float32)
-        self._orb = None
-
-    def orb(self):
-        """ORB keypoints and descriptors, made on demand (the fallback when the guided match fails)."""
-        if self._orb is None:
-            self._orb = cv2.ORB_create(1500).detectAndCompute(self.grey, None)
-        return self._orb
+        super().__init__(grey, s.max_corners, 7)
 
 
 def match_orb(fi: WorkFrame, fj: WorkFrame, s: SurveySettings):
