@@ -13,16 +13,10 @@ import numpy as np
 import pytest
 
 from plugins.sfm import SfmSettings, edge_shift_px, remap_refined, selfcal
+from tests.test_sfm_selfcal import _look_at, observed
 
 W, H = 640, 480
 F_TRUE, K1_TRUE, K2_TRUE = 500.0, -0.10, 0.01
-
-
-def _look_at(C: np.ndarray, target: np.ndarray) -> np.ndarray:
-    z = (target - C) / np.linalg.norm(target - C)
-    x = np.cross(z, [0.0, 0.0, 1.0])
-    x /= np.linalg.norm(x)
-    return np.column_stack([x, np.cross(z, x), z])
 
 
 def _project(Xc: np.ndarray) -> np.ndarray:
@@ -41,27 +35,13 @@ def _lens_reconstruction(rng, model: str, params, n_frames: int = 12, n_points: 
     X = rng.uniform([-4, -4, -2], [4, 4, 2], size=(n_points, 3))
     rec = pycolmap.Reconstruction()
     rec.add_camera_with_trivial_rig(pycolmap.Camera(model=model, width=W, height=H, camera_id=1, params=params))
-    seen: dict[int, list] = {}
-    for i, a in enumerate(np.radians(np.linspace(-40, 40, n_frames))):
-        C = np.array([10 * math.sin(a), -10 * math.cos(a), 1.0 + rng.normal() * 0.3])
-        R_wc = _look_at(C, np.zeros(3))
-        Xc = (X - C) @ R_wc
-        uv = _project(Xc) + rng.normal(size=(len(X), 2)) * noise_px
-        vis = np.flatnonzero((Xc[:, 2] > 0.1) & (uv[:, 0] > 0) & (uv[:, 0] < W) & (uv[:, 1] > 0) & (uv[:, 1] < H))
-        image = pycolmap.Image(name=f"{i:05d}.jpg", camera_id=1, image_id=i + 1,
-                               points2D=pycolmap.Point2DList([pycolmap.Point2D(uv[j]) for j in vis]))
-        image.frame_id = i + 1
-        rec.add_image_with_trivial_frame(image, pycolmap.Rigid3d(pycolmap.Rotation3d(R_wc.T), -R_wc.T @ C))
-        for k, j in enumerate(vis):
-            seen.setdefault(int(j), []).append((i + 1, k))
-    for j, elements in seen.items():
-        if len(elements) >= 2:
-            track = pycolmap.Track()
-            for image_id, k in elements:
-                track.add_element(image_id, k)
-            rec.add_point3D(X[j] + rng.normal(size=3) * 0.01, track, np.zeros(3, np.uint8))
-    rec.update_point_3d_errors()
-    return rec
+
+    def poses():  # drawn as the frames are observed (the generator's order: pose, then its noise)
+        for a in np.radians(np.linspace(-40, 40, n_frames)):
+            C = np.array([10 * math.sin(a), -10 * math.cos(a), 1.0 + rng.normal() * 0.3])
+            yield _look_at(C, np.zeros(3)), C
+
+    return observed(rec, X, poses(), _project, rng, noise_px, (W, H))
 
 
 def _nominal(focal_factor: float = 1.03) -> selfcal.Nominal:

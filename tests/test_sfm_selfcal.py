@@ -50,11 +50,22 @@ def _reconstruction(X: np.ndarray, poses, K_given: np.ndarray, rng, noise_px: fl
     rec.add_camera_with_trivial_rig(pycolmap.Camera(
         model="PINHOLE", width=W, height=H, camera_id=1,
         params=[K_given[0, 0], K_given[1, 1], K_given[0, 2] + 0.5, K_given[1, 2] + 0.5]))
+    return observed(rec, X, poses, lambda Xc: Xc[:, :2] / Xc[:, 2:] * K_TRUE[0, 0] + K_TRUE[:2, 2] + 0.5, rng, noise_px)
+
+
+def observed(rec, X: np.ndarray, poses, project, rng, noise_px: float, size_px=(W, H)):
+    """``rec`` (its camera 1 added) with an image per pose (R_wc, C) observing the points ``X``
+    through ``project`` (camera coordinates to pixels) with pixel noise, and the points seen twice
+    or more as tracks (1 cm noisy)."""
+    import pycolmap
+
+    width, height = size_px
     seen: dict[int, list] = {}
     for i, (R_wc, C) in enumerate(poses):
         Xc = (X - C) @ R_wc
-        uv = Xc[:, :2] / Xc[:, 2:] * K_TRUE[0, 0] + K_TRUE[:2, 2] + 0.5 + rng.normal(size=(len(X), 2)) * noise_px
-        vis = np.flatnonzero((Xc[:, 2] > 0.1) & (uv[:, 0] > 0) & (uv[:, 0] < W) & (uv[:, 1] > 0) & (uv[:, 1] < H))
+        uv = project(Xc) + rng.normal(size=(len(X), 2)) * noise_px
+        vis = np.flatnonzero((Xc[:, 2] > 0.1) & (uv[:, 0] > 0) & (uv[:, 0] < width) & (uv[:, 1] > 0)
+                            & (uv[:, 1] < height))
         image = pycolmap.Image(name=f"{i:05d}.jpg", camera_id=1, image_id=i + 1,
                                points2D=pycolmap.Point2DList([pycolmap.Point2D(uv[j]) for j in vis]))
         image.frame_id = i + 1
