@@ -15,7 +15,8 @@ positions rejects the frames that are metres off, and a weighted least-squares f
 positions, the barometric heights, the GNSS velocity integrated between frames and the gravity
 direction from the gimbal attitude fixes the scale, reporting its uncertainty and its sources.
 
-Artefacts: ``sfm/model`` (the pycolmap model in ENU metres), ``sfm/points.ply`` (ENU metres,
+Artefacts: ``sfm/model`` (the pycolmap model in ENU metres), ``sfm/points.ply`` (the points that are
+measurements, see ``cloud_filter``: enough parallax, a small reprojection error, near the scene; ENU metres,
 float x/y/z, uchar RGB and ushort ``model``: the placed model a point belongs to, the ``model``
 of ``cameras_enu.json``), ``sfm/cameras_enu.json`` (one entry per registered frame:
 ``frame`` (the frame's index, as ``frames_truth/poses.json`` numbers video frames), ``file``,
@@ -50,8 +51,9 @@ from uvrsab_gcs.stages import Figure, Stage, StageOutput
 from uvrsab_gcs.velocity_track import integrated_track, log_velocity_enu
 
 from . import align, selfcal
-from .reconstruct import (ColmapOptions, ImageInput, camera_poses, from_logged_poses, map_again, points_xyz_rgb,
-                          reconstruct, transform_model)
+from .cloud_filter import PointFilter, dropped_note, filtered_points
+from .reconstruct import (ColmapOptions, ImageInput, camera_poses, from_logged_poses, map_again, reconstruct,
+                          transform_model)
 
 
 @dataclass
@@ -99,6 +101,15 @@ class SfmSettings:
                                         "px", minimum=0.1, maximum=50.0)
     point_min_track: int = setting(3, "points kept in points.ply: seen in at least this many images",
                                    minimum=2, maximum=1000)
+    # 1.5 degrees: COLMAP's mapper's filter_min_tri_angle; at f = 1000 px a pixel of noise then
+    # moves a point by 4 % of its depth, and below a degree it can land anywhere on its ray
+    point_min_angle_deg: float = setting(1.5, "points kept in points.ply: the widest angle between the rays of "
+                                         "their track (parallax) at least this", "°", minimum=0.0, maximum=90.0)
+    # 20: a point twenty times further than the surveyed scene is outside it (its depth error,
+    # growing with the square of the depth at a given baseline, is 400 times the scene's)
+    point_max_depth_ratio: float = setting(20.0, "points kept in points.ply: their nearest observing camera at most "
+                                           "this many times the model's median point depth away", "ratio",
+                                           minimum=1.0, maximum=1e6)
     outlier_threshold_m: float = setting(2.0, "robust Sim3: a frame further than this (or 3 sigma) from its "
                                          "logged position is out", "m", minimum=0.01, maximum=1000.0)
     gps_sigma_m: float = setting(0.5, "horizontal GPS error per axis (white noise plus slow bias), 1 sigma", "m",
@@ -150,7 +161,7 @@ class SfmSettings:
 class SfmStage(Stage):
     name = "sfm"
     description = "pycolmap reconstruction, robustly placed and scaled in ENU by the flight log"
-    version = "7"  # 7: self-calibration (sfm/camera_refined.json); 6: the artefacts carry their schema tags
+    version = "8"  # 8: points without parallax or far beyond the scene dropped; 7: self-calibration; 6: schema tags
     reads = ("frames", "frames.json", "poses.json", "camera.json")
     optional_reads = ("masks/vegetation", "telemetry.npz")
     writes = ("sfm/model", SfmCloud.FILE, SfmCameras.FILE, SfmScale.FILE, CameraRefined.FILE, "figures/sfm_cloud.png")
@@ -187,7 +198,8 @@ class SfmStage(Stage):
                 cal, placed, notes = remap_refined(Path(work), (cal, placed, notes), frames, inp, factor, s, opt,
                                                    timings, lambda: ctx.progress(0.87, "mapping again"))
             inp = dataclasses.replace(inp, K=cal.K, distortion=list(cal.distortion))
-            cloud, cameras = placed_cloud(placed, s)
+            cloud, cameras, dropped = placed_cloud(placed, s)
+            notes.append(dropped_note(dropped, len(cloud), point_filter(s)))
             transform_model(placed[0].rec, placed[0].fused.scale, placed[0].fused.R, placed[0].fused.t)
             n_sparse = len(cloud)
             if wants_dense(s, n_sparse, len(cameras)):
@@ -210,6 +222,7 @@ class SfmStage(Stage):
         if scale.rejected_frames:
             notes.append(f"{len(scale.rejected_frames)} registered frames rejected as outliers against the log")
         figures = sfm_figures(len(frames), len(cameras), len(placed), len(cloud), n_sparse, scale)
+        figures.update(dropped_figures(dropped))
         figures.update(camera_figures(refined))
         return StageOutput(figures=figures, pictures=[picture], notes=notes)
 
@@ -228,6 +241,19 @@ def sfm_figures(n_frames: int, n_reg: int, n_models: int, n_points: int, n_spars
                                         "1-sigma uncertainty of the metric scale (the worst placed model)"),
         "scale_sources": Figure(", ".join(scale.scale_sources), "", "measurements that fixed the scale and pose"),
     }
+
+
+def dropped_figures(dropped: dict[str, int]) -> dict:
+    """How many triangulated points the sparse cloud's filter dropped, in all and per reason."""
+    what = {"reprojection_error": "mean reprojection error over sfm.point_max_error_px",
+            "short_track": "seen in fewer than sfm.point_min_track images",
+            "small_triangulation_angle": "rays of the track within sfm.point_min_angle_deg of each other",
+            "far_from_cameras": "further from the cameras than sfm.point_max_depth_ratio x the median depth"}
+    out = {"points_dropped": Figure(int(sum(dropped.values())), "points",
+                                    f"triangulated points not written to {SfmCloud.FILE} (not measurements)")}
+    for reason, n in dropped.items():
+        out[f"points_dropped_{reason}"] = Figure(int(n), "points", f"of those: {what[reason]}")
+    return out
 
 
 @dataclass
@@ -431,19 +457,27 @@ def camera_figures(cam: CameraRefined) -> dict:
     }
 
 
-def placed_cloud(placed: list["PlacedModel"], s: SfmSettings) -> tuple[SfmCloud, list[dict]]:
-    """Every placed part's points in ENU (before the written model is transformed) with their model
-    ids, and one camera placement per frame in flight order."""
+def point_filter(s: SfmSettings) -> PointFilter:
+    return PointFilter(max_error_px=s.point_max_error_px, min_track=s.point_min_track,
+                       min_angle_deg=s.point_min_angle_deg, max_depth_ratio=s.point_max_depth_ratio)
+
+
+def placed_cloud(placed: list["PlacedModel"], s: SfmSettings) -> tuple[SfmCloud, list[dict], dict[str, int]]:
+    """Every placed part's points that are measurements (``cloud_filter``) in ENU (before the
+    written model is transformed) with their model ids, one camera placement per frame in flight
+    order, and how many points were dropped for each reason (summed over the parts)."""
     xyz, rgb, model_ids, cameras = [], [], [], []
+    dropped: dict[str, int] = {}
     for p in placed:
-        x, c = points_xyz_rgb(p.rec, s.point_max_error_px, s.point_min_track, p.inlier_images)
+        x, c, why = filtered_points(p.rec, point_filter(s), p.inlier_images)
+        dropped = {r: dropped.get(r, 0) + n for r, n in why.items()}
         xyz.append(align.apply(p.fused.scale, p.fused.R, p.fused.t, x) if len(x) else x)
         rgb.append(c)
         model_ids.append(np.full(len(x), p.model, np.uint16))
         cameras += cameras_enu(p.frames, p.centres, p.R_cams, p.fused, p.model)
     cameras = merge_placements(cameras)  # one placement per frame (models may share frames)
     cameras.sort(key=lambda c: (c["t_s"] if c["t_s"] is not None else 0.0, c["frame"]))
-    return SfmCloud(np.vstack(xyz), np.vstack(rgb), np.concatenate(model_ids)), cameras
+    return SfmCloud(np.vstack(xyz), np.vstack(rgb), np.concatenate(model_ids)), cameras, dropped
 
 
 @dataclass

@@ -214,29 +214,6 @@ def camera_poses(rec) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     return out
 
 
-def points_xyz_rgb(rec, max_error_px: float = 2.0, min_track: int = 3,
-                   images: set[str] | None = None, min_share: float = 0.8) -> tuple[np.ndarray, np.ndarray]:
-    """The model's 3D points (N, 3, in the model's frame) and colours (N, 3 uint8 RGB), kept when
-    their mean reprojection error is at most ``max_error_px`` and they are seen in ``min_track``
-    images; with ``images`` (names), only points seen mostly (``min_share``) and at least
-    ``min_track`` times in those images: the points of one consistently placed part of the model."""
-    names = {image_id: image.name for image_id, image in rec.images.items()}
-    xyz, rgb = [], []
-    for p in rec.points3D.values():
-        n = p.track.length()
-        if p.error > max_error_px or n < min_track:
-            continue
-        if images is not None:
-            seen = sum(names[el.image_id] in images for el in p.track.elements)
-            if seen < min_track or seen < min_share * n:
-                continue
-        xyz.append(p.xyz)
-        rgb.append(p.color)
-    if not xyz:
-        return np.zeros((0, 3)), np.zeros((0, 3), np.uint8)
-    return np.asarray(xyz, float), np.asarray(rgb, np.uint8)
-
-
 def transform_model(rec, s: float, R: np.ndarray, t: np.ndarray) -> None:
     """Apply x -> s R x + t to the model in place."""
     import pycolmap
