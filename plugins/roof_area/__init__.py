@@ -17,6 +17,11 @@ the uncertainty (1 sigma) adds the spread over frames (1.4826 MAD, not divided b
 their errors are correlated), the roof plane's height uncertainty and half a pixel along the
 outline.
 
+Beside the area, each frame's own area where it holds the roof whole (``area_per_frame``), their
+spread (``area_cv_pct``, null with ``area_cv_why`` under 3 frames or for a roof fused from pieces)
+and the frames more than max(2 %, 3 robust sigma) off their median (``frames_disagreeing``, named
+in a note): see ``repeatability``.
+
 The plan polygon is the back-projected outline of the frame whose area is nearest the median,
 simplified, in ENU and WGS84 (``roof_plan.geojson``), with its shape class, rectangularity and
 re-entrant projections (see ``shape``).
@@ -53,7 +58,9 @@ MASK_STAGE = "roof_mask"
 class RoofAreaStage(Stage):
     name = "roof_area"
     description = "roof area (C (D/f)^2 and perspective back-projection), plan polygon and shape class"
-    version = "9"  # 9: sfm camera centres with the log attitude; the area fused on the roof plane; 1 sigma of every source
+    # 10: each roof's area from every frame that holds it whole and their spread (area_cv_pct);
+    # 9: sfm camera centres with the log attitude; the area fused on the roof plane; 1 sigma of every source
+    version = "10"
     reads = ("masks/roof_mask", "frames.json", "poses.json", "camera.json")
     optional_reads = (SfmPoints.FILE, SfmCameras.FILE, CameraRefined.FILE, "frames", Mosaic.ROOF_MASK, Mosaic.FILE)
     writes = (RoofAreas.FILE, RoofPlan.FILE)

@@ -1,6 +1,7 @@
 """One building's roof: its component in each frame, the roof plane, the height check, the frames'
 areas, then their median (``outline``) or, when no frame holds the roof whole, the fusion
-(``fusion``)."""
+(``fusion``); beside the area, the spread of the areas of the frames that hold it whole
+(``repeatability``)."""
 
 from __future__ import annotations
 
@@ -13,11 +14,18 @@ from .context import RoofContext
 from .fusion import roof_in_pieces
 from .outline import combine_frames
 from .per_frame import frame_entries, height_check, pick_roofs
+from .repeatability import with_spread
 
 
 def measure_building(ctx: RoofContext) -> dict:
-    """The building's entry of ``roof_area.json`` (with its ``notes``); ``ValueError`` or
-    ``MeasurementUnavailable`` saying why there is no area."""
+    """The building's entry of ``roof_area.json`` (with its ``notes``), its frames' own areas and
+    their spread beside its area (``repeatability``); ``ValueError`` or ``MeasurementUnavailable``
+    saying why there is no area."""
+    return with_spread(_area_and_plan(ctx), ctx.label)
+
+
+def _area_and_plan(ctx: RoofContext) -> dict:
+    """The building's area and plan, from the frames' median or fused (see the module)."""
     s = ctx.settings
     picked = pick_roofs(ctx)
     if not picked:

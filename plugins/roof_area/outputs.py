@@ -103,7 +103,24 @@ def figures(r: dict, f_px: float) -> dict[str, Figure]:
                                    "(the nearest notch against the class threshold, with the edges' sigma)"),
         "plan_irregular": Figure(sh.get("plan_irregular"), "", "IS 1893 Part 1: both projections > 15 % beyond "
                                  "their uncertainty (re-entrant ratio - 2 sigma > 0.15)"),
+        "area_cv_pct": Figure(r.get("area_cv_pct"), "%", "spread of the roof's area over the frames that each hold "
+                              "it whole (sample standard deviation / mean; the goal: at most 2 %)",
+                              source=spread_source(r)),
     }
+
+
+def spread_source(r: dict) -> str:
+    """What the area's spread over frames rests on: how many frames, which disagree; or why there
+    is none."""
+    if r.get("area_cv_pct") is None:
+        return str(r.get("area_cv_why") or "no spread over frames")
+    bad = r.get("frames_disagreeing") or []
+    named = ", ".join(f"{b['frame']} ({b['deviation_pct']:+.1f} %)" for b in bad[:8]) + (" ..." if len(bad) > 8 else "")
+    return (f"{len(r.get('area_per_frame') or [])} frames hold the roof whole, their median "
+            f"{r['area_per_frame_median_m2']:.1f} m2; " + (f"{len(bad)} disagree by more than "
+                                                          f"{r['disagree_threshold_pct']:.1f} %: {named}" if bad
+                                                          else "none disagrees by more than "
+                                                          f"{r['disagree_threshold_pct']:.1f} %"))
 
 
 def all_figures(results: dict[str, dict], f_px: float) -> dict[str, Figure]:

@@ -5,7 +5,14 @@
 ``method``, ``d_m``, ``frames_used``, ``polygon_enu``, ``polygon_wgs84``, ``shape``,
 ``per_frame``, ``roof_plane``, ``plan_frame``, ``notes`` ...), ``main`` (the flight's own
 building, whose figures are published unprefixed) with its entry's keys repeated at the top level
-(``FLAT_KEYS``), and ``buildings_without_area`` (name: why). Read by ``roof_layout`` (the
+(``FLAT_KEYS``), and ``buildings_without_area`` (name: why). Each entry also holds its
+repeatability beside its area (plugins/roof_area/repeatability.py; keys added within schema 1, which
+readers that do not know them skip): ``area_per_frame`` (``{frame, area_m2}`` of every frame whose
+roof is clear of the frame border), ``area_cv_pct`` (their sample standard deviation / mean, %;
+null under 3 such frames or when no frame holds the roof whole, with the reason in
+``area_cv_why``), ``area_per_frame_median_m2``, ``disagree_threshold_pct`` (max(2 %, 3 robust
+sigma)), ``frames_disagreeing`` (``{frame, area_m2, deviation_pct}`` beyond it) and
+``area_cv_agreeing_pct`` (the spread without them). Read by ``roof_layout`` (the
 cross-check beside the mosaic's area), the report, the TUI and the demo table.
 
 ``roof_plan.geojson`` is a GeoJSON FeatureCollection of the plan polygons in WGS84 (properties
