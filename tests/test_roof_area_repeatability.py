@@ -119,8 +119,8 @@ def test_a_frame_with_a_bad_mask_is_named_and_the_spread_is_published_per_roof(t
     ds = _dataset(tmp_path)
     monkeypatch.setattr(roof_planes, "roof_plane", lambda ctx, picked: {  # as if measured by parallax
         "source": "parallax", "z_roof_m": ROOF_Z_M, "sigma_m": 0.05, "pairs": []})
-    out = RoofAreaStage().run(StageContext(ds, RoofAreaSettings(use_sfm=False, height_check=False,
-                                                                method="formula")))
+    stage = RoofAreaStage()
+    out = stage.run(StageContext(ds, RoofAreaSettings(use_sfm=False, height_check=False, method="formula")))
     art = ds.read_json("roof_area.json")
     a, b = art["buildings"]["A"], art["buildings"]["B"]
     assert len(a["area_per_frame"]) == 6 and a["frames_used"] == 6
@@ -146,6 +146,18 @@ def test_a_frame_with_a_bad_mask_is_named_and_the_spread_is_published_per_roof(t
     assert f"frames/f_{BAD}.png" in figs["area_cv_pct"].source
     assert figs["B.area_cv_pct"].value is None and "only 2 frames" in figs["B.area_cv_pct"].source
     assert {"area_m2", "area_uncertainty_m2", "B.area_m2", "frames_used"} <= set(figs)
+    # the report's roof section: a row per roof with its spread and the frames that disagree
+    from uvrsab_gcs.report import build_report
+    from uvrsab_gcs.report.page import render_html
+    from uvrsab_gcs.stages import run_stages
+
+    res = run_stages(ds, ["roof_area"], {"roof_area": {"use_sfm": "false", "height_check": "false",
+                                                       "method": "formula"}}, stages={"roof_area": stage})
+    assert res["stages"]["roof_area"]["status"] == "ok"
+    html = render_html(build_report(ds), [ds])
+    table = html.split("frames holding it whole", 1)[1].split("</table>", 1)[0]
+    assert f"frames/f_{BAD}.png (+13.3 %)" in table and f"{a['area_cv_pct']:.2f} %" in table
+    assert "only 2 frames hold the roof whole" in table
 
 
 def test_a_roof_no_frame_holds_whole_is_fused_and_has_no_spread(monkeypatch):

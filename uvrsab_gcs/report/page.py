@@ -280,9 +280,29 @@ def _roof_body(report: dict, entry: dict, ds: FlightDataset, stages: list[str]) 
                             and plans[tuple(a["subject"])].get("shape_class") else "") for a in areas) or "—"
         parts.append(plan_svg(plan, f"The measured roof outline(s), north up: {each}; compare each shape with "
                                     "its building."))
+    parts.append(_spread_table(entry["artefacts"].get(RoofAreas.FILE)))
     parts.append(_stage_figures_table(report, entry, producer) if producer else "")
     parts.append(_pictures(entry, ds, stages))
     return "\n".join(parts)
+
+
+def _spread_table(roof: dict | None) -> str:
+    """Per roof, its area from the frames that each hold it whole: how many, their spread (CV) and
+    the frames that disagree (roof_area.json's ``area_cv_pct``, ``frames_disagreeing``)."""
+    rows = []
+    for name, b in ((roof or {}).get("buildings") or {}).items():
+        if not isinstance(b, dict) or "area_per_frame" not in b:
+            continue  # an older roof_area.json: no spread written
+        cv = b.get("area_cv_pct")
+        bad = ", ".join(f"{d['frame']} ({d['deviation_pct']:+.1f} %)" for d in b.get("frames_disagreeing") or [])
+        rows.append([esc(str(name)), esc(str(len(b["area_per_frame"]))),
+                     esc(f"{cv:.2f} %" if cv is not None else f"— ({b.get('area_cv_why') or 'not measured'})"),
+                     esc(bad or "none")])
+    if not rows:
+        return ""
+    return ("<p>The roof's area from each frame that holds it whole: their spread (coefficient of variation; "
+            "goal at most 2 %) and the frames more than max(2 %, 3 robust sigma) off their median.</p>"
+            + _table(["roof", "frames holding it whole", "spread (CV)", "frames disagreeing"], rows, (1,)))
 
 
 def _mosaic_body(report: dict, entry: dict, ds: FlightDataset, stages: list[str]) -> str:

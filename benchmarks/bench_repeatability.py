@@ -1,0 +1,118 @@
+"""Repeatability of the roof area (issue 25, item 3): a roof's area from each frame that holds it
+whole, and their spread (``area_cv_pct``, goal at most 2 %), printed as a table.
+
+Synthetic roof flights (``tests/roof_flights.py``: a straight nadir or oblique pass high enough that
+frames hold the whole roof, planned on the rough footprints, rendered in the exact world, ingested
+with the rough site), the roof_mask and roof_area stages as a user runs them. Per case and seed: the
+frames that hold the roof whole, their CV, the CV without the frames named as disagreeing, those
+frames, and the stage's area against the world's truth (for context; the spread is measured from
+the frames alone). ``--baseline`` runs roof_area again without the masks' height check
+(``roof_area.height_check=false``) on the same masks, beside it.
+
+Nothing in roof_area is tuned on these flights; the seeds are only repeats (``--seeds``).
+
+Usage: ``python benchmarks/bench_repeatability.py [--work DIR] [--seeds 1,2] [--noise default|field]
+[--resolution 1280x720] [--cases NAME,...] [--baseline]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
+
+CASES = [  # name, building, height above roof (m), gimbal pitch (deg), site
+    ("flat A nadir 30 m", "A", 30.0, -90.0, "demo"),
+    ("flat A nadir 60 m", "A", 60.0, -90.0, "demo"),
+    ("flat B nadir 50 m", "B", 50.0, -90.0, "demo"),
+    ("U plan C nadir 60 m", "C", 60.0, -90.0, "demo"),
+    ("gable G nadir 40 m", "G", 40.0, -90.0, "shapes"),
+    ("hip H nadir 40 m", "H", 40.0, -90.0, "shapes"),
+    ("L plan L nadir 40 m", "L", 40.0, -90.0, "shapes"),
+    ("flat A oblique -60 40 m", "A", 40.0, -60.0, "demo"),
+]
+
+
+def flight(work: Path, case: tuple, seed: int, noise: str, resolution: tuple[int, int]) -> tuple[Path, dict]:
+    """The case's rendered and ingested flight (kept in ``work`` between runs) and its truth."""
+    from roof_flights import roof_flight, roof_shapes_site_geojson
+
+    name, b, h, pitch, site = case
+    out = work / f"{name.replace(' ', '_')}_{noise}_s{seed}_{resolution[0]}x{resolution[1]}"
+    if not (out / "ds" / "frames.json").exists():
+        shutil.rmtree(out, ignore_errors=True)
+        geo = roof_shapes_site_geojson() if site == "shapes" else None
+        roof_flight(out, b, h, pitch, site_geojson=geo, length_m=max(8.0, 0.16 * (h + 12.0)), noise=noise,
+                    seed=seed, resolution=resolution)
+    return out / "ds", json.loads((out / "sim" / "truth.json").read_text())["buildings"][b]
+
+
+def measure(ds_dir: Path, building: str, settings: dict) -> dict:
+    """roof_area (with roof_mask before it where its masks are missing) and the building's entry."""
+    from uvrsab_gcs.dataset import FlightDataset
+    from uvrsab_gcs.stages import run_stages
+
+    ds = FlightDataset(ds_dir)
+    t0 = time.perf_counter()
+    res = run_stages(ds, ["roof_area"], {"roof_area": settings} if settings else {})["stages"]["roof_area"]
+    if res["status"] != "ok":
+        return {"error": str(res.get("error"))[:80], "wall_s": time.perf_counter() - t0}
+    art = ds.read_json("roof_area.json")
+    entry = art["buildings"].get(building) or art["buildings"][art["main"]]
+    return {**entry, "wall_s": time.perf_counter() - t0}
+
+
+def row_text(label: str, r: dict, truth_m2: float) -> str:
+    if "error" in r:
+        return f"| {label:<44} | failed: {r['error']}"
+    cv = "—" if r.get("area_cv_pct") is None else f"{r['area_cv_pct']:.2f}"
+    cv_ok = "—" if r.get("area_cv_agreeing_pct") is None else f"{r['area_cv_agreeing_pct']:.2f}"
+    bad = ", ".join(f"{Path(d['frame']).stem} {d['deviation_pct']:+.1f}%" for d in r.get("frames_disagreeing") or [])
+    err = 100.0 * (r["area_m2"] / truth_m2 - 1.0)
+    return (f"| {label:<44} | {len(r.get('area_per_frame') or []):3d}/{r.get('frames_seen', 0):3d} | {cv:>6} | "
+            f"{cv_ok:>6} | {r['area_m2']:7.1f} | {truth_m2:7.1f} | {err:+6.2f}% | {r['method']:<11} | "
+            f"{bad or 'none'}" + ("" if r.get("area_cv_pct") is not None else f" ({r.get('area_cv_why')})"))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "uvrsab_bench_repeatability",
+                    help="rendered flights (kept between runs)")
+    ap.add_argument("--seeds", default="1,2", help="simulator seeds (repeats; nothing is tuned on them)")
+    ap.add_argument("--noise", default="default", help="simulator noise model: default or field")
+    ap.add_argument("--resolution", default="1280x720", help="video size WIDTHxHEIGHT")
+    ap.add_argument("--cases", default=None, help="only the cases whose name holds one of these (comma-separated)")
+    ap.add_argument("--baseline", action="store_true", help="also without the masks' height check, beside it")
+    a = ap.parse_args()
+    w, h = (int(v) for v in a.resolution.lower().split("x"))
+    cases = [c for c in CASES if not a.cases or any(s.strip() and s.strip() in c[0] for s in a.cases.split(","))]
+    print(f"load {' '.join(f'{x:.1f}' for x in os.getloadavg())}; noise {a.noise}; {w}x{h}; seeds {a.seeds}")
+    print(f"| {'case (seed)':<44} | whole/seen | CV % | CV % w/o disagreeing | area m2 | truth m2 | error | "
+          "method | frames disagreeing")
+    cvs = []
+    for case in cases:
+        for seed in (int(s) for s in a.seeds.split(",")):
+            ds_dir, truth = flight(a.work, case, seed, a.noise, (w, h))
+            variants = [("", {})] + ([(" [no height check]", {"height_check": "false"})] if a.baseline else [])
+            for tag, settings in variants:
+                r = measure(ds_dir, case[1], settings)
+                print(row_text(f"{case[0]} (seed {seed}){tag}", r, truth["roof_area_m2"]), flush=True)
+                if not tag and r.get("area_cv_pct") is not None:
+                    cvs.append(r["area_cv_pct"])
+    if cvs:
+        within = sum(1 for v in cvs if v <= 2.0)
+        print(f"CV over frames: median {sorted(cvs)[len(cvs) // 2]:.2f} %, max {max(cvs):.2f} %; "
+              f"{within} of {len(cvs)} roofs within 2 %")
+
+
+if __name__ == "__main__":
+    main()
