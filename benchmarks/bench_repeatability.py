@@ -9,10 +9,19 @@ frames, and the stage's area against the world's truth (for context; the spread 
 the frames alone). ``--baseline`` runs roof_area again without the masks' height check
 (``roof_area.height_check=false``) on the same masks, beside it.
 
-Nothing in roof_area is tuned on these flights; the seeds are only repeats (``--seeds``).
+Synthetic surveys (``--surveys KEEP``, ``tests/buildings_flights.py``'s villages as
+``benchmarks/bench_buildings.py --keep KEEP`` keeps them: a video lawnmower 30 m above the roofs,
+640x360, ingested without a site, sfm with densify=always, then the buildings stage): the
+survey's own video and log ingested again with its ``site_detected.geojson`` as the site (every
+detected building named), then roof_mask and roof_area (the roof plane by parallax: the first
+ingest's sfm cloud is in another local frame), per detected building. The village's truth is read
+only to print the matched building's plan area beside it.
+
+Nothing in roof_area is tuned on these flights; the seeds are only repeats (``--seeds``,
+``--survey-seeds``).
 
 Usage: ``python benchmarks/bench_repeatability.py [--work DIR] [--seeds 1,2] [--noise default|field]
-[--resolution 1280x720] [--cases NAME,...] [--baseline]``
+[--resolution 1280x720] [--cases NAME,...] [--baseline] [--surveys KEEP --survey-seeds 2,3]``
 """
 
 from __future__ import annotations
@@ -29,6 +38,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
+sys.path.insert(0, str(ROOT / "benchmarks"))
 
 CASES = [  # name, building, height above roof (m), gimbal pitch (deg), site
     ("flat A nadir 30 m", "A", 30.0, -90.0, "demo"),
@@ -71,6 +81,63 @@ def measure(ds_dir: Path, building: str, settings: dict) -> dict:
     return {**entry, "wall_s": time.perf_counter() - t0}
 
 
+def survey(work: Path, keep: Path, seed: int) -> tuple[Path, dict]:
+    """The kept village survey of ``seed`` ingested again into ``work`` with its detected site;
+    its village GeoJSON (the truth)."""
+    from bench_buildings import _flight  # noqa: F401 (the survey and its sfm, made when not kept)
+    from uvrsab_gcs.dataset import FlightDataset
+    from uvrsab_gcs.ingest import capture_from_options, ingest_video
+    from uvrsab_gcs.stages import discover_stages, run_stages
+
+    src = keep / f"s{seed}"
+    if not (src / "ds" / "site_detected.geojson").exists():
+        ds_dir, _ = _flight(keep, seed, (640, 360))
+        run_stages(FlightDataset(ds_dir), ["buildings"], stages=discover_stages()[0])
+    out = work / f"survey_s{seed}"
+    if not (out / "ds" / "frames.json").exists():
+        shutil.rmtree(out, ignore_errors=True)
+        out.mkdir(parents=True)
+        site = out / "site_detected.geojson"
+        shutil.copy(src / "ds" / "site_detected.geojson", site)
+        names = [f["properties"]["name"] for f in json.loads(site.read_text())["features"]]
+        logged = json.loads((src / "sim" / "frames_truth" / "poses.json").read_text())["video_start_logged_s"]
+        ingest_video(src / "sim" / "video.mp4", src / "sim" / "flight.tlog", out / "ds",
+                     capture_from_options(mode="roof", site=site, buildings=names), fps_hz=0.5,
+                     offset_s=float(logged))
+    return out / "ds", json.loads((src / "village.geojson").read_text())
+
+
+def survey_rows(ds_dir: Path, village: dict, settings: dict, tag: str, seed: int) -> list[float]:
+    """roof_area over the survey; a row per detected building; their CVs."""
+    from buildings_flights import truth_buildings
+    from shapely.geometry import Polygon
+    from uvrsab_gcs.dataset import FlightDataset
+    from uvrsab_gcs.stages import run_stages
+
+    ds = FlightDataset(ds_dir)
+    res = run_stages(ds, ["roof_area"], {"roof_area": settings} if settings else {})["stages"]["roof_area"]
+    if res["status"] != "ok":
+        print(f"| survey seed {seed}{tag}: roof_area {res['status']}: {str(res.get('error'))[:100]}")
+        return []
+    from uvrsab_gcs.site import site_from_geojson
+
+    truth = truth_buildings(village)
+    truth_wgs84 = {n: Polygon(b.footprint_wgs84) for n, b in site_from_geojson(village).buildings.items()}
+    site = ds.site()
+    art = ds.read_json("roof_area.json")
+    cvs = []
+    for name, r in art["buildings"].items():
+        det = Polygon(site.buildings[name].footprint_wgs84)
+        best = max(truth.items(), key=lambda t: truth_wgs84[t[0]].intersection(det).area)
+        print(row_text(f"survey s{seed} {name} ~ {best[0]} {best[1]['roof']}{tag}", r, best[1]["area_m2"]),
+              flush=True)
+        if not tag and r.get("area_cv_pct") is not None:
+            cvs.append(r["area_cv_pct"])
+    for name, why in (art.get("buildings_without_area") or {}).items():
+        print(f"| survey s{seed} {name}{tag}: no area ({why[:100]})")
+    return cvs
+
+
 def row_text(label: str, r: dict, truth_m2: float) -> str:
     if "error" in r:
         return f"| {label:<44} | failed: {r['error']}"
@@ -92,9 +159,11 @@ def main() -> None:
     ap.add_argument("--resolution", default="1280x720", help="video size WIDTHxHEIGHT")
     ap.add_argument("--cases", default=None, help="only the cases whose name holds one of these (comma-separated)")
     ap.add_argument("--baseline", action="store_true", help="also without the masks' height check, beside it")
+    ap.add_argument("--surveys", type=Path, default=None, help="bench_buildings' kept village surveys (KEEP/sN)")
+    ap.add_argument("--survey-seeds", default="2,3", help="the village seeds")
     a = ap.parse_args()
     w, h = (int(v) for v in a.resolution.lower().split("x"))
-    cases = [c for c in CASES if not a.cases or any(s.strip() and s.strip() in c[0] for s in a.cases.split(","))]
+    cases = [c for c in CASES if a.cases != "none" and not a.cases or any(s.strip() and s.strip() in c[0] for s in a.cases.split(","))]
     print(f"load {' '.join(f'{x:.1f}' for x in os.getloadavg())}; noise {a.noise}; {w}x{h}; seeds {a.seeds}")
     print(f"| {'case (seed)':<44} | whole/seen | CV % | CV % w/o disagreeing | area m2 | truth m2 | error | "
           "method | frames disagreeing")
@@ -108,6 +177,11 @@ def main() -> None:
                 print(row_text(f"{case[0]} (seed {seed}){tag}", r, truth["roof_area_m2"]), flush=True)
                 if not tag and r.get("area_cv_pct") is not None:
                     cvs.append(r["area_cv_pct"])
+    variants = [("", {})] + ([(" [no height check]", {"height_check": "false"})] if a.baseline else [])
+    for seed in ((int(x) for x in a.survey_seeds.split(",")) if a.surveys else ()):
+        ds_dir, village = survey(a.work, a.surveys, seed)
+        for tag, settings in variants:
+            cvs += survey_rows(ds_dir, village, settings, tag, seed)
     if cvs:
         within = sum(1 for v in cvs if v <= 2.0)
         print(f"CV over frames: median {sorted(cvs)[len(cvs) // 2]:.2f} %, max {max(cvs):.2f} %; "

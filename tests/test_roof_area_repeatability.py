@@ -22,7 +22,7 @@ def _entry(frame, area, touches=False, excluded=None):
 
 
 def test_the_spread_is_the_sample_cv_of_the_frames_that_hold_the_roof_whole():
-    from plugins.roof_area.repeatability import area_spread
+    from plugins.roof_area.repeatability import area_spread, spread_notes
 
     per_frame = [_entry("f0", 100.0), _entry("f1", 102.0), _entry("f2", 98.0), _entry("f3", 101.0),
                  _entry("f4", 99.0),
@@ -36,6 +36,11 @@ def test_the_spread_is_the_sample_cv_of_the_frames_that_hold_the_roof_whole():
     # MAD 1 m2: 3 robust sigma = 4.45 % (above the 2 % floor); nobody is that far off
     assert s["disagree_threshold_pct"] == pytest.approx(3 * 1.4826, abs=1e-3)
     assert s["frames_disagreeing"] == [] and s["area_cv_agreeing_pct"] == s["area_cv_pct"]
+    assert spread_notes("A", s) == []  # within 2 %: nothing to say
+    # frames that scatter (CV 62 %) with none singled out: a note says the spread is over 2 %
+    wide = area_spread([_entry(f"h{k}", a) for k, a in enumerate([250.0, 170.0, 55.0])], "formula")
+    assert wide["frames_disagreeing"] == [] and wide["area_cv_pct"] > 2.0
+    assert "spread" in spread_notes("A", wide)[0] and "no single frame" in spread_notes("A", wide)[0]
     # frames that agree to within 0.1 %: the floor of 2 % is the threshold, 2.5 % off is named
     tight = area_spread([_entry(f"g{k}", a) for k, a in enumerate([200.0, 200.1, 199.9, 200.0, 205.0])], "formula")
     assert tight["disagree_threshold_pct"] == 2.0

@@ -70,8 +70,13 @@ def cv_pct(areas: np.ndarray) -> float:
 
 
 def spread_notes(label: str, spread: dict) -> list[str]:
-    """A note naming the frames that disagree, when there are any."""
-    bad = spread["frames_disagreeing"]
+    """A note naming the frames that disagree, when there are any; else one saying so when the
+    frames' spread is over ``DISAGREE_MIN_PCT`` all the same (they scatter, no single one is off)."""
+    bad, cv = spread["frames_disagreeing"], spread["area_cv_pct"]
+    if not bad and cv is not None and cv > DISAGREE_MIN_PCT:
+        return [f"{label}: the areas of the {len(spread['area_per_frame'])} frames that hold the roof whole spread "
+                f"{cv:.2f} % (CV, over {DISAGREE_MIN_PCT:g} %) with no single frame off by more than "
+                f"{spread['disagree_threshold_pct']:.1f} %: the frames may not show one roof alike"]
     if not bad:
         return []
     named = ", ".join(f"{b['frame']} {b['area_m2']:.1f} m2 ({b['deviation_pct']:+.1f} %)" for b in bad[:NAMED_IN_NOTE])
