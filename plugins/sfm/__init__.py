@@ -79,6 +79,10 @@ class SfmSettings:
     selfcal_max_instability_pct: float = setting(0.3, "self-calibration: a focal length that moves more than this "
                                                  "(or 3 sigma) when adjusted again from the nominal start is not kept",
                                                  "%", minimum=0.001, maximum=100.0)
+    selfcal_min_view_spread_deg: float = setting(0.0, "self-calibration: a refined focal length is not kept (the "
+                                                 "lens distortion still is) when the viewing directions spread less "
+                                                 "than this and the camera moves across its view", "°",
+                                                 minimum=0.0, maximum=90.0)
     # 4 px: the mapper's own outlier threshold (mapper.filter_max_reproj_error); a camera that moves
     # the edges by less did not make the first mapping drop them
     selfcal_remap_px: float = setting(4.0, "self-calibration: map the flight again with the refined camera when it "
@@ -331,7 +335,8 @@ def calibrate_placed(placed: list["PlacedModel"], notes: list[str], frames, inp:
     t0 = time.perf_counter()
     opts = selfcal.SelfCalOptions(min_frames=s.selfcal_min_frames, max_focal_sigma_pct=s.selfcal_max_focal_sigma_pct,
                                   max_focal_instability_pct=s.selfcal_max_instability_pct,
-                                  nominal_focal_sigma_pct=s.nominal_focal_sigma_pct, tangential=s.tangential)
+                                  nominal_focal_sigma_pct=s.nominal_focal_sigma_pct, tangential=s.tangential,
+                                  min_view_spread_deg=s.selfcal_min_view_spread_deg)
     recs = list({id(p.rec): p.rec for p in placed}.values())  # largest (placed[0]'s) first
     main, inliers = placed[0].rec, placed[0].inlier_images
     # refined on a copy of the largest model that holds only its frames in agreement with the log
@@ -444,11 +449,15 @@ def camera_figures(cam: CameraRefined) -> dict:
            "nominal": "camera.json's nominal values" + (f" (not refined: {cam.degenerate_reason})"
                                                          if cam.degenerate_reason else "")}[cam.intrinsics_source]
     sigma = f" +- {cam.focal_sigma_px:.2f} px (1 sigma)" if cam.focal_sigma_px is not None else ""
+    held = (cam.checks or {}).get("distortion_only") or {}
+    f_prov, f_src = (("assumed", "camera.json's nominal value, held (not determined by this flight: "
+                      f"{held.get('focal_not_kept')}); the lens distortion refined with it")
+                     if measured and held.get("kept") else (prov, src))
     return {
         "focal_px": Figure(cam.focal_px, "px", f"focal length at the frames' {cam.frame_width_px} px width{sigma}",
-                           prov, src),
+                           f_prov, f_src),
         "focal_change_pct": Figure(cam.focal_change_pct, "%", "focal length used against camera.json's nominal "
-                                   f"{cam.nominal_focal_px:.1f} px", prov, src),
+                                   f"{cam.nominal_focal_px:.1f} px", f_prov, f_src),
         "k1": Figure(round(cam.k1, 6), "", "radial distortion k1 (OpenCV, normalised coordinates)", prov, src),
         "k2": Figure(round(cam.k2, 6), "", "radial distortion k2 (OpenCV, normalised coordinates)", prov, src),
         "intrinsics_source": Figure(cam.intrinsics_source, "", "where the camera's intrinsics came from: refined "

@@ -30,6 +30,18 @@ to +2.4 % for a 0.03 % lower residual). The focal length's 1-sigma is the one wi
 Tangential distortion (p1, p2) is tried in one more adjustment (the OPENCV model) and kept only
 when it pays: the reprojection RMS falls by ``tangential_min_gain`` and p1 or p2 is over 3 sigma.
 
+When the focal length fails its checks, the radial distortion is still refined with the focal
+length and principal point held at the nominal values (``_distortion_only``), and kept when it
+pays: a camera that translates across its view without turning (a facade flown square on, a
+nadir survey) images the scene the same with the focal length scaled by a and every depth by a
+(k1 by a^2), so the flight cannot give the focal length, but it does show the lens; an
+unmodelled lens leaves the tracks across the frame pixels off, and the mapper and the filters
+drop them (on a rendered frontal flight with the lens group of the field noise, tuning seed 0
+frontal-08: 533 sparse points and a gap 141 % off with the nominal camera, 4,103 points and
++4.5 % with the distortion refined). The focal length then keeps its nominal 1-sigma.
+``min_view_spread_deg`` (default 0: off) refuses a refined focal length outright where the viewing
+directions spread less than that and the camera moves across its view.
+
 When the check passes, the other models take the refined camera (their poses and points adjusted
 to it); when it fails, the largest model goes back to its state before (the nominal camera), and
 the stage widens the scale's uncertainty by the
@@ -52,10 +64,16 @@ class SelfCalOptions:
     max_focal_instability_pct: float = 0.3
     nominal_focal_sigma_pct: float = 5.0
     max_focal_change_sigmas: float = 4.0
+    # a camera that translates without turning images the scene the same with the focal length and
+    # every depth scaled together: the focal length rests on the spread of the viewing directions
+    min_view_spread_deg: float = 0.0
     tangential: str = "auto"  # auto (kept where it pays), never
     tangential_min_gain: float = 0.03  # relative drop of the reprojection RMS
     radial_min_gain: float = 0.01  # k1, k2 refined only when they lower the reprojection RMS this much
     principal_min_gain: float = 0.01  # the principal point likewise
+    # 0.02: the issue's goal for k1; a distortion-only refinement (the focal length not determined)
+    # less certain than this is not kept
+    max_k1_sigma: float = 0.02
     refine_principal_point: bool = True
     max_principal_sigma_px: float = 5.0  # at the frames' size: a principal point less certain is held
 
@@ -207,11 +225,12 @@ def filter_points(rec, max_error_px: float) -> int:
     return len(bad)
 
 
-def free_param_sigmas(camera, cov, refine_principal: bool, refine_extra: bool = True) -> dict[str, float]:
+def free_param_sigmas(camera, cov, refine_principal: bool, refine_extra: bool = True,
+                      refine_focal: bool = True) -> dict[str, float]:
     """1-sigma of the refined parameters (model pixels) by name, from ``cov`` over the variable ones."""
     names = [s.strip() for s in camera.params_info.split(",")]
     free = [n for n in names if (refine_principal or n not in ("cx", "cy"))
-            and (refine_extra or n in ("f", "fx", "fy", "cx", "cy"))]
+            and (refine_extra or n in ("f", "fx", "fy", "cx", "cy")) and (refine_focal or n not in ("f", "fx", "fy"))]
     if cov is None or cov.shape[0] != len(free):
         return {}
     return {n: float(math.sqrt(max(cov[i, i], 0.0))) for i, n in enumerate(free)}
@@ -347,29 +366,94 @@ def self_calibrate(models: list, nominal: Nominal, factor: float, opt: SelfCalOp
     checks["focal_restart_px"] = round(f_b, 3)
     change_pct = 100.0 * (f_a / f_nom - 1.0)
     sigma_pct = 100.0 * f_sig_px / f_a if math.isfinite(f_sig_px) else math.inf
-    reason = None
-    if not math.isfinite(sigma_pct):
-        reason = "the bundle adjustment gave no covariance for the focal length"
-    elif sigma_pct > opt.max_focal_sigma_pct:
-        reason = f"the focal length's 1-sigma is {sigma_pct:.2f} % (at most {opt.max_focal_sigma_pct:g} %)"
-    elif apart_pct > max(opt.max_focal_instability_pct, 3.0 * sigma_pct):
-        reason = (f"the focal length is unstable: {f_a:.1f} px, and {f_b:.1f} px from the nominal start again "
-                  f"({apart_pct:.2f} % apart)")
-    elif abs(change_pct) > opt.max_focal_change_sigmas * opt.nominal_focal_sigma_pct:
-        reason = (f"the refined focal length is {change_pct:+.1f} % from the nominal one, over "
-                  f"{opt.max_focal_change_sigmas:g} times its assumed {opt.nominal_focal_sigma_pct:g} % uncertainty")
+    reason = _focal_refusal(sigma_pct, apart_pct, change_pct, f_a, f_b, geo, opt)
     if reason is not None:
         cause = likely_cause(geo)
-        return fall_back(models, original, nominal, reason + (f"; likely {cause}" if cause else ""), checks, opt)
+        reason += f"; likely {cause}" if cause else ""
+        held = _distortion_only(models, original, nominal, factor, opt, filter_error_px, ids, from_mapped, checks,
+                                reason)
+        return held or fall_back(models, original, nominal, reason, checks, opt)
     if opt.tangential == "auto" and model == "RADIAL":
         model, K_a, d_a, f_sig_px = _try_tangential(main, camera, factor, refine_pp, s0, checks, opt, filter_error_px,
                                                     ids) or (model, K_a, d_a, f_sig_px)
-    for rec in models[1:]:  # the other models with the same camera
+    _share_camera(models, camera, filter_error_px)
+    return SelfCalResult("refined", K_a, d_a, f_sig_px, model, None, checks)
+
+
+def _focal_refusal(sigma_pct: float, apart_pct: float, change_pct: float, f_a: float, f_b: float, geo: dict,
+                   opt: SelfCalOptions) -> str | None:
+    """Why a refined focal length is not kept (None: it is): its 1-sigma, its stability when
+    started again from the nominal camera, its change from the nominal value, or a geometry
+    without the turns that carry it (``min_view_spread_deg``)."""
+    if not math.isfinite(sigma_pct):
+        return "the bundle adjustment gave no covariance for the focal length"
+    if sigma_pct > opt.max_focal_sigma_pct:
+        return f"the focal length's 1-sigma is {sigma_pct:.2f} % (at most {opt.max_focal_sigma_pct:g} %)"
+    if apart_pct > max(opt.max_focal_instability_pct, 3.0 * sigma_pct):
+        return (f"the focal length is unstable: {f_a:.1f} px, and {f_b:.1f} px from the nominal start again "
+                f"({apart_pct:.2f} % apart)")
+    if abs(change_pct) > opt.max_focal_change_sigmas * opt.nominal_focal_sigma_pct:
+        return (f"the refined focal length is {change_pct:+.1f} % from the nominal one, over "
+                f"{opt.max_focal_change_sigmas:g} times its assumed {opt.nominal_focal_sigma_pct:g} % uncertainty")
+    if geo["view_spread_deg"] < opt.min_view_spread_deg and geo["forward_motion"] < 0.5:
+        return (f"the viewing directions lie within {geo['view_spread_deg']:.1f} deg (at least "
+                f"{opt.min_view_spread_deg:g} needed) and the camera moves across its view: only those small turns "
+                "carry the focal length (without them it trades exactly against the depths), and a rolling shutter "
+                "or gimbal jitter warps the image as much")
+    return None
+
+
+def _share_camera(models: list, camera, filter_error_px: float) -> None:
+    """The other models (``models[1:]``) with the camera of the first, their poses and points adjusted."""
+    for rec in models[1:]:
         for other in rec.cameras.values():
             set_camera(other, camera.model_name, list(camera.params))
         global_ba(rec, False, False, False)
         filter_points(rec, filter_error_px)
-    return SelfCalResult("refined", K_a, d_a, f_sig_px, model, None, checks)
+
+
+def _distortion_only(models: list, original, nominal: Nominal, factor: float, opt: SelfCalOptions,
+                     filter_error_px: float, ids, from_mapped: bool, checks: dict, reason: str):
+    """Where the flight does not fix the focal length (``reason``), the radial distortion (k1, k2)
+    refined with the focal length and principal point held at the nominal values, on a copy of
+    ``original`` (the model as mapped). A camera translating across its view without turning (a
+    facade flown square on, a nadir survey) images the scene the same with the focal length
+    scaled by a and every depth by a (and k1 by a^2, k2 by a^4): the focal length is free, but the
+    lens's warp of the image is not, and an unmodelled one leaves the tracks across the frame
+    inconsistent by pixels (the mapper drops them: a thin, split cloud). Kept (a "refined" result
+    with the nominal focal length and its assumed 1-sigma) when it lowers the reprojection RMS by
+    ``radial_min_gain`` (or starts from a mapped camera with distortion) and k1's 1-sigma is at
+    most ``max_k1_sigma``; else None."""
+    trial = copy_reconstruction(original)
+    cam = trial.cameras[next(iter(trial.cameras))]
+    start = list(opencv_intrinsics(cam, factor)[1]) if from_mapped else list(nominal.distortion)
+    set_camera(cam, "RADIAL", colmap_params(nominal.K, start, factor, "RADIAL"))
+    global_ba(trial, False, False, False, image_ids=ids)
+    filter_points(trial, 3.0 * filter_error_px)
+    s_base = residual_sigma_px(trial)
+    cov = global_ba(trial, False, False, True, covariance=True, image_ids=ids)
+    s_d = residual_sigma_px(trial)
+    sig = free_param_sigmas(cam, cov, False, True, refine_focal=False)
+    gain = 1.0 - s_d / max(s_base, 1e-12)
+    k1, k2 = float(cam.params[3]), float(cam.params[4])
+    k1_sigma = sig["k1"] * s_d if "k1" in sig else math.inf
+    started_with = from_mapped and any(abs(v) > 0 for v in start[:2])
+    keep = (gain >= opt.radial_min_gain or started_with) and k1_sigma <= opt.max_k1_sigma
+    checks["distortion_only"] = {"focal_not_kept": reason, "residual_sigma_px": round(s_d, 4), "gain": round(gain, 4),
+                                 "k1": k1, "k2": k2, "k1_sigma": round(k1_sigma, 5) if math.isfinite(k1_sigma) else None,
+                                 "kept": bool(keep)}
+    if not keep:
+        return None
+    filter_points(trial, filter_error_px)
+    models[0] = trial
+    _share_camera(models, cam, filter_error_px)
+    K, d = opencv_intrinsics(cam, factor)
+    f_nom = 0.5 * float(K[0, 0] + K[1, 1])
+    note = (f"the focal length is not determined by this flight ({reason}): held at the nominal {f_nom:.1f} px, "
+            f"the scale's uncertainty counting its assumed {opt.nominal_focal_sigma_pct:g} % 1-sigma; the lens "
+            f"distortion refined with it (k1 {k1:+.4f} +- {k1_sigma:.4f}, k2 {k2:+.4f}; the reprojection RMS "
+            f"{100 * gain:.1f} % lower)")
+    return SelfCalResult("refined", K, d, f_nom * opt.nominal_focal_sigma_pct / 100.0, "RADIAL", None, checks, [note])
 
 
 def _restart_focal_px(main, model_name: str, nominal: Nominal, factor: float, refine_pp: bool, refine_extra: bool,
