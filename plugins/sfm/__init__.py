@@ -165,7 +165,7 @@ class SfmSettings:
 class SfmStage(Stage):
     name = "sfm"
     description = "pycolmap reconstruction, robustly placed and scaled in ENU by the flight log"
-    version = "8"  # 8: points without parallax or far beyond the scene dropped; 7: self-calibration; 6: schema tags
+    version = "9"  # 9: lens refined with a nominal focal length; 8: points without parallax dropped; 7: self-cal
     reads = ("frames", "frames.json", "poses.json", "camera.json")
     optional_reads = ("masks/vegetation", "telemetry.npz")
     writes = ("sfm/model", SfmCloud.FILE, SfmCameras.FILE, SfmScale.FILE, CameraRefined.FILE, "figures/sfm_cloud.png")
