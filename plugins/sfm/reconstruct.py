@@ -221,6 +221,9 @@ def transform_model(rec, s: float, R: np.ndarray, t: np.ndarray) -> None:
     rec.transform(pycolmap.Sim3d(float(s), pycolmap.Rotation3d(np.asarray(R, float)), np.asarray(t, float)))
 
 
+LOOSE_ROUND_FUNCTION_TOLERANCE = 1e-6
+
+
 def from_logged_poses(work: Path, poses: dict[str, tuple[np.ndarray, np.ndarray]], sigma_m: tuple[float, float, float],
                       max_error_px: tuple[float, ...] = (16.0, 8.0, 4.0, 2.0, 2.0)):
     """A model built on the log's poses instead of grown from an initial pair: each image (name ->
@@ -262,9 +265,16 @@ def from_logged_poses(work: Path, poses: dict[str, tuple[np.ndarray, np.ndarray]
     out = work / "from_log"
     out.mkdir(exist_ok=True)
     rec = pycolmap.triangulate_points(rec, work / "database.db", work / "images", out, options=opt)
-    for threshold in max_error_px:
+    for round_no, threshold in enumerate(max_error_px):
         ba = pycolmap.BundleAdjustmentOptions()
         ba.refine_focal_length = ba.refine_principal_point = ba.refine_extra_params = False
+        if round_no < len(max_error_px) - 1:
+            # a round that only sorts out the worst points stops when the cost stops falling (a relative change
+            # under 1e-6, Ceres's default) instead of at COLMAP's gradient tolerance: on a 145-frame roof survey
+            # built on its log, 12 iterations a round instead of 60 to 90, the whole build 6 s instead of 26,
+            # and the cameras as close to the true ones (shape 0.137 m RMS against 0.148); the last round
+            # converges fully
+            ba.ceres.solver_options.function_tolerance = LOOSE_ROUND_FUNCTION_TOLERANCE
         config = pycolmap.BundleAdjustmentConfig()
         for image_id in rec.images:
             config.add_image(image_id)
