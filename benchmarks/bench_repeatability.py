@@ -20,6 +20,24 @@ only to print the matched building's plan area beside it.
 Nothing in roof_area is tuned on these flights; the seeds are only repeats (``--seeds``,
 ``--survey-seeds``).
 
+Measured 2026-12-24 (stage version 10, load 5-7 on the 2 shared cores; seeds 1 and 2 for the
+roof flights, villages 1 to 4 as bench_buildings kept them; nothing tuned on any):
+
+* roof flights, 1280x720, default noise, the 7 nadir cases x 2 seeds: CV over all the frames that
+  hold the roof whole 0.28 to 2.83 % (median 1.1 %), 12 of 14 within 2 % (gable G seed 2 2.83 %:
+  one frame -7.5 %; hip H seed 2 2.15 %); without the frames named as disagreeing at most 1.65 %,
+  14 of 14. ``--baseline`` (no height check): 8 of 14 within 2 % (max 2.87 %). Oblique -60 flat A:
+  CV 18.3 and 15.9 % (the height check takes about half of one frame's roof: -48 / -39 %), 1.99
+  and 1.19 % without it; and the area is -32 to -39 % off either way (the parallax roof plane 20 m up
+  where the roof is 12 m: the pairs split between 11.9 and 20-22 m; not in this item's scope).
+* roof flights, 1280x720, field noise, nadir x seeds 1, 2: 12 roofs with a spread (flat A 30 m and
+  flat B 50 m, both seed 2, fail: no roof height without sfm), CV 0.68 to 4.79 % (median 2.35 %),
+  4 of 12 within 2 %; without the named frames 0.41 to 2.37 %, 10 of 12.
+* village surveys 1 to 4 (640x360, 30 m above the roofs, default noise, the detected site): 17
+  roofs with a spread (4 more with no roof height from parallax, 3 held whole by 2 frames only):
+  CV 0.44 to 36 % (median 1.6 %), 10 of 17 within 2 %; without the named frames 0.44 to 2.50 %,
+  13 of 17 (over: 2.12, 2.32, 2.37, 2.50 %).
+
 Usage: ``python benchmarks/bench_repeatability.py [--work DIR] [--seeds 1,2] [--noise default|field]
 [--resolution 1280x720] [--cases NAME,...] [--baseline] [--surveys KEEP --survey-seeds 2,3]``
 """
@@ -164,7 +182,9 @@ def main() -> None:
     a = ap.parse_args()
     w, h = (int(v) for v in a.resolution.lower().split("x"))
     cases = [c for c in CASES if a.cases != "none" and not a.cases or any(s.strip() and s.strip() in c[0] for s in a.cases.split(","))]
-    print(f"load {' '.join(f'{x:.1f}' for x in os.getloadavg())}; noise {a.noise}; {w}x{h}; seeds {a.seeds}")
+    print(f"load {' '.join(f'{x:.1f}' for x in os.getloadavg())}; roof flights: "
+          + (f"noise {a.noise}, {w}x{h}, seeds {a.seeds}" if cases else "none")
+          + (f"; village surveys {a.survey_seeds} from {a.surveys}" if a.surveys else ""))
     print(f"| {'case (seed)':<44} | whole/seen | CV % | CV % w/o disagreeing | area m2 | truth m2 | error | "
           "method | frames disagreeing")
     cvs = []
