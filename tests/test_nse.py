@@ -326,16 +326,18 @@ def test_occupancy_of_a_rendered_user_site_roof_flight(tmp_path):
     from uvrsab_gcs.ingest import capture_from_options, ingest_video
 
     site = write_geojson(tmp_path / "site.geojson", _user_site())
-    settings = FlightSettings(fps=1.0, width_px=640, height_px=360, seed=3, nse="default", vegetation="none")
+    # half a frame per second (94 frames, every other one of the same flight, still enough overlap for the
+    # stitch): occupancy 4.66 % against 4.49 % at 1 frame/s (truth 3.96 %), in half the CPU time
+    settings = FlightSettings(fps=0.5, width_px=640, height_px=360, seed=3, nse="default", vegetation="none")
     out = tmp_path / "flight"
     synthetic_flight(site, "roof", ["P"], out, settings)
     truth = json.loads((out / "truth.json").read_text())["buildings"]["P"]
     ds_path = tmp_path / "ds"
     ingest_video(out / "video.mp4", out / "flight.tlog", ds_path, capture_from_options(mission=out / "mission.json"),
-                 fps_hz=1.0, camera="sim_720p")
+                 fps_hz=0.5, camera="sim_720p")
     # the roof measured, not the map; the classical roof segmenter on 320 px frames (its edges refined at the
-    # full 640 px): 187 frames in a third of the time at 640, and the same occupancy (4.49 % against 4.50 %
-    # at 640, truth 3.96 %)
+    # full 640 px): at 1 frame/s, 187 frames in a third of the time at 640, and the same occupancy (4.49 %
+    # against 4.50 % at 640, truth 3.96 %)
     results = run_stages(FlightDataset(ds_path), ["roof_mask", "roof_layout"], {"roof_mask": {"work_px": 320}})
     entry = results["stages"]["roof_layout"]
     assert entry["status"] == "ok", entry.get("error")
