@@ -117,10 +117,10 @@ def spread_source(r: dict) -> str:
     bad = r.get("frames_disagreeing") or []
     named = ", ".join(f"{b['frame']} ({b['deviation_pct']:+.1f} %)" for b in bad[:8]) + (" ..." if len(bad) > 8 else "")
     return (f"{len(r.get('area_per_frame') or [])} frames hold the roof whole, their median "
-            f"{r['area_per_frame_median_m2']:.1f} m2; " + (f"{len(bad)} disagree by more than "
-                                                          f"{r['disagree_threshold_pct']:.1f} %: {named}" if bad
-                                                          else "none disagrees by more than "
-                                                          f"{r['disagree_threshold_pct']:.1f} %"))
+            f"{r['area_per_frame_median_m2']:.1f} m2; " + (f"{len(bad)} disagree{'s' if len(bad) == 1 else ''} by "
+                                                          f"more than {r['disagree_threshold_pct']:.2f} %: {named}"
+                                                          if bad else "none disagrees by more than "
+                                                          f"{r['disagree_threshold_pct']:.2f} %"))
 
 
 def all_figures(results: dict[str, dict], f_px: float) -> dict[str, Figure]:

@@ -76,7 +76,7 @@ def spread_notes(label: str, spread: dict) -> list[str]:
     if not bad and cv is not None and cv > DISAGREE_MIN_PCT:
         return [f"{label}: the areas of the {len(spread['area_per_frame'])} frames that hold the roof whole spread "
                 f"{cv:.2f} % (CV, over {DISAGREE_MIN_PCT:g} %) with no single frame off by more than "
-                f"{spread['disagree_threshold_pct']:.1f} %: the frames may not show one roof alike"]
+                f"{spread['disagree_threshold_pct']:.2f} %: the frames may not show one roof alike"]
     if not bad:
         return []
     named = ", ".join(f"{b['frame']} {b['area_m2']:.1f} m2 ({b['deviation_pct']:+.1f} %)" for b in bad[:NAMED_IN_NOTE])
@@ -85,7 +85,7 @@ def spread_notes(label: str, spread: dict) -> list[str]:
     rest = f"; without them the spread is {agreeing:.2f} %" if agreeing is not None else ""
     return [f"{label}: {len(bad)} of {len(spread['area_per_frame'])} frames that hold the roof whole disagree with "
             f"their median {spread['area_per_frame_median_m2']:.1f} m2 by more than "
-            f"{spread['disagree_threshold_pct']:.1f} %: {named}{more} (frames' CV {spread['area_cv_pct']:.2f} %{rest})"]
+            f"{spread['disagree_threshold_pct']:.2f} %: {named}{more} (frames' CV {spread['area_cv_pct']:.2f} %{rest})"]
 
 
 def with_spread(result: dict, label: str) -> dict:
