@@ -148,7 +148,7 @@ def set_camera(camera, model: str, params: list[float]) -> None:
 
 
 def global_ba(rec, refine_focal: bool, refine_principal: bool, refine_extra: bool, covariance: bool = False,
-              max_iterations: int = 50, image_ids=None):
+              max_iterations: int = 50, image_ids=None, damping: tuple = (None, 1e-6)):
     """One global bundle adjustment of every registered image and point (the gauge fixed on two
     cameras; ``image_ids``: only these images' observations, the others held); with ``covariance``, the covariance of the (first) camera's parameters in pixels of
     the model's images (unit weights: scale it by the residual variance), or None."""
@@ -168,7 +168,7 @@ def global_ba(rec, refine_focal: bool, refine_principal: bool, refine_extra: boo
     cov = None
     if covariance and (refine_focal or refine_principal or refine_extra):
         camera = rec.cameras[next(iter(rec.cameras))]
-        cov = _camera_covariance(rec, adjuster, camera)
+        cov = _camera_covariance(rec, adjuster, camera, damping)
     rec.update_point_3d_errors()
     return cov
 
@@ -431,7 +431,9 @@ def _distortion_only(models: list, original, nominal: Nominal, factor: float, op
     global_ba(trial, False, False, False, image_ids=ids)
     filter_points(trial, 3.0 * filter_error_px)
     s_base = residual_sigma_px(trial)
-    cov = global_ba(trial, False, False, True, covariance=True, image_ids=ids)
+    # damped up to 1e-3 where the poses' Schur complement is rank deficient (a model built on the
+    # log's poses): k1's 1-sigma is then a little low, but says whether the images pin it at all
+    cov = global_ba(trial, False, False, True, covariance=True, image_ids=ids, damping=(None, 1e-6, 1e-3))
     s_d = residual_sigma_px(trial)
     sig = free_param_sigmas(cam, cov, False, True, refine_focal=False)
     gain = 1.0 - s_d / max(s_base, 1e-12)
