@@ -58,9 +58,11 @@ MASK_STAGE = "roof_mask"
 class RoofAreaStage(Stage):
     name = "roof_area"
     description = "roof area (C (D/f)^2 and perspective back-projection), plan polygon and shape class"
+    # 11: a leaning plane (a facade beyond the roof in an oblique frame) is never the parallax
+    # pairs' or the height check's ground;
     # 10: each roof's area from every frame that holds it whole and their spread (area_cv_pct);
     # 9: sfm camera centres with the log attitude; the area fused on the roof plane; 1 sigma of every source
-    version = "10"
+    version = "11"
     reads = ("masks/roof_mask", "frames.json", "poses.json", "camera.json")
     optional_reads = (SfmPoints.FILE, SfmCameras.FILE, CameraRefined.FILE, "frames", Mosaic.ROOF_MASK, Mosaic.FILE)
     writes = (RoofAreas.FILE, RoofPlan.FILE)

@@ -187,11 +187,14 @@ def _track(gray_i, gray_j, region: np.ndarray, count: int) -> tuple[np.ndarray, 
     return pts[ok, 0].astype(np.float64), nxt[ok, 0].astype(np.float64)
 
 
-def ground_homography(p_i: np.ndarray, p_j: np.ndarray, K: np.ndarray, threshold_px: float = 1.0) -> np.ndarray | None:
+def ground_homography(p_i: np.ndarray, p_j: np.ndarray, K: np.ndarray, threshold_px: float = 1.0,
+                      down_cam: np.ndarray | None = None) -> np.ndarray | None:
     """The ground plane's homography from frame i to frame j in normalised camera coordinates,
     scaled as ``R + t n^T / d`` (its middle singular value 1, ground points in front of camera j);
-    None when the points do not fit one."""
-    H = _deepest_plane(p_i, p_j, threshold_px)
+    None when the points do not fit one. ``down_cam``: the log's gravity in camera i's axes; a
+    plane whose normal leans further than ``MAX_GROUND_TILT_DEG`` from it is no ground (see
+    ``_deepest_plane``)."""
+    H = _deepest_plane(p_i, p_j, threshold_px, K=K, down_cam=down_cam)
     if H is None:
         return None
     Hn = np.linalg.inv(K) @ H @ K
@@ -202,23 +205,48 @@ def ground_homography(p_i: np.ndarray, p_j: np.ndarray, K: np.ndarray, threshold
     return Hn
 
 
+# the most a ground plane's normal (from its homography) may lean from the log's gravity: the
+# log's attitude is good to a few degrees, a facade's normal is 90 degrees off
+MAX_GROUND_TILT_DEG = 30.0
+
+
+def plane_tilt_deg(H: np.ndarray, K: np.ndarray, p_i: np.ndarray, down_cam: np.ndarray) -> float:
+    """How far (degrees) the normal of the plane that induces the pixel homography ``H`` (frame i
+    to j) leans from ``down_cam`` (camera i's axes), over the decompositions that put the plane's
+    points ``p_i`` in front of camera i; 90 when none does."""
+    _, _, _, normals = cv2.decomposeHomographyMat(H, K)
+    x = np.column_stack([p_i, np.ones(len(p_i))]) @ np.linalg.inv(K).T
+    down = np.asarray(down_cam, float) / np.linalg.norm(down_cam)
+    tilts = [math.degrees(math.acos(min(1.0, abs(float(n[:, 0] @ down)) / np.linalg.norm(n))))
+             for n in normals if np.median(x @ n[:, 0]) > 0]
+    return min(tilts) if tilts else 90.0
+
+
 def _deepest_plane(p_i: np.ndarray, p_j: np.ndarray, threshold_px: float, min_share: float = 0.2,
-                   planes: int = 3) -> np.ndarray | None:
+                   planes: int = 3, K: np.ndarray | None = None, down_cam: np.ndarray | None = None) -> np.ndarray | None:
     """The pixel homography of the deepest plane among the points (up to ``planes`` planes, each
     with at least ``min_share`` of them): without a site, other roofs are in the ground region,
     and the ground is the plane that the others stand above (their motion relative to it is
-    along the epipolar direction, the ground's relative to theirs against it)."""
+    along the epipolar direction, the ground's relative to theirs against it). With ``down_cam``
+    (the log's gravity in camera i's axes) a plane leaning more than ``MAX_GROUND_TILT_DEG`` from
+    level is left out: an oblique frame's ground region holds the textured facades of the
+    buildings beyond the roof, a plane that lies deeper than the ground near the camera and had
+    been taken for the ground (the roof read 8 m high on a -60 degree pass)."""
     found = []
     left = np.ones(len(p_i), bool)
-    for _ in range(planes):
-        if left.sum() < max(12, min_share * len(p_i)):
+    counted = len(p_i)  # the points a plane's share is of: a leaning plane's are no longer
+    for _ in range(planes + 1):
+        if len(found) == planes or left.sum() < max(12, min_share * counted):
             break
         H, inl = cv2.findHomography(p_i[left], p_j[left], cv2.RANSAC, threshold_px, maxIters=4000, confidence=0.999)
-        if H is None or inl is None or inl.sum() < max(12, min_share * len(p_i)):
+        if H is None or inl is None or inl.sum() < max(12, min_share * counted):
             break
         idx = np.flatnonzero(left)[inl[:, 0] > 0]
-        found.append((H, idx))
         left[idx] = False
+        if down_cam is None or plane_tilt_deg(H, K, p_i[idx], down_cam) <= MAX_GROUND_TILT_DEG:
+            found.append((H, idx))
+        else:
+            counted -= len(idx)
     if not found:
         return None
     if len(found) == 1:
@@ -244,13 +272,13 @@ def plane_parallax_below(p_i: np.ndarray, p_j: np.ndarray, is_ground: np.ndarray
     camera's height above the ground) comes from the log; its error scales the heights, not the
     camera's height ``pose_i.up_m``, so a 3 % baseline error moves a 5 m roof by 15 cm. None when
     the ground gives no homography."""
-    Hn = ground_homography(p_i[is_ground], p_j[is_ground], K)
+    R_i, R_j = pose_rotation(pose_i), pose_rotation(pose_j)
+    n = R_i.T @ np.array([0.0, 0.0, -1.0])  # the ground's normal (down) in camera i's axes
+    Hn = ground_homography(p_i[is_ground], p_j[is_ground], K, down_cam=n)
     if Hn is None:
         return None
     d = float(pose_i.up_m)
-    R_i, R_j = pose_rotation(pose_i), pose_rotation(pose_j)
     tau = R_j.T @ (np.asarray(pose_i.enu_m, float) - np.asarray(pose_j.enu_m, float)) / d
-    n = R_i.T @ np.array([0.0, 0.0, -1.0])  # the ground's normal (down) in camera i's axes
     Kinv = np.linalg.inv(K)
     x = np.column_stack([p_i, np.ones(len(p_i))]) @ Kinv.T
     m = (np.column_stack([p_j, np.ones(len(p_j))]) @ Kinv.T)[:, :2]
@@ -275,14 +303,15 @@ def ground_region_px(image_i: np.ndarray, not_ground_i: np.ndarray, band_px: flo
 
 
 def pair_ground_homography(gray_i: np.ndarray, gray_j: np.ndarray, region_i: np.ndarray, K: np.ndarray,
-                           dist) -> np.ndarray | None:
-    """The ground's normalised homography from frame i to frame j (see ``ground_homography``)
-    from corners of ``region_i`` tracked into frame j, undistorted; None when they give none."""
+                           dist, down_cam: np.ndarray | None = None) -> np.ndarray | None:
+    """The ground's normalised homography from frame i to frame j (see ``ground_homography``; a
+    leaning plane is none with ``down_cam``, the log's gravity in camera i's axes) from corners of
+    ``region_i`` tracked into frame j, undistorted; None when they give none."""
     g_i, g_j = _track(gray_i, gray_j, region_i, 1500)
     if len(g_i) < 12:
         return None
     g_i, g_j = undistort_points(g_i, K, dist), undistort_points(g_j, K, dist)
-    return ground_homography(g_i, g_j, K)
+    return ground_homography(g_i, g_j, K, down_cam=down_cam)
 
 
 def pair_roof_distance(image_i: np.ndarray, gray_j: np.ndarray, roof_i: np.ndarray, not_ground_i: np.ndarray,

@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 from shapely.geometry import Polygon
 
-from uvrsab_gcs.camera_pose import camera_angles_deg
+from uvrsab_gcs.camera_pose import camera_angles_deg, pose_rotation
 from uvrsab_gcs.undistort import redistort_mask, undistort_mask
 
 from .area import (backproject, component_at, formula_area_m2, ground_region_px, outline_px, pair_ground_homography,
@@ -128,7 +128,8 @@ def _check_frame(ctx: RoofContext, f, mask, pose_i, posed: list, z: float, image
             continue  # too little parallax to tell a roof from the ground
         chosen.append(g.file)
         g8_j, gf_j, _ = images(g.file)
-        Hn = pair_ground_homography(g8_i, g8_j, region, ctx.K, ctx.dist)
+        Hn = pair_ground_homography(g8_i, g8_j, region, ctx.K, ctx.dist,
+                                    down_cam=pose_rotation(pose_i).T @ np.array([0.0, 0.0, -1.0]))
         if Hn is not None:
             votes.append(height_votes(crop, gf_j, (x0, y0), Hn, ctx.K, pose_i, pose_j, z))
             partners.append((gf_j, Hn, pose_j))
