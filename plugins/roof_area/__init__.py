@@ -37,10 +37,12 @@ from __future__ import annotations
 import numpy as np
 
 from uvrsab_gcs.artefacts.camera_refined import CameraRefined
+from uvrsab_gcs.artefacts.detected_site import detected_note, detected_site, is_detected
 from uvrsab_gcs.artefacts.mosaic import Mosaic
 from uvrsab_gcs.artefacts.point_cloud import SfmCloud as SfmPoints
 from uvrsab_gcs.artefacts.reconstruction import SfmCameras, SfmScale
 from uvrsab_gcs.artefacts.roof_areas import RoofAreas, RoofPlan
+from uvrsab_gcs.artefacts.site_detected import SiteDetected
 from uvrsab_gcs.errors import UserError
 from uvrsab_gcs.stages import Stage, StageOutput
 
@@ -64,7 +66,9 @@ class RoofAreaStage(Stage):
     # 9: sfm camera centres with the log attitude; the area fused on the roof plane; 1 sigma of every source
     version = "11"
     reads = ("masks/roof_mask", "frames.json", "poses.json", "camera.json")
-    optional_reads = (SfmPoints.FILE, SfmCameras.FILE, CameraRefined.FILE, "frames", Mosaic.ROOF_MASK, Mosaic.FILE)
+    # site_detected.geojson: the buildings stage's outlines stand in for the site of a capture that has none
+    optional_reads = (SfmPoints.FILE, SfmCameras.FILE, CameraRefined.FILE, "frames", Mosaic.ROOF_MASK, Mosaic.FILE,
+                      SiteDetected.FILE)
     writes = (RoofAreas.FILE, RoofPlan.FILE)
     modes = ("roof",)
     libraries = ("opencv-python-headless", "shapely")
@@ -80,7 +84,8 @@ class RoofAreaStage(Stage):
         features = plan_features(results, _wgs84_frame(ds, base.site))
         RoofAreas.of(results, without).save(ds, by=self.name)
         RoofPlan(features=features).save(ds, by=self.name)
-        notes = [n for r in results.values() for n in r.get("notes", [])] + skipped
+        notes = ([detected_note(base.site)] if is_detected(base.site) else []) + \
+            [n for r in results.values() for n in r.get("notes", [])] + skipped
         return StageOutput(figures=all_figures(results, base.f_px), pictures=self._pictures(ds, base, results),
                            notes=notes)
 
@@ -107,8 +112,8 @@ def read_context(ds, s: RoofAreaSettings) -> tuple[RoofContext, list]:
         raise ValueError("no roof masks in the dataset (run the roof_mask stage)")
     cam, K, size = ds.camera()  # the sfm stage's refined camera where it made one
     dist = cam.distortion  # the frames' own (zeros when ingest undistorted them)
-    site = ds.site()
-    names = list(ds.capture.get("buildings") or [])
+    site = ds.site() or detected_site(ds)  # no site: the buildings stage's detected outlines, if it ran
+    names = list(ds.capture.get("buildings") or (site.buildings if is_detected(site) else []))
     targets = [site.buildings[n] for n in names if site and n in site.buildings] or [None]
     if all(f.pose is None or f.pose.enu_m is None or f.pose.up_m is None for f in frames):
         raise UserError("no altitude: the frames have no synced position (the log lacks position or "

@@ -223,7 +223,8 @@ def plane_tilt_deg(H: np.ndarray, K: np.ndarray, p_i: np.ndarray, down_cam: np.n
 
 
 def _deepest_plane(p_i: np.ndarray, p_j: np.ndarray, threshold_px: float, min_share: float = 0.2,
-                   planes: int = 3, K: np.ndarray | None = None, down_cam: np.ndarray | None = None) -> np.ndarray | None:
+                   planes: int = 3, K: np.ndarray | None = None,
+                   down_cam: np.ndarray | None = None) -> np.ndarray | None:
     """The pixel homography of the deepest plane among the points (up to ``planes`` planes, each
     with at least ``min_share`` of them): without a site, other roofs are in the ground region,
     and the ground is the plane that the others stand above (their motion relative to it is

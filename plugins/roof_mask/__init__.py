@@ -26,7 +26,9 @@ import cv2
 import numpy as np
 
 from uvrsab_gcs.artefacts.camera_refined import CameraRefined
+from uvrsab_gcs.artefacts.detected_site import detected_note, detected_site, is_detected
 from uvrsab_gcs.artefacts.roof_masks import RoofMaskFrame, RoofMasks
+from uvrsab_gcs.artefacts.site_detected import SiteDetected
 from uvrsab_gcs.camera_pose import pose_rotation, project_enu
 from uvrsab_gcs.errors import UserError
 from uvrsab_gcs.image_masks import boundary_mask, component_at, touches_border
@@ -141,7 +143,8 @@ class RoofMaskStage(Stage):
     description = "roof mask per frame (classical GrabCut seeded by the site, or an ONNX segmenter; optional TTA)"
     version = "4"  # 4: roof_mask.json carries its schema tag (uvrsab.roof_masks/1)
     reads = ("frames", "frames.json", "camera.json")
-    optional_reads = ("poses.json", CameraRefined.FILE)
+    # the buildings stage's detected outlines stand in for the site of a capture that has none
+    optional_reads = ("poses.json", CameraRefined.FILE, SiteDetected.FILE)
     writes = (RoofMasks.MASKS, RoofMasks.FILE)
     modes = ("roof",)
     libraries = ("opencv-python-headless", "onnxruntime")
@@ -252,7 +255,7 @@ class RoofMaskStage(Stage):
             raise ValueError("the dataset holds no kept frames")
         cam, K, size = ds.camera()  # the sfm stage's refined camera where it made one
         dist = cam.distortion  # the frames' own (zeros when ingest undistorted them)
-        site = ds.site() if s.use_site else None
+        site = (ds.site() or detected_site(ds)) if s.use_site else None
         names = list(ds.capture.get("buildings") or (site.buildings if site else []))
         buildings = [site.buildings[n] for n in names if site and n in site.buildings]
         self.backend_of(s)  # a bad model fails here, before any frame
@@ -278,7 +281,7 @@ class RoofMaskStage(Stage):
                 ctx.progress((i + 1) / len(frames), frame.file)
         found = [e for e in per_frame if e.roof_fraction > 0]
         RoofMasks(dataclasses.asdict(s), per_frame).save(ds, by=self.name)
-        notes, pictures = [], []
+        notes, pictures = [detected_note(site)] if is_detected(site) else [], []
         if not found:
             raise ValueError("no roof found in any frame (try backend onnx:PATH, or check the site footprints)")
         if pictures_src is not None:
