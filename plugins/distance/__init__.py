@@ -45,6 +45,7 @@ from . import cloud as cl
 from . import pictures
 from .edges import FrameSource, image_edge
 from .planes import GapError, GapSettings, measure_gap, perp, sample_gap, split_at_gap, unit
+from .tail import edge_tail_m
 
 
 @dataclass
@@ -77,7 +78,7 @@ class DistanceSettings(GapSettings):  # the plane-fitting settings (slice_m ... 
 class DistanceStage(Stage):
     name = "distance"
     description = "gap between adjacent buildings (or a building's facing wings) from the metric point cloud"
-    version = "5"  # 5: the artefacts carry their schema tags
+    version = "6"  # 5: the artefacts carry their schema tags; 6: the edges' sparse tails in the 1-sigma
     reads = (SfmCloud.FILE, SfmCameras.FILE, SfmScale.FILE)
     optional_reads = ("frames", "frames.json", "camera.json", CameraRefined.FILE)  # edges found in the frames' pixels
     writes = (Gap.FILE, GapCloud.FILE, "figures/distance_top.png", "figures/distance_along_gap.png")
@@ -115,7 +116,8 @@ def distance_figures(gap: Gap, between: list[str], n_cameras: int, n_points: int
                                           f"{len(gap.distances)} places"),
         "min_gap_m": Figure(f["min_gap_m"], "m", "smallest sampled gap"),
         "max_gap_m": Figure(f["max_gap_m"], "m", "largest sampled gap"),
-        "uncertainty_m": Figure(f["uncertainty_m"], "m", "1 sigma: plane fits and scale"),
+        "uncertainty_m": Figure(f["uncertainty_m"], "m",
+                                "1 sigma: plane fits, scale, model placement and the edges' sparse tails"),
         "scale_uncertainty_pct": Figure(f["scale_uncertainty_pct"], "%", "the sfm scale's 1-sigma uncertainty"),
         "scale_sources": Figure(f["scale_sources"], "", "what fixed the metric scale"),
         "registered_frames": Figure(n_cameras, "frames", "frames registered by the sfm stage"),
@@ -192,6 +194,7 @@ class Part:
     scale_pct: float | None
     points: int
     placement_sigma_m: float = 0.0  # across separately placed models: how well the log places one against another
+    tail_sigma_m: float = 0.0  # the edges' sparse tails (distance.tail): where the surfaces really end
 
     @property
     def gap_m(self) -> float:
@@ -203,7 +206,8 @@ class Part:
 
     @property
     def sigma_m(self) -> float:
-        return math.sqrt(self.m.fit_sigma_m ** 2 + self.scale_sigma_m ** 2 + self.placement_sigma_m ** 2)
+        return math.sqrt(self.m.fit_sigma_m ** 2 + self.scale_sigma_m ** 2 + self.placement_sigma_m ** 2
+                         + self.tail_sigma_m ** 2)
 
 
 def _cameras_of(cameras: list[dict], label: str) -> list[dict]:
@@ -226,7 +230,27 @@ def measure_part(scene: Scene, label: str, points, colours, scale_pct, s: Distan
             m = refine_edges_in_images(scene.frames(), m, target, list(cameras), s)
     except GapError as exc:
         raise UserError(f"{' / '.join(target.between)}: {exc}") from None
-    return Part(label, m, target, clean, labels, scale_pct, len(points))
+    tail_sigma = edge_tails_sigma_m(points, m, target, (clean.ground_m or 0.0) + s.low_points_m)
+    return Part(label, m, target, clean, labels, scale_pct, len(points), tail_sigma_m=tail_sigma)
+
+
+def edge_tails_sigma_m(points: np.ndarray, m, target: "Target", above_m: float) -> float:
+    """1 sigma (m) on the gap from the sides measured on edges whose surface's raw points run on
+    past the edge (``tail.edge_tail_m``): the true end anywhere along the tail, tail / sqrt(3)
+    per side; each such side named in ``m.notes``."""
+    var = 0.0
+    for key, pts in (("a", target.pa), ("b", target.pb)):
+        p = m.planes[key]
+        if p.kind != "edge":
+            continue
+        tail = edge_tail_m(points, pts[p.inliers], p.normal, p.offset_m,
+                           reach_m=min(1.5, 0.45 * float(m.metres.mean())), above_m=above_m)
+        if tail >= 0.05:
+            var += tail ** 2 / 3.0
+            m.notes.append(f"side {key.upper()}: the sfm cloud's points on its surface run on {tail:.2f} m past "
+                           f"the edge (thinly: the edge is where the dense points stop): its end is uncertain "
+                           f"by that much, {tail / math.sqrt(3):.2f} m (1 sigma) in the uncertainty")
+    return math.sqrt(var)
 
 
 def refine_edges_in_images(source: FrameSource, m, target: "Target", cameras: list[dict], s: DistanceSettings,
