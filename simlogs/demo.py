@@ -61,14 +61,18 @@ class DemoSettings:
     rough_map: bool = True  # plan and ingest on a rough map of the site (False: on the exact world's footprints)
     max_frames: int | None = None  # render only the first frames (tests)
     stages: list[str] | None = None  # the stages to run (None: every installed one; []: none, tests)
+    stage_settings: dict[str, dict] | None = None  # STAGE -> {SETTING: VALUE} (None: every stage's defaults)
 
     @classmethod
     def quick(cls, **changes) -> "DemoSettings":
         """``uvrsab demo --quick``: fewer video frames (3 fps instead of 4, flown at x40), what CI runs.
         The size stays 640x360: below it the sparse cloud is too thin for the walls and edges that
         the gap is measured on (at 320x180 and 480x270 the frontal and in-between gaps fail or are
-        30 % off), and the stages ingest the same 2 to 3 frames per second either way."""
-        return cls(**{"width_px": 640, "height_px": 360, "video_fps": 3.0, "speedup": 40.0, **changes})
+        30 % off), and the stages ingest the same 2 to 3 frames per second either way. The classical
+        roof segmenter works on 320 px images (``roof_mask.work_px``; its edges are still refined at
+        640): a third of its time on the roof flight's 170-odd frames."""
+        return cls(**{"width_px": 640, "height_px": 360, "video_fps": 3.0, "speedup": 40.0,
+                      "stage_settings": {"roof_mask": {"work_px": 320}}, **changes})
 
 
 def ingest_rate_hz(mode: str, s: DemoSettings) -> float:
@@ -276,7 +280,7 @@ def run_demo(out_dir: str | Path, modes: tuple[str, ...] = MODES, settings: Demo
         processed = process_flight(mode_dir / "dataset", video=render_dir / "video.mp4",
                                    log=render_dir / "flight.tlog", mission=render_dir / "mission.json",
                                    subtitle=render_dir / "flight.SRT", fps_hz=ingest_rate_hz(mode, s),
-                                   stages=s.stages,
+                                   stages=s.stages, settings=s.stage_settings,
                                    on_event=lambda ev: ev.kind == "start" and say(f"{mode}: {ev.stage}"))
         entry["ingested"] = {k: processed.ingested[k] for k in ("frames_kept", "frames_rejected")}
         entry["stages"] = stage_figures(processed.stages)

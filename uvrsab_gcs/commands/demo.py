@@ -25,7 +25,8 @@ def register(app: typer.Typer) -> None:
                                             "map of them (every hint equal to the truth: not an honest test)"),
         json_out: bool = typer.Option(False, "--json", help="print the summary as JSON"),
         quick: bool = typer.Option(False, "--quick", help="fewer frames (640x360, 3 fps video, x40 "
-                                                          "flight): what CI runs; replaces --resolution/--fps/--speedup"),
+                                                          "flight, roof_mask.work_px=320): what CI runs; replaces "
+                                                          "--resolution/--fps/--speedup"),
     ) -> None:
         """Plan, fly (simulated vehicle via MAVSDK), render, ingest, analyse and report the demo site."""
         import os
