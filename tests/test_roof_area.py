@@ -339,53 +339,68 @@ def test_plan_from_the_vote_of_the_frames_not_one_frames_ragged_edge():
 
 @pytest.mark.slow
 @pytest.mark.flight
-@pytest.mark.sfm
-def test_low_survey_fused_on_the_roof_plane_and_rough_footprints(tmp_path):
-    """The demo's kind of roof flight: a lawnmower survey so low that no frame holds the whole roof
-    (320x180). No frame pair shows enough ground for the parallax height: without sfm there is no
-    area (the site's height_m is not used). With sfm's roof plane the area is fused from the frames,
-    its 1 sigma covers its error, and it is the same with footprints grown 4 %, shifted 1 m and
-    0.8 m too high (they only pick the roof and bound the search)."""
-    from roof_flights import rough_site_geojson
+def test_a_survey_too_low_for_parallax_has_no_area_without_sfm(tmp_path):
+    """A lawnmower survey so low that no frame holds the whole roof (320x180, 1 frame/s): no frame
+    pair shows enough ground for the parallax height, and without sfm there is no area (the site's
+    height_m is not used): a recorded failure that says to run sfm."""
     from uvrsab_gcs.cli import main
-    from uvrsab_gcs.dataset import FlightDataset
-    from uvrsab_gcs.stages import run_stages
 
     sim, ds_dir = tmp_path / "sim", tmp_path / "ds"
     assert main(["sim", "flight", "--site", "demo", "--mode", "roof", "-b", "A", "--resolution", "320x180",
                  "--fps", "1", "--no-shadows", "--out", str(sim)]) == 0
     assert main(["ingest", "--out", str(ds_dir), "--video", str(sim / "video.mp4"), "--log", str(sim / "flight.tlog"),
                  "--mission", str(sim / "mission.json"), "--fps", "1"]) == 0
-    truth = json.loads((sim / "truth.json").read_text())["buildings"]["A"]["roof_area_m2"]
-    ds, res = _run(ds_dir)
+    _, res = _run(ds_dir)
     assert res["roof_area"]["status"] == "failed" and res["roof_area"]["figures"] == {}
     assert "roof height not measured" in res["roof_area"]["error"] and "--stage sfm" in res["roof_area"]["fix"]
-    res = run_stages(ds, ["sfm", "roof_area"])["stages"]
-    # the rough map: the same frames, poses and sfm (which do not read the site); the masks again
-    rough_dir = tmp_path / "rough"
-    shutil.copytree(ds_dir, rough_dir)
-    rough = FlightDataset(rough_dir)
-    rough.update_capture({"site": rough_site_geojson(rough.capture["site"])})
-    run_stages(rough, ["roof_mask"], force=True)
-    areas = []
-    for d in (ds, rough):
-        if d is rough:
-            events = []
-            res = run_stages(rough, ["sfm", "roof_area"], on_event=events.append)["stages"]
-            assert res["sfm"]["status"] == "ok"
-            assert any(e.kind == "skipped" and e.stage == "sfm" for e in events)  # up to date, not run again
-        assert res["roof_area"]["status"] == "ok", res["roof_area"].get("error")
-        a = d.read_json("roof_area.json")["buildings"]["A"]
-        assert a["roof_plane"]["source"] == "sfm"
-        assert a["method"] == "fused" and a["frames_touching_border"] == a["frames_seen"] > 5
-        assert a["shape"]["shape_class"] == "rectangular"
-        areas.append(a["area_m2"])
-        # the 1 sigma of an area no frame holds whole covers its error (it was 309.0 +- 1.7 m2, 6.5 sigma off)
-        assert abs(a["area_m2"] - truth) <= 2.0 * a["area_uncertainty_m2"], (a["area_m2"], a["area_uncertainty_m2"])
-        print(f"fused {a['area_m2']:.1f} +- {a['area_uncertainty_m2']:.1f} m2 (1 sigma; edges {a['edge_sigma_m']} m)")
-    print(f"fused area {areas[0]:.1f} m2 (exact footprints), {areas[1]:.1f} m2 (rough), truth {truth:.1f} m2")
-    assert areas[0] == pytest.approx(truth, rel=0.04)  # the quick demo's goal at 320x180
-    assert areas[1] == pytest.approx(areas[0], rel=0.01)
+
+
+@pytest.mark.slow
+@pytest.mark.flight
+@pytest.mark.sfm
+@pytest.mark.timeout(1800)  # waits for the quick demo (tests/conftest.py)
+def test_the_demo_roof_survey_fused_on_the_roof_plane_the_same_on_the_exact_footprints(quick_demo, tmp_path):
+    """The quick demo's roof flight: a lawnmower survey 15 m above the pair, so low that no frame
+    holds a whole roof, planned and ingested on a rough map (footprints shifted up to 1 m, turned,
+    grown 4 %, heights 0.5 m off). Each roof's area is fused from the frames on sfm's roof plane, its
+    1 sigma covers its error, and with the exact world's footprints instead of the rough ones (the
+    same frames, poses and sfm, which do not read the site; the masks again) it is the same within
+    its 1 sigma: the footprints only pick the roof and bound the search."""
+    from uvrsab_gcs.artefacts.roof_areas import RoofAreas
+    from uvrsab_gcs.dataset import FlightDataset
+    from uvrsab_gcs.stages import run_stages
+
+    code, out, _, _ = quick_demo
+    assert code == 0
+    truth = json.loads((out / "roof" / "flight" / "truth.json").read_text())["buildings"]
+    exact_dir = tmp_path / "exact"
+    shutil.copytree(out / "roof" / "dataset", exact_dir)
+    exact = FlightDataset(exact_dir)
+    stages = exact.read_results()["stages"]
+    assert stages["sfm"]["status"] == "ok" and stages["roof_area"]["status"] == "ok", stages["roof_area"].get("error")
+    mask_settings = stages["roof_mask"]["settings"]  # the demo's own (tests/conftest.py runs it with --quick)
+    rough = RoofAreas.load(exact)
+    exact.update_capture({"site": json.loads((out / "world.geojson").read_text())})
+    events = []
+    res = run_stages(exact, ["roof_mask", "roof_area"], {"roof_mask": mask_settings}, on_event=events.append)["stages"]
+    assert not any(e.kind == "start" and e.stage == "sfm" for e in events)  # up to date, not run again
+    assert res["roof_mask"]["status"] == res["roof_area"]["status"] == "ok", res["roof_area"].get("error")
+    measured = RoofAreas.load(exact)
+    for name in ("A", "B"):
+        for areas in (rough, measured):
+            a = areas.buildings[name]
+            assert a["roof_plane"]["source"] == "sfm" and a["method"] == "fused", a["method"]
+            assert a["frames_touching_border"] == a["frames_seen"] > 5
+            assert a["shape"]["shape_class"] == "rectangular"
+            # the 1 sigma of an area no frame holds whole covers its error (it was 309.0 +- 1.7 m2, 6.5 sigma off)
+            err = a["area_m2"] - truth[name]["roof_area_m2"]
+            assert abs(err) <= 2.0 * a["area_uncertainty_m2"], (name, a["area_m2"], a["area_uncertainty_m2"], err)
+        print(f"{name}: fused {rough.buildings[name]['area_m2']:.1f} m2 (rough map), "
+              f"{measured.buildings[name]['area_m2']:.1f} m2 (exact footprints), truth {truth[name]['roof_area_m2']:.1f}")
+        # the same within its 1 sigma (the quick demo of 2026-12-24: A 325.8 and 325.6 m2, B 250.9 and 253.7 m2
+        # against 1 sigma of 3.1 to 4.2 m2)
+        a, b = rough.buildings[name], measured.buildings[name]
+        assert abs(a["area_m2"] - b["area_m2"]) <= min(a["area_uncertainty_m2"], b["area_uncertainty_m2"]), (a, b)
 
 
 # -- roof height by plane plus parallax, the masks' height check ------------------------------
