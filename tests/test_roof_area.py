@@ -340,16 +340,16 @@ def test_plan_from_the_vote_of_the_frames_not_one_frames_ragged_edge():
 @pytest.mark.slow
 @pytest.mark.flight
 def test_a_survey_too_low_for_parallax_has_no_area_without_sfm(tmp_path):
-    """A lawnmower survey so low that no frame holds the whole roof (320x180, 1 frame/s): no frame
-    pair shows enough ground for the parallax height, and without sfm there is no area (the site's
-    height_m is not used): a recorded failure that says to run sfm."""
+    """A lawnmower survey so low that no frame holds the whole roof (320x180, a frame every 2 s: 73
+    frames): no frame pair shows enough ground for the parallax height, and without sfm there is no
+    area (the site's height_m is not used): a recorded failure that says to run sfm."""
     from uvrsab_gcs.cli import main
 
     sim, ds_dir = tmp_path / "sim", tmp_path / "ds"
     assert main(["sim", "flight", "--site", "demo", "--mode", "roof", "-b", "A", "--resolution", "320x180",
-                 "--fps", "1", "--no-shadows", "--out", str(sim)]) == 0
+                 "--fps", "0.5", "--no-shadows", "--out", str(sim)]) == 0
     assert main(["ingest", "--out", str(ds_dir), "--video", str(sim / "video.mp4"), "--log", str(sim / "flight.tlog"),
-                 "--mission", str(sim / "mission.json"), "--fps", "1"]) == 0
+                 "--mission", str(sim / "mission.json"), "--fps", "0.5"]) == 0
     _, res = _run(ds_dir)
     assert res["roof_area"]["status"] == "failed" and res["roof_area"]["figures"] == {}
     assert "roof height not measured" in res["roof_area"]["error"] and "--stage sfm" in res["roof_area"]["fix"]

@@ -198,7 +198,7 @@ async def test_plan_fly_process_results_with_the_simulated_vehicle(tmp_path):
     try:
         app = build_app(demo=True, url=url, sim_url=url, sim_process=proc_handle, tlog_dir=tmp_path / "flights")
         app.sim_truth_path = truth
-        app.render_size, app.render_fps = (320, 180), 2.0
+        app.render_size, app.render_fps = (320, 180), 1.0
         app.installed_stages = {n: FAKE_STAGES[n] for n in ("roof_area", "roof_layout")}
         async with app.run_test(size=SIZE) as pilot:
             fly = await connect_and_upload(pilot, app, plan_s=30, health_s=40)
