@@ -143,7 +143,8 @@ class SfmSettings:
     # log's poses (``from_logged_poses``) and kept if it places more; always: that model in every
     # case; never
     rebuild_on_log: str = setting("auto", "build the model again on the log's poses: auto (when few frames "
-                                  "agree with the log or one was joined wrongly), always or never",
+                                  "agree with the log or one was joined wrongly), always (no incremental "
+                                  "mapping then) or never",
                                   choices=("auto", "always", "never"))
     rebuild_below_share: float = setting(0.5, "auto rebuild when under this share of the frames agree with the log",
                                          "fraction", minimum=0.0, maximum=1.0)
@@ -184,12 +185,13 @@ class SfmStage(Stage):
         opt = ColmapOptions(max_image_px=s.max_image_px, max_features=s.max_features, matching=s.matching,
                             sequential_overlap=s.sequential_overlap, quadratic_overlap=s.quadratic_overlap,
                             sift_first_octave=s.sift_first_octave,
-                            mask_dilate_px=s.mask_dilate_px, num_threads=s.num_threads, seed=s.seed)
+                            mask_dilate_px=s.mask_dilate_px, num_threads=s.num_threads, seed=s.seed,
+                            incremental=s.rebuild_on_log != "always")
         with tempfile.TemporaryDirectory(prefix="uvrsab-sfm-") as work:
             timings: dict = {}
             models, factor = reconstruct(work, images, inp.K, inp.distortion, inp.size, opt,
                                          lambda f, m="": ctx.progress(0.8 * f, m), timings)
-            if not models:
+            if not models and opt.incremental:
                 raise ValueError(f"SfM registered no images out of {len(frames)} frames; try a higher ingest "
                                  "--fps, sfm.max_features=8192 or sfm.max_image_px=0")
             ctx.progress(0.82, "aligning to the log")
@@ -561,6 +563,12 @@ def place_or_rebuild(work: Path, models, frames, s: SfmSettings, vertical_ref, t
     if s.rebuild_on_log not in ("auto", "always", "never"):
         raise ValueError(f"sfm.rebuild_on_log must be auto, always or never, not {s.rebuild_on_log!r}")
     placed, notes, failure = [], [], None
+    if s.rebuild_on_log == "always" and not models:  # no incremental mapping was run: straight to the log's poses
+        on_rebuild()
+        rebuilt, notes = log_model(work, frames, s, vertical_ref, table)
+        return rebuilt, notes + ["sfm.rebuild_on_log=always (no incremental mapping): the model was built on the log's "
+                                 f"poses (triangulated, then adjusted with the positions as priors): "
+                                 f"{_agreeing(rebuilt)} frames agree"]
     try:
         placed, notes = place_models(models, frames, s, vertical_ref, table)
     except ValueError as exc:
@@ -573,11 +581,8 @@ def place_or_rebuild(work: Path, models, frames, s: SfmSettings, vertical_ref, t
             raise failure
         return placed, notes
     on_rebuild()
-    poses = {f"{i:05d}.jpg": (np.asarray(f.pose.enu_m, float), pose_rotation(f.pose))
-             for i, f in enumerate(frames) if f.pose is not None and f.pose.enu_m is not None}
     try:
-        rec = from_logged_poses(work, poses, (s.gps_sigma_m, s.gps_sigma_m, s.gps_vertical_sigma_m))
-        rebuilt, rebuilt_notes = place_models([rec], frames, s, vertical_ref, table)
+        rebuilt, rebuilt_notes = log_model(work, frames, s, vertical_ref, table)
     except (ValueError, RuntimeError) as exc:
         if failure is not None:
             raise ValueError(f"{failure}; built on the log's poses instead: {exc}") from None
@@ -590,6 +595,14 @@ def place_or_rebuild(work: Path, models, frames, s: SfmSettings, vertical_ref, t
     return rebuilt, rebuilt_notes + [f"the grown models {why}; the model was built on the log's poses instead "
                                      f"(triangulated, then adjusted with the positions as priors): "
                                      f"{_agreeing(rebuilt)} frames agree"]
+
+
+def log_model(work: Path, frames, s: SfmSettings, vertical_ref, table) -> tuple[list[PlacedModel], list[str]]:
+    """The model built on the log's poses (``from_logged_poses``), placed by the log."""
+    poses = {f"{i:05d}.jpg": (np.asarray(f.pose.enu_m, float), pose_rotation(f.pose))
+             for i, f in enumerate(frames) if f.pose is not None and f.pose.enu_m is not None}
+    rec = from_logged_poses(work, poses, (s.gps_sigma_m, s.gps_sigma_m, s.gps_vertical_sigma_m))
+    return place_models([rec], frames, s, vertical_ref, table)
 
 
 def split_off_rejected(p: PlacedModel, s: SfmSettings, vertical_ref, table, new_id: int,

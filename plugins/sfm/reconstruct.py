@@ -31,6 +31,7 @@ class ColmapOptions:
     mask_dilate_px: int = 5  # grow the vegetation mask (features on crown edges are unstable)
     num_threads: int = -1
     seed: int = 0
+    incremental: bool = True  # False: features and matches only (the model is then built on the log's poses)
 
 
 UPSAMPLE_MAX_PX = 800
@@ -154,6 +155,8 @@ def reconstruct(work: Path, images: list[ImageInput], K: np.ndarray, distortion,
     else:
         raise ValueError(f"sfm.matching must be auto, sequential or exhaustive, not {opt.matching!r}")
     timings_s["matching"] = round(time.perf_counter() - t0, 3)
+    if not opt.incremental:
+        return [], factor
     t0 = time.perf_counter()
     progress(0.55, "incremental mapping")
     models = incremental_mapping(work, opt, "sparse")
@@ -187,7 +190,8 @@ def map_again(work: Path, model_name: str, params, opt: ColmapOptions, out_name:
     database set to ``model_name`` / ``params`` (COLMAP's, at the images' size: a self-calibrated
     camera) and held fixed: where the nominal camera was far off (a lens's radial distortion, a
     focal length a few % wrong), the first mapping dropped the observations towards the image
-    edges as outliers (``mapper.filter_max_reproj_error``) and broke the flight into parts."""
+    edges as outliers (``mapper.filter_max_reproj_error``) and broke the flight into parts. Without
+    ``opt.incremental`` only the database's cameras are set (no models: built on the log's poses)."""
     import pycolmap
 
     db = pycolmap.Database.open(str(Path(work) / "database.db"))
@@ -198,7 +202,7 @@ def map_again(work: Path, model_name: str, params, opt: ColmapOptions, out_name:
             db.update_camera(camera)
     finally:
         db.close()
-    return incremental_mapping(work, opt, out_name)
+    return incremental_mapping(work, opt, out_name) if opt.incremental else []
 
 
 def camera_poses(rec) -> dict[str, tuple[np.ndarray, np.ndarray]]:
