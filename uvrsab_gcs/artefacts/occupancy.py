@@ -4,6 +4,13 @@ Written by the ``roof_layout`` stage, read by the report and the demo's table. E
 connected NSE region with its pixel box, centre, area and (when the mosaic is anchored) its
 centre in site ENU metres and its size; ``roof_area_stage_m2`` sets the roof_area stage's
 areas beside the mosaic's.
+
+``roofs`` (added in stage version 4, optional: a file written before it reads, as None) holds each
+roof's own occupancy, name -> ``occupancy_pct``, ``occupancy_uncertainty_pct``, ``roof_area_m2``
+(and its 1 sigma), ``nse_area_m2`` (and its 1 sigma), ``roof_px``, ``nse_px``,
+``nse_at_outline_px``, ``footprint`` ("site", "detected" or null: a connected roof named roofN),
+``components``, ``bbox_px``, ``centre_px``, ``centre_enu`` (null unless anchored) and ``objects``
+(the ids of its objects in ``objects``). The top-level keys stay the whole roof mask's.
 """
 
 from __future__ import annotations
@@ -56,6 +63,7 @@ class Occupancy(JsonArtefact):
     objects: list[LayoutObject]
     roof_area_stage_m2: float | None
     roof_area_stage_buildings_m2: dict[str, float] | None
+    roofs: dict[str, dict] | None = None  # per roof (stage version 4); None in an older file
 
     def to_json(self) -> dict[str, Any]:
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
