@@ -10,6 +10,14 @@ the mosaic is anchored on the telemetry) and its area. Writes ``roof_layout.json
 measured roof mask the stage records a failure saying what to run: the site outline (a rough map)
 never stands in for the roof. When ``roof_area`` has run, its areas (``RoofAreas``, ``roof_area.json``:
 ``buildings[name].area_m2``) are set beside the mosaic's (``roof_area_stage_m2``, their sum).
+
+Per roof (issue 25; ``roofs.py``): the roof mask split by building (the capture's site, else the
+buildings stage's detected outlines, each footprint grown by its map error picking the mask's
+components it overlaps most; without footprints or anchoring each component is ``roof1``,
+``roof2``, ...), each roof's occupancy by the same formula (``occupancy``), its area and its
+objects' ids, under ``roofs`` in ``roof_layout.json``; the figures ``NAME.occupancy_pct`` and
+``NAME.occupancy_uncertainty_pct`` beside the overall ones (left out when one roof is the whole
+roof mask: they would repeat them). The overall figures are as before.
 """
 
 from __future__ import annotations
@@ -20,13 +28,18 @@ import numpy as np
 from uvrsab_gcs.artefacts.mosaic import Mosaic
 from uvrsab_gcs.artefacts.nse_objects import NseObjects
 from uvrsab_gcs.artefacts.occupancy import LayoutObject, Occupancy
+from uvrsab_gcs.artefacts.detected_site import detected_site, is_detected
 from uvrsab_gcs.artefacts.roof_areas import RoofAreas
+from uvrsab_gcs.artefacts.site_detected import SiteDetected
 from uvrsab_gcs.image_masks import boundary_px, edge_sigma_px
 from uvrsab_gcs.stages import Figure, NoSettings, Stage, StageOutput
 
+from .roofs import roof_crop, split_roofs
 
-def layout_objects(nse_in_roof: np.ndarray, m_per_px: float | None, enu_from_canvas) -> list[dict]:
-    n, labels, stats, centroids = cv2.connectedComponentsWithStats(nse_in_roof.astype(np.uint8), connectivity=8)
+
+def layout_objects(nse_in_roof: np.ndarray, m_per_px: float | None, enu_from_canvas, components=None) -> list[dict]:
+    """The objects (``components``: ``object_components(nse_in_roof)`` where the caller has it)."""
+    n, labels, stats, centroids = components or object_components(nse_in_roof)
     A = None if enu_from_canvas is None else np.asarray(enu_from_canvas, float)
     out = []
     for k in range(1, n):
@@ -41,6 +54,11 @@ def layout_objects(nse_in_roof: np.ndarray, m_per_px: float | None, enu_from_can
             obj["size_m"] = [round(w * m_per_px, 3), round(h * m_per_px, 3)]
         out.append(obj)
     return sorted(out, key=lambda o: -o["area_px"])
+
+
+def object_components(nse_in_roof: np.ndarray):
+    """The objects' labels: ``cv2.connectedComponentsWithStats`` of the NSE inside the roof (8-neighbour)."""
+    return cv2.connectedComponentsWithStats(np.asarray(nse_in_roof, np.uint8), connectivity=8)
 
 
 def outline_objects(inside: np.ndarray, roof: np.ndarray, band_px: int) -> np.ndarray:
@@ -100,10 +118,10 @@ def occupancy(roof: np.ndarray, nse: np.ndarray, m_per_px: float | None, nse_edg
 class RoofLayoutStage(Stage):
     name = "roof_layout"
     description = "roof layout: NSE objects with areas and positions, occupancy = NSE inside the roof / roof"
-    version = "3"  # 3: objects at the roof's outline count half, the other half in the 1 sigma
+    version = "4"  # 3: objects at the roof's outline count half, the other half in the 1 sigma; 4: per roof
     reads = (Mosaic.IMAGE, Mosaic.FILE, NseObjects.MASK)
     # no measured roof mask: a recorded failure; nse.json: the objects' edge error
-    optional_reads = (Mosaic.ROOF_MASK, RoofAreas.FILE, NseObjects.FILE)
+    optional_reads = (Mosaic.ROOF_MASK, RoofAreas.FILE, NseObjects.FILE, SiteDetected.FILE)
     writes = (Occupancy.FILE, "figures/roof_layout_overlay.jpg")
     modes = ("roof",)
     libraries = ("opencv-python-headless",)
@@ -119,7 +137,7 @@ class RoofLayoutStage(Stage):
                              f"({roof.shape[1]}x{roof.shape[0]}) differ in size: re-run nse after stitch")
         nse_sigma = NseObjects.load(ds).edge_sigma_px if NseObjects.exists(ds) else None
         roof_area = RoofAreas.load(ds) if RoofAreas.exists(ds) else None
-        record, notes = layout_record(mosaic, roof, nse, nse_sigma, roof_area)
+        record, notes = layout_record(mosaic, roof, nse, nse_sigma, roof_area, site=ds.site() or detected_site(ds))
         record.save(ds, by=self.name)
         picture = ds.write_picture(self.name, "roof_layout_overlay.jpg",
                                    overlay_picture(Mosaic.read_image(ds), roof, nse, record.objects))
@@ -132,17 +150,18 @@ def outline_band(roof_edge_sigma_px: float) -> int:
 
 
 def layout_record(mosaic: Mosaic, roof: np.ndarray, nse: np.ndarray, nse_edge_sigma_px: float | None,
-                  roof_area: RoofAreas | None) -> tuple[Occupancy, list[str]]:
-    """The occupancy and the objects of the NSE mask inside the roof on ``mosaic``, and the notes;
-    ``nse_edge_sigma_px``: the nse stage's edge error (None: the mosaic's own), ``roof_area``: the
-    roof_area stage's areas (None: not run)."""
+                  roof_area: RoofAreas | None, site=None) -> tuple[Occupancy, list[str]]:
+    """The occupancy and the objects of the NSE mask inside the roof on ``mosaic``, per roof too,
+    and the notes; ``nse_edge_sigma_px``: the nse stage's edge error (None: the mosaic's own),
+    ``roof_area``: the roof_area stage's areas (None: not run), ``site``: the footprints that
+    name the roofs (``uvrsab_gcs.site.Site`` in poses.json's ENU frame; None: by component)."""
     mpp, rmse = mosaic.m_per_px, mosaic.rmse_px
     roof_sigma = edge_sigma_px(rmse)
-    occ = occupancy(roof, nse, mpp,
-                    nse_edge_sigma_px if isinstance(nse_edge_sigma_px, (int, float)) else edge_sigma_px(rmse),
-                    roof_sigma, outline_band_px=outline_band(roof_sigma))
-    objects = [LayoutObject(**o) for o in layout_objects(nse & roof, mpp, mosaic.enu_from_canvas)]
-    notes = []
+    nse_sigma = nse_edge_sigma_px if isinstance(nse_edge_sigma_px, (int, float)) else edge_sigma_px(rmse)
+    occ = occupancy(roof, nse, mpp, nse_sigma, roof_sigma, outline_band_px=outline_band(roof_sigma))
+    components = object_components(nse & roof)
+    objects = [LayoutObject(**o) for o in layout_objects(nse & roof, mpp, mosaic.enu_from_canvas, components)]
+    roofs, notes = per_roof(mosaic, roof, nse, (nse_sigma, roof_sigma), site, components[1])
     if occ["nse_at_outline_px"]:
         notes.append(f"{occ['nse_at_outline_px']} NSE px lie in objects at the roof's outline (within "
                      f"{outline_band(roof_sigma)} px): counted half, the other half in the 1 sigma")
@@ -164,11 +183,75 @@ def layout_record(mosaic: Mosaic, roof: np.ndarray, nse: np.ndarray, nse_edge_si
         nse_px=occ["nse_px"], nse_outside_roof_px=occ["nse_outside_roof_px"], m_per_px=mpp,
         anchored=bool(mosaic.anchored), roof_source=mosaic.roof_source, frames_used=mosaic.frames_used,
         mosaic_rmse_px=mosaic.rmse_px, objects=objects, roof_area_stage_m2=other,
-        roof_area_stage_buildings_m2=per_building)
+        roof_area_stage_buildings_m2=per_building, roofs=roofs)
     return record, notes
 
 
+def per_roof(mosaic: Mosaic, roof: np.ndarray, nse: np.ndarray, sigmas_px: tuple[float, float], site,
+             object_labels: np.ndarray) -> tuple[dict[str, dict], list[str]]:
+    """Each roof's occupancy (``occupancy``, the overall's edge errors ``sigmas_px``: NSE, roof) on a
+    crop around it, its area and its objects (their ids in ``object_labels``); and the notes."""
+    anchored = bool(mosaic.anchored) and mosaic.enu_from_canvas is not None
+    notes = []
+    if site is not None and site.buildings and not anchored:
+        notes.append("the mosaic is not anchored on the telemetry: its footprints cannot be placed on it, the roofs "
+                     "are the roof mask's components (roof1, roof2, ...)")
+    footprint = "detected" if is_detected(site) else "site"
+    labels, boxes, parts, split_notes = split_roofs(roof, site, mosaic.enu_from_canvas if anchored else None,
+                                                    footprint)
+    band = outline_band(sigmas_px[1])
+    out = {}
+    for part in parts:
+        rows, cols = roof_crop(boxes, part, roof.shape, band + 2)
+        mine = np.isin(labels[rows, cols], part.components)
+        occ = occupancy(mine, nse[rows, cols], mosaic.m_per_px, *sigmas_px, outline_band_px=band)
+        ids = np.unique(object_labels[rows, cols][mine])
+        out[part.name] = roof_entry(occ, part, [int(i) for i in ids if i > 0], mine, (cols.start, rows.start),
+                                    mosaic.enu_from_canvas if anchored else None)
+    return out, notes + split_notes
+
+
+def roof_entry(occ: dict, part, object_ids: list[int], mine: np.ndarray, offset_px: tuple[int, int],
+               enu_from_canvas) -> dict:
+    """One roof's record in ``roofs``: its occupancy and areas (``occupancy``'s), where it is, its objects."""
+    ys, xs = np.nonzero(mine)
+    x0, y0 = offset_px
+    cx, cy = float(xs.mean()) + x0, float(ys.mean()) + y0
+    centre = None
+    if enu_from_canvas is not None:
+        A = np.asarray(enu_from_canvas, float)
+        centre = [round(float(A[0, 0] * cx + A[0, 1] * cy + A[0, 2]), 3),
+                  round(float(A[1, 0] * cx + A[1, 1] * cy + A[1, 2]), 3)]
+    keys = ("occupancy_pct", "occupancy_uncertainty_pct", "roof_area_m2", "roof_area_uncertainty_m2", "nse_area_m2",
+            "nse_area_uncertainty_m2", "roof_px", "nse_px", "nse_at_outline_px")
+    return {**{k: occ[k] for k in keys}, "footprint": part.footprint, "components": len(part.components),
+            "bbox_px": [int(xs.min()) + x0, int(ys.min()) + y0, int(np.ptp(xs)) + 1, int(np.ptp(ys)) + 1],
+            "centre_px": [round(cx, 2), round(cy, 2)], "centre_enu": centre, "objects": object_ids}
+
+
 def layout_figures(record: Occupancy, mosaic: Mosaic) -> dict[str, Figure]:
+    return {**overall_figures(record, mosaic), **roof_figures(record)}
+
+
+def roof_figures(record: Occupancy) -> dict[str, Figure]:
+    """``NAME.occupancy_pct`` and ``NAME.occupancy_uncertainty_pct`` per roof; none when one roof
+    is the whole roof mask (the overall figures are its)."""
+    roofs = record.roofs or {}
+    if len(roofs) == 1 and next(iter(roofs.values()))["roof_px"] == record.roof_px:
+        return {}
+    r = lambda v, d: None if v is None else round(v, d)  # noqa: E731
+    out = {}
+    for name, e in roofs.items():
+        whose = {"site": f"building {name}'s roof (its footprint's roof mask components)",
+                 "detected": f"detected building {name}'s roof (its outline's roof mask components)"}.get(
+            e.get("footprint"), f"{name} (a connected roof on the mosaic)")
+        out[f"{name}.occupancy_pct"] = Figure(r(e["occupancy_pct"], 3), "%", f"NSE area inside {whose} over its area")
+        out[f"{name}.occupancy_uncertainty_pct"] = Figure(r(e["occupancy_uncertainty_pct"], 3), "%",
+                                                          f"1 sigma of {name}'s occupancy (as the overall one's)")
+    return out
+
+
+def overall_figures(record: Occupancy, mosaic: Mosaic) -> dict[str, Figure]:
     r = lambda v, d: None if v is None else round(v, d)  # noqa: E731
     return {
         "occupancy_pct": Figure(r(record.occupancy_pct, 3), "%", "NSE area inside the roof over the roof area"),
