@@ -82,8 +82,8 @@ def roofs_by_footprint(labels: np.ndarray, areas: np.ndarray, rings: dict[str, l
                      f"{FOOTPRINT_MARGIN_M} m) touches: in the overall occupancy, in no building's")
     bare = [n for i, n in enumerate(names) if not parts[n] and overlap[i].sum() > 0]
     if bare:
-        notes.append(f"no roof on the mosaic for {', '.join(bare)} (its footprint lies on the mosaic, no roof mask "
-                     f"component is mostly its)")
+        notes.append(f"no roof on the mosaic for {', '.join(bare)} (the grown footprint reaches the mosaic's canvas, "
+                     f"but no roof mask component overlaps it most)")
     return [RoofPart(n, parts[n], footprint) for n in names if parts[n]], notes
 
 
