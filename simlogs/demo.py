@@ -62,6 +62,8 @@ class DemoSettings:
     max_frames: int | None = None  # render only the first frames (tests)
     stages: list[str] | None = None  # the stages to run (None: every installed one; []: none, tests)
     stage_settings: dict[str, dict] | None = None  # STAGE -> {SETTING: VALUE} (None: every stage's defaults)
+    oversample_modes: tuple[str, ...] = ()  # modes whose video is ingested at every frame (at most 3 per second)
+    # while the flight is planned for the ingest rate: more views of each point at the same flight
 
     @classmethod
     def quick(cls, **changes) -> "DemoSettings":
@@ -70,23 +72,34 @@ class DemoSettings:
         the gap is measured on (at 320x180 and 480x270 the frontal and in-between gaps fail or are
         30 % off), and the stages ingest the same 2 to 3 frames per second either way. The classical
         roof segmenter works on 320 px images (``roof_mask.work_px``; its edges are still refined at
-        640): a third of its time on the roof flight's 170-odd frames."""
+        640): a third of its time on the roof flight's 170-odd frames. The frontal flight, planned for
+        2 frames/s, is ingested at all 3 (``oversample_modes``): on one quick demo's frontal flight the
+        far facade's corner strip came out thin at 2 frames/s and the gap read +10.0 % (3.300 m for
+        3.000; another flight -0.13 %), the same flight at 3 frames/s -0.27 %."""
         return cls(**{"width_px": 640, "height_px": 360, "video_fps": 3.0, "speedup": 40.0,
-                      "stage_settings": {"roof_mask": {"work_px": 320}}, **changes})
+                      "stage_settings": {"roof_mask": {"work_px": 320}}, "oversample_modes": ("frontal",),
+                      **changes})
 
 
-def ingest_rate_hz(mode: str, s: DemoSettings) -> float:
+def plan_rate_hz(mode: str, s: DemoSettings) -> float:
+    """The frame rate the flight is planned for (its overlap between sampled frames)."""
     from uvrsab_gcs.ingest import default_fps_hz
 
     return s.sample_rate_hz if s.sample_rate_hz is not None else min(s.video_fps, default_fps_hz(mode))
 
 
+def ingest_rate_hz(mode: str, s: DemoSettings) -> float:
+    """The frame rate ingest samples: the planned one, or every frame up to 3 per second in the
+    ``oversample_modes``."""
+    return min(s.video_fps, 3.0) if mode in s.oversample_modes else plan_rate_hz(mode, s)
+
+
 def planner_settings(mode: str, s: DemoSettings, site=None) -> dict:
-    """Video capture sampled at the ingest rate. Below 1280 px wide the synthetic camera cannot
+    """Video capture planned for the plan rate (``plan_rate_hz``). Below 1280 px wide the synthetic camera cannot
     reach the 1 cm/px that distance work wants at the default standoffs (640x360 gives about
     1.7 cm/px), so the demo's GSD target follows its resolution instead of failing the plan. In the
     gap, the clearance follows the map (``site``, see ``inbetween_clearance_m``)."""
-    settings = {"fps": ingest_rate_hz(mode, s)}
+    settings = {"fps": plan_rate_hz(mode, s)}
     if mode != "in-between":
         settings["capture"] = "video"
     if mode != "roof" and s.width_px < 1280:
