@@ -265,9 +265,10 @@ async def test_upload_survives_ten_percent_packet_loss():
     gcs_port = free_udp_port()
     items = [item(0, 22, up_m=10.0)] + [item(i, 16, i, 0.0, 10.0) for i in range(1, 200)]
     with LossyUdpRelay(gcs_port, loss=0.10, seed=5) as relay:
-        # MAVSDK's per-step timeout at 0.1 s on both sides (loopback), so lost packets cost little
-        async with vehicle_in_process(relay.vehicle_port, transfer_timeout_s=0.1) as v:
-            link = await Link.connect(f"udpin://127.0.0.1:{gcs_port}", timeout_s=10, transfer_timeout_s=0.1)
+        # MAVSDK's per-step timeout at 0.15 s on both sides (loopback), so lost packets cost little; at 0.1 s a
+        # fresh-clone suite run (2026-12-24, the quick demo's sfm beside it) timed out packets that were only late
+        async with vehicle_in_process(relay.vehicle_port, transfer_timeout_s=0.15) as v:
+            link = await Link.connect(f"udpin://127.0.0.1:{gcs_port}", timeout_s=10, transfer_timeout_s=0.15)
             try:
                 await link.wait_healthy(10)
                 assert await link.upload(items) == 200  # verified by download
