@@ -58,16 +58,11 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-CASES = [  # name, building, height above roof (m), gimbal pitch (deg), site
-    ("flat A nadir 30 m", "A", 30.0, -90.0, "demo"),
-    ("flat A nadir 60 m", "A", 60.0, -90.0, "demo"),
-    ("flat B nadir 50 m", "B", 50.0, -90.0, "demo"),
-    ("U plan C nadir 60 m", "C", 60.0, -90.0, "demo"),
-    ("gable G nadir 40 m", "G", 40.0, -90.0, "shapes"),
-    ("hip H nadir 40 m", "H", 40.0, -90.0, "shapes"),
-    ("L plan L nadir 40 m", "L", 40.0, -90.0, "shapes"),
-    ("flat A oblique -60 40 m", "A", 40.0, -60.0, "demo"),
-]
+from bench_roof_area import CASES as ROOF_CASES  # noqa: E402  (name, building, height above roof, pitch, site)
+
+CASES = [c for c in ROOF_CASES if c[0] in {
+    "flat A nadir 30 m", "flat A nadir 60 m", "flat B nadir 50 m", "U plan C nadir 60 m", "gable G nadir 40 m",
+    "hip H nadir 40 m", "L plan L nadir 40 m", "flat A oblique -60 40 m"}]
 
 
 def flight(work: Path, case: tuple, seed: int, noise: str, resolution: tuple[int, int]) -> tuple[Path, dict]:
